@@ -1,0 +1,56 @@
+# hdif: install, build, test, demo. Every target is idempotent; a second run skips what is done.
+#   make test   install what is missing, build, run every test (pytest, gtest, rostest)
+#   make demo   install, build, run the closed-loop demo on the simulated proving ground
+#   make build  install and build only
+# Variables: VENV (Python venv), WS (catkin workspace), JOBS (parallel build jobs).
+SHELL := /bin/bash
+ROOT := $(CURDIR)
+VENV ?= $(ROOT)/.venv
+WS ?= $(ROOT)/.ws
+JOBS ?= 2
+STAMPS := $(ROOT)/.stamps
+PY := $(VENV)/bin/python3
+export VENV WS JOBS
+
+.PHONY: all deps build test pytest demo bench clean distclean help
+
+all: build
+
+help:
+	@sed -n '1,8p' Makefile
+
+$(STAMPS):
+	@mkdir -p $@
+
+# Debian packages: re-checked whenever the list changes (a quick dpkg query when all are present).
+$(STAMPS)/apt: tools/apt-packages.txt tools/install_apt.sh | $(STAMPS)
+	@bash tools/install_apt.sh tools/apt-packages.txt
+	@touch $@
+
+$(STAMPS)/venv: requirements.txt tools/make_venv.sh $(STAMPS)/apt
+	@bash tools/make_venv.sh $(VENV) requirements.txt
+	@touch $@
+
+deps: $(STAMPS)/venv
+
+build: deps
+	@bash tools/build.sh
+
+test: build
+	@bash tools/run_tests.sh
+
+# Only the ROS-free Python tests (no catkin build needed for most of them).
+pytest: deps
+	@bash tools/run_tests.sh --pytest-only
+
+demo: build
+	@bash tools/demo.sh
+
+bench: build
+	@bash tools/bench.sh
+
+clean:
+	rm -rf $(WS)/build $(WS)/devel
+
+distclean:
+	rm -rf $(WS) $(VENV) $(STAMPS)

@@ -1,0 +1,8 @@
+# Installs the Python package src/hdif for catkin (devel and install spaces). Do not run directly.
+from setuptools import setup
+from catkin_pkg.python_setup import generate_distutils_setup
+
+setup(**generate_distutils_setup(
+    packages=["hdif", "hdif.ros", "hdif.sim"],
+    package_dir={"": "src"},
+))

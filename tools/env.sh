@@ -1,0 +1,14 @@
+# Sourced by the tools: the catkin devel space plus the venv on PATH (so `python3` and rostest's
+# nodes use the venv interpreter). Users can `source tools/env.sh` too.
+_hdif_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="${VENV:-$_hdif_root/.venv}"
+WS="${WS:-$_hdif_root/.ws}"
+if [ -f "$WS/devel/setup.bash" ]; then
+  # shellcheck disable=SC1091
+  source "$WS/devel/setup.bash"
+fi
+export PATH="$VENV/bin:$PATH"
+export ROS_PYTHON_VERSION=3
+export MPLBACKEND="${MPLBACKEND:-Agg}"
+export ROS_HOME="${ROS_HOME:-$WS/ros_home}"
+unset _hdif_root
