@@ -1,0 +1,584 @@
+"""Training: ``train(config)`` with the paper's hyperparameters, single process or DDP under torchrun.
+
+Defaults (paper, Table "Hyperparameters"; REFERENCE.md): MSE loss, Adam lr 3e-4, weight decay 1e-7,
+ExponentialLR gamma 0.99 stepped per epoch, 50 epochs, batch 1024, augmentation on.
+
+- ``batch_size`` is the *global* batch: under DDP each of the W ranks takes ``batch_size / W``
+  samples per step (or set ``per_rank_batch_size``; then global = per-rank x W), so one step sees
+  the same samples whatever W is. Batch-norm statistics are synchronised across ranks
+  (nn.SyncBatchNorm on GPU, :class:`CrossRankBatchNorm2d` on CPU where SyncBatchNorm is GPU-only),
+  which makes a W-rank step compute the same update as one process.
+- Started by ``torchrun`` (env RANK / WORLD_SIZE / LOCAL_RANK / MASTER_ADDR / MASTER_PORT) it joins
+  the process group (gloo on CPU, nccl on GPU) and shards data with DistributedSampler.
+- Each epoch writes a checkpoint (model safetensors + JSON incl. optimizer and scheduler state, no
+  pickle) under ``<out>/checkpoints``; ``resume`` continues from the newest one and gives the same
+  result as an uninterrupted run (shuffles and augmentation draws are seeded per epoch).
+- ``<out>/loss.csv`` and ``<out>/loss.png`` hold the curves; ``<out>/model.{safetensors,json}``
+  the final model.
+- The linear baselines and ``random`` go through :func:`fit` (closed form) and report the same metrics.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import json
+import math
+import os
+import sys
+import time
+from datetime import timedelta
+from pathlib import Path
+
+import torch
+import torch.distributed as dist
+import torch.nn as nn
+import torch.nn.functional as F
+
+from hdif import checkpoint as ckpt
+from hdif import features as feat
+from hdif import models
+from hdif import shards
+
+DEFAULTS = {
+    "model": {"type": "patch-fourier-vel"},
+    "data": None,  # shard directory (hdif.shards); or pass datasets to train()
+    "train_split": "train",
+    "val_split": "val",
+    "out": "runs/train",
+    "epochs": 50,
+    "batch_size": 1024,  # global batch
+    "per_rank_batch_size": None,  # if set, global batch = this x world size
+    "eval_batch_size": 1024,
+    "lr": 3e-4,
+    "weight_decay": 1e-7,
+    "lr_gamma": 0.99,
+    "seed": 0,
+    "augment": True,
+    "augment_params": {},  # overrides for hdif.features.AugmentConfig
+    "amp": "auto",  # auto | bf16 | off
+    "device": "auto",  # auto | cpu | cuda | cuda:N
+    "resume": True,
+    "keep_checkpoints": 2,
+    "sync_batchnorm": True,
+    "verify_data": True,
+    "progress": True,
+    "plot": True,
+    "num_threads": None,
+}
+# Keys that may change between a checkpoint and a resumed run without changing the result.
+_RESUME_FREE_KEYS = {"epochs", "out", "resume", "progress", "plot", "keep_checkpoints", "num_threads",
+                     "verify_data", "data", "eval_batch_size", "device"}
+
+
+class TrainConfigError(ValueError):
+    pass
+
+
+def complete_train_config(config: dict) -> dict:
+    unknown = sorted(set(config) - set(DEFAULTS))
+    if unknown:
+        raise TrainConfigError(f"train config: unknown keys {unknown}; allowed {sorted(DEFAULTS)}")
+    cfg = copy.deepcopy(DEFAULTS)
+    cfg.update(copy.deepcopy(config))
+    if isinstance(cfg["model"], str):
+        cfg["model"] = {"type": cfg["model"]}
+    cfg["model"] = models.complete_config(cfg["model"])
+    for key in ("epochs", "batch_size", "eval_batch_size"):
+        if not (isinstance(cfg[key], int) and cfg[key] >= 1):
+            raise TrainConfigError(f"train config: {key} must be a positive integer, got {cfg[key]!r}")
+    if cfg["per_rank_batch_size"] is not None and not (isinstance(cfg["per_rank_batch_size"], int) and cfg["per_rank_batch_size"] >= 1):
+        raise TrainConfigError(f"train config: per_rank_batch_size must be a positive integer, got {cfg['per_rank_batch_size']!r}")
+    for key in ("lr", "weight_decay", "lr_gamma"):
+        if not (isinstance(cfg[key], (int, float)) and math.isfinite(cfg[key]) and cfg[key] >= 0):
+            raise TrainConfigError(f"train config: {key} must be a finite number >= 0, got {cfg[key]!r}")
+    if cfg["amp"] not in ("auto", "bf16", "off"):
+        raise TrainConfigError(f"train config: amp must be auto, bf16 or off, got {cfg['amp']!r}")
+    feat.AugmentConfig(**cfg["augment_params"])  # validates
+    return cfg
+
+
+# ---- environment: devices, bf16, distributed ----------------------------------------------------
+
+
+def cpu_supports_bf16() -> bool:
+    """True where the CPU has native bf16 (AVX512-BF16 or AMX-BF16): autocast then speeds up."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = f.read()
+    except OSError:
+        return False
+    return "avx512_bf16" in flags or "amx_bf16" in flags
+
+
+def resolve_device(name: str, local_rank: int = 0) -> torch.device:
+    if name == "auto":
+        return torch.device(f"cuda:{local_rank}") if torch.cuda.is_available() else torch.device("cpu")
+    dev = torch.device(name)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise TrainConfigError("train config: device cuda requested but CUDA is not available")
+    return dev
+
+
+def resolve_amp(amp: str, device: torch.device) -> torch.dtype | None:
+    if amp == "off":
+        return None
+    supported = torch.cuda.is_bf16_supported() if device.type == "cuda" else cpu_supports_bf16()
+    if amp == "bf16":
+        return torch.bfloat16  # forced: correct everywhere, merely slow without hardware support
+    return torch.bfloat16 if supported else None
+
+
+class DistContext:
+    """Rank/world of this process; joins the process group when started by torchrun."""
+
+    def __init__(self, device_name: str):
+        self.world = int(os.environ.get("WORLD_SIZE", "1"))
+        self.rank = int(os.environ.get("RANK", "0"))
+        self.local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+        self.device = resolve_device(device_name, self.local_rank)
+        self.owns_group = False
+        self.bn_group = None
+        if self.world > 1:
+            if not dist.is_initialized():
+                backend = "nccl" if self.device.type == "cuda" else "gloo"
+                if self.device.type == "cuda":
+                    torch.cuda.set_device(self.device)
+                dist.init_process_group(backend=backend, timeout=timedelta(minutes=10))
+                self.owns_group = True
+            if dist.get_world_size() != self.world:
+                raise RuntimeError(f"WORLD_SIZE={self.world} but the process group has {dist.get_world_size()} ranks")
+            # A separate group for batch-norm statistics: its collectives run inside forward/backward
+            # and must not interleave with DDP's gradient all-reduces on the default group.
+            self.bn_group = dist.new_group(backend="gloo") if self.device.type == "cpu" else None
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+    def barrier(self):
+        if self.world > 1:
+            dist.barrier()
+
+    def sum(self, values: list[float]) -> list[float]:
+        t = torch.tensor(values, dtype=torch.float64, device=self.device if self.device.type == "cuda" else "cpu")
+        if self.world > 1:
+            dist.all_reduce(t)
+        return t.tolist()
+
+    def close(self):
+        if self.owns_group and dist.is_initialized():
+            dist.destroy_process_group()
+
+
+class CrossRankBatchNorm2d(nn.BatchNorm2d):
+    """BatchNorm2d whose training statistics span all ranks (CPU/gloo; nn.SyncBatchNorm is GPU-only).
+
+    Two-pass (sum, then centred sum of squares) over the global batch, all-reduced with autograd
+    so the backward pass also sees the global batch; running stats as nn.BatchNorm2d (unbiased var).
+    """
+
+    group = None
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.training or not dist.is_initialized() or dist.get_world_size() == 1:
+            return super().forward(x)
+        from torch.distributed.nn.functional import all_reduce
+
+        xf = x.float()
+        c = x.shape[1]
+        n_local = float(x.numel() // c)
+        s = torch.cat([xf.sum(dim=(0, 2, 3)), xf.new_tensor([n_local])])
+        s = all_reduce(s, group=self.group)
+        n = s[-1]
+        mean = s[:c] / n
+        centred = xf - mean.view(1, -1, 1, 1)
+        var = all_reduce((centred * centred).sum(dim=(0, 2, 3)), group=self.group) / n
+        if self.track_running_stats:
+            with torch.no_grad():
+                self.num_batches_tracked += 1
+                m = self.momentum if self.momentum is not None else 1.0 / float(self.num_batches_tracked)
+                unbiased = var.detach() * (n.detach() / (n.detach() - 1).clamp_min(1))
+                self.running_mean.mul_(1 - m).add_(mean.detach(), alpha=m)
+                self.running_var.mul_(1 - m).add_(unbiased, alpha=m)
+        y = centred * torch.rsqrt(var + self.eps).view(1, -1, 1, 1)
+        if self.affine:
+            y = y * self.weight.view(1, -1, 1, 1) + self.bias.view(1, -1, 1, 1)
+        return y.to(x.dtype)
+
+
+def convert_cross_rank_batchnorm(module: nn.Module, group) -> nn.Module:
+    """Swap every BatchNorm2d for CrossRankBatchNorm2d in place (same parameters and buffers)."""
+    for name, child in list(module.named_children()):
+        if isinstance(child, nn.BatchNorm2d) and not isinstance(child, CrossRankBatchNorm2d):
+            new = CrossRankBatchNorm2d(child.num_features, child.eps, child.momentum, child.affine, child.track_running_stats)
+            new.load_state_dict(child.state_dict())
+            new.group = group
+            setattr(module, name, new)
+        else:
+            convert_cross_rank_batchnorm(child, group)
+    return module
+
+
+# ---- evaluation ---------------------------------------------------------------------------------
+
+
+@torch.no_grad()
+def predict(model: nn.Module, dataset: shards.PatchDataset, batch_size: int = 1024, device="cpu",
+            amp_dtype: torch.dtype | None = None, indices=None) -> tuple[torch.Tensor, torch.Tensor]:
+    """(predictions, targets) over ``indices`` (default: all) of a dataset, model in eval mode."""
+    device = torch.device(device)
+    was_training = model.training
+    model.eval()
+    idx = torch.arange(len(dataset)) if indices is None else torch.as_tensor(indices)
+    preds, targets = [], []
+    for start in range(0, len(idx), batch_size):
+        raw, speed, cost = dataset.get_batch(idx[start:start + batch_size])
+        x = feat.normalize_patches(raw.to(device).float())
+        with torch.autocast(device_type=device.type, dtype=amp_dtype or torch.bfloat16, enabled=amp_dtype is not None):
+            p = model(x, speed.to(device))
+        preds.append(p.float().cpu())
+        targets.append(cost.float())
+    model.train(was_training)
+    if not preds:
+        return torch.empty(0), torch.empty(0)
+    return torch.cat(preds), torch.cat(targets)
+
+
+def _sq_err(model, dataset, batch_size, device, amp_dtype, indices) -> tuple[float, int]:
+    p, t = predict(model, dataset, batch_size, device, amp_dtype, indices)
+    return float(((p.double() - t.double()) ** 2).sum()), int(t.numel())
+
+
+def evaluate(model, dataset, batch_size: int = 1024, device="cpu", amp_dtype=None, ctx: DistContext | None = None) -> float:
+    """MSE over a dataset; under DDP each rank evaluates rank::world and the sums are reduced."""
+    if ctx is not None and ctx.world > 1:
+        indices = torch.arange(ctx.rank, len(dataset), ctx.world)
+        se, n = _sq_err(model, dataset, batch_size, device, amp_dtype, indices)
+        se, n = ctx.sum([se, float(n)])
+    else:
+        se, n = _sq_err(model, dataset, batch_size, device, amp_dtype, None)
+    return se / max(n, 1)
+
+
+# ---- outputs ------------------------------------------------------------------------------------
+
+
+def write_curves(out: Path, history: list[dict], plot: bool = True) -> None:
+    lines = []
+    fields = ["epoch", "train_mse", "val_mse", "lr", "seconds", "samples_per_s"]
+    from io import StringIO
+
+    buf = StringIO()
+    w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for row in history:
+        w.writerow(row)
+    lines = buf.getvalue()
+    ckpt.atomic_write_bytes(out / "loss.csv", lines.encode())
+    if not plot or not history:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ep = [r["epoch"] for r in history]
+    ax.plot(ep, [r["train_mse"] for r in history], label="train", marker="o", ms=3)
+    ax.plot(ep, [r["val_mse"] for r in history], label="val", marker="o", ms=3)
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("MSE")
+    ax.set_title(history[-1].get("model", "model"))
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    tmp = out / ".loss.png.tmp.png"
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    os.replace(tmp, out / "loss.png")
+
+
+def _checkpoint_dir(out: Path) -> Path:
+    return out / "checkpoints"
+
+
+def latest_checkpoint(out) -> Path | None:
+    """Newest complete epoch checkpoint under ``<out>/checkpoints`` (JSON written last = complete)."""
+    d = _checkpoint_dir(Path(out))
+    if not d.is_dir():
+        return None
+    found = sorted(p for p in d.glob("epoch-*.json"))
+    return found[-1].with_suffix("") if found else None
+
+
+def _prune(out: Path, keep: int) -> None:
+    found = sorted(_checkpoint_dir(out).glob("epoch-*.json"))
+    for j in found[:-keep] if keep > 0 else []:
+        for p in (j, j.with_suffix(".safetensors")):
+            try:
+                p.unlink()
+            except FileNotFoundError:
+                pass
+
+
+def _resume_key(cfg: dict) -> dict:
+    return {k: v for k, v in cfg.items() if k not in _RESUME_FREE_KEYS}
+
+
+# ---- training -----------------------------------------------------------------------------------
+
+
+def _open_data(cfg, train_data, val_data):
+    if train_data is None:
+        if cfg["data"] is None:
+            raise TrainConfigError("train: no data (set config['data'] to a shard directory)")
+        train_data = shards.ShardDataset(cfg["data"], cfg["train_split"], verify=cfg["verify_data"])
+    if val_data is None and cfg["data"] is not None:
+        val_data = shards.ShardDataset(cfg["data"], cfg["val_split"], verify=cfg["verify_data"])
+    if val_data is None:
+        raise TrainConfigError("train: no validation data")
+    if len(train_data) == 0 or len(val_data) == 0:
+        raise TrainConfigError("train: empty training or validation set")
+    return train_data, val_data
+
+
+def fit(cfg: dict, train_data, val_data, ctx: DistContext, amp_dtype=None) -> dict:
+    """Closed-form path for the linear baselines and ``random``: same outputs as :func:`train`."""
+    out = Path(cfg["out"])
+    t0 = time.perf_counter()
+    model = models.build_model(cfg["model"]).to(ctx.device)
+    if isinstance(model, models.LinearRoughnessBaseline):
+        stats, costs = [], []
+        for start in range(0, len(train_data), cfg["eval_batch_size"]):
+            raw, speed, cost = train_data.get_batch(torch.arange(start, min(start + cfg["eval_batch_size"], len(train_data))))
+            x = feat.normalize_patches(raw.to(ctx.device).float())
+            stats.append(model.statistics(x, speed.to(ctx.device)).cpu())
+            costs.append(cost)
+        model.fit_statistics(torch.cat(stats), torch.cat(costs))
+    else:
+        model.fit(None, None, None)
+    train_mse = evaluate(model, train_data, cfg["eval_batch_size"], ctx.device, None)
+    if isinstance(model, models.RandomCost):
+        model.fit(None, None, None)  # val draws independent of how many train samples there were
+    val_mse = evaluate(model, val_data, cfg["eval_batch_size"], ctx.device, None)
+    row = {"epoch": 1, "train_mse": train_mse, "val_mse": val_mse, "lr": 0.0, "seconds": time.perf_counter() - t0,
+           "samples_per_s": len(train_data) / max(time.perf_counter() - t0, 1e-9), "model": cfg["model"]["type"]}
+    history = [row]
+    if ctx.is_main:
+        out.mkdir(parents=True, exist_ok=True)
+        ckpt.save_checkpoint(out / "model", model, cost_statistics=getattr(train_data, "cost_statistics", None),
+                             training={"config": cfg, "history": history, "method": "closed-form"})
+        write_curves(out, history, plot=False)
+    return {"history": history, "model": model, "out": str(out), "checkpoint": str(out / "model")}
+
+
+def train(config: dict, train_data: shards.PatchDataset | None = None, val_data: shards.PatchDataset | None = None) -> dict:
+    """Train (or fit) the model ``config`` describes. Returns {"history": [per-epoch dicts], ...}.
+
+    Each history row: epoch, train_mse (running MSE over the epoch's training batches, augmented),
+    val_mse (eval mode, no augmentation), lr, seconds, samples_per_s.
+    """
+    cfg = complete_train_config(config)
+    if cfg["num_threads"]:
+        torch.set_num_threads(int(cfg["num_threads"]))
+    ctx = DistContext(cfg["device"])
+    try:
+        train_data, val_data = _open_data(cfg, train_data, val_data)
+        amp_dtype = resolve_amp(cfg["amp"], ctx.device)
+        if cfg["model"]["type"] in models.FITTED_TYPES:
+            return fit(cfg, train_data, val_data, ctx, amp_dtype)
+        return _train_network(cfg, train_data, val_data, ctx, amp_dtype)
+    finally:
+        ctx.close()
+
+
+def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype) -> dict:
+    out = Path(cfg["out"])
+    device = ctx.device
+    torch.manual_seed(cfg["seed"])  # identical initial weights on every rank (DDP also broadcasts)
+    model = models.build_model(cfg["model"]).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
+    scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=cfg["lr_gamma"])
+    history: list[dict] = []
+    start_epoch = 0
+
+    latest = latest_checkpoint(out) if cfg["resume"] else None
+    if latest is not None:
+        loaded, meta, state = ckpt.load_checkpoint(latest, expect=cfg["model"], device=device)
+        saved_cfg = meta["training"].get("config", {})
+        diffs = [f"{k}: checkpoint {saved_cfg.get(k)!r}, now {v!r}" for k, v in _resume_key(cfg).items()
+                 if k != "model" and saved_cfg.get(k) != v]
+        if diffs:
+            raise TrainConfigError(f"train: cannot resume from {latest}: training config differs ({'; '.join(diffs)}); "
+                                   f"use another out directory or resume=False")
+        model.load_state_dict(loaded.state_dict())
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        history = list(meta["training"]["history"])
+        start_epoch = int(meta["training"]["epoch"])
+        if ctx.is_main:
+            print(f"hdif.train: resuming from {latest} at epoch {start_epoch}", file=sys.stderr)
+
+    world = ctx.world
+    if cfg["per_rank_batch_size"] is not None:
+        per_rank = cfg["per_rank_batch_size"]
+    else:
+        if cfg["batch_size"] % world:
+            raise TrainConfigError(f"train: batch_size {cfg['batch_size']} is not divisible by world size {world}")
+        per_rank = cfg["batch_size"] // world
+    net = model
+    if world > 1:
+        if cfg["sync_batchnorm"]:
+            if device.type == "cuda":
+                net = nn.SyncBatchNorm.convert_sync_batchnorm(net)
+            else:
+                net = convert_cross_rank_batchnorm(net, ctx.bn_group)
+        net = nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
+    aug_cfg = feat.AugmentConfig(**cfg["augment_params"])
+
+    from torch.utils.data.distributed import DistributedSampler
+    from tqdm import tqdm
+
+    sampler = DistributedSampler(train_data, num_replicas=world, rank=ctx.rank, shuffle=True, seed=cfg["seed"], drop_last=False)
+    for epoch in range(start_epoch, cfg["epochs"]):
+        t0 = time.perf_counter()
+        net.train()
+        sampler.set_epoch(epoch)
+        order = torch.tensor(list(iter(sampler)), dtype=torch.long)
+        # Augmentation draws depend on (seed, epoch, rank) only, so a resumed run repeats them.
+        gen = torch.Generator().manual_seed(cfg["seed"] * 1_000_003 + epoch * 1009 + ctx.rank)
+        se, count = 0.0, 0
+        batches = range(0, len(order), per_rank)
+        bar = tqdm(batches, desc=f"epoch {epoch + 1}/{cfg['epochs']}", disable=not (cfg["progress"] and ctx.is_main),
+                   leave=False, unit="batch", file=sys.stderr)
+        for start in bar:
+            raw, speed, cost = train_data.get_batch(order[start:start + per_rank])
+            x = feat.normalize_patches(raw.to(device, non_blocking=True).float())
+            if cfg["augment"]:
+                x = feat.augment_batch(x, gen, aug_cfg)
+            speed, cost = speed.to(device), cost.to(device).float()
+            with torch.autocast(device_type=device.type, dtype=amp_dtype or torch.bfloat16, enabled=amp_dtype is not None):
+                pred = net(x, speed)
+            loss = F.mse_loss(pred.float(), cost)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            se += float(loss.detach()) * cost.numel()
+            count += cost.numel()
+            bar.set_postfix(mse=f"{se / max(count, 1):.4f}")
+        bar.close()
+        se, count = ctx.sum([se, float(count)])
+        lr = optimizer.param_groups[0]["lr"]
+        scheduler.step()
+        train_seconds = time.perf_counter() - t0
+        val_mse = evaluate(net.module if world > 1 else net, val_data, cfg["eval_batch_size"], device, amp_dtype, ctx)
+        row = {"epoch": epoch + 1, "train_mse": se / max(count, 1), "val_mse": val_mse, "lr": lr,
+               "seconds": time.perf_counter() - t0, "samples_per_s": count / max(train_seconds, 1e-9),
+               "model": cfg["model"]["type"]}
+        history.append(row)
+        if ctx.is_main:
+            state = {"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict()}
+            name = _checkpoint_dir(out) / f"epoch-{epoch + 1:04d}"
+            ckpt.save_checkpoint(name, model, cost_statistics=getattr(train_data, "cost_statistics", None),
+                                 training={"config": cfg, "history": history, "epoch": epoch + 1, "world_size": world,
+                                           "amp": str(amp_dtype) if amp_dtype else "off"}, state=state)
+            _prune(out, cfg["keep_checkpoints"])
+            write_curves(out, history, plot=cfg["plot"])
+            if cfg["progress"]:
+                print(f"epoch {epoch + 1}/{cfg['epochs']}: train_mse {row['train_mse']:.5f} val_mse {val_mse:.5f} "
+                      f"({row['samples_per_s']:.0f} samples/s)", file=sys.stderr)
+        ctx.barrier()
+    if ctx.is_main:
+        ckpt.save_checkpoint(out / "model", model, cost_statistics=getattr(train_data, "cost_statistics", None),
+                             training={"config": cfg, "history": history, "epoch": cfg["epochs"], "world_size": world})
+    ctx.barrier()
+    return {"history": history, "model": model, "out": str(out), "checkpoint": str(out / "model")}
+
+
+# ---- command line -------------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="hdif train",
+        description="Train an hdif cost model on a shard dataset (paper hyperparameters by default). "
+                    "Run under `torchrun --nproc_per_node N` for DDP (gloo on CPU, nccl on GPU). "
+                    "Linear baselines (sigma-z-v, sigma-z-rgb-v) and random are fitted in closed form.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--data", required=False, help="shard directory with manifest.json (from `hdif dataset`)")
+    p.add_argument("--out", default=DEFAULTS["out"], help="output directory: checkpoints/, model.*, loss.csv, loss.png")
+    p.add_argument("--model", default="patch-fourier-vel", choices=models.MODEL_TYPES, help="model type")
+    p.add_argument("--config", help="YAML file with train-config keys (command-line flags override it)")
+    p.add_argument("--epochs", type=int, help=f"epochs (default {DEFAULTS['epochs']})")
+    p.add_argument("--batch-size", type=int, help=f"global batch size (default {DEFAULTS['batch_size']})")
+    p.add_argument("--per-rank-batch-size", type=int, help="per-rank batch; global = this x world size")
+    p.add_argument("--lr", type=float, help=f"Adam learning rate (default {DEFAULTS['lr']}; fine-tune ~1e-5)")
+    p.add_argument("--weight-decay", type=float, help=f"(default {DEFAULTS['weight_decay']})")
+    p.add_argument("--lr-gamma", type=float, help=f"ExponentialLR gamma per epoch (default {DEFAULTS['lr_gamma']})")
+    p.add_argument("--seed", type=int, help="seed for init, shuffling and augmentation (default 0)")
+    p.add_argument("--fourier-m", type=int, help="number of Fourier frequencies m (default 16)")
+    p.add_argument("--fourier-sigma", type=float, help="Fourier frequency scale sigma (default 10)")
+    p.add_argument("--fourier-seed", type=int, help="seed of the Fourier matrix B (default 0)")
+    p.add_argument("--no-augment", action="store_true", help="disable augmentation")
+    p.add_argument("--amp", choices=("auto", "bf16", "off"), help="bf16 autocast: auto = where the CPU/GPU supports it")
+    p.add_argument("--device", help="auto | cpu | cuda | cuda:N (default auto)")
+    p.add_argument("--no-resume", action="store_true", help="start fresh even if checkpoints exist in --out")
+    p.add_argument("--threads", type=int, help="torch CPU threads")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar or per-epoch lines")
+    return p
+
+
+def config_from_args(args) -> dict:
+    cfg: dict = {}
+    if args.config:
+        import yaml
+
+        with open(args.config) as f:
+            loaded = yaml.safe_load(f) or {}
+        if not isinstance(loaded, dict):
+            raise TrainConfigError(f"{args.config}: expected a mapping of train-config keys")
+        cfg.update(loaded)
+    model = dict(cfg.get("model") or {}) if isinstance(cfg.get("model"), dict) else {}
+    if args.model != "patch-fourier-vel" or "type" not in model:
+        model["type"] = args.model
+    for flag, key in (("fourier_m", "fourier_m"), ("fourier_sigma", "fourier_sigma"), ("fourier_seed", "fourier_seed")):
+        if getattr(args, flag) is not None:
+            model[key] = getattr(args, flag)
+    cfg["model"] = model
+    simple = {"data": "data", "out": "out", "epochs": "epochs", "batch_size": "batch_size",
+              "per_rank_batch_size": "per_rank_batch_size", "lr": "lr", "weight_decay": "weight_decay",
+              "lr_gamma": "lr_gamma", "seed": "seed", "amp": "amp", "device": "device", "threads": "num_threads"}
+    for attr, key in simple.items():
+        v = getattr(args, attr)
+        if v is not None and not (attr == "out" and v == DEFAULTS["out"] and "out" in cfg):
+            cfg[key] = v
+    if args.no_augment:
+        cfg["augment"] = False
+    if args.no_resume:
+        cfg["resume"] = False
+    if args.no_progress:
+        cfg["progress"] = False
+    return cfg
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = config_from_args(args)
+        if cfg.get("data") is None:
+            raise TrainConfigError("--data (or `data:` in --config) is required")
+        result = train(cfg)
+    except (TrainConfigError, models.ModelConfigError, ckpt.CheckpointError, shards.ShardError) as e:
+        print(f"hdif train: error: {e}", file=sys.stderr)
+        return 2
+    if int(os.environ.get("RANK", "0")) == 0:
+        for row in result["history"]:
+            print(json.dumps({k: row[k] for k in ("epoch", "train_mse", "val_mse", "lr")}))
+        print(f"model written to {result['checkpoint']}.safetensors/.json", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
