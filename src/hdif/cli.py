@@ -1,0 +1,43 @@
+"""The ``hdif`` command line: one entry point, a subcommand per offline tool.
+
+Each subcommand lives in its own module as ``main(argv) -> int`` with its own argparse ``--help``;
+this module only dispatches, importing the module on demand so ``hdif --help`` stays instant
+(torch is not imported until a command needs it).
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+# name -> (module, one-line summary)
+COMMANDS = {
+    "cost-bands": ("hdif.bands", "correlate IMU frequency bands with roughness scores, pick a band"),
+    "train": ("hdif.train", "train a cost model (paper defaults; torchrun for DDP)"),
+}
+
+
+def usage() -> str:
+    width = max(len(n) for n in COMMANDS)
+    lines = ["usage: hdif COMMAND [options]   (hdif COMMAND --help for each)", "",
+             "Self-supervised traversability costmaps: offline tools.", "", "commands:"]
+    lines += [f"  {n.ljust(width)}  {summary}" for n, (_, summary) in COMMANDS.items()]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"hdif: unknown command '{name}'\n\n{usage()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(COMMANDS[name][0])
+    rc = module.main(rest)
+    return int(rc or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
