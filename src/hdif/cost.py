@@ -452,31 +452,27 @@ def _lowpass_segments(stream: ImuStream, cutoff_hz: float) -> np.ndarray:
     return out
 
 
-def imu_window_costs(
-    stamps,
-    accel_z,
-    query_times,
-    profile: ImuCostProfile,
-    stats: Optional[CostStats] = None,
-    sort: bool = False,
-) -> WindowCosts:
-    """Cost of the window of the last ``profile.window_s`` seconds ending at each query time."""
+def imu_windows(stamps, accel_z, query_times, profile: ImuCostProfile, sort: bool = False):
+    """Uniformly resampled windows of the last ``profile.window_s`` seconds ending at each query.
+
+    Returns ``(windows, valid, fs, stream)``: ``windows`` has shape (valid.sum(), n) for the queries
+    whose window lies inside one gap-free stretch of data; ``fs`` is the rate they are sampled at.
+    """
     stream = prepare_stream(stamps, accel_z, profile.gap_factor, sort=sort)
     q = np.atleast_1d(np.asarray(query_times, dtype=np.float64))
     if q.ndim != 1 or not np.all(np.isfinite(q)):
-        raise ValueError("imu_window_costs: query_times must be a 1-D array of finite stamps")
-    stats = stats if stats is not None else profile.stats
+        raise ValueError("imu_windows: query_times must be a 1-D array of finite stamps")
     fs = profile.rate_hz if profile.rate_hz is not None else stream.native_rate_hz
     f_max = profile.band_hz[1]
     if f_max > fs / 2:
         raise ValueError(
-            f"imu_window_costs: band up to {f_max} Hz exceeds the Nyquist frequency {fs / 2:.4g} Hz "
+            f"imu_windows: band up to {f_max} Hz exceeds the Nyquist frequency {fs / 2:.4g} Hz "
             f"of the stream ({fs:.4g} Hz)"
         )
     accel = stream.accel
     if f_max > stream.native_rate_hz / 2:
         warnings.warn(
-            f"imu_window_costs: the stream's rate ({stream.native_rate_hz:.4g} Hz) cannot resolve the band up to "
+            f"imu_windows: the stream's rate ({stream.native_rate_hz:.4g} Hz) cannot resolve the band up to "
             f"{f_max} Hz; the part above {stream.native_rate_hz / 2:.4g} Hz is interpolation, not vibration",
             UserWarning, stacklevel=2,
         )
@@ -493,17 +489,32 @@ def imu_window_costs(
     seg_t0 = t[stream.segment_start[seg_idx_c]]
     seg_t1 = t[stream.segment_end[seg_idx_c]]
     ok &= (q - span >= seg_t0 - eps) & (q <= seg_t1 + eps)
+    qv = q[ok]
+    grid = qv[:, None] - (n - 1 - np.arange(n))[None, :] / fs
+    # Clamp the round-off overhang at the edges so np.interp never extrapolates.
+    grid = np.clip(grid, seg_t0[ok, None], seg_t1[ok, None])
+    windows = np.interp(grid.ravel(), t, accel).reshape(grid.shape)
+    return windows, ok, float(fs), stream
+
+
+def imu_window_costs(
+    stamps,
+    accel_z,
+    query_times,
+    profile: ImuCostProfile,
+    stats: Optional[CostStats] = None,
+    sort: bool = False,
+) -> WindowCosts:
+    """Cost of the window of the last ``profile.window_s`` seconds ending at each query time."""
+    q = np.atleast_1d(np.asarray(query_times, dtype=np.float64))
+    windows, ok, fs, stream = imu_windows(stamps, accel_z, q, profile, sort=sort)
+    stats = stats if stats is not None else profile.stats
     bp = np.full(q.shape, np.nan)
     if np.any(ok):
-        qv = q[ok]
-        grid = qv[:, None] - (n - 1 - np.arange(n))[None, :] / fs
-        # Clamp the round-off overhang at the edges so np.interp never extrapolates.
-        grid = np.clip(grid, seg_t0[ok, None], seg_t1[ok, None])
-        windows = np.interp(grid.ravel(), t, accel).reshape(grid.shape)
         bp[ok] = bandpower(windows, fs, *profile.band_hz)
     cost = stats.normalise(bp) if stats is not None else np.full(q.shape, np.nan)
     cost = np.where(ok, cost, np.nan)
-    return WindowCosts(q, bp, cost, ok, float(fs), stream.n_gaps, stream.n_dropped_nonfinite)
+    return WindowCosts(q, bp, cost, ok, fs, stream.n_gaps, stream.n_dropped_nonfinite)
 
 
 def sample_aligned_windows(stamps, accel_z, profile: ImuCostProfile, stats=None, hop_s: Optional[float] = None,
