@@ -240,3 +240,102 @@ def cost_bands(
     if out_csv is not None:
         table.to_csv(out_csv)
     return table
+
+
+# ---------------------------------------------------------------------------------------------
+# hdif cost-bands
+# ---------------------------------------------------------------------------------------------
+
+
+def read_imu_csv(path) -> tuple[np.ndarray, np.ndarray]:
+    """IMU samples from a CSV with a header naming ``stamp`` and ``az`` (or ``accel_z``) columns."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"IMU CSV {str(path)!r} does not exist")
+    with open(path, newline="") as f:
+        reader = csv.DictReader(f)
+        header = [h.strip() for h in (reader.fieldnames or [])]
+        az_col = next((c for c in ("az", "accel_z", "linear_acceleration_z") if c in header), None)
+        if "stamp" not in header or az_col is None:
+            raise ValueError(f"IMU CSV {path.name}: need columns 'stamp' and 'az' (header: {header})")
+        t, a = [], []
+        for line_no, raw in enumerate(reader, start=2):
+            try:
+                t.append(float(raw["stamp"]))
+                a.append(float(raw[az_col]))
+            except (TypeError, ValueError):
+                raise ValueError(f"IMU CSV {path.name}, line {line_no}: not a number") from None
+    return np.array(t), np.array(a)
+
+
+def read_imu_bag(path, topic: str) -> tuple[np.ndarray, np.ndarray]:
+    """Header stamps and linear_acceleration.z of sensor_msgs/Imu messages on ``topic``.
+
+    rosbag is imported here only: the offline tool reads bags, the core computation does not."""
+    try:
+        import rosbag
+    except ImportError as err:  # pragma: no cover - ROS is installed where bags are read
+        raise ValueError(f"reading bags needs the ROS rosbag Python package ({err})") from None
+    t, a = [], []
+    with rosbag.Bag(str(path)) as bag:
+        topics = bag.get_type_and_topic_info().topics
+        if topic not in topics:
+            raise ValueError(f"bag {Path(path).name}: no topic {topic!r} (has: {sorted(topics)})")
+        if topics[topic].msg_type != "sensor_msgs/Imu":
+            raise ValueError(f"bag {Path(path).name}: {topic!r} is {topics[topic].msg_type}, not sensor_msgs/Imu")
+        for _, msg, _ in bag.read_messages(topics=[topic]):
+            t.append(msg.header.stamp.to_sec())
+            a.append(msg.linear_acceleration.z)
+    return np.array(t), np.array(a)
+
+
+def _float_list(text: str) -> list:
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"not a comma-separated list of numbers: {text!r}") from None
+    if not vals:
+        raise ValueError("empty frequency list")
+    return vals
+
+
+def main(argv=None) -> int:
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(
+        prog="hdif cost-bands",
+        description="Correlate candidate IMU frequency bands with roughness scores per time segment "
+        "(paper appendix) and report Pearson r per band, with a heat map.",
+    )
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--bag", help="bag with sensor_msgs/Imu messages")
+    src.add_argument("--imu-csv", help="CSV with columns stamp, az")
+    ap.add_argument("--imu-topic", default="imu", help="IMU topic in the bag (default: imu)")
+    ap.add_argument("--scores", required=True, help="CSV: start, end, score or score_* (one per rater)")
+    ap.add_argument("--profile", default="sim_atv", help="cost profile name or YAML (window, rate, gaps)")
+    ap.add_argument("--f-min", default=",".join(f"{v:g}" for v in DEFAULT_F_MINS), help="candidate lower edges, Hz")
+    ap.add_argument("--f-max", default=",".join(f"{v:g}" for v in DEFAULT_F_MAXS), help="candidate upper edges, Hz")
+    ap.add_argument("--hop", type=float, default=0.5, help="seconds between windows inside a segment")
+    ap.add_argument("--sort", action="store_true", help="sort out-of-order IMU stamps instead of failing")
+    ap.add_argument("--out-png", default="cost_bands.png")
+    ap.add_argument("--out-csv", default="cost_bands.csv")
+    args = ap.parse_args(argv)
+    try:
+        if args.bag:
+            topic = args.imu_topic if args.imu_topic.startswith("/") else "/" + args.imu_topic
+            t, a = read_imu_bag(args.bag, topic)
+        else:
+            t, a = read_imu_csv(args.imu_csv)
+        table = cost_bands(t, a, args.scores, args.out_png, args.out_csv, args.profile,
+                           _float_list(args.f_min), _float_list(args.f_max), args.hop, args.sort)
+    except ValueError as err:
+        print(f"hdif cost-bands: {err}", file=sys.stderr)
+        return 2
+    best = table.best()
+    print(f"{'f_min':>6} {'f_max':>6} {'r':>7} {'n':>5}")
+    for r in sorted(table.rows, key=lambda r: -(r.r if math.isfinite(r.r) else -2))[:10]:
+        print(f"{r.f_min:6g} {r.f_max:6g} {r.r:7.3f} {r.n_segments:5d}")
+    print(f"best band: {best.f_min:g}-{best.f_max:g} Hz, r = {best.r:.3f} over {best.n_segments} segments "
+          f"({table.n_segments_skipped} skipped); wrote {args.out_png}, {args.out_csv}")
+    return 0

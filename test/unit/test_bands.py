@@ -103,3 +103,49 @@ def test_bad_band_requests():
         band_correlations(t, a, far)
     with pytest.raises(ValueError, match="does not exist"):
         read_scores_csv("/nonexistent/scores.csv")
+
+
+def test_cli_main_with_imu_csv(tmp_path, capsys):
+    from hdif.bands import main
+
+    t, a, segs = synthetic_drive(seed=4, n_seg=12)
+    imu = tmp_path / "imu.csv"
+    imu.write_text("stamp,az\n" + "\n".join(f"{ti:.6f},{ai:.6f}" for ti, ai in zip(t, a)) + "\n")
+    scores = tmp_path / "scores.csv"
+    write_csv(scores, segs)
+    png, out_csv = tmp_path / "b.png", tmp_path / "b.csv"
+    rc = main(["--imu-csv", str(imu), "--scores", str(scores), "--f-min", "1,30", "--f-max", "20,50",
+               "--out-png", str(png), "--out-csv", str(out_csv)])
+    assert rc == 0 and png.exists() and out_csv.exists()
+    assert "best band: 1-20 Hz" in capsys.readouterr().out
+    rc = main(["--imu-csv", str(imu), "--scores", str(tmp_path / "missing.csv")])
+    assert rc == 2 and "does not exist" in capsys.readouterr().err
+    bad = tmp_path / "bad_imu.csv"
+    bad.write_text("time,z\n0,1\n")
+    assert main(["--imu-csv", str(bad), "--scores", str(scores)]) == 2
+    assert "need columns 'stamp' and 'az'" in capsys.readouterr().err
+
+
+def test_read_imu_bag(tmp_path):
+    rosbag = pytest.importorskip("rosbag")
+    import rospy
+    from sensor_msgs.msg import Imu
+    from std_msgs.msg import String
+
+    from hdif.bands import read_imu_bag
+
+    path = tmp_path / "imu.bag"
+    with rosbag.Bag(str(path), "w") as bag:
+        for k in range(5):
+            m = Imu()
+            m.header.stamp = rospy.Time.from_sec(10.0 + 0.01 * k)
+            m.linear_acceleration.z = 9.8 + k
+            bag.write("/imu", m, m.header.stamp)
+        bag.write("/note", String(data="x"), rospy.Time.from_sec(10.0))
+    t, a = read_imu_bag(path, "/imu")
+    np.testing.assert_allclose(t, 10.0 + 0.01 * np.arange(5))
+    np.testing.assert_allclose(a, 9.8 + np.arange(5))
+    with pytest.raises(ValueError, match="no topic '/imu2'"):
+        read_imu_bag(path, "/imu2")
+    with pytest.raises(ValueError, match="not sensor_msgs/Imu"):
+        read_imu_bag(path, "/note")
