@@ -184,8 +184,6 @@ def read_checkpoint(path, *, allow_version_mismatch: bool = False) -> tuple[dict
     st_path, json_path = checkpoint_paths(path)
     if not json_path.exists():
         raise CheckpointError(f"checkpoint {json_path}: JSON sidecar not found")
-    if not st_path.exists():
-        raise CheckpointError(f"checkpoint {st_path}: tensor file not found")
     try:
         meta = json.loads(json_path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
@@ -199,6 +197,8 @@ def read_checkpoint(path, *, allow_version_mismatch: bool = False) -> tuple[dict
     if _minor(ck_version) != _minor(hdif.__version__) and not allow_version_mismatch:
         raise CheckpointError(f"checkpoint {json_path}: written by hdif {ck_version}, this is hdif "
                               f"{hdif.__version__} (major.minor differ); retrain or pass allow_version_mismatch")
+    if not st_path.exists():
+        raise CheckpointError(f"checkpoint {st_path}: tensor file not found")
     blob = st_path.read_bytes()
     if len(blob) != meta.get("tensors_bytes") or sha256_bytes(blob) != meta.get("tensors_sha256"):
         raise CheckpointError(f"checkpoint {st_path}: corrupt or truncated ({len(blob)} bytes, expected "

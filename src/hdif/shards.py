@@ -203,7 +203,7 @@ class ShardWriter:
         if buf and sorted(buf[0]) != sorted(arrays):
             raise ValueError(f"ShardWriter.add: arrays {sorted(arrays)} differ from earlier ones {sorted(buf[0])}")
         buf.append(arrays)
-        while sum(a["patches"].shape[0] for a in buf) >= self.shard_size:
+        while sum(a["patches"].shape[0] for a in self._buffers[split]) >= self.shard_size:
             self._write(split, self.shard_size)
 
     def _write(self, split: str, count: int) -> None:
