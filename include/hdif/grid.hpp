@@ -12,6 +12,8 @@
 
 #include <Eigen/Core>
 
+#include "hdif/bilinear.hpp"
+
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -116,6 +118,14 @@ class Grid {
   bool inside(double x, double y) const {
     int r, c;
     return index(x, y, r, c);
+  }
+
+  // Bilinear value of `layer` at position (x, y); `unknown` outside the map and for NaN cells
+  // (rules in bilinear.hpp). Throws std::out_of_range for a missing layer.
+  float interpolate(const std::string& layer, double x, double y, float unknown) const {
+    const Layer& l = at(layer);
+    const Eigen::Vector2d ci = continuousIndex(x, y);
+    return bilinearAtIndex(l.data(), geom_.rows, geom_.cols, ci.x(), ci.y(), unknown);
   }
 
  private:

@@ -1,0 +1,225 @@
+// MPPI benchmark: ns per sample-step of the rollout kernel (bilinear lookup at the rollout's own
+// speed + bicycle model), and full solves of K x T on 1 and 2 threads, on a realistic local map
+// (600 x 600 at 0.02 m, four speed layers, lethal obstacles).
+//
+//   bench_mppi                      the report (kernel ns/sample-step, 2048 x 50 on 1 and 2 threads)
+//   bench_mppi --solve [options]    one configuration, one line "ms_per_solve=<x> hz=<y>", for
+//                                   bench_mppi_vs_pytorch.py
+// options: --samples K --horizon T --dt S --threads N --iters I --speed V (target speed)
+//          --map-cost-only (uniform speed-independent map: the problem pytorch_mppi gets)
+//
+// Build: g++ -O2 -std=c++17 -I include -I /usr/include/eigen3 src/core/*.cpp bench/bench_mppi.cpp -pthread
+#include "hdif/cost_volume.hpp"
+#include "hdif/fusion.hpp"
+#include "hdif/lethal.hpp"
+#include "hdif/mppi.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <random>
+#include <string>
+#include <vector>
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+struct Options {
+  bool solve_only = false;
+  bool map_cost_only = false;
+  int samples = 2048, horizon = 50, threads = 1, iters = 30;
+  double dt = 0.1, speed = 3.5;
+};
+
+// Smooth pseudo-terrain cost in [0, 1] that grows with speed, plus lethal rocks, in the layout
+// the costmap node publishes: map centred 4 m ahead of the robot (robot frame -2..10 m x -6..6 m).
+hdif::Grid makeFusedMap(bool speed_layers) {
+  hdif::GridGeometry g;
+  g.resolution = 0.02;
+  g.rows = 600;
+  g.cols = 600;
+  g.center = {4.0, 0.0};
+  g.frame_id = "odom";
+  hdif::Grid learned(g);
+  const std::vector<double> speeds = speed_layers ? std::vector<double>{1.0, 3.0, 5.0, 7.0}
+                                                  : std::vector<double>{};
+  hdif::Grid::Layer base(g.rows, g.cols);
+  for (int c = 0; c < g.cols; ++c)
+    for (int r = 0; r < g.rows; ++r) {
+      const Eigen::Vector2d p = learned.position(r, c);
+      base(r, c) = static_cast<float>(0.5 + 0.25 * std::sin(0.9 * p.x()) * std::cos(0.7 * p.y()) +
+                                      0.2 * std::sin(3.1 * p.x() + 1.3 * p.y()));
+    }
+  if (speed_layers) {
+    for (double v : speeds) {
+      char name[32];
+      std::snprintf(name, sizeof(name), "cost_v%.1f", v);
+      learned.add(name, (base.array() * static_cast<float>(0.4 + 0.1 * v)).matrix().eval());
+    }
+  } else {
+    learned.add("cost", base);
+  }
+  // Local map with a few rocks 0.8 m tall; everything else flat ground.
+  hdif::Grid local(g);
+  local.add("height_min", 0.0f);
+  hdif::Grid::Layer& hmax = local.add("height_max", 0.05f);
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> ux(1.0, 10.0), uy(-5.0, 5.0);
+  for (int i = 0; i < 12; ++i) {
+    const double cx = ux(rng), cy = uy(rng);
+    if (std::abs(cy) < 1.0) continue;  // keep a path open straight ahead
+    for (int c = 0; c < g.cols; ++c)
+      for (int r = 0; r < g.rows; ++r) {
+        const Eigen::Vector2d p = local.position(r, c);
+        if ((p - Eigen::Vector2d(cx, cy)).norm() < 0.3) hmax(r, c) = 0.8f;
+      }
+  }
+  hdif::LethalConfig lc;
+  const hdif::Grid::Layer lethal = hdif::lethalLayer(local, lc);
+  hdif::FusionConfig fc;
+  return hdif::fuseCostmaps(g, &learned, &lethal, nullptr, fc);
+}
+
+hdif::MppiConfig makeConfig(const Options& o) {
+  hdif::MppiConfig c;
+  c.samples = o.samples;
+  c.horizon = o.horizon;
+  c.dt = o.dt;
+  c.threads = o.threads;
+  c.vehicle.v_max = c.vehicle.v_des_max = o.speed;
+  c.smoothing_half_window = std::min(4, o.horizon - 1);
+  return c;
+}
+
+// Median ms per solve over `iters` solves (after 3 warm-up solves), stamps advancing by dt.
+double timeSolves(const Options& o, const std::shared_ptr<const hdif::CostVolume>& volume,
+                  double* inside_fraction) {
+  hdif::Mppi mppi(makeConfig(o));
+  mppi.setCostVolume(volume);
+  mppi.setGoal({40.0, 0.0});
+  hdif::VehicleState s;
+  s.v = 0.8 * o.speed;
+  std::vector<double> ms;
+  for (int i = 0; i < o.iters + 3; ++i) {
+    const auto t0 = Clock::now();
+    const hdif::MppiResult r = mppi.solve(s, i * o.dt);
+    const auto t1 = Clock::now();
+    if (r.stop) {
+      std::fprintf(stderr, "bench: solve stopped: %s\n", hdif::toString(r.status));
+      std::exit(1);
+    }
+    if (i >= 3) ms.push_back(std::chrono::duration<double, std::milli>(t1 - t0).count());
+  }
+  if (inside_fraction) {
+    // Fraction of rollout points inside the map, for reading the numbers honestly.
+    long inside = 0, total = 0;
+    for (int k = 0; k < o.samples; k += 16) {
+      for (const hdif::VehicleState& p : mppi.sampleRollout(k, s)) {
+        ++total;
+        inside += volume->geometry().rows > 0 &&
+                  std::abs(p.x - volume->geometry().center.x()) < 0.5 * volume->geometry().lengthX() &&
+                  std::abs(p.y - volume->geometry().center.y()) < 0.5 * volume->geometry().lengthY();
+      }
+    }
+    *inside_fraction = double(inside) / double(total);
+  }
+  std::sort(ms.begin(), ms.end());
+  return ms[ms.size() / 2];
+}
+
+// ns per sample-step of rolloutCost alone on fixed, pre-clamped random controls.
+double kernelNs(const Options& o, const hdif::CostVolume& volume) {
+  const hdif::MppiConfig cfg = makeConfig(o);
+  const hdif::BicycleStepper<float> stepper(cfg.vehicle, cfg.dt);
+  const int K = o.samples, T = o.horizon;
+  std::vector<float> controls(static_cast<size_t>(K) * T * 2);
+  std::mt19937 rng(3);
+  std::normal_distribution<float> nv(0.8f * o.speed, 0.5f), nd(0.0f, 0.15f);
+  for (size_t i = 0; i < controls.size(); i += 2) {
+    float v = nv(rng), d = nd(rng);
+    stepper.clampControl(v, d);
+    controls[i] = v;
+    controls[i + 1] = d;
+  }
+  hdif::VehicleState s;
+  s.v = 0.8 * o.speed;
+  const hdif::CostVolume::Frame frame = volume.frameAt(0.0, 0.0);
+  double best = 1e30, sink = 0.0;
+  std::vector<hdif::RolloutResult> results(K);
+  hdif::RolloutTerms terms;
+  terms.goal_x = 40.f;
+  terms.goal_weight = static_cast<float>(cfg.goal_weight);
+  for (int rep = 0; rep < 7; ++rep) {
+    const auto t0 = Clock::now();
+    hdif::rolloutCosts(volume, frame, stepper, s, controls.data(), K, T, terms, results.data());
+    const auto t1 = Clock::now();
+    sink += results[K / 2].cost;
+    best = std::min(best, std::chrono::duration<double, std::nano>(t1 - t0).count() / (double(K) * T));
+  }
+  if (sink == 12345.678) std::printf("%f\n", sink);  // keep the work observable
+  return best;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Options o;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    auto next = [&]() -> const char* {
+      if (i + 1 >= argc) {
+        std::fprintf(stderr, "bench_mppi: %s needs a value\n", a.c_str());
+        std::exit(2);
+      }
+      return argv[++i];
+    };
+    if (a == "--solve") o.solve_only = true;
+    else if (a == "--map-cost-only") o.map_cost_only = true;
+    else if (a == "--samples") o.samples = std::atoi(next());
+    else if (a == "--horizon") o.horizon = std::atoi(next());
+    else if (a == "--threads") o.threads = std::atoi(next());
+    else if (a == "--iters") o.iters = std::atoi(next());
+    else if (a == "--dt") o.dt = std::atof(next());
+    else if (a == "--speed") o.speed = std::atof(next());
+    else {
+      std::fprintf(stderr, "bench_mppi: unknown argument '%s'\n", a.c_str());
+      return 2;
+    }
+  }
+  if (o.iters < 1) o.iters = 1;
+
+  const hdif::Grid fused = makeFusedMap(!o.map_cost_only);
+  const auto volume = hdif::CostVolume::fromFused(fused, 0.5f);
+
+  if (o.solve_only) {
+    const double ms = timeSolves(o, volume, nullptr);
+    std::printf("ms_per_solve=%.4f hz=%.1f\n", ms, 1000.0 / ms);
+    return 0;
+  }
+
+  std::printf("map: 600 x 600 at 0.02 m, speed layers 1/3/5/7 m/s, lethal rocks inflated 1 m\n");
+  for (double dt : {0.1, 0.05}) {
+    Options k = o;
+    k.dt = dt;
+    double inside = 0.0;
+    Options probe = k;
+    probe.iters = 1;
+    timeSolves(probe, volume, &inside);
+    std::printf("kernel (bilinear at own speed + bicycle), 1 thread, dt=%.2f, %.0f%% of points in map: "
+                "%.2f ns/sample-step\n",
+                dt, 100.0 * inside, kernelNs(k, *volume));
+  }
+  for (int threads : {1, 2}) {
+    Options s = o;
+    s.threads = threads;
+    const double ms = timeSolves(s, volume, nullptr);
+    std::printf("full solve %d x %d (noise, rollouts, softmax, average, smoothing), %d thread%s: "
+                "%.3f ms = %.0f Hz, %.2f ns/sample-step\n",
+                s.samples, s.horizon, threads, threads > 1 ? "s" : "", ms, 1000.0 / ms,
+                1e6 * ms / (double(s.samples) * s.horizon));
+  }
+  return 0;
+}

@@ -1,0 +1,89 @@
+// Fusion of the learned costmap with the lethal-height layer and an optional external occupancy
+// layer (paper §IV-B: J_map(s) = learned(s, v) + lethal(s); unknown = 0.5).
+//
+// Per cell and per speed layer:
+//   fused = base + external_weight * occupancy / 100 + lethal_cost * lethal
+// where
+//   base = learned cost at that speed          (learned mode; NaN -> unknown_cost)
+//        = 0 if the height layer is known, else unknown_cost      (baseline mode, learned off)
+// An external cell that is unknown (-1, or outside the external grid) adds nothing: the unknown
+// penalty is carried once, by the base term. External occupancy >= external_lethal_threshold is
+// lethal too. Output layers (same geometry as the input):
+//   "lethal"   1 / 0 / NaN (unknown height, not inflated over), external lethal OR-ed in
+//   "external" occupancy / 100, NaN where unknown (only when an external grid was given)
+//   "fused_v<speed>" per learned speed layer (same suffix as the "cost_v<speed>" it came from)
+//   "fused"    from the learned "cost" layer if present, else from the slowest speed layer
+#pragma once
+
+#include "hdif/grid.hpp"
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace hdif {
+
+// A learned cost layer that belongs to one speed, parsed from its name: "<prefix><speed>".
+struct SpeedLayer {
+  double speed = 0.0;
+  std::string name;    // full layer name, e.g. "cost_v3.0"
+  std::string suffix;  // the text after the prefix, e.g. "3.0"
+};
+
+// Speed layers of `grid` sorted by speed. Throws std::invalid_argument for a layer with the prefix
+// whose suffix is not a number, and for two layers of the same speed.
+std::vector<SpeedLayer> findSpeedLayers(const Grid& grid, const std::string& prefix = "cost_v");
+
+// Indices and weight to interpolate between sorted `speeds` at `speed`, clamped at both ends:
+// value = (1 - w) * layer[i0] + w * layer[i1]. Requires a non-empty list.
+void bracketSpeed(const std::vector<double>& speeds, double speed, int& i0, int& i1, double& w);
+
+// Learned cost at an arbitrary position and speed: bilinear in space, linear between the two
+// nearest speed layers, clamped at the slowest and fastest. A grid without speed layers falls
+// back to the single `fallback` layer (speed-independent).
+class SpeedCostLookup {
+ public:
+  SpeedCostLookup(const Grid& grid, const std::string& prefix = "cost_v",
+                  const std::string& fallback = "cost");
+  float at(double x, double y, double speed, float unknown) const;
+  const std::vector<SpeedLayer>& layers() const { return layers_; }
+
+ private:
+  const Grid* grid_;
+  std::vector<SpeedLayer> layers_;
+  std::vector<double> speeds_;
+  std::string fallback_;
+};
+
+// nav_msgs/OccupancyGrid without ROS: row-major, cell (i, j) = data[i + j * width] covers
+// x in [i, i+1) * resolution along the grid's own x axis from `origin` (a pose with yaw).
+struct OccupancyGrid {
+  double resolution = 0.1;
+  int width = 0, height = 0;
+  double origin_x = 0.0, origin_y = 0.0, origin_yaw = 0.0;
+  std::vector<int8_t> data;  // 0..100, -1 unknown
+
+  void validate() const;  // throws std::invalid_argument naming the problem
+  // Occupancy at a position; -1 outside the grid.
+  int valueAt(double x, double y) const;
+};
+
+struct FusionConfig {
+  bool use_learned = true;           // false = the paper's baseline (lethal height only)
+  double unknown_cost = 0.5;
+  double lethal_cost = 1000.0;       // value added to lethal cells in the fused layers
+  double external_weight = 1.0;      // weight of occupancy / 100
+  int external_lethal_threshold = 100;  // occupancy >= this is lethal (101 disables)
+  std::string learned_prefix = "cost_v";
+  std::string learned_fallback = "cost";
+
+  void validate() const;
+};
+
+// `learned` (required when use_learned) must have the geometry `geometry`; `lethal` (optional,
+// from lethalLayer) must be rows x cols. Throws std::invalid_argument on a mismatch, a missing
+// learned layer, or a bad config.
+Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid::Layer* lethal,
+                  const OccupancyGrid* external, const FusionConfig& config);
+
+}  // namespace hdif

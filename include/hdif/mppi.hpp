@@ -1,0 +1,196 @@
+// MPPI (model predictive path integral control) over the kinematic bicycle model with
+// first-order actuator lag, on the fused, speed-aware costmap (DESIGN.md §5, paper Eq. 2):
+//
+//   J(tau_k) = map_weight * sum_{t=1..T} J_map(s_t, v_t) + K_g ||p(s_T) - g||   (see RolloutTerms)
+//              + control_cost_weight * sum_t u_t^T Sigma^-1 eps_t  (+ blocked_cost if lethal)
+//
+// Per solve:
+//  1. warm start: the previous (smoothed) control sequence, shifted by the measured elapsed time
+//     in steps (fractional: linear interpolation), the tail held at its last value. Its leading
+//     part that is now in the past becomes the control history for the smoother;
+//  2. K samples: sample 0 is the nominal sequence itself, the others add Gaussian noise on
+//     (v_des, delta_des) (AR(1) in time, stationary std sigma), then clamp to the setpoint limits. The clamped controls are what is
+//     rolled out, what the control cost sees and what is averaged;
+//  3. each rollout starts at the measured state and reads the cost at its own speed; entering a
+//     lethal cell marks it blocked (cost += blocked_cost, the rollout stops there);
+//  4. weights exp(-(J_k - J_min) / lambda) (min-cost baseline, so no overflow at any cost scale),
+//     weighted average of the clamped samples -> new sequence;
+//  5. Savitzky-Golay smoothing over [history, sequence], clamp, command = first control.
+// If every rollout is blocked, or the state is not finite, or no goal/costmap is set, it returns
+// a stop command (v_des = 0) with a status saying why and drops the warm start.
+//
+// Threads: rollouts are split over `threads` workers (persistent std::threads). Sample k's noise
+// comes from its own RNG seeded by (seed, solve index, k), and every reduction runs in a fixed
+// order, so results are bit-identical for any thread count. The solve path allocates nothing.
+#pragma once
+
+#include "hdif/bicycle.hpp"
+#include "hdif/cost_volume.hpp"
+#include "hdif/savitzky_golay.hpp"
+
+#include <Eigen/Core>
+
+#include <condition_variable>
+#include <cstdint>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace hdif {
+
+struct MppiConfig {
+  int samples = 2048;                // K
+  int horizon = 50;                  // T steps
+  double dt = 0.1;                   // [s] model step
+  double temperature = 0.3;          // lambda (nav2's default; costs are O(1) per step)
+  double control_cost_weight = 0.015;  // gamma, separate from lambda (nav2's default gamma)
+  double sigma_v = 0.5;              // [m/s] noise std on v_des
+  double sigma_delta = 0.3;          // [rad] noise std on delta_des
+  double noise_correlation = 0.8;    // AR(1) coefficient of the noise between steps (0 = white)
+  double map_weight = 1.0;           // weight of sum_t J_map
+  double goal_weight = 5.0;          // K_g [cost per metre to go]
+  double blocked_cost = 1e6;         // added to a rollout that enters a lethal cell
+  int threads = 1;
+  uint64_t seed = 1;
+  int smoothing_half_window = 4;     // Savitzky–Golay window = 2*half+1 (0 disables)
+  int smoothing_order = 3;
+  double waypoint_radius = 2.0;      // [m] advance to the next waypoint within this distance
+  BicycleParams vehicle;
+
+  // Throws std::invalid_argument naming the first bad parameter.
+  void validate() const;
+};
+
+enum class MppiStatus {
+  kOk,
+  kAllBlocked,     // every rollout entered a lethal cell: stop
+  kInvalidState,   // non-finite state (e.g. NaN odometry): stop
+  kNoGoal,         // no goal or waypoints set: stop
+  kNoCostmap,      // no cost volume set: stop
+  kGoalReached,    // within waypoint_radius of the last waypoint: stop
+};
+
+const char* toString(MppiStatus status);
+
+struct MppiResult {
+  Control command;             // v_des, delta_des to send now
+  MppiStatus status = MppiStatus::kOk;
+  bool stop = false;           // true for every status but kOk
+  double min_cost = 0.0;       // best rollout cost
+  int blocked_samples = 0;     // rollouts that entered a lethal cell
+  double effective_samples = 0.0;  // 1 / sum w^2: how many rollouts the average really used
+  int waypoint_index = 0;      // current goal within the waypoint list
+};
+
+// What a rollout's cost is made of, in the local frame of the rollout (origin at the start).
+// Goal term with waypoint switching inside the rollout: a rollout that comes within
+// switch_radius of the current waypoint g is thereafter scored against the next one n, so the
+// vehicle does not slow down for an intermediate waypoint:
+//   reached g:  goal_weight * ||p(s_T) - n||
+//   otherwise:  goal_weight * (||p(s_T) - g|| + ||g - n||)
+// With no next waypoint (or a single goal) this is the paper's K_g ||p(s_T) - g||.
+struct RolloutTerms {
+  float goal_x = 0.f, goal_y = 0.f;
+  bool has_next = false;
+  float next_x = 0.f, next_y = 0.f;
+  float switch_radius = 1.f;
+  float map_weight = 1.f, goal_weight = 1.f, blocked_cost = 1e6f;
+};
+
+struct RolloutResult {
+  double cost = 0.0;
+  bool blocked = false;
+};
+
+// Costs of `count` rollouts from `s0` whose clamped controls follow one another (count x T pairs
+// of v_des, delta_des). The MPPI hot loop; exposed for the benchmark and tests. A rollout's
+// result does not depend on `count` or on its position in the batch.
+constexpr int kRolloutLanes = 4;
+void rolloutCosts(const CostVolume& volume, const CostVolume::Frame& frame,
+                  const BicycleStepper<float>& stepper, const VehicleState& s0, const float* controls,
+                  int count, int horizon, const RolloutTerms& terms, RolloutResult* out);
+
+// Warm-start shift of n (v_des, delta_des) pairs at dt spacing by `shift` steps (fractional:
+// linear interpolation): out[j] = in(j + shift), held at the first / last pair beyond the ends.
+void shiftSequence(const float* in, float* out, int n, double shift);
+
+class Mppi {
+ public:
+  explicit Mppi(const MppiConfig& config);  // validates; starts threads - 1 workers
+  ~Mppi();
+  Mppi(const Mppi&) = delete;
+  Mppi& operator=(const Mppi&) = delete;
+
+  const MppiConfig& config() const { return config_; }
+
+  // Thread-safe with respect to solve(): the solve in progress keeps the volume it started with.
+  void setCostVolume(std::shared_ptr<const CostVolume> volume);
+  // Throws std::invalid_argument for a non-finite goal or waypoint, or an empty list.
+  void setGoal(const Eigen::Vector2d& goal);
+  void setWaypoints(const std::vector<Eigen::Vector2d>& waypoints);
+  void clearGoal();
+
+  // One MPPI iteration at time `stamp` [s] (any monotonic clock; the warm start is shifted by the
+  // difference to the previous call's stamp). A non-finite stamp or a gap of more than the
+  // horizon drops the warm start.
+  MppiResult solve(const VehicleState& state, double stamp);
+
+  // Drops the warm start (the next solve starts from the measured v and delta).
+  void reset();
+
+  // The current control sequence (T controls) and its rollout from `state` (T + 1 states).
+  std::vector<Control> controls() const;
+  std::vector<VehicleState> plan(const VehicleState& state) const;
+  // Rollout of sample k of the last solve (T + 1 states), for visualisation.
+  std::vector<VehicleState> sampleRollout(int k, const VehicleState& state) const;
+
+ private:
+  void warmStart(const VehicleState& state, double stamp);
+  void sampleAndRollout(int worker);  // one worker's share of the samples
+  void average(int worker);           // one worker's share of the time steps
+  void runParallel(void (Mppi::*job)(int));
+  void workerLoop(int worker);
+  MppiResult stopResult(MppiStatus status, double delta) ;
+
+  MppiConfig config_;
+  BicycleStepper<float> stepper_;
+  BicycleModel model_;
+  SavitzkyGolay smoother_;
+  int history_ = 0;  // smoothing_half_window
+
+  // [history | sequence] at dt spacing, (history_ + T) x 2 floats; sequence starts at history_.
+  std::vector<float> sequence_, scratch_;
+  std::vector<float> samples_;   // K x T x 2, clamped
+  std::vector<double> costs_, weights_;
+  std::vector<uint8_t> blocked_;
+  std::vector<float> control_costs_;
+  std::vector<RolloutResult> rollouts_;
+  bool warm_ = false;
+  double last_stamp_ = 0.0;
+  uint64_t solve_index_ = 0;
+
+  std::vector<Eigen::Vector2d> waypoints_;
+  size_t waypoint_ = 0;
+
+  mutable std::mutex volume_mutex_;
+  std::shared_ptr<const CostVolume> volume_;
+
+  // Per-solve inputs read by the workers.
+  const CostVolume* active_volume_ = nullptr;
+  CostVolume::Frame frame_;
+  VehicleState start_;
+  RolloutTerms terms_;
+
+  // Worker pool.
+  std::vector<std::thread> workers_;
+  std::mutex pool_mutex_;
+  std::condition_variable pool_start_, pool_done_;
+  void (Mppi::*job_)(int) = nullptr;
+  uint64_t generation_ = 0;
+  int pending_ = 0;
+  bool quit_ = false;
+};
+
+}  // namespace hdif

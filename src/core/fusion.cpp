@@ -1,0 +1,200 @@
+#include "hdif/fusion.hpp"
+
+#include <algorithm>
+#include <cerrno>
+#include <cstdlib>
+#include <limits>
+#include <stdexcept>
+
+namespace hdif {
+
+std::vector<SpeedLayer> findSpeedLayers(const Grid& grid, const std::string& prefix) {
+  std::vector<SpeedLayer> out;
+  for (const std::string& name : grid.layers()) {
+    if (name.size() <= prefix.size() || name.compare(0, prefix.size(), prefix) != 0) continue;
+    SpeedLayer layer;
+    layer.name = name;
+    layer.suffix = name.substr(prefix.size());
+    const char* begin = layer.suffix.c_str();
+    char* end = nullptr;
+    errno = 0;
+    layer.speed = std::strtod(begin, &end);
+    if (end == begin || *end != '\0' || errno != 0 || !std::isfinite(layer.speed))
+      throw std::invalid_argument("findSpeedLayers: layer '" + name + "' has prefix '" + prefix +
+                                  "' but '" + layer.suffix + "' is not a speed");
+    out.push_back(layer);
+  }
+  std::sort(out.begin(), out.end(),
+            [](const SpeedLayer& a, const SpeedLayer& b) { return a.speed < b.speed; });
+  for (size_t i = 1; i < out.size(); ++i)
+    if (out[i].speed == out[i - 1].speed)
+      throw std::invalid_argument("findSpeedLayers: layers '" + out[i - 1].name + "' and '" +
+                                  out[i].name + "' have the same speed");
+  return out;
+}
+
+void bracketSpeed(const std::vector<double>& speeds, double speed, int& i0, int& i1, double& w) {
+  if (speeds.empty()) throw std::invalid_argument("bracketSpeed: no speeds");
+  const int n = static_cast<int>(speeds.size());
+  if (!(speed > speeds.front())) {  // also NaN speed: the slowest layer
+    i0 = i1 = 0;
+    w = 0.0;
+    return;
+  }
+  if (speed >= speeds.back()) {
+    i0 = i1 = n - 1;
+    w = 0.0;
+    return;
+  }
+  int i = 0;
+  while (speeds[i + 1] < speed) ++i;
+  i0 = i;
+  i1 = i + 1;
+  w = (speed - speeds[i]) / (speeds[i + 1] - speeds[i]);
+}
+
+SpeedCostLookup::SpeedCostLookup(const Grid& grid, const std::string& prefix,
+                                 const std::string& fallback)
+    : grid_(&grid), layers_(findSpeedLayers(grid, prefix)), fallback_(fallback) {
+  for (const SpeedLayer& l : layers_) speeds_.push_back(l.speed);
+  if (layers_.empty() && !grid.has(fallback))
+    throw std::invalid_argument("SpeedCostLookup: grid has neither '" + prefix +
+                                "<speed>' layers nor a '" + fallback + "' layer");
+}
+
+float SpeedCostLookup::at(double x, double y, double speed, float unknown) const {
+  if (layers_.empty()) return grid_->interpolate(fallback_, x, y, unknown);
+  int i0, i1;
+  double w;
+  bracketSpeed(speeds_, speed, i0, i1, w);
+  const float a = grid_->interpolate(layers_[i0].name, x, y, unknown);
+  if (i1 == i0 || w == 0.0) return a;
+  const float b = grid_->interpolate(layers_[i1].name, x, y, unknown);
+  return static_cast<float>((1.0 - w) * a + w * b);
+}
+
+void OccupancyGrid::validate() const {
+  if (!(resolution > 0.0) || !std::isfinite(resolution))
+    throw std::invalid_argument("OccupancyGrid: resolution must be finite and > 0");
+  if (width < 0 || height < 0) throw std::invalid_argument("OccupancyGrid: width and height must be >= 0");
+  if (!std::isfinite(origin_x) || !std::isfinite(origin_y) || !std::isfinite(origin_yaw))
+    throw std::invalid_argument("OccupancyGrid: origin must be finite");
+  if (data.size() != static_cast<size_t>(width) * static_cast<size_t>(height))
+    throw std::invalid_argument("OccupancyGrid: data has " + std::to_string(data.size()) +
+                                " cells, width x height is " + std::to_string(width) + "x" +
+                                std::to_string(height));
+  for (int8_t v : data)
+    if (v < -1 || v > 100)
+      throw std::invalid_argument("OccupancyGrid: value " + std::to_string(int(v)) +
+                                  " outside 0..100 and -1");
+}
+
+int OccupancyGrid::valueAt(double x, double y) const {
+  const double dx = x - origin_x, dy = y - origin_y;
+  const double c = std::cos(origin_yaw), s = std::sin(origin_yaw);
+  const double gx = (c * dx + s * dy) / resolution;  // into the grid's own frame
+  const double gy = (-s * dx + c * dy) / resolution;
+  if (!(gx >= 0.0 && gy >= 0.0 && gx < width && gy < height)) return -1;
+  return data[static_cast<size_t>(gx) + static_cast<size_t>(gy) * width];
+}
+
+void FusionConfig::validate() const {
+  if (!std::isfinite(unknown_cost)) throw std::invalid_argument("FusionConfig: unknown_cost must be finite");
+  if (!(lethal_cost >= 0.0) || !std::isfinite(lethal_cost))
+    throw std::invalid_argument("FusionConfig: lethal_cost must be finite and >= 0");
+  if (!(external_weight >= 0.0) || !std::isfinite(external_weight))
+    throw std::invalid_argument("FusionConfig: external_weight must be finite and >= 0");
+  if (external_lethal_threshold < 0 || external_lethal_threshold > 101)
+    throw std::invalid_argument("FusionConfig: external_lethal_threshold must be in 0..101");
+  if (learned_prefix.empty()) throw std::invalid_argument("FusionConfig: learned_prefix must be named");
+}
+
+namespace {
+void requireSameGeometry(const GridGeometry& a, const GridGeometry& b, const char* what) {
+  const double tol = 1e-6 * a.resolution;
+  if (a.rows != b.rows || a.cols != b.cols || std::abs(a.resolution - b.resolution) > 1e-9 ||
+      std::abs(a.center.x() - b.center.x()) > tol || std::abs(a.center.y() - b.center.y()) > tol)
+    throw std::invalid_argument(std::string("fuseCostmaps: ") + what + " is " + std::to_string(b.rows) +
+                                "x" + std::to_string(b.cols) + " at " + std::to_string(b.resolution) +
+                                " m centred (" + std::to_string(b.center.x()) + ", " +
+                                std::to_string(b.center.y()) + "), expected " + std::to_string(a.rows) +
+                                "x" + std::to_string(a.cols) + " at " + std::to_string(a.resolution) +
+                                " m centred (" + std::to_string(a.center.x()) + ", " +
+                                std::to_string(a.center.y()) + ")");
+  if (!a.frame_id.empty() && !b.frame_id.empty() && a.frame_id != b.frame_id)
+    throw std::invalid_argument(std::string("fuseCostmaps: ") + what + " is in frame '" + b.frame_id +
+                                "', expected '" + a.frame_id + "'");
+}
+}  // namespace
+
+Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid::Layer* lethal,
+                  const OccupancyGrid* external, const FusionConfig& config) {
+  config.validate();
+  Grid out(geometry);
+  const int rows = geometry.rows, cols = geometry.cols;
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  if (lethal && (lethal->rows() != rows || lethal->cols() != cols))
+    throw std::invalid_argument("fuseCostmaps: lethal layer is " + std::to_string(lethal->rows()) + "x" +
+                                std::to_string(lethal->cols()) + ", expected " + std::to_string(rows) +
+                                "x" + std::to_string(cols));
+  if (external) external->validate();
+
+  // Which learned layers become which fused layers.
+  std::vector<std::pair<std::string, std::string>> sources;  // (learned layer, fused layer)
+  if (config.use_learned) {
+    if (!learned) throw std::invalid_argument("fuseCostmaps: use_learned is set but no learned costmap given");
+    requireSameGeometry(geometry, learned->geometry(), "learned costmap");
+    const std::vector<SpeedLayer> speeds = findSpeedLayers(*learned, config.learned_prefix);
+    for (const SpeedLayer& s : speeds) sources.emplace_back(s.name, "fused_v" + s.suffix);
+    if (learned->has(config.learned_fallback))
+      sources.emplace_back(config.learned_fallback, "fused");
+    else if (!speeds.empty())
+      sources.emplace_back(speeds.front().name, "fused");
+    else
+      throw std::invalid_argument("fuseCostmaps: learned costmap has neither '" + config.learned_prefix +
+                                  "<speed>' layers nor a '" + config.learned_fallback + "' layer");
+  } else {
+    sources.emplace_back(std::string(), "fused");
+  }
+
+  // Lethal and external first: they are shared by every speed.
+  Grid::Layer& lethal_out = out.add("lethal", nan);
+  if (lethal) lethal_out = *lethal;
+  Grid::Layer external_term = Grid::Layer::Zero(rows, cols);
+  if (external) {
+    Grid::Layer& ext = out.add("external", nan);
+    Grid tmp(geometry);  // for cell positions
+    for (int c = 0; c < cols; ++c)
+      for (int r = 0; r < rows; ++r) {
+        const Eigen::Vector2d p = tmp.position(r, c);
+        const int occ = external->valueAt(p.x(), p.y());
+        if (occ < 0) continue;
+        ext(r, c) = occ / 100.0f;
+        external_term(r, c) = static_cast<float>(config.external_weight * occ / 100.0);
+        if (occ >= config.external_lethal_threshold) lethal_out(r, c) = 1.0f;
+      }
+  }
+
+  const float unknown = static_cast<float>(config.unknown_cost);
+  const float lethal_cost = static_cast<float>(config.lethal_cost);
+  for (const auto& src : sources) {
+    Grid::Layer fused(rows, cols);
+    const Grid::Layer* learned_layer = src.first.empty() ? nullptr : &learned->at(src.first);
+    for (int c = 0; c < cols; ++c)
+      for (int r = 0; r < rows; ++r) {
+        float base;
+        if (learned_layer) {
+          const float v = (*learned_layer)(r, c);
+          base = std::isfinite(v) ? v : unknown;
+        } else {
+          base = (lethal && !std::isnan((*lethal)(r, c))) ? 0.0f : unknown;
+        }
+        const float l = lethal_out(r, c);
+        fused(r, c) = base + external_term(r, c) + ((l >= 0.5f) ? lethal_cost : 0.0f);
+      }
+    out.add(src.second, fused);
+  }
+  return out;
+}
+
+}  // namespace hdif

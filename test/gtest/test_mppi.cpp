@@ -1,0 +1,418 @@
+// MPPI behaviour in closed loop with the bicycle model: reaches a goal, avoids a lethal block,
+// prefers a cheap corridor, slows where cost grows with speed, stops when every rollout is
+// blocked, survives NaN state; config validation; thread-count independence; waypoints.
+#include "hdif/cost_volume.hpp"
+#include "hdif/fusion.hpp"
+#include "hdif/lethal.hpp"
+#include "hdif/mppi.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <functional>
+#include <string>
+
+namespace hdif {
+namespace {
+
+// 30 x 30 m at 0.1 m, centred at (10, 0): the vehicle starts at the origin facing +x.
+GridGeometry testGeometry() {
+  GridGeometry g;
+  g.resolution = 0.1;
+  g.rows = 300;
+  g.cols = 300;
+  g.center = {10.0, 0.0};
+  g.frame_id = "odom";
+  return g;
+}
+
+// Learned costmap whose layer `name` is fn(x, y) at every cell.
+void addLayer(Grid& grid, const std::string& name, const std::function<float(double, double)>& fn) {
+  Grid::Layer& l = grid.add(name, 0.0f);
+  for (int c = 0; c < grid.cols(); ++c)
+    for (int r = 0; r < grid.rows(); ++r) {
+      const Eigen::Vector2d p = grid.position(r, c);
+      l(r, c) = fn(p.x(), p.y());
+    }
+}
+
+// Fused volume from a learned grid and (optionally) a local map with obstacles of height_max.
+std::shared_ptr<const CostVolume> makeVolume(const Grid& learned, const Grid* local = nullptr,
+                                             double inflation = 0.6) {
+  FusionConfig fc;
+  Grid::Layer lethal;
+  if (local) {
+    LethalConfig lc;
+    lc.inflation_radius = inflation;
+    lethal = lethalLayer(*local, lc);
+  }
+  const Grid fused = fuseCostmaps(learned.geometry(), &learned, local ? &lethal : nullptr, nullptr, fc);
+  return CostVolume::fromFused(fused, 0.5f);
+}
+
+MppiConfig testConfig() {
+  MppiConfig c;
+  c.samples = 512;
+  c.horizon = 50;
+  c.dt = 0.1;
+  c.vehicle.v_max = c.vehicle.v_des_max = 3.0;
+  c.waypoint_radius = 1.0;
+  c.seed = 42;
+  return c;
+}
+
+struct Trace {
+  std::vector<VehicleState> states;
+  std::vector<MppiResult> results;
+  MppiStatus final_status = MppiStatus::kOk;
+};
+
+// Closed loop at 10 Hz: solve, then drive the model with the command for one control period.
+Trace drive(Mppi& mppi, VehicleState s, int max_steps, const BicycleModel& model) {
+  Trace trace;
+  trace.states.push_back(s);
+  for (int i = 0; i < max_steps; ++i) {
+    const MppiResult r = mppi.solve(s, 0.1 * i);
+    trace.results.push_back(r);
+    trace.final_status = r.status;
+    if (std::getenv("HDIF_TEST_TRACE"))
+      std::printf("%3d x=%6.2f y=%6.2f th=%5.2f v=%4.2f d=%5.2f -> v=%4.2f d=%5.2f blocked=%d ess=%.0f %s\n", i,
+                  s.x, s.y, s.theta, s.v, s.delta, r.command.v_des, r.command.delta_des, r.blocked_samples,
+                  r.effective_samples, toString(r.status));
+    if (r.stop) break;
+    s = model.step(s, r.command, 0.1);
+    trace.states.push_back(s);
+  }
+  return trace;
+}
+
+TEST(Mppi, ReachesGoalInEmptyMap) {
+  Grid learned(testGeometry());
+  learned.add("cost", 0.0f);
+  Mppi mppi(testConfig());
+  mppi.setCostVolume(makeVolume(learned));
+  mppi.setGoal({15.0, 3.0});
+  const BicycleModel model(testConfig().vehicle);
+  const Trace t = drive(mppi, VehicleState{}, 200, model);
+  ASSERT_EQ(t.final_status, MppiStatus::kGoalReached);
+  const VehicleState& end = t.states.back();
+  EXPECT_LT(std::hypot(end.x - 15.0, end.y - 3.0), 1.0);
+  // 15.3 m at up to 3 m/s: a direct drive takes ~6-8 s, a wandering one much longer.
+  EXPECT_LT(t.states.size(), 150u);
+}
+
+// Local map with a block of height 1 m where inside(x, y).
+Grid blockMap(const std::function<bool(double, double)>& inside) {
+  Grid local(testGeometry());
+  local.add("height_min", 0.0f);
+  addLayer(local, "height_max", [&](double x, double y) { return inside(x, y) ? 1.0f : 0.0f; });
+  return local;
+}
+
+TEST(Mppi, AvoidsLethalBlock) {
+  Grid learned(testGeometry());
+  learned.add("cost", 0.1f);
+  // A 2 m x 2 m rock on the straight line to the goal, inflated by 0.6 m.
+  const Grid local = blockMap([](double x, double y) { return x > 7.0 && x < 9.0 && std::abs(y) < 1.0; });
+  const auto volume = makeVolume(learned, &local, 0.6);
+  Mppi mppi(testConfig());
+  mppi.setCostVolume(volume);
+  mppi.setGoal({16.0, 0.0});
+  const BicycleModel model(testConfig().vehicle);
+  const Trace t = drive(mppi, VehicleState{}, 250, model);
+  ASSERT_EQ(t.final_status, MppiStatus::kGoalReached);
+  double max_abs_y = 0.0;
+  for (const VehicleState& s : t.states) {
+    EXPECT_FALSE(volume->lethalAt(s.x, s.y)) << s.x << ", " << s.y;
+    max_abs_y = std::max(max_abs_y, std::abs(s.y));
+  }
+  EXPECT_GT(max_abs_y, 1.6);  // went around, not through
+}
+
+TEST(Mppi, NeverEntersLethalCellsBeforeAWideWall) {
+  Grid learned(testGeometry());
+  learned.add("cost", 0.1f);
+  // A 14 m wide wall across the way: with the goal right behind it there is no way round within
+  // the horizon, so the controller must hold off (slow down, stop) rather than drive into it.
+  const Grid local = blockMap([](double x, double y) { return x > 7.0 && x < 9.0 && std::abs(y) < 7.0; });
+  const auto volume = makeVolume(learned, &local, 0.6);
+  Mppi mppi(testConfig());
+  mppi.setCostVolume(volume);
+  mppi.setGoal({16.0, 0.0});
+  const BicycleModel model(testConfig().vehicle);
+  const Trace t = drive(mppi, VehicleState{}, 200, model);
+  for (const VehicleState& s : t.states) EXPECT_FALSE(volume->lethalAt(s.x, s.y)) << s.x << ", " << s.y;
+  EXPECT_NE(t.final_status, MppiStatus::kGoalReached);
+  EXPECT_LT(t.states.back().v, 0.5);
+}
+
+TEST(Mppi, PrefersLowCostCorridorOverHighCostStraightLine) {
+  Grid learned(testGeometry());
+  // A rough patch (cost 1) on the straight line, smooth (0) around it.
+  auto rough = [](double x, double y) { return x > 3.0 && x < 15.0 && std::abs(y) < 1.5; };
+  addLayer(learned, "cost", [&](double x, double y) { return rough(x, y) ? 1.0f : 0.0f; });
+  Mppi mppi(testConfig());
+  mppi.setCostVolume(makeVolume(learned));
+  mppi.setGoal({18.0, 0.0});
+  const BicycleModel model(testConfig().vehicle);
+  const Trace t = drive(mppi, VehicleState{}, 250, model);
+  ASSERT_EQ(t.final_status, MppiStatus::kGoalReached);
+  int in_rough = 0, in_span = 0;
+  for (const VehicleState& s : t.states)
+    if (s.x > 3.0 && s.x < 15.0) {
+      ++in_span;
+      in_rough += rough(s.x, s.y);
+    }
+  ASSERT_GT(in_span, 10);
+  EXPECT_LT(in_rough, in_span / 5) << in_rough << " of " << in_span << " states on the rough patch";
+}
+
+// Mean speed while 7 < x < 13 for a band whose cost at 3 m/s is `fast_cost` (0 at 1 m/s).
+double meanSpeedInBand(float fast_cost) {
+  Grid learned(testGeometry());
+  auto band = [](double x) { return x > 6.0 && x < 14.0; };
+  addLayer(learned, "cost_v1.0", [](double, double) { return 0.0f; });
+  addLayer(learned, "cost_v3.0", [&](double x, double) { return band(x) ? fast_cost : 0.0f; });
+  Mppi mppi(testConfig());
+  mppi.setCostVolume(makeVolume(learned));
+  // The goal far beyond the band, so the approach slow-down at a goal plays no part.
+  mppi.setGoal({60.0, 0.0});
+  const BicycleModel model(testConfig().vehicle);
+  VehicleState s0;
+  s0.v = 2.5;
+  const Trace t = drive(mppi, s0, 120, model);
+  EXPECT_GT(t.states.back().x, 13.0);
+  double sum = 0.0;
+  int n = 0;
+  for (const VehicleState& s : t.states)
+    if (s.x > 7.0 && s.x < 13.0) {
+      sum += s.v;
+      ++n;
+    }
+  EXPECT_GT(n, 0);
+  return n ? sum / n : 0.0;
+}
+
+TEST(Mppi, SlowsWhereLearnedCostRisesWithSpeed) {
+  const double free_speed = meanSpeedInBand(0.0f);   // no speed dependence: drives fast
+  const double rough_speed = meanSpeedInBand(2.0f);  // costly at speed: slows down
+  EXPECT_GT(free_speed, 2.5);
+  EXPECT_LT(rough_speed, free_speed - 0.7) << "free " << free_speed << " rough " << rough_speed;
+}
+
+TEST(Mppi, StopsWhenEveryRolloutIsBlocked) {
+  const GridGeometry g = testGeometry();
+  Grid learned(g);
+  learned.add("cost", 0.0f);
+  Grid local(g);
+  local.add("height_min", 0.0f);
+  // A ring wall of radius 1.5 m around the vehicle: at 3 m/s it cannot stop inside (3 m to stop).
+  addLayer(local, "height_max", [](double x, double y) {
+    const double r = std::hypot(x, y);
+    return (r > 1.5 && r < 1.8) ? 1.0f : 0.0f;
+  });
+  Mppi mppi(testConfig());
+  mppi.setCostVolume(makeVolume(learned, &local, 0.0));
+  mppi.setGoal({15.0, 0.0});
+  VehicleState s;
+  s.v = 3.0;
+  const MppiResult r = mppi.solve(s, 0.0);
+  EXPECT_EQ(r.status, MppiStatus::kAllBlocked);
+  EXPECT_TRUE(r.stop);
+  EXPECT_EQ(r.blocked_samples, testConfig().samples);
+  EXPECT_EQ(r.command.v_des, 0.0);
+  EXPECT_TRUE(std::isfinite(r.command.delta_des));
+
+  // Slow and the ring no longer blocks everything: some rollouts stop inside it.
+  s.v = 0.0;
+  const MppiResult ok = mppi.solve(s, 0.1);
+  EXPECT_EQ(ok.status, MppiStatus::kOk);
+  EXPECT_LT(ok.blocked_samples, testConfig().samples);
+}
+
+TEST(Mppi, NanStateGivesSafeStopAndRecovers) {
+  Grid learned(testGeometry());
+  learned.add("cost", 0.0f);
+  Mppi mppi(testConfig());
+  mppi.setCostVolume(makeVolume(learned));
+  mppi.setGoal({15.0, 0.0});
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  for (int field = 0; field < 5; ++field) {
+    VehicleState s;
+    s.v = 1.0;
+    double* f[] = {&s.x, &s.y, &s.theta, &s.v, &s.delta};
+    *f[field] = field % 2 ? nan : std::numeric_limits<double>::infinity();
+    const MppiResult r = mppi.solve(s, 0.1 * field);
+    EXPECT_EQ(r.status, MppiStatus::kInvalidState);
+    EXPECT_TRUE(r.stop);
+    EXPECT_EQ(r.command.v_des, 0.0);
+    EXPECT_EQ(r.command.delta_des, 0.0);
+  }
+  const MppiResult r = mppi.solve(VehicleState{}, 1.0);
+  EXPECT_EQ(r.status, MppiStatus::kOk);
+  EXPECT_TRUE(std::isfinite(r.command.v_des) && std::isfinite(r.command.delta_des));
+}
+
+TEST(Mppi, NanCostmapCellsAreUnknownNotNan) {
+  Grid learned(testGeometry());
+  learned.add("cost", std::numeric_limits<float>::quiet_NaN());  // nothing known
+  Mppi mppi(testConfig());
+  mppi.setCostVolume(makeVolume(learned));
+  mppi.setGoal({15.0, 0.0});
+  const MppiResult r = mppi.solve(VehicleState{}, 0.0);
+  EXPECT_EQ(r.status, MppiStatus::kOk);
+  EXPECT_TRUE(std::isfinite(r.min_cost));
+  EXPECT_TRUE(std::isfinite(r.command.v_des));
+}
+
+TEST(Mppi, StopsWithoutCostmapOrGoal) {
+  Mppi mppi(testConfig());
+  EXPECT_EQ(mppi.solve(VehicleState{}, 0.0).status, MppiStatus::kNoCostmap);
+  Grid learned(testGeometry());
+  learned.add("cost", 0.0f);
+  mppi.setCostVolume(makeVolume(learned));
+  const MppiResult r = mppi.solve(VehicleState{}, 0.0);
+  EXPECT_EQ(r.status, MppiStatus::kNoGoal);
+  EXPECT_TRUE(r.stop);
+  EXPECT_THROW(mppi.setGoal({std::nan(""), 0.0}), std::invalid_argument);
+  EXPECT_THROW(mppi.setWaypoints({}), std::invalid_argument);
+}
+
+TEST(Mppi, ResultsIndependentOfThreadCount) {
+  Grid learned(testGeometry());
+  addLayer(learned, "cost_v1.0", [](double x, double y) { return float(0.3 + 0.2 * std::sin(x) * std::cos(y)); });
+  addLayer(learned, "cost_v3.0", [](double x, double y) { return float(0.5 + 0.4 * std::sin(2 * x + y)); });
+  const auto volume = makeVolume(learned);
+  std::vector<std::vector<Control>> sequences;
+  for (int threads : {1, 2, 3}) {
+    MppiConfig c = testConfig();
+    c.samples = 301;  // not a multiple of the thread count or of the rollout packs
+    c.threads = threads;
+    Mppi mppi(c);
+    mppi.setCostVolume(volume);
+    mppi.setGoal({15.0, 2.0});
+    VehicleState s;
+    s.v = 1.5;
+    for (int i = 0; i < 3; ++i) mppi.solve(s, 0.1 * i);
+    sequences.push_back(mppi.controls());
+  }
+  for (size_t i = 1; i < sequences.size(); ++i)
+    for (size_t t = 0; t < sequences[0].size(); ++t) {
+      EXPECT_EQ(sequences[i][t].v_des, sequences[0][t].v_des);
+      EXPECT_EQ(sequences[i][t].delta_des, sequences[0][t].delta_des);
+    }
+}
+
+TEST(Mppi, SwitchesWaypoints) {
+  Grid learned(testGeometry());
+  learned.add("cost", 0.0f);
+  Mppi mppi(testConfig());
+  mppi.setCostVolume(makeVolume(learned));
+  mppi.setWaypoints({{6.0, 0.0}, {10.0, 4.0}, {14.0, 0.0}});
+  const BicycleModel model(testConfig().vehicle);
+  const Trace t = drive(mppi, VehicleState{}, 300, model);
+  ASSERT_EQ(t.final_status, MppiStatus::kGoalReached);
+  EXPECT_EQ(t.results.back().waypoint_index, 2);
+  // Passed near each waypoint in order.
+  const std::vector<Eigen::Vector2d> wps{{6.0, 0.0}, {10.0, 4.0}, {14.0, 0.0}};
+  size_t next = 0;
+  for (const VehicleState& s : t.states)
+    if (next < wps.size() && (wps[next] - Eigen::Vector2d(s.x, s.y)).norm() < 1.3) ++next;
+  EXPECT_EQ(next, wps.size());
+  int previous = 0;
+  for (const MppiResult& r : t.results) {
+    EXPECT_GE(r.waypoint_index, previous);
+    previous = r.waypoint_index;
+  }
+}
+
+TEST(Mppi, PlanAndSampleRolloutsStartAtState) {
+  Grid learned(testGeometry());
+  learned.add("cost", 0.0f);
+  Mppi mppi(testConfig());
+  mppi.setCostVolume(makeVolume(learned));
+  mppi.setGoal({15.0, 0.0});
+  VehicleState s;
+  s.x = 1.0;
+  s.v = 2.0;
+  ASSERT_EQ(mppi.solve(s, 0.0).status, MppiStatus::kOk);
+  const std::vector<VehicleState> plan = mppi.plan(s);
+  ASSERT_EQ(plan.size(), size_t(testConfig().horizon + 1));
+  EXPECT_EQ(plan.front().x, 1.0);
+  EXPECT_GT(plan.back().x, 5.0);  // heads for the goal
+  EXPECT_EQ(mppi.sampleRollout(7, s).size(), plan.size());
+  EXPECT_THROW(mppi.sampleRollout(testConfig().samples, s), std::out_of_range);
+}
+
+TEST(ShiftSequence, ShiftsByFractionalStepsAndHoldsTheEnd) {
+  // v channel 0, 1, 2, 3, 4; delta channel 10 * that.
+  std::vector<float> in, out(10);
+  for (int j = 0; j < 5; ++j) {
+    in.push_back(float(j));
+    in.push_back(10.f * j);
+  }
+  shiftSequence(in.data(), out.data(), 5, 1.5);
+  const float expect_v[] = {1.5f, 2.5f, 3.5f, 4.f, 4.f};
+  for (int j = 0; j < 5; ++j) {
+    EXPECT_FLOAT_EQ(out[2 * j], expect_v[j]);
+    EXPECT_FLOAT_EQ(out[2 * j + 1], 10.f * expect_v[j]);
+  }
+  shiftSequence(in.data(), out.data(), 5, 0.0);
+  for (int j = 0; j < 10; ++j) EXPECT_EQ(out[j], in[j]);
+}
+
+TEST(MppiConfig, DefaultsAreValid) {
+  MppiConfig c;
+  EXPECT_NO_THROW(c.validate());
+  EXPECT_GE(c.samples, 1024);
+  EXPECT_EQ(c.horizon, 50);
+  EXPECT_DOUBLE_EQ(c.dt, 0.1);
+}
+
+// Every bad parameter throws std::invalid_argument whose message names it.
+TEST(MppiConfig, RejectsBadParametersByName) {
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  struct Case {
+    std::string name;
+    std::function<void(MppiConfig&)> spoil;
+  };
+  const std::vector<Case> cases = {
+      {"samples", [](MppiConfig& c) { c.samples = 0; }},
+      {"horizon", [](MppiConfig& c) { c.horizon = 0; }},
+      {"dt", [&](MppiConfig& c) { c.dt = nan; }},
+      {"dt", [](MppiConfig& c) { c.dt = -0.1; }},
+      {"temperature", [](MppiConfig& c) { c.temperature = 0.0; }},
+      {"control_cost_weight", [](MppiConfig& c) { c.control_cost_weight = -1.0; }},
+      {"sigma_v", [](MppiConfig& c) { c.sigma_v = 0.0; }},
+      {"sigma_delta", [&](MppiConfig& c) { c.sigma_delta = nan; }},
+      {"noise_correlation", [](MppiConfig& c) { c.noise_correlation = 1.0; }},
+      {"map_weight", [](MppiConfig& c) { c.map_weight = -1.0; }},
+      {"goal_weight", [&](MppiConfig& c) { c.goal_weight = nan; }},
+      {"blocked_cost", [](MppiConfig& c) { c.blocked_cost = 0.0; }},
+      {"threads", [](MppiConfig& c) { c.threads = 0; }},
+      {"smoothing_half_window", [](MppiConfig& c) { c.smoothing_half_window = -1; }},
+      {"smoothing_half_window", [](MppiConfig& c) { c.smoothing_half_window = c.horizon; }},
+      {"smoothing_order", [](MppiConfig& c) { c.smoothing_order = 2 * c.smoothing_half_window + 1; }},
+      {"waypoint_radius", [](MppiConfig& c) { c.waypoint_radius = 0.0; }},
+      {"wheelbase", [](MppiConfig& c) { c.vehicle.wheelbase = 0.0; }},
+      {"k_v", [](MppiConfig& c) { c.vehicle.k_v = -1.0; }},
+      {"delta_max", [](MppiConfig& c) { c.vehicle.delta_max = 1.6; }},
+      {"v_max", [](MppiConfig& c) { c.vehicle.v_max = -1.0; }},
+  };
+  for (const Case& k : cases) {
+    MppiConfig c;
+    k.spoil(c);
+    try {
+      c.validate();
+      ADD_FAILURE() << "no exception for bad " << k.name;
+    } catch (const std::invalid_argument& e) {
+      EXPECT_NE(std::string(e.what()).find(k.name), std::string::npos) << e.what();
+    }
+    EXPECT_THROW(Mppi m(c), std::invalid_argument) << k.name;
+  }
+}
+
+}  // namespace
+}  // namespace hdif
