@@ -127,44 +127,41 @@ class CellStatistics:
         d = self.data.reshape(_N_STATS, n)
         zr = z - self.z_offset
         cnt_b = np.bincount(flat, minlength=n).astype(np.float64)
-        touched = np.flatnonzero(cnt_b)
-        nb = cnt_b[touched]
+        # A cloud at 2 cm touches most cells of the map it covers, with about one point each: then
+        # contiguous whole-array arithmetic beats gathering and scattering the touched cells.
+        dense = flat.size * 16 > n
+        if dense:
+            cells = slice(None)
+            nb = cnt_b
+        else:
+            cells = np.flatnonzero(cnt_b)
+            nb = cnt_b[cells]
         sum_z = np.bincount(flat, weights=zr, minlength=n)
-        mean_b_full = np.zeros(n, dtype=np.float64)
-        mean_b_full[touched] = sum_z[touched] / nb
+        mean_b_full = sum_z / np.maximum(cnt_b, 1.0)  # 0 in untouched cells, which get weight 0 below
         dev = zr - mean_b_full[flat]
-        m2_b = np.bincount(flat, weights=dev * dev, minlength=n)[touched]
-        mean_b = mean_b_full[touched]
-        # Chan et al. parallel combination of (n_a, mean_a, M2_a) with the batch (n_b, mean_b, M2_b).
-        na = d[_COUNT, touched].astype(np.float64)
-        mean_a = d[_MEAN, touched].astype(np.float64)
+        m2_b = np.bincount(flat, weights=dev * dev, minlength=n)[cells]
+        mean_b = mean_b_full[cells]
+        # Chan et al. parallel combination of (n_a, mean_a, M2_a) with the batch (n_b, mean_b, M2_b);
+        # untouched cells have n_b = 0, hence frac_b = 0 and M2_b = 0: they do not change.
+        na = d[_COUNT, cells].astype(np.float64, copy=False)
+        mean_a = d[_MEAN, cells].astype(np.float64, copy=False)
         ntot = na + nb
+        frac_b = nb / np.maximum(ntot, 1.0)
         delta = mean_b - mean_a
-        d[_MEAN, touched] = mean_a + delta * (nb / ntot)
-        d[_M2, touched] = d[_M2, touched].astype(np.float64) + m2_b + delta * delta * (na * nb / ntot)
-        d[_COUNT, touched] = ntot
+        d[_M2, cells] += m2_b + delta * delta * na * frac_b
+        d[_MEAN, cells] += delta * frac_b
+        d[_COUNT, cells] = ntot
         for row, ch in ((_SUM_R, 0), (_SUM_G, 1), (_SUM_B, 2)):
-            d[row, touched] += np.bincount(flat, weights=rgb[:, ch], minlength=n)[touched]
+            d[row, cells] += np.bincount(flat, weights=rgb[:, ch], minlength=n)[cells]
         zs = zr.astype(self.dtype, copy=False)
         np.minimum.at(d[_MIN], flat, zs)
         np.maximum.at(d[_MAX], flat, zs)
 
-    def shift(self, drow: int, dcol: int, spare: Optional[np.ndarray] = None) -> np.ndarray:
-        """Move contents by (drow, dcol) cells (new[r + drow, c + dcol] = old[r, c]); vacated cells
-        are cleared. Returns the previous buffer so a caller can reuse it as ``spare``."""
-        drow, dcol = int(drow), int(dcol)
-        if drow == 0 and dcol == 0:
-            return spare
-        out = spare if spare is not None and spare.shape == self.data.shape else np.empty_like(self.data)
-        out[...] = _FILL.astype(self.dtype)[:, None, None]
-        if abs(drow) < self.rows and abs(dcol) < self.cols:
-            src_r = slice(max(0, -drow), self.rows - max(0, drow))
-            dst_r = slice(max(0, drow), self.rows - max(0, -drow))
-            src_c = slice(max(0, -dcol), self.cols - max(0, dcol))
-            dst_c = slice(max(0, dcol), self.cols - max(0, -dcol))
-            out[:, dst_r, dst_c] = self.data[:, src_r, src_c]
-        old, self.data = self.data, out
-        return old
+    def clear_rows(self, rows) -> None:
+        self.data[:, rows, :] = _FILL.astype(self.dtype)[:, None, None]
+
+    def clear_cols(self, cols) -> None:
+        self.data[:, :, cols] = _FILL.astype(self.dtype)[:, None, None]
 
     def layers(self, reference_z: float = 0.0, data: Optional[np.ndarray] = None) -> dict:
         """The 8 map layers (see module doc), heights relative to ``reference_z``."""
@@ -243,12 +240,19 @@ def _check_pose(x, y, yaw, z) -> tuple[float, float, float, float]:
 
 class LocalMap:
     """Robot-centred scrolling local map. Call :meth:`insert` with each registered cloud and the
-    robot pose (x, y, yaw, z in odom), then :meth:`layers`."""
+    robot pose (x, y, yaw, z in odom), then :meth:`layers`.
+
+    Storage is a circular buffer (as grid_map's): logical cell (r, c) lives at storage cell
+    ((r + off_r) mod rows, (c + off_c) mod cols). Scrolling changes the offsets and clears only
+    the rows/columns that entered the map, so it costs O(cells scrolled in), not a copy of the
+    whole map; :meth:`layers` unrolls the buffer into grid_map order.
+    """
 
     def __init__(self, config: LocalMapConfig = LocalMapConfig()):
         self.config = config
         self.stats = CellStatistics(config.rows, config.cols, np.float64)
-        self._spare: Optional[np.ndarray] = None
+        self._off_r = 0
+        self._off_c = 0
         # Integer lattice position of the map's (+x, +y) edge: edge = index * resolution. Keeping
         # integers means scrolling never accumulates float drift.
         self._edge_ix: Optional[int] = None
@@ -284,10 +288,26 @@ class LocalMap:
         # Moving the +x edge by k cells moves every world cell k rows down (rows grow toward -x).
         drow, dcol = ix - self._edge_ix, iy - self._edge_iy
         if drow or dcol:
-            self._spare = self.stats.shift(drow, dcol, self._spare)
+            self._scroll(drow, dcol)
             self._edge_ix, self._edge_iy = ix, iy
             self.n_scrolls += 1
         return (drow, dcol)
+
+    def _scroll(self, drow: int, dcol: int) -> None:
+        rows, cols = self.config.rows, self.config.cols
+        if abs(drow) >= rows or abs(dcol) >= cols:
+            self.stats.clear()
+            self._off_r = self._off_c = 0
+            return
+        # A world cell keeps its storage cell: logical r becomes r + drow, so the offset drops by drow.
+        self._off_r = (self._off_r - drow) % rows
+        self._off_c = (self._off_c - dcol) % cols
+        if drow:
+            entered = np.arange(drow) if drow > 0 else np.arange(rows + drow, rows)
+            self.stats.clear_rows((entered + self._off_r) % rows)
+        if dcol:
+            entered = np.arange(dcol) if dcol > 0 else np.arange(cols + dcol, cols)
+            self.stats.clear_cols((entered + self._off_c) % cols)
 
     def insert(self, xyz, rgb, pose: Optional[Iterable[float]] = None) -> InsertReport:
         """Add a cloud (odom-frame xyz float (N, 3), rgb uint8 (N, 3)); ``pose`` = (x, y, yaw, z)
@@ -307,8 +327,15 @@ class LocalMap:
         if not inside.all():
             fr, fc, z, rgb = fr[inside], fc[inside], z[inside], rgb[inside]
         report.n_outside += int(len(inside) - len(z))
-        flat = fr.astype(np.int64) * g.cols + fc.astype(np.int64)  # >= 0 here, so truncation = floor
-        self.stats.add(flat, z, rgb)
+        r = fr.astype(np.int64)  # >= 0 here, so truncation = floor
+        c = fc.astype(np.int64)
+        if self._off_r:
+            r += self._off_r
+            r[r >= g.rows] -= g.rows
+        if self._off_c:
+            c += self._off_c
+            c[c >= g.cols] -= g.cols
+        self.stats.add(r * g.cols + c, z, rgb)
         report.n_inserted += int(len(z))
         return report
 
@@ -316,7 +343,10 @@ class LocalMap:
         """The 8 layers, heights relative to ``reference_z`` (default: the robot's current z)."""
         if self.pose is None:
             raise RuntimeError("LocalMap.layers: no pose yet")
-        return self.stats.layers(self.pose[3] if reference_z is None else float(reference_z))
+        stored = self.stats.layers(self.pose[3] if reference_z is None else float(reference_z))
+        if self._off_r == 0 and self._off_c == 0:
+            return stored
+        return {k: np.roll(v, (-self._off_r, -self._off_c), axis=(0, 1)) for k, v in stored.items()}
 
     def clear(self) -> None:
         self.stats.clear()

@@ -224,10 +224,41 @@ def test_aggregated_map_region_and_alignment():
         agg.insert(xyz, rgb, base_z=float("nan"))
 
 
-def test_shift_larger_than_map_clears():
+def test_circular_buffer_matches_an_independent_model_over_many_scrolls():
+    """Drive loops so the buffer offsets wrap many times; compare every cell to a dict model that
+    keeps, per world cell, the heights inserted since the cell last entered the map."""
+    rng = np.random.default_rng(14)
+    cfg = LocalMapConfig(resolution=0.25, length_x=5.0, length_y=4.0, lookahead=1.0)
+    m = LocalMap(cfg)
+    model: dict = {}
+    for k in range(60):
+        a = 0.35 * k
+        pose = (3.0 * math.cos(a), 3.0 * math.sin(a), a + math.pi / 2, 0.0)
+        m.set_pose(*pose)
+        g = m.geometry
+        ex = round((g.center_x + g.length_x / 2) / g.resolution)
+        ey = round((g.center_y + g.length_y / 2) / g.resolution)
+        # cells that left the window are forgotten
+        model = {w: v for w, v in model.items() if 0 <= w[0] + ex < g.rows and 0 <= w[1] + ey < g.cols}
+        xyz = np.column_stack([g.center_x + rng.uniform(-3, 3, 80), g.center_y + rng.uniform(-2.5, 2.5, 80),
+                               rng.normal(0, 0.3, 80)])
+        m.insert(xyz, np.zeros((80, 3), np.uint8))
+        r, c, inside = g.index(xyz[:, 0], xyz[:, 1])
+        for rr, cc, z in zip(r[inside], c[inside], xyz[inside, 2]):
+            model.setdefault((rr - ex, cc - ey), []).append(z)
+        if k % 7 == 0 or k == 59:
+            L = m.layers()
+            assert (L["unknown"] == 0).sum() == len(model)
+            for (wr, wc), zs in model.items():
+                assert L["height_mean"][wr + ex, wc + ey] == pytest.approx(np.mean(zs), abs=1e-6)
+                assert L["height_max"][wr + ex, wc + ey] == pytest.approx(np.max(zs), abs=1e-6)
+    assert m.n_scrolls > 40
+
+
+def test_clear_rows_and_cols():
     acc = CellStatistics(3, 3)
     acc.add(np.arange(9), np.ones(9), np.zeros((9, 3), np.uint8))
-    acc.shift(1, 0)
-    assert (acc.layers()["unknown"][0] == 1).all() and (acc.layers()["unknown"][1:] == 0).all()
-    acc.shift(0, -5)
-    assert acc.layers()["unknown"].all()
+    acc.clear_rows([0])
+    acc.clear_cols([2])
+    unk = acc.layers()["unknown"]
+    np.testing.assert_array_equal(unk, [[1, 1, 1], [0, 0, 1], [0, 0, 1]])
