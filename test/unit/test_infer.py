@@ -1,0 +1,148 @@
+"""Costmap inference (hdif.infer): geometry of the per-patch and dense paths, no stretch, no flip."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from hdif.grid import GridGeometry
+from hdif.infer import CostmapPredictor, interpolation_matrix, speed_layer_name
+from hdif.models import build_model
+
+
+def red_half_map(geom: GridGeometry, axis: str, boundary: float):
+    """A flat, fully known map whose red channel is 1 on the x < boundary (or y < boundary) side."""
+    rr, cc = np.meshgrid(np.arange(geom.rows), np.arange(geom.cols), indexing="ij")
+    x, y = geom.position(rr, cc)
+    red = ((x if axis == "x" else y) < boundary).astype(np.float32)
+    zeros = np.zeros(geom.shape, np.float32)
+    return {"r": red, "g": zeros + 0.3, "b": zeros + 0.3, "height_min": zeros, "height_max": zeros,
+            "height_mean": zeros, "height_std": zeros, "unknown": zeros.copy()}
+
+
+def red_model():
+    """sigma_z + RGB + v baseline with cost = 0.2 + 0.6 * mean red: a known, linear response."""
+    m = build_model({"type": "sigma-z-rgb-v"})
+    m.weights.copy_(torch.tensor([0.0, 0.6, 0.0, 0.0, 0.0, 0.2]))
+    return m
+
+
+def crossing(profile: np.ndarray, positions: np.ndarray, level: float) -> float:
+    """Position where a monotone profile crosses ``level`` (linear interpolation)."""
+    order = np.argsort(positions)
+    p, v = positions[order], profile[order]
+    k = np.nonzero(np.diff(np.sign(v - level)))[0][0]
+    return float(p[k] + (level - v[k]) * (p[k + 1] - p[k]) / (v[k + 1] - v[k]))
+
+
+def test_interpolation_matrix_is_exact_at_samples_and_linear_between():
+    idx = np.array([2.0, 7.0, 12.0])
+    W = interpolation_matrix(15, idx)
+    vals = np.array([1.0, 3.0, -1.0])
+    out = W @ vals
+    np.testing.assert_allclose(out[[2, 7, 12]], vals, atol=1e-6)
+    np.testing.assert_allclose(out[4], 1.0 + 2 * 2.0 / 5, atol=1e-6)
+    np.testing.assert_allclose(out[:2], 1.0)  # held constant outside the samples
+    np.testing.assert_allclose(W.sum(axis=1), 1.0, atol=1e-6)
+
+
+def test_query_lattice_is_centred_and_spaced_by_the_stride():
+    p = CostmapPredictor(red_model(), method="patch", stride_m=0.2)
+    g = GridGeometry(0.02, 600, 600)
+    ri, ci = p.query_lattice(g)
+    assert len(ri) == 60 and np.allclose(np.diff(ri), 10.0)  # 0.2 m = 10 cells: 3600 patches
+    assert len(CostmapPredictor(red_model(), method="patch", stride_m=0.4).query_lattice(g)[0]) == 30  # reference: 900
+    assert math.isclose(ri[0], 599 - ri[-1])  # symmetric: no drift toward an edge (no stretch)
+
+
+@pytest.mark.parametrize("axis,yaw", [("x", 0.0), ("y", 0.0), ("x", 0.7), ("y", -2.2)])
+def test_patch_path_cost_boundary_lies_on_the_terrain_boundary(axis, yaw):
+    # 8 x 6 m map at 0.05 m, off-origin; boundary at a non-lattice position.
+    g = GridGeometry(0.05, 160, 120, 10.0, -5.0)
+    boundary = 10.37 if axis == "x" else -4.63
+    layers = red_half_map(g, axis, boundary)
+    p = CostmapPredictor(red_model(), speeds=(3.0, 5.0), method="patch", stride_m=0.2, autocast=False)
+    out = p.predict(layers, g, (10.0, -5.0, yaw), 4.0).layers
+    assert set(out) == {"cost", "cost_v3.0", "cost_v5.0", "unknown"}
+    cost = out["cost"]
+    # Away from the map edge the far-side plateaus are the model's known values.
+    rr, cc = np.meshgrid(np.arange(g.rows), np.arange(g.cols), indexing="ij")
+    x, y = g.position(rr, cc)
+    if axis == "x":
+        line, pos = cost[:, g.cols // 2], x[:, g.cols // 2]
+    else:
+        line, pos = cost[g.rows // 2, :], y[g.rows // 2, :]
+    assert np.isclose(line[np.argmin(pos)], 0.8, atol=0.02)  # red side
+    assert np.isclose(line[np.argmax(pos)], 0.2, atol=0.02)
+    assert abs(crossing(line, pos, 0.5) - boundary) <= 0.2
+
+
+def test_unknown_patches_get_the_unknown_cost_and_are_flagged():
+    g = GridGeometry(0.05, 120, 120)
+    layers = red_half_map(g, "x", 0.0)
+    layers["unknown"][:, :70] = 1.0  # y > ~0.5 m unknown
+    for n in ("r", "g", "b", "height_min", "height_max", "height_mean", "height_std"):
+        layers[n][:, :70] = np.nan
+    p = CostmapPredictor(red_model(), speeds=(3.0,), method="patch", stride_m=0.2, unknown_cost=0.5)
+    out = p.predict(layers, g, (0.0, 0.0, 0.0), 3.0).layers
+    assert np.all(out["unknown"][:, :30] == 1) and np.all(out["cost"][:, :30] == 0.5)
+    assert np.all(out["unknown"][30:90, 90:] == 0)  # known side, away from the map edge
+
+
+def test_speed_layers_follow_the_velocity_branch():
+    torch.manual_seed(0)
+    m = build_model({"type": "patch-fourier-vel", "embed": 16, "mlp_hidden": 16})
+    g = GridGeometry(0.05, 41, 41)  # lattice at whole cells 0, 10, ..., 40: samples are exact
+    layers = red_half_map(g, "x", 0.0)
+    p = CostmapPredictor(m, speeds=(3.0, 7.0), method="patch", stride_m=0.5, autocast=False)
+    out = p.predict(layers, g, (0.0, 0.0, 0.3), 7.0).layers
+    # The current speed equals a configured one: same layer; shared image features are exact.
+    np.testing.assert_allclose(out["cost"], out[speed_layer_name(7.0)], atol=1e-6)
+    # And the shared-feature shortcut equals the model's own forward on the same patches.
+    from hdif.features import normalize_patches
+    from hdif.patches import extract_patches
+    ri, ci = p.query_lattice(g)
+    px, py = g.position(ri[1], ci[2])
+    raw = extract_patches(layers, g, [[float(px), float(py), 0.3]])
+    direct = m(normalize_patches(torch.from_numpy(raw)), torch.tensor([3.0])).item()
+    assert ri[1] == 10 and ci[2] == 20
+    assert abs(out["cost_v3.0"][10, 20] - direct) < 1e-5
+
+
+def test_dense_path_agrees_with_patch_path_and_keeps_orientation():
+    # Same dense model through both paths, heading 0.6 rad: the dense path rotates the map, the
+    # patch path rotates each patch; on a textured map they must agree cell for cell.
+    torch.manual_seed(1)
+    m = build_model({"type": "dense-fourier-vel"})
+    with torch.no_grad():
+        m.head.weight.mul_(100.0)  # a random trunk's response is weak: amplify it
+        m.head.bias.zero_()
+    g = GridGeometry(0.04, 150, 150, 1.0, 2.0)
+    layers = red_half_map(g, "x", 1.3)
+    rr, cc = np.meshgrid(np.arange(g.rows), np.arange(g.cols), indexing="ij")
+    x, y = g.position(rr, cc)
+    layers["r"] = (0.5 + 0.5 * np.sin(2 * np.pi * x / 2.5) * np.cos(2 * np.pi * y / 3.0)).astype(np.float32)
+    layers["height_std"] = (0.05 * (1 + np.sin(2 * np.pi * (x + y) / 2.0))).astype(np.float32)
+    pose = (1.0, 2.0, 0.6)
+    d = CostmapPredictor(m, speeds=(4.0,), method="dense", autocast=False).predict(layers, g, pose, 4.0).layers["cost"]
+    p = CostmapPredictor(m, speeds=(4.0,), method="patch", stride_m=0.2, autocast=False).predict(layers, g, pose, 4.0).layers["cost"]
+    inner = (slice(30, 120), slice(30, 120))  # away from the unknown border
+    assert np.std(p[inner]) > 1e-3
+    assert np.corrcoef(d[inner].ravel(), p[inner].ravel())[0, 1] > 0.95
+    assert np.abs(d[inner] - p[inner]).mean() < 0.3 * np.std(p[inner])
+
+
+def test_bad_arguments_are_rejected():
+    with pytest.raises(ValueError, match="method"):
+        CostmapPredictor(red_model(), method="fast")
+    with pytest.raises(ValueError, match="dense model"):
+        CostmapPredictor(red_model(), method="dense")
+    with pytest.raises(ValueError, match="strictly increasing"):
+        CostmapPredictor(red_model(), speeds=(5.0, 3.0), method="patch")
+    p = CostmapPredictor(red_model(), method="patch")
+    g = GridGeometry(0.05, 20, 20)
+    with pytest.raises(ValueError, match="missing"):
+        p.predict({"r": np.zeros((20, 20))}, g, (0, 0, 0), 1.0)
+    with pytest.raises(ValueError, match="finite"):
+        p.predict(red_half_map(g, "x", 0.0), g, (0, float("nan"), 0), 1.0)
