@@ -1,0 +1,243 @@
+"""Sensors: colourised rotating lidar, IMU and odometry. Outputs are plain numpy (no ROS).
+
+Lidar ray casting is vectorised over a heightfield. All beams of one azimuth share one vertical
+plane, so the terrain is sampled once per azimuth at ranges r_k (spacing growing with range) and
+every beam of that azimuth is resolved at once: with the surface seen from the sensor at slope
+t_k = (surface_k - z_s) / r_k, a beam with elevation e first hits the surface at the first k where
+the running maximum of t reaches tan(e) (a sorted search per beam). The surface is the rigid
+ground plus objects, or a compliant canopy whose apparent height at each sample is drawn between
+(1 - canopy_fill) and 1 times the canopy height, new every scan (lidar penetrates vegetation
+stochastically). The hit is refined by interpolating between the bracketing samples.
+
+Approximations (documented, not hidden): the scan is instantaneous (no motion distortion); under
+roll/pitch each beam keeps its exact world elevation but the azimuth of the beam's column; hit
+points are where that ray meets the world, so clouds stay consistent with the world regardless.
+Only azimuths inside the camera's horizontal view are cast: points outside the camera view carry
+no colour and would be dropped anyway, as a real colourised cloud drops them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import terrain
+from .robot import RobotProfile, rpy_to_matrix
+
+
+@dataclass
+class LidarScan:
+    t: float
+    xyz: np.ndarray  # float32 (N, 3) in the lidar frame
+    rgb: np.ndarray  # uint8 (N, 3)
+    frame_id: str = "lidar"
+
+
+@dataclass
+class ImuSample:
+    t: float
+    angular_velocity: np.ndarray  # (3,) rad/s, imu_link frame
+    linear_acceleration: np.ndarray  # (3,) m/s^2, specific force (includes +g on z at rest)
+    frame_id: str = "imu_link"
+
+
+@dataclass
+class Odometry:
+    t: float
+    position: np.ndarray  # (3,) base_link in odom
+    rpy: np.ndarray  # (3,) roll, pitch, yaw
+    linear_velocity: np.ndarray  # (3,) base_link frame
+    angular_velocity: np.ndarray  # (3,) base_link frame
+    frame_id: str = "odom"
+    child_frame_id: str = "base_link"
+
+    @property
+    def speed(self) -> float:
+        return float(np.linalg.norm(self.linear_velocity))
+
+
+_CANOPY_FILL = np.array([c.canopy_fill for c in terrain.GROUND_CLASSES] + [0.0, 0.0])
+
+
+class Lidar:
+    def __init__(self, profile: RobotProfile):
+        L = profile.lidar
+        C = profile.camera
+        self.cfg = L
+        self.mount_xyz, self.mount_R = profile.mount("lidar")
+        self.cam_xyz, self.cam_R = profile.mount("camera")
+        self.hfov = math.radians(C.hfov_deg)
+        self.vfov = math.radians(C.vfov_deg)
+        self.elev = np.radians(np.linspace(L.elev_min_deg, L.elev_max_deg, L.beams))
+        # Camera direction in the lidar frame decides which azimuths are cast.
+        cam_fwd_l = self.mount_R.T @ self.cam_R @ np.array([1.0, 0.0, 0.0])
+        centre = math.atan2(cam_fwd_l[1], cam_fwd_l[0])
+        res = math.radians(L.az_res_deg)
+        half = 0.5 * self.hfov + math.radians(3.0)
+        k0 = math.ceil((centre - half) / res)
+        k1 = math.floor((centre + half) / res)
+        self.azimuths = np.arange(k0, k1 + 1) * res  # on the sensor's own azimuth grid
+        # Range samples: spacing step0 + step_gain * r (fine near the vehicle, coarse far away).
+        r = [max(L.min_range_m, 0.3)]
+        while r[-1] < L.max_range_m:
+            r.append(r[-1] + L.step0_m + L.step_gain * r[-1])
+        self.ranges = np.array(r)
+        self.period = 1.0 / L.rate_hz
+
+    def scan(self, world, t: float, base_xyz, base_R, rng) -> LidarScan:
+        R = base_R @ self.mount_R
+        p = base_xyz + base_R @ self.mount_xyz
+        A, K = len(self.azimuths), len(self.ranges)
+        ca, sa = np.cos(self.azimuths), np.sin(self.azimuths)
+        # Column azimuth in the world: the e = 0 direction of each column, projected.
+        col = R @ np.stack([ca, sa, np.zeros(A)])  # (3, A)
+        alpha = np.arctan2(col[1], col[0])
+        dx, dy = np.cos(alpha), np.sin(alpha)
+        # Exact world elevation of each (azimuth, beam).
+        ce, se = np.cos(self.elev), np.sin(self.elev)
+        dz = (R[2, 0] * ca[:, None] + R[2, 1] * sa[:, None]) * ce[None, :] + R[2, 2] * se[None, :]
+        tan_e = dz / np.sqrt(np.maximum(1.0 - dz * dz, 1e-12))  # (A, B)
+        px = p[0] + dx[:, None] * self.ranges[None, :]
+        py = p[1] + dy[:, None] * self.ranges[None, :]
+        w = world.window(float(px.min()), float(py.min()), float(px.max()), float(py.max()))
+        ground = w.bilinear("ground", px, py)
+        solid = w.nearest("solid", px, py)
+        veg = w.nearest("veg", px, py)
+        cls = w.nearest("cls", px, py)
+        canopy = np.zeros_like(veg)
+        has = veg > 0
+        if has.any():
+            fill = _CANOPY_FILL[cls[has]]
+            canopy[has] = veg[has] * (1.0 - fill * rng.random(int(has.sum())))
+        top = np.maximum(solid, canopy)
+        surf = ground + top
+        slope = (surf - p[2]) / self.ranges[None, :]
+        run = np.maximum.accumulate(slope, axis=1)
+        # Sorted search per row: offset each row into its own band of a flat sorted array.
+        span = 1000.0
+        off = (np.arange(A) * span)[:, None]
+        flat = (np.clip(run, -400.0, 400.0) + off).ravel()
+        q = np.clip(tan_e, -400.0, 400.0) + off
+        k = np.searchsorted(flat, q.ravel(), side="left").reshape(A, -1) - (np.arange(A) * K)[:, None]
+        hit = k < K
+        ai, bi = np.nonzero(hit)
+        kk = k[ai, bi]
+        te = tan_e[ai, bi]
+        r1 = self.ranges[kk]
+        d1 = p[2] + r1 * te - surf[ai, kk]
+        k0 = np.maximum(kk - 1, 0)
+        r0 = self.ranges[k0]
+        d0 = p[2] + r0 * te - surf[ai, k0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            frac = np.where(kk > 0, d0 / (d0 - d1), 0.0)
+        frac = np.clip(np.nan_to_num(frac, nan=1.0), 0.0, 1.0)
+        rh = np.where(kk > 0, r0 + frac * (r1 - r0), r1)
+        rng_3d = rh * np.sqrt(1.0 + te * te)
+        ok = (rng_3d >= self.cfg.min_range_m) & (rng_3d <= self.cfg.max_range_m)
+        ai, kk, te, rh, rng_3d = ai[ok], kk[ok], te[ok], rh[ok], rng_3d[ok]
+        # Range noise along the ray.
+        if self.cfg.range_noise_m > 0:
+            scale = 1.0 + rng.normal(0.0, self.cfg.range_noise_m, len(rh)) / np.maximum(rng_3d, 1e-6)
+            rh = rh * scale
+        hx = p[0] + dx[ai] * rh
+        hy = p[1] + dy[ai] * rh
+        hz = p[2] + te * rh
+        hit_solid = solid[ai, kk]
+        hit_canopy = canopy[ai, kk]
+        is_obj = (hit_solid >= hit_canopy) & (hit_solid > 0.005)
+        on_canopy = (~is_obj) & (hit_canopy > 0.0) & (hz > ground[ai, kk] + 0.02)
+        kind = np.where(is_obj, w.nearest("kind", hx, hy), terrain.KIND_NONE)
+        cls_hit = cls[ai, kk]
+        world_pts = np.stack([hx, hy, hz], axis=1)
+        # Camera view: keep only points the forward camera sees (and therefore can colour).
+        Rc = base_R @ self.cam_R
+        pc = base_xyz + base_R @ self.cam_xyz
+        cam = (world_pts - pc) @ Rc  # rows: points in the camera frame (x forward)
+        fwd = cam[:, 0] > 0.1
+        in_h = np.abs(np.arctan2(cam[:, 1], cam[:, 0])) <= 0.5 * self.hfov
+        in_v = np.abs(np.arctan2(cam[:, 2], np.hypot(cam[:, 0], cam[:, 1]))) <= 0.5 * self.vfov
+        vis = fwd & in_h & in_v
+        world_pts = world_pts[vis]
+        rgb = world.colour(hx[vis], hy[vis], cls_hit[vis], kind[vis], on_canopy[vis])
+        xyz = ((world_pts - p) @ R).astype(np.float32)
+        return LidarScan(t, xyz, np.rint(rgb).astype(np.uint8))
+
+
+class Imu:
+    """Averages the internal samples over each output period (as an IMU's own anti-alias filter
+    does), then adds white noise and a slowly walking bias."""
+
+    def __init__(self, profile: RobotProfile, rng):
+        c = profile.imu
+        self.cfg = c
+        self.period = 1.0 / c.rate_hz
+        self.rng = rng
+        self.acc_bias = rng.normal(0.0, c.accel_bias_mps2, 3)
+        self.gyro_bias = rng.normal(0.0, c.gyro_bias_radps, 3)
+        self._acc_sum = np.zeros(3)
+        self._gyro_sum = np.zeros(3)
+        self._n = 0
+
+    def accumulate(self, f_body, w_body):
+        self._acc_sum += f_body
+        self._gyro_sum += w_body
+        self._n += 1
+
+    def emit(self, t: float) -> ImuSample:
+        c = self.cfg
+        n = max(self._n, 1)
+        walk = c.bias_walk_per_s * math.sqrt(self.period)
+        self.acc_bias += self.rng.normal(0.0, walk, 3)
+        self.gyro_bias += self.rng.normal(0.0, 0.1 * walk, 3)
+        acc = self._acc_sum / n + self.acc_bias + self.rng.normal(0.0, c.accel_noise_mps2, 3)
+        gyro = self._gyro_sum / n + self.gyro_bias + self.rng.normal(0.0, c.gyro_noise_radps, 3)
+        self._acc_sum[:] = 0.0
+        self._gyro_sum[:] = 0.0
+        self._n = 0
+        return ImuSample(t, gyro, acc)
+
+
+class OdometrySource:
+    """Odometry of base_link in odom. Without drift it is the true pose; with drift, yaw and
+    travelled distance integrate a per-run random yaw-rate bias and scale error."""
+
+    def __init__(self, profile: RobotProfile, rng):
+        c = profile.odometry
+        self.period = 1.0 / c.rate_hz
+        self.drifting = c.drift_yaw_radps > 0 or c.drift_scale > 0
+        self.yaw_bias = rng.normal(0.0, c.drift_yaw_radps) if c.drift_yaw_radps > 0 else 0.0
+        self.scale = 1.0 + (rng.normal(0.0, c.drift_scale) if c.drift_scale > 0 else 0.0)
+        self._pose = None  # drifting (x, y, yaw)
+        self._last = None
+
+    def reset(self):
+        self._pose = None
+        self._last = None
+
+    def measure(self, t, xyz, rpy, v_body, w_body) -> Odometry:
+        xyz = np.asarray(xyz, dtype=np.float64).copy()
+        rpy = np.asarray(rpy, dtype=np.float64).copy()
+        if self.drifting:
+            if self._pose is None:
+                self._pose = [xyz[0], xyz[1], rpy[2]]
+                self._last = (t, xyz.copy(), rpy[2])
+            else:
+                t0, p0, yaw0 = self._last
+                dt = t - t0
+                step = np.linalg.norm(xyz[:2] - p0[:2]) * self.scale
+                dyaw = math.atan2(math.sin(rpy[2] - yaw0), math.cos(rpy[2] - yaw0)) + self.yaw_bias * dt
+                heading = self._pose[2] + 0.5 * dyaw
+                direction = 1.0 if v_body[0] >= 0 else -1.0
+                self._pose[0] += direction * step * math.cos(heading)
+                self._pose[1] += direction * step * math.sin(heading)
+                self._pose[2] = math.atan2(math.sin(self._pose[2] + dyaw), math.cos(self._pose[2] + dyaw))
+                self._last = (t, xyz.copy(), rpy[2])
+            xyz[0], xyz[1], rpy[2] = self._pose
+        return Odometry(t, xyz, rpy, np.asarray(v_body, dtype=np.float64) * self.scale,
+                        np.asarray(w_body, dtype=np.float64))
+
+
+def pose_matrix(roll, pitch, yaw):
+    return rpy_to_matrix(roll, pitch, yaw)

@@ -1,0 +1,245 @@
+"""The simulator: vehicle + world + sensors, stepped by commands, emitting timestamped events.
+
+    world = World.from_course("blue", seed=0)
+    sim = Simulator(world, RobotProfile.load("atv"), seed=0)
+    events = sim.step(speed=3.0, steer=0.1)        # advances one control period (the odometry period)
+
+Events (time ordered within a step): :class:`ImuSample` (imu rate), :class:`Odometry` (odometry
+rate), :class:`LidarScan` (lidar rate), one :class:`TruthState` per step (evaluation only),
+:class:`Collision` when the vehicle runs into a rigid obstacle (it stops against it).
+
+Frames: the world frame *is* ``odom`` (without odometry drift, odometry reports the true pose);
+``base_link`` is at the rear-axle centre at ground level; sensor frames are static children of
+base_link (:meth:`RobotProfile.static_transforms`).
+
+Commands are an Ackermann pair (speed m/s, steering angle rad); :meth:`step_twist` takes a Twist's
+(linear.x, angular.z). Non-finite or out-of-limit commands are clamped and logged (rate-limited),
+counted in ``stats``, and the simulation keeps running.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import terrain
+from .robot import RobotProfile, rpy_to_matrix
+from .sensors import Imu, ImuSample, Lidar, LidarScan, Odometry, OdometrySource
+from .vehicle import G, Planar, PlanarState, Suspension, clamp_command, twist_to_steer
+
+log = logging.getLogger("hdif.sim")
+
+_DRAG = np.array([c.drag for c in terrain.GROUND_CLASSES])
+_SLIP = np.array([c.yaw_slip for c in terrain.GROUND_CLASSES])
+
+
+@dataclass
+class TruthState:
+    t: float
+    x: float  # base_link in the world (= odom) frame
+    y: float
+    z: float
+    roll: float
+    pitch: float
+    yaw: float
+    speed: float
+    steer: float
+    yaw_rate: float
+    ground_class: int  # under the CG (terrain.CLASS_NAMES)
+    collided: bool
+
+    @property
+    def class_name(self) -> str:
+        return terrain.CLASS_NAMES[self.ground_class]
+
+
+@dataclass
+class Collision:
+    t: float
+    x: float
+    y: float
+    kind: int  # terrain.KIND_*
+
+
+class Simulator:
+    def __init__(self, world, robot: RobotProfile, seed: int = 0, lidar: bool = True,
+                 internal_rate_hz: float = 400.0, start=None):
+        self.world = world
+        self.robot = robot
+        self.rng = np.random.default_rng([int(seed), 0x51A])
+        self.dt_ctrl = 1.0 / robot.odometry.rate_hz
+        self.n_sub = max(int(round(internal_rate_hz * self.dt_ctrl)), 1)
+        self.dt = self.dt_ctrl / self.n_sub
+        imu_div = (1.0 / robot.imu.rate_hz) / self.dt
+        if abs(imu_div - round(imu_div)) > 1e-6 or round(imu_div) < 1:
+            raise ValueError(f"Simulator: IMU rate {robot.imu.rate_hz} Hz must divide the internal rate "
+                             f"{1 / self.dt:g} Hz")
+        self.imu_div = int(round(imu_div))
+        self.planar = Planar(robot)
+        self.susp = Suspension(robot, self.dt)
+        self.waves = world.waves.filtered(robot.suspension.tyre_contact_m)
+        self.imu = Imu(robot, self.rng)
+        self.odom = OdometrySource(robot, self.rng)
+        self.lidar = Lidar(robot) if lidar else None
+        k = robot.kinematics
+        a = robot.suspension.cg_from_rear_m
+        half = 0.5 * k.track_m
+        # Wheels fl, fr, rl, rr relative to the rear axle (the bicycle model's reference point).
+        self.wheel_xy = np.array([[k.wheelbase_m, half], [k.wheelbase_m, -half], [0.0, half], [0.0, -half]])
+        self.cg_x = a
+        fx = np.arange(-k.rear_overhang_m, k.length_m - k.rear_overhang_m + 1e-9, 0.25)
+        fy = np.arange(-0.5 * k.width_m, 0.5 * k.width_m + 1e-9, 0.25)
+        FX, FY = np.meshgrid(fx, fy, indexing="ij")
+        self.footprint = np.stack([FX.ravel(), FY.ravel()], axis=1)
+        self.t = 0.0
+        self.stats = {"clamped_commands": 0, "collisions": 0, "scans": 0, "points": 0}
+        self._warned_at = -1e9
+        self._sub_count = 0
+        self._next_scan = 0.0
+        self._yaw_rate = 0.0
+        self._collided = False
+        self.state = PlanarState(0.0, 0.0, 0.0, 0.0, 0.0)
+        x0, y0, yaw0 = start if start is not None else world.course.start_pose
+        self.reset(x0, y0, yaw0)
+
+    # ---- pose helpers ---------------------------------------------------------------------------
+
+    def wheel_positions(self, x, y, yaw):
+        c, s = np.cos(yaw), np.sin(yaw)
+        wx = np.asarray(x)[..., None] + c[..., None] * self.wheel_xy[:, 0] - s[..., None] * self.wheel_xy[:, 1]
+        wy = np.asarray(y)[..., None] + s[..., None] * self.wheel_xy[:, 0] + c[..., None] * self.wheel_xy[:, 1]
+        return wx, wy
+
+    def footprint_points(self, x, y, yaw, ahead: float = 0.0):
+        fx = self.footprint[:, 0] + ahead
+        c, s = math.cos(yaw), math.sin(yaw)
+        return x + c * fx - s * self.footprint[:, 1], y + s * fx + c * self.footprint[:, 1]
+
+    def rigid_in(self, px, py):
+        """Kind of the first rigid obstacle among points, or None."""
+        _, solid, kind = self.world.lookup(px, py)
+        bad = np.isin(kind, terrain.RIGID_KINDS) & (solid > 0.05)
+        return int(kind[bad][0]) if bad.any() else None
+
+    def reset(self, x, y, yaw):
+        """Teleport to a pose at rest (the safety driver's 'put back on course')."""
+        self.state = PlanarState(float(x), float(y), float(yaw), 0.0, 0.0)
+        wx, wy = self.wheel_positions(np.array(x), np.array(y), np.array(yaw))
+        road = self.world.road_height(wx, wy, self.waves)[0]
+        self.susp.reset(road)
+        self.odom.reset()
+        self._yaw_rate = 0.0
+        self._collided = False
+
+    @property
+    def base_pose(self):
+        """(xyz, R, rpy) of base_link in the world."""
+        s = self.state
+        roll, pitch = self.susp.roll, self.susp.pitch
+        R = rpy_to_matrix(roll, pitch, s.yaw)
+        z_cg = self.susp.heave
+        # base_link sits a distance cg_x behind the CG along the body x axis.
+        z = z_cg - self.cg_x * R[2, 0]
+        return np.array([s.x, s.y, z]), R, np.array([roll, pitch, s.yaw])
+
+    def truth(self) -> TruthState:
+        xyz, _, rpy = self.base_pose
+        s = self.state
+        cx = s.x + self.cg_x * math.cos(s.yaw)
+        cy = s.y + self.cg_x * math.sin(s.yaw)
+        cls, _, kind = self.world.lookup(np.array([cx]), np.array([cy]))
+        return TruthState(self.t, float(xyz[0]), float(xyz[1]), float(xyz[2]), float(rpy[0]), float(rpy[1]),
+                          float(rpy[2]), s.v, s.steer, self._yaw_rate, int(cls[0]), self._collided)
+
+    def _body_rates(self):
+        roll, pitch = self.susp.roll, self.susp.pitch
+        _, pd, rd = self.susp.rates
+        yd = self._yaw_rate
+        cr, sr = math.cos(roll), math.sin(roll)
+        cp, sp = math.cos(pitch), math.sin(pitch)
+        return np.array([rd - sp * yd, cr * pd + sr * cp * yd, -sr * pd + cr * cp * yd])
+
+    def odometry_now(self) -> Odometry:
+        xyz, _, rpy = self.base_pose
+        return self.odom.measure(self.t, xyz, rpy, np.array([self.state.v, 0.0, 0.0]), self._body_rates())
+
+    # ---- stepping -------------------------------------------------------------------------------
+
+    def _warn(self, problems):
+        self.stats["clamped_commands"] += 1
+        if self.t - self._warned_at >= 1.0:  # at most one log line per simulated second
+            log.warning("t=%.2f s: invalid command: %s (%d so far)", self.t, "; ".join(problems),
+                        self.stats["clamped_commands"])
+            self._warned_at = self.t
+
+    def step_twist(self, linear_x: float, angular_z: float):
+        steer = twist_to_steer(linear_x, angular_z, self.robot.kinematics.wheelbase_m)
+        return self.step(linear_x, steer)
+
+    def step(self, speed: float, steer: float) -> list:
+        speed, steer, problems = clamp_command(speed, steer, self.robot)
+        if problems:
+            self._warn(problems)
+        s = self.state
+        n = self.n_sub
+        cx = s.x + self.cg_x * math.cos(s.yaw)
+        cy = s.y + self.cg_x * math.sin(s.yaw)
+        cls_here = int(self.world.lookup(np.array([cx]), np.array([cy]))[0][0])
+        cls_here = min(cls_here, terrain.N_GROUND - 1)
+        drag, slip = float(_DRAG[cls_here]), float(_SLIP[cls_here])
+        start = PlanarState(s.x, s.y, s.yaw, s.v, s.steer)
+        xs = np.empty(n)
+        ys = np.empty(n)
+        yaws = np.empty(n)
+        vs = np.empty(n)
+        accs = np.empty(n)
+        yrs = np.empty(n)
+        pitch = self.susp.pitch
+        for i in range(n):
+            accs[i], yrs[i] = self.planar.step(s, speed, steer, self.dt, drag, slip, pitch)
+            xs[i], ys[i], yaws[i], vs[i] = s.x, s.y, s.yaw, s.v
+        events = []
+        px, py = self.footprint_points(s.x, s.y, s.yaw)
+        hit = self.rigid_in(px, py)
+        self._collided = hit is not None
+        if hit is not None:
+            # Stopped against the obstacle: stay at the step's start pose, speed zero.
+            self.state = s = PlanarState(start.x, start.y, start.yaw, 0.0, s.steer)
+            xs[:], ys[:], yaws[:], vs[:] = start.x, start.y, start.yaw, 0.0
+            accs[:] = -start.v / self.dt_ctrl
+            yrs[:] = 0.0
+            self.stats["collisions"] += 1
+            events.append(Collision(self.t + self.dt_ctrl, start.x, start.y, hit))
+        wx, wy = self.wheel_positions(xs, ys, yaws)
+        road = self.world.road_height(wx, wy, self.waves)[0]
+        susp = self.susp
+        for i in range(n):
+            ax, ay = accs[i], vs[i] * yrs[i]
+            zdd = susp.step(road[i], ax, ay)[0]
+            self._yaw_rate = yrs[i]
+            self._sub_count += 1
+            # Specific force at the CG in the body frame: R^T (a_world + g z).
+            cy_, sy_ = math.cos(yaws[i]), math.sin(yaws[i])
+            f_world = np.array([ax * cy_ - ay * sy_, ax * sy_ + ay * cy_, zdd + G])
+            R = rpy_to_matrix(susp.roll, susp.pitch, yaws[i])
+            self.imu.accumulate(R.T @ f_world, self._body_rates())
+            if self._sub_count % self.imu_div == 0:
+                events.append(self.imu.emit(self.t + (i + 1) * self.dt))
+        self.t += self.dt_ctrl
+        # Round away float drift so stamps stay on the control grid.
+        self.t = round(self.t / self.dt_ctrl) * self.dt_ctrl
+        events.append(self.odometry_now())
+        if self.lidar is not None and self.t + 1e-9 >= self._next_scan:
+            xyz, R, _ = self.base_pose
+            scan = self.lidar.scan(self.world, self.t, xyz, R, self.rng)
+            self.stats["scans"] += 1
+            self.stats["points"] += len(scan.xyz)
+            events.append(scan)
+            self._next_scan += self.lidar.period
+            if self._next_scan < self.t:
+                self._next_scan = self.t + self.lidar.period
+        events.append(self.truth())
+        return events

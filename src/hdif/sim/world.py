@@ -1,0 +1,496 @@
+"""The procedural world: a lazily generated, tiled heightfield with terrain classes and objects.
+
+The world is unbounded; square tiles (default 25.6 m at 0.1 m) are generated on first use from pure
+functions of (world seed, coordinates), so they are seamless and memory stays bounded by an LRU of
+``max_tiles`` tiles (about 0.9 MB each). Every layer is stored at the tile's grid *nodes*; node (i, j)
+of tile (tx, ty) lies at (tx * T + i * res, ty * T + j * res), and the last row/column duplicates the
+first of the next tile, so bilinear interpolation never crosses a tile.
+
+Layers: ``ground`` (hills + the lidar-visible part of the micro-relief, m), ``cls`` (ground class id),
+``veg`` (compliant canopy height above ground, m), ``solid`` (rigid object height above ground, m)
+and ``kind`` (object kind, terrain.KIND_*).
+
+Rasters exported for evaluation use :class:`hdif.grid.GridGeometry` (grid_map conventions).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from ..grid import GridGeometry
+from . import terrain
+from .course import (AreaFeature, CircleFeature, Course, PathFeature, dist_to_polyline, load_course,
+                     polygon_contains, resample, uniform_course)
+
+_LAYERS = ("ground", "cls", "veg", "solid", "kind")
+
+
+@dataclass
+class Tile:
+    x0: float
+    y0: float
+    ground: np.ndarray  # float32 (n+1, n+1)
+    cls: np.ndarray  # uint8
+    veg: np.ndarray  # float32
+    solid: np.ndarray  # float32
+    kind: np.ndarray  # uint8
+
+
+@dataclass
+class Objects:
+    kind: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    radius: np.ndarray
+    length: np.ndarray
+    height: np.ndarray
+
+    @staticmethod
+    def empty():
+        z = np.zeros(0)
+        return Objects(np.zeros(0, dtype=np.uint8), z, z, z, z, z, z)
+
+    @staticmethod
+    def concat(items):
+        items = [o for o in items if len(o.x)]
+        if not items:
+            return Objects.empty()
+        return Objects(*[np.concatenate([getattr(o, f) for o in items]) for f in
+                         ("kind", "x", "y", "yaw", "radius", "length", "height")])
+
+
+class Window:
+    """A mosaic of tiles covering a rectangle, for fast vectorised lookups (lidar, rasters)."""
+
+    def __init__(self, x0, y0, res, layers):
+        self.x0 = x0
+        self.y0 = y0
+        self.res = res
+        self.layers = layers
+        self.shape = layers["ground"].shape
+
+    def _frac(self, x, y):
+        fi = (np.asarray(x) - self.x0) / self.res
+        fj = (np.asarray(y) - self.y0) / self.res
+        return fi, fj
+
+    def contains(self, x, y):
+        fi, fj = self._frac(x, y)
+        return (fi >= 0) & (fj >= 0) & (fi <= self.shape[0] - 1) & (fj <= self.shape[1] - 1)
+
+    def bilinear(self, name, x, y):
+        a = self.layers[name]
+        fi, fj = self._frac(x, y)
+        fi = np.clip(fi, 0, self.shape[0] - 1.000001)
+        fj = np.clip(fj, 0, self.shape[1] - 1.000001)
+        i = fi.astype(np.int64)
+        j = fj.astype(np.int64)
+        ti = fi - i
+        tj = fj - j
+        v00 = a[i, j]
+        v10 = a[i + 1, j]
+        v01 = a[i, j + 1]
+        v11 = a[i + 1, j + 1]
+        return (v00 + (v10 - v00) * ti) * (1 - tj) + (v01 + (v11 - v01) * ti) * tj
+
+    def nearest(self, name, x, y):
+        a = self.layers[name]
+        fi, fj = self._frac(x, y)
+        i = np.clip(np.rint(fi), 0, self.shape[0] - 1).astype(np.int64)
+        j = np.clip(np.rint(fj), 0, self.shape[1] - 1).astype(np.int64)
+        return a[i, j]
+
+
+class World:
+    """Seeded procedural terrain for a course. Build with :meth:`from_course` or :meth:`uniform`."""
+
+    def __init__(self, course: Course, seed: int | None = None, tile_size_m: float = 25.6,
+                 resolution_m: float = 0.1, max_tiles: int = 96):
+        if resolution_m <= 0 or tile_size_m <= 0:
+            raise ValueError("World: tile_size_m and resolution_m must be > 0")
+        n = int(round(tile_size_m / resolution_m))
+        if abs(n * resolution_m - tile_size_m) > 1e-9 or n < 8:
+            raise ValueError(f"World: tile_size_m {tile_size_m} must be a multiple (>= 8) of resolution_m {resolution_m}")
+        if max_tiles < 4:
+            raise ValueError(f"World: max_tiles must be >= 4, got {max_tiles}")
+        self.course = course
+        self.seed = int(course.seed if seed is None else seed)
+        if self.seed < 0:
+            raise ValueError(f"World: seed must be >= 0, got {seed}")
+        self.tile_size = float(tile_size_m)
+        self.res = float(resolution_m)
+        self.n = n
+        self.max_tiles = int(max_tiles)
+        self._tiles: OrderedDict = OrderedDict()
+        self._objects: OrderedDict = OrderedDict()
+        self._windows: OrderedDict = OrderedDict()
+        self._window = None
+        self.tiles_generated = 0
+        self.waves = terrain.make_waves(self.seed)
+        self.lidar_waves = self.waves.lidar_part()
+        # Dense centreline samples of every path, for distance transforms in tiles.
+        self._path_samples = {f.name: resample(f.points, 0.5 * self.res)
+                              for f in course.features if isinstance(f, PathFeature)}
+
+    # ---- construction --------------------------------------------------------------------------
+
+    @classmethod
+    def from_course(cls, name_or_path, seed: int | None = None, **kw) -> "World":
+        """A world for a course in config/courses/ (by name) or a course YAML path."""
+        return cls(load_course(name_or_path), seed, **kw)
+
+    @classmethod
+    def uniform(cls, class_name: str, seed: int = 0, length_m: float = 200.0, **kw) -> "World":
+        """One flat, obstacle-free ground class everywhere (speed sweeps, feel statistics)."""
+        return cls(uniform_course(class_name, length_m, seed), seed, **kw)
+
+    # ---- point-wise pure functions ------------------------------------------------------------
+
+    def hills(self, x, y):
+        if self.course.hill_amplitude == 0:
+            return np.zeros(np.shape(x))
+        return self.course.hill_amplitude * terrain.fbm(x, y, self.course.hill_wavelength, 3, self.seed + 11)
+
+    def roughness_mod(self, x, y, cls):
+        """Per-patch roughness multiplier (seen in the relief and felt in the ride alike)."""
+        var = np.array([c.roughness_var for c in terrain.GROUND_CLASSES])[cls]
+        return 1.0 + var * terrain.value_noise(x, y, 7.0, self.seed + 23)
+
+    def _grade_points(self, x, y):
+        h = 1.0
+        gx = (self.hills(x + h, y) - self.hills(x - h, y)) / (2 * h)
+        gy = (self.hills(x, y + h) - self.hills(x, y - h)) / (2 * h)
+        return np.hypot(gx, gy)
+
+    def _feature_distance(self, f, x, y):
+        return dist_to_polyline(x, y, f.points)
+
+    def classify(self, x, y) -> np.ndarray:
+        """Ground class id at arbitrary points (exact distances; used for object placement)."""
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        cls = np.full(x.shape, self.course.background, dtype=np.uint8)
+        grade = None
+        for f in self.course.features:
+            if isinstance(f, PathFeature):
+                d = self._feature_distance(f, x, y)
+                core = d <= 0.5 * f.width
+                cls[core] = f.cls
+                if f.slope_cls is not None:
+                    if grade is None:
+                        grade = self._grade_points(x, y)
+                    cls[core & (grade >= f.slope_min_grade)] = f.slope_cls
+                if f.border_cls is not None:
+                    cls[(~core) & (d <= f.reach)] = f.border_cls
+            elif isinstance(f, AreaFeature):
+                cls[polygon_contains(x, y, f.points)] = f.cls
+            else:
+                cls[np.hypot(x - f.center[0], y - f.center[1]) <= f.radius] = f.cls
+        return cls
+
+    def _inside_feature(self, f, x, y, margin=0.0):
+        if isinstance(f, PathFeature):
+            return self._feature_distance(f, x, y) <= f.reach + margin
+        if isinstance(f, AreaFeature):
+            inside = polygon_contains(x, y, f.points)
+            if margin > 0:
+                inside |= dist_to_polyline(x, y, np.vstack([f.points, f.points[:1]])) <= margin
+            return inside
+        return np.hypot(x - f.center[0], y - f.center[1]) <= f.radius + margin
+
+    # ---- objects --------------------------------------------------------------------------------
+
+    def tile_objects(self, tx: int, ty: int) -> Objects:
+        key = (tx, ty)
+        if key in self._objects:
+            self._objects.move_to_end(key)
+            return self._objects[key]
+        out = []
+        T = self.tile_size
+        for si, spec in enumerate(self.course.scatter):
+            rng = np.random.default_rng([self.seed, 101, si, tx + 2 ** 31, ty + 2 ** 31])
+            n = rng.poisson(spec.density_per_100m2 * T * T / 100.0)
+            if n == 0:
+                continue
+            x = tx * T + rng.uniform(0, T, n)
+            y = ty * T + rng.uniform(0, T, n)
+            yaw = rng.uniform(0, np.pi, n)
+            kind = terrain.OBJECT_KINDS[spec.kind]
+            if kind == terrain.KIND_DEBRIS_ROCK:
+                radius = rng.uniform(0.08, 0.22, n)
+                length = np.zeros(n)
+                height = rng.uniform(0.05, 0.16, n)
+            elif kind == terrain.KIND_BRANCH:
+                radius = rng.uniform(0.03, 0.07, n)
+                length = rng.uniform(0.8, 2.2, n)
+                height = 2 * radius
+            elif kind == terrain.KIND_ROCK:
+                radius = rng.uniform(0.45, 1.0, n)
+                length = np.zeros(n)
+                height = rng.uniform(0.6, 1.4, n)
+            elif kind == terrain.KIND_TREE:
+                radius = rng.uniform(0.15, 0.35, n)
+                length = np.zeros(n)
+                height = rng.uniform(6.0, 12.0, n)
+            else:  # log
+                radius = rng.uniform(0.3, 0.42, n)
+                length = rng.uniform(2.0, 5.0, n)
+                height = 2 * radius
+            keep = np.ones(n, dtype=bool)
+            if spec.within_classes:
+                keep &= np.isin(self.classify(x, y), spec.within_classes)
+            if spec.within_features:
+                inside = np.zeros(n, dtype=bool)
+                for name in spec.within_features:
+                    inside |= self._inside_feature(self.course.feature(name), x, y)
+                keep &= inside
+            reach = radius + 0.5 * length
+            for name in spec.clear_of:
+                f = self.course.feature(name)
+                keep &= self._clear(f, x, y, reach + spec.clearance_m)
+            k = np.full(n, kind, dtype=np.uint8)
+            out.append(Objects(k[keep], x[keep], y[keep], yaw[keep], radius[keep], length[keep], height[keep]))
+        obj = Objects.concat(out)
+        self._objects[key] = obj
+        while len(self._objects) > 4 * self.max_tiles:
+            self._objects.popitem(last=False)
+        return obj
+
+    def _clear(self, f, x, y, margin):
+        return ~self._inside_feature(f, x, y, margin=margin)
+
+    def _rasterise_objects(self, tx, ty, xs, ys):
+        solid = np.zeros((self.n + 1, self.n + 1), dtype=np.float32)
+        kind = np.zeros((self.n + 1, self.n + 1), dtype=np.uint8)
+        objs = Objects.concat([self.tile_objects(tx + a, ty + b) for a in (-1, 0, 1) for b in (-1, 0, 1)])
+        x0, y0 = tx * self.tile_size, ty * self.tile_size
+        for o in range(len(objs.x)):
+            ext = objs.radius[o] + 0.5 * objs.length[o]
+            i0 = int(np.floor((objs.x[o] - ext - x0) / self.res))
+            i1 = int(np.ceil((objs.x[o] + ext - x0) / self.res))
+            j0 = int(np.floor((objs.y[o] - ext - y0) / self.res))
+            j1 = int(np.ceil((objs.y[o] + ext - y0) / self.res))
+            i0, j0 = max(i0, 0), max(j0, 0)
+            i1, j1 = min(i1, self.n), min(j1, self.n)
+            if i1 < i0 or j1 < j0:
+                continue
+            px = xs[i0:i1 + 1, None] - objs.x[o]
+            py = ys[None, j0:j1 + 1] - objs.y[o]
+            r = objs.radius[o]
+            k = objs.kind[o]
+            if objs.length[o] > 0:  # capsule lying on the ground
+                c, s = np.cos(objs.yaw[o]), np.sin(objs.yaw[o])
+                along = px * c + py * s
+                across = -px * s + py * c
+                half = 0.5 * objs.length[o]
+                d = np.hypot(np.maximum(np.abs(along) - half, 0.0), across)
+                h = np.where(d < r, r + np.sqrt(np.maximum(r * r - d * d, 0.0)), 0.0)
+            elif k == terrain.KIND_TREE:
+                h = np.where(px * px + py * py <= r * r, objs.height[o], 0.0)
+            else:  # hemi-ellipsoid rock
+                q = 1.0 - (px * px + py * py) / (r * r)
+                h = np.where(q > 0, objs.height[o] * np.sqrt(np.maximum(q, 0.0)), 0.0)
+            sub = solid[i0:i1 + 1, j0:j1 + 1]
+            higher = h > sub
+            sub[higher] = h[higher]
+            kind[i0:i1 + 1, j0:j1 + 1][higher] = k
+        return solid, kind
+
+    # ---- tiles ----------------------------------------------------------------------------------
+
+    def tile(self, tx: int, ty: int) -> Tile:
+        key = (int(tx), int(ty))
+        t = self._tiles.get(key)
+        if t is not None:
+            self._tiles.move_to_end(key)
+            return t
+        t = self._make_tile(*key)
+        self._tiles[key] = t
+        self.tiles_generated += 1
+        while len(self._tiles) > self.max_tiles:
+            self._tiles.popitem(last=False)
+        return t
+
+    def _path_distance_tile(self, f, x0, y0, n_nodes):
+        """Distance (m) from each tile node to a path's centreline via a distance transform."""
+        reach = f.reach + 2 * self.res
+        pad = int(np.ceil(reach / self.res)) + 2
+        s = self._path_samples[f.name]
+        lo_x, lo_y = x0 - pad * self.res, y0 - pad * self.res
+        size = n_nodes + 2 * pad
+        ii = np.rint((s[:, 0] - lo_x) / self.res).astype(np.int64)
+        jj = np.rint((s[:, 1] - lo_y) / self.res).astype(np.int64)
+        ok = (ii >= 0) & (jj >= 0) & (ii < size) & (jj < size)
+        if not ok.any():
+            return None
+        mask = np.ones((size, size), dtype=bool)
+        mask[ii[ok], jj[ok]] = False
+        d = ndimage.distance_transform_edt(mask, sampling=self.res)
+        return d[pad:pad + n_nodes, pad:pad + n_nodes]
+
+    def _make_tile(self, tx, ty) -> Tile:
+        n1 = self.n + 1
+        x0, y0 = tx * self.tile_size, ty * self.tile_size
+        xs = x0 + np.arange(n1) * self.res
+        ys = y0 + np.arange(n1) * self.res
+        X, Y = np.meshgrid(xs, ys, indexing="ij")
+        hills = self.hills(X, Y)
+        cls = np.full((n1, n1), self.course.background, dtype=np.uint8)
+        grade = None
+        for f in self.course.features:
+            if isinstance(f, PathFeature):
+                d = self._path_distance_tile(f, x0, y0, n1)
+                if d is None:
+                    continue
+                core = d <= 0.5 * f.width
+                cls[core] = f.cls
+                if f.slope_cls is not None and core.any():
+                    if grade is None:
+                        gx, gy = np.gradient(hills, self.res)
+                        grade = np.hypot(gx, gy)
+                    cls[core & (grade >= f.slope_min_grade)] = f.slope_cls
+                if f.border_cls is not None:
+                    cls[(~core) & (d <= f.reach)] = f.border_cls
+            elif isinstance(f, AreaFeature):
+                lo = f.points.min(axis=0)
+                hi = f.points.max(axis=0)
+                if hi[0] < x0 or lo[0] > xs[-1] or hi[1] < y0 or lo[1] > ys[-1]:
+                    continue
+                cls[polygon_contains(X, Y, f.points)] = f.cls
+            else:
+                cls[np.hypot(X - f.center[0], Y - f.center[1]) <= f.radius] = f.cls
+        relief = np.zeros((n1, n1))
+        veg = np.zeros((n1, n1), dtype=np.float32)
+        mod_noise = terrain.value_noise(X, Y, 7.0, self.seed + 23)
+        for c in np.unique(cls):
+            m = cls == c
+            xm, ym = X[m], Y[m]
+            var = terrain.GROUND_CLASSES[c].roughness_var
+            relief[m] = self.lidar_waves.eval_grid(xs, ys, int(c))[m] * (1.0 + var * mod_noise[m])
+            vh = terrain.GROUND_CLASSES[c].veg_height_m
+            if vh > 0:
+                veg[m] = vh * (1.0 + 0.25 * terrain.value_noise(xm, ym, 3.0, self.seed + 31))
+        solid, kind = self._rasterise_objects(tx, ty, xs, ys)
+        ground = (hills + relief).astype(np.float32)
+        veg[solid > 0] = 0.0
+        return Tile(x0, y0, ground, cls, veg, solid, kind)
+
+    # ---- lookups --------------------------------------------------------------------------------
+
+    def window(self, xmin, ymin, xmax, ymax) -> Window:
+        """A mosaic of the tiles covering [xmin, xmax] x [ymin, ymax] (cached while unchanged)."""
+        T = self.tile_size
+        a0, a1 = int(np.floor(xmin / T)), int(np.floor(xmax / T))
+        b0, b1 = int(np.floor(ymin / T)), int(np.floor(ymax / T))
+        key = (a0, a1, b0, b1)
+        hit = self._windows.get(key)
+        if hit is not None:
+            self._windows.move_to_end(key)
+            self._window = hit
+            return hit
+        n = self.n
+        shape = ((a1 - a0 + 1) * n + 1, (b1 - b0 + 1) * n + 1)
+        layers = {
+            "ground": np.empty(shape, np.float32), "cls": np.empty(shape, np.uint8),
+            "veg": np.empty(shape, np.float32), "solid": np.empty(shape, np.float32),
+            "kind": np.empty(shape, np.uint8)}
+        for a in range(a0, a1 + 1):
+            for b in range(b0, b1 + 1):
+                t = self.tile(a, b)
+                i, j = (a - a0) * n, (b - b0) * n
+                for name in _LAYERS:
+                    layers[name][i:i + n + 1, j:j + n + 1] = getattr(t, name)
+        self._window = Window(a0 * T, b0 * T, self.res, layers)
+        self._windows[key] = self._window
+        while len(self._windows) > 4:  # the lidar's and the wheels' windows, plus a transition
+            self._windows.popitem(last=False)
+        return self._window
+
+    def around(self, x, y, radius) -> Window:
+        return self.window(x - radius, y - radius, x + radius, y + radius)
+
+    def lookup(self, x, y):
+        """Nearest-node ground class, rigid height and object kind at points (any spread)."""
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        w = self._window_for(x, y)
+        return w.nearest("cls", x, y), w.nearest("solid", x, y), w.nearest("kind", x, y)
+
+    def _window_for(self, x, y) -> Window:
+        for w in reversed(self._windows.values()):
+            if np.all(w.contains(x, y)):
+                return w
+        return self.window(float(x.min()), float(y.min()), float(x.max()), float(y.max()))
+
+    def ground_height(self, x, y):
+        """Heightfield as the lidar sees it (bilinear)."""
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        return self._window_for(x, y).bilinear("ground", x, y)
+
+    def road_height(self, x, y, waves: terrain.WaveSet | None = None):
+        """What a wheel rolls on: hills + full micro-relief (tyre-filtered waves) + debris.
+
+        Rigid obstacles are not ridden over (the vehicle stops against them), so they add nothing.
+        """
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        cls, solid, kind = self.lookup(x, y)
+        cls = np.minimum(cls, terrain.N_GROUND - 1)
+        ws = self.waves if waves is None else waves
+        relief = ws.eval(x, y, cls).reshape(x.shape) * self.roughness_mod(x, y, cls)
+        debris = np.where((kind == terrain.KIND_DEBRIS_ROCK) | (kind == terrain.KIND_BRANCH), solid, 0.0)
+        return self.hills(x, y) + relief + debris, cls, solid, kind
+
+    def colour(self, x, y, cls, kind, on_canopy):
+        """RGB (float 0..255) of surface points: ground texture, canopy or object."""
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        cls = np.minimum(np.asarray(cls), terrain.N_GROUND - 1)
+        base = np.array([c.colour for c in terrain.GROUND_CLASSES], dtype=np.float64)[cls]
+        tdir = np.array([c.tint_dir for c in terrain.GROUND_CLASSES], dtype=np.float64)[cls]
+        bvar = np.array([c.brightness_var for c in terrain.GROUND_CLASSES])[cls]
+        tvar = np.array([c.tint_var for c in terrain.GROUND_CLASSES])[cls]
+        gper = np.array([c.grain_m for c in terrain.GROUND_CLASSES])[cls]
+        gamp = np.array([c.grain_amp for c in terrain.GROUND_CLASSES])[cls]
+        t1 = terrain.value_noise(x, y, 9.0, self.seed + 41)
+        t2 = terrain.value_noise(x, y, 13.0, self.seed + 43)
+        # Canopy and the ground beneath it have unrelated grain (different seeds).
+        g = np.where(np.asarray(on_canopy, dtype=bool),
+                     terrain.grain(x / gper, y / gper, 1.0, self.seed + 49),
+                     terrain.grain(x / gper, y / gper, 1.0, self.seed + 47))
+        bright = 1.0 + bvar * t1 + gamp * g
+        rgb = base * bright[:, None] + tdir * (tvar * t2)[:, None]
+        kind = np.asarray(kind)
+        obj = kind != terrain.KIND_NONE
+        if obj.any():
+            og = terrain.grain(x[obj], y[obj], 0.1, self.seed + 53)
+            rgb[obj] = terrain.OBJECT_COLOURS[kind[obj]] * (1.0 + 0.12 * og)[:, None]
+        return np.clip(rgb, 0, 255)
+
+    # ---- evaluation rasters (grid_map conventions) -------------------------------------------
+
+    def _raster_points(self, geometry: GridGeometry):
+        r, c = np.meshgrid(np.arange(geometry.rows), np.arange(geometry.cols), indexing="ij")
+        return geometry.position(r, c)
+
+    def class_raster(self, geometry: GridGeometry) -> np.ndarray:
+        """Ground-truth class per cell (terrain.CLASS_NAMES; objects override the ground)."""
+        x, y = self._raster_points(geometry)
+        w = self.window(float(x.min()), float(y.min()), float(x.max()), float(y.max()))
+        cls = w.nearest("cls", x, y).astype(np.uint8)
+        kind = w.nearest("kind", x, y)
+        cls[np.isin(kind, (terrain.KIND_DEBRIS_ROCK, terrain.KIND_BRANCH))] = terrain.DEBRIS_ID
+        cls[np.isin(kind, terrain.RIGID_KINDS)] = terrain.OBSTACLE_ID
+        return cls
+
+    def height_raster(self, geometry: GridGeometry) -> np.ndarray:
+        """Top of the rigid surface (ground + objects) per cell, m."""
+        x, y = self._raster_points(geometry)
+        w = self.window(float(x.min()), float(y.min()), float(x.max()), float(y.max()))
+        return (w.bilinear("ground", x, y) + w.nearest("solid", x, y)).astype(np.float32)
