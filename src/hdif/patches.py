@@ -114,8 +114,9 @@ def _extract_chunk(tab: _MapTable, poses: np.ndarray, size_m: float, pixels: int
         return np.where(inside, r * g.cols + c, tab.outside)
 
     nv = len(_CONTINUOUS)
-    num = np.zeros(x.shape + (nv,), np.float32)
-    den = np.zeros(x.shape + ((nv if tab.per_channel else 1),), np.float32)
+    # acc[..., :nv] = sum of w * value, acc[..., nv:] = sum of w * validity (one or nv columns);
+    # whole table rows are scaled and summed in place: contiguous, no per-channel temporaries.
+    acc = np.zeros(x.shape + (tab.table.shape[1],), np.float32)
     any_unknown = np.zeros(x.shape, bool)
     for dr, dc, w in (
         (0, 0, (1 - ar) * (1 - ac)),
@@ -125,13 +126,12 @@ def _extract_chunk(tab: _MapTable, poses: np.ndarray, size_m: float, pixels: int
     ):
         idx = flat(r0 + dr, c0 + dc)
         rows = tab.table[idx]
-        w = w[..., None]
-        num += w * rows[..., :nv]
-        den += w * rows[..., nv:]
+        rows *= w[..., None]
+        acc += rows
         if unknown_mode == "any":
-            any_unknown |= tab.unknown[idx] & (w[..., 0] > 0)
+            any_unknown |= tab.unknown[idx] & (w > 0)
     with np.errstate(invalid="ignore", divide="ignore"):
-        vals = num / den  # 0/0 -> NaN where no neighbour holds a value
+        vals = acc[..., :nv] / acc[..., nv:]  # 0/0 -> NaN where no neighbour holds a value
     if unknown_mode == "nearest":
         unknown = tab.unknown[flat(np.floor(fr + 0.5).astype(np.int64), np.floor(fc + 0.5).astype(np.int64))]
     else:
@@ -151,13 +151,14 @@ def extract_patches(
     pixels: int = 64,
     height_reference=None,
     unknown_mode: str = "nearest",
-    chunk: int = 64,
+    chunk: int = 16,
 ) -> np.ndarray:
     """Patches (K, 8, pixels, pixels) float32 centred at each pose (x, y, yaw), rotated to yaw.
 
     ``height_reference`` (scalar or (K,)) is subtracted from height_min/max/mean of each patch,
     e.g. the robot's base height at that pose when cutting from an aggregated map of absolute
-    heights. ``chunk`` bounds memory (about 1.5 MB per pose at 64 x 64).
+    heights. Poses are processed ``chunk`` at a time (about 0.5 MB of work arrays per pose at
+    64 x 64): small chunks keep the working set in cache, which is faster than one big batch.
     """
     poses = _check_poses(poses)
     if not (math.isfinite(size_m) and size_m > 0):
