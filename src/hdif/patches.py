@@ -174,8 +174,9 @@ def extract_patches(
             raise ValueError("extract_patches: height_reference must be finite")
     tab = _MapTable(layers, geometry)
     out = np.empty((len(poses), len(LAYERS), int(pixels), int(pixels)), np.float32)
-    for s in range(0, len(poses), max(1, int(chunk))):
-        out[s : s + chunk] = _extract_chunk(tab, poses[s : s + chunk], float(size_m), int(pixels), unknown_mode)
+    step = max(1, int(chunk))
+    for s in range(0, len(poses), step):
+        out[s : s + step] = _extract_chunk(tab, poses[s : s + step], float(size_m), int(pixels), unknown_mode)
     if href is not None:
         out[:, _HEIGHT_CHANNELS] -= href[:, None, None, None].astype(np.float32)
     return out
