@@ -199,7 +199,8 @@ def plot_band_correlations(table: BandTable, path) -> None:
     for i in range(len(f_mins)):
         for j in range(len(f_maxs)):
             if math.isfinite(grid[i, j]):
-                ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=7, color="w")
+                ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=7,
+                        color="k" if grid[i, j] > 0.3 else "w")  # readable on viridis
     fig.colorbar(im, ax=ax)
     ax2 = fig.add_subplot(1, 2, 2)
     try:
