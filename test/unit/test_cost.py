@@ -102,7 +102,7 @@ def test_legacy_rule_is_not_modern_scipy_simpson():
     assert abs(ours - simpson(y, dx=1.0)) > 1e-6
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, derandomize=True)
 @given(
     x=arrays(np.float64, 100, elements=st.floats(-50, 50, allow_nan=False)),
     offset=st.floats(-20, 20),

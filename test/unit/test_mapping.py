@@ -52,7 +52,7 @@ def test_map_centre_is_look_ahead_along_heading_snapped_to_cells():
     assert dm.geometry.center_x + dm.geometry.length_x / 2 == pytest.approx(10.0)
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=30, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 2**31 - 1), n_batches=st.integers(1, 6), offset=st.sampled_from([0.0, 1000.0]))
 def test_cell_statistics_match_numpy(seed, n_batches, offset):
     rng = np.random.default_rng(seed)

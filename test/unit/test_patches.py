@@ -36,7 +36,7 @@ def hand_pixel_world(pose, i, j, size=2.0, px=64):
     return x0 + math.cos(yaw) * u - math.sin(yaw) * v, y0 + math.sin(yaw) * u + math.cos(yaw) * v
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=25, deadline=None, derandomize=True)
 @given(
     x=st.floats(-1.0, 1.5),
     y=st.floats(-1.2, 0.8),
