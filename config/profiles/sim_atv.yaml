@@ -9,3 +9,32 @@ imu_cost:
   rate_hz: null          # read from the stamps (the simulated IMU runs at 100-200 Hz)
   gap_factor: 3.0
   stats: null
+
+# Topics of the proving ground's bags (the simulator's bag contract, docs/dataset.md).
+topics:
+  points: /points        # sensor_msgs/PointCloud2 x, y, z, rgb in the sensor frame
+  imu: /imu              # sensor_msgs/Imu, linear_acceleration incl. gravity
+  odom: /odom            # nav_msgs/Odometry odom -> base_link, twist in base_link
+  tf: /tf                # optional: fallback source of sensor extrinsics
+  tf_static: /tf_static  # base_link -> lidar, base_link -> imu
+
+# hdif dataset (src/hdif/dataset.py); command-line options override these.
+dataset:
+  every_m: 0.20          # a sample every 20 cm of travel (the paper's inference stride)
+  patch_size_m: 2.0      # the 2 x 2 m patch under the robot...
+  patch_pixels: 64       # ...resampled to 64 x 64
+  resolution: 0.02       # aggregated-map cell, the local map's
+  max_height_above_base: 2.0
+  history_m: 20.0        # a patch's map holds the clouds of the last 20 m of travel before it
+  future_m: 2.0          # and of 2 m after
+  chunk_m: 20.0          # samples are cropped in chunks of 20 m (bounded memory)
+  min_speed: 0.1         # m/s: slower odometry adds no travel (no samples at rest)
+  max_unknown_fraction: 0.5
+  val_fraction: 0.2
+  split_by: segment      # whole 50 m stretches of travel go to train or val
+  segment_m: 50.0
+  guard_m: 3.0           # train samples this close to a val sample are dropped
+  balance_ratio: 2.0     # high:low cost 2:1 (paper)
+  high_cost_threshold: median
+  stats_method: minmax   # used only when imu_cost.stats is null
+  seed: 0
