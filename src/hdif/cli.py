@@ -12,6 +12,7 @@ import sys
 
 # name -> (module, one-line summary)
 COMMANDS = {
+    "dataset": ("hdif.dataset", "build a self-supervised training set (shards) from bags"),
     "cost-bands": ("hdif.bands", "correlate IMU frequency bands with roughness scores, pick a band"),
     "train": ("hdif.train", "train a cost model (paper defaults; torchrun for DDP)"),
 }
