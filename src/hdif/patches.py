@@ -226,3 +226,88 @@ def extract_patches_from_aggregated(
         out[start:end] = extract_patches(layers, geom, poses[start:end], size_m, pixels, href, unknown_mode)
         start = end
     return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Torch twin (GPU): same convention and semantics, for the online costmap's batched queries
+# ---------------------------------------------------------------------------------------------
+
+
+def extract_patches_torch(
+    layers: dict,
+    geometry: GridGeometry,
+    poses,
+    size_m: float = 2.0,
+    pixels: int = 64,
+    height_reference=None,
+    unknown_mode: str = "nearest",
+    device=None,
+):
+    """:func:`extract_patches` on a torch device: returns a (K, 8, P, P) float32 tensor.
+
+    Bilinear sampling is ``torch.nn.functional.grid_sample`` over [value x validity, validity]
+    with zero padding (so out-of-map neighbours weigh nothing, exactly as the NumPy version), then
+    renormalised; the unknown channel uses the same nearest/any cell rule computed here, not
+    grid_sample's rounding. Agrees with :func:`extract_patches` to float32 rounding of the sample
+    coordinates (about 1e-4 cell), tested on CPU.
+    """
+    import torch
+    import torch.nn.functional as F
+
+    poses = _check_poses(poses)
+    if not (math.isfinite(size_m) and size_m > 0):
+        raise ValueError(f"extract_patches_torch: size_m must be finite and > 0, got {size_m}")
+    if unknown_mode not in UNKNOWN_MODES:
+        raise ValueError(f"extract_patches_torch: unknown_mode must be one of {UNKNOWN_MODES}, got {unknown_mode!r}")
+    pixels = int(pixels)
+    if pixels < 1:
+        raise ValueError(f"extract_patches_torch: pixels must be >= 1, got {pixels}")
+    tab = _MapTable(layers, geometry)
+    g = geometry
+    dev = torch.device(device) if device is not None else torch.device("cpu")
+    nv = len(_CONTINUOUS)
+    n = g.rows * g.cols
+    # (1, C, rows, cols) image of [sum-ready values, validity]; the sentinel row is not needed here.
+    img = torch.from_numpy(np.ascontiguousarray(tab.table[:n].T)).to(dev).view(1, -1, g.rows, g.cols)
+    unknown_flat = torch.from_numpy(tab.unknown).to(dev)  # n + 1 entries, last = outside
+    # Sample coordinates in cells, centre-based (cell centre at integers): pose part in float64,
+    # per-pixel offsets in float32 (they are small), so large odom coordinates lose nothing.
+    u, v = patch_pixel_offsets(size_m, pixels)
+    du = torch.from_numpy((u / g.resolution).astype(np.float32)).to(dev)
+    dv = torch.from_numpy((v / g.resolution).astype(np.float32)).to(dev)
+    fr0 = torch.from_numpy(((g.center_x + 0.5 * g.length_x - poses[:, 0]) / g.resolution - 0.5).astype(np.float32)).to(dev)
+    fc0 = torch.from_numpy(((g.center_y + 0.5 * g.length_y - poses[:, 1]) / g.resolution - 0.5).astype(np.float32)).to(dev)
+    c = torch.from_numpy(np.cos(poses[:, 2]).astype(np.float32)).to(dev)[:, None, None]
+    s = torch.from_numpy(np.sin(poses[:, 2]).astype(np.float32)).to(dev)[:, None, None]
+    fr = fr0[:, None, None] - (c * du - s * dv)  # world x grows -> row decreases
+    fc = fc0[:, None, None] - (s * du + c * dv)
+    k = len(poses)
+    # align_corners=False: normalised -1 and 1 are the outer edges, so centre-based index i maps
+    # to (i + 0.5) * 2 / size - 1.
+    grid = torch.stack([(fc + 0.5) * (2.0 / g.cols) - 1.0, (fr + 0.5) * (2.0 / g.rows) - 1.0], dim=-1)
+    acc = F.grid_sample(img, grid.reshape(1, k * pixels, pixels, 2), mode="bilinear", padding_mode="zeros",
+                        align_corners=False)
+    acc = acc[0].reshape(img.shape[1], k, pixels, pixels).permute(1, 0, 2, 3)
+    vals = acc[:, :nv] / acc[:, nv:]  # 0/0 -> NaN where no neighbour holds a value
+
+    def unknown_at(r, cc):
+        inside = (r >= 0) & (r < g.rows) & (cc >= 0) & (cc < g.cols)
+        return unknown_flat[torch.where(inside, r * g.cols + cc, torch.full_like(r, n))]
+
+    if unknown_mode == "nearest":
+        unknown = unknown_at(torch.floor(fr + 0.5).long(), torch.floor(fc + 0.5).long())
+    else:
+        r0, c0 = torch.floor(fr), torch.floor(fc)
+        ar, ac = fr - r0, fc - c0
+        r0, c0 = r0.long(), c0.long()
+        unknown = torch.zeros_like(fr, dtype=torch.bool)
+        for dr, dc, w in ((0, 0, (1 - ar) * (1 - ac)), (1, 0, ar * (1 - ac)), (0, 1, (1 - ar) * ac), (1, 1, ar * ac)):
+            unknown |= unknown_at(r0 + dr, c0 + dc) & (w > 0)
+    vals = vals.masked_fill(unknown[:, None], float("nan"))
+    out = torch.cat([vals, unknown[:, None].float()], dim=1)
+    if height_reference is not None:
+        href = np.broadcast_to(np.asarray(height_reference, dtype=np.float64), (k,))
+        if not np.all(np.isfinite(href)):
+            raise ValueError("extract_patches_torch: height_reference must be finite")
+        out[:, list(_HEIGHT_CHANNELS)] -= torch.from_numpy(href.astype(np.float32)).to(dev)[:, None, None, None]
+    return out

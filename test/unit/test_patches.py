@@ -190,3 +190,32 @@ def test_patches_from_aggregated_map_match_a_rendered_window():
     np.testing.assert_allclose(got, ref, atol=1e-6, equal_nan=True)
     with pytest.raises(ValueError, match="too small"):
         extract_patches_from_aggregated(agg, poses, max_window_cells=10)
+
+
+@pytest.mark.parametrize("mode", ["nearest", "any"])
+def test_torch_twin_matches_numpy(mode):
+    torch = pytest.importorskip("torch")
+    from hdif.patches import extract_patches_torch
+
+    rng = np.random.default_rng(15)
+    L = linear_layers(GEOM, 0.4, -0.3)
+    L["unknown"][rng.random(GEOM.shape) < 0.3] = 1.0
+    for k in LAYERS[:-1]:
+        L[k][L["unknown"] == 1] = np.nan
+    # poses near the edges too, so out-of-map handling is compared; odd yaws
+    poses = np.column_stack([rng.uniform(-3.5, 3.5, 40), rng.uniform(-3.0, 2.6, 40), rng.uniform(-4, 4, 40)])
+    href = rng.uniform(-1, 1, 40)
+    ref = extract_patches(L, GEOM, poses, height_reference=href, unknown_mode=mode)
+    got = extract_patches_torch(L, GEOM, poses, height_reference=href, unknown_mode=mode)
+    assert isinstance(got, torch.Tensor) and got.shape == ref.shape and got.dtype == torch.float32
+    got = got.numpy()
+    # float32 sample coordinates: a pixel within ~1e-4 cell of a cell-centre midline may round
+    # to the other nearest cell; allow a handful of such pixels, nothing systematic.
+    mismatch = (got[:, 7] != ref[:, 7]).mean()
+    assert mismatch < 1e-3
+    same = (got[:, 7] == ref[:, 7])[:, None] & np.isfinite(ref) & np.isfinite(got)
+    np.testing.assert_allclose(got[same], ref[same], atol=5e-4)
+    agree = np.broadcast_to((got[:, 7] == ref[:, 7])[:, None], got[:, :7].shape)
+    nan_same = np.isnan(got[:, :7]) == np.isnan(ref[:, :7])
+    assert nan_same[agree].mean() > 0.999
+    assert np.isnan(ref[:, :7]).any() and (ref[:, 7] == 1).any()  # the comparison covers unknowns
