@@ -1,5 +1,7 @@
 #include "hdif/mppi.hpp"
 
+#include "hdif/gaussian.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -13,32 +15,58 @@ void require(bool ok, const char* message) {
   if (!ok) throw std::invalid_argument(std::string("MppiConfig: ") + message);
 }
 
-// splitmix64's finaliser: a cheap, well-mixed hash, used both to derive per-sample seeds and as
-// the generator itself (state advanced by the golden-ratio increment).
-inline uint64_t mix64(uint64_t z) {
-  z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
-  z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
-  return z ^ (z >> 31);
-}
+// Four rollouts stepped at once with GCC/Clang vector extensions: SSE2 on any x86-64, NEON on
+// ARM, no -march flags. The arithmetic is BicycleStepper<float>::step's, lane-wise; the inline
+// trigonometry falls back to the standard functions per lane outside its ranges, like the scalar
+// StepperTrig<float>.
+typedef float v4f __attribute__((vector_size(16)));
+typedef int32_t v4i __attribute__((vector_size(16)));
 
-struct SampleRng {
-  uint64_t state;
-  uint64_t next() { return mix64(state += 0x9E3779B97F4A7C15ull); }
-  // Two independent standard normals (Marsaglia's polar method: one log and one sqrt per pair,
-  // no trig).
-  void normalPair(float& z0, float& z1) {
-    float u, v, s;
-    do {
-      const uint64_t r = next();
-      u = static_cast<float>(static_cast<int32_t>(r >> 32)) * (1.0f / 2147483648.0f);
-      v = static_cast<float>(static_cast<int32_t>(r & 0xffffffffu)) * (1.0f / 2147483648.0f);
-      s = u * u + v * v;
-    } while (s >= 1.0f || s == 0.0f);
-    const float m = std::sqrt(-2.0f * std::log(s) / s);
-    z0 = u * m;
-    z1 = v * m;
-  }
+inline v4f splat(float a) { return v4f{a, a, a, a}; }
+inline v4f vmin(v4f a, v4f b) { return a < b ? a : b; }
+inline v4f vmax(v4f a, v4f b) { return a > b ? a : b; }
+inline v4f vabs(v4f a) { return a < splat(0.f) ? -a : a; }
+inline bool any(v4i m) { return (m[0] | m[1] | m[2] | m[3]) != 0; }
+
+struct PackState {
+  v4f x, y, theta, c, s, v, delta;
 };
+
+inline void stepPack(const BicycleStepper<float>& k, PackState& st, v4f v_des, v4f d_des) {
+  const v4f dv = st.v - v_des, dd = st.delta - d_des;
+  const v4f v_bar = v_des + dv * k.mean_v;
+  const v4f d_bar = d_des + dd * k.mean_delta;
+  const v4f y2 = d_bar * d_bar;
+  v4f tn = d_bar * (945.0f + y2 * (-105.0f + y2)) / (945.0f + y2 * (-420.0f + 15.0f * y2));
+  const v4i tan_far = vabs(d_bar) > 1.0f;
+  if (any(tan_far))
+    for (int p = 0; p < 4; ++p)
+      if (tan_far[p]) tn[p] = std::tan(d_bar[p]);
+  const v4f dtheta = v_bar * tn * (k.inv_wheelbase * k.dt);
+  const v4f half = 0.5f * dtheta;
+  const v4f h2 = half * half;
+  v4f sh = half * (1.0f - h2 * (1.0f / 6.0f - h2 * (1.0f / 120.0f - h2 * (1.0f / 5040.0f - h2 * (1.0f / 362880.0f)))));
+  v4f ch = 1.0f - h2 * (0.5f - h2 * (1.0f / 24.0f - h2 * (1.0f / 720.0f - h2 * (1.0f / 40320.0f))));
+  v4f sinc = 1.0f - h2 * (1.0f / 6.0f - h2 * (1.0f / 120.0f - h2 * (1.0f / 5040.0f)));
+  const v4i trig_far = vabs(half) > 0.4f;
+  if (any(trig_far))
+    for (int p = 0; p < 4; ++p)
+      if (trig_far[p]) {
+        sh[p] = std::sin(half[p]);
+        ch[p] = std::cos(half[p]);
+        sinc[p] = sh[p] / half[p];
+      }
+  const v4f chord = v_bar * k.dt * sinc;
+  const v4f dir_c = st.c * ch - st.s * sh;
+  const v4f dir_s = st.s * ch + st.c * sh;
+  st.x += chord * dir_c;
+  st.y += chord * dir_s;
+  st.c = dir_c * ch - dir_s * sh;
+  st.s = dir_s * ch + dir_c * sh;
+  st.theta += dtheta;
+  st.v = vmin(vmax(v_des + dv * k.decay_v, splat(k.v_min)), splat(k.v_max));
+  st.delta = vmin(vmax(d_des + dd * k.decay_delta, splat(-k.delta_max)), splat(k.delta_max));
+}
 
 }  // namespace
 
@@ -91,49 +119,52 @@ void rolloutCosts(const CostVolume& volume, const CostVolume::Frame& frame,
   // rollout, so a rollout's cost does not depend on which pack it lands in (thread-count
   // independence).
   constexpr int P = kRolloutLanes;
+  static_assert(P == 4, "the pack stepper is written for 4 lanes");
   const float th0 = static_cast<float>(s0.theta);
   const float c0 = static_cast<float>(std::cos(s0.theta)), sn0 = static_cast<float>(std::sin(s0.theta));
   const size_t stride = static_cast<size_t>(horizon) * 2;
+  const float r2 = terms.has_next ? terms.switch_radius * terms.switch_radius : -1.f;
   for (int base = 0; base < count; base += P) {
     const float* u[P];
-    float x[P], y[P], th[P], c[P], s[P], v[P], d[P], sum[P];
-    bool blocked[P], reached[P];
-    for (int p = 0; p < P; ++p) {
-      u[p] = controls + stride * static_cast<size_t>(std::min(base + p, count - 1));
-      x[p] = y[p] = 0.f;
-      th[p] = th0;
-      c[p] = c0;
-      s[p] = sn0;
-      v[p] = static_cast<float>(s0.v);
-      d[p] = static_cast<float>(s0.delta);
-      sum[p] = 0.f;
-      blocked[p] = reached[p] = false;
-    }
-    const float r2 = terms.has_next ? terms.switch_radius * terms.switch_radius : -1.f;
+    for (int p = 0; p < P; ++p) u[p] = controls + stride * static_cast<size_t>(std::min(base + p, count - 1));
+    PackState st;
+    st.x = st.y = splat(0.f);
+    st.theta = splat(th0);
+    st.c = splat(c0);
+    st.s = splat(sn0);
+    st.v = splat(static_cast<float>(s0.v));
+    st.delta = splat(static_cast<float>(s0.delta));
+    float sum[P] = {0.f, 0.f, 0.f, 0.f}, end_x[P], end_y[P];
+    bool blocked[P] = {false, false, false, false}, reached[P] = {false, false, false, false};
     int alive = P;
     for (int t = 0; t < horizon && alive > 0; ++t) {
-#pragma GCC unroll 8
+      const v4f v_des = {u[0][2 * t], u[1][2 * t], u[2][2 * t], u[3][2 * t]};
+      const v4f d_des = {u[0][2 * t + 1], u[1][2 * t + 1], u[2][2 * t + 1], u[3][2 * t + 1]};
+      stepPack(stepper, st, v_des, d_des);
       for (int p = 0; p < P; ++p) {
         if (blocked[p]) continue;  // frozen where it hit the obstacle
-        stepper.step(x[p], y[p], th[p], c[p], s[p], v[p], d[p], u[p][2 * t], u[p][2 * t + 1]);
+        const float x = st.x[p], y = st.y[p];
         bool lethal;
-        const float j = volume.lookup(frame, x[p], y[p], v[p], lethal);
+        const float j = volume.lookup(frame, x, y, st.v[p], lethal);
         if (lethal) {
           blocked[p] = true;
+          end_x[p] = x;
+          end_y[p] = y;
           --alive;
-        } else {
-          sum[p] += j;
+          continue;
         }
-        const float gx = x[p] - terms.goal_x, gy = y[p] - terms.goal_y;
+        sum[p] += j;
+        const float gx = x - terms.goal_x, gy = y - terms.goal_y;
         reached[p] = reached[p] || (gx * gx + gy * gy < r2);
       }
     }
     for (int p = 0; p < P && base + p < count; ++p) {
+      const float x = blocked[p] ? end_x[p] : st.x[p], y = blocked[p] ? end_y[p] : st.y[p];
       float to_go;
       if (reached[p]) {
-        to_go = std::hypot(x[p] - terms.next_x, y[p] - terms.next_y);
+        to_go = std::hypot(x - terms.next_x, y - terms.next_y);
       } else {
-        to_go = std::hypot(x[p] - terms.goal_x, y[p] - terms.goal_y);
+        to_go = std::hypot(x - terms.goal_x, y - terms.goal_y);
         if (terms.has_next) to_go += std::hypot(terms.next_x - terms.goal_x, terms.next_y - terms.goal_y);
       }
       out[base + p].blocked = blocked[p];
@@ -263,6 +294,7 @@ void Mppi::sampleAndRollout(int worker) {
   const float inv_var_v = 1.f / (sv * sv), inv_var_d = 1.f / (sd * sd);
   const float corr = static_cast<float>(config_.noise_correlation);
   const float innovation = std::sqrt(1.f - corr * corr);
+  const ZigguratNormal& normal = ZigguratNormal::instance();
   const float* nominal = sequence_.data() + 2 * history_;
   const uint64_t solve_seed = mix64(config_.seed ^ mix64(solve_index_ + 0x632BE59BD9B4E019ull));
   for (int k = k_begin; k < k_end; ++k) {
@@ -271,18 +303,15 @@ void Mppi::sampleAndRollout(int worker) {
     if (k == 0) {  // the nominal sequence itself, so the current plan is always a candidate
       std::copy(nominal, nominal + 2 * T, u);
     } else {
-      SampleRng rng{mix64(solve_seed ^ mix64(static_cast<uint64_t>(k)))};
+      SplitMix64 rng{mix64(solve_seed ^ mix64(static_cast<uint64_t>(k)))};
       // AR(1) noise e_t = a e_{t-1} + sqrt(1 - a^2) z_t: stationary with the configured sigma but
       // correlated in time, so a sample commits to a manoeuvre (a sustained turn around an
       // obstacle) instead of jittering around the nominal, which a lagged steering filters out.
-      float e0, e1;
-      rng.normalPair(e0, e1);
+      float e0 = normal.sample(rng), e1 = normal.sample(rng);
       for (int t = 0; t < T; ++t) {
         if (t > 0) {
-          float z0, z1;
-          rng.normalPair(z0, z1);
-          e0 = corr * e0 + innovation * z0;
-          e1 = corr * e1 + innovation * z1;
+          e0 = corr * e0 + innovation * normal.sample(rng);
+          e1 = corr * e1 + innovation * normal.sample(rng);
         }
         float v = nominal[2 * t] + sv * e0, d = nominal[2 * t + 1] + sd * e1;
         stepper_.clampControl(v, d);

@@ -52,14 +52,14 @@ std::shared_ptr<const CostVolume> makeVolume(const Grid& learned, const Grid* lo
   return CostVolume::fromFused(fused, 0.5f);
 }
 
-MppiConfig testConfig() {
+MppiConfig testConfig(uint64_t seed = 42) {
   MppiConfig c;
   c.samples = 512;
   c.horizon = 50;
   c.dt = 0.1;
   c.vehicle.v_max = c.vehicle.v_des_max = 3.0;
   c.waypoint_radius = 1.0;
-  c.seed = 42;
+  c.seed = seed;
   return c;
 }
 
@@ -88,10 +88,14 @@ Trace drive(Mppi& mppi, VehicleState s, int max_steps, const BicycleModel& model
   return trace;
 }
 
-TEST(Mppi, ReachesGoalInEmptyMap) {
+// Closed-loop behaviour, each under three noise seeds so no test rests on one lucky draw.
+class MppiBehaviour : public ::testing::TestWithParam<uint64_t> {};
+INSTANTIATE_TEST_SUITE_P(Seeds, MppiBehaviour, ::testing::Values(1u, 2u, 3u));
+
+TEST_P(MppiBehaviour, ReachesGoalInEmptyMap) {
   Grid learned(testGeometry());
   learned.add("cost", 0.0f);
-  Mppi mppi(testConfig());
+  Mppi mppi(testConfig(GetParam()));
   mppi.setCostVolume(makeVolume(learned));
   mppi.setGoal({15.0, 3.0});
   const BicycleModel model(testConfig().vehicle);
@@ -111,13 +115,13 @@ Grid blockMap(const std::function<bool(double, double)>& inside) {
   return local;
 }
 
-TEST(Mppi, AvoidsLethalBlock) {
+TEST_P(MppiBehaviour, AvoidsLethalBlock) {
   Grid learned(testGeometry());
   learned.add("cost", 0.1f);
   // A 2 m x 2 m rock on the straight line to the goal, inflated by 0.6 m.
   const Grid local = blockMap([](double x, double y) { return x > 7.0 && x < 9.0 && std::abs(y) < 1.0; });
   const auto volume = makeVolume(learned, &local, 0.6);
-  Mppi mppi(testConfig());
+  Mppi mppi(testConfig(GetParam()));
   mppi.setCostVolume(volume);
   mppi.setGoal({16.0, 0.0});
   const BicycleModel model(testConfig().vehicle);
@@ -131,14 +135,14 @@ TEST(Mppi, AvoidsLethalBlock) {
   EXPECT_GT(max_abs_y, 1.6);  // went around, not through
 }
 
-TEST(Mppi, NeverEntersLethalCellsBeforeAWideWall) {
+TEST_P(MppiBehaviour, NeverEntersLethalCellsBeforeAWideWall) {
   Grid learned(testGeometry());
   learned.add("cost", 0.1f);
   // A 14 m wide wall across the way: with the goal right behind it there is no way round within
   // the horizon, so the controller must hold off (slow down, stop) rather than drive into it.
   const Grid local = blockMap([](double x, double y) { return x > 7.0 && x < 9.0 && std::abs(y) < 7.0; });
   const auto volume = makeVolume(learned, &local, 0.6);
-  Mppi mppi(testConfig());
+  Mppi mppi(testConfig(GetParam()));
   mppi.setCostVolume(volume);
   mppi.setGoal({16.0, 0.0});
   const BicycleModel model(testConfig().vehicle);
@@ -148,20 +152,25 @@ TEST(Mppi, NeverEntersLethalCellsBeforeAWideWall) {
   EXPECT_LT(t.states.back().v, 0.5);
 }
 
-TEST(Mppi, PrefersLowCostCorridorOverHighCostStraightLine) {
+TEST_P(MppiBehaviour, PrefersLowCostCorridorOverHighCostStraightLine) {
   Grid learned(testGeometry());
   // A rough patch (cost 1) on the straight line, smooth (0) around it.
-  auto rough = [](double x, double y) { return x > 3.0 && x < 15.0 && std::abs(y) < 1.5; };
+  // The vehicle arrives at speed, as it would in practice (from standstill right in front of a
+  // costly patch every slow rollout pays per step, and a time-summed cost can make waiting look
+  // best: docs/control.md).
+  auto rough = [](double x, double y) { return x > 6.0 && x < 15.0 && std::abs(y) < 1.5; };
   addLayer(learned, "cost", [&](double x, double y) { return rough(x, y) ? 1.0f : 0.0f; });
-  Mppi mppi(testConfig());
+  Mppi mppi(testConfig(GetParam()));
   mppi.setCostVolume(makeVolume(learned));
   mppi.setGoal({18.0, 0.0});
   const BicycleModel model(testConfig().vehicle);
-  const Trace t = drive(mppi, VehicleState{}, 250, model);
+  VehicleState s0;
+  s0.v = 2.5;
+  const Trace t = drive(mppi, s0, 250, model);
   ASSERT_EQ(t.final_status, MppiStatus::kGoalReached);
   int in_rough = 0, in_span = 0;
   for (const VehicleState& s : t.states)
-    if (s.x > 3.0 && s.x < 15.0) {
+    if (s.x > 6.0 && s.x < 15.0) {
       ++in_span;
       in_rough += rough(s.x, s.y);
     }
@@ -170,12 +179,12 @@ TEST(Mppi, PrefersLowCostCorridorOverHighCostStraightLine) {
 }
 
 // Mean speed while 7 < x < 13 for a band whose cost at 3 m/s is `fast_cost` (0 at 1 m/s).
-double meanSpeedInBand(float fast_cost) {
+double meanSpeedInBand(float fast_cost, uint64_t seed) {
   Grid learned(testGeometry());
   auto band = [](double x) { return x > 6.0 && x < 14.0; };
   addLayer(learned, "cost_v1.0", [](double, double) { return 0.0f; });
   addLayer(learned, "cost_v3.0", [&](double x, double) { return band(x) ? fast_cost : 0.0f; });
-  Mppi mppi(testConfig());
+  Mppi mppi(testConfig(seed));
   mppi.setCostVolume(makeVolume(learned));
   // The goal far beyond the band, so the approach slow-down at a goal plays no part.
   mppi.setGoal({60.0, 0.0});
@@ -195,9 +204,9 @@ double meanSpeedInBand(float fast_cost) {
   return n ? sum / n : 0.0;
 }
 
-TEST(Mppi, SlowsWhereLearnedCostRisesWithSpeed) {
-  const double free_speed = meanSpeedInBand(0.0f);   // no speed dependence: drives fast
-  const double rough_speed = meanSpeedInBand(2.0f);  // costly at speed: slows down
+TEST_P(MppiBehaviour, SlowsWhereLearnedCostRisesWithSpeed) {
+  const double free_speed = meanSpeedInBand(0.0f, GetParam());   // no speed dependence: drives fast
+  const double rough_speed = meanSpeedInBand(2.0f, GetParam());  // costly at speed: slows down
   EXPECT_GT(free_speed, 2.5);
   EXPECT_LT(rough_speed, free_speed - 0.7) << "free " << free_speed << " rough " << rough_speed;
 }
@@ -305,10 +314,10 @@ TEST(Mppi, ResultsIndependentOfThreadCount) {
     }
 }
 
-TEST(Mppi, SwitchesWaypoints) {
+TEST_P(MppiBehaviour, SwitchesWaypoints) {
   Grid learned(testGeometry());
   learned.add("cost", 0.0f);
-  Mppi mppi(testConfig());
+  Mppi mppi(testConfig(GetParam()));
   mppi.setCostVolume(makeVolume(learned));
   mppi.setWaypoints({{6.0, 0.0}, {10.0, 4.0}, {14.0, 0.0}});
   const BicycleModel model(testConfig().vehicle);

@@ -1,0 +1,111 @@
+// The MPPI nodelet's glue between ROS messages and the ROS-free core: conversions, input checks and
+// the per-costmap fusion pipeline. Nothing here plans or fuses by itself (that is the core's
+// fuseCostmaps / lethalLayer / CostVolume / Mppi); it decides which layers feed them and turns bad
+// messages into MessageFormatError with a reason. Kept out of the nodelet class so gtests can pin
+// every rule without a ROS master.
+#pragma once
+
+#include <hdif/AckermannDrive.h>
+#include <hdif/bicycle.hpp>
+#include <hdif/cost_volume.hpp>
+#include <hdif/fusion.hpp>
+#include <hdif/grid.hpp>
+#include <hdif/lethal.hpp>
+#include <hdif/ros/grid_map_conversions.hpp>
+
+#include <geometry_msgs/Pose.h>
+#include <geometry_msgs/Quaternion.h>
+#include <geometry_msgs/Twist.h>
+#include <nav_msgs/OccupancyGrid.h>
+#include <nav_msgs/Odometry.h>
+
+#include <memory>
+#include <string>
+
+namespace hdif {
+namespace glue {
+
+// A planar pose (the planner is 2-D: gravity-aligned frames, REP 103/105).
+struct Pose2D {
+  double x = 0.0, y = 0.0, yaw = 0.0;
+};
+
+// Heading (rotation about z) of a quaternion of any norm; NaN when it is not finite or has a norm
+// below 1e-6 (an all-zero quaternion is a common uninitialised message, not "no rotation").
+double yawOf(const geometry_msgs::Quaternion& q);
+Pose2D toPose2D(const geometry_msgs::Pose& pose);
+
+// Why an input stream is not usable now ("" when it is): never received, older than `timeout`
+// by its header stamp, or stamped more than `timeout` in the future (a clock jump or a publisher
+// on another clock). Times in seconds of the same clock (ROS time, so sim time works).
+std::string staleReason(const std::string& name, bool received, double stamp, double now,
+                        double timeout);
+
+// Why an odometry message cannot give a vehicle state ("" when it can): non-finite position,
+// orientation or twist, or a degenerate quaternion.
+std::string odometryProblem(const nav_msgs::Odometry& odom);
+
+// The steering angle the vehicle has now. Odometry carries no steering, so it is inferred from
+// the yaw rate (delta = atan(L * omega / v)) while the speed is at least `min_speed`, where that is
+// well conditioned, and otherwise taken from `model_estimate` (the first-order actuator lag driven
+// by the commands, see lagSteering). Clamped to the vehicle's |delta| limit.
+double estimateSteering(double speed, double yaw_rate, const BicycleParams& vehicle,
+                        double model_estimate, double min_speed);
+
+// The actuator lag of the bicycle model (delta' = K_delta (delta_des - delta)) solved exactly over
+// `elapsed` seconds, clamped to +-delta_max. Non-positive or non-finite `elapsed` returns `current`.
+double lagSteering(double current, double commanded, double k_delta, double elapsed,
+                   double delta_max);
+
+// nav_msgs/OccupancyGrid -> core OccupancyGrid whose origin is `origin_in_map` (the message's
+// origin already transformed into the costmap frame). Throws MessageFormatError naming the
+// problem (size mismatch, values outside 0..100 / -1, bad resolution or origin).
+OccupancyGrid occupancyFromMessage(const nav_msgs::OccupancyGrid& msg, const Pose2D& origin_in_map);
+
+// Where the lethal-height layer comes from.
+enum class LethalSource {
+  kAuto,      // the costmap's own height layers when it has them, else the latest local map
+  kCostmap,   // only the costmap's height layers
+  kLocalMap,  // only hdif/local_map
+  kNone,      // no lethal-height layer (the external layer can still be lethal)
+};
+// "auto" | "costmap" | "local_map" | "none"; throws std::invalid_argument otherwise.
+LethalSource parseLethalSource(const std::string& name);
+
+struct CostmapPipelineConfig {
+  FusionConfig fusion;
+  LethalConfig lethal;
+  LethalSource lethal_source = LethalSource::kAuto;
+  std::string unknown_layer = "unknown";  // cells >= 0.5 there get the planner's unknown cost
+  void validate() const;                   // throws std::invalid_argument
+};
+
+struct FusedCostmap {
+  Grid grid;  // "learned" (copy of the input's cost layer), "lethal", "external", "fused", "fused_v*"
+  std::shared_ptr<const CostVolume> volume;  // what MPPI reads
+  std::string lethal_from;  // "costmap", "local_map", or "" when no lethal-height layer was made
+  std::string note;         // why the lethal layer is missing, or a local map was not used
+};
+
+// The costmap pipeline: checks the learned layers (used ones must exist and hold a finite cell),
+// applies the `unknown` mask, builds the lethal layer from the chosen height source (resampled
+// onto the costmap's cells when it comes from a local map of another geometry), fuses with the
+// optional external occupancy, and lays out the cost volume. `local_map` may be null; it is used
+// only when it is in the costmap's frame. Throws MessageFormatError for a costmap the planner
+// cannot use: missing or all-NaN learned layers, bad speed-layer names, baseline mode without
+// any height information, a grid too small for the planner.
+FusedCostmap fuseCostmap(Grid costmap, const Grid* local_map, const OccupancyGrid* external,
+                         const CostmapPipelineConfig& config);
+
+// `layer` of `src` sampled at the centre of every cell of `target` (nearest cell; NaN outside
+// `src`). The lethal layer is already inflated by the footprint, so a nearest-cell sample loses
+// no obstacle as long as the target cells are not coarser than the inflation radius.
+Grid::Layer resampleNearest(const Grid& src, const Grid::Layer& layer, const GridGeometry& target);
+
+// Commands: Twist with linear.x = v and angular.z = v tan(delta) / L (the bicycle model's yaw
+// rate at the commanded setpoint), and the Ackermann drive (speed, steering_angle).
+geometry_msgs::Twist toTwist(const Control& command, double wheelbase);
+hdif::AckermannDrive toAckermann(const Control& command);
+
+}  // namespace glue
+}  // namespace hdif

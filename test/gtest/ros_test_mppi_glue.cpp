@@ -1,0 +1,358 @@
+// The MPPI nodelet's glue (include/hdif/ros/mppi_glue.hpp): message checks, steering estimate,
+// staleness, the costmap pipeline's layer rules and the command conversions, without a ROS master.
+#include <hdif/ros/mppi_glue.hpp>
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+
+namespace {
+
+using hdif::Grid;
+using hdif::GridGeometry;
+using hdif::MessageFormatError;
+namespace glue = hdif::glue;
+
+const float kNaN = std::numeric_limits<float>::quiet_NaN();
+
+geometry_msgs::Quaternion quat(double x, double y, double z, double w) {
+  geometry_msgs::Quaternion q;
+  q.x = x;
+  q.y = y;
+  q.z = z;
+  q.w = w;
+  return q;
+}
+
+// 40 x 30 cells at 0.25 m centred (5, -2) in "odom": a non-square, off-origin map.
+GridGeometry geometry(double res = 0.25, int rows = 40, int cols = 30) {
+  GridGeometry g;
+  g.resolution = res;
+  g.rows = rows;
+  g.cols = cols;
+  g.center = {5.0, -2.0};
+  g.frame_id = "odom";
+  return g;
+}
+
+Grid learnedCostmap(float cost = 0.2f) {
+  Grid grid(geometry());
+  grid.add("cost", cost);
+  grid.add("unknown", 0.0f);
+  return grid;
+}
+
+// Flat ground at 0 with a 0.5 x 0.5 m block of height 1 m centred at (6, -2).
+void addHeights(Grid& grid) {
+  grid.add("height_min", 0.0f);
+  Grid::Layer& hmax = grid.add("height_max", 0.05f);
+  for (int c = 0; c < grid.cols(); ++c)
+    for (int r = 0; r < grid.rows(); ++r) {
+      const Eigen::Vector2d p = grid.position(r, c);
+      if (std::abs(p.x() - 6.0) < 0.25 && std::abs(p.y() + 2.0) < 0.25) hmax(r, c) = 1.0f;
+    }
+}
+
+glue::CostmapPipelineConfig config() {
+  glue::CostmapPipelineConfig c;
+  c.lethal.height_threshold = 0.5;
+  c.lethal.inflation_radius = 0.5;
+  c.lethal.ground_window = 1.0;
+  return c;
+}
+
+TEST(MppiGlue, YawOfQuaternion) {
+  EXPECT_DOUBLE_EQ(glue::yawOf(quat(0, 0, 0, 1)), 0.0);
+  EXPECT_NEAR(glue::yawOf(quat(0, 0, std::sin(0.6), std::cos(0.6))), 1.2, 1e-12);
+  // Any norm: a scaled quaternion is the same rotation.
+  EXPECT_NEAR(glue::yawOf(quat(0, 0, 3 * std::sin(-0.4), 3 * std::cos(-0.4))), -0.8, 1e-12);
+  EXPECT_TRUE(std::isnan(glue::yawOf(quat(0, 0, 0, 0))));  // an uninitialised message
+  EXPECT_TRUE(std::isnan(glue::yawOf(quat(0, 0, NAN, 1))));
+}
+
+TEST(MppiGlue, StaleReason) {
+  EXPECT_EQ(glue::staleReason("costmap", true, 10.0, 10.2, 0.3), "");
+  EXPECT_EQ(glue::staleReason("costmap", false, 0.0, 10.0, 0.3), "no costmap received yet");
+  const std::string old = glue::staleReason("costmap", true, 10.0, 10.45, 0.3);
+  EXPECT_NE(old.find("costmap is 0.45 s old"), std::string::npos) << old;
+  EXPECT_NE(old.find("timeout 0.30 s"), std::string::npos) << old;
+  const std::string future = glue::staleReason("odometry", true, 12.0, 10.0, 0.3);
+  EXPECT_NE(future.find("2.00 s in the future"), std::string::npos) << future;
+  EXPECT_NE(glue::staleReason("odometry", true, NAN, 10.0, 0.3).find("not finite"), std::string::npos);
+}
+
+TEST(MppiGlue, OdometryProblems) {
+  nav_msgs::Odometry odom;
+  odom.pose.pose.orientation.w = 1.0;
+  EXPECT_EQ(glue::odometryProblem(odom), "");
+  nav_msgs::Odometry bad = odom;
+  bad.pose.pose.position.x = NAN;
+  EXPECT_NE(glue::odometryProblem(bad).find("position"), std::string::npos);
+  bad = odom;
+  bad.pose.pose.orientation.w = 0.0;
+  EXPECT_NE(glue::odometryProblem(bad).find("quaternion"), std::string::npos);
+  bad = odom;
+  bad.twist.twist.linear.x = std::numeric_limits<double>::infinity();
+  EXPECT_NE(glue::odometryProblem(bad).find("twist"), std::string::npos);
+}
+
+TEST(MppiGlue, SteeringEstimate) {
+  hdif::BicycleParams v;
+  v.wheelbase = 2.0;
+  v.delta_max = 0.5;
+  // Fast enough: from the yaw rate, theta' = v tan(delta) / L.
+  const double delta = 0.3;
+  const double yaw_rate = 4.0 * std::tan(delta) / 2.0;
+  EXPECT_NEAR(glue::estimateSteering(4.0, yaw_rate, v, -0.1, 0.5), delta, 1e-12);
+  // Too slow, or a non-finite yaw rate: the actuator model's estimate.
+  EXPECT_DOUBLE_EQ(glue::estimateSteering(0.2, yaw_rate, v, -0.1, 0.5), -0.1);
+  EXPECT_DOUBLE_EQ(glue::estimateSteering(4.0, NAN, v, -0.1, 0.5), -0.1);
+  // Clamped to the steering limit either way.
+  EXPECT_DOUBLE_EQ(glue::estimateSteering(4.0, 100.0, v, 0.0, 0.5), 0.5);
+  EXPECT_DOUBLE_EQ(glue::estimateSteering(0.0, 0.0, v, -2.0, 0.5), -0.5);
+}
+
+TEST(MppiGlue, LagSteeringIsTheExactFirstOrderLag) {
+  // delta(t) = d_des + (d0 - d_des) e^{-K t}
+  EXPECT_NEAR(glue::lagSteering(0.0, 0.4, 4.0, 0.25, 0.5), 0.4 * (1.0 - std::exp(-1.0)), 1e-12);
+  EXPECT_DOUBLE_EQ(glue::lagSteering(0.1, 0.4, 4.0, 0.0, 0.5), 0.1);
+  EXPECT_DOUBLE_EQ(glue::lagSteering(0.1, 0.4, 4.0, NAN, 0.5), 0.1);
+  EXPECT_DOUBLE_EQ(glue::lagSteering(0.0, 2.0, 4.0, 10.0, 0.5), 0.5);
+}
+
+TEST(MppiGlue, OccupancyGridMessage) {
+  nav_msgs::OccupancyGrid msg;
+  msg.info.resolution = 0.5;
+  msg.info.width = 4;
+  msg.info.height = 2;
+  msg.data = {0, 10, 20, 30, 40, 50, 60, -1};
+  const glue::Pose2D origin{1.0, 2.0, 0.0};
+  const hdif::OccupancyGrid grid = glue::occupancyFromMessage(msg, origin);
+  EXPECT_EQ(grid.valueAt(1.0 + 0.25 + 1.0, 2.0 + 0.25), 20);  // i = 2, j = 0
+  EXPECT_EQ(grid.valueAt(1.0 + 0.25, 2.0 + 0.75), 40);        // i = 0, j = 1
+  EXPECT_EQ(grid.valueAt(0.9, 2.1), -1);                       // outside
+
+  nav_msgs::OccupancyGrid short_data = msg;
+  short_data.data.pop_back();
+  EXPECT_THROW(glue::occupancyFromMessage(short_data, origin), MessageFormatError);
+  nav_msgs::OccupancyGrid bad_value = msg;
+  bad_value.data[3] = 101;
+  try {
+    glue::occupancyFromMessage(bad_value, origin);
+    FAIL() << "value 101 accepted";
+  } catch (const MessageFormatError& e) {
+    EXPECT_NE(std::string(e.what()).find("101"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(glue::occupancyFromMessage(msg, glue::Pose2D{NAN, 0.0, 0.0}), MessageFormatError);
+}
+
+TEST(MppiGlue, LearnedOnlyCostmap) {
+  Grid costmap = learnedCostmap(0.2f);
+  costmap.at("cost")(3, 4) = 0.7f;
+  const glue::FusedCostmap fused = glue::fuseCostmap(costmap, nullptr, nullptr, config());
+  EXPECT_EQ(fused.lethal_from, "");
+  EXPECT_NE(fused.note.find("no local map"), std::string::npos) << fused.note;
+  ASSERT_TRUE(fused.grid.has("learned"));
+  EXPECT_FLOAT_EQ(fused.grid.at("learned")(3, 4), 0.7f);
+  EXPECT_FLOAT_EQ(fused.grid.at("fused")(3, 4), 0.7f);
+  const Eigen::Vector2d p = costmap.position(3, 4);
+  EXPECT_NEAR(fused.volume->costAt(p.x(), p.y(), 2.0), 0.7, 1e-6);
+  EXPECT_FALSE(fused.volume->lethalAt(p.x(), p.y()));
+}
+
+TEST(MppiGlue, LethalFromCostmapHeights) {
+  Grid costmap = learnedCostmap();
+  addHeights(costmap);
+  const glue::FusedCostmap fused = glue::fuseCostmap(costmap, nullptr, nullptr, config());
+  EXPECT_EQ(fused.lethal_from, "costmap");
+  EXPECT_TRUE(fused.volume->lethalAt(6.0, -2.0));
+  EXPECT_TRUE(fused.volume->lethalAt(6.0, -2.45));  // inside the 0.5 m inflation
+  EXPECT_FALSE(fused.volume->lethalAt(6.0, -3.2));  // beyond it
+  EXPECT_FALSE(fused.volume->lethalAt(3.0, -2.0));
+}
+
+TEST(MppiGlue, LethalFromLocalMapOfAnotherGeometry) {
+  Grid costmap = learnedCostmap();
+  // A finer local map over a different extent, same frame.
+  GridGeometry lg = geometry(0.1, 60, 60);
+  lg.center = {6.0, -2.0};
+  Grid local(lg);
+  addHeights(local);
+  glue::FusedCostmap fused = glue::fuseCostmap(costmap, &local, nullptr, config());
+  EXPECT_EQ(fused.lethal_from, "local_map");
+  EXPECT_TRUE(fused.volume->lethalAt(6.0, -2.0));
+  EXPECT_FALSE(fused.volume->lethalAt(6.0, -3.2));
+  // Costmap cells outside the local map have unknown height (NaN), not "free".
+  int r, c;
+  ASSERT_TRUE(costmap.index(1.0, -2.0, r, c));
+  EXPECT_TRUE(std::isnan(fused.grid.at("lethal")(r, c)));
+
+  // A local map in another frame is not used, and the note says why.
+  local.geometry().frame_id = "map";
+  fused = glue::fuseCostmap(costmap, &local, nullptr, config());
+  EXPECT_EQ(fused.lethal_from, "");
+  EXPECT_NE(fused.note.find("frame 'map'"), std::string::npos) << fused.note;
+
+  // lethal_source costmap ignores the local map.
+  local.geometry().frame_id = "odom";
+  glue::CostmapPipelineConfig only_costmap = config();
+  only_costmap.lethal_source = glue::LethalSource::kCostmap;
+  fused = glue::fuseCostmap(costmap, &local, nullptr, only_costmap);
+  EXPECT_EQ(fused.lethal_from, "");
+}
+
+TEST(MppiGlue, UnknownMaskGetsThePlannersUnknownCost) {
+  Grid costmap = learnedCostmap(0.2f);
+  costmap.at("cost")(5, 6) = 0.5f;     // the producer's fill value ...
+  costmap.at("unknown")(5, 6) = 1.0f;  // ... flagged unknown
+  glue::CostmapPipelineConfig c = config();
+  c.fusion.unknown_cost = 0.8;
+  const glue::FusedCostmap fused = glue::fuseCostmap(costmap, nullptr, nullptr, c);
+  EXPECT_FLOAT_EQ(fused.grid.at("fused")(5, 6), 0.8f);
+  EXPECT_FLOAT_EQ(fused.grid.at("fused")(5, 7), 0.2f);
+}
+
+TEST(MppiGlue, SpeedLayersAreInterpolated) {
+  Grid costmap(geometry());
+  costmap.add("cost_v1.0", 0.1f);
+  costmap.add("cost_v5.0", 0.9f);
+  const glue::FusedCostmap fused = glue::fuseCostmap(costmap, nullptr, nullptr, config());
+  EXPECT_TRUE(fused.grid.has("fused_v1.0"));
+  EXPECT_TRUE(fused.grid.has("fused_v5.0"));
+  EXPECT_FLOAT_EQ(fused.grid.at("learned")(0, 0), 0.1f);  // the slowest when there is no "cost"
+  EXPECT_NEAR(fused.volume->costAt(5.0, -2.0, 3.0), 0.5, 1e-6);
+  EXPECT_NEAR(fused.volume->costAt(5.0, -2.0, 9.0), 0.9, 1e-6);
+}
+
+TEST(MppiGlue, BadCostmapsAreRejectedWithAReason) {
+  auto expectRejected = [](const Grid& costmap, const glue::CostmapPipelineConfig& c, const std::string& needle) {
+    try {
+      glue::fuseCostmap(costmap, nullptr, nullptr, c);
+      ADD_FAILURE() << "accepted a costmap that should fail with '" << needle << "'";
+    } catch (const MessageFormatError& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+    }
+  };
+  Grid missing(geometry());
+  missing.add("unknown", 0.0f);
+  missing.add("elevation", 0.0f);
+  expectRejected(missing, config(), "no learned cost layer");
+
+  Grid all_nan = learnedCostmap();
+  all_nan.at("cost").setConstant(kNaN);
+  expectRejected(all_nan, config(), "'cost' has no finite cell");
+
+  Grid bad_speed = learnedCostmap();
+  bad_speed.add("cost_vfast", 0.1f);
+  expectRejected(bad_speed, config(), "cost_vfast");
+
+  Grid tiny(geometry(0.25, 1, 5));
+  tiny.add("cost", 0.1f);
+  expectRejected(tiny, config(), "at least 2 x 2");
+
+  glue::CostmapPipelineConfig baseline = config();
+  baseline.fusion.use_learned = false;
+  expectRejected(learnedCostmap(), baseline, "baseline mode");
+
+  // Partial NaN is just unknown, not an error.
+  Grid some_nan = learnedCostmap(0.2f);
+  some_nan.at("cost")(1, 1) = kNaN;
+  const glue::FusedCostmap fused = glue::fuseCostmap(some_nan, nullptr, nullptr, config());
+  EXPECT_FLOAT_EQ(fused.grid.at("fused")(1, 1), 0.5f);
+}
+
+TEST(MppiGlue, BaselineIgnoresTheLearnedCost) {
+  Grid costmap = learnedCostmap(0.9f);
+  addHeights(costmap);
+  glue::CostmapPipelineConfig baseline = config();
+  baseline.fusion.use_learned = false;
+  const glue::FusedCostmap fused = glue::fuseCostmap(costmap, nullptr, nullptr, baseline);
+  int r, c;
+  ASSERT_TRUE(costmap.index(3.0, -2.0, r, c));
+  EXPECT_FLOAT_EQ(fused.grid.at("fused")(r, c), 0.0f);      // known height, not lethal: free
+  EXPECT_FLOAT_EQ(fused.grid.at("learned")(r, c), 0.9f);    // still published for comparison
+  EXPECT_TRUE(fused.volume->lethalAt(6.0, -2.0));
+  // Baseline with only an external layer has something to plan on.
+  hdif::OccupancyGrid ext;
+  ext.resolution = 1.0;
+  ext.width = ext.height = 1;
+  ext.data = {0};
+  EXPECT_NO_THROW(glue::fuseCostmap(learnedCostmap(), nullptr, &ext, baseline));
+}
+
+TEST(MppiGlue, ExternalOccupancyIsFusedAndCanBeLethal) {
+  Grid costmap = learnedCostmap(0.2f);
+  hdif::OccupancyGrid ext;
+  ext.resolution = 1.0;
+  ext.width = 2;
+  ext.height = 1;
+  ext.origin_x = 2.0;
+  ext.origin_y = -3.0;
+  ext.data = {50, 100};  // x in [2, 3): 50 %, x in [3, 4): lethal
+  const glue::FusedCostmap fused = glue::fuseCostmap(costmap, nullptr, &ext, config());
+  EXPECT_NEAR(fused.volume->costAt(2.625, -2.625, 1.0), 0.2 + 0.5, 1e-6);
+  EXPECT_TRUE(fused.volume->lethalAt(3.625, -2.625));
+  EXPECT_FALSE(fused.volume->lethalAt(2.625, -2.625));
+  ASSERT_TRUE(fused.grid.has("external"));
+}
+
+TEST(MppiGlue, StartIndexMessageThroughThePipeline) {
+  // A circular-buffer GridMap decodes to logical order before fusion: the fused learned layer
+  // equals the logical one cell for cell.
+  Grid logical(geometry(0.25, 6, 4));
+  Grid::Layer& cost = logical.add("cost", 0.0f);
+  for (int c = 0; c < 4; ++c)
+    for (int r = 0; r < 6; ++r) cost(r, c) = 0.01f * (10 * r + c);
+  hdif::GridMap msg;
+  hdif::toMessage(logical, msg);
+  const int outer = 2, inner = 3;
+  // Storage (r, c) holds logical ((r - outer) mod rows, (c - inner) mod cols).
+  std::vector<float> storage(24);
+  for (int c = 0; c < 4; ++c)
+    for (int r = 0; r < 6; ++r) storage[c * 6 + r] = cost((r - outer + 6) % 6, (c - inner + 4) % 4);
+  msg.data[0].data = storage;
+  msg.outer_start_index = outer;
+  msg.inner_start_index = inner;
+  const glue::FusedCostmap fused = glue::fuseCostmap(hdif::fromMessage(msg), nullptr, nullptr, config());
+  EXPECT_TRUE(fused.grid.at("learned").isApprox(cost));
+}
+
+TEST(MppiGlue, ResampleNearest) {
+  Grid src(geometry(0.5, 4, 4));
+  Grid::Layer& v = src.add("v", 0.0f);
+  for (int c = 0; c < 4; ++c)
+    for (int r = 0; r < 4; ++r) v(r, c) = static_cast<float>(10 * r + c);
+  GridGeometry tg = geometry(0.25, 12, 4);  // finer, longer along x
+  const Grid::Layer out = glue::resampleNearest(src, v, tg);
+  Grid target(tg);
+  for (int c = 0; c < tg.cols; ++c)
+    for (int r = 0; r < tg.rows; ++r) {
+      const Eigen::Vector2d p = target.position(r, c);
+      int sr, sc;
+      if (src.index(p.x(), p.y(), sr, sc))
+        EXPECT_FLOAT_EQ(out(r, c), v(sr, sc));
+      else
+        EXPECT_TRUE(std::isnan(out(r, c)));
+    }
+  EXPECT_TRUE(std::isnan(out(0, 0)));  // x = 7.875 is beyond the source's 6.0
+}
+
+TEST(MppiGlue, Commands) {
+  const hdif::Control u{3.0, 0.2};
+  const geometry_msgs::Twist t = glue::toTwist(u, 2.0);
+  EXPECT_DOUBLE_EQ(t.linear.x, 3.0);
+  EXPECT_DOUBLE_EQ(t.angular.z, 3.0 * std::tan(0.2) / 2.0);
+  const hdif::AckermannDrive a = glue::toAckermann(u);
+  EXPECT_FLOAT_EQ(a.speed, 3.0f);
+  EXPECT_FLOAT_EQ(a.steering_angle, 0.2f);
+  EXPECT_DOUBLE_EQ(glue::toTwist(hdif::Control{0.0, 0.4}, 2.0).angular.z, 0.0);  // a stop turns nothing
+}
+
+TEST(MppiGlue, LethalSourceNames) {
+  EXPECT_EQ(glue::parseLethalSource("auto"), glue::LethalSource::kAuto);
+  EXPECT_EQ(glue::parseLethalSource("local_map"), glue::LethalSource::kLocalMap);
+  EXPECT_THROW(glue::parseLethalSource("lidar"), std::invalid_argument);
+}
+
+}  // namespace
