@@ -167,8 +167,11 @@ class DistContext:
             dist.all_reduce(t)
         return t.tolist()
 
-    def close(self):
+    def close(self, clean: bool = True):
         if self.owns_group and dist.is_initialized():
+            # Leave together: a rank tearing gloo down while a peer still talks to it aborts the peer.
+            if clean:
+                dist.barrier()
             dist.destroy_process_group()
 
 
@@ -209,11 +212,19 @@ class CrossRankBatchNorm2d(nn.BatchNorm2d):
 
 
 def convert_cross_rank_batchnorm(module: nn.Module, group) -> nn.Module:
-    """Swap every BatchNorm2d for CrossRankBatchNorm2d in place (same parameters and buffers)."""
+    """Swap every BatchNorm2d for CrossRankBatchNorm2d in place.
+
+    The new modules take over the *same* Parameter and buffer objects, so an optimizer or a
+    checkpoint holding references to the originals keeps working.
+    """
     for name, child in list(module.named_children()):
         if isinstance(child, nn.BatchNorm2d) and not isinstance(child, CrossRankBatchNorm2d):
             new = CrossRankBatchNorm2d(child.num_features, child.eps, child.momentum, child.affine, child.track_running_stats)
-            new.load_state_dict(child.state_dict())
+            if child.affine:
+                new.weight, new.bias = child.weight, child.bias
+            if child.track_running_stats:
+                new.running_mean, new.running_var = child.running_mean, child.running_var
+                new.num_batches_tracked = child.num_batches_tracked
             new.group = group
             setattr(module, name, new)
         else:
@@ -388,10 +399,14 @@ def train(config: dict, train_data: shards.PatchDataset | None = None, val_data:
         train_data, val_data = _open_data(cfg, train_data, val_data)
         amp_dtype = resolve_amp(cfg["amp"], ctx.device)
         if cfg["model"]["type"] in models.FITTED_TYPES:
-            return fit(cfg, train_data, val_data, ctx, amp_dtype)
-        return _train_network(cfg, train_data, val_data, ctx, amp_dtype)
-    finally:
-        ctx.close()
+            result = fit(cfg, train_data, val_data, ctx, amp_dtype)
+        else:
+            result = _train_network(cfg, train_data, val_data, ctx, amp_dtype)
+    except BaseException:
+        ctx.close(clean=False)  # no farewell barrier: the peers may never reach it
+        raise
+    ctx.close()
+    return result
 
 
 def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype) -> dict:

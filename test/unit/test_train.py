@@ -1,0 +1,150 @@
+"""Training: learning happens, resume equals an uninterrupted run, fit path, outputs, CLI."""
+
+import csv
+import json
+
+import pytest
+import torch
+
+from hdif import checkpoint as ckpt
+from hdif import shards, train
+
+SMALL = {"type": "dense-fourier-vel", "embed": 32, "mlp_hidden": 32, "trunk_channels": [8, 16, 16, 32],
+         "trunk_features": 32, "patch_pixels": 32}
+
+
+def synthetic(n, seed, hw=32):
+    """A learnable task: cost grows with visible roughness (height noise + darker colour) and speed."""
+    g = torch.Generator().manual_seed(seed)
+    rough = torch.rand(n, generator=g)
+    p = torch.zeros(n, 8, hw, hw)
+    p[:, 0:3] = (0.7 - 0.5 * rough).view(-1, 1, 1, 1) + 0.05 * torch.rand(n, 3, hw, hw, generator=g)
+    noise = torch.randn(n, 1, hw, hw, generator=g) * (0.02 + 0.3 * rough).view(-1, 1, 1, 1)
+    p[:, 3:7] = noise.expand(-1, 4, -1, -1)
+    p[:, 6] = noise[:, 0].abs()
+    speed = torch.rand(n, generator=g) * 10
+    cost = (0.6 * rough + 0.03 * speed).clamp(0, 1)
+    return shards.TensorPatchDataset(p, speed, cost)
+
+
+def base(tmp_path, **kw):
+    cfg = {"model": dict(SMALL), "out": str(tmp_path / "run"), "epochs": 2, "batch_size": 32, "progress": False,
+           "plot": False, "num_threads": 2}
+    cfg.update(kw)
+    return cfg
+
+
+def test_training_reduces_loss_on_learnable_task(tmp_path):
+    tr, va = synthetic(256, 0), synthetic(64, 1)
+    res = train.train(base(tmp_path, epochs=6, lr=3e-3, augment=False), tr, va)
+    hist = res["history"]
+    constant_mse = float(((va.cost - tr.cost.mean()) ** 2).mean())
+    assert len(hist) == 6
+    assert hist[-1]["train_mse"] < 0.5 * hist[0]["train_mse"]
+    assert hist[-1]["val_mse"] < 0.35 * constant_mse
+    assert [round(h["lr"], 10) for h in hist[:3]] == [round(3e-3 * 0.99 ** k, 10) for k in range(3)]
+
+
+def test_resume_gives_same_result_as_uninterrupted(tmp_path):
+    tr, va = synthetic(96, 2), synthetic(32, 3)
+    full = train.train(base(tmp_path / "a", epochs=3, augment=True), tr, va)
+    train.train(base(tmp_path / "b", epochs=1, augment=True), tr, va)  # "interrupted" after epoch 1
+    resumed = train.train(base(tmp_path / "b", epochs=3, augment=True), tr, va)
+    for a, b in zip(full["history"], resumed["history"]):
+        assert a["train_mse"] == pytest.approx(b["train_mse"], rel=1e-6)
+        assert a["val_mse"] == pytest.approx(b["val_mse"], rel=1e-6)
+    for (ka, a), (kb, b) in zip(full["model"].state_dict().items(), resumed["model"].state_dict().items()):
+        assert ka == kb and torch.allclose(a.float(), b.float(), atol=1e-6), ka
+    ckpts = sorted(p.name for p in (tmp_path / "b" / "run" / "checkpoints").glob("*.json"))
+    assert ckpts == ["epoch-0002.json", "epoch-0003.json"]  # keep_checkpoints = 2
+
+
+def test_resume_refuses_changed_training_config(tmp_path):
+    tr, va = synthetic(32, 0), synthetic(16, 1)
+    train.train(base(tmp_path, epochs=1), tr, va)
+    with pytest.raises(train.TrainConfigError, match="lr: checkpoint 0.0003, now 0.001"):
+        train.train(base(tmp_path, epochs=2, lr=1e-3), tr, va)
+    other = dict(SMALL, embed=16)
+    with pytest.raises(ckpt.CheckpointError, match="embed"):
+        train.train(base(tmp_path, epochs=2, model=other), tr, va)
+    train.train(base(tmp_path, epochs=2, lr=1e-3, resume=False), tr, va)  # explicit fresh start works
+
+
+def test_outputs_curves_and_model(tmp_path):
+    tr, va = synthetic(64, 0), synthetic(16, 1)
+    res = train.train(base(tmp_path, epochs=2, plot=True, amp="bf16"), tr, va)
+    out = tmp_path / "run"
+    rows = list(csv.DictReader((out / "loss.csv").open()))
+    assert [int(r["epoch"]) for r in rows] == [1, 2]
+    assert all(float(r["train_mse"]) > 0 for r in rows)
+    assert (out / "loss.png").stat().st_size > 1000
+    model, meta, _ = ckpt.load_checkpoint(out / "model", expect={"type": "dense-fourier-vel"})
+    assert meta["training"]["history"][-1]["val_mse"] == pytest.approx(res["history"][-1]["val_mse"])
+    p, t = train.predict(model, va)
+    assert p.shape == t.shape == (16,)
+
+
+@pytest.mark.parametrize("model_type", ["sigma-z-v", "sigma-z-rgb-v", "random"])
+def test_fit_path_for_baselines(tmp_path, model_type):
+    tr, va = synthetic(256, 0, hw=16), synthetic(128, 1, hw=16)
+    res = train.train(base(tmp_path, model={"type": model_type}), tr, va)
+    (row,) = res["history"]
+    assert set(row) >= {"epoch", "train_mse", "val_mse"}
+    constant_mse = float(((va.cost - tr.cost.mean()) ** 2).mean())
+    if model_type == "random":
+        assert row["val_mse"] > constant_mse
+    else:
+        assert row["val_mse"] < 0.5 * constant_mse  # roughness + speed explain most of this cost
+    model, _, _ = ckpt.load_checkpoint(tmp_path / "run" / "model", expect={"type": model_type})
+    assert train.evaluate(model, va) == pytest.approx(row["val_mse"], rel=1e-5) or model_type == "random"
+
+
+def test_default_paper_network_trains(tmp_path):
+    tr, va = synthetic(16, 0, hw=32), synthetic(8, 1, hw=32)
+    res = train.train(base(tmp_path, model={"type": "patch-fourier-vel"}, epochs=1, batch_size=8), tr, va)
+    assert res["history"][0]["train_mse"] > 0
+    model, meta, state = ckpt.load_checkpoint(tmp_path / "run" / "checkpoints" / "epoch-0001")
+    assert meta["model"]["embed"] == 512 and "optimizer" in state
+
+
+def test_train_from_shard_directory_and_cli(tmp_path, capsys):
+    tr, va = synthetic(48, 0), synthetic(16, 1)
+    with shards.ShardWriter(tmp_path / "data", shard_size=20) as w:
+        w.add("train", tr.patches, tr.cost, tr.speed)
+        w.add("val", va.patches, va.cost, va.speed)
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text("model:\n  type: dense-fourier-vel\n  embed: 16\n  mlp_hidden: 16\n  patch_pixels: 32\nplot: false\n")
+    rc = train.main(["--data", str(tmp_path / "data"), "--out", str(tmp_path / "out"), "--config", str(cfg),
+                     "--model", "dense-fourier-vel", "--epochs", "2", "--batch-size", "16", "--no-progress"])
+    assert rc == 0
+    lines = [json.loads(l) for l in capsys.readouterr().out.strip().splitlines()]
+    assert [l["epoch"] for l in lines] == [1, 2]
+    _, meta, _ = ckpt.load_checkpoint(tmp_path / "out" / "model")
+    assert meta["model"]["embed"] == 16
+    # A corrupt shard is a clear CLI error, not a traceback.
+    shard = tmp_path / "data" / "train-00000.safetensors"
+    shard.write_bytes(shard.read_bytes()[:-8])
+    rc = train.main(["--data", str(tmp_path / "data"), "--out", str(tmp_path / "out2"), "--no-progress"])
+    assert rc == 2
+    assert "train-00000.safetensors" in capsys.readouterr().err
+
+
+def test_cli_help(capsys):
+    with pytest.raises(SystemExit) as e:
+        train.main(["--help"])
+    assert e.value.code == 0
+    text = capsys.readouterr().out
+    assert "torchrun" in text and "--batch-size" in text and "patch-fourier-vel" in text
+
+
+@pytest.mark.parametrize("bad,match", [({"epochs": 0}, "epochs"), ({"amp": "fp16"}, "amp"),
+                                       ({"learning_rate": 1}, "unknown keys"),
+                                       ({"augment_params": {"vflip_p": 2}}, "vflip_p")])
+def test_bad_train_config(tmp_path, bad, match):
+    with pytest.raises(ValueError, match=match):
+        train.train(base(tmp_path, **bad), synthetic(8, 0), synthetic(8, 1))
+
+
+def test_no_data_is_clear_error(tmp_path):
+    with pytest.raises(train.TrainConfigError, match="no data"):
+        train.train(base(tmp_path))
