@@ -25,7 +25,7 @@ import numpy as np  # noqa: E402
 from scipy.ndimage import map_coordinates  # noqa: E402
 
 from hdif.mapping import AggregatedMap, LocalMap  # noqa: E402
-from hdif.patches import extract_patches, patch_world_positions  # noqa: E402
+from hdif.patches import extract_patches, extract_patches_torch, patch_world_positions  # noqa: E402
 
 
 def make_frames(n_frames, n_points, rng, speed=5.0, rate=10.0):
@@ -173,6 +173,24 @@ def main():
     print(f"patches ({len(poses)} x 8 x 64 x 64 from the local map, 1 core)")
     print(f"  hdif extract_patches        : {len(poses) / t_patch:7.0f} patches/s  ({t_patch * 1e3:.0f} ms for {len(poses)})")
     print(f"  per-patch map_coordinates   : {n_ref / t_ref:7.0f} patches/s  -> hdif is {(len(poses) / t_patch) / (n_ref / t_ref):.2f}x the speed")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+        devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+        for dev in devices:
+            def run_torch():
+                out = extract_patches_torch(layers, g, poses, device=dev)
+                if dev == "cuda":
+                    torch.cuda.synchronize()
+                return out
+
+            run_torch()  # warm-up (CUDA context, kernels)
+            t_t, _ = timed(run_torch, rep)
+            print(f"  extract_patches_torch ({dev:4s}): {len(poses) / t_t:7.0f} patches/s  "
+                  f"({t_t * 1e3:.0f} ms for {len(poses)}, map upload included)")
+    except ImportError:
+        print("  extract_patches_torch       : torch not installed")
     # bilinear channels only: the reference interpolates the unknown mask, hdif takes the nearest cell
     R, Pc = R[:, :7], P[:n_ref, :7]
     both = np.isfinite(R) & np.isfinite(Pc)
