@@ -548,8 +548,11 @@ class StreamingImuCost:
     """Online IMU cost: push samples as they arrive, ask for the cost of the window ending now.
 
     Uses the same computation as :func:`imu_window_costs` on a buffer of recent samples, so online
-    and offline labels agree exactly. Late (out-of-order or repeated) and non-finite samples are
-    dropped and counted instead of raising: a node must keep running.
+    and offline labels agree exactly (tested). One exception: with a pinned ``rate_hz`` below the
+    stream's rate the anti-aliasing filter runs over the buffer, and its edge at the newest sample
+    makes online values differ slightly from a filter over the whole recording. Late (out-of-order
+    or repeated) and non-finite samples are dropped and counted instead of raising: a node must
+    keep running.
     """
 
     profile: ImuCostProfile
