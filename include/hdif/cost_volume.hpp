@@ -84,6 +84,20 @@ class CostVolume {
     return top + wc * (bottom - top);
   }
 
+  // The raw layout, for vectorised lookups that replicate lookup() lane by lane.
+  struct Raw {
+    const float* data;
+    const uint8_t* lethal;
+    const float* knots;           // nspeeds speeds (a single layer is stored twice)
+    const float* inv_step;        // 1 / (knots[s+1] - knots[s])
+    int rows, cols, nspeeds, last_segment;
+    float row_limit, col_limit, max_row, max_col, unknown;
+  };
+  Raw raw() const {
+    return Raw{data_.data(), lethal_.data(), speeds_f_.data(), inv_speed_step_.data(), rows_, cols_,
+               nspeeds_, last_segment_, row_limit_, col_limit_, max_row_, max_col_, unknown_};
+  }
+
   // Double-precision convenience for callers outside the hot loop (absolute position).
   float costAt(double x, double y, double v) const {
     bool l;

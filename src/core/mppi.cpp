@@ -28,6 +28,59 @@ inline v4f vmax(v4f a, v4f b) { return a > b ? a : b; }
 inline v4f vabs(v4f a) { return a < splat(0.f) ? -a : a; }
 inline bool any(v4i m) { return (m[0] | m[1] | m[2] | m[3]) != 0; }
 
+// CostVolume::lookup for four points at once: the index arithmetic in vectors, then per lane the
+// lethal byte and the 8 interleaved cost values (4 cells x 2 speeds), blended in vectors. Lanes
+// outside the map get the unknown cost and are never lethal; their (clamped) addresses stay valid.
+// Cell indices are computed in float, exact below 2^24 cells x speeds.
+inline v4f lookupPack(const CostVolume::Raw& m, const CostVolume::Frame& f, v4f x, v4f y, v4f v,
+                      v4i& inside_out, int lethal_out[4]) {
+  const v4f r = f.row_offset - x * f.inv_resolution;
+  const v4f c = f.col_offset - y * f.inv_resolution;
+  const v4i inside = (r >= -0.5f) & (c >= -0.5f) & (r < m.row_limit) & (c < m.col_limit);
+  const v4f rc = vmin(vmax(r, splat(0.f)), splat(m.max_row));
+  const v4f cc = vmin(vmax(c, splat(0.f)), splat(m.max_col));
+  const v4f rn = __builtin_convertvector(__builtin_convertvector(rc + 0.5f, v4i), v4f);
+  const v4f cn = __builtin_convertvector(__builtin_convertvector(cc + 0.5f, v4i), v4f);
+  const v4f r0 = vmin(__builtin_convertvector(__builtin_convertvector(rc, v4i), v4f), splat(float(m.rows - 2)));
+  const v4f c0 = vmin(__builtin_convertvector(__builtin_convertvector(cc, v4i), v4f), splat(float(m.cols - 2)));
+  const v4f wr = rc - r0, wc = cc - c0;
+  v4f knot = splat(m.knots[0]), inv = splat(m.inv_step[0]), seg = splat(0.f);
+  for (int k = 1; k <= m.last_segment; ++k) {
+    const v4i above = v > m.knots[k];
+    knot = above ? splat(m.knots[k]) : knot;
+    inv = above ? splat(m.inv_step[k]) : inv;
+    seg = above ? splat(float(k)) : seg;
+  }
+  const v4f ws = vmin(vmax((v - knot) * inv, splat(0.f)), splat(1.f));
+  const float rows = float(m.rows), ns = float(m.nspeeds);
+  const v4i cell = __builtin_convertvector((c0 * rows + r0) * ns + seg, v4i);
+  const v4i nearest = __builtin_convertvector(cn * rows + rn, v4i);
+  const size_t col_stride = static_cast<size_t>(m.rows) * m.nspeeds;
+  v4f a0, a1, b0, b1, e0, e1, g0, g1;  // (r0,c0) (r1,c0) (r0,c1) (r1,c1), speeds s and s+1
+  for (int p = 0; p < 4; ++p) {
+    lethal_out[p] = inside[p] ? m.lethal[nearest[p]] : 0;
+    const float* p00 = m.data + cell[p];
+    const float* p10 = p00 + m.nspeeds;
+    const float* p01 = p00 + col_stride;
+    const float* p11 = p01 + m.nspeeds;
+    a0[p] = p00[0];
+    a1[p] = p00[1];
+    b0[p] = p10[0];
+    b1[p] = p10[1];
+    e0[p] = p01[0];
+    e1[p] = p01[1];
+    g0[p] = p11[0];
+    g1[p] = p11[1];
+  }
+  const v4f a00 = a0 + ws * (a1 - a0), a10 = b0 + ws * (b1 - b0);
+  const v4f a01 = e0 + ws * (e1 - e0), a11 = g0 + ws * (g1 - g0);
+  const v4f top = a00 + wr * (a10 - a00);
+  const v4f bottom = a01 + wr * (a11 - a01);
+  const v4f value = top + wc * (bottom - top);
+  inside_out = inside;
+  return inside ? value : splat(m.unknown);
+}
+
 struct PackState {
   v4f x, y, theta, c, s, v, delta;
 };
@@ -124,6 +177,7 @@ void rolloutCosts(const CostVolume& volume, const CostVolume::Frame& frame,
   const float c0 = static_cast<float>(std::cos(s0.theta)), sn0 = static_cast<float>(std::sin(s0.theta));
   const size_t stride = static_cast<size_t>(horizon) * 2;
   const float r2 = terms.has_next ? terms.switch_radius * terms.switch_radius : -1.f;
+  const CostVolume::Raw raw = volume.raw();
   for (int base = 0; base < count; base += P) {
     const float* u[P];
     for (int p = 0; p < P; ++p) u[p] = controls + stride * static_cast<size_t>(std::min(base + p, count - 1));
@@ -141,11 +195,14 @@ void rolloutCosts(const CostVolume& volume, const CostVolume::Frame& frame,
       const v4f v_des = {u[0][2 * t], u[1][2 * t], u[2][2 * t], u[3][2 * t]};
       const v4f d_des = {u[0][2 * t + 1], u[1][2 * t + 1], u[2][2 * t + 1], u[3][2 * t + 1]};
       stepPack(stepper, st, v_des, d_des);
+      v4i inside;
+      int lethal_lane[P];
+      const v4f cost = lookupPack(raw, frame, st.x, st.y, st.v, inside, lethal_lane);
       for (int p = 0; p < P; ++p) {
         if (blocked[p]) continue;  // frozen where it hit the obstacle
         const float x = st.x[p], y = st.y[p];
-        bool lethal;
-        const float j = volume.lookup(frame, x, y, st.v[p], lethal);
+        const bool lethal = lethal_lane[p] != 0;
+        const float j = cost[p];
         if (lethal) {
           blocked[p] = true;
           end_x[p] = x;

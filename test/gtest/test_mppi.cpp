@@ -12,6 +12,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <functional>
+#include <random>
 #include <string>
 
 namespace hdif {
@@ -353,6 +354,78 @@ TEST(Mppi, PlanAndSampleRolloutsStartAtState) {
   EXPECT_GT(plan.back().x, 5.0);  // heads for the goal
   EXPECT_EQ(mppi.sampleRollout(7, s).size(), plan.size());
   EXPECT_THROW(mppi.sampleRollout(testConfig().samples, s), std::out_of_range);
+}
+
+// The vectorised 4-lane hot loop against a plain scalar rollout built from the public pieces
+// (BicycleStepper<float>::step + CostVolume::lookup), including blocked rollouts, out-of-map
+// excursions, waypoint switching, and a batch that is not a multiple of the lane count.
+TEST(RolloutCosts, MatchScalarReference) {
+  Grid learned(testGeometry());
+  addLayer(learned, "cost_v1.0", [](double x, double y) { return float(0.3 + 0.2 * std::sin(x) * std::cos(y)); });
+  addLayer(learned, "cost_v2.0", [](double x, double y) { return float(0.6 + 0.3 * std::sin(2 * x + y)); });
+  addLayer(learned, "cost_v4.0", [](double x, double) { return float(0.1 * x); });
+  Grid local(testGeometry());
+  local.add("height_min", 0.0f);
+  addLayer(local, "height_max", [](double x, double y) { return std::hypot(x + 1.0, y - 0.5) < 1.5 ? 1.0f : 0.0f; });
+  const auto volume = makeVolume(learned, &local, 0.3);
+  const MppiConfig cfg = testConfig();
+  const BicycleStepper<float> stepper(cfg.vehicle, cfg.dt);
+  const int K = 37, T = 60;
+  std::mt19937 rng(9);
+  std::uniform_real_distribution<float> uv(0.0f, 3.0f), ud(-0.5f, 0.5f);
+  std::vector<float> controls(K * T * 2);
+  for (int i = 0; i < K * T; ++i) {
+    controls[2 * i] = uv(rng);
+    controls[2 * i + 1] = ud(rng);
+  }
+  VehicleState s0;
+  s0.x = -12.0;  // starts outside the map (x from -5 to 25), drives in
+  s0.y = 0.5;
+  s0.theta = 0.1;
+  s0.v = 2.5;
+  RolloutTerms terms;
+  terms.goal_x = 16.0f;
+  terms.goal_y = 1.0f;
+  terms.has_next = true;
+  terms.next_x = 20.0f;
+  terms.next_y = -3.0f;
+  terms.switch_radius = 6.0f;
+  terms.goal_weight = 2.0f;
+  const CostVolume::Frame frame = volume->frameAt(s0.x, s0.y);
+  std::vector<RolloutResult> got(K);
+  rolloutCosts(*volume, frame, stepper, s0, controls.data(), K, T, terms, got.data());
+  int blocked = 0, reached = 0;
+  for (int k = 0; k < K; ++k) {
+    float x = 0, y = 0, th = float(s0.theta), c = std::cos(th), s = std::sin(th), v = float(s0.v), d = 0;
+    float sum = 0;
+    bool is_blocked = false, is_reached = false;
+    for (int t = 0; t < T && !is_blocked; ++t) {
+      stepper.step(x, y, th, c, s, v, d, controls[(k * T + t) * 2], controls[(k * T + t) * 2 + 1]);
+      bool lethal;
+      const float j = volume->lookup(frame, x, y, v, lethal);
+      if (lethal) {
+        is_blocked = true;
+        break;
+      }
+      sum += j;
+      is_reached = is_reached || std::hypot(x - terms.goal_x, y - terms.goal_y) < terms.switch_radius;
+    }
+    const double to_go = is_reached ? std::hypot(x - terms.next_x, y - terms.next_y)
+                                    : std::hypot(x - terms.goal_x, y - terms.goal_y) +
+                                          std::hypot(terms.next_x - terms.goal_x, terms.next_y - terms.goal_y);
+    const double want = sum + terms.goal_weight * to_go + (is_blocked ? terms.blocked_cost : 0.0);
+    EXPECT_EQ(got[k].blocked, is_blocked) << k;
+    EXPECT_NEAR(got[k].cost, want, 1e-3 * std::abs(want)) << k;
+    blocked += is_blocked;
+    reached += is_reached;
+  }
+  EXPECT_GT(blocked, 0);  // the cases were exercised
+  EXPECT_LT(blocked, K);
+  EXPECT_GT(reached, 0);
+  // A rollout's cost does not depend on the batch it is computed in.
+  std::vector<RolloutResult> one(1);
+  rolloutCosts(*volume, frame, stepper, s0, controls.data() + 5 * T * 2, 1, T, terms, one.data());
+  EXPECT_EQ(one[0].cost, got[5].cost);
 }
 
 TEST(ShiftSequence, ShiftsByFractionalStepsAndHoldsTheEnd) {
