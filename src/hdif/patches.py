@@ -26,7 +26,6 @@ continuous channel. Models map NaN to 0 and normalise on their side.
 from __future__ import annotations
 
 import math
-from typing import Optional
 
 import numpy as np
 
