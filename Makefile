@@ -2,22 +2,26 @@
 #   make test   install what is missing, build, run every test (pytest, gtest, rostest)
 #   make demo   install, build, run the closed-loop demo on the simulated proving ground
 #   make build  install and build only
-# Variables: VENV (Python venv), WS (catkin workspace), JOBS (parallel build jobs).
+# Variables: VENV (Python venv), WS (catkin workspace), JOBS (parallel build jobs). By default
+# both live outside the source tree, in ~/.cache/hdif/<clone>-<hash> (`make where` prints it).
 SHELL := /bin/bash
 ROOT := $(CURDIR)
-VENV ?= $(ROOT)/.venv
-WS ?= $(ROOT)/.ws
+HDIF_STATE ?= $(shell bash $(ROOT)/tools/paths.sh STATE)
+VENV ?= $(HDIF_STATE)/venv
+WS ?= $(HDIF_STATE)/ws
 JOBS ?= 2
-STAMPS := $(ROOT)/.stamps
-PY := $(VENV)/bin/python3
-export VENV WS JOBS
+STAMPS := $(HDIF_STATE)/stamps
+export HDIF_STATE VENV WS JOBS
 
-.PHONY: all deps build test pytest demo bench clean distclean help
+.PHONY: all deps build test pytest demo bench clean distclean help where
 
 all: build
 
 help:
-	@sed -n '1,8p' Makefile
+	@sed -n '1,9p' Makefile
+
+where:
+	@echo "venv:      $(VENV)"; echo "workspace: $(WS)"
 
 $(STAMPS):
 	@mkdir -p $@
@@ -54,3 +58,4 @@ clean:
 
 distclean:
 	rm -rf $(WS) $(VENV) $(STAMPS)
+	-rmdir $(HDIF_STATE) 2>/dev/null

@@ -3,7 +3,9 @@
 # venv's interpreter so generated scripts and rostest nodes run in it.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
-VENV="${VENV:-$root/.venv}"; WS="${WS:-$root/.ws}"; JOBS="${JOBS:-2}"
+# shellcheck disable=SC1091
+source "$root/tools/paths.sh"
+JOBS="${JOBS:-2}"
 mkdir -p "$WS/src"
 if [ "$(readlink "$WS/src/hdif" 2>/dev/null)" != "$root" ]; then
   ln -sfn "$root" "$WS/src/hdif"

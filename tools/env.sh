@@ -1,8 +1,7 @@
 # Sourced by the tools: the catkin devel space plus the venv on PATH (so `python3` and rostest's
 # nodes use the venv interpreter). Users can `source tools/env.sh` too.
-_hdif_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-VENV="${VENV:-$_hdif_root/.venv}"
-WS="${WS:-$_hdif_root/.ws}"
+# shellcheck disable=SC1091
+source "$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)/paths.sh"
 if [ -f "$WS/devel/setup.bash" ]; then
   # shellcheck disable=SC1091
   source "$WS/devel/setup.bash"
@@ -11,4 +10,3 @@ export PATH="$VENV/bin:$PATH"
 export ROS_PYTHON_VERSION=3
 export MPLBACKEND="${MPLBACKEND:-Agg}"
 export ROS_HOME="${ROS_HOME:-$WS/ros_home}"
-unset _hdif_root

@@ -1,0 +1,20 @@
+# costmap_node defaults (loaded by launch/costmap.launch into the node's private namespace).
+map_frame: odom
+rate: 10.0                 # Hz; a costmap is published only when a new cloud arrived
+method: dense              # dense (hdif's one-pass path) | patch (the paper's per-patch method)
+stride: 0.2                # m between patch queries (patch path); the reference used 0.4 (900 patches)
+batch_size: 256
+speeds: [3.0, 5.0, 7.0, 10.0]   # one cost_v<speed> layer each, for speed-aware planning
+unknown_threshold: 0.5     # a window more than half unknown ...
+unknown_cost: 0.5          # ... gets this cost (the paper's choice)
+max_points: 400000         # bounded work per cloud: larger clouds are randomly subsampled
+odom_jump_m: 5.0           # an odometry jump larger than this resets the map
+time_backwards_tolerance: 0.5   # s; time going back further (bag loop) resets the map
+stale_after: 1.0           # s without clouds before /diagnostics reports the map stale
+tf_timeout: 0.05
+map:
+  resolution: 0.02
+  length_x: 12.0
+  length_y: 12.0
+  lookahead: 4.0           # map centre = robot + 4 m along the heading (the paper's -2..10 m)
+  max_height_above_base: 2.0

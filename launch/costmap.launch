@@ -1,0 +1,26 @@
+<!-- The learned costmap node alone. Example:
+     roslaunch hdif costmap.launch model:=$HOME/models/atv points:=/lidar/colored odom:=/odometry -->
+<launch>
+  <arg name="points" default="points"/>
+  <arg name="odom" default="odom"/>
+  <arg name="model" default="" doc="checkpoint path (x, x.json or x.safetensors)"/>
+  <arg name="local_map_only" default="false" doc="publish the local map without a model"/>
+  <arg name="method" default="dense" doc="dense | patch"/>
+  <arg name="rate" default="10.0"/>
+  <arg name="speeds" default="[3.0, 5.0, 7.0, 10.0]"/>
+  <arg name="map_frame" default="odom"/>
+  <arg name="config" default="$(find hdif)/config/costmap.yaml"/>
+  <arg name="output" default="screen"/>
+
+  <node pkg="hdif" type="costmap_node" name="costmap_node" output="$(arg output)" required="false">
+    <rosparam command="load" file="$(arg config)"/>
+    <param name="model" value="$(arg model)"/>
+    <param name="local_map_only" value="$(arg local_map_only)"/>
+    <param name="method" value="$(arg method)"/>
+    <param name="rate" value="$(arg rate)"/>
+    <param name="map_frame" value="$(arg map_frame)"/>
+    <rosparam param="speeds" subst_value="true">$(arg speeds)</rosparam>
+    <remap from="points" to="$(arg points)"/>
+    <remap from="odom" to="$(arg odom)"/>
+  </node>
+</launch>

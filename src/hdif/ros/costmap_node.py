@@ -1,0 +1,331 @@
+"""costmap_node: colourised clouds + odometry -> local map and learned, speed-aware costmap.
+
+in:  ``points`` (sensor_msgs/PointCloud2 with x, y, z, rgb, any frame tf can resolve),
+     ``odom`` (nav_msgs/Odometry), tf
+out: ``hdif/local_map`` (hdif/GridMap: r, g, b, height_min/max/mean/std, unknown),
+     ``hdif/costmap`` (hdif/GridMap: ``cost`` at the current speed, ``cost_v<speed>`` per
+     configured speed, ``unknown``), ``hdif/costmap_grid`` (nav_msgs/OccupancyGrid 0-100, -1
+     unknown), ``/diagnostics``
+
+All the work is in the cores (:mod:`hdif.mapping`, :mod:`hdif.infer`); this node registers clouds,
+keeps the map, runs the predictor on a timer and publishes. Rules it keeps:
+
+- a costmap is only published for a map that received a cloud since the last one: nothing stale
+  is republished as new (``hdif/costmap``'s stamp is the newest cloud's stamp);
+- bounded work per callback: clouds above ``~max_points`` are randomly subsampled (counted), the
+  cloud queue holds one message (older ones are dropped by rospy and counted from sequence gaps);
+- bad input never kills it: malformed/empty clouds, NaN points, unresolvable tf, NaN or jumping
+  odometry and time going backwards (a looping bag: map reset, logged) become diagnostics;
+- a model that fails to load (corrupt, mismatched) is reported and only the local map is published.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import threading
+import time
+
+import numpy as np
+import rospy
+import tf2_ros
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import OccupancyGrid, Odometry
+from sensor_msgs.msg import PointCloud2
+
+from hdif.infer import CostmapPredictor
+from hdif.mapping import LAYERS, LocalMap, LocalMapConfig
+from hdif.ros.conversions import GridMapFast, MessageFormatError, gridmap_from_arrays, pointcloud2_to_xyzrgb
+
+
+def quaternion_to_matrix(q) -> np.ndarray:
+    x, y, z, w = q.x, q.y, q.z, q.w
+    n = x * x + y * y + z * z + w * w
+    if not (n > 1e-12 and math.isfinite(n)):
+        raise ValueError("degenerate quaternion")
+    s = 2.0 / n
+    return np.array([
+        [1 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w)],
+        [s * (x * y + z * w), 1 - s * (x * x + z * z), s * (y * z - x * w)],
+        [s * (x * z - y * w), s * (y * z + x * w), 1 - s * (x * x + y * y)],
+    ])
+
+
+def yaw_of(q) -> float:
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def occupancy_from_cost(cost: np.ndarray, unknown: np.ndarray) -> np.ndarray:
+    """(rows, cols) grid_map-ordered cost -> OccupancyGrid data (row-major from the -x,-y corner).
+
+    OccupancyGrid cell (ix, iy) lies at origin + (ix, iy) * res with x along the width; grid_map's
+    (row, col) grow toward -x, -y, so flip both axes and transpose.
+    """
+    occ = np.clip(np.rint(np.nan_to_num(cost, nan=0.5) * 100.0), 0, 100).astype(np.int8)
+    occ[unknown > 0.5] = -1
+    return np.ascontiguousarray(occ[::-1, ::-1].T)
+
+
+class Rate:
+    """Messages per second over a sliding window of wall time."""
+
+    def __init__(self, window_s: float = 5.0):
+        self.window = window_s
+        self.times = collections.deque()
+
+    def tick(self):
+        now = time.monotonic()
+        self.times.append(now)
+        while self.times and self.times[0] < now - self.window:
+            self.times.popleft()
+
+    def hz(self) -> float:
+        if len(self.times) < 2:
+            return 0.0
+        return (len(self.times) - 1) / max(1e-6, self.times[-1] - self.times[0])
+
+
+class CostmapNode:
+    def __init__(self):
+        p = lambda name, default: rospy.get_param("~" + name, default)  # noqa: E731
+        self.map_frame = p("map_frame", "odom")
+        self.max_points = int(p("max_points", 400_000))
+        self.odom_jump_m = float(p("odom_jump_m", 5.0))
+        self.backwards_tolerance_s = float(p("time_backwards_tolerance", 0.5))
+        self.stale_after_s = float(p("stale_after", 1.0))
+        self.tf_timeout = float(p("tf_timeout", 0.05))
+        self.local_map_only = bool(p("local_map_only", False))
+        rate = float(p("rate", 10.0))
+        if not (rate > 0 and math.isfinite(rate)):
+            raise ValueError(f"costmap_node: ~rate must be > 0, got {rate}")
+        self.map_config = LocalMapConfig.from_dict(p("map", {}))
+        self.local_map = LocalMap(self.map_config)
+        self.lock = threading.Lock()
+        self.rng = np.random.default_rng(0)
+        self.odom = collections.deque(maxlen=200)  # (stamp, x, y, z, yaw, speed)
+        self.last_cloud_stamp = None
+        self.last_cloud_arrival = None  # monotonic wall time: the map's age must not depend on stamps
+        self.last_cloud_seq = None
+        self.new_data = False
+        self.counts = collections.Counter()
+        self.cloud_rate, self.odom_rate = Rate(), Rate()
+        self.last_latency = float("nan")
+        self.last_inference = float("nan")
+        self.model_status = (DiagnosticStatus.OK, "local map only (by request)")
+        self.predictor = None
+        if not self.local_map_only:
+            self.predictor = self._load_predictor(p)
+
+        self.tf_buffer = tf2_ros.Buffer(cache_time=rospy.Duration(30.0))
+        self.tf_listener = tf2_ros.TransformListener(self.tf_buffer)
+        self.pub_map = rospy.Publisher("hdif/local_map", GridMapFast, queue_size=1)
+        self.pub_cost = rospy.Publisher("hdif/costmap", GridMapFast, queue_size=1)
+        self.pub_grid = rospy.Publisher("hdif/costmap_grid", OccupancyGrid, queue_size=1)
+        self.pub_diag = rospy.Publisher("/diagnostics", DiagnosticArray, queue_size=2)
+        rospy.Subscriber("odom", Odometry, self.on_odom, queue_size=50)
+        # One cloud queued: when inference is slower than the sensor, old clouds are dropped.
+        rospy.Subscriber("points", PointCloud2, self.on_cloud, queue_size=1, buff_size=2 ** 26)
+        self.timer = rospy.Timer(rospy.Duration(1.0 / rate), self.on_timer)
+        self.diag_timer = rospy.Timer(rospy.Duration(1.0), self.on_diagnostics)
+
+    # ---- model --------------------------------------------------------------------------------
+
+    def _load_predictor(self, p):
+        from hdif.checkpoint import CheckpointError, load_checkpoint
+
+        path = p("model", "")
+        if not path:
+            raise ValueError("costmap_node: ~model is not set (set ~local_map_only:=true to publish "
+                             "the local map without a model)")
+        expect = p("expect_model", {}) or None
+        try:
+            model, meta, _ = load_checkpoint(path, expect=expect)
+            predictor = CostmapPredictor(
+                model, speeds=[float(s) for s in p("speeds", [3.0, 5.0, 7.0, 10.0])],
+                method=p("method", "dense" if model.config["type"].startswith("dense") else "patch"),
+                stride_m=float(p("stride", 0.2)), batch_size=int(p("batch_size", 256)),
+                unknown_threshold=float(p("unknown_threshold", 0.5)),
+                unknown_cost=float(p("unknown_cost", 0.5)),
+                autocast=p("bf16", None), device=p("device", None) or None)
+        except (CheckpointError, ValueError, OSError) as e:
+            self.model_status = (DiagnosticStatus.ERROR, f"model not loaded, publishing the local map only: {e}")
+            rospy.logerr("costmap_node: %s", self.model_status[1])
+            return None
+        self.model_status = (DiagnosticStatus.OK, f"{model.config['type']} from {path} ({predictor.method} path)")
+        rospy.loginfo("costmap_node: %s", self.model_status[1])
+        return predictor
+
+    # ---- inputs -------------------------------------------------------------------------------
+
+    def _reset(self, why: str):
+        rospy.logwarn("costmap_node: %s: resetting the local map", why)
+        self.local_map = LocalMap(self.map_config)
+        self.odom.clear()
+        self.tf_buffer.clear()
+        self.last_cloud_stamp = None
+        self.new_data = False
+        self.counts["map resets"] += 1
+
+    def on_odom(self, msg: Odometry):
+        self.odom_rate.tick()
+        pose, tw = msg.pose.pose, msg.twist.twist.linear
+        vals = (pose.position.x, pose.position.y, pose.position.z, pose.orientation.x,
+                pose.orientation.y, pose.orientation.z, pose.orientation.w, tw.x, tw.y, tw.z)
+        if not all(math.isfinite(v) for v in vals):
+            self.counts["odometry rejected (NaN/inf)"] += 1
+            return
+        t = msg.header.stamp.to_sec()
+        rec = (t, pose.position.x, pose.position.y, pose.position.z, yaw_of(pose.orientation),
+               math.sqrt(tw.x * tw.x + tw.y * tw.y + tw.z * tw.z))
+        with self.lock:
+            if self.odom:
+                last = self.odom[-1]
+                if t < last[0] - self.backwards_tolerance_s:
+                    self._reset(f"odometry time went backwards by {last[0] - t:.2f} s (bag loop?)")
+                elif math.hypot(rec[1] - last[1], rec[2] - last[2]) > self.odom_jump_m:
+                    self._reset(f"odometry jumped {math.hypot(rec[1] - last[1], rec[2] - last[2]):.1f} m")
+                elif t <= last[0]:
+                    return  # duplicate or slightly out of order: keep the newest
+            self.odom.append(rec)
+
+    def _pose_at(self, t: float):
+        """Robot (x, y, z, yaw, speed) at time t, interpolated from odometry; None if not covered."""
+        if not self.odom:
+            return None
+        stamps = [o[0] for o in self.odom]
+        k = int(np.searchsorted(stamps, t))
+        if k == 0:
+            return self.odom[0][1:] if stamps[0] - t < 0.1 else None
+        if k == len(stamps):
+            return self.odom[-1][1:] if t - stamps[-1] < 0.2 else None
+        a, b = self.odom[k - 1], self.odom[k]
+        w = (t - a[0]) / max(1e-9, b[0] - a[0])
+        dyaw = math.remainder(b[4] - a[4], 2 * math.pi)
+        return (a[1] + w * (b[1] - a[1]), a[2] + w * (b[2] - a[2]), a[3] + w * (b[3] - a[3]),
+                a[4] + w * dyaw, a[5] + w * (b[5] - a[5]))
+
+    def on_cloud(self, msg: PointCloud2):
+        self.cloud_rate.tick()
+        seq = msg.header.seq
+        if self.last_cloud_seq is not None and seq > self.last_cloud_seq + 1:
+            self.counts["clouds dropped (queue full)"] += seq - self.last_cloud_seq - 1
+        self.last_cloud_seq = seq
+        t = msg.header.stamp.to_sec()
+        try:
+            xyz, rgb = pointcloud2_to_xyzrgb(msg)
+        except MessageFormatError as e:
+            self.counts["clouds rejected (malformed)"] += 1
+            rospy.logwarn_throttle(5.0, f"costmap_node: dropping malformed cloud: {e}")
+            return
+        finite = np.isfinite(xyz).all(axis=1)
+        if not finite.all():
+            self.counts["points dropped (NaN/inf)"] += int((~finite).sum())
+            xyz, rgb = xyz[finite], rgb[finite]
+        if len(xyz) == 0:
+            self.counts["clouds empty"] += 1
+            return
+        if len(xyz) > self.max_points:
+            keep = self.rng.choice(len(xyz), self.max_points, replace=False)
+            self.counts["points subsampled away (max_points)"] += len(xyz) - self.max_points
+            xyz, rgb = xyz[keep], rgb[keep]
+        with self.lock:
+            if self.last_cloud_stamp is not None and t < self.last_cloud_stamp - self.backwards_tolerance_s:
+                self._reset(f"cloud time went backwards by {self.last_cloud_stamp - t:.2f} s (bag loop?)")
+            pose = self._pose_at(t)
+        if pose is None:
+            self.counts["clouds dropped (no odometry at stamp)"] += 1
+            return
+        try:
+            tf = self.tf_buffer.lookup_transform(self.map_frame, msg.header.frame_id, msg.header.stamp,
+                                                 rospy.Duration(self.tf_timeout))
+        except (tf2_ros.LookupException, tf2_ros.ConnectivityException, tf2_ros.ExtrapolationException) as e:
+            self.counts["clouds dropped (tf)"] += 1
+            rospy.logwarn_throttle(5.0, f"costmap_node: no transform {self.map_frame} <- "
+                                        f"{msg.header.frame_id or '<empty frame>'} at {t:.3f}: {e}")
+            return
+        R = quaternion_to_matrix(tf.transform.rotation)
+        tr = tf.transform.translation
+        pts = xyz.astype(np.float64) @ R.T + np.array([tr.x, tr.y, tr.z])
+        x, y, z, yaw, _ = pose
+        with self.lock:
+            self.local_map.insert(pts, rgb, pose=(x, y, yaw, z))
+            self.last_cloud_stamp = t if self.last_cloud_stamp is None else max(t, self.last_cloud_stamp)
+            self.last_cloud_arrival = time.monotonic()
+            self.new_data = True
+
+    # ---- outputs ------------------------------------------------------------------------------
+
+    def on_timer(self, event):
+        # rospy ends a Timer's thread on an uncaught exception: never let one escape.
+        try:
+            self._publish_outputs()
+        except Exception as e:  # noqa: BLE001 (reported, counted, and the node keeps running)
+            self.counts["output errors"] += 1
+            rospy.logerr_throttle(5.0, f"costmap_node: failed to publish outputs: {e!r}")
+
+    def _publish_outputs(self):
+        with self.lock:
+            if not self.new_data or self.last_cloud_stamp is None or not self.odom:
+                return
+            self.new_data = False
+            stamp = rospy.Time.from_sec(self.last_cloud_stamp)
+            layers = self.local_map.layers()
+            geometry = self.local_map.geometry
+            _, x, y, z, yaw, speed = self.odom[-1]
+        header = dict(frame_id=self.map_frame, stamp=stamp, center_z=z)
+        self.pub_map.publish(gridmap_from_arrays({n: layers[n] for n in LAYERS}, geometry, **header))
+        if self.predictor is None:
+            return
+        t0 = time.perf_counter()
+        try:
+            result = self.predictor.predict(layers, geometry, (x, y, yaw), speed)
+        except (ValueError, RuntimeError) as e:
+            self.counts["inference failures"] += 1
+            rospy.logerr_throttle(5.0, f"costmap_node: inference failed: {e}")
+            return
+        self.last_inference = time.perf_counter() - t0
+        self.pub_cost.publish(gridmap_from_arrays(result.layers, geometry, basic_layers=["cost"], **header))
+        grid = OccupancyGrid()
+        grid.header.frame_id = self.map_frame
+        grid.header.stamp = stamp
+        grid.info.map_load_time = stamp
+        grid.info.resolution = geometry.resolution
+        grid.info.width, grid.info.height = geometry.rows, geometry.cols
+        grid.info.origin.position.x = geometry.center_x - 0.5 * geometry.length_x
+        grid.info.origin.position.y = geometry.center_y - 0.5 * geometry.length_y
+        grid.info.origin.position.z = z
+        grid.info.origin.orientation.w = 1.0
+        # int8[]: genpy packs a sequence of ints (bytes would be read as unsigned).
+        grid.data = occupancy_from_cost(result.layers["cost"], result.layers["unknown"]).reshape(-1).tolist()
+        self.pub_grid.publish(grid)
+        self.last_latency = (rospy.Time.now() - stamp).to_sec()
+        self.counts["costmaps published"] += 1
+
+    def on_diagnostics(self, _event):
+        st = DiagnosticStatus(name="hdif: costmap_node", hardware_id="costmap")
+        level, msg = self.model_status
+        with self.lock:
+            age = (time.monotonic() - self.last_cloud_arrival) if self.last_cloud_arrival is not None else float("inf")
+            counts = dict(self.counts)
+        if level == DiagnosticStatus.OK and age > self.stale_after_s:
+            level, msg = DiagnosticStatus.WARN, f"map is stale: newest cloud {age:.1f} s old (nothing republished)"
+        st.level, st.message = level, msg
+        st.values = [KeyValue("clouds/s", f"{self.cloud_rate.hz():.1f}"),
+                     KeyValue("odometry/s", f"{self.odom_rate.hz():.1f}"),
+                     KeyValue("map age [s]", f"{age:.2f}"),
+                     KeyValue("latency cloud->costmap [s]", f"{self.last_latency:.3f}"),
+                     KeyValue("inference [s]", f"{self.last_inference:.3f}")]
+        st.values += [KeyValue(k, str(v)) for k, v in sorted(counts.items())]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = rospy.Time.now()
+        self.pub_diag.publish(arr)
+
+
+def main():
+    rospy.init_node("costmap_node")
+    try:
+        CostmapNode()
+    except ValueError as e:
+        rospy.logfatal(str(e))
+        raise SystemExit(2)
+    rospy.spin()
