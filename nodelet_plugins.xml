@@ -6,4 +6,13 @@
       `cell_x` and `cell_y`. Used to pin the Python and C++ conversions to each other.
     </description>
   </class>
+  <class name="hdif/MppiController" type="hdif::MppiControllerNodelet" base_class_type="nodelet::Nodelet">
+    <description>
+      Fuses hdif/costmap (learned, speed-aware) with a lethal-height layer and an optional external
+      nav_msgs/OccupancyGrid, and drives to a goal or along waypoints with MPPI over the kinematic
+      bicycle model. Publishes cmd_vel, hdif/ackermann_cmd, hdif/plan, hdif/fused_costmap,
+      hdif/rollouts and /diagnostics; stops when the costmap or odometry is stale or invalid.
+      See docs/nodelet.md.
+    </description>
+  </class>
 </library>

@@ -1,0 +1,229 @@
+#include <hdif/ros/mppi_glue.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <limits>
+#include <stdexcept>
+
+namespace hdif {
+namespace glue {
+
+namespace {
+
+constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+
+std::string seconds(double s) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%.2f", s);
+  return buf;
+}
+
+std::string layerList(const Grid& grid) {
+  std::string out = "[";
+  for (size_t i = 0; i < grid.layers().size(); ++i) out += (i ? ", " : "") + grid.layers()[i];
+  return out + "]";
+}
+
+bool sameGeometry(const GridGeometry& a, const GridGeometry& b) {
+  const double tol = 1e-6 * a.resolution;
+  return a.rows == b.rows && a.cols == b.cols && std::abs(a.resolution - b.resolution) <= 1e-9 &&
+         std::abs(a.center.x() - b.center.x()) <= tol && std::abs(a.center.y() - b.center.y()) <= tol;
+}
+
+}  // namespace
+
+double yawOf(const geometry_msgs::Quaternion& q) {
+  const double n = std::sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w);
+  if (!std::isfinite(n) || n < 1e-6) return std::numeric_limits<double>::quiet_NaN();
+  const double x = q.x / n, y = q.y / n, z = q.z / n, w = q.w / n;
+  return std::atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z));
+}
+
+Pose2D toPose2D(const geometry_msgs::Pose& pose) {
+  return Pose2D{pose.position.x, pose.position.y, yawOf(pose.orientation)};
+}
+
+std::string staleReason(const std::string& name, bool received, double stamp, double now,
+                        double timeout) {
+  if (!received) return "no " + name + " received yet";
+  const double age = now - stamp;
+  if (!std::isfinite(age)) return name + " stamp is not finite";
+  if (age > timeout) return name + " is " + seconds(age) + " s old (timeout " + seconds(timeout) + " s)";
+  if (age < -timeout) return name + " is stamped " + seconds(-age) + " s in the future";
+  return "";
+}
+
+std::string odometryProblem(const nav_msgs::Odometry& odom) {
+  const auto& p = odom.pose.pose.position;
+  if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z))
+    return "odometry position is not finite";
+  if (!std::isfinite(yawOf(odom.pose.pose.orientation)))
+    return "odometry orientation is not a valid quaternion";
+  const auto& t = odom.twist.twist;
+  if (!std::isfinite(t.linear.x) || !std::isfinite(t.angular.z)) return "odometry twist is not finite";
+  return "";
+}
+
+double estimateSteering(double speed, double yaw_rate, const BicycleParams& vehicle,
+                        double model_estimate, double min_speed) {
+  double delta = std::isfinite(model_estimate) ? model_estimate : 0.0;
+  if (std::isfinite(speed) && std::isfinite(yaw_rate) && std::abs(speed) >= min_speed &&
+      std::abs(speed) > 0.0)
+    delta = std::atan(vehicle.wheelbase * yaw_rate / speed);
+  return std::min(std::max(delta, -vehicle.delta_max), vehicle.delta_max);
+}
+
+double lagSteering(double current, double commanded, double k_delta, double elapsed,
+                   double delta_max) {
+  double d = std::isfinite(current) ? current : 0.0;
+  if (std::isfinite(elapsed) && elapsed > 0.0 && std::isfinite(commanded))
+    d = commanded + (d - commanded) * std::exp(-k_delta * elapsed);
+  return std::min(std::max(d, -delta_max), delta_max);
+}
+
+OccupancyGrid occupancyFromMessage(const nav_msgs::OccupancyGrid& msg, const Pose2D& origin_in_map) {
+  OccupancyGrid grid;
+  grid.resolution = msg.info.resolution;
+  grid.width = static_cast<int>(std::min<uint32_t>(msg.info.width, 1u << 30));
+  grid.height = static_cast<int>(std::min<uint32_t>(msg.info.height, 1u << 30));
+  grid.origin_x = origin_in_map.x;
+  grid.origin_y = origin_in_map.y;
+  grid.origin_yaw = origin_in_map.yaw;
+  grid.data = msg.data;
+  try {
+    grid.validate();
+  } catch (const std::invalid_argument& e) {
+    throw MessageFormatError(std::string("external costmap: ") + e.what());
+  }
+  return grid;
+}
+
+LethalSource parseLethalSource(const std::string& name) {
+  if (name == "auto") return LethalSource::kAuto;
+  if (name == "costmap") return LethalSource::kCostmap;
+  if (name == "local_map") return LethalSource::kLocalMap;
+  if (name == "none") return LethalSource::kNone;
+  throw std::invalid_argument("lethal_source must be one of auto, costmap, local_map, none; got '" +
+                              name + "'");
+}
+
+void CostmapPipelineConfig::validate() const {
+  fusion.validate();
+  lethal.validate();
+}
+
+Grid::Layer resampleNearest(const Grid& src, const Grid::Layer& layer, const GridGeometry& target) {
+  if (layer.rows() != src.rows() || layer.cols() != src.cols())
+    throw std::invalid_argument("resampleNearest: layer is not the source grid's size");
+  Grid tgt(target);
+  Grid::Layer out(target.rows, target.cols);
+  for (int c = 0; c < target.cols; ++c)
+    for (int r = 0; r < target.rows; ++r) {
+      const Eigen::Vector2d p = tgt.position(r, c);
+      int sr, sc;
+      out(r, c) = src.index(p.x(), p.y(), sr, sc) ? layer(sr, sc) : kNaN;
+    }
+  return out;
+}
+
+FusedCostmap fuseCostmap(Grid costmap, const Grid* local_map, const OccupancyGrid* external,
+                         const CostmapPipelineConfig& config) {
+  config.validate();
+  const GridGeometry geom = costmap.geometry();
+  if (geom.rows < 2 || geom.cols < 2)
+    throw MessageFormatError("costmap is " + std::to_string(geom.rows) + " x " +
+                             std::to_string(geom.cols) + " cells; the planner needs at least 2 x 2");
+  const FusionConfig& fusion = config.fusion;
+
+  // The learned layers the fusion will read.
+  std::vector<SpeedLayer> speeds;
+  try {
+    speeds = findSpeedLayers(costmap, fusion.learned_prefix);
+  } catch (const std::invalid_argument& e) {
+    throw MessageFormatError(std::string("costmap: ") + e.what());
+  }
+  std::vector<std::string> learned;
+  for (const SpeedLayer& s : speeds) learned.push_back(s.name);
+  if (costmap.has(fusion.learned_fallback)) learned.push_back(fusion.learned_fallback);
+  if (fusion.use_learned) {
+    if (learned.empty())
+      throw MessageFormatError("costmap has no learned cost layer (neither '" + fusion.learned_prefix +
+                               "<speed>' nor '" + fusion.learned_fallback + "') among " +
+                               layerList(costmap));
+    // A layer without a single valid cell is a broken producer, not an unexplored world (that is
+    // what the `unknown` layer says): refuse it rather than plan on the unknown cost everywhere.
+    for (const std::string& name : learned)
+      if (!costmap.at(name).array().isFinite().any())
+        throw MessageFormatError("costmap layer '" + name + "' has no finite cell (all NaN or infinite)");
+  }
+
+  // The producer's unknown mask: its fill value is replaced by this planner's unknown cost.
+  if (!config.unknown_layer.empty() && costmap.has(config.unknown_layer)) {
+    const Grid::Layer unknown_mask = costmap.at(config.unknown_layer);
+    const Grid::Layer nan = Grid::Layer::Constant(geom.rows, geom.cols, kNaN);
+    for (const std::string& name : learned) {
+      Grid::Layer& layer = costmap.at(name);
+      layer = (unknown_mask.array() >= 0.5f).select(nan, layer);
+    }
+  }
+
+  FusedCostmap out;
+  Grid::Layer lethal;
+  const LethalConfig& lc = config.lethal;
+  const std::string heights = "'" + lc.height_max_layer + "' and '" + lc.ground_layer + "'";
+  const bool costmap_heights = costmap.has(lc.height_max_layer) && costmap.has(lc.ground_layer);
+  const LethalSource source = config.lethal_source;
+  if ((source == LethalSource::kAuto || source == LethalSource::kCostmap) && costmap_heights) {
+    lethal = lethalLayer(costmap, lc);
+    out.lethal_from = "costmap";
+  } else if (source == LethalSource::kCostmap) {
+    out.note = "costmap has no " + heights + " layers";
+  } else if (source == LethalSource::kAuto || source == LethalSource::kLocalMap) {
+    if (!local_map) {
+      out.note = std::string(source == LethalSource::kAuto ? "costmap has no " + heights + " layers and " : "") +
+                 "no local map received";
+    } else if (local_map->geometry().frame_id != geom.frame_id) {
+      out.note = "local map is in frame '" + local_map->geometry().frame_id + "', costmap in '" +
+                 geom.frame_id + "'";
+    } else if (!local_map->has(lc.height_max_layer) || !local_map->has(lc.ground_layer)) {
+      out.note = "local map has no " + heights + " layers";
+    } else {
+      const Grid::Layer l = lethalLayer(*local_map, lc);
+      lethal = sameGeometry(local_map->geometry(), geom) ? l : resampleNearest(*local_map, l, geom);
+      out.lethal_from = "local_map";
+    }
+  } else {
+    out.note = "lethal_source is 'none'";
+  }
+  if (!fusion.use_learned && out.lethal_from.empty() && !external)
+    throw MessageFormatError("baseline mode (use_learned_cost false) has nothing to plan on: " + out.note);
+
+  try {
+    out.grid = fuseCostmaps(geom, &costmap, out.lethal_from.empty() ? nullptr : &lethal, external, fusion);
+    if (!learned.empty())
+      out.grid.add("learned", costmap.at(costmap.has(fusion.learned_fallback) ? fusion.learned_fallback
+                                                                             : speeds.front().name));
+    out.volume = CostVolume::fromFused(out.grid, static_cast<float>(fusion.unknown_cost));
+  } catch (const std::invalid_argument& e) {
+    throw MessageFormatError(std::string("costmap: ") + e.what());
+  }
+  return out;
+}
+
+geometry_msgs::Twist toTwist(const Control& command, double wheelbase) {
+  geometry_msgs::Twist t;
+  t.linear.x = command.v_des;
+  t.angular.z = command.v_des * std::tan(command.delta_des) / wheelbase;
+  return t;
+}
+
+hdif::AckermannDrive toAckermann(const Control& command) {
+  hdif::AckermannDrive d;
+  d.speed = static_cast<float>(command.v_des);
+  d.steering_angle = static_cast<float>(command.delta_des);
+  return d;
+}
+
+}  // namespace glue
+}  // namespace hdif

@@ -1,0 +1,779 @@
+// hdif/MppiController: fuses the learned costmap with the lethal-height layer (and an optional
+// external occupancy grid) and drives to a goal with MPPI over the bicycle model (DESIGN.md §5).
+// Topics, parameters, frames and the watchdog are documented in docs/nodelet.md.
+//
+// Threads, so that nothing slow sits in front of a command:
+//  - costmap / local map / external / odom / goal callbacks run on the manager's multi-threaded
+//    queue; the costmap callback does the fusion and lays out the cost volume (tens of ms on a
+//    600 x 600 map) and hands the result over as an immutable shared_ptr;
+//  - the control timer has its own callback queue and spinner thread: watchdog, state, solve,
+//    command, then the plan; it never waits for a costmap to be fused;
+//  - a visualisation thread turns a throttled snapshot of some rollouts into a MarkerArray, so
+//    building and serialising markers for rviz never delays the next control step.
+#include <hdif/AckermannDriveStamped.h>
+#include <hdif/GridMap.h>
+#include <hdif/MppiControllerConfig.h>
+#include <hdif/mppi.hpp>
+#include <hdif/ros/grid_map_conversions.hpp>
+#include <hdif/ros/mppi_glue.hpp>
+
+#include <boost/make_shared.hpp>
+#include <diagnostic_msgs/DiagnosticStatus.h>
+#include <diagnostic_updater/diagnostic_updater.h>
+#include <dynamic_reconfigure/server.h>
+#include <geometry_msgs/PoseStamped.h>
+#include <geometry_msgs/Twist.h>
+#include <nav_msgs/OccupancyGrid.h>
+#include <nav_msgs/Odometry.h>
+#include <nav_msgs/Path.h>
+#include <nodelet/nodelet.h>
+#include <pluginlib/class_list_macros.hpp>
+#include <ros/callback_queue.h>
+#include <ros/ros.h>
+#include <tf2/exceptions.h>
+#include <tf2_geometry_msgs/tf2_geometry_msgs.h>
+#include <tf2_ros/buffer.h>
+#include <tf2_ros/transform_listener.h>
+#include <visualization_msgs/MarkerArray.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <condition_variable>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace hdif {
+
+namespace {
+
+using diagnostic_msgs::DiagnosticStatus;
+
+// Why the controller is doing what it does; `key` (no numbers in it) decides when a change is
+// worth an immediate /diagnostics message.
+struct Verdict {
+  int8_t level = DiagnosticStatus::OK;
+  std::string key;
+  std::string message;
+};
+
+geometry_msgs::Quaternion yawQuaternion(double yaw) {
+  geometry_msgs::Quaternion q;
+  q.z = std::sin(0.5 * yaw);
+  q.w = std::cos(0.5 * yaw);
+  return q;
+}
+
+}  // namespace
+
+class MppiControllerNodelet : public nodelet::Nodelet {
+ public:
+  ~MppiControllerNodelet() override {
+    if (control_spinner_) control_spinner_->stop();
+    control_timer_.stop();
+    {
+      std::lock_guard<std::mutex> lock(vis_mutex_);
+      vis_quit_ = true;
+    }
+    vis_cv_.notify_all();
+    if (vis_thread_.joinable()) vis_thread_.join();
+  }
+
+ private:
+  // ---------------------------------------------------------------------------------------------
+  // Setup
+
+  void onInit() override {
+    ros::NodeHandle& nh = getMTNodeHandle();
+    ros::NodeHandle& pnh = getPrivateNodeHandle();
+
+    control_rate_ = pnh.param("control_rate", 20.0);
+    if (!(control_rate_ > 0.0) || !std::isfinite(control_rate_)) {
+      NODELET_ERROR_STREAM("MppiController: ~control_rate must be > 0, got " << control_rate_ << "; using 20");
+      control_rate_ = 20.0;
+    }
+    threads_ = std::max(1, pnh.param("threads", 1));
+    seed_ = static_cast<uint64_t>(std::max(0, pnh.param("seed", 1)));
+    rollouts_rate_ = pnh.param("rollouts_rate", 2.0);
+    rollouts_shown_ = std::max(0, pnh.param("rollouts_shown", 16));
+    steering_min_speed_ = pnh.param("steering_min_speed", 0.5);
+    base_frame_ = pnh.param<std::string>("base_frame", "base_link");
+    publish_speed_layers_ = pnh.param("publish_speed_layers", false);
+    const std::string lethal_source = pnh.param<std::string>("lethal_source", "auto");
+    try {
+      lethal_source_ = glue::parseLethalSource(lethal_source);
+    } catch (const std::invalid_argument& e) {
+      NODELET_ERROR_STREAM("MppiController: " << e.what() << "; using auto");
+      lethal_source_ = glue::LethalSource::kAuto;
+    }
+    loadRobotProfile(pnh);
+
+    tf_listener_ = std::make_unique<tf2_ros::TransformListener>(tf_buffer_, nh, true);
+
+    costmap_sub_ = nh.subscribe("hdif/costmap", 1, &MppiControllerNodelet::onCostmap, this);
+    local_map_sub_ = nh.subscribe("hdif/local_map", 1, &MppiControllerNodelet::onLocalMap, this);
+    external_sub_ = nh.subscribe("external_costmap", 1, &MppiControllerNodelet::onExternal, this);
+    odom_sub_ = nh.subscribe("odom", 5, &MppiControllerNodelet::onOdom, this, ros::TransportHints().tcpNoDelay());
+    goal_sub_ = nh.subscribe("goal", 1, &MppiControllerNodelet::onGoal, this);
+    waypoints_sub_ = nh.subscribe("waypoints", 1, &MppiControllerNodelet::onWaypoints, this);
+
+    fused_pub_ = nh.advertise<hdif::GridMap>("hdif/fused_costmap", 1);
+    cmd_pub_ = nh.advertise<geometry_msgs::Twist>("cmd_vel", 1);
+    ackermann_pub_ = nh.advertise<hdif::AckermannDriveStamped>("hdif/ackermann_cmd", 1);
+    plan_pub_ = nh.advertise<nav_msgs::Path>("hdif/plan", 1);
+    rollouts_pub_ = nh.advertise<visualization_msgs::MarkerArray>("hdif/rollouts", 1);
+
+    diagnostics_ = std::make_unique<diagnostic_updater::Updater>(getNodeHandle(), pnh, getName());
+    diagnostics_->setHardwareID(base_frame_);
+    diagnostics_->add("MPPI controller", this, &MppiControllerNodelet::diagnose);
+
+    reconfigure_ = std::make_unique<dynamic_reconfigure::Server<hdif::MppiControllerConfig>>(reconfigure_mutex_, pnh);
+    reconfigure_->setCallback(
+        [this](hdif::MppiControllerConfig& c, uint32_t level) { onReconfigure(c, level); });
+
+    vis_thread_ = std::thread(&MppiControllerNodelet::visualizationLoop, this);
+
+    // The control loop gets its own queue and thread: a costmap being fused on the shared pool
+    // must not delay a command (or a watchdog stop).
+    ros::NodeHandle control_nh(getNodeHandle());
+    control_nh.setCallbackQueue(&control_queue_);
+    control_timer_ = control_nh.createTimer(ros::Duration(1.0 / control_rate_),
+                                            &MppiControllerNodelet::onControl, this);
+    control_spinner_ = std::make_unique<ros::AsyncSpinner>(1, &control_queue_);
+    control_spinner_->start();
+    NODELET_INFO_STREAM("MppiController: " << control_rate_ << " Hz, wheelbase " << vehicle_.wheelbase
+                        << " m, max speed " << vehicle_.v_max << " m/s, lethal source " << lethal_source);
+  }
+
+  // The robot profile (config/robots/<name>.yaml) loaded under ~robot.
+  void loadRobotProfile(ros::NodeHandle& pnh) {
+    vehicle_ = BicycleParams();
+    const std::string k = "robot/kinematics/";
+    if (!pnh.hasParam(k + "wheelbase_m"))
+      NODELET_WARN("MppiController: no robot profile under ~robot (load config/robots/<name>.yaml "
+                   "there); using the core's default vehicle");
+    vehicle_.wheelbase = pnh.param(k + "wheelbase_m", vehicle_.wheelbase);
+    vehicle_.k_v = pnh.param(k + "k_v", vehicle_.k_v);
+    vehicle_.k_delta = pnh.param(k + "k_steer", vehicle_.k_delta);
+    vehicle_.v_min = 0.0;  // forward only, as in the paper: the setpoint noise never reverses
+    vehicle_.v_max = pnh.param(k + "max_speed_mps", vehicle_.v_max);
+    vehicle_.delta_max = pnh.param(k + "max_steer_rad", vehicle_.delta_max);
+    vehicle_.v_des_min = 0.0;
+    vehicle_.v_des_max = vehicle_.v_max;
+    vehicle_.delta_des_max = vehicle_.delta_max;
+    try {
+      vehicle_.validate();
+    } catch (const std::invalid_argument& e) {
+      NODELET_ERROR_STREAM("MppiController: robot profile rejected (" << e.what() << "); using the core's default vehicle");
+      vehicle_ = BicycleParams();
+    }
+    // Footprint inflation: rollouts are checked at the rear-axle point, so lethal cells grow by
+    // half the width plus a margin unless the user set a radius.
+    double width = 0.0;
+    if (!pnh.hasParam("lethal_inflation_radius") && pnh.getParam(k + "width_m", width) && width > 0.0)
+      pnh.setParam("lethal_inflation_radius", 0.5 * width + 0.25);
+  }
+
+  void onReconfigure(hdif::MppiControllerConfig& config, uint32_t /*level*/) {
+    std::lock_guard<std::mutex> lock(params_mutex_);
+    params_ = config;
+    solver_dirty_ = true;  // cheap to rebuild; the core has no setter for its weights
+    have_params_ = true;
+  }
+
+  MppiConfig solverConfig(const hdif::MppiControllerConfig& p) const {
+    MppiConfig c;
+    c.samples = p.samples;
+    c.horizon = p.horizon;
+    c.dt = p.dt;
+    c.temperature = p.temperature;
+    c.control_cost_weight = p.control_cost_weight;
+    c.sigma_v = p.sigma_v;
+    c.sigma_delta = p.sigma_delta;
+    c.noise_correlation = p.noise_correlation;
+    c.map_weight = p.map_weight;
+    c.goal_weight = p.goal_weight;
+    c.threads = threads_;
+    c.seed = seed_;
+    c.smoothing_half_window = p.smoothing_half_window;
+    c.smoothing_order = p.smoothing_order;
+    c.waypoint_radius = p.waypoint_radius;
+    c.vehicle = vehicle_;
+    c.vehicle.v_des_max = std::min(std::max(p.target_speed, 0.0), vehicle_.v_max);
+    return c;
+  }
+
+  glue::CostmapPipelineConfig pipelineConfig(const hdif::MppiControllerConfig& p) const {
+    glue::CostmapPipelineConfig c;
+    c.fusion.use_learned = p.use_learned_cost;
+    c.fusion.unknown_cost = p.unknown_cost;
+    c.fusion.external_weight = p.external_weight;
+    c.fusion.external_lethal_threshold = p.external_lethal_threshold;
+    c.lethal.height_threshold = p.lethal_height;
+    c.lethal.inflation_radius = p.lethal_inflation_radius;
+    c.lethal.ground_window = p.ground_window;
+    c.lethal_source = lethal_source_;
+    return c;
+  }
+
+  bool params(hdif::MppiControllerConfig& out) {
+    std::lock_guard<std::mutex> lock(params_mutex_);
+    out = params_;
+    return have_params_;
+  }
+
+  // ---------------------------------------------------------------------------------------------
+  // Inputs
+
+  void rejectCostmap(const std::string& why) {
+    {
+      std::lock_guard<std::mutex> lock(input_mutex_);
+      volume_.reset();
+      costmap_problem_ = "costmap rejected: " + why;
+      ++costmaps_rejected_;
+    }
+    NODELET_WARN_STREAM_THROTTLE(1.0, "MppiController: costmap rejected: " << why);
+  }
+
+  void onCostmap(const hdif::GridMap::ConstPtr& msg) {
+    hdif::MppiControllerConfig p;
+    if (!params(p)) return;
+    const auto t0 = std::chrono::steady_clock::now();
+    try {
+      Grid costmap = fromMessage(*msg);
+      if (costmap.geometry().frame_id.empty()) throw MessageFormatError("costmap has an empty frame_id");
+      const glue::CostmapPipelineConfig config = pipelineConfig(p);
+
+      // The local map for the lethal layer, when the costmap itself has no height layers.
+      hdif::GridMap::ConstPtr local_msg;
+      nav_msgs::OccupancyGrid::ConstPtr external_msg;
+      {
+        std::lock_guard<std::mutex> lock(input_mutex_);
+        local_msg = local_map_msg_;
+        external_msg = external_msg_;
+      }
+      const bool costmap_heights =
+          costmap.has(config.lethal.height_max_layer) && costmap.has(config.lethal.ground_layer);
+      std::unique_ptr<Grid> local_map;
+      std::string local_note;
+      if (local_msg && !costmap_heights && lethal_source_ != glue::LethalSource::kCostmap &&
+          lethal_source_ != glue::LethalSource::kNone) {
+        const double skew = std::abs((msg->info.header.stamp - local_msg->info.header.stamp).toSec());
+        if (skew > p.local_map_timeout) {
+          local_note = "local map is " + std::to_string(skew) + " s apart from the costmap";
+        } else {
+          try {
+            local_map = std::make_unique<Grid>(
+                fromMessage(*local_msg, {config.lethal.height_max_layer, config.lethal.ground_layer}));
+          } catch (const MessageFormatError& e) {
+            local_note = std::string("local map unusable: ") + e.what();
+          }
+        }
+      }
+      std::string external_note;
+      OccupancyGrid external_grid;
+      bool have_external = false;
+      if (external_msg) {
+        const double age = (msg->info.header.stamp - external_msg->header.stamp).toSec();
+        if (std::abs(age) > p.external_timeout) {
+          external_note = "external costmap is " + std::to_string(age) + " s older than the costmap: ignored";
+        } else {
+          std::string err;
+          geometry_msgs::TransformStamped tf;
+          if (!lookup(costmap.geometry().frame_id, external_msg->header.frame_id, tf, err)) {
+            external_note = "external costmap ignored: " + err;
+          } else {
+            geometry_msgs::Pose origin;
+            tf2::doTransform(external_msg->info.origin, origin, tf);
+            try {
+              external_grid = glue::occupancyFromMessage(*external_msg, glue::toPose2D(origin));
+              have_external = true;
+            } catch (const MessageFormatError& e) {
+              external_note = e.what();
+            }
+          }
+        }
+      }
+
+      glue::FusedCostmap fused =
+          glue::fuseCostmap(std::move(costmap), local_map.get(), have_external ? &external_grid : nullptr, config);
+      if (fused.note.empty()) fused.note = local_note;
+      const double fuse_ms =
+          std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+      {
+        std::lock_guard<std::mutex> lock(input_mutex_);
+        volume_ = fused.volume;
+        costmap_received_ = true;
+        costmap_stamp_ = msg->info.header.stamp.toSec();
+        costmap_frame_ = msg->info.header.frame_id;
+        costmap_problem_.clear();
+        lethal_from_ = fused.lethal_from;
+        lethal_note_ = local_note.empty() ? fused.note : local_note;
+        external_note_ = external_note;
+        fuse_ms_ = fuse_ms;
+        ++costmaps_used_;
+      }
+      if (fused_pub_.getNumSubscribers() > 0) publishFused(fused.grid, *msg);
+    } catch (const MessageFormatError& e) {
+      rejectCostmap(e.what());
+    } catch (const std::invalid_argument& e) {  // a configuration the core refused
+      rejectCostmap(std::string("configuration: ") + e.what());
+    }
+  }
+
+  void publishFused(const Grid& fused, const hdif::GridMap& in) {
+    std::vector<std::string> layers;
+    for (const char* name : {"learned", "lethal", "external", "fused"})
+      if (fused.has(name)) layers.push_back(name);
+    if (publish_speed_layers_)
+      for (const std::string& name : fused.layers())
+        if (name.rfind("fused_v", 0) == 0) layers.push_back(name);
+    hdif::GridMapPtr out = boost::make_shared<hdif::GridMap>();
+    toMessage(fused, *out, layers, {"fused"});
+    out->info.header = in.info.header;
+    out->info.pose.position.z = in.info.pose.position.z;
+    fused_pub_.publish(out);
+  }
+
+  void onLocalMap(const hdif::GridMap::ConstPtr& msg) {
+    std::lock_guard<std::mutex> lock(input_mutex_);
+    local_map_msg_ = msg;  // decoded lazily, only when a costmap needs it
+  }
+
+  void onExternal(const nav_msgs::OccupancyGrid::ConstPtr& msg) {
+    std::lock_guard<std::mutex> lock(input_mutex_);
+    external_msg_ = msg;
+  }
+
+  void onOdom(const nav_msgs::Odometry::ConstPtr& msg) {
+    const std::string problem = glue::odometryProblem(*msg);
+    std::lock_guard<std::mutex> lock(input_mutex_);
+    odom_received_ = true;
+    odom_problem_ = problem;
+    if (problem.empty()) {
+      odom_ = msg;
+    } else {
+      ++odom_rejected_;
+    }
+  }
+
+  void setGoalPoses(std::vector<geometry_msgs::PoseStamped> poses, const std::string& problem) {
+    std::lock_guard<std::mutex> lock(input_mutex_);
+    goal_poses_ = problem.empty() ? std::move(poses) : std::vector<geometry_msgs::PoseStamped>();
+    goal_problem_ = problem;
+    goal_next_ = 0;
+    goal_reached_ = false;
+    ++goal_version_;
+  }
+
+  static std::string poseProblem(const geometry_msgs::PoseStamped& p, const std::string& what) {
+    if (!std::isfinite(p.pose.position.x) || !std::isfinite(p.pose.position.y))
+      return what + " position is not finite";
+    if (p.header.frame_id.empty()) return what + " has an empty frame_id";
+    return "";
+  }
+
+  void onGoal(const geometry_msgs::PoseStamped::ConstPtr& msg) {
+    setGoalPoses({*msg}, poseProblem(*msg, "goal"));
+  }
+
+  // An empty path cancels the goal.
+  void onWaypoints(const nav_msgs::Path::ConstPtr& msg) {
+    std::vector<geometry_msgs::PoseStamped> poses = msg->poses;
+    std::string problem;
+    for (size_t i = 0; i < poses.size() && problem.empty(); ++i) {
+      if (poses[i].header.frame_id.empty()) poses[i].header.frame_id = msg->header.frame_id;
+      problem = poseProblem(poses[i], "waypoint " + std::to_string(i));
+    }
+    setGoalPoses(std::move(poses), problem);
+  }
+
+  // target <- source at the latest common time; identity for the same frame.
+  bool lookup(const std::string& target, const std::string& source, geometry_msgs::TransformStamped& tf,
+              std::string& err) {
+    if (source == target) {
+      tf = geometry_msgs::TransformStamped();
+      tf.transform.rotation.w = 1.0;
+      return true;
+    }
+    try {
+      tf = tf_buffer_.lookupTransform(target, source, ros::Time(0));
+      return true;
+    } catch (const tf2::TransformException& e) {
+      err = "no transform from '" + source + "' to '" + target + "': " + e.what();
+      return false;
+    }
+  }
+
+  // ---------------------------------------------------------------------------------------------
+  // Control
+
+  void rebuildSolver(const hdif::MppiControllerConfig& p) {
+    try {
+      mppi_ = std::make_unique<Mppi>(solverConfig(p));
+      solver_problem_.clear();
+    } catch (const std::invalid_argument& e) {
+      // Keep driving with the previous solver if there is one; say so either way.
+      solver_problem_ = std::string("MPPI parameters rejected: ") + e.what();
+      NODELET_ERROR_STREAM("MppiController: " << solver_problem_);
+    }
+  }
+
+  void publishCommand(const Control& u, const ros::Time& now) {
+    cmd_pub_.publish(boost::make_shared<geometry_msgs::Twist>(glue::toTwist(u, vehicle_.wheelbase)));
+    hdif::AckermannDriveStampedPtr a = boost::make_shared<hdif::AckermannDriveStamped>();
+    a->header.stamp = now;
+    a->header.frame_id = base_frame_;
+    a->drive = glue::toAckermann(u);
+    ackermann_pub_.publish(a);
+    last_command_ = u;
+  }
+
+  void stop(const Verdict& why, const ros::Time& now) {
+    // Zero speed; the steering is held where it is (a stop is not a reason to jerk the wheel).
+    Control u;
+    u.v_des = 0.0;
+    u.delta_des = std::isfinite(last_command_.delta_des) ? last_command_.delta_des : 0.0;
+    publishCommand(u, now);
+    if (mppi_) mppi_->reset();
+    verdict_ = why;
+  }
+
+  void onControl(const ros::TimerEvent&) {
+    const ros::Time now = ros::Time::now();
+    const double t = now.toSec();
+    if (have_last_tick_ && t < last_tick_) {
+      // Time went backwards (a looping bag in sim time): the warm start is from another timeline.
+      if (mppi_) mppi_->reset();
+    }
+    const double tick_dt = have_last_tick_ ? t - last_tick_ : 0.0;
+    last_tick_ = t;
+    have_last_tick_ = true;
+    model_steering_ = glue::lagSteering(model_steering_, last_command_.delta_des, vehicle_.k_delta,
+                                        tick_dt, vehicle_.delta_max);
+
+    hdif::MppiControllerConfig p;
+    bool dirty = false;
+    {
+      std::lock_guard<std::mutex> lock(params_mutex_);
+      p = params_;
+      dirty = solver_dirty_ && have_params_;
+      solver_dirty_ = false;
+    }
+    if (dirty) rebuildSolver(p);
+
+    controlStep(p, now);
+    if (verdict_.key != published_key_) {
+      published_key_ = verdict_.key;
+      diagnostics_->force_update();  // a new reason to stop (or to go) is news now, not in a second
+    } else {
+      diagnostics_->update();
+    }
+  }
+
+  void controlStep(const hdif::MppiControllerConfig& p, const ros::Time& now) {
+    const double t = now.toSec();
+    // Snapshot the inputs.
+    nav_msgs::Odometry::ConstPtr odom;
+    std::shared_ptr<const CostVolume> volume;
+    std::vector<geometry_msgs::PoseStamped> goals;
+    std::string costmap_problem, odom_problem, goal_problem, costmap_frame;
+    bool costmap_received, odom_received, goal_reached;
+    double costmap_stamp;
+    size_t goal_next;
+    uint64_t goal_version;
+    {
+      std::lock_guard<std::mutex> lock(input_mutex_);
+      odom = odom_;
+      volume = volume_;
+      costmap_problem = costmap_problem_;
+      odom_problem = odom_problem_;
+      costmap_received = costmap_received_;
+      odom_received = odom_received_;
+      costmap_stamp = costmap_stamp_;
+      costmap_frame = costmap_frame_;
+      goal_problem = goal_problem_;
+      goal_reached = goal_reached_;
+      goal_next = goal_next_;
+      goal_version = goal_version_;
+      if (!goal_reached && goal_next < goal_poses_.size())
+        goals.assign(goal_poses_.begin() + goal_next, goal_poses_.end());
+    }
+    costmap_age_ = costmap_received ? t - costmap_stamp : NAN;
+    odom_age_ = odom ? t - odom->header.stamp.toSec() : NAN;
+
+    // The watchdog: every reason not to drive, most fundamental first.
+    if (!mppi_) return stop({DiagnosticStatus::ERROR, "solver", solver_problem_}, now);
+    if (!costmap_problem.empty()) return stop({DiagnosticStatus::ERROR, "costmap_rejected", costmap_problem}, now);
+    std::string why = glue::staleReason("costmap", costmap_received, costmap_stamp, t, p.costmap_timeout);
+    if (!why.empty()) return stop({DiagnosticStatus::ERROR, "costmap_stale", "stopped: " + why}, now);
+    if (!odom_problem.empty()) return stop({DiagnosticStatus::ERROR, "odom_invalid", "stopped: " + odom_problem}, now);
+    why = glue::staleReason("odometry", odom_received && odom, odom ? odom->header.stamp.toSec() : 0.0, t,
+                            p.odom_timeout);
+    if (!why.empty()) return stop({DiagnosticStatus::ERROR, "odom_stale", "stopped: " + why}, now);
+    if (!goal_problem.empty()) return stop({DiagnosticStatus::ERROR, "goal_invalid", "stopped: " + goal_problem}, now);
+    if (goal_reached) return stop({DiagnosticStatus::OK, "goal_reached", "goal reached"}, now);
+    if (goals.empty()) return stop({DiagnosticStatus::OK, "no_goal", "idle: no goal"}, now);
+
+    // The vehicle state in the costmap frame.
+    geometry_msgs::TransformStamped tf;
+    std::string err;
+    if (!lookup(costmap_frame, odom->header.frame_id, tf, err))
+      return stop({DiagnosticStatus::ERROR, "odom_tf", "stopped: odometry " + err}, now);
+    geometry_msgs::Pose pose;
+    tf2::doTransform(odom->pose.pose, pose, tf);
+    const glue::Pose2D pose2d = glue::toPose2D(pose);
+    VehicleState state;
+    state.x = pose2d.x;
+    state.y = pose2d.y;
+    state.theta = pose2d.yaw;
+    state.v = odom->twist.twist.linear.x;  // twist is in the child (body) frame, REP 105
+    state.delta = glue::estimateSteering(state.v, odom->twist.twist.angular.z, vehicle_, model_steering_,
+                                         steering_min_speed_);
+
+    // The remaining waypoints in the costmap frame, re-transformed every step so a goal in a
+    // global frame follows the odom drift; the solver's own waypoint switching then runs on
+    // this list and its index is carried back.
+    std::vector<Eigen::Vector2d> waypoints;
+    std::map<std::string, geometry_msgs::TransformStamped> tfs;
+    for (const geometry_msgs::PoseStamped& g : goals) {
+      auto it = tfs.find(g.header.frame_id);
+      if (it == tfs.end()) {
+        if (!lookup(costmap_frame, g.header.frame_id, tf, err))
+          return stop({DiagnosticStatus::ERROR, "goal_tf", "stopped: goal " + err}, now);
+        it = tfs.emplace(g.header.frame_id, tf).first;
+      }
+      geometry_msgs::Point q;
+      tf2::doTransform(g.pose.position, q, it->second);
+      waypoints.emplace_back(q.x, q.y);
+    }
+
+    const auto t0 = std::chrono::steady_clock::now();
+    MppiResult r;
+    try {
+      mppi_->setCostVolume(volume);
+      mppi_->setWaypoints(waypoints);
+      r = mppi_->solve(state, t);
+    } catch (const std::exception& e) {  // a non-finite waypoint after a bad transform
+      return stop({DiagnosticStatus::ERROR, "solve", std::string("stopped: ") + e.what()}, now);
+    }
+    solve_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+    last_result_ = r;
+    {
+      std::lock_guard<std::mutex> lock(input_mutex_);
+      if (goal_version_ == goal_version) {  // a new goal that came in meanwhile wins
+        goal_next_ = goal_next + static_cast<size_t>(std::max(0, r.waypoint_index));
+        if (r.status == MppiStatus::kGoalReached) goal_reached_ = true;  // latched: no circling back
+      }
+      waypoint_total_ = goal_next + goals.size();
+    }
+    if (r.stop) {
+      const bool reached = r.status == MppiStatus::kGoalReached;
+      const int8_t level = reached ? DiagnosticStatus::OK
+                           : r.status == MppiStatus::kAllBlocked ? DiagnosticStatus::WARN
+                                                                 : DiagnosticStatus::ERROR;
+      return stop({level, reached ? "goal_reached" : toString(r.status),
+                   reached ? "goal reached" : std::string("stopped: ") + toString(r.status)}, now);
+    }
+    publishCommand(r.command, now);
+    verdict_ = {DiagnosticStatus::OK, "driving", "driving"};
+    if (lethal_from_snapshot().empty())
+      verdict_ = {DiagnosticStatus::WARN, "driving_no_lethal", "driving without a lethal-height layer"};
+
+    publishPlan(state, costmap_frame, now);
+    maybeSnapshotRollouts(state, volume, costmap_frame, now);
+  }
+
+  std::string lethal_from_snapshot() {
+    std::lock_guard<std::mutex> lock(input_mutex_);
+    return lethal_from_;
+  }
+
+  void publishPlan(const VehicleState& state, const std::string& frame, const ros::Time& now) {
+    if (plan_pub_.getNumSubscribers() == 0) return;
+    nav_msgs::PathPtr path = boost::make_shared<nav_msgs::Path>();
+    path->header.stamp = now;
+    path->header.frame_id = frame;
+    for (const VehicleState& s : mppi_->plan(state)) {
+      geometry_msgs::PoseStamped ps;
+      ps.header = path->header;
+      ps.pose.position.x = s.x;
+      ps.pose.position.y = s.y;
+      ps.pose.orientation = yawQuaternion(s.theta);
+      path->poses.push_back(ps);
+    }
+    plan_pub_.publish(path);
+  }
+
+  // ---------------------------------------------------------------------------------------------
+  // Visualisation (throttled, own thread)
+
+  struct VisSnapshot {
+    std::vector<std::vector<VehicleState>> rollouts;
+    std::shared_ptr<const CostVolume> volume;
+    std::string frame;
+    ros::Time stamp;
+  };
+
+  void maybeSnapshotRollouts(const VehicleState& state, const std::shared_ptr<const CostVolume>& volume,
+                             const std::string& frame, const ros::Time& now) {
+    if (rollouts_shown_ == 0 || !(rollouts_rate_ > 0.0) || rollouts_pub_.getNumSubscribers() == 0) return;
+    if ((now - last_vis_).toSec() < 1.0 / rollouts_rate_ && now >= last_vis_) return;
+    last_vis_ = now;
+    // Only the state sequences are computed here (a few dozen model steps each); markers are
+    // built and published by the visualisation thread.
+    VisSnapshot snap;
+    const int K = mppi_->config().samples;
+    const int n = std::min(rollouts_shown_, K);
+    for (int i = 0; i < n; ++i) snap.rollouts.push_back(mppi_->sampleRollout(static_cast<int>(static_cast<long>(i) * K / n), state));
+    snap.volume = volume;
+    snap.frame = frame;
+    snap.stamp = now;
+    {
+      std::lock_guard<std::mutex> lock(vis_mutex_);
+      vis_snapshot_ = std::make_unique<VisSnapshot>(std::move(snap));
+    }
+    vis_cv_.notify_one();
+  }
+
+  void visualizationLoop() {
+    while (true) {
+      std::unique_ptr<VisSnapshot> snap;
+      {
+        std::unique_lock<std::mutex> lock(vis_mutex_);
+        vis_cv_.wait(lock, [&] { return vis_quit_ || vis_snapshot_; });
+        if (vis_quit_) return;
+        snap = std::move(vis_snapshot_);
+      }
+      visualization_msgs::MarkerArrayPtr markers = boost::make_shared<visualization_msgs::MarkerArray>();
+      const ros::Duration lifetime(rollouts_rate_ > 0.0 ? 2.0 / rollouts_rate_ : 1.0);
+      for (size_t i = 0; i < snap->rollouts.size(); ++i) {
+        visualization_msgs::Marker m;
+        m.header.frame_id = snap->frame;
+        m.header.stamp = snap->stamp;
+        m.ns = "rollouts";
+        m.id = static_cast<int>(i);
+        m.type = visualization_msgs::Marker::LINE_STRIP;
+        m.action = visualization_msgs::Marker::ADD;
+        m.pose.orientation.w = 1.0;
+        m.scale.x = 0.04;
+        m.lifetime = lifetime;
+        bool blocked = false;
+        for (const VehicleState& s : snap->rollouts[i]) {
+          geometry_msgs::Point q;
+          q.x = s.x;
+          q.y = s.y;
+          m.points.push_back(q);
+          if (snap->volume && snap->volume->lethalAt(s.x, s.y)) blocked = true;
+        }
+        // Blocked rollouts red, free ones green; sample 0 (the warm-started nominal) brighter.
+        m.color.r = blocked ? 1.0f : 0.1f;
+        m.color.g = blocked ? 0.1f : 0.8f;
+        m.color.b = 0.1f;
+        m.color.a = i == 0 ? 1.0f : 0.5f;
+        markers->markers.push_back(m);
+      }
+      rollouts_pub_.publish(markers);
+    }
+  }
+
+  // ---------------------------------------------------------------------------------------------
+  // Diagnostics (called from the control thread by update / force_update)
+
+  void diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat) {
+    stat.summary(verdict_.level, verdict_.message);
+    std::lock_guard<std::mutex> lock(input_mutex_);
+    stat.add("costmap age [s]", costmap_age_);
+    stat.add("odometry age [s]", odom_age_);
+    stat.add("costmaps used", costmaps_used_);
+    stat.add("costmaps rejected", costmaps_rejected_);
+    stat.add("odometry messages rejected", odom_rejected_);
+    stat.add("lethal layer from", lethal_from_.empty() ? std::string("none") : lethal_from_);
+    if (!lethal_note_.empty()) stat.add("lethal layer note", lethal_note_);
+    if (!external_note_.empty()) stat.add("external costmap", external_note_);
+    stat.add("fusion time [ms]", fuse_ms_);
+    stat.add("solve time [ms]", solve_ms_);
+    stat.add("waypoint", std::to_string(goal_next_) + " of " + std::to_string(waypoint_total_));
+    stat.add("best rollout cost", last_result_.min_cost);
+    stat.add("blocked rollouts", last_result_.blocked_samples);
+    stat.add("effective samples", last_result_.effective_samples);
+    stat.add("command speed [m/s]", last_command_.v_des);
+    stat.add("command steering [rad]", last_command_.delta_des);
+    if (!solver_problem_.empty()) stat.add("solver", solver_problem_);
+  }
+
+  // ---------------------------------------------------------------------------------------------
+  // Fixed at start
+  double control_rate_ = 20.0;
+  int threads_ = 1;
+  uint64_t seed_ = 1;
+  double rollouts_rate_ = 2.0;
+  int rollouts_shown_ = 16;
+  double steering_min_speed_ = 0.5;
+  bool publish_speed_layers_ = false;
+  std::string base_frame_;
+  glue::LethalSource lethal_source_ = glue::LethalSource::kAuto;
+  BicycleParams vehicle_;
+
+  ros::Subscriber costmap_sub_, local_map_sub_, external_sub_, odom_sub_, goal_sub_, waypoints_sub_;
+  ros::Publisher fused_pub_, cmd_pub_, ackermann_pub_, plan_pub_, rollouts_pub_;
+  tf2_ros::Buffer tf_buffer_;
+  std::unique_ptr<tf2_ros::TransformListener> tf_listener_;
+  std::unique_ptr<diagnostic_updater::Updater> diagnostics_;
+  boost::recursive_mutex reconfigure_mutex_;
+  std::unique_ptr<dynamic_reconfigure::Server<hdif::MppiControllerConfig>> reconfigure_;
+
+  // Reconfigurable parameters
+  std::mutex params_mutex_;
+  hdif::MppiControllerConfig params_;
+  bool have_params_ = false;
+  bool solver_dirty_ = false;
+
+  // Inputs and what they became (input_mutex_)
+  std::mutex input_mutex_;
+  nav_msgs::Odometry::ConstPtr odom_;
+  bool odom_received_ = false;
+  std::string odom_problem_;
+  std::shared_ptr<const CostVolume> volume_;
+  bool costmap_received_ = false;
+  double costmap_stamp_ = 0.0;
+  std::string costmap_frame_, costmap_problem_, lethal_from_, lethal_note_, external_note_;
+  hdif::GridMap::ConstPtr local_map_msg_;
+  nav_msgs::OccupancyGrid::ConstPtr external_msg_;
+  std::vector<geometry_msgs::PoseStamped> goal_poses_;
+  std::string goal_problem_;
+  size_t goal_next_ = 0, waypoint_total_ = 0;
+  bool goal_reached_ = false;
+  uint64_t goal_version_ = 0;
+  int costmaps_used_ = 0, costmaps_rejected_ = 0, odom_rejected_ = 0;
+  double fuse_ms_ = NAN;
+
+  // Control thread only
+  ros::CallbackQueue control_queue_;
+  std::unique_ptr<ros::AsyncSpinner> control_spinner_;
+  ros::Timer control_timer_;
+  std::unique_ptr<Mppi> mppi_;
+  std::string solver_problem_ = "MPPI solver not built yet (no parameters)";
+  Control last_command_;
+  MppiResult last_result_;
+  Verdict verdict_{DiagnosticStatus::WARN, "starting", "starting"};
+  std::string published_key_;
+  double last_tick_ = 0.0, model_steering_ = 0.0, solve_ms_ = NAN, costmap_age_ = NAN, odom_age_ = NAN;
+  bool have_last_tick_ = false;
+  ros::Time last_vis_;
+
+  // Visualisation thread
+  std::mutex vis_mutex_;
+  std::condition_variable vis_cv_;
+  std::unique_ptr<VisSnapshot> vis_snapshot_;
+  bool vis_quit_ = false;
+  std::thread vis_thread_;
+};
+
+}  // namespace hdif
+
+PLUGINLIB_EXPORT_CLASS(hdif::MppiControllerNodelet, nodelet::Nodelet)
