@@ -907,6 +907,7 @@ def build_dataset(bags: list, profile: DatasetProfile, out, cfg: Optional[Datase
     if prog["complete"]:
         log(f"hdif dataset: {out} is already complete (same bags and settings); nothing to do")
         return shards.read_manifest(out)
+    _write_progress(out, prog)  # the digest is on disk before any shard is
     done = {b["index"] for b in prog["bags_done"]}
     n_shards_done = prog["bags_done"][-1]["shards_after"] if prog["bags_done"] else 0
     removed = _truncate_output(out, n_shards_done)

@@ -6,7 +6,8 @@ a rough band (``ROUGH_X``) and green elsewhere. The bag follows the simulator's 
 incl. gravity), ``/odom`` (odom -> base_link, twist in the child frame), ``/tf`` and latched
 ``/tf_static`` (base_link -> lidar, base_link -> imu). Both sensors are mounted with non-trivial
 extrinsics so registration mistakes show. The IMU vibrates at 12 Hz with an amplitude that grows
-with speed on the rough band, so the bandpower label of a window is predictable.
+with speed, varies smoothly over the ground and jumps on the rough band, so the bandpower label
+of a window is predictable and spread out.
 
 Faults for the bad-input tests are switched on by keyword (see :func:`write_drive_bag`). The PointCloud2
 layout is built here by hand (not with hdif's own converter) so the reader is checked against an
@@ -92,7 +93,7 @@ class Drive:
     def vibration(self, t):
         """Vertical acceleration (base frame, without gravity) at time(s) t since start."""
         x, y, _, _ = self.state(t)
-        amp = np.where(world_rough(x, y), 1.5 * self.speed, 0.1 * self.speed)
+        amp = self.speed * (0.1 + 0.3 * (1 + np.sin(0.8 * x + 0.3 * y)) + 1.5 * world_rough(x, y))
         return amp * np.sin(2 * math.pi * 12.0 * np.asarray(t))
 
 
@@ -195,12 +196,12 @@ def write_drive_bag(path, drive: Drive = None, *, skip_topics=(), imu_swap_every
         for i in range(1, stamps.size - 1, imu_swap_every):
             order[i], order[i + 1] = order[i + 1], order[i]
         stamps, a_imu = stamps[order], a_imu[order]
-    for t_rel, a in zip(stamps, a_imu):
+    for slot, t_rel, a in zip(imu_times, stamps, a_imu):
         m = Imu()
         m.header.frame_id, m.header.stamp = "imu", stamp_of(t_rel, names["imu"])
         m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z = (float(v) for v in a)
         m.orientation.w = 1.0
-        put(names["imu"], m, float(t_rel))
+        put(names["imu"], m, float(slot))  # received in its slot: the stamps are what is out of order
 
     cloud_times = np.arange(0.0, d.duration_s, 1.0 / d.cloud_hz)
     clouds = []
