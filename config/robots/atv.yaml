@@ -42,10 +42,10 @@ lidar:                  # Velodyne Ultra Puck-like, mounted with the camera
   elev_max_deg: 15.0
   az_res_deg: 0.4
   min_range_m: 1.0
-  max_range_m: 40.0
+  max_range_m: 35.0
   range_noise_m: 0.015
   step0_m: 0.05          # ray-march sample spacing at the sensor ...
-  step_gain: 0.008       # ... growing by this fraction of the range
+  step_gain: 0.01        # ... growing by this fraction of the range
 camera:                  # forward colour camera: points outside its view carry no colour, dropped
   x: 1.25
   y: 0.0

@@ -41,10 +41,10 @@ lidar:                  # Ouster OS1-64-like (64 beams, +-22.5 deg)
   elev_max_deg: 22.5
   az_res_deg: 0.7
   min_range_m: 0.8
-  max_range_m: 40.0
+  max_range_m: 35.0
   range_noise_m: 0.02
   step0_m: 0.05
-  step_gain: 0.008
+  step_gain: 0.01
 camera:
   x: 0.8
   y: 0.0

@@ -164,8 +164,12 @@ def resample(points: np.ndarray, spacing: float) -> np.ndarray:
     return np.stack([np.interp(si, s, p[:, 0]), np.interp(si, s, p[:, 1])], axis=1)
 
 
-def dist_to_polyline(x, y, pts: np.ndarray, chunk: int = 64) -> np.ndarray:
-    """Euclidean distance of points (any shape) to a polyline, chunked over segments."""
+def dist_to_polyline(x, y, pts: np.ndarray, chunk: int = 64, max_dist: float | None = None) -> np.ndarray:
+    """Euclidean distance of points (any shape) to a polyline, chunked over segments.
+
+    With ``max_dist``, segments farther than that from the points' bounding box are skipped, so
+    distances beyond ``max_dist`` may come back larger than the truth (inf when nothing is near):
+    for threshold tests on long routes."""
     x = np.asarray(x, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
     shape = x.shape
@@ -174,6 +178,12 @@ def dist_to_polyline(x, y, pts: np.ndarray, chunk: int = 64) -> np.ndarray:
     best = np.full(px.shape[0], np.inf)
     a = pts[:-1]
     b = pts[1:]
+    if max_dist is not None and len(a) > chunk and px.size:
+        lo_x, hi_x = px.min() - max_dist, px.max() + max_dist
+        lo_y, hi_y = py.min() - max_dist, py.max() + max_dist
+        near = ((np.maximum(a[:, 0], b[:, 0]) >= lo_x) & (np.minimum(a[:, 0], b[:, 0]) <= hi_x)
+                & (np.maximum(a[:, 1], b[:, 1]) >= lo_y) & (np.minimum(a[:, 1], b[:, 1]) <= hi_y))
+        a, b = a[near], b[near]
     for i in range(0, len(a), chunk):
         ax, ay = a[i:i + chunk, 0], a[i:i + chunk, 1]
         dx, dy = b[i:i + chunk, 0] - ax, b[i:i + chunk, 1] - ay

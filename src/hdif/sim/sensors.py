@@ -102,10 +102,8 @@ class Lidar:
         px = p[0] + dx[:, None] * self.ranges[None, :]
         py = p[1] + dy[:, None] * self.ranges[None, :]
         w = world.window(float(px.min()), float(py.min()), float(px.max()), float(py.max()))
-        ground = w.bilinear("ground", px, py)
-        solid = w.nearest("solid", px, py)
-        veg = w.nearest("veg", px, py)
-        cls = w.nearest("cls", px, py)
+        d = w.sample(px, py, nearest=("solid", "veg", "cls"), bilinear=("ground",))
+        ground, solid, veg, cls = d["ground"], d["solid"], d["veg"], d["cls"]
         canopy = np.zeros_like(veg)
         has = veg > 0
         if has.any():

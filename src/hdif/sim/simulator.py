@@ -78,8 +78,12 @@ class Simulator:
             raise ValueError(f"Simulator: IMU rate {robot.imu.rate_hz} Hz must divide the internal rate "
                              f"{1 / self.dt:g} Hz")
         self.imu_div = int(round(imu_div))
+        if self.n_sub % self.imu_div:
+            raise ValueError(f"Simulator: the IMU rate {robot.imu.rate_hz} Hz must divide the odometry rate "
+                             f"times the internal steps ({self.n_sub} per {self.dt_ctrl:g} s)")
         self.planar = Planar(robot)
         self.susp = Suspension(robot, self.dt)
+        self.susp.batch(self.n_sub)
         self.waves = world.waves.filtered(robot.suspension.tyre_contact_m)
         self.imu = Imu(robot, self.rng)
         self.odom = OdometrySource(robot, self.rng)
@@ -118,15 +122,28 @@ class Simulator:
         c, s = math.cos(yaw), math.sin(yaw)
         return x + c * fx - s * self.footprint[:, 1], y + s * fx + c * self.footprint[:, 1]
 
+    def swept_points(self, x, y, yaw, ahead: float):
+        """Points of the strip the footprint sweeps driving ``ahead`` metres straight on."""
+        k = self.robot.kinematics
+        front = k.length_m - k.rear_overhang_m
+        fx = np.arange(front, front + max(ahead, 0.0) + 1e-9, 0.25)
+        fy = self.footprint[self.footprint[:, 0] == self.footprint[0, 0], 1]
+        FX, FY = np.meshgrid(fx, fy, indexing="ij")
+        c, s = math.cos(yaw), math.sin(yaw)
+        return x + c * FX.ravel() - s * FY.ravel(), y + s * FX.ravel() + c * FY.ravel()
+
     def rigid_in(self, px, py):
         """Kind of the first rigid obstacle among points, or None."""
         _, solid, kind = self.world.lookup(px, py)
         bad = np.isin(kind, terrain.RIGID_KINDS) & (solid > 0.05)
         return int(kind[bad][0]) if bad.any() else None
 
-    def reset(self, x, y, yaw):
-        """Teleport to a pose at rest (the safety driver's 'put back on course')."""
-        self.state = PlanarState(float(x), float(y), float(yaw), 0.0, 0.0)
+    def reset(self, x, y, yaw, speed: float = 0.0):
+        """Teleport to a pose (the safety driver's 'put back on course'), at rest by default; a
+        ``speed`` starts the vehicle already rolling (for short measurements at a set speed)."""
+        if not all(math.isfinite(v) for v in (x, y, yaw, speed)):
+            raise ValueError(f"Simulator.reset: non-finite pose/speed {(x, y, yaw, speed)}")
+        self.state = PlanarState(float(x), float(y), float(yaw), float(speed), 0.0)
         wx, wy = self.wheel_positions(np.array(x), np.array(y), np.array(yaw))
         road = self.world.road_height(wx, wy, self.waves)[0]
         self.susp.reset(road)
@@ -215,19 +232,31 @@ class Simulator:
             events.append(Collision(self.t + self.dt_ctrl, start.x, start.y, hit))
         wx, wy = self.wheel_positions(xs, ys, yaws)
         road = self.world.road_height(wx, wy, self.waves)[0]
-        susp = self.susp
-        for i in range(n):
-            ax, ay = accs[i], vs[i] * yrs[i]
-            zdd = susp.step(road[i], ax, ay)[0]
-            self._yaw_rate = yrs[i]
-            self._sub_count += 1
-            # Specific force at the CG in the body frame: R^T (a_world + g z).
-            cy_, sy_ = math.cos(yaws[i]), math.sin(yaws[i])
-            f_world = np.array([ax * cy_ - ay * sy_, ax * sy_ + ay * cy_, zdd + G])
-            R = rpy_to_matrix(susp.roll, susp.pitch, yaws[i])
-            self.imu.accumulate(R.T @ f_world, self._body_rates())
-            if self._sub_count % self.imu_div == 0:
-                events.append(self.imu.emit(self.t + (i + 1) * self.dt))
+        U = np.empty((n, 7))
+        U[:, 0:4] = road
+        U[:, 4] = accs
+        U[:, 5] = vs * yrs
+        U[:, 6] = 1.0
+        X, acc = self.susp.run(U)
+        pitch, roll = X[:, 1], X[:, 2]
+        pd, rd = X[:, 8], X[:, 9]
+        cp, sp = np.cos(pitch), np.sin(pitch)
+        cr, sr = np.cos(roll), np.sin(roll)
+        # Specific force at the CG in the body frame, R^T (a_world + g z) with R = Rz Ry Rx: undoing
+        # the yaw leaves (a_long, a_lat, z'' + g), then pitch, then roll.
+        f1x, f1y, f1z = accs, U[:, 5], acc[:, 0] + G
+        f2x = cp * f1x - sp * f1z
+        f2z = sp * f1x + cp * f1z
+        fb = np.stack([f2x, cr * f1y + sr * f2z, -sr * f1y + cr * f2z], axis=1)
+        wb = np.stack([rd - sp * yrs, cr * pd + sr * cp * yrs, -sr * pd + cr * cp * yrs], axis=1)
+        k = self.imu_div
+        fb_mean = fb.reshape(n // k, k, 3).mean(axis=1)
+        wb_mean = wb.reshape(n // k, k, 3).mean(axis=1)
+        for m in range(n // k):
+            self.imu.accumulate(fb_mean[m], wb_mean[m])
+            events.append(self.imu.emit(self.t + (m + 1) * k * self.dt))
+        self._yaw_rate = float(yrs[-1])
+        self._sub_count += n
         self.t += self.dt_ctrl
         # Round away float drift so stamps stay on the control grid.
         self.t = round(self.t / self.dt_ctrl) * self.dt_ctrl

@@ -98,6 +98,34 @@ class Suspension:
         # Static sag on flat ground: body reference height = state z - z0.
         self.z0 = float(self.equilibrium(np.zeros(4))[0])
 
+    def batch(self, n: int):
+        """Precompute the n-step response so :meth:`run` advances n steps with one product:
+        x_k = Ad^k x_0 + sum_{j<k} Ad^(k-1-j) Bd u_j, k = 1..n."""
+        ns, nu = self.Ad.shape[0], self.Bd.shape[1]
+        phi = np.zeros((n, ns, ns))
+        gam = np.zeros((n, ns, n, nu))
+        P = np.eye(ns)
+        powers = [P]
+        for k in range(1, n + 1):
+            P = self.Ad @ P
+            powers.append(P)
+            phi[k - 1] = P
+        for k in range(1, n + 1):
+            for j in range(k):
+                gam[k - 1, :, j, :] = powers[k - 1 - j] @ self.Bd
+        self._n = n
+        self._phi = phi.reshape(n * ns, ns)
+        self._gam = gam.reshape(n * ns, n * nu)
+
+    def run(self, U: np.ndarray):
+        """Advance len(U) (= the batch size) steps with inputs U (n, 7): returns the states after
+        each step (n, 14) and the body accelerations (z'', p'', r'') at them (n, 3)."""
+        n = self._n
+        X = (self._phi @ self.x + self._gam @ U.reshape(-1)).reshape(n, -1)
+        self.x = X[-1].copy()
+        acc = X @ self.A[7:10].T + U @ self.B[7:10].T
+        return X, acc
+
     def equilibrium(self, road: np.ndarray) -> np.ndarray:
         u = np.concatenate([road, [0.0, 0.0, 1.0]])
         return -np.linalg.solve(self.A, self.B @ u)

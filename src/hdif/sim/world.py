@@ -7,8 +7,9 @@ of tile (tx, ty) lies at (tx * T + i * res, ty * T + j * res), and the last row/
 first of the next tile, so bilinear interpolation never crosses a tile.
 
 Layers: ``ground`` (hills + the lidar-visible part of the micro-relief, m), ``cls`` (ground class id),
-``veg`` (compliant canopy height above ground, m), ``solid`` (rigid object height above ground, m)
-and ``kind`` (object kind, terrain.KIND_*).
+``veg`` (compliant canopy height above ground, m), ``solid`` (rigid object height above ground, m),
+``kind`` (object kind, terrain.KIND_*), and for the wheels ``hills`` (the large-scale heightfield)
+and ``rmod`` (per-patch roughness multiplier).
 
 Rasters exported for evaluation use :class:`hdif.grid.GridGeometry` (grid_map conventions).
 """
@@ -26,7 +27,11 @@ from . import terrain
 from .course import (AreaFeature, CircleFeature, Course, PathFeature, dist_to_polyline, load_course,
                      polygon_contains, resample, uniform_course)
 
-_LAYERS = ("ground", "cls", "veg", "solid", "kind")
+# Per-class appearance tables: (colour, tint direction) and (brightness var, tint var, grain, amp).
+_LOOK_RGB = (np.array([c.colour for c in terrain.GROUND_CLASSES], dtype=np.float64),
+             np.array([c.tint_dir for c in terrain.GROUND_CLASSES], dtype=np.float64))
+_LOOK = np.array([[c.brightness_var, c.tint_var, c.grain_m, c.grain_amp] for c in terrain.GROUND_CLASSES]).T
+_LAYERS = ("ground", "cls", "veg", "solid", "kind", "hills", "rmod")
 
 
 @dataclass
@@ -38,6 +43,8 @@ class Tile:
     veg: np.ndarray  # float32
     solid: np.ndarray  # float32
     kind: np.ndarray  # uint8
+    hills: np.ndarray  # float32: the large-scale heightfield alone (smooth: bilinear is exact enough)
+    rmod: np.ndarray  # float32: per-patch roughness multiplier of the node's class
 
 
 @dataclass
@@ -79,6 +86,10 @@ class Window:
         fj = (np.asarray(y) - self.y0) / self.res
         return fi, fj
 
+    def contains_box(self, x0, y0, x1, y1):
+        return (x0 >= self.x0 and y0 >= self.y0 and x1 <= self.x0 + (self.shape[0] - 1) * self.res
+                and y1 <= self.y0 + (self.shape[1] - 1) * self.res)
+
     def contains(self, x, y):
         fi, fj = self._frac(x, y)
         return (fi >= 0) & (fj >= 0) & (fi <= self.shape[0] - 1) & (fj <= self.shape[1] - 1)
@@ -97,6 +108,37 @@ class Window:
         v01 = a[i, j + 1]
         v11 = a[i + 1, j + 1]
         return (v00 + (v10 - v00) * ti) * (1 - tj) + (v01 + (v11 - v01) * ti) * tj
+
+    def sample(self, x, y, nearest=(), bilinear=()):
+        """Several layers at once from one index computation: {name: values}.
+
+        Gathers use flat indices into the contiguous mosaic (np.take), much faster than 2-D
+        fancy indexing on large index arrays."""
+        fi, fj = self._frac(x, y)
+        ncol = self.shape[1]
+        out = {}
+        if nearest:
+            i = np.clip(np.rint(fi), 0, self.shape[0] - 1).astype(np.int64)
+            j = np.clip(np.rint(fj), 0, ncol - 1).astype(np.int64)
+            flat = i * ncol + j
+            for name in nearest:
+                out[name] = np.take(self.layers[name].reshape(-1), flat)
+        if bilinear:
+            gi = np.clip(fi, 0, self.shape[0] - 1.000001)
+            gj = np.clip(fj, 0, ncol - 1.000001)
+            i = gi.astype(np.int64)
+            j = gj.astype(np.int64)
+            ti = (gi - i).astype(np.float32)
+            tj = (gj - j).astype(np.float32)
+            f00 = i * ncol + j
+            for name in bilinear:
+                a = self.layers[name].reshape(-1)
+                v00 = np.take(a, f00)
+                v10 = np.take(a, f00 + ncol)
+                v01 = np.take(a, f00 + 1)
+                v11 = np.take(a, f00 + ncol + 1)
+                out[name] = (v00 + (v10 - v00) * ti) * (1 - tj) + (v01 + (v11 - v01) * ti) * tj
+        return out
 
     def nearest(self, name, x, y):
         a = self.layers[name]
@@ -129,6 +171,7 @@ class World:
         self._tiles: OrderedDict = OrderedDict()
         self._objects: OrderedDict = OrderedDict()
         self._windows: OrderedDict = OrderedDict()
+        self._upsample_cache = {}
         self._window = None
         self.tiles_generated = 0
         self.waves = terrain.make_waves(self.seed)
@@ -156,19 +199,14 @@ class World:
             return np.zeros(np.shape(x))
         return self.course.hill_amplitude * terrain.fbm(x, y, self.course.hill_wavelength, 3, self.seed + 11)
 
-    def roughness_mod(self, x, y, cls):
-        """Per-patch roughness multiplier (seen in the relief and felt in the ride alike)."""
-        var = np.array([c.roughness_var for c in terrain.GROUND_CLASSES])[cls]
-        return 1.0 + var * terrain.value_noise(x, y, 7.0, self.seed + 23)
-
     def _grade_points(self, x, y):
         h = 1.0
         gx = (self.hills(x + h, y) - self.hills(x - h, y)) / (2 * h)
         gy = (self.hills(x, y + h) - self.hills(x, y - h)) / (2 * h)
         return np.hypot(gx, gy)
 
-    def _feature_distance(self, f, x, y):
-        return dist_to_polyline(x, y, f.points)
+    def _feature_distance(self, f, x, y, max_dist=None):
+        return dist_to_polyline(x, y, f.points, max_dist=f.reach + 1.0 if max_dist is None else max_dist)
 
     def classify(self, x, y) -> np.ndarray:
         """Ground class id at arbitrary points (exact distances; used for object placement)."""
@@ -195,11 +233,12 @@ class World:
 
     def _inside_feature(self, f, x, y, margin=0.0):
         if isinstance(f, PathFeature):
-            return self._feature_distance(f, x, y) <= f.reach + margin
+            far = f.reach + float(np.max(margin, initial=0.0)) + 1.0
+            return self._feature_distance(f, x, y, max_dist=far) <= f.reach + margin
         if isinstance(f, AreaFeature):
             inside = polygon_contains(x, y, f.points)
             if margin > 0:
-                inside |= dist_to_polyline(x, y, np.vstack([f.points, f.points[:1]])) <= margin
+                inside |= dist_to_polyline(x, y, np.vstack([f.points, f.points[:1]]), max_dist=float(np.max(margin)) + 1.0) <= margin
             return inside
         return np.hypot(x - f.center[0], y - f.center[1]) <= f.radius + margin
 
@@ -333,13 +372,42 @@ class World:
         d = ndimage.distance_transform_edt(mask, sampling=self.res)
         return d[pad:pad + n_nodes, pad:pad + n_nodes]
 
+    def _smooth_field(self, fn, x0, y0):
+        """A slowly varying field (features >= 3 m) evaluated on every 4th node and linearly
+        upsampled: the coarse nodes sit on a global lattice, so tiles still agree on shared edges."""
+        n1 = self.n + 1
+        step = 4 if self.n % 4 == 0 else 1
+        nc = self.n // step + 1
+        cx = x0 + np.arange(nc) * step * self.res
+        cy = y0 + np.arange(nc) * step * self.res
+        CX, CY = np.meshgrid(cx, cy, indexing="ij")
+        coarse = fn(CX, CY)
+        if step == 1:
+            return coarse
+        W = self._upsample_matrix(nc, step)
+        return W @ coarse @ W.T
+
+    def _upsample_matrix(self, nc, step):
+        key = (nc, step)
+        W = self._upsample_cache.get(key)
+        if W is None:
+            n1 = (nc - 1) * step + 1
+            W = np.zeros((n1, nc))
+            f = np.arange(n1) / step
+            i = np.minimum(np.floor(f).astype(int), nc - 2)
+            t = f - i
+            W[np.arange(n1), i] = 1 - t
+            W[np.arange(n1), i + 1] = t
+            self._upsample_cache[key] = W
+        return W
+
     def _make_tile(self, tx, ty) -> Tile:
         n1 = self.n + 1
         x0, y0 = tx * self.tile_size, ty * self.tile_size
         xs = x0 + np.arange(n1) * self.res
         ys = y0 + np.arange(n1) * self.res
         X, Y = np.meshgrid(xs, ys, indexing="ij")
-        hills = self.hills(X, Y)
+        hills = self._smooth_field(self.hills, x0, y0)
         cls = np.full((n1, n1), self.course.background, dtype=np.uint8)
         grade = None
         for f in self.course.features:
@@ -366,19 +434,24 @@ class World:
                 cls[np.hypot(X - f.center[0], Y - f.center[1]) <= f.radius] = f.cls
         relief = np.zeros((n1, n1))
         veg = np.zeros((n1, n1), dtype=np.float32)
-        mod_noise = terrain.value_noise(X, Y, 7.0, self.seed + 23)
+        mod_noise = self._smooth_field(lambda a, b: terrain.value_noise(a, b, 7.0, self.seed + 23), x0, y0)
+        rmod = np.empty((n1, n1), dtype=np.float32)
+        veg_noise = None
         for c in np.unique(cls):
             m = cls == c
             xm, ym = X[m], Y[m]
             var = terrain.GROUND_CLASSES[c].roughness_var
-            relief[m] = self.lidar_waves.eval_grid(xs, ys, int(c))[m] * (1.0 + var * mod_noise[m])
+            rmod[m] = 1.0 + var * mod_noise[m]
+            relief[m] = self.lidar_waves.eval_grid(xs, ys, int(c))[m] * rmod[m]
             vh = terrain.GROUND_CLASSES[c].veg_height_m
             if vh > 0:
-                veg[m] = vh * (1.0 + 0.25 * terrain.value_noise(xm, ym, 3.0, self.seed + 31))
+                if veg_noise is None:
+                    veg_noise = self._smooth_field(lambda a, b: terrain.value_noise(a, b, 3.0, self.seed + 31), x0, y0)
+                veg[m] = vh * (1.0 + 0.25 * veg_noise[m])
         solid, kind = self._rasterise_objects(tx, ty, xs, ys)
         ground = (hills + relief).astype(np.float32)
         veg[solid > 0] = 0.0
-        return Tile(x0, y0, ground, cls, veg, solid, kind)
+        return Tile(x0, y0, ground, cls, veg, solid, kind, hills.astype(np.float32), rmod)
 
     # ---- lookups --------------------------------------------------------------------------------
 
@@ -398,7 +471,8 @@ class World:
         layers = {
             "ground": np.empty(shape, np.float32), "cls": np.empty(shape, np.uint8),
             "veg": np.empty(shape, np.float32), "solid": np.empty(shape, np.float32),
-            "kind": np.empty(shape, np.uint8)}
+            "kind": np.empty(shape, np.uint8), "hills": np.empty(shape, np.float32),
+            "rmod": np.empty(shape, np.float32)}
         for a in range(a0, a1 + 1):
             for b in range(b0, b1 + 1):
                 t = self.tile(a, b)
@@ -418,14 +492,17 @@ class World:
         """Nearest-node ground class, rigid height and object kind at points (any spread)."""
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
-        w = self._window_for(x, y)
-        return w.nearest("cls", x, y), w.nearest("solid", x, y), w.nearest("kind", x, y)
+        d = self._window_for(x, y).sample(x, y, nearest=("cls", "solid", "kind"))
+        return d["cls"], d["solid"], d["kind"]
 
     def _window_for(self, x, y) -> Window:
+        x0, x1, y0, y1 = float(x.min()), float(x.max()), float(y.min()), float(y.max())
         for w in reversed(self._windows.values()):
-            if np.all(w.contains(x, y)):
+            if w.contains_box(x0, y0, x1, y1):
                 return w
-        return self.window(float(x.min()), float(y.min()), float(x.max()), float(y.max()))
+        # Pad to whole neighbouring tiles so the next few lookups around here hit this window.
+        pad = 0.5 * self.tile_size
+        return self.window(x0 - pad, y0 - pad, x1 + pad, y1 + pad)
 
     def ground_height(self, x, y):
         """Heightfield as the lidar sees it (bilinear)."""
@@ -440,30 +517,28 @@ class World:
         """
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
-        cls, solid, kind = self.lookup(x, y)
-        cls = np.minimum(cls, terrain.N_GROUND - 1)
+        d = self._window_for(x, y).sample(x, y, nearest=("cls", "solid", "kind", "rmod"), bilinear=("hills",))
+        cls, solid, kind = d["cls"], d["solid"], d["kind"]
         ws = self.waves if waves is None else waves
-        relief = ws.eval(x, y, cls).reshape(x.shape) * self.roughness_mod(x, y, cls)
+        relief = ws.eval(x, y, cls).reshape(x.shape) * d["rmod"]
         debris = np.where((kind == terrain.KIND_DEBRIS_ROCK) | (kind == terrain.KIND_BRANCH), solid, 0.0)
-        return self.hills(x, y) + relief + debris, cls, solid, kind
+        return d["hills"] + relief + debris, cls, solid, kind
 
     def colour(self, x, y, cls, kind, on_canopy):
         """RGB (float 0..255) of surface points: ground texture, canopy or object."""
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
         cls = np.minimum(np.asarray(cls), terrain.N_GROUND - 1)
-        base = np.array([c.colour for c in terrain.GROUND_CLASSES], dtype=np.float64)[cls]
-        tdir = np.array([c.tint_dir for c in terrain.GROUND_CLASSES], dtype=np.float64)[cls]
-        bvar = np.array([c.brightness_var for c in terrain.GROUND_CLASSES])[cls]
-        tvar = np.array([c.tint_var for c in terrain.GROUND_CLASSES])[cls]
-        gper = np.array([c.grain_m for c in terrain.GROUND_CLASSES])[cls]
-        gamp = np.array([c.grain_amp for c in terrain.GROUND_CLASSES])[cls]
+        base, tdir = _LOOK_RGB[0][cls], _LOOK_RGB[1][cls]
+        bvar, tvar, gper, gamp = _LOOK[0][cls], _LOOK[1][cls], _LOOK[2][cls], _LOOK[3][cls]
         t1 = terrain.value_noise(x, y, 9.0, self.seed + 41)
         t2 = terrain.value_noise(x, y, 13.0, self.seed + 43)
         # Canopy and the ground beneath it have unrelated grain (different seeds).
-        g = np.where(np.asarray(on_canopy, dtype=bool),
-                     terrain.grain(x / gper, y / gper, 1.0, self.seed + 49),
-                     terrain.grain(x / gper, y / gper, 1.0, self.seed + 47))
+        gx, gy = x / gper, y / gper
+        g = terrain.grain(gx, gy, 1.0, self.seed + 47)
+        canopy = np.asarray(on_canopy, dtype=bool)
+        if canopy.any():
+            g[canopy] = terrain.grain(gx[canopy], gy[canopy], 1.0, self.seed + 49)
         bright = 1.0 + bvar * t1 + gamp * g
         rgb = base * bright[:, None] + tdir * (tvar * t2)[:, None]
         kind = np.asarray(kind)
