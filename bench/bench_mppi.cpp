@@ -3,10 +3,14 @@
 // (600 x 600 at 0.02 m, four speed layers, lethal obstacles).
 //
 //   bench_mppi                      the report (kernel ns/sample-step, 2048 x 50 on 1 and 2 threads)
-//   bench_mppi --solve [options]    one configuration, one line "ms_per_solve=<x> hz=<y>", for
+//   bench_mppi --solve [options]    one configuration, one line
+//                                   "ms_per_solve_min=<x> ms_per_solve_median=<y>", for
 //                                   bench_mppi_vs_pytorch.py
+//   bench_mppi --dump-map DIR       writes the benchmark's cost volume (meta.json, volume.f32,
+//                                   lethal.u8) so another implementation can solve the same problem
 // options: --samples K --horizon T --dt S --threads N --iters I --speed V (target speed)
-//          --map-cost-only (uniform speed-independent map: the problem pytorch_mppi gets)
+//
+// Timings are reported as the minimum (least disturbed: this machine is shared) and the median.
 //
 // Build: g++ -O2 -std=c++17 -I include -I /usr/include/eigen3 src/core/*.cpp bench/bench_mppi.cpp -pthread
 #include "hdif/cost_volume.hpp"
@@ -19,6 +23,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <algorithm>
 #include <random>
 #include <string>
 #include <vector>
@@ -29,14 +34,14 @@ using Clock = std::chrono::steady_clock;
 
 struct Options {
   bool solve_only = false;
-  bool map_cost_only = false;
+  std::string dump_dir;
   int samples = 2048, horizon = 50, threads = 1, iters = 30;
   double dt = 0.1, speed = 3.5;
 };
 
 // Smooth pseudo-terrain cost in [0, 1] that grows with speed, plus lethal rocks, in the layout
 // the costmap node publishes: map centred 4 m ahead of the robot (robot frame -2..10 m x -6..6 m).
-hdif::Grid makeFusedMap(bool speed_layers) {
+hdif::Grid makeFusedMap() {
   hdif::GridGeometry g;
   g.resolution = 0.02;
   g.rows = 600;
@@ -44,8 +49,7 @@ hdif::Grid makeFusedMap(bool speed_layers) {
   g.center = {4.0, 0.0};
   g.frame_id = "odom";
   hdif::Grid learned(g);
-  const std::vector<double> speeds = speed_layers ? std::vector<double>{1.0, 3.0, 5.0, 7.0}
-                                                  : std::vector<double>{};
+  const std::vector<double> speeds{1.0, 3.0, 5.0, 7.0};
   hdif::Grid::Layer base(g.rows, g.cols);
   for (int c = 0; c < g.cols; ++c)
     for (int r = 0; r < g.rows; ++r) {
@@ -53,14 +57,10 @@ hdif::Grid makeFusedMap(bool speed_layers) {
       base(r, c) = static_cast<float>(0.5 + 0.25 * std::sin(0.9 * p.x()) * std::cos(0.7 * p.y()) +
                                       0.2 * std::sin(3.1 * p.x() + 1.3 * p.y()));
     }
-  if (speed_layers) {
-    for (double v : speeds) {
-      char name[32];
-      std::snprintf(name, sizeof(name), "cost_v%.1f", v);
-      learned.add(name, (base.array() * static_cast<float>(0.4 + 0.1 * v)).matrix().eval());
-    }
-  } else {
-    learned.add("cost", base);
+  for (double v : speeds) {
+    char name[32];
+    std::snprintf(name, sizeof(name), "cost_v%.1f", v);
+    learned.add(name, (base.array() * static_cast<float>(0.4 + 0.1 * v)).matrix().eval());
   }
   // Local map with a few rocks 0.8 m tall; everything else flat ground.
   hdif::Grid local(g);
@@ -94,8 +94,12 @@ hdif::MppiConfig makeConfig(const Options& o) {
   return c;
 }
 
-// Median ms per solve over `iters` solves (after 3 warm-up solves), stamps advancing by dt.
-double timeSolves(const Options& o, const std::shared_ptr<const hdif::CostVolume>& volume,
+struct Timing {
+  double min_ms, median_ms;
+};
+
+// ms per solve over `iters` solves (after 3 warm-up solves), stamps advancing by dt.
+Timing timeSolves(const Options& o, const std::shared_ptr<const hdif::CostVolume>& volume,
                   double* inside_fraction) {
   hdif::Mppi mppi(makeConfig(o));
   mppi.setCostVolume(volume);
@@ -127,7 +131,30 @@ double timeSolves(const Options& o, const std::shared_ptr<const hdif::CostVolume
     *inside_fraction = double(inside) / double(total);
   }
   std::sort(ms.begin(), ms.end());
-  return ms[ms.size() / 2];
+  return Timing{ms.front(), ms[ms.size() / 2]};
+}
+
+void dumpMap(const hdif::CostVolume& volume, const std::string& dir) {
+  const hdif::CostVolume::Raw raw = volume.raw();
+  const hdif::GridGeometry& g = volume.geometry();
+  const size_t cells = static_cast<size_t>(raw.rows) * raw.cols;
+  FILE* f = std::fopen((dir + "/volume.f32").c_str(), "wb");
+  FILE* l = std::fopen((dir + "/lethal.u8").c_str(), "wb");
+  FILE* m = std::fopen((dir + "/meta.json").c_str(), "w");
+  if (!f || !l || !m) {
+    std::fprintf(stderr, "bench_mppi: cannot write to %s\n", dir.c_str());
+    std::exit(1);
+  }
+  std::fwrite(raw.data, sizeof(float), cells * raw.nspeeds, f);
+  std::fwrite(raw.lethal, 1, cells, l);
+  std::fprintf(m, "{\"rows\": %d, \"cols\": %d, \"nspeeds\": %d, \"resolution\": %.17g, "
+                  "\"center\": [%.17g, %.17g], \"unknown\": %.9g, \"speeds\": [",
+               raw.rows, raw.cols, raw.nspeeds, g.resolution, g.center.x(), g.center.y(), raw.unknown);
+  for (int s = 0; s < raw.nspeeds; ++s) std::fprintf(m, "%s%.9g", s ? ", " : "", raw.knots[s]);
+  std::fprintf(m, "], \"layout\": \"(col * rows + row) * nspeeds + speed\"}\n");
+  std::fclose(f);
+  std::fclose(l);
+  std::fclose(m);
 }
 
 // ns per sample-step of rolloutCost alone on fixed, pre-clamped random controls.
@@ -177,7 +204,7 @@ int main(int argc, char** argv) {
       return argv[++i];
     };
     if (a == "--solve") o.solve_only = true;
-    else if (a == "--map-cost-only") o.map_cost_only = true;
+    else if (a == "--dump-map") o.dump_dir = next();
     else if (a == "--samples") o.samples = std::atoi(next());
     else if (a == "--horizon") o.horizon = std::atoi(next());
     else if (a == "--threads") o.threads = std::atoi(next());
@@ -191,12 +218,16 @@ int main(int argc, char** argv) {
   }
   if (o.iters < 1) o.iters = 1;
 
-  const hdif::Grid fused = makeFusedMap(!o.map_cost_only);
+  const hdif::Grid fused = makeFusedMap();
   const auto volume = hdif::CostVolume::fromFused(fused, 0.5f);
 
+  if (!o.dump_dir.empty()) {
+    dumpMap(*volume, o.dump_dir);
+    return 0;
+  }
   if (o.solve_only) {
-    const double ms = timeSolves(o, volume, nullptr);
-    std::printf("ms_per_solve=%.4f hz=%.1f\n", ms, 1000.0 / ms);
+    const Timing t = timeSolves(o, volume, nullptr);
+    std::printf("ms_per_solve_min=%.4f ms_per_solve_median=%.4f\n", t.min_ms, t.median_ms);
     return 0;
   }
 
@@ -215,11 +246,11 @@ int main(int argc, char** argv) {
   for (int threads : {1, 2}) {
     Options s = o;
     s.threads = threads;
-    const double ms = timeSolves(s, volume, nullptr);
+    const Timing t = timeSolves(s, volume, nullptr);
     std::printf("full solve %d x %d (noise, rollouts, softmax, average, smoothing), %d thread%s: "
-                "%.3f ms = %.0f Hz, %.2f ns/sample-step\n",
-                s.samples, s.horizon, threads, threads > 1 ? "s" : "", ms, 1000.0 / ms,
-                1e6 * ms / (double(s.samples) * s.horizon));
+                "min %.3f ms = %.0f Hz (median %.3f ms = %.0f Hz), %.2f ns/sample-step at min\n",
+                s.samples, s.horizon, threads, threads > 1 ? "s" : "", t.min_ms, 1000.0 / t.min_ms,
+                t.median_ms, 1000.0 / t.median_ms, 1e6 * t.min_ms / (double(s.samples) * s.horizon));
   }
   return 0;
 }

@@ -32,14 +32,24 @@ class ZigguratNormal {
     return z;
   }
 
+  // The common case inline (one draw, a multiply, a compare); the rare wedge and tail out of line.
   template <class Rng>
   float sample(Rng& rng) const {
+    const uint64_t r = rng.next();
+    const int32_t hz = static_cast<int32_t>(static_cast<uint32_t>(r));
+    const uint32_t iz = static_cast<uint32_t>(r >> 32) & 127u;
+    const int64_t mag = hz < 0 ? -static_cast<int64_t>(hz) : hz;
+    if (mag < k_[iz]) return static_cast<float>(hz) * w_[iz];  // inside the layer's rectangle
+    return sampleEdge(rng, hz, iz);
+  }
+
+ private:
+  template <class Rng>
+#if defined(__GNUC__)
+  __attribute__((noinline))
+#endif
+  float sampleEdge(Rng& rng, int32_t hz, uint32_t iz) const {
     while (true) {
-      const uint64_t r = rng.next();
-      const int32_t hz = static_cast<int32_t>(static_cast<uint32_t>(r));
-      const uint32_t iz = static_cast<uint32_t>(r >> 32) & 127u;
-      const int64_t mag = hz < 0 ? -static_cast<int64_t>(hz) : hz;
-      if (mag < k_[iz]) return static_cast<float>(hz) * w_[iz];  // inside the layer's rectangle
       const float x = static_cast<float>(hz) * w_[iz];
       if (iz == 0) {  // the tail beyond R: Marsaglia's exponential rejection
         float xt, y;
@@ -51,10 +61,14 @@ class ZigguratNormal {
       }
       // The wedge between the rectangle and the density.
       if (f_[iz] + rng.uniform() * (f_[iz - 1] - f_[iz]) < std::exp(-0.5f * x * x)) return x;
+      const uint64_t r = rng.next();
+      hz = static_cast<int32_t>(static_cast<uint32_t>(r));
+      iz = static_cast<uint32_t>(r >> 32) & 127u;
+      const int64_t mag = hz < 0 ? -static_cast<int64_t>(hz) : hz;
+      if (mag < k_[iz]) return static_cast<float>(hz) * w_[iz];
     }
   }
 
- private:
   static constexpr float kR = 3.442619855899f;  // start of the tail
   ZigguratNormal() {
     const double m = 2147483648.0;  // 2^31
