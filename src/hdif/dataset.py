@@ -648,6 +648,8 @@ class _Chunk:
     t_close: float
     bbox: np.ndarray  # x_min, x_max, y_min, y_max (points outside never reach this chunk's patches)
     amap: object = None
+    pending: list = field(default_factory=list)  # (xyz, rgb, base_z) not yet inserted
+    n_pending: int = 0
 
 
 def make_chunks(bp: BagPlan, cfg: DatasetConfig) -> list:
@@ -684,10 +686,27 @@ def crop_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, progress=None):
     rep = {"clouds": 0, "clouds_empty": 0, "clouds_without_odometry": 0, "clouds_late": 0, "clouds_reordered": 0,
            "points": 0, "points_nonfinite": 0, "points_too_high": 0}
     radius = 0.5 * cfg.patch_size_m * math.sqrt(2.0) + 2 * cfg.resolution
+    cfg_batch_points = 100_000
     lo = 0  # first chunk not yet closed
     latest = -math.inf
 
+    def flush(ch):
+        # Clouds go into the map in batches: the map's cost is per insert and per tile touched
+        # (a bincount over each tile), so a few clouds at once cost little more than one. Each
+        # point was already height-filtered against its own cloud's base height, so the batch's
+        # highest base height makes the map's own filter a no-op.
+        if not ch.pending:
+            return
+        if ch.amap is None:
+            ch.amap = AggregatedMap(cfg.resolution, cfg.tile_cells, cfg.max_height_above_base)
+            ch.amap.restrict_to(bp.position[ch.idx, :2], radius)
+        xyz = np.concatenate([p[0] for p in ch.pending])
+        rgb = np.concatenate([p[1] for p in ch.pending])
+        ch.amap.insert(xyz, rgb, max(p[2] for p in ch.pending))
+        ch.pending, ch.n_pending = [], 0
+
     def finish(ch):
+        flush(ch)
         if ch.amap is None or not ch.amap.tiles:
             patches = np.full((len(ch.idx), 8, cfg.patch_pixels, cfg.patch_pixels), np.nan, np.float32)
             patches[:, 7] = 1.0
@@ -752,12 +771,13 @@ def crop_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, progress=None):
         for ch in live:
             b = ch.bbox
             inside = finite & ~too_high & (x >= b[0]) & (x <= b[1]) & (y >= b[2]) & (y <= b[3])
-            if not inside.any():
+            k = int(np.count_nonzero(inside))
+            if k == 0:
                 continue
-            if ch.amap is None:
-                ch.amap = AggregatedMap(cfg.resolution, cfg.tile_cells, cfg.max_height_above_base)
-                ch.amap.restrict_to(bp.position[ch.idx, :2], radius)
-            ch.amap.insert(xyz[inside], np.ascontiguousarray(cloud.rgb[inside]), base_z)
+            ch.pending.append((xyz[inside], cloud.rgb[inside], base_z))
+            ch.n_pending += k
+            if ch.n_pending >= cfg_batch_points:
+                flush(ch)
     while lo < len(chunks):
         yield finish(chunks[lo])
         lo += 1
