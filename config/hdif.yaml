@@ -1,0 +1,50 @@
+# hdif stack parameters, one section per node, keyed by the node's name: launch/controller.launch
+# loads this file at the stack's namespace, so each section lands in that node's private namespace.
+# Every key below that is also in cfg/MppiController.cfg can be changed at run time with
+# `rosrun rqt_reconfigure rqt_reconfigure` or `rosrun dynamic_reconfigure dynparam set`.
+
+mppi_controller:
+  # --- fixed at start ---------------------------------------------------------------------------
+  control_rate: 20.0          # Hz; the warm start is shifted by the measured time between steps
+  threads: 2                  # MPPI rollout threads (this machine class has 2 cores)
+  seed: 1                     # sampling seed (results are identical for any thread count)
+  base_frame: base_link       # frame_id of hdif/ackermann_cmd
+  lethal_source: auto         # auto | costmap | local_map | none (docs/nodelet.md)
+  steering_min_speed: 0.5     # m/s; above it the steering is inferred from the yaw rate
+  rollouts_rate: 2.0          # Hz of hdif/rollouts (only while someone subscribes)
+  rollouts_shown: 16
+  publish_speed_layers: false # true adds every fused_v<speed> layer to hdif/fused_costmap
+
+  # --- MPPI (reconfigurable) --------------------------------------------------------------------
+  samples: 2048               # K
+  horizon: 50                 # T; T * dt = 5 s, 17.5 m at the paper's 3.5 m/s
+  dt: 0.1
+  temperature: 0.3
+  control_cost_weight: 0.015
+  goal_weight: 5.0            # K_g
+  map_weight: 1.0
+  sigma_v: 0.5
+  sigma_delta: 0.3
+  noise_correlation: 0.8
+  target_speed: 3.5           # the paper's field runs; capped by the robot's max_speed_mps
+  waypoint_radius: 2.0        # the paper's safety driver intervened at a 4 m miss
+  smoothing_half_window: 4
+  smoothing_order: 3
+
+  # --- fusion (reconfigurable) ------------------------------------------------------------------
+  use_learned_cost: true      # false = the paper's baseline (launch arg baseline:=true)
+  lethal_height: 0.5          # m above local ground; the paper also ran 1.5
+  # lethal_inflation_radius: unset = half the robot width + 0.25 m (from config/robots/<robot>.yaml)
+  ground_window: 1.0
+  unknown_cost: 0.5           # the paper's value
+  external_weight: 1.0
+  external_lethal_threshold: 100
+
+  # --- watchdog (reconfigurable) ----------------------------------------------------------------
+  # The costmap's stamp is its newest cloud's, so its age is the cloud period plus inference
+  # latency; the timeout must exceed that, and a dead costmap_node is stopped for within
+  # timeout - latency + one control period.
+  costmap_timeout: 0.4
+  odom_timeout: 0.3
+  external_timeout: 2.0
+  local_map_timeout: 1.0

@@ -1,0 +1,52 @@
+<!-- hdif on a robot: a nodelet manager with the MPPI controller, and the learned costmap node.
+     Examples:
+       roslaunch hdif hdif.launch robot:=atv model:=$HOME/models/atv points:=/lidar/colored odom:=/odometry
+       roslaunch hdif hdif.launch robot:=warthog baseline:=true        (lethal height only, no model)
+       roslaunch hdif hdif.launch with_costmap:=false                  (bring your own hdif/costmap)
+     In baseline mode the costmap node only builds the local map and the controller plans on it
+     (its height layers give the lethal layer; the learned layer is off), so no model is needed. -->
+<launch>
+  <arg name="robot" default="atv" doc="config/robots/ROBOT.yaml"/>
+  <arg name="model" default="" doc="cost model checkpoint for costmap_node (x, x.json or x.safetensors)"/>
+  <arg name="baseline" default="false" doc="true: the paper's baseline (learned layer off)"/>
+  <arg name="with_costmap" default="true" doc="start costmap_node (false: hdif/costmap comes from elsewhere)"/>
+  <arg name="manager" default="hdif_manager"/>
+  <arg name="start_manager" default="true" doc="false: load into an already running manager named MANAGER"/>
+  <arg name="config" default="$(find hdif)/config/hdif.yaml"/>
+  <arg name="points" default="points"/>
+  <arg name="odom" default="odom"/>
+  <arg name="goal" default="goal"/>
+  <arg name="waypoints" default="waypoints"/>
+  <arg name="external_costmap" default="external_costmap"/>
+  <arg name="cmd_vel" default="cmd_vel"/>
+  <arg name="ackermann_cmd" default="hdif/ackermann_cmd"/>
+  <arg name="output" default="screen"/>
+
+  <node if="$(arg start_manager)" pkg="nodelet" type="nodelet" name="$(arg manager)" args="manager"
+        output="$(arg output)">
+    <param name="num_worker_threads" value="4"/>
+  </node>
+
+  <include file="$(find hdif)/launch/controller.launch">
+    <arg name="manager" value="$(arg manager)"/>
+    <arg name="robot" value="$(arg robot)"/>
+    <arg name="config" value="$(arg config)"/>
+    <arg name="baseline" value="$(arg baseline)"/>
+    <arg name="costmap" value="hdif/local_map" if="$(arg baseline)"/>
+    <arg name="odom" value="$(arg odom)"/>
+    <arg name="goal" value="$(arg goal)"/>
+    <arg name="waypoints" value="$(arg waypoints)"/>
+    <arg name="external_costmap" value="$(arg external_costmap)"/>
+    <arg name="cmd_vel" value="$(arg cmd_vel)"/>
+    <arg name="ackermann_cmd" value="$(arg ackermann_cmd)"/>
+    <arg name="output" value="$(arg output)"/>
+  </include>
+
+  <include if="$(arg with_costmap)" file="$(find hdif)/launch/costmap.launch">
+    <arg name="points" value="$(arg points)"/>
+    <arg name="odom" value="$(arg odom)"/>
+    <arg name="model" value="$(arg model)"/>
+    <arg name="local_map_only" value="$(arg baseline)"/>
+    <arg name="output" value="$(arg output)"/>
+  </include>
+</launch>

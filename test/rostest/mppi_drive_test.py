@@ -1,0 +1,117 @@
+#!/usr/bin/env python3
+"""rostest (mppi_drive.test): the controller drives a kinematic vehicle to a goal 15 m away,
+around a lethal block on the straight line, with the goal given in another frame (map) that only
+tf relates to the costmap's (odom)."""
+import math
+import os
+import sys
+import time
+import unittest
+
+import numpy as np
+import rospy
+import rostest
+import tf2_ros
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseStamped, TransformStamped
+
+sys.path.insert(0, os.path.dirname(os.path.realpath(__file__)))
+from mppi_harness import KinematicVehicle, Recorder, SyntheticCostmap, wait_for  # noqa: E402
+
+from hdif.ros.conversions import gridmap_to_arrays  # noqa: E402
+
+BOX_X, BOX_Y = (7.0, 8.0), (-0.5, 0.5)   # a 1 m high block across the straight line
+MAP_TO_ODOM = (-5.0, 0.0)                 # odom's origin in map
+GOAL_MAP = (10.0, 0.0)                    # = (15, 0) in odom
+
+
+def world_with_block(x, y):
+    inside = (x >= BOX_X[0]) & (x <= BOX_X[1]) & (y >= BOX_Y[0]) & (y <= BOX_Y[1])
+    zero = np.zeros_like(x, dtype=np.float32)
+    return {"cost_slow": zero + 0.1, "cost_fast": zero + 0.2,
+            "height_max": np.where(inside, 1.0, 0.05).astype(np.float32), "height_min": zero}
+
+
+class DrivesToGoal(unittest.TestCase):
+    def test_drives_around_the_block_to_the_goal(self):
+        rec = Recorder()
+        vehicle = KinematicVehicle()
+        SyntheticCostmap(vehicle, world_with_block)
+        static = tf2_ros.StaticTransformBroadcaster()
+        t = TransformStamped()
+        t.header.stamp = rospy.Time.now()
+        t.header.frame_id, t.child_frame_id = "map", "odom"
+        t.transform.translation.x, t.transform.translation.y = MAP_TO_ODOM
+        t.transform.rotation.w = 1.0
+        static.sendTransform(t)
+
+        # Idle until a goal comes: stopped and saying so.
+        self.assertTrue(wait_for(lambda: rec.diag_since(0, DiagnosticStatus.OK, "no goal"), 20.0),
+                        f"controller never reported idle; last diagnostic {rec.last_diag()}")
+        self.assertEqual(rec.first_stop_since(0)[1], 0.0)
+
+        goal = PoseStamped()
+        goal.header.frame_id = "map"
+        goal.pose.position.x, goal.pose.position.y = GOAL_MAP
+        goal.pose.orientation.w = 1.0
+        pub = rospy.Publisher("goal", PoseStamped, queue_size=1, latch=True)
+        pub.publish(goal)
+        t_goal = time.monotonic()
+
+        reached = wait_for(lambda: rec.diag_since(t_goal, DiagnosticStatus.OK, "goal reached"), 30.0)
+        traj = np.array([(x, y, v) for _, x, y, v in vehicle.trajectory])
+        self.assertTrue(reached, f"goal not reached; vehicle at {traj[-1]}, last diagnostic {rec.last_diag()}")
+
+        goal_odom = np.array(GOAL_MAP) - np.array(MAP_TO_ODOM)
+        final = traj[-1, :2]
+        radius = rospy.get_param("/mppi_controller/waypoint_radius")
+        self.assertLess(np.linalg.norm(final - goal_odom), radius + 1.5, f"stopped at {final}")
+        # It went around the block: the rear axle kept at least half the vehicle width (0.75 m)
+        # from it, and it left the straight line to do so.
+        near = (traj[:, 0] > BOX_X[0] - 0.75) & (traj[:, 0] < BOX_X[1] + 0.75)
+        self.assertTrue(near.any(), "never passed the block")
+        self.assertTrue(np.all(np.abs(traj[near, 1]) > BOX_Y[1] + 0.75),
+                        f"passed too close: min |y| {np.abs(traj[near, 1]).min():.2f} m")
+        self.assertGreater(traj[:, 2].max(), 1.5, "never got going")
+        print(f"[mppi_drive] goal reached {reached[0] - t_goal:.1f} s after the goal was sent, "
+              f"stopped {np.linalg.norm(final - goal_odom):.2f} m from it, top speed {traj[:, 2].max():.2f} m/s, "
+              f"min |y| beside the block {np.abs(traj[near, 1]).min():.2f} m")
+
+        # After the goal: stop commands; the vehicle comes to rest.
+        t_reached = reached[0]
+        time.sleep(0.5)
+        after = rec.cmds_since(t_reached + 0.1)
+        self.assertTrue(after and all(c[1] == 0.0 for c in after), f"commands after the goal: {after[:5]}")
+
+        # cmd_vel and the Ackermann command say the same: omega = v tan(delta) / L.
+        with rec.lock:
+            cmds, acks = list(rec.cmds), list(rec.acks)
+        moving = [c for c in cmds if c[1] > 0.5]
+        self.assertTrue(moving)
+        self.assertEqual(len(cmds) > 0, len(acks) > 0)
+        for _, speed, steer in acks:
+            self.assertTrue(math.isfinite(speed) and math.isfinite(steer))
+            self.assertLessEqual(abs(steer), vehicle.delta_max + 1e-6)
+        turn = max(moving, key=lambda c: abs(c[2]))
+        self.assertGreater(abs(turn[2]), 0.05, "never steered")
+
+        # The fused costmap: learned, lethal and fused layers; the block is lethal.
+        self.assertTrue(wait_for(lambda: rec.fused is not None, 5.0), "no hdif/fused_costmap")
+        fused = gridmap_to_arrays(rec.fused)
+        for name in ("learned", "lethal", "fused"):
+            self.assertIn(name, fused.layers)
+        g = fused.geometry
+        bx, by = 0.5 * sum(BOX_X), 0.5 * sum(BOX_Y)
+        row, col, inside = g.index(bx, by)
+        if inside:  # the map scrolls with the vehicle; near the goal the block is still in it
+            self.assertEqual(fused["lethal"][row, col], 1.0)
+            self.assertGreaterEqual(fused["fused"][row, col], 100.0)
+        row, col, inside = g.index(final[0] + 3.0, final[1])
+        self.assertTrue(inside)
+        self.assertAlmostEqual(float(fused["learned"][row, col]), 0.1, places=5)
+        self.assertEqual(fused["lethal"][row, col], 0.0)
+
+
+if __name__ == "__main__":
+    rospy.init_node("mppi_drive_test")
+    rostest.rosrun("hdif", "mppi_drive_check", DrivesToGoal)
