@@ -33,7 +33,7 @@ inline bool any(v4i m) { return (m[0] | m[1] | m[2] | m[3]) != 0; }
 // outside the map get the unknown cost and are never lethal; their (clamped) addresses stay valid.
 // Cell indices are computed in float, exact below 2^24 cells x speeds.
 inline v4f lookupPack(const CostVolume::Raw& m, const CostVolume::Frame& f, v4f x, v4f y, v4f v,
-                      v4i& inside_out, int lethal_out[4]) {
+                      v4i& lethal_out) {
   const v4f r = f.row_offset - x * f.inv_resolution;
   const v4f c = f.col_offset - y * f.inv_resolution;
   const v4i inside = (r >= -0.5f) & (c >= -0.5f) & (r < m.row_limit) & (c < m.col_limit);
@@ -58,7 +58,7 @@ inline v4f lookupPack(const CostVolume::Raw& m, const CostVolume::Frame& f, v4f 
   const size_t col_stride = static_cast<size_t>(m.rows) * m.nspeeds;
   v4f a0, a1, b0, b1, e0, e1, g0, g1;  // (r0,c0) (r1,c0) (r0,c1) (r1,c1), speeds s and s+1
   for (int p = 0; p < 4; ++p) {
-    lethal_out[p] = inside[p] ? m.lethal[nearest[p]] : 0;
+    lethal_out[p] = (inside[p] && m.lethal[nearest[p]]) ? -1 : 0;
     const float* p00 = m.data + cell[p];
     const float* p10 = p00 + m.nspeeds;
     const float* p01 = p00 + col_stride;
@@ -77,7 +77,6 @@ inline v4f lookupPack(const CostVolume::Raw& m, const CostVolume::Frame& f, v4f 
   const v4f top = a00 + wr * (a10 - a00);
   const v4f bottom = a01 + wr * (a11 - a01);
   const v4f value = top + wc * (bottom - top);
-  inside_out = inside;
   return inside ? value : splat(m.unknown);
 }
 
@@ -188,45 +187,41 @@ void rolloutCosts(const CostVolume& volume, const CostVolume::Frame& frame,
     st.s = splat(sn0);
     st.v = splat(static_cast<float>(s0.v));
     st.delta = splat(static_cast<float>(s0.delta));
-    float sum[P] = {0.f, 0.f, 0.f, 0.f}, end_x[P], end_y[P];
-    bool blocked[P] = {false, false, false, false}, reached[P] = {false, false, false, false};
-    int alive = P;
-    for (int t = 0; t < horizon && alive > 0; ++t) {
+    v4f sum = splat(0.f), end_x = splat(0.f), end_y = splat(0.f);
+    v4i live = {-1, -1, -1, -1}, reach = {0, 0, 0, 0};
+    for (int t = 0; t < horizon; ++t) {
       const v4f v_des = {u[0][2 * t], u[1][2 * t], u[2][2 * t], u[3][2 * t]};
       const v4f d_des = {u[0][2 * t + 1], u[1][2 * t + 1], u[2][2 * t + 1], u[3][2 * t + 1]};
       stepPack(stepper, st, v_des, d_des);
-      v4i inside;
-      int lethal_lane[P];
-      const v4f cost = lookupPack(raw, frame, st.x, st.y, st.v, inside, lethal_lane);
-      for (int p = 0; p < P; ++p) {
-        if (blocked[p]) continue;  // frozen where it hit the obstacle
-        const float x = st.x[p], y = st.y[p];
-        const bool lethal = lethal_lane[p] != 0;
-        const float j = cost[p];
-        if (lethal) {
-          blocked[p] = true;
-          end_x[p] = x;
-          end_y[p] = y;
-          --alive;
-          continue;
-        }
-        sum[p] += j;
-        const float gx = x - terms.goal_x, gy = y - terms.goal_y;
-        reached[p] = reached[p] || (gx * gx + gy * gy < r2);
+      // Cost at the rollout's own speed; reversing reads the layer of the same |v|.
+      v4i lethal;
+      const v4f cost = lookupPack(raw, frame, st.x, st.y, vabs(st.v), lethal);
+      const v4i hit = live & lethal;
+      if (any(hit)) {  // freeze those lanes where they hit the obstacle
+        end_x = hit ? st.x : end_x;
+        end_y = hit ? st.y : end_y;
+        live &= ~lethal;
+        if (!any(live)) break;
       }
+      sum += live ? cost : splat(0.f);
+      const v4f gx = st.x - terms.goal_x, gy = st.y - terms.goal_y;
+      reach |= live & (gx * gx + gy * gy < r2);
     }
+    end_x = live ? st.x : end_x;
+    end_y = live ? st.y : end_y;
     for (int p = 0; p < P && base + p < count; ++p) {
-      const float x = blocked[p] ? end_x[p] : st.x[p], y = blocked[p] ? end_y[p] : st.y[p];
+      const float x = end_x[p], y = end_y[p];
+      const bool blocked = live[p] == 0;
       float to_go;
-      if (reached[p]) {
+      if (reach[p]) {
         to_go = std::hypot(x - terms.next_x, y - terms.next_y);
       } else {
         to_go = std::hypot(x - terms.goal_x, y - terms.goal_y);
         if (terms.has_next) to_go += std::hypot(terms.next_x - terms.goal_x, terms.next_y - terms.goal_y);
       }
-      out[base + p].blocked = blocked[p];
+      out[base + p].blocked = blocked;
       out[base + p].cost = static_cast<double>(terms.map_weight * sum[p] + terms.goal_weight * to_go) +
-                           (blocked[p] ? static_cast<double>(terms.blocked_cost) : 0.0);
+                           (blocked ? static_cast<double>(terms.blocked_cost) : 0.0);
     }
   }
 }
