@@ -104,13 +104,22 @@ def naive_patches(layers, geom, poses, size_m=2.0, px=64):
     return out
 
 
+CPU_TIME = {}
+
+
 def timed(fn, repeats=1):
-    """Best of ``repeats`` runs: the machine is shared, the minimum is the least disturbed run."""
-    best, out = float("inf"), None
+    """Best of ``repeats`` runs: the machine is shared, the minimum is the least disturbed run.
+
+    Returns wall time; the best process CPU time of the same runs is kept in CPU_TIME[fn] too: with
+    every library single-threaded it is the time on one core, which other users' load inflates
+    far less than wall time (they take the core away, they do not add to our CPU time)."""
+    best, best_cpu, out = float("inf"), float("inf"), None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         best = min(best, time.perf_counter() - t0)
+        best_cpu = min(best_cpu, time.process_time() - c0)
+    CPU_TIME["last"] = best_cpu
     return best, out
 
 
@@ -147,17 +156,24 @@ def main():
     n_pts = args.frames * args.points
 
     rep = args.repeats
+    print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores "
+          "(throughput by wall time; [by process CPU time] in brackets)")
     t_local, local = timed(lambda: run_local(frames), rep)
+    c_local = CPU_TIME["last"]
     t_naive, _ = timed(lambda: run_naive(frames), rep)
+    c_naive = CPU_TIME["last"]
     t_agg, agg = timed(lambda: run_agg(frames), rep)
+    c_agg = CPU_TIME["last"]
     t_layers, layers = timed(local.layers, rep)
 
     print(f"mapping ({args.frames} frames x {args.points} points, 600 x 600 local map, 1 core)")
-    print(f"  hdif LocalMap insert+scroll : {n_pts / t_local / 1e6:7.2f} M points/s  ({local.n_scrolls} scrolls)")
-    print(f"  naive ufunc.at reference    : {n_pts / t_naive / 1e6:7.2f} M points/s  -> hdif is {t_naive / t_local:.1f}x faster")
-    print(f"  hdif AggregatedMap insert   : {n_pts / t_agg / 1e6:7.2f} M points/s  ({len(agg.tiles)} tiles, "
-          f"{agg.memory_bytes / 2**20:.0f} MiB)")
-    print(f"  LocalMap.layers() 8 layers  : {t_layers * 1e3:7.1f} ms")
+    print(f"  hdif LocalMap insert+scroll : {n_pts / t_local / 1e6:7.2f} M points/s [{n_pts / c_local / 1e6:6.2f}]"
+          f"  ({local.n_scrolls} scrolls)")
+    print(f"  naive ufunc.at reference    : {n_pts / t_naive / 1e6:7.2f} M points/s [{n_pts / c_naive / 1e6:6.2f}]"
+          f"  -> hdif is {t_naive / t_local:.1f}x [{c_naive / c_local:.1f}x] faster")
+    print(f"  hdif AggregatedMap insert   : {n_pts / t_agg / 1e6:7.2f} M points/s [{n_pts / c_agg / 1e6:6.2f}]"
+          f"  ({len(agg.tiles)} tiles, {agg.memory_bytes / 2**20:.0f} MiB)")
+    print(f"  LocalMap.layers() 8 layers  : {t_layers * 1e3:7.1f} ms [{CPU_TIME['last'] * 1e3:.1f}]")
 
     g = local.geometry
     pose = frames[-1][0]
@@ -168,11 +184,15 @@ def main():
     poses = np.column_stack([pose[0] + c * fwd - s * left, pose[1] + s * fwd + c * left, np.full(fwd.size, pose[2])])
     extract_patches(layers, g, poses[:8])  # warm-up
     t_patch, P = timed(lambda: extract_patches(layers, g, poses), rep)
+    c_patch = CPU_TIME["last"]
     n_ref = min(60, len(poses))
     t_ref, R = timed(lambda: naive_patches(layers, g, poses[:n_ref]), rep)
+    c_ref = CPU_TIME["last"]
     print(f"patches ({len(poses)} x 8 x 64 x 64 from the local map, 1 core)")
-    print(f"  hdif extract_patches        : {len(poses) / t_patch:7.0f} patches/s  ({t_patch * 1e3:.0f} ms for {len(poses)})")
-    print(f"  per-patch map_coordinates   : {n_ref / t_ref:7.0f} patches/s  -> hdif is {(len(poses) / t_patch) / (n_ref / t_ref):.2f}x the speed")
+    print(f"  hdif extract_patches        : {len(poses) / t_patch:7.0f} patches/s [{len(poses) / c_patch:5.0f}]"
+          f"  ({t_patch * 1e3:.0f} ms for {len(poses)})")
+    print(f"  per-patch map_coordinates   : {n_ref / t_ref:7.0f} patches/s [{n_ref / c_ref:5.0f}]"
+          f"  -> hdif is {(len(poses) / t_patch) / (n_ref / t_ref):.2f}x [{(len(poses) / c_patch) / (n_ref / c_ref):.2f}x] the speed")
     try:
         import torch
 
@@ -187,7 +207,8 @@ def main():
 
             run_torch()  # warm-up (CUDA context, kernels)
             t_t, _ = timed(run_torch, rep)
-            print(f"  extract_patches_torch ({dev:4s}): {len(poses) / t_t:7.0f} patches/s  "
+            print(f"  extract_patches_torch ({dev:4s}): {len(poses) / t_t:7.0f} patches/s [{len(poses) / CPU_TIME['last']:5.0f}]"
+                  "  "
                   f"({t_t * 1e3:.0f} ms for {len(poses)}, map upload included)")
     except ImportError:
         print("  extract_patches_torch       : torch not installed")
