@@ -523,7 +523,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     geometry_msgs::TransformStamped tf;
     std::string err;
     if (!lookup(costmap_frame, odom->header.frame_id, tf, err))
-      return stop({DiagnosticStatus::ERROR, "odom_tf", "stopped: odometry " + err}, now);
+      return stop({DiagnosticStatus::ERROR, "odom_tf", "stopped: odometry: " + err}, now);
     geometry_msgs::Pose pose;
     tf2::doTransform(odom->pose.pose, pose, tf);
     const glue::Pose2D pose2d = glue::toPose2D(pose);
@@ -544,7 +544,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
       auto it = tfs.find(g.header.frame_id);
       if (it == tfs.end()) {
         if (!lookup(costmap_frame, g.header.frame_id, tf, err))
-          return stop({DiagnosticStatus::ERROR, "goal_tf", "stopped: goal " + err}, now);
+          return stop({DiagnosticStatus::ERROR, "goal_tf", "stopped: goal: " + err}, now);
         it = tfs.emplace(g.header.frame_id, tf).first;
       }
       geometry_msgs::Point q;

@@ -44,8 +44,8 @@ def safe_publish(pub, msg):
     try:
         pub.publish(msg)
         return True
-    except rospy.ROSException:
-        if rospy.is_shutdown():
+    except rospy.ROSException as e:
+        if rospy.is_shutdown() or "closed topic" in str(e):
             return False
         raise
 
@@ -131,6 +131,13 @@ def flat_world(x, y):
     return {"cost_slow": zero + 0.1, "cost_fast": zero + 0.2, "height_max": zero + 0.05, "height_min": zero}
 
 
+def start_index_pattern(geom):
+    """The learned layer of the 'start_index' mode: a function of (row, col), so a buffer that is
+    not unrolled shows as a shifted pattern."""
+    rows, cols = np.meshgrid(np.arange(geom.rows), np.arange(geom.cols), indexing="ij")
+    return (0.1 + 0.002 * rows + 0.001 * cols).astype(np.float32)
+
+
 class SyntheticCostmap:
     RES, ROWS, COLS, AHEAD = 0.2, 100, 100, 6.0
 
@@ -140,7 +147,6 @@ class SyntheticCostmap:
         self.mode = "ok"  # ok | off | wrong_size | missing | nan | start_index
         self.lock = threading.Lock()
         self.last_published = None  # (wall time, mode) of the newest message out
-        self.last_logical = None    # (geometry, logical 'cost' layer) of the newest message
         self.pub = rospy.Publisher("hdif/costmap", GridMapFast, queue_size=1)
         self.timer = rospy.Timer(rospy.Duration(0.1), self.publish)
 
@@ -177,10 +183,7 @@ class SyntheticCostmap:
             for name in ("cost", "cost_v1.0", "cost_v5.0"):
                 layers[name] = np.full_like(layers[name], np.nan)
         elif mode == "start_index":
-            # A position-dependent pattern, so a misread buffer shows in the fused map.
-            rows, cols = np.meshgrid(np.arange(geom.rows), np.arange(geom.cols), indexing="ij")
-            layers["cost"] = (0.1 + 0.002 * rows + 0.001 * cols).astype(np.float32)
-        logical = layers.get("cost")
+            layers["cost"] = start_index_pattern(geom)
         stamp = rospy.Time.now()
         if mode == "start_index":
             outer, inner = 37, 11
@@ -195,7 +198,6 @@ class SyntheticCostmap:
             return
         with self.lock:
             self.last_published = (time.monotonic(), mode)
-            self.last_logical = (geom, logical)
 
 
 class Recorder:

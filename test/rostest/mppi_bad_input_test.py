@@ -1,0 +1,112 @@
+#!/usr/bin/env python3
+"""rostest (mppi_bad_input.test): bad input never crashes the controller; each one gives a stop
+command and a diagnostic that names it, and good input afterwards drives again. Covers a GridMap
+with wrong sizes, one without learned layers, all-NaN cost layers, NaN odometry and a goal in a
+frame tf does not know; and a circular-buffer GridMap (non-zero start index) read correctly."""
+import os
+import sys
+import time
+import unittest
+
+import numpy as np
+import rospy
+import rostest
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+
+sys.path.insert(0, os.path.dirname(os.path.realpath(__file__)))
+from mppi_harness import KinematicVehicle, Recorder, SyntheticCostmap, start_index_pattern, wait_for  # noqa: E402
+
+from hdif.ros.conversions import gridmap_to_arrays  # noqa: E402
+
+MAX_STOP_DELAY = 0.5
+
+
+class BadInput(unittest.TestCase):
+    def setUp(self):
+        self.rec = Recorder()
+        self.vehicle = KinematicVehicle()
+        self.costmap = SyntheticCostmap(self.vehicle)
+        self.goal_pub = rospy.Publisher("goal", PoseStamped, queue_size=1, latch=True)
+        self.send_goal("odom")
+
+    def send_goal(self, frame):
+        goal = PoseStamped()
+        goal.header.frame_id = frame
+        goal.pose.position.x = 300.0
+        goal.pose.orientation.w = 1.0
+        self.goal_pub.publish(goal)
+
+    def assert_drives(self, since, what):
+        self.assertTrue(wait_for(lambda: self.rec.driving_since(since, 0.5), 10.0),
+                        f"not driving {what}; last diagnostic {self.rec.last_diag()}")
+
+    def assert_stops_and_says(self, since, needle, what):
+        stop = wait_for(lambda: self.rec.first_stop_since(since), 3.0)
+        self.assertTrue(stop, f"no stop command for {what}; last diagnostic {self.rec.last_diag()}")
+        self.assertLessEqual(stop[0] - since, MAX_STOP_DELAY, what)
+        diag = wait_for(lambda: self.rec.diag_since(since, DiagnosticStatus.ERROR, needle), 2.0)
+        self.assertTrue(diag, f"no ERROR diagnostic containing '{needle}' for {what}; last {self.rec.last_diag()}")
+        print(f"[mppi_bad_input] {what}: stop after {stop[0] - since:.3f} s, diagnostic '{diag[2]}'")
+
+    def bad_costmap(self, mode, needle):
+        t0 = time.monotonic()
+        self.costmap.set_mode(mode)
+        # Measure from the first bad message out, not from the switch.
+        self.assertTrue(wait_for(lambda: self.costmap.last_published[1] == mode, 2.0))
+        t_bad = self.costmap.last_published[0] - 0.11  # at most one period before the newest
+        t_bad = max(t_bad, t0)
+        self.assert_stops_and_says(t_bad, needle, f"costmap '{mode}'")
+        time.sleep(0.3)
+        self.assertTrue(all(c[1] == 0.0 for c in self.rec.cmds_since(t_bad + MAX_STOP_DELAY)),
+                        f"moved on a '{mode}' costmap")
+        t_ok = time.monotonic()
+        self.costmap.set_mode("ok")
+        self.assert_drives(t_ok, f"after the '{mode}' costmap")
+
+    def test_bad_inputs(self):
+        rec = self.rec
+        self.assert_drives(0, "at the start")
+
+        self.bad_costmap("wrong_size", "values")          # a layer shorter than its dims
+        self.bad_costmap("missing", "no learned cost layer")
+        self.bad_costmap("nan", "no finite cell")
+
+        # NaN odometry.
+        t0 = time.monotonic()
+        self.vehicle.nan_odom = True
+        self.assert_stops_and_says(t0, "odometry position is not finite", "NaN odometry")
+        t_ok = time.monotonic()
+        self.vehicle.nan_odom = False
+        self.assert_drives(t_ok, "after NaN odometry")
+
+        # A goal in a frame without tf.
+        t0 = time.monotonic()
+        self.send_goal("nowhere")
+        self.assert_stops_and_says(t0, "no transform from 'nowhere'", "goal in an unknown frame")
+        t_ok = time.monotonic()
+        self.send_goal("odom")
+        self.assert_drives(t_ok, "after a good goal")
+
+        # A circular-buffer costmap: accepted, and read in logical order (its learned layer is a
+        # pattern of row and column, so a misread buffer would show as a shifted pattern).
+        t0 = time.monotonic()
+        switched = rospy.Time.now() + rospy.Duration(0.15)  # later stamps are start-index maps
+        self.costmap.set_mode("start_index")
+
+        def fused_from_start_index_map():
+            with rec.lock:
+                m = rec.fused
+            return m if m is not None and m.info.header.stamp > switched else None
+
+        msg = wait_for(fused_from_start_index_map, 3.0)
+        self.assertTrue(msg, "no fused costmap of a start-index costmap")
+        fused = gridmap_to_arrays(msg)
+        np.testing.assert_allclose(fused["learned"], start_index_pattern(fused.geometry), rtol=0, atol=1e-7)
+        self.assert_drives(t0, "on a start-index costmap")
+        self.assertIsNone(rec.diag_since(t0, DiagnosticStatus.ERROR), "a start-index costmap was refused")
+
+
+if __name__ == "__main__":
+    rospy.init_node("mppi_bad_input_test")
+    rostest.rosrun("hdif", "mppi_bad_input_check", BadInput)

@@ -1,0 +1,85 @@
+#!/usr/bin/env python3
+"""rostest (mppi_watchdog.test): when the costmap publisher stops, the controller commands a stop
+within 0.5 s and says why in /diagnostics; when it comes back, driving resumes. The same for
+odometry."""
+import os
+import sys
+import time
+import unittest
+
+import rospy
+import rostest
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseStamped
+
+sys.path.insert(0, os.path.dirname(os.path.realpath(__file__)))
+from mppi_harness import KinematicVehicle, Recorder, SyntheticCostmap, wait_for  # noqa: E402
+
+MAX_STOP_DELAY = 0.5  # s, from the last message of the stream that died to the first stop command
+
+
+class Watchdog(unittest.TestCase):
+    def setUp(self):
+        self.rec = Recorder()
+        self.vehicle = KinematicVehicle()
+        self.costmap = SyntheticCostmap(self.vehicle)
+        goal = PoseStamped()
+        goal.header.frame_id = "odom"
+        goal.pose.position.x = 200.0  # far: it drives for the whole test
+        goal.pose.orientation.w = 1.0
+        self.goal_pub = rospy.Publisher("goal", PoseStamped, queue_size=1, latch=True)
+        self.goal_pub.publish(goal)
+
+    def assert_drives(self, since, what):
+        self.assertTrue(wait_for(lambda: self.rec.driving_since(since, 1.0), 10.0),
+                        f"not driving {what}; last diagnostic {self.rec.last_diag()}")
+
+    def test_stale_costmap_then_stale_odometry(self):
+        rec = self.rec
+        self.assert_drives(0, "at the start")
+
+        # --- costmap stops ---
+        self.costmap.set_mode("off")
+        time.sleep(0.15)  # let a message that was being published land
+        t_last = self.costmap.last_published[0]
+        stop = wait_for(lambda: rec.first_stop_since(t_last), 3.0)
+        self.assertTrue(stop, f"no stop command after the costmap stopped; last {rec.last_diag()}")
+        delay = stop[0] - t_last
+        print(f"[mppi_watchdog] costmap stopped: stop command after {delay:.3f} s")
+        self.assertLessEqual(delay, MAX_STOP_DELAY)
+        diag = wait_for(lambda: rec.diag_since(t_last, DiagnosticStatus.ERROR, "costmap"), 2.0)
+        self.assertTrue(diag, f"no ERROR diagnostic about the costmap; last {rec.last_diag()}")
+        self.assertIn("old", diag[2])
+        self.assertLessEqual(diag[0] - t_last, MAX_STOP_DELAY + 0.1)
+        # It keeps commanding a stop while the costmap is gone.
+        time.sleep(0.5)
+        held = rec.cmds_since(stop[0])
+        self.assertGreater(len(held), 5)
+        self.assertTrue(all(c[1] == 0.0 for c in held), "moved without a costmap")
+
+        # --- costmap back ---
+        t_back = time.monotonic()
+        self.costmap.set_mode("ok")
+        self.assert_drives(t_back, "after the costmap came back")
+        self.assertTrue(wait_for(lambda: rec.diag_since(t_back, DiagnosticStatus.OK, "driving"), 3.0))
+
+        # --- odometry stops ---
+        self.vehicle.publish_odom = False
+        t_last = time.monotonic()  # the vehicle publishes at 50 Hz: its last message is at most 20 ms old
+        stop = wait_for(lambda: rec.first_stop_since(t_last), 3.0)
+        self.assertTrue(stop, "no stop command after odometry stopped")
+        delay = stop[0] - t_last
+        print(f"[mppi_watchdog] odometry stopped: stop command after {delay:.3f} s")
+        self.assertLessEqual(delay, MAX_STOP_DELAY)
+        diag = wait_for(lambda: rec.diag_since(t_last, DiagnosticStatus.ERROR, "odometry"), 2.0)
+        self.assertTrue(diag, f"no ERROR diagnostic about odometry; last {rec.last_diag()}")
+
+        # --- odometry back ---
+        t_back = time.monotonic()
+        self.vehicle.publish_odom = True
+        self.assert_drives(t_back, "after odometry came back")
+
+
+if __name__ == "__main__":
+    rospy.init_node("mppi_watchdog_test")
+    rostest.rosrun("hdif", "mppi_watchdog_check", Watchdog)
