@@ -67,6 +67,8 @@ def main():
         print(f"  samples written: {n} ({man['counts']}); candidates {man['metadata']['plan']['candidates']}")
         print(f"  throughput:      {n / t_build:.1f} samples/s, {args.seconds / t_build:.2f} bag-s/s")
         print(f"  build / read-only time: {t_build / t_read:.2f}x")
+        rep = man["metadata"]["bags"][0]["report"]
+        print(f"  aggregated maps: {rep['chunks']} chunks, at most {rep['peak_map_mib']:.0f} MiB live at once")
 
 
 def torch_threads():

@@ -684,7 +684,7 @@ def crop_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, progress=None):
     chunks = make_chunks(bp, cfg)
     where = f"bag {bp.path!r}"
     rep = {"clouds": 0, "clouds_empty": 0, "clouds_without_odometry": 0, "clouds_late": 0, "clouds_reordered": 0,
-           "points": 0, "points_nonfinite": 0, "points_too_high": 0}
+           "points": 0, "points_nonfinite": 0, "points_too_high": 0, "chunks": len(chunks), "peak_map_mib": 0.0}
     radius = 0.5 * cfg.patch_size_m * math.sqrt(2.0) + 2 * cfg.resolution
     cfg_batch_points = 100_000
     lo = 0  # first chunk not yet closed
@@ -704,6 +704,8 @@ def crop_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, progress=None):
         rgb = np.concatenate([p[1] for p in ch.pending])
         ch.amap.insert(xyz, rgb, max(p[2] for p in ch.pending))
         ch.pending, ch.n_pending = [], 0
+        live_bytes = sum(c.amap.memory_bytes for c in chunks[lo:] if c.amap is not None)
+        rep["peak_map_mib"] = max(rep["peak_map_mib"], live_bytes / 2**20)
 
     def finish(ch):
         flush(ch)
@@ -985,6 +987,15 @@ def build_dataset(bags: list, profile: DatasetProfile, out, cfg: Optional[Datase
         final["achieved_ratio"] = {s: (final[f"{s}_high"] / (final[s] - final[f"{s}_high"])
                                        if final[s] - final[f"{s}_high"] > 0 else None) for s in ("train", "val")}
     writer.manifest["metadata"]["written"] = final
+    planned = plan.summary["train_planned"] + plan.summary["val_planned"]
+    if final["train"] == 0:
+        raise DatasetError(
+            f"no train samples written to {out}: {final['unknown_dropped']} of {planned} planned patches were more than "
+            f"{cfg.max_unknown_fraction:.0%} unknown (clouds too sparse for {cfg.resolution} m cells, no clouds "
+            "near the path, or a wrong sensor extrinsic?); the manifest is left incomplete")
+    if final["unknown_dropped"] > 0.25 * planned:
+        log(f"hdif dataset: warning: {final['unknown_dropped']} of {planned} planned patches were dropped as more than "
+            f"{cfg.max_unknown_fraction:.0%} unknown; check the clouds' coverage near the path (metadata.bags[].report)")
     manifest = writer.close()
     prog["complete"] = True
     _write_progress(out, prog)
@@ -1036,8 +1047,8 @@ def build_parser() -> argparse.ArgumentParser:
             "Topics, IMU-cost settings and defaults for every option come from the profile "
             "(config/profiles/NAME.yaml: imu_cost:, topics:, dataset:); options given here override it. "
             "Without statistics in the profile, cost statistics are fitted on the train split and stored in "
-            "the manifest. See docs/dataset.md."),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+            "the manifest. Example: hdif dataset drive1.bag drive2.bag --profile sim_atv --out data/sim "
+            "(interrupted? run the same command again). See docs/dataset.md."),
     )
     p.add_argument("bags", nargs="+", metavar="BAG", help="ROS 1 bag files (one drive each, or pieces of one)")
     p.add_argument("--profile", required=True, help="profile name (config/profiles/NAME.yaml) or a YAML path")
@@ -1045,14 +1056,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--every-cm", type=float, default=None, help="travel between samples in cm (profile default: 20)")
     p.add_argument("--val-fraction", type=float, default=None, help="fraction of samples for validation (profile default: 0.2)")
     p.add_argument("--split-by", choices=SPLIT_UNITS, default=None,
-                   help="split unit: contiguous segments of --segment-m travel, or whole bags")
+                   help="split unit: contiguous segments of --segment-m travel (default), or whole bags")
     p.add_argument("--segment-m", type=float, default=None, help="length of a split segment in metres (default 50)")
     p.add_argument("--balance", type=float, default=None,
                    help="high:low cost ratio enforced by subsampling (paper: 2.0); 0 keeps the natural distribution")
     p.add_argument("--threshold", default=None,
-                   help="high/low cost threshold: 'median' (of the train split) or a cost in [0, 1]")
-    p.add_argument("--seed", type=int, default=None, help="seed of the split and the balancing subsample")
-    p.add_argument("--shard-size", type=int, default=None, help="samples per shard")
+                   help="high/low cost threshold: 'median' of the train split (default) or a cost in [0, 1]")
+    p.add_argument("--seed", type=int, default=None, help="seed of the split and the balancing subsample (default 0)")
+    p.add_argument("--shard-size", type=int, default=None, help="samples per shard (default 1024)")
     p.add_argument("--overwrite", action="store_true", help="delete an existing dataset in --out and start over")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p

@@ -68,6 +68,7 @@ class Drive:
     imu_hz: float = 200.0
     cloud_hz: float = 10.0
     points_per_cloud: int = 3000
+    view_forward_m: tuple = (-1.0, 8.0)  # ground the sensor sees, along the heading (base frame)
     start_xy: tuple = (0.0, 0.0)
     base_height: float = 0.4  # base_link above the ground
     # lidar 0.6 m ahead, 1.2 m up, pitched 0.2 rad down, yawed 0.1 rad; imu yawed 90 degrees
@@ -208,7 +209,7 @@ def write_drive_bag(path, drive: Drive = None, *, skip_topics=(), imu_swap_every
     for k, t in enumerate(cloud_times):
         x, y, z, yaw = (float(v) for v in d.state(t))
         n = 0 if (empty_every and k % empty_every == empty_every - 1) else d.points_per_cloud
-        fwd = rng.uniform(-1.0, 8.0, n)  # forward and a little behind, like a wide-angle lidar
+        fwd = rng.uniform(*d.view_forward_m, n)  # by default forward and a little behind
         left = rng.uniform(-3.0, 3.0, n)
         wx = x + fwd * math.cos(yaw) - left * math.sin(yaw)
         wy = y + fwd * math.sin(yaw) + left * math.cos(yaw)

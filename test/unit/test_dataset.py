@@ -577,3 +577,41 @@ def test_nan_points_and_empty_clouds_are_dropped_and_counted(tmp_path):
     known = arr["patches"][:, 7] < 0.5
     assert np.isfinite(arr["patches"][:, :7].transpose(1, 0, 2, 3)[:, known]).all()
     assert np.isnan(arr["patches"][:, 0][~known]).all()
+
+
+@needs_bags
+def test_cli_builds_with_progress_and_overrides(tmp_path, capsys):
+    bag = _short_bag(tmp_path / "drive.bag")
+    out = tmp_path / "o"
+    # A robot's own profile file: coarse cells for the sparse test clouds, remapped topic names.
+    prof = tmp_path / "myrobot.yaml"
+    prof.write_text("imu_cost: {window_s: 1.0, band_hz: [1.0, 30.0], rate_hz: null}\n"
+                    "topics: {points: /points, imu: /imu, odom: /odom}\n"
+                    "dataset: {resolution: 0.05, patch_pixels: 32, every_m: 0.2}\n")
+    rc = ds.main([str(bag), "--profile", str(prof), "--out", str(out), "--every-cm", "40", "--val-fraction", "0",
+                  "--balance", "0", "--shard-size", "8"])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert "wrote" in err and "train" in err
+    arr = _arrays(out, "train")
+    assert arr["patches"].shape[1:] == (8, 32, 32)
+    steps = np.diff(np.sort(arr["time"])) * 2.0  # the drive's 2 m/s
+    np.testing.assert_allclose(steps, 0.4, rtol=1e-4)  # --balance 0: every 40 cm sample kept
+    from hdif import shards
+
+    man = shards.read_manifest(out)
+    assert man["metadata"]["config"]["balance_ratio"] is None and man["metadata"]["high_cost_threshold"] is None
+    assert all(e["count"] <= 8 for e in man["shards"])
+    # The same command again: complete, nothing to do.
+    assert ds.main([str(bag), "--profile", str(prof), "--out", str(out), "--every-cm", "40", "--val-fraction", "0",
+                    "--balance", "0", "--shard-size", "8", "--quiet"]) == 0
+    assert "already complete" in capsys.readouterr().err
+
+
+@needs_bags
+def test_all_patches_unknown_is_an_error_not_an_empty_dataset(tmp_path):
+    bag = tmp_path / "ahead.bag"
+    bf.write_drive_bag(bag, bf.Drive(duration_s=5.0, points_per_cloud=800, view_forward_m=(3.0, 8.0)))
+    # The sensor sees only the ground 3 m ahead; with no history the ground under the robot is unknown.
+    with pytest.raises(ds.DatasetError, match=r"no train samples written.*more than 50% unknown"):
+        _build([bag], tmp_path / "o", _profile(val_fraction=0.0, history_m=0.0, future_m=0.0, chunk_m=0.1))
