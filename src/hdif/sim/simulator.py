@@ -102,9 +102,10 @@ class Simulator:
         self.stats = {"clamped_commands": 0, "collisions": 0, "scans": 0, "points": 0}
         self._warned_at = -1e9
         self._sub_count = 0
-        self._next_scan = 0.0
+        self._next_scan = self.lidar.period if lidar else 0.0  # scans on multiples of the period
         self._yaw_rate = 0.0
         self._collided = False
+        self._cls_cg = None
         self.state = PlanarState(0.0, 0.0, 0.0, 0.0, 0.0)
         x0, y0, yaw0 = start if start is not None else world.course.start_pose
         self.reset(x0, y0, yaw0)
@@ -148,6 +149,7 @@ class Simulator:
         road = self.world.road_height(wx, wy, self.waves)[0]
         self.susp.reset(road)
         self.odom.reset()
+        self._cls_cg = None
         self._yaw_rate = 0.0
         self._collided = False
 
@@ -162,14 +164,18 @@ class Simulator:
         z = z_cg - self.cg_x * R[2, 0]
         return np.array([s.x, s.y, z]), R, np.array([roll, pitch, s.yaw])
 
-    def truth(self) -> TruthState:
-        xyz, _, rpy = self.base_pose
+    def _class_under_cg(self) -> int:
         s = self.state
         cx = s.x + self.cg_x * math.cos(s.yaw)
         cy = s.y + self.cg_x * math.sin(s.yaw)
-        cls, _, kind = self.world.lookup(np.array([cx]), np.array([cy]))
+        return int(self.world.lookup(np.array([cx]), np.array([cy]))[0][0])
+
+    def truth(self, pose=None) -> TruthState:
+        xyz, _, rpy = self.base_pose if pose is None else pose
+        s = self.state
+        cls = self._cls_cg if self._cls_cg is not None else self._class_under_cg()
         return TruthState(self.t, float(xyz[0]), float(xyz[1]), float(xyz[2]), float(rpy[0]), float(rpy[1]),
-                          float(rpy[2]), s.v, s.steer, self._yaw_rate, int(cls[0]), self._collided)
+                          float(rpy[2]), s.v, s.steer, self._yaw_rate, int(cls), self._collided)
 
     def _body_rates(self):
         roll, pitch = self.susp.roll, self.susp.pitch
@@ -202,9 +208,7 @@ class Simulator:
             self._warn(problems)
         s = self.state
         n = self.n_sub
-        cx = s.x + self.cg_x * math.cos(s.yaw)
-        cy = s.y + self.cg_x * math.sin(s.yaw)
-        cls_here = int(self.world.lookup(np.array([cx]), np.array([cy]))[0][0])
+        cls_here = self._cls_cg if self._cls_cg is not None else self._class_under_cg()
         cls_here = min(cls_here, terrain.N_GROUND - 1)
         drag, slip = float(_DRAG[cls_here]), float(_SLIP[cls_here])
         start = PlanarState(s.x, s.y, s.yaw, s.v, s.steer)
@@ -219,12 +223,19 @@ class Simulator:
             accs[i], yrs[i] = self.planar.step(s, speed, steer, self.dt, drag, slip, pitch)
             xs[i], ys[i], yaws[i], vs[i] = s.x, s.y, s.yaw, s.v
         events = []
+        # One lookup at the end pose: the footprint (collisions) and the CG (traction, truth).
         px, py = self.footprint_points(s.x, s.y, s.yaw)
-        hit = self.rigid_in(px, py)
+        px = np.append(px, s.x + self.cg_x * math.cos(s.yaw))
+        py = np.append(py, s.y + self.cg_x * math.sin(s.yaw))
+        cls_pts, solid, kind = self.world.lookup(px, py)
+        self._cls_cg = int(cls_pts[-1])
+        bad = np.isin(kind[:-1], terrain.RIGID_KINDS) & (solid[:-1] > 0.05)
+        hit = int(kind[:-1][bad][0]) if bad.any() else None
         self._collided = hit is not None
         if hit is not None:
             # Stopped against the obstacle: stay at the step's start pose, speed zero.
             self.state = s = PlanarState(start.x, start.y, start.yaw, 0.0, s.steer)
+            self._cls_cg = None
             xs[:], ys[:], yaws[:], vs[:] = start.x, start.y, start.yaw, 0.0
             accs[:] = -start.v / self.dt_ctrl
             yrs[:] = 0.0
@@ -260,9 +271,11 @@ class Simulator:
         self.t += self.dt_ctrl
         # Round away float drift so stamps stay on the control grid.
         self.t = round(self.t / self.dt_ctrl) * self.dt_ctrl
-        events.append(self.odometry_now())
+        pose = self.base_pose
+        events.append(self.odom.measure(self.t, pose[0], pose[2], np.array([self.state.v, 0.0, 0.0]),
+                                        self._body_rates()))
         if self.lidar is not None and self.t + 1e-9 >= self._next_scan:
-            xyz, R, _ = self.base_pose
+            xyz, R, _ = pose
             scan = self.lidar.scan(self.world, self.t, xyz, R, self.rng)
             self.stats["scans"] += 1
             self.stats["points"] += len(scan.xyz)
@@ -270,5 +283,5 @@ class Simulator:
             self._next_scan += self.lidar.period
             if self._next_scan < self.t:
                 self._next_scan = self.t + self.lidar.period
-        events.append(self.truth())
+        events.append(self.truth(pose))
         return events

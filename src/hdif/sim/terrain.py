@@ -55,7 +55,8 @@ class TerrainClass:
 
 
 # The designed feel order at equal speed (test_sim_feel checks it statistically):
-# concrete < smooth_dirt < fine_gravel < short_grass < tall_vegetation < cobbles.
+# concrete < smooth_dirt < fine_gravel < {short_grass, tall_vegetation} < cobbles (the two grasses
+# ride alike: short grass has more short waves, so it is the rougher one at low speed).
 # tall_vegetation looks rough (1 m canopy) but its ground is soft, so it rides smoother than cobbles.
 GROUND_CLASSES = (
     TerrainClass("concrete", (152, 150, 144), (1.0, 1.0, 1.05), 0.07, 6.0, 0.02, 0.04,
@@ -66,7 +67,7 @@ GROUND_CLASSES = (
                  veg_height_m=0.0, canopy_fill=0.0, drag=0.03, yaw_slip=0.03),
     # Hue overlaps dirt; a flatter spectrum (more short waves, below what the 0.1 m heightfield shows):
     # looks like dirt, rides rougher.
-    TerrainClass("fine_gravel", (134, 114, 92), (1.0, 0.8, 0.55), 0.12, 12.0, 0.03, 0.20,
+    TerrainClass("fine_gravel", (130, 106, 80), (1.0, 0.8, 0.55), 0.12, 12.0, 0.03, 0.20,
                  road_rms_m=0.0115, road_w=1.7, road_n_min=0.05, road_n_max=12.0, roughness_var=0.25,
                  veg_height_m=0.0, canopy_fill=0.0, drag=0.06, yaw_slip=0.08),
     TerrainClass("cobbles", (122, 117, 110), (1.0, 0.9, 0.8), 0.12, 10.0, 0.18, 0.28,

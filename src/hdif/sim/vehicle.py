@@ -190,23 +190,29 @@ class Planar:
     """Kinematic bicycle with first-order lag; one call integrates one internal step (Euler)."""
 
     def __init__(self, profile: RobotProfile):
-        self.k = profile.kinematics
+        k = profile.kinematics
+        # Plain floats: this runs at the internal rate, attribute lookups on the profile add up.
+        self.k_v, self.k_steer = k.k_v, k.k_steer
+        self.max_acc, self.max_rate, self.max_steer = k.max_accel_mps2, k.max_steer_rate_radps, k.max_steer_rad
+        self.slope_g = k.slope_gain * G
+        self.L = k.wheelbase_m
 
     def step(self, s: PlanarState, v_des, steer_des, dt, drag, slip, pitch):
-        k = self.k
-        acc = k.k_v * (v_des - s.v) - drag * s.v + k.slope_gain * G * math.sin(pitch)
-        acc = min(max(acc, -k.max_accel_mps2 * 2.0), k.max_accel_mps2)  # braking is stronger
-        sd = k.k_steer * (steer_des - s.steer)
-        sd = min(max(sd, -k.max_steer_rate_radps), k.max_steer_rate_radps)
-        yaw_rate = (1.0 - slip) * s.v * math.tan(s.steer) / k.wheelbase_m
-        s.x += s.v * math.cos(s.yaw) * dt
-        s.y += s.v * math.sin(s.yaw) * dt
-        s.yaw = math.atan2(math.sin(s.yaw + yaw_rate * dt), math.cos(s.yaw + yaw_rate * dt))
-        v_new = s.v + acc * dt
-        if s.v > 0 > v_new and v_des >= 0 or s.v < 0 < v_new and v_des <= 0:
+        v = s.v
+        acc = self.k_v * (v_des - v) - drag * v + self.slope_g * math.sin(pitch)
+        acc = min(max(acc, -2.0 * self.max_acc), self.max_acc)  # braking is stronger
+        sd = self.k_steer * (steer_des - s.steer)
+        sd = min(max(sd, -self.max_rate), self.max_rate)
+        yaw_rate = (1.0 - slip) * v * math.tan(s.steer) / self.L
+        s.x += v * math.cos(s.yaw) * dt
+        s.y += v * math.sin(s.yaw) * dt
+        yaw = s.yaw + yaw_rate * dt
+        s.yaw = math.atan2(math.sin(yaw), math.cos(yaw))
+        v_new = v + acc * dt
+        if v > 0 > v_new and v_des >= 0 or v < 0 < v_new and v_des <= 0:
             v_new = 0.0  # drag and braking stop the vehicle; they do not reverse it
         if v_des == 0.0 and abs(v_new) < 0.05:
             v_new = 0.0  # the brakes hold a stopped vehicle, on slopes too
         s.v = v_new
-        s.steer = min(max(s.steer + sd * dt, -k.max_steer_rad), k.max_steer_rad)
+        s.steer = min(max(s.steer + sd * dt, -self.max_steer), self.max_steer)
         return acc, yaw_rate

@@ -1,0 +1,113 @@
+"""Statistical checks of how terrain feels (IMU) and looks (lidar), over many seeded worlds.
+
+Each seed builds a fresh world (new waves, patches, IMU noise and bias) per ground class; the ATV
+drives straight across it at set speeds (no lidar: the feel does not depend on it). Paired
+one-sided Wilcoxon signed-rank tests over >= 20 seeds check that
+
+- per class, the 1-30 Hz bandpower of z-acceleration rises with speed;
+- at equal speed the classes order as designed (terrain.FEEL_ORDER): concrete < smooth_dirt <
+  fine_gravel < short_grass, tall_vegetation < cobbles (the two grasses are not ordered);
+- tall vegetation rides smoother than cobbles although its lidar returns look rougher (higher
+  height spread of the returns above the ground), the case a geometry-only costmap gets wrong.
+"""
+
+import numpy as np
+import pytest
+from scipy.stats import wilcoxon
+
+from hdif.cost import bandpower
+from hdif.sim import RobotProfile, Simulator, World
+from hdif.sim.sensors import ImuSample
+
+SEEDS = range(20)
+SPEEDS = (2.0, 5.0, 8.0)
+ORDER = ("concrete", "smooth_dirt", "fine_gravel", "short_grass", "tall_vegetation", "cobbles")
+# The designed partial order of feel at equal speed: (smoother, rougher).
+PAIRS = (("concrete", "smooth_dirt"), ("smooth_dirt", "fine_gravel"), ("fine_gravel", "short_grass"),
+         ("fine_gravel", "tall_vegetation"), ("short_grass", "cobbles"), ("tall_vegetation", "cobbles"))
+SETTLE_S = 0.3
+MEASURE_S = 2.0
+ALPHA = 0.01
+
+
+def _ride(world, robot, seed, speed, lane):
+    """Mean 1-30 Hz bandpower over 1 s windows of a straight drive at ``speed`` on lane y=lane."""
+    sim = Simulator(world, robot, seed=seed, lidar=False, start=(0.0, lane, 0.0))
+    sim.reset(0.0, lane, 0.0, speed=speed)
+    fs = robot.imu.rate_hz
+    az = []
+    steps = int(round((SETTLE_S + MEASURE_S) / sim.dt_ctrl))
+    for _ in range(steps):
+        for e in sim.step(speed, 0.0):
+            if isinstance(e, ImuSample):
+                az.append(e.linear_acceleration[2])
+    n = int(fs)
+    az = np.asarray(az[int(SETTLE_S * fs):])
+    w = len(az) // n
+    return float(bandpower(az[: w * n].reshape(w, n), fs, 1.0, 30.0).mean())
+
+
+@pytest.fixture(scope="module")
+def rides():
+    robot = RobotProfile.load("atv")
+    out = {}
+    for c in ORDER:
+        for s in SEEDS:
+            world = World.uniform(c, seed=s, tile_size_m=12.8, max_tiles=8)
+            for i, v in enumerate(SPEEDS):
+                out[c, s, v] = _ride(world, robot, s, v, lane=4.0 * i)
+    return out
+
+
+def _greater(a, b):
+    """p-value of the paired one-sided test a > b."""
+    return wilcoxon(np.asarray(a) - np.asarray(b), alternative="greater").pvalue
+
+
+@pytest.mark.parametrize("cls", ORDER)
+def test_bandpower_rises_with_speed(rides, cls):
+    for lo, hi in zip(SPEEDS, SPEEDS[1:]):
+        a = [rides[cls, s, hi] for s in SEEDS]
+        b = [rides[cls, s, lo] for s in SEEDS]
+        p = _greater(a, b)
+        assert p < ALPHA, f"{cls}: bandpower at {hi} m/s not above {lo} m/s (p={p:.3g})"
+
+
+@pytest.mark.parametrize("speed", SPEEDS)
+def test_classes_order_at_equal_speed(rides, speed):
+    for smoother, rougher in PAIRS:
+        a = [rides[rougher, s, speed] for s in SEEDS]
+        b = [rides[smoother, s, speed] for s in SEEDS]
+        p = _greater(a, b)
+        assert p < ALPHA, f"at {speed} m/s {rougher} does not ride rougher than {smoother} (p={p:.3g})"
+
+
+def _lidar_height_spread(cls, seed, robot):
+    """Std of lidar return heights above the ground within 4-12 m ahead (one scan)."""
+    world = World.uniform(cls, seed=seed, tile_size_m=12.8, max_tiles=16)
+    sim = Simulator(world, robot, seed=seed, lidar=True)
+    xyz, R, _ = sim.base_pose
+    scan = sim.lidar.scan(world, 0.0, xyz, R, sim.rng)
+    mount, Rm = robot.mount("lidar")
+    pts = (scan.xyz.astype(np.float64) @ (R @ Rm).T) + (xyz + R @ mount)
+    ahead = (pts[:, 0] > 4.0) & (pts[:, 0] < 12.0) & (np.abs(pts[:, 1]) < 4.0)
+    p = pts[ahead]
+    above = p[:, 2] - world.ground_height(p[:, 0], p[:, 1])
+    return float(np.std(above)), int(ahead.sum())
+
+
+def test_tall_vegetation_rides_smoother_but_looks_rougher_than_cobbles(rides):
+    robot = RobotProfile.load("atv")
+    for v in SPEEDS:
+        p = _greater([rides["cobbles", s, v] for s in SEEDS], [rides["tall_vegetation", s, v] for s in SEEDS])
+        assert p < ALPHA, f"at {v} m/s tall vegetation does not ride smoother than cobbles (p={p:.3g})"
+    veg, cob = [], []
+    for s in SEEDS:
+        sv, nv = _lidar_height_spread("tall_vegetation", s, robot)
+        sc, nc = _lidar_height_spread("cobbles", s, robot)
+        assert nv > 100 and nc > 100, "too few lidar returns ahead to judge"
+        veg.append(sv)
+        cob.append(sc)
+    p = _greater(veg, cob)
+    assert p < ALPHA, f"tall vegetation's lidar returns do not look rougher than cobbles' (p={p:.3g})"
+    assert np.median(veg) > 3 * np.median(cob)
