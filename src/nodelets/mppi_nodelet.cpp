@@ -697,7 +697,8 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     if (!external_note_.empty()) stat.add("external costmap", external_note_);
     stat.add("fusion time [ms]", fuse_ms_);
     stat.add("solve time [ms]", solve_ms_);
-    stat.add("waypoint", std::to_string(goal_next_) + " of " + std::to_string(waypoint_total_));
+    stat.add("waypoint", waypoint_total_ ? std::to_string(goal_next_ + 1) + " of " + std::to_string(waypoint_total_)
+                                         : std::string("none"));
     stat.add("best rollout cost", last_result_.min_cost);
     stat.add("blocked rollouts", last_result_.blocked_samples);
     stat.add("effective samples", last_result_.effective_samples);

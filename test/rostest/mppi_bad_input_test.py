@@ -26,7 +26,9 @@ class BadInput(unittest.TestCase):
     def setUp(self):
         self.rec = Recorder()
         self.vehicle = KinematicVehicle()
+        self.addCleanup(self.vehicle.close)
         self.costmap = SyntheticCostmap(self.vehicle)
+        self.addCleanup(self.costmap.close)
         self.goal_pub = rospy.Publisher("goal", PoseStamped, queue_size=1, latch=True)
         self.send_goal("odom")
 

@@ -14,6 +14,7 @@ import rostest
 import tf2_ros
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped, TransformStamped
+from nav_msgs.msg import Path
 
 sys.path.insert(0, os.path.dirname(os.path.realpath(__file__)))
 from mppi_harness import KinematicVehicle, Recorder, SyntheticCostmap, wait_for  # noqa: E402
@@ -23,6 +24,7 @@ from hdif.ros.conversions import gridmap_to_arrays  # noqa: E402
 BOX_X, BOX_Y = (7.0, 8.0), (-0.5, 0.5)   # a 1 m high block across the straight line
 MAP_TO_ODOM = (-5.0, 0.0)                 # odom's origin in map
 GOAL_MAP = (10.0, 0.0)                    # = (15, 0) in odom
+WAYPOINTS = [(22.0, 4.0), (28.0, 0.0)]    # odom, after the goal
 
 
 def world_with_block(x, y):
@@ -36,7 +38,9 @@ class DrivesToGoal(unittest.TestCase):
     def test_drives_around_the_block_to_the_goal(self):
         rec = Recorder()
         vehicle = KinematicVehicle()
-        SyntheticCostmap(vehicle, world_with_block)
+        self.addCleanup(vehicle.close)
+        costmap = SyntheticCostmap(vehicle, world_with_block)
+        self.addCleanup(costmap.close)
         static = tf2_ros.StaticTransformBroadcaster()
         t = TransformStamped()
         t.header.stamp = rospy.Time.now()
@@ -95,6 +99,25 @@ class DrivesToGoal(unittest.TestCase):
         turn = max(moving, key=lambda c: abs(c[2]))
         self.assertGreater(abs(turn[2]), 0.05, "never steered")
 
+        # Then a waypoint list (nav_msgs/Path, odom frame): it passes the first and stops at the last.
+        path = Path()
+        path.header.frame_id = "odom"
+        for wx, wy in WAYPOINTS:
+            p = PoseStamped()
+            p.pose.position.x, p.pose.position.y = wx, wy
+            p.pose.orientation.w = 1.0
+            path.poses.append(p)
+        t_path = time.monotonic()
+        rospy.Publisher("waypoints", Path, queue_size=1, latch=True).publish(path)
+        done = wait_for(lambda: rec.diag_since(t_path, DiagnosticStatus.OK, "goal reached"), 30.0)
+        self.assertTrue(done, f"waypoints not completed; vehicle at {vehicle.pose()}, last {rec.last_diag()}")
+        self.assertEqual(done[3]["waypoint"], f"{len(WAYPOINTS)} of {len(WAYPOINTS)}")
+        leg = np.array([(x, y) for t, x, y, _ in vehicle.trajectory if t >= t_path])
+        for i, w in enumerate(WAYPOINTS):
+            miss = np.linalg.norm(leg - np.array(w), axis=1).min()
+            print(f"[mppi_drive] waypoint {i} {w}: closest approach {miss:.2f} m")
+            self.assertLess(miss, radius + 0.5, f"waypoint {i} missed by {miss:.2f} m")
+
         # The fused costmap: learned, lethal and fused layers; the block is lethal.
         self.assertTrue(wait_for(lambda: rec.fused is not None, 5.0), "no hdif/fused_costmap")
         fused = gridmap_to_arrays(rec.fused)
@@ -106,7 +129,8 @@ class DrivesToGoal(unittest.TestCase):
         if inside:  # the map scrolls with the vehicle; near the goal the block is still in it
             self.assertEqual(fused["lethal"][row, col], 1.0)
             self.assertGreaterEqual(fused["fused"][row, col], 100.0)
-        row, col, inside = g.index(final[0] + 3.0, final[1])
+        x_now, y_now, _, _ = vehicle.pose()
+        row, col, inside = g.index(x_now + 3.0, y_now)
         self.assertTrue(inside)
         self.assertAlmostEqual(float(fused["learned"][row, col]), 0.1, places=5)
         self.assertEqual(fused["lethal"][row, col], 0.0)

@@ -70,6 +70,10 @@ class KinematicVehicle:
         self.ticks = 0
         self.timer = rospy.Timer(rospy.Duration(0.01), self.step)
 
+    def close(self):
+        """Stops publishing (call at the end of a test: rospy tears topics down under timers)."""
+        self.timer.shutdown()
+
     def on_cmd(self, msg):
         with self.lock:
             self.v_des = msg.linear.x
@@ -149,6 +153,9 @@ class SyntheticCostmap:
         self.last_published = None  # (wall time, mode) of the newest message out
         self.pub = rospy.Publisher("hdif/costmap", GridMapFast, queue_size=1)
         self.timer = rospy.Timer(rospy.Duration(0.1), self.publish)
+
+    def close(self):
+        self.timer.shutdown()
 
     def set_mode(self, mode):
         with self.lock:

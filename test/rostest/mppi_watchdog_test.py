@@ -22,7 +22,9 @@ class Watchdog(unittest.TestCase):
     def setUp(self):
         self.rec = Recorder()
         self.vehicle = KinematicVehicle()
+        self.addCleanup(self.vehicle.close)
         self.costmap = SyntheticCostmap(self.vehicle)
+        self.addCleanup(self.costmap.close)
         goal = PoseStamped()
         goal.header.frame_id = "odom"
         goal.pose.position.x = 200.0  # far: it drives for the whole test
