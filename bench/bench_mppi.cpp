@@ -157,7 +157,7 @@ void dumpMap(const hdif::CostVolume& volume, const std::string& dir) {
   std::fclose(m);
 }
 
-// ns per sample-step of rolloutCost alone on fixed, pre-clamped random controls.
+// ns per sample-step of rolloutCosts (the hot loop) alone on fixed, pre-clamped random controls.
 double kernelNs(const Options& o, const hdif::CostVolume& volume) {
   const hdif::MppiConfig cfg = makeConfig(o);
   const hdif::BicycleStepper<float> stepper(cfg.vehicle, cfg.dt);
@@ -232,6 +232,29 @@ int main(int argc, char** argv) {
   }
 
   std::printf("map: 600 x 600 at 0.02 m, speed layers 1/3/5/7 m/s, lethal rocks inflated 1 m\n");
+  {
+    // Per-costmap work (not per solve): lethal layer, fusion, volume build.
+    hdif::Grid local(fused.geometry());
+    local.add("height_min", 0.0f);
+    local.add("height_max", fused.at("lethal"));  // 1 m where lethal: something to inflate
+    hdif::Grid learned(fused.geometry());
+    for (const char* n : {"cost_v1.0", "cost_v3.0", "cost_v5.0", "cost_v7.0"}) learned.add(n, 0.3f);
+    double lethal_ms = 1e30, fuse_ms = 1e30, volume_ms = 1e30;
+    for (int rep = 0; rep < 5; ++rep) {
+      const auto t0 = Clock::now();
+      const hdif::Grid::Layer lethal = hdif::lethalLayer(local, hdif::LethalConfig());
+      const auto t1 = Clock::now();
+      const hdif::Grid f = hdif::fuseCostmaps(fused.geometry(), &learned, &lethal, nullptr, hdif::FusionConfig());
+      const auto t2 = Clock::now();
+      const auto v = hdif::CostVolume::fromFused(f, 0.5f);
+      const auto t3 = Clock::now();
+      lethal_ms = std::min(lethal_ms, std::chrono::duration<double, std::milli>(t1 - t0).count());
+      fuse_ms = std::min(fuse_ms, std::chrono::duration<double, std::milli>(t2 - t1).count());
+      volume_ms = std::min(volume_ms, std::chrono::duration<double, std::milli>(t3 - t2).count());
+    }
+    std::printf("per costmap: lethal layer (1 m ground window, 1 m inflation) %.2f ms, fusion of 4 speed "
+                "layers %.2f ms, cost volume %.2f ms\n", lethal_ms, fuse_ms, volume_ms);
+  }
   for (double dt : {0.1, 0.05}) {
     Options k = o;
     k.dt = dt;

@@ -9,15 +9,17 @@
 //     in steps (fractional: linear interpolation), the tail held at its last value. Its leading
 //     part that is now in the past becomes the control history for the smoother;
 //  2. K samples: sample 0 is the nominal sequence itself, the others add Gaussian noise on
-//     (v_des, delta_des) (AR(1) in time, stationary std sigma), then clamp to the setpoint limits. The clamped controls are what is
-//     rolled out, what the control cost sees and what is averaged;
+//     (v_des, delta_des) (AR(1) in time, stationary std sigma), then clamp to the setpoint
+//     limits. The clamped controls are what is rolled out, what the control cost sees and what
+//     is averaged;
 //  3. each rollout starts at the measured state and reads the cost at its own speed; entering a
 //     lethal cell marks it blocked (cost += blocked_cost, the rollout stops there);
 //  4. weights exp(-(J_k - J_min) / lambda) (min-cost baseline, so no overflow at any cost scale),
 //     weighted average of the clamped samples -> new sequence;
 //  5. Savitzky-Golay smoothing over [history, sequence], clamp, command = first control.
-// If every rollout is blocked, or the state is not finite, or no goal/costmap is set, it returns
-// a stop command (v_des = 0) with a status saying why and drops the warm start.
+// If every rollout is blocked, the state is not finite, no goal/costmap is set or the last
+// waypoint is reached, it returns a stop command (v_des = 0) with a status saying why and drops
+// the warm start.
 //
 // Threads: rollouts are split over `threads` workers (persistent std::threads). Sample k's noise
 // comes from its own RNG seeded by (seed, solve index, k), and every reduction runs in a fixed
