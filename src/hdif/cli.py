@@ -15,6 +15,8 @@ COMMANDS = {
     "dataset": ("hdif.dataset", "build a self-supervised training set (shards) from bags"),
     "cost-bands": ("hdif.bands", "correlate IMU frequency bands with roughness scores, pick a band"),
     "train": ("hdif.train", "train a cost model (paper defaults; torchrun for DDP)"),
+    "record-sim": ("hdif.ros.bag_writer", "drive the simulated proving ground and write a bag (no ROS master)"),
+    "sim": ("hdif.sim.run", "drive a course under a controller with the safety driver and score it"),
 }
 
 

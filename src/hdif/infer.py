@@ -284,17 +284,21 @@ class CostmapPredictor:
             work = torch.cat([cont, unk], dim=0)
         else:
             work = raw
-        dense = self.model.costmap(work, geometry.resolution, speeds, self.unknown_threshold,
+        # The model keys its layers by (float32) speed, so evaluate each distinct speed once and
+        # map the requested ones (the current speed often equals a configured one) back by index.
+        distinct = list(dict.fromkeys(float(np.float32(v)) for v in speeds))
+        dense = self.model.costmap(work, geometry.resolution, distinct, self.unknown_threshold,
                                    self.unknown_cost, torch.bfloat16 if self.autocast else None)
-        stack = torch.stack([dense.costs[s] for s in [float(v) for v in speeds]] +
-                            [(dense.unknown_fraction > self.unknown_threshold).float()])
+        layers_by_speed = list(dense.costs.values())
+        which = [distinct.index(float(np.float32(v))) for v in speeds]
+        stack = torch.stack(layers_by_speed + [(dense.unknown_fraction > self.unknown_threshold).float()])
         if rotate:
             stack = F.grid_sample(stack.unsqueeze(0), inv, mode="bilinear", align_corners=False,
                                   padding_mode="border")[0]
         out = stack.cpu().numpy()
         unknown = out[-1] > 0.5
         costs = []
-        for k in range(len(speeds)):
+        for k in which:
             c = out[k].astype(np.float32)
             c[unknown] = self.unknown_cost
             costs.append(c)

@@ -125,8 +125,9 @@ class CostmapNode:
         rospy.Subscriber("odom", Odometry, self.on_odom, queue_size=50)
         # One cloud queued: when inference is slower than the sensor, old clouds are dropped.
         rospy.Subscriber("points", PointCloud2, self.on_cloud, queue_size=1, buff_size=2 ** 26)
-        self.timer = rospy.Timer(rospy.Duration(1.0 / rate), self.on_timer)
-        self.diag_timer = rospy.Timer(rospy.Duration(1.0), self.on_diagnostics)
+        # reset=True: a bag loop moves ROS time backwards, which otherwise kills the timer thread.
+        self.timer = rospy.Timer(rospy.Duration(1.0 / rate), self.on_timer, reset=True)
+        self.diag_timer = rospy.Timer(rospy.Duration(1.0), self.on_diagnostics, reset=True)
 
     # ---- model --------------------------------------------------------------------------------
 

@@ -46,8 +46,9 @@ class ImuCostNode:
         rate = float(rospy.get_param("~rate", 10.0))
         if not rate > 0:
             raise ValueError(f"imu_cost_node: ~rate must be > 0, got {rate}")
-        self.timer = rospy.Timer(rospy.Duration(1.0 / rate), self.on_timer)
-        self.diag_timer = rospy.Timer(rospy.Duration(1.0), self.on_diag)
+        # reset=True: a bag loop moves ROS time backwards, which otherwise kills the timer thread.
+        self.timer = rospy.Timer(rospy.Duration(1.0 / rate), self.on_timer, reset=True)
+        self.diag_timer = rospy.Timer(rospy.Duration(1.0), self.on_diag, reset=True)
 
     def on_imu(self, msg: Imu):
         t = msg.header.stamp.to_sec()
