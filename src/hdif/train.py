@@ -28,6 +28,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from datetime import timedelta
 from pathlib import Path
 
@@ -217,6 +218,9 @@ def convert_cross_rank_batchnorm(module: nn.Module, group) -> nn.Module:
     The new modules take over the *same* Parameter and buffer objects, so an optimizer or a
     checkpoint holding references to the originals keeps working.
     """
+    # torch.distributed.nn.functional.all_reduce (the public differentiable all-reduce) warns that
+    # it will move; it is still the supported way to back-propagate through a collective.
+    warnings.filterwarnings("ignore", category=FutureWarning, message=r".*torch\.distributed\.nn\.functional\.all_reduce.*")
     for name, child in list(module.named_children()):
         if isinstance(child, nn.BatchNorm2d) and not isinstance(child, CrossRankBatchNorm2d):
             new = CrossRankBatchNorm2d(child.num_features, child.eps, child.momentum, child.affine, child.track_running_stats)

@@ -54,13 +54,46 @@ def args(data, out, cfg):
             "--threads", "1", "--no-progress", "--device", "cpu"]
 
 
+GRAD_CHECK = """
+import copy, json, sys
+import torch, torch.nn.functional as F
+from hdif import features as feat, models, train
+ctx = train.DistContext("cpu")
+torch.manual_seed(0)
+cfg = {"type": "dense-fourier-vel", "embed": 32, "mlp_hidden": 32, "patch_pixels": 32,
+       "trunk_channels": [8, 16, 16, 32], "trunk_features": 32}
+model = models.build_model(cfg)
+reference = copy.deepcopy(model)  # plain BatchNorm2d, one process, the whole global batch
+g = torch.Generator().manual_seed(1)
+x = feat.normalize_patches(torch.rand(16, 8, 32, 32, generator=g))
+s, c = torch.rand(16, generator=g) * 8, torch.rand(16, generator=g)
+net = torch.nn.parallel.DistributedDataParallel(train.convert_cross_rank_batchnorm(model, ctx.bn_group))
+mine = torch.arange(ctx.rank, 16, 2)  # this rank's half of the global batch
+F.mse_loss(net(x[mine], s[mine]), c[mine]).backward()
+if ctx.rank == 0:
+    F.mse_loss(reference(x, s), c).backward()
+    rel = {k: float((p.grad - q.grad).abs().max() / q.grad.abs().max())
+           for (k, p), q in zip(model.named_parameters(), reference.parameters())}
+    print(json.dumps({"grad_rel_err": rel}), flush=True)
+ctx.close()
+sys.exit(train.main(sys.argv[1:]))
+"""
+
+
 def test_two_gloo_ranks_match_one_process(tmp_path, capsys):
     make_data(tmp_path / "data")
     cfg = tmp_path / "cfg.yaml"
     cfg.write_text("model:\n  type: dense-fourier-vel\n  embed: 32\n  mlp_hidden: 32\n  patch_pixels: 32\n"
                    "  trunk_channels: [8, 16, 16, 32]\n  trunk_features: 32\nplot: false\n")
-    proc = torchrun(["-m", "hdif.train", *args(tmp_path / "data", tmp_path / "ddp", cfg)])
-    ddp_rows = [json.loads(l) for l in proc.stdout.strip().splitlines() if l.startswith("{")]
+    script = tmp_path / "ddp_run.py"
+    script.write_text(GRAD_CHECK)
+    # One launch does both: one step's gradients against one process, then `hdif train` itself.
+    proc = torchrun([str(script), *args(tmp_path / "data", tmp_path / "ddp", cfg)])
+    lines = [json.loads(l) for l in proc.stdout.strip().splitlines() if l.startswith("{")]
+    rel = lines[0]["grad_rel_err"]
+    assert len(rel) == 24  # every parameter tensor, batch-norm affine ones included
+    assert max(rel.values()) < 1e-4, rel  # one step: same gradients up to rounding
+    ddp_rows = lines[1:]
 
     assert train.main(args(tmp_path / "data", tmp_path / "single", cfg)) == 0
     single_rows = [json.loads(l) for l in capsys.readouterr().out.strip().splitlines() if l.startswith("{")]
@@ -83,36 +116,3 @@ def test_two_gloo_ranks_match_one_process(tmp_path, capsys):
         # Within 10 % of how far training moved it (Adam-amplified rounding noise, see the docstring).
         assert (a.float() - b.float()).norm() < 0.1 * moved + 1e-6, k
 
-
-GRAD_CHECK = """
-import copy, json, sys
-import torch, torch.nn.functional as F
-from hdif import features as feat, models, train
-ctx = train.DistContext("cpu")
-torch.manual_seed(0)
-cfg = {"type": "dense-fourier-vel", "embed": 32, "mlp_hidden": 32, "patch_pixels": 32,
-       "trunk_channels": [8, 16, 16, 32], "trunk_features": 32}
-model = models.build_model(cfg)
-reference = copy.deepcopy(model)  # plain BatchNorm2d, one process, the whole global batch
-g = torch.Generator().manual_seed(1)
-x = feat.normalize_patches(torch.rand(16, 8, 32, 32, generator=g))
-s, c = torch.rand(16, generator=g) * 8, torch.rand(16, generator=g)
-net = torch.nn.parallel.DistributedDataParallel(train.convert_cross_rank_batchnorm(model, ctx.bn_group))
-mine = torch.arange(ctx.rank, 16, 2)  # this rank's half of the global batch
-F.mse_loss(net(x[mine], s[mine]), c[mine]).backward()
-if ctx.rank == 0:
-    F.mse_loss(reference(x, s), c).backward()
-    rel = {k: float((p.grad - q.grad).abs().max() / q.grad.abs().max())
-           for (k, p), q in zip(model.named_parameters(), reference.parameters())}
-    print(json.dumps(rel))
-ctx.close()
-"""
-
-
-def test_ddp_step_gradients_equal_single_process(tmp_path):
-    script = tmp_path / "grad_check.py"
-    script.write_text(GRAD_CHECK)
-    proc = torchrun([str(script)])
-    rel = json.loads([l for l in proc.stdout.splitlines() if l.startswith("{")][0])
-    assert len(rel) == 24  # every parameter tensor, batch-norm affine ones included
-    assert max(rel.values()) < 1e-4, rel
