@@ -114,6 +114,11 @@ class MppiControllerNodelet : public nodelet::Nodelet {
 
     tf_listener_ = std::make_unique<tf2_ros::TransformListener>(tf_buffer_, nh, true);
 
+    // Parameters first (the server's first callback fills them), so no input finds them missing.
+    reconfigure_ = std::make_unique<dynamic_reconfigure::Server<hdif::MppiControllerConfig>>(reconfigure_mutex_, pnh);
+    reconfigure_->setCallback(
+        [this](hdif::MppiControllerConfig& c, uint32_t level) { onReconfigure(c, level); });
+
     costmap_sub_ = nh.subscribe("hdif/costmap", 1, &MppiControllerNodelet::onCostmap, this);
     local_map_sub_ = nh.subscribe("hdif/local_map", 1, &MppiControllerNodelet::onLocalMap, this);
     external_sub_ = nh.subscribe("external_costmap", 1, &MppiControllerNodelet::onExternal, this);
@@ -131,9 +136,6 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     diagnostics_->setHardwareID(base_frame_);
     diagnostics_->add("MPPI controller", this, &MppiControllerNodelet::diagnose);
 
-    reconfigure_ = std::make_unique<dynamic_reconfigure::Server<hdif::MppiControllerConfig>>(reconfigure_mutex_, pnh);
-    reconfigure_->setCallback(
-        [this](hdif::MppiControllerConfig& c, uint32_t level) { onReconfigure(c, level); });
 
     vis_thread_ = std::thread(&MppiControllerNodelet::visualizationLoop, this);
 

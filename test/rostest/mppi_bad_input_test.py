@@ -2,7 +2,8 @@
 """rostest (mppi_bad_input.test): bad input never crashes the controller; each one gives a stop
 command and a diagnostic that names it, and good input afterwards drives again. Covers a GridMap
 with wrong sizes, one without learned layers, all-NaN cost layers, NaN odometry and a goal in a
-frame tf does not know; and a circular-buffer GridMap (non-zero start index) read correctly."""
+frame tf does not know; a circular-buffer GridMap (non-zero start index) read correctly; an
+external OccupancyGrid fused, and a malformed one ignored with a note."""
 import os
 import sys
 import time
@@ -13,6 +14,7 @@ import rospy
 import rostest
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import OccupancyGrid
 
 sys.path.insert(0, os.path.dirname(os.path.realpath(__file__)))
 from mppi_harness import KinematicVehicle, Recorder, SyntheticCostmap, start_index_pattern, wait_for  # noqa: E402
@@ -107,6 +109,51 @@ class BadInput(unittest.TestCase):
         np.testing.assert_allclose(fused["learned"], start_index_pattern(fused.geometry), rtol=0, atol=1e-7)
         self.assert_drives(t0, "on a start-index costmap")
         self.assertIsNone(rec.diag_since(t0, DiagnosticStatus.ERROR), "a start-index costmap was refused")
+
+        # An external occupancy grid (another stack's layer) is fused; a malformed one is ignored
+        # with a note in the diagnostics, and does not stop the vehicle.
+        ext_pub = rospy.Publisher("external_costmap", OccupancyGrid, queue_size=1)
+        x, y, _, _ = self.vehicle.pose()
+        ext = OccupancyGrid()
+        ext.header.frame_id = "odom"
+        ext.info.resolution = 0.5
+        ext.info.width, ext.info.height = 8, 8  # 4 x 4 m, 8 m ahead, 50 % occupied
+        ext.info.origin.position.x, ext.info.origin.position.y = x + 8.0, y - 2.0
+        ext.info.origin.orientation.w = 1.0
+        ext.data = [50] * 64
+        centre = (x + 10.0, y)
+
+        def fused_with_external():
+            ext.header.stamp = rospy.Time.now()
+            ext_pub.publish(ext)
+            with rec.lock:
+                m = rec.fused
+            if m is None or "external" not in m.layers:
+                return None
+            f = gridmap_to_arrays(m)
+            row, col, inside = f.geometry.index(*centre)
+            return f if inside and f["external"][row, col] == 0.5 else None
+
+        fused = wait_for(fused_with_external, 5.0, step=0.1)
+        self.assertTrue(fused is not None, "no fused costmap with the external layer")
+        row, col, _ = fused.geometry.index(*centre)
+        self.assertAlmostEqual(float(fused["fused"][row, col]), float(fused["learned"][row, col]) + 0.5, places=5)
+        row, col, inside = fused.geometry.index(x + 5.0, y)  # outside the external grid
+        if inside:
+            self.assertTrue(np.isnan(fused["external"][row, col]))
+        t0 = time.monotonic()
+        ext.data = [50] * 63  # one cell short
+
+        def noted():
+            ext.header.stamp = rospy.Time.now()
+            ext_pub.publish(ext)
+            d = rec.last_diag()
+            return d if d and d[0] >= t0 and "data has 63 cells" in d[3].get("external costmap", "") else None
+
+        d = wait_for(noted, 5.0, step=0.1)
+        self.assertTrue(d, f"malformed external costmap not noted; last {rec.last_diag()}")
+        self.assertEqual(d[1], DiagnosticStatus.OK)
+        self.assertTrue(rec.driving_since(t0, 0.5), "a malformed external costmap stopped the vehicle")
 
 
 if __name__ == "__main__":
