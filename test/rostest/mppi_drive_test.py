@@ -99,6 +99,22 @@ class DrivesToGoal(unittest.TestCase):
         turn = max(moving, key=lambda c: abs(c[2]))
         self.assertGreater(abs(turn[2]), 0.05, "never steered")
 
+        # The plan (horizon + 1 poses from the vehicle) and the throttled rollouts came out while
+        # driving; some rollouts were marked blocked (red) when the block was in reach.
+        horizon = rospy.get_param("/mppi_controller/horizon")
+        with rec.lock:
+            plans = [m for t, m in rec.plans if t_goal <= t <= t_reached]
+            rollouts = [(t, m) for t, m in rec.rollouts if t_goal <= t <= t_reached]
+        self.assertTrue(plans, "no hdif/plan while driving")
+        self.assertTrue(all(len(p.poses) == horizon + 1 and p.header.frame_id == "odom" for p in plans))
+        self.assertTrue(rollouts, "no hdif/rollouts while driving")
+        rate = (len(rollouts) - 1) / max(1e-6, rollouts[-1][0] - rollouts[0][0]) if len(rollouts) > 1 else 0.0
+        self.assertLess(rate, 2 * rospy.get_param("/mppi_controller/rollouts_rate"), "rollouts not throttled")
+        strips = [mk for _, m in rollouts for mk in m.markers]
+        self.assertTrue(all(len(mk.points) == horizon + 1 for mk in strips))
+        self.assertTrue(any(mk.color.r > 0.9 for mk in strips), "no rollout was ever marked blocked")
+        print(f"[mppi_drive] {len(plans)} plans, {len(rollouts)} rollout arrays ({rate:.1f} Hz)")
+
         # Then a waypoint list (nav_msgs/Path, odom frame): it passes the first and stops at the last.
         path = Path()
         path.header.frame_id = "odom"

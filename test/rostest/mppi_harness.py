@@ -20,7 +20,8 @@ import rospy
 import tf2_ros
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TransformStamped, Twist
-from nav_msgs.msg import Odometry
+from nav_msgs.msg import Odometry, Path
+from visualization_msgs.msg import Marker, MarkerArray  # noqa: F401 (Marker for the tests)
 
 from hdif.grid import GridGeometry
 from hdif.msg import AckermannDriveStamped
@@ -214,10 +215,18 @@ class Recorder:
         self.acks = []      # (wall time, speed, steering)
         self.diags = []     # (wall time, level, message, {key: value})
         self.fused = None
+        self.plans = []     # nav_msgs/Path
+        self.rollouts = []  # visualization_msgs/MarkerArray
+        rospy.Subscriber("hdif/plan", Path, lambda m: self.keep(self.plans, m), queue_size=5)
+        rospy.Subscriber("hdif/rollouts", MarkerArray, lambda m: self.keep(self.rollouts, m), queue_size=5)
         rospy.Subscriber("cmd_vel", Twist, self.on_cmd, queue_size=50)
         rospy.Subscriber("hdif/ackermann_cmd", AckermannDriveStamped, self.on_ack, queue_size=50)
         rospy.Subscriber("/diagnostics", DiagnosticArray, self.on_diag, queue_size=50)
         rospy.Subscriber("hdif/fused_costmap", GridMapFast, self.on_fused, queue_size=1)
+
+    def keep(self, store, m):
+        with self.lock:
+            store.append((time.monotonic(), m))
 
     def on_cmd(self, m):
         with self.lock:
