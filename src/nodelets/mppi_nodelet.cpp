@@ -303,7 +303,6 @@ class MppiControllerNodelet : public nodelet::Nodelet {
 
       glue::FusedCostmap fused =
           glue::fuseCostmap(std::move(costmap), local_map.get(), have_external ? &external_grid : nullptr, config);
-      if (fused.note.empty()) fused.note = local_note;
       const double fuse_ms =
           std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
       {
