@@ -105,3 +105,24 @@ def test_odometry_is_truth_without_drift_and_drifts_with_it():
     assert np.allclose(clean.last.position[:2], [t.x, t.y]) and clean.last.rpy[2] == pytest.approx(t.yaw)
     td = drifty.truth()
     assert np.hypot(drifty.last.position[0] - td.x, drifty.last.position[1] - td.y) > 0.3
+
+
+def test_quaternions_match_rotation_matrices():
+    from hdif.sim.robot import matrix_to_quaternion, rpy_to_matrix
+    from hdif.sim.sensors import rpy_quaternion
+    for rpy in [(0.1, -0.2, 0.3), (0.0, 0.0, -3.0), (0.4, 0.3, 2.0)]:
+        q = np.array(rpy_quaternion(*rpy))
+        r = np.array(matrix_to_quaternion(rpy_to_matrix(*rpy)))
+        assert np.allclose(q, r) or np.allclose(q, -r)
+    sim = Simulator(World.uniform("smooth_dirt", tile_size_m=12.8), ATV, seed=0, lidar=False)
+    ev = sim.step(2.0, 0.1)
+    imu = [e for e in ev if isinstance(e, ImuSample)][-1]
+    odo = [e for e in ev if isinstance(e, Odometry)][-1]
+    assert np.allclose(imu.orientation, odo.quaternion, atol=1e-9)
+
+
+def test_class_map_around_is_centred():
+    w = World.from_course("grass_patch")
+    g, cls = w.class_map_around(55.0, 0.0, length_m=4.0, resolution_m=0.1)
+    assert cls.shape == (40, 40) and (g.center_x, g.center_y) == (55.0, 0.0)
+    assert np.all(cls == terrain.CLASS_IDS["tall_vegetation"])

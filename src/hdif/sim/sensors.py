@@ -40,6 +40,7 @@ class ImuSample:
     t: float
     angular_velocity: np.ndarray  # (3,) rad/s, imu_link frame
     linear_acceleration: np.ndarray  # (3,) m/s^2, specific force (includes +g on z at rest)
+    orientation: tuple = (0.0, 0.0, 0.0, 1.0)  # (x, y, z, w) of imu_link in odom (the IMU's filter)
     frame_id: str = "imu_link"
 
 
@@ -56,6 +57,20 @@ class Odometry:
     @property
     def speed(self) -> float:
         return float(np.linalg.norm(self.linear_velocity))
+
+    @property
+    def quaternion(self) -> tuple:
+        """(x, y, z, w) of base_link in odom."""
+        return rpy_quaternion(*self.rpy)
+
+
+def rpy_quaternion(roll, pitch, yaw) -> tuple:
+    """(x, y, z, w) for R = Rz(yaw) Ry(pitch) Rx(roll), closed form."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy)
 
 
 _CANOPY_FILL = np.array([c.canopy_fill for c in terrain.GROUND_CLASSES] + [0.0, 0.0])
@@ -101,16 +116,17 @@ class Lidar:
         tan_e = dz / np.sqrt(np.maximum(1.0 - dz * dz, 1e-12))  # (A, B)
         px = p[0] + dx[:, None] * self.ranges[None, :]
         py = p[1] + dy[:, None] * self.ranges[None, :]
-        w = world.window(float(px.min()), float(py.min()), float(px.max()), float(py.max()))
-        d = w.sample(px, py, nearest=("solid", "veg", "cls"), bilinear=("ground",))
-        ground, solid, veg, cls = d["ground"], d["solid"], d["veg"], d["cls"]
+        w = world.window_for_box(float(px.min()), float(py.min()), float(px.max()), float(py.max()))
+        # The rigid surface (ground + objects, pre-summed per window) and the canopy height; canopy
+        # and objects never share a node, so the surface is rigid top + apparent canopy.
+        d = w.sample(px, py, nearest=("veg",), bilinear=("top",))
+        surf, veg = d["top"], d["veg"]
         canopy = np.zeros_like(veg)
         has = veg > 0
         if has.any():
-            fill = _CANOPY_FILL[cls[has]]
-            canopy[has] = veg[has] * (1.0 - fill * rng.random(int(has.sum())))
-        top = np.maximum(solid, canopy)
-        surf = ground + top
+            cls_v = w.sample(px[has], py[has], nearest=("cls",))["cls"]
+            canopy[has] = veg[has] * (1.0 - _CANOPY_FILL[cls_v] * rng.random(int(has.sum()), dtype=np.float32))
+            surf = surf + canopy
         slope = (surf - p[2]) / self.ranges[None, :]
         run = np.maximum.accumulate(slope, axis=1)
         # Sorted search per row: offset each row into its own band of a flat sorted array.
@@ -142,12 +158,14 @@ class Lidar:
         hx = p[0] + dx[ai] * rh
         hy = p[1] + dy[ai] * rh
         hz = p[2] + te * rh
-        hit_solid = solid[ai, kk]
+        # What was hit: look the layers up at the hit samples only.
+        at = w.sample(px[ai, kk], py[ai, kk], nearest=("solid", "kind", "cls", "ground"))
+        hit_solid = at["solid"]
         hit_canopy = canopy[ai, kk]
         is_obj = (hit_solid >= hit_canopy) & (hit_solid > 0.005)
-        on_canopy = (~is_obj) & (hit_canopy > 0.0) & (hz > ground[ai, kk] + 0.02)
-        kind = np.where(is_obj, w.nearest("kind", hx, hy), terrain.KIND_NONE)
-        cls_hit = cls[ai, kk]
+        on_canopy = (~is_obj) & (hit_canopy > 0.0) & (hz > at["ground"] + 0.02)
+        kind = np.where(is_obj, at["kind"], terrain.KIND_NONE)
+        cls_hit = at["cls"]
         world_pts = np.stack([hx, hy, hz], axis=1)
         # Camera view: keep only points the forward camera sees (and therefore can colour).
         Rc = base_R @ self.cam_R
@@ -183,7 +201,7 @@ class Imu:
         self._gyro_sum += w_body
         self._n += 1
 
-    def emit(self, t: float) -> ImuSample:
+    def emit(self, t: float, orientation=(0.0, 0.0, 0.0, 1.0)) -> ImuSample:
         c = self.cfg
         n = max(self._n, 1)
         walk = c.bias_walk_per_s * math.sqrt(self.period)
@@ -194,7 +212,7 @@ class Imu:
         self._acc_sum[:] = 0.0
         self._gyro_sum[:] = 0.0
         self._n = 0
-        return ImuSample(t, gyro, acc)
+        return ImuSample(t, gyro, acc, orientation)
 
 
 class OdometrySource:

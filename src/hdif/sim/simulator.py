@@ -27,7 +27,7 @@ import numpy as np
 
 from . import terrain
 from .robot import RobotProfile, rpy_to_matrix
-from .sensors import Imu, ImuSample, Lidar, LidarScan, Odometry, OdometrySource
+from .sensors import Imu, ImuSample, Lidar, LidarScan, Odometry, OdometrySource, rpy_quaternion
 from .vehicle import G, Planar, PlanarState, Suspension, clamp_command, twist_to_steer
 
 log = logging.getLogger("hdif.sim")
@@ -265,7 +265,9 @@ class Simulator:
         wb_mean = wb.reshape(n // k, k, 3).mean(axis=1)
         for m in range(n // k):
             self.imu.accumulate(fb_mean[m], wb_mean[m])
-            events.append(self.imu.emit(self.t + (m + 1) * k * self.dt))
+            last = (m + 1) * k - 1
+            q = rpy_quaternion(float(roll[last]), float(pitch[last]), float(yaws[last]))
+            events.append(self.imu.emit(self.t + (m + 1) * k * self.dt, q))
         self._yaw_rate = float(yrs[-1])
         self._sub_count += n
         self.t += self.dt_ctrl

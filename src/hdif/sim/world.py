@@ -152,7 +152,7 @@ class World:
     """Seeded procedural terrain for a course. Build with :meth:`from_course` or :meth:`uniform`."""
 
     def __init__(self, course: Course, seed: int | None = None, tile_size_m: float = 25.6,
-                 resolution_m: float = 0.1, max_tiles: int = 96):
+                 resolution_m: float = 0.1, max_tiles: int = 64):
         if resolution_m <= 0 or tile_size_m <= 0:
             raise ValueError("World: tile_size_m and resolution_m must be > 0")
         n = int(round(tile_size_m / resolution_m))
@@ -479,9 +479,10 @@ class World:
                 i, j = (a - a0) * n, (b - b0) * n
                 for name in _LAYERS:
                     layers[name][i:i + n + 1, j:j + n + 1] = getattr(t, name)
+        layers["top"] = layers["ground"] + layers["solid"]  # the rigid surface the lidar hits
         self._window = Window(a0 * T, b0 * T, self.res, layers)
         self._windows[key] = self._window
-        while len(self._windows) > 4:  # the lidar's and the wheels' windows, plus a transition
+        while len(self._windows) > 3:  # the lidar's and the wheels' windows, plus a transition
             self._windows.popitem(last=False)
         return self._window
 
@@ -496,7 +497,11 @@ class World:
         return d["cls"], d["solid"], d["kind"]
 
     def _window_for(self, x, y) -> Window:
-        x0, x1, y0, y1 = float(x.min()), float(x.max()), float(y.min()), float(y.max())
+        return self.window_for_box(float(x.min()), float(y.min()), float(x.max()), float(y.max()))
+
+    def window_for_box(self, x0, y0, x1, y1) -> Window:
+        """A cached window holding the box, or a new one padded by half a tile on every side so
+        that the next boxes nearby (the moving vehicle's) still fit in it."""
         for w in reversed(self._windows.values()):
             if w.contains_box(x0, y0, x1, y1):
                 return w
@@ -563,6 +568,14 @@ class World:
         cls[np.isin(kind, (terrain.KIND_DEBRIS_ROCK, terrain.KIND_BRANCH))] = terrain.DEBRIS_ID
         cls[np.isin(kind, terrain.RIGID_KINDS)] = terrain.OBSTACLE_ID
         return cls
+
+    def class_map_around(self, x: float, y: float, length_m: float = 12.0, resolution_m: float = 0.1):
+        """(GridGeometry, class raster) of a square centred at (x, y): evaluation ground truth."""
+        n = int(round(length_m / resolution_m))
+        if n < 1:
+            raise ValueError(f"class_map_around: length_m {length_m} below one cell of {resolution_m}")
+        g = GridGeometry(resolution_m, n, n, float(x), float(y))
+        return g, self.class_raster(g)
 
     def height_raster(self, geometry: GridGeometry) -> np.ndarray:
         """Top of the rigid surface (ground + objects) per cell, m."""
