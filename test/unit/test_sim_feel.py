@@ -7,8 +7,8 @@ one-sided Wilcoxon signed-rank tests over >= 20 seeds check that
 - per class, the 1-30 Hz bandpower of z-acceleration rises with speed;
 - at equal speed the classes order as designed (terrain.FEEL_ORDER): concrete < smooth_dirt <
   fine_gravel < short_grass, tall_vegetation < cobbles (the two grasses are not ordered);
-- tall vegetation rides smoother than cobbles although its lidar returns look rougher (higher
-  height spread of the returns above the ground), the case a geometry-only costmap gets wrong.
+- tall vegetation rides smoother than cobbles although its lidar returns look rougher (a higher
+  height std within map cells), the case a geometry-only costmap gets wrong.
 """
 
 import numpy as np
@@ -82,8 +82,9 @@ def test_classes_order_at_equal_speed(rides, speed):
         assert p < ALPHA, f"at {speed} m/s {rougher} does not ride rougher than {smoother} (p={p:.3g})"
 
 
-def _lidar_height_spread(cls, seed, robot):
-    """Std of lidar return heights above the ground within 4-12 m ahead (one scan)."""
+def _lidar_height_spread(cls, seed, robot, cell=0.5):
+    """How rough the lidar returns look, as a mapping layer sees them: the median over 0.5 m cells
+    (4-12 m ahead, at least 3 returns) of the std of the return heights in the cell (one scan)."""
     world = World.uniform(cls, seed=seed, tile_size_m=12.8, max_tiles=16)
     sim = Simulator(world, robot, seed=seed, lidar=True)
     xyz, R, _ = sim.base_pose
@@ -92,8 +93,13 @@ def _lidar_height_spread(cls, seed, robot):
     pts = (scan.xyz.astype(np.float64) @ (R @ Rm).T) + (xyz + R @ mount)
     ahead = (pts[:, 0] > 4.0) & (pts[:, 0] < 12.0) & (np.abs(pts[:, 1]) < 4.0)
     p = pts[ahead]
-    above = p[:, 2] - world.ground_height(p[:, 0], p[:, 1])
-    return float(np.std(above)), int(ahead.sum())
+    key = np.floor(p[:, 0] / cell).astype(np.int64) * 100003 + np.floor(p[:, 1] / cell).astype(np.int64)
+    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+    n = np.bincount(inv)
+    mean = np.bincount(inv, p[:, 2]) / n
+    var = np.bincount(inv, (p[:, 2] - mean[inv]) ** 2) / n
+    ok = counts >= 3
+    return float(np.median(np.sqrt(var[ok]))), int(ok.sum())
 
 
 def test_tall_vegetation_rides_smoother_but_looks_rougher_than_cobbles(rides):
@@ -105,7 +111,7 @@ def test_tall_vegetation_rides_smoother_but_looks_rougher_than_cobbles(rides):
     for s in SEEDS:
         sv, nv = _lidar_height_spread("tall_vegetation", s, robot)
         sc, nc = _lidar_height_spread("cobbles", s, robot)
-        assert nv > 100 and nc > 100, "too few lidar returns ahead to judge"
+        assert nv > 20 and nc > 20, "too few lidar cells ahead to judge"
         veg.append(sv)
         cob.append(sc)
     p = _greater(veg, cob)

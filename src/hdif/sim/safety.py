@@ -40,7 +40,7 @@ class Intervention:
 
 
 class SafetyDriver:
-    def __init__(self, sim, enable=("waypoint_missed", "collision", "damage", "stuck")):
+    def __init__(self, sim, enable=("waypoint_missed", "collision", "damage", "stuck"), check_period_s: float = 0.1):
         self.sim = sim
         self.course = sim.world.course
         self.cfg = sim.robot.safety
@@ -64,6 +64,10 @@ class SafetyDriver:
         self._best_s = 0.0
         self._best_t = sim.t
         self._progress_s = 0.0
+        # A human safety driver looks ahead a few times a second, not at the control rate: the
+        # collision look-ahead (collision_horizon_s) and route progress run every check_period_s.
+        self.check_period = float(check_period_s)
+        self._next_check = sim.t
 
     @property
     def count(self) -> int:
@@ -99,11 +103,14 @@ class SafetyDriver:
         if truth is None or self.done:
             return None
         p = np.array([truth.x, truth.y])
-        # Route progress (local search around the last progress so loops/forks do not jump).
-        s, _, _ = self._project_local(p)
-        self._progress_s = s
-        if s > self._best_s + 1.0:
-            self._best_s, self._best_t = s, truth.t
+        check = collided or truth.t + 1e-9 >= self._next_check
+        if check:
+            self._next_check = truth.t + self.check_period
+            # Route progress (local search around the last progress so loops/forks do not jump).
+            s, _, _ = self._project_local(p)
+            self._progress_s = s
+            if s > self._best_s + 1.0:
+                self._best_s, self._best_t = s, truth.t
         if self.next_wp >= len(self.waypoints):
             self.done = True
             return None
@@ -120,7 +127,7 @@ class SafetyDriver:
                 return self._intervene(truth, "waypoint_missed", at_waypoint=self.next_wp)
             self.next_wp += 1
             self.min_dist = math.inf
-        if "collision" in self.enable:
+        if "collision" in self.enable and check:
             if collided or self._collision_ahead(truth):
                 return self._intervene(truth, "collision")
         if "damage" in self.enable:
@@ -148,7 +155,8 @@ class SafetyDriver:
         return s + self.route_s[i0], dist, None
 
     def _collision_ahead(self, truth: TruthState) -> bool:
-        ahead = max(truth.speed, 0.0) * self.cfg.collision_horizon_s + 0.3
+        # Look ahead over the horizon plus the distance covered until the next check.
+        ahead = max(truth.speed, 0.0) * (self.cfg.collision_horizon_s + self.check_period) + 0.3
         sim = self.sim
         px, py = sim.swept_points(truth.x, truth.y, truth.yaw, ahead)
         return sim.rigid_in(px, py) is not None

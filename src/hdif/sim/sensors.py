@@ -73,7 +73,6 @@ def rpy_quaternion(roll, pitch, yaw) -> tuple:
             cr * cp * cy + sr * sp * sy)
 
 
-_CANOPY_FILL = np.array([c.canopy_fill for c in terrain.GROUND_CLASSES] + [0.0, 0.0])
 
 
 class Lidar:
@@ -119,13 +118,12 @@ class Lidar:
         w = world.window_for_box(float(px.min()), float(py.min()), float(px.max()), float(py.max()))
         # The rigid surface (ground + objects, pre-summed per window) and the canopy height; canopy
         # and objects never share a node, so the surface is rigid top + apparent canopy.
-        d = w.sample(px, py, nearest=("veg",), bilinear=("top",))
+        d = w.sample(px, py, nearest=("veg", "vfill"), bilinear=("top",))
         surf, veg = d["top"], d["veg"]
         canopy = np.zeros_like(veg)
         has = veg > 0
         if has.any():
-            cls_v = w.sample(px[has], py[has], nearest=("cls",))["cls"]
-            canopy[has] = veg[has] * (1.0 - _CANOPY_FILL[cls_v] * rng.random(int(has.sum()), dtype=np.float32))
+            canopy[has] = veg[has] - d["vfill"][has] * rng.random(int(has.sum()), dtype=np.float32)
             surf = surf + canopy
         slope = (surf - p[2]) / self.ranges[None, :]
         run = np.maximum.accumulate(slope, axis=1)
@@ -159,7 +157,7 @@ class Lidar:
         hy = p[1] + dy[ai] * rh
         hz = p[2] + te * rh
         # What was hit: look the layers up at the hit samples only.
-        at = w.sample(px[ai, kk], py[ai, kk], nearest=("solid", "kind", "cls", "ground"))
+        at = w.sample(px[ai, kk], py[ai, kk], nearest=("solid", "kind", "cls", "ground", "tint1", "tint2"))
         hit_solid = at["solid"]
         hit_canopy = canopy[ai, kk]
         is_obj = (hit_solid >= hit_canopy) & (hit_solid > 0.005)
@@ -176,7 +174,8 @@ class Lidar:
         in_v = np.abs(np.arctan2(cam[:, 2], np.hypot(cam[:, 0], cam[:, 1]))) <= 0.5 * self.vfov
         vis = fwd & in_h & in_v
         world_pts = world_pts[vis]
-        rgb = world.colour(hx[vis], hy[vis], cls_hit[vis], kind[vis], on_canopy[vis])
+        rgb = world.colour(hx[vis], hy[vis], cls_hit[vis], kind[vis], on_canopy[vis],
+                           tints=(at["tint1"][vis], at["tint2"][vis]))
         xyz = ((world_pts - p) @ R).astype(np.float32)
         return LidarScan(t, xyz, np.rint(rgb).astype(np.uint8))
 

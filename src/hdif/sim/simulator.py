@@ -136,7 +136,7 @@ class Simulator:
     def rigid_in(self, px, py):
         """Kind of the first rigid obstacle among points, or None."""
         _, solid, kind = self.world.lookup(px, py)
-        bad = np.isin(kind, terrain.RIGID_KINDS) & (solid > 0.05)
+        bad = (kind >= terrain.KIND_ROCK) & (solid > 0.05)  # rigid kinds are the top ids
         return int(kind[bad][0]) if bad.any() else None
 
     def reset(self, x, y, yaw, speed: float = 0.0):
@@ -229,7 +229,7 @@ class Simulator:
         py = np.append(py, s.y + self.cg_x * math.sin(s.yaw))
         cls_pts, solid, kind = self.world.lookup(px, py)
         self._cls_cg = int(cls_pts[-1])
-        bad = np.isin(kind[:-1], terrain.RIGID_KINDS) & (solid[:-1] > 0.05)
+        bad = (kind[:-1] >= terrain.KIND_ROCK) & (solid[:-1] > 0.05)  # rigid kinds are the top ids
         hit = int(kind[:-1][bad][0]) if bad.any() else None
         self._collided = hit is not None
         if hit is not None:

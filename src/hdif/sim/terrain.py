@@ -29,8 +29,9 @@ import numpy as np
 # Spatial reference frequency of the road spectra (as ISO 8608, n0 = 0.1 cycle/m); the spectra are
 # scaled by their rms height instead of G(n0), which is easier to reason about for off-road relief.
 ROAD_N0 = 0.1
-# Waves shorter than this are not representable on the 0.1 m heightfield: felt, not seen.
-LIDAR_MIN_WAVELENGTH_M = 0.3
+# Waves shorter than this are not representable on the 0.1 m heightfield (its Nyquist limit): felt,
+# not seen.
+LIDAR_MIN_WAVELENGTH_M = 0.2
 N_WAVES = 96
 
 
@@ -71,7 +72,7 @@ GROUND_CLASSES = (
                  road_rms_m=0.0115, road_w=1.7, road_n_min=0.05, road_n_max=12.0, roughness_var=0.25,
                  veg_height_m=0.0, canopy_fill=0.0, drag=0.06, yaw_slip=0.08),
     TerrainClass("cobbles", (122, 117, 110), (1.0, 0.9, 0.8), 0.12, 10.0, 0.18, 0.28,
-                 road_rms_m=0.0316, road_w=1.6, road_n_min=0.05, road_n_max=10.0, roughness_var=0.25,
+                 road_rms_m=0.034, road_w=1.4, road_n_min=0.05, road_n_max=10.0, roughness_var=0.25,
                  veg_height_m=0.0, canopy_fill=0.0, drag=0.10, yaw_slip=0.06),
     # Dry patches tint grass toward the dirt hues.
     TerrainClass("short_grass", (86, 116, 56), (0.9, 0.5, 0.1), 0.16, 28.0, 0.05, 0.12,
@@ -90,7 +91,7 @@ CLASS_NAMES = tuple(c.name for c in GROUND_CLASSES) + ("debris", "obstacle")
 
 # Object kinds stored in the world's object layer.
 KIND_NONE, KIND_DEBRIS_ROCK, KIND_BRANCH, KIND_ROCK, KIND_TREE, KIND_LOG = range(6)
-RIGID_KINDS = (KIND_ROCK, KIND_TREE, KIND_LOG)
+RIGID_KINDS = (KIND_ROCK, KIND_TREE, KIND_LOG)  # keep them the highest ids: kind >= KIND_ROCK
 OBJECT_KINDS = {"debris": KIND_DEBRIS_ROCK, "branch": KIND_BRANCH, "rock": KIND_ROCK,
                 "tree": KIND_TREE, "log": KIND_LOG}
 OBJECT_COLOURS = np.array([
@@ -202,6 +203,10 @@ class WaveSet:
         x = np.asarray(x, dtype=np.float64).ravel()
         y = np.asarray(y, dtype=np.float64).ravel()
         cls = np.asarray(cls).ravel()
+        c0 = cls[0]
+        if np.all(cls == c0):  # the usual case: all points on one class, no per-point gathers
+            arg = np.multiply.outer(x, self.kx[c0]) + np.multiply.outer(y, self.ky[c0]) + self.phase[c0]
+            return np.cos(arg) @ self.amp[c0]
         arg = self.kx[cls] * x[:, None] + self.ky[cls] * y[:, None] + self.phase[cls]
         return np.einsum("ij,ij->i", self.amp[cls], np.cos(arg))
 

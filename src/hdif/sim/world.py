@@ -31,7 +31,8 @@ from .course import (AreaFeature, CircleFeature, Course, PathFeature, dist_to_po
 _LOOK_RGB = (np.array([c.colour for c in terrain.GROUND_CLASSES], dtype=np.float64),
              np.array([c.tint_dir for c in terrain.GROUND_CLASSES], dtype=np.float64))
 _LOOK = np.array([[c.brightness_var, c.tint_var, c.grain_m, c.grain_amp] for c in terrain.GROUND_CLASSES]).T
-_LAYERS = ("ground", "cls", "veg", "solid", "kind", "hills", "rmod")
+_LAYERS = ("ground", "cls", "veg", "solid", "kind", "hills", "rmod", "tint1", "tint2")
+_CANOPY_FILL = np.array([c.canopy_fill for c in terrain.GROUND_CLASSES], dtype=np.float32)
 
 
 @dataclass
@@ -45,6 +46,8 @@ class Tile:
     kind: np.ndarray  # uint8
     hills: np.ndarray  # float32: the large-scale heightfield alone (smooth: bilinear is exact enough)
     rmod: np.ndarray  # float32: per-patch roughness multiplier of the node's class
+    tint1: np.ndarray  # float16: per-patch brightness field in [-1, 1]
+    tint2: np.ndarray  # float16: per-patch hue-shift field in [-1, 1]
 
 
 @dataclass
@@ -451,7 +454,26 @@ class World:
         solid, kind = self._rasterise_objects(tx, ty, xs, ys)
         ground = (hills + relief).astype(np.float32)
         veg[solid > 0] = 0.0
-        return Tile(x0, y0, ground, cls, veg, solid, kind, hills.astype(np.float32), rmod)
+        tint1 = self._smooth_field(self._tint1_fn, x0, y0).astype(np.float16)
+        tint2 = self._smooth_field(self._tint2_fn, x0, y0).astype(np.float16)
+        return Tile(x0, y0, ground, cls, veg, solid, kind, hills.astype(np.float32), rmod, tint1, tint2)
+
+    def _tint1_fn(self, x, y):
+        return terrain.value_noise(x, y, 9.0, self.seed + 41)
+
+    def _tint2_fn(self, x, y):
+        return terrain.value_noise(x, y, 13.0, self.seed + 43)
+
+    def _smooth_points(self, fn, x, y):
+        """The same upsampled field as :meth:`_smooth_field`, at arbitrary points."""
+        step = (4 if self.n % 4 == 0 else 1) * self.res
+        fx, fy = x / step, y / step
+        ix, iy = np.floor(fx), np.floor(fy)
+        tx, ty = fx - ix, fy - iy
+        a, b = ix * step, iy * step
+        v00, v10 = fn(a, b), fn(a + step, b)
+        v01, v11 = fn(a, b + step), fn(a + step, b + step)
+        return (v00 * (1 - tx) + v10 * tx) * (1 - ty) + (v01 * (1 - tx) + v11 * tx) * ty
 
     # ---- lookups --------------------------------------------------------------------------------
 
@@ -472,7 +494,8 @@ class World:
             "ground": np.empty(shape, np.float32), "cls": np.empty(shape, np.uint8),
             "veg": np.empty(shape, np.float32), "solid": np.empty(shape, np.float32),
             "kind": np.empty(shape, np.uint8), "hills": np.empty(shape, np.float32),
-            "rmod": np.empty(shape, np.float32)}
+            "rmod": np.empty(shape, np.float32), "tint1": np.empty(shape, np.float16),
+            "tint2": np.empty(shape, np.float16)}
         for a in range(a0, a1 + 1):
             for b in range(b0, b1 + 1):
                 t = self.tile(a, b)
@@ -480,6 +503,8 @@ class World:
                 for name in _LAYERS:
                     layers[name][i:i + n + 1, j:j + n + 1] = getattr(t, name)
         layers["top"] = layers["ground"] + layers["solid"]  # the rigid surface the lidar hits
+        # Canopy depth the lidar can reach into: veg * canopy_fill of the node's class.
+        layers["vfill"] = layers["veg"] * _CANOPY_FILL[np.minimum(layers["cls"], terrain.N_GROUND - 1)]
         self._window = Window(a0 * T, b0 * T, self.res, layers)
         self._windows[key] = self._window
         while len(self._windows) > 3:  # the lidar's and the wheels' windows, plus a transition
@@ -529,15 +554,18 @@ class World:
         debris = np.where((kind == terrain.KIND_DEBRIS_ROCK) | (kind == terrain.KIND_BRANCH), solid, 0.0)
         return d["hills"] + relief + debris, cls, solid, kind
 
-    def colour(self, x, y, cls, kind, on_canopy):
-        """RGB (float 0..255) of surface points: ground texture, canopy or object."""
+    def colour(self, x, y, cls, kind, on_canopy, tints=None):
+        """RGB (float 0..255) of surface points: ground texture, canopy or object. ``tints``: the
+        (tint1, tint2) layers already looked up at the points (else evaluated here, same field)."""
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
         cls = np.minimum(np.asarray(cls), terrain.N_GROUND - 1)
         base, tdir = _LOOK_RGB[0][cls], _LOOK_RGB[1][cls]
         bvar, tvar, gper, gamp = _LOOK[0][cls], _LOOK[1][cls], _LOOK[2][cls], _LOOK[3][cls]
-        t1 = terrain.value_noise(x, y, 9.0, self.seed + 41)
-        t2 = terrain.value_noise(x, y, 13.0, self.seed + 43)
+        if tints is None:
+            t1, t2 = self._smooth_points(self._tint1_fn, x, y), self._smooth_points(self._tint2_fn, x, y)
+        else:
+            t1, t2 = (np.asarray(t, dtype=np.float64) for t in tints)
         # Canopy and the ground beneath it have unrelated grain (different seeds).
         gx, gy = x / gper, y / gper
         g = terrain.grain(gx, gy, 1.0, self.seed + 47)
