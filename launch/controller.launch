@@ -15,6 +15,8 @@
   <arg name="external_costmap" default="external_costmap"/>
   <arg name="cmd_vel" default="cmd_vel"/>
   <arg name="ackermann_cmd" default="hdif/ackermann_cmd"/>
+  <arg name="lethal_height" default="0.5" doc="m above local ground; the paper: 0.5 long courses, 1.5 short-scale"/>
+  <arg name="target_speed" default="3.5" doc="m/s (the paper's 3.5)"/>
   <arg name="output" default="screen"/>
 
   <rosparam command="load" file="$(arg config)"/>
@@ -22,6 +24,8 @@
         args="load hdif/MppiController $(arg manager)">
     <rosparam command="load" file="$(find hdif)/config/robots/$(arg robot).yaml" ns="robot"/>
     <param name="use_learned_cost" value="$(eval not baseline)"/>
+    <param name="lethal_height" value="$(arg lethal_height)"/>
+    <param name="target_speed" value="$(arg target_speed)"/>
     <remap from="hdif/costmap" to="$(arg costmap)"/>
     <remap from="hdif/local_map" to="$(arg local_map)"/>
     <remap from="odom" to="$(arg odom)"/>

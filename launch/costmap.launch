@@ -9,6 +9,7 @@
   <arg name="rate" default="10.0"/>
   <arg name="speeds" default="[3.0, 5.0, 7.0, 10.0]"/>
   <arg name="map_frame" default="odom"/>
+  <arg name="resolution" default="0.02" doc="local map cell [m]; must equal the training data's (sim: 0.05)"/>
   <arg name="config" default="$(find hdif)/config/costmap.yaml"/>
   <arg name="output" default="screen"/>
 
@@ -19,6 +20,7 @@
     <param name="method" value="$(arg method)"/>
     <param name="rate" value="$(arg rate)"/>
     <param name="map_frame" value="$(arg map_frame)"/>
+    <param name="map/resolution" value="$(arg resolution)"/>
     <rosparam param="speeds" subst_value="true">$(arg speeds)</rosparam>
     <remap from="points" to="$(arg points)"/>
     <remap from="odom" to="$(arg odom)"/>

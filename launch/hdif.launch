@@ -20,6 +20,10 @@
   <arg name="external_costmap" default="external_costmap"/>
   <arg name="cmd_vel" default="cmd_vel"/>
   <arg name="ackermann_cmd" default="hdif/ackermann_cmd"/>
+  <arg name="resolution" default="0.02" doc="local map cell [m]; must equal the model's training data (sim: 0.05)"/>
+  <arg name="costmap_rate" default="10.0"/>
+  <arg name="lethal_height" default="0.5" doc="m; the paper: 0.5 on long courses, 1.5 short-scale"/>
+  <arg name="target_speed" default="3.5"/>
   <arg name="output" default="screen"/>
 
   <node if="$(arg start_manager)" pkg="nodelet" type="nodelet" name="$(arg manager)" args="manager"
@@ -39,6 +43,8 @@
     <arg name="external_costmap" value="$(arg external_costmap)"/>
     <arg name="cmd_vel" value="$(arg cmd_vel)"/>
     <arg name="ackermann_cmd" value="$(arg ackermann_cmd)"/>
+    <arg name="lethal_height" value="$(arg lethal_height)"/>
+    <arg name="target_speed" value="$(arg target_speed)"/>
     <arg name="output" value="$(arg output)"/>
   </include>
 
@@ -47,6 +53,8 @@
     <arg name="odom" value="$(arg odom)"/>
     <arg name="model" value="$(arg model)"/>
     <arg name="local_map_only" value="$(arg baseline)"/>
+    <arg name="resolution" value="$(arg resolution)"/>
+    <arg name="rate" value="$(arg costmap_rate)"/>
     <arg name="output" value="$(arg output)"/>
   </include>
 </launch>

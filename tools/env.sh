@@ -3,8 +3,12 @@
 # shellcheck disable=SC1091
 source "$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)/paths.sh"
 if [ -f "$WS/devel/setup.bash" ]; then
+  # catkin's setup scripts read unset variables: source them with nounset off.
+  case $- in *u*) _hdif_nounset=1; set +u ;; *) _hdif_nounset=0 ;; esac
   # shellcheck disable=SC1091
   source "$WS/devel/setup.bash"
+  [ "$_hdif_nounset" = 1 ] && set -u
+  unset _hdif_nounset
 fi
 export PATH="$VENV/bin:$PATH"
 export ROS_PYTHON_VERSION=3

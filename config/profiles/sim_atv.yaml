@@ -23,7 +23,8 @@ dataset:
   every_m: 0.20          # a sample every 20 cm of travel (the paper's inference stride)
   patch_size_m: 2.0      # the 2 x 2 m patch under the robot...
   patch_pixels: 64       # ...resampled to 64 x 64
-  resolution: 0.02       # aggregated-map cell, the local map's
+  resolution: 0.05       # aggregated-map cell = the local map's. 0.05, not the paper's 0.02: the simulated
+                         # 32-beam lidar leaves 82 % of 2 cm cells of a patch unknown (33 % at 5 cm; docs/dataset.md)
   max_height_above_base: 2.0
   history_m: 20.0        # a patch's map holds the clouds of the last 20 m of travel before it
   future_m: 2.0          # and of 2 m after

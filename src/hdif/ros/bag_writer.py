@@ -60,12 +60,14 @@ def quaternion_from_rpy(roll, pitch, yaw):
             cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
 
 
-class SimBagWriter:
-    """Turns the simulator's event stream (hdif.sim) into ROS messages in a bag."""
+class SimMessages:
+    """Turns the simulator's event stream (hdif.sim) into ROS messages, handed to ``sink(key, msg,
+    t)`` with ``key`` one of :data:`TOPICS` and ``t`` the simulated time. The bag writer's sink
+    writes to a bag; sim_node's publishes."""
 
-    def __init__(self, bag: rosbag.Bag, sim, start_time: float = 1000.0, truth_rate: float = 10.0,
+    def __init__(self, sink, sim, start_time: float = 1000.0, truth_rate: float = 10.0,
                  terrain_rate: float = 1.0, terrain_size_m: float = 20.0, terrain_resolution: float = 0.1):
-        self.bag = bag
+        self.sink = sink
         self.sim = sim
         self.t0 = float(start_time)
         self.truth_period = 1.0 / truth_rate
@@ -82,10 +84,10 @@ class SimBagWriter:
         return rospy.Time.from_sec(self.t0 + t)
 
     def _write(self, key, msg, t):
-        self.bag.write(TOPICS[key], msg, self.stamp(t))
+        self.sink(key, msg, t)
         self.counts[key] += 1
 
-    def write_static(self):
+    def static_transforms(self) -> TFMessage:
         msg = TFMessage()
         for parent, child, xyz, q in self.sim.robot.static_transforms():
             tr = TransformStamped()
@@ -95,11 +97,7 @@ class SimBagWriter:
             (tr.transform.rotation.x, tr.transform.rotation.y, tr.transform.rotation.z,
              tr.transform.rotation.w) = q
             msg.transforms.append(tr)
-        # Latched, as tf2_ros.StaticTransformBroadcaster publishes it, so `rosbag play` latches it too.
-        header = {"topic": TOPICS["tf_static"], "type": msg._type, "md5sum": msg._md5sum,
-                  "message_definition": msg._full_text, "callerid": "/hdif_record_sim", "latching": "1"}
-        self.bag.write(TOPICS["tf_static"], msg, self.stamp(0.0), connection_header=header)
-        self.counts["tf_static"] += 1
+        return msg
 
     def on_events(self, events):
         from hdif.sim.sensors import ImuSample, LidarScan, Odometry
@@ -193,8 +191,14 @@ def record(out, course="proving_ground", robot="atv", controller="data_collectio
         bar = tqdm(total=float(duration_s), unit="sim s", desc=f"record {crs.name}", leave=False,
                    bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]")
     with rosbag.Bag(tmp, "w", compression=compression) as bag:
-        writer = SimBagWriter(bag, sim, start_time=start_time)
-        writer.write_static()
+        writer = SimMessages(lambda key, msg, t: bag.write(TOPICS[key], msg, writer.stamp(t)), sim,
+                             start_time=start_time)
+        static = writer.static_transforms()
+        # Latched, as tf2_ros.StaticTransformBroadcaster publishes it, so `rosbag play` latches it too.
+        header = {"topic": TOPICS["tf_static"], "type": static._type, "md5sum": static._md5sum,
+                  "message_definition": static._full_text, "callerid": "/hdif_record_sim", "latching": "1"}
+        bag.write(TOPICS["tf_static"], static, writer.stamp(0.0), connection_header=header)
+        writer.counts["tf_static"] += 1
         buf, last = [], 0.0
         for ev in drive(sim, ctrl, duration_s=duration_s, safety=safety):
             buf.append(ev)

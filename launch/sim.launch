@@ -1,0 +1,29 @@
+<!-- The simulated proving ground alone: sim_node owns /clock (use_sim_time is set here).
+     roslaunch hdif sim.launch course:=red robot:=atv real_time_factor:=1.0 -->
+<launch>
+  <arg name="course" default="grass_patch" doc="config/courses/NAME.yaml or a path"/>
+  <arg name="robot" default="atv"/>
+  <arg name="seed" default="-1" doc="-1: the course's own seed"/>
+  <arg name="real_time_factor" default="1.0" doc="1 real time, 2 twice as fast, 0 as fast as possible"/>
+  <arg name="pace_to_controller" default="false" doc="lock-step: wait for a command each control period"/>
+  <arg name="lidar" default="true"/>
+  <arg name="exit_when_done" default="false"/>
+  <arg name="max_time" default="0" doc="simulated seconds, 0 = until the course ends"/>
+  <arg name="stack_name" default="ros"/>
+  <arg name="result_file" default=""/>
+  <arg name="output" default="screen"/>
+
+  <param name="/use_sim_time" value="true"/>
+  <node pkg="hdif" type="sim_node" name="sim_node" output="$(arg output)" required="$(arg exit_when_done)">
+    <param name="course" value="$(arg course)"/>
+    <param name="robot" value="$(arg robot)"/>
+    <param name="seed" value="$(arg seed)" unless="$(eval arg('seed') == -1)"/>
+    <param name="real_time_factor" value="$(arg real_time_factor)"/>
+    <param name="pace_to_controller" value="$(arg pace_to_controller)"/>
+    <param name="lidar" value="$(arg lidar)"/>
+    <param name="exit_when_done" value="$(arg exit_when_done)"/>
+    <param name="max_time" value="$(arg max_time)"/>
+    <param name="stack_name" value="$(arg stack_name)"/>
+    <param name="result_file" value="$(arg result_file)"/>
+  </node>
+</launch>

@@ -1,0 +1,177 @@
+"""``hdif demo`` (what ``make demo`` runs): the closed loop on the simulated proving ground.
+
+1. A model: ``--model`` if given, else the cached demo model, else one trained here within a
+   bounded time: simulator bags -> ``hdif dataset`` -> ``hdif train`` (dense-fourier-vel).
+2. The course twice, headless, through ROS (``roslaunch hdif demo.launch``): sim_node + the hdif
+   stack (costmap_node + MPPI nodelet) with the learned layer, then the paper's baseline (lethal
+   height only).
+3. A table (interventions, ride roughness, cross-track error, time, distance) and a PNG with both
+   trajectories over the ground-truth terrain.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+# Score fields shown (hdif.sim.scorer.Score): ride roughness is the mean IMU cost per metre,
+# cross-track error is to the straight start-goal line (the paper's short-scale measure).
+COLUMNS = ("stack", "completed", "interventions", "roughness_cost_per_m", "cte_straight_mean_m",
+           "time_s", "distance_m")
+
+
+def state_dir() -> Path:
+    root = os.environ.get("HDIF_STATE")
+    return Path(root) if root else Path.home() / ".cache" / "hdif" / "demo"
+
+
+def _run(cmd, log, timeout):
+    t0 = time.perf_counter()
+    with open(log, "w") as f:
+        p = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, timeout=timeout)
+    if p.returncode != 0:
+        tail = Path(log).read_text().splitlines()[-25:]
+        raise RuntimeError(f"{' '.join(map(str, cmd[:4]))} ... failed (exit {p.returncode}); log {log}:\n" + "\n".join(tail))
+    return time.perf_counter() - t0
+
+
+def train_demo_model(work: Path, minutes_of_driving: float, epochs: int, seeds=(11, 12, 13)) -> Path:
+    """Bags -> dataset -> dense model, bounded by the amount of driving and the epochs."""
+    py = sys.executable
+    work.mkdir(parents=True, exist_ok=True)
+    per_bag = 60.0 * minutes_of_driving / len(seeds)
+    bags = []
+    for s in seeds:
+        bag = work / f"drive_{s}.bag"
+        if not bag.exists():
+            dt = _run([py, "-m", "hdif.cli", "record-sim", "--out", str(bag), "--course", "proving_ground",
+                       "--controller", "data_collection", "--duration", f"{per_bag:.0f}", "--seed", str(s)],
+                      work / f"record_{s}.log", timeout=1800)
+            print(f"[demo] recorded {per_bag:.0f} simulated s of driving (seed {s}) in {dt:.0f} s", flush=True)
+        bags.append(str(bag))
+    data = work / "dataset"
+    if not (data / "manifest.json").exists():
+        dt = _run([py, "-m", "hdif.cli", "dataset", *bags, "--profile", "sim_atv", "--out", str(data),
+                   "--split-by", "bag", "--quiet"], work / "dataset.log", timeout=1800)
+        print(f"[demo] built the dataset in {dt:.0f} s", flush=True)
+    run = work / "train"
+    dt = _run([py, "-m", "hdif.cli", "train", "--data", str(data), "--out", str(run), "--model", "dense-fourier-vel",
+               "--epochs", str(epochs), "--no-progress"], work / "train.log", timeout=3600)
+    print(f"[demo] trained dense-fourier-vel for {epochs} epochs in {dt:.0f} s", flush=True)
+    return run / "model"
+
+
+def run_stack(course: str, baseline: bool, model: str, out: Path, rtf: float, max_time: float, timeout: float,
+              lethal_height: float = 1.5) -> dict:
+    name = "baseline" if baseline else "hdif"
+    result = out / f"{course}_{name}.json"
+    if result.exists():
+        result.unlink()
+    cmd = ["roslaunch", "hdif", "demo.launch", f"course:={course}",
+           f"baseline:={'true' if baseline else 'false'}", f"model:={model}", f"real_time_factor:={rtf}",
+           f"max_time:={max_time}", f"result_file:={result}", f"lethal_height:={lethal_height}"]
+    log = out / f"{course}_{name}.log"
+    t0 = time.perf_counter()
+    with open(log, "w") as f:
+        p = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
+        try:
+            p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.terminate()
+            try:
+                p.wait(20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+    wall = time.perf_counter() - t0
+    if not result.exists():
+        tail = log.read_text().splitlines()[-30:]
+        raise RuntimeError(f"{name} run on {course} produced no result in {wall:.0f} s; log {log}:\n" + "\n".join(tail))
+    res = json.loads(result.read_text())
+    res["wall_s"] = wall
+    res["stack"] = name
+    return res
+
+
+def table(results) -> str:
+    rows = []
+    for r in results:
+        s = r["score"]
+        rows.append([r["stack"], str(s.get("completed")), str(s.get("interventions")),
+                     f"{s.get('roughness_cost_per_m', float('nan')):.4f}",
+                     f"{s.get('cte_straight_mean_m', float('nan')):.2f}",
+                     f"{s.get('time_s', float('nan')):.1f}", f"{s.get('distance_m', float('nan')):.1f}"])
+    widths = [max(len(c), *(len(row[i]) for row in rows)) for i, c in enumerate(COLUMNS)]
+    line = lambda cells: "  ".join(c.ljust(w) for c, w in zip(cells, widths))  # noqa: E731
+    return "\n".join([line(COLUMNS), line(["-" * w for w in widths])] + [line(r) for r in rows])
+
+
+def picture(course: str, results, path: Path):
+    from hdif.sim.plot import course_picture
+    from hdif.sim.world import World
+    from hdif.sim.course import load_course
+
+    c = load_course(course)
+    world = World(c, c.seed)
+    trajs = [r["trajectory"] for r in results]
+    ivs = []
+    for r in results:
+        ivs += [type("Iv", (), iv) for iv in r["interventions"]]
+    course_picture(world, str(path), trajectories=trajs, interventions=ivs,
+                   title=f"{course}: " + " vs ".join(r["stack"] for r in results))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="hdif demo", description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    ap.add_argument("--course", default="grass_patch", help="course to drive (config/courses)")
+    ap.add_argument("--model", default=None, help="dense model checkpoint; default: cached or trained here")
+    ap.add_argument("--retrain", action="store_true", help="train the demo model again")
+    ap.add_argument("--driving-minutes", type=float, default=4.0, help="simulated driving to train on")
+    ap.add_argument("--epochs", type=int, default=4, help="training epochs for the demo model")
+    ap.add_argument("--real-time-factor", type=float, default=0.5, help="simulation speed (0.5 keeps this CPU in step)")
+    ap.add_argument("--max-time", type=float, default=120.0, help="simulated seconds per run")
+    ap.add_argument("--out", default=None, help="folder for results (default: the state folder's demo/)")
+    ap.add_argument("--lethal-height", type=float, default=1.5,
+                    help="m; the paper's short-scale runs used 1.5 (tall grass is not an obstacle)")
+    ap.add_argument("--stacks", default="hdif,baseline", help="comma list of hdif, baseline")
+    a = ap.parse_args(argv)
+    out = Path(a.out) if a.out else state_dir() / "demo"
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    stacks = [s.strip() for s in a.stacks.split(",") if s.strip()]
+    model = a.model
+    if model is None and "hdif" in stacks:
+        cached = out / "model"
+        if a.retrain or not Path(str(cached) + ".json").exists():
+            trained = train_demo_model(out / "training", a.driving_minutes, a.epochs)
+            for ext in (".json", ".safetensors"):
+                shutil.copy(str(trained) + ext, str(cached) + ext)
+        else:
+            print(f"[demo] using the cached demo model {cached} (--retrain to train again)", flush=True)
+        model = str(cached)
+    results = []
+    for s in stacks:
+        print(f"[demo] driving {a.course} with the {s} stack (real-time factor {a.real_time_factor}) ...", flush=True)
+        results.append(run_stack(a.course, s == "baseline", model or "", out, a.real_time_factor, a.max_time,
+                                 timeout=a.max_time / max(a.real_time_factor, 0.05) + 180,
+                                 lethal_height=a.lethal_height))
+        r = results[-1]
+        print(f"[demo]   done in {r['wall_s']:.0f} s wall; {len(r['interventions'])} interventions", flush=True)
+    print()
+    print(table(results))
+    png = out / f"{a.course}_trajectories.png"
+    picture(a.course, results, png)
+    with open(out / f"{a.course}_results.csv", "w") as f:
+        f.write(",".join(COLUMNS) + "\n")
+        for r in results:
+            s = r["score"]
+            f.write(",".join(str(v) for v in [r["stack"]] + [s.get(k) for k in COLUMNS[1:]]) + "\n")
+    print(f"\ntrajectories: {png}\nresults: {out / (a.course + '_results.csv')}\n"
+          f"total {time.perf_counter() - t0:.0f} s")
+    return 0

@@ -1,0 +1,203 @@
+"""sim_node: the simulated proving ground as a ROS node, driving the clock.
+
+Publishes ``/clock`` (the node owns time: set ``/use_sim_time`` true), ``points``, ``imu``,
+``odom``, ``/tf`` + ``/tf_static``, ``waypoints`` (nav_msgs/Path, latched), and for evaluation only
+``hdif/ground_truth/{terrain,odom,events}`` and ``hdif/sim/score`` (std_msgs/String, JSON, latched,
+updated every second and when the course ends). Takes ``cmd_vel`` (geometry_msgs/Twist) and
+``hdif/ackermann_cmd`` (hdif/AckermannDriveStamped); NaN or out-of-limit commands are clamped and
+warned by the simulator core, and no command for ``~cmd_timeout`` seconds means stop.
+
+``~real_time_factor``: 1 = real time, 2 = twice as fast, 0 = as fast as the CPU allows (the
+nodes then see sim time racing; use it for offline-like runs only). With ``~pace_to_controller``
+the simulation also waits for a command after each control period, so a slow planner on a slow
+machine sees the same closed loop as on a fast one (lock-step, like a hardware-in-the-loop
+simulator in synchronous mode).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+
+import rospy
+import tf2_ros
+from geometry_msgs.msg import PoseStamped, Twist
+from nav_msgs.msg import Odometry, Path
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, PointCloud2
+from std_msgs.msg import String
+from tf2_msgs.msg import TFMessage
+
+from hdif.msg import AckermannDriveStamped
+from hdif.ros.bag_writer import SimMessages
+from hdif.ros.conversions import GridMapFast
+
+PUBLISHED = {
+    "points": ("points", PointCloud2),
+    "imu": ("imu", Imu),
+    "odom": ("odom", Odometry),
+    "tf": ("/tf", TFMessage),
+    "terrain": ("hdif/ground_truth/terrain", GridMapFast),
+    "truth": ("hdif/ground_truth/odom", Odometry),
+    "events": ("hdif/ground_truth/events", String),
+}
+
+
+class SimNode:
+    def __init__(self):
+        from hdif.sim.course import load_course
+        from hdif.sim.robot import RobotProfile
+        from hdif.sim.safety import SafetyDriver
+        from hdif.sim.scorer import Scorer
+        from hdif.sim.simulator import Simulator
+        from hdif.sim.world import World
+
+        p = lambda n, d: rospy.get_param("~" + n, d)  # noqa: E731
+        course = load_course(p("course", "grass_patch"))
+        seed = p("seed", None)
+        seed = course.seed if seed is None else int(seed)
+        self.rtf = float(p("real_time_factor", 1.0))
+        self.cmd_timeout = float(p("cmd_timeout", 0.5))
+        self.pace = bool(p("pace_to_controller", False))
+        self.exit_when_done = bool(p("exit_when_done", False))
+        self.max_time = float(p("max_time", 0.0))  # simulated seconds, 0 = no limit
+        self.controller_name = str(p("stack_name", "ros"))
+        self.result_file = str(p("result_file", ""))  # JSON: score, trajectory, interventions
+        profile = RobotProfile.load(p("robot", "atv"))
+        self.world = World(course, seed)
+        self.sim = Simulator(self.world, profile, seed=seed, lidar=bool(p("lidar", True)))
+        self.safety = SafetyDriver(self.sim) if p("safety_driver", True) else None
+        self.scorer = Scorer(course, profile, controller=self.controller_name, seed=seed)
+        self.t0 = float(p("start_time", 1000.0))
+        self.pubs = {k: rospy.Publisher(topic, cls, queue_size=20 if k != "points" else 2)
+                     for k, (topic, cls) in PUBLISHED.items()}
+        self.clock = rospy.Publisher("/clock", Clock, queue_size=10)
+        self.score_pub = rospy.Publisher("hdif/sim/score", String, queue_size=1, latch=True)
+        self.messages = SimMessages(lambda key, msg, t: self.pubs[key].publish(msg), self.sim, start_time=self.t0)
+        self.static = tf2_ros.StaticTransformBroadcaster()
+        self.static.sendTransform(self.messages.static_transforms().transforms)
+        self._publish_route(course)
+        self.lock = threading.Lock()
+        self.cmd = (0.0, 0.0, "none")  # (speed, steer or yaw rate, kind)
+        self.cmd_sim_t = None  # simulated time at which the latest command arrived
+        self.cmd_seq = 0
+        self.control_period = float(rospy.get_param("~control_period", 0.1))
+        self.trajectory = []
+        rospy.Subscriber("cmd_vel", Twist, self.on_twist, queue_size=1)
+        rospy.Subscriber("hdif/ackermann_cmd", AckermannDriveStamped, self.on_ackermann, queue_size=1)
+
+    def _publish_route(self, course):
+        path = Path()
+        path.header.frame_id = "odom"
+        path.header.stamp = rospy.Time.from_sec(self.t0)
+        for x, y in course.waypoints:
+            ps = PoseStamped()
+            ps.header = path.header
+            ps.pose.position.x, ps.pose.position.y = float(x), float(y)
+            ps.pose.orientation.w = 1.0
+            path.poses.append(ps)
+        self.route_pub = rospy.Publisher("waypoints", Path, queue_size=1, latch=True)
+        self.route_pub.publish(path)
+        self.goal_pub = rospy.Publisher("goal", PoseStamped, queue_size=1, latch=True)
+        self.goal_pub.publish(path.poses[-1])
+
+    def on_twist(self, m: Twist):
+        with self.lock:
+            self.cmd = (m.linear.x, m.angular.z, "twist")
+            self.cmd_sim_t = self.sim.t
+            self.cmd_seq += 1
+
+    def on_ackermann(self, m: AckermannDriveStamped):
+        with self.lock:
+            self.cmd = (m.drive.speed, m.drive.steering_angle, "ackermann")
+            self.cmd_sim_t = self.sim.t
+            self.cmd_seq += 1
+
+    def _command(self):
+        with self.lock:
+            speed, u, kind = self.cmd
+            fresh = self.cmd_sim_t is not None and self.sim.t - self.cmd_sim_t <= self.cmd_timeout
+        if not fresh:  # no controller, or it went quiet: the vehicle stops
+            return 0.0, 0.0, "ackermann"
+        return speed, u, kind
+
+    def publish_score(self, finished: bool):
+        s = self.scorer.result(completed=finished)
+        row = dict(s.row())
+        self.score_pub.publish(String(data=json.dumps(row)))
+        return s
+
+    def write_result(self, score):
+        import os
+        ivs = self.safety.interventions if self.safety is not None else []
+        out = {"score": score.row(), "trajectory": [list(map(float, p)) for p in self.scorer.positions],
+               "interventions": [{"t": iv.t, "reason": iv.reason, "x": iv.x, "y": iv.y} for iv in ivs]}
+        tmp = self.result_file + ".tmp"
+        with open(tmp, "w") as f:
+            json.dump(out, f)
+        os.replace(tmp, self.result_file)
+
+    def run(self):
+        dt = self.sim.dt_ctrl
+        wall0 = time.monotonic()
+        sim0 = self.sim.t
+        last_score = -1.0
+        last_seq = -1
+        next_control = 0.0
+        self.clock.publish(Clock(clock=rospy.Time.from_sec(self.t0 + self.sim.t)))
+        while not rospy.is_shutdown():
+            if self.pace and self.sim.t >= next_control:
+                # Lock-step: once per control period, wait (wall time, at most 2 s) for a command
+                # newer than the last one used.
+                next_control = self.sim.t + self.control_period
+                deadline = time.monotonic() + 2.0
+                while not rospy.is_shutdown() and self.cmd_seq == last_seq and time.monotonic() < deadline:
+                    time.sleep(0.0005)
+                last_seq = self.cmd_seq
+            speed, u, kind = self._command()
+            events = self.sim.step_twist(speed, u) if kind == "twist" else self.sim.step(speed, u)
+            if self.safety is not None:
+                iv = self.safety.update(events)
+                if iv is not None:
+                    events.append(iv)
+            self.scorer.observe(events)
+            self.clock.publish(Clock(clock=rospy.Time.from_sec(self.t0 + self.sim.t)))
+            self.messages.on_events(events)
+            finished = self.safety is not None and self.safety.done
+            done = finished or (self.max_time > 0 and self.sim.t >= self.max_time)
+            if self.sim.t - last_score >= 1.0 and not done:
+                last_score = self.sim.t
+                self.publish_score(False)
+            if done:
+                score = self.publish_score(finished)
+                rospy.loginfo("sim_node: course finished at t=%.1f s:\n%s", self.sim.t, score.table())
+                if self.result_file:
+                    self.write_result(score)
+                if self.exit_when_done:
+                    time.sleep(1.0)  # let the latched score reach subscribers
+                    rospy.signal_shutdown("course finished")
+                    return
+                while not rospy.is_shutdown():
+                    time.sleep(0.2)
+                return
+            if self.rtf > 0 and not self.pace:
+                target = wall0 + (self.sim.t - sim0) / self.rtf
+                delay = target - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                elif delay < -1.0:  # cannot keep up: do not try to catch up in a burst
+                    wall0 = time.monotonic() - (self.sim.t - sim0) / self.rtf
+
+
+def main():
+    rospy.init_node("sim_node")
+    from hdif.sim.course import CourseError
+    from hdif.sim.robot import RobotError
+    try:
+        node = SimNode()
+    except (CourseError, RobotError, ValueError) as e:
+        rospy.logfatal(f"sim_node: {e}")
+        raise SystemExit(2)
+    node.run()
