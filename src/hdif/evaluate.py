@@ -84,6 +84,7 @@ class Result:
     val_pred: np.ndarray = field(repr=False)
     val_cost: np.ndarray = field(repr=False)
     val_speed: np.ndarray = field(repr=False)
+    train_data: str = ""  # shard directory whose train split gave train_mse
 
 
 def variant_name(config: dict) -> str:
@@ -309,6 +310,9 @@ def markdown_block(results: list[Result], agg: dict, data_info: dict, timings: d
               f"); val cost mean {d['val_cost_mean']:.3f}, variance {d['val_cost_var'] * 100:.2f} ×10⁻² "
               f"(the MSE of a constant prediction at the val mean; {d['train_mean_on_val'] * 100:.2f} ×10⁻² "
               "predicting the train mean).", ""]
+    for root, (n_all, n_eval) in d.get("other_train", {}).items():
+        lines += [f"{', '.join(d['other_train_variants'])}: trained on `{root}` ({n_all} train samples); their train "
+                  f"MSE is on {n_eval} of those.", ""]
     lines += ["| model | seeds | epochs | train MSE ×10⁻² | val MSE ×10⁻² | paper train | paper val |",
               "|---|---|---|---|---|---|---|"]
     for name in names:
@@ -437,9 +441,24 @@ def scatter_plots(results: list[Result], out_dir: Path) -> list[str]:
     return paths
 
 
+def _own_train_data(path) -> str | None:
+    """The shard directory a checkpoint was trained on, as recorded in its JSON (None if unknown/absent)."""
+    try:
+        meta = json.loads(ckpt.checkpoint_paths(path)[1].read_text())
+        d = ((meta.get("training") or {}).get("config") or {}).get("data")
+    except (OSError, json.JSONDecodeError, AttributeError):
+        return None
+    return d if d and (Path(d) / shards.MANIFEST).exists() else None
+
+
 def run(data, checkpoints, out, doc=None, train_samples: int = 0, timings_path=None, plots: bool = True,
-        batch_size: int = 256, verify: bool = True, progress: bool = True) -> dict:
-    """Evaluate ``checkpoints`` on ``data`` and write everything; returns {"results", "aggregate", ...}."""
+        batch_size: int = 256, verify: bool = True, progress: bool = True, own_train: bool = True) -> dict:
+    """Evaluate ``checkpoints`` on ``data`` and write everything; returns {"results", "aggregate", ...}.
+
+    With ``own_train`` a checkpoint trained on another shard directory (e.g. a train subset) gets
+    its train MSE on that directory's train split: train MSE means "on the samples it learned
+    from". Val always comes from ``data``.
+    """
     if not checkpoints:
         raise EvalError("no checkpoints given")
     seen = set()
@@ -458,9 +477,16 @@ def run(data, checkpoints, out, doc=None, train_samples: int = 0, timings_path=N
             raise EvalError(f"timings file {timings_path}: {e}") from e
     t0 = time.perf_counter()
     train, val, full_train = load_splits(data, train_samples, verify=verify)
+    trains = {Path(data).resolve(): (train, full_train)}
     results = []
     for i, c in enumerate(checkpoints):
-        r = evaluate_checkpoint(c, train, val, batch_size)
+        own = _own_train_data(c) if own_train else None
+        key = Path(own).resolve() if own else Path(data).resolve()
+        if key not in trains:
+            t_sub, _, t_full = load_splits(own, train_samples, verify=verify)
+            trains[key] = (t_sub, t_full)
+        r = evaluate_checkpoint(c, trains[key][0], val, batch_size)
+        r.train_data = str(own or data)
         results.append(r)
         if progress:
             print(f"[{i + 1}/{len(checkpoints)}] {r.variant} seed {r.seed}: train {r.train_mse:.5f} val {r.val_mse:.5f} "
@@ -470,7 +496,9 @@ def run(data, checkpoints, out, doc=None, train_samples: int = 0, timings_path=N
     train_mean = float(full_train.get_array("cost", np.arange(len(full_train))).double().mean())
     data_info = {"root": str(data), "train": len(full_train), "val": len(val), "train_eval": len(train),
                  "val_cost_mean": float(vc.mean()), "val_cost_var": float(vc.var()),
-                 "train_mean_on_val": float(np.mean((vc - train_mean) ** 2))}
+                 "train_mean_on_val": float(np.mean((vc - train_mean) ** 2)),
+                 "other_train": {str(k): (len(v[1]), len(v[0])) for k, v in trains.items() if k != Path(data).resolve()},
+                 "other_train_variants": sorted({r.variant for r in results if r.train_data != str(data)})}
     results_dir = out / "results"
     results_dir.mkdir(parents=True, exist_ok=True)
     write_csv(results_dir / "models.csv", results)
@@ -501,6 +529,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch-size", type=int, default=256, help="evaluation batch")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG scatter plots")
     p.add_argument("--no-verify", action="store_true", help="check shard sizes only, not their SHA-256")
+    p.add_argument("--train-on-data", action="store_true",
+                   help="train MSE on --data's train split for every checkpoint, even one trained on another "
+                        "shard directory (default: on the directory recorded in the checkpoint, if it exists)")
     return p
 
 
@@ -510,7 +541,7 @@ def main(argv=None) -> int:
         if a.batch_size < 1:
             raise EvalError("--batch-size must be >= 1")
         res = run(a.data, a.models, a.out, a.doc, a.train_samples, a.timings, not a.no_plots, a.batch_size,
-                  not a.no_verify)
+                  not a.no_verify, own_train=not a.train_on_data)
     except EvalError as e:
         print(f"hdif eval: error: {e}", file=sys.stderr)
         return 2

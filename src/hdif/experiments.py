@@ -98,6 +98,47 @@ class Runner:
         atomic_write_json(self.timings_path, self.timings)
 
 
+def make_train_subset(src: Path, dst: Path, n: int, seed: int = 0) -> dict:
+    """A shard directory with ``n`` train samples drawn at random (seeded) from ``src``'s train split
+    and ``src``'s val shards linked unchanged (so val is byte-identical). Returns its manifest.
+
+    Why: the ResNet18s cost 30-40 ms per training sample on the shared 2-core CPU; a random subset
+    (not whole shards, which are whole stretches of driving) keeps the samples' variety at the
+    budget. Written with the ShardWriter (atomic, checksummed); the manifest is committed last.
+    """
+    import numpy as np
+
+    from hdif import shards
+    from hdif.checkpoint import atomic_write_json
+
+    src_man = shards.read_manifest(src)
+    if (dst / shards.MANIFEST).exists():
+        man = shards.read_manifest(dst)
+        if man.get("complete") and man["metadata"].get("subset") == {"of": str(src), "n": n, "seed": seed}:
+            return man
+        raise ExperimentError(f"{dst} exists but is not the subset asked for (n={n}, seed={seed}); delete it")
+    train = shards.ShardDataset(src, "train", verify=False)
+    if n >= len(train):
+        raise ExperimentError(f"subset of {n} train samples asked for, {src} has only {len(train)}")
+    idx = np.sort(np.random.default_rng(seed).choice(len(train), size=n, replace=False))
+    meta = {**src_man.get("metadata", {}), "subset": {"of": str(src), "n": n, "seed": seed}}
+    w = shards.ShardWriter(dst, shard_size=1024, metadata=meta)
+    for i in range(0, n, 1024):
+        p, s, c = train.get_batch(idx[i:i + 1024])
+        w.add("train", p, c, s)
+    w.flush()
+    for e in src_man["shards"]:
+        if e["split"] != "train":
+            link = dst / e["file"]
+            if not link.exists():
+                os.symlink((src / e["file"]).resolve(), link)
+            w.manifest["shards"].append(dict(e))
+            w.manifest["counts"][e["split"]] = w.manifest["counts"].get(e["split"], 0) + e["count"]
+    w.manifest["complete"] = True
+    atomic_write_json(dst / shards.MANIFEST, w.manifest)
+    return w.manifest
+
+
 def plan_runs(seeds, with_ablations: bool, ablation_seeds) -> list[tuple[str, list[str], str, int]]:
     """(type, extra flags, label, seed), ordered so that every model's first seed comes first:
     a run cut short still has one result per model."""
@@ -131,6 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--epochs", type=int, default=1, help="epochs for the ResNet18 models")
     p.add_argument("--dense-epochs", type=int, default=3, help="epochs for dense-fourier-vel")
     p.add_argument("--batch-size", type=int, default=64, help="training batch (see module doc for why not 1024)")
+    p.add_argument("--resnet-train-samples", type=int, default=8000,
+                   help="the ResNet18 models train on this many train samples (seeded random subset; 0 = all)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
     p.add_argument("--ablations", action="store_true", help="also train the sigma / m / RGB-only ablations")
     p.add_argument("--ablation-seeds", type=int, nargs="+", default=[0], help="seeds for the ablations")
@@ -148,7 +191,7 @@ def main(argv=None) -> int:
     a = build_parser().parse_args(argv)
     if a.quick:
         a.bags, a.duration, a.epochs, a.dense_epochs = 2, 30.0, 1, 1
-        a.seeds, a.train_eval_samples = [0], 256
+        a.seeds, a.train_eval_samples, a.resnet_train_samples = [0], 256, 200
     out = Path(a.out or ("data/learning-quick" if a.quick else "data/learning"))
     docs = Path(a.docs or (out / "docs" if a.quick else "docs"))
     for name in ("bags", "epochs", "dense_epochs", "batch_size"):
@@ -191,6 +234,15 @@ def main(argv=None) -> int:
         r.stage("dataset", time.perf_counter() - t0, counts=counts)
 
         # 3. train
+        subset = data
+        if a.resnet_train_samples and not a.dry_run:
+            n_train = json.loads((data / "manifest.json").read_text())["counts"]["train"]
+            if a.resnet_train_samples < n_train:
+                t0 = time.perf_counter()
+                subset = out / f"dataset-train{a.resnet_train_samples}"
+                man = make_train_subset(data, subset, a.resnet_train_samples, seed=0)
+                r.log(f"ResNet training subset {subset}: {man['counts']}")
+                r.stage("train subset", time.perf_counter() - t0, counts=man["counts"])
         runs_dir = out / "runs"
         checkpoints = []
         for t, flags, label, seed in plan_runs(a.seeds, a.ablations, a.ablation_seeds):
@@ -200,7 +252,8 @@ def main(argv=None) -> int:
                 r.log(f"train: {run_out} done, kept")
                 continue
             epochs = a.dense_epochs if t == "dense-fourier-vel" else a.epochs
-            args = ["train", "--data", str(data), "--out", str(run_out), "--model", t, "--seed", str(seed),
+            run_data = subset if t in RESNET_TYPES else data
+            args = ["train", "--data", str(run_data), "--out", str(run_out), "--model", t, "--seed", str(seed),
                     "--epochs", str(epochs), "--batch-size", str(a.batch_size), "--no-progress", *flags]
             if a.threads:
                 args += ["--threads", str(a.threads)]

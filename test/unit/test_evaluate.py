@@ -257,3 +257,31 @@ def test_cli_errors_and_success(tmp_path, data_dir, checkpoints, capsys):
     assert rc == 0
     assert "| sigma-z-v | 2 | closed form |" in capsys.readouterr().out
     assert (tmp_path / "learning_results.md").exists()
+
+
+def test_train_mse_on_the_data_a_checkpoint_was_trained_on(tmp_path, data_dir):
+    from hdif.experiments import make_train_subset
+
+    sub = tmp_path / "sub"
+    man = make_train_subset(data_dir, sub, 30, seed=1)
+    assert man["counts"] == {"train": 30, "val": 40}
+    # The subset's val is the original val, byte for byte (linked shards).
+    v0, v1 = shards.ShardDataset(data_dir, "val"), shards.ShardDataset(sub, "val")
+    assert torch.equal(v0.get_array("cost", np.arange(40)), v1.get_array("cost", np.arange(40)))
+    sub_train = shards.ShardDataset(sub, "train")
+    stem = tmp_path / "lin" / "model"
+    from hdif import features as feat
+
+    raw, speed, cost = sub_train.get_batch(np.arange(30))
+    model = models.build_model({"type": "sigma-z-v", "patch_pixels": PX}).fit(feat.normalize_patches(raw.float()), speed, cost)
+    ckpt.save_checkpoint(stem, model, training={"method": "closed-form", "config": {"seed": 0, "data": str(sub)}})
+    own = ev.run(data_dir, [stem], tmp_path / "a", plots=False)["results"][0]
+    other = ev.run(data_dir, [stem], tmp_path / "b", plots=False, own_train=False)["results"][0]
+    assert own.train_data == str(sub) and other.train_data == str(data_dir)
+    assert own.val_mse == other.val_mse
+    p, t = predict(model, sub_train)
+    assert own.train_mse == pytest.approx(float(((p.double() - t.double()) ** 2).mean()), rel=1e-5)
+    assert own.train_mse != pytest.approx(other.train_mse, rel=1e-3)
+    assert "trained on `" in (tmp_path / "a" / "learning_results.md").read_text()
+    with pytest.raises(Exception, match="not the subset asked for"):
+        make_train_subset(data_dir, sub, 31, seed=1)
