@@ -13,6 +13,8 @@ where it stopped and a finished one only re-evaluates):
    optionally the ablations (Fourier sigma 1/100, m 8/32 and RGB-only), seed 0 only.
 4. **eval** — ``hdif eval`` on every final checkpoint: the appendix table beside the paper's,
    ``models.csv``, scatter plots, ablation tables.
+5. **publish** — the ``dense-fourier-vel`` seed with the lowest val MSE is copied to
+   ``--dense-dest`` (``data/models/dense_sim``) for the costmap node and the closed-loop demo.
 
 Every stage's wall time goes to ``<out>/timings.json``; every command run is logged with its exact
 argument list, so the log is the recipe. Sub-commands run as child processes of the same
@@ -139,6 +141,37 @@ def make_train_subset(src: Path, dst: Path, n: int, seed: int = 0) -> dict:
     return w.manifest
 
 
+def publish_best(csv_path: Path, runs_dir: Path, model: str, dest: Path) -> dict:
+    """Copy the ``model`` checkpoint with the lowest val MSE in eval's models.csv to ``dest`` (a stem).
+
+    The costmap node and the closed-loop demo load ``dest``; the JSON says where it came from.
+    """
+    import csv
+    import shutil
+
+    from hdif import checkpoint as ckpt
+
+    with open(csv_path) as f:
+        rows = [r for r in csv.DictReader(f) if r["model"] == model]
+    if not rows:
+        raise ExperimentError(f"{csv_path}: no {model} rows to pick from")
+    best = min(rows, key=lambda r: float(r["val_mse"]))
+    src = runs_dir / f"{model}-seed{best['seed']}" / "model"
+    st_src, js_src = ckpt.checkpoint_paths(src)
+    st_dst, js_dst = ckpt.checkpoint_paths(dest)
+    st_dst.parent.mkdir(parents=True, exist_ok=True)
+    meta = json.loads(js_src.read_text())
+    meta["tensors_file"] = st_dst.name
+    meta["copied_from"] = {"checkpoint": str(src), "val_mse": float(best["val_mse"]), "seed": int(best["seed"]),
+                           "chosen_by": f"lowest val MSE of {len(rows)} {model} seeds in {csv_path}"}
+    tmp = st_dst.with_name("." + st_dst.name + ".tmp")
+    shutil.copyfile(st_src, tmp)
+    os.replace(tmp, st_dst)
+    ckpt.atomic_write_json(js_dst, meta)  # JSON last: it commits the copy
+    ckpt.load_checkpoint(dest)  # verify (checksum, shapes) before anyone relies on it
+    return {"source": str(src), "dest": str(dest), "seed": int(best["seed"]), "val_mse": float(best["val_mse"])}
+
+
 def plan_runs(seeds, with_ablations: bool, ablation_seeds) -> list[tuple[str, list[str], str, int]]:
     """(type, extra flags, label, seed), ordered so that every model's first seed comes first:
     a run cut short still has one result per model."""
@@ -182,6 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads for training")
     p.add_argument("--quick", action="store_true",
                    help="a smoke run in minutes: 2 drives x 30 s, 1 epoch, one seed, 64 train-eval samples")
+    p.add_argument("--dense-dest", default="data/models/dense_sim",
+                   help="checkpoint stem the best dense-fourier-vel seed (lowest val MSE) is copied to")
     p.add_argument("--skip-record", action="store_true", help="use the bags already in <out>/bags")
     p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     return p
@@ -192,6 +227,8 @@ def main(argv=None) -> int:
     if a.quick:
         a.bags, a.duration, a.epochs, a.dense_epochs = 2, 30.0, 1, 1
         a.seeds, a.train_eval_samples, a.resnet_train_samples = [0], 256, 200
+        if a.dense_dest == "data/models/dense_sim":
+            a.dense_dest = str(Path(a.out or "data/learning-quick") / "models" / "dense_sim")
     out = Path(a.out or ("data/learning-quick" if a.quick else "data/learning"))
     docs = Path(a.docs or (out / "docs" if a.quick else "docs"))
     for name in ("bags", "epochs", "dense_epochs", "batch_size"):
@@ -270,6 +307,13 @@ def main(argv=None) -> int:
               "--train-samples", str(a.train_eval_samples), "--timings", str(r.timings_path)]
         r.hdif(*ev)
         r.stage("eval", time.perf_counter() - t0)
+
+        # 5. the costmap node's model for the closed-loop demo
+        if "dense-fourier-vel" in MAIN_MODELS and not a.dry_run:
+            pub = publish_best(docs / "results" / "models.csv", runs_dir, "dense-fourier-vel", Path(a.dense_dest))
+            r.log(f"best dense-fourier-vel: {pub}")
+            r.timings["published"] = pub
+            r.save()
     except ExperimentError as e:
         print(f"hdif experiment: error: {e}", file=sys.stderr)
         return 1

@@ -285,3 +285,25 @@ def test_train_mse_on_the_data_a_checkpoint_was_trained_on(tmp_path, data_dir):
     assert "trained on `" in (tmp_path / "a" / "learning_results.md").read_text()
     with pytest.raises(Exception, match="not the subset asked for"):
         make_train_subset(data_dir, sub, 31, seed=1)
+
+
+def test_publish_best_copies_the_lowest_val_seed(tmp_path, data_dir, checkpoints):
+    import shutil
+
+    from hdif.experiments import ExperimentError, publish_best
+
+    runs = tmp_path / "runs"
+    for seed, stem in ((0, checkpoints[2]), (1, checkpoints[5])):  # the two dense seeds
+        shutil.copytree(stem.parent, runs / f"dense-fourier-vel-seed{seed}")
+    res = ev.run(data_dir, [runs / "dense-fourier-vel-seed0" / "model", runs / "dense-fourier-vel-seed1" / "model"],
+                 tmp_path / "docs", plots=False)
+    best = min(res["results"], key=lambda r: r.val_mse)
+    pub = publish_best(tmp_path / "docs" / "results" / "models.csv", runs, "dense-fourier-vel", tmp_path / "m" / "dense_sim")
+    assert pub["seed"] == best.seed and pub["val_mse"] == pytest.approx(best.val_mse, abs=1e-6)
+    model, meta, _ = ckpt.load_checkpoint(tmp_path / "m" / "dense_sim")
+    assert meta["copied_from"]["seed"] == best.seed and meta["tensors_file"] == "dense_sim.safetensors"
+    src, _, _ = ckpt.load_checkpoint(runs / f"dense-fourier-vel-seed{best.seed}" / "model")
+    for k, v in src.state_dict().items():
+        assert torch.equal(v, model.state_dict()[k])
+    with pytest.raises(ExperimentError, match="no patch rows"):
+        publish_best(tmp_path / "docs" / "results" / "models.csv", runs, "patch", tmp_path / "m" / "x")
