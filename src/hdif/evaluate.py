@@ -39,14 +39,20 @@ from hdif import checkpoint as ckpt
 from hdif import models
 from hdif import shards
 
-# The paper's appendix (REFERENCE.md), MSE x 10^-2; None where the paper gives no number.
+# The paper's tables (appendix and Table "roughness estimators"), MSE x 10^-2, mean ± std over 5
+# seeds as printed; "—" where the paper gives no number. Ablation rows are keyed by variant name.
 PAPER_MSE = {
-    "random": (22.0, 22.0),
-    "patch": (4.0, 5.7),
-    "patch-vel": (3.9, 5.2),
-    "patch-fourier-vel": (3.8, 5.0),
-    "sigma-z-v": (None, 6.08),
-    "sigma-z-rgb-v": (None, 5.92),
+    "random": ("22.0 ± 0.14", "22.0 ± 0.14"),
+    "patch": ("4.0 ± 0.059", "5.7 ± 0.43"),
+    "patch-vel": ("3.9 ± 0.074", "5.2 ± 0.15"),
+    "patch-fourier-vel": ("3.8 ± 0.09", "5.0 ± 0.11"),
+    "sigma-z-v": ("—", "6.08"),
+    "sigma-z-rgb-v": ("—", "5.92"),
+    "rgb-fourier-vel": ("4.0 ± 0.083", "4.9 ± 0.06"),
+    "patch-fourier-vel[sigma=1]": ("3.8 ± 0.09", "4.9 ± 0.06"),
+    "patch-fourier-vel[sigma=100]": ("3.7 ± 0.09", "5.2 ± 0.17"),
+    "patch-fourier-vel[m=8]": ("3.8 ± 0.04", "5.0 ± 0.24"),
+    "patch-fourier-vel[m=32]": ("3.8 ± 0.06", "5.2 ± 0.37"),
 }
 PAPER_NAMES = {
     "random": "random",
@@ -249,7 +255,7 @@ def _pm(ms: tuple[float, float], n: int) -> str:
 
 def _paper(name: str, i: int) -> str:
     p = PAPER_MSE.get(name)
-    return "" if p is None else ("—" if p[i] is None else f"{p[i]:g}")
+    return "" if p is None else p[i]
 
 
 def speed_table(results: list[Result], variants: list[str]) -> str:
@@ -283,10 +289,11 @@ def ablation_tables(agg: dict) -> list[tuple[str, str]]:
         present = [(label, name) for label, name in rows if name in agg]
         if len(present) < 2:
             return
-        lines = ["| setting | seeds | train ×10⁻² | val ×10⁻² |", "|---|---|---|---|"]
+        lines = ["| setting | seeds | train ×10⁻² | val ×10⁻² | paper train | paper val |", "|---|---|---|---|---|---|"]
         for label, name in present:
             a = agg[name]
-            lines.append(f"| {label} | {a['n']} | {_pm(a['train'], a['n'])} | {_pm(a['val'], a['n'])} |")
+            lines.append(f"| {label} | {a['n']} | {_pm(a['train'], a['n'])} | {_pm(a['val'], a['n'])} | "
+                         f"{_paper(name, 0)} | {_paper(name, 1)} |")
         tables.append((title, "\n".join(lines)))
 
     table("Fourier scale σ (patch-fourier-vel, m = 16)",
@@ -321,7 +328,8 @@ def markdown_block(results: list[Result], agg: dict, data_info: dict, timings: d
         ep = "closed form" if ep == "0" else ep
         lines.append(f"| {name} | {a['n']} | {ep} | {_pm(a['train'], a['n'])} | {_pm(a['val'], a['n'])} | "
                      f"{_paper(name, 0)} | {_paper(name, 1)} |")
-    lines += ["", "Mean ± sample standard deviation over seeds. Paper: appendix table (TartanDrive, 50 epochs)."]
+    lines += ["", "Mean ± sample standard deviation over seeds. Paper: its appendix table and roughness-estimator "
+                  "table (TartanDrive, 5 seeds, 50 epochs; its best model's val loss in the latter is 4.82)."]
     checks = ordering_checks(agg)
     if checks:
         lines += ["", "**The paper's ordering on these numbers** (mean val MSE ×10⁻²):", ""]

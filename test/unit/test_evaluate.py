@@ -148,7 +148,7 @@ def test_run_writes_csv_doc_plots_and_keeps_hand_written_text(tmp_path, data_dir
     text = doc.read_text()
     assert text.startswith("# Results\n\nHand-written intro.") and text.rstrip().endswith("Hand-written outro.")
     assert "STALE-BLOCK" not in text and text.count(ev.BEGIN) == 1
-    assert "| random | 2 |" in text and "| 22 | 22 |" in text  # paper numbers beside ours
+    assert "| random | 2 |" in text and "| 22.0 ± 0.14 | 22.0 ± 0.14 |" in text  # paper numbers beside ours
     assert "dense-fourier-vel[sigma=1]" in text
     assert "train/patch (3 runs, 1 epochs each) | 2.0 min" in text
     assert res["data"]["train_eval"] == 50 and res["data"]["train"] == 80
@@ -173,7 +173,7 @@ def test_ablation_tables_only_with_two_settings():
          "patch-fourier-vel[sigma=1]": {"n": 1, "train": (0.04, 0.0), "val": (0.06, 0.0)}}
     tables = dict(ev.ablation_tables(a))
     assert list(tables) == ["Fourier scale σ (patch-fourier-vel, m = 16)"]
-    assert "| σ = 1 | 1 | 4.00 | 6.00 |" in tables["Fourier scale σ (patch-fourier-vel, m = 16)"]
+    assert "| σ = 1 | 1 | 4.00 | 6.00 | 3.8 ± 0.09 | 4.9 ± 0.06 |" in tables["Fourier scale σ (patch-fourier-vel, m = 16)"]
 
 
 def test_subset_indices():
