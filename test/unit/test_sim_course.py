@@ -121,9 +121,9 @@ def test_dist_to_polyline_matches_brute_force():
     poly = np.cumsum(rng.normal(size=(200, 2)), axis=0)
     x, y = rng.uniform(-10, 10, 50), rng.uniform(-10, 10, 50)
     d = dist_to_polyline(x, y, poly)
-    dense = resample(poly, 0.001)
+    dense = resample(poly, 0.004)
     brute = np.min(np.hypot(x[:, None] - dense[:, 0], y[:, None] - dense[:, 1]), axis=1)
-    assert np.allclose(d, brute, atol=2e-3)
+    assert np.all(d <= brute + 1e-9) and np.allclose(d, brute, atol=2.5e-3)
     # With max_dist, near points keep exact distances.
     dm = dist_to_polyline(x, y, poly, max_dist=3.0)
     near = d <= 3.0

@@ -17,6 +17,7 @@ from scipy.stats import wilcoxon
 
 from hdif.cost import bandpower
 from hdif.sim import RobotProfile, Simulator, World
+from hdif.sim.robot import Section
 from hdif.sim.sensors import ImuSample
 
 SEEDS = range(20)
@@ -86,6 +87,10 @@ def _lidar_height_spread(cls, seed, robot, cell=0.5):
     """How rough the lidar returns look, as a mapping layer sees them: the median over 0.5 m cells
     (4-12 m ahead, at least 3 returns) of the std of the return heights in the cell (one scan)."""
     world = World.uniform(cls, seed=seed, tile_size_m=12.8, max_tiles=16)
+    # Only returns up to 12 m ahead are judged: a 14 m lidar range spares generating far tiles.
+    lid = dict(robot.lidar.values, max_range_m=14.0)
+    secs = {k: getattr(robot, k) for k in ("kinematics", "suspension", "camera", "imu", "odometry", "safety")}
+    robot = type(robot)(robot.name, robot.description, lidar=Section(lid), **secs)
     sim = Simulator(world, robot, seed=seed, lidar=True)
     xyz, R, _ = sim.base_pose
     scan = sim.lidar.scan(world, 0.0, xyz, R, sim.rng)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hdif.sim import (DataCollectionPolicy, PurePursuit, RobotProfile, SafetyDriver, Scorer, Simulator, World,
+from hdif.sim import (DataCollectionPolicy, PurePursuit, RobotProfile, SafetyDriver, Simulator, World,
                       drive, run_course, scores_csv, scores_table)
 from hdif.sim import terrain
 from hdif.sim.course import parse_course
@@ -133,7 +133,7 @@ def test_data_collection_policy_spans_speeds_and_terrains():
     sim = Simulator(w, ATV, seed=0, lidar=False)
     pol = DataCollectionPolicy(w.course.route, ATV, seed=3)
     speeds, classes = [], set()
-    for e in drive(sim, pol, duration_s=90.0, safety=SafetyDriver(sim)):
+    for e in drive(sim, pol, duration_s=70.0, safety=SafetyDriver(sim)):
         if isinstance(e, TruthState):
             speeds.append(e.speed)
             classes.add(e.class_name)

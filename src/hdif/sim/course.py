@@ -27,7 +27,7 @@ Units are metres in the world (= odom) frame, x east, y north.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 

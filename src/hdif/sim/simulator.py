@@ -27,7 +27,7 @@ import numpy as np
 
 from . import terrain
 from .robot import RobotProfile, rpy_to_matrix
-from .sensors import Imu, ImuSample, Lidar, LidarScan, Odometry, OdometrySource, rpy_quaternion
+from .sensors import Imu, Lidar, Odometry, OdometrySource, rpy_quaternion
 from .vehicle import G, Planar, PlanarState, Suspension, clamp_command, twist_to_steer
 
 log = logging.getLogger("hdif.sim")

@@ -24,7 +24,7 @@ from scipy import ndimage
 
 from ..grid import GridGeometry
 from . import terrain
-from .course import (AreaFeature, CircleFeature, Course, PathFeature, dist_to_polyline, load_course,
+from .course import (AreaFeature, Course, PathFeature, dist_to_polyline, load_course,
                      polygon_contains, resample, uniform_course)
 
 # Per-class appearance tables: (colour, tint direction) and (brightness var, tint var, grain, amp).
