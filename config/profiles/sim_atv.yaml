@@ -37,5 +37,7 @@ dataset:
   guard_m: 3.0           # train samples this close to a val sample are dropped
   balance_ratio: 2.0     # high:low cost 2:1 (paper)
   high_cost_threshold: median
-  stats_method: minmax   # used only when imu_cost.stats is null
+  stats_method: percentile  # used only when imu_cost.stats is null. Not the reference's min-max: one
+                           # collision or safety-driver reset in a simulated drive spikes the bandpower
+                           # (max 44 vs a median of 1), squeezing every other cost towards 0
   seed: 0
