@@ -24,6 +24,7 @@
   <arg name="costmap_rate" default="10.0"/>
   <arg name="lethal_height" default="0.5" doc="m; the paper: 0.5 on long courses, 1.5 short-scale"/>
   <arg name="target_speed" default="3.5"/>
+  <arg name="rviz" default="false" doc="start rviz with config/rviz/hdif.rviz (apt install rviz)"/>
   <arg name="output" default="screen"/>
 
   <node if="$(arg start_manager)" pkg="nodelet" type="nodelet" name="$(arg manager)" args="manager"
@@ -57,4 +58,6 @@
     <arg name="rate" value="$(arg costmap_rate)"/>
     <arg name="output" value="$(arg output)"/>
   </include>
+
+  <node if="$(arg rviz)" pkg="rviz" type="rviz" name="rviz" args="-d $(find hdif)/config/rviz/hdif.rviz"/>
 </launch>

@@ -35,7 +35,8 @@ from sensor_msgs.msg import PointCloud2
 
 from hdif.infer import CostmapPredictor
 from hdif.mapping import LAYERS, LocalMap, LocalMapConfig
-from hdif.ros.conversions import GridMapFast, MessageFormatError, gridmap_from_arrays, pointcloud2_to_xyzrgb
+from hdif.ros.conversions import (GridMapFast, MessageFormatError, gridmap_from_arrays, pointcloud2_to_xyzrgb,
+                                  xyzrgb_to_pointcloud2)
 
 
 def quaternion_to_matrix(q) -> np.ndarray:
@@ -64,6 +65,18 @@ def occupancy_from_cost(cost: np.ndarray, unknown: np.ndarray) -> np.ndarray:
     occ = np.clip(np.rint(np.nan_to_num(cost, nan=0.5) * 100.0), 0, 100).astype(np.int8)
     occ[unknown > 0.5] = -1
     return np.ascontiguousarray(occ[::-1, ::-1].T)
+
+
+def local_map_cloud(layers, geometry, base_z: float, frame_id: str, stamp) -> PointCloud2:
+    """The local map's known cells as x, y, z (mean height), rgb points, for rviz."""
+    known = layers["unknown"] < 0.5
+    rows, cols = np.nonzero(known)
+    x, y = geometry.position(rows, cols)
+    z = layers["height_mean"][known] + base_z
+    rgb = np.stack([layers[c][known] for c in ("r", "g", "b")], axis=1)
+    rgb = np.clip(np.nan_to_num(rgb) * 255.0, 0, 255).astype(np.uint8)
+    xyz = np.stack([x, y, z], axis=1).astype(np.float32)
+    return xyzrgb_to_pointcloud2(xyz, rgb, frame_id, stamp)
 
 
 class Rate:
@@ -121,6 +134,9 @@ class CostmapNode:
         self.pub_map = rospy.Publisher("hdif/local_map", GridMapFast, queue_size=1)
         self.pub_cost = rospy.Publisher("hdif/costmap", GridMapFast, queue_size=1)
         self.pub_grid = rospy.Publisher("hdif/costmap_grid", OccupancyGrid, queue_size=1)
+        # For rviz, which has no grid_map plugin here: the known cells as an RGB cloud at their mean
+        # height. Built only while someone subscribes.
+        self.pub_cloud = rospy.Publisher("hdif/local_map_cloud", PointCloud2, queue_size=1)
         self.pub_diag = rospy.Publisher("/diagnostics", DiagnosticArray, queue_size=2)
         rospy.Subscriber("odom", Odometry, self.on_odom, queue_size=50)
         # One cloud queued: when inference is slower than the sensor, old clouds are dropped.
@@ -275,6 +291,8 @@ class CostmapNode:
             _, x, y, z, yaw, speed = self.odom[-1]
         header = dict(frame_id=self.map_frame, stamp=stamp, center_z=z)
         self.pub_map.publish(gridmap_from_arrays({n: layers[n] for n in LAYERS}, geometry, **header))
+        if self.pub_cloud.get_num_connections() > 0:
+            self.pub_cloud.publish(local_map_cloud(layers, geometry, z, self.map_frame, stamp))
         if self.predictor is None:
             return
         t0 = time.perf_counter()
