@@ -126,3 +126,33 @@ def test_class_map_around_is_centred():
     g, cls = w.class_map_around(55.0, 0.0, length_m=4.0, resolution_m=0.1)
     assert cls.shape == (40, 40) and (g.center_x, g.center_y) == (55.0, 0.0)
     assert np.all(cls == terrain.CLASS_IDS["tall_vegetation"])
+
+
+def test_scans_registered_with_odometry_and_static_transforms_land_on_the_world():
+    """What a mapping node does: odom -> base_link from Odometry at the scan stamp, then the static
+    base_link -> lidar transform. On Blue's hills (pitch, heave) the cloud must land on the ground."""
+    from hdif.sim.robot import rpy_to_matrix
+    w = World.from_course("blue", seed=0)
+    sim = Simulator(w, ATV, seed=0)
+    tf = {child: (np.array(xyz), q) for _, child, xyz, q in ATV.static_transforms()}
+    m_xyz, m_R = ATV.mount("lidar")
+    assert np.allclose(tf["lidar"][0], m_xyz)
+    odom, errs = None, []
+    for _ in range(100):
+        for e in sim.step(4.0, 0.0):
+            if isinstance(e, Odometry):
+                odom = e
+            elif isinstance(e, LidarScan):
+                assert odom is not None and odom.t == pytest.approx(e.t)
+                R = rpy_to_matrix(*odom.rpy)
+                pts = e.xyz.astype(np.float64) @ (R @ m_R).T + (odom.position + R @ m_xyz)
+                cls, solid, _ = w.lookup(pts[:, 0], pts[:, 1])
+                bare = (w.window_for_box(pts[:, 0].min(), pts[:, 1].min(), pts[:, 0].max(), pts[:, 1].max()).nearest("veg", pts[:, 0], pts[:, 1]) == 0) & (solid == 0)  # trail, no canopy
+                assert bare.sum() > 200
+                p = pts[bare]
+                errs.append(np.median(np.abs(p[:, 2] - w.ground_height(p[:, 0], p[:, 1]))))
+    # On the bare trail the registered returns lie on the ground within the 1.5 cm range noise when
+    # the pose chain odom -> base_link -> lidar is right (a pitch error of 0.01 rad alone would put
+    # them 10 cm off at 10 m). Returns at the canopy's edge above trail nodes are the tail, not the
+    # median: the hit is interpolated between the last trail sample and the first canopy sample.
+    assert len(errs) == 20 and max(errs) < 0.01
