@@ -162,3 +162,21 @@ def test_quaternion_round_trip(rpy):
         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
     ])
     assert np.allclose(Q, R, atol=1e-12)
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.none()),
+       st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.none()))
+def test_clamped_commands_are_always_within_limits(speed, steer):
+    v, d, problems = clamp_command(speed, steer, ATV)
+    k = ATV.kinematics
+    assert math.isfinite(v) and math.isfinite(d)
+    assert -k.max_reverse_mps <= v <= k.max_speed_mps and abs(d) <= k.max_steer_rad
+    valid = (speed is not None and steer is not None and math.isfinite(speed) and math.isfinite(steer)
+             and -k.max_reverse_mps <= speed <= k.max_speed_mps and abs(steer) <= k.max_steer_rad)
+    assert (not problems) == valid
+    if valid:
+        assert (v, d) == (speed, steer)

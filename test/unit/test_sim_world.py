@@ -120,3 +120,38 @@ def test_blue_has_cobbles_on_slopes_only():
     cob = cls == CID["cobbles"]
     assert cob.any() and (cls == CID["fine_gravel"]).any()
     assert np.all(grade[cob] >= 0.06 - 1e-9) and np.all(grade[~cob] < 0.06 + 1e-9)
+
+
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+# Built once: hypothesis examples then reuse their cached tiles.
+_TILINGS = (World.uniform("cobbles", seed=5, tile_size_m=25.6), World.uniform("cobbles", seed=5, tile_size_m=12.8))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.floats(-30.0, 30.0), st.floats(-30.0, 30.0))
+def test_terrain_does_not_depend_on_the_tiling(x, y):
+    """Ground, class, canopy and roughness are functions of the coordinates: two tilings agree
+    (objects are placed per tile, so this holds for object-free worlds)."""
+    a, b = _TILINGS
+    px, py = np.array([x, x + 0.37]), np.array([y, y - 0.21])
+    assert np.allclose(a.ground_height(px, py), b.ground_height(px, py), atol=1e-5)
+    ra = a.road_height(px, py)[0]
+    rb = b.road_height(px, py)[0]
+    assert np.allclose(ra, rb, atol=1e-5)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(0.0, 12.7), st.floats(0.0, 12.7))
+def test_window_bilinear_is_exact_on_planes(x, y):
+    from hdif.sim.world import Window
+    res = 0.1
+    n = 129
+    I, J = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    plane = (0.3 * I * res - 0.7 * J * res + 2.0).astype(np.float32)
+    w = Window(0.0, 0.0, res, {"ground": plane, "veg": plane})
+    got = w.sample(np.array([x]), np.array([y]), nearest=("veg",), bilinear=("ground",))
+    assert got["ground"][0] == pytest.approx(0.3 * x - 0.7 * y + 2.0, abs=1e-4)
+    i, j = round(x / res), round(y / res)
+    assert got["veg"][0] == pytest.approx(plane[i, j])
