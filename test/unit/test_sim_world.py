@@ -155,3 +155,8 @@ def test_window_bilinear_is_exact_on_planes(x, y):
     assert got["ground"][0] == pytest.approx(0.3 * x - 0.7 * y + 2.0, abs=1e-4)
     i, j = round(x / res), round(y / res)
     assert got["veg"][0] == pytest.approx(plane[i, j])
+
+
+def test_lookup_of_no_points_is_empty():
+    cls, solid, kind = World.uniform("concrete", tile_size_m=12.8).lookup(np.zeros(0), np.zeros(0))
+    assert cls.shape == solid.shape == kind.shape == (0,)

@@ -65,11 +65,13 @@ class CourseRun:
     sim: Simulator
 
 
-def run_course(course, robot="atv", controller="pure_pursuit", seed: int = 0, lidar: bool = True,
+def run_course(course, robot="atv", controller="pure_pursuit", seed: int | None = None, lidar: bool = True,
                target_speed: float = 3.5, max_time_s: float | None = None, path: str = "waypoints",
                on_events=None) -> CourseRun:
-    """Drive a course to its end under a controller with the safety driver, and score it."""
+    """Drive a course to its end under a controller with the safety driver, and score it.
+    ``seed=None`` uses the course's seed (for the world, the sensors and the data policy alike)."""
     world = course if isinstance(course, World) else World.from_course(course, seed=seed)
+    seed = world.seed if seed is None else seed
     prof = robot if isinstance(robot, RobotProfile) else RobotProfile.load(robot)
     sim = Simulator(world, prof, seed=seed, lidar=lidar)
     ctrl = make_controller(controller, sim, target_speed=target_speed, seed=seed, path=path)

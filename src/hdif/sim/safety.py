@@ -95,7 +95,8 @@ class SafetyDriver:
         collided = False
         for e in events:
             if isinstance(e, ImuSample):
-                self._az.append(float(e.linear_acceleration[2]))
+                if "damage" in self.enable:  # only the damage rule reads the IMU
+                    self._az.append(float(e.linear_acceleration[2]))
             elif isinstance(e, TruthState):
                 truth = e
             elif isinstance(e, Collision):

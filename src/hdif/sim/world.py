@@ -518,6 +518,8 @@ class World:
         """Nearest-node ground class, rigid height and object kind at points (any spread)."""
         x = np.asarray(x, dtype=np.float64)
         y = np.asarray(y, dtype=np.float64)
+        if x.size == 0:
+            return np.zeros(x.shape, np.uint8), np.zeros(x.shape, np.float32), np.zeros(x.shape, np.uint8)
         d = self._window_for(x, y).sample(x, y, nearest=("cls", "solid", "kind"))
         return d["cls"], d["solid"], d["kind"]
 
