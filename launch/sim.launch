@@ -15,6 +15,8 @@
 
   <param name="/use_sim_time" value="true"/>
   <node pkg="hdif" type="sim_node" name="sim_node" output="$(arg output)" required="$(arg exit_when_done)">
+    <!-- tile generation: single-threaded BLAS is several times faster on a busy machine -->
+    <env name="OPENBLAS_NUM_THREADS" value="1"/>
     <param name="course" value="$(arg course)"/>
     <param name="robot" value="$(arg robot)"/>
     <param name="seed" value="$(arg seed)" unless="$(eval arg('seed') == -1)"/>

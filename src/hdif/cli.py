@@ -8,6 +8,7 @@ this module only dispatches, importing the module on demand so ``hdif --help`` s
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 # name -> (module, one-line summary)
@@ -40,6 +41,10 @@ def main(argv=None) -> int:
     if name not in COMMANDS:
         print(f"hdif: unknown command '{name}'\n\n{usage()}", file=sys.stderr)
         return 2
+    if name in ("record-sim", "sim"):
+        # The simulator's tile generation is many small matrix products: multi-threaded BLAS only
+        # adds contention (9-35 ms instead of 1.5 ms per tile on a loaded 2-core machine).
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     module = importlib.import_module(COMMANDS[name][0])
     rc = module.main(rest)
     return int(rc or 0)

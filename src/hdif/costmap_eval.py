@@ -1,0 +1,189 @@
+"""Is the online costmap right? Checks against the proving ground's ground truth (ROS-free).
+
+Drives a course in the simulator (pure pursuit), registers every lidar scan into the scrolling
+local map exactly as costmap_node does (lidar -> base_link by the mount, base_link -> odom by the
+odometry), predicts the costmap every ``predict_every_s`` with :class:`hdif.infer.CostmapPredictor`,
+and compares it with the world's ground-truth class raster on the same cells:
+
+- :func:`class_cost_table`: mean predicted cost per terrain class next to the mean IMU cost felt on
+  that class (1 s windows, labelled by the class under the vehicle), and their Spearman rank
+  correlation: the costmap must rank the classes as the IMU does;
+- :func:`boundary_offset`: where the predicted cost crosses half-way between the two sides of a
+  straight class boundary, against where the boundary really is (a stretched, flipped or
+  transposed costmap moves this crossing).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hdif.cost import fit_stats, imu_window_costs, load_profile
+from hdif.grid import GridGeometry
+from hdif.mapping import LocalMap, LocalMapConfig
+
+
+@dataclass
+class Snapshot:
+    t: float
+    pose: tuple  # x, y, yaw, speed
+    geometry: GridGeometry
+    cost: np.ndarray  # (rows, cols) cost at the current speed
+    unknown: np.ndarray  # (rows, cols) bool
+    classes: np.ndarray  # (rows, cols) ground-truth class ids
+    layers: dict = field(default_factory=dict)  # the local map (kept when asked)
+
+
+@dataclass
+class DriveRecord:
+    snapshots: list
+    imu_t: np.ndarray
+    imu_az: np.ndarray
+    truth_t: np.ndarray
+    truth_class: np.ndarray
+    truth_speed: np.ndarray
+
+
+def _rpy_matrix(roll, pitch, yaw):
+    from hdif.sim.robot import rpy_to_matrix
+    return rpy_to_matrix(roll, pitch, yaw)
+
+
+def drive_and_predict(course, predictor=None, robot: str = "atv", seed: int = 0, duration_s: float = 30.0,
+                      speed: float = 3.5, resolution: float = 0.05, predict_every_s: float = 1.0,
+                      keep_layers: bool = False, map_config: LocalMapConfig | None = None) -> DriveRecord:
+    """Drive ``course`` (name, path or :class:`hdif.sim.course.Course`) and record costmap
+    snapshots (``predictor`` None: the local map only, in ``layers``) with ground truth."""
+    from hdif.sim.offline import drive, make_controller
+    from hdif.sim.robot import RobotProfile
+    from hdif.sim.safety import SafetyDriver
+    from hdif.sim.sensors import ImuSample, LidarScan, Odometry
+    from hdif.sim.simulator import Simulator, TruthState
+    from hdif.sim.world import World
+    from hdif.sim.course import Course, load_course
+
+    crs = course if isinstance(course, Course) else load_course(course)
+    world = World(crs, seed)
+    prof = RobotProfile.load(robot)
+    sim = Simulator(world, prof, seed=seed, lidar=True)
+    ctrl = make_controller("pure_pursuit", sim, target_speed=speed, seed=seed)
+    mount_t, mount_R = prof.mount("lidar")
+    lm = LocalMap(map_config or LocalMapConfig(resolution=resolution))
+    odom = None
+    snaps, imu_t, imu_az, tr_t, tr_c, tr_v = [], [], [], [], [], []
+    next_predict = predict_every_s
+    keep = keep_layers or predictor is None
+    for ev in drive(sim, ctrl, duration_s=duration_s, safety=SafetyDriver(sim)):
+        if isinstance(ev, Odometry):
+            odom = ev
+        elif isinstance(ev, ImuSample):
+            imu_t.append(ev.t)
+            imu_az.append(float(ev.linear_acceleration[2]))
+        elif isinstance(ev, TruthState):
+            tr_t.append(ev.t)
+            tr_c.append(ev.ground_class)
+            tr_v.append(ev.speed)
+        elif isinstance(ev, LidarScan) and odom is not None and len(ev.xyz):
+            R = _rpy_matrix(*odom.rpy)
+            base = ev.xyz.astype(np.float64) @ mount_R.T + mount_t
+            pts = base @ R.T + odom.position
+            lm.insert(pts, ev.rgb, pose=(odom.position[0], odom.position[1], odom.rpy[2], odom.position[2]))
+            if ev.t >= next_predict:
+                next_predict = ev.t + predict_every_s
+                layers = lm.layers()
+                geom = lm.geometry
+                x, y, yaw = float(odom.position[0]), float(odom.position[1]), float(odom.rpy[2])
+                v = odom.speed
+                if predictor is not None:
+                    out = predictor.predict(layers, geom, (x, y, yaw), v).layers
+                    cost, unknown = out["cost"], out["unknown"] > 0.5
+                else:
+                    cost, unknown = np.full(geom.shape, np.nan, np.float32), layers["unknown"] > 0.5
+                snaps.append(Snapshot(ev.t, (x, y, yaw, v), geom, cost, unknown,
+                                      world.class_raster(geom), layers if keep else {}))
+    return DriveRecord(snaps, np.asarray(imu_t), np.asarray(imu_az), np.asarray(tr_t), np.asarray(tr_c),
+                       np.asarray(tr_v))
+
+
+def imu_cost_by_class(rec: DriveRecord, profile: str = "sim_atv", hop_s: float = 0.5, min_speed: float = 0.5):
+    """Mean IMU cost (1 s windows every ``hop_s``, normalised on this drive) per class under the
+    vehicle at the window's end; windows slower than ``min_speed`` are skipped."""
+    prof = load_profile(profile)
+    ends = np.arange(rec.imu_t[0] + prof.window_s, rec.imu_t[-1], hop_s)
+    res = imu_window_costs(rec.imu_t, rec.imu_az, ends, prof, None)
+    k = np.clip(np.searchsorted(rec.truth_t, ends), 0, len(rec.truth_t) - 1)
+    cls, v = rec.truth_class[k], rec.truth_speed[k]
+    ok = res.valid & (v >= min_speed)
+    stats = fit_stats(res.bandpower[ok], "percentile")
+    cost = stats.normalise(res.bandpower)
+    out = {}
+    for c in np.unique(cls[ok]):
+        sel = ok & (cls == c)
+        out[int(c)] = (float(np.mean(cost[sel])), int(sel.sum()))
+    return out
+
+
+def predicted_cost_by_class(rec: DriveRecord):
+    """Mean predicted cost per ground-truth class over the known cells of every snapshot."""
+    sums, counts = {}, {}
+    for s in rec.snapshots:
+        known = ~s.unknown & np.isfinite(s.cost)
+        for c in np.unique(s.classes[known]):
+            sel = known & (s.classes == c)
+            sums[int(c)] = sums.get(int(c), 0.0) + float(s.cost[sel].sum())
+            counts[int(c)] = counts.get(int(c), 0) + int(sel.sum())
+    return {c: (sums[c] / counts[c], counts[c]) for c in sums}
+
+
+def class_cost_table(rec: DriveRecord, profile: str = "sim_atv", min_windows: int = 5, min_cells: int = 2000):
+    """[(class name, predicted mean, IMU mean)] for classes seen by both, and their Spearman rho."""
+    from scipy.stats import spearmanr
+
+    from hdif.sim.terrain import CLASS_NAMES
+
+    imu = imu_cost_by_class(rec, profile)
+    pred = predicted_cost_by_class(rec)
+    rows = [(CLASS_NAMES[c], pred[c][0], imu[c][0]) for c in sorted(set(imu) & set(pred))
+            if imu[c][1] >= min_windows and pred[c][1] >= min_cells]
+    rho = float(spearmanr([r[1] for r in rows], [r[2] for r in rows]).statistic) if len(rows) >= 3 else float("nan")
+    return rows, rho
+
+
+def boundary_offset(snapshot: Snapshot, axis: str, near_class: int, far_class: int, true_position: float,
+                    band: tuple, side_width: float = 1.5):
+    """Offset (m) of the predicted cost boundary from ``true_position``.
+
+    The boundary is a straight line of constant ``axis`` (``"x"`` or ``"y"``) between ``near_class``
+    (below ``true_position``) and ``far_class`` (above). Cells within ``band`` = (lo, hi) of the
+    other coordinate are averaged into a profile along ``axis``; the crossing of the level half-way
+    between the two sides' plateaus (``side_width`` metres beyond the 2 m patch's reach) is the
+    predicted boundary.
+    """
+    g = snapshot.geometry
+    rr, cc = np.meshgrid(np.arange(g.rows), np.arange(g.cols), indexing="ij")
+    x, y = g.position(rr, cc)
+    along, other = (x, y) if axis == "x" else (y, x)
+    sel = (other >= band[0]) & (other <= band[1]) & ~snapshot.unknown
+    step = g.resolution
+    bins = np.round(along[sel] / step).astype(int)
+    vals = snapshot.cost[sel]
+    keys = np.unique(bins)
+    prof = np.array([vals[bins == k].mean() for k in keys])
+    pos = keys * step
+    reach = 1.0 + 2 * step  # half the patch: beyond it a patch sees one class only
+    lo_side = (pos < true_position - reach) & (pos > true_position - reach - side_width)
+    hi_side = (pos > true_position + reach) & (pos < true_position + reach + side_width)
+    if lo_side.sum() < 3 or hi_side.sum() < 3:
+        raise ValueError("boundary_offset: the known map does not cover both sides of the boundary")
+    level = 0.5 * (prof[lo_side].mean() + prof[hi_side].mean())
+    win = (pos > true_position - reach - side_width) & (pos < true_position + reach + side_width)
+    p, v = pos[win], prof[win] - level
+    flips = np.nonzero(np.diff(np.sign(v)))[0]
+    if len(flips) == 0:
+        raise ValueError("boundary_offset: the predicted cost does not cross between the two sides")
+    k = flips[np.argmin(np.abs(p[flips] - true_position))]
+    crossing = p[k] + (0 - v[k]) * (p[k + 1] - p[k]) / (v[k + 1] - v[k])
+    contrast = float(prof[hi_side].mean() - prof[lo_side].mean())
+    return float(crossing - true_position), contrast
