@@ -69,6 +69,7 @@ BASELINES = ("sigma-z-v", "sigma-z-rgb-v")
 SPEED_BINS = (0.0, 2.0, 4.0, 6.0, 8.0, math.inf)
 BEGIN, END = "<!-- hdif eval: begin -->", "<!-- hdif eval: end -->"
 CSV_COLUMNS = ("model", "seed", "epochs", "train_mse", "val_mse")
+MAX_PNG_BYTES = 290_000
 
 
 class EvalError(ValueError):
@@ -425,7 +426,11 @@ def scatter_plots(results: list[Result], out_dir: Path) -> list[str]:
 
     def save(fig, path):
         tmp = path.with_name("." + path.name + ".tmp.png")
-        fig.savefig(tmp, dpi=80)
+        # The PNGs are committed: keep each under MAX_PNG_BYTES by lowering the resolution if needed.
+        for dpi in (80, 64, 50, 40):
+            fig.savefig(tmp, dpi=dpi)
+            if tmp.stat().st_size <= MAX_PNG_BYTES:
+                break
         plt.close(fig)
         tmp.replace(path)
         paths.append(str(path))
@@ -486,6 +491,7 @@ def run(data, checkpoints, out, doc=None, train_samples: int = 0, timings_path=N
     t0 = time.perf_counter()
     train, val, full_train = load_splits(data, train_samples, verify=verify)
     trains = {Path(data).resolve(): (train, full_train)}
+    shown = {Path(data).resolve(): str(data)}  # each directory as the user or the checkpoint wrote it
     results = []
     for i, c in enumerate(checkpoints):
         own = _own_train_data(c) if own_train else None
@@ -493,6 +499,7 @@ def run(data, checkpoints, out, doc=None, train_samples: int = 0, timings_path=N
         if key not in trains:
             t_sub, _, t_full = load_splits(own, train_samples, verify=verify)
             trains[key] = (t_sub, t_full)
+            shown[key] = str(own)
         r = evaluate_checkpoint(c, trains[key][0], val, batch_size)
         r.train_data = str(own or data)
         results.append(r)
@@ -505,7 +512,7 @@ def run(data, checkpoints, out, doc=None, train_samples: int = 0, timings_path=N
     data_info = {"root": str(data), "train": len(full_train), "val": len(val), "train_eval": len(train),
                  "val_cost_mean": float(vc.mean()), "val_cost_var": float(vc.var()),
                  "train_mean_on_val": float(np.mean((vc - train_mean) ** 2)),
-                 "other_train": {str(k): (len(v[1]), len(v[0])) for k, v in trains.items() if k != Path(data).resolve()},
+                 "other_train": {shown[k]: (len(v[1]), len(v[0])) for k, v in trains.items() if k != Path(data).resolve()},
                  "other_train_variants": sorted({r.variant for r in results if r.train_data != str(data)})}
     results_dir = out / "results"
     results_dir.mkdir(parents=True, exist_ok=True)
