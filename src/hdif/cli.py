@@ -17,6 +17,7 @@ COMMANDS = {
     "cost-bands": ("hdif.bands", "correlate IMU frequency bands with roughness scores, pick a band"),
     "train": ("hdif.train", "train a cost model (paper defaults; torchrun for DDP)"),
     "record-sim": ("hdif.ros.bag_writer", "drive the simulated proving ground and write a bag (no ROS master)"),
+    "costmap-check": ("hdif.costmap_eval", "the online costmap vs ground truth: class ranking, the speed table"),
     "demo": ("hdif.demo", "the closed loop on the proving ground: HDIF vs the baseline (make demo)"),
     "sim": ("hdif.sim.run", "drive a course under a controller with the safety driver and score it"),
     "eval": ("hdif.evaluate", "evaluate checkpoints on a data set: the paper's MSE table, models.csv, plots"),

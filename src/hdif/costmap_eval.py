@@ -187,3 +187,82 @@ def boundary_offset(snapshot: Snapshot, axis: str, near_class: int, far_class: i
     crossing = p[k] + (0 - v[k]) * (p[k + 1] - p[k]) / (v[k + 1] - v[k])
     contrast = float(prof[hi_side].mean() - prof[lo_side].mean())
     return float(crossing - true_position), contrast
+
+
+def speed_sweep(predictor, speeds=(3.0, 5.0, 7.0, 10.0), course: str = "speed_sweep", seed: int = 0,
+                distance_m: float = 120.0, profile: str = "sim_atv"):
+    """The paper's speed table: drive the uniform trail at each speed and report, per speed, the
+    predicted cost under the vehicle (the costmap at the robot's cell, at the current speed), the
+    IMU cost felt (1 s windows, normalised with the stats stored in the model when there are any,
+    else on the pooled sweep) and the costmap energy (mean cost over the known cells)."""
+    from hdif.cost import CostStats
+    rows, bandpowers = [], []
+    for v in speeds:
+        rec = drive_and_predict(course, predictor, seed=seed, duration_s=distance_m / v + 2.0, speed=v,
+                                predict_every_s=0.5)
+        settled = [s for s in rec.snapshots if s.pose[3] > 0.9 * v]
+        under, energy = [], []
+        for s in settled:
+            r, c, inside = s.geometry.index(s.pose[0], s.pose[1])
+            if inside and not s.unknown[r, c]:
+                under.append(float(s.cost[r, c]))
+            known = ~s.unknown
+            if known.any():
+                energy.append(float(s.cost[known].mean()))
+        prof = load_profile(profile)
+        t_settle = settled[0].t if settled else rec.imu_t[-1]
+        ends = np.arange(t_settle + prof.window_s, rec.imu_t[-1], 0.5)
+        res = imu_window_costs(rec.imu_t, rec.imu_az, ends, prof, None)
+        bandpowers.append(res.bandpower[res.valid])
+        rows.append({"speed": float(v), "pred_cost": float(np.mean(under)) if under else float("nan"),
+                     "energy": float(np.mean(energy)) if energy else float("nan"), "snapshots": len(settled)})
+    stats = getattr(predictor, "cost_statistics", None)
+    stats = CostStats.from_dict(stats) if stats else fit_stats(np.concatenate(bandpowers), "percentile")
+    for row, bp in zip(rows, bandpowers):
+        row["imu_cost"] = float(np.mean(stats.normalise(bp)))
+        row["imu_bandpower"] = float(np.mean(bp))
+    return rows
+
+
+def main(argv=None) -> int:
+    """``hdif costmap-check``: the online costmap against the proving ground's ground truth."""
+    import argparse
+    import json
+
+    from hdif.checkpoint import load_checkpoint
+    from hdif.infer import CostmapPredictor
+
+    ap = argparse.ArgumentParser(prog="hdif costmap-check", description=__doc__.split("\n\n")[0])
+    ap.add_argument("what", choices=("classes", "speed-sweep"),
+                    help="classes: per-class predicted vs IMU cost and Spearman rho; speed-sweep: the paper's speed table")
+    ap.add_argument("--model", required=True, help="checkpoint (x, x.json or x.safetensors)")
+    ap.add_argument("--method", default=None, choices=("dense", "patch"), help="default: dense for dense models")
+    ap.add_argument("--course", default=None, help="classes: proving_ground; speed-sweep: speed_sweep")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--duration", type=float, default=120.0, help="classes: simulated seconds to drive")
+    ap.add_argument("--resolution", type=float, default=0.05, help="local map cell (the model's training data's)")
+    ap.add_argument("--json", default=None, help="write the result here too")
+    a = ap.parse_args(argv)
+    model, meta, _ = load_checkpoint(a.model)
+    method = a.method or ("dense" if model.config["type"].startswith("dense") else "patch")
+    predictor = CostmapPredictor(model, speeds=(3.0, 5.0, 7.0, 10.0), method=method)
+    predictor.cost_statistics = meta.get("cost_statistics")
+    if a.what == "classes":
+        rec = drive_and_predict(a.course or "proving_ground", predictor, seed=a.seed, duration_s=a.duration,
+                                resolution=a.resolution)
+        rows, rho = class_cost_table(rec)
+        print(f"{'class':<18} {'predicted':>9} {'IMU':>7}")
+        for name, p, i in rows:
+            print(f"{name:<18} {p:9.3f} {i:7.3f}")
+        print(f"Spearman rho (predicted vs IMU ranking): {rho:.2f}")
+        result = {"rows": rows, "spearman": rho}
+    else:
+        rows = speed_sweep(predictor, course=a.course or "speed_sweep", seed=a.seed)
+        print(f"{'speed':>6} {'pred. cost':>10} {'IMU cost':>9} {'energy':>7}")
+        for r in rows:
+            print(f"{r['speed']:6.1f} {r['pred_cost']:10.3f} {r['imu_cost']:9.3f} {r['energy']:7.3f}")
+        result = {"rows": rows}
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(result, f, indent=1)
+    return 0
