@@ -37,9 +37,11 @@ class SimNodeCheck(unittest.TestCase):
         twist = rospy.Publisher("cmd_vel", Twist, queue_size=1)
         acker = rospy.Publisher("hdif/ackermann_cmd", AckermannDriveStamped, queue_size=1)
 
-        def drive(seconds, make):
-            end = time.time() + seconds
-            while time.time() < end:
+        def drive(seconds, make, until=None):
+            """Publish for `seconds` of wall time, or until `until()` holds (at most 30 s): the
+            simulation may run slower than real time on a loaded machine."""
+            end = time.time() + (30.0 if until else seconds)
+            while time.time() < end and not (until and until()):
                 make()
                 time.sleep(0.05)
 
@@ -51,7 +53,7 @@ class SimNodeCheck(unittest.TestCase):
         deadline = time.time() + 30
         while time.time() < deadline and seen.get("odom", 0) == 0:
             time.sleep(0.1)
-        drive(3.0, lambda: self._twist(twist, 3.0))
+        drive(0, lambda: self._twist(twist, 3.0), until=lambda: speed() > 2.0)
         self.assertGreater(speed(), 2.0, "did not drive on cmd_vel")
         with lock:
             for name in ("clock", "points", "imu", "odom", "terrain", "waypoints"):
@@ -69,7 +71,9 @@ class SimNodeCheck(unittest.TestCase):
             self.assertTrue(all(math.isfinite(v) for v in (last["odom"].pose.pose.position.x,
                                                           last["odom"].pose.pose.position.y)))
         # Silence: the vehicle stops by itself.
-        time.sleep(4.0)
+        end = time.time() + 30.0
+        while time.time() < end and speed() >= 0.5:
+            time.sleep(0.1)
         self.assertLess(speed(), 0.5, "no command should mean stop")
 
     @staticmethod
