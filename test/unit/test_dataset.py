@@ -407,10 +407,17 @@ def test_balance_ratio_and_recorded_metadata(built):
     arr = _arrays(out, "train")
     written_hi = int((arr["cost"] > thr).sum())
     assert written_hi == md["written"]["train_high"]
-    assert md["cost_statistics_source"].startswith("fitted (minmax) on")
-    # Fitted on train bandpowers only: every train bandpower lies inside [min, max].
+    method = md["config"]["stats_method"]
+    assert md["cost_statistics_source"].startswith(f"fitted ({method}) on")
     stats = md["cost_statistics"]
-    assert arr["bandpower"].min() >= stats["min"] - 1e-6 and arr["bandpower"].max() <= stats["max"] + 1e-6
+    if method == "minmax":
+        # Fitted on train bandpowers only: every train bandpower lies inside [min, max].
+        assert arr["bandpower"].min() >= stats["min"] - 1e-6 and arr["bandpower"].max() <= stats["max"] + 1e-6
+    else:
+        # Percentiles of the train split's bandpowers before balancing (the written set is a subset).
+        lo_pct, hi_pct = md["config"]["stats_percentiles"]
+        assert stats["lo_pct"] == lo_pct and stats["hi_pct"] == hi_pct
+        assert stats["min"] < float(np.median(arr["bandpower"])) < stats["max"]
     assert md["imu_cost_profile"]["stats"] == stats
     assert Path(out, "progress.json").exists()
     assert md["config"]["every_m"] == 0.2
