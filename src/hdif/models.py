@@ -44,10 +44,13 @@ DEFAULTS = {
     "patch-fourier-vel": {"trunk": "resnet18", **_NETWORK_DEFAULTS},
     "rgb-fourier-vel": {"trunk": "resnet18", **_NETWORK_DEFAULTS},
     "dense-fourier-vel": {
-        "downsample": 2,  # 64 px patches -> 32 px, i.e. 0.0625 m per pixel
-        "trunk_channels": [32, 64, 64, 128],
+        # Full patch resolution (0.03125 m/px): at downsample 2 the finest textures (gravel) alias
+        # away and validation MSE was 11 % worse than ResNet18's; at 1 with this width it is on par
+        # and a 600 x 600 map still takes tens of ms (docs/models.md).
+        "downsample": 1,
+        "trunk_channels": [16, 32, 48, 96],
         "trunk_strides": [1, 2, 1, 2],
-        "trunk_features": 128,
+        "trunk_features": 96,
         **_NETWORK_DEFAULTS,
     },
     "sigma-z-v": {"sigma_z": "patch_height_std"},
@@ -184,6 +187,12 @@ class PatchCostNet(_CostModel):
         return torch.sigmoid(self.head(f).float()).squeeze(1)
 
 
+def _box_mean(x: torch.Tensor, k: int, stride: int) -> torch.Tensor:
+    """avg_pool2d(x, k, stride) as two 1-D passes: O(k) instead of O(k^2) work per output."""
+    x = F.avg_pool2d(x, (k, 1), stride=(stride, 1))
+    return F.avg_pool2d(x, (1, k), stride=(1, stride))
+
+
 @dataclass
 class DenseCostmap:
     """Result of :meth:`DenseCostNet.costmap` on an (H, W) map."""
@@ -198,7 +207,7 @@ class DenseCostNet(_CostModel):
     """Fully convolutional cost model: a whole costmap in one pass.
 
     Trunk: valid (unpadded) 3x3 convs + BN + ReLU at ``patch_size_m / (patch_pixels / downsample)``
-    metres per pixel (0.0625 m by default), a 1x1 conv to ``trunk_features``, ReLU. On a patch, the
+    metres per pixel (0.03125 m by default), a 1x1 conv to ``trunk_features``, ReLU. On a patch, the
     trunk's output is average-pooled over the whole patch, mapped by a Linear to the embedding,
     concatenated with the Fourier-velocity MLP features and passed through a Linear and a sigmoid:
     the paper's head, on a lighter trunk. Because avgpool, the embedding Linear and the image half of
@@ -271,7 +280,7 @@ class DenseCostNet(_CostModel):
         f = self.trunk(self._select(x_work))
         w, b = self._image_projection()
         a = F.conv2d(f, w.to(f.dtype).view(1, -1, 1, 1), b.to(f.dtype))
-        return F.avg_pool2d(a.float(), self.window, stride=1)
+        return _box_mean(a.float(), self.window, 1)
 
     def _to_work(self, raw_map: torch.Tensor, resolution: float):
         x = feat.normalize_patches(raw_map).unsqueeze(0)
@@ -323,7 +332,7 @@ class DenseCostNet(_CostModel):
                 grid = self.dense_image_logit(x)[0, 0].float()
         else:
             grid = self.dense_image_logit(x)[0, 0]
-        unknown = F.avg_pool2d(x[:, feat.UNKNOWN_CHANNEL:feat.UNKNOWN_CHANNEL + 1], self.work_pixels, stride=self.stride)[0, 0]
+        unknown = _box_mean(x[:, feat.UNKNOWN_CHANNEL:feat.UNKNOWN_CHANNEL + 1], self.work_pixels, self.stride)[0, 0]
         gh, gw = min(grid.shape[0], unknown.shape[0]), min(grid.shape[1], unknown.shape[1])
         grid, unknown = grid[:gh, :gw], unknown[:gh, :gw]
         # Grid cell k is centred k*stride working pixels from the map edge (the pad is half a patch).

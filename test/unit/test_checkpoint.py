@@ -104,7 +104,7 @@ def test_tensors_not_matching_config_refused(tmp_path):
     meta = json.loads(js.read_text())
     meta["model"]["embed"] = 32  # config now claims another shape than the stored tensors
     js.write_text(json.dumps(meta))
-    with pytest.raises(ckpt.CheckpointError, match=r"img_fc.weight: checkpoint shape \(16, 128\)"):
+    with pytest.raises(ckpt.CheckpointError, match=r"img_fc.weight: checkpoint shape \(16, 96\)"):
         ckpt.load_checkpoint(path)
 
 

@@ -219,7 +219,7 @@ def test_dense_costmap_cell_equals_patch_model_exactly():
         xn = feat.normalize_patches(raw)
         ds = m.config["downsample"] * m.stride  # raw pixels per grid cell
         half = m.config["patch_pixels"] // 2
-        for i, j in [(4, 4), (5, 9), (10, 7), (12, 12)]:
+        for i, j in [(8, 8), (10, 18), (20, 14), (31, 25)]:  # cells whose whole patch lies inside the map
             ci, cj = ds * i, ds * j  # cell centre in raw pixels (edge coordinates)
             patch = xn[:, ci - half:ci + half, cj - half:cj + half].unsqueeze(0)
             for speed in (0.0, 4.5):
