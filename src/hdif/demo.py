@@ -122,7 +122,7 @@ def picture(course: str, results, path: Path):
     ivs = []
     for r in results:
         ivs += [type("Iv", (), iv) for iv in r["interventions"]]
-    course_picture(world, str(path), trajectories=trajs, interventions=ivs,
+    course_picture(world, str(path), trajectories=trajs, interventions=ivs, labels=[r["stack"] for r in results],
                    title=f"{course}: " + " vs ".join(r["stack"] for r in results))
 
 

@@ -12,7 +12,7 @@ _CLASS_RGB = np.array([c.colour for c in terrain.GROUND_CLASSES] + [(200, 120, 4
 
 
 def course_picture(world, path, trajectories=(), interventions=(), resolution: float | None = None,
-                   margin: float = 15.0, title: str | None = None, max_cells: int = 1600):
+                   margin: float = 15.0, title: str | None = None, max_cells: int = 1600, labels=None):
     """Write a PNG of the world's ground-truth classes around its course."""
     import matplotlib
     matplotlib.use("Agg")
@@ -48,7 +48,7 @@ def course_picture(world, path, trajectories=(), interventions=(), resolution: f
     for i, tr in enumerate(trajectories):
         tr = np.asarray(tr)
         if len(tr):
-            ax.plot(tr[:, 0], tr[:, 1], lw=1.2, label=f"trajectory {i}" if len(trajectories) > 1 else "trajectory")
+            ax.plot(tr[:, 0], tr[:, 1], lw=1.2, label=labels[i] if labels else (f"trajectory {i}" if len(trajectories) > 1 else "trajectory"))
     if len(interventions):
         ax.plot([iv.x for iv in interventions], [iv.y for iv in interventions], "r^", ms=8,
                 label=f"interventions ({len(interventions)})")
