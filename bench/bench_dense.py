@@ -15,6 +15,7 @@ Usage: bench/bench_dense.py [--reps N] [--threads T] [--quick] [--mse [--epochs 
 """
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -122,14 +123,15 @@ def mse_comparison(args):
 
 
 def timeit(fn, reps):
+    """(min wall s, min CPU s of this process): on a shared machine others only ever add time."""
     fn()  # warm-up (oneDNN kernels, caches)
-    times = []
+    wall, cpu = [], []
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    # The minimum: on a shared machine the other runs only ever add time.
-    return min(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return min(wall), min(cpu)
 
 
 def main(argv=None):
@@ -175,9 +177,11 @@ def main(argv=None):
     with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
         rows["ResNet18 trunk only, 900 patches, bf16"] = (timeit(lambda: [patch.trunk(x[i:i + 256]) for i in range(0, 900, 256)], args.patch_reps), 900)
     ref = rows["dense end-to-end, bf16"][0]
-    print(f"{'path':58s} {'ms':>9s} {'Hz':>7s} {'queries':>8s} {'x dense':>8s}")
-    for name, (t, n) in rows.items():
-        print(f"{name:58s} {t * 1e3:9.1f} {1 / t:7.1f} {n if n is not None else '':>8} {t / ref:8.1f}")
+    print("wall = min wall-clock time; cpu = min CPU time of this process (all its threads); "
+          f"ratios on CPU time; load average {os.getloadavg()[0]:.2f}")
+    print(f"{'path':58s} {'wall ms':>9s} {'cpu ms':>9s} {'Hz(cpu)':>8s} {'queries':>8s} {'x dense':>8s}")
+    for name, ((w, c), n) in rows.items():
+        print(f"{name:58s} {w * 1e3:9.1f} {c * 1e3:9.1f} {1 / c:8.1f} {n if n is not None else '':>8} {c / ref[1]:8.1f}")
     return 0
 
 
