@@ -36,11 +36,14 @@ class BagReplayCheck(unittest.TestCase):
         with lock:
             for k in ("costmap", "local_map", "grid"):
                 self.assertGreaterEqual(len(got.get(k, [])), 3, f"hdif/{k} not published")
+            # The local map of a cycle is published before its costmap: pair them by stamp.
             cm = gridmap_to_arrays(got["costmap"][-1])
-            lm = gridmap_to_arrays(got["local_map"][-1])
+            same = [m for m in got["local_map"] if m.info.header.stamp == cm.stamp]
+            lm = gridmap_to_arrays(same[-1] if same else got["local_map"][-1])
             grid = got["grid"][-1]
         self.assertEqual(list(cm.layers), ["cost", "cost_v3.0", "cost_v5.0", "cost_v7.0", "cost_v10.0", "unknown"])
         self.assertEqual(cm.frame_id, "odom")
+        self.assertTrue(same, "no local map with the costmap's stamp")
         self.assertEqual(cm.geometry, lm.geometry)
         self.assertEqual((grid.info.width, grid.info.height), (cm.geometry.rows, cm.geometry.cols))
         # The robot drove on observed ground: part of the map is known and has a colour.
