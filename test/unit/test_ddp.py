@@ -9,6 +9,7 @@ sqrt(v), which magnifies noise in near-zero gradients), hence the looser end-to-
 
 import json
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -43,9 +44,17 @@ def torchrun(argv):
     for k in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
         env.pop(k, None)
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2", *argv]
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return proc
+    # Own session, so that on a timeout the workers die with the launcher instead of lingering.
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=240)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        raise
+    assert proc.returncode == 0, err[-3000:]
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
 
 
 def args(data, out, cfg):
@@ -75,8 +84,12 @@ if ctx.rank == 0:
     rel = {k: float((p.grad - q.grad).abs().max() / q.grad.abs().max())
            for (k, p), q in zip(model.named_parameters(), reference.parameters())}
     print(json.dumps({"grad_rel_err": rel}), flush=True)
+# Train in the same process group: hdif.train joins a group that already exists (and leaves it be);
+# destroying and re-creating the default group inside one torchrun worker can hang on stale
+# rendezvous keys.
+rc = train.main(sys.argv[1:])
 ctx.close()
-sys.exit(train.main(sys.argv[1:]))
+sys.exit(rc)
 """
 
 
