@@ -69,7 +69,7 @@ import torch, torch.nn.functional as F
 from hdif import features as feat, models, train
 ctx = train.DistContext("cpu")
 torch.manual_seed(0)
-cfg = {"type": "dense-fourier-vel", "embed": 32, "mlp_hidden": 32, "patch_pixels": 32,
+cfg = {"type": "dense-fourier-vel", "embed": 32, "mlp_hidden": 32, "patch_pixels": 32, "downsample": 2,
        "trunk_channels": [8, 16, 16, 32], "trunk_features": 32}
 model = models.build_model(cfg)
 reference = copy.deepcopy(model)  # plain BatchNorm2d, one process, the whole global batch
@@ -96,7 +96,7 @@ sys.exit(rc)
 def test_two_gloo_ranks_match_one_process(tmp_path, capsys):
     make_data(tmp_path / "data")
     cfg = tmp_path / "cfg.yaml"
-    cfg.write_text("model:\n  type: dense-fourier-vel\n  embed: 32\n  mlp_hidden: 32\n  patch_pixels: 32\n"
+    cfg.write_text("model:\n  type: dense-fourier-vel\n  embed: 32\n  mlp_hidden: 32\n  patch_pixels: 32\n  downsample: 2\n"
                    "  trunk_channels: [8, 16, 16, 32]\n  trunk_features: 32\nplot: false\n")
     script = tmp_path / "ddp_run.py"
     script.write_text(GRAD_CHECK)

@@ -10,7 +10,7 @@ from hdif import checkpoint as ckpt
 from hdif import shards, train
 
 SMALL = {"type": "dense-fourier-vel", "embed": 32, "mlp_hidden": 32, "trunk_channels": [8, 16, 16, 32],
-         "trunk_features": 32, "patch_pixels": 32}
+         "trunk_features": 32, "patch_pixels": 32, "downsample": 2}
 
 
 def synthetic(n, seed, hw=32):
@@ -113,7 +113,7 @@ def test_train_from_shard_directory_and_cli(tmp_path, capsys):
         w.add("train", tr.patches, tr.cost, tr.speed)
         w.add("val", va.patches, va.cost, va.speed)
     cfg = tmp_path / "cfg.yaml"
-    cfg.write_text("model:\n  type: dense-fourier-vel\n  embed: 16\n  mlp_hidden: 16\n  patch_pixels: 32\nplot: false\n")
+    cfg.write_text("model:\n  type: dense-fourier-vel\n  embed: 16\n  mlp_hidden: 16\n  patch_pixels: 32\n  downsample: 2\nplot: false\n")
     rc = train.main(["--data", str(tmp_path / "data"), "--out", str(tmp_path / "out"), "--config", str(cfg),
                      "--model", "dense-fourier-vel", "--epochs", "2", "--batch-size", "16", "--no-progress"])
     assert rc == 0
