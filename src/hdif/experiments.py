@@ -292,6 +292,14 @@ def main(argv=None) -> int:
             run_data = subset if t in RESNET_TYPES else data
             args = ["train", "--data", str(run_data), "--out", str(run_out), "--model", t, "--seed", str(seed),
                     "--epochs", str(epochs), "--batch-size", str(a.batch_size), "--no-progress", *flags]
+            if t == "random":
+                # `hdif train --seed` seeds initialisation, shuffling and augmentation; the random
+                # model's draws come from its own config seed, so each seed gets its config.
+                cfg_path = out / "configs" / f"random-seed{seed}.yaml"
+                if not a.dry_run:
+                    cfg_path.parent.mkdir(exist_ok=True)
+                    cfg_path.write_text(f"model:\n  type: random\n  seed: {seed}\n")
+                args += ["--config", str(cfg_path)]
             if a.threads:
                 args += ["--threads", str(a.threads)]
             dt = r.hdif(*args)
