@@ -48,7 +48,9 @@ def torchrun(argv):
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     try:
-        out, err = proc.communicate(timeout=240)
+        # A hang guard, not a speed check: gloo ranks spin while waiting, so on a 2-core machine that
+        # is busy with other work this 13 s run has taken over 240 s.
+        out, err = proc.communicate(timeout=900)
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.communicate()
