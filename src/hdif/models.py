@@ -271,13 +271,34 @@ class DenseCostNet(_CostModel):
         v = torch.as_tensor(speeds, dtype=torch.float32).reshape(-1)
         return (self.velocity(v) @ self.head.weight[:, e:].T).squeeze(1)
 
+    def _inference_trunk(self) -> nn.Module:
+        """The trunk with each eval-mode BatchNorm folded into its conv (one pass less per layer).
+
+        Rebuilt per call from the current weights (a few small tensors), so it never goes stale;
+        in training mode the trunk itself is returned (batch statistics must be computed).
+        """
+        if self.training:
+            return self.trunk
+        from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+        mods, layers = list(self.trunk), []
+        i = 0
+        while i < len(mods):
+            if isinstance(mods[i], nn.Conv2d) and i + 1 < len(mods) and isinstance(mods[i + 1], nn.BatchNorm2d):
+                layers.append(fuse_conv_bn_eval(mods[i], mods[i + 1]))
+                i += 2
+            else:
+                layers.append(mods[i])
+                i += 1
+        return nn.Sequential(*layers)
+
     def dense_image_logit(self, x_work: torch.Tensor) -> torch.Tensor:
         """Normalised (1, 8, h, w) map at the working resolution, already padded -> (1, 1, gh, gw) grid.
 
         Cell (i, j) is the image logit of the patch whose top-left working pixel is
         (stride*i, stride*j) in ``x_work``.
         """
-        f = self.trunk(self._select(x_work))
+        f = self._inference_trunk()(self._select(x_work))
         w, b = self._image_projection()
         a = F.conv2d(f, w.to(f.dtype).view(1, -1, 1, 1), b.to(f.dtype))
         return _box_mean(a.float(), self.window, 1)
