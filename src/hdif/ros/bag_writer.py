@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 
@@ -39,6 +38,7 @@ from tf2_msgs.msg import TFMessage
 
 from hdif.grid import GridGeometry
 from hdif.ros.conversions import gridmap_from_arrays, xyzrgb_to_pointcloud2
+from hdif.sim.robot import rpy_to_quaternion
 
 TOPICS = {
     "points": "/points",
@@ -50,14 +50,6 @@ TOPICS = {
     "truth": "/hdif/ground_truth/odom",
     "events": "/hdif/ground_truth/events",
 }
-
-
-def quaternion_from_rpy(roll, pitch, yaw):
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy, cr * cp * cy + sr * sp * sy)
 
 
 class SimMessages:
@@ -150,7 +142,7 @@ class SimMessages:
         m.header.seq = self.odom_seq
         self.odom_seq += 1
         m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z = (float(c) for c in xyz)
-        q = quaternion_from_rpy(*(float(a) for a in rpy))
+        q = rpy_to_quaternion(*(float(a) for a in rpy))
         (m.pose.pose.orientation.x, m.pose.pose.orientation.y, m.pose.pose.orientation.z,
          m.pose.pose.orientation.w) = q
         m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.linear.z = (float(c) for c in v)
