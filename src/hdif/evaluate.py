@@ -92,6 +92,7 @@ class Result:
     val_cost: np.ndarray = field(repr=False)
     val_speed: np.ndarray = field(repr=False)
     train_data: str = ""  # shard directory whose train split gave train_mse
+    train_seconds: float = 0.0  # training wall time from the run's loss.csv (0 if unknown)
 
 
 def variant_name(config: dict) -> str:
@@ -348,13 +349,51 @@ def markdown_block(results: list[Result], agg: dict, data_info: dict, timings: d
             lines.append(f"![{Path(p).stem}]({rel.as_posix()})")
     rel_csv = (out / "results" / "models.csv")
     lines += ["", f"Per checkpoint: `{rel_csv.as_posix()}` (columns {', '.join(CSV_COLUMNS)})."]
-    if timings:
-        lines += ["", "**Wall time per stage** (this machine):", "", "| stage | wall time |", "|---|---|"]
-        for name, info in timings.get("stages", {}).items():
-            extra = f" ({info['runs']} runs, {info['epochs']} epochs each)" if "runs" in info else ""
-            lines.append(f"| {name}{extra} | {info['seconds'] / 60:.1f} min |")
+    if timings or any(r.train_seconds for r in results):
+        lines += ["", "**Wall time per stage** (this machine; training from each run's loss.csv, the rest from "
+                  "`hdif experiment`'s command log):", "", "| stage | runs | wall time |", "|---|---|---|"]
+        for name, (n, seconds) in stage_times(timings or {}).items():
+            lines.append(f"| {name} | {n} | {seconds / 60:.1f} min |")
+        per_variant: dict = {}
+        for r in results:
+            if r.train_seconds:
+                n, t = per_variant.get(r.variant, (0, 0.0))
+                per_variant[r.variant] = (n + 1, t + r.train_seconds)
+        for name in sorted(per_variant, key=_order_key):
+            n, t = per_variant[name]
+            ep = "/".join(str(e) for e in agg[name]["epochs"])
+            lines.append(f"| train {name} ({ep} epoch{'s' if ep != '1' else ''} each) | {n} | {t / 60:.1f} min "
+                         f"({t / n / 60:.1f} per run) |")
     lines += ["", END]
     return "\n".join(lines) + "\n"
+
+
+def stage_times(timings: dict) -> dict:
+    """{stage: (count, seconds)} for the non-training stages of an experiment's timings.json.
+
+    Bag recording is summed over the last successful ``record-sim`` per output (a resumed experiment
+    keeps earlier bags, so its own "record" stage undercounts); the data set is its longest
+    ``hdif dataset`` call (later calls only confirm it is complete); eval its last call.
+    """
+    out = {}
+    cmds = [c for c in timings.get("commands", []) if c.get("rc") == 0]
+    rec = {}
+    for c in cmds:
+        parts = c["command"].split()
+        if parts[1:2] == ["record-sim"] and "--out" in parts:
+            rec[parts[parts.index("--out") + 1]] = c["seconds"]
+    if rec:
+        out["record bags (record-sim)"] = (len(rec), sum(rec.values()))
+    ds = [c["seconds"] for c in cmds if c["command"].split()[1:2] == ["dataset"]]
+    if ds:
+        out["dataset (hdif dataset)"] = (1, max(ds))
+    sub = timings.get("stages", {}).get("train subset")
+    if sub:
+        out["train subset"] = (1, sub["seconds"])
+    ev = [c["seconds"] for c in cmds if c["command"].split()[1:2] == ["eval"]]
+    if ev:
+        out["eval (previous call)"] = (1, ev[-1])
+    return out
 
 
 def write_doc(doc: Path, block: str) -> None:
@@ -454,6 +493,16 @@ def scatter_plots(results: list[Result], out_dir: Path) -> list[str]:
     return paths
 
 
+def _train_seconds(path) -> float:
+    """Sum of the epoch times in the loss.csv beside a checkpoint (``hdif train`` writes it), else 0."""
+    loss = ckpt.checkpoint_paths(path)[1].parent / "loss.csv"
+    try:
+        with open(loss) as f:
+            return float(sum(float(row["seconds"]) for row in csv.DictReader(f)))
+    except (OSError, KeyError, ValueError):
+        return 0.0
+
+
 def _own_train_data(path) -> str | None:
     """The shard directory a checkpoint was trained on, as recorded in its JSON (None if unknown/absent)."""
     try:
@@ -502,6 +551,7 @@ def run(data, checkpoints, out, doc=None, train_samples: int = 0, timings_path=N
             shown[key] = str(own)
         r = evaluate_checkpoint(c, trains[key][0], val, batch_size)
         r.train_data = str(own or data)
+        r.train_seconds = _train_seconds(c)
         results.append(r)
         if progress:
             print(f"[{i + 1}/{len(checkpoints)}] {r.variant} seed {r.seed}: train {r.train_mse:.5f} val {r.val_mse:.5f} "

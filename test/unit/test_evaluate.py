@@ -143,14 +143,21 @@ def test_run_writes_csv_doc_plots_and_keeps_hand_written_text(tmp_path, data_dir
     doc = tmp_path / "learning_results.md"
     doc.write_text("# Results\n\nHand-written intro.\n\n" + ev.BEGIN + "\nSTALE-BLOCK\n" + ev.END + "\n\nHand-written outro.\n")
     timings = tmp_path / "timings.json"
-    timings.write_text(json.dumps({"stages": {"record": {"seconds": 60.0}, "train/patch": {"seconds": 120, "runs": 3, "epochs": 1}}}))
+    timings.write_text(json.dumps({"stages": {"train subset": {"seconds": 6.0}}, "commands": [
+        {"command": "hdif record-sim --out a.bag", "seconds": 50.0, "rc": 0},
+        {"command": "hdif record-sim --out b.bag", "seconds": 99.0, "rc": 1},  # failed, then redone
+        {"command": "hdif record-sim --out b.bag", "seconds": 70.0, "rc": 0},
+        {"command": "hdif dataset a.bag b.bag --out d", "seconds": 120.0, "rc": 0},
+        {"command": "hdif dataset a.bag b.bag --out d", "seconds": 3.0, "rc": 0}]}))
+    (checkpoints[2].parent / "loss.csv").write_text("epoch,train_mse,val_mse,lr,seconds,samples_per_s\n1,0,0,0,30,1\n2,0,0,0,60,1\n")
     res = ev.run(data_dir, checkpoints, tmp_path, doc=doc, train_samples=50, timings_path=timings)
     text = doc.read_text()
     assert text.startswith("# Results\n\nHand-written intro.") and text.rstrip().endswith("Hand-written outro.")
     assert "STALE-BLOCK" not in text and text.count(ev.BEGIN) == 1
     assert "| random | 2 |" in text and "| 22.0 ± 0.14 | 22.0 ± 0.14 |" in text  # paper numbers beside ours
     assert "dense-fourier-vel[sigma=1]" in text
-    assert "train/patch (3 runs, 1 epochs each) | 2.0 min" in text
+    assert "| record bags (record-sim) | 2 | 2.0 min |" in text and "| dataset (hdif dataset) | 1 | 2.0 min |" in text
+    assert "| train dense-fourier-vel (3 epochs each) | 1 | 1.5 min (1.5 per run) |" in text
     assert res["data"]["train_eval"] == 50 and res["data"]["train"] == 80
     with open(res["csv"]) as f:
         rows = list(csv.reader(f))
