@@ -362,7 +362,8 @@ def markdown_block(results: list[Result], agg: dict, data_info: dict, timings: d
         for name in sorted(per_variant, key=_order_key):
             n, t = per_variant[name]
             ep = "/".join(str(e) for e in agg[name]["epochs"])
-            lines.append(f"| train {name} ({ep} epoch{'s' if ep != '1' else ''} each) | {n} | {t / 60:.1f} min "
+            how = "closed form" if ep == "0" else f"{ep} epoch{'s' if ep != '1' else ''} each"
+            lines.append(f"| train {name} ({how}) | {n} | {t / 60:.1f} min "
                          f"({t / n / 60:.1f} per run) |")
     lines += ["", END]
     return "\n".join(lines) + "\n"
