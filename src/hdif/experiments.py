@@ -22,11 +22,12 @@ interpreter (``python -m hdif.cli ...``): each one is what a user would type, an
 memory is returned to the system before the next starts.
 
 Why the defaults are what they are (2-core shared CPU; see docs/learning_results.md for the
-measured numbers): ResNet18 training measured 30-40 ms/sample under the machine's usual load, so
-the three networks x three seeds get ``--epochs 1`` over the full train set at batch 64 (about
-250 Adam steps: the paper's 50 epochs at batch 1024 on ~15 k samples are ~750 steps), the light
-dense model ``--dense-epochs 3``. Train MSE in the table is measured on a fixed random subset of
-the train split (``--train-eval-samples``) to keep evaluation short; val MSE always uses all of val.
+measured numbers): ResNet18 training measured 30-90 ms/sample under the machine's usual load
+(~5 ms when it is quiet), so the three networks x three seeds get ``--epochs 1`` over a seeded
+random 8 000-sample subset of train (``--resnet-train-samples``) at batch 64: 125 Adam steps (the
+paper's 50 epochs at batch 1024 on ~15 k samples are ~750). The light dense model gets
+``--dense-epochs 3`` over all of train. Train MSE in the table is measured on a fixed random subset
+(``--train-eval-samples``) of the train split each model was trained on; val MSE always on all of val.
 """
 
 from __future__ import annotations
