@@ -190,7 +190,7 @@ def boundary_offset(snapshot: Snapshot, axis: str, near_class: int, far_class: i
 
 
 def speed_sweep(predictor, speeds=(3.0, 5.0, 7.0, 10.0), course: str = "speed_sweep", seed: int = 0,
-                distance_m: float = 120.0, profile: str = "sim_atv"):
+                distance_m: float = 120.0, profile: str = "sim_atv", cost_statistics: dict | None = None):
     """The paper's speed table: drive the uniform trail at each speed and report, per speed, the
     predicted cost under the vehicle (the costmap at the robot's cell, at the current speed), the
     IMU cost felt (1 s windows, normalised with the stats stored in the model when there are any,
@@ -216,8 +216,8 @@ def speed_sweep(predictor, speeds=(3.0, 5.0, 7.0, 10.0), course: str = "speed_sw
         bandpowers.append(res.bandpower[res.valid])
         rows.append({"speed": float(v), "pred_cost": float(np.mean(under)) if under else float("nan"),
                      "energy": float(np.mean(energy)) if energy else float("nan"), "snapshots": len(settled)})
-    stats = getattr(predictor, "cost_statistics", None)
-    stats = CostStats.from_dict(stats) if stats else fit_stats(np.concatenate(bandpowers), "percentile")
+    stats = (CostStats.from_dict(cost_statistics) if cost_statistics
+             else fit_stats(np.concatenate(bandpowers), "percentile"))
     for row, bp in zip(rows, bandpowers):
         row["imu_cost"] = float(np.mean(stats.normalise(bp)))
         row["imu_bandpower"] = float(np.mean(bp))
@@ -246,7 +246,6 @@ def main(argv=None) -> int:
     model, meta, _ = load_checkpoint(a.model)
     method = a.method or ("dense" if model.config["type"].startswith("dense") else "patch")
     predictor = CostmapPredictor(model, speeds=(3.0, 5.0, 7.0, 10.0), method=method)
-    predictor.cost_statistics = meta.get("cost_statistics")
     if a.what == "classes":
         rec = drive_and_predict(a.course or "proving_ground", predictor, seed=a.seed, duration_s=a.duration,
                                 resolution=a.resolution)
@@ -257,7 +256,8 @@ def main(argv=None) -> int:
         print(f"Spearman rho (predicted vs IMU ranking): {rho:.2f}")
         result = {"rows": rows, "spearman": rho}
     else:
-        rows = speed_sweep(predictor, course=a.course or "speed_sweep", seed=a.seed)
+        rows = speed_sweep(predictor, course=a.course or "speed_sweep", seed=a.seed,
+                           cost_statistics=meta.get("cost_statistics"))
         print(f"{'speed':>6} {'pred. cost':>10} {'IMU cost':>9} {'energy':>7}")
         for r in rows:
             print(f"{r['speed']:6.1f} {r['pred_cost']:10.3f} {r['imu_cost']:9.3f} {r['energy']:7.3f}")

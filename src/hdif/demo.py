@@ -19,6 +19,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 # Score fields shown (hdif.sim.scorer.Score): ride roughness is the mean IMU cost per metre,
 # cross-track error is to the straight start-goal line (the paper's short-scale measure).
@@ -121,7 +122,7 @@ def picture(course: str, results, path: Path):
     trajs = [r["trajectory"] for r in results]
     ivs = []
     for r in results:
-        ivs += [type("Iv", (), iv) for iv in r["interventions"]]
+        ivs += [SimpleNamespace(**iv) for iv in r["interventions"]]
     course_picture(world, str(path), trajectories=trajs, interventions=ivs, labels=[r["stack"] for r in results],
                    title=f"{course}: " + " vs ".join(r["stack"] for r in results))
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 
@@ -203,7 +204,6 @@ def record(out, course="proving_ground", robot="atv", controller="data_collectio
         writer.on_events(buf)
     if bar is not None:
         bar.close()
-    import os
     os.replace(tmp, out)  # a bag appears complete or not at all
     return writer.counts, sim.t, time.perf_counter() - t_wall
 
