@@ -1,6 +1,6 @@
 <!-- The closed loop on the simulated proving ground: sim_node (owns /clock) + the hdif stack
      (costmap_node + MPPI nodelet). Headless. `make demo` runs it twice (HDIF and the baseline).
-     roslaunch hdif demo.launch model:=$PWD/data/models/dense_sim course:=grass_patch
+     roslaunch hdif demo.launch model:=$(rospack find hdif)/models/dense_sim_atv course:=grass_patch
      roslaunch hdif demo.launch baseline:=true course:=grass_patch -->
 <launch>
   <arg name="course" default="grass_patch"/>

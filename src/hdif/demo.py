@@ -1,7 +1,8 @@
 """``hdif demo`` (what ``make demo`` runs): the closed loop on the simulated proving ground.
 
-1. A model: ``--model`` if given, else the cached demo model, else one trained here within a
-   bounded time: simulator bags -> ``hdif dataset`` -> ``hdif train`` (dense-fourier-vel).
+1. A model: ``--model`` if given, else the shipped ``models/dense_sim_atv`` (the proving-ground
+   learning experiment's best dense model, docs/learning_results.md), else (or with ``--retrain``)
+   one trained here within a bounded time: simulator bags -> ``hdif dataset`` -> ``hdif train``.
 2. The course twice, headless, through ROS (``roslaunch hdif demo.launch``): sim_node + the hdif
    stack (costmap_node + MPPI nodelet) with the learned layer, then the paper's baseline (lethal
    height only).
@@ -25,6 +26,15 @@ from types import SimpleNamespace
 # cross-track error is to the straight start-goal line (the paper's short-scale measure).
 COLUMNS = ("stack", "completed", "interventions", "roughness_cost_per_m", "cte_straight_mean_m",
            "time_s", "distance_m")
+
+
+def shipped_model(name: str = "dense_sim_atv") -> Path | None:
+    """The model shipped in the package's ``models/`` folder (source tree or install share)."""
+    for root in (Path(__file__).resolve().parents[2], Path(os.environ.get("HDIF_SHARE", "/nonexistent"))):
+        p = root / "models" / name
+        if Path(str(p) + ".json").exists() and Path(str(p) + ".safetensors").exists():
+            return p
+    return None
 
 
 def state_dir() -> Path:
@@ -131,8 +141,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="hdif demo", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
     ap.add_argument("--course", default="grass_patch", help="course to drive (config/courses)")
-    ap.add_argument("--model", default=None, help="dense model checkpoint; default: cached or trained here")
-    ap.add_argument("--retrain", action="store_true", help="train the demo model again")
+    ap.add_argument("--model", default=None, help="dense model checkpoint; default: models/dense_sim_atv")
+    ap.add_argument("--retrain", action="store_true", help="train a demo model here instead of the shipped one")
     ap.add_argument("--driving-minutes", type=float, default=4.0, help="simulated driving to train on")
     ap.add_argument("--epochs", type=int, default=4, help="training epochs for the demo model")
     ap.add_argument("--real-time-factor", type=float, default=0.5, help="simulation speed (0.5 keeps this CPU in step)")
@@ -147,6 +157,9 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     stacks = [s.strip() for s in a.stacks.split(",") if s.strip()]
     model = a.model
+    if model is None and "hdif" in stacks and not a.retrain and shipped_model() is not None:
+        model = str(shipped_model())
+        print(f"[demo] using the shipped model {model} (--retrain to train one here)", flush=True)
     if model is None and "hdif" in stacks:
         cached = out / "model"
         if a.retrain or not Path(str(cached) + ".json").exists():
