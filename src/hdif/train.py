@@ -16,6 +16,10 @@ ExponentialLR gamma 0.99 stepped per epoch, 50 epochs, batch 1024, augmentation 
 - ``<out>/loss.csv`` and ``<out>/loss.png`` hold the curves; ``<out>/model.{safetensors,json}``
   the final model.
 - The linear baselines and ``random`` go through :func:`fit` (closed form) and report the same metrics.
+- ``init_from`` (``--init-from CHECKPOINT``) starts a network from a checkpoint's weights: fine-tuning
+  for a new robot (the paper fine-tunes its base model on Warthog data). The architecture is the
+  checkpoint's; a run asking for another model type, other input channels or another explicitly
+  given model setting is refused. Optimizer and schedule start fresh.
 """
 
 from __future__ import annotations
@@ -67,6 +71,7 @@ DEFAULTS = {
     "progress": True,
     "plot": True,
     "num_threads": None,
+    "init_from": None,  # checkpoint whose weights the network starts from (fine-tuning)
 }
 # Keys that may change between a checkpoint and a resumed run without changing the result.
 _RESUME_FREE_KEYS = {"epochs", "out", "resume", "progress", "plot", "keep_checkpoints", "num_threads",
@@ -342,6 +347,60 @@ def _resume_key(cfg: dict) -> dict:
     return {k: v for k, v in cfg.items() if k not in _RESUME_FREE_KEYS}
 
 
+# ---- fine-tuning: start from a checkpoint's weights ----------------------------------------------
+
+
+def _channel_names(channels) -> str:
+    names = feat.NORMALIZATION["channels"]
+    return "[" + ", ".join(names[c] if isinstance(c, int) and 0 <= c < len(names) else repr(c) for c in channels) + "]"
+
+
+def resolve_init(init_from, requested_model) -> tuple[dict, dict, dict]:
+    """Read the ``init_from`` checkpoint (safetensors + JSON, no pickle) and check it against the model
+    the run asks for. Returns (the model config to train = the checkpoint's, its weights, provenance).
+
+    ``requested_model`` is the model config as given (a type string or a partial dict, possibly
+    without a type): its type must be the checkpoint's, its channels (given, or the type's default)
+    the checkpoint's, and every other key it states explicitly must agree. Keys it does not state
+    come from the checkpoint, so the shipped model fine-tunes whatever this version's defaults are.
+    """
+    if isinstance(requested_model, str):
+        requested_model = {"type": requested_model}
+    requested = dict(requested_model or {})
+    try:
+        model, meta, _ = ckpt.load_checkpoint(init_from)
+    except ckpt.CheckpointError as e:
+        raise TrainConfigError(f"train: --init-from: {e}") from e
+    ck_cfg = meta["model"]
+    ck_type = ck_cfg["type"]
+    if ck_type in models.FITTED_TYPES:
+        raise TrainConfigError(f"train: --init-from {init_from}: a {ck_type} model is fitted in closed form; "
+                               f"only networks can be fine-tuned")
+    req_type = requested.get("type", ck_type)
+    if req_type != ck_type:
+        raise TrainConfigError(f"train: --init-from {init_from} is a {ck_type} model, this run trains {req_type}: "
+                               f"fine-tuning needs the same model type (pass --model {ck_type})")
+    try:
+        req_channels = models.complete_config({"type": req_type, **{k: v for k, v in requested.items()
+                                                                     if k in ("type", "channels")}})["channels"]
+    except models.ModelConfigError as e:
+        raise TrainConfigError(f"train: {e}") from e
+    if list(req_channels) != list(ck_cfg["channels"]):
+        raise TrainConfigError(f"train: --init-from {init_from}: its input channels {_channel_names(ck_cfg['channels'])} "
+                               f"differ from this run's {_channel_names(req_channels)}; fine-tuning needs the same inputs")
+    explicit = {k: v for k, v in requested.items() if k not in ("type", "channels")}
+    diffs = ckpt.config_differences(explicit, ck_cfg)
+    if diffs:
+        raise TrainConfigError(f"train: --init-from {init_from}: the model asked for differs from the checkpoint's "
+                               f"({'; '.join(diffs)}); drop these settings to fine-tune the checkpoint's architecture")
+    info = {"checkpoint": str(init_from), "tensors_sha256": meta.get("tensors_sha256"),
+            "cost_statistics": meta.get("cost_statistics"),
+            "epochs": (meta.get("training") or {}).get("epoch"),
+            "data": ((meta.get("training") or {}).get("config") or {}).get("data")}
+    weights = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    return dict(ck_cfg), weights, info
+
+
 # ---- training -----------------------------------------------------------------------------------
 
 
@@ -395,6 +454,12 @@ def train(config: dict, train_data: shards.PatchDataset | None = None, val_data:
     Each history row: epoch, train_mse (running MSE over the epoch's training batches, augmented),
     val_mse (eval mode, no augmentation), lr, seconds, samples_per_s.
     """
+    init = None
+    if config.get("init_from") is not None:
+        # The architecture comes from the checkpoint, so resolve it before the config is completed.
+        model_cfg, weights, info = resolve_init(config["init_from"], config.get("model"))
+        config = {**config, "model": model_cfg}
+        init = (weights, info)
     cfg = complete_train_config(config)
     if cfg["num_threads"]:
         torch.set_num_threads(int(cfg["num_threads"]))
@@ -405,7 +470,7 @@ def train(config: dict, train_data: shards.PatchDataset | None = None, val_data:
         if cfg["model"]["type"] in models.FITTED_TYPES:
             result = fit(cfg, train_data, val_data, ctx, amp_dtype)
         else:
-            result = _train_network(cfg, train_data, val_data, ctx, amp_dtype)
+            result = _train_network(cfg, train_data, val_data, ctx, amp_dtype, init)
     except BaseException:
         ctx.close(clean=False)  # no farewell barrier: the peers may never reach it
         raise
@@ -413,11 +478,24 @@ def train(config: dict, train_data: shards.PatchDataset | None = None, val_data:
     return result
 
 
-def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype) -> dict:
+def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=None) -> dict:
     out = Path(cfg["out"])
     device = ctx.device
     torch.manual_seed(cfg["seed"])  # identical initial weights on every rank (DDP also broadcasts)
     model = models.build_model(cfg["model"]).to(device)
+    init_info = None
+    if init is not None:
+        weights, init_info = init
+        model.load_state_dict(weights, strict=True)  # shapes were checked against the same config
+        # A new robot's labels are normalised by its own bandpower range: say so, since the starting
+        # model's outputs are on the old scale until fine-tuning moves them.
+        new_stats = getattr(train_data, "cost_statistics", None) or {}
+        old_stats = init_info.get("cost_statistics") or {}
+        span = lambda st: (st.get("min"), st.get("max"))  # noqa: E731
+        if ctx.is_main and new_stats and old_stats and span(new_stats) != span(old_stats):
+            print(f"hdif.train: starting from {init_info['checkpoint']}, whose labels were normalised by other cost "
+                  f"statistics (min, max {span(old_stats)}) than this data set's ({span(new_stats)}); "
+                  f"the fine-tuned model carries this data set's", file=sys.stderr)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
     scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=cfg["lr_gamma"])
     history: list[dict] = []
@@ -429,6 +507,9 @@ def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype) -> di
         saved_cfg = meta["training"].get("config", {})
         diffs = [f"{k}: checkpoint {saved_cfg.get(k)!r}, now {v!r}" for k, v in _resume_key(cfg).items()
                  if k != "model" and saved_cfg.get(k) != v]
+        if init_info is not None and (meta["training"].get("init_from") or {}).get("tensors_sha256") != init_info["tensors_sha256"]:
+            diffs.append(f"init_from: {init_info['checkpoint']} is not the checkpoint the run started from "
+                         f"(tensors checksum differs)")
         if diffs:
             raise TrainConfigError(f"train: cannot resume from {latest}: training config differs ({'; '.join(diffs)}); "
                                    f"use another out directory or resume=False")
@@ -502,7 +583,7 @@ def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype) -> di
             name = _checkpoint_dir(out) / f"epoch-{epoch + 1:04d}"
             ckpt.save_checkpoint(name, model, cost_statistics=getattr(train_data, "cost_statistics", None),
                                  training={"config": cfg, "history": history, "epoch": epoch + 1, "world_size": world,
-                                           "amp": str(amp_dtype) if amp_dtype else "off"}, state=state)
+                                           "amp": str(amp_dtype) if amp_dtype else "off", "init_from": init_info}, state=state)
             _prune(out, cfg["keep_checkpoints"])
             write_curves(out, history, plot=cfg["plot"])
             if cfg["progress"]:
@@ -511,7 +592,8 @@ def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype) -> di
         ctx.barrier()
     if ctx.is_main:
         ckpt.save_checkpoint(out / "model", model, cost_statistics=getattr(train_data, "cost_statistics", None),
-                             training={"config": cfg, "history": history, "epoch": cfg["epochs"], "world_size": world})
+                             training={"config": cfg, "history": history, "epoch": cfg["epochs"], "world_size": world,
+                                       "init_from": init_info})
     ctx.barrier()
     return {"history": history, "model": model, "out": str(out), "checkpoint": str(out / "model")}
 
@@ -528,7 +610,12 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--data", required=False, help="shard directory with manifest.json (from `hdif dataset`)")
     p.add_argument("--out", default=DEFAULTS["out"], help="output directory: checkpoints/, model.*, loss.csv, loss.png")
-    p.add_argument("--model", default="patch-fourier-vel", choices=models.MODEL_TYPES, help="model type")
+    p.add_argument("--model", default=None, choices=models.MODEL_TYPES,
+                   help="model type (default patch-fourier-vel; with --init-from the checkpoint's)")
+    p.add_argument("--init-from", metavar="CHECKPOINT",
+                   help="start from this checkpoint's weights (fine-tuning, e.g. models/dense_sim_atv); the architecture "
+                        "is the checkpoint's, a different --model / channels / Fourier setting is refused; the optimizer "
+                        "and lr schedule start fresh (fine-tune at a lower --lr, ~1e-5-1e-4)")
     p.add_argument("--config", help="YAML file with train-config keys (command-line flags override it)")
     p.add_argument("--epochs", type=int, help=f"epochs (default {DEFAULTS['epochs']})")
     p.add_argument("--batch-size", type=int, help=f"global batch size (default {DEFAULTS['batch_size']})")
@@ -559,9 +646,14 @@ def config_from_args(args) -> dict:
         if not isinstance(loaded, dict):
             raise TrainConfigError(f"{args.config}: expected a mapping of train-config keys")
         cfg.update(loaded)
-    model = dict(cfg.get("model") or {}) if isinstance(cfg.get("model"), dict) else {}
-    if args.model != "patch-fourier-vel" or "type" not in model:
+    model = cfg.get("model")
+    model = dict(model) if isinstance(model, dict) else ({"type": model} if isinstance(model, str) else {})
+    if args.init_from:
+        cfg["init_from"] = args.init_from
+    if args.model is not None:
         model["type"] = args.model
+    elif "type" not in model and not cfg.get("init_from"):
+        model["type"] = "patch-fourier-vel"  # with --init-from and no type, the checkpoint's (resolve_init)
     for flag, key in (("fourier_m", "fourier_m"), ("fourier_sigma", "fourier_sigma"), ("fourier_seed", "fourier_seed")):
         if getattr(args, flag) is not None:
             model[key] = getattr(args, flag)

@@ -148,3 +148,77 @@ def test_bad_train_config(tmp_path, bad, match):
 def test_no_data_is_clear_error(tmp_path):
     with pytest.raises(train.TrainConfigError, match="no data"):
         train.train(base(tmp_path))
+
+
+# --- fine-tuning (--init-from) ---------------------------------------------------------------------
+
+
+def test_init_from_starts_at_the_checkpoint_and_fine_tunes(tmp_path):
+    tr, va = synthetic(128, 0), synthetic(32, 1)
+    base_run = train.train(base(tmp_path / "a", epochs=3, lr=3e-3, augment=False), tr, va)
+    start = ckpt.checkpoint_paths(tmp_path / "a" / "run" / "model")[0]
+    # A run started from the checkpoint begins where it ended: its first epoch at lr 0 changes
+    # nothing but batch-norm statistics, so its val MSE is the checkpoint's, not a fresh model's.
+    frozen = train.train(base(tmp_path / "b", epochs=1, lr=0.0, augment=False, init_from=str(start)), tr, va)
+    fresh = train.train(base(tmp_path / "c", epochs=1, lr=0.0, augment=False), tr, va)
+    final = base_run["history"][-1]["val_mse"]
+    assert abs(frozen["history"][0]["val_mse"] - final) < 0.25 * abs(fresh["history"][0]["val_mse"] - final)
+    for k, v in base_run["model"].state_dict().items():
+        if "running" not in k and "num_batches" not in k:
+            assert torch.equal(v, frozen["model"].state_dict()[k]), k
+    # The saved model records where it started; the model type came from the checkpoint.
+    tuned = train.train(base(tmp_path / "d", epochs=1, lr=1e-4, model=None, init_from=str(start)), tr, va)
+    _, meta, _ = ckpt.load_checkpoint(tmp_path / "d" / "run" / "model")
+    assert meta["training"]["init_from"]["checkpoint"] == str(start)
+    assert meta["training"]["init_from"]["tensors_sha256"] == json.loads(start.with_suffix(".json").read_text())["tensors_sha256"]
+    assert meta["model"] == base_run["model"].config and len(tuned["history"]) == 1
+
+
+def test_init_from_refuses_other_model_type_channels_or_settings(tmp_path):
+    tr, va = synthetic(32, 0), synthetic(16, 1)
+    train.train(base(tmp_path / "a", epochs=1), tr, va)
+    start = str(tmp_path / "a" / "run" / "model")
+    with pytest.raises(train.TrainConfigError, match="is a dense-fourier-vel model, this run trains patch-fourier-vel"):
+        train.train(base(tmp_path / "b", model={"type": "patch-fourier-vel"}, init_from=start), tr, va)
+    with pytest.raises(train.TrainConfigError, match=r"input channels \[r, g, b, height_min.*differ from this run's \[r, g, b\]"):
+        train.train(base(tmp_path / "b", model=dict(SMALL, channels=[0, 1, 2]), init_from=start), tr, va)
+    with pytest.raises(train.TrainConfigError, match="fourier_m: checkpoint has 16, expected 8"):
+        train.train(base(tmp_path / "b", model={"type": "dense-fourier-vel", "fourier_m": 8}, init_from=start), tr, va)
+    with pytest.raises(train.TrainConfigError, match="JSON sidecar not found"):
+        train.train(base(tmp_path / "b", init_from=str(tmp_path / "nothing")), tr, va)
+    train.train(base(tmp_path / "fit", model={"type": "sigma-z-v"}), tr, va)
+    with pytest.raises(train.TrainConfigError, match="fitted in closed form"):
+        train.train(base(tmp_path / "b", model=None, init_from=str(tmp_path / "fit" / "run" / "model")), tr, va)
+    assert not (tmp_path / "b").exists()  # refused before anything was written
+
+
+def test_init_from_resume_refuses_another_start_checkpoint(tmp_path):
+    tr, va = synthetic(32, 0), synthetic(16, 1)
+    train.train(base(tmp_path / "a", epochs=1), tr, va)
+    train.train(base(tmp_path / "a2", epochs=1, seed=1), tr, va)
+    start = str(tmp_path / "a" / "run" / "model")
+    train.train(base(tmp_path / "b", epochs=1, init_from=start), tr, va)
+    # Same path, other weights behind it: the resumed run would not be the one that was started.
+    for suffix in (".safetensors", ".json"):
+        (tmp_path / "a" / "run" / ("model" + suffix)).write_bytes((tmp_path / "a2" / "run" / ("model" + suffix)).read_bytes())
+    with pytest.raises(train.TrainConfigError, match="init_from: .* not the checkpoint the run started from"):
+        train.train(base(tmp_path / "b", epochs=2, init_from=start), tr, va)
+
+
+def test_init_from_cli(tmp_path, capsys):
+    tr, va = synthetic(48, 0), synthetic(16, 1)
+    with shards.ShardWriter(tmp_path / "data", shard_size=64) as w:
+        w.add("train", tr.patches, tr.cost, tr.speed)
+        w.add("val", va.patches, va.cost, va.speed)
+    train.train(base(tmp_path / "a", epochs=1), tr, va)
+    start = str(tmp_path / "a" / "run" / "model.json")
+    rc = train.main(["--data", str(tmp_path / "data"), "--out", str(tmp_path / "ft"), "--init-from", start,
+                     "--epochs", "1", "--batch-size", "16", "--lr", "1e-4", "--no-progress"])
+    assert rc == 0
+    _, meta, _ = ckpt.load_checkpoint(tmp_path / "ft" / "model")
+    assert meta["model"]["type"] == "dense-fourier-vel" and meta["model"]["embed"] == SMALL["embed"]
+    capsys.readouterr()
+    rc = train.main(["--data", str(tmp_path / "data"), "--out", str(tmp_path / "ft2"), "--init-from", start,
+                     "--model", "patch-vel", "--no-progress"])
+    assert rc == 2
+    assert "fine-tuning needs the same model type (pass --model dense-fourier-vel)" in capsys.readouterr().err
