@@ -19,7 +19,9 @@
   <arg name="target_speed" default="3.5" doc="m/s (the paper's 3.5)"/>
   <arg name="output" default="screen"/>
 
+  <arg name="overrides" default="" doc="YAML loaded after config, same layout (experiments: K_g, speed_aware, ...)"/>
   <rosparam command="load" file="$(arg config)"/>
+  <rosparam if="$(eval overrides != '')" command="load" file="$(arg overrides)"/>
   <node pkg="nodelet" type="nodelet" name="mppi_controller" output="$(arg output)"
         args="load hdif/MppiController $(arg manager)">
     <rosparam command="load" file="$(find hdif)/config/robots/$(arg robot).yaml" ns="robot"/>

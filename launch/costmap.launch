@@ -7,6 +7,7 @@
   <arg name="local_map_only" default="false" doc="publish the local map without a model"/>
   <arg name="method" default="dense" doc="dense | patch"/>
   <arg name="rate" default="10.0"/>
+  <arg name="sync_every_n_clouds" default="0" doc="0: on the timer; N: publish after every N-th cloud"/>
   <arg name="speeds" default="[3.0, 5.0, 7.0, 10.0]"/>
   <arg name="map_frame" default="odom"/>
   <arg name="resolution" default="0.02" doc="local map cell [m]; must equal the training data's (sim: 0.05)"/>
@@ -19,6 +20,7 @@
     <param name="local_map_only" value="$(arg local_map_only)"/>
     <param name="method" value="$(arg method)"/>
     <param name="rate" value="$(arg rate)"/>
+    <param name="sync_every_n_clouds" value="$(arg sync_every_n_clouds)"/>
     <param name="map_frame" value="$(arg map_frame)"/>
     <param name="map/resolution" value="$(arg resolution)"/>
     <rosparam param="speeds" subst_value="true">$(arg speeds)</rosparam>

@@ -1,27 +1,39 @@
 <!-- The closed loop on the simulated proving ground: sim_node (owns /clock) + the hdif stack
-     (costmap_node + MPPI nodelet). Headless. `make demo` runs it twice (HDIF and the baseline).
+     (costmap_node + MPPI nodelet). Headless. `make demo` and `hdif experiment` run it.
      roslaunch hdif demo.launch model:=$(rospack find hdif)/models/dense_sim_atv course:=grass_patch
-     roslaunch hdif demo.launch baseline:=true course:=grass_patch -->
+     roslaunch hdif demo.launch baseline:=true course:=grass_patch
+     lockstep (default): the simulator waits for every command and for the fused costmap of every
+     N-th cloud, so the run is the same on a slow or busy machine and goes as fast as the CPU allows;
+     lockstep:=false runs against the wall clock at real_time_factor. -->
 <launch>
   <arg name="course" default="grass_patch"/>
   <arg name="robot" default="atv"/>
   <arg name="seed" default="-1"/>
   <arg name="model" default=""/>
   <arg name="baseline" default="false"/>
-  <arg name="real_time_factor" default="0.5" doc="the 2-core CPU keeps up with inference at 0.5"/>
+  <arg name="lockstep" default="true"/>
+  <arg name="costmap_every_n_clouds" default="2" doc="lockstep: a costmap every N clouds (lidar 10 Hz: 2 = 5 Hz)"/>
+  <arg name="real_time_factor" default="0.5" doc="without lockstep: the 2-core CPU keeps up with inference at 0.5"/>
   <arg name="max_time" default="0" doc="simulated seconds, 0 = until the course ends"/>
   <arg name="exit_when_done" default="true"/>
   <arg name="result_file" default=""/>
   <arg name="resolution" default="0.05" doc="the simulated lidar's data is mapped at 5 cm (docs/dataset.md)"/>
   <arg name="lethal_height" default="1.5" doc="the paper's short-scale runs; 0.5 on the long courses"/>
   <arg name="target_speed" default="3.5"/>
+  <arg name="method" default="dense" doc="costmap inference: dense | patch"/>
+  <arg name="overrides" default="" doc="YAML over config/hdif.yaml (experiments)"/>
   <arg name="output" default="log"/>
 
   <include file="$(find hdif)/launch/sim.launch">
     <arg name="course" value="$(arg course)"/>
     <arg name="robot" value="$(arg robot)"/>
     <arg name="seed" value="$(arg seed)"/>
-    <arg name="real_time_factor" value="$(arg real_time_factor)"/>
+    <arg name="real_time_factor" value="$(arg real_time_factor)" unless="$(arg lockstep)"/>
+    <arg name="real_time_factor" value="0" if="$(arg lockstep)"/>
+    <arg name="pace_to_controller" value="$(arg lockstep)"/>
+    <arg name="control_period" value="0.05"/>
+    <arg name="pace_topic" value="hdif/fused_costmap" if="$(arg lockstep)"/>
+    <arg name="pace_every_n_clouds" value="$(arg costmap_every_n_clouds)"/>
     <arg name="max_time" value="$(arg max_time)"/>
     <arg name="exit_when_done" value="$(arg exit_when_done)"/>
     <arg name="stack_name" value="baseline" if="$(arg baseline)"/>
@@ -37,6 +49,9 @@
     <arg name="resolution" value="$(arg resolution)"/>
     <arg name="lethal_height" value="$(arg lethal_height)"/>
     <arg name="target_speed" value="$(arg target_speed)"/>
+    <arg name="costmap_sync_every_n_clouds" value="$(arg costmap_every_n_clouds)" if="$(arg lockstep)"/>
+    <arg name="method" value="$(arg method)"/>
+    <arg name="overrides" value="$(arg overrides)"/>
     <arg name="output" value="$(arg output)"/>
   </include>
 </launch>

@@ -22,6 +22,9 @@
   <arg name="ackermann_cmd" default="hdif/ackermann_cmd"/>
   <arg name="resolution" default="0.02" doc="local map cell [m]; must equal the model's training data (sim: 0.05)"/>
   <arg name="costmap_rate" default="10.0"/>
+  <arg name="costmap_sync_every_n_clouds" default="0" doc="0: costmap on a timer (costmap_rate); N: after every N-th cloud (lock-step simulation)"/>
+  <arg name="overrides" default="" doc="YAML over config (same layout), e.g. MPPI weights for an experiment"/>
+  <arg name="method" default="dense" doc="costmap inference path: dense | patch (the paper's)"/>
   <arg name="lethal_height" default="0.5" doc="m; the paper: 0.5 on long courses, 1.5 short-scale"/>
   <arg name="target_speed" default="3.5"/>
   <arg name="rviz" default="false" doc="start rviz with config/rviz/hdif.rviz (apt install rviz)"/>
@@ -46,6 +49,7 @@
     <arg name="ackermann_cmd" value="$(arg ackermann_cmd)"/>
     <arg name="lethal_height" value="$(arg lethal_height)"/>
     <arg name="target_speed" value="$(arg target_speed)"/>
+    <arg name="overrides" value="$(arg overrides)"/>
     <arg name="output" value="$(arg output)"/>
   </include>
 
@@ -56,6 +60,8 @@
     <arg name="local_map_only" value="$(arg baseline)"/>
     <arg name="resolution" value="$(arg resolution)"/>
     <arg name="rate" value="$(arg costmap_rate)"/>
+    <arg name="sync_every_n_clouds" value="$(arg costmap_sync_every_n_clouds)"/>
+    <arg name="method" value="$(arg method)"/>
     <arg name="output" value="$(arg output)"/>
   </include>
 

@@ -6,6 +6,9 @@
   <arg name="seed" default="-1" doc="-1: the course's own seed"/>
   <arg name="real_time_factor" default="1.0" doc="1 real time, 2 twice as fast, 0 as fast as possible"/>
   <arg name="pace_to_controller" default="false" doc="lock-step: wait for a command each control period"/>
+  <arg name="control_period" default="0.1" doc="s between the commands pace_to_controller waits for"/>
+  <arg name="pace_topic" default="" doc="lock-step: after every N-th cloud wait for this topic to carry its stamp"/>
+  <arg name="pace_every_n_clouds" default="1"/>
   <arg name="lidar" default="true"/>
   <arg name="exit_when_done" default="false"/>
   <arg name="max_time" default="0" doc="simulated seconds, 0 = until the course ends"/>
@@ -22,6 +25,9 @@
     <param name="seed" value="$(arg seed)" unless="$(eval arg('seed') == -1)"/>
     <param name="real_time_factor" value="$(arg real_time_factor)"/>
     <param name="pace_to_controller" value="$(arg pace_to_controller)"/>
+    <param name="control_period" value="$(arg control_period)"/>
+    <param name="pace_topic" value="$(arg pace_topic)"/>
+    <param name="pace_every_n_clouds" value="$(arg pace_every_n_clouds)"/>
     <param name="lidar" value="$(arg lidar)"/>
     <param name="exit_when_done" value="$(arg exit_when_done)"/>
     <param name="max_time" value="$(arg max_time)"/>

@@ -74,6 +74,9 @@ struct FusionConfig {
   double lethal_cost = 1000.0;       // value added to lethal cells in the fused layers
   double external_weight = 1.0;      // weight of occupancy / 100
   int external_lethal_threshold = 100;  // occupancy >= this is lethal (101 disables)
+  // false: plan on the single cost layer (`learned_fallback`, the cost at the speed the vehicle
+  // had when the costmap was made) instead of reading each rollout's cost at its own speed.
+  bool use_speed_layers = true;
   std::string learned_prefix = "cost_v";
   std::string learned_fallback = "cost";
 

@@ -144,7 +144,11 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
   if (config.use_learned) {
     if (!learned) throw std::invalid_argument("fuseCostmaps: use_learned is set but no learned costmap given");
     requireSameGeometry(geometry, learned->geometry(), "learned costmap");
-    const std::vector<SpeedLayer> speeds = findSpeedLayers(*learned, config.learned_prefix);
+    if (!config.use_speed_layers && !learned->has(config.learned_fallback))
+      throw std::invalid_argument("fuseCostmaps: use_speed_layers is off but the learned costmap has no '" +
+                                  config.learned_fallback + "' layer");
+    const std::vector<SpeedLayer> speeds =
+        config.use_speed_layers ? findSpeedLayers(*learned, config.learned_prefix) : std::vector<SpeedLayer>{};
     for (const SpeedLayer& s : speeds) sources.emplace_back(s.name, "fused_v" + s.suffix);
     if (learned->has(config.learned_fallback))
       sources.emplace_back(config.learned_fallback, "fused");

@@ -139,7 +139,7 @@ FusedCostmap fuseCostmap(Grid costmap, const Grid* local_map, const OccupancyGri
   // The learned layers the fusion will read.
   std::vector<SpeedLayer> speeds;
   try {
-    speeds = findSpeedLayers(costmap, fusion.learned_prefix);
+    if (fusion.use_speed_layers) speeds = findSpeedLayers(costmap, fusion.learned_prefix);
   } catch (const std::invalid_argument& e) {
     throw MessageFormatError(std::string("costmap: ") + e.what());
   }

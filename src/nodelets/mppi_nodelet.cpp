@@ -212,6 +212,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   glue::CostmapPipelineConfig pipelineConfig(const hdif::MppiControllerConfig& p) const {
     glue::CostmapPipelineConfig c;
     c.fusion.use_learned = p.use_learned_cost;
+    c.fusion.use_speed_layers = p.speed_aware;
     c.fusion.unknown_cost = p.unknown_cost;
     c.fusion.external_weight = p.external_weight;
     c.fusion.external_lethal_threshold = p.external_lethal_threshold;

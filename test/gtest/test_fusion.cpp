@@ -103,6 +103,25 @@ TEST(Fusion, LearnedPlusLethalWithUnknowns) {
   EXPECT_FLOAT_EQ(f.at("fused")(0, 0), 0.2f);  // slowest speed layer when there is no "cost"
 }
 
+TEST(Fusion, FixedSpeedUsesTheCostLayerOnly) {
+  const GridGeometry geom = geometry();
+  Grid learned(geom);
+  learned.add("cost_v3.0", 0.2f);
+  learned.add("cost_v5.0", 0.4f);
+  learned.add("cost", 0.3f);
+  FusionConfig cfg;
+  cfg.use_speed_layers = false;
+  const Grid f = fuseCostmaps(geom, &learned, nullptr, nullptr, cfg);
+  EXPECT_TRUE(f.has("fused"));
+  EXPECT_FALSE(f.has("fused_v3.0") || f.has("fused_v5.0"));
+  EXPECT_FLOAT_EQ(f.at("fused")(1, 1), 0.3f);
+  const auto volume = CostVolume::fromFused(f, 0.5f);
+  EXPECT_EQ(volume->speeds().size(), 1u);
+  Grid no_cost(geom);
+  no_cost.add("cost_v3.0", 0.2f);
+  EXPECT_THROW(fuseCostmaps(geom, &no_cost, nullptr, nullptr, cfg), std::invalid_argument);
+}
+
 TEST(Fusion, ExternalOccupancyAddsAndBlocks) {
   const GridGeometry geom = geometry();
   Grid learned(geom);

@@ -139,10 +139,20 @@ class CostmapNode:
         self.pub_cloud = rospy.Publisher("hdif/local_map_cloud", PointCloud2, queue_size=1)
         self.pub_diag = rospy.Publisher("/diagnostics", DiagnosticArray, queue_size=2)
         rospy.Subscriber("odom", Odometry, self.on_odom, queue_size=50)
+        # Synchronous mode (lock-step simulation, deterministic replays): predict and publish after
+        # every N-th cloud, in the cloud callback, instead of on a timer; the queue then holds the
+        # N clouds a lock-stepped simulator sends before it waits for the costmap.
+        self.sync_every = int(p("sync_every_n_clouds", 0))
+        if self.sync_every < 0:
+            raise ValueError(f"costmap_node: ~sync_every_n_clouds must be >= 0, got {self.sync_every}")
+        self.clouds_since_publish = 0
         # One cloud queued: when inference is slower than the sensor, old clouds are dropped.
-        rospy.Subscriber("points", PointCloud2, self.on_cloud, queue_size=1, buff_size=2 ** 26)
+        rospy.Subscriber("points", PointCloud2, self.on_cloud, queue_size=max(1, 2 * self.sync_every),
+                         buff_size=2 ** 26)
         # reset=True: a bag loop moves ROS time backwards, which otherwise kills the timer thread.
-        self.timer = rospy.Timer(rospy.Duration(1.0 / rate), self.on_timer, reset=True)
+        self.timer = None
+        if self.sync_every == 0:
+            self.timer = rospy.Timer(rospy.Duration(1.0 / rate), self.on_timer, reset=True)
         self.diag_timer = rospy.Timer(rospy.Duration(1.0), self.on_diagnostics, reset=True)
 
     # ---- model --------------------------------------------------------------------------------
@@ -253,8 +263,7 @@ class CostmapNode:
             self.counts["clouds dropped (no odometry at stamp)"] += 1
             return
         try:
-            tf = self.tf_buffer.lookup_transform(self.map_frame, msg.header.frame_id, msg.header.stamp,
-                                                 rospy.Duration(self.tf_timeout))
+            tf = self._lookup_transform(msg.header.frame_id, msg.header.stamp)
         except (tf2_ros.LookupException, tf2_ros.ConnectivityException, tf2_ros.ExtrapolationException) as e:
             self.counts["clouds dropped (tf)"] += 1
             rospy.logwarn_throttle(5.0, f"costmap_node: no transform {self.map_frame} <- "
@@ -269,6 +278,24 @@ class CostmapNode:
             self.last_cloud_stamp = t if self.last_cloud_stamp is None else max(t, self.last_cloud_stamp)
             self.last_cloud_arrival = time.monotonic()
             self.new_data = True
+            self.clouds_since_publish += 1
+            publish_now = self.sync_every > 0 and self.clouds_since_publish >= self.sync_every
+        if publish_now:
+            self.on_timer(None)
+
+    def _lookup_transform(self, frame_id: str, stamp):
+        """map_frame <- frame_id at stamp, waiting at most ``~tf_timeout`` *wall* seconds.
+
+        tf2_ros's own timeout sleeps in ROS time: under a paused or lock-stepped /clock (a
+        simulator waiting for this node's costmap) it never expires, and the node would hang."""
+        deadline = time.monotonic() + self.tf_timeout
+        while True:
+            try:
+                return self.tf_buffer.lookup_transform(self.map_frame, frame_id, stamp)
+            except tf2_ros.ExtrapolationException:
+                if time.monotonic() >= deadline or rospy.is_shutdown():
+                    raise
+            time.sleep(0.002)
 
     # ---- outputs ------------------------------------------------------------------------------
 
@@ -285,6 +312,7 @@ class CostmapNode:
             if not self.new_data or self.last_cloud_stamp is None or not self.odom:
                 return
             self.new_data = False
+            self.clouds_since_publish = 0
             stamp = rospy.Time.from_sec(self.last_cloud_stamp)
             layers = self.local_map.layers()
             geometry = self.local_map.geometry

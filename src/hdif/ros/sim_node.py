@@ -11,13 +11,19 @@ warned by the simulator core, and no command for ``~cmd_timeout`` seconds means 
 nodes then see sim time racing; use it for offline-like runs only). With ``~pace_to_controller``
 the simulation also waits for a command after each control period, so a slow planner on a slow
 machine sees the same closed loop as on a fast one (lock-step, like a hardware-in-the-loop
-simulator in synchronous mode).
+simulator in synchronous mode). With ``~pace_topic`` (e.g. ``hdif/fused_costmap``) it also waits,
+after every ``~pace_every_n_clouds``-th cloud, until a message on that topic carries the cloud's
+stamp (costmap_node in synchronous mode, ``~sync_every_n_clouds``, then the MPPI nodelet's fusion):
+the whole loop, map and costmap included, runs in lock-step as fast as the CPU allows, and a run
+does not depend on how loaded the machine is. A wait longer than ``~pace_timeout`` wall seconds is
+given up (counted in the result as ``pace_timeouts``).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import struct
 import threading
 import time
 
@@ -33,6 +39,7 @@ from tf2_msgs.msg import TFMessage
 from hdif.msg import AckermannDriveStamped
 from hdif.ros.bag_writer import SimMessages
 from hdif.ros.conversions import GridMapFast
+from hdif.sim.sensors import LidarScan
 
 PUBLISHED = {
     "points": ("points", PointCloud2),
@@ -84,6 +91,17 @@ class SimNode:
         self.cmd_sim_t = None  # simulated time at which the latest command arrived
         self.cmd_seq = 0
         self.control_period = float(rospy.get_param("~control_period", 0.1))
+        self.pace_topic = str(p("pace_topic", ""))
+        self.pace_every = max(1, int(p("pace_every_n_clouds", 1)))
+        self.pace_timeout = float(p("pace_timeout", 5.0))
+        self.paced_stamp = -math.inf
+        self.pace_timeouts = 0
+        self.clouds_sent = 0
+        if self.pace_topic:
+            # Any message type with a Header first (GridMap's info.header, OccupancyGrid, ...): the
+            # stamp is read from the raw bytes (seq uint32, secs uint32, nsecs uint32) without
+            # deserialising a whole map.
+            rospy.Subscriber(self.pace_topic, rospy.AnyMsg, self.on_paced, queue_size=5)
         self.trajectory = []
         rospy.Subscriber("cmd_vel", Twist, self.on_twist, queue_size=1)
         rospy.Subscriber("hdif/ackermann_cmd", AckermannDriveStamped, self.on_ackermann, queue_size=1)
@@ -115,6 +133,27 @@ class SimNode:
             self.cmd_sim_t = self.sim.t
             self.cmd_seq += 1
 
+    def on_paced(self, m):
+        buf = getattr(m, "_buff", b"")
+        if len(buf) >= 12:
+            secs, nsecs = struct.unpack_from("<II", buf, 4)
+            with self.lock:
+                self.paced_stamp = max(self.paced_stamp, secs + 1e-9 * nsecs)
+
+    def _wait_for_paced(self, stamp: float):
+        deadline = time.monotonic() + self.pace_timeout
+        while not rospy.is_shutdown():
+            with self.lock:
+                if self.paced_stamp >= stamp - 1e-3:
+                    return
+            if time.monotonic() > deadline:
+                self.pace_timeouts += 1
+                rospy.logwarn_throttle(10.0, f"sim_node: nothing on {self.pace_topic} for the cloud at "
+                                             f"{stamp:.2f} within {self.pace_timeout} s; going on "
+                                             f"({self.pace_timeouts} timeouts)")
+                return
+            time.sleep(0.0005)
+
     def _command(self):
         with self.lock:
             speed, u, kind = self.cmd
@@ -133,7 +172,8 @@ class SimNode:
         import os
         ivs = self.safety.interventions if self.safety is not None else []
         out = {"score": score.row(), "trajectory": [list(map(float, p)) for p in self.scorer.positions],
-               "interventions": [{"t": iv.t, "reason": iv.reason, "x": iv.x, "y": iv.y} for iv in ivs]}
+               "interventions": [{"t": iv.t, "reason": iv.reason, "x": iv.x, "y": iv.y} for iv in ivs],
+               "pace_timeouts": self.pace_timeouts, "clouds_sent": self.clouds_sent}
         tmp = self.result_file + ".tmp"
         with open(tmp, "w") as f:
             json.dump(out, f)
@@ -165,6 +205,12 @@ class SimNode:
             self.scorer.observe(events)
             self.clock.publish(Clock(clock=rospy.Time.from_sec(self.t0 + self.sim.t)))
             self.messages.on_events(events)
+            if self.pace_topic:
+                for e in events:
+                    if isinstance(e, LidarScan):
+                        self.clouds_sent += 1
+                        if self.clouds_sent % self.pace_every == 0:
+                            self._wait_for_paced(self.t0 + e.t)
             finished = self.safety is not None and self.safety.done
             done = finished or (self.max_time > 0 and self.sim.t >= self.max_time)
             if self.sim.t - last_score >= 1.0 and not done:
