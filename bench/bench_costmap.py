@@ -9,12 +9,16 @@ build and serialise the hdif/GridMap message. Paths, in one process on the same 
 - patch @ 0.4 m: the reference implementation's setting, 30 x 30 = 900 ResNet18 patches;
 - patch @ 0.2 m: the paper's text, 60 x 60 = 3600 patches (timed on a subset, extrapolated).
 
-Weights are random: timing does not depend on them. Prints ms per cycle, Hz and the speed-up of
-dense over each per-patch setting. `python3 bench/bench_costmap.py [--repeats N] [--no-bf16]`
+Weights are random: timing does not depend on them. Prints, per cycle, wall ms and CPU ms
+(time.process_time, all threads), Hz and the speed-up of dense over each per-patch setting, on
+CPU time, with the load average before and after: on a shared machine wall time is inflated by
+other jobs, while the CPU time of the 1-thread dense row bounds what one idle core would take.
+`python3 bench/bench_costmap.py [--repeats N] [--no-bf16] [--threads T]`
 """
 import argparse
 import io
 import math
+import os
 import time
 
 import numpy as np
@@ -35,23 +39,28 @@ def synthetic_cloud(rng, n, x, y):
 
 
 def time_cycle(local_map, predictor, cloud, pose, speed, publish, repeats):
-    best = math.inf
+    """Best of ``repeats`` cycles: (wall s, CPU s, {part: wall s}); best by CPU time, which other
+    jobs on the machine disturb least."""
+    best = (math.inf, math.inf)
     parts = {}
     for k in range(repeats):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         local_map.insert(cloud[0], cloud[1], pose=(pose[0] + 0.02 * k, pose[1], pose[2], 0.0))
         t1 = time.perf_counter()
         layers = local_map.layers()
         t2 = time.perf_counter()
-        res = predictor.predict(layers, local_map.geometry, (pose[0] + 0.02 * k, pose[1], pose[2]), speed)
+        # The heading changes every cycle, as it does on a robot (no sampling grid is reused).
+        res = predictor.predict(layers, local_map.geometry, (pose[0] + 0.02 * k, pose[1], pose[2] + 0.01 * k), speed)
         t3 = time.perf_counter()
         if publish is not None:
             publish(res.layers, local_map.geometry)
         t4 = time.perf_counter()
-        if t4 - t0 < best:
-            best = t4 - t0
+        cpu = time.process_time() - c0
+        if cpu < best[1]:
+            best = (t4 - t0, cpu)
             parts = {"insert": t1 - t0, "layers": t2 - t1, "predict": t3 - t2, "message": t4 - t3}
-    return best, parts
+    return best[0], best[1], parts
 
 
 def main():
@@ -87,31 +96,42 @@ def main():
 
     lm = LocalMap(cfg)
     lm.insert(*cloud, pose=(*pose[:2], pose[2], 0.0))
+    load0 = os.getloadavg()[0]
     print(f"map {cfg.rows} x {cfg.cols} at {cfg.resolution} m, {a.points} points per cloud, "
-          f"{len(speeds)} speed layers, torch threads {a.threads}, bf16 {dense.autocast}")
-    t_dense, p_dense = time_cycle(lm, dense, cloud, pose, 4.0, publish, a.repeats)
-    t_p04, p_p04 = time_cycle(lm, patch04, cloud, pose, 4.0, publish, max(1, a.repeats // 3))
+          f"{len(speeds)} speed layers, torch threads {a.threads}, bf16 {dense.autocast}, "
+          f"load average {load0:.2f} on {os.cpu_count()} cores")
+    time_cycle(lm, dense, cloud, pose, 4.0, publish, 1)  # warm-up (oneDNN kernel selection)
+    t_dense, c_dense, p_dense = time_cycle(lm, dense, cloud, pose, 4.0, publish, a.repeats)
+    torch.set_num_threads(1)
+    t_dense1, c_dense1, p_dense1 = time_cycle(lm, dense, cloud, pose, 4.0, publish, a.repeats)
+    torch.set_num_threads(a.threads)
+    t_p04, c_p04, p_p04 = time_cycle(lm, patch04, cloud, pose, 4.0, publish, max(1, a.repeats // 3))
     # 0.2 m stride on a smaller map (same cell size), scaled by the number of patches.
     n = a.patch_subset
     small_cfg = LocalMapConfig(length_x=cfg.length_x / n, length_y=cfg.length_y / n, lookahead=cfg.lookahead / n)
     lm_small = LocalMap(small_cfg)
     lm_small.insert(*cloud, pose=(*pose[:2], pose[2], 0.0))
-    t_small, _ = time_cycle(lm_small, patch02, cloud, pose, 4.0, None, 1)
+    t_small, c_small, _ = time_cycle(lm_small, patch02, cloud, pose, 4.0, None, 1)
     ri, ci = patch02.query_lattice(lm.geometry)
     ri_s, ci_s = patch02.query_lattice(lm_small.geometry)
-    t_p02 = t_small * (len(ri) * len(ci)) / (len(ri_s) * len(ci_s))
+    scale = (len(ri) * len(ci)) / (len(ri_s) * len(ci_s))
+    t_p02, c_p02 = t_small * scale, c_small * scale
 
-    def row(name, t, parts=None):
-        extra = "" if not parts else "  (" + ", ".join(f"{k} {v * 1e3:.0f}" for k, v in parts.items()) + " ms)"
-        print(f"{name:<34} {t * 1e3:9.1f} ms  {1.0 / t:7.2f} Hz{extra}")
+    def row(name, t, c, parts=None):
+        extra = "" if not parts else "  (wall: " + ", ".join(f"{k} {v * 1e3:.0f}" for k, v in parts.items()) + " ms)"
+        print(f"{name:<36} wall {t * 1e3:8.1f} ms  CPU {c * 1e3:8.1f} ms  {1.0 / t:6.2f} Hz{extra}")
 
-    row("dense (hdif)", t_dense, p_dense)
-    row("per-patch, 0.4 m stride (900)", t_p04, p_p04)
-    row(f"per-patch, 0.2 m stride ({len(ri) * len(ci)})*", t_p02)
+    row(f"dense (hdif), {a.threads} threads", t_dense, c_dense, p_dense)
+    row("dense (hdif), 1 thread", t_dense1, c_dense1, p_dense1)
+    r4, c4 = patch04.query_lattice(lm.geometry)
+    row(f"per-patch, 0.4 m stride ({len(r4) * len(c4)})", t_p04, c_p04, p_p04)
+    row(f"per-patch, 0.2 m stride ({len(ri) * len(ci)})*", t_p02, c_p02)
     print("  * extrapolated from a map 1/%d the area" % (n * n))
-    print(f"speed-up dense vs 900 patches : {t_p04 / t_dense:.1f}x")
-    print(f"speed-up dense vs 0.2 m stride: {t_p02 / t_dense:.1f}x")
-    print(f"dense >= 10 Hz end to end     : {'met' if 1.0 / t_dense >= 10 else 'NOT met'}")
+    print(f"speed-up dense vs 900 patches (CPU time) : {c_p04 / c_dense:.1f}x   (wall {t_p04 / t_dense:.1f}x)")
+    print(f"speed-up dense vs 0.2 m stride (CPU time): {c_p02 / c_dense:.1f}x   (wall {t_p02 / t_dense:.1f}x)")
+    print(f"dense >= 10 Hz end to end: wall {'met' if t_dense <= 0.1 else 'NOT met'} at load {load0:.2f}; "
+          f"1 thread, CPU time {c_dense1 * 1e3:.0f} ms per cycle: {'met' if c_dense1 <= 0.1 else 'NOT met'} on one core")
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

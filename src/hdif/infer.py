@@ -8,9 +8,11 @@ Two paths, selectable (``method``):
            unknown costs ``unknown_cost``. The coarse lattice is upsampled to every cell by linear
            interpolation between the *actual* query positions, so there is no spatial stretch (the
            reference maps its 0..580 sample grid onto 0..599, a ~3 % stretch).
-``dense``  hdif's fast path: :class:`hdif.models.DenseCostNet` computes every cell in one pass. Its
-           windows are in the map's axes, so the map is first resampled into the robot's heading
-           frame (one ``grid_sample``), and the result is sampled back.
+``dense``  hdif's fast path: :class:`hdif.models.DenseCostNet` computes every window in one pass.
+           Its windows are in its input's axes, so the map is resampled once, straight into the
+           model's working grid (0.03125 m, the training patches' pixel) in the robot's heading
+           frame, and the coarse window grid (0.125 m) is sampled back onto the map's cells: no
+           resampling at the map's own (finer) resolution.
 
 For the networks the image features are computed once; each extra speed only re-runs the
 velocity branch and the final linear layer (the head is linear on ``concat(image, velocity)``), so
@@ -81,6 +83,15 @@ def interpolation_matrix(n_out: int, sample_index: np.ndarray) -> np.ndarray:
     mat[rows, lo] = 1.0 - frac
     mat[rows, lo + 1] += frac
     return mat
+
+
+def _affine_grid(gx_rows: torch.Tensor, gx_cols: torch.Tensor, gy_rows: torch.Tensor, gy_cols: torch.Tensor):
+    """(1, R, C, 2) float32 grid_sample grid with gx[i, j] = gx_rows[i] + gx_cols[j] (same for gy):
+    a rotation's sampling grid is affine in (row, col), so two broadcast adds build it."""
+    grid = torch.empty((1, len(gx_rows), len(gx_cols), 2), dtype=torch.float32, device=gx_rows.device)
+    torch.add(gx_rows.float()[:, None], gx_cols.float()[None, :], out=grid[0, :, :, 0])
+    torch.add(gy_rows.float()[:, None], gy_cols.float()[None, :], out=grid[0, :, :, 1])
+    return grid
 
 
 @dataclass
@@ -225,92 +236,88 @@ class CostmapPredictor:
 
     # ---- hdif's dense path ----------------------------------------------------------------------
 
-    def _heading_frame_sampler(self, geometry: GridGeometry, pose):
-        """grid_sample grids mapping between the map and a same-size map rotated to the heading.
+    def _heading_work_map(self, raw: torch.Tensor, geometry: GridGeometry, yaw: float):
+        """The raw (8, H, W) map resampled straight into the dense model's padded working grid,
+        in the robot's heading frame: normalised (1, 8, h, w) input and the working-pixel spacing.
 
-        The rotated map R has the map's resolution and size, is centred on the map centre, and its
-        row axis points along -heading (as the map's rows point along -x): R's cell (i, j) sits at
-        centre + rot(yaw) @ (u, v), u = L/2 - (i + 0.5) res, v = L/2 - (j + 0.5) res.
+        One resampling step, at the model's own working resolution (never the map's), sampled the
+        way training patches are (:func:`hdif.patches.extract_patches`): continuous channels
+        bilinear, renormalised over the neighbours that hold a value; the unknown mask from the
+        nearest cell; outside the map unknown. The grid has the map's extent (Lx x Ly) plus half a
+        patch of pad on each side, centred on the map centre, its row axis along -heading (as the
+        map's rows run along -x and a patch's rows run backwards). Pixel (i, j) sits at
+        centre + rot(yaw) @ (u, v), u = Lx/2 + pad - (i + 0.5) sy, v = Ly/2 + pad - (j + 0.5) sx.
+        The pad is sampled from the map too, since after rotation it may lie inside it.
         """
-        x, y, yaw = pose
-        res = geometry.resolution
-        cx, cy = geometry.center_x, geometry.center_y
-        rows, cols = geometry.rows, geometry.cols
-        i = torch.arange(rows, dtype=torch.float64)
-        j = torch.arange(cols, dtype=torch.float64)
-        u = 0.5 * geometry.length_x - (i + 0.5) * res
-        v = 0.5 * geometry.length_y - (j + 0.5) * res
-        uu, vv = torch.meshgrid(u, v, indexing="ij")
+        m = self.model
+        d = int(m.config["downsample"])
+        n_r = max(1, round(geometry.length_x / m.work_resolution_m))
+        n_c = max(1, round(geometry.length_y / m.work_resolution_m))
+        sy, sx = geometry.length_x / n_r, geometry.length_y / n_c  # working-pixel spacing (m)
+        pad = m.work_pixels // 2
+        # Sample at the patch pixel size (downsample d finer), then average d x d like training.
+        i = torch.arange((n_r + 2 * pad) * d, dtype=torch.float64, device=self.device)
+        j = torch.arange((n_c + 2 * pad) * d, dtype=torch.float64, device=self.device)
+        u = 0.5 * geometry.length_x + pad * sy - (i + 0.5) * sy / d
+        v = 0.5 * geometry.length_y + pad * sx - (j + 0.5) * sx / d
         c, s = math.cos(yaw), math.sin(yaw)
-        wx, wy = cx + c * uu - s * vv, cy + s * uu + c * vv
+        # Map offsets (dx, dy) from the centre -> grid_sample coordinates (x = col, y = row) of the
+        # map with align_corners=False: gx = -2 dy / Ly, gy = -2 dx / Lx. Both are affine in (u, v):
+        # per-axis terms in float64, one broadcast add each.
+        grid = _affine_grid((-2.0 / geometry.length_y) * s * u, (-2.0 / geometry.length_y) * c * v,
+                            (-2.0 / geometry.length_x) * c * u, (2.0 / geometry.length_x) * s * v)
 
-        def to_norm(px, py):
-            # Map cell index (row from px, col from py) -> grid_sample's [-1, 1] (x = col, y = row).
-            fr = (cx + 0.5 * geometry.length_x - px) / res - 0.5
-            fc = (cy + 0.5 * geometry.length_y - py) / res - 0.5
-            gx = (fc + 0.5) / cols * 2 - 1
-            gy = (fr + 0.5) / rows * 2 - 1
-            return torch.stack([gx, gy], dim=-1).float().unsqueeze(0)
-
-        forward = to_norm(wx, wy)  # for each rotated cell: where to read in the map
-        # Inverse: for each map cell, its position in the rotated frame.
-        mx, my = geometry.position(*np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij"))
-        mx, my = torch.from_numpy(mx), torch.from_numpy(my)
-        du, dv = mx - cx, my - cy
-        ru, rv = c * du + s * dv, -s * du + c * dv
-        fr = (0.5 * geometry.length_x - ru) / res - 0.5
-        fc = (0.5 * geometry.length_y - rv) / res - 0.5
-        inverse = torch.stack([(fc + 0.5) / cols * 2 - 1, (fr + 0.5) / rows * 2 - 1], dim=-1).float().unsqueeze(0)
-        return forward.to(self.device), inverse.to(self.device)
+        nv = raw.shape[0] - 1
+        known_cell = raw[-1] < 0.5
+        # Source for the renormalised bilinear: values zeroed where unknown, then the weights.
+        # Usually a known cell holds all its values (the local map's layers do): one weight channel,
+        # checked cheaply by a finite sum over the known cells (a pass over the map costs ms here).
+        src = torch.empty((nv + 1,) + tuple(raw.shape[1:]), dtype=torch.float32, device=self.device)
+        zero = torch.zeros((), dtype=torch.float32, device=self.device)
+        torch.where(known_cell, raw[:-1], zero, out=src[:nv])
+        src[nv] = known_cell
+        if not bool(torch.isfinite(src[:nv].sum(dim=(1, 2))).all()):
+            finite = torch.isfinite(raw[:-1]) & known_cell
+            src = torch.cat([torch.where(finite, raw[:-1], zero), finite.float()])
+        acc = F.grid_sample(src.unsqueeze(0), grid, mode="bilinear", padding_mode="zeros", align_corners=False)[0]
+        num, den = acc[:nv], acc[nv:]
+        known = F.grid_sample(src[None, nv:nv + 1] if src.shape[0] == nv + 1 else known_cell.float()[None, None],
+                              grid, mode="nearest", padding_mode="zeros", align_corners=False)[0] > 0.5
+        cont = torch.where(known & (den > 1e-6), num / den.clamp_min(1e-6), torch.full_like(num, float("nan")))
+        x = feat.normalize_patches(torch.cat([cont, (~known).float()]).unsqueeze(0))
+        if d > 1:
+            x = F.avg_pool2d(x, d)
+        return x, (sy, sx)
 
     def _predict_dense(self, layers, geometry: GridGeometry, pose, speeds):
+        m = self.model
         raw = torch.from_numpy(stack_layers(layers)).to(self.device)
         yaw = pose[2]
-        rotate = abs(math.remainder(yaw, 2 * math.pi)) > 1e-9
-        if rotate:
-            fwd, inv = self._sampler_cache(geometry, pose)
-            known = torch.nan_to_num(raw[:-1], nan=0.0)
-            valid = (~torch.isnan(raw[:-1])).float()
-            # Renormalised bilinear: unknown cells contribute nothing; outside the map is unknown.
-            num = F.grid_sample((known * valid).unsqueeze(0), fwd, mode="bilinear", align_corners=False)[0]
-            den = F.grid_sample(valid.unsqueeze(0), fwd, mode="bilinear", align_corners=False)[0]
-            cont = torch.where(den > 1e-3, num / den.clamp_min(1e-3), torch.full_like(num, float("nan")))
-            unk = F.grid_sample(raw[-1:].unsqueeze(0), fwd, mode="nearest", padding_mode="zeros",
-                                align_corners=False)[0]
-            inside = F.grid_sample(torch.ones_like(raw[-1:]).unsqueeze(0), fwd, mode="nearest",
-                                   align_corners=False)[0]
-            unk = torch.where(inside > 0.5, unk, torch.ones_like(unk))
-            cont[:, unk[0] > 0.5] = float("nan")
-            work = torch.cat([cont, unk], dim=0)
-        else:
-            work = raw
+        x, (sy, sx) = self._heading_work_map(raw, geometry, yaw)
+        grid, unknown = m.window_grids(x, torch.bfloat16 if self.autocast else None)
+        gh, gw = grid.shape
+        # Back to the map's cells: window (k, l) is centred at u = Lx/2 - k Sr, v = Ly/2 - l Sc in
+        # the heading frame (Sr = stride * sy); a map cell at offset (dx, dy) from the centre is at
+        # u = c dx + s dy, v = -s dx + c dy. One bilinear sample of the coarse grids (logit and
+        # unknown fraction), clamped at the border like the unrotated interpolation.
+        sr, sc = m.stride * sy, m.stride * sx
+        res = geometry.resolution
+        dx = 0.5 * geometry.length_x - (torch.arange(geometry.rows, dtype=torch.float64, device=self.device) + 0.5) * res
+        dy = 0.5 * geometry.length_y - (torch.arange(geometry.cols, dtype=torch.float64, device=self.device) + 0.5) * res
+        c, s = math.cos(yaw), math.sin(yaw)
+        # k = (Lx/2 - u) / Sr and l = (Ly/2 - v) / Sc, in align_corners=True coordinates.
+        ay, ax = 2.0 / (sr * max(gh - 1, 1)), 2.0 / (sc * max(gw - 1, 1))
+        back = _affine_grid(ax * (0.5 * geometry.length_y + s * dx) - 1.0, -ax * c * dy,
+                            ay * (0.5 * geometry.length_x - c * dx) - 1.0, -ay * s * dy)
+        both = F.grid_sample(torch.stack([grid, unknown]).unsqueeze(0), back, mode="bilinear",
+                             padding_mode="border", align_corners=True)[0]
+        logit, invalid = both[0], both[1] > self.unknown_threshold
         # The model keys its layers by (float32) speed, so evaluate each distinct speed once and
         # map the requested ones (the current speed often equals a configured one) back by index.
         distinct = list(dict.fromkeys(float(np.float32(v)) for v in speeds))
-        dense = self.model.costmap(work, geometry.resolution, distinct, self.unknown_threshold,
-                                   self.unknown_cost, torch.bfloat16 if self.autocast else None)
-        layers_by_speed = list(dense.costs.values())
+        bias = m.speed_logit(distinct).float().tolist()
+        by_speed = [torch.sigmoid(logit + b).masked_fill_(invalid, self.unknown_cost).cpu().numpy() for b in bias]
         which = [distinct.index(float(np.float32(v))) for v in speeds]
-        stack = torch.stack(layers_by_speed + [(dense.unknown_fraction > self.unknown_threshold).float()])
-        if rotate:
-            stack = F.grid_sample(stack.unsqueeze(0), inv, mode="bilinear", align_corners=False,
-                                  padding_mode="border")[0]
-        out = stack.cpu().numpy()
-        unknown = out[-1] > 0.5
-        costs = []
-        for k in which:
-            c = out[k].astype(np.float32)
-            c[unknown] = self.unknown_cost
-            costs.append(c)
-        return costs, unknown, int(dense.image_logit.numel())
-
-    def _sampler_cache(self, geometry: GridGeometry, pose):
-        # The sampling grids depend only on the geometry's size and the yaw (positions are relative
-        # to the map centre), so cache by (rows, cols, res, yaw rounded to 0.1 degree).
-        key = (geometry.rows, geometry.cols, geometry.resolution, round(math.degrees(pose[2]) * 10))
-        cache = getattr(self, "_samplers", None)
-        if cache is None or cache[0] != key:
-            rel = GridGeometry(geometry.resolution, geometry.rows, geometry.cols, 0.0, 0.0)
-            yaw = math.radians(key[3] / 10)
-            self._samplers = (key, self._heading_frame_sampler(rel, (0.0, 0.0, yaw)))
-        return self._samplers[1]
+        # A layer requested twice (the current speed is a configured one) is copied, not shared.
+        costs = [by_speed[k] if which.index(k) == n else by_speed[k].copy() for n, k in enumerate(which)]
+        return costs, invalid.cpu().numpy(), int(grid.numel())

@@ -78,6 +78,87 @@ def test_patch_path_cost_boundary_lies_on_the_terrain_boundary(axis, yaw):
     assert abs(crossing(line, pos, 0.5) - boundary) <= 0.2
 
 
+def red_dense_model():
+    """A dense model whose image logit is linear in the window's mean (normalised) red, cost 0.8 on
+    pure red and 0.2 on none (as :func:`red_model`), independent of the speed. Every conv is a box
+    mean carried through the ReLUs as a (positive part, negative part) channel pair."""
+    m = build_model({"type": "dense-fourier-vel"})
+    with torch.no_grad():
+        for p in m.parameters():
+            p.zero_()
+        for mod in m.trunk:
+            if isinstance(mod, torch.nn.Conv2d):
+                k = mod.weight.shape[-1]
+                w = 1.0 / (k * k)
+                if mod is m.trunk[0]:  # input: channel 0 is red
+                    mod.weight[0, 0], mod.weight[1, 0] = w, -w
+                else:
+                    mod.weight[0, 0], mod.weight[0, 1], mod.weight[1, 0], mod.weight[1, 1] = w, -w, -w, w
+            elif isinstance(mod, torch.nn.BatchNorm2d):
+                mod.running_mean.zero_()
+                mod.running_var.fill_(1.0 - mod.eps)
+                mod.weight.fill_(1.0)
+        m.img_fc.weight[0, 0], m.img_fc.weight[0, 1] = 1.0, -1.0
+        lo, hi = (0.0 - 0.485) / 0.229, (1.0 - 0.485) / 0.229  # normalised red of r = 0 and r = 1
+        gain = 2 * math.log(4.0) / (hi - lo)  # logit(0.8) - logit(0.2) across the boundary
+        m.head.weight[0, 0] = gain
+        m.head.bias[0] = -gain * 0.5 * (lo + hi)
+    return m.eval()
+
+
+def trunk_offcentre_m(m) -> float:
+    """How far forward (and left) of the patch centre the dense model's window is centred, in m.
+
+    Its valid convolutions read only the first ``covered`` of a patch's P pixels per axis (each
+    trunk output sees ``rf`` pixels, outputs are ``stride`` apart), so the window a cost answers
+    for is centred (P - covered) / 2 pixels toward row 0 / column 0 (front / left). The dense value
+    at a cell equals the patch model on the patch centred there (test_models), so the costmap
+    carries the same offset; it is the model's, not the inference's.
+    """
+    rf, jump = 1, 1
+    for s in m.config["trunk_strides"]:
+        rf += 2 * jump
+        jump *= s
+    covered = m.stride * (m.window - 1) + rf
+    return 0.5 * (m.work_pixels - covered) * m.work_resolution_m
+
+
+@pytest.mark.parametrize("axis,yaw", [("x", 0.0), ("y", 0.0), ("x", 0.7), ("y", -2.2), ("x", 2.9), ("y", 1.3)])
+def test_dense_path_cost_boundary_lies_on_the_terrain_boundary(axis, yaw):
+    # The dense path resamples the map into the heading frame at the model's working resolution
+    # and samples the coarse window grid back: a shift, flip, transposition or stretch in either
+    # step moves the crossing (map rows and columns both tested, headings in all 4 quadrants).
+    g = GridGeometry(0.05, 160, 120, 10.0, -5.0)
+    boundary = 10.37 if axis == "x" else -4.63
+    layers = red_half_map(g, axis, boundary)
+    # Where the boundary lies in the rasterised map: half-way between the last red cell centre
+    # and the first other one (0.02 m before the true line here).
+    rr, cc = np.meshgrid(np.arange(g.rows), np.arange(g.cols), indexing="ij")
+    x, y = g.position(rr, cc)
+    coord = x if axis == "x" else y
+    in_map = 0.5 * (coord[layers["r"] > 0.5].max() + coord[layers["r"] < 0.5].min())
+    m = red_dense_model()
+    d = trunk_offcentre_m(m)
+    assert 0.0 < d < 0.1  # 1.5 of 64 pixels for the shipped architecture
+    # The cost at a cell answers for the window centred d forward and d left of it: the crossing
+    # sits where that window is centred on the boundary.
+    fwd_left = np.array([math.cos(yaw) - math.sin(yaw), math.sin(yaw) + math.cos(yaw)]) * d
+    expected = in_map - fwd_left[0 if axis == "x" else 1]
+    for bf16 in (False, True):
+        p = CostmapPredictor(m, speeds=(3.0, 5.0), method="dense", autocast=bf16)
+        out = p.predict(layers, g, (10.0, -5.0, yaw), 4.0).layers
+        assert set(out) == {"cost", "cost_v3.0", "cost_v5.0", "unknown"}
+        if axis == "x":
+            line, pos = out["cost"][20:-20, g.cols // 2], x[20:-20, g.cols // 2]
+        else:
+            line, pos = out["cost"][g.rows // 2, 20:-20], y[g.rows // 2, 20:-20]
+        assert np.isclose(line[np.argmin(pos)], 0.8, atol=0.03)  # red side
+        assert np.isclose(line[np.argmax(pos)], 0.2, atol=0.03)
+        err = crossing(line, pos, 0.5) - expected
+        assert abs(err) <= 0.01, f"bf16 {bf16}: cost boundary {err:+.3f} m from where it should be"
+        np.testing.assert_allclose(out["cost_v3.0"], out["cost_v5.0"])  # this model ignores speed
+
+
 def test_unknown_patches_get_the_unknown_cost_and_are_flagged():
     g = GridGeometry(0.05, 120, 120)
     layers = red_half_map(g, "x", 0.0)
