@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shlex
 import subprocess
@@ -192,9 +193,12 @@ def build_parser() -> argparse.ArgumentParser:
         prog="hdif experiment",
         description="Reproducible experiments. `hdif experiment learning`: record proving-ground bags, build the "
                     "data set, train every model over several seeds, evaluate, write the results into docs/. "
+                    "`hdif experiment transfer`: the ATV model on Warthog data, zero-shot / fine-tuned / from "
+                    "scratch (its own options: hdif experiment transfer --help). "
                     "Stages already complete are skipped (rerun the same command to continue).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("name", choices=("learning",), help="which experiment")
+    p.add_argument("name", choices=("learning", *OTHER_EXPERIMENTS),
+                   help="which experiment (`hdif experiment NAME --help` for each one's options)")
     p.add_argument("--out", default=None, help="working directory for bags, data set, runs (default data/learning, "
                                                "data/learning-quick with --quick)")
     p.add_argument("--docs", default=None, help="where eval writes the table/plots (default docs; "
@@ -224,6 +228,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in OTHER_EXPERIMENTS:  # experiments with their own options: sections below
+        return OTHER_EXPERIMENTS[argv[0]](argv[1:])
     a = build_parser().parse_args(argv)
     if a.quick:
         a.bags, a.duration, a.epochs, a.dense_epochs = 2, 30.0, 1, 1
@@ -329,6 +336,444 @@ def main(argv=None) -> int:
     r.stage("total (this invocation)", time.perf_counter() - t_all)
     r.log(f"experiment learning finished in {time.perf_counter() - t_all:.0f} s; results in {docs}")
     return 0
+
+
+# =====================================================================================================
+# `hdif experiment transfer`: the ATV model on the Warthog (issue 7, item 4). Its own section and
+# parser; `main` above hands `transfer` over through OTHER_EXPERIMENTS (bottom of the file).
+# =====================================================================================================
+#
+# The paper fine-tunes its ATV base model with 9.5k training / 1.3k validation frames collected on
+# the Warthog (§IV-A) and shows the fine-tuned model in closed loop only; it reports no validation
+# loss for the transfer. Here the same is done in the proving ground, and measured on the Warthog's
+# val split: the ATV model as it is (zero-shot), fine-tuned from it, and the same architecture
+# trained from scratch on the Warthog data with the same epoch budget.
+#
+# Stages (each skipped when its output is complete; rerun the command to continue):
+# 1. record  -- `hdif record-sim --robot warthog` (data_collection controller; the Warthog's 5 m/s
+#               cap makes it 1-5 m/s), world seeds --first-seed.. so the worlds differ from the
+#               ATV's training drives (seeds 1-12): the zero-shot model has not seen these terrains.
+# 2. dataset -- `hdif dataset --profile sim_warthog` (0.05 m cells like sim_atv, val_fraction 0.12 for
+#               the paper's 9.5k/1.3k ratio, cost statistics fitted on the Warthog's own train split).
+# 3. train   -- for every seed: fine-tune (`hdif train --init-from`) and scratch (the checkpoint's
+#               exact architecture, fresh weights), same epochs and batch; optionally an lr sweep.
+# 4. eval    -- `hdif eval` per group (they share a model type, so one call would pool them).
+# 5. results -- docs/results/transfer.{csv,md}; the best fine-tuned seed is copied to --dest.
+
+TRANSFER_CSV_COLUMNS = ("model", "init", "epochs", "train_windows", "val_windows", "val_mse", "wall_s",
+                        "seed", "lr", "cpu_s", "label")
+TRANSFER_BEGIN = "<!-- hdif experiment transfer: begin -->"
+TRANSFER_END = "<!-- hdif experiment transfer: end -->"
+TRANSFER_PAPER = ("the paper (§IV-A): the ATV base model fine-tuned with 9.5k train / 1.3k val Warthog frames; "
+                  "no validation loss reported, closed loop only (UGV-Hill-Base-Right: 5/5 runs take the concrete "
+                  "path around the grass; UGV-Forest-Fork: 3/3 take the smoother fork)")
+
+
+class MeasuredRunner(Runner):
+    """A Runner that also records each command's CPU time and the load average after it: on the
+    shared 2-core machine wall time says as much about the other users as about the command."""
+
+    def __init__(self, out: Path, dry_run: bool = False):
+        super().__init__(out, dry_run)
+        self.last_cpu = 0.0
+
+    @staticmethod
+    def children_cpu() -> float:
+        import resource
+
+        ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return ru.ru_utime + ru.ru_stime
+
+    def hdif(self, *args: str) -> float:
+        c0, n = self.children_cpu(), len(self.timings["commands"])
+        dt = super().hdif(*args)
+        self.last_cpu = self.children_cpu() - c0
+        if len(self.timings["commands"]) > n:
+            self.timings["commands"][-1].update(cpu_seconds=round(self.last_cpu, 1),
+                                                loadavg_1m=round(os.getloadavg()[0], 2))
+            self.save()
+        return dt
+
+
+def transfer_plan(seeds, finetune_lr: float, scratch_lr: float, sweep_lrs=(), sweep_seed: int = 0) -> list[dict]:
+    """Training runs in the order they run: fine-tune and scratch per seed (a run cut short still has
+    matched pairs), then the fine-tuning lr sweep at ``sweep_seed`` (lrs equal to ``finetune_lr``
+    are the main run already and are left out)."""
+    runs = []
+    for s in seeds:
+        runs.append({"group": "finetune", "label": "fine-tuned", "init": "atv", "seed": s, "lr": finetune_lr})
+        runs.append({"group": "scratch", "label": "scratch", "init": "scratch", "seed": s, "lr": scratch_lr})
+    for lr in sweep_lrs:
+        if not math.isclose(lr, finetune_lr, rel_tol=1e-9):
+            runs.append({"group": f"finetune-lr{lr:g}", "label": f"fine-tuned lr={lr:g}", "init": "atv",
+                         "seed": sweep_seed, "lr": lr})
+    return runs
+
+
+def read_models_csv(path: Path) -> dict:
+    """eval's models.csv -> {seed: (train_mse, val_mse)}."""
+    import csv
+
+    with open(path) as f:
+        return {int(r["seed"]): (float(r["train_mse"]), float(r["val_mse"])) for r in csv.DictReader(f)}
+
+
+def transfer_rows(init_label: str, model_type: str, counts: dict, zero_shot: dict, groups: dict, runs: list,
+                  run_times: dict) -> list[dict]:
+    """transfer.csv rows: the zero-shot model, then every training run with its val MSE."""
+    rows = []
+    for seed, (_, val) in sorted(zero_shot.items()):
+        rows.append({"model": model_type, "init": init_label, "epochs": 0, "train_windows": 0,
+                     "val_windows": counts["val"], "val_mse": val, "wall_s": 0.0, "seed": seed, "lr": "",
+                     "cpu_s": 0.0, "label": "zero-shot"})
+    for run in runs:
+        res = groups.get(run["group"], {}).get(run["seed"])
+        if res is None:
+            continue
+        t = run_times.get(f"{run['group']}/seed{run['seed']}", {})
+        rows.append({"model": model_type, "init": init_label if run["init"] == "atv" else "scratch",
+                     "epochs": t.get("epochs", ""), "train_windows": counts["train"], "val_windows": counts["val"],
+                     "val_mse": res[1], "wall_s": t.get("wall_s", ""), "seed": run["seed"], "lr": run["lr"],
+                     "cpu_s": t.get("cpu_s", ""), "label": run["label"]})
+    return rows
+
+
+def write_transfer_csv(path: Path, rows: list[dict]) -> None:
+    import csv
+    import io
+
+    from hdif.checkpoint import atomic_write_bytes
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=TRANSFER_CSV_COLUMNS, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (f"{r[k]:.6f}" if k == "val_mse" else f"{r[k]:.1f}" if k in ("wall_s", "cpu_s") and r[k] != ""
+                        else f"{r[k]:g}" if k == "lr" and r[k] != "" else r[k]) for k in TRANSFER_CSV_COLUMNS})
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, buf.getvalue().encode())
+    os.chmod(path, 0o644)
+
+
+def _mean_std(values) -> tuple[float, float]:
+    v = [float(x) for x in values]
+    m = sum(v) / len(v)
+    s = math.sqrt(sum((x - m) ** 2 for x in v) / (len(v) - 1)) if len(v) > 1 else 0.0
+    return m, s
+
+
+def transfer_summary(rows: list[dict]) -> list[dict]:
+    """One line per label (zero-shot, fine-tuned, scratch, sweep lrs): val MSE mean ± sample std over
+    seeds, mean wall and CPU seconds."""
+    out, order = {}, []
+    for r in rows:
+        if r["label"] not in out:
+            order.append(r["label"])
+            out[r["label"]] = []
+        out[r["label"]].append(r)
+    summary = []
+    for label in order:
+        rs = out[label]
+        m, s = _mean_std(r["val_mse"] for r in rs)
+        walls = [r["wall_s"] for r in rs if r["wall_s"] != ""]
+        cpus = [r["cpu_s"] for r in rs if r["cpu_s"] != ""]
+        summary.append({"label": label, "init": rs[0]["init"], "epochs": rs[0]["epochs"], "lr": rs[0]["lr"],
+                        "train_windows": rs[0]["train_windows"], "n": len(rs), "val_mean": m, "val_std": s,
+                        "seeds": [r["seed"] for r in rs],
+                        "wall_s": sum(walls) / len(walls) if walls else None,
+                        "cpu_s": sum(cpus) / len(cpus) if cpus else None})
+    return summary
+
+
+def machine_info() -> dict:
+    import platform
+
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import torch
+
+    return {"cpu": cpu, "cores": os.cpu_count(), "os": platform.platform(), "python": platform.python_version(),
+            "torch": torch.__version__, "loadavg": [round(x, 2) for x in os.getloadavg()]}
+
+
+def transfer_block(summary, rows, info: dict) -> str:
+    """The generated part of transfer.md (between the markers)."""
+    def x100(v):
+        return f"{100 * v:.2f}"
+
+    L = [TRANSFER_BEGIN, "<!-- generated by `hdif experiment transfer`; edit the text outside the markers -->", ""]
+    L += [f"Warthog val split: {info['counts']['val']} windows; train split: {info['counts']['train']} windows "
+          f"(paper: 9.5k / 1.3k). Val MSE ×10⁻², mean ± sample std over seeds.", "",
+          "| model | Warthog training | epochs | lr | val MSE ×10⁻² | seeds | wall s / run | CPU s / run |",
+          "|---|---|---|---|---|---|---|---|",
+          f"| constant (Warthog train mean) | closed form | — | — | {x100(info['constant_val_mse'])} | — | — | — |"]
+    for s in summary:
+        what = ("none (zero-shot)" if s["label"] == "zero-shot" else
+                f"fine-tuned from `{s['init']}`" if s["init"] != "scratch" else "from scratch, same architecture")
+        pm = f"{x100(s['val_mean'])} ± {x100(s['val_std'])}" if s["n"] > 1 else x100(s["val_mean"])
+        wall = "—" if not s["wall_s"] else f"{s['wall_s']:.0f}"
+        cpu = "—" if not s["cpu_s"] else f"{s['cpu_s']:.0f}"
+        lr = f"{s['lr']:g}" if s["lr"] != "" else "—"
+        seeds = "— (the ATV model)" if s["label"] == "zero-shot" else ", ".join(map(str, s["seeds"]))
+        L.append(f"| {s['label']} | {what} | {s['epochs']} | {lr} | {pm} | {seeds} | {wall} | {cpu} |")
+    by = {s["label"]: s for s in summary}
+    if "zero-shot" in by and "fine-tuned" in by:
+        z, f = by["zero-shot"]["val_mean"], by["fine-tuned"]["val_mean"]
+        L += ["", f"Fine-tuning lowers the Warthog val MSE by {100 * (z - f) / z:.0f} % against the ATV model zero-shot."]
+        if "scratch" in by:
+            sc = by["scratch"]["val_mean"]
+            L.append(f"Against the same architecture from scratch with the same budget, the fine-tuned model's val MSE "
+                     f"is {100 * abs(sc - f) / sc:.0f} % {'lower' if f < sc else 'higher'}.")
+    L += ["", f"Beside {TRANSFER_PAPER}.", "",
+          "Per run (docs/results/transfer.csv):", "",
+          "| label | seed | epochs | lr | val MSE ×10⁻² | wall s | CPU s |", "|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lr = f"{r['lr']:g}" if r["lr"] != "" else "—"
+        wall = f"{r['wall_s']:.0f}" if r["wall_s"] != "" else "—"
+        cpu = f"{r['cpu_s']:.0f}" if r["cpu_s"] != "" else "—"
+        L.append(f"| {r['label']} | {r['seed']} | {r['epochs']} | {lr} | {x100(r['val_mse'])} | {wall} | {cpu} |")
+    st_w, st_a = info["stats"], info["init_stats"] or {}
+    L += ["", "**Data.** " + f"{len(info['bags'])} Warthog drives on proving_ground (world seeds "
+          f"{info['bag_seeds'][0]}-{info['bag_seeds'][-1]}, at most {info['duration']:g} simulated s each, data_collection "
+          f"controller, 1-5 m/s), `hdif dataset --profile sim_warthog` (0.05 m cells). IMU-cost statistics: Warthog "
+          f"{st_w.get('method')} min {st_w.get('min', float('nan')):.4g}, max {st_w.get('max', float('nan')):.4g}; the ATV "
+          f"model's {st_a.get('method')} min {st_a.get('min', float('nan')):.4g}, max {st_a.get('max', float('nan')):.4g} "
+          "(each robot's labels are normalised by its own bandpower range, so the zero-shot model also meets another "
+          "label scale)."]
+    L += ["", f"**Machine.** {info['machine']['cpu']}, {info['machine']['cores']} cores, shared with other "
+          f"engineers' jobs; {info['machine']['os']}, Python {info['machine']['python']}, torch "
+          f"{info['machine']['torch']}. Load average (1/5/15 min) at the start {info['load_start']}, at the end "
+          f"{info['machine']['loadavg']}. Torch threads: {info['threads'] or 'default'}.", "",
+          "**Stages** (wall / CPU seconds of the child processes, summed over invocations):", "",
+          "| stage | wall s | CPU s |", "|---|---|---|"]
+    for name, st in info["stages"].items():
+        L.append(f"| {name} | {st.get('seconds', 0):.0f} | {st.get('cpu_seconds', 0):.0f} |")
+    L += ["", "**Commands** (each as run, in order; `hdif experiment transfer` runs them):", "", "```"]
+    L += info["commands"] + ["```"]
+    if info.get("published"):
+        p = info["published"]
+        L += ["", f"Published: `{p['dest']}` = fine-tuned seed {p['seed']} (lowest val MSE of the fine-tuned seeds, "
+              f"{100 * p['val_mse']:.2f} ×10⁻²), for the closed-loop runs on Warthog courses."]
+    L.append(TRANSFER_END)
+    return "\n".join(L) + "\n"
+
+
+def write_marked_doc(doc: Path, block: str, title: str) -> None:
+    """Replace the text between the transfer markers of ``doc`` (create or append when absent)."""
+    from hdif.checkpoint import atomic_write_bytes
+
+    if doc.exists():
+        text = doc.read_text()
+        nb, ne = text.count(TRANSFER_BEGIN), text.count(TRANSFER_END)
+        if nb != ne or nb > 1 or (nb == 1 and text.index(TRANSFER_END) < text.index(TRANSFER_BEGIN)):
+            raise ExperimentError(f"{doc}: malformed transfer markers ({nb} begin, {ne} end); fix the file by hand")
+        if nb == 1:
+            i, j = text.index(TRANSFER_BEGIN), text.index(TRANSFER_END) + len(TRANSFER_END) + 1
+            text = text[:i] + block + text[j:]
+        else:
+            text = text.rstrip("\n") + "\n\n" + block
+    else:
+        text = f"# {title}\n\n" + block
+    doc.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(doc, text.encode())
+    os.chmod(doc, 0o644)
+
+
+def build_transfer_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="hdif experiment transfer",
+        description="Transfer to the Warthog (paper §IV-A): record Warthog drives in the proving ground, build a "
+                    "~9.5k/1.3k-window data set, fine-tune the shipped ATV model on it and train the same "
+                    "architecture from scratch with the same budget, and compare them with the ATV model zero-shot "
+                    "on the Warthog val split. Writes docs/results/transfer.{csv,md}; the best fine-tuned seed goes "
+                    "to --dest for closed-loop runs. Default budget: about 40 min wall on the shared 2-core CPU "
+                    "(5 drives; 2 epochs x 3 seeds x fine-tuned/scratch, plus 2 sweep lrs). Stages already "
+                    "complete are skipped (rerun the same command to continue).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--out", default=None, help="working directory (default data/transfer, data/transfer-quick with --quick)")
+    p.add_argument("--docs", default=None, help="transfer.csv/.md go to DOCS/results (default docs; <out>/docs with --quick)")
+    p.add_argument("--init", default="models/dense_sim_atv", help="the ATV model (checkpoint stem) to transfer")
+    p.add_argument("--bags", type=int, default=5, help="Warthog drives (5 x the ~610 m route: ~9.6k train / 1.2k val)")
+    p.add_argument("--first-seed", type=int, default=101,
+                   help="world seed of the first drive (the ATV model's drives used 1-12: these worlds are new to it)")
+    p.add_argument("--duration", type=float, default=300.0,
+                   help="simulated seconds per drive at most (a drive ends when the route is driven once: ~205-235 s)")
+    p.add_argument("--epochs", type=int, default=2, help="epochs for both the fine-tuned and the scratch model")
+    p.add_argument("--batch-size", type=int, default=64, help="training batch (as the ATV model's)")
+    p.add_argument("--finetune-lr", type=float, default=1e-4,
+                   help="Adam lr for fine-tuning (the paper's 1e-5-3e-5 is for 50 epochs at batch 1024)")
+    p.add_argument("--scratch-lr", type=float, default=3e-4, help="Adam lr from scratch (the paper's, and the ATV model's)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
+    p.add_argument("--lr-sweep", type=float, nargs="*", default=[3e-5, 3e-4],
+                   help="extra fine-tuning lrs, one run each at the first seed (reported as their own rows)")
+    p.add_argument("--train-eval-samples", type=int, default=2048,
+                   help="train-split samples for eval's train MSE (fixed random subset); val is always all of val")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads for training")
+    p.add_argument("--dest", default="data/models/dense_sim_warthog",
+                   help="checkpoint stem the best fine-tuned seed is copied to")
+    p.add_argument("--quick", action="store_true", help="a smoke run in minutes: 2 drives x 40 s, 1 epoch, one seed")
+    p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    return p
+
+
+def main_transfer(argv=None) -> int:
+    import shutil
+
+    import numpy as np
+    import yaml
+
+    from hdif import checkpoint as ckpt
+    from hdif import shards
+
+    a = build_transfer_parser().parse_args(argv)
+    if a.quick:
+        a.bags, a.duration, a.epochs, a.seeds, a.lr_sweep, a.train_eval_samples = 2, 40.0, 1, [0], [], 256
+        if a.dest == "data/models/dense_sim_warthog":
+            a.dest = str(Path(a.out or "data/transfer-quick") / "models" / "dense_sim_warthog")
+    out = Path(a.out or ("data/transfer-quick" if a.quick else "data/transfer"))
+    docs = Path(a.docs or (out / "docs" if a.quick else "docs"))
+    for name in ("bags", "epochs", "batch_size"):
+        if getattr(a, name) < 1:
+            print(f"hdif experiment transfer: error: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
+            return 2
+    if a.duration <= 0 or a.finetune_lr <= 0 or a.scratch_lr <= 0 or any(lr <= 0 for lr in a.lr_sweep):
+        print("hdif experiment transfer: error: --duration and the learning rates must be > 0", file=sys.stderr)
+        return 2
+    if a.first_seed < 0 or a.train_eval_samples < 0:
+        print("hdif experiment transfer: error: --first-seed and --train-eval-samples must be >= 0", file=sys.stderr)
+        return 2
+    try:
+        _, init_meta = ckpt.read_checkpoint(a.init)
+    except ckpt.CheckpointError as e:
+        print(f"hdif experiment transfer: error: --init: {e}", file=sys.stderr)
+        return 2
+    model_type = init_meta["model"]["type"]
+    out.mkdir(parents=True, exist_ok=True)
+    r = MeasuredRunner(out, a.dry_run)
+    load_start = [round(x, 2) for x in os.getloadavg()]
+    t_all, c_all = time.perf_counter(), MeasuredRunner.children_cpu()
+
+    def stage(name, t0, c0, **info):
+        prev = r.timings["stages"].get(name, {})
+        r.stage(name, time.perf_counter() - t0, **info)
+        r.timings["stages"][name]["cpu_seconds"] = round(prev.get("cpu_seconds", 0.0) + MeasuredRunner.children_cpu() - c0, 1)
+        r.save()
+
+    try:
+        # 1. record
+        bag_dir = out / "bags"
+        bag_dir.mkdir(exist_ok=True)
+        seeds = list(range(a.first_seed, a.first_seed + a.bags))
+        bags = [bag_dir / f"proving_ground_warthog_seed{s}.bag" for s in seeds]
+        t0, c0 = time.perf_counter(), MeasuredRunner.children_cpu()
+        for seed, bag in zip(seeds, bags):
+            if bag.exists():
+                r.log(f"record: {bag} exists, kept")
+                continue
+            r.hdif("record-sim", "--out", str(bag), "--course", "proving_ground", "--robot", "warthog",
+                   "--controller", "data_collection", "--duration", f"{a.duration:g}", "--seed", str(seed))
+        stage("record", t0, c0, bags=len(bags), sim_seconds_each=a.duration)
+
+        # 2. dataset
+        data = out / "dataset"
+        t0, c0 = time.perf_counter(), MeasuredRunner.children_cpu()
+        r.hdif("dataset", *map(str, bags), "--profile", "sim_warthog", "--out", str(data), "--quiet")
+        counts, stats = {"train": 0, "val": 0}, {}
+        if not a.dry_run:
+            man = shards.read_manifest(data)
+            counts, stats = man["counts"], man["metadata"].get("cost_statistics") or {}
+            r.log(f"dataset: {counts}")
+        stage("dataset", t0, c0, counts=counts)
+
+        # 3. train. Scratch gets the init checkpoint's exact model config (Fourier B included), so
+        # "same architecture" holds whatever this version's defaults are.
+        scratch_cfg = out / "configs" / "scratch-model.yaml"
+        if not a.dry_run:
+            scratch_cfg.parent.mkdir(exist_ok=True)
+            scratch_cfg.write_text(yaml.safe_dump({"model": init_meta["model"]}, sort_keys=True))
+        runs = transfer_plan(a.seeds, a.finetune_lr, a.scratch_lr, a.lr_sweep, a.seeds[0])
+        run_times = r.timings.setdefault("runs", {})
+        for run in runs:
+            run_out = out / "runs" / run["group"] / f"{model_type}-seed{run['seed']}"
+            run["checkpoint"] = str(run_out / "model")
+            if (run_out / "model.json").exists():
+                r.log(f"train: {run_out} done, kept")
+                continue
+            args = ["train", "--data", str(data), "--out", str(run_out), "--model", model_type,
+                    "--seed", str(run["seed"]), "--epochs", str(a.epochs), "--batch-size", str(a.batch_size),
+                    "--lr", f"{run['lr']:g}", "--no-progress"]
+            args += ["--init-from", a.init] if run["init"] == "atv" else ["--config", str(scratch_cfg)]
+            if a.threads:
+                args += ["--threads", str(a.threads)]
+            t0, c0 = time.perf_counter(), MeasuredRunner.children_cpu()
+            dt = r.hdif(*args)
+            run_times[f"{run['group']}/seed{run['seed']}"] = {"wall_s": round(dt, 1), "cpu_s": round(r.last_cpu, 1),
+                                                              "epochs": a.epochs, "lr": run["lr"]}
+            stage(f"train/{run['group']}", t0, c0)
+
+        # 4. eval, one call per group
+        t0, c0 = time.perf_counter(), MeasuredRunner.children_cpu()
+        groups = {"zero-shot": [a.init]}
+        for run in runs:
+            groups.setdefault(run["group"], []).append(run["checkpoint"])
+        results = {}
+        for group, ckpts in groups.items():
+            ev_out = out / "eval" / group
+            args = ["eval", "--data", str(data), "--models", *ckpts, "--out", str(ev_out), "--doc",
+                    str(ev_out / "eval.md"), "--train-on-data", "--train-samples", str(a.train_eval_samples)]
+            if group.startswith("finetune-lr"):
+                args.append("--no-plots")
+            r.hdif(*args)
+            if not a.dry_run:
+                results[group] = read_models_csv(ev_out / "results" / "models.csv")
+        stage("eval", t0, c0)
+        if a.dry_run:
+            return 0
+
+        # 5. results and the published model
+        published = publish_best(out / "eval" / "finetune" / "results" / "models.csv", out / "runs" / "finetune",
+                                 model_type, Path(a.dest))
+        r.log(f"best fine-tuned seed: {published}")
+        r.timings["published"] = published
+        zero = results.pop("zero-shot")
+        rows = transfer_rows(a.init, model_type, counts, zero, results, runs, run_times)
+        res_dir = docs / "results"
+        write_transfer_csv(res_dir / "transfer.csv", rows)
+        for group, name in (("zero-shot", "zero_shot"), ("finetune", "finetuned"), ("scratch", "scratch")):
+            png = out / "eval" / group / "results" / f"pred_vs_imu_{model_type}.png"
+            if png.exists():
+                shutil.copyfile(png, res_dir / f"transfer_pred_vs_imu_{name}.png")
+        train = shards.ShardDataset(data, "train", verify=False)
+        val = shards.ShardDataset(data, "val", verify=False)
+        tc = train.get_array("cost", np.arange(len(train))).double()
+        vc = val.get_array("cost", np.arange(len(val))).double()
+        stage("total", t_all, c_all)
+        commands, seen = [], set()
+        for c in r.timings["commands"]:
+            if c["command"] not in seen:
+                seen.add(c["command"])
+                commands.append(c["command"])
+        info = {"counts": counts, "constant_val_mse": float(((vc - tc.mean()) ** 2).mean()), "stats": stats,
+                "init_stats": init_meta.get("cost_statistics"), "bags": bags, "bag_seeds": seeds,
+                "duration": a.duration, "machine": machine_info(), "load_start": load_start, "threads": a.threads,
+                "stages": r.timings["stages"], "commands": commands, "published": published}
+        write_marked_doc(res_dir / "transfer.md", transfer_block(transfer_summary(rows), rows, info),
+                         "Transfer: the ATV model on the Warthog")
+        r.log(f"experiment transfer finished in {time.perf_counter() - t_all:.0f} s; {res_dir / 'transfer.md'}")
+    except ExperimentError as e:
+        print(f"hdif experiment transfer: error: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+# Experiments with their own parsers, dispatched by `main` on the first argument.
+OTHER_EXPERIMENTS = {"transfer": main_transfer}
 
 
 if __name__ == "__main__":

@@ -230,7 +230,7 @@ def test_config_validation():
     assert ds.DatasetConfig.from_dict(ds.DatasetConfig().to_dict()) == ds.DatasetConfig()
 
 
-@pytest.mark.parametrize("name", ["sim_atv", "tartandrive"])
+@pytest.mark.parametrize("name", ["sim_atv", "sim_warthog", "tartandrive"])
 def test_shipped_profiles_load(name):
     p = ds.load_dataset_profile(name)
     assert p.imu == costmod.load_profile(name)  # the imu_cost section is the cost module's
