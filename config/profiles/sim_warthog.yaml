@@ -1,4 +1,5 @@
-# Proving-ground Warthog profile (the paper's second robot, config/robots/warthog.yaml): the same IMU
+# Proving-ground Warthog profile (the paper's second robot, config/robots/warthog.yaml). The imu_cost section
+# must equal hdif.cost.BUILTIN_PROFILES["sim_warthog"] (test/unit/test_cost.py checks this). The same IMU
 # cost definition and patch geometry as sim_atv, so a model trained on the ATV reads these patches
 # unchanged and only the robot's response to the terrain differs. The IMU runs at 200 Hz (rate read
 # from the stamps). No statistics are shipped: they are fitted on the Warthog train split

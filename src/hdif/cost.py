@@ -332,6 +332,16 @@ BUILTIN_PROFILES = {
         "gap_factor": 3.0,
         "stats": None,
     },
+    # The proving ground's Warthog (hdif experiment transfer): the same definition; its statistics are
+    # fitted on its own drives, so its labels are normalised by its own bandpower range.
+    "sim_warthog": {
+        "name": "sim_warthog",
+        "window_s": 1.0,
+        "band_hz": [1.0, 30.0],
+        "rate_hz": None,
+        "gap_factor": 3.0,
+        "stats": None,
+    },
 }
 
 
