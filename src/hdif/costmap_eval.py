@@ -107,15 +107,23 @@ def drive_and_predict(course, predictor=None, robot: str = "atv", seed: int = 0,
                        np.asarray(tr_v))
 
 
-def imu_cost_by_class(rec: DriveRecord, profile: str = "sim_atv", hop_s: float = 0.5, min_speed: float = 0.5):
+def imu_cost_by_class(rec: DriveRecord, profile: str = "sim_atv", hop_s: float = 0.5, min_speed: float = 0.5,
+                      pure: bool = True):
     """Mean IMU cost (1 s windows every ``hop_s``, normalised on this drive) per class under the
-    vehicle at the window's end; windows slower than ``min_speed`` are skipped."""
+    vehicle at the window's end; windows slower than ``min_speed`` are skipped, and with ``pure``
+    so are windows during which the class under the vehicle changed (a window half on the
+    previous class would credit that class's vibration to this one)."""
     prof = load_profile(profile)
     ends = np.arange(rec.imu_t[0] + prof.window_s, rec.imu_t[-1], hop_s)
     res = imu_window_costs(rec.imu_t, rec.imu_az, ends, prof, None)
     k = np.clip(np.searchsorted(rec.truth_t, ends), 0, len(rec.truth_t) - 1)
     cls, v = rec.truth_class[k], rec.truth_speed[k]
     ok = res.valid & (v >= min_speed)
+    if pure:
+        k0 = np.clip(np.searchsorted(rec.truth_t, ends - prof.window_s), 0, len(rec.truth_t) - 1)
+        # Any change within [start, end]: the count of class changes up to each truth sample.
+        changes = np.concatenate([[0], np.cumsum(rec.truth_class[1:] != rec.truth_class[:-1])])
+        ok &= changes[k] == changes[k0]
     stats = fit_stats(res.bandpower[ok], "percentile")
     cost = stats.normalise(res.bandpower)
     out = {}
@@ -151,16 +159,28 @@ def class_cost_table(rec: DriveRecord, profile: str = "sim_atv", min_windows: in
     return rows, rho
 
 
+BOUNDARY_CRITERIA = ("half", "transition")
+
+
 def boundary_offset(snapshot: Snapshot, axis: str, near_class: int, far_class: int, true_position: float,
-                    band: tuple, side_width: float = 1.5):
-    """Offset (m) of the predicted cost boundary from ``true_position``.
+                    band: tuple, side_width: float = 1.5, criterion: str = "half"):
+    """Offset (m) of the predicted cost boundary from ``true_position``, and the contrast.
 
     The boundary is a straight line of constant ``axis`` (``"x"`` or ``"y"``) between ``near_class``
     (below ``true_position``) and ``far_class`` (above). Cells within ``band`` = (lo, hi) of the
-    other coordinate are averaged into a profile along ``axis``; the crossing of the level half-way
-    between the two sides' plateaus (``side_width`` metres beyond the 2 m patch's reach) is the
-    predicted boundary.
+    other coordinate are averaged into a profile along ``axis``; the two sides' plateaus are taken
+    ``side_width`` metres beyond the 2 m patch's reach. The predicted boundary is, by ``criterion``:
+
+    ``"half"``        where the profile crosses half-way between the plateaus: exact for a model
+                      whose cost is linear in how much of the window each class covers;
+    ``"transition"``  the middle of the transition, half-way between where the profile has
+                      covered 10 % and 90 % of the step: a learned model's cost need not be linear
+                      in that share (the proving-ground model's is convex: a window half on cobbles
+                      costs about a quarter of the step, docs/costmap.md), which moves the
+                      half-way crossing into the costlier side while the transition stays centred.
     """
+    if criterion not in BOUNDARY_CRITERIA:
+        raise ValueError(f"boundary_offset: criterion must be one of {BOUNDARY_CRITERIA}, got {criterion!r}")
     g = snapshot.geometry
     rr, cc = np.meshgrid(np.arange(g.rows), np.arange(g.cols), indexing="ij")
     x, y = g.position(rr, cc)
@@ -177,16 +197,23 @@ def boundary_offset(snapshot: Snapshot, axis: str, near_class: int, far_class: i
     hi_side = (pos > true_position + reach) & (pos < true_position + reach + side_width)
     if lo_side.sum() < 3 or hi_side.sum() < 3:
         raise ValueError("boundary_offset: the known map does not cover both sides of the boundary")
-    level = 0.5 * (prof[lo_side].mean() + prof[hi_side].mean())
+    lo, hi = prof[lo_side].mean(), prof[hi_side].mean()
     win = (pos > true_position - reach - side_width) & (pos < true_position + reach + side_width)
-    p, v = pos[win], prof[win] - level
-    flips = np.nonzero(np.diff(np.sign(v)))[0]
-    if len(flips) == 0:
-        raise ValueError("boundary_offset: the predicted cost does not cross between the two sides")
-    k = flips[np.argmin(np.abs(p[flips] - true_position))]
-    crossing = p[k] + (0 - v[k]) * (p[k + 1] - p[k]) / (v[k + 1] - v[k])
-    contrast = float(prof[hi_side].mean() - prof[lo_side].mean())
-    return float(crossing - true_position), contrast
+    p = pos[win]
+
+    def crossing(level):
+        v = prof[win] - level
+        flips = np.nonzero(np.diff(np.sign(v)))[0]
+        if len(flips) == 0:
+            raise ValueError("boundary_offset: the predicted cost does not cross between the two sides")
+        k = flips[np.argmin(np.abs(p[flips] - true_position))]
+        return p[k] + (0 - v[k]) * (p[k + 1] - p[k]) / (v[k + 1] - v[k])
+
+    if criterion == "half":
+        found = crossing(0.5 * (lo + hi))
+    else:
+        found = 0.5 * (crossing(lo + 0.1 * (hi - lo)) + crossing(lo + 0.9 * (hi - lo)))
+    return float(found - true_position), float(hi - lo)
 
 
 def speed_sweep(predictor, speeds=(3.0, 5.0, 7.0, 10.0), course: str = "speed_sweep", seed: int = 0,

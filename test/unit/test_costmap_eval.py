@@ -1,14 +1,19 @@
 """The costmap against the proving ground's ground truth: a gravel patch's cost boundary lies where
 the gravel is (no stretch, no flip, no transposition), through the whole chain a robot runs:
 simulated lidar -> registration by odometry -> scrolling local map -> rotated patches -> model ->
-upsampled costmap. The model here is the sigma_z + RGB + v linear baseline fitted to the ground-truth
-class of patches from the same drive, so the test isolates geometry from learning."""
+upsampled costmap. First with the sigma_z + RGB + v linear baseline fitted to the ground-truth
+class of patches from the same drive (isolates geometry from learning), then with the shipped dense
+model (models/dense_sim_atv): its boundary, and its ranking of five terrain classes against the IMU."""
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from hdif.costmap_eval import boundary_offset, drive_and_predict
+from hdif.checkpoint import load_checkpoint
+from hdif.costmap_eval import (DriveRecord, boundary_offset, class_cost_table, drive_and_predict,
+                               imu_cost_by_class)
 from hdif.features import normalize_patches
 from hdif.infer import CostmapPredictor
 from hdif.models import build_model
@@ -87,4 +92,71 @@ def test_gravel_boundary_lies_on_the_ground_truth(drive):
     # The edge across the drive (x = 70) is not asserted here: measured -0.24 m, of which about
     # -0.1 m is already in the local map's colour layers (the simulated lidar's ray march), an open
     # item of issue 5 (docs/costmap.md).
+
+
+SHIPPED = Path(__file__).resolve().parents[2] / "models" / "dense_sim_atv"
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    model, meta, _ = load_checkpoint(str(SHIPPED))
+    return model
+
+
+def test_shipped_model_boundary_lies_on_the_ground_truth(drive, shipped):
+    # The learned model's cost is convex in the share of cobbles in its window (a half-cobble window
+    # costs about a quarter of the step), so the half-way crossing sits ~0.2 m inside the cobbles
+    # while the transition itself is centred: the geometric check uses the transition's middle.
+    predictor = CostmapPredictor(shipped, speeds=(3.5,), method="dense")
+    for x in (40.0, 50.0):
+        s = snapshot_near(drive, x)
+        out = predictor.predict(s.layers, s.geometry, s.pose[:3], s.pose[3]).layers
+        s.cost, s.unknown = out["cost"], out["unknown"] > 0.5
+        band = (s.pose[0], s.pose[0] + 6.0)
+        offset, contrast = boundary_offset(s, "y", DIRT, GRAVEL, 1.5, band=band, criterion="transition")
+        assert contrast > 0.15, f"the shipped model does not find the cobbles costlier (contrast {contrast:.3f})"
+        assert abs(offset) <= 0.2, f"cost boundary {offset:+.2f} m from the cobbles' edge at x = {x}"
+    # The edge across the drive (x = 70, seen ahead) measures -0.2 to -0.33 m by the same criterion
+    # and is not asserted (docs/costmap.md: the transition ends short on the far, dirt side).
+
+
+CLASSES_COURSE = """
+name: costmap_classes_test
+seed: 5
+background: short_grass
+features:
+  - {type: area, name: concrete, class: concrete, points: [[10, -12], [40, -12], [40, 12], [10, 12]]}
+  - {type: area, name: dirt, class: smooth_dirt, points: [[40, -12], [70, -12], [70, 12], [40, 12]]}
+  - {type: area, name: gravel, class: fine_gravel, points: [[70, -12], [100, -12], [100, 12], [70, 12]]}
+  - {type: area, name: cobbles, class: cobbles, points: [[100, -12], [130, -12], [130, 12], [100, 12]]}
+route: {points: [[0, 0], [170, 0]]}
+waypoint_spacing_m: 50
+"""
+
+
+def test_shipped_model_ranks_terrain_classes_as_the_imu_does(shipped):
+    # Five 30 m pads on a straight drive (grass before and after): ~15 one-second IMU windows per
+    # class, a costmap every second (about 10 s of CPU).
+    predictor = CostmapPredictor(shipped, speeds=(3.0, 5.0, 7.0, 10.0), method="dense")
+    rec = drive_and_predict(parse_course(CLASSES_COURSE), predictor, seed=0, duration_s=48.0, speed=3.5,
+                            predict_every_s=1.0)
+    rows, rho = class_cost_table(rec)
+    names = {r[0] for r in rows}
+    assert names == {"concrete", "smooth_dirt", "fine_gravel", "cobbles", "short_grass"}, names
+    assert rho >= 0.8, f"Spearman {rho:.2f}: " + ", ".join(f"{n} {p:.3f}/{i:.3f}" for n, p, i in rows)
+
+
+def test_imu_windows_across_a_class_change_are_left_out():
+    # 20 s at 200 Hz, the class changes at t = 10 s; the vibration is strong only on class 1.
+    t = np.arange(0, 20, 0.005)
+    rng = np.random.default_rng(0)
+    az = 9.81 + rng.normal(0, 0.05, len(t)) + np.where(t >= 10, 3.0 * np.sin(2 * np.pi * 12 * t), 0.0)
+    tr_t = np.arange(0, 20, 0.01)
+    rec = DriveRecord([], t, az, tr_t, (tr_t >= 10).astype(int), np.full(len(tr_t), 3.0))
+    pure = imu_cost_by_class(rec)
+    mixed = imu_cost_by_class(rec, pure=False)
+    # The windows ending just after the change hold mostly class-0 calm: with them class 1's mean
+    # drops; the pure mean keeps only windows wholly on class 1.
+    assert pure[1][1] < mixed[1][1]
+    assert pure[1][0] > mixed[1][0]
 
