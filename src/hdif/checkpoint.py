@@ -17,6 +17,7 @@ import json
 import math
 import os
 import tempfile
+import warnings
 from pathlib import Path
 
 import torch
@@ -136,8 +137,11 @@ def _unwrap(model):
 
 
 def save_checkpoint(path, model, *, cost_statistics: dict | None = None, training: dict | None = None,
-                    state: dict | None = None) -> tuple[Path, Path]:
+                    state: dict | None = None, map_resolution: float | None = None) -> tuple[Path, Path]:
     """Save a model (and optional extra training ``state``: optimizer, scheduler, ...) to ``path``.
+
+    ``map_resolution`` is the cell size (m) of the maps the training patches were cut from (the
+    data set's); stored as ``map_resolution_m``, inference refuses local maps of another one.
 
     ``state`` is any nested structure of tensors/dicts/lists/numbers (e.g. ``{"optimizer":
     opt.state_dict(), "scheduler": sched.state_dict()}``): tensors go to safetensors, the rest to JSON.
@@ -160,6 +164,7 @@ def save_checkpoint(path, model, *, cost_statistics: dict | None = None, trainin
         "model": model.config,
         "normalization": feat.NORMALIZATION,
         "cost_statistics": cost_statistics,
+        "map_resolution_m": None if map_resolution is None else _check_resolution(map_resolution, "save_checkpoint"),
         "training": training or {},
         "state": state_json,
         "tensors_file": st_path.name,
@@ -170,6 +175,23 @@ def save_checkpoint(path, model, *, cost_statistics: dict | None = None, trainin
     atomic_write_bytes(st_path, blob)
     atomic_write_json(json_path, meta)
     return st_path, json_path
+
+
+def _check_resolution(value, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+        raise CheckpointError(f"{where}: map resolution must be a finite number of metres > 0, got {value!r}")
+    return float(value)
+
+
+def map_resolution(meta: dict, path=None) -> float | None:
+    """The training map resolution (m) a checkpoint's metadata records, or None (with a warning)
+    for a checkpoint written before it was recorded: callers then cannot check their map's."""
+    value = meta.get("map_resolution_m")
+    if value is None:
+        warnings.warn(f"checkpoint {path or ''}: no map_resolution_m (written before it was recorded); the local "
+                      "map's resolution cannot be checked against the training data's", stacklevel=2)
+        return None
+    return _check_resolution(value, f"checkpoint {path or ''}")
 
 
 def _minor(version: str) -> tuple:

@@ -270,9 +270,17 @@ def main(argv=None) -> int:
     ap.add_argument("--resolution", type=float, default=0.05, help="local map cell (the model's training data's)")
     ap.add_argument("--json", default=None, help="write the result here too")
     a = ap.parse_args(argv)
+    from hdif.checkpoint import map_resolution
+    from hdif.infer import check_map_resolution
+
     model, meta, _ = load_checkpoint(a.model)
+    trained = map_resolution(meta, a.model)
+    try:
+        check_map_resolution(a.resolution, trained)
+    except ValueError as e:
+        ap.error(str(e))
     method = a.method or ("dense" if model.config["type"].startswith("dense") else "patch")
-    predictor = CostmapPredictor(model, speeds=(3.0, 5.0, 7.0, 10.0), method=method)
+    predictor = CostmapPredictor(model, speeds=(3.0, 5.0, 7.0, 10.0), method=method, map_resolution=trained)
     if a.what == "classes":
         rec = drive_and_predict(a.course or "proving_ground", predictor, seed=a.seed, duration_s=a.duration,
                                 resolution=a.resolution)

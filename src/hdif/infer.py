@@ -47,6 +47,15 @@ def speed_layer_name(speed: float) -> str:
     return f"cost_v{float(speed):.1f}"
 
 
+def check_map_resolution(local: float, trained: Optional[float]) -> None:
+    """Raise ValueError, saying both values, unless the local map's cell size equals the training
+    maps' (``trained`` None: not recorded, nothing to check)."""
+    if trained is not None and not math.isclose(float(local), float(trained), rel_tol=1e-6, abs_tol=1e-9):
+        raise ValueError(f"local map resolution {float(local):g} m differs from the model's training map "
+                         f"resolution {float(trained):g} m; map at {float(trained):g} m or use a model trained on "
+                         f"{float(local):g} m maps")
+
+
 def bf16_supported(device: torch.device) -> bool:
     """bf16 autocast pays off on CUDA and on CPUs with AMX/AVX512-BF16; elsewhere it is emulated."""
     if device.type == "cuda":
@@ -108,7 +117,8 @@ class CostmapPredictor:
     def __init__(self, model: torch.nn.Module, speeds: Sequence[float] = (3.0, 5.0, 7.0, 10.0),
                  method: str = "dense", stride_m: float = 0.2, batch_size: int = 256,
                  unknown_threshold: float = 0.5, unknown_cost: float = 0.5,
-                 autocast: Optional[bool] = None, device: Optional[str] = None):
+                 autocast: Optional[bool] = None, device: Optional[str] = None,
+                 map_resolution: Optional[float] = None):
         if method not in METHODS:
             raise ValueError(f"CostmapPredictor: method must be one of {METHODS}, got {method!r}")
         mtype = model.config["type"]
@@ -121,6 +131,12 @@ class CostmapPredictor:
             raise ValueError(f"CostmapPredictor: stride_m must be finite and > 0, got {stride_m}")
         if int(batch_size) < 1:
             raise ValueError(f"CostmapPredictor: batch_size must be >= 1, got {batch_size}")
+        if map_resolution is not None and not (math.isfinite(map_resolution) and map_resolution > 0):
+            raise ValueError(f"CostmapPredictor: map_resolution must be finite and > 0, got {map_resolution}")
+        # The cell size of the maps the model was trained on (hdif.checkpoint.map_resolution): a
+        # local map of another resolution is refused, since the model's features (cell height std,
+        # point density, colour averaging) depend on it. None: unknown, not checked.
+        self.map_resolution = None if map_resolution is None else float(map_resolution)
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         self.model = model.to(self.device).eval()
         self.speeds = speeds
@@ -142,6 +158,7 @@ class CostmapPredictor:
         x, y, yaw = (float(v) for v in pose[:3])
         if not all(math.isfinite(v) for v in (x, y, yaw, speed)):
             raise ValueError(f"predict: pose and speed must be finite, got {(x, y, yaw, speed)}")
+        check_map_resolution(geometry.resolution, self.map_resolution)
         all_speeds = list(self.speeds) + [abs(float(speed))]
         t0 = time.perf_counter()
         if self.method == "patch":

@@ -270,19 +270,25 @@ class ShardDataset(PatchDataset):
     """All shards of one split of a shard directory, memory-mapped.
 
     ``verify`` checks each shard's size and SHA-256 against the manifest when the dataset opens
-    (a full read; ``verify=False`` checks sizes only).
+    (a full read; ``verify=False`` checks sizes only). Every shard the manifest lists, of any split,
+    must be present at its size, and the manifest must be complete: a data set whose writer was
+    interrupted, or with a shard lost, is refused rather than trained on in part (the other split
+    is usually opened next, and train/val must come from the same, whole data set).
     """
 
     def __init__(self, root, split: str = "train", verify: bool = True):
         self.root = Path(root)
         self.manifest = read_manifest(self.root)
         self.split = split
+        if not self.manifest.get("complete", False):
+            raise ShardError(f"dataset {self.root}: the manifest is incomplete (its writer did not finish: an "
+                             "interrupted `hdif dataset` run resumes when run again with the same arguments)")
         self.entries = [e for e in self.manifest["shards"] if e["split"] == split]
         if not self.entries:
             raise ShardError(f"dataset {self.root}: no shards for split {split!r} "
                              f"(has {sorted(set(e['split'] for e in self.manifest['shards']))})")
-        for e in self.entries:
-            verify_shard(self.root, e, checksum=verify)
+        for e in self.manifest["shards"]:
+            verify_shard(self.root, e, checksum=verify and e["split"] == split)
         self._maps = [None] * len(self.entries)
         self._starts = []
         total = 0
@@ -291,6 +297,8 @@ class ShardDataset(PatchDataset):
             total += e["count"]
         self._len = total
         self.cost_statistics = self.manifest.get("metadata", {}).get("cost_statistics")
+        # The map cell size the patches were cut from (hdif dataset's config), None if not recorded.
+        self.map_resolution = (self.manifest.get("metadata", {}).get("config") or {}).get("resolution")
 
     def _shard(self, k: int) -> dict:
         if self._maps[k] is None:

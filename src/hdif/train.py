@@ -90,6 +90,9 @@ def complete_train_config(config: dict) -> dict:
     cfg.update(copy.deepcopy(config))
     if isinstance(cfg["model"], str):
         cfg["model"] = {"type": cfg["model"]}
+    if isinstance(cfg["model"], dict) and cfg["model"].get("type") == "random" and "seed" not in cfg["model"]:
+        # The random reference draws from its own seeded generator: the run's seed is its seed.
+        cfg["model"] = {**cfg["model"], "seed": cfg["seed"]}
     cfg["model"] = models.complete_config(cfg["model"])
     for key in ("epochs", "batch_size", "eval_batch_size"):
         if not (isinstance(cfg[key], int) and cfg[key] >= 1):
@@ -443,6 +446,7 @@ def fit(cfg: dict, train_data, val_data, ctx: DistContext, amp_dtype=None) -> di
     if ctx.is_main:
         out.mkdir(parents=True, exist_ok=True)
         ckpt.save_checkpoint(out / "model", model, cost_statistics=getattr(train_data, "cost_statistics", None),
+                             map_resolution=getattr(train_data, "map_resolution", None),
                              training={"config": cfg, "history": history, "method": "closed-form"})
         write_curves(out, history, plot=False)
     return {"history": history, "model": model, "out": str(out), "checkpoint": str(out / "model")}
@@ -582,6 +586,7 @@ def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=
             state = {"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict()}
             name = _checkpoint_dir(out) / f"epoch-{epoch + 1:04d}"
             ckpt.save_checkpoint(name, model, cost_statistics=getattr(train_data, "cost_statistics", None),
+                                 map_resolution=getattr(train_data, "map_resolution", None),
                                  training={"config": cfg, "history": history, "epoch": epoch + 1, "world_size": world,
                                            "amp": str(amp_dtype) if amp_dtype else "off", "init_from": init_info}, state=state)
             _prune(out, cfg["keep_checkpoints"])
@@ -592,6 +597,7 @@ def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=
         ctx.barrier()
     if ctx.is_main:
         ckpt.save_checkpoint(out / "model", model, cost_statistics=getattr(train_data, "cost_statistics", None),
+                             map_resolution=getattr(train_data, "map_resolution", None),
                              training={"config": cfg, "history": history, "epoch": cfg["epochs"], "world_size": world,
                                        "init_from": init_info})
     ctx.barrier()
@@ -657,6 +663,11 @@ def config_from_args(args) -> dict:
     for flag, key in (("fourier_m", "fourier_m"), ("fourier_sigma", "fourier_sigma"), ("fourier_seed", "fourier_seed")):
         if getattr(args, flag) is not None:
             model[key] = getattr(args, flag)
+    if args.seed is not None and model.get("type") == "random":
+        if "seed" in model and model["seed"] != args.seed:
+            raise TrainConfigError(f"--seed {args.seed} conflicts with the random model's seed {model['seed']} in "
+                                   f"{args.config}; give one of them")
+        model["seed"] = args.seed
     cfg["model"] = model
     simple = {"data": "data", "out": "out", "epochs": "epochs", "batch_size": "batch_size",
               "per_rank_batch_size": "per_rank_batch_size", "lr": "lr", "weight_decay": "weight_decay",

@@ -227,3 +227,35 @@ def test_bad_arguments_are_rejected():
         p.predict({"r": np.zeros((20, 20))}, g, (0, 0, 0), 1.0)
     with pytest.raises(ValueError, match="finite"):
         p.predict(red_half_map(g, "x", 0.0), g, (0, float("nan"), 0), 1.0)
+
+
+def test_local_map_of_another_resolution_than_the_training_maps_is_refused(tmp_path):
+    from hdif.checkpoint import load_checkpoint, map_resolution, save_checkpoint
+
+    g = GridGeometry(0.02, 40, 40)
+    p = CostmapPredictor(red_model(), speeds=(3.0,), method="patch", map_resolution=0.05)
+    with pytest.raises(ValueError, match=r"local map resolution 0\.02 m differs from the model's training map resolution 0\.05 m"):
+        p.predict(red_half_map(g, "x", 0.0), g, (0, 0, 0), 1.0)
+    g5 = GridGeometry(0.05, 40, 40)
+    assert p.predict(red_half_map(g5, "x", 0.0), g5, (0, 0, 0), 1.0).layers["cost"].shape == (40, 40)
+    with pytest.raises(ValueError, match="map_resolution"):
+        CostmapPredictor(red_model(), method="patch", map_resolution=0.0)
+    # The checkpoint carries it; one written without it warns and is accepted (None: not checked).
+    m = build_model({"type": "dense-fourier-vel", "embed": 8, "mlp_hidden": 8})
+    save_checkpoint(tmp_path / "with", m, map_resolution=0.05)
+    save_checkpoint(tmp_path / "without", m)
+    _, meta, _ = load_checkpoint(tmp_path / "with")
+    assert meta["map_resolution_m"] == 0.05 and map_resolution(meta) == 0.05
+    _, meta, _ = load_checkpoint(tmp_path / "without")
+    with pytest.warns(UserWarning, match="no map_resolution_m"):
+        assert map_resolution(meta, tmp_path / "without") is None
+    CostmapPredictor(m, method="dense", map_resolution=None).predict(red_half_map(g, "x", 0.0), g, (0, 0, 0), 1.0)
+
+
+def test_shipped_model_records_its_training_map_resolution():
+    from pathlib import Path
+
+    from hdif.checkpoint import map_resolution, read_checkpoint
+
+    _, meta = read_checkpoint(Path(__file__).resolve().parents[2] / "models" / "dense_sim_atv")
+    assert map_resolution(meta) == 0.05  # data/learning/dataset was built at 0.05 m (docs/dataset.md)

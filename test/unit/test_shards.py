@@ -102,6 +102,30 @@ def test_garbage_header_and_missing_files(tmp_path):
         shards.read_manifest(tmp_path / "d")
 
 
+def test_incomplete_manifest_or_a_missing_shard_of_another_split_is_refused(tmp_path):
+    # A writer that never finished: its manifest says so, and the data set is refused.
+    p, c, s = samples(6)
+    w = shards.ShardWriter(tmp_path / "partial", shard_size=4)
+    w.add("train", p, c, s)  # one shard written, two samples buffered, no close()
+    with pytest.raises(shards.ShardError, match="manifest is incomplete"):
+        shards.ShardDataset(tmp_path / "partial", "train")
+    # Opening train checks the val shards exist too (their checksums are left to opening val).
+    write_dataset(tmp_path / "d")
+    val_file = [e["file"] for e in shards.read_manifest(tmp_path / "d")["shards"] if e["split"] == "val"][0]
+    (tmp_path / "d" / val_file).unlink()
+    with pytest.raises(shards.ShardError, match=f"{val_file}: listed in the manifest but missing"):
+        shards.ShardDataset(tmp_path / "d", "train", verify=False)
+
+
+def test_dataset_exposes_the_map_resolution_of_its_patches(tmp_path):
+    p, c, s = samples(5)
+    with shards.ShardWriter(tmp_path / "a", shard_size=4, metadata={"config": {"resolution": 0.05}}) as w:
+        w.add("train", p, c, s)
+    assert shards.ShardDataset(tmp_path / "a", "train").map_resolution == 0.05
+    write_dataset(tmp_path / "b")
+    assert shards.ShardDataset(tmp_path / "b", "train").map_resolution is None
+
+
 def test_resume_continues_numbering(tmp_path):
     p, c, s = samples(9)
     w = shards.ShardWriter(tmp_path, shard_size=4)

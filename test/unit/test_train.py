@@ -129,6 +129,31 @@ def test_train_from_shard_directory_and_cli(tmp_path, capsys):
     assert "train-00000.safetensors" in capsys.readouterr().err
 
 
+def test_cli_seed_reaches_the_random_model_and_checkpoints_carry_the_map_resolution(tmp_path, capsys):
+    tr, va = synthetic(40, 0, hw=16), synthetic(24, 1, hw=16)
+    with shards.ShardWriter(tmp_path / "data", shard_size=32, metadata={"config": {"resolution": 0.05}}) as w:
+        w.add("train", tr.patches, tr.cost, tr.speed)
+        w.add("val", va.patches, va.cost, va.speed)
+    preds = {}
+    for seed in (3, 4):
+        out = tmp_path / f"r{seed}"
+        assert train.main(["--data", str(tmp_path / "data"), "--out", str(out), "--model", "random",
+                           "--seed", str(seed), "--no-progress"]) == 0
+        model, meta, _ = ckpt.load_checkpoint(out / "model")
+        assert meta["model"]["seed"] == seed and meta["map_resolution_m"] == 0.05
+        preds[seed] = model.fit()(va.patches, va.speed)
+    assert not torch.equal(preds[3], preds[4])  # different seeds, different draws
+    # A YAML model seed that contradicts --seed is a clear error, not a silent pick.
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text("model:\n  type: random\n  seed: 5\n")
+    assert train.main(["--data", str(tmp_path / "data"), "--out", str(tmp_path / "r5"), "--config", str(cfg),
+                       "--seed", "3", "--no-progress"]) == 2
+    assert "conflicts with the random model's seed 5" in capsys.readouterr().err
+    # Through the Python API the run's seed is the random model's unless its config has one.
+    res = train.train(base(tmp_path / "api", model={"type": "random"}, seed=7), tr, va)
+    assert res["model"].config["seed"] == 7
+
+
 def test_cli_help(capsys):
     with pytest.raises(SystemExit) as e:
         train.main(["--help"])

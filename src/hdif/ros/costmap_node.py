@@ -158,7 +158,10 @@ class CostmapNode:
     # ---- model --------------------------------------------------------------------------------
 
     def _load_predictor(self, p):
-        from hdif.checkpoint import CheckpointError, load_checkpoint
+        import warnings
+
+        from hdif.checkpoint import CheckpointError, load_checkpoint, map_resolution
+        from hdif.infer import check_map_resolution
 
         path = p("model", "")
         if not path:
@@ -167,13 +170,19 @@ class CostmapNode:
         expect = p("expect_model", {}) or None
         try:
             model, meta, _ = load_checkpoint(path, expect=expect)
+            with warnings.catch_warnings(record=True) as caught:  # an old checkpoint: warn, accept
+                warnings.simplefilter("always")
+                trained = map_resolution(meta, path)
+            for w in caught:
+                rospy.logwarn("costmap_node: %s", w.message)
+            check_map_resolution(self.map_config.resolution, trained)  # ~map/resolution vs training
             predictor = CostmapPredictor(
                 model, speeds=[float(s) for s in p("speeds", [3.0, 5.0, 7.0, 10.0])],
                 method=p("method", "dense" if model.config["type"].startswith("dense") else "patch"),
                 stride_m=float(p("stride", 0.2)), batch_size=int(p("batch_size", 256)),
                 unknown_threshold=float(p("unknown_threshold", 0.5)),
                 unknown_cost=float(p("unknown_cost", 0.5)),
-                autocast=p("bf16", None), device=p("device", None) or None)
+                autocast=p("bf16", None), device=p("device", None) or None, map_resolution=trained)
         except (CheckpointError, ValueError, OSError) as e:
             self.model_status = (DiagnosticStatus.ERROR, f"model not loaded, publishing the local map only: {e}")
             rospy.logerr("costmap_node: %s", self.model_status[1])
