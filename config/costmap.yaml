@@ -11,7 +11,8 @@ max_points: 400000         # bounded work per cloud: larger clouds are randomly 
 odom_jump_m: 5.0           # an odometry jump larger than this resets the map
 time_backwards_tolerance: 0.5   # s; time going back further (bag loop) resets the map
 stale_after: 1.0           # s without clouds before /diagnostics reports the map stale
-tf_timeout: 0.05
+tf_timeout: 0.05          # wall s to wait for the cloud's transform
+odom_wait: 0.1            # wall s to wait for odometry to reach the cloud's stamp (else the newest pose, <= 0.2 s old)
 map:
   resolution: 0.02
   length_x: 12.0

@@ -10,4 +10,5 @@ features:
   - {type: path, name: concrete, class: concrete, width_m: 3.0, smooth: 2,
      points: [[-4, 0], [38, 0], [38, -40]]}
 route: {points: [[0, 0], [38, -36]]}
-waypoint_spacing_m: 50
+# The paper gave its short-scale runs the goal only (no intermediate waypoints to miss).
+waypoint_spacing_m: 1000

@@ -20,4 +20,5 @@ scatter:
   - {kind: debris, density_per_100m2: 10.0, within_features: [fork_left]}
   - {kind: branch, density_per_100m2: 5.0, within_features: [fork_left]}
 route: {points: [[0, 0], [100, 0]]}
-waypoint_spacing_m: 50
+# The paper gave its short-scale runs the goal only (no intermediate waypoints to miss).
+waypoint_spacing_m: 1000

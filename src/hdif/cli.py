@@ -24,6 +24,9 @@ COMMANDS = {
     "experiment": ("hdif.experiments", "rerun a whole experiment (learning: record, dataset, train, eval)"),
 }
 
+# `hdif experiment NAME` for these runs closed-loop trials through ROS (hdif.closed_loop).
+CLOSED_LOOP = ("short-scale", "large-scale", "speed-aware", "dense-vs-patch", "weights")
+
 
 def usage() -> str:
     width = max(len(n) for n in COMMANDS)
@@ -47,6 +50,9 @@ def main(argv=None) -> int:
         # adds contention (9-35 ms instead of 1.5 ms per tile on a loaded 2-core machine).
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     module = importlib.import_module(COMMANDS[name][0])
+    if name == "experiment" and rest and rest[0] in CLOSED_LOOP:  # the navigation trials: hdif.closed_loop
+        module = importlib.import_module("hdif.closed_loop")
+        return int(module.EXPERIMENTS[rest[0]](rest[1:]) or 0)
     rc = module.main(rest)
     return int(rc or 0)
 

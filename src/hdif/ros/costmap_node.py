@@ -107,6 +107,7 @@ class CostmapNode:
         self.backwards_tolerance_s = float(p("time_backwards_tolerance", 0.5))
         self.stale_after_s = float(p("stale_after", 1.0))
         self.tf_timeout = float(p("tf_timeout", 0.05))
+        self.odom_wait_s = float(p("odom_wait", 0.1))  # wall s to wait for odometry to reach a cloud
         self.local_map_only = bool(p("local_map_only", False))
         rate = float(p("rate", 10.0))
         if not (rate > 0 and math.isfinite(rate)):
@@ -224,6 +225,9 @@ class CostmapNode:
                     return  # duplicate or slightly out of order: keep the newest
             self.odom.append(rec)
 
+    def _odom_covers(self, t: float) -> bool:
+        return bool(self.odom) and self.odom[-1][0] >= t - 1e-6
+
     def _pose_at(self, t: float):
         """Robot (x, y, z, yaw, speed) at time t, interpolated from odometry; None if not covered."""
         if not self.odom:
@@ -241,6 +245,19 @@ class CostmapNode:
                 a[4] + w * dyaw, a[5] + w * (b[5] - a[5]))
 
     def on_cloud(self, msg: PointCloud2):
+        self._integrate_cloud(msg)
+        if self.sync_every > 0:
+            # Every received cloud counts, kept or dropped, so the N-cloud rhythm stays in phase
+            # with a lock-stepped simulator that counts what it sent.
+            with self.lock:
+                self.clouds_since_publish += 1
+                due = self.clouds_since_publish >= self.sync_every
+                if due:
+                    self.clouds_since_publish = 0
+            if due:
+                self.on_timer(None)
+
+    def _integrate_cloud(self, msg: PointCloud2):
         self.cloud_rate.tick()
         seq = msg.header.seq
         if self.last_cloud_seq is not None and seq > self.last_cloud_seq + 1:
@@ -267,7 +284,17 @@ class CostmapNode:
         with self.lock:
             if self.last_cloud_stamp is not None and t < self.last_cloud_stamp - self.backwards_tolerance_s:
                 self._reset(f"cloud time went backwards by {self.last_cloud_stamp - t:.2f} s (bag loop?)")
-            pose = self._pose_at(t)
+            pose = self._pose_at(t) if self._odom_covers(t) else None
+        # Odometry arrives on its own connection and may trail the cloud by a few messages: wait
+        # (wall time, bounded) for it to cover the cloud's stamp rather than drop the cloud.
+        deadline = time.monotonic() + self.odom_wait_s
+        while pose is None and time.monotonic() < deadline and not rospy.is_shutdown():
+            time.sleep(0.002)
+            with self.lock:
+                pose = self._pose_at(t) if self._odom_covers(t) else None
+        if pose is None:
+            with self.lock:
+                pose = self._pose_at(t)
         if pose is None:
             self.counts["clouds dropped (no odometry at stamp)"] += 1
             return
@@ -287,10 +314,6 @@ class CostmapNode:
             self.last_cloud_stamp = t if self.last_cloud_stamp is None else max(t, self.last_cloud_stamp)
             self.last_cloud_arrival = time.monotonic()
             self.new_data = True
-            self.clouds_since_publish += 1
-            publish_now = self.sync_every > 0 and self.clouds_since_publish >= self.sync_every
-        if publish_now:
-            self.on_timer(None)
 
     def _lookup_transform(self, frame_id: str, stamp):
         """map_frame <- frame_id at stamp, waiting at most ``~tf_timeout`` *wall* seconds.
@@ -321,7 +344,6 @@ class CostmapNode:
             if not self.new_data or self.last_cloud_stamp is None or not self.odom:
                 return
             self.new_data = False
-            self.clouds_since_publish = 0
             stamp = rospy.Time.from_sec(self.last_cloud_stamp)
             layers = self.local_map.layers()
             geometry = self.local_map.geometry

@@ -96,6 +96,10 @@ class SimNode:
         self.pace_timeout = float(p("pace_timeout", 5.0))
         self.paced_stamp = -math.inf
         self.pace_timeouts = 0
+        self.pace_timeouts_in_a_row = 0
+        # That many waits in a row without an answer: the stack is not running (a node died or never
+        # started); end the run without a result rather than crawl on at one cloud per timeout.
+        self.pace_give_up_after = int(p("pace_give_up_after", 8))
         self.clouds_sent = 0
         if self.pace_topic:
             # Any message type with a Header first (GridMap's info.header, OccupancyGrid, ...): the
@@ -145,9 +149,16 @@ class SimNode:
         while not rospy.is_shutdown():
             with self.lock:
                 if self.paced_stamp >= stamp - 1e-3:
+                    self.pace_timeouts_in_a_row = 0
                     return
             if time.monotonic() > deadline:
                 self.pace_timeouts += 1
+                self.pace_timeouts_in_a_row += 1
+                if self.pace_give_up_after > 0 and self.pace_timeouts_in_a_row >= self.pace_give_up_after:
+                    rospy.logerr(f"sim_node: {self.pace_timeouts_in_a_row} waits in a row for {self.pace_topic} "
+                                 f"went unanswered: the stack is not running; ending the run without a result")
+                    rospy.signal_shutdown("paced stack not answering")
+                    return
                 rospy.logwarn_throttle(10.0, f"sim_node: nothing on {self.pace_topic} for the cloud at "
                                              f"{stamp:.2f} within {self.pace_timeout} s; going on "
                                              f"({self.pace_timeouts} timeouts)")

@@ -1,0 +1,498 @@
+"""Closed-loop experiments (``hdif experiment short-scale | large-scale | speed-aware | dense-vs-patch |
+weights``): the paper's navigation trials, driven in the proving ground through the whole ROS stack.
+
+Each trial is one ``roslaunch hdif demo.launch`` (sim_node + costmap_node + the MPPI nodelet) on
+its own ROS master, in lock-step (sim_node waits for every command and for the fused costmap of
+every second cloud), so a trial gives the same closed loop on a busy 2-core machine as on a fast
+one, and runs as fast as the CPU allows. ``--jobs`` trials run side by side (one master each).
+Trials are cached in ``<out>/trials/<name>.json`` together with their settings: an interrupted
+experiment continues, and a finished one only rebuilds its tables (``--force`` reruns).
+
+Stacks (the paper's two, then hdif's additions):
+
+- ``baseline``: lethal height only (the learned layer off), unknown 0.5;
+- ``hdif``: learned costmap (dense path, each rollout reads the cost at its own speed) + lethal;
+- ``hdif-fixed-speed``: as hdif, but the planner reads one cost layer, made for the current speed;
+- ``hdif-patch``: as hdif, but the costmap comes from the paper's per-patch inference.
+
+Outputs: ``docs/results/<experiment>.csv`` (one row per trial), ``docs/results/<experiment>.md``
+(the summary beside the paper's numbers, the exact command, seeds, machine and wall time), and a
+trajectory figure per course (``docs/results/<experiment>_<course>.png``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import csv
+import hashlib
+import json
+import math
+import os
+import platform
+import shlex
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+STACKS = ("baseline", "hdif", "hdif-fixed-speed", "hdif-patch")
+SHORT_COURSES = (("grass_patch", "atv"), ("gravel_border", "atv"), ("concrete_loop", "warthog"),
+                 ("forest_fork", "warthog"))
+LONG_COURSES = ("red", "blue", "green")
+# The paper's numbers (REFERENCE.md; Table "large-scale navigation"): interventions baseline -> HDIF.
+PAPER_INTERVENTIONS = {"red": (7, 3, 400), "blue": (9, 6, 3150), "green": (11, 7, 950)}
+CSV_COLUMNS = ("course", "stack", "seed", "robot", "completed", "interventions", "waypoint_missed", "collision",
+               "damage", "stuck", "distance_m", "time_s", "roughness", "cte_mean_m", "cte_std_m", "cte_max_m",
+               "mean_speed_mps", "wall_s", "pace_timeouts")
+
+
+def repo_root() -> Path:
+    return Path(__file__).resolve().parents[2]
+
+
+def default_model(robot: str = "atv") -> str:
+    """The shipped model for the ATV; the transfer experiment's fine-tuned one for the Warthog
+    (``data/models/dense_sim_warthog``) when it exists, else the ATV model (zero-shot)."""
+    if robot == "warthog":
+        ft = repo_root() / "data" / "models" / "dense_sim_warthog"
+        if Path(str(ft) + ".json").exists():
+            return str(ft)
+    return str(repo_root() / "models" / "dense_sim_atv")
+
+
+@dataclass(frozen=True)
+class Trial:
+    course: str
+    stack: str
+    seed: int
+    robot: str = "atv"
+    lethal_height: float = 1.5
+    target_speed: float = 3.5
+    model: str = ""
+    mppi: tuple = ()  # sorted (key, value) pairs over config/hdif.yaml's mppi_controller section
+    max_time: float = 0.0  # simulated s; 0 = 4 x course length / speed + 120
+    costmap_every_n_clouds: int = 2
+    tag: str = ""  # distinguishes settings within one experiment (e.g. "w10")
+
+    @property
+    def name(self) -> str:
+        t = f"_{self.tag}" if self.tag else ""
+        return f"{self.course}_{self.stack}{t}_s{self.seed}"
+
+    def settings_hash(self) -> str:
+        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def cross_track(trajectory, start, goal):
+    """Distances (m) of trajectory points from the straight start-goal line (the paper's CTE)."""
+    p = np.asarray(trajectory, dtype=np.float64).reshape(-1, 2)
+    a, b = np.asarray(start, float), np.asarray(goal, float)
+    d = b - a
+    n = np.array([-d[1], d[0]]) / max(np.linalg.norm(d), 1e-9)
+    return np.abs((p - a) @ n) if len(p) else np.zeros(0)
+
+
+def trial_row(trial: Trial, result: dict) -> dict:
+    from hdif.sim.course import load_course
+
+    s = result["score"]
+    c = load_course(trial.course)
+    cte = cross_track(result.get("trajectory", []), c.route[0], c.route[-1])
+    return {"course": trial.course, "stack": trial.stack + (f"[{trial.tag}]" if trial.tag else ""),
+            "seed": trial.seed, "robot": trial.robot, "completed": bool(s.get("completed")),
+            "interventions": int(s.get("interventions", 0)),
+            **{k: int(s.get(k, 0)) for k in ("waypoint_missed", "collision", "damage", "stuck")},
+            "distance_m": round(float(s.get("distance_m", float("nan"))), 1),
+            "time_s": round(float(s.get("time_s", float("nan"))), 1),
+            "roughness": round(float(s.get("roughness_cost_per_m", float("nan"))), 5),
+            "cte_mean_m": round(float(cte.mean()) if len(cte) else float("nan"), 3),
+            "cte_std_m": round(float(cte.std()) if len(cte) else float("nan"), 3),
+            "cte_max_m": round(float(cte.max()) if len(cte) else float("nan"), 3),
+            "mean_speed_mps": round(float(s.get("mean_speed_mps", float("nan"))), 2),
+            "wall_s": round(float(result.get("wall_s", float("nan"))), 1),
+            "pace_timeouts": int(result.get("pace_timeouts", 0))}
+
+
+class TrialError(RuntimeError):
+    pass
+
+
+def port_in_use(port: int) -> bool:
+    import socket
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.settimeout(0.5)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def run_trial(trial: Trial, out: Path, port: int, force: bool = False, quiet: bool = False, attempts: int = 2) -> dict:
+    """Drive one trial (or read it from the cache); returns the result JSON with ``wall_s``.
+    A launch that ends without a result (a node that never came up: sim_node gives up after 8
+    unanswered waits) is retried, ``attempts`` times in all."""
+    for attempt in range(1, attempts + 1):
+        try:
+            return _run_trial_once(trial, out, port, force, quiet)
+        except TrialError as e:
+            if attempt == attempts:
+                raise
+            print(f"[closed-loop] {trial.name}: attempt {attempt} failed, retrying: {str(e).splitlines()[0]}",
+                  file=sys.stderr, flush=True)
+    raise AssertionError("unreachable")
+
+
+def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool) -> dict:
+    from hdif.sim.course import load_course
+
+    tdir = out.resolve() / "trials"
+    tdir.mkdir(parents=True, exist_ok=True)
+    result_file = tdir / f"{trial.name}.json"
+    h = trial.settings_hash()
+    if result_file.exists() and not force:
+        res = json.loads(result_file.read_text())
+        if res.get("settings_hash") == h:
+            return res
+    raw = tdir / f"{trial.name}.raw.json"
+    raw.unlink(missing_ok=True)
+    overrides = tdir / f"{trial.name}.yaml"
+    mppi = dict(trial.mppi)
+    if trial.stack == "hdif-fixed-speed":
+        mppi["speed_aware"] = False
+    overrides.write_text(yaml.safe_dump({"mppi_controller": mppi}) if mppi else "{}\n")
+    course = load_course(trial.course)
+    max_time = trial.max_time or (4.0 * course.length / max(trial.target_speed, 0.5) + 120.0)
+    model = trial.model or ("" if trial.stack == "baseline" else default_model(trial.robot))
+    cmd = ["roslaunch", "-p", str(port), "hdif", "demo.launch", f"course:={trial.course}", f"robot:={trial.robot}",
+           f"seed:={trial.seed}", f"baseline:={'true' if trial.stack == 'baseline' else 'false'}", f"model:={model}",
+           f"method:={'patch' if trial.stack == 'hdif-patch' else 'dense'}",
+           f"lethal_height:={trial.lethal_height}", f"target_speed:={trial.target_speed}", f"max_time:={max_time:.0f}",
+           f"costmap_every_n_clouds:={trial.costmap_every_n_clouds}", f"result_file:={raw}",
+           f"overrides:={overrides if mppi else ''}"]
+    if port_in_use(port):  # a master left over from an interrupted run would mix two stacks
+        raise TrialError(f"{trial.name}: port {port} is in use (a ROS master left running? `pkill rosmaster`)")
+    env = dict(os.environ, ROS_MASTER_URI=f"http://localhost:{port}", PYTHONUNBUFFERED="1")
+    log = tdir / f"{trial.name}.log"
+    # Bounded: lock-step runs at 1-3x real time here; a third of real time is a hung stack.
+    timeout = max_time / 0.33 + 180.0
+    if not quiet:
+        print(f"[{time.strftime('%H:%M:%S')}] {trial.name}: roslaunch ... (log {log})", flush=True)
+    t0 = time.perf_counter()
+    with open(log, "w") as f:
+        f.write("$ " + " ".join(shlex.quote(c) for c in cmd) + "\n")
+        f.flush()
+        p = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        try:
+            p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.terminate()
+            try:
+                p.wait(30)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, 9)  # roslaunch and every node it started (own session)
+    wall = time.perf_counter() - t0
+    if not raw.exists():
+        tail = "\n".join(log.read_text().splitlines()[-30:])
+        raise TrialError(f"{trial.name}: no result after {wall:.0f} s (log {log}):\n{tail}")
+    res = json.loads(raw.read_text())
+    raw.unlink()
+    res.update(wall_s=wall, settings_hash=h, trial=asdict(trial), command=cmd)
+    tmp = result_file.with_suffix(".tmp")
+    tmp.write_text(json.dumps(res))
+    os.replace(tmp, result_file)
+    if not quiet:
+        row = trial_row(trial, res)
+        print(f"[{time.strftime('%H:%M:%S')}] {trial.name}: {row['interventions']} interventions, "
+              f"roughness {row['roughness']:.4f}, CTE {row['cte_mean_m']:.2f} m, {row['time_s']:.0f} sim s "
+              f"in {wall:.0f} s wall", flush=True)
+    return res
+
+
+def run_trials(trials, out: Path, jobs: int = 2, force: bool = False, base_port: int = 11411):
+    """Run trials on ``jobs`` ROS masters side by side; returns [(trial, result)] in input order."""
+    results = [None] * len(trials)
+    ports = [base_port + i for i in range(max(1, jobs))]
+    free = list(ports)
+
+    def work(i):
+        port = free.pop()
+        if i < len(ports):  # stagger the first launches: two roslaunch start-ups at once slow both
+            time.sleep(4.0 * i)
+        try:
+            return i, run_trial(trials[i], out, port, force=force)
+        finally:
+            free.append(port)
+
+    errors = []
+    with cf.ThreadPoolExecutor(max_workers=len(ports)) as ex:
+        futs = [ex.submit(work, i) for i in range(len(trials))]
+        for fu in cf.as_completed(futs):
+            try:
+                i, res = fu.result()
+                results[i] = res
+            except TrialError as e:
+                errors.append(str(e))
+                print(f"[closed-loop] trial failed: {e}", file=sys.stderr, flush=True)
+    if errors:
+        raise TrialError(f"{len(errors)} of {len(trials)} trials failed; first:\n{errors[0]}")
+    return list(zip(trials, results))
+
+
+# ---- tables ----------------------------------------------------------------------------------
+
+def write_csv(path: Path, rows) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow(r)
+
+
+def mean_std(values) -> str:
+    v = np.asarray([x for x in values if x is not None and not (isinstance(x, float) and math.isnan(x))], float)
+    if len(v) == 0:
+        return "-"
+    return f"{v.mean():.3f} ± {v.std(ddof=1) if len(v) > 1 else 0.0:.3f}"
+
+
+def summary(rows, by=("course", "stack")) -> list[dict]:
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault(tuple(r[k] for k in by), []).append(r)
+    out = []
+    for key, rs in groups.items():
+        out.append({**dict(zip(by, key)), "trials": len(rs),
+                    "interventions": sum(r["interventions"] for r in rs),
+                    "interventions_per_trial": float(np.mean([r["interventions"] for r in rs])),
+                    "reasons": ", ".join(f"{k} {sum(r[k] for r in rs)}" for k in
+                                         ("waypoint_missed", "collision", "damage", "stuck") if sum(r[k] for r in rs)),
+                    "completed": sum(bool(r["completed"]) for r in rs),
+                    "cte": mean_std([r["cte_mean_m"] for r in rs]),
+                    "roughness": mean_std([r["roughness"] for r in rs]),
+                    "distance": float(np.mean([r["distance_m"] for r in rs])),
+                    "time": float(np.mean([r["time_s"] for r in rs])),
+                    "wall": float(np.sum([r["wall_s"] for r in rs]))})
+    return out
+
+
+def md_table(header, rows) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def machine() -> str:
+    try:
+        model = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")), "")
+    except OSError:
+        model = platform.processor()
+    load = os.getloadavg()
+    return f"{os.cpu_count()} cores ({model}), load average at the end {load[0]:.1f}"
+
+
+def trajectory_figures(pairs, docs: Path, experiment: str) -> list[Path]:
+    from types import SimpleNamespace
+
+    from hdif.sim.course import load_course
+    from hdif.sim.plot import course_picture
+    from hdif.sim.world import World
+
+    paths = []
+    by_course: dict = {}
+    for t, res in pairs:
+        by_course.setdefault(t.course, []).append((t, res))
+    for course, items in by_course.items():
+        c = load_course(course)
+        world = World(c, c.seed)
+        trajs = [res["trajectory"] for _, res in items]
+        labels = [f"{t.stack}{'[' + t.tag + ']' if t.tag else ''} s{t.seed}" for t, _ in items]
+        ivs = [SimpleNamespace(**iv) for _, res in items for iv in res.get("interventions", [])]
+        path = docs / "results" / f"{experiment}_{course}.png"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        course_picture(world, str(path), trajectories=trajs, interventions=ivs, labels=labels,
+                       title=f"{experiment}: {course}")
+        paths.append(path)
+    return paths
+
+
+def write_report(experiment: str, docs: Path, intro: str, tables: list[str], pairs, argv, wall: float,
+                 figures=()) -> Path:
+    rows = [trial_row(t, r) for t, r in pairs]
+    write_csv(docs / "results" / f"{experiment.replace('-', '_')}.csv", rows)
+    seeds = sorted({t.seed for t, _ in pairs})
+    text = [f"# `hdif experiment {experiment}`", "", intro, "", *sum(([t, ""] for t in tables), []),
+            f"Per-trial rows: `docs/results/{experiment.replace('-', '_')}.csv`.",
+            *(f"![{p.stem}]({p.name})" for p in figures), "",
+            f"Command: `hdif experiment {experiment} {' '.join(shlex.quote(a) for a in argv)}`; seeds {seeds}; "
+            f"{len(pairs)} trials; {wall / 60:.1f} min wall (trials taken from the cache are not re-timed: "
+            f"sum of trial wall times {sum(r.get('wall_s', 0) for _, r in pairs) / 60:.1f} min). "
+            f"Machine: {machine()}.", ""]
+    path = docs / "results" / f"{experiment}.md"
+    path.write_text("\n".join(text))
+    return path
+
+
+# ---- experiments -----------------------------------------------------------------------------
+
+def _parser(name: str, doc: str, trials: int, seeds0: int = 1) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=f"hdif experiment {name}", description=doc,
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
+    p.add_argument("--trials", type=int, default=trials, help=f"trials (world seeds) per stack and course (default {trials})")
+    p.add_argument("--first-seed", type=int, default=seeds0, help="seeds are FIRST..FIRST+TRIALS-1")
+    p.add_argument("--jobs", type=int, default=2, help="trials side by side, one ROS master each")
+    p.add_argument("--out", default="data/closed_loop", help="trial cache and logs")
+    p.add_argument("--docs", default="docs", help="where results/<experiment>.{md,csv,png} go")
+    p.add_argument("--courses", nargs="+", default=None, help="a subset of the courses")
+    p.add_argument("--model", default="", help="checkpoint for the learned stacks (default: models/dense_sim_atv; "
+                                               "Warthog courses: data/models/dense_sim_warthog when present)")
+    p.add_argument("--map-weight", type=float, default=None, help="MPPI map_weight (default: EXPERIMENT_MPPI)")
+    p.add_argument("--goal-weight", type=float, default=None, help="MPPI goal_weight K_g (default: EXPERIMENT_MPPI)")
+    p.add_argument("--force", action="store_true", help="rerun cached trials")
+    return p
+
+
+# The MPPI weights every closed-loop experiment uses (chosen by `hdif experiment weights`, see
+# docs/results.md): our proving-ground costs are normalised with the 1st/99th bandpower percentiles
+# of the training drives, so typical terrain costs are ~10x smaller than the paper's TartanDrive-
+# normalised ones; the map weight restores the paper's balance between map and goal terms.
+EXPERIMENT_MPPI = {"map_weight": 1.0, "goal_weight": 5.0}
+
+
+def _mppi(a) -> tuple:
+    m = dict(EXPERIMENT_MPPI)
+    if a.map_weight is not None:
+        m["map_weight"] = a.map_weight
+    if a.goal_weight is not None:
+        m["goal_weight"] = a.goal_weight
+    return tuple(sorted(m.items()))
+
+
+def _seeds(a):
+    if a.trials < 1 or a.jobs < 1:
+        raise SystemExit("hdif experiment: --trials and --jobs must be >= 1")
+    return list(range(a.first_seed, a.first_seed + a.trials))
+
+
+def main_short_scale(argv=None) -> int:
+    doc = ("The paper's short-scale runs: four short courses (ATV grass_patch, gravel_border; Warthog "
+           "concrete_loop, forest_fork), baseline vs HDIF, lethal height 1.5 m, unknown 0.5, the goal only: "
+           "cross-track error to the straight start-goal line and ride roughness, mean ± std over trials.")
+    a = _parser("short-scale", doc, trials=5).parse_args(argv)
+    t0 = time.perf_counter()
+    courses = [(c, r) for c, r in SHORT_COURSES if not a.courses or c in a.courses]
+    trials = [Trial(c, s, seed, robot=r, lethal_height=1.5, model=a.model, mppi=_mppi(a))
+              for c, r in courses for s in ("baseline", "hdif") for seed in _seeds(a)]
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force)
+    rows = [trial_row(t, r) for t, r in pairs]
+    summ = summary(rows)
+    table = md_table(["course", "stack", "trials", "CTE to the straight line (m)", "ride roughness (IMU cost/m)",
+                      "interventions", "time (s)"],
+                     [[s["course"], s["stack"], s["trials"], s["cte"], s["roughness"],
+                       f"{s['interventions']}" + (f" ({s['reasons']})" if s["reasons"] else ""), f"{s['time']:.0f}"]
+                      for s in summ])
+    figs = trajectory_figures(pairs, Path(a.docs), "short-scale")
+    write_report("short-scale", Path(a.docs), doc, [table], pairs, argv or [], time.perf_counter() - t0, figs)
+    print(table)
+    return 0
+
+
+def main_large_scale(argv=None) -> int:
+    doc = ("The paper's large-scale runs: Red, Blue, Green with waypoints every 50 m, target 3.5 m/s, lethal "
+           "height 0.5 m, unknown 0.5, baseline vs HDIF: interventions (waypoint missed by > 4 m, imminent "
+           "collision, sustained damaging ride, stuck), distance, time, ride roughness.")
+    a = _parser("large-scale", doc, trials=3).parse_args(argv)
+    t0 = time.perf_counter()
+    courses = [c for c in LONG_COURSES if not a.courses or c in a.courses]
+    trials = [Trial(c, s, seed, lethal_height=0.5, model=a.model, mppi=_mppi(a))
+              for c in courses for seed in _seeds(a) for s in ("baseline", "hdif")]
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force)
+    rows = [trial_row(t, r) for t, r in pairs]
+    write_csv(Path(a.docs) / "results" / "large_scale.csv", rows)
+    summ = {(s["course"], s["stack"]): s for s in summary(rows)}
+    lines = []
+    for c in courses:
+        b, h = summ.get((c, "baseline")), summ.get((c, "hdif"))
+        if not b or not h:
+            continue
+        red = (1 - h["interventions"] / b["interventions"]) * 100 if b["interventions"] else float("nan")
+        pb, ph, plen = PAPER_INTERVENTIONS[c]
+        lines.append([c, f"{b['interventions_per_trial']:.1f} ({b['reasons'] or '-'})",
+                      f"{h['interventions_per_trial']:.1f} ({h['reasons'] or '-'})",
+                      f"{red:.0f} %" if not math.isnan(red) else "-", f"{pb} → {ph} ({(1 - ph / pb) * 100:.0f} %)",
+                      f"{b['distance']:.0f} / {h['distance']:.0f}", f"{b['time']:.0f} / {h['time']:.0f}",
+                      f"{b['roughness']} / {h['roughness']}", f"{h['trials']}"])
+    table = md_table(["course", "baseline interventions / run", "HDIF interventions / run", "reduction",
+                      "paper (baseline → HDIF)", "distance m (B / H)", "time s (B / H)",
+                      "roughness (B / H)", "seeds"], lines)
+    figs = trajectory_figures(pairs, Path(a.docs), "large-scale")
+    write_report("large-scale", Path(a.docs), doc, [table], pairs, argv or [], time.perf_counter() - t0, figs)
+    print(table)
+    return 0
+
+
+def _ablation(name: str, doc: str, stacks, default_courses, lethal: float, argv) -> int:
+    a = _parser(name, doc, trials=3).parse_args(argv)
+    t0 = time.perf_counter()
+    courses = a.courses or list(default_courses)
+    trials = [Trial(c, s, seed, lethal_height=lethal, model=a.model, mppi=_mppi(a))
+              for c in courses for seed in _seeds(a) for s in stacks]
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force)
+    rows = [trial_row(t, r) for t, r in pairs]
+    summ = summary(rows)
+    table = md_table(["course", "stack", "trials", "interventions", "ride roughness", "CTE (m)", "time (s)",
+                      "mean speed (m/s)"],
+                     [[s["course"], s["stack"], s["trials"],
+                       f"{s['interventions']}" + (f" ({s['reasons']})" if s["reasons"] else ""), s["roughness"],
+                       s["cte"], f"{s['time']:.0f}",
+                       f"{np.mean([r['mean_speed_mps'] for r in rows if r['course'] == s['course'] and r['stack'] == s['stack']]):.2f}"]
+                      for s in summ])
+    write_report(name, Path(a.docs), doc, [table], pairs, argv or [], time.perf_counter() - t0)
+    print(table)
+    return 0
+
+
+def main_speed_aware(argv=None) -> int:
+    doc = ("Beyond the paper: speed-aware MPPI (each rollout reads the learned cost at its own speed, from the "
+           "costmap's cost_v<speed> layers) against a costmap fixed at the current speed (the paper's way).")
+    return _ablation("speed-aware", doc, ("hdif", "hdif-fixed-speed"), ("red",), 0.5, argv)
+
+
+def main_dense_vs_patch(argv=None) -> int:
+    doc = ("Beyond the paper: the dense one-pass costmap against the paper's per-patch inference, in closed loop "
+           "(same model family, same planner).")
+    return _ablation("dense-vs-patch", doc, ("hdif", "hdif-patch"), ("grass_patch",), 1.5, argv)
+
+
+def main_weights(argv=None) -> int:
+    doc = ("How the experiments' MPPI map weight was chosen (the paper: K_g 'found empirically'): HDIF on a "
+           "short course for several map weights, against the baseline.")
+    p = _parser("weights", doc, trials=2)
+    p.add_argument("--map-weights", type=float, nargs="+", default=[1.0, 5.0, 10.0, 20.0])
+    a = p.parse_args(argv)
+    t0 = time.perf_counter()
+    courses = a.courses or ["grass_patch"]
+    robot = dict(SHORT_COURSES)
+    trials = []
+    for c in courses:
+        for seed in _seeds(a):
+            trials.append(Trial(c, "baseline", seed, robot=robot.get(c, "atv"), mppi=_mppi(a)))
+            for w in a.map_weights:
+                m = dict(_mppi(a), map_weight=w)
+                trials.append(Trial(c, "hdif", seed, robot=robot.get(c, "atv"), model=a.model,
+                                    mppi=tuple(sorted(m.items())), tag=f"w{w:g}"))
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force)
+    rows = [trial_row(t, r) for t, r in pairs]
+    summ = summary(rows)
+    table = md_table(["course", "stack", "trials", "CTE (m)", "ride roughness", "interventions", "time (s)"],
+                     [[s["course"], s["stack"], s["trials"], s["cte"], s["roughness"], s["interventions"],
+                       f"{s['time']:.0f}"] for s in summ])
+    write_report("weights", Path(a.docs), doc, [table], pairs, argv or [], time.perf_counter() - t0)
+    print(table)
+    return 0
+
+
+EXPERIMENTS = {"short-scale": main_short_scale, "large-scale": main_large_scale, "speed-aware": main_speed_aware,
+               "dense-vs-patch": main_dense_vs_patch, "weights": main_weights}
