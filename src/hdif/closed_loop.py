@@ -354,11 +354,13 @@ def _parser(name: str, doc: str, trials: int, seeds0: int = 1) -> argparse.Argum
     return p
 
 
-# The MPPI weights every closed-loop experiment uses (chosen by `hdif experiment weights`, see
-# docs/results.md): our proving-ground costs are normalised with the 1st/99th bandpower percentiles
-# of the training drives, so typical terrain costs are ~10x smaller than the paper's TartanDrive-
-# normalised ones; the map weight restores the paper's balance between map and goal terms.
-EXPERIMENT_MPPI = {"map_weight": 1.0, "goal_weight": 5.0}
+# The MPPI weights every closed-loop experiment uses, for both stacks (the paper: K_g "found
+# empirically"; chosen with `hdif experiment weights`, docs/results.md). The shipped model's costs
+# separate terrains by only ~0.03 (smooth dirt 0.045, tall grass 0.073 at 3.5 m/s; the IMU says
+# 0.004 vs 0.110): at the default map weight 1 that contrast, summed over the 50-step horizon,
+# is smaller than the goal term's price for a 7 m detour, and HDIF drives through the grass
+# (CTE 0.21 m); at 10 it takes the dirt path (CTE 5.2 m, 12x smoother ride).
+EXPERIMENT_MPPI = {"map_weight": 10.0, "goal_weight": 5.0}
 
 
 def _mppi(a) -> tuple:

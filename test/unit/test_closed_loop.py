@@ -1,0 +1,67 @@
+"""hdif.closed_loop: the pieces around the roslaunch (CTE, rows, summaries, cache, port guard)."""
+import json
+import socket
+
+import numpy as np
+import pytest
+
+from hdif import closed_loop as cl
+
+
+def test_cross_track_is_distance_to_the_start_goal_line():
+    traj = [(0, 0), (5, 3), (10, -4), (20, 0)]
+    d = cl.cross_track(traj, (0, 0), (20, 0))
+    assert np.allclose(d, [0, 3, 4, 0])
+    d = cl.cross_track([(1, 1)], (0, 0), (10, 10))  # on a diagonal line
+    assert np.allclose(d, [0])
+
+
+def fake_result(traj, interventions=0, completed=True):
+    return {"score": {"completed": completed, "interventions": interventions, "waypoint_missed": interventions,
+                      "collision": 0, "damage": 0, "stuck": 0, "distance_m": 100.0, "time_s": 40.0,
+                      "roughness_cost_per_m": 0.02, "mean_speed_mps": 2.5},
+            "trajectory": traj, "interventions": [], "wall_s": 12.0, "pace_timeouts": 0}
+
+
+def test_trial_row_and_summary():
+    t_base = cl.Trial("grass_patch", "baseline", 1)
+    t_hdif = cl.Trial("grass_patch", "hdif", 1, tag="w10")
+    rows = [cl.trial_row(t_base, fake_result([(0, 0), (50, 0.5), (110, 0)])),
+            cl.trial_row(t_hdif, fake_result([(0, 0), (50, 7.5), (110, 0)], interventions=1))]
+    assert rows[0]["stack"] == "baseline" and rows[1]["stack"] == "hdif[w10]"
+    assert rows[1]["cte_max_m"] == pytest.approx(7.5) and rows[1]["cte_mean_m"] == pytest.approx(2.5)
+    assert set(cl.CSV_COLUMNS) <= set(rows[0])
+    s = {r["stack"]: r for r in cl.summary(rows + [dict(rows[1], seed=2)])}
+    assert s["hdif[w10]"]["trials"] == 2 and s["hdif[w10]"]["interventions"] == 2
+    assert s["hdif[w10]"]["reasons"] == "waypoint_missed 2"
+    assert s["baseline"]["cte"].startswith("0.167 ± 0.000")
+
+
+def test_settings_hash_changes_with_any_setting():
+    a = cl.Trial("red", "hdif", 1, mppi=(("map_weight", 10.0),))
+    assert a.settings_hash() == cl.Trial("red", "hdif", 1, mppi=(("map_weight", 10.0),)).settings_hash()
+    assert a.settings_hash() != cl.Trial("red", "hdif", 1, mppi=(("map_weight", 5.0),)).settings_hash()
+    assert a.settings_hash() != cl.Trial("red", "hdif", 2, mppi=(("map_weight", 10.0),)).settings_hash()
+    assert a.name == "red_hdif_s1"
+
+
+def test_cached_trial_is_not_rerun_but_a_changed_one_is(tmp_path):
+    t = cl.Trial("grass_patch", "baseline", 3)
+    (tmp_path / "trials").mkdir()
+    cached = dict(fake_result([(0, 0), (110, 0)]), settings_hash=t.settings_hash())
+    (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(cached))
+    assert cl.run_trial(t, tmp_path, port=1, quiet=True)["settings_hash"] == t.settings_hash()
+    # Same name, other settings: the cache does not answer; with the port taken it refuses to launch.
+    t2 = cl.Trial("grass_patch", "baseline", 3, lethal_height=0.5)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        port = s.getsockname()[1]
+        assert cl.port_in_use(port)
+        with pytest.raises(cl.TrialError, match="in use"):
+            cl.run_trial(t2, tmp_path, port=port, quiet=True, attempts=1)
+
+
+def test_mean_std_ignores_nan():
+    assert cl.mean_std([1.0, 3.0, float("nan")]) == "2.000 ± 1.414"
+    assert cl.mean_std([]) == "-"
