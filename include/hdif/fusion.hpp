@@ -73,6 +73,9 @@ struct FusionConfig {
   double unknown_cost = 0.5;
   double lethal_cost = 1000.0;       // value added to lethal cells in the fused layers
   double external_weight = 1.0;      // weight of occupancy / 100
+  // Scale of the (known) learned cost in the fused layers; 1 = the paper. The unknown cost and
+  // the lethal layer are not scaled, so a stack's caution about unknown ground stays the same.
+  double learned_weight = 1.0;
   int external_lethal_threshold = 100;  // occupancy >= this is lethal (101 disables)
   // false: plan on the single cost layer (`learned_fallback`, the cost at the speed the vehicle
   // had when the costmap was made) instead of reading each rollout's cost at its own speed.

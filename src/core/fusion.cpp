@@ -106,6 +106,8 @@ void FusionConfig::validate() const {
     throw std::invalid_argument("FusionConfig: external_weight must be finite and >= 0");
   if (external_lethal_threshold < 0 || external_lethal_threshold > 101)
     throw std::invalid_argument("FusionConfig: external_lethal_threshold must be in 0..101");
+  if (!(learned_weight >= 0.0) || !std::isfinite(learned_weight))
+    throw std::invalid_argument("FusionConfig: learned_weight must be finite and >= 0");
   if (learned_prefix.empty()) throw std::invalid_argument("FusionConfig: learned_prefix must be named");
 }
 
@@ -181,6 +183,7 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
 
   const float unknown = static_cast<float>(config.unknown_cost);
   const float lethal_cost = static_cast<float>(config.lethal_cost);
+  const float learned_weight = static_cast<float>(config.learned_weight);
   for (const auto& src : sources) {
     Grid::Layer fused(rows, cols);
     const Grid::Layer* learned_layer = src.first.empty() ? nullptr : &learned->at(src.first);
@@ -189,7 +192,7 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
         float base;
         if (learned_layer) {
           const float v = (*learned_layer)(r, c);
-          base = std::isfinite(v) ? v : unknown;
+          base = std::isfinite(v) ? learned_weight * v : unknown;
         } else {
           base = (lethal && !std::isnan((*lethal)(r, c))) ? 0.0f : unknown;
         }

@@ -348,25 +348,28 @@ def _parser(name: str, doc: str, trials: int, seeds0: int = 1) -> argparse.Argum
     p.add_argument("--courses", nargs="+", default=None, help="a subset of the courses")
     p.add_argument("--model", default="", help="checkpoint for the learned stacks (default: models/dense_sim_atv; "
                                                "Warthog courses: data/models/dense_sim_warthog when present)")
-    p.add_argument("--map-weight", type=float, default=None, help="MPPI map_weight (default: EXPERIMENT_MPPI)")
-    p.add_argument("--goal-weight", type=float, default=None, help="MPPI goal_weight K_g (default: EXPERIMENT_MPPI)")
+    p.add_argument("--learned-weight", type=float, default=None,
+                   help=f"scale of the known learned cost in the fused map (default {EXPERIMENT_MPPI['learned_weight']:g})")
+    p.add_argument("--goal-weight", type=float, default=None, help="MPPI goal_weight K_g (default: config/hdif.yaml's 5)")
     p.add_argument("--force", action="store_true", help="rerun cached trials")
     return p
 
 
-# The MPPI weights every closed-loop experiment uses, for both stacks (the paper: K_g "found
+# The planner settings every closed-loop experiment uses, for both stacks (the paper: K_g "found
 # empirically"; chosen with `hdif experiment weights`, docs/results.md). The shipped model's costs
 # separate terrains by only ~0.03 (smooth dirt 0.045, tall grass 0.073 at 3.5 m/s; the IMU says
-# 0.004 vs 0.110): at the default map weight 1 that contrast, summed over the 50-step horizon,
-# is smaller than the goal term's price for a 7 m detour, and HDIF drives through the grass
-# (CTE 0.21 m); at 10 it takes the dirt path (CTE 5.2 m, 12x smoother ride).
-EXPERIMENT_MPPI = {"map_weight": 10.0, "goal_weight": 5.0}
+# 0.004 vs 0.110): at weight 1 that contrast, summed over the 50-step horizon, is smaller than the
+# goal term's price for a 7 m detour, and HDIF drives through the grass. Scaling the map weight
+# instead also scales the unknown cost, which stops the baseline (its known cells cost 0) before
+# every unseen patch; the learned weight scales the known learned cost only (fusion), so the
+# baseline is exactly the paper's and HDIF's unknown cost stays 0.5.
+EXPERIMENT_MPPI = {"learned_weight": 10.0}
 
 
 def _mppi(a) -> tuple:
     m = dict(EXPERIMENT_MPPI)
-    if a.map_weight is not None:
-        m["map_weight"] = a.map_weight
+    if a.learned_weight is not None:
+        m["learned_weight"] = a.learned_weight
     if a.goal_weight is not None:
         m["goal_weight"] = a.goal_weight
     return tuple(sorted(m.items()))
@@ -469,10 +472,10 @@ def main_dense_vs_patch(argv=None) -> int:
 
 
 def main_weights(argv=None) -> int:
-    doc = ("How the experiments' MPPI map weight was chosen (the paper: K_g 'found empirically'): HDIF on a "
-           "short course for several map weights, against the baseline.")
+    doc = ("How the experiments' learned-cost weight was chosen (the paper: K_g 'found empirically'): HDIF on a "
+           "short course for several learned weights, against the baseline.")
     p = _parser("weights", doc, trials=2)
-    p.add_argument("--map-weights", type=float, nargs="+", default=[1.0, 5.0, 10.0, 20.0])
+    p.add_argument("--learned-weights", type=float, nargs="+", default=[1.0, 3.0, 10.0, 20.0])
     a = p.parse_args(argv)
     t0 = time.perf_counter()
     courses = a.courses or ["grass_patch"]
@@ -481,8 +484,8 @@ def main_weights(argv=None) -> int:
     for c in courses:
         for seed in _seeds(a):
             trials.append(Trial(c, "baseline", seed, robot=robot.get(c, "atv"), mppi=_mppi(a)))
-            for w in a.map_weights:
-                m = dict(_mppi(a), map_weight=w)
+            for w in a.learned_weights:
+                m = dict(_mppi(a), learned_weight=w)
                 trials.append(Trial(c, "hdif", seed, robot=robot.get(c, "atv"), model=a.model,
                                     mppi=tuple(sorted(m.items())), tag=f"w{w:g}"))
     pairs = run_trials(trials, Path(a.out), a.jobs, a.force)

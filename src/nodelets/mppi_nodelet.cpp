@@ -213,6 +213,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     glue::CostmapPipelineConfig c;
     c.fusion.use_learned = p.use_learned_cost;
     c.fusion.use_speed_layers = p.speed_aware;
+    c.fusion.learned_weight = p.learned_weight;
     c.fusion.unknown_cost = p.unknown_cost;
     c.fusion.external_weight = p.external_weight;
     c.fusion.external_lethal_threshold = p.external_lethal_threshold;

@@ -122,6 +122,23 @@ TEST(Fusion, FixedSpeedUsesTheCostLayerOnly) {
   EXPECT_THROW(fuseCostmaps(geom, &no_cost, nullptr, nullptr, cfg), std::invalid_argument);
 }
 
+TEST(Fusion, LearnedWeightScalesKnownCostOnly) {
+  const GridGeometry geom = geometry();
+  Grid learned(geom);
+  Grid::Layer& v3 = learned.add("cost_v3.0", 0.2f);
+  v3(1, 1) = kNan;
+  Grid::Layer lethal = Grid::Layer::Zero(geom.rows, geom.cols);
+  lethal(3, 3) = 1.0f;
+  FusionConfig cfg;
+  cfg.learned_weight = 10.0;
+  const Grid f = fuseCostmaps(geom, &learned, &lethal, nullptr, cfg);
+  EXPECT_FLOAT_EQ(f.at("fused_v3.0")(0, 0), 2.0f);
+  EXPECT_FLOAT_EQ(f.at("fused_v3.0")(1, 1), 0.5f);  // unknown: the unknown cost, not scaled
+  EXPECT_FLOAT_EQ(f.at("fused_v3.0")(3, 3), 2.0f + 1000.0f);
+  cfg.learned_weight = -1.0;
+  EXPECT_THROW(fuseCostmaps(geom, &learned, &lethal, nullptr, cfg), std::invalid_argument);
+}
+
 TEST(Fusion, ExternalOccupancyAddsAndBlocks) {
   const GridGeometry geom = geometry();
   Grid learned(geom);
