@@ -36,9 +36,11 @@ dataset:
   chunk_m: 20.0          # samples are cropped in chunks of 20 m (bounded memory)
   min_speed: 0.1         # m/s: slower odometry adds no travel (no samples at rest)
   max_unknown_fraction: 0.5
-  val_fraction: 0.12       # the paper's Warthog split: 9.5k train / 1.3k val
-  split_by: segment      # whole 50 m stretches of travel go to train or val
-  segment_m: 50.0
+  val_fraction: 0.12     # the paper's Warthog split: 9.5k train / 1.3k val
+  split_by: segment      # whole 20 m stretches of travel go to train or val
+  segment_m: 20.0        # not sim_atv's 50: five drives hold ~60 50-m segments, and the 12 % drawn for val
+                         # (7 segments) missed the rough ones (val cost variance 0.006 vs train 0.028);
+                         # 20 m segments give val a train-like cost distribution (0.041 vs 0.032)
   guard_m: 3.0           # train samples this close to a val sample are dropped
   balance_ratio: 2.0     # high:low cost 2:1 (paper)
   high_cost_threshold: median

@@ -395,46 +395,55 @@ class MeasuredRunner(Runner):
         return dt
 
 
-def transfer_plan(seeds, finetune_lr: float, scratch_lr: float, sweep_lrs=(), sweep_seed: int = 0) -> list[dict]:
-    """Training runs in the order they run: fine-tune and scratch per seed (a run cut short still has
-    matched pairs), then the fine-tuning lr sweep at ``sweep_seed`` (lrs equal to ``finetune_lr``
-    are the main run already and are left out)."""
+def transfer_plan(seeds, finetune_lr: float, scratch_lr: float, sweep_lrs=(), sweep_seed: int = 0,
+                  subsets=()) -> list[dict]:
+    """Training runs in the order they run: fine-tune and scratch per seed on all of train (a run cut
+    short still has matched pairs), then the same pairs on each ``subsets`` size (a seeded random
+    subset of train: how much Warthog data the ATV start saves), then the fine-tuning lr sweep at
+    ``sweep_seed`` (lrs equal to ``finetune_lr`` are the main run already and are left out).
+    ``subset`` None = all of train."""
     runs = []
-    for s in seeds:
-        runs.append({"group": "finetune", "label": "fine-tuned", "init": "atv", "seed": s, "lr": finetune_lr})
-        runs.append({"group": "scratch", "label": "scratch", "init": "scratch", "seed": s, "lr": scratch_lr})
+    for n in (None, *subsets):
+        tag, note = ("", "") if n is None else (f"-n{n}", f" ({n} windows)")
+        for s in seeds:
+            runs.append({"group": f"finetune{tag}", "label": f"fine-tuned{note}", "init": "atv", "seed": s,
+                         "lr": finetune_lr, "subset": n})
+            runs.append({"group": f"scratch{tag}", "label": f"scratch{note}", "init": "scratch", "seed": s,
+                         "lr": scratch_lr, "subset": n})
     for lr in sweep_lrs:
         if not math.isclose(lr, finetune_lr, rel_tol=1e-9):
             runs.append({"group": f"finetune-lr{lr:g}", "label": f"fine-tuned lr={lr:g}", "init": "atv",
-                         "seed": sweep_seed, "lr": lr})
+                         "seed": sweep_seed, "lr": lr, "subset": None})
     return runs
 
 
 def read_models_csv(path: Path) -> dict:
-    """eval's models.csv -> {seed: (train_mse, val_mse)}."""
+    """eval's models.csv -> {seed: {"train_mse", "val_mse", "epochs"}}."""
     import csv
 
     with open(path) as f:
-        return {int(r["seed"]): (float(r["train_mse"]), float(r["val_mse"])) for r in csv.DictReader(f)}
+        return {int(r["seed"]): {"train_mse": float(r["train_mse"]), "val_mse": float(r["val_mse"]),
+                                 "epochs": int(r["epochs"])} for r in csv.DictReader(f)}
 
 
 def transfer_rows(init_label: str, model_type: str, counts: dict, zero_shot: dict, groups: dict, runs: list,
                   run_times: dict) -> list[dict]:
     """transfer.csv rows: the zero-shot model, then every training run with its val MSE."""
     rows = []
-    for seed, (_, val) in sorted(zero_shot.items()):
+    for seed, res in sorted(zero_shot.items()):
+        # The seed is the ATV model's own training seed; it saw no Warthog window.
         rows.append({"model": model_type, "init": init_label, "epochs": 0, "train_windows": 0,
-                     "val_windows": counts["val"], "val_mse": val, "wall_s": 0.0, "seed": seed, "lr": "",
+                     "val_windows": counts["val"], "val_mse": res["val_mse"], "wall_s": 0.0, "seed": seed, "lr": "",
                      "cpu_s": 0.0, "label": "zero-shot"})
     for run in runs:
         res = groups.get(run["group"], {}).get(run["seed"])
         if res is None:
             continue
-        t = run_times.get(f"{run['group']}/seed{run['seed']}", {})
+        t = run_times.get(f"{run['group']}/seed{run['seed']}", {})  # absent: trained outside this log
         rows.append({"model": model_type, "init": init_label if run["init"] == "atv" else "scratch",
-                     "epochs": t.get("epochs", ""), "train_windows": counts["train"], "val_windows": counts["val"],
-                     "val_mse": res[1], "wall_s": t.get("wall_s", ""), "seed": run["seed"], "lr": run["lr"],
-                     "cpu_s": t.get("cpu_s", ""), "label": run["label"]})
+                     "epochs": res["epochs"], "train_windows": run.get("subset") or counts["train"],
+                     "val_windows": counts["val"], "val_mse": res["val_mse"], "wall_s": t.get("wall_s", ""),
+                     "seed": run["seed"], "lr": run["lr"], "cpu_s": t.get("cpu_s", ""), "label": run["label"]})
     return rows
 
 
@@ -523,13 +532,18 @@ def transfer_block(summary, rows, info: dict) -> str:
         seeds = "— (the ATV model)" if s["label"] == "zero-shot" else ", ".join(map(str, s["seeds"]))
         L.append(f"| {s['label']} | {what} | {s['epochs']} | {lr} | {pm} | {seeds} | {wall} | {cpu} |")
     by = {s["label"]: s for s in summary}
+    L.append("")
     if "zero-shot" in by and "fine-tuned" in by:
         z, f = by["zero-shot"]["val_mean"], by["fine-tuned"]["val_mean"]
-        L += ["", f"Fine-tuning lowers the Warthog val MSE by {100 * (z - f) / z:.0f} % against the ATV model zero-shot."]
-        if "scratch" in by:
-            sc = by["scratch"]["val_mean"]
-            L.append(f"Against the same architecture from scratch with the same budget, the fine-tuned model's val MSE "
-                     f"is {100 * abs(sc - f) / sc:.0f} % {'lower' if f < sc else 'higher'}.")
+        L.append(f"Fine-tuning changes the Warthog val MSE by {100 * (f - z) / z:+.0f} % against the ATV model zero-shot.")
+    for s in summary:
+        if s["label"].startswith("fine-tuned") and "lr=" not in s["label"]:
+            other = by.get(s["label"].replace("fine-tuned", "scratch", 1))
+            if other is not None:
+                f, sc = s["val_mean"], other["val_mean"]
+                L.append(f"On {s['train_windows']} train windows, {s['epochs']} epochs each: fine-tuned "
+                         f"{x100(f)} vs scratch {x100(sc)} ×10⁻², the fine-tuned model's val MSE "
+                         f"{100 * abs(sc - f) / sc:.0f} % {'lower' if f < sc else 'higher'}.")
     L += ["", f"Beside {TRANSFER_PAPER}.", "",
           "Per run (docs/results/transfer.csv):", "",
           "| label | seed | epochs | lr | val MSE ×10⁻² | wall s | CPU s |", "|---|---|---|---|---|---|---|"]
@@ -610,6 +624,9 @@ def build_transfer_parser() -> argparse.ArgumentParser:
                    help="Adam lr for fine-tuning (the paper's 1e-5-3e-5 is for 50 epochs at batch 1024)")
     p.add_argument("--scratch-lr", type=float, default=3e-4, help="Adam lr from scratch (the paper's, and the ATV model's)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
+    p.add_argument("--subsets", type=int, nargs="*", default=[1000],
+                   help="also fine-tune / train from scratch on seeded random train subsets of these sizes "
+                        "(all seeds, same epochs): how much Warthog data starting from the ATV model saves")
     p.add_argument("--lr-sweep", type=float, nargs="*", default=[3e-5, 3e-4],
                    help="extra fine-tuning lrs, one run each at the first seed (reported as their own rows)")
     p.add_argument("--train-eval-samples", type=int, default=2048,
@@ -633,7 +650,7 @@ def main_transfer(argv=None) -> int:
 
     a = build_transfer_parser().parse_args(argv)
     if a.quick:
-        a.bags, a.duration, a.epochs, a.seeds, a.lr_sweep, a.train_eval_samples = 2, 40.0, 1, [0], [], 256
+        a.bags, a.duration, a.epochs, a.seeds, a.lr_sweep, a.subsets, a.train_eval_samples = 2, 40.0, 1, [0], [], [100], 256
         if a.dest == "data/models/dense_sim_warthog":
             a.dest = str(Path(a.out or "data/transfer-quick") / "models" / "dense_sim_warthog")
     out = Path(a.out or ("data/transfer-quick" if a.quick else "data/transfer"))
@@ -645,8 +662,9 @@ def main_transfer(argv=None) -> int:
     if a.duration <= 0 or a.finetune_lr <= 0 or a.scratch_lr <= 0 or any(lr <= 0 for lr in a.lr_sweep):
         print("hdif experiment transfer: error: --duration and the learning rates must be > 0", file=sys.stderr)
         return 2
-    if a.first_seed < 0 or a.train_eval_samples < 0:
-        print("hdif experiment transfer: error: --first-seed and --train-eval-samples must be >= 0", file=sys.stderr)
+    if a.first_seed < 0 or a.train_eval_samples < 0 or any(n < 1 for n in a.subsets):
+        print("hdif experiment transfer: error: --first-seed and --train-eval-samples must be >= 0, --subsets >= 1",
+              file=sys.stderr)
         return 2
     try:
         _, init_meta = ckpt.read_checkpoint(a.init)
@@ -697,15 +715,22 @@ def main_transfer(argv=None) -> int:
         if not a.dry_run:
             scratch_cfg.parent.mkdir(exist_ok=True)
             scratch_cfg.write_text(yaml.safe_dump({"model": init_meta["model"]}, sort_keys=True))
-        runs = transfer_plan(a.seeds, a.finetune_lr, a.scratch_lr, a.lr_sweep, a.seeds[0])
+        runs = transfer_plan(a.seeds, a.finetune_lr, a.scratch_lr, a.lr_sweep, a.seeds[0], a.subsets)
         run_times = r.timings.setdefault("runs", {})
+        subset_dirs = {None: data}
+        for n in a.subsets:
+            subset_dirs[n] = out / f"dataset-train{n}"
+            if not a.dry_run:
+                if n >= counts["train"]:
+                    raise ExperimentError(f"--subsets {n}: the data set has only {counts['train']} train windows")
+                make_train_subset(data, subset_dirs[n], n, seed=0)  # val linked unchanged: the same val for all
         for run in runs:
             run_out = out / "runs" / run["group"] / f"{model_type}-seed{run['seed']}"
             run["checkpoint"] = str(run_out / "model")
             if (run_out / "model.json").exists():
                 r.log(f"train: {run_out} done, kept")
                 continue
-            args = ["train", "--data", str(data), "--out", str(run_out), "--model", model_type,
+            args = ["train", "--data", str(subset_dirs[run["subset"]]), "--out", str(run_out), "--model", model_type,
                     "--seed", str(run["seed"]), "--epochs", str(a.epochs), "--batch-size", str(a.batch_size),
                     "--lr", f"{run['lr']:g}", "--no-progress"]
             args += ["--init-from", a.init] if run["init"] == "atv" else ["--config", str(scratch_cfg)]
@@ -727,8 +752,8 @@ def main_transfer(argv=None) -> int:
             ev_out = out / "eval" / group
             args = ["eval", "--data", str(data), "--models", *ckpts, "--out", str(ev_out), "--doc",
                     str(ev_out / "eval.md"), "--train-on-data", "--train-samples", str(a.train_eval_samples)]
-            if group.startswith("finetune-lr"):
-                args.append("--no-plots")
+            if group not in ("zero-shot", "finetune", "scratch"):
+                args.append("--no-plots")  # the figures show the main three only
             r.hdif(*args)
             if not a.dry_run:
                 results[group] = read_models_csv(ev_out / "results" / "models.csv")
