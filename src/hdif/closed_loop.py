@@ -118,6 +118,16 @@ def trial_row(trial: Trial, result: dict) -> dict:
             "pace_timeouts": int(result.get("pace_timeouts", 0))}
 
 
+def model_digest(model: str) -> str:
+    """The checkpoint's tensors digest (from its JSON), so a trial records which weights drove."""
+    if not model:
+        return ""
+    try:
+        return json.loads(Path(str(model) + ".json").read_text()).get("tensors_sha256", "")[:16]
+    except (OSError, ValueError):
+        return ""
+
+
 class TrialError(RuntimeError):
     pass
 
@@ -198,7 +208,7 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
         raise TrialError(f"{trial.name}: no result after {wall:.0f} s (log {log}):\n{tail}")
     res = json.loads(raw.read_text())
     raw.unlink()
-    res.update(wall_s=wall, settings_hash=h, trial=asdict(trial), command=cmd)
+    res.update(wall_s=wall, settings_hash=h, trial=asdict(trial), command=cmd, model_sha256=model_digest(model))
     tmp = result_file.with_suffix(".tmp")
     tmp.write_text(json.dumps(res))
     os.replace(tmp, result_file)
@@ -499,5 +509,55 @@ def main_weights(argv=None) -> int:
     return 0
 
 
-EXPERIMENTS = {"short-scale": main_short_scale, "large-scale": main_large_scale, "speed-aware": main_speed_aware,
+PAPER_SPEED = {3.0: (0.093, 0.038, 0.185), 5.0: (0.163, 0.055, 0.250), 7.0: (0.201, 0.084, 0.289),
+               10.0: (0.195, 0.106, 0.266)}
+
+
+def main_speed(argv=None) -> int:
+    doc = ("The paper's speed table: the straight 200 m uniform fine-gravel trail (speed_sweep course) driven at "
+           "3, 5, 7, 10 m/s; per speed the predicted cost on the trajectory (the costmap under the vehicle, at its "
+           "speed), the IMU cost felt (normalised with the model's cost statistics) and the costmap energy (mean "
+           "cost over known cells). ROS-free (hdif.costmap_eval), the same predictor costmap_node runs.")
+    p = argparse.ArgumentParser(prog="hdif experiment speed", description=doc)
+    p.add_argument("--model", default=default_model("atv"))
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="world/sensor seeds (one drive per speed each)")
+    p.add_argument("--docs", default="docs")
+    a = p.parse_args(argv)
+    from hdif.checkpoint import load_checkpoint
+    from hdif.costmap_eval import speed_sweep
+    from hdif.infer import CostmapPredictor
+
+    t0 = time.perf_counter()
+    model, meta, _ = load_checkpoint(a.model)
+    pred = CostmapPredictor(model, speeds=(3.0, 5.0, 7.0, 10.0), method="dense")
+    rows = []
+    for seed in a.seeds:
+        for r in speed_sweep(pred, seed=seed, cost_statistics=meta.get("cost_statistics")):
+            rows.append(dict(r, seed=seed))
+    path = Path(a.docs) / "results" / "speed_sweep.csv"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    keys = ("speed", "seed", "pred_cost", "imu_cost", "energy", "imu_bandpower", "snapshots")
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    lines = []
+    for v in sorted({r["speed"] for r in rows}):
+        rs = [r for r in rows if r["speed"] == v]
+        pp = PAPER_SPEED.get(v, ("-", "-", "-"))
+        lines.append([f"{v:g}", mean_std([r["pred_cost"] for r in rs]), mean_std([r["imu_cost"] for r in rs]),
+                      mean_std([r["energy"] for r in rs]), f"{pp[0]} / {pp[1]} / {pp[2]}"])
+    table = md_table(["speed (m/s)", "predicted cost on the trajectory", "IMU cost", "costmap energy",
+                      "paper (pred / IMU / energy)"], lines)
+    wall = time.perf_counter() - t0
+    text = [f"# `hdif experiment speed`", "", doc, "", table, "",
+            f"Mean ± std over seeds {a.seeds}; per-drive rows in `docs/results/speed_sweep.csv`. Model `{a.model}`.",
+            f"Command: `hdif experiment speed {' '.join(shlex.quote(x) for x in (argv or []))}`; {wall / 60:.1f} min wall. "
+            f"Machine: {machine()}.", ""]
+    (Path(a.docs) / "results" / "speed.md").write_text("\n".join(text))
+    print(table)
+    return 0
+
+
+EXPERIMENTS = {"speed": main_speed, "short-scale": main_short_scale, "large-scale": main_large_scale, "speed-aware": main_speed_aware,
                "dense-vs-patch": main_dense_vs_patch, "weights": main_weights}
