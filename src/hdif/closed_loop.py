@@ -77,6 +77,8 @@ class Trial:
     mppi: tuple = ()  # sorted (key, value) pairs over config/hdif.yaml's mppi_controller section
     max_time: float = 0.0  # simulated s; 0 = 4 x course length / speed + 120
     costmap_every_n_clouds: int = 2
+    lockstep: bool = True  # False: against the wall clock at real_time_factor (inference time matters)
+    real_time_factor: float = 1.0
     tag: str = ""  # distinguishes settings within one experiment (e.g. "w10")
 
     @property
@@ -85,7 +87,11 @@ class Trial:
         return f"{self.course}_{self.stack}{t}_s{self.seed}"
 
     def settings_hash(self) -> str:
-        return hashlib.sha256(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:16]
+        d = asdict(self)
+        for k, default in (("lockstep", True), ("real_time_factor", 1.0)):  # added later: keep older hashes
+            if d[k] == default:
+                del d[k]
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def cross_track(trajectory, start, goal):
@@ -180,13 +186,14 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
            f"method:={'patch' if trial.stack == 'hdif-patch' else 'dense'}",
            f"lethal_height:={trial.lethal_height}", f"target_speed:={trial.target_speed}", f"max_time:={max_time:.0f}",
            f"costmap_every_n_clouds:={trial.costmap_every_n_clouds}", f"result_file:={raw}",
+           f"lockstep:={'true' if trial.lockstep else 'false'}", f"real_time_factor:={trial.real_time_factor}",
            f"overrides:={overrides if mppi else ''}"]
     if port_in_use(port):  # a master left over from an interrupted run would mix two stacks
         raise TrialError(f"{trial.name}: port {port} is in use (a ROS master left running? `pkill rosmaster`)")
     env = dict(os.environ, ROS_MASTER_URI=f"http://localhost:{port}", PYTHONUNBUFFERED="1")
     log = tdir / f"{trial.name}.log"
     # Bounded: lock-step runs at 1-3x real time here; a third of real time is a hung stack.
-    timeout = max_time / 0.33 + 180.0
+    timeout = max_time / (0.33 if trial.lockstep else trial.real_time_factor * 0.9) + 180.0
     if not quiet:
         print(f"[{time.strftime('%H:%M:%S')}] {trial.name}: roslaunch ... (log {log})", flush=True)
     t0 = time.perf_counter()
@@ -448,11 +455,14 @@ def main_large_scale(argv=None) -> int:
     return 0
 
 
-def _ablation(name: str, doc: str, stacks, default_courses, lethal: float, argv) -> int:
-    a = _parser(name, doc, trials=3).parse_args(argv)
+def _ablation(name: str, doc: str, stacks, default_courses, lethal: float, argv, **trial_kw) -> int:
+    p = _parser(name, doc, trials=3)
+    if "lockstep" in trial_kw:
+        p.set_defaults(jobs=1)  # wall-clock runs: one at a time, so the trials do not slow each other
+    a = p.parse_args(argv)
     t0 = time.perf_counter()
     courses = a.courses or list(default_courses)
-    trials = [Trial(c, s, seed, lethal_height=lethal, model=a.model, mppi=_mppi(a))
+    trials = [Trial(c, s, seed, lethal_height=lethal, model=a.model, mppi=_mppi(a), **trial_kw)
               for c in courses for seed in _seeds(a) for s in stacks]
     pairs = run_trials(trials, Path(a.out), a.jobs, a.force)
     rows = [trial_row(t, r) for t, r in pairs]
@@ -476,9 +486,12 @@ def main_speed_aware(argv=None) -> int:
 
 
 def main_dense_vs_patch(argv=None) -> int:
-    doc = ("Beyond the paper: the dense one-pass costmap against the paper's per-patch inference, in closed loop "
-           "(same model family, same planner).")
-    return _ablation("dense-vs-patch", doc, ("hdif", "hdif-patch"), ("grass_patch",), 1.5, argv)
+    doc = ("Beyond the paper: the dense one-pass costmap against the paper's per-patch inference (queries every "
+           "0.2 m), in closed loop against the wall clock (real time, not lock-step: here inference time is part "
+           "of the loop, as on the robot), same model, same planner, costmaps requested at 10 Hz. A costmap older "
+           "than the controller's costmap_timeout (0.4 s) makes it command a stop.")
+    return _ablation("dense-vs-patch", doc, ("hdif", "hdif-patch"), ("grass_patch",), 1.5, argv,
+                     lockstep=False, real_time_factor=1.0, max_time=150.0)
 
 
 def main_weights(argv=None) -> int:
