@@ -3,9 +3,9 @@
 1. A model: ``--model`` if given, else the shipped ``models/dense_sim_atv`` (the proving-ground
    learning experiment's best dense model, docs/learning_results.md), else (or with ``--retrain``)
    one trained here within a bounded time: simulator bags -> ``hdif dataset`` -> ``hdif train``.
-2. The course twice, headless, through ROS (``roslaunch hdif demo.launch``): sim_node + the hdif
-   stack (costmap_node + MPPI nodelet) with the learned layer, then the paper's baseline (lethal
-   height only).
+2. The course twice, headless, through ROS (``roslaunch hdif demo.launch``, lock-step): sim_node +
+   the hdif stack (costmap_node + MPPI nodelet) with the learned layer, then the paper's baseline
+   (lethal height only); one trial each of ``hdif experiment short-scale``, same settings.
 3. A table (interventions, ride roughness, cross-track error, time, distance) and a PNG with both
    trajectories over the ground-truth terrain.
 """
@@ -13,7 +13,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import subprocess
@@ -78,33 +77,17 @@ def train_demo_model(work: Path, minutes_of_driving: float, epochs: int, seeds=(
     return run / "model"
 
 
-def run_stack(course: str, baseline: bool, model: str, out: Path, rtf: float, max_time: float, timeout: float,
-              lethal_height: float = 1.5) -> dict:
+def run_stack(course: str, baseline: bool, model: str, out: Path, max_time: float, lethal_height: float = 1.5,
+              robot: str = "atv", port: int = 11399) -> dict:
+    """One drive through ROS, as one trial of ``hdif experiment short-scale`` (lock-step, the
+    experiments' planner settings), always driven again (``force``)."""
+    from hdif.closed_loop import EXPERIMENT_MPPI, Trial, run_trial
+    from hdif.sim.course import load_course
+
     name = "baseline" if baseline else "hdif"
-    result = out / f"{course}_{name}.json"
-    if result.exists():
-        result.unlink()
-    cmd = ["roslaunch", "hdif", "demo.launch", f"course:={course}",
-           f"baseline:={'true' if baseline else 'false'}", f"model:={model}", f"real_time_factor:={rtf}",
-           f"max_time:={max_time}", f"result_file:={result}", f"lethal_height:={lethal_height}"]
-    log = out / f"{course}_{name}.log"
-    t0 = time.perf_counter()
-    with open(log, "w") as f:
-        p = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT)
-        try:
-            p.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            p.terminate()
-            try:
-                p.wait(20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-    wall = time.perf_counter() - t0
-    if not result.exists():
-        tail = log.read_text().splitlines()[-30:]
-        raise RuntimeError(f"{name} run on {course} produced no result in {wall:.0f} s; log {log}:\n" + "\n".join(tail))
-    res = json.loads(result.read_text())
-    res["wall_s"] = wall
+    trial = Trial(course, name, load_course(course).seed, robot=robot, lethal_height=lethal_height,
+                  model="" if baseline else model, mppi=tuple(sorted(EXPERIMENT_MPPI.items())), max_time=max_time)
+    res = run_trial(trial, out, port, force=True, quiet=True)
     res["stack"] = name
     return res
 
@@ -145,7 +128,6 @@ def main(argv=None) -> int:
     ap.add_argument("--retrain", action="store_true", help="train a demo model here instead of the shipped one")
     ap.add_argument("--driving-minutes", type=float, default=4.0, help="simulated driving to train on")
     ap.add_argument("--epochs", type=int, default=4, help="training epochs for the demo model")
-    ap.add_argument("--real-time-factor", type=float, default=0.5, help="simulation speed (0.5 keeps this CPU in step)")
     ap.add_argument("--max-time", type=float, default=120.0, help="simulated seconds per run")
     ap.add_argument("--out", default=None, help="folder for results (default: the state folder's demo/)")
     ap.add_argument("--lethal-height", type=float, default=1.5,
@@ -171,9 +153,8 @@ def main(argv=None) -> int:
         model = str(cached)
     results = []
     for s in stacks:
-        print(f"[demo] driving {a.course} with the {s} stack (real-time factor {a.real_time_factor}) ...", flush=True)
-        results.append(run_stack(a.course, s == "baseline", model or "", out, a.real_time_factor, a.max_time,
-                                 timeout=a.max_time / max(a.real_time_factor, 0.05) + 180,
+        print(f"[demo] driving {a.course} with the {s} stack (lock-step, as fast as the CPU allows) ...", flush=True)
+        results.append(run_stack(a.course, s == "baseline", model or "", out, a.max_time,
                                  lethal_height=a.lethal_height))
         r = results[-1]
         print(f"[demo]   done in {r['wall_s']:.0f} s wall; {len(r['interventions'])} interventions", flush=True)
