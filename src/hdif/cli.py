@@ -25,7 +25,7 @@ COMMANDS = {
 }
 
 # `hdif experiment NAME` for these runs closed-loop trials through ROS (hdif.closed_loop).
-CLOSED_LOOP = ("speed", "short-scale", "large-scale", "speed-aware", "dense-vs-patch", "weights")
+CLOSED_LOOP = ("speed", "short-scale", "large-scale", "speed-aware", "dense-vs-patch", "weights", "transfer-loop")
 
 
 def usage() -> str:

@@ -522,6 +522,38 @@ def main_weights(argv=None) -> int:
     return 0
 
 
+def main_transfer_loop(argv=None) -> int:
+    doc = ("Transfer in closed loop: the Warthog short courses (concrete_loop, forest_fork) driven by HDIF with the "
+           "ATV model as shipped (zero-shot) and with the model fine-tuned on Warthog data by `hdif experiment "
+           "transfer` (data/models/dense_sim_warthog), beside the baseline.")
+    p = _parser("transfer-loop", doc, trials=3)
+    p.add_argument("--finetuned", default=str(repo_root() / "data" / "models" / "dense_sim_warthog"))
+    a = p.parse_args(argv)
+    if not Path(a.finetuned + ".json").exists():
+        raise SystemExit(f"hdif experiment transfer-loop: no fine-tuned model at {a.finetuned} "
+                         f"(run `hdif experiment transfer` first)")
+    t0 = time.perf_counter()
+    courses = a.courses or ["concrete_loop", "forest_fork"]
+    atv = default_model("atv")
+    trials = []
+    for c in courses:
+        for seed in _seeds(a):
+            trials.append(Trial(c, "baseline", seed, robot="warthog", mppi=_mppi(a)))
+            trials.append(Trial(c, "hdif", seed, robot="warthog", model=atv, mppi=_mppi(a), tag="atv-zero-shot"))
+            trials.append(Trial(c, "hdif", seed, robot="warthog", model=a.finetuned, mppi=_mppi(a), tag="fine-tuned"))
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force)
+    rows = [trial_row(t, r) for t, r in pairs]
+    summ = summary(rows)
+    table = md_table(["course", "stack", "trials", "CTE (m)", "ride roughness", "interventions", "time (s)"],
+                     [[s["course"], s["stack"], s["trials"], s["cte"], s["roughness"],
+                       f"{s['interventions']}" + (f" ({s['reasons']})" if s["reasons"] else ""), f"{s['time']:.0f}"]
+                      for s in summ])
+    figs = trajectory_figures(pairs, Path(a.docs), "transfer-loop")
+    write_report("transfer-loop", Path(a.docs), doc, [table], pairs, argv or [], time.perf_counter() - t0, figs)
+    print(table)
+    return 0
+
+
 PAPER_SPEED = {3.0: (0.093, 0.038, 0.185), 5.0: (0.163, 0.055, 0.250), 7.0: (0.201, 0.084, 0.289),
                10.0: (0.195, 0.106, 0.266)}
 
@@ -573,4 +605,4 @@ def main_speed(argv=None) -> int:
 
 
 EXPERIMENTS = {"speed": main_speed, "short-scale": main_short_scale, "large-scale": main_large_scale, "speed-aware": main_speed_aware,
-               "dense-vs-patch": main_dense_vs_patch, "weights": main_weights}
+               "dense-vs-patch": main_dense_vs_patch, "weights": main_weights, "transfer-loop": main_transfer_loop}
