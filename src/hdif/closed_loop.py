@@ -75,7 +75,7 @@ class Trial:
     target_speed: float = 3.5
     model: str = ""
     mppi: tuple = ()  # sorted (key, value) pairs over config/hdif.yaml's mppi_controller section
-    max_time: float = 0.0  # simulated s; 0 = 4 x course length / speed + 120
+    max_time: float = 0.0  # simulated s; 0 = 2 x course length / speed + 60
     costmap_every_n_clouds: int = 2
     lockstep: bool = True  # False: against the wall clock at real_time_factor (inference time matters)
     real_time_factor: float = 1.0
@@ -179,7 +179,10 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
         mppi["speed_aware"] = False
     overrides.write_text(yaml.safe_dump({"mppi_controller": mppi}) if mppi else "{}\n")
     course = load_course(trial.course)
-    max_time = trial.max_time or (4.0 * course.length / max(trial.target_speed, 0.5) + 120.0)
+    # Bounded: twice the course's nominal time (+1 min). On Green's overgrown half both stacks are
+    # stopped every few metres (1 m vegetation above the 0.5 m lethal height) and would otherwise
+    # crawl on by interventions for 20 simulated minutes; a run cut off is scored completed=false.
+    max_time = trial.max_time or (2.0 * course.length / max(trial.target_speed, 0.5) + 60.0)
     model = trial.model or ("" if trial.stack == "baseline" else default_model(trial.robot))
     cmd = ["roslaunch", "-p", str(port), "hdif", "demo.launch", f"course:={trial.course}", f"robot:={trial.robot}",
            f"seed:={trial.seed}", f"baseline:={'true' if trial.stack == 'baseline' else 'false'}", f"model:={model}",
