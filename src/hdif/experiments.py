@@ -607,7 +607,7 @@ def build_transfer_parser() -> argparse.ArgumentParser:
                     "architecture from scratch with the same budget, and compare them with the ATV model zero-shot "
                     "on the Warthog val split. Writes docs/results/transfer.{csv,md}; the best fine-tuned seed goes "
                     "to --dest for closed-loop runs. Default budget: about 40 min wall on the shared 2-core CPU "
-                    "(5 drives; 2 epochs x 3 seeds x fine-tuned/scratch, plus 2 sweep lrs). Stages already "
+                    "(5 drives; 2 epochs x 3 seeds x fine-tuned/scratch on all of train and on 1000 windows; measured ~10 min at load 2, ~45 min at load 6). Stages already "
                     "complete are skipped (rerun the same command to continue).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--out", default=None, help="working directory (default data/transfer, data/transfer-quick with --quick)")
@@ -627,7 +627,7 @@ def build_transfer_parser() -> argparse.ArgumentParser:
     p.add_argument("--subsets", type=int, nargs="*", default=[1000],
                    help="also fine-tune / train from scratch on seeded random train subsets of these sizes "
                         "(all seeds, same epochs): how much Warthog data starting from the ATV model saves")
-    p.add_argument("--lr-sweep", type=float, nargs="*", default=[3e-5, 3e-4],
+    p.add_argument("--lr-sweep", type=float, nargs="*", default=[],
                    help="extra fine-tuning lrs, one run each at the first seed (reported as their own rows)")
     p.add_argument("--train-eval-samples", type=int, default=2048,
                    help="train-split samples for eval's train MSE (fixed random subset); val is always all of val")

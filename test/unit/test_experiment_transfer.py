@@ -90,8 +90,8 @@ def test_dispatch_dry_run_and_errors(tmp_path, capsys):
     assert f"--init-from {REPO_MODEL}" in out and "configs/scratch-model.yaml" in out
     assert out.count("hdif train ") == 2 and out.count("hdif eval ") == 3  # --subsets given nothing: none
     assert ex.main(["transfer", "--dry-run", "--out", str(tmp_path / "t"), "--seeds", "0"]) == 0
-    out = capsys.readouterr().out  # the defaults: a 1000-window subset pair and two sweep lrs
-    assert out.count("hdif train ") == 6 and "dataset-train1000 --out" in out and "--lr 3e-05" in out
+    out = capsys.readouterr().out  # the defaults: a 1000-window subset pair, no lr sweep
+    assert out.count("hdif train ") == 4 and "dataset-train1000 --out" in out and "--lr 3e-05" not in out
     assert ex.main(["transfer", "--init", str(tmp_path / "missing"), "--out", str(tmp_path / "t2")]) == 2
     assert "--init" in capsys.readouterr().err
     assert ex.main(["transfer", "--epochs", "0", "--out", str(tmp_path / "t3")]) == 2
