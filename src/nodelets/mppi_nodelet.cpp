@@ -381,6 +381,18 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   }
 
   void onGoal(const geometry_msgs::PoseStamped::ConstPtr& msg) {
+    {
+      // A goal equal to the final pose of the waypoint list already held is the same destination
+      // (a route publisher that latches both): keep the waypoints, whichever arrived last.
+      std::lock_guard<std::mutex> lock(input_mutex_);
+      if (goal_poses_.size() > 1 && goal_problem_.empty()) {
+        const auto& last = goal_poses_.back();
+        if (last.header.frame_id == msg->header.frame_id &&
+            std::abs(last.pose.position.x - msg->pose.position.x) < 1e-3 &&
+            std::abs(last.pose.position.y - msg->pose.position.y) < 1e-3)
+          return;
+      }
+    }
     setGoalPoses({*msg}, poseProblem(*msg, "goal"));
   }
 

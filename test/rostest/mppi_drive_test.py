@@ -125,6 +125,13 @@ class DrivesToGoal(unittest.TestCase):
             path.poses.append(p)
         t_path = time.monotonic()
         rospy.Publisher("waypoints", Path, queue_size=1, latch=True).publish(path)
+        # A route publisher that latches both (sim_node does): the goal equal to the last waypoint,
+        # arriving after the list, must not replace the list.
+        time.sleep(0.3)
+        same_goal = PoseStamped()
+        same_goal.header.frame_id = "odom"
+        same_goal.pose = path.poses[-1].pose
+        rospy.Publisher("goal", PoseStamped, queue_size=1, latch=True).publish(same_goal)
         done = wait_for(lambda: rec.diag_since(t_path, DiagnosticStatus.OK, "goal reached"), 30.0)
         self.assertTrue(done, f"waypoints not completed; vehicle at {vehicle.pose()}, last {rec.last_diag()}")
         self.assertEqual(done[3]["waypoint"], f"{len(WAYPOINTS)} of {len(WAYPOINTS)}")
