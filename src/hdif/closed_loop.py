@@ -372,6 +372,7 @@ def _parser(name: str, doc: str, trials: int, seeds0: int = 1) -> argparse.Argum
                    help=f"scale of the known learned cost in the fused map (default {EXPERIMENT_MPPI['learned_weight']:g})")
     p.add_argument("--goal-weight", type=float, default=None, help="MPPI goal_weight K_g (default: config/hdif.yaml's 5)")
     p.add_argument("--force", action="store_true", help="rerun cached trials")
+    p.add_argument("--port", type=int, default=11411, help="first ROS master port (jobs use PORT, PORT+1, ...)")
     return p
 
 
@@ -410,7 +411,7 @@ def main_short_scale(argv=None) -> int:
     courses = [(c, r) for c, r in SHORT_COURSES if not a.courses or c in a.courses]
     trials = [Trial(c, s, seed, robot=r, lethal_height=1.5, model=a.model, mppi=_mppi(a))
               for c, r in courses for s in ("baseline", "hdif") for seed in _seeds(a)]
-    pairs = run_trials(trials, Path(a.out), a.jobs, a.force)
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port)
     rows = [trial_row(t, r) for t, r in pairs]
     summ = summary(rows)
     table = md_table(["course", "stack", "trials", "CTE to the straight line (m)", "ride roughness (IMU cost/m)",
@@ -433,7 +434,7 @@ def main_large_scale(argv=None) -> int:
     courses = [c for c in LONG_COURSES if not a.courses or c in a.courses]
     trials = [Trial(c, s, seed, lethal_height=0.5, model=a.model, mppi=_mppi(a))
               for c in courses for seed in _seeds(a) for s in ("baseline", "hdif")]
-    pairs = run_trials(trials, Path(a.out), a.jobs, a.force)
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port)
     rows = [trial_row(t, r) for t, r in pairs]
     write_csv(Path(a.docs) / "results" / "large_scale.csv", rows)
     summ = {(s["course"], s["stack"]): s for s in summary(rows)}
@@ -467,7 +468,7 @@ def _ablation(name: str, doc: str, stacks, default_courses, lethal: float, argv,
     courses = a.courses or list(default_courses)
     trials = [Trial(c, s, seed, lethal_height=lethal, model=a.model, mppi=_mppi(a), **trial_kw)
               for c in courses for seed in _seeds(a) for s in stacks]
-    pairs = run_trials(trials, Path(a.out), a.jobs, a.force)
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port)
     rows = [trial_row(t, r) for t, r in pairs]
     summ = summary(rows)
     table = md_table(["course", "stack", "trials", "interventions", "ride roughness", "CTE (m)", "time (s)",
@@ -514,7 +515,7 @@ def main_weights(argv=None) -> int:
                 m = dict(_mppi(a), learned_weight=w)
                 trials.append(Trial(c, "hdif", seed, robot=robot.get(c, "atv"), model=a.model,
                                     mppi=tuple(sorted(m.items())), tag=f"w{w:g}"))
-    pairs = run_trials(trials, Path(a.out), a.jobs, a.force)
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port)
     rows = [trial_row(t, r) for t, r in pairs]
     summ = summary(rows)
     table = md_table(["course", "stack", "trials", "CTE (m)", "ride roughness", "interventions", "time (s)"],
@@ -544,7 +545,7 @@ def main_transfer_loop(argv=None) -> int:
             trials.append(Trial(c, "baseline", seed, robot="warthog", mppi=_mppi(a)))
             trials.append(Trial(c, "hdif", seed, robot="warthog", model=atv, mppi=_mppi(a), tag="atv-zero-shot"))
             trials.append(Trial(c, "hdif", seed, robot="warthog", model=a.finetuned, mppi=_mppi(a), tag="fine-tuned"))
-    pairs = run_trials(trials, Path(a.out), a.jobs, a.force)
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port)
     rows = [trial_row(t, r) for t, r in pairs]
     summ = summary(rows)
     table = md_table(["course", "stack", "trials", "CTE (m)", "ride roughness", "interventions", "time (s)"],
