@@ -57,21 +57,21 @@ def test_class_raster_follows_grid_map_conventions():
     assert (x, y) == (64.75, -2.25) and cls[0, 0] == CID["tall_vegetation"]
     # ... and the last column (most negative y, -21.75) is beyond the right dirt path: short grass.
     assert cls[0, -1] == CID["short_grass"]
-    # The right dirt path runs along y = -16 (column where y = -16).
-    r, c, inside = g.index(55.0, -16.0)
+    # The right dirt path runs along y = -7.5 (column where y = -7.5).
+    r, c, inside = g.index(55.0, -7.5)
     assert inside and cls[r, c] == CID["smooth_dirt"]
 
 
 def test_forest_fork_litter_only_on_the_left_branch_and_trees_off_the_trail():
     w = World.from_course("forest_fork")
-    left = GridGeometry(0.1, 200, 20, 49.0, 11.0)  # 20 m of the left branch, 2 m wide
-    right = GridGeometry(0.1, 200, 20, 49.0, -11.0)
+    left = GridGeometry(0.1, 200, 20, 49.0, 6.5)  # 20 m of the left branch, 2 m wide
+    right = GridGeometry(0.1, 200, 20, 49.0, -6.5)
     cl, cr = w.class_raster(left), w.class_raster(right)
     assert np.mean(cl == terrain.DEBRIS_ID) > 0.002
     assert not np.any(cr == terrain.DEBRIS_ID)
     assert not np.any(cl == terrain.OBSTACLE_ID) and not np.any(cr == terrain.OBSTACLE_ID)
     # Between the branches the forest blocks the straight line.
-    mid = w.class_raster(GridGeometry(0.1, 400, 100, 49.0, 0.0))
+    mid = w.class_raster(GridGeometry(0.1, 400, 60, 49.0, 0.0))
     assert np.mean(mid == terrain.OBSTACLE_ID) > 0.001
     # Debris stays below a lethal height of 0.5 m, trees rise above it.
     h = w.height_raster(left) - w.height_raster(left).min()
