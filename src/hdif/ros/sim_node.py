@@ -87,6 +87,9 @@ class SimNode:
         self.static.sendTransform(self.messages.static_transforms().transforms)
         self._publish_route(course)
         self.lock = threading.Lock()
+        # Lock-step waits block on this (notified by the command and pace callbacks) instead of
+        # polling: six simulators polling every 0.5 ms cost a quarter of a 2-core machine.
+        self.changed = threading.Condition(self.lock)
         self.cmd = (0.0, 0.0, "none")  # (speed, steer or yaw rate, kind)
         self.cmd_sim_t = None  # simulated time at which the latest command arrived
         self.cmd_seq = 0
@@ -130,12 +133,14 @@ class SimNode:
             self.cmd = (m.linear.x, m.angular.z, "twist")
             self.cmd_sim_t = self.sim.t
             self.cmd_seq += 1
+            self.changed.notify_all()
 
     def on_ackermann(self, m: AckermannDriveStamped):
         with self.lock:
             self.cmd = (m.drive.speed, m.drive.steering_angle, "ackermann")
             self.cmd_sim_t = self.sim.t
             self.cmd_seq += 1
+            self.changed.notify_all()
 
     def on_paced(self, m):
         buf = getattr(m, "_buff", b"")
@@ -143,14 +148,17 @@ class SimNode:
             secs, nsecs = struct.unpack_from("<II", buf, 4)
             with self.lock:
                 self.paced_stamp = max(self.paced_stamp, secs + 1e-9 * nsecs)
+                self.changed.notify_all()
 
     def _wait_for_paced(self, stamp: float):
         deadline = time.monotonic() + self.pace_timeout
         while not rospy.is_shutdown():
             with self.lock:
-                if self.paced_stamp >= stamp - 1e-3:
-                    self.pace_timeouts_in_a_row = 0
-                    return
+                answered = self.changed.wait_for(lambda: self.paced_stamp >= stamp - 1e-3,
+                                                 timeout=min(0.1, max(0.0, deadline - time.monotonic())))
+            if answered:
+                self.pace_timeouts_in_a_row = 0
+                return
             if time.monotonic() > deadline:
                 self.pace_timeouts += 1
                 self.pace_timeouts_in_a_row += 1
@@ -163,7 +171,6 @@ class SimNode:
                                              f"{stamp:.2f} within {self.pace_timeout} s; going on "
                                              f"({self.pace_timeouts} timeouts)")
                 return
-            time.sleep(0.0005)
 
     def _command(self):
         with self.lock:
@@ -204,9 +211,10 @@ class SimNode:
                 # newer than the last one used.
                 next_control = self.sim.t + self.control_period
                 deadline = time.monotonic() + 2.0
-                while not rospy.is_shutdown() and self.cmd_seq == last_seq and time.monotonic() < deadline:
-                    time.sleep(0.0005)
-                last_seq = self.cmd_seq
+                with self.lock:
+                    while not rospy.is_shutdown() and self.cmd_seq == last_seq and time.monotonic() < deadline:
+                        self.changed.wait(timeout=min(0.1, max(0.0, deadline - time.monotonic())))
+                    last_seq = self.cmd_seq
             speed, u, kind = self._command()
             events = self.sim.step_twist(speed, u) if kind == "twist" else self.sim.step(speed, u)
             if self.safety is not None:
