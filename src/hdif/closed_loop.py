@@ -230,8 +230,26 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
     return res
 
 
-def run_trials(trials, out: Path, jobs: int = 2, force: bool = False, base_port: int = 11411):
-    """Run trials on ``jobs`` ROS masters side by side; returns [(trial, result)] in input order."""
+def cached_result(trial: Trial, out: Path):
+    f = out.resolve() / "trials" / f"{trial.name}.json"
+    if f.exists():
+        res = json.loads(f.read_text())
+        if res.get("settings_hash") == trial.settings_hash():
+            return res
+    return None
+
+
+def run_trials(trials, out: Path, jobs: int = 2, force: bool = False, base_port: int = 11411,
+               report_only: bool = False):
+    """Run trials on ``jobs`` ROS masters side by side; returns [(trial, result)] in input order.
+    ``report_only``: only the cached ones (the missing ones are named on stderr)."""
+    if report_only:
+        pairs = [(t, cached_result(t, out)) for t in trials]
+        missing = [t.name for t, r in pairs if r is None]
+        if missing:
+            print(f"[closed-loop] --report-only: {len(missing)} of {len(trials)} trials not run yet, left out: "
+                  f"{', '.join(missing)}", file=sys.stderr, flush=True)
+        return [(t, r) for t, r in pairs if r is not None]
     results = [None] * len(trials)
     ports = [base_port + i for i in range(max(1, jobs))]
     free = list(ports)
@@ -373,6 +391,8 @@ def _parser(name: str, doc: str, trials: int, seeds0: int = 1) -> argparse.Argum
     p.add_argument("--goal-weight", type=float, default=None, help="MPPI goal_weight K_g (default: config/hdif.yaml's 5)")
     p.add_argument("--force", action="store_true", help="rerun cached trials")
     p.add_argument("--port", type=int, default=11411, help="first ROS master port (jobs use PORT, PORT+1, ...)")
+    p.add_argument("--report-only", action="store_true",
+                   help="drive nothing: tables from the trials already cached (missing ones are listed and left out)")
     return p
 
 
@@ -411,7 +431,7 @@ def main_short_scale(argv=None) -> int:
     courses = [(c, r) for c, r in SHORT_COURSES if not a.courses or c in a.courses]
     trials = [Trial(c, s, seed, robot=r, lethal_height=1.5, model=a.model, mppi=_mppi(a))
               for c, r in courses for s in ("baseline", "hdif") for seed in _seeds(a)]
-    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port)
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
     rows = [trial_row(t, r) for t, r in pairs]
     summ = summary(rows)
     table = md_table(["course", "stack", "trials", "CTE to the straight line (m)", "ride roughness (IMU cost/m)",
@@ -434,7 +454,7 @@ def main_large_scale(argv=None) -> int:
     courses = [c for c in LONG_COURSES if not a.courses or c in a.courses]
     trials = [Trial(c, s, seed, lethal_height=0.5, model=a.model, mppi=_mppi(a))
               for c in courses for seed in _seeds(a) for s in ("baseline", "hdif")]
-    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port)
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
     rows = [trial_row(t, r) for t, r in pairs]
     write_csv(Path(a.docs) / "results" / "large_scale.csv", rows)
     summ = {(s["course"], s["stack"]): s for s in summary(rows)}
@@ -468,7 +488,7 @@ def _ablation(name: str, doc: str, stacks, default_courses, lethal: float, argv,
     courses = a.courses or list(default_courses)
     trials = [Trial(c, s, seed, lethal_height=lethal, model=a.model, mppi=_mppi(a), **trial_kw)
               for c in courses for seed in _seeds(a) for s in stacks]
-    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port)
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
     rows = [trial_row(t, r) for t, r in pairs]
     summ = summary(rows)
     table = md_table(["course", "stack", "trials", "interventions", "ride roughness", "CTE (m)", "time (s)",
@@ -515,7 +535,7 @@ def main_weights(argv=None) -> int:
                 m = dict(_mppi(a), learned_weight=w)
                 trials.append(Trial(c, "hdif", seed, robot=robot.get(c, "atv"), model=a.model,
                                     mppi=tuple(sorted(m.items())), tag=f"w{w:g}"))
-    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port)
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
     rows = [trial_row(t, r) for t, r in pairs]
     summ = summary(rows)
     table = md_table(["course", "stack", "trials", "CTE (m)", "ride roughness", "interventions", "time (s)"],
@@ -545,7 +565,7 @@ def main_transfer_loop(argv=None) -> int:
             trials.append(Trial(c, "baseline", seed, robot="warthog", mppi=_mppi(a)))
             trials.append(Trial(c, "hdif", seed, robot="warthog", model=atv, mppi=_mppi(a), tag="atv-zero-shot"))
             trials.append(Trial(c, "hdif", seed, robot="warthog", model=a.finetuned, mppi=_mppi(a), tag="fine-tuned"))
-    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port)
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
     rows = [trial_row(t, r) for t, r in pairs]
     summ = summary(rows)
     table = md_table(["course", "stack", "trials", "CTE (m)", "ride roughness", "interventions", "time (s)"],
