@@ -195,8 +195,10 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
         raise TrialError(f"{trial.name}: port {port} is in use (a ROS master left running? `pkill rosmaster`)")
     env = dict(os.environ, ROS_MASTER_URI=f"http://localhost:{port}", PYTHONUNBUFFERED="1")
     log = tdir / f"{trial.name}.log"
-    # Bounded: lock-step runs at 1-3x real time here; a third of real time is a hung stack.
-    timeout = max_time / (0.33 if trial.lockstep else trial.real_time_factor * 0.9) + 180.0
+    # Bounded. A hung stack is caught by sim_node itself (it gives up after 8 unanswered waits);
+    # this only bounds a crawl: lock-step ran at 0.25-2.5x real time here (six trials on 2 cores
+    # at the slow end).
+    timeout = max_time / (0.1 if trial.lockstep else trial.real_time_factor * 0.9) + 300.0
     if not quiet:
         print(f"[{time.strftime('%H:%M:%S')}] {trial.name}: roslaunch ... (log {log})", flush=True)
     t0 = time.perf_counter()
@@ -231,11 +233,22 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
 
 
 def cached_result(trial: Trial, out: Path):
-    f = out.resolve() / "trials" / f"{trial.name}.json"
+    """The cached result; or, when an interrupted experiment left its launch running to the end, the
+    raw result that launch wrote (adopted into the cache, wall time unknown)."""
+    tdir = out.resolve() / "trials"
+    f = tdir / f"{trial.name}.json"
     if f.exists():
         res = json.loads(f.read_text())
         if res.get("settings_hash") == trial.settings_hash():
             return res
+    raw = tdir / f"{trial.name}.raw.json"
+    if raw.exists() and not f.exists():
+        res = json.loads(raw.read_text())
+        res.update(wall_s=float("nan"), settings_hash=trial.settings_hash(), trial=asdict(trial), adopted=True,
+                   model_sha256=model_digest(trial.model or ("" if trial.stack == "baseline" else default_model(trial.robot))))
+        f.write_text(json.dumps(res))
+        raw.unlink()
+        return res
     return None
 
 
