@@ -476,10 +476,12 @@ def main_large_scale(argv=None) -> int:
         b, h = summ.get((c, "baseline")), summ.get((c, "hdif"))
         if not b or not h:
             continue
-        red = (1 - h["interventions"] / b["interventions"]) * 100 if b["interventions"] else float("nan")
+        # Per run, so unequal numbers of seeds per stack still compare.
+        bp, hp = b["interventions_per_trial"], h["interventions_per_trial"]
+        red = (1 - hp / bp) * 100 if bp else float("nan")
         pb, ph, plen = PAPER_INTERVENTIONS[c]
-        lines.append([c, f"{b['interventions_per_trial']:.1f} ({b['reasons'] or '-'})",
-                      f"{h['interventions_per_trial']:.1f} ({h['reasons'] or '-'})",
+        lines.append([c, f"{b['interventions_per_trial']:.1f} (all {b['trials']} runs: {b['reasons'] or '-'})",
+                      f"{h['interventions_per_trial']:.1f} (all {h['trials']} runs: {h['reasons'] or '-'})",
                       f"{red:.0f} %" if not math.isnan(red) else "-", f"{pb} → {ph} ({(1 - ph / pb) * 100:.0f} %)",
                       f"{b['distance']:.0f} / {h['distance']:.0f}", f"{b['time']:.0f} / {h['time']:.0f}",
                       f"{b['roughness']} / {h['roughness']}", f"{h['trials']}"])
