@@ -35,17 +35,21 @@ fi
 python3 - "$results" <<'PY'
 import sys, pathlib, xml.etree.ElementTree as ET
 tests = fail = skip = 0
+unreadable = []
 for f in pathlib.Path(sys.argv[1]).rglob("*.xml"):
     try:
         root = ET.parse(f).getroot()
     except ET.ParseError:
-        fail += 1
+        # e.g. a rosunit file a test node was killed while writing at rostest shutdown; the
+        # rostest-*.xml of its launch file still holds the verdict (catkin_test_results sets rc).
+        unreadable.append(f.name)
         continue
     suites = [root] if root.tag == "testsuite" else root.iter("testsuite")
     for s in suites:
         tests += int(s.get("tests", 0))
         fail += int(s.get("failures", 0)) + int(s.get("errors", 0))
         skip += int(s.get("skipped", 0) or s.get("disabled", 0) or 0)
-print(f"tests: {tests - fail - skip} passed, {fail} failed, {skip} skipped")
+note = f"; unreadable result files (not counted): {', '.join(unreadable)}" if unreadable else ""
+print(f"tests: {tests - fail - skip} passed, {fail} failed, {skip} skipped{note}")
 PY
 exit $rc
