@@ -335,6 +335,16 @@ def md_table(header, rows) -> str:
     return "\n".join(lines)
 
 
+def stack_table(summ) -> str:
+    """Per (course, stack): trials, CTE and ride roughness (mean ± std over trials), interventions
+    (total, by reason) and mean time."""
+    return md_table(["course", "stack", "trials", "CTE to the straight line (m)", "ride roughness (IMU cost/m)",
+                     "interventions", "time (s)"],
+                    [[s["course"], s["stack"], s["trials"], s["cte"], s["roughness"],
+                      f"{s['interventions']}" + (f" ({s['reasons']})" if s["reasons"] else ""), f"{s['time']:.0f}"]
+                     for s in summ])
+
+
 def machine() -> str:
     try:
         model = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")), "")
@@ -444,18 +454,7 @@ def main_short_scale(argv=None) -> int:
     courses = [(c, r) for c, r in SHORT_COURSES if not a.courses or c in a.courses]
     trials = [Trial(c, s, seed, robot=r, lethal_height=1.5, model=a.model, mppi=_mppi(a))
               for c, r in courses for s in ("baseline", "hdif") for seed in _seeds(a)]
-    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
-    rows = [trial_row(t, r) for t, r in pairs]
-    summ = summary(rows)
-    table = md_table(["course", "stack", "trials", "CTE to the straight line (m)", "ride roughness (IMU cost/m)",
-                      "interventions", "time (s)"],
-                     [[s["course"], s["stack"], s["trials"], s["cte"], s["roughness"],
-                       f"{s['interventions']}" + (f" ({s['reasons']})" if s["reasons"] else ""), f"{s['time']:.0f}"]
-                      for s in summ])
-    figs = trajectory_figures(pairs, Path(a.docs), "short-scale")
-    write_report("short-scale", Path(a.docs), doc, [table], pairs, argv or [], time.perf_counter() - t0, figs)
-    print(table)
-    return 0
+    return run_and_report("short-scale", doc, trials, a, argv, t0, figures=True)
 
 
 def main_large_scale(argv=None) -> int:
@@ -490,6 +489,16 @@ def main_large_scale(argv=None) -> int:
                       "roughness (B / H)", "seeds"], lines)
     figs = trajectory_figures(pairs, Path(a.docs), "large-scale")
     write_report("large-scale", Path(a.docs), doc, [table], pairs, argv or [], time.perf_counter() - t0, figs)
+    print(table)
+    return 0
+
+
+def run_and_report(name: str, doc: str, trials, a, argv, t0: float, figures: bool = True) -> int:
+    """Run (or read) the trials, write docs/results/<name>.{md,csv}(+ figures), print the table."""
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
+    table = stack_table(summary([trial_row(t, r) for t, r in pairs]))
+    figs = trajectory_figures(pairs, Path(a.docs), name) if figures else []
+    write_report(name, Path(a.docs), doc, [table], pairs, argv or [], time.perf_counter() - t0, figs)
     print(table)
     return 0
 
@@ -550,15 +559,7 @@ def main_weights(argv=None) -> int:
                 m = dict(_mppi(a), learned_weight=w)
                 trials.append(Trial(c, "hdif", seed, robot=robot.get(c, "atv"), model=a.model,
                                     mppi=tuple(sorted(m.items())), tag=f"w{w:g}"))
-    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
-    rows = [trial_row(t, r) for t, r in pairs]
-    summ = summary(rows)
-    table = md_table(["course", "stack", "trials", "CTE (m)", "ride roughness", "interventions", "time (s)"],
-                     [[s["course"], s["stack"], s["trials"], s["cte"], s["roughness"], s["interventions"],
-                       f"{s['time']:.0f}"] for s in summ])
-    write_report("weights", Path(a.docs), doc, [table], pairs, argv or [], time.perf_counter() - t0)
-    print(table)
-    return 0
+    return run_and_report("weights", doc, trials, a, argv, t0, figures=False)
 
 
 def main_transfer_loop(argv=None) -> int:
@@ -580,17 +581,7 @@ def main_transfer_loop(argv=None) -> int:
             trials.append(Trial(c, "baseline", seed, robot="warthog", mppi=_mppi(a)))
             trials.append(Trial(c, "hdif", seed, robot="warthog", model=atv, mppi=_mppi(a), tag="atv-zero-shot"))
             trials.append(Trial(c, "hdif", seed, robot="warthog", model=a.finetuned, mppi=_mppi(a), tag="fine-tuned"))
-    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
-    rows = [trial_row(t, r) for t, r in pairs]
-    summ = summary(rows)
-    table = md_table(["course", "stack", "trials", "CTE (m)", "ride roughness", "interventions", "time (s)"],
-                     [[s["course"], s["stack"], s["trials"], s["cte"], s["roughness"],
-                       f"{s['interventions']}" + (f" ({s['reasons']})" if s["reasons"] else ""), f"{s['time']:.0f}"]
-                      for s in summ])
-    figs = trajectory_figures(pairs, Path(a.docs), "transfer-loop")
-    write_report("transfer-loop", Path(a.docs), doc, [table], pairs, argv or [], time.perf_counter() - t0, figs)
-    print(table)
-    return 0
+    return run_and_report("transfer-loop", doc, trials, a, argv, t0, figures=True)
 
 
 PAPER_SPEED = {3.0: (0.093, 0.038, 0.185), 5.0: (0.163, 0.055, 0.250), 7.0: (0.201, 0.084, 0.289),
