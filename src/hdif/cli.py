@@ -21,7 +21,9 @@ COMMANDS = {
     "demo": ("hdif.demo", "the closed loop on the proving ground: HDIF vs the baseline (make demo)"),
     "sim": ("hdif.sim.run", "drive a course under a controller with the safety driver and score it"),
     "eval": ("hdif.evaluate", "evaluate checkpoints on a data set: the paper's MSE table, models.csv, plots"),
-    "experiment": ("hdif.experiments", "rerun a whole experiment (learning: record, dataset, train, eval)"),
+    "experiment": ("hdif.experiments", "rerun a whole experiment: learning, transfer (hdif.experiments); speed, "
+                                       "short-scale, large-scale, speed-aware, dense-vs-patch, weights, "
+                                       "transfer-loop (hdif.closed_loop, docs/results.md)"),
 }
 
 # `hdif experiment NAME` for these runs closed-loop trials through ROS (hdif.closed_loop).
