@@ -167,10 +167,9 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
     tdir.mkdir(parents=True, exist_ok=True)
     result_file = tdir / f"{trial.name}.json"
     h = trial.settings_hash()
-    if result_file.exists() and not force:
-        res = json.loads(result_file.read_text())
-        if res.get("settings_hash") == h:
-            return res
+    cached = None if force else _cached(trial, out)
+    if cached is not None:
+        return cached
     raw = tdir / f"{trial.name}.raw.json"
     raw.unlink(missing_ok=True)
     overrides = tdir / f"{trial.name}.yaml"
@@ -232,15 +231,24 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
     return res
 
 
-def cached_result(trial: Trial, out: Path):
-    """The cached result; or, when an interrupted experiment left its launch running to the end, the
-    raw result that launch wrote (adopted into the cache, wall time unknown)."""
-    tdir = out.resolve() / "trials"
-    f = tdir / f"{trial.name}.json"
+def _cached(trial: Trial, out: Path):
+    """The cached result of exactly this trial's settings, or None."""
+    f = out.resolve() / "trials" / f"{trial.name}.json"
     if f.exists():
         res = json.loads(f.read_text())
         if res.get("settings_hash") == trial.settings_hash():
             return res
+    return None
+
+
+def cached_result(trial: Trial, out: Path):
+    """The cached result; or, when an interrupted experiment left its launch running to the end, the
+    raw result that launch wrote (adopted into the cache, wall time unknown)."""
+    res = _cached(trial, out)
+    if res is not None:
+        return res
+    tdir = out.resolve() / "trials"
+    f = tdir / f"{trial.name}.json"
     raw = tdir / f"{trial.name}.raw.json"
     if raw.exists() and not f.exists():
         res = json.loads(raw.read_text())
