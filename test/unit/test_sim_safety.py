@@ -70,6 +70,7 @@ def test_imminent_collision_stops_short_of_the_obstacle_and_the_run_goes_on():
     events = list(drive(sim, ctrl, duration_s=80.0, safety=safety))
     ivs = [e for e in events if isinstance(e, Intervention)]
     assert any(iv.reason == "collision" for iv in ivs)
+    assert {iv.what for iv in ivs if iv.reason == "collision"} == {"rock"}  # the driver names what it was
     # Caught before contact: the simulator never recorded a collision.
     assert sim.stats["collisions"] == 0
     assert safety.done or ctrl.done
@@ -161,3 +162,21 @@ def test_run_command_prints_the_table_and_rejects_unknown_courses(tmp_path, caps
     assert (tmp_path / "s.csv").read_text().startswith("course,")
     assert run_main(["--course", "bleu"]) == 2
     assert "unknown course 'bleu'" in capsys.readouterr().err
+
+
+def test_a_stone_below_the_lethal_height_is_still_a_collision():
+    """Stones (0.25-0.45 m) pass a 0.5 m lethal-height layer but not the vehicle: rigid, named."""
+    text = STRAIGHT.replace("radius_m: 1", "radius_m: 2.5") + (
+        "scatter:\n  - {kind: stone, density_per_100m2: 40.0, within_features: [tree_spot]}\n")
+    w = _world(text)
+    tx = int(60.0 // w.tile_size)
+    objs = [w.tile_objects(tx, ty) for ty in (-1, 0)]  # the spot straddles two tiles
+    kind = np.concatenate([o.kind for o in objs])
+    height = np.concatenate([o.height for o in objs])
+    stones = kind == terrain.KIND_STONE
+    assert stones.any() and np.all((height[stones] >= 0.25) & (height[stones] <= 0.45))
+    sim = Simulator(w, ATV, seed=0, lidar=False)
+    safety = SafetyDriver(sim)
+    ctrl = PurePursuit(w.course.route, ATV, target_speed=4.0)
+    ivs = [e for e in drive(sim, ctrl, duration_s=80.0, safety=safety) if isinstance(e, Intervention)]
+    assert [iv.what for iv in ivs if iv.reason == "collision"][:1] == ["stone"]

@@ -15,7 +15,7 @@ message naming the file and the offending entry)::
          on_slope: {class: cobbles, min_grade: 0.06}}           # optional: class where steep
       - {type: area, name: patch, class: short_grass, points: [[x, y], ...]}   # polygon
       - {type: circle, class: concrete, center: [x, y], radius_m: 5}
-    scatter:                         # objects: debris, branch, rock, tree, log
+    scatter:                         # objects: debris, branch, rock, tree, log, stone
       - {kind: tree, density_per_100m2: 0.6, within_classes: [tall_vegetation],
          within_features: [..], clear_of: [trail], clearance_m: 2.0}
     route: {feature: trail}          # or {points: [[x, y], ...]} (a polyline, not smoothed)

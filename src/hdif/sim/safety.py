@@ -22,9 +22,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..cost import bandpower
+from . import terrain
 from .course import point_at, project_to_polyline
 from .sensors import ImuSample
 from .simulator import Collision, TruthState
+
+
+_KIND_NAMES = {v: k for k, v in terrain.OBJECT_KINDS.items()}
 
 
 @dataclass
@@ -37,6 +41,7 @@ class Intervention:
     reset_y: float
     reset_yaw: float
     waypoint: int  # index of the waypoint being approached
+    what: str = ""  # collision: the obstacle's kind (stone, rock, tree, log)
 
 
 class SafetyDriver:
@@ -129,8 +134,9 @@ class SafetyDriver:
             self.next_wp += 1
             self.min_dist = math.inf
         if "collision" in self.enable and check:
-            if collided or self._collision_ahead(truth):
-                return self._intervene(truth, "collision")
+            kind = self._collision_ahead(truth) if not collided else self.sim.last_hit
+            if collided or kind is not None:
+                return self._intervene(truth, "collision", what=_KIND_NAMES.get(kind, ""))
         if "damage" in self.enable:
             c = self._window_cost()
             while c is not None:
@@ -155,14 +161,15 @@ class SafetyDriver:
         s, dist, _ = project_to_polyline(p, self.route[i0:i1])
         return s + self.route_s[i0], dist, None
 
-    def _collision_ahead(self, truth: TruthState) -> bool:
+    def _collision_ahead(self, truth: TruthState):
+        """Kind of the rigid obstacle the footprint would sweep into, or None."""
         # Look ahead over the horizon plus the distance covered until the next check.
         ahead = max(truth.speed, 0.0) * (self.cfg.collision_horizon_s + self.check_period) + 0.3
         sim = self.sim
         px, py = sim.swept_points(truth.x, truth.y, truth.yaw, ahead)
-        return sim.rigid_in(px, py) is not None
+        return sim.rigid_in(px, py)
 
-    def _intervene(self, truth: TruthState, reason: str, at_waypoint: int | None = None) -> Intervention:
+    def _intervene(self, truth: TruthState, reason: str, at_waypoint: int | None = None, what: str = "") -> Intervention:
         sim = self.sim
         if at_waypoint is not None:
             s = self.wp_s[at_waypoint]
@@ -185,7 +192,7 @@ class SafetyDriver:
         self._high_since = None
         self._az.clear()
         iv = Intervention(truth.t, reason, truth.x, truth.y, float(q[0]), float(q[1]), float(yaw),
-                          int(min(self.next_wp, len(self.waypoints) - 1)))
+                          int(min(self.next_wp, len(self.waypoints) - 1)), what)
         self.interventions.append(iv)
         if self.next_wp >= len(self.waypoints) and s >= self.route_s[-1] - 1.0:
             self.done = True

@@ -90,10 +90,12 @@ OBSTACLE_ID = N_GROUND + 1
 CLASS_NAMES = tuple(c.name for c in GROUND_CLASSES) + ("debris", "obstacle")
 
 # Object kinds stored in the world's object layer.
-KIND_NONE, KIND_DEBRIS_ROCK, KIND_BRANCH, KIND_ROCK, KIND_TREE, KIND_LOG = range(6)
-RIGID_KINDS = (KIND_ROCK, KIND_TREE, KIND_LOG)  # keep them the highest ids: kind >= KIND_ROCK
+# A stone is rigid but lower (0.25-0.45 m) than the paper's 0.5 m lethal height: an occupancy layer
+# passes it, the vehicle cannot (the hazard of a rocky shoulder that a geometry-only stack drives into).
+KIND_NONE, KIND_DEBRIS_ROCK, KIND_BRANCH, KIND_ROCK, KIND_TREE, KIND_LOG, KIND_STONE = range(7)
+RIGID_KINDS = (KIND_ROCK, KIND_TREE, KIND_LOG, KIND_STONE)  # keep them the highest ids: kind >= KIND_ROCK
 OBJECT_KINDS = {"debris": KIND_DEBRIS_ROCK, "branch": KIND_BRANCH, "rock": KIND_ROCK,
-                "tree": KIND_TREE, "log": KIND_LOG}
+                "tree": KIND_TREE, "log": KIND_LOG, "stone": KIND_STONE}
 OBJECT_COLOURS = np.array([
     [0, 0, 0],
     [118, 114, 106],  # small rock
@@ -101,7 +103,9 @@ OBJECT_COLOURS = np.array([
     [108, 106, 100],  # boulder
     [78, 58, 40],  # trunk
     [92, 72, 52],  # log
+    [112, 109, 102],  # stone
 ], dtype=np.float32)
+assert len(OBJECT_COLOURS) == KIND_STONE + 1
 
 
 def class_id(name: str) -> int:

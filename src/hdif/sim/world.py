@@ -279,6 +279,10 @@ class World:
                 radius = rng.uniform(0.15, 0.35, n)
                 length = np.zeros(n)
                 height = rng.uniform(6.0, 12.0, n)
+            elif kind == terrain.KIND_STONE:
+                radius = rng.uniform(0.25, 0.45, n)
+                length = np.zeros(n)
+                height = rng.uniform(0.25, 0.45, n)
             else:  # log
                 radius = rng.uniform(0.3, 0.42, n)
                 length = rng.uniform(2.0, 5.0, n)
