@@ -186,18 +186,34 @@ class SimNode:
         self.score_pub.publish(String(data=json.dumps(row)))
         return s
 
-    def write_result(self, score):
+    def write_result(self, score, interrupted: bool = False):
         import os
         ivs = self.safety.interventions if self.safety is not None else []
         out = {"score": score.row(), "trajectory": [list(map(float, p)) for p in self.scorer.positions],
-               "interventions": [{"t": iv.t, "reason": iv.reason, "x": iv.x, "y": iv.y} for iv in ivs],
+               "interventions": [{"t": iv.t, "reason": iv.reason, "x": iv.x, "y": iv.y, "what": iv.what} for iv in ivs],
                "pace_timeouts": self.pace_timeouts, "clouds_sent": self.clouds_sent}
+        if interrupted:  # shut down before the course's end: what was driven so far, marked as such
+            out.update(interrupted=True, sim_time_s=float(self.sim.t))
         tmp = self.result_file + ".tmp"
         with open(tmp, "w") as f:
             json.dump(out, f)
         os.replace(tmp, self.result_file)
 
     def run(self):
+        try:
+            finished = self._run()
+        except rospy.ROSException:  # a publish racing the shutdown
+            if not rospy.is_shutdown():
+                raise
+            finished = False
+        if not finished and self.result_file:
+            # Shut down before the end (Ctrl-C, roslaunch stopped, a test's time limit): nothing
+            # driven is lost; the result says it is partial.
+            self.write_result(self.scorer.result(completed=False), interrupted=True)
+            rospy.loginfo("sim_node: shut down at t=%.1f s; partial result in %s", self.sim.t, self.result_file)
+
+    def _run(self) -> bool:
+        """Step until the course is done (True, result written) or the node shuts down (False)."""
         dt = self.sim.dt_ctrl
         wall0 = time.monotonic()
         sim0 = self.sim.t
@@ -243,10 +259,10 @@ class SimNode:
                 if self.exit_when_done:
                     time.sleep(1.0)  # let the latched score reach subscribers
                     rospy.signal_shutdown("course finished")
-                    return
+                    return True
                 while not rospy.is_shutdown():
                     time.sleep(0.2)
-                return
+                return True
             if self.rtf > 0 and not self.pace:
                 target = wall0 + (self.sim.t - sim0) / self.rtf
                 delay = target - time.monotonic()
@@ -254,6 +270,7 @@ class SimNode:
                     time.sleep(delay)
                 elif delay < -1.0:  # cannot keep up: do not try to catch up in a burst
                     wall0 = time.monotonic() - (self.sim.t - sim0) / self.rtf
+        return False
 
 
 def main():
