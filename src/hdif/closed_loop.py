@@ -47,7 +47,7 @@ LONG_COURSES = ("red", "blue", "green")
 # The paper's numbers (REFERENCE.md; Table "large-scale navigation"): interventions baseline -> HDIF.
 PAPER_INTERVENTIONS = {"red": (7, 3, 400), "blue": (9, 6, 3150), "green": (11, 7, 950)}
 CSV_COLUMNS = ("course", "stack", "seed", "robot", "completed", "interventions", "waypoint_missed", "collision",
-               "damage", "stuck", "distance_m", "time_s", "roughness", "cte_mean_m", "cte_std_m", "cte_max_m",
+               "damage", "stuck", "collided_with", "distance_m", "time_s", "roughness", "cte_mean_m", "cte_std_m", "cte_max_m",
                "mean_speed_mps", "wall_s", "pace_timeouts")
 
 
@@ -113,6 +113,7 @@ def trial_row(trial: Trial, result: dict) -> dict:
             "seed": trial.seed, "robot": trial.robot, "completed": bool(s.get("completed")),
             "interventions": int(s.get("interventions", 0)),
             **{k: int(s.get(k, 0)) for k in ("waypoint_missed", "collision", "damage", "stuck")},
+            "collided_with": _what_counts(result.get("interventions", [])),
             "distance_m": round(float(s.get("distance_m", float("nan"))), 1),
             "time_s": round(float(s.get("time_s", float("nan"))), 1),
             "roughness": round(float(s.get("roughness_cost_per_m", float("nan"))), 5),
@@ -124,6 +125,15 @@ def trial_row(trial: Trial, result: dict) -> dict:
             "pace_timeouts": int(result.get("pace_timeouts", 0))}
 
 
+def _what_counts(interventions) -> str:
+    """'stone 5 tree 1': what the collisions were with (results older than the field say nothing)."""
+    counts: dict = {}
+    for iv in interventions:
+        if iv.get("reason") == "collision" and iv.get("what"):
+            counts[iv["what"]] = counts.get(iv["what"], 0) + 1
+    return " ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
+
+
 def model_digest(model: str) -> str:
     """The checkpoint's tensors digest (from its JSON), so a trial records which weights drove."""
     if not model:
@@ -132,6 +142,13 @@ def model_digest(model: str) -> str:
         return json.loads(Path(str(model) + ".json").read_text()).get("tensors_sha256", "")[:16]
     except (OSError, ValueError):
         return ""
+
+
+def course_digest(course: str) -> str:
+    """The course file's digest: a cached trial is only reused on the course it was driven on."""
+    from hdif.sim.course import resolve_course_path
+
+    return hashlib.sha256(resolve_course_path(course).read_bytes()).hexdigest()[:16]
 
 
 class TrialError(RuntimeError):
@@ -218,8 +235,14 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
         tail = "\n".join(log.read_text().splitlines()[-30:])
         raise TrialError(f"{trial.name}: no result after {wall:.0f} s (log {log}):\n{tail}")
     res = json.loads(raw.read_text())
+    if res.get("interrupted"):  # stopped before the end (the time bound above, or a signal): kept aside
+        partial = tdir / f"{trial.name}.partial.json"
+        os.replace(raw, partial)
+        raise TrialError(f"{trial.name}: stopped at {res.get('sim_time_s', float('nan')):.0f} sim s after "
+                         f"{wall:.0f} s wall; partial result in {partial}")
     raw.unlink()
-    res.update(wall_s=wall, settings_hash=h, trial=asdict(trial), command=cmd, model_sha256=model_digest(model))
+    res.update(wall_s=wall, settings_hash=h, trial=asdict(trial), command=cmd, model_sha256=model_digest(model),
+               course_sha256=course_digest(trial.course))
     tmp = result_file.with_suffix(".tmp")
     tmp.write_text(json.dumps(res))
     os.replace(tmp, result_file)
@@ -232,11 +255,11 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
 
 
 def _cached(trial: Trial, out: Path):
-    """The cached result of exactly this trial's settings, or None."""
+    """The cached result of exactly this trial's settings on this course file, or None."""
     f = out.resolve() / "trials" / f"{trial.name}.json"
     if f.exists():
         res = json.loads(f.read_text())
-        if res.get("settings_hash") == trial.settings_hash():
+        if res.get("settings_hash") == trial.settings_hash() and res.get("course_sha256") == course_digest(trial.course):
             return res
     return None
 
@@ -252,7 +275,10 @@ def cached_result(trial: Trial, out: Path):
     raw = tdir / f"{trial.name}.raw.json"
     if raw.exists() and not f.exists():
         res = json.loads(raw.read_text())
+        if res.get("interrupted"):  # a partial drive is not a result
+            return None
         res.update(wall_s=float("nan"), settings_hash=trial.settings_hash(), trial=asdict(trial), adopted=True,
+                   course_sha256=course_digest(trial.course),
                    model_sha256=model_digest(trial.model or ("" if trial.stack == "baseline" else default_model(trial.robot))))
         f.write_text(json.dumps(res))
         raw.unlink()
@@ -317,6 +343,16 @@ def mean_std(values) -> str:
     return f"{v.mean():.3f} ± {v.std(ddof=1) if len(v) > 1 else 0.0:.3f}"
 
 
+def _what_sum(rows) -> str:
+    """' (stone 12, tree 1)' over rows' collided_with, or ''."""
+    counts: dict = {}
+    for r in rows:
+        words = str(r.get("collided_with") or "").split()
+        for k, v in zip(words[::2], words[1::2]):
+            counts[k] = counts.get(k, 0) + int(v)
+    return " (" + ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1])) + ")" if counts else ""
+
+
 def summary(rows, by=("course", "stack")) -> list[dict]:
     groups: dict = {}
     for r in rows:
@@ -326,8 +362,9 @@ def summary(rows, by=("course", "stack")) -> list[dict]:
         out.append({**dict(zip(by, key)), "trials": len(rs),
                     "interventions": sum(r["interventions"] for r in rs),
                     "interventions_per_trial": float(np.mean([r["interventions"] for r in rs])),
-                    "reasons": ", ".join(f"{k} {sum(r[k] for r in rs)}" for k in
-                                         ("waypoint_missed", "collision", "damage", "stuck") if sum(r[k] for r in rs)),
+                    "reasons": ", ".join(f"{k} {sum(r[k] for r in rs)}" + (_what_sum(rs) if k == "collision" else "")
+                                         for k in ("waypoint_missed", "collision", "damage", "stuck")
+                                         if sum(r[k] for r in rs)),
                     "completed": sum(bool(r["completed"]) for r in rs),
                     "cte": mean_std([r["cte_mean_m"] for r in rs]),
                     "roughness": mean_std([r["roughness"] for r in rs]),

@@ -37,6 +37,17 @@ def test_trial_row_and_summary():
     assert s["baseline"]["cte"].startswith("0.167 ± 0.000")
 
 
+def test_collisions_are_summarised_by_what_was_hit():
+    t = cl.Trial("red", "baseline", 1, lethal_height=0.5)
+    res = fake_result([(0, 0), (10, 0)])
+    res["score"].update(interventions=3, waypoint_missed=0, collision=3)
+    res["interventions"] = [{"t": 1.0, "reason": "collision", "x": 0, "y": 0, "what": w} for w in ("stone", "tree", "stone")]
+    row = cl.trial_row(t, res)
+    assert row["collided_with"] == "stone 2 tree 1"
+    s = cl.summary([row, dict(row, seed=2)])[0]
+    assert s["reasons"] == "collision 6 (stone 4, tree 2)"
+
+
 def test_settings_hash_changes_with_any_setting():
     a = cl.Trial("red", "hdif", 1, mppi=(("map_weight", 10.0),))
     assert a.settings_hash() == cl.Trial("red", "hdif", 1, mppi=(("map_weight", 10.0),)).settings_hash()
@@ -48,9 +59,13 @@ def test_settings_hash_changes_with_any_setting():
 def test_cached_trial_is_not_rerun_but_a_changed_one_is(tmp_path):
     t = cl.Trial("grass_patch", "baseline", 3)
     (tmp_path / "trials").mkdir()
-    cached = dict(fake_result([(0, 0), (110, 0)]), settings_hash=t.settings_hash())
+    cached = dict(fake_result([(0, 0), (110, 0)]), settings_hash=t.settings_hash(),
+                  course_sha256=cl.course_digest(t.course))
     (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(cached))
     assert cl.run_trial(t, tmp_path, port=1, quiet=True)["settings_hash"] == t.settings_hash()
+    # Same settings, but driven on another version of the course file: not reused.
+    (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(dict(cached, course_sha256="0" * 16)))
+    assert cl._cached(t, tmp_path) is None
     # Same name, other settings: the cache does not answer; with the port taken it refuses to launch.
     t2 = cl.Trial("grass_patch", "baseline", 3, lethal_height=0.5)
     with socket.socket() as s:
