@@ -144,6 +144,11 @@ def model_digest(model: str) -> str:
         return ""
 
 
+def trial_model(trial: "Trial") -> str:
+    """The checkpoint a trial drives with ('' for the baseline)."""
+    return trial.model or ("" if trial.stack == "baseline" else default_model(trial.robot))
+
+
 def course_digest(course: str) -> str:
     """The course file's digest: a cached trial is only reused on the course it was driven on."""
     from hdif.sim.course import resolve_course_path
@@ -199,7 +204,7 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
     # stopped every few metres (1 m vegetation above the 0.5 m lethal height) and would otherwise
     # crawl on by interventions for 20 simulated minutes; a run cut off is scored completed=false.
     max_time = trial.max_time or (2.0 * course.length / max(trial.target_speed, 0.5) + 60.0)
-    model = trial.model or ("" if trial.stack == "baseline" else default_model(trial.robot))
+    model = trial_model(trial)
     cmd = ["roslaunch", "-p", str(port), "hdif", "demo.launch", f"course:={trial.course}", f"robot:={trial.robot}",
            f"seed:={trial.seed}", f"baseline:={'true' if trial.stack == 'baseline' else 'false'}", f"model:={model}",
            f"method:={'patch' if trial.stack == 'hdif-patch' else 'dense'}",
@@ -255,11 +260,12 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
 
 
 def _cached(trial: Trial, out: Path):
-    """The cached result of exactly this trial's settings on this course file, or None."""
+    """The cached result of exactly this trial's settings, course file and weights, or None."""
     f = out.resolve() / "trials" / f"{trial.name}.json"
     if f.exists():
         res = json.loads(f.read_text())
-        if res.get("settings_hash") == trial.settings_hash() and res.get("course_sha256") == course_digest(trial.course):
+        if (res.get("settings_hash") == trial.settings_hash() and res.get("course_sha256") == course_digest(trial.course)
+                and res.get("model_sha256", "") == model_digest(trial_model(trial))):
             return res
     return None
 
@@ -279,7 +285,7 @@ def cached_result(trial: Trial, out: Path):
             return None
         res.update(wall_s=float("nan"), settings_hash=trial.settings_hash(), trial=asdict(trial), adopted=True,
                    course_sha256=course_digest(trial.course),
-                   model_sha256=model_digest(trial.model or ("" if trial.stack == "baseline" else default_model(trial.robot))))
+                   model_sha256=model_digest(trial_model(trial)))
         f.write_text(json.dumps(res))
         raw.unlink()
         return res

@@ -66,6 +66,9 @@ def test_cached_trial_is_not_rerun_but_a_changed_one_is(tmp_path):
     # Same settings, but driven on another version of the course file: not reused.
     (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(dict(cached, course_sha256="0" * 16)))
     assert cl._cached(t, tmp_path) is None
+    # ... or with other weights than the trial's model has now.
+    (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(dict(cached, model_sha256="0" * 16)))
+    assert cl._cached(t, tmp_path) is None
     # Same name, other settings: the cache does not answer; with the port taken it refuses to launch.
     t2 = cl.Trial("grass_patch", "baseline", 3, lethal_height=0.5)
     with socket.socket() as s:
