@@ -28,6 +28,8 @@ mppi_controller:
   noise_correlation: 0.8
   target_speed: 3.5           # the paper's field runs; capped by the robot's max_speed_mps
   waypoint_radius: 2.0        # the paper's safety driver intervened at a 4 m miss
+  footprint_front: 0.0        # m, rear axle to front; > 0 also checks lethal cells up to the front
+                              # (0 = the paper's point check; ATV 2.5, Warthog: docs/nodelet.md)
   smoothing_half_window: 4
   smoothing_order: 3
 

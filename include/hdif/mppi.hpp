@@ -59,6 +59,11 @@ struct MppiConfig {
   int smoothing_half_window = 4;     // Savitzky–Golay window = 2*half+1 (0 disables)
   int smoothing_order = 3;
   double waypoint_radius = 2.0;      // [m] advance to the next waypoint within this distance
+  // [m] from the reference point (rear axle) to the vehicle's front. 0: lethal cells are checked at
+  // the reference point only (the inflation radius then has to cover the vehicle). > 0: also at
+  // ceil(front / 1.25 m) points spaced evenly up to the front (at most 3), so a vehicle whose
+  // front reaches past the inflation circle does not plan its bumper into a tree.
+  double footprint_front = 0.0;
   BicycleParams vehicle;
 
   // Throws std::invalid_argument naming the first bad parameter.
@@ -99,7 +104,15 @@ struct RolloutTerms {
   float next_x = 0.f, next_y = 0.f;
   float switch_radius = 1.f;
   float map_weight = 1.f, goal_weight = 1.f, blocked_cost = 1e6f;
+  // Extra lethal checks at these distances ahead of the reference point along the heading.
+  static constexpr int kMaxChecks = 3;
+  int checks = 0;
+  float check_offset[kMaxChecks] = {0.f, 0.f, 0.f};
 };
+
+// The extra lethal-check offsets for a vehicle front `front` metres ahead of the reference point
+// (MppiConfig::footprint_front): none for 0.
+void footprintChecks(double front, RolloutTerms* terms);
 
 struct RolloutResult {
   double cost = 0.0;

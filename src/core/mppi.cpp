@@ -143,6 +143,8 @@ void MppiConfig::validate() const {
           "smoothing_order must be in [0, 2 * smoothing_half_window]");
   require(std::isfinite(waypoint_radius) && waypoint_radius > 0.0,
           "waypoint_radius must be finite and > 0");
+  require(std::isfinite(footprint_front) && footprint_front >= 0.0 && footprint_front <= 20.0,
+          "footprint_front must be in [0, 20] m");
   try {
     vehicle.validate();
   } catch (const std::invalid_argument& e) {
@@ -196,6 +198,12 @@ void rolloutCosts(const CostVolume& volume, const CostVolume::Frame& frame,
       // Cost at the rollout's own speed; reversing reads the layer of the same |v|.
       v4i lethal;
       const v4f cost = lookupPack(raw, frame, st.x, st.y, vabs(st.v), lethal);
+      for (int q = 0; q < terms.checks; ++q) {  // the rest of the footprint: lethal only
+        v4i front_lethal;
+        const v4f d = splat(terms.check_offset[q]);
+        lookupPack(raw, frame, st.x + st.c * d, st.y + st.s * d, vabs(st.v), front_lethal);
+        lethal |= front_lethal;
+      }
       const v4i hit = live & lethal;
       if (any(hit)) {  // freeze those lanes where they hit the obstacle
         end_x = hit ? st.x : end_x;
@@ -224,6 +232,15 @@ void rolloutCosts(const CostVolume& volume, const CostVolume::Frame& frame,
                            (blocked ? static_cast<double>(terms.blocked_cost) : 0.0);
     }
   }
+}
+
+void footprintChecks(double front, RolloutTerms* terms) {
+  terms->checks = 0;
+  if (!(front > 0.0)) return;
+  const int max_checks = RolloutTerms::kMaxChecks;
+  const int n = std::min(max_checks, static_cast<int>(std::ceil(front / 1.25)));
+  for (int q = 0; q < n; ++q) terms->check_offset[q] = static_cast<float>(front * (q + 1) / n);
+  terms->checks = n;
 }
 
 void shiftSequence(const float* in, float* out, int n, double shift) {
@@ -446,6 +463,7 @@ MppiResult Mppi::solve(const VehicleState& state, double stamp) {
   terms_.map_weight = static_cast<float>(config_.map_weight);
   terms_.goal_weight = static_cast<float>(config_.goal_weight);
   terms_.blocked_cost = static_cast<float>(config_.blocked_cost);
+  footprintChecks(config_.footprint_front, &terms_);
 
   runParallel(&Mppi::sampleAndRollout);
 

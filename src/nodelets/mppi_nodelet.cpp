@@ -204,6 +204,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     c.smoothing_half_window = p.smoothing_half_window;
     c.smoothing_order = p.smoothing_order;
     c.waypoint_radius = p.waypoint_radius;
+    c.footprint_front = p.footprint_front;
     c.vehicle = vehicle_;
     c.vehicle.v_des_max = std::min(std::max(p.target_speed, 0.0), vehicle_.v_max);
     return c;

@@ -428,6 +428,53 @@ TEST(RolloutCosts, MatchScalarReference) {
   EXPECT_EQ(one[0].cost, got[5].cost);
 }
 
+TEST(FootprintChecks, EvenlySpacedUpToTheFront) {
+  RolloutTerms t;
+  footprintChecks(0.0, &t);
+  EXPECT_EQ(t.checks, 0);
+  footprintChecks(2.5, &t);  // the ATV: rear axle to front
+  ASSERT_EQ(t.checks, 2);
+  EXPECT_FLOAT_EQ(t.check_offset[0], 1.25f);
+  EXPECT_FLOAT_EQ(t.check_offset[1], 2.5f);
+  footprintChecks(9.0, &t);  // at most kMaxChecks, still ending at the front
+  ASSERT_EQ(t.checks, RolloutTerms::kMaxChecks);
+  EXPECT_FLOAT_EQ(t.check_offset[RolloutTerms::kMaxChecks - 1], 9.0f);
+  MppiConfig c = testConfig();
+  c.footprint_front = -1.0;
+  EXPECT_THROW(c.validate(), std::invalid_argument);
+}
+
+// A straight rollout whose rear axle stops 2 m short of a wall: the point check passes it, the
+// footprint check (front 2.5 m ahead) blocks it, and a sideways offset of the wall frees it again.
+TEST(RolloutCosts, FootprintCheckBlocksTheFrontNotJustTheRearAxle) {
+  Grid learned(testGeometry());
+  learned.add("cost", 0.1f);
+  Grid local(testGeometry());
+  local.add("height_min", 0.0f);
+  addLayer(local, "height_max", [](double x, double y) { return x > 12.0 && x < 13.0 && std::abs(y) < 3.0 ? 1.0f : 0.0f; });
+  const auto volume = makeVolume(learned, &local, 0.5);  // lethal from x = 11.5
+  const MppiConfig cfg = testConfig();
+  const BicycleStepper<float> stepper(cfg.vehicle, cfg.dt);
+  const int T = 31;  // at 3 m/s: about 9.3 m
+  std::vector<float> controls(T * 2);
+  for (int t = 0; t < T; ++t) controls[2 * t] = 3.0f;
+  VehicleState s0;
+  s0.v = 3.0;
+  const CostVolume::Frame frame = volume->frameAt(s0.x, s0.y);
+  RolloutTerms terms;
+  terms.goal_x = 20.0f;
+  RolloutResult point, footprint, beside;
+  rolloutCosts(*volume, frame, stepper, s0, controls.data(), 1, T, terms, &point);
+  footprintChecks(2.5, &terms);
+  rolloutCosts(*volume, frame, stepper, s0, controls.data(), 1, T, terms, &footprint);
+  EXPECT_FALSE(point.blocked);
+  EXPECT_TRUE(footprint.blocked);
+  VehicleState side = s0;
+  side.y = 4.0;  // the wall ends at |y| = 3 (+0.5 inflation): nothing ahead of this one
+  rolloutCosts(*volume, volume->frameAt(side.x, side.y), stepper, side, controls.data(), 1, T, terms, &beside);
+  EXPECT_FALSE(beside.blocked);
+}
+
 TEST(ShiftSequence, ShiftsByFractionalStepsAndHoldsTheEnd) {
   // v channel 0, 1, 2, 3, 4; delta channel 10 * that.
   std::vector<float> in, out(10);
