@@ -1,5 +1,5 @@
 """Closed-loop experiments (``hdif experiment short-scale | large-scale | speed-aware | dense-vs-patch |
-weights``): the paper's navigation trials, driven in the proving ground through the whole ROS stack.
+weights | transfer-loop | footprint``): the paper's navigation trials, driven in the proving ground through the whole ROS stack.
 
 Each trial is one ``roslaunch hdif demo.launch`` (sim_node + costmap_node + the MPPI nodelet) on
 its own ROS master, in lock-step (sim_node waits for every command and for the fused costmap of
@@ -635,6 +635,36 @@ def main_transfer_loop(argv=None) -> int:
     return run_and_report("transfer-loop", doc, trials, a, argv, t0, figures=True)
 
 
+def robot_front(robot: str) -> float:
+    """Rear axle (base_link) to the front of the vehicle [m], from config/robots/<robot>.yaml."""
+    from hdif.sim.robot import RobotProfile
+
+    k = RobotProfile.load(robot).kinematics
+    return float(k.length_m - k.rear_overhang_m)
+
+
+def main_footprint(argv=None) -> int:
+    doc = ("Beyond the paper: MPPI checking lethal cells along the whole vehicle (footprint_front = rear axle to "
+           "front, from the robot profile) against the point check at the rear axle (footprint_front 0, the "
+           "default), for both stacks: forest_fork (Warthog, trees beside the trail, lethal 1.5 m) and Red "
+           "(ATV, lethal 0.5 m).")
+    p = _parser("footprint", doc, trials=3)
+    a = p.parse_args(argv)
+    t0 = time.perf_counter()
+    courses = a.courses or ["forest_fork", "red"]
+    robot = dict(SHORT_COURSES)
+    trials = []
+    for c in courses:
+        r = robot.get(c, "atv")
+        lethal = 0.5 if c in LONG_COURSES else 1.5
+        on = tuple(sorted(dict(_mppi(a), footprint_front=round(robot_front(r), 3)).items()))
+        for seed in _seeds(a):
+            for stack in ("baseline", "hdif"):
+                trials.append(Trial(c, stack, seed, robot=r, lethal_height=lethal, model=a.model, mppi=_mppi(a)))
+                trials.append(Trial(c, stack, seed, robot=r, lethal_height=lethal, model=a.model, mppi=on, tag="footprint"))
+    return run_and_report("footprint", doc, trials, a, argv, t0, figures=True)
+
+
 PAPER_SPEED = {3.0: (0.093, 0.038, 0.185), 5.0: (0.163, 0.055, 0.250), 7.0: (0.201, 0.084, 0.289),
                10.0: (0.195, 0.106, 0.266)}
 
@@ -686,4 +716,5 @@ def main_speed(argv=None) -> int:
 
 
 EXPERIMENTS = {"speed": main_speed, "short-scale": main_short_scale, "large-scale": main_large_scale, "speed-aware": main_speed_aware,
-               "dense-vs-patch": main_dense_vs_patch, "weights": main_weights, "transfer-loop": main_transfer_loop}
+               "dense-vs-patch": main_dense_vs_patch, "weights": main_weights, "transfer-loop": main_transfer_loop,
+               "footprint": main_footprint}
