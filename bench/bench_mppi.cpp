@@ -9,6 +9,7 @@
 //   bench_mppi --dump-map DIR       writes the benchmark's cost volume (meta.json, volume.f32,
 //                                   lethal.u8) so another implementation can solve the same problem
 // options: --samples K --horizon T --dt S --threads N --iters I --speed V (target speed)
+//          --footprint-front F (lethal also checked up to F m ahead of the rear axle; default 0)
 //
 // Timings are reported as the minimum (least disturbed: this machine is shared) and the median.
 //
@@ -36,7 +37,7 @@ struct Options {
   bool solve_only = false;
   std::string dump_dir;
   int samples = 2048, horizon = 50, threads = 1, iters = 30;
-  double dt = 0.1, speed = 3.5;
+  double dt = 0.1, speed = 3.5, footprint_front = 0.0;
 };
 
 // Smooth pseudo-terrain cost in [0, 1] that grows with speed, plus lethal rocks, in the layout
@@ -91,6 +92,7 @@ hdif::MppiConfig makeConfig(const Options& o) {
   c.threads = o.threads;
   c.vehicle.v_max = c.vehicle.v_des_max = o.speed;
   c.smoothing_half_window = std::min(4, o.horizon - 1);
+  c.footprint_front = o.footprint_front;
   return c;
 }
 
@@ -179,6 +181,7 @@ double kernelNs(const Options& o, const hdif::CostVolume& volume) {
   hdif::RolloutTerms terms;
   terms.goal_x = 40.f;
   terms.goal_weight = static_cast<float>(cfg.goal_weight);
+  hdif::footprintChecks(cfg.footprint_front, &terms);
   for (int rep = 0; rep < 7; ++rep) {
     const auto t0 = Clock::now();
     hdif::rolloutCosts(volume, frame, stepper, s, controls.data(), K, T, terms, results.data());
@@ -211,6 +214,7 @@ int main(int argc, char** argv) {
     else if (a == "--iters") o.iters = std::atoi(next());
     else if (a == "--dt") o.dt = std::atof(next());
     else if (a == "--speed") o.speed = std::atof(next());
+    else if (a == "--footprint-front") o.footprint_front = std::atof(next());
     else {
       std::fprintf(stderr, "bench_mppi: unknown argument '%s'\n", a.c_str());
       return 2;
@@ -265,6 +269,14 @@ int main(int argc, char** argv) {
     std::printf("kernel (bilinear at own speed + bicycle), 1 thread, dt=%.2f, %.0f%% of points in map: "
                 "%.2f ns/sample-step\n",
                 dt, 100.0 * inside, kernelNs(k, *volume));
+  }
+  {
+    Options point = o, footprint = o;
+    point.footprint_front = 0.0;
+    footprint.footprint_front = 2.5;  // the ATV: 2 extra lethal checks per step
+    const double a = kernelNs(point, *volume), b = kernelNs(footprint, *volume);
+    std::printf("kernel, dt=%.2f: lethal checked at the rear axle %.2f ns/sample-step, up to the front "
+                "(footprint_front 2.5 m) %.2f ns/sample-step (%.2fx)\n", o.dt, a, b, b / a);
   }
   for (int threads : {1, 2}) {
     Options s = o;
