@@ -14,3 +14,5 @@ export PATH="$VENV/bin:$PATH"
 export ROS_PYTHON_VERSION=3
 export MPLBACKEND="${MPLBACKEND:-Agg}"
 export ROS_HOME="${ROS_HOME:-$WS/ros_home}"
+# `hdif ...` in this shell: the offline tools (the same as `python3 -m hdif.cli` / `rosrun hdif hdif`).
+hdif() { python3 -m hdif.cli "$@"; }
