@@ -96,6 +96,16 @@ KIND_NONE, KIND_DEBRIS_ROCK, KIND_BRANCH, KIND_ROCK, KIND_TREE, KIND_LOG, KIND_S
 RIGID_KINDS = (KIND_ROCK, KIND_TREE, KIND_LOG, KIND_STONE)  # keep them the highest ids: kind >= KIND_ROCK
 OBJECT_KINDS = {"debris": KIND_DEBRIS_ROCK, "branch": KIND_BRANCH, "rock": KIND_ROCK,
                 "tree": KIND_TREE, "log": KIND_LOG, "stone": KIND_STONE}
+# Sizes drawn per object (uniform ranges, metres): radius, length (None: round, not lying), height
+# (None: a lying cylinder, as high as thick).
+OBJECT_SIZES = {
+    KIND_DEBRIS_ROCK: ((0.08, 0.22), None, (0.05, 0.16)),
+    KIND_BRANCH: ((0.03, 0.07), (0.8, 2.2), None),
+    KIND_ROCK: ((0.45, 1.0), None, (0.6, 1.4)),
+    KIND_TREE: ((0.15, 0.35), None, (6.0, 12.0)),
+    KIND_LOG: ((0.3, 0.42), (2.0, 5.0), None),
+    KIND_STONE: ((0.25, 0.45), None, (0.25, 0.45)),
+}
 OBJECT_COLOURS = np.array([
     [0, 0, 0],
     [118, 114, 106],  # small rock

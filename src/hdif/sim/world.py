@@ -263,30 +263,10 @@ class World:
             y = ty * T + rng.uniform(0, T, n)
             yaw = rng.uniform(0, np.pi, n)
             kind = terrain.OBJECT_KINDS[spec.kind]
-            if kind == terrain.KIND_DEBRIS_ROCK:
-                radius = rng.uniform(0.08, 0.22, n)
-                length = np.zeros(n)
-                height = rng.uniform(0.05, 0.16, n)
-            elif kind == terrain.KIND_BRANCH:
-                radius = rng.uniform(0.03, 0.07, n)
-                length = rng.uniform(0.8, 2.2, n)
-                height = 2 * radius
-            elif kind == terrain.KIND_ROCK:
-                radius = rng.uniform(0.45, 1.0, n)
-                length = np.zeros(n)
-                height = rng.uniform(0.6, 1.4, n)
-            elif kind == terrain.KIND_TREE:
-                radius = rng.uniform(0.15, 0.35, n)
-                length = np.zeros(n)
-                height = rng.uniform(6.0, 12.0, n)
-            elif kind == terrain.KIND_STONE:
-                radius = rng.uniform(0.25, 0.45, n)
-                length = np.zeros(n)
-                height = rng.uniform(0.25, 0.45, n)
-            else:  # log
-                radius = rng.uniform(0.3, 0.42, n)
-                length = rng.uniform(2.0, 5.0, n)
-                height = 2 * radius
+            r_range, length_range, height_range = terrain.OBJECT_SIZES[kind]
+            radius = rng.uniform(*r_range, n)
+            length = rng.uniform(*length_range, n) if length_range else np.zeros(n)
+            height = rng.uniform(*height_range, n) if height_range else 2 * radius  # lying: as thick as wide
             keep = np.ones(n, dtype=bool)
             if spec.within_classes:
                 keep &= np.isin(self.classify(x, y), spec.within_classes)
