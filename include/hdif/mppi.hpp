@@ -140,6 +140,13 @@ class Mppi {
 
   const MppiConfig& config() const { return config_; }
 
+  // Live tuning without losing the warm start: takes `config`'s weights, temperature, noise,
+  // waypoint radius and footprint (validated first; throws std::invalid_argument) and returns true,
+  // or changes nothing and returns false when a setting the solver is built around differs
+  // (samples, horizon, dt, threads, seed, smoothing, vehicle): build a new Mppi for those.
+  // Not concurrent with solve().
+  bool retune(const MppiConfig& config);
+
   // Thread-safe with respect to solve(): the solve in progress keeps the volume it started with.
   void setCostVolume(std::shared_ptr<const CostVolume> volume);
   // Throws std::invalid_argument for a non-finite goal or waypoint, or an empty list.

@@ -271,6 +271,22 @@ Mppi::Mppi(const MppiConfig& config)
   for (int w = 1; w < config_.threads; ++w) workers_.emplace_back(&Mppi::workerLoop, this, w);
 }
 
+bool Mppi::retune(const MppiConfig& c) {
+  c.validate();
+  const MppiConfig& o = config_;
+  const BicycleParams &a = c.vehicle, &b = o.vehicle;
+  const bool same_vehicle = a.wheelbase == b.wheelbase && a.k_v == b.k_v && a.k_delta == b.k_delta &&
+                            a.v_min == b.v_min && a.v_max == b.v_max && a.delta_max == b.delta_max &&
+                            a.v_des_min == b.v_des_min && a.v_des_max == b.v_des_max &&
+                            a.delta_des_max == b.delta_des_max;
+  if (!same_vehicle || c.samples != o.samples || c.horizon != o.horizon || c.dt != o.dt ||
+      c.threads != o.threads || c.seed != o.seed || c.smoothing_half_window != o.smoothing_half_window ||
+      c.smoothing_order != o.smoothing_order)
+    return false;
+  config_ = c;  // everything else is read from config_ at each solve
+  return true;
+}
+
 Mppi::~Mppi() {
   {
     std::lock_guard<std::mutex> lock(pool_mutex_);

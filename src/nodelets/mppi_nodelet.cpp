@@ -183,7 +183,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   void onReconfigure(hdif::MppiControllerConfig& config, uint32_t /*level*/) {
     std::lock_guard<std::mutex> lock(params_mutex_);
     params_ = config;
-    solver_dirty_ = true;  // cheap to rebuild; the core has no setter for its weights
+    solver_dirty_ = true;  // applied at the next control tick (Mppi::retune, or a rebuild)
     have_params_ = true;
   }
 
@@ -430,6 +430,11 @@ class MppiControllerNodelet : public nodelet::Nodelet {
 
   void rebuildSolver(const hdif::MppiControllerConfig& p) {
     try {
+      // Weights, noise, temperature: retuned in place, keeping the warm start; the rest rebuilds.
+      if (mppi_ && mppi_->retune(solverConfig(p))) {
+        solver_problem_.clear();
+        return;
+      }
       mppi_ = std::make_unique<Mppi>(solverConfig(p));
       solver_problem_.clear();
     } catch (const std::invalid_argument& e) {

@@ -428,6 +428,37 @@ TEST(RolloutCosts, MatchScalarReference) {
   EXPECT_EQ(one[0].cost, got[5].cost);
 }
 
+// Retuning weights keeps the warm start (the next solve continues the sequence); a structural
+// change is refused and changes nothing; a bad value throws and changes nothing.
+TEST(Mppi, RetuneKeepsTheWarmStartAndRefusesStructuralChanges) {
+  Grid learned(testGeometry());
+  learned.add("cost", 0.0f);
+  Mppi mppi(testConfig());
+  mppi.setCostVolume(makeVolume(learned));
+  mppi.setGoal({15.0, 0.0});
+  VehicleState s;
+  s.v = 2.0;
+  for (int i = 0; i < 5; ++i) ASSERT_EQ(mppi.solve(s, 0.1 * i).status, MppiStatus::kOk);
+  const std::vector<Control> before = mppi.controls();
+  MppiConfig c = testConfig();
+  c.goal_weight = 7.0;
+  c.temperature = 0.5;
+  c.footprint_front = 2.5;
+  EXPECT_TRUE(mppi.retune(c));
+  EXPECT_EQ(mppi.config().goal_weight, 7.0);
+  EXPECT_EQ(mppi.config().footprint_front, 2.5);
+  EXPECT_EQ(mppi.controls()[3].v_des, before[3].v_des);  // the warm start is still there
+  MppiConfig bigger = c;
+  bigger.samples = 1024;
+  EXPECT_FALSE(mppi.retune(bigger));
+  EXPECT_EQ(mppi.config().samples, testConfig().samples);
+  MppiConfig bad = c;
+  bad.temperature = -1.0;
+  EXPECT_THROW(mppi.retune(bad), std::invalid_argument);
+  EXPECT_EQ(mppi.config().temperature, 0.5);
+  EXPECT_EQ(mppi.solve(s, 0.6).status, MppiStatus::kOk);
+}
+
 TEST(FootprintChecks, EvenlySpacedUpToTheFront) {
   RolloutTerms t;
   footprintChecks(0.0, &t);
