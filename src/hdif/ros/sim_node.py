@@ -16,7 +16,8 @@ after every ``~pace_every_n_clouds``-th cloud, until a message on that topic car
 stamp (costmap_node in synchronous mode, ``~sync_every_n_clouds``, then the MPPI nodelet's fusion):
 the whole loop, map and costmap included, runs in lock-step as fast as the CPU allows, and a run
 does not depend on how loaded the machine is. A wait longer than ``~pace_timeout`` wall seconds is
-given up (counted in the result as ``pace_timeouts``).
+given up (counted in the result as ``pace_timeouts``); until the paced topic has answered once, the
+wait is ``~pace_startup_timeout`` (the stack may still be loading its model on a busy machine).
 """
 
 from __future__ import annotations
@@ -97,11 +98,13 @@ class SimNode:
         self.pace_topic = str(p("pace_topic", ""))
         self.pace_every = max(1, int(p("pace_every_n_clouds", 1)))
         self.pace_timeout = float(p("pace_timeout", 5.0))
+        self.pace_startup_timeout = max(float(p("pace_startup_timeout", 120.0)), self.pace_timeout)
         self.paced_stamp = -math.inf
         self.pace_timeouts = 0
         self.pace_timeouts_in_a_row = 0
         # That many waits in a row without an answer: the stack is not running (a node died or never
-        # started); end the run without a result rather than crawl on at one cloud per timeout.
+        # started); end the run (its result marked interrupted) rather than crawl on at one cloud per
+        # timeout.
         self.pace_give_up_after = int(p("pace_give_up_after", 8))
         self.clouds_sent = 0
         if self.pace_topic:
@@ -151,7 +154,9 @@ class SimNode:
                 self.changed.notify_all()
 
     def _wait_for_paced(self, stamp: float):
-        deadline = time.monotonic() + self.pace_timeout
+        with self.lock:
+            started = self.paced_stamp > -math.inf
+        deadline = time.monotonic() + (self.pace_timeout if started else self.pace_startup_timeout)
         while not rospy.is_shutdown():
             with self.lock:
                 answered = self.changed.wait_for(lambda: self.paced_stamp >= stamp - 1e-3,
@@ -164,7 +169,7 @@ class SimNode:
                 self.pace_timeouts_in_a_row += 1
                 if self.pace_give_up_after > 0 and self.pace_timeouts_in_a_row >= self.pace_give_up_after:
                     rospy.logerr(f"sim_node: {self.pace_timeouts_in_a_row} waits in a row for {self.pace_topic} "
-                                 f"went unanswered: the stack is not running; ending the run without a result")
+                                 f"went unanswered: the stack is not running; ending the run (partial result)")
                     rospy.signal_shutdown("paced stack not answering")
                     return
                 rospy.logwarn_throttle(10.0, f"sim_node: nothing on {self.pace_topic} for the cloud at "
