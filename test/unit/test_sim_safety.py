@@ -180,3 +180,21 @@ def test_a_stone_below_the_lethal_height_is_still_a_collision():
     ctrl = PurePursuit(w.course.route, ATV, target_speed=4.0)
     ivs = [e for e in drive(sim, ctrl, duration_s=80.0, safety=safety) if isinstance(e, Intervention)]
     assert [iv.what for iv in ivs if iv.reason == "collision"][:1] == ["stone"]
+
+
+def test_scoring_during_a_run_matches_scoring_once_at_the_end():
+    """sim_node scores every simulated second; the route distances are extended, not recomputed."""
+    from hdif.sim.scorer import Scorer
+
+    w = _world(STRAIGHT)
+    sim = Simulator(w, ATV, seed=0, lidar=False)
+    during, once = Scorer(w.course, ATV), Scorer(w.course, ATV)
+    sim.reset(0.0, 0.0, math.radians(10.0))
+    for i, e in enumerate(drive(sim, Steady(4.0), duration_s=15.0)):
+        during.observe([e])
+        once.observe([e])
+        if i % 500 == 0:
+            during.result()
+    a, b = during.result(), once.result()
+    assert a.cte_route_mean_m > 0.5  # it drove off the route: the distances are not trivially 0
+    assert a.row() == b.row()

@@ -105,6 +105,10 @@ class Scorer:
         self.t1 = 0.0
         self._last = None
         self.positions = []
+        # Distance to the route of positions[:len(self._route_dist)], extended at each result():
+        # sim_node scores every simulated second, and redoing the whole trajectory each time made
+        # scoring quadratic in the course's length (90 % of sim_node's CPU on Blue).
+        self._route_dist = np.zeros(0)
         self.interventions = []
         self.completed = False
         a, b = course.route[0], course.route[-1]
@@ -148,7 +152,11 @@ class Scorer:
         if len(P):
             rel = P - self._a
             cte = np.abs(rel[:, 0] * self._u[1] - rel[:, 1] * self._u[0])
-            cte_route = dist_to_polyline(P[:, 0], P[:, 1], self.course.route)
+            new = P[len(self._route_dist):]
+            if len(new):
+                self._route_dist = np.concatenate(
+                    [self._route_dist, dist_to_polyline(new[:, 0], new[:, 1], self.course.route)])
+            cte_route = self._route_dist
         else:
             cte = cte_route = np.array([float("nan")])
         by = {}
