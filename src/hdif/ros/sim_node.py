@@ -16,8 +16,9 @@ after every ``~pace_every_n_clouds``-th cloud, until a message on that topic car
 stamp (costmap_node in synchronous mode, ``~sync_every_n_clouds``, then the MPPI nodelet's fusion):
 the whole loop, map and costmap included, runs in lock-step as fast as the CPU allows, and a run
 does not depend on how loaded the machine is. A wait longer than ``~pace_timeout`` wall seconds is
-given up (counted in the result as ``pace_timeouts``); until the paced topic has answered once, the
-wait is ``~pace_startup_timeout`` (the stack may still be loading its model on a busy machine).
+given up (counted in the result as ``pace_timeouts``); ``~pace_give_up_after`` of them in a row end
+the run, but not before ``~pace_startup_timeout`` wall seconds if the paced topic has never
+answered (the stack may still be loading its model on a busy machine).
 """
 
 from __future__ import annotations
@@ -99,6 +100,7 @@ class SimNode:
         self.pace_every = max(1, int(p("pace_every_n_clouds", 1)))
         self.pace_timeout = float(p("pace_timeout", 5.0))
         self.pace_startup_timeout = max(float(p("pace_startup_timeout", 120.0)), self.pace_timeout)
+        self.wall_start = time.monotonic()
         self.paced_stamp = -math.inf
         self.pace_timeouts = 0
         self.pace_timeouts_in_a_row = 0
@@ -154,9 +156,7 @@ class SimNode:
                 self.changed.notify_all()
 
     def _wait_for_paced(self, stamp: float):
-        with self.lock:
-            started = self.paced_stamp > -math.inf
-        deadline = time.monotonic() + (self.pace_timeout if started else self.pace_startup_timeout)
+        deadline = time.monotonic() + self.pace_timeout
         while not rospy.is_shutdown():
             with self.lock:
                 answered = self.changed.wait_for(lambda: self.paced_stamp >= stamp - 1e-3,
@@ -167,7 +167,13 @@ class SimNode:
             if time.monotonic() > deadline:
                 self.pace_timeouts += 1
                 self.pace_timeouts_in_a_row += 1
-                if self.pace_give_up_after > 0 and self.pace_timeouts_in_a_row >= self.pace_give_up_after:
+                with self.lock:
+                    started = self.paced_stamp > -math.inf
+                # Until the stack has answered once it may still be loading (torch and the model
+                # take a minute on a busy machine): give up only after pace_startup_timeout then.
+                startup = not started and time.monotonic() - self.wall_start < self.pace_startup_timeout
+                if (self.pace_give_up_after > 0 and self.pace_timeouts_in_a_row >= self.pace_give_up_after
+                        and not startup):
                     rospy.logerr(f"sim_node: {self.pace_timeouts_in_a_row} waits in a row for {self.pace_topic} "
                                  f"went unanswered: the stack is not running; ending the run (partial result)")
                     rospy.signal_shutdown("paced stack not answering")
