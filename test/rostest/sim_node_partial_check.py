@@ -21,12 +21,12 @@ class PartialResult(unittest.TestCase):
         rospy.Subscriber("odom", Odometry, lambda m: odom.append(m.pose.pose.position.x), queue_size=10)
         cmd = rospy.Publisher("cmd_vel", Twist, queue_size=1)
         deadline = time.monotonic() + 40.0
-        while time.monotonic() < deadline and not (odom and odom[-1] > 5.0):
+        while time.monotonic() < deadline and not (odom and odom[-1] - odom[0] > 5.0):
             t = Twist()
             t.linear.x = 3.0
             cmd.publish(t)
             time.sleep(0.05)
-        self.assertTrue(odom and odom[-1] > 5.0, "the vehicle did not drive 5 m")
+        self.assertTrue(odom and odom[-1] - odom[0] > 5.0, "the vehicle did not drive 5 m")
         rosnode.kill_nodes(["/sim_node"])
         deadline = time.monotonic() + 20.0
         while time.monotonic() < deadline and not os.path.exists(path):

@@ -213,8 +213,8 @@ class SimNode:
     def run(self):
         try:
             finished = self._run()
-        except rospy.ROSException:  # a publish racing the shutdown
-            if not rospy.is_shutdown():
+        except rospy.ROSException:  # a publish racing the shutdown: topics close before is_shutdown()
+            if not (rospy.is_shutdown() or rospy.core.is_shutdown_requested()):
                 raise
             finished = False
         if not finished and self.result_file:
