@@ -590,7 +590,7 @@ def main_dense_vs_patch(argv=None) -> int:
            "of the loop, as on the robot), same model, same planner, costmaps requested at 10 Hz. A costmap older "
            "than the controller's costmap_timeout (0.4 s) makes it command a stop.")
     return _ablation("dense-vs-patch", doc, ("hdif", "hdif-patch"), ("grass_patch",), 1.5, argv,
-                     lockstep=False, real_time_factor=1.0, max_time=150.0)
+                     lockstep=False, real_time_factor=1.0, max_time=150.0, tag="wallclock")
 
 
 def main_weights(argv=None) -> int:
