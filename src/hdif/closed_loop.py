@@ -248,6 +248,7 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
     raw.unlink()
     res.update(wall_s=wall, settings_hash=h, trial=asdict(trial), command=cmd, model_sha256=model_digest(model),
                course_sha256=course_digest(trial.course))
+    _set_aside(result_file)
     tmp = result_file.with_suffix(".tmp")
     tmp.write_text(json.dumps(res))
     os.replace(tmp, result_file)
@@ -259,14 +260,25 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
     return res
 
 
+def _set_aside(result_file: Path) -> None:
+    """Keep a result of other settings under the same name as <name>.<its hash>.json rather than
+    overwrite it (two experiments, or an old and a new setting, that share a trial name)."""
+    if result_file.exists():
+        old = json.loads(result_file.read_text()).get("settings_hash", "unknown")
+        os.replace(result_file, result_file.with_name(f"{result_file.stem}.{old}.json"))
+
+
 def _cached(trial: Trial, out: Path):
-    """The cached result of exactly this trial's settings, course file and weights, or None."""
-    f = out.resolve() / "trials" / f"{trial.name}.json"
-    if f.exists():
-        res = json.loads(f.read_text())
-        if (res.get("settings_hash") == trial.settings_hash() and res.get("course_sha256") == course_digest(trial.course)
-                and res.get("model_sha256", "") == model_digest(trial_model(trial))):
-            return res
+    """The cached result of exactly this trial's settings, course file and weights, or None (the
+    latest result under the trial's name, or one set aside under its settings hash)."""
+    h = trial.settings_hash()
+    tdir = out.resolve() / "trials"
+    for f in (tdir / f"{trial.name}.json", tdir / f"{trial.name}.{h}.json"):
+        if f.exists():
+            res = json.loads(f.read_text())
+            if (res.get("settings_hash") == h and res.get("course_sha256") == course_digest(trial.course)
+                    and res.get("model_sha256", "") == model_digest(trial_model(trial))):
+                return res
     return None
 
 

@@ -37,6 +37,21 @@ def test_trial_row_and_summary():
     assert s["baseline"]["cte"].startswith("0.167 ± 0.000")
 
 
+def test_a_result_of_other_settings_under_the_same_name_is_set_aside_not_lost(tmp_path):
+    lockstep = cl.Trial("grass_patch", "baseline", 1)
+    wallclock = cl.Trial("grass_patch", "baseline", 1, lockstep=False)
+    assert lockstep.name == wallclock.name
+    tdir = tmp_path / "trials"
+    tdir.mkdir()
+    f = tdir / f"{lockstep.name}.json"
+    base = dict(fake_result([(0, 0), (10, 0)]), course_sha256=cl.course_digest("grass_patch"))
+    f.write_text(json.dumps(dict(base, settings_hash=lockstep.settings_hash())))
+    cl._set_aside(f)  # what a run of the wall-clock trial does before writing its own result
+    f.write_text(json.dumps(dict(base, settings_hash=wallclock.settings_hash())))
+    assert cl._cached(wallclock, tmp_path)["settings_hash"] == wallclock.settings_hash()
+    assert cl._cached(lockstep, tmp_path)["settings_hash"] == lockstep.settings_hash()
+
+
 def test_collisions_are_summarised_by_what_was_hit():
     t = cl.Trial("red", "baseline", 1, lethal_height=0.5)
     res = fake_result([(0, 0), (10, 0)])
