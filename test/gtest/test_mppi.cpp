@@ -12,6 +12,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <functional>
+#include <memory>
 #include <random>
 #include <string>
 
@@ -338,12 +339,19 @@ TEST_P(MppiBehaviour, SwitchesWaypoints) {
   }
 }
 
-TEST(Mppi, PlanAndSampleRolloutsStartAtState) {
+// A solver on a flat, free map with its goal 15 m ahead.
+std::unique_ptr<Mppi> solverOnFlatMap() {
   Grid learned(testGeometry());
   learned.add("cost", 0.0f);
-  Mppi mppi(testConfig());
-  mppi.setCostVolume(makeVolume(learned));
-  mppi.setGoal({15.0, 0.0});
+  auto mppi = std::make_unique<Mppi>(testConfig());
+  mppi->setCostVolume(makeVolume(learned));
+  mppi->setGoal({15.0, 0.0});
+  return mppi;
+}
+
+TEST(Mppi, PlanAndSampleRolloutsStartAtState) {
+  const std::unique_ptr<Mppi> solver = solverOnFlatMap();
+  Mppi& mppi = *solver;
   VehicleState s;
   s.x = 1.0;
   s.v = 2.0;
@@ -431,11 +439,8 @@ TEST(RolloutCosts, MatchScalarReference) {
 // Retuning weights keeps the warm start (the next solve continues the sequence); a structural
 // change is refused and changes nothing; a bad value throws and changes nothing.
 TEST(Mppi, RetuneKeepsTheWarmStartAndRefusesStructuralChanges) {
-  Grid learned(testGeometry());
-  learned.add("cost", 0.0f);
-  Mppi mppi(testConfig());
-  mppi.setCostVolume(makeVolume(learned));
-  mppi.setGoal({15.0, 0.0});
+  const std::unique_ptr<Mppi> solver = solverOnFlatMap();
+  Mppi& mppi = *solver;
   VehicleState s;
   s.v = 2.0;
   for (int i = 0; i < 5; ++i) ASSERT_EQ(mppi.solve(s, 0.1 * i).status, MppiStatus::kOk);
