@@ -145,6 +145,33 @@ def predicted_cost_by_class(rec: DriveRecord):
     return {c: (sums[c] / counts[c], counts[c]) for c in sums}
 
 
+def predicted_cost_near_robot(rec: DriveRecord, ahead_m: float = 0.0, radius_m: float = 0.5):
+    """Mean predicted cost of the known cells within ``radius_m`` of the point ``ahead_m`` in front of
+    the robot, per ground-truth class at that point: {class: (mean, snapshots)}. Beside
+    predicted_cost_by_class (every cell in view) it tells what the model says where the terrain is
+    well observed (a few metres ahead) from what it says across the whole view (far cells have few
+    returns: vegetation seen from a trail, say)."""
+    sums, counts = {}, {}
+    for s in rec.snapshots:
+        g = s.geometry
+        x = s.pose[0] + ahead_m * np.cos(s.pose[2])
+        y = s.pose[1] + ahead_m * np.sin(s.pose[2])
+        r0, c0, inside = g.index(x, y)
+        if not inside:
+            continue
+        k = int(np.ceil(radius_m / g.resolution))
+        rows = slice(max(int(r0) - k, 0), int(r0) + k + 1)
+        cols = slice(max(int(c0) - k, 0), int(c0) + k + 1)
+        px, py = g.position(np.arange(g.rows)[rows, None], np.arange(g.cols)[None, cols])
+        near = ((px - x) ** 2 + (py - y) ** 2 <= radius_m ** 2) & ~s.unknown[rows, cols] & np.isfinite(s.cost[rows, cols])
+        if not near.any():
+            continue
+        c = int(s.classes[int(r0), int(c0)])
+        sums[c] = sums.get(c, 0.0) + float(s.cost[rows, cols][near].mean())
+        counts[c] = counts.get(c, 0) + 1
+    return {c: (sums[c] / counts[c], counts[c]) for c in sums}
+
+
 def class_cost_table(rec: DriveRecord, profile: str = "sim_atv", min_windows: int = 5, min_cells: int = 2000):
     """[(class name, predicted mean, IMU mean)] for classes seen by both, and their Spearman rho."""
     from scipy.stats import spearmanr
@@ -266,6 +293,8 @@ def main(argv=None) -> int:
     ap.add_argument("--method", default=None, choices=("dense", "patch"), help="default: dense for dense models")
     ap.add_argument("--course", default=None, help="classes: proving_ground; speed-sweep: speed_sweep")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--robot", default="atv", help="robot profile to drive (config/robots/NAME.yaml)")
+    ap.add_argument("--profile", default=None, help="IMU cost profile (default sim_<robot>)")
     ap.add_argument("--duration", type=float, default=120.0, help="classes: simulated seconds to drive")
     ap.add_argument("--resolution", type=float, default=0.05, help="local map cell (the model's training data's)")
     ap.add_argument("--json", default=None, help="write the result here too")
@@ -282,14 +311,21 @@ def main(argv=None) -> int:
     method = a.method or ("dense" if model.config["type"].startswith("dense") else "patch")
     predictor = CostmapPredictor(model, speeds=(3.0, 5.0, 7.0, 10.0), method=method, map_resolution=trained)
     if a.what == "classes":
-        rec = drive_and_predict(a.course or "proving_ground", predictor, seed=a.seed, duration_s=a.duration,
-                                resolution=a.resolution)
-        rows, rho = class_cost_table(rec)
-        print(f"{'class':<18} {'predicted':>9} {'IMU':>7}")
+        rec = drive_and_predict(a.course or "proving_ground", predictor, robot=a.robot, seed=a.seed,
+                                duration_s=a.duration, resolution=a.resolution)
+        rows, rho = class_cost_table(rec, profile=a.profile or f"sim_{a.robot}")
+        from hdif.sim.terrain import CLASS_NAMES
+
+        near = {key: {CLASS_NAMES[c]: v[0] for c, v in predicted_cost_near_robot(rec, ahead_m=d).items()}
+                for key, d in (("under_robot", 0.0), ("ahead_4m", 4.0))}
+        print(f"{'class':<18} {'predicted':>9} {'under robot':>11} {'4 m ahead':>9} {'IMU':>7}")
         for name, p, i in rows:
-            print(f"{name:<18} {p:9.3f} {i:7.3f}")
+            u, h = (near[k].get(name, float("nan")) for k in ("under_robot", "ahead_4m"))
+            print(f"{name:<18} {p:9.3f} {u:11.3f} {h:9.3f} {i:7.3f}")
+        print("predicted: every known cell of the class in view; under robot / 4 m ahead: within 0.5 m "
+              "of that point, classed by what is there")
         print(f"Spearman rho (predicted vs IMU ranking): {rho:.2f}")
-        result = {"rows": rows, "spearman": rho}
+        result = {"rows": rows, "spearman": rho, **near}
     else:
         rows = speed_sweep(predictor, course=a.course or "speed_sweep", seed=a.seed,
                            cost_statistics=meta.get("cost_statistics"))

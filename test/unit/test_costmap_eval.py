@@ -12,8 +12,9 @@ import pytest
 import torch
 
 from hdif.checkpoint import load_checkpoint
-from hdif.costmap_eval import (DriveRecord, boundary_offset, class_cost_table, drive_and_predict,
-                               imu_cost_by_class)
+from hdif.costmap_eval import (DriveRecord, Snapshot, boundary_offset, class_cost_table, drive_and_predict,
+                               imu_cost_by_class, predicted_cost_by_class, predicted_cost_near_robot)
+from hdif.grid import GridGeometry
 from hdif.features import normalize_patches
 from hdif.infer import CostmapPredictor
 from hdif.models import build_model
@@ -160,3 +161,22 @@ def test_imu_windows_across_a_class_change_are_left_out():
     assert pure[1][1] < mixed[1][1]
     assert pure[1][0] > mixed[1][0]
 
+
+
+def test_cost_near_the_robot_is_told_apart_from_the_same_class_in_view():
+    # A 10 x 10 m map at 0.1 m, all class 5; the robot (off-centre, at x = 2) sits where the model
+    # says 0.4, everything farther than 1 m away says 0.1; one unknown cell under the robot is skipped.
+    g = GridGeometry(0.1, 100, 100, 0.0, 0.0)
+    px, py = g.position(np.arange(100)[:, None], np.arange(100)[None, :])
+    near = (px - 2.0) ** 2 + py ** 2 <= 1.0
+    cost = np.where(near, 0.4, 0.1).astype(np.float32)
+    unknown = np.zeros((100, 100), bool)
+    r, c, _ = g.index(2.0, 0.0)
+    cost[r, c], unknown[r, c] = np.nan, True
+    snap = Snapshot(0.0, (2.0, 0.0, 0.0, 3.0), g, cost, unknown, np.full((100, 100), 5))
+    rec = DriveRecord([snap, snap], np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0))
+    under = predicted_cost_near_robot(rec, radius_m=0.5)
+    assert set(under) == {5} and under[5][1] == 2
+    assert under[5][0] == pytest.approx(0.4, abs=1e-6)
+    assert predicted_cost_near_robot(rec, ahead_m=3.0)[5][0] == pytest.approx(0.1, abs=1e-6)  # heading +x
+    assert predicted_cost_by_class(rec)[5][0] < 0.15  # in view, the far cells dominate
