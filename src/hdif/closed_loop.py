@@ -514,10 +514,12 @@ def main_short_scale(argv=None) -> int:
            "cross-track error to the straight start-goal line and ride roughness, mean ± std over trials.")
     a = _parser("short-scale", doc, trials=5).parse_args(argv)
     t0 = time.perf_counter()
+    def trials_on(courses):
+        return [Trial(c, s, seed, robot=r, lethal_height=1.5, model=a.model, mppi=_mppi(a))
+                for c, r in courses for s in ("baseline", "hdif") for seed in _seeds(a)]
     courses = [(c, r) for c, r in SHORT_COURSES if not a.courses or c in a.courses]
-    trials = [Trial(c, s, seed, robot=r, lethal_height=1.5, model=a.model, mppi=_mppi(a))
-              for c, r in courses for s in ("baseline", "hdif") for seed in _seeds(a)]
-    return run_and_report("short-scale", doc, trials, a, argv, t0, figures=True)
+    return run_and_report("short-scale", doc, trials_on(courses), a, argv, t0, figures=True,
+                          report_trials=trials_on(SHORT_COURSES))
 
 
 def main_large_scale(argv=None) -> int:
@@ -526,10 +528,13 @@ def main_large_scale(argv=None) -> int:
            "collision, sustained damaging ride, stuck), distance, time, ride roughness.")
     a = _parser("large-scale", doc, trials=3).parse_args(argv)
     t0 = time.perf_counter()
-    courses = [c for c in LONG_COURSES if not a.courses or c in a.courses]
-    trials = [Trial(c, s, seed, lethal_height=0.5, model=a.model, mppi=_mppi(a))
-              for c in courses for seed in _seeds(a) for s in ("baseline", "hdif")]
+    def trials_on(courses):
+        return [Trial(c, s, seed, lethal_height=0.5, model=a.model, mppi=_mppi(a))
+                for c in courses for seed in _seeds(a) for s in ("baseline", "hdif")]
+    trials = trials_on([c for c in LONG_COURSES if not a.courses or c in a.courses])
     pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
+    pairs = with_cached(pairs, trials_on(LONG_COURSES), Path(a.out))  # the other courses' rows stay
+    courses = list(dict.fromkeys(t.course for t, _ in pairs))
     rows = [trial_row(t, r) for t, r in pairs]
     write_csv(Path(a.docs) / "results" / "large_scale.csv", rows)
     summ = {(s["course"], s["stack"]): s for s in summary(rows)}
@@ -556,9 +561,26 @@ def main_large_scale(argv=None) -> int:
     return 0
 
 
-def run_and_report(name: str, doc: str, trials, a, argv, t0: float, figures: bool = True) -> int:
-    """Run (or read) the trials, write docs/results/<name>.{md,csv}(+ figures), print the table."""
+def with_cached(pairs, report_trials, out: Path):
+    """``pairs`` (the trials just run) plus the cached results of the rest of ``report_trials``, in
+    ``report_trials``' order: a run over a subset (``--courses``) rewrites the experiment's report
+    with the other courses' cached rows still in it, not without them."""
+    done = {t: r for t, r in pairs}
+    out_pairs = []
+    for t in report_trials:
+        r = done.pop(t) if t in done else cached_result(t, out)
+        if r is not None:
+            out_pairs.append((t, r))
+    return out_pairs + list(done.items())
+
+
+def run_and_report(name: str, doc: str, trials, a, argv, t0: float, figures: bool = True,
+                   report_trials=None) -> int:
+    """Run (or read) the trials, write docs/results/<name>.{md,csv}(+ figures), print the table.
+    ``report_trials``: what the report covers (default: the trials run), cached ones included."""
     pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
+    if report_trials is not None:
+        pairs = with_cached(pairs, report_trials, Path(a.out))
     table = stack_table(summary([trial_row(t, r) for t, r in pairs]))
     figs = trajectory_figures(pairs, Path(a.docs), name) if figures else []
     write_report(name, Path(a.docs), doc, [table], pairs, argv or [], time.perf_counter() - t0, figs)

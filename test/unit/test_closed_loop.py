@@ -52,6 +52,17 @@ def test_a_result_of_other_settings_under_the_same_name_is_set_aside_not_lost(tm
     assert cl._cached(lockstep, tmp_path)["settings_hash"] == lockstep.settings_hash()
 
 
+def test_a_report_over_a_subset_keeps_the_other_courses_cached_rows(tmp_path):
+    a, b, c = (cl.Trial(course, "baseline", 1) for course in ("grass_patch", "gravel_border", "concrete_loop"))
+    (tmp_path / "trials").mkdir()
+    (tmp_path / "trials" / f"{a.name}.json").write_text(json.dumps(dict(
+        fake_result([(0, 0), (10, 0)]), settings_hash=a.settings_hash(), course_sha256=cl.course_digest(a.course))))
+    just_run = fake_result([(0, 0), (20, 0)])
+    pairs = cl.with_cached([(b, just_run)], [a, b, c], tmp_path)  # c was never run: left out
+    assert [t for t, _ in pairs] == [a, b]
+    assert pairs[1][1] is just_run and pairs[0][1]["trajectory"] == [[0, 0], [10, 0]]
+
+
 def test_collisions_are_summarised_by_what_was_hit():
     t = cl.Trial("red", "baseline", 1, lethal_height=0.5)
     res = fake_result([(0, 0), (10, 0)])
