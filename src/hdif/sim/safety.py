@@ -28,9 +28,6 @@ from .sensors import ImuSample
 from .simulator import Collision, TruthState
 
 
-_KIND_NAMES = {v: k for k, v in terrain.OBJECT_KINDS.items()}
-
-
 @dataclass
 class Intervention:
     t: float
@@ -97,7 +94,7 @@ class SafetyDriver:
     def update(self, events) -> Intervention | None:
         """Feed one step's events; returns the intervention made (vehicle already reset) or None."""
         truth = None
-        collided = False
+        hit = None  # kind of the obstacle the vehicle ran into this step (a Collision event)
         for e in events:
             if isinstance(e, ImuSample):
                 if "damage" in self.enable:  # only the damage rule reads the IMU
@@ -105,7 +102,8 @@ class SafetyDriver:
             elif isinstance(e, TruthState):
                 truth = e
             elif isinstance(e, Collision):
-                collided = True
+                hit = e.kind
+        collided = hit is not None
         if truth is None or self.done:
             return None
         p = np.array([truth.x, truth.y])
@@ -134,9 +132,9 @@ class SafetyDriver:
             self.next_wp += 1
             self.min_dist = math.inf
         if "collision" in self.enable and check:
-            kind = self._collision_ahead(truth) if not collided else self.sim.last_hit
-            if collided or kind is not None:
-                return self._intervene(truth, "collision", what=_KIND_NAMES.get(kind, ""))
+            kind = hit if collided else self._collision_ahead(truth)
+            if kind is not None:
+                return self._intervene(truth, "collision", what=terrain.KIND_NAMES.get(kind, ""))
         if "damage" in self.enable:
             c = self._window_cost()
             while c is not None:

@@ -105,7 +105,6 @@ class Simulator:
         self._next_scan = self.lidar.period if lidar else 0.0  # scans on multiples of the period
         self._yaw_rate = 0.0
         self._collided = False
-        self.last_hit = None
         self._cls_cg = None
         self.state = PlanarState(0.0, 0.0, 0.0, 0.0, 0.0)
         x0, y0, yaw0 = start if start is not None else world.course.start_pose
@@ -153,7 +152,6 @@ class Simulator:
         self._cls_cg = None
         self._yaw_rate = 0.0
         self._collided = False
-        self.last_hit = None
 
     @property
     def base_pose(self):
@@ -234,7 +232,6 @@ class Simulator:
         bad = (kind[:-1] >= terrain.KIND_ROCK) & (solid[:-1] > 0.05)  # rigid kinds are the top ids
         hit = int(kind[:-1][bad][0]) if bad.any() else None
         self._collided = hit is not None
-        self.last_hit = hit  # kind of the obstacle hit this step (the safety driver names it)
         if hit is not None:
             # Stopped against the obstacle: stay at the step's start pose, speed zero.
             self.state = s = PlanarState(start.x, start.y, start.yaw, 0.0, s.steer)

@@ -96,6 +96,7 @@ KIND_NONE, KIND_DEBRIS_ROCK, KIND_BRANCH, KIND_ROCK, KIND_TREE, KIND_LOG, KIND_S
 RIGID_KINDS = (KIND_ROCK, KIND_TREE, KIND_LOG, KIND_STONE)  # keep them the highest ids: kind >= KIND_ROCK
 OBJECT_KINDS = {"debris": KIND_DEBRIS_ROCK, "branch": KIND_BRANCH, "rock": KIND_ROCK,
                 "tree": KIND_TREE, "log": KIND_LOG, "stone": KIND_STONE}
+KIND_NAMES = {v: k for k, v in OBJECT_KINDS.items()}
 # Sizes drawn per object (uniform ranges, metres): radius, length (None: round, not lying), height
 # (None: a lying cylinder, as high as thick).
 OBJECT_SIZES = {
