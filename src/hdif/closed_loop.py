@@ -125,13 +125,18 @@ def trial_row(trial: Trial, result: dict) -> dict:
             "pace_timeouts": int(result.get("pace_timeouts", 0))}
 
 
+def _counts_text(counts: dict, sep: str = " ") -> str:
+    """'stone 5 tree 1' (sep ' ') or 'stone 5, tree 1' (sep ', '), most frequent first."""
+    return sep.join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
+
+
 def _what_counts(interventions) -> str:
     """'stone 5 tree 1': what the collisions were with (results older than the field say nothing)."""
     counts: dict = {}
     for iv in interventions:
         if iv.get("reason") == "collision" and iv.get("what"):
             counts[iv["what"]] = counts.get(iv["what"], 0) + 1
-    return " ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
+    return _counts_text(counts)
 
 
 def model_digest(model: str) -> str:
@@ -248,7 +253,7 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
     raw.unlink()
     res.update(wall_s=wall, settings_hash=h, trial=asdict(trial), command=cmd, model_sha256=model_digest(model),
                course_sha256=course_digest(trial.course))
-    _set_aside(result_file)
+    _set_aside(result_file, h)
     tmp = result_file.with_suffix(".tmp")
     tmp.write_text(json.dumps(res))
     os.replace(tmp, result_file)
@@ -260,12 +265,14 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
     return res
 
 
-def _set_aside(result_file: Path) -> None:
+def _set_aside(result_file: Path, settings_hash: str) -> None:
     """Keep a result of other settings under the same name as <name>.<its hash>.json rather than
-    overwrite it (two experiments, or an old and a new setting, that share a trial name)."""
+    overwrite it (two experiments, or an old and a new setting, that share a trial name); one of
+    the same settings (a --force rerun) is simply replaced."""
     if result_file.exists():
         old = json.loads(result_file.read_text()).get("settings_hash", "unknown")
-        os.replace(result_file, result_file.with_name(f"{result_file.stem}.{old}.json"))
+        if old != settings_hash:
+            os.replace(result_file, result_file.with_name(f"{result_file.stem}.{old}.json"))
 
 
 def _cached(trial: Trial, out: Path):
@@ -368,7 +375,7 @@ def _what_sum(rows) -> str:
         words = str(r.get("collided_with") or "").split()
         for k, v in zip(words[::2], words[1::2]):
             counts[k] = counts.get(k, 0) + int(v)
-    return " (" + ", ".join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1])) + ")" if counts else ""
+    return f" ({_counts_text(counts, ', ')})" if counts else ""
 
 
 def summary(rows, by=("course", "stack")) -> list[dict]:

@@ -46,7 +46,7 @@ def test_a_result_of_other_settings_under_the_same_name_is_set_aside_not_lost(tm
     f = tdir / f"{lockstep.name}.json"
     base = dict(fake_result([(0, 0), (10, 0)]), course_sha256=cl.course_digest("grass_patch"))
     f.write_text(json.dumps(dict(base, settings_hash=lockstep.settings_hash())))
-    cl._set_aside(f)  # what a run of the wall-clock trial does before writing its own result
+    cl._set_aside(f, wallclock.settings_hash())  # what a run of the wall-clock trial does before writing
     f.write_text(json.dumps(dict(base, settings_hash=wallclock.settings_hash())))
     assert cl._cached(wallclock, tmp_path)["settings_hash"] == wallclock.settings_hash()
     assert cl._cached(lockstep, tmp_path)["settings_hash"] == lockstep.settings_hash()
