@@ -73,9 +73,14 @@ struct FusionConfig {
   double unknown_cost = 0.5;
   double lethal_cost = 1000.0;       // value added to lethal cells in the fused layers
   double external_weight = 1.0;      // weight of occupancy / 100
-  // Scale of the (known) learned cost in the fused layers; 1 = the paper. The unknown cost and
-  // the lethal layer are not scaled, so a stack's caution about unknown ground stays the same.
+  // Scale of the (known) learned cost in the fused layers; 1 = the paper. The lethal layer is
+  // never scaled; the unknown cost only with scale_unknown.
   double learned_weight = 1.0;
+  // true: in learned mode learned_weight scales the unknown cost too, so unknown keeps its place
+  // among the learned costs (the paper's 0.5 on the learned cost's 0..1 scale; with the known cost
+  // scaled alone, every cell the model rates above unknown_cost / learned_weight costs more than
+  // an unseen one, and the planner heads for shadows and the map's edge). Baseline mode ignores it.
+  bool scale_unknown = false;
   int external_lethal_threshold = 100;  // occupancy >= this is lethal (101 disables)
   // false: plan on the single cost layer (`learned_fallback`, the cost at the speed the vehicle
   // had when the costmap was made) instead of reading each rollout's cost at its own speed.
@@ -84,6 +89,10 @@ struct FusionConfig {
   std::string learned_fallback = "cost";
 
   void validate() const;
+  // The cost the fused map gives unknown cells and the planner gives cells outside the map.
+  double effectiveUnknownCost() const {
+    return (use_learned && scale_unknown) ? learned_weight * unknown_cost : unknown_cost;
+  }
 };
 
 // `learned` (required when use_learned) must have the geometry `geometry`; `lethal` (optional,

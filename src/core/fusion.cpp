@@ -181,7 +181,7 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
       }
   }
 
-  const float unknown = static_cast<float>(config.unknown_cost);
+  const float unknown = static_cast<float>(config.effectiveUnknownCost());
   const float lethal_cost = static_cast<float>(config.lethal_cost);
   const float learned_weight = static_cast<float>(config.learned_weight);
   for (const auto& src : sources) {

@@ -482,6 +482,9 @@ def _parser(name: str, doc: str, trials: int, seeds0: int = 1) -> argparse.Argum
     p.add_argument("--learned-weight", type=float, default=None,
                    help=f"scale of the known learned cost in the fused map (default {EXPERIMENT_MPPI['learned_weight']:g})")
     p.add_argument("--goal-weight", type=float, default=None, help="MPPI goal_weight K_g (default: config/hdif.yaml's 5)")
+    p.add_argument("--unscaled-unknown", action="store_true",
+                   help="HDIF's unknown cost stays 0.5 while its learned cost is scaled (the setting before "
+                        "2026-12-12; default: scaled with it, fusion scale_unknown)")
     p.add_argument("--force", action="store_true", help="rerun cached trials")
     p.add_argument("--port", type=int, default=11411, help="first ROS master port (jobs use PORT, PORT+1, ...)")
     p.add_argument("--report-only", action="store_true",
@@ -494,18 +497,26 @@ def _parser(name: str, doc: str, trials: int, seeds0: int = 1) -> argparse.Argum
 # separate terrains by only ~0.03 (smooth dirt 0.045, tall grass 0.073 at 3.5 m/s; the IMU says
 # 0.004 vs 0.110): at weight 1 that contrast, summed over the 50-step horizon, is smaller than the
 # goal term's price for a 7 m detour, and HDIF drives through the grass. Scaling the map weight
-# instead also scales the unknown cost, which stops the baseline (its known cells cost 0) before
-# every unseen patch; the learned weight scales the known learned cost only (fusion), so the
-# baseline is exactly the paper's and HDIF's unknown cost stays 0.5.
+# instead also scales the baseline's unknown cost, which stops it (its known cells cost 0) before
+# every unseen patch; the learned weight scales the learned cost only (fusion), so the baseline is
+# exactly the paper's.
 EXPERIMENT_MPPI = {"learned_weight": 10.0}
+# HDIF's unknown cost is scaled with its learned cost (fusion `scale_unknown`): the paper fills
+# unknown cells with 0.5 on the learned cost's scale, above the smooth terrains' cost. With the
+# known cost scaled alone, every cell the model rates above 0.05 costs more than an unseen one;
+# the Warthog model rates even smooth dirt 0.11, so its plans headed for tree shadows and the
+# map's edge (forest_fork: 22 interventions, 16 of them trees; docs/results.md section 3).
+EXPERIMENT_HDIF = {"scale_unknown": True}
 
 
-def _mppi(a) -> tuple:
+def _mppi(a, stack: str = "baseline") -> tuple:
     m = dict(EXPERIMENT_MPPI)
     if a.learned_weight is not None:
         m["learned_weight"] = a.learned_weight
     if a.goal_weight is not None:
         m["goal_weight"] = a.goal_weight
+    if stack != "baseline" and not a.unscaled_unknown:
+        m.update(EXPERIMENT_HDIF)  # the baseline's settings (and cached trials) stay the same
     return tuple(sorted(m.items()))
 
 
@@ -522,7 +533,7 @@ def main_short_scale(argv=None) -> int:
     a = _parser("short-scale", doc, trials=5).parse_args(argv)
     t0 = time.perf_counter()
     def trials_on(courses):
-        return [Trial(c, s, seed, robot=r, lethal_height=1.5, model=a.model, mppi=_mppi(a))
+        return [Trial(c, s, seed, robot=r, lethal_height=1.5, model=a.model, mppi=_mppi(a, s))
                 for c, r in courses for s in ("baseline", "hdif") for seed in _seeds(a)]
     courses = [(c, r) for c, r in SHORT_COURSES if not a.courses or c in a.courses]
     return run_and_report("short-scale", doc, trials_on(courses), a, argv, t0, figures=True,
@@ -536,7 +547,7 @@ def main_large_scale(argv=None) -> int:
     a = _parser("large-scale", doc, trials=3).parse_args(argv)
     t0 = time.perf_counter()
     def trials_on(courses):
-        return [Trial(c, s, seed, lethal_height=0.5, model=a.model, mppi=_mppi(a))
+        return [Trial(c, s, seed, lethal_height=0.5, model=a.model, mppi=_mppi(a, s))
                 for c in courses for seed in _seeds(a) for s in ("baseline", "hdif")]
     trials = trials_on([c for c in LONG_COURSES if not a.courses or c in a.courses])
     pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
@@ -602,7 +613,7 @@ def _ablation(name: str, doc: str, stacks, default_courses, lethal: float, argv,
     a = p.parse_args(argv)
     t0 = time.perf_counter()
     courses = a.courses or list(default_courses)
-    trials = [Trial(c, s, seed, lethal_height=lethal, model=a.model, mppi=_mppi(a), **trial_kw)
+    trials = [Trial(c, s, seed, lethal_height=lethal, model=a.model, mppi=_mppi(a, s), **trial_kw)
               for c in courses for seed in _seeds(a) for s in stacks]
     pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
     rows = [trial_row(t, r) for t, r in pairs]
@@ -648,7 +659,7 @@ def main_weights(argv=None) -> int:
         for seed in _seeds(a):
             trials.append(Trial(c, "baseline", seed, robot=robot.get(c, "atv"), mppi=_mppi(a)))
             for w in a.learned_weights:
-                m = dict(_mppi(a), learned_weight=w)
+                m = dict(_mppi(a, "hdif"), learned_weight=w)
                 trials.append(Trial(c, "hdif", seed, robot=robot.get(c, "atv"), model=a.model,
                                     mppi=tuple(sorted(m.items())), tag=f"w{w:g}"))
     return run_and_report("weights", doc, trials, a, argv, t0, figures=False)
@@ -671,8 +682,8 @@ def main_transfer_loop(argv=None) -> int:
     for c in courses:
         for seed in _seeds(a):
             trials.append(Trial(c, "baseline", seed, robot="warthog", mppi=_mppi(a)))
-            trials.append(Trial(c, "hdif", seed, robot="warthog", model=atv, mppi=_mppi(a), tag="atv-zero-shot"))
-            trials.append(Trial(c, "hdif", seed, robot="warthog", model=a.finetuned, mppi=_mppi(a), tag="fine-tuned"))
+            trials.append(Trial(c, "hdif", seed, robot="warthog", model=atv, mppi=_mppi(a, "hdif"), tag="atv-zero-shot"))
+            trials.append(Trial(c, "hdif", seed, robot="warthog", model=a.finetuned, mppi=_mppi(a, "hdif"), tag="fine-tuned"))
     return run_and_report("transfer-loop", doc, trials, a, argv, t0, figures=True)
 
 
@@ -698,10 +709,11 @@ def main_footprint(argv=None) -> int:
     for c in courses:
         r = robot.get(c, "atv")
         lethal = 0.5 if c in LONG_COURSES else 1.5
-        on = tuple(sorted(dict(_mppi(a), footprint_front=round(robot_front(r), 3)).items()))
         for seed in _seeds(a):
             for stack in ("baseline", "hdif"):
-                trials.append(Trial(c, stack, seed, robot=r, lethal_height=lethal, model=a.model, mppi=_mppi(a)))
+                on = tuple(sorted(dict(_mppi(a, stack), footprint_front=round(robot_front(r), 3)).items()))
+                trials.append(Trial(c, stack, seed, robot=r, lethal_height=lethal, model=a.model,
+                                    mppi=_mppi(a, stack)))
                 trials.append(Trial(c, stack, seed, robot=r, lethal_height=lethal, model=a.model, mppi=on, tag="footprint"))
     return run_and_report("footprint", doc, trials, a, argv, t0, figures=True)
 

@@ -211,6 +211,14 @@ TEST(MppiGlue, UnknownMaskGetsThePlannersUnknownCost) {
   const glue::FusedCostmap fused = glue::fuseCostmap(costmap, nullptr, nullptr, c);
   EXPECT_FLOAT_EQ(fused.grid.at("fused")(5, 6), 0.8f);
   EXPECT_FLOAT_EQ(fused.grid.at("fused")(5, 7), 0.2f);
+  // With scale_unknown the mask, the fused map and the planner's outside-the-map cost all get the
+  // scaled unknown cost.
+  c.fusion.learned_weight = 10.0;
+  c.fusion.scale_unknown = true;
+  const glue::FusedCostmap scaled = glue::fuseCostmap(costmap, nullptr, nullptr, c);
+  EXPECT_FLOAT_EQ(scaled.grid.at("fused")(5, 6), 8.0f);
+  EXPECT_FLOAT_EQ(scaled.grid.at("fused")(5, 7), 2.0f);
+  EXPECT_FLOAT_EQ(scaled.volume->unknownCost(), 8.0f);
 }
 
 TEST(MppiGlue, SpeedLayersAreInterpolated) {

@@ -139,6 +139,31 @@ TEST(Fusion, LearnedWeightScalesKnownCostOnly) {
   EXPECT_THROW(fuseCostmaps(geom, &learned, &lethal, nullptr, cfg), std::invalid_argument);
 }
 
+TEST(Fusion, ScaleUnknownKeepsUnknownOnTheLearnedScale) {
+  const GridGeometry geom = geometry();
+  Grid learned(geom);
+  Grid::Layer& v3 = learned.add("cost_v3.0", 0.2f);
+  v3(1, 1) = kNan;
+  Grid::Layer lethal = Grid::Layer::Zero(geom.rows, geom.cols);
+  lethal(2, 2) = kNan;  // unknown height
+  FusionConfig cfg;
+  cfg.learned_weight = 10.0;
+  cfg.scale_unknown = true;
+  EXPECT_DOUBLE_EQ(cfg.effectiveUnknownCost(), 5.0);
+  const Grid f = fuseCostmaps(geom, &learned, &lethal, nullptr, cfg);
+  EXPECT_FLOAT_EQ(f.at("fused_v3.0")(0, 0), 2.0f);
+  EXPECT_FLOAT_EQ(f.at("fused_v3.0")(1, 1), 5.0f);  // 0.5 on the learned scale, times the weight
+  // The planner's cost outside the map is the same unknown cost.
+  const auto volume = CostVolume::fromFused(f, static_cast<float>(cfg.effectiveUnknownCost()));
+  EXPECT_FLOAT_EQ(volume->unknownCost(), 5.0f);
+  // Baseline mode has no learned scale: its unknown cost is the configured one.
+  cfg.use_learned = false;
+  EXPECT_DOUBLE_EQ(cfg.effectiveUnknownCost(), 0.5);
+  const Grid b = fuseCostmaps(geom, nullptr, &lethal, nullptr, cfg);
+  EXPECT_FLOAT_EQ(b.at("fused")(2, 2), 0.5f);
+  EXPECT_FLOAT_EQ(b.at("fused")(0, 0), 0.0f);
+}
+
 TEST(Fusion, ExternalOccupancyAddsAndBlocks) {
   const GridGeometry geom = geometry();
   Grid learned(geom);

@@ -82,6 +82,16 @@ def test_settings_hash_changes_with_any_setting():
     assert a.name == "red_hdif_s1"
 
 
+def test_only_the_learned_stacks_scale_their_unknown_cost():
+    a = cl._parser("x", "", trials=1).parse_args([])
+    base, hdif = dict(cl._mppi(a, "baseline")), dict(cl._mppi(a, "hdif"))
+    assert "scale_unknown" not in base  # the baseline's settings, and so its cached trials, unchanged
+    assert hdif["scale_unknown"] is True and hdif["learned_weight"] == base["learned_weight"] == 10.0
+    assert dict(cl._mppi(a, "hdif-patch"))["scale_unknown"] is True
+    old = cl._parser("x", "", trials=1).parse_args(["--unscaled-unknown"])
+    assert "scale_unknown" not in dict(cl._mppi(old, "hdif"))
+
+
 def test_cached_trial_is_not_rerun_but_a_changed_one_is(tmp_path):
     t = cl.Trial("grass_patch", "baseline", 3)
     (tmp_path / "trials").mkdir()
