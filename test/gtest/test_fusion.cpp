@@ -122,11 +122,16 @@ TEST(Fusion, FixedSpeedUsesTheCostLayerOnly) {
   EXPECT_THROW(fuseCostmaps(geom, &no_cost, nullptr, nullptr, cfg), std::invalid_argument);
 }
 
+// A learned map costing 0.2 at 3 m/s, with one unknown cell at (1, 1).
+Grid learnedWithHole(const GridGeometry& geom) {
+  Grid learned(geom);
+  learned.add("cost_v3.0", 0.2f)(1, 1) = kNan;
+  return learned;
+}
+
 TEST(Fusion, LearnedWeightScalesKnownCostOnly) {
   const GridGeometry geom = geometry();
-  Grid learned(geom);
-  Grid::Layer& v3 = learned.add("cost_v3.0", 0.2f);
-  v3(1, 1) = kNan;
+  const Grid learned = learnedWithHole(geom);
   Grid::Layer lethal = Grid::Layer::Zero(geom.rows, geom.cols);
   lethal(3, 3) = 1.0f;
   FusionConfig cfg;
@@ -141,9 +146,7 @@ TEST(Fusion, LearnedWeightScalesKnownCostOnly) {
 
 TEST(Fusion, ScaleUnknownKeepsUnknownOnTheLearnedScale) {
   const GridGeometry geom = geometry();
-  Grid learned(geom);
-  Grid::Layer& v3 = learned.add("cost_v3.0", 0.2f);
-  v3(1, 1) = kNan;
+  const Grid learned = learnedWithHole(geom);
   Grid::Layer lethal = Grid::Layer::Zero(geom.rows, geom.cols);
   lethal(2, 2) = kNan;  // unknown height
   FusionConfig cfg;
