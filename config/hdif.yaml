@@ -37,6 +37,7 @@ mppi_controller:
   use_learned_cost: true      # false = the paper's baseline (launch arg baseline:=true)
   learned_weight: 1.0         # scale of the known learned cost (lethal not scaled)
   scale_unknown: false        # true: learned_weight scales unknown_cost too (learned mode; docs/results.md)
+  hold_map_edge: false        # true: beyond the map, the nearest edge cell's cost (false: unknown_cost)
   speed_aware: true           # false: plan on the cost at the current speed only (docs/results.md)
   lethal_height: 0.5          # m above local ground; the paper also ran 1.5
   # lethal_inflation_radius: unset = half the robot width + 0.25 m (from config/robots/<robot>.yaml)

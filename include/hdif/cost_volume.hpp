@@ -26,19 +26,23 @@ class CostVolume {
   };
 
   // `layers[i]` is the cost at `speeds[i]` (strictly increasing); `lethal` may be null (no
-  // lethal cells); a lethal cell is one with value >= 0.5. Throws std::invalid_argument on
-  // mismatched sizes, unsorted speeds, or a grid smaller than 2 x 2.
+  // lethal cells); a lethal cell is one with value >= 0.5. Beyond the map a lookup costs
+  // `unknown_cost` (the paper's way), or with `hold_edge` what the nearest edge cell costs (the
+  // ground beyond the view taken to be like its edge; never lethal either way). Throws
+  // std::invalid_argument on mismatched sizes, unsorted speeds, or a grid smaller than 2 x 2.
   CostVolume(const GridGeometry& geometry, const std::vector<double>& speeds,
              const std::vector<const Grid::Layer*>& layers, const Grid::Layer* lethal,
-             float unknown_cost);
+             float unknown_cost, bool hold_edge = false);
 
   // From the output of fuseCostmaps: "fused_v<speed>" layers (or the single "fused" layer)
   // and "lethal".
-  static std::shared_ptr<const CostVolume> fromFused(const Grid& fused, float unknown_cost);
+  static std::shared_ptr<const CostVolume> fromFused(const Grid& fused, float unknown_cost,
+                                                     bool hold_edge = false);
 
   const GridGeometry& geometry() const { return geom_; }
   const std::vector<double>& speeds() const { return speeds_; }
   float unknownCost() const { return unknown_; }
+  bool holdsEdge() const { return hold_edge_; }
 
   Frame frameAt(double x0, double y0) const {
     const double inv = 1.0 / geom_.resolution;
@@ -50,16 +54,17 @@ class CostVolume {
   }
 
   // Cost at local position (x, y) and speed v; sets `lethal` for the cell containing the point.
-  // Outside the map: unknown cost, not lethal.
+  // Outside the map: not lethal, and the unknown cost (or the edge's, with hold_edge).
   inline float lookup(const Frame& f, float x, float y, float v, bool& lethal) const {
     float r = f.row_offset - x * f.inv_resolution;
     float c = f.col_offset - y * f.inv_resolution;
     if (!(r >= -0.5f && c >= -0.5f && r < row_limit_ && c < col_limit_)) {
       lethal = false;
-      return unknown_;
+      if (!hold_edge_) return unknown_;
+    } else {
+      const int rn = static_cast<int>(r + 0.5f), cn = static_cast<int>(c + 0.5f);
+      lethal = lethal_[static_cast<size_t>(cn) * rows_ + rn] != 0;
     }
-    const int rn = static_cast<int>(r + 0.5f), cn = static_cast<int>(c + 0.5f);
-    lethal = lethal_[static_cast<size_t>(cn) * rows_ + rn] != 0;
     r = std::min(std::max(r, 0.f), max_row_);
     c = std::min(std::max(c, 0.f), max_col_);
     const int r0 = std::min(static_cast<int>(r), rows_ - 2);
@@ -92,10 +97,11 @@ class CostVolume {
     const float* inv_step;        // 1 / (knots[s+1] - knots[s])
     int rows, cols, nspeeds, last_segment;
     float row_limit, col_limit, max_row, max_col, unknown;
+    bool hold_edge;
   };
   Raw raw() const {
     return Raw{data_.data(), lethal_.data(), speeds_f_.data(), inv_speed_step_.data(), rows_, cols_,
-               nspeeds_, last_segment_, row_limit_, col_limit_, max_row_, max_col_, unknown_};
+               nspeeds_, last_segment_, row_limit_, col_limit_, max_row_, max_col_, unknown_, hold_edge_};
   }
 
   // Double-precision convenience for callers outside the hot loop (absolute position).
@@ -115,6 +121,7 @@ class CostVolume {
   size_t col_stride_ = 0;
   float row_limit_ = 0, col_limit_ = 0, max_row_ = 0, max_col_ = 0;
   float unknown_ = 0.5f;
+  bool hold_edge_ = false;
   std::vector<double> speeds_;
   std::vector<float> speeds_f_, inv_speed_step_;
   std::vector<float> data_;

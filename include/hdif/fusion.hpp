@@ -81,6 +81,11 @@ struct FusionConfig {
   // scaled alone, every cell the model rates above unknown_cost / learned_weight costs more than
   // an unseen one, and the planner heads for shadows and the map's edge). Baseline mode ignores it.
   bool scale_unknown = false;
+  // What the planner charges beyond the map's edge: false = the unknown cost (the paper's way);
+  // true = the nearest edge cell's cost. With a costly unknown (scale_unknown) and a horizon longer
+  // than the map reaches, the paper's way makes every rollout that leaves the map dear, and so
+  // slow ones cheap.
+  bool hold_map_edge = false;
   int external_lethal_threshold = 100;  // occupancy >= this is lethal (101 disables)
   // false: plan on the single cost layer (`learned_fallback`, the cost at the speed the vehicle
   // had when the costmap was made) instead of reading each rollout's cost at its own speed.

@@ -7,8 +7,8 @@ namespace hdif {
 
 CostVolume::CostVolume(const GridGeometry& geometry, const std::vector<double>& speeds,
                        const std::vector<const Grid::Layer*>& layers, const Grid::Layer* lethal,
-                       float unknown_cost)
-    : geom_(geometry), unknown_(unknown_cost) {
+                       float unknown_cost, bool hold_edge)
+    : geom_(geometry), unknown_(unknown_cost), hold_edge_(hold_edge) {
   if (!std::isfinite(unknown_cost)) throw std::invalid_argument("CostVolume: unknown_cost must be finite");
   if (!(geometry.resolution > 0.0) || !std::isfinite(geometry.resolution))
     throw std::invalid_argument("CostVolume: resolution must be finite and > 0");
@@ -67,7 +67,7 @@ CostVolume::CostVolume(const GridGeometry& geometry, const std::vector<double>& 
     }
 }
 
-std::shared_ptr<const CostVolume> CostVolume::fromFused(const Grid& fused, float unknown_cost) {
+std::shared_ptr<const CostVolume> CostVolume::fromFused(const Grid& fused, float unknown_cost, bool hold_edge) {
   const std::vector<SpeedLayer> layers = findSpeedLayers(fused, "fused_v");
   std::vector<double> speeds;
   std::vector<const Grid::Layer*> ptrs;
@@ -82,7 +82,7 @@ std::shared_ptr<const CostVolume> CostVolume::fromFused(const Grid& fused, float
     ptrs.push_back(&fused.at("fused"));
   }
   const Grid::Layer* lethal = fused.has("lethal") ? &fused.at("lethal") : nullptr;
-  return std::make_shared<const CostVolume>(fused.geometry(), speeds, ptrs, lethal, unknown_cost);
+  return std::make_shared<const CostVolume>(fused.geometry(), speeds, ptrs, lethal, unknown_cost, hold_edge);
 }
 
 }  // namespace hdif

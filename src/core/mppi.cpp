@@ -77,6 +77,7 @@ inline v4f lookupPack(const CostVolume::Raw& m, const CostVolume::Frame& f, v4f 
   const v4f top = a00 + wr * (a10 - a00);
   const v4f bottom = a01 + wr * (a11 - a01);
   const v4f value = top + wc * (bottom - top);
+  if (m.hold_edge) return value;  // rc, cc were clamped to the edge
   return inside ? value : splat(m.unknown);
 }
 

@@ -23,12 +23,12 @@ COMMANDS = {
     "eval": ("hdif.evaluate", "evaluate checkpoints on a data set: the paper's MSE table, models.csv, plots"),
     "experiment": ("hdif.experiments", "rerun a whole experiment: learning, transfer (hdif.experiments); speed, "
                                        "short-scale, large-scale, speed-aware, dense-vs-patch, weights, "
-                                       "transfer-loop, footprint (hdif.closed_loop, docs/results.md)"),
+                                       "transfer-loop, footprint, map-edge (hdif.closed_loop, docs/results.md)"),
 }
 
 # `hdif experiment NAME` for these runs closed-loop trials through ROS (hdif.closed_loop).
 CLOSED_LOOP = ("speed", "short-scale", "large-scale", "speed-aware", "dense-vs-patch", "weights", "transfer-loop",
-               "footprint")
+               "footprint", "map-edge")
 
 
 def usage() -> str:

@@ -1,5 +1,5 @@
 """Closed-loop experiments (``hdif experiment short-scale | large-scale | speed-aware | dense-vs-patch |
-weights | transfer-loop | footprint``): the paper's navigation trials, driven in the proving ground through the whole ROS stack.
+weights | transfer-loop | footprint | map-edge``): the paper's navigation trials, driven in the proving ground through the whole ROS stack.
 
 Each trial is one ``roslaunch hdif demo.launch`` (sim_node + costmap_node + the MPPI nodelet) on
 its own ROS master, in lock-step (sim_node waits for every command and for the fused costmap of
@@ -718,6 +718,28 @@ def main_footprint(argv=None) -> int:
     return run_and_report("footprint", doc, trials, a, argv, t0, figures=True)
 
 
+def main_map_edge(argv=None) -> int:
+    doc = ("Beyond the paper: what the planner charges beyond the map's edge. The paper's way charges the unknown "
+           "cost there; with HDIF's unknown cost scaled with its learned cost (scale_unknown) every rollout that "
+           "leaves the 10 m the map reaches ahead is then dear, so slow rollouts win. hold_map_edge charges the "
+           "nearest edge cell's cost instead. HDIF with and without it on the four short courses (lethal 1.5 m), "
+           "beside the baseline.")
+    p = _parser("map-edge", doc, trials=5)
+    a = p.parse_args(argv)
+    t0 = time.perf_counter()
+    robot = dict(SHORT_COURSES)
+    trials = []
+    for c in a.courses or list(robot):
+        r = robot[c]
+        held = tuple(sorted(dict(_mppi(a, "hdif"), hold_map_edge=True).items()))
+        for seed in _seeds(a):
+            # The first two are short-scale's own trials (cached when that experiment has run).
+            trials.append(Trial(c, "baseline", seed, robot=r, lethal_height=1.5, model=a.model, mppi=_mppi(a)))
+            trials.append(Trial(c, "hdif", seed, robot=r, lethal_height=1.5, model=a.model, mppi=_mppi(a, "hdif")))
+            trials.append(Trial(c, "hdif", seed, robot=r, lethal_height=1.5, model=a.model, mppi=held, tag="edge"))
+    return run_and_report("map-edge", doc, trials, a, argv, t0, figures=True)
+
+
 PAPER_SPEED = {3.0: (0.093, 0.038, 0.185), 5.0: (0.163, 0.055, 0.250), 7.0: (0.201, 0.084, 0.289),
                10.0: (0.195, 0.106, 0.266)}
 
@@ -770,4 +792,4 @@ def main_speed(argv=None) -> int:
 
 EXPERIMENTS = {"speed": main_speed, "short-scale": main_short_scale, "large-scale": main_large_scale, "speed-aware": main_speed_aware,
                "dense-vs-patch": main_dense_vs_patch, "weights": main_weights, "transfer-loop": main_transfer_loop,
-               "footprint": main_footprint}
+               "footprint": main_footprint, "map-edge": main_map_edge}

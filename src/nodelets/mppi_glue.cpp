@@ -204,7 +204,8 @@ FusedCostmap fuseCostmap(Grid costmap, const Grid* local_map, const OccupancyGri
     if (!learned.empty())
       out.grid.add("learned", costmap.at(costmap.has(fusion.learned_fallback) ? fusion.learned_fallback
                                                                              : speeds.front().name));
-    out.volume = CostVolume::fromFused(out.grid, static_cast<float>(fusion.effectiveUnknownCost()));
+    out.volume = CostVolume::fromFused(out.grid, static_cast<float>(fusion.effectiveUnknownCost()),
+                                       fusion.hold_map_edge);
   } catch (const std::invalid_argument& e) {
     throw MessageFormatError(std::string("costmap: ") + e.what());
   }

@@ -217,6 +217,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     c.fusion.learned_weight = p.learned_weight;
     c.fusion.unknown_cost = p.unknown_cost;
     c.fusion.scale_unknown = p.scale_unknown;
+    c.fusion.hold_map_edge = p.hold_map_edge;
     c.fusion.external_weight = p.external_weight;
     c.fusion.external_lethal_threshold = p.external_lethal_threshold;
     c.lethal.height_threshold = p.lethal_height;

@@ -304,6 +304,32 @@ TEST(CostVolume, AgreesWithBilinearAndSpeedLookup) {
   EXPECT_TRUE(vol->lethalAt(lethal_centre.x(), lethal_centre.y()));
 }
 
+TEST(CostVolume, HoldEdgeChargesTheNearestEdgeCellBeyondTheMap) {
+  const GridGeometry geom = geometry();  // 0.5 m cells
+  Grid learned(geom);
+  Grid::Layer& cost = learned.add("cost", 0.0f);
+  for (int c = 0; c < geom.cols; ++c)
+    for (int r = 0; r < geom.rows; ++r) cost(r, c) = 0.01f * float(r) + 0.1f * float(c);
+  Grid::Layer lethal = Grid::Layer::Zero(geom.rows, geom.cols);
+  const Grid fused = fuseCostmaps(geom, &learned, &lethal, nullptr, FusionConfig());
+  const auto paper = CostVolume::fromFused(fused, 0.5f);
+  const auto held = CostVolume::fromFused(fused, 0.5f, true);
+  EXPECT_FALSE(paper->holdsEdge());
+  EXPECT_TRUE(held->holdsEdge());
+  for (double far : {0.3, 2.0, 50.0}) {
+    for (int r : {0, geom.rows - 1}) {  // beyond the +x / -x edges, along a column's centre
+      const Eigen::Vector2d edge = fused.position(r, 2);
+      const double x = edge.x() + (r == 0 ? 1.0 : -1.0) * (far + 0.25);
+      EXPECT_FLOAT_EQ(paper->costAt(x, edge.y(), 1.0), 0.5f);
+      EXPECT_NEAR(held->costAt(x, edge.y(), 1.0), fused.at("fused")(r, 2), 1e-5);
+      EXPECT_FALSE(held->lethalAt(x, edge.y()));
+    }
+  }
+  // Inside the map both agree.
+  EXPECT_FLOAT_EQ(held->costAt(geom.center.x(), geom.center.y(), 1.0),
+                  paper->costAt(geom.center.x(), geom.center.y(), 1.0));
+}
+
 TEST(CostVolume, RejectsBadInput) {
   GridGeometry geom = geometry();
   Grid::Layer a = Grid::Layer::Zero(geom.rows, geom.cols);

@@ -42,7 +42,7 @@ void addLayer(Grid& grid, const std::string& name, const std::function<float(dou
 
 // Fused volume from a learned grid and (optionally) a local map with obstacles of height_max.
 std::shared_ptr<const CostVolume> makeVolume(const Grid& learned, const Grid* local = nullptr,
-                                             double inflation = 0.6) {
+                                             double inflation = 0.6, bool hold_edge = false) {
   FusionConfig fc;
   Grid::Layer lethal;
   if (local) {
@@ -51,7 +51,7 @@ std::shared_ptr<const CostVolume> makeVolume(const Grid& learned, const Grid* lo
     lethal = lethalLayer(*local, lc);
   }
   const Grid fused = fuseCostmaps(learned.geometry(), &learned, local ? &lethal : nullptr, nullptr, fc);
-  return CostVolume::fromFused(fused, 0.5f);
+  return CostVolume::fromFused(fused, 0.5f, hold_edge);
 }
 
 MppiConfig testConfig(uint64_t seed = 42) {
@@ -366,8 +366,9 @@ TEST(Mppi, PlanAndSampleRolloutsStartAtState) {
 
 // The vectorised 4-lane hot loop against a plain scalar rollout built from the public pieces
 // (BicycleStepper<float>::step + CostVolume::lookup), including blocked rollouts, out-of-map
-// excursions, waypoint switching, and a batch that is not a multiple of the lane count.
-TEST(RolloutCosts, MatchScalarReference) {
+// excursions, waypoint switching, and a batch that is not a multiple of the lane count; beyond
+// the map either at the unknown cost or holding the edge's.
+void checkRolloutCostsMatchScalarReference(bool hold_edge) {
   Grid learned(testGeometry());
   addLayer(learned, "cost_v1.0", [](double x, double y) { return float(0.3 + 0.2 * std::sin(x) * std::cos(y)); });
   addLayer(learned, "cost_v2.0", [](double x, double y) { return float(0.6 + 0.3 * std::sin(2 * x + y)); });
@@ -375,7 +376,7 @@ TEST(RolloutCosts, MatchScalarReference) {
   Grid local(testGeometry());
   local.add("height_min", 0.0f);
   addLayer(local, "height_max", [](double x, double y) { return std::hypot(x + 1.0, y - 0.5) < 1.5 ? 1.0f : 0.0f; });
-  const auto volume = makeVolume(learned, &local, 0.3);
+  const auto volume = makeVolume(learned, &local, 0.3, hold_edge);
   const MppiConfig cfg = testConfig();
   const BicycleStepper<float> stepper(cfg.vehicle, cfg.dt);
   const int K = 37, T = 60;
@@ -435,6 +436,9 @@ TEST(RolloutCosts, MatchScalarReference) {
   rolloutCosts(*volume, frame, stepper, s0, controls.data() + 5 * T * 2, 1, T, terms, one.data());
   EXPECT_EQ(one[0].cost, got[5].cost);
 }
+
+TEST(RolloutCosts, MatchScalarReference) { checkRolloutCostsMatchScalarReference(false); }
+TEST(RolloutCosts, MatchScalarReferenceHoldingTheMapEdge) { checkRolloutCostsMatchScalarReference(true); }
 
 // Retuning weights keeps the warm start (the next solve continues the sequence); a structural
 // change is refused and changes nothing; a bad value throws and changes nothing.
