@@ -695,27 +695,35 @@ def robot_front(robot: str) -> float:
     return float(k.length_m - k.rear_overhang_m)
 
 
+def _setting_ablation(name: str, doc: str, argv, default_courses, setting, tag: str,
+                      tagged_stacks=("baseline", "hdif"), trials: int = 3) -> int:
+    """Each stack as the other experiments run it, and the ``tagged_stacks`` once more with the
+    planner settings ``setting(robot)`` added (tagged ``tag``). The untagged trials are those of
+    short-scale / large-scale, so they come from the cache when those have run."""
+    a = _parser(name, doc, trials=trials).parse_args(argv)
+    t0 = time.perf_counter()
+    robot = dict(SHORT_COURSES)
+    runs = []
+    for c in a.courses or list(default_courses):
+        r = robot.get(c, "atv")
+        lethal = 0.5 if c in LONG_COURSES else 1.5
+        for seed in _seeds(a):
+            for stack in ("baseline", "hdif"):
+                plain = _mppi(a, stack)
+                runs.append(Trial(c, stack, seed, robot=r, lethal_height=lethal, model=a.model, mppi=plain))
+                if stack in tagged_stacks:
+                    on = tuple(sorted(dict(plain, **setting(r)).items()))
+                    runs.append(Trial(c, stack, seed, robot=r, lethal_height=lethal, model=a.model, mppi=on, tag=tag))
+    return run_and_report(name, doc, runs, a, argv, t0, figures=True)
+
+
 def main_footprint(argv=None) -> int:
     doc = ("Beyond the paper: MPPI checking lethal cells along the whole vehicle (footprint_front = rear axle to "
            "front, from the robot profile) against the point check at the rear axle (footprint_front 0, the "
            "default), for both stacks: forest_fork (Warthog, trees beside the trail, lethal 1.5 m) and Red "
            "(ATV, lethal 0.5 m).")
-    p = _parser("footprint", doc, trials=3)
-    a = p.parse_args(argv)
-    t0 = time.perf_counter()
-    courses = a.courses or ["forest_fork", "red"]
-    robot = dict(SHORT_COURSES)
-    trials = []
-    for c in courses:
-        r = robot.get(c, "atv")
-        lethal = 0.5 if c in LONG_COURSES else 1.5
-        for seed in _seeds(a):
-            for stack in ("baseline", "hdif"):
-                on = tuple(sorted(dict(_mppi(a, stack), footprint_front=round(robot_front(r), 3)).items()))
-                trials.append(Trial(c, stack, seed, robot=r, lethal_height=lethal, model=a.model,
-                                    mppi=_mppi(a, stack)))
-                trials.append(Trial(c, stack, seed, robot=r, lethal_height=lethal, model=a.model, mppi=on, tag="footprint"))
-    return run_and_report("footprint", doc, trials, a, argv, t0, figures=True)
+    return _setting_ablation("footprint", doc, argv, ("forest_fork", "red"),
+                             lambda r: {"footprint_front": round(robot_front(r), 3)}, "footprint")
 
 
 def main_map_edge(argv=None) -> int:
@@ -724,20 +732,8 @@ def main_map_edge(argv=None) -> int:
            "leaves the 10 m the map reaches ahead is then dear, so slow rollouts win. hold_map_edge charges the "
            "nearest edge cell's cost instead. HDIF with and without it on the four short courses (lethal 1.5 m), "
            "beside the baseline.")
-    p = _parser("map-edge", doc, trials=5)
-    a = p.parse_args(argv)
-    t0 = time.perf_counter()
-    robot = dict(SHORT_COURSES)
-    trials = []
-    for c in a.courses or list(robot):
-        r = robot[c]
-        held = tuple(sorted(dict(_mppi(a, "hdif"), hold_map_edge=True).items()))
-        for seed in _seeds(a):
-            # The first two are short-scale's own trials (cached when that experiment has run).
-            trials.append(Trial(c, "baseline", seed, robot=r, lethal_height=1.5, model=a.model, mppi=_mppi(a)))
-            trials.append(Trial(c, "hdif", seed, robot=r, lethal_height=1.5, model=a.model, mppi=_mppi(a, "hdif")))
-            trials.append(Trial(c, "hdif", seed, robot=r, lethal_height=1.5, model=a.model, mppi=held, tag="edge"))
-    return run_and_report("map-edge", doc, trials, a, argv, t0, figures=True)
+    return _setting_ablation("map-edge", doc, argv, [c for c, _ in SHORT_COURSES], lambda r: {"hold_map_edge": True},
+                             "edge", tagged_stacks=("hdif",), trials=5)
 
 
 PAPER_SPEED = {3.0: (0.093, 0.038, 0.185), 5.0: (0.163, 0.055, 0.250), 7.0: (0.201, 0.084, 0.289),
