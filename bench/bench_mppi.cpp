@@ -277,6 +277,11 @@ int main(int argc, char** argv) {
     const double a = kernelNs(point, *volume), b = kernelNs(footprint, *volume);
     std::printf("kernel, dt=%.2f: lethal checked at the rear axle %.2f ns/sample-step, up to the front "
                 "(footprint_front 2.5 m) %.2f ns/sample-step (%.2fx)\n", o.dt, a, b, b / a);
+    // Beyond the map: the unknown cost (the paper's way) or the edge cell's (hold_map_edge).
+    const auto held = hdif::CostVolume::fromFused(fused, 0.5f, true);
+    const double e = kernelNs(point, *held);
+    std::printf("kernel, dt=%.2f: beyond the map the unknown cost %.2f ns/sample-step, the edge's "
+                "(hold_map_edge) %.2f ns/sample-step (%.2fx)\n", o.dt, a, e, e / a);
   }
   for (int threads : {1, 2}) {
     Options s = o;
