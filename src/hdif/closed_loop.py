@@ -509,15 +509,23 @@ EXPERIMENT_MPPI = {"learned_weight": 10.0}
 EXPERIMENT_HDIF = {"scale_unknown": True}
 
 
-def _mppi(a, stack: str = "baseline") -> tuple:
+def planner_settings(stack: str, scale_unknown: bool = True, learned_weight: float | None = None,
+                     goal_weight: float | None = None) -> tuple:
+    """The experiments' planner settings for ``stack`` (Trial.mppi): EXPERIMENT_MPPI for every
+    stack, EXPERIMENT_HDIF on top for the learned ones (unless ``scale_unknown`` is False)."""
     m = dict(EXPERIMENT_MPPI)
-    if a.learned_weight is not None:
-        m["learned_weight"] = a.learned_weight
-    if a.goal_weight is not None:
-        m["goal_weight"] = a.goal_weight
-    if stack != "baseline" and not a.unscaled_unknown:
+    if learned_weight is not None:
+        m["learned_weight"] = learned_weight
+    if goal_weight is not None:
+        m["goal_weight"] = goal_weight
+    if stack != "baseline" and scale_unknown:
         m.update(EXPERIMENT_HDIF)  # the baseline's settings (and cached trials) stay the same
     return tuple(sorted(m.items()))
+
+
+def _mppi(a, stack: str = "baseline") -> tuple:
+    return planner_settings(stack, scale_unknown=not a.unscaled_unknown, learned_weight=a.learned_weight,
+                            goal_weight=a.goal_weight)
 
 
 def _seeds(a):

@@ -81,13 +81,12 @@ def run_stack(course: str, baseline: bool, model: str, out: Path, max_time: floa
               robot: str = "atv", port: int = 11399) -> dict:
     """One drive through ROS, as one trial of ``hdif experiment short-scale`` (lock-step, the
     experiments' planner settings), always driven again (``force``)."""
-    from hdif.closed_loop import EXPERIMENT_HDIF, EXPERIMENT_MPPI, Trial, run_trial
+    from hdif.closed_loop import Trial, planner_settings, run_trial
     from hdif.sim.course import load_course
 
     name = "baseline" if baseline else "hdif"
-    mppi = dict(EXPERIMENT_MPPI, **({} if baseline else EXPERIMENT_HDIF))
     trial = Trial(course, name, load_course(course).seed, robot=robot, lethal_height=lethal_height,
-                  model="" if baseline else model, mppi=tuple(sorted(mppi.items())), max_time=max_time)
+                  model="" if baseline else model, mppi=planner_settings(name), max_time=max_time)
     res = run_trial(trial, out, port, force=True, quiet=True)
     res["stack"] = name
     return res
