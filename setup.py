@@ -3,6 +3,6 @@ from setuptools import setup
 from catkin_pkg.python_setup import generate_distutils_setup
 
 setup(**generate_distutils_setup(
-    packages=["hdif", "hdif.ros", "hdif.sim"],
+    packages=["hdif", "hdif.experiments", "hdif.learning", "hdif.ros", "hdif.sim"],
     package_dir={"": "src"},
 ))

@@ -26,8 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test" / "unit"))
 
 import bagfixtures as bf  # noqa: E402
 
-from hdif import dataset as ds  # noqa: E402
-from hdif.bags import TopicConfig, iter_clouds  # noqa: E402
+from hdif.learning import dataset as ds  # noqa: E402
+from hdif.ros.bags import TopicConfig, iter_clouds  # noqa: E402
 
 
 def main():

@@ -101,7 +101,7 @@ def terrain_patches(n, seed, hw=64):
 
 
 def mse_comparison(args):
-    from hdif import shards, train
+    from hdif.learning import shards, train
     import tempfile
 
     tr = shards.TensorPatchDataset(*terrain_patches(args.train, 0))

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Training throughput (samples/s), fp32 vs bf16 autocast, for the paper's network and the dense one.
 
-One timed "step" is exactly what hdif.train does per batch: fetch raw float16 patches, normalise,
+One timed "step" is exactly what hdif.learning.train does per batch: fetch raw float16 patches, normalise,
 augment (per-sample colour jitter, flip, affine), forward, MSE, backward, Adam step. Also times the
 input pipeline alone (normalise + augment) so its share is visible.
 
@@ -23,7 +23,8 @@ import torch  # noqa: E402
 import torch.nn.functional as F  # noqa: E402
 
 from hdif import features as feat  # noqa: E402
-from hdif import models, train  # noqa: E402
+from hdif import models
+from hdif.learning import train  # noqa: E402
 
 
 def run(model_type, batch, steps, amp, raw, speed, cost):

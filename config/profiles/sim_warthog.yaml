@@ -22,7 +22,7 @@ topics:
   tf: /tf                # optional: fallback source of sensor extrinsics
   tf_static: /tf_static  # base_link -> lidar, base_link -> imu
 
-# hdif dataset (src/hdif/dataset.py); command-line options override these.
+# hdif dataset (src/hdif/learning/dataset.py); command-line options override these.
 dataset:
   every_m: 0.20          # a sample every 20 cm of travel (the paper's inference stride)
   patch_size_m: 2.0      # the 2 x 2 m patch under the robot...

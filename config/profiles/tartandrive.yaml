@@ -22,7 +22,7 @@ topics:
   tf: /tf
   tf_static: /tf_static
 
-# hdif dataset (src/hdif/dataset.py); command-line options override these.
+# hdif dataset (src/hdif/learning/dataset.py); command-line options override these.
 dataset:
   every_m: 0.20
   patch_size_m: 2.0

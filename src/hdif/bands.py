@@ -269,27 +269,6 @@ def read_imu_csv(path) -> tuple[np.ndarray, np.ndarray]:
     return np.array(t), np.array(a)
 
 
-def read_imu_bag(path, topic: str) -> tuple[np.ndarray, np.ndarray]:
-    """Header stamps and linear_acceleration.z of sensor_msgs/Imu messages on ``topic``.
-
-    rosbag is imported here only: the offline tool reads bags, the core computation does not."""
-    try:
-        import rosbag
-    except ImportError as err:  # pragma: no cover - ROS is installed where bags are read
-        raise ValueError(f"reading bags needs the ROS rosbag Python package ({err})") from None
-    t, a = [], []
-    with rosbag.Bag(str(path)) as bag:
-        topics = bag.get_type_and_topic_info().topics
-        if topic not in topics:
-            raise ValueError(f"bag {Path(path).name}: no topic {topic!r} (has: {sorted(topics)})")
-        if topics[topic].msg_type != "sensor_msgs/Imu":
-            raise ValueError(f"bag {Path(path).name}: {topic!r} is {topics[topic].msg_type}, not sensor_msgs/Imu")
-        for _, msg, _ in bag.read_messages(topics=[topic]):
-            t.append(msg.header.stamp.to_sec())
-            a.append(msg.linear_acceleration.z)
-    return np.array(t), np.array(a)
-
-
 def _float_list(text: str) -> list:
     try:
         vals = [float(v) for v in text.split(",") if v.strip()]
@@ -325,6 +304,8 @@ def main(argv=None) -> int:
     try:
         if args.bag:
             topic = args.imu_topic if args.imu_topic.startswith("/") else "/" + args.imu_topic
+            from hdif.ros.bags import read_imu_bag  # rosbag: only where a bag is read
+
             t, a = read_imu_bag(args.bag, topic)
         else:
             t, a = read_imu_csv(args.imu_csv)

@@ -13,20 +13,20 @@ import sys
 
 # name -> (module, one-line summary)
 COMMANDS = {
-    "dataset": ("hdif.dataset", "build a self-supervised training set (shards) from bags"),
+    "dataset": ("hdif.learning.dataset", "build a self-supervised training set (shards) from bags"),
     "cost-bands": ("hdif.bands", "correlate IMU frequency bands with roughness scores, pick a band"),
-    "train": ("hdif.train", "train a cost model (paper defaults; torchrun for DDP)"),
+    "train": ("hdif.learning.train", "train a cost model (paper defaults; torchrun for DDP)"),
     "record-sim": ("hdif.ros.bag_writer", "drive the simulated proving ground and write a bag (no ROS master)"),
-    "costmap-check": ("hdif.costmap_eval", "the online costmap vs ground truth: class ranking, the speed table"),
-    "demo": ("hdif.demo", "the closed loop on the proving ground: HDIF vs the baseline (make demo)"),
+    "costmap-check": ("hdif.experiments.costmap_eval", "the online costmap vs ground truth: class ranking, the speed table"),
+    "demo": ("hdif.experiments.demo", "the closed loop on the proving ground: HDIF vs the baseline (make demo)"),
     "sim": ("hdif.sim.run", "drive a course under a controller with the safety driver and score it"),
-    "eval": ("hdif.evaluate", "evaluate checkpoints on a data set: the paper's MSE table, models.csv, plots"),
-    "experiment": ("hdif.experiments", "rerun a whole experiment: learning, transfer (hdif.experiments); speed, "
+    "eval": ("hdif.learning.evaluate", "evaluate checkpoints on a data set: the paper's MSE table, models.csv, plots"),
+    "experiment": ("hdif.experiments.learning", "rerun a whole experiment: learning, transfer (hdif.experiments.learning); speed, "
                                        "short-scale, large-scale, speed-aware, dense-vs-patch, weights, "
-                                       "transfer-loop, footprint, map-edge (hdif.closed_loop, docs/results.md)"),
+                                       "transfer-loop, footprint, map-edge (hdif.experiments.closed_loop, docs/results.md)"),
 }
 
-# `hdif experiment NAME` for these runs closed-loop trials through ROS (hdif.closed_loop).
+# `hdif experiment NAME` for these runs closed-loop trials through ROS (hdif.experiments.closed_loop).
 CLOSED_LOOP = ("speed", "short-scale", "large-scale", "speed-aware", "dense-vs-patch", "weights", "transfer-loop",
                "footprint", "map-edge")
 
@@ -53,8 +53,8 @@ def main(argv=None) -> int:
         # adds contention (9-35 ms instead of 1.5 ms per tile on a loaded 2-core machine).
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     module = importlib.import_module(COMMANDS[name][0])
-    if name == "experiment" and rest and rest[0] in CLOSED_LOOP:  # the navigation trials: hdif.closed_loop
-        module = importlib.import_module("hdif.closed_loop")
+    if name == "experiment" and rest and rest[0] in CLOSED_LOOP:  # the navigation trials: hdif.experiments.closed_loop
+        module = importlib.import_module("hdif.experiments.closed_loop")
         return int(module.EXPERIMENTS[rest[0]](rest[1:]) or 0)
     rc = module.main(rest)
     return int(rc or 0)

@@ -133,7 +133,7 @@ class CostmapPredictor:
             raise ValueError(f"CostmapPredictor: batch_size must be >= 1, got {batch_size}")
         if map_resolution is not None and not (math.isfinite(map_resolution) and map_resolution > 0):
             raise ValueError(f"CostmapPredictor: map_resolution must be finite and > 0, got {map_resolution}")
-        # The cell size of the maps the model was trained on (hdif.checkpoint.map_resolution): a
+        # The cell size of the maps the model was trained on (hdif.learning.checkpoint.map_resolution): a
         # local map of another resolution is refused, since the model's features (cell height std,
         # point density, colour averaging) depend on it. None: unknown, not checked.
         self.map_resolution = None if map_resolution is None else float(map_resolution)

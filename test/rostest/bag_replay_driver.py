@@ -11,7 +11,7 @@ import time
 import roslib.packages
 import rospy
 
-from hdif.checkpoint import save_checkpoint
+from hdif.learning.checkpoint import save_checkpoint
 from hdif.models import build_model
 from hdif.ros.bag_writer import record
 

@@ -23,7 +23,7 @@ from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import OccupancyGrid, Odometry
 from sensor_msgs.msg import PointCloud2
 
-from hdif.checkpoint import save_checkpoint
+from hdif.learning.checkpoint import save_checkpoint
 from hdif.models import build_model
 from hdif.ros.conversions import GridMapFast, gridmap_to_arrays, xyzrgb_to_pointcloud2
 

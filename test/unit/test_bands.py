@@ -132,7 +132,7 @@ def test_read_imu_bag(tmp_path):
     from sensor_msgs.msg import Imu
     from std_msgs.msg import String
 
-    from hdif.bands import read_imu_bag
+    from hdif.ros.bags import read_imu_bag
 
     path = tmp_path / "imu.bag"
     with rosbag.Bag(str(path), "w") as bag:

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 import hdif
-from hdif import checkpoint as ckpt
+from hdif.learning import checkpoint as ckpt
 from hdif import features as feat
 from hdif import models
 
@@ -167,7 +167,7 @@ def test_atomic_write_leaves_no_temporaries(tmp_path):
 
 
 def test_no_pickle_in_model_io():
-    from hdif import shards, train
+    from hdif.learning import shards, train
 
     for mod in (ckpt, shards, train, models):
         src = inspect.getsource(mod)

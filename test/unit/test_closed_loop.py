@@ -1,11 +1,11 @@
-"""hdif.closed_loop: the pieces around the roslaunch (CTE, rows, summaries, cache, port guard)."""
+"""hdif.experiments.closed_loop: the pieces around the roslaunch (CTE, rows, summaries, cache, port guard)."""
 import json
 import socket
 
 import numpy as np
 import pytest
 
-from hdif import closed_loop as cl
+from hdif.experiments import closed_loop as cl
 
 
 def test_cross_track_is_distance_to_the_start_goal_line():

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import torch
 
-from hdif.checkpoint import load_checkpoint
-from hdif.costmap_eval import (DriveRecord, Snapshot, boundary_offset, class_cost_table, drive_and_predict,
+from hdif.learning.checkpoint import load_checkpoint
+from hdif.experiments.costmap_eval import (DriveRecord, Snapshot, boundary_offset, class_cost_table, drive_and_predict,
                                imu_cost_by_class, predicted_cost_by_class, predicted_cost_near_robot)
 from hdif.grid import GridGeometry
 from hdif.features import normalize_patches

@@ -1,4 +1,4 @@
-"""hdif.dataset: ordering, frames, trajectory sampling, split/guard/balance on arrays; then end to
+"""hdif.learning.dataset: ordering, frames, trajectory sampling, split/guard/balance on arrays; then end to
 end on tiny generated bags: registration, labels, speed, no leakage, ratio, resume, bad input."""
 
 import json
@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from hdif import cost as costmod
-from hdif import dataset as ds
-from hdif.bags import StaticTransform
+from hdif.learning import dataset as ds
+from hdif.ros.bags import StaticTransform
 
 
 # ---------------------------------------------------------------------------------------------
@@ -294,7 +294,7 @@ def _build(bags, out, profile=None, **kw):
 
 
 def _arrays(out, split):
-    from hdif import shards
+    from hdif.learning import shards
 
     d = shards.ShardDataset(out, split)
     idx = np.arange(len(d))
@@ -457,8 +457,8 @@ def _same_dataset(out1, out2):
 
 @needs_bags
 def test_failed_run_leaves_no_shard_of_the_failed_bag_and_resume_matches(bags, built, tmp_path, monkeypatch):
-    from hdif import bags as bagio
-    from hdif import shards
+    from hdif.ros import bags as bagio
+    from hdif.learning import shards
 
     out = tmp_path / "o"
     real = bagio.iter_clouds
@@ -549,7 +549,7 @@ def test_time_going_backwards_in_clouds_leaves_no_partial_output(tmp_path, bags)
     out = tmp_path / "o"
     with pytest.raises(ds.DatasetError, match=r"cloudback.bag.*point clouds: time goes backwards"):
         _build([bags["a"][0], bag], out, _profile(val_fraction=0.0, chunk_m=2.0))
-    from hdif import shards
+    from hdif.learning import shards
 
     man = shards.read_manifest(out)
     assert {f.name for f in out.glob("*.safetensors")} == {e["file"] for e in man["shards"]}
@@ -604,7 +604,7 @@ def test_cli_builds_with_progress_and_overrides(tmp_path, capsys):
     assert arr["patches"].shape[1:] == (8, 32, 32)
     steps = np.diff(np.sort(arr["time"])) * 2.0  # the drive's 2 m/s
     np.testing.assert_allclose(steps, 0.4, rtol=1e-4)  # --balance 0: every 40 cm sample kept
-    from hdif import shards
+    from hdif.learning import shards
 
     man = shards.read_manifest(out)
     assert man["metadata"]["config"]["balance_ratio"] is None and man["metadata"]["high_cost_threshold"] is None

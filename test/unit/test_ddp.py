@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 import torch
 
-from hdif import checkpoint as ckpt
-from hdif import shards, train
+from hdif.learning import checkpoint as ckpt
+from hdif.learning import shards, train
 
 SRC = str(Path(__file__).resolve().parents[2] / "src")
 
@@ -68,7 +68,8 @@ def args(data, out, cfg):
 GRAD_CHECK = """
 import copy, json, sys
 import torch, torch.nn.functional as F
-from hdif import features as feat, models, train
+from hdif import features as feat, models
+from hdif.learning import train
 ctx = train.DistContext("cpu")
 torch.manual_seed(0)
 cfg = {"type": "dense-fourier-vel", "embed": 32, "mlp_hidden": 32, "patch_pixels": 32, "downsample": 2,
@@ -86,7 +87,7 @@ if ctx.rank == 0:
     rel = {k: float((p.grad - q.grad).abs().max() / q.grad.abs().max())
            for (k, p), q in zip(model.named_parameters(), reference.parameters())}
     print(json.dumps({"grad_rel_err": rel}), flush=True)
-# Train in the same process group: hdif.train joins a group that already exists (and leaves it be);
+# Train in the same process group: hdif.learning.train joins a group that already exists (and leaves it be);
 # destroying and re-creating the default group inside one torchrun worker can hang on stale
 # rendezvous keys.
 rc = train.main(sys.argv[1:])

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from hdif import checkpoint as ckpt
-from hdif import evaluate as ev
+from hdif.learning import checkpoint as ckpt
+from hdif.learning import evaluate as ev
 from hdif import models
-from hdif import shards
-from hdif.train import predict
+from hdif.learning import shards
+from hdif.learning.train import predict
 
 PX = 16  # small patches keep every model's forward pass cheap
 
@@ -267,7 +267,7 @@ def test_cli_errors_and_success(tmp_path, data_dir, checkpoints, capsys):
 
 
 def test_train_mse_on_the_data_a_checkpoint_was_trained_on(tmp_path, data_dir):
-    from hdif.experiments import make_train_subset
+    from hdif.experiments.learning import make_train_subset
 
     sub = tmp_path / "sub"
     man = make_train_subset(data_dir, sub, 30, seed=1)
@@ -297,7 +297,7 @@ def test_train_mse_on_the_data_a_checkpoint_was_trained_on(tmp_path, data_dir):
 def test_publish_best_copies_the_lowest_val_seed(tmp_path, data_dir, checkpoints):
     import shutil
 
-    from hdif.experiments import ExperimentError, publish_best
+    from hdif.experiments.learning import ExperimentError, publish_best
 
     runs = tmp_path / "runs"
     for seed, stem in ((0, checkpoints[2]), (1, checkpoints[5])):  # the two dense seeds

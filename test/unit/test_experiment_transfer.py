@@ -4,7 +4,7 @@ import csv
 
 import pytest
 
-from hdif import experiments as ex
+from hdif.experiments import learning as ex
 
 REPO_MODEL = "models/dense_sim_atv"
 

@@ -230,7 +230,7 @@ def test_bad_arguments_are_rejected():
 
 
 def test_local_map_of_another_resolution_than_the_training_maps_is_refused(tmp_path):
-    from hdif.checkpoint import load_checkpoint, map_resolution, save_checkpoint
+    from hdif.learning.checkpoint import load_checkpoint, map_resolution, save_checkpoint
 
     g = GridGeometry(0.02, 40, 40)
     p = CostmapPredictor(red_model(), speeds=(3.0,), method="patch", map_resolution=0.05)
@@ -255,7 +255,7 @@ def test_local_map_of_another_resolution_than_the_training_maps_is_refused(tmp_p
 def test_shipped_model_records_its_training_map_resolution():
     from pathlib import Path
 
-    from hdif.checkpoint import map_resolution, read_checkpoint
+    from hdif.learning.checkpoint import map_resolution, read_checkpoint
 
     _, meta = read_checkpoint(Path(__file__).resolve().parents[2] / "models" / "dense_sim_atv")
     assert map_resolution(meta) == 0.05  # data/learning/dataset was built at 0.05 m (docs/dataset.md)

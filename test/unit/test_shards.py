@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hdif import shards
+from hdif.learning import shards
 
 
 def samples(n, seed=0, hw=8):

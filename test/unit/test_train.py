@@ -6,8 +6,8 @@ import json
 import pytest
 import torch
 
-from hdif import checkpoint as ckpt
-from hdif import shards, train
+from hdif.learning import checkpoint as ckpt
+from hdif.learning import shards, train
 
 SMALL = {"type": "dense-fourier-vel", "embed": 32, "mlp_hidden": 32, "trunk_channels": [8, 16, 16, 32],
          "trunk_features": 32, "patch_pixels": 32, "downsample": 2}

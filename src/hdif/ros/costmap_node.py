@@ -161,7 +161,7 @@ class CostmapNode:
     def _load_predictor(self, p):
         import warnings
 
-        from hdif.checkpoint import CheckpointError, load_checkpoint, map_resolution
+        from hdif.learning.checkpoint import CheckpointError, load_checkpoint, map_resolution
         from hdif.infer import check_map_resolution
 
         path = p("model", "")

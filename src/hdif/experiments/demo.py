@@ -29,7 +29,7 @@ COLUMNS = ("stack", "completed", "interventions", "roughness_cost_per_m", "cte_s
 
 def shipped_model(name: str = "dense_sim_atv") -> Path | None:
     """The model shipped in the package's ``models/`` folder (source tree or install share)."""
-    for root in (Path(__file__).resolve().parents[2], Path(os.environ.get("HDIF_SHARE", "/nonexistent"))):
+    for root in (Path(__file__).resolve().parents[3], Path(os.environ.get("HDIF_SHARE", "/nonexistent"))):
         p = root / "models" / name
         if Path(str(p) + ".json").exists() and Path(str(p) + ".safetensors").exists():
             return p
@@ -81,7 +81,7 @@ def run_stack(course: str, baseline: bool, model: str, out: Path, max_time: floa
               robot: str = "atv", port: int = 11399) -> dict:
     """One drive through ROS, as one trial of ``hdif experiment short-scale`` (lock-step, the
     experiments' planner settings), always driven again (``force``)."""
-    from hdif.closed_loop import Trial, planner_settings, run_trial
+    from hdif.experiments.closed_loop import Trial, planner_settings, run_trial
     from hdif.sim.course import load_course
 
     name = "baseline" if baseline else "hdif"

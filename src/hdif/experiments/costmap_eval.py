@@ -283,7 +283,7 @@ def main(argv=None) -> int:
     import argparse
     import json
 
-    from hdif.checkpoint import load_checkpoint
+    from hdif.learning.checkpoint import load_checkpoint
     from hdif.infer import CostmapPredictor
 
     ap = argparse.ArgumentParser(prog="hdif costmap-check", description=__doc__.split("\n\n")[0])
@@ -299,7 +299,7 @@ def main(argv=None) -> int:
     ap.add_argument("--resolution", type=float, default=0.05, help="local map cell (the model's training data's)")
     ap.add_argument("--json", default=None, help="write the result here too")
     a = ap.parse_args(argv)
-    from hdif.checkpoint import map_resolution
+    from hdif.learning.checkpoint import map_resolution
     from hdif.infer import check_map_resolution
 
     model, meta, _ = load_checkpoint(a.model)

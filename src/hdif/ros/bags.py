@@ -3,11 +3,11 @@
 It is glue, deliberately thin: it checks that a bag holds the topics a profile names (with the
 right message types), reads odometry, IMU and transforms into arrays (:func:`read_motion`) and
 yields point clouds one at a time (:func:`iter_clouds`). Everything that *decides* something
-(ordering, interpolation, registration, sampling, labels) lives in :mod:`hdif.dataset`, which is
+(ordering, interpolation, registration, sampling, labels) lives in :mod:`hdif.learning.dataset`, which is
 ROS-free and tested on arrays.
 
 Stamps are the messages' ``header.stamp`` (when the data were measured), not the bag's receive
-time. Records come in bag order; :mod:`hdif.dataset` sorts and validates them.
+time. Records come in bag order; :mod:`hdif.learning.dataset` sorts and validates them.
 
 Every failure is a :class:`BagError` whose message names the bag and, where it applies, the topic.
 """
@@ -272,3 +272,22 @@ def iter_clouds(path, topics: TopicConfig) -> Iterator[CloudRecord]:
             yield CloudRecord(stamp, msg.header.frame_id.lstrip("/"), xyz, rgb)
     finally:
         bag.close()
+
+
+def read_imu_bag(path, topic: str) -> tuple[np.ndarray, np.ndarray]:
+    """Header stamps and linear_acceleration.z of sensor_msgs/Imu messages on ``topic``.
+
+    The IMU bandpower tool (hdif.bands) reads its input through this; the bands themselves stay
+    ROS-free."""
+    rosbag = _import_rosbag()
+    t, a = [], []
+    with rosbag.Bag(str(path)) as bag:
+        topics = bag.get_type_and_topic_info().topics
+        if topic not in topics:
+            raise ValueError(f"bag {Path(path).name}: no topic {topic!r} (has: {sorted(topics)})")
+        if topics[topic].msg_type != "sensor_msgs/Imu":
+            raise ValueError(f"bag {Path(path).name}: {topic!r} is {topics[topic].msg_type}, not sensor_msgs/Imu")
+        for _, msg, _ in bag.read_messages(topics=[topic]):
+            t.append(msg.header.stamp.to_sec())
+            a.append(msg.linear_acceleration.z)
+    return np.array(t), np.array(a)

@@ -1,6 +1,6 @@
 """Self-supervised data sets from drives: ``hdif dataset BAG... --profile P --out DIR`` (paper §III-D).
 
-ROS-free: :mod:`hdif.bags` turns bags into numpy records; everything here works on arrays.
+ROS-free: :mod:`hdif.ros.bags` turns bags into numpy records; everything here works on arrays.
 
 Pipeline (docs/dataset.md has the reasoning and the numbers):
 
@@ -29,7 +29,7 @@ Pipeline (docs/dataset.md has the reasoning and the numbers):
    patch (odometry drift would blur it anyway). At each kept sample the rotated 2 x 2 m patch
    (64 x 64 x 8) under the robot is cut, heights relative to the base height there; a patch more
    than ``max_unknown_fraction`` unknown is dropped (counted; the achieved ratio is recorded).
-6. **Write** shards via :mod:`hdif.shards` (atomic files, manifest after each shard), flushed at
+6. **Write** shards via :mod:`hdif.learning.shards` (atomic files, manifest after each shard), flushed at
    every bag's end; ``progress.json`` records the bags done and the shard count after each, so an
    interrupted run resumes at the next bag after removing any shard of the bag it was in. A run
    that fails removes the shards of the bag it failed in before re-raising.
@@ -159,7 +159,7 @@ class DatasetProfile:
 
     name: str
     imu: costmod.ImuCostProfile
-    topics: object  # hdif.bags.TopicConfig (imported lazily: bags needs rosbag)
+    topics: object  # hdif.ros.bags.TopicConfig (imported lazily: bags needs rosbag)
     dataset: DatasetConfig
 
 
@@ -167,13 +167,13 @@ def _profile_dirs() -> list:
     dirs = []
     if os.environ.get("HDIF_PROFILE_DIR"):
         dirs.append(Path(os.environ["HDIF_PROFILE_DIR"]))
-    dirs.append(Path(__file__).resolve().parents[2] / "config" / "profiles")  # source / devel tree
+    dirs.append(Path(__file__).resolve().parents[3] / "config" / "profiles")  # source / devel tree
     return dirs
 
 
 def load_dataset_profile(spec) -> DatasetProfile:
     """A profile by YAML path or by name (config/profiles/<name>.yaml, then cost's built-ins)."""
-    from hdif.bags import TopicConfig
+    from hdif.ros.bags import TopicConfig
 
     s = str(spec)
     path = Path(s)
@@ -439,7 +439,7 @@ class BagPlan:
 
 
 def plan_bag(index: int, motion, summary, profile: DatasetProfile, cfg: DatasetConfig) -> BagPlan:
-    """Candidate samples of one bag from its odometry + IMU records (hdif.bags.MotionRecords)."""
+    """Candidate samples of one bag from its odometry + IMU records (hdif.ros.bags.MotionRecords)."""
     where = f"bag {motion.bag!r}"
     topics = profile.topics
     report = {}
@@ -806,8 +806,8 @@ def _read_progress(out: Path) -> Optional[dict]:
 def _truncate_output(out: Path, n_shards: int) -> int:
     """Remove every shard past the first ``n_shards`` (from the manifest and the disk), and stray
     temporary files; returns how many shards were removed. Used to undo a bag that did not finish."""
-    from hdif import shards
-    from hdif.checkpoint import atomic_write_json
+    from hdif.learning import shards
+    from hdif.learning.checkpoint import atomic_write_json
 
     for tmp in out.glob(".*.tmp"):
         tmp.unlink()
@@ -836,7 +836,7 @@ def _truncate_output(out: Path, n_shards: int) -> int:
 
 
 def _prepare_out(out: Path, digest: str, overwrite: bool) -> dict:
-    from hdif import shards
+    from hdif.learning import shards
 
     out.mkdir(parents=True, exist_ok=True)
     prog = _read_progress(out)
@@ -858,7 +858,7 @@ def _prepare_out(out: Path, digest: str, overwrite: bool) -> dict:
 
 
 def _write_progress(out: Path, prog: dict) -> None:
-    from hdif.checkpoint import atomic_write_json
+    from hdif.learning.checkpoint import atomic_write_json
 
     atomic_write_json(out / PROGRESS, prog)
 
@@ -901,8 +901,8 @@ def write_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, writer, thresho
 def build_dataset(bags: list, profile: DatasetProfile, out, cfg: Optional[DatasetConfig] = None,
                   overwrite: bool = False, show_progress: bool = True, log=print) -> dict:
     """Build (or resume) a shard data set from bags; returns the final manifest."""
-    from hdif import bags as bagio
-    from hdif import shards
+    from hdif.ros import bags as bagio
+    from hdif.learning import shards
 
     cfg = cfg or profile.dataset
     out = Path(out)
@@ -1099,8 +1099,8 @@ def config_from_args(base: DatasetConfig, args) -> DatasetConfig:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    from hdif.bags import BagError
-    from hdif.shards import ShardError
+    from hdif.ros.bags import BagError
+    from hdif.learning.shards import ShardError
 
     try:
         profile = load_dataset_profile(args.profile)

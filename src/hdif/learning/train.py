@@ -41,14 +41,14 @@ import torch.distributed as dist
 import torch.nn as nn
 import torch.nn.functional as F
 
-from hdif import checkpoint as ckpt
+from hdif.learning import checkpoint as ckpt
 from hdif import features as feat
 from hdif import models
-from hdif import shards
+from hdif.learning import shards
 
 DEFAULTS = {
     "model": {"type": "patch-fourier-vel"},
-    "data": None,  # shard directory (hdif.shards); or pass datasets to train()
+    "data": None,  # shard directory (hdif.learning.shards); or pass datasets to train()
     "train_split": "train",
     "val_split": "val",
     "out": "runs/train",
@@ -497,7 +497,7 @@ def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=
         old_stats = init_info.get("cost_statistics") or {}
         span = lambda st: (st.get("min"), st.get("max"))  # noqa: E731
         if ctx.is_main and new_stats and old_stats and span(new_stats) != span(old_stats):
-            print(f"hdif.train: starting from {init_info['checkpoint']}, whose labels were normalised by other cost "
+            print(f"hdif.learning.train: starting from {init_info['checkpoint']}, whose labels were normalised by other cost "
                   f"statistics (min, max {span(old_stats)}) than this data set's ({span(new_stats)}); "
                   f"the fine-tuned model carries this data set's", file=sys.stderr)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
@@ -523,7 +523,7 @@ def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=
         history = list(meta["training"]["history"])
         start_epoch = int(meta["training"]["epoch"])
         if ctx.is_main:
-            print(f"hdif.train: resuming from {latest} at epoch {start_epoch}", file=sys.stderr)
+            print(f"hdif.learning.train: resuming from {latest} at epoch {start_epoch}", file=sys.stderr)
 
     world = ctx.world
     if cfg["per_rank_batch_size"] is not None:

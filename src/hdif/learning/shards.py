@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from hdif import features as feat
-from hdif.checkpoint import atomic_write_bytes, atomic_write_json, sha256_bytes, sha256_file
+from hdif.learning.checkpoint import atomic_write_bytes, atomic_write_json, sha256_bytes, sha256_file
 
 MANIFEST = "manifest.json"
 FORMAT = "hdif-shards"

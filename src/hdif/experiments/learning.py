@@ -97,7 +97,7 @@ class Runner:
     def save(self) -> None:
         if self.dry_run:
             return
-        from hdif.checkpoint import atomic_write_json
+        from hdif.learning.checkpoint import atomic_write_json
 
         atomic_write_json(self.timings_path, self.timings)
 
@@ -112,8 +112,8 @@ def make_train_subset(src: Path, dst: Path, n: int, seed: int = 0) -> dict:
     """
     import numpy as np
 
-    from hdif import shards
-    from hdif.checkpoint import atomic_write_json
+    from hdif.learning import shards
+    from hdif.learning.checkpoint import atomic_write_json
 
     src_man = shards.read_manifest(src)
     if (dst / shards.MANIFEST).exists():
@@ -151,7 +151,7 @@ def publish_best(csv_path: Path, runs_dir: Path, model: str, dest: Path) -> dict
     import csv
     import shutil
 
-    from hdif import checkpoint as ckpt
+    from hdif.learning import checkpoint as ckpt
 
     with open(csv_path) as f:
         rows = [r for r in csv.DictReader(f) if r["model"] == model]
@@ -451,7 +451,7 @@ def write_transfer_csv(path: Path, rows: list[dict]) -> None:
     import csv
     import io
 
-    from hdif.checkpoint import atomic_write_bytes
+    from hdif.learning.checkpoint import atomic_write_bytes
 
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=TRANSFER_CSV_COLUMNS, lineterminator="\n")
@@ -580,7 +580,7 @@ def transfer_block(summary, rows, info: dict) -> str:
 
 def write_marked_doc(doc: Path, block: str, title: str) -> None:
     """Replace the text between the transfer markers of ``doc`` (create or append when absent)."""
-    from hdif.checkpoint import atomic_write_bytes
+    from hdif.learning.checkpoint import atomic_write_bytes
 
     if doc.exists():
         text = doc.read_text()
@@ -645,8 +645,8 @@ def main_transfer(argv=None) -> int:
     import numpy as np
     import yaml
 
-    from hdif import checkpoint as ckpt
-    from hdif import shards
+    from hdif.learning import checkpoint as ckpt
+    from hdif.learning import shards
 
     a = build_transfer_parser().parse_args(argv)
     if a.quick:

@@ -52,7 +52,7 @@ CSV_COLUMNS = ("course", "stack", "seed", "robot", "completed", "interventions",
 
 
 def repo_root() -> Path:
-    return Path(__file__).resolve().parents[2]
+    return Path(__file__).resolve().parents[3]
 
 
 def default_model(robot: str = "atv") -> str:
@@ -752,14 +752,14 @@ def main_speed(argv=None) -> int:
     doc = ("The paper's speed table: the straight 200 m uniform fine-gravel trail (speed_sweep course) driven at "
            "3, 5, 7, 10 m/s; per speed the predicted cost on the trajectory (the costmap under the vehicle, at its "
            "speed), the IMU cost felt (normalised with the model's cost statistics) and the costmap energy (mean "
-           "cost over known cells). ROS-free (hdif.costmap_eval), the same predictor costmap_node runs.")
+           "cost over known cells). ROS-free (hdif.experiments.costmap_eval), the same predictor costmap_node runs.")
     p = argparse.ArgumentParser(prog="hdif experiment speed", description=doc)
     p.add_argument("--model", default=default_model("atv"))
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="world/sensor seeds (one drive per speed each)")
     p.add_argument("--docs", default="docs")
     a = p.parse_args(argv)
-    from hdif.checkpoint import load_checkpoint
-    from hdif.costmap_eval import speed_sweep
+    from hdif.learning.checkpoint import load_checkpoint
+    from hdif.experiments.costmap_eval import speed_sweep
     from hdif.infer import CostmapPredictor
 
     t0 = time.perf_counter()

@@ -35,9 +35,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hdif import checkpoint as ckpt
+from hdif.learning import checkpoint as ckpt
 from hdif import models
-from hdif import shards
+from hdif.learning import shards
 
 # The paper's tables (appendix and Table "roughness estimators"), MSE x 10^-2, mean ± std over 5
 # seeds as printed; "—" where the paper gives no number. Ablation rows are keyed by variant name.
@@ -164,7 +164,7 @@ def load_splits(data, train_samples: int = 0, seed: int = 0, verify: bool = True
 
 @torch.no_grad()
 def _predict(model, ds, batch_size: int) -> np.ndarray:
-    from hdif.train import predict
+    from hdif.learning.train import predict
 
     if isinstance(model, models.RandomCost):
         model.fit()  # re-seed: every split sees the same reproducible draws whatever came before
