@@ -4,7 +4,7 @@
 # unchanged and only the robot's response to the terrain differs. The IMU runs at 200 Hz (rate read
 # from the stamps). No statistics are shipped: they are fitted on the Warthog train split
 # (percentile, as sim_atv) and stored in the manifest, so labels are normalised by this robot's own
-# bandpower range, as the paper's Warthog set had its own (REFERENCE.md: min ~0, max 6.83 there).
+# bandpower range, as the paper's Warthog set had its own (docs/reference.md: min ~0, max 6.83 there).
 # Used by `hdif experiment transfer` (docs/results/transfer.md).
 name: sim_warthog
 imu_cost:

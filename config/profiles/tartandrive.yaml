@@ -1,4 +1,4 @@
-# TartanDrive profile: the paper's public implementation's IMU-cost numbers (see REFERENCE.md).
+# TartanDrive profile: the paper's public implementation's IMU-cost numbers (see docs/reference.md).
 # The imu_cost section is read by hdif.cost.load_profile; it must equal
 # hdif.cost.BUILTIN_PROFILES["tartandrive"] (test/unit/test_cost.py checks this).
 # Other sections (topics, robot) belong to the tools that read them.

@@ -73,6 +73,6 @@ safety:
   collision_horizon_s: 0.8
   damage_cost: 0.9
   damage_seconds: 3.0
-  cost_min: 0.0          # the Warthog statistics (REFERENCE.md)
+  cost_min: 0.0          # the Warthog statistics (docs/reference.md)
   cost_max: 6.8313
   stuck_seconds: 15.0

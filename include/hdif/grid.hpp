@@ -1,6 +1,6 @@
 // A ROS-free, Eigen-backed multi-layer grid with grid_map's geometry conventions.
 //
-// Conventions (identical to grid_map, see DESIGN.md §3):
+// Conventions (identical to grid_map, see docs/design.md):
 //  - `center` is the position of the map centre in the map frame; there is no rotation.
 //  - rows run along x, columns along y: rows = length_x / resolution, cols = length_y / resolution.
 //  - index (0,0) is the (+x,+y) corner; the row index grows toward -x, the column index toward -y.

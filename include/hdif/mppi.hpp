@@ -1,5 +1,5 @@
 // MPPI (model predictive path integral control) over the kinematic bicycle model with
-// first-order actuator lag, on the fused, speed-aware costmap (DESIGN.md §5, paper Eq. 2):
+// first-order actuator lag, on the fused, speed-aware costmap (docs/design.md, paper Eq. 2):
 //
 //   J(tau_k) = map_weight * sum_{t=1..T} J_map(s_t, v_t) + K_g ||p(s_T) - g||   (see RolloutTerms)
 //              + control_cost_weight * sum_t u_t^T Sigma^-1 eps_t  (+ blocked_cost if lethal)

@@ -1,4 +1,4 @@
-"""IMU traversability cost: bandpower of z-acceleration (paper §III-A, REFERENCE.md).
+"""IMU traversability cost: bandpower of z-acceleration (paper §III-A, docs/reference.md).
 
 The cost of a window of vertical acceleration ``a_z`` is
 
@@ -311,7 +311,7 @@ class ImuCostProfile:
         )
 
 
-# The reference implementation's numbers (REFERENCE.md): 100-sample windows at 100 Hz, 1-30 Hz,
+# The reference implementation's numbers (docs/reference.md): 100-sample windows at 100 Hz, 1-30 Hz,
 # TartanDrive min/max. config/profiles/tartandrive.yaml mirrors this (a test keeps them equal).
 BUILTIN_PROFILES = {
     "tartandrive": {

@@ -6,7 +6,7 @@ Raw patches follow the extraction contract (``hdif.patches``): float32 ``(N, 8, 
     3..6  height_min, height_max, height_mean, height_std in metres (NaN = invalid)
     7     unknown (1 = unknown, 0 = observed)
 
-The normalisation is the public reference implementation's (REFERENCE.md): RGB ImageNet-normalised,
+The normalisation is the public reference implementation's (docs/reference.md): RGB ImageNet-normalised,
 heights clamped to +-2 m and rescaled by (h + 2) / 4, NaN -> 0 *after* scaling, the unknown mask kept
 as is. Everything here is batched on tensors so training can run it on the device, per batch.
 """
@@ -117,7 +117,7 @@ def fourier_features(v: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
 
 @dataclass
 class AugmentConfig:
-    """REFERENCE.md's augmentation; every parameter is drawn per sample, not per batch."""
+    """docs/reference.md's augmentation; every parameter is drawn per sample, not per batch."""
 
     jitter_p: float = 0.5
     brightness: float = 0.1

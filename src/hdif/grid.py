@@ -1,4 +1,4 @@
-"""Grid geometry with grid_map's conventions (DESIGN.md §3), ROS-free.
+"""Grid geometry with grid_map's conventions (docs/design.md), ROS-free.
 
 - ``center`` is the map centre in the map frame; there is no rotation.
 - rows run along x, columns along y (``rows = length_x / resolution``).

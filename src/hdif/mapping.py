@@ -1,4 +1,4 @@
-"""Bird's-eye-view maps from colourised points (DESIGN.md §3, paper §III-B).
+"""Bird's-eye-view maps from colourised points (docs/design.md, paper §III-B).
 
 Two maps share one per-cell accumulator (:class:`CellStatistics`):
 

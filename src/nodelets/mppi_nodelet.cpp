@@ -1,5 +1,5 @@
 // hdif/MppiController: fuses the learned costmap with the lethal-height layer (and an optional
-// external occupancy grid) and drives to a goal with MPPI over the bicycle model (DESIGN.md §5).
+// external occupancy grid) and drives to a goal with MPPI over the bicycle model (docs/design.md).
 // Topics, parameters, frames and the watchdog are documented in docs/nodelet.md.
 //
 // Threads, so that nothing slow sits in front of a command:

@@ -91,8 +91,8 @@ def test_gravel_boundary_lies_on_the_ground_truth(drive):
     assert contrast > 0.15, f"the fitted model does not separate gravel from dirt (contrast {contrast:.3f})"
     assert abs(offset) <= 0.2, f"cost boundary {offset:+.2f} m from the gravel's edge"
     # The edge across the drive (x = 70) is not asserted here: measured -0.24 m, of which about
-    # -0.1 m is already in the local map's colour layers (the simulated lidar's ray march), an open
-    # item of issue 5 (docs/costmap.md).
+    # -0.1 m is already in the local map's colour layers (the simulated lidar's ray march); still
+    # open (docs/costmap.md).
 
 
 SHIPPED = Path(__file__).resolve().parents[2] / "models" / "dense_sim_atv"

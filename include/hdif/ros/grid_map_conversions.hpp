@@ -1,6 +1,6 @@
 // hdif/GridMap <-> hdif::Grid, the only place in C++ that knows both (roscpp glue, not core).
 //
-// Follows grid_map exactly (DESIGN.md §3): column-major layers labelled column_index/row_index,
+// Follows grid_map exactly (docs/design.md): column-major layers labelled column_index/row_index,
 // index (0,0) at the (+x,+y) corner, circular-buffer start indices honoured on read (the grid is
 // unrolled to logical order) and written as zero, NaN = invalid.
 #pragma once

@@ -44,7 +44,7 @@ STACKS = ("baseline", "hdif", "hdif-fixed-speed", "hdif-patch")
 SHORT_COURSES = (("grass_patch", "atv"), ("gravel_border", "atv"), ("concrete_loop", "warthog"),
                  ("forest_fork", "warthog"))
 LONG_COURSES = ("red", "blue", "green")
-# The paper's numbers (REFERENCE.md; Table "large-scale navigation"): interventions baseline -> HDIF.
+# The paper's numbers (docs/reference.md; Table "large-scale navigation"): interventions baseline -> HDIF.
 PAPER_INTERVENTIONS = {"red": (7, 3, 400), "blue": (9, 6, 3150), "green": (11, 7, 950)}
 CSV_COLUMNS = ("course", "stack", "seed", "robot", "completed", "interventions", "waypoint_missed", "collision",
                "damage", "stuck", "collided_with", "distance_m", "time_s", "roughness", "cte_mean_m", "cte_std_m", "cte_max_m",

@@ -339,7 +339,7 @@ def main(argv=None) -> int:
 
 
 # =====================================================================================================
-# `hdif experiment transfer`: the ATV model on the Warthog (issue 7, item 4). Its own section and
+# `hdif experiment transfer`: the ATV model on the Warthog (the paper's transfer question). Its own section and
 # parser; `main` above hands `transfer` over through OTHER_EXPERIMENTS (bottom of the file).
 # =====================================================================================================
 #

@@ -1,6 +1,6 @@
 """Training: ``train(config)`` with the paper's hyperparameters, single process or DDP under torchrun.
 
-Defaults (paper, Table "Hyperparameters"; REFERENCE.md): MSE loss, Adam lr 3e-4, weight decay 1e-7,
+Defaults (paper, Table "Hyperparameters"; docs/reference.md): MSE loss, Adam lr 3e-4, weight decay 1e-7,
 ExponentialLR gamma 0.99 stepped per epoch, 50 epochs, batch 1024, augmentation on.
 
 - ``batch_size`` is the *global* batch: under DDP each of the W ranks takes ``batch_size / W``

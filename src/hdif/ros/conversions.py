@@ -1,7 +1,7 @@
 """Conversions between ROS messages and numpy, the only place in Python that knows both.
 
 GridMap (``hdif/GridMap``, wire-compatible with ``grid_map_msgs/GridMap``) follows grid_map exactly
-(DESIGN.md §3): the info pose is the map centre, each layer is a column-major ``Float32MultiArray``
+(docs/design.md): the info pose is the map centre, each layer is a column-major ``Float32MultiArray``
 with ``dim[0] = column_index`` and ``dim[1] = row_index``, index (0, 0) is the (+x, +y) corner, the
 circular-buffer start indices are honoured on read and written as zero, NaN marks an invalid cell.
 
