@@ -50,7 +50,13 @@ pytest: deps
 demo: build
 	@bash tools/demo.sh
 
-bench: build
+# The benchmarks' extra Python packages (reference implementations to compare against).
+$(STAMPS)/bench-venv: bench/requirements.txt $(STAMPS)/venv
+	@echo "[hdif] installing the benchmarks' Python requirements into $(VENV)"
+	@$(VENV)/bin/python3 -m pip install -q --disable-pip-version-check -r bench/requirements.txt 2> >(grep -v "is ignored: it is neither" >&2)
+	@touch $@
+
+bench: build $(STAMPS)/bench-venv
 	@bash tools/bench.sh
 
 clean:
