@@ -1,0 +1,250 @@
+#include "hdif/colorize.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+namespace hdif {
+
+namespace {
+
+constexpr float kInf = std::numeric_limits<float>::infinity();
+
+bool finite3(const float* p) { return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]); }
+
+}  // namespace
+
+PinholeCamera::PinholeCamera(int width, int height, double fx, double fy, double cx, double cy,
+                             const std::array<double, 5>& plumb_bob)
+    : width_(width), height_(height), fx_(fx), fy_(fy), cx_(cx), cy_(cy), d_(plumb_bob) {
+  if (width <= 0 || height <= 0)
+    throw std::invalid_argument("camera: image size must be positive, got " + std::to_string(width) + " x " +
+                                std::to_string(height));
+  if (!(std::isfinite(fx) && std::isfinite(fy) && fx > 0 && fy > 0))
+    throw std::invalid_argument("camera: focal lengths must be finite and > 0, got fx=" + std::to_string(fx) +
+                                " fy=" + std::to_string(fy));
+  if (!(std::isfinite(cx) && std::isfinite(cy)))
+    throw std::invalid_argument("camera: principal point must be finite");
+  for (double k : d_)
+    if (!std::isfinite(k)) throw std::invalid_argument("camera: distortion coefficients must be finite");
+  distorted_ = std::any_of(d_.begin(), d_.end(), [](double k) { return k != 0.0; });
+  // Field-of-view bound: the radius up to which the radial polynomial r * (1 + k1 r^2 + ...) still
+  // grows. Beyond its first turning point distorted radii come back down and far-off points would
+  // be folded into the image.
+  max_r2_ = std::numeric_limits<float>::infinity();
+  if (distorted_) {
+    double prev = 0.0;
+    for (double r = 1e-3; r < 10.0; r += 1e-3) {
+      const double r2 = r * r;
+      const double rd = r * (1.0 + r2 * (d_[0] + r2 * (d_[1] + r2 * d_[4])));
+      if (rd <= prev) {
+        max_r2_ = static_cast<float>(r2);
+        break;
+      }
+      prev = rd;
+    }
+  }
+}
+
+void PinholeCamera::distort(double x, double y, double* xd, double* yd) const {
+  const double k1 = d_[0], k2 = d_[1], p1 = d_[2], p2 = d_[3], k3 = d_[4];
+  const double r2 = x * x + y * y;
+  const double radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+  *xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+  *yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+}
+
+void PinholeCamera::undistort(double xd, double yd, double* x, double* y) const {
+  double ux = xd, uy = yd;
+  if (distorted_) {
+    // x = (xd - tangential(x)) / radial(x), iterated from x = xd (converges for calibrations
+    // whose distortion is a correction, as any usable one is within the image).
+    for (int i = 0; i < 50; ++i) {
+      const double k1 = d_[0], k2 = d_[1], p1 = d_[2], p2 = d_[3], k3 = d_[4];
+      const double r2 = ux * ux + uy * uy;
+      const double radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+      const double dx = 2.0 * p1 * ux * uy + p2 * (r2 + 2.0 * ux * ux);
+      const double dy = p1 * (r2 + 2.0 * uy * uy) + 2.0 * p2 * ux * uy;
+      ux = (xd - dx) / radial;
+      uy = (yd - dy) / radial;
+    }
+  }
+  *x = ux;
+  *y = uy;
+}
+
+bool PinholeCamera::project(const Eigen::Vector3f& p, float min_depth, float* u, float* v) const {
+  if (!(p.z() >= min_depth)) return false;
+  const float inv = 1.0f / p.z();
+  float x = p.x() * inv, y = p.y() * inv;
+  if (x * x + y * y > max_r2_) return false;
+  if (distorted_) {
+    const float k1 = static_cast<float>(d_[0]), k2 = static_cast<float>(d_[1]), p1 = static_cast<float>(d_[2]),
+                p2 = static_cast<float>(d_[3]), k3 = static_cast<float>(d_[4]);
+    const float r2 = x * x + y * y;
+    const float radial = 1.0f + r2 * (k1 + r2 * (k2 + r2 * k3));
+    const float xd = x * radial + 2.0f * p1 * x * y + p2 * (r2 + 2.0f * x * x);
+    const float yd = y * radial + p1 * (r2 + 2.0f * y * y) + 2.0f * p2 * x * y;
+    x = xd;
+    y = yd;
+  }
+  const float uu = static_cast<float>(fx_) * x + static_cast<float>(cx_);
+  const float vv = static_cast<float>(fy_) * y + static_cast<float>(cy_);
+  if (!(uu >= 0.0f && vv >= 0.0f && uu < static_cast<float>(width_) && vv < static_cast<float>(height_))) return false;
+  *u = uu;
+  *v = vv;
+  return true;
+}
+
+void ColorizeConfig::validate() const {
+  if (cell_px < 1) throw std::invalid_argument("colorize: occlusion_cell_px must be >= 1");
+  if (!(point_radius_m >= 0.0 && std::isfinite(point_radius_m)))
+    throw std::invalid_argument("colorize: occlusion_point_radius must be finite and >= 0");
+  if (max_splat_px < 0) throw std::invalid_argument("colorize: occlusion_max_splat_px must be >= 0");
+  if (!(margin_m >= 0.0 && std::isfinite(margin_m)))
+    throw std::invalid_argument("colorize: occlusion_margin must be finite and >= 0");
+  if (!(margin_ratio >= 0.0 && std::isfinite(margin_ratio)))
+    throw std::invalid_argument("colorize: occlusion_margin_ratio must be finite and >= 0");
+  if (!(min_depth_m > 0.0 && std::isfinite(min_depth_m)))
+    throw std::invalid_argument("colorize: min_depth must be finite and > 0");
+}
+
+Colorizer::Colorizer(const ColorizeConfig& config) : config_(config) { config_.validate(); }
+
+ColorizeStats Colorizer::colorize(const float* xyz, std::size_t n, std::size_t stride, const std::vector<CameraFrame>& frames,
+                                  std::uint8_t* rgb, PointColour* state) {
+  ColorizeStats st;
+  st.points = n;
+  for (std::size_t i = 0; i < n; ++i)
+    state[i] = finite3(xyz + i * stride) ? PointColour::kOutOfView : PointColour::kInvalid;
+  const float min_depth = static_cast<float>(config_.min_depth_m);
+  const float margin = static_cast<float>(config_.margin_m), ratio = static_cast<float>(config_.margin_ratio);
+  const int cell = config_.cell_px;
+  for (const CameraFrame& f : frames) {
+    const PinholeCamera& cam = f.camera;
+    const Eigen::Matrix3f R = f.cloud_to_optical.linear();
+    const Eigen::Vector3f t = f.cloud_to_optical.translation();
+    projected_.clear();
+    for (std::size_t i = 0; i < n; ++i) {
+      // Points coloured by an earlier camera are done, but they still occlude in this one.
+      if (state[i] == PointColour::kInvalid) continue;
+      const float* p = xyz + i * stride;
+      const Eigen::Vector3f q = R * Eigen::Vector3f(p[0], p[1], p[2]) + t;
+      float u, v;
+      if (!cam.project(q, min_depth, &u, &v)) continue;
+      projected_.push_back({static_cast<std::uint32_t>(i), u, v, q.z()});
+    }
+    const int gw = (cam.width() + cell - 1) / cell, gh = (cam.height() + cell - 1) / cell;
+    if (config_.occlusion) {
+      depth_.assign(static_cast<std::size_t>(gw) * gh, kInf);
+      const float focal = static_cast<float>(std::max(cam.fx(), cam.fy()) * config_.point_radius_m);
+      const float cap = static_cast<float>(config_.max_splat_px);
+      for (const Projected& p : projected_) {
+        const float r = std::min(focal / p.depth, cap);
+        const int c0 = std::max(0, static_cast<int>((p.u - r) / cell));
+        const int c1 = std::min(gw - 1, static_cast<int>((p.u + r) / cell));
+        const int r0 = std::max(0, static_cast<int>((p.v - r) / cell));
+        const int r1 = std::min(gh - 1, static_cast<int>((p.v + r) / cell));
+        for (int rr = r0; rr <= r1; ++rr) {
+          float* row = depth_.data() + static_cast<std::size_t>(rr) * gw;
+          for (int cc = c0; cc <= c1; ++cc) row[cc] = std::min(row[cc], p.depth);
+        }
+      }
+    }
+    for (const Projected& p : projected_) {
+      PointColour& s = state[p.index];
+      if (s == PointColour::kColoured) continue;
+      const int iu = static_cast<int>(p.u), iv = static_cast<int>(p.v);
+      if (config_.occlusion) {
+        const float nearest = depth_[static_cast<std::size_t>(iv / cell) * gw + iu / cell];
+        if (p.depth > nearest + margin + ratio * p.depth) {
+          s = PointColour::kOccluded;
+          continue;
+        }
+      }
+      const std::uint8_t* px = f.image.data + static_cast<std::size_t>(iv) * f.image.step + 3 * iu;
+      rgb[3 * p.index] = px[0];
+      rgb[3 * p.index + 1] = px[1];
+      rgb[3 * p.index + 2] = px[2];
+      s = PointColour::kColoured;
+    }
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    switch (state[i]) {
+      case PointColour::kColoured: ++st.coloured; break;
+      case PointColour::kOutOfView: ++st.out_of_view; break;
+      case PointColour::kOccluded: ++st.occluded; break;
+      case PointColour::kInvalid: ++st.invalid; break;
+    }
+  }
+  return st;
+}
+
+ColorizeStats colorizeNaive(const ColorizeConfig& config, const float* xyz, std::size_t n, std::size_t stride,
+                            const std::vector<CameraFrame>& frames, std::uint8_t* rgb, PointColour* state) {
+  config.validate();
+  ColorizeStats st;
+  st.points = n;
+  std::vector<bool> done(n, false), seen(n, false);
+  for (const CameraFrame& f : frames) {
+    const PinholeCamera& cam = f.camera;
+    const Eigen::Isometry3d T = f.cloud_to_optical.cast<double>();
+    const int cell = config.cell_px;
+    const int gw = (cam.width() + cell - 1) / cell, gh = (cam.height() + cell - 1) / cell;
+    std::vector<double> zbuf(static_cast<std::size_t>(gw) * gh, std::numeric_limits<double>::infinity());
+    std::vector<double> us(n), vs(n), zs(n);
+    std::vector<bool> in(n, false);
+    for (std::size_t i = 0; i < n; ++i) {
+      const float* p = xyz + i * stride;
+      if (!finite3(p)) continue;
+      const Eigen::Vector3d q = T * Eigen::Vector3d(p[0], p[1], p[2]);
+      float u, v;
+      if (!cam.project(q.cast<float>(), static_cast<float>(config.min_depth_m), &u, &v)) continue;
+      in[i] = true;
+      us[i] = u;
+      vs[i] = v;
+      zs[i] = q.z();
+      const double r = std::min(std::max(cam.fx(), cam.fy()) * config.point_radius_m / q.z(),
+                                static_cast<double>(config.max_splat_px));
+      // Cell (rr, cc) is covered when the footprint square [u - r, u + r] x [v - r, v + r] overlaps it.
+      const int rlo = std::max(0, static_cast<int>(std::floor((v - r) / cell)));
+      const int rhi = std::min(gh - 1, static_cast<int>(std::floor((v + r) / cell)));
+      const int clo = std::max(0, static_cast<int>(std::floor((u - r) / cell)));
+      const int chi = std::min(gw - 1, static_cast<int>(std::floor((u + r) / cell)));
+      for (int rr = rlo; rr <= rhi; ++rr)
+        for (int cc = clo; cc <= chi; ++cc) {
+          zbuf[rr * gw + cc] = std::min(zbuf[rr * gw + cc], q.z());
+        }
+    }
+    for (std::size_t i = 0; i < n; ++i) {
+      if (!in[i] || done[i]) continue;
+      seen[i] = true;
+      const int iu = static_cast<int>(us[i]), iv = static_cast<int>(vs[i]);
+      if (config.occlusion &&
+          zs[i] > zbuf[(iv / cell) * gw + iu / cell] + config.margin_m + config.margin_ratio * zs[i])
+        continue;
+      const std::uint8_t* px = f.image.data + static_cast<std::size_t>(iv) * f.image.step + 3 * iu;
+      for (int c = 0; c < 3; ++c) rgb[3 * i + c] = px[c];
+      done[i] = true;
+    }
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!finite3(xyz + i * stride)) {
+      state[i] = PointColour::kInvalid;
+      ++st.invalid;
+    } else if (done[i]) {
+      state[i] = PointColour::kColoured;
+      ++st.coloured;
+    } else if (seen[i]) {
+      state[i] = PointColour::kOccluded;
+      ++st.occluded;
+    } else {
+      state[i] = PointColour::kOutOfView;
+      ++st.out_of_view;
+    }
+  }
+  return st;
+}
+
+}  // namespace hdif
