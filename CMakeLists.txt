@@ -10,7 +10,8 @@ add_compile_options(-Wall -Wextra)
 
 set(HDIF_CATKIN_COMPONENTS
   roscpp rospy nodelet pluginlib std_msgs geometry_msgs sensor_msgs nav_msgs visualization_msgs
-  diagnostic_msgs diagnostic_updater tf2 tf2_ros tf2_geometry_msgs dynamic_reconfigure)
+  diagnostic_msgs diagnostic_updater tf2 tf2_ros tf2_geometry_msgs dynamic_reconfigure
+  cv_bridge tf2_eigen)
 find_package(catkin REQUIRED COMPONENTS ${HDIF_CATKIN_COMPONENTS} message_generation)
 find_package(Eigen3 REQUIRED)
 find_package(Threads REQUIRED)

@@ -15,4 +15,11 @@
       See docs/nodelet.md.
     </description>
   </class>
+  <class name="hdif/ColorizeCloud" type="hdif::ColorizeCloudNodelet" base_class_type="nodelet::Nodelet">
+    <description>
+      Colourises a raw lidar cloud (points_raw) from N cameras (~cameras: namespaces with image_raw
+      and camera_info), with tf at each stamp, an occlusion check and stamp matching; publishes the
+      x, y, z, rgb cloud costmap_node reads (points) and /diagnostics. See docs/colorize.md.
+    </description>
+  </class>
 </library>

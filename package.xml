@@ -32,6 +32,8 @@
   <depend>tf2_ros</depend>
   <depend>tf2_geometry_msgs</depend>
   <depend>dynamic_reconfigure</depend>
+  <depend>cv_bridge</depend>
+  <depend>tf2_eigen</depend>
 
   <exec_depend>message_runtime</exec_depend>
   <exec_depend>rosbag</exec_depend>

@@ -33,12 +33,12 @@ import rosbag
 import rospy
 from geometry_msgs.msg import TransformStamped
 from nav_msgs.msg import Odometry as OdometryMsg
-from sensor_msgs.msg import Imu
+from sensor_msgs.msg import CameraInfo, Image, Imu
 from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 
 from hdif.grid import GridGeometry
-from hdif.ros.conversions import gridmap_from_arrays, xyzrgb_to_pointcloud2
+from hdif.ros.conversions import gridmap_from_arrays, xyzi_to_pointcloud2, xyzrgb_to_pointcloud2
 from hdif.sim.robot import rpy_to_quaternion
 
 TOPICS = {
@@ -50,6 +50,11 @@ TOPICS = {
     "terrain": "/hdif/ground_truth/terrain",
     "truth": "/hdif/ground_truth/odom",
     "events": "/hdif/ground_truth/events",
+    # Only with raw sensors (Simulator(raw_lidar=True, camera=...)):
+    "points_raw": "/points_raw",
+    "truth_points": "/hdif/ground_truth/points",
+    "image": "/camera/image_raw",
+    "camera_info": "/camera/camera_info",
 }
 
 
@@ -90,9 +95,18 @@ class SimMessages:
             (tr.transform.rotation.x, tr.transform.rotation.y, tr.transform.rotation.z,
              tr.transform.rotation.w) = q
             msg.transforms.append(tr)
+        if getattr(self.sim, "camera", None) is not None:
+            from hdif.sim.camera import BODY_FROM_OPTICAL_QUAT
+            tr = TransformStamped()
+            tr.header.stamp = self.stamp(0.0)
+            tr.header.frame_id, tr.child_frame_id = "camera", "camera_optical"
+            (tr.transform.rotation.x, tr.transform.rotation.y, tr.transform.rotation.z,
+             tr.transform.rotation.w) = BODY_FROM_OPTICAL_QUAT
+            msg.transforms.append(tr)
         return msg
 
     def on_events(self, events):
+        from hdif.sim.camera import CameraImage
         from hdif.sim.sensors import ImuSample, LidarScan, Odometry
         from hdif.sim.safety import Intervention
         from hdif.sim.simulator import Collision, TruthState
@@ -118,8 +132,12 @@ class SimMessages:
                 tr.transform.translation.x, tr.transform.translation.y, tr.transform.translation.z = p.x, p.y, p.z
                 tr.transform.rotation = m.pose.pose.orientation
                 self._write("tf", TFMessage(transforms=[tr]), e.t)
+            elif isinstance(e, LidarScan) and e.raw:
+                self._write_raw_scan(e)
             elif isinstance(e, LidarScan):
                 self._write("points", xyzrgb_to_pointcloud2(e.xyz, e.rgb, e.frame_id, self.stamp(e.t)), e.t)
+            elif isinstance(e, CameraImage):
+                self._write_image(e)
             elif isinstance(e, TruthState):
                 if e.t >= self.next_truth:
                     self.next_truth = e.t + self.truth_period
@@ -135,6 +153,41 @@ class SimMessages:
             elif isinstance(e, Intervention):
                 self._write("events", String(data=json.dumps({"type": "intervention", "t": self.t0 + e.t,
                                                               "reason": e.reason, "x": e.x, "y": e.y})), e.t)
+
+    def _write_raw_scan(self, e):
+        """The lidar's own message (x, y, z, intensity; intensity a stand-in: the hit's grey level)
+        and, for evaluation, the same points with the world's colour, NaN outside the camera's view."""
+        stamp = self.stamp(e.t)
+        grey = e.rgb.astype(np.float32).mean(axis=1) / 255.0
+        self._write("points_raw", xyzi_to_pointcloud2(e.xyz, grey, e.frame_id, stamp), e.t)
+        truth = xyzrgb_to_pointcloud2(e.xyz, e.rgb, e.frame_id, stamp)
+        if e.in_view is not None and not e.in_view.all():
+            pts = np.frombuffer(truth.data, dtype=np.uint8).copy().reshape(-1, 16)
+            nan = np.full(int((~e.in_view).sum()), np.nan, dtype="<f4")
+            pts[~e.in_view, 12:16] = nan.view(np.uint8).reshape(-1, 4)
+            truth.data = pts.tobytes()
+        self._write("truth_points", truth, e.t)
+
+    def _write_image(self, e):
+        h, w = e.rgb.shape[:2]
+        img = Image()
+        img.header.stamp = self.stamp(e.t)
+        img.header.frame_id = e.frame_id
+        img.height, img.width = h, w
+        img.encoding = "rgb8"
+        img.is_bigendian = 0
+        img.step = 3 * w
+        img.data = np.ascontiguousarray(e.rgb, dtype=np.uint8).tobytes()
+        self._write("image", img, e.t)
+        info = CameraInfo()
+        info.header = img.header
+        info.height, info.width = h, w
+        info.distortion_model = "plumb_bob"
+        info.D = [0.0] * 5
+        info.K = [e.fx, 0.0, e.cx, 0.0, e.fy, e.cy, 0.0, 0.0, 1.0]
+        info.R = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+        info.P = [e.fx, 0.0, e.cx, 0.0, 0.0, e.fy, e.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
+        self._write("camera_info", info, e.t)
 
     def _odometry(self, t, xyz, rpy, v, w, frame, child):
         m = OdometryMsg()

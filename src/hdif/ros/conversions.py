@@ -38,6 +38,8 @@ __all__ = [
     "gridmap_to_arrays",
     "pointcloud2_to_xyzrgb",
     "xyzrgb_to_pointcloud2",
+    "xyzi_to_pointcloud2",
+    "rgb_valid_mask",
     "MessageFormatError",
 ]
 
@@ -412,3 +414,52 @@ def xyzrgb_to_pointcloud2(xyz: np.ndarray, rgb: Optional[np.ndarray], frame_id: 
     msg.data = pts.tobytes()
     msg.is_dense = bool(np.isfinite(xyz).all())
     return msg
+
+
+_XYZI_FIELDS = [
+    PointField(name="x", offset=0, datatype=PointField.FLOAT32, count=1),
+    PointField(name="y", offset=4, datatype=PointField.FLOAT32, count=1),
+    PointField(name="z", offset=8, datatype=PointField.FLOAT32, count=1),
+    PointField(name="intensity", offset=12, datatype=PointField.FLOAT32, count=1),
+]
+
+
+def xyzi_to_pointcloud2(xyz: np.ndarray, intensity: np.ndarray, frame_id: str = "",
+                        stamp: Optional[genpy.Time] = None) -> PointCloud2:
+    """Builds an unorganised x, y, z, intensity (float32) cloud: a raw lidar scan, no colour."""
+    xyz = np.asarray(xyz, dtype=np.float32)
+    if xyz.ndim != 2 or xyz.shape[1] != 3:
+        raise MessageFormatError(f"xyz must have shape (N, 3), got {xyz.shape}")
+    n = xyz.shape[0]
+    intensity = np.asarray(intensity, dtype=np.float32).reshape(-1)
+    if intensity.shape != (n,):
+        raise MessageFormatError(f"intensity must have shape ({n},), got {intensity.shape}")
+    pts = np.empty((n, 4), dtype="<f4")
+    pts[:, :3] = xyz
+    pts[:, 3] = intensity
+    msg = PointCloud2()
+    msg.header.frame_id = frame_id
+    msg.header.stamp = stamp if stamp is not None else genpy.Time()
+    msg.height, msg.width = 1, n
+    msg.fields = list(_XYZI_FIELDS)
+    msg.is_bigendian = False
+    msg.point_step, msg.row_step = 16, 16 * n
+    msg.data = pts.tobytes()
+    msg.is_dense = bool(np.isfinite(xyz).all())
+    return msg
+
+
+def rgb_valid_mask(msg: PointCloud2) -> Optional[np.ndarray]:
+    """Per point (row by row), False where the packed float32 ``rgb`` field is NaN: the colouriser's
+    (and PCL's) mark for a point no camera coloured. None when the cloud has no float32 ``rgb``
+    field (a uint32 or ``rgba`` colour cannot carry the mark)."""
+    table = _field_table(msg)
+    f = table.get("rgb")
+    if f is None or f.datatype != PointField.FLOAT32:
+        return None
+    n = msg.width * msg.height
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    raw = np.frombuffer(msg.data, dtype=np.uint8).reshape(msg.height, msg.row_step)[:, : msg.width * msg.point_step]
+    raw = np.ascontiguousarray(raw).reshape(n, msg.point_step)[:, f.offset:f.offset + 4]
+    return ~np.isnan(np.ascontiguousarray(raw).view("<f4").reshape(-1))

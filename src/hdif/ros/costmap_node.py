@@ -36,7 +36,7 @@ from sensor_msgs.msg import PointCloud2
 from hdif.infer import CostmapPredictor
 from hdif.mapping import LAYERS, LocalMap, LocalMapConfig
 from hdif.ros.conversions import (GridMapFast, MessageFormatError, gridmap_from_arrays, pointcloud2_to_xyzrgb,
-                                  xyzrgb_to_pointcloud2)
+                                  rgb_valid_mask, xyzrgb_to_pointcloud2)
 
 
 def quaternion_to_matrix(q) -> np.ndarray:
@@ -270,6 +270,13 @@ class CostmapNode:
             self.counts["clouds rejected (malformed)"] += 1
             rospy.logwarn_throttle(5.0, f"costmap_node: dropping malformed cloud: {e}")
             return
+        # rgb NaN: a point no camera coloured (hdif/ColorizeCloud ~out_of_view: nan). The map
+        # averages colour per cell, so such points would paint it (NaN's bytes read as dark red):
+        # they count as colourless and are left out.
+        coloured = rgb_valid_mask(msg)
+        if coloured is not None and not coloured.all():
+            self.counts["points without colour (not mapped)"] += int((~coloured).sum())
+            xyz, rgb = xyz[coloured], rgb[coloured]
         finite = np.isfinite(xyz).all(axis=1)
         if not finite.all():
             self.counts["points dropped (NaN/inf)"] += int((~finite).sum())

@@ -7,6 +7,13 @@ updated every second and when the course ends). Takes ``cmd_vel`` (geometry_msgs
 ``hdif/ackermann_cmd`` (hdif/AckermannDriveStamped); NaN or out-of-limit commands are clamped and
 warned by the simulator core, and no command for ``~cmd_timeout`` seconds means stop.
 
+``~raw_sensors`` (default false): instead of ``points`` it publishes the lidar's raw scan
+``points_raw`` (x, y, z, intensity, the whole circle), ``camera/image_raw`` (rgb8,
+``~camera_width`` x ``~camera_height``, at every ``~camera_every_n_scans``-th scan's stamp) with
+``camera/camera_info``, the static ``camera -> camera_optical`` transform, and for evaluation
+``hdif/ground_truth/points`` (the raw points with the world's colour, rgb NaN outside the camera's
+frustum). hdif/ColorizeCloud turns them into ``points`` (docs/colorize.md).
+
 ``~real_time_factor``: 1 = real time, 2 = twice as fast, 0 = as fast as the CPU allows (the
 nodes then see sim time racing; use it for offline-like runs only). With ``~pace_to_controller``
 the simulation also waits for a command after each control period, so a slow planner on a slow
@@ -34,7 +41,7 @@ import tf2_ros
 from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import Odometry, Path
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import Imu, PointCloud2
+from sensor_msgs.msg import CameraInfo, Image, Imu, PointCloud2
 from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 
@@ -51,6 +58,12 @@ PUBLISHED = {
     "terrain": ("hdif/ground_truth/terrain", GridMapFast),
     "truth": ("hdif/ground_truth/odom", Odometry),
     "events": ("hdif/ground_truth/events", String),
+}
+RAW_SENSORS = {
+    "points_raw": ("points_raw", PointCloud2),
+    "truth_points": ("hdif/ground_truth/points", PointCloud2),
+    "image": ("camera/image_raw", Image),
+    "camera_info": ("camera/camera_info", CameraInfo),
 }
 
 
@@ -76,12 +89,23 @@ class SimNode:
         self.result_file = str(p("result_file", ""))  # JSON: score, trajectory, interventions
         profile = RobotProfile.load(p("robot", "atv"))
         self.world = World(course, seed)
-        self.sim = Simulator(self.world, profile, seed=seed, lidar=bool(p("lidar", True)))
+        # ~raw_sensors: the lidar's raw cloud (points_raw, x y z intensity, the whole circle) and a
+        # rendered camera (camera/image_raw + camera/camera_info) instead of the coloured `points`;
+        # hdif/ColorizeCloud makes `points` from them (docs/colorize.md).
+        self.raw_sensors = bool(p("raw_sensors", False))
+        camera = None
+        if self.raw_sensors:
+            from hdif.sim.camera import Camera
+            camera = Camera(profile, int(p("camera_width", 320)), int(p("camera_height", 240)), seed=seed)
+        self.sim = Simulator(self.world, profile, seed=seed, lidar=bool(p("lidar", True)),
+                             raw_lidar=self.raw_sensors, camera=camera,
+                             camera_every_n_scans=int(p("camera_every_n_scans", 1)))
         self.safety = SafetyDriver(self.sim) if p("safety_driver", True) else None
         self.scorer = Scorer(course, profile, controller=self.controller_name, seed=seed)
         self.t0 = float(p("start_time", 1000.0))
-        self.pubs = {k: rospy.Publisher(topic, cls, queue_size=20 if k != "points" else 2)
-                     for k, (topic, cls) in PUBLISHED.items()}
+        published = dict(PUBLISHED, **(RAW_SENSORS if self.raw_sensors else {}))
+        self.pubs = {k: rospy.Publisher(topic, cls, queue_size=20 if k not in ("points", "points_raw", "image") else 2)
+                     for k, (topic, cls) in published.items()}
         self.clock = rospy.Publisher("/clock", Clock, queue_size=10)
         self.score_pub = rospy.Publisher("hdif/sim/score", String, queue_size=1, latch=True)
         self.messages = SimMessages(lambda key, msg, t: self.pubs[key].publish(msg), self.sim, start_time=self.t0)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -33,6 +34,10 @@ class LidarScan:
     xyz: np.ndarray  # float32 (N, 3) in the lidar frame
     rgb: np.ndarray  # uint8 (N, 3)
     frame_id: str = "lidar"
+    # Raw scans (Lidar(raw=True)): every return, uncoloured on the wire; `rgb` is then the world's
+    # colour at each hit (ground truth) and `in_view` whether the camera's frustum holds it.
+    raw: bool = False
+    in_view: Optional[np.ndarray] = None
 
 
 @dataclass
@@ -76,7 +81,10 @@ def rpy_quaternion(roll, pitch, yaw) -> tuple:
 
 
 class Lidar:
-    def __init__(self, profile: RobotProfile):
+    """``raw``: cast the whole circle and keep every return (as a real lidar delivers it, to be
+    colourised from camera images downstream) instead of only the camera's view."""
+
+    def __init__(self, profile: RobotProfile, raw: bool = False):
         L = profile.lidar
         C = profile.camera
         self.cfg = L
@@ -93,6 +101,9 @@ class Lidar:
         k0 = math.ceil((centre - half) / res)
         k1 = math.floor((centre + half) / res)
         self.azimuths = np.arange(k0, k1 + 1) * res  # on the sensor's own azimuth grid
+        self.raw = bool(raw)
+        if self.raw:
+            self.azimuths = np.arange(int(round(2 * math.pi / res))) * res - math.pi
         # Range samples: spacing step0 + step_gain * r (fine near the vehicle, coarse far away).
         r = [max(L.min_range_m, 0.3)]
         while r[-1] < L.max_range_m:
@@ -173,6 +184,10 @@ class Lidar:
         in_h = np.abs(np.arctan2(cam[:, 1], cam[:, 0])) <= 0.5 * self.hfov
         in_v = np.abs(np.arctan2(cam[:, 2], np.hypot(cam[:, 0], cam[:, 1]))) <= 0.5 * self.vfov
         vis = fwd & in_h & in_v
+        if self.raw:
+            rgb = world.colour(hx, hy, cls_hit, kind, on_canopy, tints=(at["tint1"], at["tint2"]))
+            xyz = ((world_pts - p) @ R).astype(np.float32)
+            return LidarScan(t, xyz, np.rint(rgb).astype(np.uint8), raw=True, in_view=vis)
         world_pts = world_pts[vis]
         rgb = world.colour(hx[vis], hy[vis], cls_hit[vis], kind[vis], on_canopy[vis],
                            tints=(at["tint1"][vis], at["tint2"][vis]))

@@ -66,7 +66,8 @@ class Collision:
 
 class Simulator:
     def __init__(self, world, robot: RobotProfile, seed: int = 0, lidar: bool = True,
-                 internal_rate_hz: float = 400.0, start=None):
+                 internal_rate_hz: float = 400.0, start=None, raw_lidar: bool = False, camera=None,
+                 camera_every_n_scans: int = 1):
         self.world = world
         self.robot = robot
         self.rng = np.random.default_rng([int(seed), 0x51A])
@@ -87,7 +88,10 @@ class Simulator:
         self.waves = world.waves.filtered(robot.suspension.tyre_contact_m)
         self.imu = Imu(robot, self.rng)
         self.odom = OdometrySource(robot, self.rng)
-        self.lidar = Lidar(robot) if lidar else None
+        self.lidar = Lidar(robot, raw=raw_lidar) if lidar else None
+        # A hdif.sim.camera.Camera rendered at every n-th scan's instant (same stamp as the cloud).
+        self.camera = camera
+        self.camera_every = max(1, int(camera_every_n_scans))
         k = robot.kinematics
         a = robot.suspension.cg_from_rear_m
         half = 0.5 * k.track_m
@@ -282,6 +286,8 @@ class Simulator:
             self.stats["scans"] += 1
             self.stats["points"] += len(scan.xyz)
             events.append(scan)
+            if self.camera is not None and self.stats["scans"] % self.camera_every == 0:
+                events.append(self.camera.render(self.world, self.t, xyz, R))
             self._next_scan += self.lidar.period
             if self._next_scan < self.t:
                 self._next_scan = self.t + self.lidar.period

@@ -1,0 +1,125 @@
+"""A pinhole colour camera rendered by the lidar's ray caster (hdif.sim.sensors).
+
+Each pixel's ray is cast like a lidar beam: rays are grouped into thin azimuth bins (a fraction of a
+pixel wide), the terrain is sampled once per bin at the lidar's ranges r_k, and a ray of world
+elevation e hits at the first k where the running maximum of (surface_k - z_camera) / r_k reaches
+tan e (one sorted search over all rays), refined between samples. The pixel takes the world's colour
+at the hit (ground texture, canopy or object, as the coloured cloud does); rays that hit nothing
+within the lidar's range see the sky. Distortion-free: CameraInfo carries D = 0 (plumb_bob).
+
+The optical frame (``camera_optical``: z forward, x right, y down) hangs off the profile's camera
+frame (x forward, z up) by a fixed rotation; sim_node publishes it as a static transform.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import terrain
+from .robot import RobotProfile
+
+SKY_RGB = np.array([150, 190, 235], dtype=np.uint8)
+# Optical frame axes in the camera body frame (columns: optical x = -body y, y = -body z, z = body x).
+BODY_FROM_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+BODY_FROM_OPTICAL_QUAT = (-0.5, 0.5, -0.5, 0.5)  # (x, y, z, w) of the rotation above
+
+
+@dataclass
+class CameraImage:
+    t: float
+    rgb: np.ndarray  # uint8 (height, width, 3)
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    frame_id: str = "camera_optical"
+
+
+class Camera:
+    """Renders ``width`` x ``height`` images of the profile's camera (its hfov and vfov)."""
+
+    def __init__(self, profile: RobotProfile, width: int = 320, height: int = 240, bin_px: float = 0.25,
+                 seed: int = 0):
+        if width < 8 or height < 8 or width > 4096 or height > 4096:
+            raise ValueError(f"camera: image size must be 8..4096 pixels, got {width} x {height}")
+        C = profile.camera
+        L = profile.lidar
+        self.width, self.height = int(width), int(height)
+        self.mount_xyz, self.mount_R = profile.mount("camera")
+        self.fx = 0.5 * width / math.tan(0.5 * math.radians(C.hfov_deg))
+        self.fy = 0.5 * height / math.tan(0.5 * math.radians(C.vfov_deg))
+        self.cx, self.cy = 0.5 * width, 0.5 * height
+        u = (np.arange(width) + 0.5 - self.cx) / self.fx
+        v = (np.arange(height) + 0.5 - self.cy) / self.fy
+        U, V = np.meshgrid(u, v)  # (H, W)
+        d_opt = np.stack([U.ravel(), V.ravel(), np.ones(U.size)], axis=0)
+        self.rays_body = BODY_FROM_OPTICAL @ d_opt  # (3, H*W), camera body frame
+        self.bin = bin_px / self.fx  # azimuth bin (rad)
+        r = [max(L.min_range_m, 0.3)]
+        while r[-1] < L.max_range_m:
+            r.append(r[-1] + L.step0_m + L.step_gain * r[-1])
+        self.ranges = np.array(r)
+        self.max_range = float(L.max_range_m)
+        self.rng = np.random.default_rng([int(seed), 0xCA3])  # its own: the lidar's draws stay as they were
+
+    def render(self, world, t: float, base_xyz, base_R) -> CameraImage:
+        R = base_R @ self.mount_R
+        p = base_xyz + base_R @ self.mount_xyz
+        d = R @ self.rays_body  # world directions (3, M)
+        horiz = np.hypot(d[0], d[1])
+        alpha = np.arctan2(d[1], d[0])
+        tan_e = d[2] / np.maximum(horiz, 1e-9)
+        # Azimuth bins: unwrap around the view's centre so a view across +-pi stays one span.
+        centre = math.atan2(R[1, 0], R[0, 0])
+        rel = np.angle(np.exp(1j * (alpha - centre)))
+        b = np.floor(rel / self.bin).astype(np.int64)
+        b0 = int(b.min())
+        b -= b0
+        A = int(b.max()) + 1
+        az = centre + (np.arange(A) + b0 + 0.5) * self.bin
+        K = len(self.ranges)
+        dx, dy = np.cos(az), np.sin(az)
+        px = p[0] + dx[:, None] * self.ranges[None, :]
+        py = p[1] + dy[:, None] * self.ranges[None, :]
+        w = world.window_for_box(float(px.min()), float(py.min()), float(px.max()), float(py.max()))
+        smp = w.sample(px, py, nearest=("veg", "vfill"), bilinear=("top",))
+        surf, veg = smp["top"], smp["veg"]
+        canopy = np.zeros_like(veg)
+        has = veg > 0
+        if has.any():
+            canopy[has] = veg[has] - smp["vfill"][has] * self.rng.random(int(has.sum()), dtype=np.float32)
+            surf = surf + canopy
+        slope = (surf - p[2]) / self.ranges[None, :]
+        run = np.maximum.accumulate(slope, axis=1)
+        span = 1000.0
+        flat = (np.clip(run, -400.0, 400.0) + (np.arange(A) * span)[:, None]).ravel()
+        q = np.clip(tan_e, -400.0, 400.0) + b * span
+        k = np.searchsorted(flat, q, side="left") - b * K
+        hit = k < K
+        m = np.flatnonzero(hit)
+        kk, bb, te = k[m], b[m], tan_e[m]
+        r1 = self.ranges[kk]
+        d1 = p[2] + r1 * te - surf[bb, kk]
+        k0 = np.maximum(kk - 1, 0)
+        r0 = self.ranges[k0]
+        d0 = p[2] + r0 * te - surf[bb, k0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            frac = np.where(kk > 0, d0 / (d0 - d1), 0.0)
+        frac = np.clip(np.nan_to_num(frac, nan=1.0), 0.0, 1.0)
+        rh = np.where(kk > 0, r0 + frac * (r1 - r0), r1)
+        # The hit along the pixel's own ray (its exact azimuth), at the bin's horizontal range.
+        ux, uy = d[0, m] / horiz[m], d[1, m] / horiz[m]
+        hx, hy, hz = p[0] + ux * rh, p[1] + uy * rh, p[2] + te * rh
+        at = w.sample(px[bb, kk], py[bb, kk], nearest=("solid", "kind", "cls", "ground", "tint1", "tint2"))
+        hit_canopy = canopy[bb, kk]
+        is_obj = (at["solid"] >= hit_canopy) & (at["solid"] > 0.005)
+        on_canopy = (~is_obj) & (hit_canopy > 0.0) & (hz > at["ground"] + 0.02)
+        kind = np.where(is_obj, at["kind"], terrain.KIND_NONE)
+        rgb = world.colour(hx, hy, at["cls"], kind, on_canopy, tints=(at["tint1"], at["tint2"]))
+        img = np.empty((self.height * self.width, 3), dtype=np.uint8)
+        img[:] = SKY_RGB
+        img[m] = np.rint(rgb).astype(np.uint8)
+        return CameraImage(t, img.reshape(self.height, self.width, 3), self.fx, self.fy, self.cx, self.cy)
