@@ -75,10 +75,10 @@ struct CameraFrame {
 struct ColorizeConfig {
   bool occlusion = true;
   int cell_px = 1;                // depth-buffer cell size in pixels
-  double point_radius_m = 0.1;    // footprint half-width of a lidar return, for the depth buffer
+  double point_radius_m = 0.07;   // footprint half-width of a lidar return, for the depth buffer
   int max_splat_px = 4;           // cap on the footprint half-width in pixels
   double margin_m = 0.3;          // occluded when farther than the cell's nearest by this ...
-  double margin_ratio = 0.1;      // ... plus this fraction of the point's depth
+  double margin_ratio = 0.15;     // ... plus this fraction of the point's depth
   double min_depth_m = 0.1;       // points closer than this along the optical axis are out of view
 
   void validate() const;  // throws std::invalid_argument naming the bad parameter

@@ -86,7 +86,7 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
     if (namespaces.empty()) NODELET_ERROR("ColorizeCloud: ~cameras is empty: every point will be out of view");
     fixed_frame_ = pnh.param<std::string>("fixed_frame", "odom");
     tolerance_ = pnh.param("stamp_tolerance", 0.05);
-    image_wait_ = pnh.param("image_wait", 0.1);
+    image_wait_ = pnh.param("image_wait", 0.2);
     tf_timeout_ = pnh.param("tf_timeout", 0.1);
     const std::string out_of_view = pnh.param<std::string>("out_of_view", "drop");
     if (out_of_view != "drop" && out_of_view != "nan") {
@@ -407,7 +407,7 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
   };
 
   std::string fixed_frame_;
-  double tolerance_ = 0.05, image_wait_ = 0.1, tf_timeout_ = 0.1;
+  double tolerance_ = 0.05, image_wait_ = 0.2, tf_timeout_ = 0.1;
   bool keep_uncoloured_ = false;
   std::unique_ptr<Colorizer> colorizer_;
   std::vector<std::unique_ptr<CameraInput>> cameras_;

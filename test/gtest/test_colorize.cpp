@@ -182,8 +182,16 @@ TEST(Colorizer, FarSideOfAnOccluderIsNotPainted) {
     }
 }
 
-TEST(Colorizer, FlatGroundAtGrazingAnglesDoesNotHideItself) {
-  // A 32-beam lidar at 1.8 m over flat ground, camera at 1.75 m pitched 10 deg down.
+struct Mount {
+  float height, pitch_deg;
+  double max_occluded;  // share of the ground points wrongly taken as occluded
+};
+
+class FlatGround : public ::testing::TestWithParam<Mount> {};
+
+TEST_P(FlatGround, AtGrazingAnglesDoesNotHideItself) {
+  // A 32-beam lidar at 1.8 m over flat ground; the camera at the given height and downward pitch.
+  const float cam_height = GetParam().height, pitch_deg = GetParam().pitch_deg;
   std::vector<float> xyz;
   for (int a = -120; a <= 120; ++a)
     for (int b = 0; b < 32; ++b) {
@@ -194,8 +202,8 @@ TEST(Colorizer, FlatGroundAtGrazingAnglesDoesNotHideItself) {
       xyz.insert(xyz.end(), {static_cast<float>(r * std::cos(az)), static_cast<float>(r * std::sin(az)), 0.0f});
     }
   const std::size_t n = xyz.size() / 3;
-  Eigen::Isometry3f T = forwardCamera(1.75f);
-  T = Eigen::AngleAxisf(static_cast<float>(10 * M_PI / 180), Eigen::Vector3f::UnitX()) * T;  // pitch down
+  Eigen::Isometry3f T = forwardCamera(cam_height);
+  T = Eigen::AngleAxisf(static_cast<float>(pitch_deg * M_PI / 180), Eigen::Vector3f::UnitX()) * T;
   const Image img(320, 240, 90, 80, 60);
   std::vector<CameraFrame> frames{{camera(), T, img.view()}};
   std::vector<std::uint8_t> rgb(3 * n);
@@ -203,8 +211,13 @@ TEST(Colorizer, FlatGroundAtGrazingAnglesDoesNotHideItself) {
   Colorizer col;
   const ColorizeStats st = col.colorize(xyz.data(), n, 3, frames, rgb.data(), state.data());
   ASSERT_GT(st.coloured, 1000u);
-  EXPECT_LT(static_cast<double>(st.occluded) / (st.coloured + st.occluded), 0.01);
+  EXPECT_LT(static_cast<double>(st.occluded) / (st.coloured + st.occluded), GetParam().max_occluded);
 }
+
+// The roof mount (camera beside the lidar, pitched 10 deg down) and a level bumper camera at 0.7 m,
+// which sees the lidar's far ground rings a pixel or two apart, their depths metres apart: a few
+// per cent of them are taken as occluded (2.8 % with the defaults).
+INSTANTIATE_TEST_SUITE_P(Mounts, FlatGround, ::testing::Values(Mount{1.75f, 10.0f, 0.01}, Mount{0.7f, 0.0f, 0.05}));
 
 TEST(Colorizer, FirstCameraWinsAndOutOfViewStaysUnpainted) {
   // Two cameras looking forward and backward; points ahead, behind and straight up.

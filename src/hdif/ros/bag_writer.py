@@ -156,15 +156,17 @@ class SimMessages:
 
     def _write_raw_scan(self, e):
         """The lidar's own message (x, y, z, intensity; intensity a stand-in: the hit's grey level)
-        and, for evaluation, the same points with the world's colour, NaN outside the camera's view."""
+        and, for evaluation, the same points with the world's colour, NaN where the camera does not
+        show them (outside its view, or hidden when an image was rendered at the scan)."""
         stamp = self.stamp(e.t)
         grey = e.rgb.astype(np.float32).mean(axis=1) / 255.0
         self._write("points_raw", xyzi_to_pointcloud2(e.xyz, grey, e.frame_id, stamp), e.t)
         truth = xyzrgb_to_pointcloud2(e.xyz, e.rgb, e.frame_id, stamp)
-        if e.in_view is not None and not e.in_view.all():
+        shown = e.seen if e.seen is not None else e.in_view
+        if shown is not None and not shown.all():
             pts = np.frombuffer(truth.data, dtype=np.uint8).copy().reshape(-1, 16)
-            nan = np.full(int((~e.in_view).sum()), np.nan, dtype="<f4")
-            pts[~e.in_view, 12:16] = nan.view(np.uint8).reshape(-1, 4)
+            nan = np.full(int((~shown).sum()), np.nan, dtype="<f4")
+            pts[~shown, 12:16] = nan.view(np.uint8).reshape(-1, 4)
             truth.data = pts.tobytes()
         self._write("truth_points", truth, e.t)
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -36,6 +37,7 @@ class CameraImage:
     cx: float
     cy: float
     frame_id: str = "camera_optical"
+    depth: Optional[np.ndarray] = None  # float32 (height, width) along the optical axis; inf: sky
 
 
 class Camera:
@@ -122,4 +124,28 @@ class Camera:
         img = np.empty((self.height * self.width, 3), dtype=np.uint8)
         img[:] = SKY_RGB
         img[m] = np.rint(rgb).astype(np.uint8)
-        return CameraImage(t, img.reshape(self.height, self.width, 3), self.fx, self.fy, self.cx, self.cy)
+        depth = np.full(self.height * self.width, np.inf, dtype=np.float32)
+        fwd = R[:, 0]  # the optical axis in the world
+        depth[m] = (hx - p[0]) * fwd[0] + (hy - p[1]) * fwd[1] + (hz - p[2]) * fwd[2]
+        return CameraImage(t, img.reshape(self.height, self.width, 3), self.fx, self.fy, self.cx, self.cy,
+                           depth=depth.reshape(self.height, self.width))
+
+    def seen(self, image: CameraImage, world_pts, base_xyz, base_R, margin_m: float = 0.3,
+             margin_ratio: float = 0.1) -> np.ndarray:
+        """Ground truth for a colouriser: which world points ``image`` shows, i.e. inside the image
+        and not behind what its pixel hit (depth within ``margin_m + margin_ratio * depth``)."""
+        R = base_R @ self.mount_R
+        p = base_xyz + base_R @ self.mount_xyz
+        opt = ((np.asarray(world_pts, dtype=np.float64) - p) @ R) @ BODY_FROM_OPTICAL
+        z = opt[:, 2]
+        out = np.zeros(len(z), dtype=bool)
+        front = z > 0.1
+        u = np.full(len(z), -1.0)
+        v = np.full(len(z), -1.0)
+        u[front] = self.fx * opt[front, 0] / z[front] + self.cx
+        v[front] = self.fy * opt[front, 1] / z[front] + self.cy
+        inside = front & (u >= 0) & (v >= 0) & (u < self.width) & (v < self.height)
+        iu, iv = u[inside].astype(int), v[inside].astype(int)
+        zi = z[inside]
+        out[inside] = zi <= image.depth[iv, iu] + margin_m + margin_ratio * zi
+        return out

@@ -38,6 +38,9 @@ class LidarScan:
     # colour at each hit (ground truth) and `in_view` whether the camera's frustum holds it.
     raw: bool = False
     in_view: Optional[np.ndarray] = None
+    # Set by the simulator when a camera image is rendered at the scan: the points that image
+    # shows (in view and not hidden behind something nearer).
+    seen: Optional[np.ndarray] = None
 
 
 @dataclass
@@ -110,6 +113,9 @@ class Lidar:
             r.append(r[-1] + L.step0_m + L.step_gain * r[-1])
         self.ranges = np.array(r)
         self.period = 1.0 / L.rate_hz
+
+    def to_world(self, scan: LidarScan, base_xyz, base_R) -> np.ndarray:
+        return scan.xyz.astype(np.float64) @ (base_R @ self.mount_R).T + (base_xyz + base_R @ self.mount_xyz)
 
     def scan(self, world, t: float, base_xyz, base_R, rng) -> LidarScan:
         R = base_R @ self.mount_R
