@@ -4,7 +4,9 @@
      roslaunch hdif demo.launch baseline:=true course:=grass_patch
      lockstep (default): the simulator waits for every command and for the fused costmap of every
      N-th cloud, so the run is the same on a slow or busy machine and goes as fast as the CPU allows;
-     lockstep:=false runs against the wall clock at real_time_factor. -->
+     lockstep:=false runs against the wall clock at real_time_factor.
+     raw_sensors:=true: the simulator publishes its raw lidar scan and a rendered camera, and
+     hdif/ColorizeCloud makes the coloured cloud from them (docs/colorize.md). -->
 <launch>
   <arg name="course" default="grass_patch"/>
   <arg name="robot" default="atv"/>
@@ -23,6 +25,7 @@
   <arg name="method" default="dense" doc="costmap inference: dense | patch"/>
   <arg name="overrides" default="" doc="YAML over config/hdif.yaml (experiments)"/>
   <arg name="output" default="log"/>
+  <arg name="raw_sensors" default="false" doc="raw lidar + rendered camera, colourised by hdif/ColorizeCloud"/>
 
   <include file="$(find hdif)/launch/sim.launch">
     <arg name="course" value="$(arg course)"/>
@@ -39,7 +42,12 @@
     <arg name="stack_name" value="baseline" if="$(arg baseline)"/>
     <arg name="stack_name" value="hdif" unless="$(arg baseline)"/>
     <arg name="result_file" value="$(arg result_file)"/>
+    <arg name="raw_sensors" value="$(arg raw_sensors)"/>
     <arg name="output" value="screen"/>
+  </include>
+
+  <include if="$(arg raw_sensors)" file="$(find hdif)/launch/colorize.launch">
+    <arg name="output" value="$(arg output)"/>
   </include>
 
   <include file="$(find hdif)/launch/hdif.launch">

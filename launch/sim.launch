@@ -10,6 +10,9 @@
   <arg name="pace_topic" default="" doc="lock-step: after every N-th cloud wait for this topic to carry its stamp"/>
   <arg name="pace_every_n_clouds" default="1"/>
   <arg name="lidar" default="true"/>
+  <arg name="raw_sensors" default="false" doc="raw lidar (points_raw) + rendered camera (camera/*) instead of the coloured points"/>
+  <arg name="camera_width" default="320"/>
+  <arg name="camera_height" default="240"/>
   <arg name="exit_when_done" default="false"/>
   <arg name="max_time" default="0" doc="simulated seconds, 0 = until the course ends"/>
   <arg name="stack_name" default="ros"/>
@@ -29,6 +32,9 @@
     <param name="pace_topic" value="$(arg pace_topic)"/>
     <param name="pace_every_n_clouds" value="$(arg pace_every_n_clouds)"/>
     <param name="lidar" value="$(arg lidar)"/>
+    <param name="raw_sensors" value="$(arg raw_sensors)"/>
+    <param name="camera_width" value="$(arg camera_width)"/>
+    <param name="camera_height" value="$(arg camera_height)"/>
     <param name="exit_when_done" value="$(arg exit_when_done)"/>
     <param name="max_time" value="$(arg max_time)"/>
     <param name="stack_name" value="$(arg stack_name)"/>
