@@ -1,0 +1,109 @@
+// Colourising benchmark: points per second on one core for a 64-beam, 360 deg scan (1800 azimuths,
+// ~110 k points on ground and a few boxes) against two 640 x 480 cameras (front and back, 90 deg),
+// occlusion on; and the plain reference (colorizeNaive) on the same input, in the same process.
+//
+//   bench_colorize            the report
+//
+// Timings are the minimum over repeats (least disturbed: this machine is shared) and the median.
+//
+// Build: g++ -O2 -std=c++17 -I include -I /usr/include/eigen3 src/core/colorize.cpp bench/bench_colorize.cpp
+#include "hdif/colorize.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <vector>
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+// Ray-cast a scan over flat ground with boxes (1 m cubes) around the sensor at 1.8 m.
+std::vector<float> makeScan() {
+  struct Box {
+    float x, y, half;
+  };
+  const std::vector<Box> boxes{{6, 1, 0.5f}, {9, -3, 0.5f}, {-7, 2, 0.5f}, {4, -6, 0.5f}, {-5, -5, 0.5f}};
+  std::vector<float> xyz;
+  for (int a = 0; a < 1800; ++a)
+    for (int b = 0; b < 64; ++b) {
+      const double az = a * 2 * M_PI / 1800, el = (-25.0 + b * 40.0 / 63) * M_PI / 180;
+      const double dx = std::cos(el) * std::cos(az), dy = std::cos(el) * std::sin(az), dz = std::sin(el);
+      double best = 60.0;
+      if (dz < -1e-3) best = std::min(best, 1.8 / -dz);
+      for (const Box& bx : boxes) {  // slab test against the box [x +- h] x [y +- h] x [0, 2h]
+        double t0 = 0, t1 = best;
+        const double o[3] = {0, 0, 1.8}, d[3] = {dx, dy, dz};
+        const double lo[3] = {bx.x - bx.half, bx.y - bx.half, 0}, hi[3] = {bx.x + bx.half, bx.y + bx.half, 2 * bx.half};
+        bool hit = true;
+        for (int k = 0; k < 3 && hit; ++k) {
+          if (std::abs(d[k]) < 1e-12) {
+            hit = o[k] >= lo[k] && o[k] <= hi[k];
+            continue;
+          }
+          double ta = (lo[k] - o[k]) / d[k], tb = (hi[k] - o[k]) / d[k];
+          if (ta > tb) std::swap(ta, tb);
+          t0 = std::max(t0, ta);
+          t1 = std::min(t1, tb);
+          hit = t0 <= t1;
+        }
+        if (hit) best = std::min(best, t0);
+      }
+      if (best >= 60.0) continue;
+      xyz.insert(xyz.end(), {static_cast<float>(best * dx), static_cast<float>(best * dy), static_cast<float>(1.8 + best * dz)});
+    }
+  return xyz;
+}
+
+// Optical frame of a camera at height h looking along yaw (cloud frame x forward, z up).
+Eigen::Isometry3f camera(float h, float yaw) {
+  Eigen::Matrix3f R;
+  R << 0, -1, 0, 0, 0, -1, 1, 0, 0;
+  Eigen::Isometry3f T = Eigen::Isometry3f::Identity();
+  T.linear() = R * Eigen::AngleAxisf(-yaw, Eigen::Vector3f::UnitZ()).toRotationMatrix();
+  T.translation() = -(T.linear() * Eigen::Vector3f(0, 0, h));
+  return T;
+}
+
+template <class F>
+std::vector<double> timeIt(F f, int repeats) {
+  std::vector<double> s;
+  for (int i = 0; i < repeats; ++i) {
+    const auto t0 = Clock::now();
+    f();
+    s.push_back(std::chrono::duration<double>(Clock::now() - t0).count());
+  }
+  std::sort(s.begin(), s.end());
+  return s;
+}
+
+}  // namespace
+
+int main() {
+  const std::vector<float> xyz = makeScan();
+  const std::size_t n = xyz.size() / 3;
+  const hdif::PinholeCamera cam(640, 480, 320, 320, 320, 240, {-0.05, 0.01, 0, 0, 0});
+  std::vector<std::uint8_t> image(640 * 480 * 3);
+  for (std::size_t i = 0; i < image.size(); ++i) image[i] = static_cast<std::uint8_t>(i * 7 % 251);
+  const hdif::RgbImageView view{image.data(), 640, 480, 640 * 3};
+  const std::vector<hdif::CameraFrame> frames{{cam, camera(1.75f, 0.0f), view},
+                                              {cam, camera(1.75f, static_cast<float>(M_PI)), view}};
+  std::vector<std::uint8_t> rgb(3 * n);
+  std::vector<hdif::PointColour> state(n);
+  hdif::Colorizer col;
+  hdif::ColorizeStats st;
+  const auto fast = timeIt([&] { st = col.colorize(xyz.data(), n, 3, frames, rgb.data(), state.data()); }, 30);
+  const auto naive = timeIt(
+      [&] { hdif::colorizeNaive(col.config(), xyz.data(), n, 3, frames, rgb.data(), state.data()); }, 5);
+  const double pps = n / fast.front(), pps_naive = n / naive.front();
+  std::printf("cloud: %zu points, 2 cameras 640x480; coloured %zu, occluded %zu, out of view %zu\n", n, st.coloured,
+              st.occluded, st.out_of_view);
+  std::printf("colorize:       %.2f ms min, %.2f ms median  -> %.2f M points/s per core\n", 1e3 * fast.front(),
+              1e3 * fast[fast.size() / 2], pps / 1e6);
+  std::printf("naive reference: %.2f ms min, %.2f ms median  -> %.2f M points/s per core\n", 1e3 * naive.front(),
+              1e3 * naive[naive.size() / 2], pps_naive / 1e6);
+  std::printf("speed-up over the reference: %.1fx (target: >= 2 M points/s per core: %s)\n", pps / pps_naive,
+              pps >= 2e6 ? "met" : "NOT met");
+  return 0;
+}
