@@ -2,14 +2,20 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 pytest.importorskip("hdif.msg", reason="generated messages need the catkin devel space")
 
 from sensor_msgs.msg import PointCloud2, PointField  # noqa: E402
 
 from hdif.ros.conversions import (  # noqa: E402
-    MessageFormatError, pointcloud2_to_xyzrgb, rgb_valid_mask, xyzi_to_pointcloud2, xyzrgb_to_pointcloud2)
+    MessageFormatError,
+    pointcloud2_to_xyzrgb,
+    rgb_valid_mask,
+    xyzi_to_pointcloud2,
+    xyzrgb_to_pointcloud2,
+)
 
 
 def _with_nan_rgb(xyz, rgb, uncoloured):

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
@@ -37,7 +36,7 @@ class CameraImage:
     cx: float
     cy: float
     frame_id: str = "camera_optical"
-    depth: Optional[np.ndarray] = None  # float32 (height, width) along the optical axis; inf: sky
+    depth: np.ndarray | None = None  # float32 (height, width) along the optical axis; inf: sky
 
 
 class Camera:
