@@ -100,13 +100,18 @@ class Harness:
         tr.transform.rotation = o.pose.pose.orientation
         self.tf.sendTransform(tr)
 
-    def cloud(self, t, n=3000, frame="lidar", nan=0, seed=0):
+    def cloud(self, t, n=3000, frame="lidar", nan=0, seed=0, colourless=0):
         rng = np.random.default_rng(seed)
         xyz = np.column_stack([rng.uniform(0, 5, n), rng.uniform(-3, 3, n), rng.normal(-1.5, 0.02, n)]).astype(np.float32)
         if nan:
             xyz[:nan, 0] = np.nan
         rgb = rng.integers(0, 255, (n, 3), dtype=np.uint8)
-        self.pub_cloud.publish(xyzrgb_to_pointcloud2(xyz, rgb, frame, rospy.Time.from_sec(t)))
+        msg = xyzrgb_to_pointcloud2(xyz, rgb, frame, rospy.Time.from_sec(t))
+        if colourless:  # rgb NaN, as hdif/ColorizeCloud marks points no camera coloured
+            pts = np.frombuffer(msg.data, dtype=np.uint8).copy().reshape(-1, 16)
+            pts[-colourless:, 12:16] = np.full(colourless, np.nan, "<f4").view(np.uint8).reshape(-1, 4)
+            msg.data = pts.tobytes()
+        self.pub_cloud.publish(msg)
 
     def drive(self, t0, seconds, x0=0.0, **cloud_kw):
         """Odometry at 50 Hz, a cloud every 0.1 s, stamps from t0, in (about) real time."""
@@ -183,9 +188,12 @@ class CostmapNodeTest(unittest.TestCase):
         self.assertEqual(d[0], DiagnosticStatus.WARN)
         self.assertIn("stale", d[1])
 
-        # NaN points, an empty cloud, a cloud in a frame tf cannot resolve, a huge cloud.
-        t = h.drive(t, 0.6, x0=3.0, nan=500)
+        # NaN points (and points with rgb NaN, colourless), an empty cloud, a cloud in a frame tf
+        # cannot resolve, a huge cloud.
+        t = h.drive(t, 0.6, x0=3.0, nan=500, colourless=400)
         self.assertIsNotNone(h.wait_diag("points dropped (NaN/inf)", lambda v: v is not None and int(v) >= 500))
+        d = h.wait_diag("points without colour (not mapped)", lambda v: v is not None and int(v) >= 400)
+        self.assertGreaterEqual(int(d[2].get("points without colour (not mapped)", 0)), 400)
         h.cloud(t, n=0)
         self.assertIsNotNone(h.wait_diag("clouds empty", lambda v: v == "1"))
         h.odom(t + 0.02, 4.3)
