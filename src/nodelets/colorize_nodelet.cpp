@@ -81,8 +81,11 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
   void onInit() override {
     ros::NodeHandle& nh = getMTNodeHandle();
     ros::NodeHandle& pnh = getPrivateNodeHandle();
-    std::vector<std::string> namespaces;
-    if (!pnh.getParam("cameras", namespaces)) namespaces = {"camera"};
+    std::vector<std::string> namespaces{"camera"};
+    if (pnh.hasParam("cameras") && !pnh.getParam("cameras", namespaces)) {
+      NODELET_ERROR("ColorizeCloud: ~cameras must be a list of namespaces, e.g. [front, left]; using [camera]");
+      namespaces = {"camera"};
+    }
     if (namespaces.empty()) NODELET_ERROR("ColorizeCloud: ~cameras is empty: every point will be out of view");
     fixed_frame_ = pnh.param<std::string>("fixed_frame", "odom");
     tolerance_ = pnh.param("stamp_tolerance", 0.05);
