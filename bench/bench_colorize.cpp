@@ -7,13 +7,13 @@
 // Timings are the minimum over repeats (least disturbed: this machine is shared) and the median.
 //
 // Build: g++ -O2 -std=c++17 -I include -I /usr/include/eigen3 src/core/colorize.cpp bench/bench_colorize.cpp
-#include "hdif/colorize.hpp"
-
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <vector>
+
+#include "hdif/colorize.hpp"
 
 namespace {
 
@@ -51,7 +51,8 @@ std::vector<float> makeScan() {
         if (hit) best = std::min(best, t0);
       }
       if (best >= 60.0) continue;
-      xyz.insert(xyz.end(), {static_cast<float>(best * dx), static_cast<float>(best * dy), static_cast<float>(1.8 + best * dz)});
+      xyz.insert(xyz.end(),
+                 {static_cast<float>(best * dx), static_cast<float>(best * dy), static_cast<float>(1.8 + best * dz)});
     }
   return xyz;
 }
@@ -94,8 +95,8 @@ int main() {
   hdif::Colorizer col;
   hdif::ColorizeStats st;
   const auto fast = timeIt([&] { st = col.colorize(xyz.data(), n, 3, frames, rgb.data(), state.data()); }, 30);
-  const auto naive = timeIt(
-      [&] { hdif::colorizeNaive(col.config(), xyz.data(), n, 3, frames, rgb.data(), state.data()); }, 5);
+  const auto naive =
+      timeIt([&] { hdif::colorizeNaive(col.config(), xyz.data(), n, 3, frames, rgb.data(), state.data()); }, 5);
   const double pps = n / fast.front(), pps_naive = n / naive.front();
   std::printf("cloud: %zu points, 2 cameras 640x480; coloured %zu, occluded %zu, out of view %zu\n", n, st.coloured,
               st.occluded, st.out_of_view);

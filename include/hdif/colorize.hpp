@@ -15,7 +15,6 @@
 #pragma once
 
 #include <Eigen/Geometry>
-
 #include <array>
 #include <cstddef>
 #include <cstdint>
@@ -74,12 +73,12 @@ struct CameraFrame {
 
 struct ColorizeConfig {
   bool occlusion = true;
-  int cell_px = 1;                // depth-buffer cell size in pixels
-  double point_radius_m = 0.07;   // footprint half-width of a lidar return, for the depth buffer
-  int max_splat_px = 4;           // cap on the footprint half-width in pixels
-  double margin_m = 0.3;          // occluded when farther than the cell's nearest by this ...
-  double margin_ratio = 0.15;     // ... plus this fraction of the point's depth
-  double min_depth_m = 0.1;       // points closer than this along the optical axis are out of view
+  int cell_px = 1;               // depth-buffer cell size in pixels
+  double point_radius_m = 0.07;  // footprint half-width of a lidar return, for the depth buffer
+  int max_splat_px = 4;          // cap on the footprint half-width in pixels
+  double margin_m = 0.3;         // occluded when farther than the cell's nearest by this ...
+  double margin_ratio = 0.15;    // ... plus this fraction of the point's depth
+  double min_depth_m = 0.1;      // points closer than this along the optical axis are out of view
 
   void validate() const;  // throws std::invalid_argument naming the bad parameter
 };
@@ -105,8 +104,7 @@ class Colorizer {
   // rgb[3 i .. 3 i + 2] for coloured points (others untouched) and state[i]. A point seen unoccluded
   // by several cameras takes the colour of the first of them in `frames`.
   ColorizeStats colorize(const float* xyz, std::size_t n, std::size_t stride_floats,
-                         const std::vector<CameraFrame>& frames, std::uint8_t* rgb,
-                         PointColour* state);
+                         const std::vector<CameraFrame>& frames, std::uint8_t* rgb, PointColour* state);
 
  private:
   struct Projected {
@@ -120,8 +118,7 @@ class Colorizer {
 
 // The reference the benchmark and the tests compare against: the same rules written plainly (double
 // precision, Eigen transforms per point, buffers allocated per call, one pass per camera per point).
-ColorizeStats colorizeNaive(const ColorizeConfig& config, const float* xyz, std::size_t n,
-                            std::size_t stride_floats, const std::vector<CameraFrame>& frames,
-                            std::uint8_t* rgb, PointColour* state);
+ColorizeStats colorizeNaive(const ColorizeConfig& config, const float* xyz, std::size_t n, std::size_t stride_floats,
+                            const std::vector<CameraFrame>& frames, std::uint8_t* rgb, PointColour* state);
 
 }  // namespace hdif

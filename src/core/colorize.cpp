@@ -24,8 +24,7 @@ PinholeCamera::PinholeCamera(int width, int height, double fx, double fy, double
   if (!(std::isfinite(fx) && std::isfinite(fy) && fx > 0 && fy > 0))
     throw std::invalid_argument("camera: focal lengths must be finite and > 0, got fx=" + std::to_string(fx) +
                                 " fy=" + std::to_string(fy));
-  if (!(std::isfinite(cx) && std::isfinite(cy)))
-    throw std::invalid_argument("camera: principal point must be finite");
+  if (!(std::isfinite(cx) && std::isfinite(cy))) throw std::invalid_argument("camera: principal point must be finite");
   for (double k : d_)
     if (!std::isfinite(k)) throw std::invalid_argument("camera: distortion coefficients must be finite");
   distorted_ = std::any_of(d_.begin(), d_.end(), [](double k) { return k != 0.0; });
@@ -112,8 +111,8 @@ void ColorizeConfig::validate() const {
 
 Colorizer::Colorizer(const ColorizeConfig& config) : config_(config) { config_.validate(); }
 
-ColorizeStats Colorizer::colorize(const float* xyz, std::size_t n, std::size_t stride, const std::vector<CameraFrame>& frames,
-                                  std::uint8_t* rgb, PointColour* state) {
+ColorizeStats Colorizer::colorize(const float* xyz, std::size_t n, std::size_t stride,
+                                  const std::vector<CameraFrame>& frames, std::uint8_t* rgb, PointColour* state) {
   ColorizeStats st;
   st.points = n;
   for (std::size_t i = 0; i < n; ++i)
@@ -172,10 +171,18 @@ ColorizeStats Colorizer::colorize(const float* xyz, std::size_t n, std::size_t s
   }
   for (std::size_t i = 0; i < n; ++i) {
     switch (state[i]) {
-      case PointColour::kColoured: ++st.coloured; break;
-      case PointColour::kOutOfView: ++st.out_of_view; break;
-      case PointColour::kOccluded: ++st.occluded; break;
-      case PointColour::kInvalid: ++st.invalid; break;
+      case PointColour::kColoured:
+        ++st.coloured;
+        break;
+      case PointColour::kOutOfView:
+        ++st.out_of_view;
+        break;
+      case PointColour::kOccluded:
+        ++st.occluded;
+        break;
+      case PointColour::kInvalid:
+        ++st.invalid;
+        break;
     }
   }
   return st;

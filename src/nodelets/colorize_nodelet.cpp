@@ -7,12 +7,9 @@
 // ~image_wait wall seconds for one to arrive. Points go from the cloud frame at the cloud's stamp to
 // the camera's optical frame at the image's stamp through ~fixed_frame (the vehicle moves between
 // the two stamps), each lookup waiting at most ~tf_timeout.
-#include "hdif/colorize.hpp"
-
 #include <cv_bridge/cv_bridge.h>
 #include <diagnostic_updater/diagnostic_updater.h>
 #include <nodelet/nodelet.h>
-#include <pluginlib/class_list_macros.hpp>
 #include <ros/ros.h>
 #include <sensor_msgs/CameraInfo.h>
 #include <sensor_msgs/Image.h>
@@ -30,8 +27,11 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <pluginlib/class_list_macros.hpp>
 #include <string>
 #include <vector>
+
+#include "hdif/colorize.hpp"
 
 namespace hdif {
 
@@ -94,7 +94,7 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
     const std::string out_of_view = pnh.param<std::string>("out_of_view", "drop");
     if (out_of_view != "drop" && out_of_view != "nan") {
       NODELET_ERROR_STREAM("ColorizeCloud: ~out_of_view must be 'drop' or 'nan', got '" << out_of_view
-                                                                                           << "'; using drop");
+                                                                                        << "'; using drop");
     }
     keep_uncoloured_ = out_of_view == "nan";
     ColorizeConfig c;
@@ -116,8 +116,9 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
       auto cam = std::make_unique<CameraInput>();
       cam->ns = ns;
       CameraInput* raw = cam.get();
-      cam->image_sub = nh.subscribe<sensor_msgs::Image>(
-          ros::names::append(ns, "image_raw"), 4, [this, raw](const sensor_msgs::ImageConstPtr& m) { onImage(raw, m); });
+      cam->image_sub =
+          nh.subscribe<sensor_msgs::Image>(ros::names::append(ns, "image_raw"), 4,
+                                           [this, raw](const sensor_msgs::ImageConstPtr& m) { onImage(raw, m); });
       cam->info_sub = nh.subscribe<sensor_msgs::CameraInfo>(
           ros::names::append(ns, "camera_info"), 4,
           [this, raw](const sensor_msgs::CameraInfoConstPtr& m) { onInfo(raw, m); });
@@ -130,7 +131,8 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
     diagnostics_ = std::make_unique<diagnostic_updater::Updater>(getNodeHandle(), pnh, getName());
     diagnostics_->setHardwareID("colorize");
     diagnostics_->add("Colorize cloud", this, &ColorizeCloudNodelet::diagnose);
-    diag_timer_ = nh.createWallTimer(ros::WallDuration(1.0), [this](const ros::WallTimerEvent&) { diagnostics_->update(); });
+    diag_timer_ =
+        nh.createWallTimer(ros::WallDuration(1.0), [this](const ros::WallTimerEvent&) { diagnostics_->update(); });
   }
 
   // ---------------------------------------------------------------------------------------------
@@ -154,8 +156,9 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
     bool added = false;
     for (auto it = cam->images.begin(); it != cam->images.end();) {
       const sensor_msgs::ImageConstPtr& img = *it;
-      auto info = std::find_if(cam->infos.begin(), cam->infos.end(),
-                               [&](const sensor_msgs::CameraInfoConstPtr& i) { return i->header.stamp == img->header.stamp; });
+      auto info = std::find_if(cam->infos.begin(), cam->infos.end(), [&](const sensor_msgs::CameraInfoConstPtr& i) {
+        return i->header.stamp == img->header.stamp;
+      });
       if (info == cam->infos.end()) {
         ++it;
         continue;
@@ -235,8 +238,8 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
         const CameraInput::Frame* f = match(*c, stamp);
         if (!f) {
           ++c->stale;
-          c->last_problem = "no image within " + std::to_string(tolerance_) + " s of the cloud at " +
-                            std::to_string(stamp.toSec());
+          c->last_problem =
+              "no image within " + std::to_string(tolerance_) + " s of the cloud at " + std::to_string(stamp.toSec());
           continue;
         }
         ++c->matched;
@@ -261,9 +264,10 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
         std::lock_guard<std::mutex> lock(mutex_);
         ++p.camera->tf_failures;
         p.camera->last_problem = std::string("tf: ") + e.what();
-        NODELET_WARN_STREAM_THROTTLE(5.0, "ColorizeCloud: no transform " << p.frame_id << " <- "
-                                                                         << (msg->header.frame_id.empty() ? "<empty frame>" : msg->header.frame_id)
-                                                                         << " via " << fixed_frame_ << ": " << e.what());
+        NODELET_WARN_STREAM_THROTTLE(5.0, "ColorizeCloud: no transform "
+                                              << p.frame_id << " <- "
+                                              << (msg->header.frame_id.empty() ? "<empty frame>" : msg->header.frame_id)
+                                              << " via " << fixed_frame_ << ": " << e.what());
       }
     }
     std::vector<std::uint8_t> rgb(3 * n, 0);

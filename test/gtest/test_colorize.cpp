@@ -1,7 +1,5 @@
 // Colourising core: pinhole + plumb-bob projection, the depth-buffer occlusion rule, out-of-view
 // and multi-camera handling, and the fast implementation against the plain reference.
-#include "hdif/colorize.hpp"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -9,6 +7,8 @@
 #include <random>
 #include <stdexcept>
 #include <vector>
+
+#include "hdif/colorize.hpp"
 
 namespace hdif {
 namespace {
@@ -273,8 +273,8 @@ TEST(Colorizer, AgreesWithThePlainReference) {
   const ColorizeStats b = colorizeNaive(col.config(), xyz.data(), n, 3, frames, rgb_b.data(), sb.data());
   std::size_t same = 0;
   for (std::size_t i = 0; i < n; ++i)
-    same += sa[i] == sb[i] && (sa[i] != PointColour::kColoured ||
-                               (rgb_a[3 * i] == rgb_b[3 * i] && rgb_a[3 * i + 1] == rgb_b[3 * i + 1]));
+    same += sa[i] == sb[i] &&
+            (sa[i] != PointColour::kColoured || (rgb_a[3 * i] == rgb_b[3 * i] && rgb_a[3 * i + 1] == rgb_b[3 * i + 1]));
   // Float against double may flip a point exactly on a cell border or on the margin.
   EXPECT_GE(same, n - 3);
   EXPECT_GT(a.occluded, 10u);
