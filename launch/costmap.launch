@@ -12,6 +12,9 @@
   <arg name="map_frame" default="odom"/>
   <arg name="resolution" default="0.02" doc="local map cell [m]; must equal the training data's (sim: 0.05)"/>
   <arg name="config" default="$(find hdif)/config/costmap.yaml"/>
+  <arg name="overrides" default="" doc="YAML loaded into the node's namespace after config (experiments: costmap settings)"/>
+  <arg name="odom_wait" default="" doc="wall s to wait for odometry at a cloud's stamp ('': config's; lock-step: longer)"/>
+  <arg name="tf_timeout" default="" doc="wall s to wait for a cloud's transform ('': config's)"/>
   <arg name="output" default="screen"/>
 
   <node pkg="hdif" type="costmap_node" name="costmap_node" output="$(arg output)" required="false">
@@ -24,6 +27,9 @@
     <param name="map_frame" value="$(arg map_frame)"/>
     <param name="map/resolution" value="$(arg resolution)"/>
     <rosparam param="speeds" subst_value="true">$(arg speeds)</rosparam>
+    <param if="$(eval odom_wait != '')" name="odom_wait" value="$(arg odom_wait)"/>
+    <param if="$(eval tf_timeout != '')" name="tf_timeout" value="$(arg tf_timeout)"/>
+    <rosparam if="$(eval overrides != '')" command="load" file="$(arg overrides)"/>
     <remap from="points" to="$(arg points)"/>
     <remap from="odom" to="$(arg odom)"/>
   </node>

@@ -22,6 +22,7 @@
   <arg name="target_speed" default="3.5"/>
   <arg name="method" default="dense" doc="costmap inference: dense | patch"/>
   <arg name="overrides" default="" doc="YAML over config/hdif.yaml (experiments)"/>
+  <arg name="costmap_overrides" default="" doc="YAML into costmap_node's namespace after config/costmap.yaml (experiments)"/>
   <arg name="output" default="log"/>
 
   <include file="$(find hdif)/launch/sim.launch">
@@ -52,6 +53,12 @@
     <arg name="costmap_sync_every_n_clouds" value="$(arg costmap_every_n_clouds)" if="$(arg lockstep)"/>
     <arg name="method" value="$(arg method)"/>
     <arg name="overrides" value="$(arg overrides)"/>
+    <arg name="costmap_overrides" value="$(arg costmap_overrides)"/>
+    <!-- Lock-step: waiting costs nothing (the simulator waits too), so the nodes wait for their
+         inputs of a step rather than go on without them (a wait given up is a different run). -->
+    <arg name="lockstep_odom_wait" value="1.0" if="$(arg lockstep)"/>
+    <arg name="costmap_odom_wait" value="2.0" if="$(arg lockstep)"/>
+    <arg name="costmap_tf_timeout" value="2.0" if="$(arg lockstep)"/>
     <arg name="output" value="$(arg output)"/>
   </include>
 </launch>

@@ -28,6 +28,10 @@
   <arg name="lethal_height" default="0.5" doc="m; the paper: 0.5 on long courses, 1.5 short-scale"/>
   <arg name="target_speed" default="3.5"/>
   <arg name="rviz" default="false" doc="start rviz with config/rviz/hdif.rviz (apt install rviz)"/>
+  <arg name="costmap_overrides" default="" doc="YAML loaded into costmap_node's namespace after config/costmap.yaml"/>
+  <arg name="costmap_odom_wait" default="" doc="costmap_node ~odom_wait ('': config/costmap.yaml's)"/>
+  <arg name="costmap_tf_timeout" default="" doc="costmap_node ~tf_timeout ('': config/costmap.yaml's)"/>
+  <arg name="lockstep_odom_wait" default="0" doc="controller: wall s a tick waits for odometry at its stamp (lock-step simulation)"/>
   <arg name="output" default="screen"/>
 
   <node if="$(arg start_manager)" pkg="nodelet" type="nodelet" name="$(arg manager)" args="manager"
@@ -50,6 +54,7 @@
     <arg name="lethal_height" value="$(arg lethal_height)"/>
     <arg name="target_speed" value="$(arg target_speed)"/>
     <arg name="overrides" value="$(arg overrides)"/>
+    <arg name="lockstep_odom_wait" value="$(arg lockstep_odom_wait)"/>
     <arg name="output" value="$(arg output)"/>
   </include>
 
@@ -62,6 +67,9 @@
     <arg name="rate" value="$(arg costmap_rate)"/>
     <arg name="sync_every_n_clouds" value="$(arg costmap_sync_every_n_clouds)"/>
     <arg name="method" value="$(arg method)"/>
+    <arg name="overrides" value="$(arg costmap_overrides)"/>
+    <arg name="odom_wait" value="$(arg costmap_odom_wait)"/>
+    <arg name="tf_timeout" value="$(arg costmap_tf_timeout)"/>
     <arg name="output" value="$(arg output)"/>
   </include>
 

@@ -98,6 +98,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     }
     threads_ = std::max(1, pnh.param("threads", 1));
     seed_ = static_cast<uint64_t>(std::max(0, pnh.param("seed", 1)));
+    lockstep_odom_wait_ = std::max(0.0, pnh.param("lockstep_odom_wait", 0.0));
     rollouts_rate_ = pnh.param("rollouts_rate", 2.0);
     rollouts_shown_ = std::max(0, pnh.param("rollouts_shown", 16));
     steering_min_speed_ = pnh.param("steering_min_speed", 0.5);
@@ -469,6 +470,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   void onControl(const ros::TimerEvent&) {
     const ros::Time now = ros::Time::now();
     const double t = now.toSec();
+    if (lockstep_odom_wait_ > 0.0) waitForOdometry(now);
     if (have_last_tick_ && t < last_tick_) {
       // Time went backwards (a looping bag in sim time): the warm start is from another timeline.
       if (mppi_) mppi_->reset();
@@ -495,6 +497,20 @@ class MppiControllerNodelet : public nodelet::Nodelet {
       diagnostics_->force_update();  // a new reason to stop (or to go) is news now, not in a second
     } else {
       diagnostics_->update();
+    }
+  }
+
+  // Lock-step simulation (the simulator holds /clock until it has this tick's command): odometry
+  // stamped at the tick is published before the clock but on its own connection, so it may still
+  // be in flight; waiting for it (wall time, bounded) makes the tick's input the same on any load.
+  void waitForOdometry(const ros::Time& now) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(lockstep_odom_wait_);
+    while (ros::ok() && std::chrono::steady_clock::now() < deadline) {
+      {
+        std::lock_guard<std::mutex> lock(input_mutex_);
+        if (odom_ && odom_->header.stamp >= now) return;
+      }
+      std::this_thread::sleep_for(std::chrono::microseconds(200));
     }
   }
 
@@ -735,6 +751,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   double control_rate_ = 20.0;
   int threads_ = 1;
   uint64_t seed_ = 1;
+  double lockstep_odom_wait_ = 0.0;  // wall s a tick waits for odometry stamped at it; 0 = off
   double rollouts_rate_ = 2.0;
   int rollouts_shown_ = 16;
   double steering_min_speed_ = 0.5;

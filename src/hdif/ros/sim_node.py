@@ -19,6 +19,20 @@ does not depend on how loaded the machine is. A wait longer than ``~pace_timeout
 given up (counted in the result as ``pace_timeouts``); ``~pace_give_up_after`` of them in a row end
 the run, but not before ``~pace_startup_timeout`` wall seconds if the paced topic has never
 answered (the stack may still be loading its model on a busy machine).
+
+Lock-step is exact (the same trial gives the same trajectory on any load): the simulator
+publishes a step's messages, waits for the paced costmap, and only then advances ``/clock``, so a
+controller tick at that time sees the costmap and odometry of that step; it ticks where the
+controller's ROS timer does (``~control_period`` must be the controller's period: a sim-time
+timer fires at the first clock at or past each ``start + k * period``, start being the first
+clock) and waits for the command stamped with that clock (``hdif/ackermann_cmd``; Twist commands
+are ignored once an Ackermann one came, the stack sends each command as both). Before the first
+clock it waits for the stack's subscriptions and publishers, so no early message is lost and the
+controller's timer starts at the first clock (the start-up wait is ``~pace_startup_timeout``).
+The controller must not tick before it has the odometry of its tick (the MPPI nodelet's
+``~lockstep_odom_wait``). What still depends on timing is reported: ``pace_timeouts`` and
+``command_timeouts`` (waits given up) and ``tick_misses`` (a command for another clock than the
+expected tick) in the result; a run with any of them is not guaranteed to repeat.
 """
 
 from __future__ import annotations
@@ -108,15 +122,24 @@ class SimNode:
         # started); end the run (its result marked interrupted) rather than crawl on at one cloud per
         # timeout.
         self.pace_give_up_after = int(p("pace_give_up_after", 8))
+        # Wall seconds a lock-step tick waits for the controller's command before going on without it.
+        self.command_timeout = float(p("command_timeout", 10.0))
+        self.command_timeouts = 0
+        self.tick_misses = 0
+        self.ackermann_seen = False
+        self.cmd_stamp_ns = None  # the latest Ackermann command's stamp (lock-step: the tick it answers)
         self.clouds_sent = 0
+        self._pace_sub = None
         if self.pace_topic:
             # Any message type with a Header first (GridMap's info.header, OccupancyGrid, ...): the
             # stamp is read from the raw bytes (seq uint32, secs uint32, nsecs uint32) without
             # deserialising a whole map.
-            rospy.Subscriber(self.pace_topic, rospy.AnyMsg, self.on_paced, queue_size=5)
+            self._pace_sub = rospy.Subscriber(self.pace_topic, rospy.AnyMsg, self.on_paced, queue_size=5)
         self.trajectory = []
-        rospy.Subscriber("cmd_vel", Twist, self.on_twist, queue_size=1)
-        rospy.Subscriber("hdif/ackermann_cmd", AckermannDriveStamped, self.on_ackermann, queue_size=1)
+        self.sim_has_lidar = bool(p("lidar", True))
+        self._cmd_subs = [rospy.Subscriber("cmd_vel", Twist, self.on_twist, queue_size=1),
+                          rospy.Subscriber("hdif/ackermann_cmd", AckermannDriveStamped, self.on_ackermann,
+                                           queue_size=1)]
 
     def _publish_route(self, course):
         path = Path()
@@ -135,6 +158,8 @@ class SimNode:
 
     def on_twist(self, m: Twist):
         with self.lock:
+            if self.pace and self.ackermann_seen:  # the same command as the Ackermann one, which carries its tick
+                return
             self.cmd = (m.linear.x, m.angular.z, "twist")
             self.cmd_sim_t = self.sim.t
             self.cmd_seq += 1
@@ -144,6 +169,8 @@ class SimNode:
         with self.lock:
             self.cmd = (m.drive.speed, m.drive.steering_angle, "ackermann")
             self.cmd_sim_t = self.sim.t
+            self.ackermann_seen = True
+            self.cmd_stamp_ns = m.header.stamp.to_nsec()
             self.cmd_seq += 1
             self.changed.notify_all()
 
@@ -203,6 +230,8 @@ class SimNode:
         out = {"score": score.row(), "trajectory": [list(map(float, p)) for p in self.scorer.positions],
                "interventions": [{"t": iv.t, "reason": iv.reason, "x": iv.x, "y": iv.y, "what": iv.what} for iv in ivs],
                "pace_timeouts": self.pace_timeouts, "clouds_sent": self.clouds_sent}
+        if self.pace:
+            out.update(command_timeouts=self.command_timeouts, tick_misses=self.tick_misses)
         if interrupted:  # shut down before the course's end: what was driven so far, marked as such
             out.update(interrupted=True, sim_time_s=float(self.sim.t))
         tmp = self.result_file + ".tmp"
@@ -225,62 +254,141 @@ class SimNode:
 
     def _run(self) -> bool:
         """Step until the course is done (True, result written) or the node shuts down (False)."""
-        dt = self.sim.dt_ctrl
+        if self.pace:
+            return self._run_lockstep()
         wall0 = time.monotonic()
         sim0 = self.sim.t
-        last_score = -1.0
-        last_seq = -1
-        next_control = 0.0
         self.clock.publish(Clock(clock=rospy.Time.from_sec(self.t0 + self.sim.t)))
         while not rospy.is_shutdown():
-            if self.pace and self.sim.t >= next_control:
-                # Lock-step: once per control period, wait (wall time, at most 2 s) for a command
-                # newer than the last one used.
-                next_control = self.sim.t + self.control_period
-                deadline = time.monotonic() + 2.0
-                with self.lock:
-                    while not rospy.is_shutdown() and self.cmd_seq == last_seq and time.monotonic() < deadline:
-                        self.changed.wait(timeout=min(0.1, max(0.0, deadline - time.monotonic())))
-                    last_seq = self.cmd_seq
             speed, u, kind = self._command()
-            events = self.sim.step_twist(speed, u) if kind == "twist" else self.sim.step(speed, u)
-            if self.safety is not None:
-                iv = self.safety.update(events)
-                if iv is not None:
-                    events.append(iv)
-            self.scorer.observe(events)
+            events = self._step(speed, u, kind)
             self.clock.publish(Clock(clock=rospy.Time.from_sec(self.t0 + self.sim.t)))
             self.messages.on_events(events)
             if self.pace_topic:
-                for e in events:
-                    if isinstance(e, LidarScan):
-                        self.clouds_sent += 1
-                        if self.clouds_sent % self.pace_every == 0:
-                            self._wait_for_paced(self.t0 + e.t)
-            finished = self.safety is not None and self.safety.done
-            done = finished or (self.max_time > 0 and self.sim.t >= self.max_time)
-            if self.sim.t - last_score >= 1.0 and not done:
-                last_score = self.sim.t
-                self.publish_score(False)
-            if done:
-                score = self.publish_score(finished)
-                rospy.loginfo("sim_node: course finished at t=%.1f s:\n%s", self.sim.t, score.table())
-                if self.result_file:
-                    self.write_result(score)
-                if self.exit_when_done:
-                    time.sleep(1.0)  # let the latched score reach subscribers
-                    rospy.signal_shutdown("course finished")
-                    return True
-                while not rospy.is_shutdown():
-                    time.sleep(0.2)
+                self._pace_clouds(events)
+            if self._end_of_step():
                 return True
-            if self.rtf > 0 and not self.pace:
+            if self.rtf > 0:
                 target = wall0 + (self.sim.t - sim0) / self.rtf
                 delay = target - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
                 elif delay < -1.0:  # cannot keep up: do not try to catch up in a burst
                     wall0 = time.monotonic() - (self.sim.t - sim0) / self.rtf
+        return False
+
+    def _step(self, speed, u, kind):
+        events = self.sim.step_twist(speed, u) if kind == "twist" else self.sim.step(speed, u)
+        if self.safety is not None:
+            iv = self.safety.update(events)
+            if iv is not None:
+                events.append(iv)
+        self.scorer.observe(events)
+        return events
+
+    def _pace_clouds(self, events):
+        for e in events:
+            if isinstance(e, LidarScan):
+                self.clouds_sent += 1
+                if self.clouds_sent % self.pace_every == 0:
+                    self._wait_for_paced(self.t0 + e.t)
+
+    def _end_of_step(self) -> bool:
+        """Scores every simulated second; at the course's end (or max_time) writes the result."""
+        finished = self.safety is not None and self.safety.done
+        done = finished or (self.max_time > 0 and self.sim.t >= self.max_time)
+        if self.sim.t - self._last_score >= 1.0 and not done:
+            self._last_score = self.sim.t
+            self.publish_score(False)
+        if not done:
+            return False
+        score = self.publish_score(finished)
+        rospy.loginfo("sim_node: course finished at t=%.1f s:\n%s", self.sim.t, score.table())
+        if self.result_file:
+            self.write_result(score)
+        if self.exit_when_done:
+            time.sleep(1.0)  # let the latched score reach subscribers
+            rospy.signal_shutdown("course finished")
+            return True
+        while not rospy.is_shutdown():
+            time.sleep(0.2)
+        return True
+
+    _last_score = -1.0
+
+    def _wait_for_stack(self):
+        """Lock-step start: before the first clock, until every node that takes part is connected
+        (clouds and odometry subscribed, the paced topic and the commands advertised), so the
+        controller's sim-time timer starts at the first clock and no early message is lost."""
+        deadline = time.monotonic() + self.pace_startup_timeout
+        while not rospy.is_shutdown() and time.monotonic() < deadline:
+            ready = (self.pubs["odom"].get_num_connections() > 0
+                     and (not self.sim_has_lidar or self.pubs["points"].get_num_connections() > 0)
+                     and (self._pace_sub is None or self._pace_sub.get_num_connections() > 0)
+                     and any(s.get_num_connections() > 0 for s in self._cmd_subs))
+            if ready:
+                # A connection shows that a node advertised; its timer is made right after.
+                time.sleep(0.5)
+                return True
+            time.sleep(0.05)
+        rospy.logwarn("sim_node: the stack did not connect within %.0f s; starting anyway (this run may not "
+                      "repeat exactly)", self.pace_startup_timeout)
+        return False
+
+    def _wait_for_command(self, stamp_ns: int, last_seq: int) -> int:
+        """Lock-step tick: wait (wall, ``~command_timeout``) for the command stamped ``stamp_ns``.
+        Returns the command sequence number now in use."""
+        deadline = time.monotonic() + self.command_timeout
+        # A stack that publishes Ackermann commands is waited for on those (they carry the tick).
+        ackermann = self._cmd_subs[1].get_num_connections() > 0
+        with self.lock:
+            def answered():
+                if ackermann or self.ackermann_seen:
+                    return self.cmd_stamp_ns is not None and self.cmd_stamp_ns >= stamp_ns
+                return self.cmd_seq != last_seq
+            while not rospy.is_shutdown() and not answered() and time.monotonic() < deadline:
+                self.changed.wait(timeout=min(0.1, max(0.0, deadline - time.monotonic())))
+            ok = answered()
+            if ok and self.ackermann_seen and self.cmd_stamp_ns != stamp_ns:
+                self.tick_misses += 1
+            if ok:
+                # Freshness from the tick, not from the arrival time.
+                self.cmd_sim_t = (stamp_ns - self._t0_ns) * 1e-9 if self.ackermann_seen else self.sim.t
+            seq = self.cmd_seq
+        if not ok and not rospy.is_shutdown():
+            self.command_timeouts += 1
+            rospy.logwarn_throttle(10.0, f"sim_node: no command for the tick at {stamp_ns * 1e-9:.3f} within "
+                                         f"{self.command_timeout} s; going on ({self.command_timeouts} timeouts)")
+        return seq
+
+    def _run_lockstep(self) -> bool:
+        """Lock-step: messages of a step, the paced costmap, then the clock; a tick where the
+        controller's timer fires waits for its command (module docstring)."""
+        period_ns = int(round(self.control_period * 1e9))
+        clock = rospy.Time.from_sec(self.t0 + self.sim.t)
+        self._t0_ns = rospy.Time.from_sec(self.t0).to_nsec()
+        self._wait_for_stack()
+        self.clock.publish(Clock(clock=clock))
+        # roscpp's sim-time timer made before the first clock fires at that clock (a jump) and
+        # then every period from it; the first clock is the start of the controller's schedule.
+        next_tick = clock.to_nsec()
+        last_seq = -1
+        while not rospy.is_shutdown():
+            now_ns = clock.to_nsec()
+            if now_ns >= next_tick:
+                last_seq = self._wait_for_command(now_ns, last_seq)
+                next_tick += period_ns  # roscpp: the next expected time is the last one + period
+                if next_tick + period_ns < now_ns:
+                    next_tick = now_ns
+            speed, u, kind = self._command()
+            events = self._step(speed, u, kind)
+            self.messages.on_events(events)
+            if self.pace_topic:
+                self._pace_clouds(events)
+            clock = rospy.Time.from_sec(self.t0 + self.sim.t)
+            self.clock.publish(Clock(clock=clock))
+            if self._end_of_step():
+                return True
         return False
 
 
