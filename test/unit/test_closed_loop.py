@@ -44,7 +44,7 @@ def test_a_result_of_other_settings_under_the_same_name_is_set_aside_not_lost(tm
     tdir = tmp_path / "trials"
     tdir.mkdir()
     f = tdir / f"{lockstep.name}.json"
-    base = dict(fake_result([(0, 0), (10, 0)]), course_sha256=cl.course_digest("grass_patch"))
+    base = dict(fake_result([(0, 0), (10, 0)]), code_sha256=cl.code_digest(), course_sha256=cl.course_digest("grass_patch"))
     f.write_text(json.dumps(dict(base, settings_hash=lockstep.settings_hash())))
     cl._set_aside(f, wallclock.settings_hash())  # what a run of the wall-clock trial does before writing
     f.write_text(json.dumps(dict(base, settings_hash=wallclock.settings_hash())))
@@ -56,7 +56,7 @@ def test_a_report_over_a_subset_keeps_the_other_courses_cached_rows(tmp_path):
     a, b, c = (cl.Trial(course, "baseline", 1) for course in ("grass_patch", "gravel_border", "concrete_loop"))
     (tmp_path / "trials").mkdir()
     (tmp_path / "trials" / f"{a.name}.json").write_text(json.dumps(dict(
-        fake_result([(0, 0), (10, 0)]), settings_hash=a.settings_hash(), course_sha256=cl.course_digest(a.course))))
+        fake_result([(0, 0), (10, 0)]), settings_hash=a.settings_hash(), code_sha256=cl.code_digest(), course_sha256=cl.course_digest(a.course))))
     just_run = fake_result([(0, 0), (20, 0)])
     pairs = cl.with_cached([(b, just_run)], [a, b, c], tmp_path)  # c was never run: left out
     assert [t for t, _ in pairs] == [a, b]
@@ -96,7 +96,7 @@ def test_cached_trial_is_not_rerun_but_a_changed_one_is(tmp_path):
     t = cl.Trial("grass_patch", "baseline", 3)
     (tmp_path / "trials").mkdir()
     cached = dict(fake_result([(0, 0), (110, 0)]), settings_hash=t.settings_hash(),
-                  course_sha256=cl.course_digest(t.course))
+                  code_sha256=cl.code_digest(), course_sha256=cl.course_digest(t.course))
     (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(cached))
     assert cl.run_trial(t, tmp_path, port=1, quiet=True)["settings_hash"] == t.settings_hash()
     # Same settings, but driven on another version of the course file: not reused.
@@ -119,3 +119,47 @@ def test_cached_trial_is_not_rerun_but_a_changed_one_is(tmp_path):
 def test_mean_std_ignores_nan():
     assert cl.mean_std([1.0, 3.0, float("nan")]) == "2.000 ± 1.414"
     assert cl.mean_std([]) == "-"
+
+
+def test_code_digest_follows_the_sources_not_the_docs(tmp_path):
+    for rel, text in (("src/hdif/sim/world.py", "x = 1\n"), ("src/core/mppi.cpp", "int a;\n"),
+                      ("launch/demo.launch", "<launch/>\n"), ("config/hdif.yaml", "a: 1\n"),
+                      ("config/courses/c.yaml", "b: 2\n"), ("docs/results.md", "# r\n"),
+                      ("test/unit/test_x.py", "y = 2\n")):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    rel_files = {f.relative_to(tmp_path).as_posix() for f in cl.code_files(tmp_path)}
+    assert "docs/results.md" not in rel_files and "test/unit/test_x.py" not in rel_files
+    assert {"src/hdif/sim/world.py", "src/core/mppi.cpp", "launch/demo.launch", "config/hdif.yaml"} <= rel_files
+    d0 = cl.code_digest(tmp_path, fresh=True)
+    assert cl.code_digest(tmp_path) == d0  # cached within a process
+    (tmp_path / "docs/results.md").write_text("# other\n")
+    (tmp_path / "test/unit/test_x.py").write_text("y = 3\n")
+    assert cl.code_digest(tmp_path, fresh=True) == d0
+    for rel in ("src/hdif/sim/world.py", "src/core/mppi.cpp", "launch/demo.launch", "config/hdif.yaml"):
+        before = cl.code_digest(tmp_path, fresh=True)
+        (tmp_path / rel).write_text((tmp_path / rel).read_text() + " ")
+        assert cl.code_digest(tmp_path, fresh=True) != before, rel
+    before = cl.code_digest(tmp_path, fresh=True)
+    (tmp_path / "src/hdif/sim/new_module.py").write_text("")  # a new module counts too
+    assert cl.code_digest(tmp_path, fresh=True) != before
+
+
+def test_a_trial_driven_by_other_code_is_stale_never_reused(tmp_path, capsys):
+    t = cl.Trial("grass_patch", "baseline", 4)
+    (tmp_path / "trials").mkdir()
+    old = dict(fake_result([(0, 0), (110, 0)]), settings_hash=t.settings_hash(),
+               course_sha256=cl.course_digest(t.course), code_sha256="0" * 16)
+    (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(old))
+    assert cl.cached_result(t, tmp_path) is None
+    assert cl.stale_result(t, tmp_path)["code_sha256"] == "0" * 16
+    assert cl.run_trials([t], tmp_path, report_only=True) == []
+    err = capsys.readouterr().err
+    assert "driven by other code" in err and t.name in err
+    # The same row without any code digest (from before it was recorded) is stale too.
+    (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps({k: v for k, v in old.items() if k != "code_sha256"}))
+    assert cl.cached_result(t, tmp_path) is None and cl.stale_result(t, tmp_path) is not None
+    fresh = dict(old, code_sha256=cl.code_digest())
+    (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(fresh))
+    assert cl.stale_result(t, tmp_path) is None
+    assert [r["code_sha256"] for _, r in cl.run_trials([t], tmp_path, report_only=True)] == [cl.code_digest()]

@@ -161,6 +161,39 @@ def course_digest(course: str) -> str:
     return hashlib.sha256(resolve_course_path(course).read_bytes()).hexdigest()[:16]
 
 
+# Everything besides the settings, the model and the course that can change how a trial drives:
+# the Python package (simulator, costmap node, inference), the C++ planner and its ROS glue, the
+# node scripts, launch files, dynamic_reconfigure and message definitions, and the config YAMLs
+# (planner, costmap, robots, sensor profiles; the course files are digested on their own too).
+# docs/, test/, bench/ and tools/ are not in it: they cannot change a trial.
+CODE_PATTERNS = ("src/hdif/**/*.py", "src/core/**/*.cpp", "src/nodelets/**/*.cpp", "include/hdif/**/*.hpp",
+                 "scripts/*", "launch/*.launch", "cfg/*.cfg", "msg/*.msg", "config/**/*.yaml",
+                 "CMakeLists.txt", "nodelet_plugins.xml")
+
+
+def code_files(root: Path | None = None) -> list[Path]:
+    """The files :func:`code_digest` covers, sorted by path relative to the repository."""
+    root = Path(root) if root is not None else repo_root()
+    files = {f for pattern in CODE_PATTERNS for f in root.glob(pattern) if f.is_file() and "__pycache__" not in f.parts}
+    return sorted(files, key=lambda f: f.relative_to(root).as_posix())
+
+
+_CODE_DIGESTS: dict = {}
+
+
+def code_digest(root: Path | None = None, fresh: bool = False) -> str:
+    """Digest of :data:`CODE_PATTERNS`' files (names and bytes): part of a cached trial's key, so a
+    row driven by other code is never reused. Computed once per process and root (``fresh``: again)."""
+    root = Path(root).resolve() if root is not None else repo_root()
+    if fresh or root not in _CODE_DIGESTS:
+        h = hashlib.sha256()
+        for f in code_files(root):
+            h.update(f.relative_to(root).as_posix().encode() + b"\0")
+            h.update(hashlib.sha256(f.read_bytes()).digest())
+        _CODE_DIGESTS[root] = h.hexdigest()[:16]
+    return _CODE_DIGESTS[root]
+
+
 class TrialError(RuntimeError):
     pass
 
@@ -252,7 +285,7 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
                          f"{wall:.0f} s wall; partial result in {partial}")
     raw.unlink()
     res.update(wall_s=wall, settings_hash=h, trial=asdict(trial), command=cmd, model_sha256=model_digest(model),
-               course_sha256=course_digest(trial.course))
+               course_sha256=course_digest(trial.course), code_sha256=code_digest())
     _set_aside(result_file, h)
     tmp = result_file.with_suffix(".tmp")
     tmp.write_text(json.dumps(res))
@@ -275,9 +308,10 @@ def _set_aside(result_file: Path, settings_hash: str) -> None:
             os.replace(result_file, result_file.with_name(f"{result_file.stem}.{old}.json"))
 
 
-def _cached(trial: Trial, out: Path):
-    """The cached result of exactly this trial's settings, course file and weights, or None (the
-    latest result under the trial's name, or one set aside under its settings hash)."""
+def _cached(trial: Trial, out: Path, stale: bool = False):
+    """The cached result of exactly this trial's settings, course file, weights and code, or None
+    (the latest result under the trial's name, or one set aside under its settings hash).
+    ``stale``: instead, one that matches in all but the code (driven by older code), or None."""
     h = trial.settings_hash()
     tdir = out.resolve() / "trials"
     for f in (tdir / f"{trial.name}.json", tdir / f"{trial.name}.{h}.json"):
@@ -285,8 +319,15 @@ def _cached(trial: Trial, out: Path):
             res = json.loads(f.read_text())
             if (res.get("settings_hash") == h and res.get("course_sha256") == course_digest(trial.course)
                     and res.get("model_sha256", "") == model_digest(trial_model(trial))):
-                return res
+                if (res.get("code_sha256") == code_digest()) != stale:
+                    return res
     return None
+
+
+def stale_result(trial: Trial, out: Path):
+    """A cached result of this trial's settings, course and model driven by other code (or by code
+    from before the digest was recorded), or None: never reused, only named."""
+    return _cached(trial, out, stale=True)
 
 
 def cached_result(trial: Trial, out: Path):
@@ -304,7 +345,7 @@ def cached_result(trial: Trial, out: Path):
             return None
         res.update(wall_s=float("nan"), settings_hash=trial.settings_hash(), trial=asdict(trial), adopted=True,
                    course_sha256=course_digest(trial.course),
-                   model_sha256=model_digest(trial_model(trial)))
+                   model_sha256=model_digest(trial_model(trial)), code_sha256=code_digest())
         f.write_text(json.dumps(res))
         raw.unlink()
         return res
@@ -317,7 +358,12 @@ def run_trials(trials, out: Path, jobs: int = 2, force: bool = False, base_port:
     ``report_only``: only the cached ones (the missing ones are named on stderr)."""
     if report_only:
         pairs = [(t, cached_result(t, out)) for t in trials]
-        missing = [t.name for t, r in pairs if r is None]
+        stale = [t.name for t, r in pairs if r is None and stale_result(t, out) is not None]
+        missing = [t.name for t, r in pairs if r is None and t.name not in stale]
+        if stale:
+            print(f"[closed-loop] --report-only: {len(stale)} of {len(trials)} cached trials were driven by other "
+                  f"code than the current (code digest {code_digest()}), left out: {', '.join(stale)}",
+                  file=sys.stderr, flush=True)
         if missing:
             print(f"[closed-loop] --report-only: {len(missing)} of {len(trials)} trials not run yet, left out: "
                   f"{', '.join(missing)}", file=sys.stderr, flush=True)
@@ -593,10 +639,16 @@ def with_cached(pairs, report_trials, out: Path):
     with the other courses' cached rows still in it, not without them."""
     done = {t: r for t, r in pairs}
     out_pairs = []
+    stale = []
     for t in report_trials:
         r = done.pop(t) if t in done else cached_result(t, out)
         if r is not None:
             out_pairs.append((t, r))
+        elif stale_result(t, out) is not None:
+            stale.append(t.name)
+    if stale:
+        print(f"[closed-loop] {len(stale)} cached trials driven by other code than the current left out of the "
+              f"report (rerun them): {', '.join(stale)}", file=sys.stderr, flush=True)
     return out_pairs + list(done.items())
 
 
