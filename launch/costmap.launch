@@ -27,8 +27,10 @@
     <param name="map_frame" value="$(arg map_frame)"/>
     <param name="map/resolution" value="$(arg resolution)"/>
     <rosparam param="speeds" subst_value="true">$(arg speeds)</rosparam>
-    <param if="$(eval odom_wait != '')" name="odom_wait" value="$(arg odom_wait)"/>
-    <param if="$(eval tf_timeout != '')" name="tf_timeout" value="$(arg tf_timeout)"/>
+    <!-- rosparam, not param: roslaunch applies a node's <param>s after all its <rosparam>s, and the
+         overrides below must win over these too. -->
+    <rosparam if="$(eval odom_wait != '')" subst_value="true">odom_wait: $(arg odom_wait)</rosparam>
+    <rosparam if="$(eval tf_timeout != '')" subst_value="true">tf_timeout: $(arg tf_timeout)</rosparam>
     <rosparam if="$(eval overrides != '')" command="load" file="$(arg overrides)"/>
     <remap from="points" to="$(arg points)"/>
     <remap from="odom" to="$(arg odom)"/>

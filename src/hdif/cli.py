@@ -23,12 +23,12 @@ COMMANDS = {
     "eval": ("hdif.learning.evaluate", "evaluate checkpoints on a data set: the paper's MSE table, models.csv, plots"),
     "experiment": ("hdif.experiments.learning", "rerun a whole experiment: learning, transfer (hdif.experiments.learning); speed, "
                                        "short-scale, large-scale, speed-aware, dense-vs-patch, weights, "
-                                       "transfer-loop, footprint, map-edge (hdif.experiments.closed_loop, docs/results.md)"),
+                                       "transfer-loop, footprint, map-edge, tune (hdif.experiments.closed_loop, docs/results.md)"),
 }
 
 # `hdif experiment NAME` for these runs closed-loop trials through ROS (hdif.experiments.closed_loop).
 CLOSED_LOOP = ("speed", "short-scale", "large-scale", "speed-aware", "dense-vs-patch", "weights", "transfer-loop",
-               "footprint", "map-edge")
+               "footprint", "map-edge", "tune")
 
 
 def usage() -> str:

@@ -34,7 +34,7 @@ def test_trial_row_and_summary():
     s = {r["stack"]: r for r in cl.summary(rows + [dict(rows[1], seed=2)])}
     assert s["hdif[w10]"]["trials"] == 2 and s["hdif[w10]"]["interventions"] == 2
     assert s["hdif[w10]"]["reasons"] == "waypoint_missed 2"
-    assert s["baseline"]["cte"].startswith("0.167 ± 0.000")
+    assert s["baseline"]["cte"] == "0.167 (n=1)"
 
 
 def test_a_result_of_other_settings_under_the_same_name_is_set_aside_not_lost(tmp_path):
@@ -163,3 +163,88 @@ def test_a_trial_driven_by_other_code_is_stale_never_reused(tmp_path, capsys):
     (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(fresh))
     assert cl.stale_result(t, tmp_path) is None
     assert [r["code_sha256"] for _, r in cl.run_trials([t], tmp_path, report_only=True)] == [cl.code_digest()]
+
+
+class _FakeLaunch:
+    """Stands in for roslaunch: records the command and writes the result sim_node would."""
+    commands = []
+
+    def __init__(self, cmd, **kwargs):
+        _FakeLaunch.commands.append(cmd)
+        args = dict(c.split(":=", 1) for c in cmd if ":=" in c)
+        with open(args["result_file"], "w") as f:
+            json.dump(fake_result([(0, 0), (110, 0)]), f)
+        self.pid = 0
+
+    def wait(self, timeout=None):
+        return 0
+
+
+def test_trial_overrides_reach_the_launch_and_the_code_digest_the_result(tmp_path, monkeypatch):
+    monkeypatch.setattr(cl.subprocess, "Popen", _FakeLaunch)
+    monkeypatch.setattr(cl, "port_in_use", lambda port: False)
+    t = cl.Trial("grass_patch", "hdif", 7, mppi=(("learned_weight", 3.0),),
+                 costmap=(("map/resolution", 0.05), ("max_points", 1000)))
+    res = cl.run_trial(t, tmp_path, port=1, quiet=True, attempts=1)
+    args = dict(c.split(":=", 1) for c in _FakeLaunch.commands[-1] if ":=" in c)
+    import yaml
+    assert yaml.safe_load(open(args["overrides"])) == {"mppi_controller": {"learned_weight": 3.0}}
+    assert yaml.safe_load(open(args["costmap_overrides"])) == {"max_points": 1000, "map": {"resolution": 0.05}}
+    assert res["code_sha256"] == cl.code_digest()
+    assert [list(kv) for kv in res["trial"]["costmap"]] == [["map/resolution", 0.05], ["max_points", 1000]]
+    # Without costmap settings no file is passed, and the settings hash is the one from before the field.
+    plain = cl.Trial("grass_patch", "hdif", 7, mppi=(("learned_weight", 3.0),))
+    cl.run_trial(plain, tmp_path, port=1, quiet=True, attempts=1)
+    args = dict(c.split(":=", 1) for c in _FakeLaunch.commands[-1] if ":=" in c)
+    assert args["costmap_overrides"] == ""
+    assert plain.settings_hash() != t.settings_hash()
+
+
+def test_settings_hash_of_a_trial_without_costmap_settings_is_unchanged():
+    # The hash older cached trials carry: the dataclass without the costmap field.
+    import dataclasses
+    import hashlib
+    t = cl.Trial("grass_patch", "baseline", 1, mppi=(("learned_weight", 10.0),))
+    d = dataclasses.asdict(t)
+    for k in ("lockstep", "real_time_factor", "costmap"):
+        del d[k]
+    assert t.settings_hash() == hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def test_tuning_grid_parses_every_combination():
+    grid = cl.parse_grid(["learned_weight=3,10", "speed_aware=true,false"], "--mppi")
+    assert grid == [("learned_weight", [3, 10]), ("speed_aware", [True, False])]
+    settings = cl.grid_settings(grid, cl.parse_grid(["max_points=1000"], "--costmap"))
+    assert len(settings) == 4
+    assert settings[0] == ({"learned_weight": 3, "speed_aware": True}, {"max_points": 1000})
+    assert cl.grid_settings([], []) == [({}, {})]
+    assert cl.setting_tag({"learned_weight": 3}, {"map/resolution": 0.05}) == "learned_weight3_costmap.map-resolution0.05"
+    for bad in (["learned_weight"], ["=3"], ["k="], ["k=[1,2"], ["k=1", "k=2"]):
+        with pytest.raises(SystemExit, match="tune"):
+            cl.parse_grid(bad, "--mppi")
+    with pytest.raises(SystemExit, match="demo.launch"):  # set by the launch itself, an override cannot
+        cl.main_tune(["--costmap", "map/resolution=0.1", "--report-only"])
+
+
+def test_reported_experiments_refuse_the_tuning_seeds_and_tune_refuses_the_rest():
+    from types import SimpleNamespace
+    a = SimpleNamespace(trials=5, jobs=1, first_seed=1)
+    assert cl._seeds(a) == [1, 2, 3, 4, 5]
+    with pytest.raises(SystemExit, match="tuning set"):
+        cl._seeds(a, tuning=True)
+    a.first_seed = 998  # 998..1002 reaches into the tuning set
+    with pytest.raises(SystemExit, match="tuning set"):
+        cl._seeds(a)
+    a.first_seed = cl.TUNING_FIRST_SEED
+    assert cl._seeds(a, tuning=True)[0] == 1001
+    with pytest.raises(SystemExit, match="tuning set"):
+        cl.main_short_scale(["--first-seed", "1001", "--report-only"])
+
+
+def test_mean_ci_is_the_student_t_interval():
+    # n = 5, mean 3, sample std sqrt(2.5): half-width t(0.975, 4) * sqrt(2.5) / sqrt(5) = 2.776 * 0.7071
+    text = cl.mean_ci([1.0, 2.0, 3.0, 4.0, 5.0])
+    assert text == "3.000 [1.037, 4.963]"
+    assert cl.mean_ci([2.0]) == "2.000 (n=1)" and cl.mean_ci([float("nan")]) == "-"
+    lo, hi = cl.t_interval([1.0, 1.0, 1.0])
+    assert lo == hi == 1.0

@@ -75,6 +75,9 @@ class Trial:
     target_speed: float = 3.5
     model: str = ""
     mppi: tuple = ()  # sorted (key, value) pairs over config/hdif.yaml's mppi_controller section
+    # sorted (key, value) pairs loaded into costmap_node's private namespace after config/costmap.yaml
+    # ("a/b" keys nest: map/resolution)
+    costmap: tuple = ()
     max_time: float = 0.0  # simulated s; 0 = 2 x course length / speed + 60
     costmap_every_n_clouds: int = 2
     lockstep: bool = True  # False: against the wall clock at real_time_factor (inference time matters)
@@ -84,14 +87,23 @@ class Trial:
     @property
     def name(self) -> str:
         t = f"_{self.tag}" if self.tag else ""
-        return f"{self.course}_{self.stack}{t}_s{self.seed}"
+        return f"{course_label(self.course)}_{self.stack}{t}_s{self.seed}"
 
     def settings_hash(self) -> str:
         d = asdict(self)
-        for k, default in (("lockstep", True), ("real_time_factor", 1.0)):  # added later: keep older hashes
+        for k, default in (("lockstep", True), ("real_time_factor", 1.0), ("costmap", ())):  # added later: keep older hashes
             if d[k] == default:
                 del d[k]
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def course_label(course: str) -> str:
+    """The name files about a course are called by: the course's name, or for a course given as a
+    path (path/to/mine.yaml) the file's stem (mine), so no file name carries a path."""
+    c = str(course)
+    if "/" in c or c.endswith((".yaml", ".yml")):
+        return Path(c).stem or "course"
+    return c
 
 
 def cross_track(trajectory, start, goal):
@@ -194,6 +206,18 @@ def code_digest(root: Path | None = None, fresh: bool = False) -> str:
     return _CODE_DIGESTS[root]
 
 
+def nested_params(pairs) -> dict:
+    """(key, value) pairs as a rosparam dict; 'a/b' keys nest ({'a': {'b': value}})."""
+    out: dict = {}
+    for key, value in pairs:
+        *path, leaf = str(key).split("/")
+        d = out
+        for part in path:
+            d = d.setdefault(part, {})
+        d[leaf] = value
+    return out
+
+
 class TrialError(RuntimeError):
     pass
 
@@ -237,6 +261,9 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
     if trial.stack == "hdif-fixed-speed":
         mppi["speed_aware"] = False
     overrides.write_text(yaml.safe_dump({"mppi_controller": mppi}) if mppi else "{}\n")
+    costmap_overrides = tdir / f"{trial.name}.costmap.yaml"
+    if trial.costmap:
+        costmap_overrides.write_text(yaml.safe_dump(nested_params(trial.costmap)))
     course = load_course(trial.course)
     # Bounded: twice the course's nominal time (+1 min). On Green's overgrown half both stacks are
     # stopped every few metres (1 m vegetation above the 0.5 m lethal height) and would otherwise
@@ -249,7 +276,8 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
            f"lethal_height:={trial.lethal_height}", f"target_speed:={trial.target_speed}", f"max_time:={max_time:.0f}",
            f"costmap_every_n_clouds:={trial.costmap_every_n_clouds}", f"result_file:={raw}",
            f"lockstep:={'true' if trial.lockstep else 'false'}", f"real_time_factor:={trial.real_time_factor}",
-           f"overrides:={overrides if mppi else ''}"]
+           f"overrides:={overrides if mppi else ''}",
+           f"costmap_overrides:={costmap_overrides if trial.costmap else ''}"]
     if port_in_use(port):  # a master left over from an interrupted run would mix two stacks
         raise TrialError(f"{trial.name}: port {port} is in use (a ROS master left running? `pkill rosmaster`)")
     env = dict(os.environ, ROS_MASTER_URI=f"http://localhost:{port}", PYTHONUNBUFFERED="1")
@@ -414,6 +442,32 @@ def mean_std(values) -> str:
     return f"{v.mean():.3f} ± {v.std(ddof=1) if len(v) > 1 else 0.0:.3f}"
 
 
+def mean_ci(values, level: float = 0.95) -> str:
+    """'mean [lo, hi]': the mean with its Student-t interval (n - 1 degrees of freedom) at ``level``;
+    'mean (n=1)' for one value, '-' for none. NaN values are left out."""
+    v = np.asarray([x for x in values if x is not None and not (isinstance(x, float) and math.isnan(x))], float)
+    if len(v) == 0:
+        return "-"
+    if len(v) == 1:
+        return f"{v[0]:.3f} (n=1)"
+    lo, hi = t_interval(v, level)
+    return f"{v.mean():.3f} [{lo:.3f}, {hi:.3f}]"
+
+
+def t_interval(values, level: float = 0.95) -> tuple:
+    """(lo, hi) of the Student-t interval of the mean of ``values`` (at least two)."""
+    from scipy import stats
+
+    v = np.asarray(values, float)
+    half = stats.t.ppf(0.5 + level / 2, len(v) - 1) * v.std(ddof=1) / math.sqrt(len(v))
+    return float(v.mean() - half), float(v.mean() + half)
+
+
+CI_NOTE = ("Intervals: mean [95 % Student-t interval of the mean over the seeds, n - 1 degrees of freedom]; a row "
+           "with fewer than 5 seeds is too few for a claim. Claims from these tables are measured ranges over "
+           "these seeds, not more.")
+
+
 def _what_sum(rows) -> str:
     """' (stone 12, tree 1)' over rows' collided_with, or ''."""
     counts: dict = {}
@@ -437,8 +491,9 @@ def summary(rows, by=("course", "stack")) -> list[dict]:
                                          for k in ("waypoint_missed", "collision", "damage", "stuck")
                                          if sum(r[k] for r in rs)),
                     "completed": sum(bool(r["completed"]) for r in rs),
-                    "cte": mean_std([r["cte_mean_m"] for r in rs]),
-                    "roughness": mean_std([r["roughness"] for r in rs]),
+                    "cte": mean_ci([r["cte_mean_m"] for r in rs]),
+                    "roughness": mean_ci([r["roughness"] for r in rs]),
+                    "interventions_ci": mean_ci([r["interventions"] for r in rs]),
                     "distance": float(np.mean([r["distance_m"] for r in rs])),
                     "time": float(np.mean([r["time_s"] for r in rs])),
                     "wall": float(np.sum([r["wall_s"] for r in rs]))})
@@ -454,8 +509,8 @@ def md_table(header, rows) -> str:
 def stack_table(summ) -> str:
     """Per (course, stack): trials, CTE and ride roughness (mean ± std over trials), interventions
     (total, by reason) and mean time."""
-    return md_table(["course", "stack", "trials", "CTE to the straight line (m)", "ride roughness (IMU cost/m)",
-                     "interventions", "time (s)"],
+    return md_table(["course", "stack", "trials", "CTE to the straight line (m), mean [95 % t-interval]",
+                     "ride roughness (IMU cost/m), mean [95 % t-interval]", "interventions", "time (s)"],
                     [[s["course"], s["stack"], s["trials"], s["cte"], s["roughness"],
                       f"{s['interventions']}" + (f" ({s['reasons']})" if s["reasons"] else ""), f"{s['time']:.0f}"]
                      for s in summ])
@@ -487,7 +542,7 @@ def trajectory_figures(pairs, docs: Path, experiment: str) -> list[Path]:
         trajs = [res["trajectory"] for _, res in items]
         labels = [f"{t.stack}{'[' + t.tag + ']' if t.tag else ''} s{t.seed}" for t, _ in items]
         ivs = [SimpleNamespace(**iv) for _, res in items for iv in res.get("interventions", [])]
-        path = docs / "results" / f"{experiment}_{course}.png"
+        path = docs / "results" / f"{experiment}_{course_label(course)}.png"
         path.parent.mkdir(parents=True, exist_ok=True)
         course_picture(world, str(path), trajectories=trajs, interventions=ivs, labels=labels,
                        title=f"{experiment}: {course}")
@@ -500,7 +555,10 @@ def write_report(experiment: str, docs: Path, intro: str, tables: list[str], pai
     rows = [trial_row(t, r) for t, r in pairs]
     write_csv(docs / "results" / f"{experiment.replace('-', '_')}.csv", rows)
     seeds = sorted({t.seed for t, _ in pairs})
-    text = [f"# `hdif experiment {experiment}`", "", intro, "", *sum(([t, ""] for t in tables), []),
+    few = sorted({f"{t.course}/{t.stack}" for t, _ in pairs
+                  if sum(1 for u, _ in pairs if (u.course, u.stack, u.tag) == (t.course, t.stack, t.tag)) < 5})
+    text = [f"# `hdif experiment {experiment}`", "", intro, "", *sum(([t, ""] for t in tables), []), CI_NOTE,
+            *([f"Fewer than 5 seeds: {', '.join(few)}.", ""] if few else [""]),
             f"Per-trial rows: `docs/results/{experiment.replace('-', '_')}.csv`.",
             *(f"![{p.stem}]({p.name})" for p in figures), "",
             f"Command: `hdif experiment {experiment} {' '.join(shlex.quote(a) for a in argv)}`; seeds {seeds}; "
@@ -539,7 +597,10 @@ def _parser(name: str, doc: str, trials: int, seeds0: int = 1) -> argparse.Argum
 
 
 # The planner settings every closed-loop experiment uses, for both stacks (the paper: K_g "found
-# empirically"; chosen with `hdif experiment weights`, docs/results.md). The shipped model's costs
+# empirically"). Where tuned: learned_weight 10 was chosen with `hdif experiment weights` on
+# grass_patch seed 1, a reported trial, before the tuning set existed (docs/results.md); to be
+# re-chosen on the tuning set (TUNING_COURSES, seeds TUNING_FIRST_SEED+) with
+# `hdif experiment tune --mppi learned_weight=1,3,10` (docs/results/tuning.md). The shipped model's costs
 # separate terrains by only ~0.03 (smooth dirt 0.045, tall grass 0.073 at 3.5 m/s; the IMU says
 # 0.004 vs 0.110): at weight 1 that contrast, summed over the 50-step horizon, is smaller than the
 # goal term's price for a 7 m detour, and HDIF drives through the grass. Scaling the map weight
@@ -547,11 +608,16 @@ def _parser(name: str, doc: str, trials: int, seeds0: int = 1) -> argparse.Argum
 # every unseen patch; the learned weight scales the learned cost only (fusion), so the baseline is
 # exactly the paper's.
 EXPERIMENT_MPPI = {"learned_weight": 10.0}
-# HDIF's unknown cost is scaled with its learned cost (fusion `scale_unknown`): the paper fills
-# unknown cells with 0.5 on the learned cost's scale, above the smooth terrains' cost. With the
-# known cost scaled alone, every cell the model rates above 0.05 costs more than an unseen one;
-# the Warthog model rates even smooth dirt 0.11, so its plans headed for tree shadows and the
-# map's edge (forest_fork: 22 interventions, 16 of them trees; docs/results.md section 3).
+# HDIF's unknown cost is scaled with its learned cost (fusion `scale_unknown`). What the flag
+# changes, in the code: infer fills the learned layers' unknown windows with 0.5 and marks them in
+# its `unknown` layer; the nodelet's glue turns every marked cell into NaN before fusion, and
+# fusion gives NaN cells (and the planner gives cells beyond the map) `unknown_cost`: 0.5 without
+# the flag, learned_weight x 0.5 = 5 with it, while known cells cost learned_weight x the model's
+# cost (pinned by test/gtest/ros_test_mppi_glue.cpp, UnknownMaskGetsThePlannersUnknownCost). So
+# without it every known cell the model rates above 0.05 costs more than an unseen cell inside or
+# beyond the map; the Warthog model rates even smooth dirt 0.11, and its plans headed for tree
+# shadows and the map's edge (forest_fork: 22 interventions, 16 of them trees; docs/results.md
+# section 3). Where chosen: on the reported short-scale trials (seeds 1-5), before the tuning set.
 EXPERIMENT_HDIF = {"scale_unknown": True}
 
 
@@ -574,10 +640,23 @@ def _mppi(a, stack: str = "baseline") -> tuple:
                             goal_weight=a.goal_weight)
 
 
-def _seeds(a):
+# The tuning set: settings are chosen on these seeds (`hdif experiment tune`), and the reported
+# experiments refuse them, so no reported number comes from a trial a setting was chosen on.
+TUNING_FIRST_SEED = 1001
+TUNING_COURSES = SHORT_COURSES + (("red", "atv"),)
+
+
+def _seeds(a, tuning: bool = False):
     if a.trials < 1 or a.jobs < 1:
         raise SystemExit("hdif experiment: --trials and --jobs must be >= 1")
-    return list(range(a.first_seed, a.first_seed + a.trials))
+    seeds = list(range(a.first_seed, a.first_seed + a.trials))
+    if not tuning and seeds[-1] >= TUNING_FIRST_SEED:
+        raise SystemExit(f"hdif experiment: seeds {TUNING_FIRST_SEED}+ are the tuning set (hdif experiment tune); "
+                         f"a reported experiment uses seeds below {TUNING_FIRST_SEED}")
+    if tuning and seeds[0] < TUNING_FIRST_SEED:
+        raise SystemExit(f"hdif experiment tune: the tuning set is seeds {TUNING_FIRST_SEED}+; seeds below are "
+                         f"the reported experiments'")
+    return seeds
 
 
 def main_short_scale(argv=None) -> int:
@@ -598,7 +677,7 @@ def main_large_scale(argv=None) -> int:
     doc = ("The paper's large-scale runs: Red, Blue, Green with waypoints every 50 m, target 3.5 m/s, lethal "
            "height 0.5 m, unknown 0.5, baseline vs HDIF: interventions (waypoint missed by > 4 m, imminent "
            "collision, sustained damaging ride, stuck), distance, time, ride roughness.")
-    a = _parser("large-scale", doc, trials=3).parse_args(argv)
+    a = _parser("large-scale", doc, trials=5).parse_args(argv)
     t0 = time.perf_counter()
     def trials_on(courses):
         return [Trial(c, s, seed, lethal_height=0.5, model=a.model, mppi=_mppi(a, s))
@@ -667,7 +746,7 @@ def run_and_report(name: str, doc: str, trials, a, argv, t0: float, figures: boo
 
 
 def _ablation(name: str, doc: str, stacks, default_courses, lethal: float, argv, **trial_kw) -> int:
-    p = _parser(name, doc, trials=3)
+    p = _parser(name, doc, trials=5)
     if "lockstep" in trial_kw:
         p.set_defaults(jobs=1)  # wall-clock runs: one at a time, so the trials do not slow each other
     a = p.parse_args(argv)
@@ -708,7 +787,7 @@ def main_dense_vs_patch(argv=None) -> int:
 def main_weights(argv=None) -> int:
     doc = ("How the experiments' learned-cost weight was chosen (the paper: K_g 'found empirically'): HDIF on a "
            "short course for several learned weights, against the baseline.")
-    p = _parser("weights", doc, trials=2)
+    p = _parser("weights", doc, trials=5)
     p.add_argument("--learned-weights", type=float, nargs="+", default=[1.0, 3.0, 10.0, 20.0])
     a = p.parse_args(argv)
     t0 = time.perf_counter()
@@ -729,7 +808,7 @@ def main_transfer_loop(argv=None) -> int:
     doc = ("Transfer in closed loop: the Warthog short courses (concrete_loop, forest_fork) driven by HDIF with the "
            "ATV model as shipped (zero-shot) and with the model fine-tuned on Warthog data by `hdif experiment "
            "transfer` (data/models/dense_sim_warthog), beside the baseline.")
-    p = _parser("transfer-loop", doc, trials=3)
+    p = _parser("transfer-loop", doc, trials=5)
     p.add_argument("--finetuned", default=str(repo_root() / "data" / "models" / "dense_sim_warthog"))
     a = p.parse_args(argv)
     if not Path(a.finetuned + ".json").exists():
@@ -756,7 +835,7 @@ def robot_front(robot: str) -> float:
 
 
 def _setting_ablation(name: str, doc: str, argv, default_courses, setting, tag: str,
-                      tagged_stacks=("baseline", "hdif"), trials: int = 3) -> int:
+                      tagged_stacks=("baseline", "hdif"), trials: int = 5) -> int:
     """Each stack as the other experiments run it, and the ``tagged_stacks`` once more with the
     planner settings ``setting(robot)`` added (tagged ``tag``). The untagged trials are those of
     short-scale / large-scale, so they come from the cache when those have run."""
@@ -807,7 +886,8 @@ def main_speed(argv=None) -> int:
            "cost over known cells). ROS-free (hdif.experiments.costmap_eval), the same predictor costmap_node runs.")
     p = argparse.ArgumentParser(prog="hdif experiment speed", description=doc)
     p.add_argument("--model", default=default_model("atv"))
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="world/sensor seeds (one drive per speed each)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4],
+                   help="world/sensor seeds (one drive per speed each)")
     p.add_argument("--docs", default="docs")
     a = p.parse_args(argv)
     from hdif.learning.checkpoint import load_checkpoint
@@ -846,6 +926,135 @@ def main_speed(argv=None) -> int:
     return 0
 
 
+# costmap_node parameters that launch/costmap.launch sets with <param> from its args: roslaunch
+# applies those after every rosparam file, so a costmap override cannot change them.
+COSTMAP_LAUNCH_PARAMS = ("model", "local_map_only", "method", "rate", "sync_every_n_clouds", "map_frame",
+                         "map/resolution", "speeds")
+
+
+def parse_grid(items, what: str) -> list:
+    """``key=v1,v2,...`` items as [(key, [values])]; each value read as YAML (3, 0.5, true, text)."""
+    grid = []
+    for item in items or []:
+        key, eq, values = str(item).partition("=")
+        key = key.strip()
+        if not key or not eq or not values.strip():
+            raise SystemExit(f"hdif experiment tune: {what} expects key=v1,v2,..., got {item!r}")
+        try:
+            vals = [yaml.safe_load(v) for v in values.split(",")]
+        except yaml.YAMLError as e:
+            raise SystemExit(f"hdif experiment tune: {what} {item!r}: {e}") from None
+        if any(v is None or isinstance(v, (dict, list)) for v in vals):
+            raise SystemExit(f"hdif experiment tune: {what} {item!r}: every value must be a number, bool or word")
+        if key in dict(grid):
+            raise SystemExit(f"hdif experiment tune: {what} names {key!r} twice")
+        grid.append((key, vals))
+    return grid
+
+
+def grid_settings(mppi_grid, costmap_grid) -> list:
+    """Every combination of the two grids: [(mppi dict, costmap dict)], in grid order."""
+    import itertools
+
+    keys = [("mppi", k) for k, _ in mppi_grid] + [("costmap", k) for k, _ in costmap_grid]
+    combos = itertools.product(*[v for _, v in mppi_grid], *[v for _, v in costmap_grid])
+    out = []
+    for values in combos:
+        m = {k: v for (kind, k), v in zip(keys, values) if kind == "mppi"}
+        c = {k: v for (kind, k), v in zip(keys, values) if kind == "costmap"}
+        out.append((m, c))
+    return out
+
+
+def setting_tag(mppi: dict, costmap: dict) -> str:
+    """A file-name-safe tag naming a setting: 'learned_weight3_costmap.max_points1000'."""
+    import re
+
+    parts = [f"{k}{v}" for k, v in mppi.items()] + [f"costmap.{k}{v}" for k, v in costmap.items()]
+    return re.sub(r"[^A-Za-z0-9._+-]+", "-", "_".join(parts)) or "defaults"
+
+
+def setting_text(mppi: dict, costmap: dict) -> str:
+    parts = [f"{k}={v}" for k, v in mppi.items()] + [f"costmap_node {k}={v}" for k, v in costmap.items()]
+    return ", ".join(parts) or "the experiments' settings"
+
+
+def main_tune(argv=None) -> int:
+    doc = ("Tuning apart from reporting: drive a grid of settings over the tuning set (seeds "
+           f"{TUNING_FIRST_SEED}+, which every reported experiment refuses) and tabulate each setting per course. "
+           "Settings: the MPPI nodelet's parameters (--mppi KEY=V1,V2,...: config/hdif.yaml's mppi_controller "
+           "section, over the experiments' own planner settings) and costmap_node's (--costmap KEY=V1,V2,...: "
+           "loaded into its private namespace after config/costmap.yaml; a/b keys nest). Every combination "
+           "of the values is one setting. Writes docs/results/tuning.md and tuning.csv.")
+    p = _parser("tune", doc, trials=3, seeds0=TUNING_FIRST_SEED)
+    p.add_argument("--mppi", action="append", default=[], metavar="KEY=V1,V2,...",
+                   help="an MPPI nodelet parameter and the values to try (repeatable)")
+    p.add_argument("--costmap", action="append", default=[], metavar="KEY=V1,V2,...",
+                   help="a costmap_node parameter and the values to try (repeatable)")
+    p.add_argument("--stacks", nargs="+", default=["hdif"], choices=STACKS, help="stacks to tune (default hdif)")
+    p.add_argument("--max-time", type=float, default=0.0,
+                   help="simulated s per trial (0: the course's bound, as the experiments)")
+    a = p.parse_args(argv)
+    t0 = time.perf_counter()
+    seeds = _seeds(a, tuning=True)
+    mppi_grid, costmap_grid = parse_grid(a.mppi, "--mppi"), parse_grid(a.costmap, "--costmap")
+    fixed = [k for k, _ in costmap_grid if k in COSTMAP_LAUNCH_PARAMS]
+    if fixed:
+        raise SystemExit(f"hdif experiment tune: costmap_node's {', '.join(fixed)} are set by demo.launch's args "
+                         f"(a <param> there wins over any override file); not tunable with --costmap")
+    known = {c for c, _ in TUNING_COURSES}
+    courses = [(c, r) for c, r in TUNING_COURSES if not a.courses or c in a.courses]
+    if a.courses and set(a.courses) - known:
+        raise SystemExit(f"hdif experiment tune: the tuning set's courses are {sorted(known)}; "
+                         f"got {sorted(set(a.courses) - known)}")
+    settings = grid_settings(mppi_grid, costmap_grid)
+    trials, setting_of = [], {}
+    for m, c in settings:
+        for course, robot in courses:
+            for stack in a.stacks:
+                for seed in seeds:
+                    base = dict(_mppi(a, stack))
+                    t = Trial(course, stack, seed, robot=robot, lethal_height=0.5 if course in LONG_COURSES else 1.5,
+                              model=a.model, mppi=tuple(sorted(dict(base, **m).items())),
+                              costmap=tuple(sorted(c.items())), max_time=a.max_time, tag=setting_tag(m, c))
+                    trials.append(t)
+                    setting_of[t] = setting_text(m, c)
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
+    rows = []
+    for t, r in pairs:
+        rows.append(dict(trial_row(t, r), setting=setting_of[t]))
+    lines = []
+    for setting in dict.fromkeys(setting_of[t] for t in trials):
+        for course, _ in courses:
+            for stack in a.stacks:
+                rs = [r for r in rows if r["setting"] == setting and r["course"] == course
+                      and r["stack"].split("[")[0] == stack]
+                if not rs:
+                    continue
+                lines.append([setting, course, stack, len(rs), mean_ci([r["cte_mean_m"] for r in rs]),
+                              mean_ci([r["roughness"] for r in rs]), mean_ci([r["interventions"] for r in rs]),
+                              mean_ci([r["time_s"] for r in rs]), sum(bool(r["completed"]) for r in rs)])
+    table = md_table(["setting", "course", "stack", "seeds", "CTE (m)", "ride roughness (IMU cost/m)",
+                      "interventions / run", "time (s)", "completed"], lines)
+    docs = Path(a.docs) / "results"
+    docs.mkdir(parents=True, exist_ok=True)
+    with open(docs / "tuning.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=("setting",) + CSV_COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    wall = time.perf_counter() - t0
+    where = (f"Tuned on the tuning set: courses {', '.join(c for c, _ in courses)}, seeds {seeds} (seeds "
+             f"{TUNING_FIRST_SEED}+ are never in a reported experiment). A value chosen from this table is "
+             f"recorded as tuned here, on these courses and seeds.")
+    text = ["# `hdif experiment tune`", "", doc, "", where, "", table, "", CI_NOTE, "",
+            "Per-trial rows: `docs/results/tuning.csv`.", "",
+            f"Command: `hdif experiment tune {' '.join(shlex.quote(x) for x in (argv or []))}`; {len(pairs)} trials; "
+            f"{wall / 60:.1f} min wall. Code digest {code_digest()}. Machine: {machine()}.", ""]
+    (docs / "tuning.md").write_text("\n".join(text))
+    print(table)
+    return 0
+
+
 EXPERIMENTS = {"speed": main_speed, "short-scale": main_short_scale, "large-scale": main_large_scale, "speed-aware": main_speed_aware,
                "dense-vs-patch": main_dense_vs_patch, "weights": main_weights, "transfer-loop": main_transfer_loop,
-               "footprint": main_footprint, "map-edge": main_map_edge}
+               "footprint": main_footprint, "map-edge": main_map_edge, "tune": main_tune}

@@ -123,7 +123,8 @@ def picture(course: str, results, path: Path):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="hdif demo", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
-    ap.add_argument("--course", default="grass_patch", help="course to drive (config/courses)")
+    ap.add_argument("--course", default="grass_patch",
+                    help="course to drive: a name in config/courses or a path to a course YAML")
     ap.add_argument("--model", default=None, help="dense model checkpoint; default: models/dense_sim_atv")
     ap.add_argument("--retrain", action="store_true", help="train a demo model here instead of the shipped one")
     ap.add_argument("--driving-minutes", type=float, default=4.0, help="simulated driving to train on")
@@ -160,13 +161,16 @@ def main(argv=None) -> int:
         print(f"[demo]   done in {r['wall_s']:.0f} s wall; {len(r['interventions'])} interventions", flush=True)
     print()
     print(table(results))
-    png = out / f"{a.course}_trajectories.png"
+    from hdif.experiments.closed_loop import course_label
+
+    label = course_label(a.course)  # a course given as a path: its files are named by the stem, in --out
+    png = out / f"{label}_trajectories.png"
     picture(a.course, results, png)
-    with open(out / f"{a.course}_results.csv", "w") as f:
+    csv_path = out / f"{label}_results.csv"
+    with open(csv_path, "w") as f:
         f.write(",".join(COLUMNS) + "\n")
         for r in results:
             s = r["score"]
             f.write(",".join(str(v) for v in [r["stack"]] + [s.get(k) for k in COLUMNS[1:]]) + "\n")
-    print(f"\ntrajectories: {png}\nresults: {out / (a.course + '_results.csv')}\n"
-          f"total {time.perf_counter() - t0:.0f} s")
+    print(f"\ntrajectories: {png}\nresults: {csv_path}\ntotal {time.perf_counter() - t0:.0f} s")
     return 0

@@ -1,0 +1,40 @@
+"""demo.launch's parameters as roslaunch resolves them (`roslaunch --dump-params`, no master): the
+lock-step waits, and the experiments' costmap_node overrides loaded after config/costmap.yaml."""
+import shutil
+import subprocess
+
+import pytest
+import yaml
+
+pytestmark = pytest.mark.skipif(shutil.which("roslaunch") is None, reason="needs ROS (source tools/env.sh)")
+
+
+def dump(*args):
+    r = subprocess.run(["roslaunch", "--dump-params", "hdif", "demo.launch", *args], capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"roslaunch cannot resolve hdif/demo.launch here: {r.stderr.strip()[:200]}")
+    return yaml.safe_load(r.stdout)
+
+
+def test_lockstep_sets_the_waits_and_wall_clock_keeps_the_config(tmp_path):
+    config = yaml.safe_load(open(subprocess.run(["rospack", "find", "hdif"], capture_output=True, text=True)
+                                 .stdout.strip() + "/config/costmap.yaml"))
+    lock = dump()
+    assert lock["/mppi_controller/lockstep_odom_wait"] == 1.0
+    assert lock["/costmap_node/odom_wait"] == 2.0 and lock["/costmap_node/tf_timeout"] == 2.0
+    wall = dump("lockstep:=false")
+    assert wall["/mppi_controller/lockstep_odom_wait"] == 0
+    assert wall["/costmap_node/odom_wait"] == config["odom_wait"]
+    assert wall["/costmap_node/tf_timeout"] == config["tf_timeout"]
+
+
+def test_costmap_overrides_are_loaded_last_into_costmap_node(tmp_path):
+    f = tmp_path / "costmap.yaml"
+    f.write_text(yaml.safe_dump({"max_points": 1234, "odom_wait": 0.5, "map": {"resolution": 0.1}}))
+    p = dump(f"costmap_overrides:={f}")
+    assert p["/costmap_node/max_points"] == 1234
+    assert p["/costmap_node/odom_wait"] == 0.5  # over the lock-step default too
+    # What costmap.launch sets with <param> wins over any rosparam file (roslaunch applies a node's
+    # <param>s last): those are launch args, and `hdif experiment tune` refuses them as overrides.
+    assert p["/costmap_node/map/resolution"] == 0.05
+    assert "/max_points" not in p
