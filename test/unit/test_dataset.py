@@ -622,3 +622,40 @@ def test_all_patches_unknown_is_an_error_not_an_empty_dataset(tmp_path):
     # The sensor sees only the ground 3 m ahead; with no history the ground under the robot is unknown.
     with pytest.raises(ds.DatasetError, match=r"no train samples written.*more than 50% unknown"):
         _build([bag], tmp_path / "o", _profile(val_fraction=0.0, history_m=0.0, future_m=0.0, chunk_m=0.1))
+
+
+def test_imu_native_rate_reads_the_stamps():
+    t = np.arange(0.0, 2.0, 1 / 200.0)
+    assert ds.imu_native_rate(t) == pytest.approx(200.0)
+    assert ds.imu_native_rate(t[::-1]) == pytest.approx(200.0)  # order does not matter
+    assert ds.imu_native_rate([1.0]) is None and ds.imu_native_rate([1.0, 1.0]) is None
+
+
+def test_imu_rate_line_says_when_the_stream_is_resampled(caplog):
+    import logging
+    with caplog.at_level(logging.INFO, logger="hdif.learning.dataset"):
+        ds.log_imu_rate("bag 'a.bag'", "/imu", 200.0, 100.0)
+        ds.log_imu_rate("bag 'b.bag'", "/imu", 100.0, 100.0)
+        ds.log_imu_rate("bag 'c.bag'", "/imu", 90.0, 100.0)
+    lines = [r.getMessage() for r in caplog.records]
+    assert "200.0 Hz resampled to the profile's 100.0 Hz (low-pass at 45.0 Hz" in lines[0]
+    assert "100.0 Hz, read at its own rate" in lines[1]
+    assert "90.0 Hz resampled to the profile's 100.0 Hz (linear interpolation" in lines[2]
+
+
+@needs_bags
+def test_manifest_records_the_imu_native_and_used_rate(built, bags, tmp_path, caplog):
+    import logging
+    _, man = built
+    for entry in man["metadata"]["bags"]:
+        rep = entry["report"]
+        assert rep["imu_native_rate_hz"] == pytest.approx(bags["a"][1].imu_hz, rel=1e-3)
+        assert rep["imu_rate_hz"] == pytest.approx(rep["imu_native_rate_hz"], rel=1e-3)  # sim_atv: rate_hz null
+    # A profile pinning 100 Hz: the 200 Hz stream is resampled, and the log line and manifest say so.
+    prof = _profile()
+    prof = replace(prof, imu=replace(prof.imu, rate_hz=100.0))
+    with caplog.at_level(logging.INFO, logger="hdif.learning.dataset"):
+        man100 = _build([bags["a"][0]], tmp_path / "ds100", profile=prof)
+    rep = man100["metadata"]["bags"][0]["report"]
+    assert rep["imu_rate_hz"] == 100.0 and rep["imu_native_rate_hz"] == pytest.approx(200.0, rel=1e-3)
+    assert any("resampled to the profile's 100.0 Hz" in r.getMessage() for r in caplog.records)

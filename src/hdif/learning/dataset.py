@@ -40,6 +40,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import logging
 import math
 import os
 import sys
@@ -51,6 +52,8 @@ from typing import Iterable, Optional
 import numpy as np
 
 from hdif import cost as costmod
+
+logger = logging.getLogger(__name__)
 
 PROGRESS = "progress.json"
 PROGRESS_FORMAT = "hdif-dataset-progress"
@@ -438,6 +441,27 @@ class BagPlan:
     keep: np.ndarray = None  # chosen by the plan (guard + balance)
 
 
+def imu_native_rate(stamps) -> Optional[float]:
+    """The IMU's own rate, from its stamps (1 / median interval; hdif.cost reads it the same way)."""
+    t = np.sort(np.asarray(stamps, np.float64))
+    dt = np.diff(t)
+    dt = dt[dt > 0]
+    return float(1.0 / np.median(dt)) if dt.size else None
+
+
+def log_imu_rate(where: str, topic: str, native_hz: float, used_hz: float) -> None:
+    """Say at which rate a bag's IMU is read, and when it is resampled (docs/dataset.md: low-pass
+    then linear interpolation at the stamps, so stamp jitter low-passes the vibration too)."""
+    if native_hz > 1.1 * used_hz:  # hdif.cost.imu_windows low-passes before it downsamples
+        logger.info("%s: IMU %r at %.1f Hz resampled to the profile's %.1f Hz (low-pass at %.1f Hz, then linear "
+                 "interpolation at the stamps)", where, topic, native_hz, used_hz, 0.45 * used_hz)
+    elif abs(native_hz - used_hz) > 1e-3 * used_hz:
+        logger.info("%s: IMU %r at %.1f Hz resampled to the profile's %.1f Hz (linear interpolation at the stamps)",
+                 where, topic, native_hz, used_hz)
+    else:
+        logger.info("%s: IMU %r at %.1f Hz, read at its own rate", where, topic, native_hz)
+
+
 def plan_bag(index: int, motion, summary, profile: DatasetProfile, cfg: DatasetConfig) -> BagPlan:
     """Candidate samples of one bag from its odometry + IMU records (hdif.ros.bags.MotionRecords)."""
     where = f"bag {motion.bag!r}"
@@ -467,8 +491,12 @@ def plan_bag(index: int, motion, summary, profile: DatasetProfile, cfg: DatasetC
     except ValueError as e:
         raise DatasetError(f"{where}: IMU {topics.imu!r}: {e}") from e
     valid = wc.valid if wc is not None else np.zeros(0, bool)
+    native = imu_native_rate(motion.imu_stamps[i.index])
     report.update(candidates=int(times.size), imu_window_invalid=int((~valid).sum()),
-                  imu_rate_hz=float(wc.rate_hz) if wc is not None else None, travel_m=traj.length)
+                  imu_rate_hz=float(wc.rate_hz) if wc is not None else None,
+                  imu_native_rate_hz=native, travel_m=traj.length)
+    if wc is not None and native is not None:
+        log_imu_rate(where, topics.imu, native, float(wc.rate_hz))
     times = times[valid]
     bp = wc.bandpower[valid] if wc is not None else np.zeros(0)
     R, p = traj.pose(times) if times.size else (np.zeros((0, 3, 3)), np.zeros((0, 3)))
@@ -1099,6 +1127,7 @@ def config_from_args(base: DatasetConfig, args) -> DatasetConfig:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="hdif dataset: %(message)s")  # the IMU rate line per bag
     from hdif.ros.bags import BagError
     from hdif.learning.shards import ShardError
 
