@@ -80,6 +80,13 @@ def test_outputs_curves_and_model(tmp_path):
     assert (out / "loss.png").stat().st_size > 1000
     model, meta, _ = ckpt.load_checkpoint(out / "model", expect={"type": "dense-fourier-vel"})
     assert meta["training"]["history"][-1]["val_mse"] == pytest.approx(res["history"][-1]["val_mse"])
+    # What amp and device resolved to is in the checkpoint (amp bf16 is refused where unsupported).
+    resolved = meta["training"]["resolved"]
+    assert resolved["precision"] == "bf16 autocast" and resolved["device"] == "cpu"
+    assert resolved["threads"] == torch.get_num_threads() and resolved["torch"] == torch.__version__
+    train.train(base(tmp_path / "fp32", epochs=1, amp="off"), tr, va)
+    _, meta32, _ = ckpt.load_checkpoint(tmp_path / "fp32" / "run" / "model")
+    assert meta32["training"]["resolved"]["precision"] == "fp32"
     p, t = train.predict(model, va)
     assert p.shape == t.shape == (16,)
 

@@ -14,7 +14,8 @@ where it stopped and a finished one only re-evaluates):
 4. **eval** — ``hdif eval`` on every final checkpoint: the appendix table beside the paper's,
    ``models.csv``, scatter plots, ablation tables.
 5. **publish** — the ``dense-fourier-vel`` seed with the lowest val MSE is copied to
-   ``--dense-dest`` (``data/models/dense_sim``) for the costmap node and the closed-loop demo.
+   ``--dense-dest`` (default ``models/dense_sim_atv``, the shipped model the costmap node, the demo
+   and the closed-loop experiments load; ``--quick`` writes under its ``--out`` instead).
 
 Every stage's wall time goes to ``<out>/timings.json``; every command run is logged with its exact
 argument list, so the log is the recipe. Sub-commands run as child processes of the same
@@ -52,6 +53,8 @@ ABLATIONS = (
     ("rgb-fourier-vel", [], "rgb-fourier-vel"),
 )
 RESNET_TYPES = ("patch", "patch-vel", "patch-fourier-vel", "rgb-fourier-vel")
+# The published model: `hdif experiment learning` (the full protocol) writes it here.
+SHIPPED_DENSE = "models/dense_sim_atv"
 
 
 class ExperimentError(RuntimeError):
@@ -143,7 +146,7 @@ def make_train_subset(src: Path, dst: Path, n: int, seed: int = 0) -> dict:
     return w.manifest
 
 
-def publish_best(csv_path: Path, runs_dir: Path, model: str, dest: Path) -> dict:
+def publish_best(csv_path: Path, runs_dir: Path, model: str, dest: Path, command: str = "") -> dict:
     """Copy the ``model`` checkpoint with the lowest val MSE in eval's models.csv to ``dest`` (a stem).
 
     The costmap node and the closed-loop demo load ``dest``; the JSON says where it came from.
@@ -166,6 +169,8 @@ def publish_best(csv_path: Path, runs_dir: Path, model: str, dest: Path) -> dict
     meta["tensors_file"] = st_dst.name
     meta["copied_from"] = {"checkpoint": str(src), "val_mse": float(best["val_mse"]), "seed": int(best["seed"]),
                            "chosen_by": f"lowest val MSE of {len(rows)} {model} seeds in {csv_path}"}
+    if command:
+        meta["copied_from"]["command"] = command
     tmp = st_dst.with_name("." + st_dst.name + ".tmp")
     shutil.copyfile(st_src, tmp)
     os.replace(tmp, st_dst)
@@ -220,8 +225,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads for training")
     p.add_argument("--quick", action="store_true",
                    help="a smoke run in minutes: 2 drives x 30 s, 1 epoch, one seed, 64 train-eval samples")
-    p.add_argument("--dense-dest", default="data/models/dense_sim",
-                   help="checkpoint stem the best dense-fourier-vel seed (lowest val MSE) is copied to")
+    p.add_argument("--dense-dest", default=SHIPPED_DENSE,
+                   help="checkpoint stem the best dense-fourier-vel seed (lowest val MSE) is copied to: by default "
+                        "the shipped model every closed-loop experiment drives with")
     p.add_argument("--skip-record", action="store_true", help="use the bags already in <out>/bags")
     p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     return p
@@ -235,7 +241,7 @@ def main(argv=None) -> int:
     if a.quick:
         a.bags, a.duration, a.epochs, a.dense_epochs = 2, 30.0, 1, 1
         a.seeds, a.train_eval_samples, a.resnet_train_samples = [0], 256, 200
-        if a.dense_dest == "data/models/dense_sim":
+        if a.dense_dest == SHIPPED_DENSE:  # a smoke run never replaces the shipped model
             a.dense_dest = str(Path(a.out or "data/learning-quick") / "models" / "dense_sim")
     out = Path(a.out or ("data/learning-quick" if a.quick else "data/learning"))
     docs = Path(a.docs or (out / "docs" if a.quick else "docs"))
@@ -280,11 +286,18 @@ def main(argv=None) -> int:
 
         # 3. train
         subset = data
-        if a.resnet_train_samples and not a.dry_run:
-            n_train = json.loads((data / "manifest.json").read_text())["counts"]["train"]
-            if a.resnet_train_samples < n_train:
-                t0 = time.perf_counter()
+        if a.resnet_train_samples:
+            # A dry run prints the commands the real run will run: the subset too, when the data set
+            # is not built yet (then the subset is assumed smaller than train, as with the defaults).
+            n_train = (json.loads((data / "manifest.json").read_text())["counts"]["train"]
+                       if (data / "manifest.json").exists() else None)
+            if n_train is None or a.resnet_train_samples < n_train:
                 subset = out / f"dataset-train{a.resnet_train_samples}"
+            if a.dry_run and subset != data:
+                r.log(f"ResNet training subset {subset}: {a.resnet_train_samples} train samples of {data} "
+                      f"(seed 0)" + (" if train has more" if n_train is None else ""))
+            elif subset != data:
+                t0 = time.perf_counter()
                 man = make_train_subset(data, subset, a.resnet_train_samples, seed=0)
                 r.log(f"ResNet training subset {subset}: {man['counts']}")
                 r.stage("train subset", time.perf_counter() - t0, counts=man["counts"])
@@ -325,8 +338,12 @@ def main(argv=None) -> int:
         r.stage("eval", time.perf_counter() - t0)
 
         # 5. the costmap node's model for the closed-loop demo
+        if "dense-fourier-vel" in MAIN_MODELS and a.dry_run:
+            r.log(f"publish: the dense-fourier-vel seed with the lowest val MSE in {docs / 'results' / 'models.csv'} "
+                  f"-> {a.dense_dest}")
         if "dense-fourier-vel" in MAIN_MODELS and not a.dry_run:
-            pub = publish_best(docs / "results" / "models.csv", runs_dir, "dense-fourier-vel", Path(a.dense_dest))
+            pub = publish_best(docs / "results" / "models.csv", runs_dir, "dense-fourier-vel", Path(a.dense_dest),
+                               command="hdif experiment " + " ".join(shlex.quote(x) for x in argv))
             r.log(f"best dense-fourier-vel: {pub}")
             r.timings["published"] = pub
             r.save()

@@ -447,7 +447,8 @@ def fit(cfg: dict, train_data, val_data, ctx: DistContext, amp_dtype=None) -> di
         out.mkdir(parents=True, exist_ok=True)
         ckpt.save_checkpoint(out / "model", model, cost_statistics=getattr(train_data, "cost_statistics", None),
                              map_resolution=getattr(train_data, "map_resolution", None),
-                             training={"config": cfg, "history": history, "method": "closed-form"})
+                             training={"config": cfg, "history": history, "method": "closed-form",
+                                       "resolved": resolved_run(ctx.device, None)})
         write_curves(out, history, plot=False)
     return {"history": history, "model": model, "out": str(out), "checkpoint": str(out / "model")}
 
@@ -480,6 +481,21 @@ def train(config: dict, train_data: shards.PatchDataset | None = None, val_data:
         raise
     ctx.close()
     return result
+
+
+def resolved_run(device: torch.device, amp_dtype) -> dict:
+    """What `amp: auto` and `device: auto` became on this machine, and what else decides the bits of
+    the weights (torch version, CPU threads, the CPU or GPU): recorded in every checkpoint."""
+    if device.type == "cuda":
+        hardware = torch.cuda.get_device_name(device)
+    else:
+        try:
+            hardware = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")),
+                            "")
+        except OSError:
+            hardware = ""
+    return {"precision": "bf16 autocast" if amp_dtype is not None else "fp32", "device": str(device),
+            "hardware": hardware, "torch": torch.__version__, "threads": torch.get_num_threads()}
 
 
 def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=None) -> dict:
@@ -588,7 +604,8 @@ def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=
             ckpt.save_checkpoint(name, model, cost_statistics=getattr(train_data, "cost_statistics", None),
                                  map_resolution=getattr(train_data, "map_resolution", None),
                                  training={"config": cfg, "history": history, "epoch": epoch + 1, "world_size": world,
-                                           "amp": str(amp_dtype) if amp_dtype else "off", "init_from": init_info}, state=state)
+                                           "amp": str(amp_dtype) if amp_dtype else "off", "init_from": init_info,
+                                           "resolved": resolved_run(device, amp_dtype)}, state=state)
             _prune(out, cfg["keep_checkpoints"])
             write_curves(out, history, plot=cfg["plot"])
             if cfg["progress"]:
@@ -599,7 +616,7 @@ def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=
         ckpt.save_checkpoint(out / "model", model, cost_statistics=getattr(train_data, "cost_statistics", None),
                              map_resolution=getattr(train_data, "map_resolution", None),
                              training={"config": cfg, "history": history, "epoch": cfg["epochs"], "world_size": world,
-                                       "init_from": init_info})
+                                       "init_from": init_info, "resolved": resolved_run(device, amp_dtype)})
     ctx.barrier()
     return {"history": history, "model": model, "out": str(out), "checkpoint": str(out / "model")}
 
