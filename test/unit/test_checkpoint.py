@@ -172,3 +172,22 @@ def test_no_pickle_in_model_io():
     for mod in (ckpt, shards, train, models):
         src = inspect.getsource(mod)
         assert "torch.load(" not in src and "import pickle" not in src
+
+
+def test_the_same_weights_give_the_same_file_and_checksum(tmp_path):
+    # safetensors writes its metadata map in hash order, which differs between maps and processes:
+    # without the canonical header the same weights got another tensors_sha256 now and then.
+    torch.manual_seed(0)
+    model = models.build_model({"type": "sigma-z-v"})
+    blobs, sums = set(), set()
+    for i in range(24):
+        st, js = ckpt.save_checkpoint(tmp_path / f"m{i}", model)
+        blobs.add(st.read_bytes())
+        sums.add(json.loads(js.read_text())["tensors_sha256"])
+    assert len(blobs) == 1 and len(sums) == 1
+    loaded, _, _ = ckpt.load_checkpoint(tmp_path / "m0")
+    for k, v in model.state_dict().items():
+        torch.testing.assert_close(loaded.state_dict()[k], v, rtol=0, atol=0, equal_nan=True)
+    from safetensors import safe_open
+    with safe_open(str(tmp_path / "m0.safetensors"), "pt") as f:  # still a valid safetensors file
+        assert f.metadata() == {"format": ckpt.FORMAT, "format_version": str(ckpt.FORMAT_VERSION)}

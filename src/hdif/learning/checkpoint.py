@@ -136,6 +136,24 @@ def _unwrap(model):
     return getattr(model, "module", model)  # DistributedDataParallel wraps the model
 
 
+def canonical_header(blob: bytes) -> bytes:
+    """``blob`` (a safetensors file) with its ``__metadata__`` keys in sorted order. safetensors writes
+    that map in hash order, which changes from process to process: the same weights gave files, and
+    so ``tensors_sha256``, that differ. Sorting keeps the header's length and meaning, and every
+    reader accepts it."""
+    import struct
+
+    n = struct.unpack("<Q", blob[:8])[0]
+    header = json.loads(blob[8:8 + n])
+    meta = header.pop("__metadata__", None)
+    if meta is None:
+        return blob
+    text = json.dumps({"__metadata__": dict(sorted(meta.items())), **header}, separators=(",", ":")).encode()
+    if len(text) > n:  # never longer (same keys and values); keep the original if it ever were
+        return blob
+    return blob[:8] + text + b" " * (n - len(text)) + blob[8 + n:]
+
+
 def save_checkpoint(path, model, *, cost_statistics: dict | None = None, training: dict | None = None,
                     state: dict | None = None, map_resolution: float | None = None) -> tuple[Path, Path]:
     """Save a model (and optional extra training ``state``: optimizer, scheduler, ...) to ``path``.
@@ -155,7 +173,7 @@ def save_checkpoint(path, model, *, cost_statistics: dict | None = None, trainin
     for k, v in model.state_dict().items():
         tensors[f"model.{k}"] = v.detach().cpu().contiguous().clone()
     state_json = flatten_state(state, "state", tensors) if state is not None else None
-    blob = st_save(tensors, metadata={"format": FORMAT, "format_version": str(FORMAT_VERSION)})
+    blob = canonical_header(st_save(tensors, metadata={"format": FORMAT, "format_version": str(FORMAT_VERSION)}))
     st_path, json_path = checkpoint_paths(path)
     meta = {
         "format": FORMAT,
