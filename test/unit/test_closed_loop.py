@@ -1,6 +1,7 @@
 """hdif.experiments.closed_loop: the pieces around the roslaunch (CTE, rows, summaries, cache, port guard)."""
 import json
 import socket
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -167,7 +168,7 @@ def test_a_trial_driven_by_other_code_is_stale_never_reused(tmp_path, capsys):
 
 class _FakeLaunch:
     """Stands in for roslaunch: records the command and writes the result sim_node would."""
-    commands = []
+    commands: list = []  # noqa: RUF012 (shared on purpose: the test reads what each launch got)
 
     def __init__(self, cmd, **kwargs):
         _FakeLaunch.commands.append(cmd)
@@ -188,8 +189,8 @@ def test_trial_overrides_reach_the_launch_and_the_code_digest_the_result(tmp_pat
     res = cl.run_trial(t, tmp_path, port=1, quiet=True, attempts=1)
     args = dict(c.split(":=", 1) for c in _FakeLaunch.commands[-1] if ":=" in c)
     import yaml
-    assert yaml.safe_load(open(args["overrides"])) == {"mppi_controller": {"learned_weight": 3.0}}
-    assert yaml.safe_load(open(args["costmap_overrides"])) == {"max_points": 1000, "map": {"resolution": 0.05}}
+    assert yaml.safe_load(Path(args["overrides"]).read_text()) == {"mppi_controller": {"learned_weight": 3.0}}
+    assert yaml.safe_load(Path(args["costmap_overrides"]).read_text()) == {"max_points": 1000, "map": {"resolution": 0.05}}
     assert res["code_sha256"] == cl.code_digest()
     assert [list(kv) for kv in res["trial"]["costmap"]] == [["map/resolution", 0.05], ["max_points", 1000]]
     # Without costmap settings no file is passed, and the settings hash is the one from before the field.

@@ -2,6 +2,7 @@
 lock-step waits, and the experiments' costmap_node overrides loaded after config/costmap.yaml."""
 import shutil
 import subprocess
+from pathlib import Path
 
 import pytest
 import yaml
@@ -10,15 +11,16 @@ pytestmark = pytest.mark.skipif(shutil.which("roslaunch") is None, reason="needs
 
 
 def dump(*args):
-    r = subprocess.run(["roslaunch", "--dump-params", "hdif", "demo.launch", *args], capture_output=True, text=True)
+    r = subprocess.run(["roslaunch", "--dump-params", "hdif", "demo.launch", *args], capture_output=True, text=True,
+                       check=False)
     if r.returncode != 0:
         pytest.skip(f"roslaunch cannot resolve hdif/demo.launch here: {r.stderr.strip()[:200]}")
     return yaml.safe_load(r.stdout)
 
 
 def test_lockstep_sets_the_waits_and_wall_clock_keeps_the_config(tmp_path):
-    config = yaml.safe_load(open(subprocess.run(["rospack", "find", "hdif"], capture_output=True, text=True)
-                                 .stdout.strip() + "/config/costmap.yaml"))
+    root = subprocess.run(["rospack", "find", "hdif"], capture_output=True, text=True, check=True).stdout.strip()
+    config = yaml.safe_load((Path(root) / "config" / "costmap.yaml").read_text())
     lock = dump()
     assert lock["/mppi_controller/lockstep_odom_wait"] == 1.0
     assert lock["/costmap_node/odom_wait"] == 2.0 and lock["/costmap_node/tf_timeout"] == 2.0

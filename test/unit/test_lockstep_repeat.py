@@ -24,7 +24,7 @@ def _drive(out, port):
 
 
 def test_same_trial_same_trajectory_under_load(tmp_path):
-    if subprocess.run(["rospack", "find", "hdif"], capture_output=True).returncode != 0:
+    if subprocess.run(["rospack", "find", "hdif"], capture_output=True, check=False).returncode != 0:
         pytest.skip("the hdif package is not on ROS_PACKAGE_PATH (source tools/env.sh)")
     quiet = _drive(tmp_path / "quiet", 11631)
     busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])

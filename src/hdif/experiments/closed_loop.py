@@ -346,9 +346,9 @@ def _cached(trial: Trial, out: Path, stale: bool = False):
         if f.exists():
             res = json.loads(f.read_text())
             if (res.get("settings_hash") == h and res.get("course_sha256") == course_digest(trial.course)
-                    and res.get("model_sha256", "") == model_digest(trial_model(trial))):
-                if (res.get("code_sha256") == code_digest()) != stale:
-                    return res
+                    and res.get("model_sha256", "") == model_digest(trial_model(trial))
+                    and (res.get("code_sha256") == code_digest()) != stale):
+                return res
     return None
 
 
@@ -564,7 +564,7 @@ def write_report(experiment: str, docs: Path, intro: str, tables: list[str], pai
             f"Command: `hdif experiment {experiment} {' '.join(shlex.quote(a) for a in argv)}`; seeds {seeds}; "
             f"{len(pairs)} trials; {wall / 60:.1f} min wall (trials taken from the cache are not re-timed: "
             f"sum of trial wall times {sum(r.get('wall_s', 0) for _, r in pairs) / 60:.1f} min). "
-            f"Machine: {machine()}.", ""]
+            f"Code digest {code_digest()} (every row's). Machine: {machine()}.", ""]
     path = docs / "results" / f"{experiment}.md"
     path.write_text("\n".join(text))
     return path
@@ -1048,8 +1048,8 @@ def main_tune(argv=None) -> int:
              f"recorded as tuned here, on these courses and seeds.")
     text = ["# `hdif experiment tune`", "", doc, "", where, "", table, "", CI_NOTE, "",
             "Per-trial rows: `docs/results/tuning.csv`.", "",
-            f"Command: `hdif experiment tune {' '.join(shlex.quote(x) for x in (argv or []))}`; {len(pairs)} trials; "
-            f"{wall / 60:.1f} min wall. Code digest {code_digest()}. Machine: {machine()}.", ""]
+            (f"Command: `hdif experiment tune {' '.join(shlex.quote(x) for x in (argv or []))}`; {len(pairs)} trials; "
+             f"{wall / 60:.1f} min wall. Code digest {code_digest()}. Machine: {machine()}."), ""]
     (docs / "tuning.md").write_text("\n".join(text))
     print(table)
     return 0

@@ -490,8 +490,8 @@ def resolved_run(device: torch.device, amp_dtype) -> dict:
         hardware = torch.cuda.get_device_name(device)
     else:
         try:
-            hardware = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")),
-                            "")
+            with open("/proc/cpuinfo") as f:
+                hardware = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), "")
         except OSError:
             hardware = ""
     return {"precision": "bf16 autocast" if amp_dtype is not None else "fp32", "device": str(device),

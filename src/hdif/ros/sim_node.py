@@ -364,7 +364,7 @@ class SimNode:
     def _run_lockstep(self) -> bool:
         """Lock-step: messages of a step, the paced costmap, then the clock; a tick where the
         controller's timer fires waits for its command (module docstring)."""
-        period_ns = int(round(self.control_period * 1e9))
+        period_ns = round(self.control_period * 1e9)
         clock = rospy.Time.from_sec(self.t0 + self.sim.t)
         self._t0_ns = rospy.Time.from_sec(self.t0).to_nsec()
         self._wait_for_stack()
