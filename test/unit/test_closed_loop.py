@@ -1,6 +1,7 @@
 """hdif.experiments.closed_loop: the pieces around the roslaunch (CTE, rows, summaries, cache, port guard)."""
 import json
 import socket
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -34,7 +35,7 @@ def test_trial_row_and_summary():
     s = {r["stack"]: r for r in cl.summary(rows + [dict(rows[1], seed=2)])}
     assert s["hdif[w10]"]["trials"] == 2 and s["hdif[w10]"]["interventions"] == 2
     assert s["hdif[w10]"]["reasons"] == "waypoint_missed 2"
-    assert s["baseline"]["cte"].startswith("0.167 ± 0.000")
+    assert s["baseline"]["cte"] == "0.167 (n=1)"
 
 
 def test_a_result_of_other_settings_under_the_same_name_is_set_aside_not_lost(tmp_path):
@@ -44,7 +45,7 @@ def test_a_result_of_other_settings_under_the_same_name_is_set_aside_not_lost(tm
     tdir = tmp_path / "trials"
     tdir.mkdir()
     f = tdir / f"{lockstep.name}.json"
-    base = dict(fake_result([(0, 0), (10, 0)]), course_sha256=cl.course_digest("grass_patch"))
+    base = dict(fake_result([(0, 0), (10, 0)]), code_sha256=cl.code_digest(), course_sha256=cl.course_digest("grass_patch"))
     f.write_text(json.dumps(dict(base, settings_hash=lockstep.settings_hash())))
     cl._set_aside(f, wallclock.settings_hash())  # what a run of the wall-clock trial does before writing
     f.write_text(json.dumps(dict(base, settings_hash=wallclock.settings_hash())))
@@ -56,7 +57,7 @@ def test_a_report_over_a_subset_keeps_the_other_courses_cached_rows(tmp_path):
     a, b, c = (cl.Trial(course, "baseline", 1) for course in ("grass_patch", "gravel_border", "concrete_loop"))
     (tmp_path / "trials").mkdir()
     (tmp_path / "trials" / f"{a.name}.json").write_text(json.dumps(dict(
-        fake_result([(0, 0), (10, 0)]), settings_hash=a.settings_hash(), course_sha256=cl.course_digest(a.course))))
+        fake_result([(0, 0), (10, 0)]), settings_hash=a.settings_hash(), code_sha256=cl.code_digest(), course_sha256=cl.course_digest(a.course))))
     just_run = fake_result([(0, 0), (20, 0)])
     pairs = cl.with_cached([(b, just_run)], [a, b, c], tmp_path)  # c was never run: left out
     assert [t for t, _ in pairs] == [a, b]
@@ -96,7 +97,7 @@ def test_cached_trial_is_not_rerun_but_a_changed_one_is(tmp_path):
     t = cl.Trial("grass_patch", "baseline", 3)
     (tmp_path / "trials").mkdir()
     cached = dict(fake_result([(0, 0), (110, 0)]), settings_hash=t.settings_hash(),
-                  course_sha256=cl.course_digest(t.course))
+                  code_sha256=cl.code_digest(), course_sha256=cl.course_digest(t.course))
     (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(cached))
     assert cl.run_trial(t, tmp_path, port=1, quiet=True)["settings_hash"] == t.settings_hash()
     # Same settings, but driven on another version of the course file: not reused.
@@ -119,3 +120,132 @@ def test_cached_trial_is_not_rerun_but_a_changed_one_is(tmp_path):
 def test_mean_std_ignores_nan():
     assert cl.mean_std([1.0, 3.0, float("nan")]) == "2.000 ± 1.414"
     assert cl.mean_std([]) == "-"
+
+
+def test_code_digest_follows_the_sources_not_the_docs(tmp_path):
+    for rel, text in (("src/hdif/sim/world.py", "x = 1\n"), ("src/core/mppi.cpp", "int a;\n"),
+                      ("launch/demo.launch", "<launch/>\n"), ("config/hdif.yaml", "a: 1\n"),
+                      ("config/courses/c.yaml", "b: 2\n"), ("docs/results.md", "# r\n"),
+                      ("test/unit/test_x.py", "y = 2\n")):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+    rel_files = {f.relative_to(tmp_path).as_posix() for f in cl.code_files(tmp_path)}
+    assert "docs/results.md" not in rel_files and "test/unit/test_x.py" not in rel_files
+    assert {"src/hdif/sim/world.py", "src/core/mppi.cpp", "launch/demo.launch", "config/hdif.yaml"} <= rel_files
+    d0 = cl.code_digest(tmp_path, fresh=True)
+    assert cl.code_digest(tmp_path) == d0  # cached within a process
+    (tmp_path / "docs/results.md").write_text("# other\n")
+    (tmp_path / "test/unit/test_x.py").write_text("y = 3\n")
+    assert cl.code_digest(tmp_path, fresh=True) == d0
+    for rel in ("src/hdif/sim/world.py", "src/core/mppi.cpp", "launch/demo.launch", "config/hdif.yaml"):
+        before = cl.code_digest(tmp_path, fresh=True)
+        (tmp_path / rel).write_text((tmp_path / rel).read_text() + " ")
+        assert cl.code_digest(tmp_path, fresh=True) != before, rel
+    before = cl.code_digest(tmp_path, fresh=True)
+    (tmp_path / "src/hdif/sim/new_module.py").write_text("")  # a new module counts too
+    assert cl.code_digest(tmp_path, fresh=True) != before
+
+
+def test_a_trial_driven_by_other_code_is_stale_never_reused(tmp_path, capsys):
+    t = cl.Trial("grass_patch", "baseline", 4)
+    (tmp_path / "trials").mkdir()
+    old = dict(fake_result([(0, 0), (110, 0)]), settings_hash=t.settings_hash(),
+               course_sha256=cl.course_digest(t.course), code_sha256="0" * 16)
+    (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(old))
+    assert cl.cached_result(t, tmp_path) is None
+    assert cl.stale_result(t, tmp_path)["code_sha256"] == "0" * 16
+    assert cl.run_trials([t], tmp_path, report_only=True) == []
+    err = capsys.readouterr().err
+    assert "driven by other code" in err and t.name in err
+    # The same row without any code digest (from before it was recorded) is stale too.
+    (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps({k: v for k, v in old.items() if k != "code_sha256"}))
+    assert cl.cached_result(t, tmp_path) is None and cl.stale_result(t, tmp_path) is not None
+    fresh = dict(old, code_sha256=cl.code_digest())
+    (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(fresh))
+    assert cl.stale_result(t, tmp_path) is None
+    assert [r["code_sha256"] for _, r in cl.run_trials([t], tmp_path, report_only=True)] == [cl.code_digest()]
+
+
+class _FakeLaunch:
+    """Stands in for roslaunch: records the command and writes the result sim_node would."""
+    commands: list = []  # noqa: RUF012 (shared on purpose: the test reads what each launch got)
+
+    def __init__(self, cmd, **kwargs):
+        _FakeLaunch.commands.append(cmd)
+        args = dict(c.split(":=", 1) for c in cmd if ":=" in c)
+        with open(args["result_file"], "w") as f:
+            json.dump(fake_result([(0, 0), (110, 0)]), f)
+        self.pid = 0
+
+    def wait(self, timeout=None):
+        return 0
+
+
+def test_trial_overrides_reach_the_launch_and_the_code_digest_the_result(tmp_path, monkeypatch):
+    monkeypatch.setattr(cl.subprocess, "Popen", _FakeLaunch)
+    monkeypatch.setattr(cl, "port_in_use", lambda port: False)
+    t = cl.Trial("grass_patch", "hdif", 7, mppi=(("learned_weight", 3.0),),
+                 costmap=(("map/resolution", 0.05), ("max_points", 1000)))
+    res = cl.run_trial(t, tmp_path, port=1, quiet=True, attempts=1)
+    args = dict(c.split(":=", 1) for c in _FakeLaunch.commands[-1] if ":=" in c)
+    import yaml
+    assert yaml.safe_load(Path(args["overrides"]).read_text()) == {"mppi_controller": {"learned_weight": 3.0}}
+    assert yaml.safe_load(Path(args["costmap_overrides"]).read_text()) == {"max_points": 1000, "map": {"resolution": 0.05}}
+    assert res["code_sha256"] == cl.code_digest()
+    assert [list(kv) for kv in res["trial"]["costmap"]] == [["map/resolution", 0.05], ["max_points", 1000]]
+    # Without costmap settings no file is passed, and the settings hash is the one from before the field.
+    plain = cl.Trial("grass_patch", "hdif", 7, mppi=(("learned_weight", 3.0),))
+    cl.run_trial(plain, tmp_path, port=1, quiet=True, attempts=1)
+    args = dict(c.split(":=", 1) for c in _FakeLaunch.commands[-1] if ":=" in c)
+    assert args["costmap_overrides"] == ""
+    assert plain.settings_hash() != t.settings_hash()
+
+
+def test_settings_hash_of_a_trial_without_costmap_settings_is_unchanged():
+    # The hash older cached trials carry: the dataclass without the costmap field.
+    import dataclasses
+    import hashlib
+    t = cl.Trial("grass_patch", "baseline", 1, mppi=(("learned_weight", 10.0),))
+    d = dataclasses.asdict(t)
+    for k in ("lockstep", "real_time_factor", "costmap"):
+        del d[k]
+    assert t.settings_hash() == hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def test_tuning_grid_parses_every_combination():
+    grid = cl.parse_grid(["learned_weight=3,10", "speed_aware=true,false"], "--mppi")
+    assert grid == [("learned_weight", [3, 10]), ("speed_aware", [True, False])]
+    settings = cl.grid_settings(grid, cl.parse_grid(["max_points=1000"], "--costmap"))
+    assert len(settings) == 4
+    assert settings[0] == ({"learned_weight": 3, "speed_aware": True}, {"max_points": 1000})
+    assert cl.grid_settings([], []) == [({}, {})]
+    assert cl.setting_tag({"learned_weight": 3}, {"map/resolution": 0.05}) == "learned_weight3_costmap.map-resolution0.05"
+    for bad in (["learned_weight"], ["=3"], ["k="], ["k=[1,2"], ["k=1", "k=2"]):
+        with pytest.raises(SystemExit, match="tune"):
+            cl.parse_grid(bad, "--mppi")
+    with pytest.raises(SystemExit, match="demo.launch"):  # set by the launch itself, an override cannot
+        cl.main_tune(["--costmap", "map/resolution=0.1", "--report-only"])
+
+
+def test_reported_experiments_refuse_the_tuning_seeds_and_tune_refuses_the_rest():
+    from types import SimpleNamespace
+    a = SimpleNamespace(trials=5, jobs=1, first_seed=1)
+    assert cl._seeds(a) == [1, 2, 3, 4, 5]
+    with pytest.raises(SystemExit, match="tuning set"):
+        cl._seeds(a, tuning=True)
+    a.first_seed = 998  # 998..1002 reaches into the tuning set
+    with pytest.raises(SystemExit, match="tuning set"):
+        cl._seeds(a)
+    a.first_seed = cl.TUNING_FIRST_SEED
+    assert cl._seeds(a, tuning=True)[0] == 1001
+    with pytest.raises(SystemExit, match="tuning set"):
+        cl.main_short_scale(["--first-seed", "1001", "--report-only"])
+
+
+def test_mean_ci_is_the_student_t_interval():
+    # n = 5, mean 3, sample std sqrt(2.5): half-width t(0.975, 4) * sqrt(2.5) / sqrt(5) = 2.776 * 0.7071
+    text = cl.mean_ci([1.0, 2.0, 3.0, 4.0, 5.0])
+    assert text == "3.000 [1.037, 4.963]"
+    assert cl.mean_ci([2.0]) == "2.000 (n=1)" and cl.mean_ci([float("nan")]) == "-"
+    lo, hi = cl.t_interval([1.0, 1.0, 1.0])
+    assert lo == hi == 1.0
