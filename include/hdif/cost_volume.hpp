@@ -28,21 +28,26 @@ class CostVolume {
   // `layers[i]` is the cost at `speeds[i]` (strictly increasing); `lethal` may be null (no
   // lethal cells); a lethal cell is one with value >= 0.5. Beyond the map a lookup costs
   // `unknown_cost` (the paper's way), or with `hold_edge` what the nearest edge cell costs (the
-  // ground beyond the view taken to be like its edge; never lethal either way). Throws
-  // std::invalid_argument on mismatched sizes, unsorted speeds, or a grid smaller than 2 x 2.
+  // ground beyond the view taken to be like its edge; never lethal either way). `outside`
+  // (optional, one finite value per speed) replaces the single unknown cost beyond the map by a
+  // cost per speed layer, interpolated in speed like the map (the expected unknown model); the
+  // edge hold still wins. Throws std::invalid_argument on mismatched sizes, unsorted speeds, or a
+  // grid smaller than 2 x 2.
   CostVolume(const GridGeometry& geometry, const std::vector<double>& speeds,
              const std::vector<const Grid::Layer*>& layers, const Grid::Layer* lethal,
-             float unknown_cost, bool hold_edge = false);
+             float unknown_cost, bool hold_edge = false, const std::vector<float>* outside = nullptr);
 
   // From the output of fuseCostmaps: "fused_v<speed>" layers (or the single "fused" layer)
-  // and "lethal".
+  // and "lethal"; `outside` as fuseCostmaps filled it (layers it does not name: unknown_cost).
   static std::shared_ptr<const CostVolume> fromFused(const Grid& fused, float unknown_cost,
-                                                     bool hold_edge = false);
+                                                     bool hold_edge = false,
+                                                     const OutsideCosts* outside = nullptr);
 
   const GridGeometry& geometry() const { return geom_; }
   const std::vector<double>& speeds() const { return speeds_; }
   float unknownCost() const { return unknown_; }
   bool holdsEdge() const { return hold_edge_; }
+  bool outsideBySpeed() const { return outside_by_speed_; }
 
   Frame frameAt(double x0, double y0) const {
     const double inv = 1.0 / geom_.resolution;
@@ -60,7 +65,12 @@ class CostVolume {
     float c = f.col_offset - y * f.inv_resolution;
     if (!(r >= -0.5f && c >= -0.5f && r < row_limit_ && c < col_limit_)) {
       lethal = false;
-      if (!hold_edge_) return unknown_;
+      if (!hold_edge_) {
+        if (!outside_by_speed_) return unknown_;
+        int s;
+        const float ws = speedSegment(v, s);
+        return outside_[s] + ws * (outside_[s + 1] - outside_[s]);
+      }
     } else {
       const int rn = static_cast<int>(r + 0.5f), cn = static_cast<int>(c + 0.5f);
       lethal = lethal_[static_cast<size_t>(cn) * rows_ + rn] != 0;
@@ -70,12 +80,8 @@ class CostVolume {
     const int r0 = std::min(static_cast<int>(r), rows_ - 2);
     const int c0 = std::min(static_cast<int>(c), cols_ - 2);
     const float wr = r - r0, wc = c - c0;
-    // Speed segment: few layers, so count the inner knots below v (branch-free: a rollout's speed
-    // wanders across knots, a data-dependent branch would mispredict).
-    int s = 0;
-    for (int k = 1; k <= last_segment_; ++k) s += v > speeds_f_[k];
-    float ws = (v - speeds_f_[s]) * inv_speed_step_[s];
-    ws = std::min(std::max(ws, 0.f), 1.f);
+    int s;
+    const float ws = speedSegment(v, s);
     const float* p00 = data_.data() + (static_cast<size_t>(c0) * rows_ + r0) * nspeeds_ + s;
     const float* p10 = p00 + nspeeds_;
     const float* p01 = p00 + col_stride_;
@@ -89,19 +95,31 @@ class CostVolume {
     return top + wc * (bottom - top);
   }
 
+  // Speed segment s (knots s, s + 1) of speed v and the weight of knot s + 1, clamped to [0, 1].
+  // Few layers, so it counts the inner knots below v (branch-free: a rollout's speed wanders
+  // across knots, a data-dependent branch would mispredict).
+  inline float speedSegment(float v, int& s) const {
+    s = 0;
+    for (int k = 1; k <= last_segment_; ++k) s += v > speeds_f_[k];
+    const float ws = (v - speeds_f_[s]) * inv_speed_step_[s];
+    return std::min(std::max(ws, 0.f), 1.f);
+  }
+
   // The raw layout, for vectorised lookups that replicate lookup() lane by lane.
   struct Raw {
     const float* data;
     const uint8_t* lethal;
     const float* knots;           // nspeeds speeds (a single layer is stored twice)
     const float* inv_step;        // 1 / (knots[s+1] - knots[s])
+    const float* outside;         // nspeeds costs beyond the map, or null: `unknown` there
     int rows, cols, nspeeds, last_segment;
     float row_limit, col_limit, max_row, max_col, unknown;
     bool hold_edge;
   };
   Raw raw() const {
-    return Raw{data_.data(), lethal_.data(), speeds_f_.data(), inv_speed_step_.data(), rows_, cols_,
-               nspeeds_, last_segment_, row_limit_, col_limit_, max_row_, max_col_, unknown_, hold_edge_};
+    return Raw{data_.data(), lethal_.data(), speeds_f_.data(), inv_speed_step_.data(),
+               outside_by_speed_ ? outside_.data() : nullptr, rows_, cols_, nspeeds_, last_segment_,
+               row_limit_, col_limit_, max_row_, max_col_, unknown_, hold_edge_};
   }
 
   // Double-precision convenience for callers outside the hot loop (absolute position).
@@ -122,6 +140,8 @@ class CostVolume {
   float row_limit_ = 0, col_limit_ = 0, max_row_ = 0, max_col_ = 0;
   float unknown_ = 0.5f;
   bool hold_edge_ = false;
+  bool outside_by_speed_ = false;
+  std::vector<float> outside_;  // nspeeds_ costs beyond the map (with outside_by_speed_)
   std::vector<double> speeds_;
   std::vector<float> speeds_f_, inv_speed_step_;
   std::vector<float> data_;

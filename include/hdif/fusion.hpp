@@ -18,6 +18,7 @@
 #include "hdif/grid.hpp"
 
 #include <cstdint>
+#include <map>
 #include <string>
 #include <vector>
 
@@ -68,6 +69,15 @@ struct OccupancyGrid {
   int valueAt(double x, double y) const;
 };
 
+// What an unknown learned cell (NaN) costs in learned mode.
+enum class UnknownModel {
+  kConstant,  // the paper: unknown_cost (scaled with scale_unknown)
+  kExpected,  // what the known, non-lethal learned cost around it costs, plus unknown_margin
+};
+const char* toString(UnknownModel model);
+// "constant" | "expected"; throws std::invalid_argument otherwise.
+UnknownModel parseUnknownModel(const std::string& name);
+
 struct FusionConfig {
   bool use_learned = true;           // false = the paper's baseline (lethal height only)
   double unknown_cost = 0.5;
@@ -86,6 +96,14 @@ struct FusionConfig {
   // than the map reaches, the paper's way makes every rollout that leaves the map dear, and so
   // slow ones cheap.
   bool hold_map_edge = false;
+  // kExpected (learned mode only): an unknown cell costs learned_weight * (mean + unknown_margin),
+  // mean = the mean of the known learned cells of the same speed layer that are not lethal within
+  // +-unknown_radius of it (a square), else of all of them; beyond the map the same with the mean
+  // of all of them (unless hold_map_edge). A layer with no known cell at all keeps the constant
+  // model's value. Lethal cells stay lethal: the lethal layer is added on top as always.
+  UnknownModel unknown_model = UnknownModel::kConstant;
+  double unknown_radius = 2.0;       // [m]
+  double unknown_margin = 0.0;       // >= 0, on the learned cost's own scale
   int external_lethal_threshold = 100;  // occupancy >= this is lethal (101 disables)
   // false: plan on the single cost layer (`learned_fallback`, the cost at the speed the vehicle
   // had when the costmap was made) instead of reading each rollout's cost at its own speed.
@@ -100,10 +118,21 @@ struct FusionConfig {
   }
 };
 
+// Per fused layer name, the cost beyond the map's edge (filled by the expected unknown model).
+using OutsideCosts = std::map<std::string, float>;
+
 // `learned` (required when use_learned) must have the geometry `geometry`; `lethal` (optional,
 // from lethalLayer) must be rows x cols. Throws std::invalid_argument on a mismatch, a missing
-// learned layer, or a bad config.
+// learned layer, or a bad config. With the expected unknown model in learned mode, `outside`
+// (if given) receives each fused layer's cost beyond the map; otherwise it is left empty.
 Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid::Layer* lethal,
-                  const OccupancyGrid* external, const FusionConfig& config);
+                  const OccupancyGrid* external, const FusionConfig& config, OutsideCosts* outside = nullptr);
+
+// The expected unknown model on one layer, in place: every non-finite cell of `layer` becomes the
+// mean of its finite cells that `lethal` (optional, same size) does not mark lethal (>= 0.5) within
+// +-radius_cells (a square), else the mean of all such cells, plus `margin`. Returns that global
+// mean plus margin; with no such cell nothing changes and it returns NaN. O(cells) for any radius
+// (integral images).
+float fillExpected(Grid::Layer& layer, const Grid::Layer* lethal, int radius_cells, float margin);
 
 }  // namespace hdif

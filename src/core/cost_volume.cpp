@@ -7,7 +7,7 @@ namespace hdif {
 
 CostVolume::CostVolume(const GridGeometry& geometry, const std::vector<double>& speeds,
                        const std::vector<const Grid::Layer*>& layers, const Grid::Layer* lethal,
-                       float unknown_cost, bool hold_edge)
+                       float unknown_cost, bool hold_edge, const std::vector<float>* outside)
     : geom_(geometry), unknown_(unknown_cost), hold_edge_(hold_edge) {
   if (!std::isfinite(unknown_cost)) throw std::invalid_argument("CostVolume: unknown_cost must be finite");
   if (!(geometry.resolution > 0.0) || !std::isfinite(geometry.resolution))
@@ -26,6 +26,13 @@ CostVolume::CostVolume(const GridGeometry& geometry, const std::vector<double>& 
                                   " is missing or not " + std::to_string(geometry.rows) + "x" +
                                   std::to_string(geometry.cols));
   }
+  if (outside) {
+    if (outside->size() != speeds.size())
+      throw std::invalid_argument("CostVolume: " + std::to_string(outside->size()) + " outside costs for " +
+                                  std::to_string(speeds.size()) + " speeds");
+    for (float o : *outside)
+      if (!std::isfinite(o)) throw std::invalid_argument("CostVolume: outside costs must be finite");
+  }
   if (lethal && (lethal->rows() != geometry.rows || lethal->cols() != geometry.cols))
     throw std::invalid_argument("CostVolume: lethal layer is not " + std::to_string(geometry.rows) +
                                 "x" + std::to_string(geometry.cols));
@@ -43,6 +50,11 @@ CostVolume::CostVolume(const GridGeometry& geometry, const std::vector<double>& 
   nspeeds_ = static_cast<int>(src.size());
   last_segment_ = nspeeds_ - 2;
   for (int s = 0; s < nspeeds_; ++s) speeds_f_.push_back(static_cast<float>(knots[s]));
+  if (outside) {
+    outside_by_speed_ = true;
+    outside_ = *outside;
+    if (outside_.size() == 1) outside_.push_back(outside_[0]);
+  }
   for (int s = 0; s + 1 < nspeeds_; ++s)
     inv_speed_step_.push_back(static_cast<float>(1.0 / (knots[s + 1] - knots[s])));
   col_stride_ = static_cast<size_t>(rows_) * nspeeds_;
@@ -67,22 +79,32 @@ CostVolume::CostVolume(const GridGeometry& geometry, const std::vector<double>& 
     }
 }
 
-std::shared_ptr<const CostVolume> CostVolume::fromFused(const Grid& fused, float unknown_cost, bool hold_edge) {
+std::shared_ptr<const CostVolume> CostVolume::fromFused(const Grid& fused, float unknown_cost, bool hold_edge,
+                                                       const OutsideCosts* outside) {
   const std::vector<SpeedLayer> layers = findSpeedLayers(fused, "fused_v");
   std::vector<double> speeds;
   std::vector<const Grid::Layer*> ptrs;
+  std::vector<float> beyond;
+  const auto outsideOf = [&](const std::string& name) {
+    const auto it = outside->find(name);
+    return it != outside->end() ? it->second : unknown_cost;
+  };
   for (const SpeedLayer& l : layers) {
     speeds.push_back(l.speed);
     ptrs.push_back(&fused.at(l.name));
+    if (outside) beyond.push_back(outsideOf(l.name));
   }
   if (layers.empty()) {
     if (!fused.has("fused"))
       throw std::invalid_argument("CostVolume::fromFused: grid has neither 'fused_v<speed>' nor 'fused'");
     speeds.push_back(0.0);
     ptrs.push_back(&fused.at("fused"));
+    if (outside) beyond.push_back(outsideOf("fused"));
   }
   const Grid::Layer* lethal = fused.has("lethal") ? &fused.at("lethal") : nullptr;
-  return std::make_shared<const CostVolume>(fused.geometry(), speeds, ptrs, lethal, unknown_cost, hold_edge);
+  const bool by_speed = outside && !outside->empty();
+  return std::make_shared<const CostVolume>(fused.geometry(), speeds, ptrs, lethal, unknown_cost, hold_edge,
+                                            by_speed ? &beyond : nullptr);
 }
 
 }  // namespace hdif

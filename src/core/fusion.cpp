@@ -98,6 +98,56 @@ int OccupancyGrid::valueAt(double x, double y) const {
   return data[static_cast<size_t>(gx) + static_cast<size_t>(gy) * width];
 }
 
+const char* toString(UnknownModel model) {
+  switch (model) {
+    case UnknownModel::kConstant: return "constant";
+    case UnknownModel::kExpected: return "expected";
+  }
+  return "unknown";
+}
+
+UnknownModel parseUnknownModel(const std::string& name) {
+  if (name == "constant") return UnknownModel::kConstant;
+  if (name == "expected") return UnknownModel::kExpected;
+  throw std::invalid_argument("unknown_model must be constant or expected; got '" + name + "'");
+}
+
+float fillExpected(Grid::Layer& layer, const Grid::Layer* lethal, int radius_cells, float margin) {
+  const int rows = static_cast<int>(layer.rows()), cols = static_cast<int>(layer.cols());
+  if (lethal && (lethal->rows() != rows || lethal->cols() != cols))
+    throw std::invalid_argument("fillExpected: lethal layer is not the layer's size");
+  if (radius_cells < 0) throw std::invalid_argument("fillExpected: radius must be >= 0");
+  // Integral images of the usable values and of their count, (rows + 1) x (cols + 1), in double so
+  // the box sums of a large map do not lose the small differences.
+  Eigen::MatrixXd sum = Eigen::MatrixXd::Zero(rows + 1, cols + 1), count = Eigen::MatrixXd::Zero(rows + 1, cols + 1);
+  bool any_unknown = false;
+  for (int c = 0; c < cols; ++c)
+    for (int r = 0; r < rows; ++r) {
+      const float v = layer(r, c);
+      const bool known = std::isfinite(v);
+      any_unknown = any_unknown || !known;
+      const bool usable = known && !(lethal && (*lethal)(r, c) >= 0.5f);
+      sum(r + 1, c + 1) = (usable ? v : 0.0) + sum(r, c + 1) + sum(r + 1, c) - sum(r, c);
+      count(r + 1, c + 1) = (usable ? 1.0 : 0.0) + count(r, c + 1) + count(r + 1, c) - count(r, c);
+    }
+  const double total = count(rows, cols);
+  if (total == 0.0) return std::numeric_limits<float>::quiet_NaN();
+  const double global = sum(rows, cols) / total;
+  if (!any_unknown) return static_cast<float>(global + margin);
+  for (int c = 0; c < cols; ++c) {
+    const int c0 = std::max(c - radius_cells, 0), c1 = std::min(c + radius_cells + 1, cols);
+    for (int r = 0; r < rows; ++r) {
+      if (std::isfinite(layer(r, c))) continue;
+      const int r0 = std::max(r - radius_cells, 0), r1 = std::min(r + radius_cells + 1, rows);
+      const double n = count(r1, c1) - count(r0, c1) - count(r1, c0) + count(r0, c0);
+      // n counts cells, so it is an exact integer; a box sum is subject to rounding only.
+      const double mean = n > 0.5 ? (sum(r1, c1) - sum(r0, c1) - sum(r1, c0) + sum(r0, c0)) / n : global;
+      layer(r, c) = static_cast<float>(mean + margin);
+    }
+  }
+  return static_cast<float>(global + margin);
+}
+
 void FusionConfig::validate() const {
   if (!std::isfinite(unknown_cost)) throw std::invalid_argument("FusionConfig: unknown_cost must be finite");
   if (!(lethal_cost >= 0.0) || !std::isfinite(lethal_cost))
@@ -109,6 +159,12 @@ void FusionConfig::validate() const {
   if (!(learned_weight >= 0.0) || !std::isfinite(learned_weight))
     throw std::invalid_argument("FusionConfig: learned_weight must be finite and >= 0");
   if (learned_prefix.empty()) throw std::invalid_argument("FusionConfig: learned_prefix must be named");
+  if (unknown_model != UnknownModel::kConstant && unknown_model != UnknownModel::kExpected)
+    throw std::invalid_argument("FusionConfig: unknown_model is not an UnknownModel");
+  if (!(unknown_radius >= 0.0) || !std::isfinite(unknown_radius))
+    throw std::invalid_argument("FusionConfig: unknown_radius must be finite and >= 0");
+  if (!(unknown_margin >= 0.0) || !std::isfinite(unknown_margin))
+    throw std::invalid_argument("FusionConfig: unknown_margin must be finite and >= 0");
 }
 
 namespace {
@@ -130,8 +186,9 @@ void requireSameGeometry(const GridGeometry& a, const GridGeometry& b, const cha
 }  // namespace
 
 Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid::Layer* lethal,
-                  const OccupancyGrid* external, const FusionConfig& config) {
+                  const OccupancyGrid* external, const FusionConfig& config, OutsideCosts* outside) {
   config.validate();
+  if (outside) outside->clear();
   Grid out(geometry);
   const int rows = geometry.rows, cols = geometry.cols;
   const float nan = std::numeric_limits<float>::quiet_NaN();
@@ -184,9 +241,21 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
   const float unknown = static_cast<float>(config.effectiveUnknownCost());
   const float lethal_cost = static_cast<float>(config.lethal_cost);
   const float learned_weight = static_cast<float>(config.learned_weight);
+  const bool expected = config.use_learned && config.unknown_model == UnknownModel::kExpected;
+  const int radius_cells = static_cast<int>(std::floor(config.unknown_radius / geometry.resolution + 1e-6));
   for (const auto& src : sources) {
     Grid::Layer fused(rows, cols);
     const Grid::Layer* learned_layer = src.first.empty() ? nullptr : &learned->at(src.first);
+    Grid::Layer filled;
+    if (expected && learned_layer) {
+      // Unknown cells take the expected cost of the known ground around them (in the learned
+      // cost's own units, scaled below like any known cell); a layer with nothing known keeps the
+      // constant unknown cost.
+      filled = *learned_layer;
+      const float beyond = fillExpected(filled, &lethal_out, radius_cells, static_cast<float>(config.unknown_margin));
+      learned_layer = &filled;
+      if (outside) (*outside)[src.second] = std::isfinite(beyond) ? learned_weight * beyond : unknown;
+    }
     for (int c = 0; c < cols; ++c)
       for (int r = 0; r < rows; ++r) {
         float base;

@@ -78,7 +78,16 @@ inline v4f lookupPack(const CostVolume::Raw& m, const CostVolume::Frame& f, v4f 
   const v4f bottom = a01 + wr * (a11 - a01);
   const v4f value = top + wc * (bottom - top);
   if (m.hold_edge) return value;  // rc, cc were clamped to the edge
-  return inside ? value : splat(m.unknown);
+  if (!m.outside) return inside ? value : splat(m.unknown);
+  if (!any(~inside)) return value;
+  // Beyond the map, a cost per speed layer (the expected unknown model), blended like the map.
+  v4f o0, o1;
+  for (int p = 0; p < 4; ++p) {
+    const int s = static_cast<int>(seg[p]);
+    o0[p] = m.outside[s];
+    o1[p] = m.outside[s + 1];
+  }
+  return inside ? value : o0 + ws * (o1 - o0);
 }
 
 struct PackState {

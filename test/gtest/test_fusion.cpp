@@ -346,5 +346,225 @@ TEST(CostVolume, RejectsBadInput) {
   EXPECT_THROW(CostVolume::fromFused(nothing, 0.5f), std::invalid_argument);
 }
 
+// Brute force of the expected unknown model at cell (r, c): the mean of the finite, non-lethal
+// cells within +-radius, else of all of them.
+double expectedAt(const Grid::Layer& layer, const Grid::Layer* lethal, int r, int c, int radius) {
+  double sum = 0, n = 0, all_sum = 0, all_n = 0;
+  for (int j = 0; j < layer.cols(); ++j)
+    for (int i = 0; i < layer.rows(); ++i) {
+      const float v = layer(i, j);
+      if (!std::isfinite(v) || (lethal && (*lethal)(i, j) >= 0.5f)) continue;
+      all_sum += v;
+      ++all_n;
+      if (std::abs(i - r) <= radius && std::abs(j - c) <= radius) {
+        sum += v;
+        ++n;
+      }
+    }
+  return n > 0 ? sum / n : all_sum / all_n;
+}
+
+// Against brute force on random layers with random holes, lethal cells and radii (including
+// holes with no known neighbour within the radius, which fall back to the whole map's mean).
+TEST(FillExpected, MatchesBruteForce) {
+  std::mt19937 rng(4);
+  std::uniform_real_distribution<float> cost(0.f, 1.f), u(0.f, 1.f);
+  for (int trial = 0; trial < 40; ++trial) {
+    const int rows = 3 + static_cast<int>(u(rng) * 20), cols = 3 + static_cast<int>(u(rng) * 20);
+    const float hole_rate = u(rng);
+    Grid::Layer layer(rows, cols), lethal(rows, cols);
+    for (int c = 0; c < cols; ++c)
+      for (int r = 0; r < rows; ++r) {
+        layer(r, c) = u(rng) < hole_rate ? kNan : cost(rng);
+        const float l = u(rng);
+        lethal(r, c) = l < 0.1f ? 1.f : (l < 0.2f ? kNan : 0.f);
+      }
+    layer(0, 0) = 0.5f;  // at least one known, non-lethal cell
+    lethal(0, 0) = 0.f;
+    const int radius = static_cast<int>(u(rng) * 4);
+    const float margin = trial % 2 ? 0.f : 0.25f;
+    Grid::Layer filled = layer;
+    const float global = fillExpected(filled, &lethal, radius, margin);
+    EXPECT_NEAR(global, expectedAt(layer, &lethal, -100, -100, 0) + margin, 1e-5);
+    for (int c = 0; c < cols; ++c)
+      for (int r = 0; r < rows; ++r) {
+        if (std::isfinite(layer(r, c))) {
+          EXPECT_EQ(filled(r, c), layer(r, c));  // known cells are left alone
+        } else {
+          EXPECT_NEAR(filled(r, c), expectedAt(layer, &lethal, r, c, radius) + margin, 1e-5)
+              << "trial " << trial << " cell " << r << "," << c;
+        }
+      }
+  }
+  // Nothing known: nothing changes, NaN returned.
+  Grid::Layer empty = Grid::Layer::Constant(4, 4, kNan);
+  EXPECT_TRUE(std::isnan(fillExpected(empty, nullptr, 1, 0.f)));
+  EXPECT_TRUE(std::isnan(empty(2, 2)));
+  EXPECT_THROW(fillExpected(empty, nullptr, -1, 0.f), std::invalid_argument);
+}
+
+// 12 x 12 cells at 0.5 m: known 0.2 on the left third, 0.6 on the middle, unknown (NaN) on the
+// right third, with a lethal stripe that is known at cost 9.
+Grid partlyKnown(const GridGeometry& g) {
+  Grid learned(g);
+  for (const char* name : {"cost_v1.0", "cost_v3.0"}) {
+    Grid::Layer& l = learned.add(name, 0.0f);
+    const float scale = name[6] == '1' ? 1.0f : 2.0f;
+    for (int c = 0; c < g.cols; ++c)
+      for (int r = 0; r < g.rows; ++r) l(r, c) = c < 4 ? 0.2f * scale : (c < 8 ? 0.3f * scale : kNan);
+  }
+  return learned;
+}
+
+GridGeometry squareGeometry() {
+  GridGeometry g;
+  g.resolution = 0.5;
+  g.rows = 12;
+  g.cols = 12;
+  g.center = {0.0, 0.0};
+  return g;
+}
+
+TEST(UnknownModel, ConstantIsThePaperAndTheDefault) {
+  EXPECT_EQ(FusionConfig().unknown_model, UnknownModel::kConstant);
+  EXPECT_EQ(parseUnknownModel("constant"), UnknownModel::kConstant);
+  EXPECT_EQ(parseUnknownModel("expected"), UnknownModel::kExpected);
+  EXPECT_STREQ(toString(UnknownModel::kExpected), "expected");
+  EXPECT_THROW(parseUnknownModel("mean"), std::invalid_argument);
+  const GridGeometry g = squareGeometry();
+  const Grid learned = partlyKnown(g);
+  FusionConfig constant;
+  constant.unknown_model = UnknownModel::kConstant;
+  constant.unknown_margin = 0.3;  // ignored by the constant model
+  OutsideCosts outside{{"stale", 1.f}};
+  const Grid a = fuseCostmaps(g, &learned, nullptr, nullptr, FusionConfig());
+  const Grid b = fuseCostmaps(g, &learned, nullptr, nullptr, constant, &outside);
+  EXPECT_TRUE(outside.empty());  // cleared: the constant model charges unknown_cost beyond the map
+  for (const std::string& name : a.layers()) {
+    const Grid::Layer& la = a.at(name);
+    const Grid::Layer& lb = b.at(name);
+    EXPECT_TRUE(((la.array() == lb.array()) || (la.array().isNaN() && lb.array().isNaN())).all()) << name;
+  }
+  EXPECT_FLOAT_EQ(a.at("fused_v1.0")(3, 10), 0.5f);  // the paper's unknown cost
+  const auto volume = CostVolume::fromFused(b, 0.5f, false, &outside);
+  EXPECT_FALSE(volume->outsideBySpeed());
+  EXPECT_FLOAT_EQ(volume->costAt(100.0, 0.0, 1.0), 0.5f);
+}
+
+TEST(UnknownModel, ExpectedIsTheLocalMeanOfKnownNonLethalGround) {
+  const GridGeometry g = squareGeometry();
+  const Grid learned = partlyKnown(g);
+  Grid::Layer lethal = Grid::Layer::Zero(g.rows, g.cols);
+  FusionConfig cfg;
+  cfg.unknown_model = UnknownModel::kExpected;
+  cfg.unknown_radius = 1.0;  // 2 cells
+  // Row 5 of the middle third is lethal and known at an absurd cost: it must not enter any mean,
+  // and it stays lethal.
+  Grid with_rock = learned;
+  for (const char* name : {"cost_v1.0", "cost_v3.0"})
+    for (int c = 4; c < 8; ++c) with_rock.at(name)(5, c) = 9.0f;
+  for (int c = 4; c < 8; ++c) lethal(5, c) = 1.0f;
+  OutsideCosts outside;
+  const Grid fused = fuseCostmaps(g, &with_rock, &lethal, nullptr, cfg, &outside);
+  const Grid::Layer& f1 = fused.at("fused_v1.0");
+  const Grid::Layer& f3 = fused.at("fused_v3.0");
+  EXPECT_FLOAT_EQ(f1(0, 9), 0.3f);   // next to the middle third only
+  EXPECT_FLOAT_EQ(f3(0, 9), 0.6f);   // per speed layer
+  EXPECT_FLOAT_EQ(f1(5, 4), 9.0f + float(cfg.lethal_cost));  // a known lethal cell: as before
+  for (int c = 8; c < 12; ++c)
+    for (int r = 0; r < g.rows; ++r) {
+      const double want = expectedAt(with_rock.at("cost_v1.0"), &lethal, r, c, 2);
+      EXPECT_NEAR(f1(r, c), want, 1e-6) << r << "," << c;
+      EXPECT_LT(f1(r, c), 1.0f);  // the rock's 9 never leaks in
+    }
+  // A lethal unknown cell stays lethal whatever the model says.
+  Grid::Layer lethal_hole = lethal;
+  lethal_hole(2, 10) = 1.0f;
+  const Grid rocky = fuseCostmaps(g, &with_rock, &lethal_hole, nullptr, cfg, &outside);
+  EXPECT_GE(rocky.at("fused_v1.0")(2, 10), float(cfg.lethal_cost));
+  const auto volume = CostVolume::fromFused(rocky, 0.5f, false, &outside);
+  const Eigen::Vector2d hole = rocky.position(2, 10);
+  EXPECT_TRUE(volume->lethalAt(hole.x(), hole.y()));
+  // Beyond the map: the mean of every known, non-lethal cell of that speed, blended in speed.
+  ASSERT_EQ(outside.size(), 3u);  // fused_v1.0, fused_v3.0, fused
+  const double mean1 = expectedAt(with_rock.at("cost_v1.0"), &lethal, -100, -100, 0);
+  const double mean3 = expectedAt(with_rock.at("cost_v3.0"), &lethal, -100, -100, 0);
+  EXPECT_NEAR(mean1, (48 * 0.2 + 44 * 0.3) / 92, 1e-6);  // the 4 lethal cells left out
+  EXPECT_NEAR(outside.at("fused_v1.0"), mean1, 1e-6);
+  EXPECT_NEAR(outside.at("fused_v3.0"), mean3, 1e-6);
+  EXPECT_TRUE(volume->outsideBySpeed());
+  EXPECT_NEAR(volume->costAt(100.0, 0.0, 1.0), mean1, 1e-6);
+  EXPECT_NEAR(volume->costAt(100.0, 0.0, 2.0), 0.5 * (mean1 + mean3), 1e-6);
+  EXPECT_NEAR(volume->costAt(-100.0, 7.0, 5.0), mean3, 1e-6);
+  EXPECT_FALSE(volume->lethalAt(100.0, 0.0));
+  // hold_map_edge still wins beyond the map.
+  const auto held = CostVolume::fromFused(rocky, 0.5f, true, &outside);
+  const Eigen::Vector2d edge = rocky.position(0, 0);
+  EXPECT_NEAR(held->costAt(edge.x() + 5.0, edge.y(), 1.0), rocky.at("fused_v1.0")(0, 0), 1e-6);
+}
+
+TEST(UnknownModel, FallbackMarginAndWeights) {
+  const GridGeometry g = squareGeometry();
+  const Grid learned = partlyKnown(g);
+  FusionConfig cfg;
+  cfg.unknown_model = UnknownModel::kExpected;
+  cfg.unknown_radius = 0.5;  // 1 cell: the far right columns see no known cell
+  cfg.unknown_margin = 0.1;
+  OutsideCosts outside;
+  const Grid fused = fuseCostmaps(g, &learned, nullptr, nullptr, cfg, &outside);
+  EXPECT_NEAR(fused.at("fused_v1.0")(6, 8), 0.3 + 0.1, 1e-6);   // local mean + margin
+  EXPECT_NEAR(fused.at("fused_v1.0")(6, 11), 0.25 + 0.1, 1e-6);  // no known cell near: the map's mean
+  EXPECT_NEAR(outside.at("fused_v1.0"), 0.25 + 0.1, 1e-6);
+  // learned_weight scales the expected cost like any learned cost, margin included; scale_unknown
+  // changes nothing here (it only scales the constant unknown cost).
+  for (bool scale_unknown : {false, true}) {
+    FusionConfig weighted = cfg;
+    weighted.learned_weight = 10.0;
+    weighted.scale_unknown = scale_unknown;
+    OutsideCosts o;
+    const Grid w = fuseCostmaps(g, &learned, nullptr, nullptr, weighted, &o);
+    EXPECT_NEAR(w.at("fused_v1.0")(6, 8), 10 * (0.3 + 0.1), 1e-5);
+    EXPECT_NEAR(w.at("fused_v1.0")(6, 1), 10 * 0.2, 1e-5);
+    EXPECT_NEAR(o.at("fused_v1.0"), 10 * (0.25 + 0.1), 1e-5);
+  }
+  // A layer with nothing known keeps the constant model's value, scaled with scale_unknown.
+  Grid blind(g);
+  blind.add("cost", kNan);
+  for (bool scale_unknown : {false, true}) {
+    FusionConfig weighted = cfg;
+    weighted.learned_weight = 10.0;
+    weighted.scale_unknown = scale_unknown;
+    OutsideCosts o;
+    const Grid w = fuseCostmaps(g, &blind, nullptr, nullptr, weighted, &o);
+    const float constant = scale_unknown ? 5.0f : 0.5f;
+    EXPECT_FLOAT_EQ(w.at("fused")(3, 3), constant);
+    EXPECT_FLOAT_EQ(o.at("fused"), constant);
+  }
+  // The baseline (learned cost off) never uses the model.
+  FusionConfig baseline = cfg;
+  baseline.use_learned = false;
+  OutsideCosts o;
+  const Grid b = fuseCostmaps(g, &learned, nullptr, nullptr, baseline, &o);
+  EXPECT_TRUE(o.empty());
+  EXPECT_FLOAT_EQ(b.at("fused")(3, 3), 0.5f);
+  // Bad parameters are named.
+  FusionConfig bad = cfg;
+  bad.unknown_margin = -0.1;
+  EXPECT_THROW(bad.validate(), std::invalid_argument);
+  bad = cfg;
+  bad.unknown_radius = std::nan("");
+  EXPECT_THROW(bad.validate(), std::invalid_argument);
+}
+
+TEST(CostVolume, OutsideCostsAreValidated) {
+  GridGeometry geom = geometry();
+  Grid::Layer a = Grid::Layer::Zero(geom.rows, geom.cols);
+  const std::vector<float> two{0.1f, 0.2f}, one{0.1f}, bad{std::nanf("")};
+  EXPECT_THROW(CostVolume(geom, {1.0}, {&a}, nullptr, 0.5f, false, &two), std::invalid_argument);
+  EXPECT_THROW(CostVolume(geom, {1.0}, {&a}, nullptr, 0.5f, false, &bad), std::invalid_argument);
+  const CostVolume single(geom, {1.0}, {&a}, nullptr, 0.5f, false, &one);
+  EXPECT_FLOAT_EQ(single.costAt(100.0, 0.0, 3.0), 0.1f);
+}
+
 }  // namespace
 }  // namespace hdif
