@@ -132,6 +132,10 @@ struct BicycleStepper {
     delta_des = std::min(std::max(delta_des, -delta_des_max), delta_des_max);
   }
 
+  // The exact mean speed over the next step from speed v with setpoint v_des (what step() moves
+  // the pose by: the step covers |meanSpeed| * dt of arc).
+  inline T meanSpeed(T v, T v_des) const { return v_des + (v - v_des) * mean_v; }
+
   // One step. The heading is carried both as an angle and as (cos, sin) so the hot loop never
   // calls atan2 and rotates instead of re-evaluating trig of the absolute heading.
   inline void step(T& x, T& y, T& theta, T& cos_th, T& sin_th, T& v, T& delta, T v_des,

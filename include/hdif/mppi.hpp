@@ -1,8 +1,11 @@
 // MPPI (model predictive path integral control) over the kinematic bicycle model with
 // first-order actuator lag, on the fused, speed-aware costmap (DESIGN.md §5, paper Eq. 2):
 //
-//   J(tau_k) = map_weight * sum_{t=1..T} J_map(s_t, v_t) + K_g ||p(s_T) - g||   (see RolloutTerms)
+//   J(tau_k) = map_weight * sum_{t=1..T} w_t J_map(s_t, v_t) + K_g ||p(s_T) - g||   (see RolloutTerms)
 //              + control_cost_weight * sum_t u_t^T Sigma^-1 eps_t  (+ blocked_cost if lethal)
+// with w_t = 1 (the paper: cost per time step) or, with MapCost::kPerDistance, w_t = the arc the
+// step covers over the arc a step at the reference speed covers (cost per metre, so crossing the
+// same ground slower is not cheaper and standing still pays no map cost).
 //
 // Per solve:
 //  1. warm start: the previous (smoothed) control sequence, shifted by the measured elapsed time
@@ -42,6 +45,15 @@
 
 namespace hdif {
 
+// How the map cost of a rollout is summed.
+enum class MapCost {
+  kPerStep,      // the paper: sum_t J_map(s_t), so the same ground costs less the slower it is crossed
+  kPerDistance,  // sum_t J_map(s_t) * |v_bar_t| / reference_speed: cost per metre travelled
+};
+const char* toString(MapCost mode);
+// "per_step" | "per_distance"; throws std::invalid_argument otherwise.
+MapCost parseMapCost(const std::string& name);
+
 struct MppiConfig {
   int samples = 2048;                // K
   int horizon = 50;                  // T steps
@@ -52,6 +64,10 @@ struct MppiConfig {
   double sigma_delta = 0.3;          // [rad] noise std on delta_des
   double noise_correlation = 0.8;    // AR(1) coefficient of the noise between steps (0 = white)
   double map_weight = 1.0;           // weight of sum_t J_map
+  MapCost map_cost = MapCost::kPerStep;
+  // [m/s] kPerDistance: the speed at which a step's map cost equals the per-step cost, so the
+  // weights keep their meaning at that speed (the nodelet uses its target speed).
+  double map_cost_reference_speed = 3.5;
   double goal_weight = 5.0;          // K_g [cost per metre to go]
   double blocked_cost = 1e6;         // added to a rollout that enters a lethal cell
   int threads = 1;
@@ -104,6 +120,10 @@ struct RolloutTerms {
   float next_x = 0.f, next_y = 0.f;
   float switch_radius = 1.f;
   float map_weight = 1.f, goal_weight = 1.f, blocked_cost = 1e6f;
+  // Map cost per step times |mean speed of the step| * distance_scale (1 / reference speed) when
+  // per_distance; per_step leaves the step's cost as it is.
+  bool per_distance = false;
+  float distance_scale = 1.f;
   // Extra lethal checks at these distances ahead of the reference point along the heading.
   static constexpr int kMaxChecks = 3;
   int checks = 0;

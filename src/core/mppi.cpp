@@ -94,7 +94,8 @@ struct PackState {
   v4f x, y, theta, c, s, v, delta;
 };
 
-inline void stepPack(const BicycleStepper<float>& k, PackState& st, v4f v_des, v4f d_des) {
+// Returns the step's mean speed (the arc it covers is |v_bar| dt).
+inline v4f stepPack(const BicycleStepper<float>& k, PackState& st, v4f v_des, v4f d_des) {
   const v4f dv = st.v - v_des, dd = st.delta - d_des;
   const v4f v_bar = v_des + dv * k.mean_v;
   const v4f d_bar = d_des + dd * k.mean_delta;
@@ -128,6 +129,7 @@ inline void stepPack(const BicycleStepper<float>& k, PackState& st, v4f v_des, v
   st.theta += dtheta;
   st.v = vmin(vmax(v_des + dv * k.decay_v, splat(k.v_min)), splat(k.v_max));
   st.delta = vmin(vmax(d_des + dd * k.decay_delta, splat(-k.delta_max)), splat(k.delta_max));
+  return v_bar;
 }
 
 }  // namespace
@@ -144,6 +146,10 @@ void MppiConfig::validate() const {
   require(noise_correlation >= 0.0 && noise_correlation < 1.0, "noise_correlation must be in [0, 1)");
   require(std::isfinite(map_weight) && map_weight >= 0.0, "map_weight must be finite and >= 0");
   require(std::isfinite(goal_weight) && goal_weight >= 0.0, "goal_weight must be finite and >= 0");
+  require(map_cost == MapCost::kPerStep || map_cost == MapCost::kPerDistance, "map_cost is not a MapCost");
+  require(map_cost != MapCost::kPerDistance ||
+              (std::isfinite(map_cost_reference_speed) && map_cost_reference_speed > 0.0),
+          "map_cost_reference_speed must be finite and > 0 for map_cost per_distance");
   require(std::isfinite(blocked_cost) && blocked_cost > 0.0, "blocked_cost must be finite and > 0");
   require(threads >= 1 && threads <= 256, "threads must be in [1, 256]");
   require(smoothing_half_window >= 0, "smoothing_half_window must be >= 0");
@@ -160,6 +166,20 @@ void MppiConfig::validate() const {
   } catch (const std::invalid_argument& e) {
     throw std::invalid_argument(std::string("MppiConfig: vehicle: ") + e.what());
   }
+}
+
+const char* toString(MapCost mode) {
+  switch (mode) {
+    case MapCost::kPerStep: return "per_step";
+    case MapCost::kPerDistance: return "per_distance";
+  }
+  return "unknown";
+}
+
+MapCost parseMapCost(const std::string& name) {
+  if (name == "per_step") return MapCost::kPerStep;
+  if (name == "per_distance") return MapCost::kPerDistance;
+  throw std::invalid_argument("map_cost must be per_step or per_distance; got '" + name + "'");
 }
 
 const char* toString(MppiStatus status) {
@@ -204,7 +224,7 @@ void rolloutCosts(const CostVolume& volume, const CostVolume::Frame& frame,
     for (int t = 0; t < horizon; ++t) {
       const v4f v_des = {u[0][2 * t], u[1][2 * t], u[2][2 * t], u[3][2 * t]};
       const v4f d_des = {u[0][2 * t + 1], u[1][2 * t + 1], u[2][2 * t + 1], u[3][2 * t + 1]};
-      stepPack(stepper, st, v_des, d_des);
+      const v4f v_bar = stepPack(stepper, st, v_des, d_des);
       // Cost at the rollout's own speed; reversing reads the layer of the same |v|.
       v4i lethal;
       const v4f cost = lookupPack(raw, frame, st.x, st.y, vabs(st.v), lethal);
@@ -221,7 +241,8 @@ void rolloutCosts(const CostVolume& volume, const CostVolume::Frame& frame,
         live &= ~lethal;
         if (!any(live)) break;
       }
-      sum += live ? cost : splat(0.f);
+      const v4f step_cost = terms.per_distance ? cost * (vabs(v_bar) * terms.distance_scale) : cost;
+      sum += live ? step_cost : splat(0.f);
       const v4f gx = st.x - terms.goal_x, gy = st.y - terms.goal_y;
       reach |= live & (gx * gx + gy * gy < r2);
     }
@@ -489,6 +510,8 @@ MppiResult Mppi::solve(const VehicleState& state, double stamp) {
   terms_.map_weight = static_cast<float>(config_.map_weight);
   terms_.goal_weight = static_cast<float>(config_.goal_weight);
   terms_.blocked_cost = static_cast<float>(config_.blocked_cost);
+  terms_.per_distance = config_.map_cost == MapCost::kPerDistance;
+  terms_.distance_scale = terms_.per_distance ? static_cast<float>(1.0 / config_.map_cost_reference_speed) : 1.f;
   footprintChecks(config_.footprint_front, &terms_);
 
   runParallel(&Mppi::sampleAndRollout);

@@ -40,9 +40,11 @@ void addLayer(Grid& grid, const std::string& name, const std::function<float(dou
     }
 }
 
-// Fused volume from a learned grid and (optionally) a local map with obstacles of height_max.
+// Fused volume from a learned grid and (optionally) a local map with obstacles of height_max;
+// `outside`: beyond the map a cost per speed layer instead of the single unknown cost.
 std::shared_ptr<const CostVolume> makeVolume(const Grid& learned, const Grid* local = nullptr,
-                                             double inflation = 0.6, bool hold_edge = false) {
+                                             double inflation = 0.6, bool hold_edge = false,
+                                             const OutsideCosts* outside = nullptr) {
   FusionConfig fc;
   Grid::Layer lethal;
   if (local) {
@@ -51,7 +53,7 @@ std::shared_ptr<const CostVolume> makeVolume(const Grid& learned, const Grid* lo
     lethal = lethalLayer(*local, lc);
   }
   const Grid fused = fuseCostmaps(learned.geometry(), &learned, local ? &lethal : nullptr, nullptr, fc);
-  return CostVolume::fromFused(fused, 0.5f, hold_edge);
+  return CostVolume::fromFused(fused, 0.5f, hold_edge, outside);
 }
 
 MppiConfig testConfig(uint64_t seed = 42) {
@@ -367,8 +369,9 @@ TEST(Mppi, PlanAndSampleRolloutsStartAtState) {
 // The vectorised 4-lane hot loop against a plain scalar rollout built from the public pieces
 // (BicycleStepper<float>::step + CostVolume::lookup), including blocked rollouts, out-of-map
 // excursions, waypoint switching, and a batch that is not a multiple of the lane count; beyond
-// the map either at the unknown cost or holding the edge's.
-void checkRolloutCostsMatchScalarReference(bool hold_edge) {
+// the map at the unknown cost, holding the edge's, or at a cost per speed layer; the map cost per
+// step or per distance.
+void checkRolloutCostsMatchScalarReference(bool hold_edge, bool per_distance = false, bool outside_by_speed = false) {
   Grid learned(testGeometry());
   addLayer(learned, "cost_v1.0", [](double x, double y) { return float(0.3 + 0.2 * std::sin(x) * std::cos(y)); });
   addLayer(learned, "cost_v2.0", [](double x, double y) { return float(0.6 + 0.3 * std::sin(2 * x + y)); });
@@ -376,7 +379,9 @@ void checkRolloutCostsMatchScalarReference(bool hold_edge) {
   Grid local(testGeometry());
   local.add("height_min", 0.0f);
   addLayer(local, "height_max", [](double x, double y) { return std::hypot(x + 1.0, y - 0.5) < 1.5 ? 1.0f : 0.0f; });
-  const auto volume = makeVolume(learned, &local, 0.3, hold_edge);
+  const OutsideCosts outside{{"fused_v1.0", 0.25f}, {"fused_v2.0", 0.75f}, {"fused_v4.0", 1.5f}};
+  const auto volume = makeVolume(learned, &local, 0.3, hold_edge, outside_by_speed ? &outside : nullptr);
+  ASSERT_EQ(volume->outsideBySpeed(), outside_by_speed);
   const MppiConfig cfg = testConfig();
   const BicycleStepper<float> stepper(cfg.vehicle, cfg.dt);
   const int K = 37, T = 60;
@@ -400,6 +405,8 @@ void checkRolloutCostsMatchScalarReference(bool hold_edge) {
   terms.next_y = -3.0f;
   terms.switch_radius = 6.0f;
   terms.goal_weight = 2.0f;
+  terms.per_distance = per_distance;
+  terms.distance_scale = per_distance ? 1.f / 2.5f : 1.f;
   const CostVolume::Frame frame = volume->frameAt(s0.x, s0.y);
   std::vector<RolloutResult> got(K);
   rolloutCosts(*volume, frame, stepper, s0, controls.data(), K, T, terms, got.data());
@@ -409,14 +416,16 @@ void checkRolloutCostsMatchScalarReference(bool hold_edge) {
     float sum = 0;
     bool is_blocked = false, is_reached = false;
     for (int t = 0; t < T && !is_blocked; ++t) {
-      stepper.step(x, y, th, c, s, v, d, controls[(k * T + t) * 2], controls[(k * T + t) * 2 + 1]);
+      const float v_des = controls[(k * T + t) * 2], d_des = controls[(k * T + t) * 2 + 1];
+      const float v_bar = stepper.meanSpeed(v, v_des);
+      stepper.step(x, y, th, c, s, v, d, v_des, d_des);
       bool lethal;
       const float j = volume->lookup(frame, x, y, v, lethal);
       if (lethal) {
         is_blocked = true;
         break;
       }
-      sum += j;
+      sum += per_distance ? j * (std::abs(v_bar) * terms.distance_scale) : j;
       is_reached = is_reached || std::hypot(x - terms.goal_x, y - terms.goal_y) < terms.switch_radius;
     }
     const double to_go = is_reached ? std::hypot(x - terms.next_x, y - terms.next_y)
@@ -439,6 +448,116 @@ void checkRolloutCostsMatchScalarReference(bool hold_edge) {
 
 TEST(RolloutCosts, MatchScalarReference) { checkRolloutCostsMatchScalarReference(false); }
 TEST(RolloutCosts, MatchScalarReferenceHoldingTheMapEdge) { checkRolloutCostsMatchScalarReference(true); }
+TEST(RolloutCosts, MatchScalarReferencePerDistance) { checkRolloutCostsMatchScalarReference(false, true); }
+TEST(RolloutCosts, MatchScalarReferencePerDistanceHoldingTheMapEdge) {
+  checkRolloutCostsMatchScalarReference(true, true);
+}
+TEST(RolloutCosts, MatchScalarReferenceWithAnOutsideCostPerSpeed) {
+  checkRolloutCostsMatchScalarReference(false, false, true);
+  checkRolloutCostsMatchScalarReference(false, true, true);
+}
+
+// Cost of one straight rollout at constant speed v for n steps on `volume` (the vehicle already
+// at v, so every step covers v dt), goal weight 0: the map term alone.
+double straightMapCost(const CostVolume& volume, double v, int n, bool per_distance, float reference) {
+  const MppiConfig cfg = testConfig();
+  const BicycleStepper<float> stepper(cfg.vehicle, cfg.dt);
+  std::vector<float> controls(static_cast<size_t>(n) * 2, 0.f);
+  for (int t = 0; t < n; ++t) controls[2 * t] = static_cast<float>(v);
+  VehicleState s0;
+  s0.v = v;
+  RolloutTerms terms;
+  terms.goal_weight = 0.f;
+  terms.per_distance = per_distance;
+  terms.distance_scale = 1.f / reference;
+  RolloutResult out;
+  rolloutCosts(volume, volume.frameAt(0.0, 0.0), stepper, s0, controls.data(), 1, n, terms, &out);
+  EXPECT_FALSE(out.blocked);
+  return out.cost;
+}
+
+// Per distance: standing still pays no map cost (per step it pays every step); at the reference
+// speed a step costs what it does per step; at half the speed the same stretch of ground costs the
+// same (per step: twice as much, because it takes twice the steps).
+TEST(RolloutCosts, PerDistanceChargesTheGroundNotTheTime) {
+  Grid uniform(testGeometry());
+  uniform.add("cost", 0.4f);
+  const auto flat = makeVolume(uniform);
+  EXPECT_EQ(straightMapCost(*flat, 0.0, 30, true, 2.f), 0.0);
+  EXPECT_NEAR(straightMapCost(*flat, 0.0, 30, false, 2.f), 30 * 0.4, 1e-5);
+  EXPECT_NEAR(straightMapCost(*flat, 2.0, 30, true, 2.f), straightMapCost(*flat, 2.0, 30, false, 2.f), 1e-5);
+  const double fast = straightMapCost(*flat, 2.0, 20, true, 2.f);  // 4 m in 20 steps
+  const double slow = straightMapCost(*flat, 1.0, 40, true, 2.f);  // the same 4 m in 40 steps
+  EXPECT_NEAR(fast, 20 * 0.4, 1e-4);
+  EXPECT_NEAR(slow, fast, 1e-4);
+  EXPECT_NEAR(straightMapCost(*flat, 1.0, 40, false, 2.f), 2.0 * straightMapCost(*flat, 2.0, 20, false, 2.f), 1e-4);
+  // On ground whose cost varies along the way the two sample it at different points: per metre
+  // they agree to the Riemann sums' difference.
+  Grid ramp(testGeometry());
+  addLayer(ramp, "cost", [](double x, double) { return float(0.2 + 0.05 * x); });
+  const auto sloped = makeVolume(ramp);
+  const double fast_ramp = straightMapCost(*sloped, 2.0, 40, true, 2.f);  // 8 m
+  const double slow_ramp = straightMapCost(*sloped, 1.0, 80, true, 2.f);
+  EXPECT_NEAR(slow_ramp, fast_ramp, 0.02 * fast_ramp);
+}
+
+// The option is wired through the solver: the default is the paper's per-step sum, and
+// explicitly per_step gives the same results bit for bit (the reference speed unused).
+TEST(Mppi, MapCostPerStepIsThePaperBitForBit) {
+  EXPECT_EQ(MppiConfig().map_cost, MapCost::kPerStep);
+  EXPECT_EQ(parseMapCost("per_step"), MapCost::kPerStep);
+  EXPECT_EQ(parseMapCost("per_distance"), MapCost::kPerDistance);
+  EXPECT_STREQ(toString(MapCost::kPerDistance), "per_distance");
+  EXPECT_THROW(parseMapCost("per_metre"), std::invalid_argument);
+  Grid learned(testGeometry());
+  addLayer(learned, "cost", [](double x, double y) { return float(0.3 + 0.2 * std::sin(x) * std::cos(y)); });
+  const auto volume = makeVolume(learned);
+  auto run = [&](const MppiConfig& c) {
+    Mppi mppi(c);
+    mppi.setCostVolume(volume);
+    mppi.setGoal(Eigen::Vector2d(20.0, 3.0));
+    return drive(mppi, VehicleState(), 20, BicycleModel(c.vehicle));
+  };
+  const MppiConfig paper = testConfig(5);
+  MppiConfig explicit_step = paper;
+  explicit_step.map_cost = MapCost::kPerStep;
+  explicit_step.map_cost_reference_speed = 1.234;
+  MppiConfig distance = paper;
+  distance.map_cost = MapCost::kPerDistance;
+  distance.map_cost_reference_speed = 3.0;
+  const Trace a = run(paper), b = run(explicit_step), d = run(distance);
+  ASSERT_EQ(a.results.size(), b.results.size());
+  for (size_t i = 0; i < a.results.size(); ++i) {
+    EXPECT_EQ(a.results[i].min_cost, b.results[i].min_cost) << i;
+    EXPECT_EQ(a.results[i].command.v_des, b.results[i].command.v_des) << i;
+    EXPECT_EQ(a.results[i].command.delta_des, b.results[i].command.delta_des) << i;
+  }
+  EXPECT_NE(a.results[0].min_cost, d.results[0].min_cost);  // and per_distance is not the same
+}
+
+// From a standstill just before a long patch of cost 1.2 per step across the whole map (the goal
+// beyond it), the rollouts near the nominal (v_des 0) creep: per step each creeping step costs
+// more than the metres it gains are worth, and the vehicle waits in front of ground it could cross
+// at speed (the paper's known limit); per distance a metre of the patch costs
+// 1.2 / (3 m/s x 0.1 s) = 4 < K_g = 5 at any speed, and the vehicle crosses.
+TEST_P(MppiBehaviour, PerDistanceCrossesACostlyPatchThatPerStepWaitsBefore) {
+  Grid learned(testGeometry());
+  addLayer(learned, "cost", [](double x, double) { return x > 0.5 && x < 8.0 ? 1.2f : 0.0f; });
+  const auto volume = makeVolume(learned);
+  auto run = [&](const MppiConfig& c) {
+    Mppi mppi(c);
+    mppi.setCostVolume(volume);
+    mppi.setGoal(Eigen::Vector2d(20.0, 0.0));
+    return drive(mppi, VehicleState(), 80, BicycleModel(c.vehicle));
+  };
+  const MppiConfig paper = testConfig(GetParam());
+  MppiConfig distance = paper;
+  distance.map_cost = MapCost::kPerDistance;
+  distance.map_cost_reference_speed = 3.0;
+  const Trace per_step = run(paper), per_distance = run(distance);
+  EXPECT_GT(per_distance.states.back().x, 9.0);  // crossed the patch
+  EXPECT_LT(per_step.states.back().x, 1.0);      // waited in front of it
+}
 
 // Retuning weights keeps the warm start (the next solve continues the sequence); a structural
 // change is refused and changes nothing; a bad value throws and changes nothing.
@@ -559,6 +678,11 @@ TEST(MppiConfig, RejectsBadParametersByName) {
       {"noise_correlation", [](MppiConfig& c) { c.noise_correlation = 1.0; }},
       {"map_weight", [](MppiConfig& c) { c.map_weight = -1.0; }},
       {"goal_weight", [&](MppiConfig& c) { c.goal_weight = nan; }},
+      {"map_cost_reference_speed", [](MppiConfig& c) {
+         c.map_cost = MapCost::kPerDistance;
+         c.map_cost_reference_speed = 0.0;
+       }},
+      {"map_cost", [](MppiConfig& c) { c.map_cost = static_cast<MapCost>(7); }},
       {"blocked_cost", [](MppiConfig& c) { c.blocked_cost = 0.0; }},
       {"threads", [](MppiConfig& c) { c.threads = 0; }},
       {"smoothing_half_window", [](MppiConfig& c) { c.smoothing_half_window = -1; }},
