@@ -23,6 +23,8 @@ mppi_controller:
   control_cost_weight: 0.015
   goal_weight: 5.0            # K_g
   map_weight: 1.0
+  map_cost: per_step          # the paper's; per_distance: cost per metre (does not reward slowness)
+  map_cost_reference_speed: 0.0  # m/s where per_distance equals per_step; 0 = target_speed
   sigma_v: 0.5
   sigma_delta: 0.3
   noise_correlation: 0.8
@@ -43,6 +45,10 @@ mppi_controller:
   # lethal_inflation_radius: unset = half the robot width + 0.25 m (from config/robots/<robot>.yaml)
   ground_window: 1.0
   unknown_cost: 0.5           # the paper's value
+  unknown_model: constant     # the paper's; expected: unknown costs the known ground around it
+  unknown_radius: 2.0         # m, expected: the local mean's half-width
+  unknown_margin: 0.0         # expected: added to that mean (learned cost units)
+  min_confidence: 0.0         # cells of the optional 'confidence' layer below it are unknown (0: ignored)
   external_weight: 1.0
   external_lethal_threshold: 100
 

@@ -111,6 +111,8 @@ LethalSource parseLethalSource(const std::string& name) {
 void CostmapPipelineConfig::validate() const {
   fusion.validate();
   lethal.validate();
+  if (!(min_confidence >= 0.0 && min_confidence <= 1.0))
+    throw std::invalid_argument("min_confidence must be in [0, 1]");
 }
 
 Grid::Layer resampleNearest(const Grid& src, const Grid::Layer& layer, const GridGeometry& target) {
@@ -168,6 +170,17 @@ FusedCostmap fuseCostmap(Grid costmap, const Grid* local_map, const OccupancyGri
     }
   }
 
+  // Low-confidence cells are unknown too (NaN compares false, so a NaN confidence is unknown).
+  if (config.min_confidence > 0.0 && !config.confidence_layer.empty() && costmap.has(config.confidence_layer)) {
+    const Grid::Layer confidence = costmap.at(config.confidence_layer);
+    const Grid::Layer nan = Grid::Layer::Constant(geom.rows, geom.cols, kNaN);
+    const float threshold = static_cast<float>(config.min_confidence);
+    for (const std::string& name : learned) {
+      Grid::Layer& layer = costmap.at(name);
+      layer = (confidence.array() >= threshold).select(layer, nan);
+    }
+  }
+
   FusedCostmap out;
   Grid::Layer lethal;
   const LethalConfig& lc = config.lethal;
@@ -200,12 +213,13 @@ FusedCostmap fuseCostmap(Grid costmap, const Grid* local_map, const OccupancyGri
     throw MessageFormatError("baseline mode (use_learned_cost false) has nothing to plan on: " + out.note);
 
   try {
-    out.grid = fuseCostmaps(geom, &costmap, out.lethal_from.empty() ? nullptr : &lethal, external, fusion);
+    OutsideCosts outside;
+    out.grid = fuseCostmaps(geom, &costmap, out.lethal_from.empty() ? nullptr : &lethal, external, fusion, &outside);
     if (!learned.empty())
       out.grid.add("learned", costmap.at(costmap.has(fusion.learned_fallback) ? fusion.learned_fallback
                                                                              : speeds.front().name));
     out.volume = CostVolume::fromFused(out.grid, static_cast<float>(fusion.effectiveUnknownCost()),
-                                       fusion.hold_map_edge);
+                                       fusion.hold_map_edge, &outside);
   } catch (const std::invalid_argument& e) {
     throw MessageFormatError(std::string("costmap: ") + e.what());
   }

@@ -207,6 +207,9 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     c.footprint_front = p.footprint_front;
     c.vehicle = vehicle_;
     c.vehicle.v_des_max = std::min(std::max(p.target_speed, 0.0), vehicle_.v_max);
+    c.map_cost = parseMapCost(p.map_cost);  // a bad name throws: reported like any bad parameter
+    // 0 = the speed the vehicle is asked to drive at, so the weights keep their meaning there.
+    c.map_cost_reference_speed = p.map_cost_reference_speed > 0.0 ? p.map_cost_reference_speed : c.vehicle.v_des_max;
     return c;
   }
 
@@ -218,6 +221,10 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     c.fusion.unknown_cost = p.unknown_cost;
     c.fusion.scale_unknown = p.scale_unknown;
     c.fusion.hold_map_edge = p.hold_map_edge;
+    c.fusion.unknown_model = parseUnknownModel(p.unknown_model);  // throws for a bad name: costmap rejected
+    c.fusion.unknown_radius = p.unknown_radius;
+    c.fusion.unknown_margin = p.unknown_margin;
+    c.min_confidence = p.min_confidence;
     c.fusion.external_weight = p.external_weight;
     c.fusion.external_lethal_threshold = p.external_lethal_threshold;
     c.lethal.height_threshold = p.lethal_height;

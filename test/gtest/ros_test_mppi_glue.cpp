@@ -221,6 +221,66 @@ TEST(MppiGlue, UnknownMaskGetsThePlannersUnknownCost) {
   EXPECT_FLOAT_EQ(scaled.volume->unknownCost(), 8.0f);
 }
 
+// The optional `confidence` layer: with min_confidence > 0, cells below it (or NaN) are unknown
+// to the fusion's unknown model; min_confidence 0 or a costmap without the layer changes nothing.
+TEST(MppiGlue, LowConfidenceCellsAreUnknown) {
+  Grid costmap = learnedCostmap(0.2f);
+  Grid::Layer& confidence = costmap.add("confidence", 1.0f);
+  costmap.at("cost")(5, 6) = 0.9f;  // filled from neighbours, weakly
+  confidence(5, 6) = 0.3f;
+  costmap.at("cost")(5, 8) = 0.9f;  // nothing there
+  confidence(5, 8) = kNaN;
+  costmap.at("cost")(5, 10) = 0.9f;  // confident enough
+  confidence(5, 10) = 0.7f;
+  glue::CostmapPipelineConfig c = config();
+  c.fusion.unknown_cost = 0.8;
+  const glue::FusedCostmap ignored = glue::fuseCostmap(costmap, nullptr, nullptr, c);  // min_confidence 0
+  EXPECT_FLOAT_EQ(ignored.grid.at("fused")(5, 6), 0.9f);
+  EXPECT_FLOAT_EQ(ignored.grid.at("fused")(5, 8), 0.9f);
+  c.min_confidence = 0.5;
+  const glue::FusedCostmap constant = glue::fuseCostmap(costmap, nullptr, nullptr, c);
+  EXPECT_FLOAT_EQ(constant.grid.at("fused")(5, 6), 0.8f);  // the constant model's unknown cost
+  EXPECT_FLOAT_EQ(constant.grid.at("fused")(5, 8), 0.8f);
+  EXPECT_FLOAT_EQ(constant.grid.at("fused")(5, 10), 0.9f);
+  EXPECT_FLOAT_EQ(constant.grid.at("fused")(5, 7), 0.2f);
+  c.fusion.unknown_model = hdif::UnknownModel::kExpected;
+  c.fusion.unknown_radius = 0.25;  // one cell: the neighbours at 0.2
+  const glue::FusedCostmap expected = glue::fuseCostmap(costmap, nullptr, nullptr, c);
+  EXPECT_NEAR(expected.grid.at("fused")(5, 6), 0.2, 1e-6);
+  EXPECT_NEAR(expected.grid.at("fused")(5, 8), 0.2, 1e-6);
+  EXPECT_FLOAT_EQ(expected.grid.at("fused")(5, 10), 0.9f);
+  EXPECT_TRUE(expected.volume->outsideBySpeed());
+  // Without the layer the same settings leave the costmap as it is.
+  Grid plain = learnedCostmap(0.2f);
+  plain.at("cost")(5, 6) = 0.9f;
+  const glue::FusedCostmap without = glue::fuseCostmap(plain, nullptr, nullptr, c);
+  EXPECT_FLOAT_EQ(without.grid.at("fused")(5, 6), 0.9f);
+  c.min_confidence = 1.5;
+  EXPECT_THROW(glue::fuseCostmap(costmap, nullptr, nullptr, c), std::invalid_argument);
+}
+
+// The expected model through the pipeline: the producer's `unknown` mask and NaN are unknown, and
+// beyond the map the planner charges the known ground's mean instead of unknown_cost.
+TEST(MppiGlue, ExpectedUnknownModelFillsMaskedAndOutsideCells) {
+  Grid costmap = learnedCostmap(0.2f);
+  for (int c = 20; c < 30; ++c)
+    for (int r = 0; r < 40; ++r) {
+      costmap.at("cost")(r, c) = 0.5f;  // the producer's fill ...
+      costmap.at("unknown")(r, c) = 1.0f;  // ... flagged unknown
+    }
+  costmap.at("cost")(3, 3) = kNaN;
+  glue::CostmapPipelineConfig c = config();
+  c.fusion.unknown_model = hdif::UnknownModel::kExpected;
+  c.fusion.unknown_margin = 0.05;
+  c.fusion.learned_weight = 10.0;
+  c.fusion.scale_unknown = true;
+  const glue::FusedCostmap fused = glue::fuseCostmap(costmap, nullptr, nullptr, c);
+  EXPECT_NEAR(fused.grid.at("fused")(10, 25), 10 * (0.2 + 0.05), 1e-5);
+  EXPECT_NEAR(fused.grid.at("fused")(3, 3), 10 * (0.2 + 0.05), 1e-5);
+  EXPECT_NEAR(fused.grid.at("fused")(10, 5), 10 * 0.2, 1e-5);
+  EXPECT_NEAR(fused.volume->costAt(50.0, -2.0, 1.0), 10 * (0.2 + 0.05), 1e-5);
+}
+
 TEST(MppiGlue, SpeedLayersAreInterpolated) {
   Grid costmap(geometry());
   costmap.add("cost_v1.0", 0.1f);

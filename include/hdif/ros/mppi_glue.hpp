@@ -77,6 +77,11 @@ struct CostmapPipelineConfig {
   LethalConfig lethal;
   LethalSource lethal_source = LethalSource::kAuto;
   std::string unknown_layer = "unknown";  // cells >= 0.5 there get the planner's unknown cost
+  // Optional producer layer: 1 = observed, lower = filled from neighbours, NaN/0 = nothing. With
+  // min_confidence > 0, cells below it (or NaN) are unknown to the fusion (its unknown model);
+  // 0 ignores the layer. A costmap without the layer is used as it is.
+  std::string confidence_layer = "confidence";
+  double min_confidence = 0.0;            // in [0, 1]
   void validate() const;                   // throws std::invalid_argument
 };
 
@@ -88,7 +93,7 @@ struct FusedCostmap {
 };
 
 // The costmap pipeline: checks the learned layers (used ones must exist and hold a finite cell),
-// applies the `unknown` mask, builds the lethal layer from the chosen height source (resampled
+// applies the `unknown` mask and the `confidence` threshold, builds the lethal layer from the chosen height source (resampled
 // onto the costmap's cells when it comes from a local map of another geometry), fuses with the
 // optional external occupancy, and lays out the cost volume. `local_map` may be null; it is used
 // only when it is in the costmap's frame. Throws MessageFormatError for a costmap the planner
