@@ -25,6 +25,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <algorithm>
+#include <limits>
 #include <random>
 #include <string>
 #include <vector>
@@ -38,6 +39,7 @@ struct Options {
   std::string dump_dir;
   int samples = 2048, horizon = 50, threads = 1, iters = 30;
   double dt = 0.1, speed = 3.5, footprint_front = 0.0;
+  bool per_distance = false;  // map cost per metre (MapCost::kPerDistance) instead of per step
 };
 
 // Smooth pseudo-terrain cost in [0, 1] that grows with speed, plus lethal rocks, in the layout
@@ -182,6 +184,8 @@ double kernelNs(const Options& o, const hdif::CostVolume& volume) {
   terms.goal_x = 40.f;
   terms.goal_weight = static_cast<float>(cfg.goal_weight);
   hdif::footprintChecks(cfg.footprint_front, &terms);
+  terms.per_distance = o.per_distance;
+  terms.distance_scale = o.per_distance ? static_cast<float>(1.0 / o.speed) : 1.f;
   for (int rep = 0; rep < 7; ++rep) {
     const auto t0 = Clock::now();
     hdif::rolloutCosts(volume, frame, stepper, s, controls.data(), K, T, terms, results.data());
@@ -258,6 +262,34 @@ int main(int argc, char** argv) {
     }
     std::printf("per costmap: lethal layer (1 m ground window, 1 m inflation) %.2f ms, fusion of 4 speed "
                 "layers %.2f ms, cost volume %.2f ms\n", lethal_ms, fuse_ms, volume_ms);
+    // The expected unknown model on a view known to 6 m ahead (x < 4 m here) and unknown beyond.
+    hdif::Grid partial(fused.geometry());
+    for (const char* n : {"cost_v1.0", "cost_v3.0", "cost_v5.0", "cost_v7.0"}) {
+      hdif::Grid::Layer& l = partial.add(n, 0.3f);
+      for (int c = 0; c < l.cols(); ++c)
+        for (int r = 0; r < l.rows(); ++r)
+          if (partial.position(r, c).x() > 4.0) l(r, c) = std::numeric_limits<float>::quiet_NaN();
+    }
+    hdif::FusionConfig expected;
+    expected.unknown_model = hdif::UnknownModel::kExpected;
+    const hdif::Grid::Layer lethal = hdif::lethalLayer(local, hdif::LethalConfig());
+    double constant_ms = 1e30, expected_ms = 1e30, expected_volume_ms = 1e30;
+    for (int rep = 0; rep < 5; ++rep) {
+      const auto t0 = Clock::now();
+      const hdif::Grid a = hdif::fuseCostmaps(fused.geometry(), &partial, &lethal, nullptr, hdif::FusionConfig());
+      const auto t1 = Clock::now();
+      hdif::OutsideCosts outside;
+      const hdif::Grid b = hdif::fuseCostmaps(fused.geometry(), &partial, &lethal, nullptr, expected, &outside);
+      const auto t2 = Clock::now();
+      const auto v = hdif::CostVolume::fromFused(b, 0.5f, false, &outside);
+      const auto t3 = Clock::now();
+      constant_ms = std::min(constant_ms, std::chrono::duration<double, std::milli>(t1 - t0).count());
+      expected_ms = std::min(expected_ms, std::chrono::duration<double, std::milli>(t2 - t1).count());
+      expected_volume_ms = std::min(expected_volume_ms, std::chrono::duration<double, std::milli>(t3 - t2).count());
+    }
+    std::printf("per costmap, half the map unknown: fusion of 4 speed layers, unknown_model constant %.2f ms, "
+                "expected %.2f ms (cost volume with outside costs %.2f ms)\n", constant_ms, expected_ms,
+                expected_volume_ms);
   }
   for (double dt : {0.1, 0.05}) {
     Options k = o;
@@ -282,6 +314,18 @@ int main(int argc, char** argv) {
     const double e = kernelNs(point, *held);
     std::printf("kernel, dt=%.2f: beyond the map the unknown cost %.2f ns/sample-step, the edge's "
                 "(hold_map_edge) %.2f ns/sample-step (%.2fx)\n", o.dt, a, e, e / a);
+    // Map cost per metre instead of per step; beyond the map a cost per speed (expected model).
+    Options per_distance = point;
+    per_distance.per_distance = true;
+    const double d = kernelNs(per_distance, *volume);
+    std::printf("kernel, dt=%.2f: map cost per_step %.2f ns/sample-step, per_distance %.2f ns/sample-step "
+                "(%.2fx)\n", o.dt, a, d, d / a);
+    const hdif::OutsideCosts outside{{"fused_v1.0", 0.4f}, {"fused_v3.0", 0.5f}, {"fused_v5.0", 0.6f},
+                                     {"fused_v7.0", 0.7f}};
+    const auto by_speed = hdif::CostVolume::fromFused(fused, 0.5f, false, &outside);
+    const double b2 = kernelNs(point, *by_speed);
+    std::printf("kernel, dt=%.2f: beyond the map one unknown cost %.2f ns/sample-step, a cost per speed "
+                "(unknown_model expected) %.2f ns/sample-step (%.2fx)\n", o.dt, a, b2, b2 / a);
   }
   for (int threads : {1, 2}) {
     Options s = o;
