@@ -2,9 +2,11 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cmath>
 #include <cstdlib>
 #include <limits>
 #include <stdexcept>
+#include <vector>
 
 namespace hdif {
 
@@ -117,32 +119,44 @@ float fillExpected(Grid::Layer& layer, const Grid::Layer* lethal, int radius_cel
   if (lethal && (lethal->rows() != rows || lethal->cols() != cols))
     throw std::invalid_argument("fillExpected: lethal layer is not the layer's size");
   if (radius_cells < 0) throw std::invalid_argument("fillExpected: radius must be >= 0");
-  // Integral images of the usable values and of their count, (rows + 1) x (cols + 1), in double so
-  // the box sums of a large map do not lose the small differences.
-  Eigen::MatrixXd sum = Eigen::MatrixXd::Zero(rows + 1, cols + 1), count = Eigen::MatrixXd::Zero(rows + 1, cols + 1);
+  // Integral images of the usable values and of their count, (rows + 1) x (cols + 1) column-major,
+  // built column by column from a running sum down the column; in double so the box sums of a
+  // large map do not lose the small differences.
+  const size_t R = static_cast<size_t>(rows) + 1;
+  std::vector<double> sum(R * (cols + 1), 0.0), count(R * (cols + 1), 0.0);
   bool any_unknown = false;
-  for (int c = 0; c < cols; ++c)
+  for (int c = 0; c < cols; ++c) {
+    const float* v = layer.data() + static_cast<size_t>(c) * rows;
+    const float* l = lethal ? lethal->data() + static_cast<size_t>(c) * rows : nullptr;
+    const double *s_prev = &sum[c * R], *n_prev = &count[c * R];
+    double *s_out = &sum[(c + 1) * R], *n_out = &count[(c + 1) * R];
+    double run_s = 0.0, run_n = 0.0;
     for (int r = 0; r < rows; ++r) {
-      const float v = layer(r, c);
-      const bool known = std::isfinite(v);
-      any_unknown = any_unknown || !known;
-      const bool usable = known && !(lethal && (*lethal)(r, c) >= 0.5f);
-      sum(r + 1, c + 1) = (usable ? v : 0.0) + sum(r, c + 1) + sum(r + 1, c) - sum(r, c);
-      count(r + 1, c + 1) = (usable ? 1.0 : 0.0) + count(r, c + 1) + count(r + 1, c) - count(r, c);
+      const bool known = std::isfinite(v[r]);
+      any_unknown |= !known;
+      const bool usable = known && !(l && l[r] >= 0.5f);
+      run_s += usable ? v[r] : 0.0f;
+      run_n += usable ? 1.0 : 0.0;
+      s_out[r + 1] = s_prev[r + 1] + run_s;
+      n_out[r + 1] = n_prev[r + 1] + run_n;
     }
-  const double total = count(rows, cols);
+  }
+  const double total = count[cols * R + rows];
   if (total == 0.0) return std::numeric_limits<float>::quiet_NaN();
-  const double global = sum(rows, cols) / total;
+  const double global = sum[cols * R + rows] / total;
   if (!any_unknown) return static_cast<float>(global + margin);
   for (int c = 0; c < cols; ++c) {
-    const int c0 = std::max(c - radius_cells, 0), c1 = std::min(c + radius_cells + 1, cols);
+    const size_t c0 = static_cast<size_t>(std::max(c - radius_cells, 0)) * R;
+    const size_t c1 = static_cast<size_t>(std::min(c + radius_cells + 1, cols)) * R;
+    float* v = layer.data() + static_cast<size_t>(c) * rows;
     for (int r = 0; r < rows; ++r) {
-      if (std::isfinite(layer(r, c))) continue;
-      const int r0 = std::max(r - radius_cells, 0), r1 = std::min(r + radius_cells + 1, rows);
-      const double n = count(r1, c1) - count(r0, c1) - count(r1, c0) + count(r0, c0);
+      if (std::isfinite(v[r])) continue;
+      const size_t r0 = static_cast<size_t>(std::max(r - radius_cells, 0));
+      const size_t r1 = static_cast<size_t>(std::min(r + radius_cells + 1, rows));
       // n counts cells, so it is an exact integer; a box sum is subject to rounding only.
-      const double mean = n > 0.5 ? (sum(r1, c1) - sum(r0, c1) - sum(r1, c0) + sum(r0, c0)) / n : global;
-      layer(r, c) = static_cast<float>(mean + margin);
+      const double n = count[c1 + r1] - count[c0 + r1] - count[c1 + r0] + count[c0 + r0];
+      const double mean = n > 0.5 ? (sum[c1 + r1] - sum[c0 + r1] - sum[c1 + r0] + sum[c0 + r0]) / n : global;
+      v[r] = static_cast<float>(mean + margin);
     }
   }
   return static_cast<float>(global + margin);
@@ -243,17 +257,22 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
   const float learned_weight = static_cast<float>(config.learned_weight);
   const bool expected = config.use_learned && config.unknown_model == UnknownModel::kExpected;
   const int radius_cells = static_cast<int>(std::floor(config.unknown_radius / geometry.resolution + 1e-6));
+  std::map<std::string, std::pair<Grid::Layer, float>> filled;  // learned layer -> (filled, outside)
   for (const auto& src : sources) {
     Grid::Layer fused(rows, cols);
     const Grid::Layer* learned_layer = src.first.empty() ? nullptr : &learned->at(src.first);
-    Grid::Layer filled;
     if (expected && learned_layer) {
       // Unknown cells take the expected cost of the known ground around them (in the learned
       // cost's own units, scaled below like any known cell); a layer with nothing known keeps the
-      // constant unknown cost.
-      filled = *learned_layer;
-      const float beyond = fillExpected(filled, &lethal_out, radius_cells, static_cast<float>(config.unknown_margin));
-      learned_layer = &filled;
+      // constant unknown cost. "fused" often comes from a speed layer already filled: reuse it.
+      auto it = filled.find(src.first);
+      if (it == filled.end()) {
+        Grid::Layer layer = *learned_layer;
+        const float beyond = fillExpected(layer, &lethal_out, radius_cells, static_cast<float>(config.unknown_margin));
+        it = filled.emplace(src.first, std::make_pair(std::move(layer), beyond)).first;
+      }
+      learned_layer = &it->second.first;
+      const float beyond = it->second.second;
       if (outside) (*outside)[src.second] = std::isfinite(beyond) ? learned_weight * beyond : unknown;
     }
     for (int c = 0; c < cols; ++c)
