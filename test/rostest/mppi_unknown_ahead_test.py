@@ -8,7 +8,8 @@ map_cost per_distance + unknown_model expected (+ min_confidence), it must hold 
 the target speed. Each mode's speed is the mean over a window that starts 4 s after the mode is
 set (so the speed lag from the previous mode has settled) and lasts 12 s. unknown_margin stays at
 its default 0: a margin makes every metre past the view dearer, which per distance slows the
-vehicle (0.05 measured 91 % here)."""
+vehicle (0.05 measured 91 % here). Then bad names for both options: a diagnostic each, and the
+vehicle keeps driving (map_cost) or stops (unknown_model: the costmap is rejected) until fixed."""
 import math
 import os
 import sys
@@ -100,6 +101,26 @@ class UnknownAhead(unittest.TestCase):
                                 f"per_distance + expected drove {new:.2f} m/s, target {self.target:.2f}")
         # Measured 1.26 m/s (36 %): the plan that keeps 5 s inside the known 6 m. Asserted loosely.
         self.assertLess(paper, 0.6 * self.target, f"the paper's objective drove {paper:.2f} m/s")
+
+        # Bad names: a one-line diagnostic each; a bad map_cost keeps the previous solver driving,
+        # a bad unknown_model rejects the costmap (a stop), and a good value recovers.
+        t = time.monotonic()
+        client.update_configuration({"map_cost": "per_metre"})
+        self.assertTrue(wait_for(lambda: self.solver_note_since(t, "map_cost must be per_step or per_distance"), 5.0),
+                        f"no solver diagnostic; last {self.rec.last_diag()}")
+        self.assertTrue(wait_for(lambda: self.rec.driving_since(t + 0.5, 1.0), 5.0), "stopped for a bad map_cost")
+        t = time.monotonic()
+        client.update_configuration({"map_cost": "per_distance", "unknown_model": "mean"})
+        self.assertTrue(wait_for(lambda: self.rec.diag_since(t, None, "unknown_model must be constant or expected"), 5.0),
+                        f"no costmap rejection; last {self.rec.last_diag()}")
+        self.assertTrue(wait_for(lambda: self.rec.first_stop_since(t), 5.0), "drove on a rejected costmap")
+        t = time.monotonic()
+        client.update_configuration({"unknown_model": "expected"})
+        self.assertTrue(wait_for(lambda: self.rec.driving_since(t, 1.0), 10.0), "did not recover")
+
+    def solver_note_since(self, t0, needle):
+        with self.rec.lock:
+            return any(d[0] >= t0 and needle in d[3].get("solver", "") for d in self.rec.diags)
 
 
 if __name__ == "__main__":
