@@ -293,21 +293,31 @@ TEST(Mppi, StopsWithoutCostmapOrGoal) {
   EXPECT_THROW(mppi.setWaypoints({}), std::invalid_argument);
 }
 
-TEST(Mppi, ResultsIndependentOfThreadCount) {
+void checkResultsIndependentOfThreadCount(bool per_distance_and_outside_by_speed) {
   Grid learned(testGeometry());
   addLayer(learned, "cost_v1.0", [](double x, double y) { return float(0.3 + 0.2 * std::sin(x) * std::cos(y)); });
   addLayer(learned, "cost_v3.0", [](double x, double y) { return float(0.5 + 0.4 * std::sin(2 * x + y)); });
-  const auto volume = makeVolume(learned);
+  const OutsideCosts outside{{"fused_v1.0", 0.2f}, {"fused_v3.0", 0.9f}};
+  const auto volume = makeVolume(learned, nullptr, 0.6, false, per_distance_and_outside_by_speed ? &outside : nullptr);
   std::vector<std::vector<Control>> sequences;
   for (int threads : {1, 2, 3}) {
     MppiConfig c = testConfig();
     c.samples = 301;  // not a multiple of the thread count or of the rollout packs
     c.threads = threads;
+    if (per_distance_and_outside_by_speed) {
+      c.map_cost = MapCost::kPerDistance;
+      c.map_cost_reference_speed = 2.0;
+    }
     Mppi mppi(c);
     mppi.setCostVolume(volume);
     mppi.setGoal({15.0, 2.0});
     VehicleState s;
     s.v = 1.5;
+    if (per_distance_and_outside_by_speed) {  // rollouts that leave the map (x up to 25 m)
+      mppi.setGoal({40.0, 2.0});
+      s.x = 20.0;
+      s.v = 2.5;
+    }
     for (int i = 0; i < 3; ++i) mppi.solve(s, 0.1 * i);
     sequences.push_back(mppi.controls());
   }
@@ -316,6 +326,11 @@ TEST(Mppi, ResultsIndependentOfThreadCount) {
       EXPECT_EQ(sequences[i][t].v_des, sequences[0][t].v_des);
       EXPECT_EQ(sequences[i][t].delta_des, sequences[0][t].delta_des);
     }
+}
+
+TEST(Mppi, ResultsIndependentOfThreadCount) { checkResultsIndependentOfThreadCount(false); }
+TEST(Mppi, ResultsIndependentOfThreadCountPerDistanceWithAnOutsideCostPerSpeed) {
+  checkResultsIndependentOfThreadCount(true);
 }
 
 TEST_P(MppiBehaviour, SwitchesWaypoints) {
