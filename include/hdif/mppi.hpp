@@ -47,7 +47,7 @@ namespace hdif {
 
 // How the map cost of a rollout is summed.
 enum class MapCost {
-  kPerStep,      // the paper: sum_t J_map(s_t), so the same ground costs less the slower it is crossed
+  kPerStep,      // the paper: sum_t J_map(s_t), one term per time step whatever ground it covers
   kPerDistance,  // sum_t J_map(s_t) * |v_bar_t| / reference_speed: cost per metre travelled
 };
 const char* toString(MapCost mode);

@@ -93,9 +93,10 @@ struct FusedCostmap {
 };
 
 // The costmap pipeline: checks the learned layers (used ones must exist and hold a finite cell),
-// applies the `unknown` mask and the `confidence` threshold, builds the lethal layer from the chosen height source (resampled
-// onto the costmap's cells when it comes from a local map of another geometry), fuses with the
-// optional external occupancy, and lays out the cost volume. `local_map` may be null; it is used
+// applies the `unknown` mask and the `confidence` threshold, builds the lethal layer from the
+// chosen height source (resampled onto the costmap's cells when it comes from a local map of
+// another geometry), fuses with the optional external occupancy, and lays out the cost volume
+// (with the expected unknown model's costs beyond the map). `local_map` may be null; it is used
 // only when it is in the costmap's frame. Throws MessageFormatError for a costmap the planner
 // cannot use: missing or all-NaN learned layers, bad speed-layer names, baseline mode without
 // any height information, a grid too small for the planner.
