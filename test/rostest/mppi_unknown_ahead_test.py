@@ -6,9 +6,9 @@ cell costs 5 per step, so under the paper's objective (map cost per step, unknow
 cheapest plan keeps the whole horizon inside the known 6 m and the vehicle crawls. Switched to
 map_cost per_distance + unknown_model expected (+ min_confidence), it must hold at least 95 % of
 the target speed. Each mode's speed is the mean over a window that starts 4 s after the mode is
-set (so the speed lag from the previous mode has settled) and lasts 12 s. unknown_margin stays at
-its default 0: a margin makes every metre past the view dearer, which per distance slows the
-vehicle (0.05 measured 91 % here). Then bad names for both options: a diagnostic each, and the
+set (so the speed lag from the previous mode has settled) and lasts 12 s (the time average of the
+vehicle's speed). unknown_margin stays at its default 0: a margin makes every metre past the view
+dearer, which per distance slows the vehicle (0.05 measured 91 % here). Then bad names for both options: a diagnostic each, and the
 vehicle keeps driving (map_cost) or stops (unknown_model: the costmap is rejected) until fixed."""
 import math
 import os
@@ -54,10 +54,13 @@ class PartlyUnknownView(SyntheticCostmap):
 
 class UnknownAhead(unittest.TestCase):
     def mean_speed(self, t0, t1):
-        pts = [(t, x, y) for t, x, y, _ in self.vehicle.trajectory if t0 <= t <= t1]
+        """Time average of the vehicle's speed over [t0, t1] (wall clock). Not displacement over
+        wall time: the harness caps an integration step at 50 ms, so on a starved machine the
+        vehicle covers less ground than its speed says, which is not the controller's doing."""
+        pts = np.array([(t, v) for t, _, _, v in self.vehicle.trajectory if t0 <= t <= t1])
         self.assertGreater(len(pts), 10, "no trajectory recorded in the window")
-        (ta, xa, ya), (tb, xb, yb) = pts[0], pts[-1]
-        return math.hypot(xb - xa, yb - ya) / (tb - ta)
+        t, v = pts[:, 0], pts[:, 1]
+        return float(np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(t)) / (t[-1] - t[0]))
 
     def drive(self, label):
         t0 = time.monotonic()
