@@ -2,9 +2,11 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cmath>
 #include <cstdlib>
 #include <limits>
 #include <stdexcept>
+#include <vector>
 
 namespace hdif {
 
@@ -98,6 +100,68 @@ int OccupancyGrid::valueAt(double x, double y) const {
   return data[static_cast<size_t>(gx) + static_cast<size_t>(gy) * width];
 }
 
+const char* toString(UnknownModel model) {
+  switch (model) {
+    case UnknownModel::kConstant: return "constant";
+    case UnknownModel::kExpected: return "expected";
+  }
+  return "unknown";
+}
+
+UnknownModel parseUnknownModel(const std::string& name) {
+  if (name == "constant") return UnknownModel::kConstant;
+  if (name == "expected") return UnknownModel::kExpected;
+  throw std::invalid_argument("unknown_model must be constant or expected; got '" + name + "'");
+}
+
+float fillExpected(Grid::Layer& layer, const Grid::Layer* lethal, int radius_cells, float margin) {
+  const int rows = static_cast<int>(layer.rows()), cols = static_cast<int>(layer.cols());
+  if (lethal && (lethal->rows() != rows || lethal->cols() != cols))
+    throw std::invalid_argument("fillExpected: lethal layer is not the layer's size");
+  if (radius_cells < 0) throw std::invalid_argument("fillExpected: radius must be >= 0");
+  // Integral images of the usable values and of their count, (rows + 1) x (cols + 1) column-major,
+  // built column by column from a running sum down the column; in double so the box sums of a
+  // large map do not lose the small differences.
+  const size_t R = static_cast<size_t>(rows) + 1;
+  std::vector<double> sum(R * (cols + 1), 0.0), count(R * (cols + 1), 0.0);
+  bool any_unknown = false;
+  for (int c = 0; c < cols; ++c) {
+    const float* v = layer.data() + static_cast<size_t>(c) * rows;
+    const float* l = lethal ? lethal->data() + static_cast<size_t>(c) * rows : nullptr;
+    const double *s_prev = &sum[c * R], *n_prev = &count[c * R];
+    double *s_out = &sum[(c + 1) * R], *n_out = &count[(c + 1) * R];
+    double run_s = 0.0, run_n = 0.0;
+    for (int r = 0; r < rows; ++r) {
+      const bool known = std::isfinite(v[r]);
+      any_unknown |= !known;
+      const bool usable = known && !(l && l[r] >= 0.5f);
+      run_s += usable ? v[r] : 0.0f;
+      run_n += usable ? 1.0 : 0.0;
+      s_out[r + 1] = s_prev[r + 1] + run_s;
+      n_out[r + 1] = n_prev[r + 1] + run_n;
+    }
+  }
+  const double total = count[cols * R + rows];
+  if (total == 0.0) return std::numeric_limits<float>::quiet_NaN();
+  const double global = sum[cols * R + rows] / total;
+  if (!any_unknown) return static_cast<float>(global + margin);
+  for (int c = 0; c < cols; ++c) {
+    const size_t c0 = static_cast<size_t>(std::max(c - radius_cells, 0)) * R;
+    const size_t c1 = static_cast<size_t>(std::min(c + radius_cells + 1, cols)) * R;
+    float* v = layer.data() + static_cast<size_t>(c) * rows;
+    for (int r = 0; r < rows; ++r) {
+      if (std::isfinite(v[r])) continue;
+      const size_t r0 = static_cast<size_t>(std::max(r - radius_cells, 0));
+      const size_t r1 = static_cast<size_t>(std::min(r + radius_cells + 1, rows));
+      // n counts cells, so it is an exact integer; a box sum is subject to rounding only.
+      const double n = count[c1 + r1] - count[c0 + r1] - count[c1 + r0] + count[c0 + r0];
+      const double mean = n > 0.5 ? (sum[c1 + r1] - sum[c0 + r1] - sum[c1 + r0] + sum[c0 + r0]) / n : global;
+      v[r] = static_cast<float>(mean + margin);
+    }
+  }
+  return static_cast<float>(global + margin);
+}
+
 void FusionConfig::validate() const {
   if (!std::isfinite(unknown_cost)) throw std::invalid_argument("FusionConfig: unknown_cost must be finite");
   if (!(lethal_cost >= 0.0) || !std::isfinite(lethal_cost))
@@ -109,6 +173,12 @@ void FusionConfig::validate() const {
   if (!(learned_weight >= 0.0) || !std::isfinite(learned_weight))
     throw std::invalid_argument("FusionConfig: learned_weight must be finite and >= 0");
   if (learned_prefix.empty()) throw std::invalid_argument("FusionConfig: learned_prefix must be named");
+  if (unknown_model != UnknownModel::kConstant && unknown_model != UnknownModel::kExpected)
+    throw std::invalid_argument("FusionConfig: unknown_model is not an UnknownModel");
+  if (!(unknown_radius >= 0.0) || !std::isfinite(unknown_radius))
+    throw std::invalid_argument("FusionConfig: unknown_radius must be finite and >= 0");
+  if (!(unknown_margin >= 0.0) || !std::isfinite(unknown_margin))
+    throw std::invalid_argument("FusionConfig: unknown_margin must be finite and >= 0");
 }
 
 namespace {
@@ -130,8 +200,9 @@ void requireSameGeometry(const GridGeometry& a, const GridGeometry& b, const cha
 }  // namespace
 
 Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid::Layer* lethal,
-                  const OccupancyGrid* external, const FusionConfig& config) {
+                  const OccupancyGrid* external, const FusionConfig& config, OutsideCosts* outside) {
   config.validate();
+  if (outside) outside->clear();
   Grid out(geometry);
   const int rows = geometry.rows, cols = geometry.cols;
   const float nan = std::numeric_limits<float>::quiet_NaN();
@@ -184,9 +255,26 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
   const float unknown = static_cast<float>(config.effectiveUnknownCost());
   const float lethal_cost = static_cast<float>(config.lethal_cost);
   const float learned_weight = static_cast<float>(config.learned_weight);
+  const bool expected = config.use_learned && config.unknown_model == UnknownModel::kExpected;
+  const int radius_cells = static_cast<int>(std::floor(config.unknown_radius / geometry.resolution + 1e-6));
+  std::map<std::string, std::pair<Grid::Layer, float>> filled;  // learned layer -> (filled, outside)
   for (const auto& src : sources) {
     Grid::Layer fused(rows, cols);
     const Grid::Layer* learned_layer = src.first.empty() ? nullptr : &learned->at(src.first);
+    if (expected && learned_layer) {
+      // Unknown cells take the expected cost of the known ground around them (in the learned
+      // cost's own units, scaled below like any known cell); a layer with nothing known keeps the
+      // constant unknown cost. "fused" often comes from a speed layer already filled: reuse it.
+      auto it = filled.find(src.first);
+      if (it == filled.end()) {
+        Grid::Layer layer = *learned_layer;
+        const float beyond = fillExpected(layer, &lethal_out, radius_cells, static_cast<float>(config.unknown_margin));
+        it = filled.emplace(src.first, std::make_pair(std::move(layer), beyond)).first;
+      }
+      learned_layer = &it->second.first;
+      const float beyond = it->second.second;
+      if (outside) (*outside)[src.second] = std::isfinite(beyond) ? learned_weight * beyond : unknown;
+    }
     for (int c = 0; c < cols; ++c)
       for (int r = 0; r < rows; ++r) {
         float base;
