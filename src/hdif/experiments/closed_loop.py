@@ -496,6 +496,9 @@ def summary(rows, by=("course", "stack")) -> list[dict]:
                     "interventions_ci": mean_ci([r["interventions"] for r in rs]),
                     "distance": float(np.mean([r["distance_m"] for r in rs])),
                     "time": float(np.mean([r["time_s"] for r in rs])),
+                    "time_ci": mean_ci([r["time_s"] for r in rs]),
+                    "speed": float(np.mean([r["mean_speed_mps"] for r in rs])),
+                    "speed_ci": mean_ci([r["mean_speed_mps"] for r in rs]),
                     "wall": float(np.sum([r["wall_s"] for r in rs]))})
     return out
 
@@ -507,12 +510,21 @@ def md_table(header, rows) -> str:
 
 
 def stack_table(summ) -> str:
-    """Per (course, stack): trials, CTE and ride roughness (mean ± std over trials), interventions
-    (total, by reason) and mean time."""
+    """Per (course, stack): trials, CTE and ride roughness (mean and 95 % t-interval over trials),
+    interventions (total, by reason), time and mean speed, and the mean speed as a share of the
+    baseline's on the same course (the price of a detour or of crawling, side by side)."""
+    base = {s["course"]: s["speed"] for s in summ if s["stack"] == "baseline"}
+
+    def share(s):
+        b = base.get(s["course"])
+        return f"{100.0 * s['speed'] / b:.0f} %" if b and np.isfinite(b) and b > 0 else "-"
+
     return md_table(["course", "stack", "trials", "CTE to the straight line (m), mean [95 % t-interval]",
-                     "ride roughness (IMU cost/m), mean [95 % t-interval]", "interventions", "time (s)"],
+                     "ride roughness (IMU cost/m), mean [95 % t-interval]", "interventions", "time (s)",
+                     "mean speed (m/s)", "speed vs the baseline's"],
                     [[s["course"], s["stack"], s["trials"], s["cte"], s["roughness"],
-                      f"{s['interventions']}" + (f" ({s['reasons']})" if s["reasons"] else ""), f"{s['time']:.0f}"]
+                      f"{s['interventions']}" + (f" ({s['reasons']})" if s["reasons"] else ""), s["time_ci"],
+                      s["speed_ci"], share(s)]
                      for s in summ])
 
 
@@ -702,10 +714,14 @@ def main_large_scale(argv=None) -> int:
                       f"{h['interventions_per_trial']:.1f} (all {h['trials']} runs: {h['reasons'] or '-'})",
                       f"{red:.0f} %" if not math.isnan(red) else "-", f"{pb} → {ph} ({(1 - ph / pb) * 100:.0f} %)",
                       f"{b['distance']:.0f} / {h['distance']:.0f}", f"{b['time']:.0f} / {h['time']:.0f}",
-                      f"{b['roughness']} / {h['roughness']}", f"{h['trials']}"])
+                      f"{b['speed_ci']} / {h['speed_ci']}",
+                      f"{100.0 * h['speed'] / b['speed']:.0f} %" if b["speed"] > 0 else "-",
+                      f"{b['roughness']} / {h['roughness']}", f"{b['completed']} / {h['completed']}",
+                      f"{h['trials']}"])
     table = md_table(["course", "baseline interventions / run", "HDIF interventions / run", "reduction",
                       "paper (baseline → HDIF)", "distance m (B / H)", "time s (B / H)",
-                      "roughness (B / H)", "seeds"], lines)
+                      "mean speed m/s (B / H)", "HDIF speed vs baseline", "roughness (B / H)",
+                      "completed (B / H)", "seeds"], lines)
     figs = trajectory_figures(pairs, Path(a.docs), "large-scale")
     write_report("large-scale", Path(a.docs), doc, [table], pairs, argv or [], time.perf_counter() - t0, figs)
     print(table)
@@ -761,8 +777,7 @@ def _ablation(name: str, doc: str, stacks, default_courses, lethal: float, argv,
                       "mean speed (m/s)"],
                      [[s["course"], s["stack"], s["trials"],
                        f"{s['interventions']}" + (f" ({s['reasons']})" if s["reasons"] else ""), s["roughness"],
-                       s["cte"], f"{s['time']:.0f}",
-                       f"{np.mean([r['mean_speed_mps'] for r in rows if r['course'] == s['course'] and r['stack'] == s['stack']]):.2f}"]
+                       s["cte"], s["time_ci"], s["speed_ci"]]
                       for s in summ])
     write_report(name, Path(a.docs), doc, [table], pairs, argv or [], time.perf_counter() - t0)
     print(table)
@@ -1033,9 +1048,11 @@ def main_tune(argv=None) -> int:
                     continue
                 lines.append([setting, course, stack, len(rs), mean_ci([r["cte_mean_m"] for r in rs]),
                               mean_ci([r["roughness"] for r in rs]), mean_ci([r["interventions"] for r in rs]),
-                              mean_ci([r["time_s"] for r in rs]), sum(bool(r["completed"]) for r in rs)])
+                              mean_ci([r["time_s"] for r in rs]), mean_ci([r["mean_speed_mps"] for r in rs]),
+                              sum(bool(r["completed"]) for r in rs),
+                              sum(r["stuck"] for r in rs)])
     table = md_table(["setting", "course", "stack", "seeds", "CTE (m)", "ride roughness (IMU cost/m)",
-                      "interventions / run", "time (s)", "completed"], lines)
+                      "interventions / run", "time (s)", "mean speed (m/s)", "completed", "stuck"], lines)
     docs = Path(a.docs) / "results"
     docs.mkdir(parents=True, exist_ok=True)
     with open(docs / "tuning.csv", "w", newline="") as f:
