@@ -19,7 +19,8 @@ velocity branch and the final linear layer (the head is linear on ``concat(image
 the per-speed layers ``cost_v<speed>`` that the planner interpolates are nearly free.
 
 Output layers: ``cost`` (at the current speed), ``cost_v<speed>`` for each configured speed (name
-format :func:`speed_layer_name`), and ``unknown`` (1 where the cost is the unknown fill).
+format :func:`speed_layer_name`), ``unknown`` (1 where the cost is the unknown fill) and
+``confidence`` (how much of the cost's input window was observed, :meth:`CostmapPredictor.cost_confidence`).
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from hdif.grid import GridGeometry
 from hdif.mapping import LAYERS
 from hdif.models import DENSE_TYPES, NETWORK_TYPES
 from hdif.patches import extract_patches
+from hdif.sparse_fill import cell_confidence, window_mean
 
 METHODS = ("patch", "dense")
 
@@ -118,7 +120,7 @@ class CostmapPredictor:
                  method: str = "dense", stride_m: float = 0.2, batch_size: int = 256,
                  unknown_threshold: float = 0.5, unknown_cost: float = 0.5,
                  autocast: Optional[bool] = None, device: Optional[str] = None,
-                 map_resolution: Optional[float] = None):
+                 map_resolution: Optional[float] = None, view_size: Optional[Sequence[float]] = None):
         if method not in METHODS:
             raise ValueError(f"CostmapPredictor: method must be one of {METHODS}, got {method!r}")
         mtype = model.config["type"]
@@ -133,6 +135,14 @@ class CostmapPredictor:
             raise ValueError(f"CostmapPredictor: batch_size must be >= 1, got {batch_size}")
         if map_resolution is not None and not (math.isfinite(map_resolution) and map_resolution > 0):
             raise ValueError(f"CostmapPredictor: map_resolution must be finite and > 0, got {map_resolution}")
+        # The far view's inference window (hdif.mapping.far_view_config): (along, across) the heading,
+        # centred on the map centre; the map is square so that any heading fits, and only this
+        # heading-aligned rectangle of it is worth the model's time. None: the whole map (the paper's).
+        if view_size is not None:
+            view_size = tuple(float(v) for v in view_size)
+            if len(view_size) != 2 or not all(math.isfinite(v) and v > 0 for v in view_size):
+                raise ValueError(f"CostmapPredictor: view_size must be two finite lengths > 0, got {view_size}")
+        self.view_size = view_size
         # The cell size of the maps the model was trained on (hdif.learning.checkpoint.map_resolution): a
         # local map of another resolution is refused, since the model's features (cell height std,
         # point density, colour averaging) depend on it. None: unknown, not checked.
@@ -165,11 +175,42 @@ class CostmapPredictor:
             costs, unknown, n = self._predict_patches(layers, geometry, yaw, all_speeds)
         else:
             costs, unknown, n = self._predict_dense(layers, geometry, (x, y, yaw), all_speeds)
+        if self.view_size is not None:
+            # Cells outside the heading-aligned view: not evaluated (dense) or not wanted (patch).
+            outside = ~self.in_view(geometry, yaw)
+            unknown = unknown | outside
+            for c in costs:
+                c[outside] = self.unknown_cost
         out = {"cost": costs[-1]}
         for s, c in zip(self.speeds, costs[:-1]):
             out[speed_layer_name(s)] = c
         out["unknown"] = unknown.astype(np.float32)
+        out["confidence"] = self.cost_confidence(layers, geometry, unknown)
         return CostmapResult(out, time.perf_counter() - t0, n)
+
+    def view_extent(self, geometry: GridGeometry) -> tuple:
+        """(along, across) the heading (m) of the window the dense model is run on."""
+        return self.view_size if self.view_size is not None else (geometry.length_x, geometry.length_y)
+
+    def in_view(self, geometry: GridGeometry, yaw: float) -> np.ndarray:
+        """(rows, cols) bool: the cells whose centre lies in the heading-aligned view rectangle."""
+        lu, lv = self.view_extent(geometry)
+        rows = np.arange(geometry.rows)[:, None]
+        cols = np.arange(geometry.cols)[None, :]
+        dx = 0.5 * geometry.length_x - (rows + 0.5) * geometry.resolution
+        dy = 0.5 * geometry.length_y - (cols + 0.5) * geometry.resolution
+        c, s = math.cos(yaw), math.sin(yaw)
+        return (np.abs(c * dx + s * dy) <= 0.5 * lu) & (np.abs(-s * dx + c * dy) <= 0.5 * lv)
+
+    def cost_confidence(self, layers: Dict[str, np.ndarray], geometry: GridGeometry, unknown: np.ndarray) -> np.ndarray:
+        """The ``confidence`` of each cost: the mean input confidence (:mod:`hdif.sparse_fill`: 1
+        observed, below 1 filled, 0 empty) over the patch-sized square centred on the cell, in the
+        map's axes (the model's window up to its rotation to the heading; beyond the map counts as
+        empty), and 0 where the cost is the unknown fill."""
+        k = max(0, int(round(0.5 * self.patch_size_m / geometry.resolution)))
+        conf = window_mean(cell_confidence(layers), k)
+        conf[np.asarray(unknown, dtype=bool)] = 0.0
+        return conf
 
     # ---- shared network pieces ------------------------------------------------------------------
 
@@ -268,15 +309,16 @@ class CostmapPredictor:
         """
         m = self.model
         d = int(m.config["downsample"])
-        n_r = max(1, round(geometry.length_x / m.work_resolution_m))
-        n_c = max(1, round(geometry.length_y / m.work_resolution_m))
-        sy, sx = geometry.length_x / n_r, geometry.length_y / n_c  # working-pixel spacing (m)
+        lu, lv = self.view_extent(geometry)
+        n_r = max(1, round(lu / m.work_resolution_m))
+        n_c = max(1, round(lv / m.work_resolution_m))
+        sy, sx = lu / n_r, lv / n_c  # working-pixel spacing (m)
         pad = m.work_pixels // 2
         # Sample at the patch pixel size (downsample d finer), then average d x d like training.
         i = torch.arange((n_r + 2 * pad) * d, dtype=torch.float64, device=self.device)
         j = torch.arange((n_c + 2 * pad) * d, dtype=torch.float64, device=self.device)
-        u = 0.5 * geometry.length_x + pad * sy - (i + 0.5) * sy / d
-        v = 0.5 * geometry.length_y + pad * sx - (j + 0.5) * sx / d
+        u = 0.5 * lu + pad * sy - (i + 0.5) * sy / d
+        v = 0.5 * lv + pad * sx - (j + 0.5) * sx / d
         c, s = math.cos(yaw), math.sin(yaw)
         # Map offsets (dx, dy) from the centre -> grid_sample coordinates (x = col, y = row) of the
         # map with align_corners=False: gx = -2 dy / Ly, gy = -2 dx / Lx. Both are affine in (u, v):
@@ -324,8 +366,8 @@ class CostmapPredictor:
         c, s = math.cos(yaw), math.sin(yaw)
         # k = (Lx/2 - u) / Sr and l = (Ly/2 - v) / Sc, in align_corners=True coordinates.
         ay, ax = 2.0 / (sr * max(gh - 1, 1)), 2.0 / (sc * max(gw - 1, 1))
-        back = _affine_grid(ax * (0.5 * geometry.length_y + s * dx) - 1.0, -ax * c * dy,
-                            ay * (0.5 * geometry.length_x - c * dx) - 1.0, -ay * s * dy)
+        lu, lv = self.view_extent(geometry)
+        back = _affine_grid(ax * (0.5 * lv + s * dx) - 1.0, -ax * c * dy, ay * (0.5 * lu - c * dx) - 1.0, -ay * s * dy)
         both = F.grid_sample(torch.stack([grid, unknown]).unsqueeze(0), back, mode="bilinear",
                              padding_mode="border", align_corners=True)[0]
         logit, invalid = both[0], both[1] > self.unknown_threshold

@@ -348,8 +348,40 @@ class LocalMap:
             return stored
         return {k: np.roll(v, (-self._off_r, -self._off_c), axis=(0, 1)) for k, v in stored.items()}
 
+    def counts(self) -> np.ndarray:
+        """Points per cell (rows, cols) float32 in grid_map order, the layers' order: the weights
+        :func:`hdif.sparse_fill.fill_sparse` fills empty cells with."""
+        stored = self.stats.data[_COUNT].astype(np.float32)
+        if self._off_r == 0 and self._off_c == 0:
+            return stored
+        return np.roll(stored, (-self._off_r, -self._off_c), axis=(0, 1))
+
     def clear(self) -> None:
         self.stats.clear()
+
+
+def far_view_config(base: LocalMapConfig, speed: float, horizon_s: float, behind_m: float = 2.0,
+                    margin_m: float = 1.0) -> tuple:
+    """The far view's map and inference window: ``(config, (along, across))``.
+
+    The map reaches ``speed * horizon_s`` (the planner's rollouts) plus ``margin_m`` ahead of the
+    robot and ``behind_m`` behind it, never less than ``base``. The local map is axis-aligned in
+    odom while the robot may head anywhere, so it is square (as the paper's 12 x 12 m map is) and
+    centred that far ahead; the model only needs the heading-aligned rectangle ``along`` (the
+    map's length) x ``across`` (``base``'s width), which :class:`hdif.infer.CostmapPredictor`
+    takes as ``view_size``. Resolution is kept (the model needs its training resolution). The
+    margin is half the model's 2 m window: a cost needs its window in the map to be known."""
+    for name, v in (("speed", speed), ("horizon_s", horizon_s), ("behind_m", behind_m), ("margin_m", margin_m)):
+        if not (math.isfinite(v) and v >= 0):
+            raise ValueError(f"far_view_config: {name} must be finite and >= 0, got {v}")
+    res = base.resolution
+    want = behind_m + speed * horizon_s + margin_m
+    if want <= base.length_x:
+        return base, (base.length_x, base.length_y)
+    length = math.ceil(want / res - 1e-9) * res
+    cfg = LocalMapConfig(resolution=res, length_x=length, length_y=length, lookahead=0.5 * length - behind_m,
+                         max_height_above_base=base.max_height_above_base)
+    return cfg, (length, min(base.length_y, length))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -64,7 +64,7 @@ def test_patch_path_cost_boundary_lies_on_the_terrain_boundary(axis, yaw):
     layers = red_half_map(g, axis, boundary)
     p = CostmapPredictor(red_model(), speeds=(3.0, 5.0), method="patch", stride_m=0.2, autocast=False)
     out = p.predict(layers, g, (10.0, -5.0, yaw), 4.0).layers
-    assert set(out) == {"cost", "cost_v3.0", "cost_v5.0", "unknown"}
+    assert set(out) == {"cost", "cost_v3.0", "cost_v5.0", "unknown", "confidence"}
     cost = out["cost"]
     # Away from the map edge the far-side plateaus are the model's known values.
     rr, cc = np.meshgrid(np.arange(g.rows), np.arange(g.cols), indexing="ij")
@@ -147,7 +147,7 @@ def test_dense_path_cost_boundary_lies_on_the_terrain_boundary(axis, yaw):
     for bf16 in (False, True):
         p = CostmapPredictor(m, speeds=(3.0, 5.0), method="dense", autocast=bf16)
         out = p.predict(layers, g, (10.0, -5.0, yaw), 4.0).layers
-        assert set(out) == {"cost", "cost_v3.0", "cost_v5.0", "unknown"}
+        assert set(out) == {"cost", "cost_v3.0", "cost_v5.0", "unknown", "confidence"}
         if axis == "x":
             line, pos = out["cost"][20:-20, g.cols // 2], x[20:-20, g.cols // 2]
         else:

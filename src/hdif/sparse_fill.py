@@ -1,0 +1,160 @@
+"""Filling sparse local-map cells from their observed neighbours, with a confidence layer (ROS-free).
+
+Far ahead, a lidar's ground rings are metres apart and a fine map cell between two rings holds no
+point: the dense model then sees a window that is mostly unknown, which it was not trained on (its
+training maps are whole drives registered together, densely observed). :func:`fill_sparse` gives
+such a cell the count-weighted mean of the observed cells in a square neighbourhood (normalised
+convolution with a box applicability, the certainty being each cell's point count), so the model
+sees input like its training data, and says how much of the input was really there:
+
+``confidence``  1 for a cell that holds at least one point (its values are untouched); for an
+                empty cell, the share of observed cells in its (2k+1) x (2k+1) neighbourhood
+                (cells beyond the map count as unobserved), which is below 1 because the cell
+                itself is empty; 0 for an empty cell left empty (fewer than ``min_confidence``).
+``unknown``     0 for observed and filled cells, 1 for the rest (as before the fill).
+
+Every filled value is a convex combination of observed values of the same layer, so it lies
+within their range. :func:`cell_confidence` gives the confidence of a map that was not filled
+(1 observed, 0 empty), and :func:`window_mean` the mean of a layer over a square window, the
+form in which :mod:`hdif.infer` publishes the confidence of a cost (its 2 m input window).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Dict, Optional
+
+import numpy as np
+from scipy import ndimage
+
+from hdif.mapping import LAYERS
+
+# Layers filled by the count-weighted mean; "unknown" is recomputed.
+FILLED_LAYERS = tuple(n for n in LAYERS if n != "unknown")
+
+
+def box_sum(a: np.ndarray, k: int) -> np.ndarray:
+    """Sum of ``a`` (rows, cols) over the (2k+1) x (2k+1) square centred on each cell, zero beyond
+    the array (two running sums, O(cells) for any k)."""
+    if k < 0:
+        raise ValueError(f"box_sum: k must be >= 0, got {k}")
+    a = np.asarray(a, dtype=np.float64)
+    if k == 0:
+        return a.copy()
+    size = 2 * k + 1
+    return ndimage.uniform_filter(a, size=size, mode="constant", cval=0.0) * float(size * size)
+
+
+def window_mean(a: np.ndarray, k: int) -> np.ndarray:
+    """Mean of ``a`` over the (2k+1) x (2k+1) square centred on each cell, cells beyond the array
+    counting as 0 (for a confidence: unobserved)."""
+    return (box_sum(a, k) / float((2 * k + 1) ** 2)).astype(np.float32)
+
+
+def cell_confidence(layers: Dict[str, np.ndarray]) -> np.ndarray:
+    """A map's per-cell input confidence: its ``confidence`` layer if it has one (a filled map),
+    else 1 where a cell is observed and 0 where it is unknown."""
+    if "confidence" in layers:
+        return np.asarray(layers["confidence"], dtype=np.float32)
+    return (np.asarray(layers["unknown"]) < 0.5).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class FillConfig:
+    """``radius`` (m): half the side of the square neighbourhood (0: no fill, the paper's map);
+    ``min_confidence``: an empty cell is filled only when at least this share of its neighbourhood
+    is observed; ``from_m`` (-inf: everywhere): only cells at least this far ahead of the robot (along its heading)
+    are filled, so the near field, which the lidar covers densely, stays the input the model was
+    trained on (filling its few holes raises its cost, docs/costmap.md)."""
+
+    radius: float = 0.0
+    min_confidence: float = 0.05
+    from_m: float = -math.inf  # -inf (or anything behind the map): everywhere
+
+    def __post_init__(self):
+        if not (math.isfinite(self.radius) and self.radius >= 0):
+            raise ValueError(f"FillConfig: radius must be finite and >= 0, got {self.radius}")
+        if not (math.isfinite(self.min_confidence) and 0 < self.min_confidence <= 1):
+            raise ValueError(f"FillConfig: min_confidence must be in (0, 1], got {self.min_confidence}")
+        if math.isnan(self.from_m) or self.from_m == math.inf:
+            raise ValueError(f"FillConfig: from_m must be a number below +inf, got {self.from_m}")
+
+    @property
+    def enabled(self) -> bool:
+        return self.radius > 0
+
+    def cells(self, resolution: float) -> int:
+        """The neighbourhood's half-width k in cells (>= 1 when enabled)."""
+        if not self.enabled:
+            return 0
+        return max(1, int(round(self.radius / resolution)))
+
+
+def ahead_of(geometry, pose, from_m: float) -> np.ndarray:
+    """(rows, cols) bool: the cells whose centre lies at least ``from_m`` ahead of ``pose`` (x, y,
+    yaw) along its heading."""
+    x, y, yaw = (float(v) for v in pose[:3])
+    rows = np.arange(geometry.rows)[:, None]
+    cols = np.arange(geometry.cols)[None, :]
+    px, py = geometry.position(rows, cols)
+    return (px - x) * math.cos(yaw) + (py - y) * math.sin(yaw) >= from_m
+
+
+def apply_fill(layers: Dict[str, np.ndarray], counts: np.ndarray, config: FillConfig, geometry,
+               pose) -> Dict[str, np.ndarray]:
+    """:func:`fill_sparse` as ``config`` says, for a map on ``geometry`` seen from ``pose``."""
+    eligible = None if config.from_m == -math.inf else ahead_of(geometry, pose, config.from_m)
+    return fill_sparse(layers, counts, config.cells(geometry.resolution), config.min_confidence, eligible)
+
+
+def fill_sparse(layers: Dict[str, np.ndarray], counts: np.ndarray, k: int,
+                min_confidence: float = 0.05, eligible: Optional[np.ndarray] = None) -> Dict[str, np.ndarray]:
+    """The map layers with empty cells filled from observed neighbours within ``k`` cells, plus
+    ``confidence`` (module doc). ``counts``: points per cell (0 = unobserved); ``eligible``
+    (bool, optional): only these cells may be filled. ``k`` = 0 returns the layers unchanged plus
+    the unfilled confidence."""
+    counts = np.asarray(counts, dtype=np.float64)
+    missing = [n for n in LAYERS if n not in layers]
+    if missing:
+        raise ValueError(f"fill_sparse: the map is missing layer(s) {missing}")
+    shape = np.shape(layers["unknown"])
+    if counts.shape != shape:
+        raise ValueError(f"fill_sparse: counts have shape {counts.shape}, the layers {shape}")
+    if not np.all(np.isfinite(counts)) or np.any(counts < 0):
+        raise ValueError("fill_sparse: counts must be finite and >= 0")
+    observed = counts > 0
+    out = {n: np.asarray(layers[n], dtype=np.float32) for n in LAYERS}
+    if k <= 0:
+        out["confidence"] = observed.astype(np.float32)
+        return out
+    support = box_sum(observed.astype(np.float64), k) / float((2 * k + 1) ** 2)
+    fill = ~observed & (support >= min_confidence)
+    if eligible is not None:
+        eligible = np.asarray(eligible, dtype=bool)
+        if eligible.shape != shape:
+            raise ValueError(f"fill_sparse: eligible has shape {eligible.shape}, the layers {shape}")
+        fill &= eligible
+    weight_sum = box_sum(counts, k)
+    for n in FILLED_LAYERS:
+        v = out[n]
+        # A cell's value enters with its point count as weight; a known cell with a NaN value (none
+        # in a local map, but guard it) would poison the sums, so it is left out of its layer.
+        good = observed & np.isfinite(v)
+        w = np.where(good, counts, 0.0)
+        if good.sum() != observed.sum():
+            wsum = box_sum(w, k)
+        else:
+            wsum = weight_sum
+        num = box_sum(np.where(good, v.astype(np.float64) * w, 0.0), k)
+        ok = fill & (wsum > 0)
+        filled = v.copy()
+        # Clipped to the layer's observed range: the running sums round, and a filled value must
+        # never leave the range of the values it was made from.
+        lo, hi = (float(v[good].min()), float(v[good].max())) if good.any() else (0.0, 0.0)
+        filled[ok] = np.clip(num[ok] / wsum[ok], lo, hi).astype(np.float32)
+        out[n] = filled
+    conf = np.where(observed, 1.0, np.where(fill, support, 0.0)).astype(np.float32)
+    out["confidence"] = conf
+    out["unknown"] = (conf <= 0).astype(np.float32)
+    return out
