@@ -13,6 +13,11 @@ time_backwards_tolerance: 0.5   # s; time going back further (bag loop) resets t
 stale_after: 1.0           # s without clouds before /diagnostics reports the map stale
 tf_timeout: 0.05          # wall s to wait for the cloud's transform
 odom_wait: 0.1            # wall s to wait for odometry to reach the cloud's stamp (else the newest pose, <= 0.2 s old)
+far_view: false            # true: the map reaches far_view_speed x far_view_horizon (+ 1 m) ahead, 2 m behind
+far_view_speed: 3.5        # m/s
+far_view_horizon: 5.0      # s (the planner's horizon)
+fill_radius: 0.0           # m; > 0: empty cells take the count-weighted mean of observed cells this near (0.3 with far_view)
+fill_min_confidence: 0.01  # ... if at least this share of that square is observed; both publish `confidence`
 map:
   resolution: 0.02
   length_x: 12.0

@@ -11,6 +11,11 @@
   <arg name="speeds" default="[3.0, 5.0, 7.0, 10.0]"/>
   <arg name="map_frame" default="odom"/>
   <arg name="resolution" default="0.02" doc="local map cell [m]; must equal the training data's (sim: 0.05)"/>
+  <arg name="far_view" default="false" doc="lengthen the map to far_view_speed x far_view_horizon ahead (false: the paper's 12 m map)"/>
+  <arg name="far_view_speed" default="3.5" doc="m/s, with far_view: the speed the map must look ahead for"/>
+  <arg name="far_view_horizon" default="5.0" doc="s, with far_view: the planner's horizon"/>
+  <arg name="fill_radius" default="0.0" doc="m; fill empty cells from observed ones this near, publish confidence (0: off, the paper's map)"/>
+  <arg name="fill_min_confidence" default="0.01" doc="least observed share of the neighbourhood to fill a cell"/>
   <arg name="config" default="$(find hdif)/config/costmap.yaml"/>
   <arg name="output" default="screen"/>
 
@@ -23,6 +28,11 @@
     <param name="sync_every_n_clouds" value="$(arg sync_every_n_clouds)"/>
     <param name="map_frame" value="$(arg map_frame)"/>
     <param name="map/resolution" value="$(arg resolution)"/>
+    <param name="far_view" value="$(arg far_view)"/>
+    <param name="far_view_speed" value="$(arg far_view_speed)"/>
+    <param name="far_view_horizon" value="$(arg far_view_horizon)"/>
+    <param name="fill_radius" value="$(arg fill_radius)"/>
+    <param name="fill_min_confidence" value="$(arg fill_min_confidence)"/>
     <rosparam param="speeds" subst_value="true">$(arg speeds)</rosparam>
     <remap from="points" to="$(arg points)"/>
     <remap from="odom" to="$(arg odom)"/>

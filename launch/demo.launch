@@ -22,6 +22,9 @@
   <arg name="target_speed" default="3.5"/>
   <arg name="method" default="dense" doc="costmap inference: dense | patch"/>
   <arg name="overrides" default="" doc="YAML over config/hdif.yaml (experiments)"/>
+  <arg name="far_view" default="false" doc="costmap reaches target_speed x far_view_horizon ahead (docs/costmap.md)"/>
+  <arg name="far_view_horizon" default="5.0" doc="s, with far_view"/>
+  <arg name="fill_radius" default="0.0" doc="m; fill sparse map cells, publish confidence (0: off; 0.3 with far_view)"/>
   <arg name="output" default="log"/>
 
   <include file="$(find hdif)/launch/sim.launch">
@@ -52,6 +55,9 @@
     <arg name="costmap_sync_every_n_clouds" value="$(arg costmap_every_n_clouds)" if="$(arg lockstep)"/>
     <arg name="method" value="$(arg method)"/>
     <arg name="overrides" value="$(arg overrides)"/>
+    <arg name="far_view" value="$(arg far_view)"/>
+    <arg name="far_view_horizon" value="$(arg far_view_horizon)"/>
+    <arg name="fill_radius" value="$(arg fill_radius)"/>
     <arg name="output" value="$(arg output)"/>
   </include>
 </launch>

@@ -27,6 +27,9 @@
   <arg name="method" default="dense" doc="costmap inference path: dense | patch (the paper's)"/>
   <arg name="lethal_height" default="0.5" doc="m; the paper: 0.5 on long courses, 1.5 short-scale"/>
   <arg name="target_speed" default="3.5"/>
+  <arg name="far_view" default="false" doc="costmap reaches target_speed x far_view_horizon ahead (false: the paper's 12 m map)"/>
+  <arg name="far_view_horizon" default="5.0" doc="s, with far_view"/>
+  <arg name="fill_radius" default="0.0" doc="m; costmap_node fills sparse cells and publishes confidence (0: off); 0.3 with far_view"/>
   <arg name="rviz" default="false" doc="start rviz with config/rviz/hdif.rviz (apt install rviz)"/>
   <arg name="output" default="screen"/>
 
@@ -62,6 +65,10 @@
     <arg name="rate" value="$(arg costmap_rate)"/>
     <arg name="sync_every_n_clouds" value="$(arg costmap_sync_every_n_clouds)"/>
     <arg name="method" value="$(arg method)"/>
+    <arg name="far_view" value="$(arg far_view)"/>
+    <arg name="far_view_speed" value="$(arg target_speed)"/>
+    <arg name="far_view_horizon" value="$(arg far_view_horizon)"/>
+    <arg name="fill_radius" value="$(arg fill_radius)"/>
     <arg name="output" value="$(arg output)"/>
   </include>
 

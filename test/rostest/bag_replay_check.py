@@ -41,7 +41,8 @@ class BagReplayCheck(unittest.TestCase):
             same = [m for m in got["local_map"] if m.info.header.stamp == cm.stamp]
             lm = gridmap_to_arrays(same[-1] if same else got["local_map"][-1])
             grid = got["grid"][-1]
-        self.assertEqual(list(cm.layers), ["cost", "cost_v3.0", "cost_v5.0", "cost_v7.0", "cost_v10.0", "unknown"])
+        self.assertEqual(list(cm.layers), ["cost", "cost_v3.0", "cost_v5.0", "cost_v7.0", "cost_v10.0", "unknown",
+                                           "confidence"])
         self.assertEqual(cm.frame_id, "odom")
         self.assertTrue(same, "no local map with the costmap's stamp")
         self.assertEqual(cm.geometry, lm.geometry)

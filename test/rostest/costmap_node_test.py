@@ -162,7 +162,9 @@ class CostmapNodeTest(unittest.TestCase):
             cm = h.costmaps[-1]
             newest = max(c.info.header.stamp.to_sec() for c in h.costmaps)
         data = gridmap_to_arrays(cm)
-        self.assertEqual(list(data.layers), ["cost", "cost_v2.0", "cost_v6.0", "unknown"])
+        self.assertEqual(list(data.layers), ["cost", "cost_v2.0", "cost_v6.0", "unknown", "confidence"])
+        self.assertTrue(np.all((data["confidence"] >= 0) & (data["confidence"] <= 1)))
+        self.assertTrue(np.all(data["confidence"][data["unknown"] > 0.5] == 0))
         self.assertEqual(data.frame_id, "odom")
         self.assertEqual(data.geometry.rows, 120)
         self.assertTrue(np.all((data["cost"] >= 0) & (data["cost"] <= 1)))
@@ -205,6 +207,34 @@ class CostmapNodeTest(unittest.TestCase):
         with h.lock:
             after = [c.info.header.stamp.to_sec() for c in h.costmaps[n:]]
         self.assertTrue(after and max(after) <= t2, "no costmap after the loop reset")
+        self.assertIsNone(h.proc.poll(), "costmap_node died")
+
+    def test_far_view_and_fill(self):
+        """far_view lengthens the map to speed x horizon (+ 1 m) ahead; fill_radius fills sparse
+        cells, and both maps carry a confidence layer in [0, 1] (1 on observed cells)."""
+        h = self.h
+        h.start(model=self.model, far_view=True, far_view_speed=2.0, far_view_horizon=3.0, fill_radius=0.15)
+        h.drive(300.0, 1.0)
+        time.sleep(1.0)
+        with h.lock:
+            self.assertTrue(h.costmaps and h.maps, "an output topic was not published")
+            lm, cm = gridmap_to_arrays(h.maps[-1]), gridmap_to_arrays(h.costmaps[-1])
+        # 2 m behind + 2 m/s x 3 s + 1 m ahead = 9 m at 0.05 m, square (any heading fits).
+        self.assertEqual((lm.geometry.rows, lm.geometry.cols), (180, 180))
+        self.assertEqual((cm.geometry.rows, cm.geometry.cols), (180, 180))
+        # The model runs on the 9 x 6 m strip along the heading (+x here): beyond 3 m to the side,
+        # unknown with confidence 0.
+        side = np.abs(cm.geometry.position(np.arange(180)[:, None], np.arange(180)[None, :])[1]) > 3.05
+        self.assertTrue(np.all(cm["unknown"][side] == 1) and np.all(cm["confidence"][side] == 0))
+        self.assertIn("confidence", lm.layers)
+        conf, unknown = lm["confidence"], lm["unknown"]
+        self.assertTrue(np.all((conf >= 0) & (conf <= 1)))
+        self.assertTrue(np.all((conf > 0) == (unknown < 0.5)))
+        filled = (conf > 0) & (conf < 1)
+        self.assertTrue(filled.any(), "no cell was filled from its neighbours")
+        self.assertTrue(np.all(np.isfinite(lm["height_mean"][filled])))
+        self.assertEqual(list(cm.layers)[-1], "confidence")
+        self.assertTrue(np.all((cm["confidence"] >= 0) & (cm["confidence"] <= 1)))
         self.assertIsNone(h.proc.poll(), "costmap_node died")
 
     def test_corrupt_model_is_a_diagnostic_not_a_crash(self):

@@ -2,9 +2,9 @@
 
 in:  ``points`` (sensor_msgs/PointCloud2 with x, y, z, rgb, any frame tf can resolve),
      ``odom`` (nav_msgs/Odometry), tf
-out: ``hdif/local_map`` (hdif/GridMap: r, g, b, height_min/max/mean/std, unknown),
-     ``hdif/costmap`` (hdif/GridMap: ``cost`` at the current speed, ``cost_v<speed>`` per
-     configured speed, ``unknown``), ``hdif/costmap_grid`` (nav_msgs/OccupancyGrid 0-100, -1
+out: ``hdif/local_map`` (hdif/GridMap: r, g, b, height_min/max/mean/std, unknown, and
+     ``confidence`` when ``~fill_radius`` > 0), ``hdif/costmap`` (hdif/GridMap: ``cost`` at the
+     current speed, ``cost_v<speed>`` per configured speed, ``unknown``, ``confidence``), ``hdif/costmap_grid`` (nav_msgs/OccupancyGrid 0-100, -1
      unknown), ``/diagnostics``
 
 All the work is in the cores (:mod:`hdif.mapping`, :mod:`hdif.infer`); this node registers clouds,
@@ -34,7 +34,8 @@ from nav_msgs.msg import OccupancyGrid, Odometry
 from sensor_msgs.msg import PointCloud2
 
 from hdif.infer import CostmapPredictor
-from hdif.mapping import LAYERS, LocalMap, LocalMapConfig
+from hdif.mapping import LAYERS, LocalMap, LocalMapConfig, far_view_config
+from hdif.sparse_fill import FillConfig, apply_fill
 from hdif.ros.conversions import (GridMapFast, MessageFormatError, gridmap_from_arrays, pointcloud2_to_xyzrgb,
                                   xyzrgb_to_pointcloud2)
 
@@ -113,6 +114,17 @@ class CostmapNode:
         if not (rate > 0 and math.isfinite(rate)):
             raise ValueError(f"costmap_node: ~rate must be > 0, got {rate}")
         self.map_config = LocalMapConfig.from_dict(p("map", {}))
+        # The far view (off: the paper's map): the map lengthened to the planner's reach, speed x
+        # horizon ahead, and sparse cells filled from observed neighbours with a confidence layer.
+        self.view_size = None  # the model runs on the whole map
+        if bool(p("far_view", False)):
+            self.map_config, self.view_size = far_view_config(self.map_config, float(p("far_view_speed", 3.5)),
+                                                              float(p("far_view_horizon", 5.0)))
+        self.fill = FillConfig(float(p("fill_radius", 0.0)), float(p("fill_min_confidence", 0.01)),
+                               float(p("fill_from", -math.inf)))
+        rospy.loginfo("costmap_node: local map %.1f x %.1f m at %g m, look-ahead %.2f m, fill radius %g m",
+                      self.map_config.length_x, self.map_config.length_y, self.map_config.resolution,
+                      self.map_config.lookahead, self.fill.radius)
         self.local_map = LocalMap(self.map_config)
         self.lock = threading.Lock()
         self.rng = np.random.default_rng(0)
@@ -183,7 +195,8 @@ class CostmapNode:
                 stride_m=float(p("stride", 0.2)), batch_size=int(p("batch_size", 256)),
                 unknown_threshold=float(p("unknown_threshold", 0.5)),
                 unknown_cost=float(p("unknown_cost", 0.5)),
-                autocast=p("bf16", None), device=p("device", None) or None, map_resolution=trained)
+                autocast=p("bf16", None), device=p("device", None) or None, map_resolution=trained,
+                view_size=self.view_size)
         except (CheckpointError, ValueError, OSError) as e:
             self.model_status = (DiagnosticStatus.ERROR, f"model not loaded, publishing the local map only: {e}")
             rospy.logerr("costmap_node: %s", self.model_status[1])
@@ -347,9 +360,14 @@ class CostmapNode:
             stamp = rospy.Time.from_sec(self.last_cloud_stamp)
             layers = self.local_map.layers()
             geometry = self.local_map.geometry
+            counts = self.local_map.counts() if self.fill.enabled else None
             _, x, y, z, yaw, speed = self.odom[-1]
+        published = list(LAYERS)
+        if counts is not None:
+            layers = apply_fill(layers, counts, self.fill, geometry, (x, y, yaw))
+            published.append("confidence")
         header = dict(frame_id=self.map_frame, stamp=stamp, center_z=z)
-        self.pub_map.publish(gridmap_from_arrays({n: layers[n] for n in LAYERS}, geometry, **header))
+        self.pub_map.publish(gridmap_from_arrays({n: layers[n] for n in published}, geometry, **header))
         if self.pub_cloud.get_num_connections() > 0:
             self.pub_cloud.publish(local_map_cloud(layers, geometry, z, self.map_frame, stamp))
         if self.predictor is None:
