@@ -25,22 +25,24 @@ import numpy as np
 import torch
 
 from hdif.infer import CostmapPredictor
-from hdif.mapping import LocalMap, LocalMapConfig
+from hdif.mapping import LocalMap, LocalMapConfig, far_view_config
 from hdif.models import build_model
+from hdif.sparse_fill import FillConfig, apply_fill
 
 
-def synthetic_cloud(rng, n, x, y):
+def synthetic_cloud(rng, n, x, y, ahead=10.0):
     """A ground cloud ahead of the robot with some texture, in the odom frame."""
-    px = x + rng.uniform(-1.5, 10.0, n)
+    px = x + rng.uniform(-1.5, ahead, n)
     py = y + rng.uniform(-6.0, 6.0, n)
     pz = 0.05 * np.sin(px * 3.0) * np.cos(py * 2.0) + rng.normal(0, 0.01, n)
     rgb = rng.integers(0, 255, (n, 3), dtype=np.uint8)
     return np.stack([px, py, pz], axis=1).astype(np.float32), rgb
 
 
-def time_cycle(local_map, predictor, cloud, pose, speed, publish, repeats):
+def time_cycle(local_map, predictor, cloud, pose, speed, publish, repeats, fill=None):
     """Best of ``repeats`` cycles: (wall s, CPU s, {part: wall s}); best by CPU time, which other
-    jobs on the machine disturb least."""
+    jobs on the machine disturb least. ``fill`` (a FillConfig): the far view's sparse-cell fill,
+    timed with the layers."""
     best = (math.inf, math.inf)
     parts = {}
     for k in range(repeats):
@@ -49,6 +51,8 @@ def time_cycle(local_map, predictor, cloud, pose, speed, publish, repeats):
         local_map.insert(cloud[0], cloud[1], pose=(pose[0] + 0.02 * k, pose[1], pose[2], 0.0))
         t1 = time.perf_counter()
         layers = local_map.layers()
+        if fill is not None:
+            layers = apply_fill(layers, local_map.counts(), fill, local_map.geometry, pose)
         t2 = time.perf_counter()
         # The heading changes every cycle, as it does on a robot (no sampling grid is reused).
         res = predictor.predict(layers, local_map.geometry, (pose[0] + 0.02 * k, pose[1], pose[2] + 0.01 * k), speed)
@@ -69,13 +73,17 @@ def main():
     ap.add_argument("--points", type=int, default=100_000, help="points per cloud")
     ap.add_argument("--no-bf16", action="store_true")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--resolution", type=float, default=0.02, help="map cell (m): 0.02 the paper's, 0.05 the sim's")
+    ap.add_argument("--fill-radius", type=float, default=0.3, help="far view's sparse-cell fill radius (m)")
+    ap.add_argument("--fill-from", type=float, default=6.0, help="far view: fill only cells this far ahead (m)")
+    ap.add_argument("--no-patch", action="store_true", help="skip the (slow) per-patch rows")
     ap.add_argument("--patch-subset", type=int, default=2,
                     help="per-patch @0.2 m is timed on a map 1/N^2 the area and scaled (it is slow)")
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
-    cfg = LocalMapConfig()  # 12 x 12 m at 0.02 m: 600 x 600
+    cfg = LocalMapConfig(resolution=a.resolution)  # 12 x 12 m at 0.02 m: 600 x 600
     pose = (0.0, 0.0, 0.35)
     speeds = (3.0, 5.0, 7.0, 10.0)
     bf16 = None if not a.no_bf16 else False
@@ -105,17 +113,33 @@ def main():
     torch.set_num_threads(1)
     t_dense1, c_dense1, p_dense1 = time_cycle(lm, dense, cloud, pose, 4.0, publish, a.repeats)
     torch.set_num_threads(a.threads)
-    t_p04, c_p04, p_p04 = time_cycle(lm, patch04, cloud, pose, 4.0, publish, max(1, a.repeats // 3))
-    # 0.2 m stride on a smaller map (same cell size), scaled by the number of patches.
-    n = a.patch_subset
-    small_cfg = LocalMapConfig(length_x=cfg.length_x / n, length_y=cfg.length_y / n, lookahead=cfg.lookahead / n)
-    lm_small = LocalMap(small_cfg)
-    lm_small.insert(*cloud, pose=(*pose[:2], pose[2], 0.0))
-    t_small, c_small, _ = time_cycle(lm_small, patch02, cloud, pose, 4.0, None, 1)
-    ri, ci = patch02.query_lattice(lm.geometry)
-    ri_s, ci_s = patch02.query_lattice(lm_small.geometry)
-    scale = (len(ri) * len(ci)) / (len(ri_s) * len(ci_s))
-    t_p02, c_p02 = t_small * scale, c_small * scale
+    # The far view: the map reaching 3.5 m/s x 5 s (+ 1 m) ahead, sparse cells filled (0.3 m), the
+    # same number of points spread over it; timed right after the reference, in this process.
+    far_cfg, far_view = far_view_config(cfg, 3.5, 5.0)
+    dense_far = CostmapPredictor(dense.model, speeds, method="dense", autocast=bf16, view_size=far_view)
+    far_fill = FillConfig(a.fill_radius, 0.01, a.fill_from)
+    far_cloud = synthetic_cloud(rng, a.points, *pose[:2], ahead=far_cfg.length_x - 2.0)
+    lm_far = LocalMap(far_cfg)
+    lm_far.insert(*far_cloud, pose=(*pose[:2], pose[2], 0.0))
+    time_cycle(lm_far, dense_far, far_cloud, pose, 4.0, publish, 1, far_fill)  # warm-up (new shapes)
+    t_far, c_far, p_far = time_cycle(lm_far, dense_far, far_cloud, pose, 4.0, publish, a.repeats, far_fill)
+    torch.set_num_threads(1)
+    t_far1, c_far1, p_far1 = time_cycle(lm_far, dense_far, far_cloud, pose, 4.0, publish, a.repeats, far_fill)
+    torch.set_num_threads(a.threads)
+
+    if not a.no_patch:
+        t_p04, c_p04, p_p04 = time_cycle(lm, patch04, cloud, pose, 4.0, publish, max(1, a.repeats // 3))
+        # 0.2 m stride on a smaller map (same cell size), scaled by the number of patches.
+        n = a.patch_subset
+        small_cfg = LocalMapConfig(resolution=cfg.resolution, length_x=cfg.length_x / n, length_y=cfg.length_y / n,
+                                   lookahead=cfg.lookahead / n)
+        lm_small = LocalMap(small_cfg)
+        lm_small.insert(*cloud, pose=(*pose[:2], pose[2], 0.0))
+        t_small, c_small, _ = time_cycle(lm_small, patch02, cloud, pose, 4.0, None, 1)
+        ri, ci = patch02.query_lattice(lm.geometry)
+        ri_s, ci_s = patch02.query_lattice(lm_small.geometry)
+        scale = (len(ri) * len(ci)) / (len(ri_s) * len(ci_s))
+        t_p02, c_p02 = t_small * scale, c_small * scale
 
     def row(name, t, c, parts=None):
         extra = "" if not parts else "  (wall: " + ", ".join(f"{k} {v * 1e3:.0f}" for k, v in parts.items()) + " ms)"
@@ -123,12 +147,20 @@ def main():
 
     row(f"dense (hdif), {a.threads} threads", t_dense, c_dense, p_dense)
     row("dense (hdif), 1 thread", t_dense1, c_dense1, p_dense1)
-    r4, c4 = patch04.query_lattice(lm.geometry)
-    row(f"per-patch, 0.4 m stride ({len(r4) * len(c4)})", t_p04, c_p04, p_p04)
-    row(f"per-patch, 0.2 m stride ({len(ri) * len(ci)})*", t_p02, c_p02)
-    print("  * extrapolated from a map 1/%d the area" % (n * n))
-    print(f"speed-up dense vs 900 patches (CPU time) : {c_p04 / c_dense:.1f}x   (wall {t_p04 / t_dense:.1f}x)")
-    print(f"speed-up dense vs 0.2 m stride (CPU time): {c_p02 / c_dense:.1f}x   (wall {t_p02 / t_dense:.1f}x)")
+    far_name = f"far {far_cfg.rows}x{far_cfg.cols}, view {far_view[0]:g}x{far_view[1]:g} m, fill"
+    row(f"{far_name}, {a.threads} thr", t_far, c_far, p_far)
+    row(f"{far_name}, 1 thr", t_far1, c_far1, p_far1)
+    print(f"far view / reference ({a.threads} threads): wall {t_far / t_dense:.2f}x, CPU {c_far / c_dense:.2f}x; "
+          f"(1 thread): wall {t_far1 / t_dense1:.2f}x, CPU {c_far1 / c_dense1:.2f}x")
+    print(f"far view >= 10 Hz end to end: wall {'met' if t_far <= 0.1 else 'NOT met'} ({1.0 / t_far:.1f} Hz, "
+          f"{a.threads} threads); 1 thread, CPU time {c_far1 * 1e3:.0f} ms: {'met' if c_far1 <= 0.1 else 'NOT met'}")
+    if not a.no_patch:
+        r4, c4 = patch04.query_lattice(lm.geometry)
+        row(f"per-patch, 0.4 m stride ({len(r4) * len(c4)})", t_p04, c_p04, p_p04)
+        row(f"per-patch, 0.2 m stride ({len(ri) * len(ci)})*", t_p02, c_p02)
+        print("  * extrapolated from a map 1/%d the area" % (n * n))
+        print(f"speed-up dense vs 900 patches (CPU time) : {c_p04 / c_dense:.1f}x   (wall {t_p04 / t_dense:.1f}x)")
+        print(f"speed-up dense vs 0.2 m stride (CPU time): {c_p02 / c_dense:.1f}x   (wall {t_p02 / t_dense:.1f}x)")
     print(f"dense >= 10 Hz end to end: wall {'met' if t_dense <= 0.1 else 'NOT met'} at load {load0:.2f}; "
           f"1 thread, CPU time {c_dense1 * 1e3:.0f} ms per cycle: {'met' if c_dense1 <= 0.1 else 'NOT met'} on one core")
     print(f"load average after: {os.getloadavg()[0]:.2f}")

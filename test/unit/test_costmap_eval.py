@@ -180,3 +180,26 @@ def test_cost_near_the_robot_is_told_apart_from_the_same_class_in_view():
     assert under[5][0] == pytest.approx(0.4, abs=1e-6)
     assert predicted_cost_near_robot(rec, ahead_m=3.0)[5][0] == pytest.approx(0.1, abs=1e-6)  # heading +x
     assert predicted_cost_by_class(rec)[5][0] < 0.15  # in view, the far cells dominate
+
+
+def test_known_fraction_and_class_cost_by_distance_ahead():
+    # A 10 x 10 m map at 0.1 m centred 3 m ahead of a robot at the origin heading +y: cells from
+    # 0 to 4 m ahead known (cost 0.2, class 1), beyond unknown; class 2 (cost 0.6) from 2 to 4 m.
+    from hdif.experiments.costmap_eval import cost_by_class_and_band, known_by_distance
+
+    g = GridGeometry(0.1, 100, 100, 0.0, 3.0)
+    px, py = g.position(np.arange(100)[:, None], np.arange(100)[None, :])
+    ahead = np.broadcast_to(py, g.shape)  # heading +y
+    unknown = ~((ahead >= 0) & (ahead < 4.0))
+    classes = np.where(ahead >= 2.0, 2, 1)
+    cost = np.where(classes == 2, 0.6, 0.2).astype(np.float32)
+    conf = np.where(unknown, 0.0, 0.5).astype(np.float32)
+    snap = Snapshot(0.0, (0.0, 0.0, np.pi / 2, 3.0), g, cost, unknown, classes, {}, conf)
+    rec = DriveRecord([snap], np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0))
+    kb = known_by_distance(rec, edges=(0, 2, 4, 6, 8, 10), half_width=3.0)
+    assert [round(k, 6) for _, _, k, _ in kb] == [1.0, 1.0, 0.0, 0.0, 0.0]
+    assert kb[0][3] == pytest.approx(0.5)
+    # 8 to 10 m ahead: the map ends at 8 m, so that band counts as unknown too.
+    cb = cost_by_class_and_band(rec, bands=((0.0, 2.0), (2.0, 4.0)))
+    assert cb[1][0][0] == pytest.approx(0.2) and cb[1][1][1] == 0
+    assert cb[2][1][0] == pytest.approx(0.6) and cb[2][0][1] == 0

@@ -23,6 +23,7 @@ import numpy as np
 from hdif.cost import fit_stats, imu_window_costs, load_profile
 from hdif.grid import GridGeometry
 from hdif.mapping import LocalMap, LocalMapConfig
+from hdif.sparse_fill import FillConfig, apply_fill
 
 
 @dataclass
@@ -34,6 +35,7 @@ class Snapshot:
     unknown: np.ndarray  # (rows, cols) bool
     classes: np.ndarray  # (rows, cols) ground-truth class ids
     layers: dict = field(default_factory=dict)  # the local map (kept when asked)
+    confidence: np.ndarray | None = None  # the cost's confidence (CostmapPredictor.cost_confidence)
 
 
 @dataclass
@@ -53,9 +55,11 @@ def _rpy_matrix(roll, pitch, yaw):
 
 def drive_and_predict(course, predictor=None, robot: str = "atv", seed: int = 0, duration_s: float = 30.0,
                       speed: float = 3.5, resolution: float = 0.05, predict_every_s: float = 1.0,
-                      keep_layers: bool = False, map_config: LocalMapConfig | None = None) -> DriveRecord:
+                      keep_layers: bool = False, map_config: LocalMapConfig | None = None,
+                      fill: FillConfig | None = None) -> DriveRecord:
     """Drive ``course`` (name, path or :class:`hdif.sim.course.Course`) and record costmap
-    snapshots (``predictor`` None: the local map only, in ``layers``) with ground truth."""
+    snapshots (``predictor`` None: the local map only, in ``layers``) with ground truth; ``fill``
+    (enabled): sparse cells filled from their neighbours before the model, as costmap_node does."""
     from hdif.sim.offline import drive, make_controller
     from hdif.sim.robot import RobotProfile
     from hdif.sim.safety import SafetyDriver
@@ -95,14 +99,17 @@ def drive_and_predict(course, predictor=None, robot: str = "atv", seed: int = 0,
                 layers = lm.layers()
                 geom = lm.geometry
                 x, y, yaw = float(odom.position[0]), float(odom.position[1]), float(odom.rpy[2])
+                if fill is not None and fill.enabled:
+                    layers = apply_fill(layers, lm.counts(), fill, geom, (x, y, yaw))
                 v = odom.speed
                 if predictor is not None:
                     out = predictor.predict(layers, geom, (x, y, yaw), v).layers
-                    cost, unknown = out["cost"], out["unknown"] > 0.5
+                    cost, unknown, conf = out["cost"], out["unknown"] > 0.5, out["confidence"]
                 else:
                     cost, unknown = np.full(geom.shape, np.nan, np.float32), layers["unknown"] > 0.5
-                snaps.append(Snapshot(ev.t, (x, y, yaw, v), geom, cost, unknown,
-                                      world.class_raster(geom), layers if keep else {}))
+                    conf = layers.get("confidence", (~unknown).astype(np.float32))
+                snaps.append(Snapshot(ev.t, (x, y, yaw, v), geom, cost, unknown, world.class_raster(geom),
+                                      layers if keep else {}, conf))
     return DriveRecord(snaps, np.asarray(imu_t), np.asarray(imu_az), np.asarray(tr_t), np.asarray(tr_c),
                        np.asarray(tr_v))
 
@@ -184,6 +191,64 @@ def class_cost_table(rec: DriveRecord, profile: str = "sim_atv", min_windows: in
             if imu[c][1] >= min_windows and pred[c][1] >= min_cells]
     rho = float(spearmanr([r[1] for r in rows], [r[2] for r in rows]).statistic) if len(rows) >= 3 else float("nan")
     return rows, rho
+
+
+def _ahead_lateral(s: Snapshot):
+    """Each cell's distance ahead of the robot along its heading and to the side of it (m)."""
+    g = s.geometry
+    rr, cc = np.meshgrid(np.arange(g.rows), np.arange(g.cols), indexing="ij")
+    x, y = g.position(rr, cc)
+    c, sn = np.cos(s.pose[2]), np.sin(s.pose[2])
+    dx, dy = x - s.pose[0], y - s.pose[1]
+    return c * dx + sn * dy, -sn * dx + c * dy
+
+
+def known_by_distance(rec: DriveRecord, edges=tuple(range(0, 21)), half_width: float = 3.0):
+    """Known fraction of the cost per band of distance ahead: [(lo, hi, known, mean confidence)].
+
+    A band is the corridor ``|lateral| <= half_width`` between ``lo`` and ``hi`` metres ahead; its
+    area beyond the map counts as unknown (confidence 0), so a shorter map reads as blind there.
+    Averaged over every snapshot by area."""
+    edges = np.asarray(edges, dtype=np.float64)
+    n = len(edges) - 1
+    known_area, conf_area, area = np.zeros(n), np.zeros(n), np.zeros(n)
+    for s in rec.snapshots:
+        ahead, lat = _ahead_lateral(s)
+        inside = np.abs(lat) <= half_width
+        band = np.digitize(ahead, edges) - 1
+        ok = inside & (band >= 0) & (band < n)
+        known = ok & ~s.unknown
+        known_area += np.bincount(band[known], minlength=n)[:n]
+        conf = (~s.unknown).astype(np.float32) if s.confidence is None else s.confidence
+        conf_area += np.bincount(band[ok], weights=conf[ok], minlength=n)[:n]
+        res2 = s.geometry.resolution ** 2
+        # The band's full area (cells), in the map or not.
+        area += (edges[1:] - edges[:-1]) * 2 * half_width / res2
+    return [(float(edges[i]), float(edges[i + 1]), float(known_area[i] / area[i]), float(conf_area[i] / area[i]))
+            for i in range(n)]
+
+
+def cost_by_class_and_band(rec: DriveRecord, bands=((0.0, 6.0), (10.0, 18.0)), half_width: float = 3.0):
+    """{class: [(mean cost, known cells) per band]}: the learned cost of each ground-truth class
+    near (first band) and far ahead (the others), over the known cells of the corridor."""
+    sums, counts = {}, {}
+    for s in rec.snapshots:
+        ahead, lat = _ahead_lateral(s)
+        known = (np.abs(lat) <= half_width) & ~s.unknown & np.isfinite(s.cost)
+        for b, (lo, hi) in enumerate(bands):
+            sel = known & (ahead >= lo) & (ahead < hi)
+            cls = s.classes[sel]
+            cost = s.cost[sel]
+            for c in np.unique(cls):
+                m = cls == c
+                key = (int(c), b)
+                sums[key] = sums.get(key, 0.0) + float(cost[m].sum())
+                counts[key] = counts.get(key, 0) + int(m.sum())
+    out = {}
+    for c in sorted({k[0] for k in sums}):
+        out[c] = [(sums[(c, b)] / counts[(c, b)], counts[(c, b)]) if (c, b) in sums else (float("nan"), 0)
+                  for b in range(len(bands))]
+    return out
 
 
 BOUNDARY_CRITERIA = ("half", "transition")
@@ -278,6 +343,56 @@ def speed_sweep(predictor, speeds=(3.0, 5.0, 7.0, 10.0), course: str = "speed_sw
     return rows
 
 
+def compare_views(model, course: str = "proving_ground", robot: str = "atv", seed: int = 0,
+                  duration_s: float = 120.0, speed: float = 3.5, resolution: float = 0.05,
+                  far_view_speed: float = 3.5, far_view_horizon: float = 5.0, fill: FillConfig | None = None,
+                  edges=tuple(range(0, 21)), bands=((0.0, 6.0), (6.0, 10.0), (10.0, 18.0))) -> dict:
+    """The same drive twice, with the paper's map (12 m, 4 m look-ahead, no fill) and with the far
+    view (:func:`hdif.mapping.far_view_config` + ``fill``), through ``model`` (a
+    :class:`hdif.infer.CostmapPredictor` factory: view_size -> predictor): known fraction and mean
+    confidence per metre ahead, and mean cost per ground-truth class in ``bands`` of distance ahead."""
+    from hdif.mapping import far_view_config
+    from hdif.sim.terrain import CLASS_NAMES
+
+    paper = LocalMapConfig(resolution=resolution)
+    far, view = far_view_config(paper, far_view_speed, far_view_horizon)
+    views = {"paper": (paper, None, None), "far": (far, fill, view)}
+    out = {"bands": [list(b) for b in bands], "views": {}}
+    for name, (mc, fl, vs) in views.items():
+        predictor = model(vs)
+        rec = drive_and_predict(course, predictor, robot=robot, seed=seed, duration_s=duration_s, speed=speed,
+                                map_config=mc, fill=fl)
+        out["views"][name] = {
+            "map": {"length_x": mc.length_x, "length_y": mc.length_y, "lookahead": mc.lookahead, "view": vs},
+            "fill": None if fl is None else {"radius": fl.radius, "min_confidence": fl.min_confidence},
+            "known_by_distance": known_by_distance(rec, edges),
+            "cost_by_class": {CLASS_NAMES[c]: v for c, v in cost_by_class_and_band(rec, bands).items()},
+            "snapshots": len(rec.snapshots),
+        }
+    return out
+
+
+def print_view_comparison(result: dict) -> None:
+    views = result["views"]
+    print("known fraction of the cost (mean confidence) per metre ahead, corridor |lateral| <= 3 m")
+    print(f"{'ahead (m)':>10} " + " ".join(f"{n:>14}" for n in views))
+    for i, (lo, hi, _, _) in enumerate(next(iter(views.values()))["known_by_distance"]):
+        cells = " ".join(f"{v['known_by_distance'][i][2]:6.2f} ({v['known_by_distance'][i][3]:4.2f})" for v in views.values())
+        print(f"{lo:4.0f}-{hi:<5.0f} {cells}")
+    bands = result["bands"]
+    print("mean cost per class and band of distance ahead (known cells; cells in thousands)")
+    head = " ".join(f"{n} {lo:.0f}-{hi:.0f} m".rjust(17) for n in views for lo, hi in bands)
+    print(f"{'class':<16} {head}")
+    classes = sorted({c for v in views.values() for c in v["cost_by_class"]})
+    for c in classes:
+        vals = []
+        for v in views.values():
+            for b in range(len(bands)):
+                m, n = v["cost_by_class"].get(c, [(float("nan"), 0)] * len(bands))[b]
+                vals.append(f"{m:8.3f} ({n / 1e3:5.0f}k)" if n else f"{'-':>17}")
+        print(f"{c:<16} {' '.join(vals)}")
+
+
 def main(argv=None) -> int:
     """``hdif costmap-check``: the online costmap against the proving ground's ground truth."""
     import argparse
@@ -287,8 +402,10 @@ def main(argv=None) -> int:
     from hdif.infer import CostmapPredictor
 
     ap = argparse.ArgumentParser(prog="hdif costmap-check", description=__doc__.split("\n\n")[0])
-    ap.add_argument("what", choices=("classes", "speed-sweep"),
-                    help="classes: per-class predicted vs IMU cost and Spearman rho; speed-sweep: the paper's speed table")
+    ap.add_argument("what", choices=("classes", "speed-sweep", "view"),
+                    help="classes: per-class predicted vs IMU cost and Spearman rho; speed-sweep: the paper's speed "
+                         "table; view: known fraction vs distance ahead and near/far cost per class, the paper's map "
+                         "against the far view")
     ap.add_argument("--model", required=True, help="checkpoint (x, x.json or x.safetensors)")
     ap.add_argument("--method", default=None, choices=("dense", "patch"), help="default: dense for dense models")
     ap.add_argument("--course", default=None, help="classes: proving_ground; speed-sweep: speed_sweep")
@@ -297,6 +414,13 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", default=None, help="IMU cost profile (default sim_<robot>)")
     ap.add_argument("--duration", type=float, default=120.0, help="classes: simulated seconds to drive")
     ap.add_argument("--resolution", type=float, default=0.05, help="local map cell (the model's training data's)")
+    ap.add_argument("--speed", type=float, default=3.5, help="classes, view: target speed of the drive (m/s)")
+    ap.add_argument("--far-view-speed", type=float, default=3.5, help="view: the far map reaches this speed x horizon")
+    ap.add_argument("--far-view-horizon", type=float, default=5.0, help="view: planning horizon (s)")
+    ap.add_argument("--fill-radius", type=float, default=0.3, help="view: far view's sparse-cell fill radius (m)")
+    ap.add_argument("--fill-min-confidence", type=float, default=0.01, help="view: least observed share to fill")
+    ap.add_argument("--fill-from", type=float, default=-math.inf,
+                    help="view: fill only cells at least this far ahead (m; default everywhere)")
     ap.add_argument("--json", default=None, help="write the result here too")
     a = ap.parse_args(argv)
     from hdif.learning.checkpoint import map_resolution
@@ -312,7 +436,7 @@ def main(argv=None) -> int:
     predictor = CostmapPredictor(model, speeds=(3.0, 5.0, 7.0, 10.0), method=method, map_resolution=trained)
     if a.what == "classes":
         rec = drive_and_predict(a.course or "proving_ground", predictor, robot=a.robot, seed=a.seed,
-                                duration_s=a.duration, resolution=a.resolution)
+                                duration_s=a.duration, resolution=a.resolution, speed=a.speed)
         rows, rho = class_cost_table(rec, profile=a.profile or f"sim_{a.robot}")
         from hdif.sim.terrain import CLASS_NAMES
 
@@ -326,6 +450,16 @@ def main(argv=None) -> int:
               "of that point, classed by what is there")
         print(f"Spearman rho (predicted vs IMU ranking): {rho:.2f}")
         result = {"rows": rows, "spearman": rho, **near}
+    elif a.what == "view":
+        def factory(view_size):
+            return CostmapPredictor(model, speeds=(3.0, 5.0, 7.0, 10.0), method=method, map_resolution=trained,
+                                    view_size=view_size)
+
+        result = compare_views(factory, a.course or "proving_ground", robot=a.robot, seed=a.seed,
+                               duration_s=a.duration, speed=a.speed, resolution=a.resolution,
+                               far_view_speed=a.far_view_speed, far_view_horizon=a.far_view_horizon,
+                               fill=FillConfig(a.fill_radius, a.fill_min_confidence, a.fill_from))
+        print_view_comparison(result)
     else:
         rows = speed_sweep(predictor, course=a.course or "speed_sweep", seed=a.seed,
                            cost_statistics=meta.get("cost_statistics"))
