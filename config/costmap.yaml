@@ -17,7 +17,8 @@ far_view: false            # true: the map reaches far_view_speed x far_view_hor
 far_view_speed: 3.5        # m/s
 far_view_horizon: 5.0      # s (the planner's horizon)
 fill_radius: 0.0           # m; > 0: empty cells take the count-weighted mean of observed cells this near (0.3 with far_view)
-fill_min_confidence: 0.01  # ... if at least this share of that square is observed; both publish `confidence`
+fill_min_confidence: 0.01  # ... if at least this share of that square is observed ...
+fill_from: 6.0             # ... and the cell lies at least this far ahead (m): the near field stays as observed
 map:
   resolution: 0.02
   length_x: 12.0

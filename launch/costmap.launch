@@ -16,6 +16,7 @@
   <arg name="far_view_horizon" default="5.0" doc="s, with far_view: the planner's horizon"/>
   <arg name="fill_radius" default="0.0" doc="m; fill empty cells from observed ones this near, publish confidence (0: off, the paper's map)"/>
   <arg name="fill_min_confidence" default="0.01" doc="least observed share of the neighbourhood to fill a cell"/>
+  <arg name="fill_from" default="6.0" doc="m; fill only cells at least this far ahead (the near field stays as observed)"/>
   <arg name="config" default="$(find hdif)/config/costmap.yaml"/>
   <arg name="output" default="screen"/>
 
@@ -33,6 +34,7 @@
     <param name="far_view_horizon" value="$(arg far_view_horizon)"/>
     <param name="fill_radius" value="$(arg fill_radius)"/>
     <param name="fill_min_confidence" value="$(arg fill_min_confidence)"/>
+    <param name="fill_from" value="$(arg fill_from)"/>
     <rosparam param="speeds" subst_value="true">$(arg speeds)</rosparam>
     <remap from="points" to="$(arg points)"/>
     <remap from="odom" to="$(arg odom)"/>

@@ -213,7 +213,8 @@ class CostmapNodeTest(unittest.TestCase):
         """far_view lengthens the map to speed x horizon (+ 1 m) ahead; fill_radius fills sparse
         cells, and both maps carry a confidence layer in [0, 1] (1 on observed cells)."""
         h = self.h
-        h.start(model=self.model, far_view=True, far_view_speed=2.0, far_view_horizon=3.0, fill_radius=0.15)
+        h.start(model=self.model, far_view=True, far_view_speed=2.0, far_view_horizon=3.0, fill_radius=0.15,
+                fill_from=1.0)
         h.drive(300.0, 1.0)
         time.sleep(1.0)
         with h.lock:
@@ -224,7 +225,8 @@ class CostmapNodeTest(unittest.TestCase):
         self.assertEqual((cm.geometry.rows, cm.geometry.cols), (180, 180))
         # The model runs on the 9 x 6 m strip along the heading (+x here): beyond 3 m to the side,
         # unknown with confidence 0.
-        side = np.abs(cm.geometry.position(np.arange(180)[:, None], np.arange(180)[None, :])[1]) > 3.05
+        py = cm.geometry.position(np.arange(180)[:, None], np.arange(180)[None, :])[1]
+        side = np.broadcast_to(np.abs(py) > 3.05, (180, 180))
         self.assertTrue(np.all(cm["unknown"][side] == 1) and np.all(cm["confidence"][side] == 0))
         self.assertIn("confidence", lm.layers)
         conf, unknown = lm["confidence"], lm["unknown"]
@@ -233,6 +235,11 @@ class CostmapNodeTest(unittest.TestCase):
         filled = (conf > 0) & (conf < 1)
         self.assertTrue(filled.any(), "no cell was filled from its neighbours")
         self.assertTrue(np.all(np.isfinite(lm["height_mean"][filled])))
+        # Nothing filled less than fill_from = 1 m ahead of the robot (heading +x; the map's centre
+        # is 2.5 m ahead of it, to a cell).
+        px = lm.geometry.position(np.arange(180)[:, None], np.arange(180)[None, :])[0]
+        x_robot = lm.geometry.center_x - 2.5
+        self.assertFalse(np.any(filled & (px < x_robot + 1.0 - 0.1)))
         self.assertEqual(list(cm.layers)[-1], "confidence")
         self.assertTrue(np.all((cm["confidence"] >= 0) & (cm["confidence"] <= 1)))
         self.assertIsNone(h.proc.poll(), "costmap_node died")

@@ -419,8 +419,8 @@ def main(argv=None) -> int:
     ap.add_argument("--far-view-horizon", type=float, default=5.0, help="view: planning horizon (s)")
     ap.add_argument("--fill-radius", type=float, default=0.3, help="view: far view's sparse-cell fill radius (m)")
     ap.add_argument("--fill-min-confidence", type=float, default=0.01, help="view: least observed share to fill")
-    ap.add_argument("--fill-from", type=float, default=-math.inf,
-                    help="view: fill only cells at least this far ahead (m; default everywhere)")
+    ap.add_argument("--fill-from", type=float, default=6.0,
+                    help="view: fill only cells at least this far ahead (m; -inf: everywhere)")
     ap.add_argument("--json", default=None, help="write the result here too")
     a = ap.parse_args(argv)
     from hdif.learning.checkpoint import map_resolution

@@ -121,7 +121,7 @@ class CostmapNode:
             self.map_config, self.view_size = far_view_config(self.map_config, float(p("far_view_speed", 3.5)),
                                                               float(p("far_view_horizon", 5.0)))
         self.fill = FillConfig(float(p("fill_radius", 0.0)), float(p("fill_min_confidence", 0.01)),
-                               float(p("fill_from", -math.inf)))
+                               float(p("fill_from", 6.0)))
         rospy.loginfo("costmap_node: local map %.1f x %.1f m at %g m, look-ahead %.2f m, fill radius %g m",
                       self.map_config.length_x, self.map_config.length_y, self.map_config.resolution,
                       self.map_config.lookahead, self.fill.radius)
