@@ -52,7 +52,7 @@ def time_cycle(local_map, predictor, cloud, pose, speed, publish, repeats, fill=
         t1 = time.perf_counter()
         layers = local_map.layers()
         if fill is not None:
-            layers = apply_fill(layers, local_map.counts(), fill, local_map.geometry, pose)
+            layers = apply_fill(layers, local_map.counts(), fill, local_map.geometry, pose, predictor.view_size)
         t2 = time.perf_counter()
         # The heading changes every cycle, as it does on a robot (no sampling grid is reused).
         res = predictor.predict(layers, local_map.geometry, (pose[0] + 0.02 * k, pose[1], pose[2] + 0.01 * k), speed)

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Dict, Optional
+from typing import Dict, Optional, Sequence
 
 import numpy as np
 from scipy import ndimage
@@ -34,16 +34,18 @@ from hdif.mapping import LAYERS
 FILLED_LAYERS = tuple(n for n in LAYERS if n != "unknown")
 
 
-def box_sum(a: np.ndarray, k: int) -> np.ndarray:
+def box_sum(a: np.ndarray, k: int, dtype=np.float64) -> np.ndarray:
     """Sum of ``a`` (rows, cols) over the (2k+1) x (2k+1) square centred on each cell, zero beyond
-    the array (two running sums, O(cells) for any k)."""
+    the array (two running sums, O(cells) for any k), computed in ``dtype``."""
     if k < 0:
         raise ValueError(f"box_sum: k must be >= 0, got {k}")
-    a = np.asarray(a, dtype=np.float64)
+    a = np.asarray(a, dtype=dtype)
     if k == 0:
         return a.copy()
     size = 2 * k + 1
-    return ndimage.uniform_filter(a, size=size, mode="constant", cval=0.0) * float(size * size)
+    out = ndimage.uniform_filter(a, size=size, mode="constant", cval=0.0)
+    out *= dtype(size * size)
+    return out
 
 
 def window_mean(a: np.ndarray, k: int) -> np.ndarray:
@@ -91,21 +93,34 @@ class FillConfig:
         return max(1, int(round(self.radius / resolution)))
 
 
-def ahead_of(geometry, pose, from_m: float) -> np.ndarray:
-    """(rows, cols) bool: the cells whose centre lies at least ``from_m`` ahead of ``pose`` (x, y,
-    yaw) along its heading."""
+def fill_region(geometry, pose, from_m: float = -math.inf, view: Optional[Sequence[float]] = None,
+                margin_m: float = 1.0) -> Optional[np.ndarray]:
+    """(rows, cols) bool: the cells worth filling for a map on ``geometry`` seen from ``pose`` (x,
+    y, yaw): at least ``from_m`` ahead of the robot along its heading and, with ``view`` = (along,
+    across), inside the heading-aligned rectangle the model is run on (centred on the map centre,
+    :class:`hdif.infer.CostmapPredictor` ``view_size``) grown by ``margin_m`` (half the model's
+    window, which reads that far beyond its centre). None: everywhere."""
+    if from_m == -math.inf and view is None:
+        return None
     x, y, yaw = (float(v) for v in pose[:3])
-    rows = np.arange(geometry.rows)[:, None]
-    cols = np.arange(geometry.cols)[None, :]
-    px, py = geometry.position(rows, cols)
-    return (px - x) * math.cos(yaw) + (py - y) * math.sin(yaw) >= from_m
+    c, s = math.cos(yaw), math.sin(yaw)
+    px, py = geometry.position(np.arange(geometry.rows)[:, None], np.arange(geometry.cols)[None, :])
+    region = np.ones(geometry.shape, dtype=bool)
+    if from_m != -math.inf:
+        region &= (px - x) * c + (py - y) * s >= from_m
+    if view is not None:
+        dx, dy = px - geometry.center_x, py - geometry.center_y
+        region &= np.abs(dx * c + dy * s) <= 0.5 * float(view[0]) + margin_m
+        region &= np.abs(-dx * s + dy * c) <= 0.5 * float(view[1]) + margin_m
+    return region
 
 
-def apply_fill(layers: Dict[str, np.ndarray], counts: np.ndarray, config: FillConfig, geometry,
-               pose) -> Dict[str, np.ndarray]:
-    """:func:`fill_sparse` as ``config`` says, for a map on ``geometry`` seen from ``pose``."""
-    eligible = None if config.from_m == -math.inf else ahead_of(geometry, pose, config.from_m)
-    return fill_sparse(layers, counts, config.cells(geometry.resolution), config.min_confidence, eligible)
+def apply_fill(layers: Dict[str, np.ndarray], counts: np.ndarray, config: FillConfig, geometry, pose,
+               view: Optional[Sequence[float]] = None) -> Dict[str, np.ndarray]:
+    """:func:`fill_sparse` as ``config`` says, for a map on ``geometry`` seen from ``pose``, only
+    where the model will look (``view``, see :func:`fill_region`)."""
+    region = fill_region(geometry, pose, config.from_m, view)
+    return fill_sparse(layers, counts, config.cells(geometry.resolution), config.min_confidence, region)
 
 
 def fill_sparse(layers: Dict[str, np.ndarray], counts: np.ndarray, k: int,
@@ -113,7 +128,8 @@ def fill_sparse(layers: Dict[str, np.ndarray], counts: np.ndarray, k: int,
     """The map layers with empty cells filled from observed neighbours within ``k`` cells, plus
     ``confidence`` (module doc). ``counts``: points per cell (0 = unobserved); ``eligible``
     (bool, optional): only these cells may be filled. ``k`` = 0 returns the layers unchanged plus
-    the unfilled confidence."""
+    the unfilled confidence. The work is done on the bounding box of the eligible empty cells grown
+    by ``k`` (the far view fills a strip ahead, a fraction of its square map)."""
     counts = np.asarray(counts, dtype=np.float64)
     missing = [n for n in LAYERS if n not in layers]
     if missing:
@@ -123,38 +139,54 @@ def fill_sparse(layers: Dict[str, np.ndarray], counts: np.ndarray, k: int,
         raise ValueError(f"fill_sparse: counts have shape {counts.shape}, the layers {shape}")
     if not np.all(np.isfinite(counts)) or np.any(counts < 0):
         raise ValueError("fill_sparse: counts must be finite and >= 0")
-    observed = counts > 0
-    out = {n: np.asarray(layers[n], dtype=np.float32) for n in LAYERS}
-    if k <= 0:
-        out["confidence"] = observed.astype(np.float32)
-        return out
-    support = box_sum(observed.astype(np.float64), k) / float((2 * k + 1) ** 2)
-    fill = ~observed & (support >= min_confidence)
     if eligible is not None:
         eligible = np.asarray(eligible, dtype=bool)
         if eligible.shape != shape:
             raise ValueError(f"fill_sparse: eligible has shape {eligible.shape}, the layers {shape}")
-        fill &= eligible
-    weight_sum = box_sum(counts, k)
+    observed = counts > 0
+    out = {n: np.asarray(layers[n], dtype=np.float32) for n in LAYERS}
+    conf = observed.astype(np.float32)
+    out["confidence"] = conf
+    target = ~observed if eligible is None else ~observed & eligible
+    if k <= 0 or not target.any():
+        return out
+    # The crop: every target cell's whole neighbourhood is inside it (or beyond the map, zero in both).
+    rows, cols = np.flatnonzero(target.any(axis=1)), np.flatnonzero(target.any(axis=0))
+    crop = (slice(max(rows[0] - k, 0), min(rows[-1] + k + 1, shape[0])),
+            slice(max(cols[0] - k, 0), min(cols[-1] + k + 1, shape[1])))
+    cnt, obs = counts[crop], observed[crop]
+    support = box_sum(obs.astype(np.float64), k) / float((2 * k + 1) ** 2)
+    fill = target[crop] & (support >= min_confidence)
+    # float32 sums: half the memory traffic of float64 on a map of a million cells; their rounding
+    # (~1e-6 relative) is far below the layers' noise, and the clip below bounds it.
+    f32 = np.float32
+    cnt32 = cnt.astype(f32)
+    weight_sum = box_sum(cnt32, k, f32)
     for n in FILLED_LAYERS:
-        v = out[n]
+        v = out[n][crop]
         # A cell's value enters with its point count as weight; a known cell with a NaN value (none
         # in a local map, but guard it) would poison the sums, so it is left out of its layer.
-        good = observed & np.isfinite(v)
-        w = np.where(good, counts, 0.0)
-        if good.sum() != observed.sum():
-            wsum = box_sum(w, k)
-        else:
-            wsum = weight_sum
-        num = box_sum(np.where(good, v.astype(np.float64) * w, 0.0), k)
-        ok = fill & (wsum > 0)
-        filled = v.copy()
-        # Clipped to the layer's observed range: the running sums round, and a filled value must
-        # never leave the range of the values it was made from.
-        lo, hi = (float(v[good].min()), float(v[good].max())) if good.any() else (0.0, 0.0)
-        filled[ok] = np.clip(num[ok] / wsum[ok], lo, hi).astype(np.float32)
+        # Whole-array where/min/max throughout: gathering by boolean masks costs more on this size.
+        finite = np.isfinite(v)
+        good = obs & finite
+        all_good = np.count_nonzero(good) == np.count_nonzero(obs)
+        wsum = weight_sum if all_good else box_sum(np.where(good, cnt32, f32(0)), k, f32)
+        num = box_sum(np.where(good, v * cnt32, f32(0)), k, f32)
+        ok = fill & (wsum > 0.5)  # wsum is a sum of whole counts: > 0.5 is > 0 without rounding doubt
+        if not ok.any():
+            continue
+        # Clipped to the observed range of the layer: the running sums round, and a filled value
+        # must never leave the range of the values it was made from.
+        # (In a local map exactly the observed cells are finite: then nanmin/nanmax of the layer.)
+        vals = v if np.array_equal(good, finite) else np.where(good, v, f32(np.nan))
+        lo, hi = np.nanmin(vals), np.nanmax(vals)
+        np.divide(num, wsum, out=num, where=ok)
+        np.clip(num, lo, hi, out=num)
+        filled = out[n].copy()
+        np.copyto(filled[crop], num, where=ok)
         out[n] = filled
-    conf = np.where(observed, 1.0, np.where(fill, support, 0.0)).astype(np.float32)
+    conf = conf.copy()
+    np.copyto(conf[crop], support.astype(np.float32), where=fill)
     out["confidence"] = conf
     out["unknown"] = (conf <= 0).astype(np.float32)
     return out

@@ -247,3 +247,29 @@ def test_view_size_restricts_the_dense_model_to_the_heading_strip():
     assert np.all(b["cost"][~inside] == strip.unknown_cost)
     with pytest.raises(ValueError, match="view_size"):
         CostmapPredictor(model, speeds=(3.0,), method="dense", view_size=(8.0, -1.0))
+
+
+def test_fill_region_and_the_cropped_fill():
+    """Only eligible cells are filled, each exactly as the whole-map fill fills it (the crop keeps
+    every neighbourhood); fill_region: from_m ahead of the robot and inside the view strip."""
+    from hdif.grid import GridGeometry
+    from hdif.sparse_fill import apply_fill, fill_region
+
+    g = GridGeometry(0.1, 100, 100, 5.0, 0.0)
+    rng = np.random.default_rng(6)
+    counts = (rng.uniform(size=g.shape) < 0.2) * rng.integers(1, 4, g.shape)
+    L = layers_from(counts, rng)
+    pose = (0.0, 0.0, 0.0)  # the map centre is 5 m ahead
+    region = fill_region(g, pose, from_m=6.0, view=(10.0, 4.0), margin_m=1.0)
+    px, py = g.position(np.arange(100)[:, None], np.arange(100)[None, :])
+    expect = np.broadcast_to((px >= 6.0) & (np.abs(py) <= 3.0), g.shape)
+    np.testing.assert_array_equal(region, expect)
+    assert fill_region(g, pose) is None
+    whole = fill_sparse(L, counts, 3)
+    part = apply_fill(L, counts, FillConfig(0.3, 0.05, 6.0), g, pose, (10.0, 4.0))
+    filled = (counts == 0) & (part["confidence"] > 0)
+    assert filled.any() and not np.any(filled & ~region)
+    for n in FILLED_LAYERS + ("confidence",):
+        np.testing.assert_allclose(part[n][region], whole[n][region], rtol=1e-5, atol=1e-6)  # running-sum rounding
+        np.testing.assert_array_equal(part[n][~region & (counts > 0)], whole[n][~region & (counts > 0)])
+    assert np.all(part["unknown"][~region] == L["unknown"][~region])

@@ -100,7 +100,8 @@ def drive_and_predict(course, predictor=None, robot: str = "atv", seed: int = 0,
                 geom = lm.geometry
                 x, y, yaw = float(odom.position[0]), float(odom.position[1]), float(odom.rpy[2])
                 if fill is not None and fill.enabled:
-                    layers = apply_fill(layers, lm.counts(), fill, geom, (x, y, yaw))
+                    layers = apply_fill(layers, lm.counts(), fill, geom, (x, y, yaw),
+                                        getattr(predictor, "view_size", None))
                 v = odom.speed
                 if predictor is not None:
                     out = predictor.predict(layers, geom, (x, y, yaw), v).layers

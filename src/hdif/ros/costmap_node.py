@@ -364,7 +364,7 @@ class CostmapNode:
             _, x, y, z, yaw, speed = self.odom[-1]
         published = list(LAYERS)
         if counts is not None:
-            layers = apply_fill(layers, counts, self.fill, geometry, (x, y, yaw))
+            layers = apply_fill(layers, counts, self.fill, geometry, (x, y, yaw), self.view_size)
             published.append("confidence")
         header = dict(frame_id=self.map_frame, stamp=stamp, center_z=z)
         self.pub_map.publish(gridmap_from_arrays({n: layers[n] for n in published}, geometry, **header))
