@@ -11,6 +11,12 @@
   <arg name="speeds" default="[3.0, 5.0, 7.0, 10.0]"/>
   <arg name="map_frame" default="odom"/>
   <arg name="resolution" default="0.02" doc="local map cell [m]; must equal the training data's (sim: 0.05)"/>
+  <arg name="far_view" default="false" doc="lengthen the map to far_view_speed x far_view_horizon ahead (false: the paper's 12 m map)"/>
+  <arg name="far_view_speed" default="3.5" doc="m/s, with far_view: the speed the map must look ahead for"/>
+  <arg name="far_view_horizon" default="5.0" doc="s, with far_view: the planner's horizon"/>
+  <arg name="fill_radius" default="0.0" doc="m; fill empty cells from observed ones this near, publish confidence (0: off, the paper's map)"/>
+  <arg name="fill_min_confidence" default="0.01" doc="least observed share of the neighbourhood to fill a cell"/>
+  <arg name="fill_from" default="6.0" doc="m; fill only cells at least this far ahead (the near field stays as observed)"/>
   <arg name="config" default="$(find hdif)/config/costmap.yaml"/>
   <arg name="overrides" default="" doc="YAML loaded into the node's namespace after config (experiments: costmap settings)"/>
   <arg name="odom_wait" default="" doc="wall s to wait for odometry at a cloud's stamp ('': config's; lock-step: longer)"/>
@@ -26,6 +32,12 @@
     <param name="sync_every_n_clouds" value="$(arg sync_every_n_clouds)"/>
     <param name="map_frame" value="$(arg map_frame)"/>
     <param name="map/resolution" value="$(arg resolution)"/>
+    <param name="far_view" value="$(arg far_view)"/>
+    <param name="far_view_speed" value="$(arg far_view_speed)"/>
+    <param name="far_view_horizon" value="$(arg far_view_horizon)"/>
+    <param name="fill_radius" value="$(arg fill_radius)"/>
+    <param name="fill_min_confidence" value="$(arg fill_min_confidence)"/>
+    <param name="fill_from" value="$(arg fill_from)"/>
     <rosparam param="speeds" subst_value="true">$(arg speeds)</rosparam>
     <!-- rosparam, not param: roslaunch applies a node's <param>s after all its <rosparam>s, and the
          overrides below must win over these too. -->

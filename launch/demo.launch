@@ -25,6 +25,9 @@
   <arg name="method" default="dense" doc="costmap inference: dense | patch"/>
   <arg name="overrides" default="" doc="YAML over config/hdif.yaml (experiments)"/>
   <arg name="costmap_overrides" default="" doc="YAML into costmap_node's namespace after config/costmap.yaml (experiments)"/>
+  <arg name="far_view" default="false" doc="costmap reaches target_speed x far_view_horizon ahead (docs/costmap.md)"/>
+  <arg name="far_view_horizon" default="5.0" doc="s, with far_view"/>
+  <arg name="fill_radius" default="0.0" doc="m; fill sparse map cells, publish confidence (0: off; 0.3 with far_view)"/>
   <arg name="output" default="log"/>
   <arg name="raw_sensors" default="false" doc="raw lidar + rendered camera, colourised by hdif/ColorizeCloud"/>
 
@@ -67,6 +70,9 @@
     <arg name="lockstep_odom_wait" value="1.0" if="$(arg lockstep)"/>
     <arg name="costmap_odom_wait" value="2.0" if="$(arg lockstep)"/>
     <arg name="costmap_tf_timeout" value="2.0" if="$(arg lockstep)"/>
+    <arg name="far_view" value="$(arg far_view)"/>
+    <arg name="far_view_horizon" value="$(arg far_view_horizon)"/>
+    <arg name="fill_radius" value="$(arg fill_radius)"/>
     <arg name="output" value="$(arg output)"/>
   </include>
 </launch>
