@@ -32,15 +32,17 @@
     <param name="sync_every_n_clouds" value="$(arg sync_every_n_clouds)"/>
     <param name="map_frame" value="$(arg map_frame)"/>
     <param name="map/resolution" value="$(arg resolution)"/>
-    <param name="far_view" value="$(arg far_view)"/>
-    <param name="far_view_speed" value="$(arg far_view_speed)"/>
-    <param name="far_view_horizon" value="$(arg far_view_horizon)"/>
-    <param name="fill_radius" value="$(arg fill_radius)"/>
-    <param name="fill_min_confidence" value="$(arg fill_min_confidence)"/>
-    <param name="fill_from" value="$(arg fill_from)"/>
     <rosparam param="speeds" subst_value="true">$(arg speeds)</rosparam>
     <!-- rosparam, not param: roslaunch applies a node's <param>s after all its <rosparam>s, and the
          overrides below must win over these too. -->
+    <rosparam subst_value="true">
+      far_view: $(arg far_view)
+      far_view_speed: $(arg far_view_speed)
+      far_view_horizon: $(arg far_view_horizon)
+      fill_radius: $(arg fill_radius)
+      fill_min_confidence: $(arg fill_min_confidence)
+      fill_from: $(arg fill_from)
+    </rosparam>
     <rosparam if="$(eval odom_wait != '')" subst_value="true">odom_wait: $(arg odom_wait)</rosparam>
     <rosparam if="$(eval tf_timeout != '')" subst_value="true">tf_timeout: $(arg tf_timeout)</rosparam>
     <rosparam if="$(eval overrides != '')" command="load" file="$(arg overrides)"/>
