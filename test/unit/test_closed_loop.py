@@ -227,6 +227,18 @@ def test_tuning_grid_parses_every_combination():
         cl.main_tune(["--costmap", "map/resolution=0.1", "--report-only"])
 
 
+def test_a_whole_setting_parses_into_planner_and_costmap_parts():
+    m, c = cl.parse_setting("map_cost=per_distance unknown_model=expected costmap:far_view=true costmap:fill_radius=0.3")
+    assert m == {"map_cost": "per_distance", "unknown_model": "expected"}
+    assert c == {"far_view": True, "fill_radius": 0.3}
+    assert cl.parse_setting("") == ({}, {})
+    for bad in ("map_cost", "=3", "k=", "other:k=1", "k=[1,2", "costmap:=1"):
+        with pytest.raises(SystemExit, match="--setting"):
+            cl.parse_setting(bad)
+    with pytest.raises(SystemExit, match="demo.launch"):
+        cl.main_tune(["--setting", "costmap:map/resolution=0.1", "--report-only"])
+
+
 def test_reported_experiments_refuse_the_tuning_seeds_and_tune_refuses_the_rest():
     from types import SimpleNamespace
     a = SimpleNamespace(trials=5, jobs=1, first_seed=1)

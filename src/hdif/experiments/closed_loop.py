@@ -967,6 +967,25 @@ def parse_grid(items, what: str) -> list:
     return grid
 
 
+def parse_setting(text: str) -> tuple:
+    """One whole setting, ``'KEY=V KEY=V costmap:KEY=V ...'`` (space-separated; ``costmap:`` marks
+    costmap_node's parameters, the rest are the MPPI nodelet's), as (mppi dict, costmap dict)."""
+    m, c = {}, {}
+    for item in str(text).split():
+        key, eq, value = item.partition("=")
+        kind, _, name = key.rpartition(":")
+        if not eq or not name or not value or kind not in ("", "costmap"):
+            raise SystemExit(f"hdif experiment tune: --setting expects 'KEY=V costmap:KEY=V ...', got {item!r}")
+        try:
+            v = yaml.safe_load(value)
+        except yaml.YAMLError as e:
+            raise SystemExit(f"hdif experiment tune: --setting {item!r}: {e}") from None
+        if v is None or isinstance(v, (dict, list)):
+            raise SystemExit(f"hdif experiment tune: --setting {item!r}: the value must be a number, bool or word")
+        (c if kind else m)[name] = v
+    return m, c
+
+
 def grid_settings(mppi_grid, costmap_grid) -> list:
     """Every combination of the two grids: [(mppi dict, costmap dict)], in grid order."""
     import itertools
@@ -1006,6 +1025,9 @@ def main_tune(argv=None) -> int:
                    help="an MPPI nodelet parameter and the values to try (repeatable)")
     p.add_argument("--costmap", action="append", default=[], metavar="KEY=V1,V2,...",
                    help="a costmap_node parameter and the values to try (repeatable)")
+    p.add_argument("--setting", action="append", default=[], metavar="'KEY=V costmap:KEY=V ...'",
+                   help="one whole setting to try (repeatable), beside the grid's combinations: for settings that "
+                        "only make sense together")
     p.add_argument("--stacks", nargs="+", default=["hdif"], choices=STACKS, help="stacks to tune (default hdif)")
     p.add_argument("--max-time", type=float, default=0.0,
                    help="simulated s per trial (0: the course's bound, as the experiments)")
@@ -1013,7 +1035,9 @@ def main_tune(argv=None) -> int:
     t0 = time.perf_counter()
     seeds = _seeds(a, tuning=True)
     mppi_grid, costmap_grid = parse_grid(a.mppi, "--mppi"), parse_grid(a.costmap, "--costmap")
+    explicit = [parse_setting(x) for x in a.setting]
     fixed = [k for k, _ in costmap_grid if k in COSTMAP_LAUNCH_PARAMS]
+    fixed += [k for _, c in explicit for k in c if k in COSTMAP_LAUNCH_PARAMS]
     if fixed:
         raise SystemExit(f"hdif experiment tune: costmap_node's {', '.join(fixed)} are set by demo.launch's args "
                          f"(a <param> there wins over any override file); not tunable with --costmap")
@@ -1022,7 +1046,7 @@ def main_tune(argv=None) -> int:
     if a.courses and set(a.courses) - known:
         raise SystemExit(f"hdif experiment tune: the tuning set's courses are {sorted(known)}; "
                          f"got {sorted(set(a.courses) - known)}")
-    settings = grid_settings(mppi_grid, costmap_grid)
+    settings = explicit + (grid_settings(mppi_grid, costmap_grid) if (mppi_grid or costmap_grid or not explicit) else [])
     trials, setting_of = [], {}
     for m, c in settings:
         for course, robot in courses:
