@@ -24,7 +24,7 @@ from types import SimpleNamespace
 # Score fields shown (hdif.sim.scorer.Score): ride roughness is the mean IMU cost per metre,
 # cross-track error is to the straight start-goal line (the paper's short-scale measure).
 COLUMNS = ("stack", "completed", "interventions", "roughness_cost_per_m", "cte_straight_mean_m",
-           "time_s", "distance_m")
+           "time_s", "distance_m", "mean_speed_mps")
 
 
 def shipped_model(name: str = "dense_sim_atv") -> Path | None:
@@ -99,7 +99,8 @@ def table(results) -> str:
         rows.append([r["stack"], str(s.get("completed")), str(s.get("interventions")),
                      f"{s.get('roughness_cost_per_m', float('nan')):.4f}",
                      f"{s.get('cte_straight_mean_m', float('nan')):.2f}",
-                     f"{s.get('time_s', float('nan')):.1f}", f"{s.get('distance_m', float('nan')):.1f}"])
+                     f"{s.get('time_s', float('nan')):.1f}", f"{s.get('distance_m', float('nan')):.1f}",
+                     f"{s.get('mean_speed_mps', float('nan')):.2f}"])
     widths = [max(len(c), *(len(row[i]) for row in rows)) for i, c in enumerate(COLUMNS)]
     line = lambda cells: "  ".join(c.ljust(w) for c, w in zip(cells, widths))  # noqa: E731
     return "\n".join([line(COLUMNS), line(["-" * w for w in widths])] + [line(r) for r in rows])
