@@ -33,6 +33,10 @@ _LOOK_RGB = (np.array([c.colour for c in terrain.GROUND_CLASSES], dtype=np.float
 _LOOK = np.array([[c.brightness_var, c.tint_var, c.grain_m, c.grain_amp] for c in terrain.GROUND_CLASSES]).T
 _LAYERS = ("ground", "cls", "veg", "solid", "kind", "hills", "rmod", "tint1", "tint2")
 _CANOPY_FILL = np.array([c.canopy_fill for c in terrain.GROUND_CLASSES], dtype=np.float32)
+# A window's layers: the tiles' own, then "top" (ground + solid) and "vfill" derived at fill time.
+_WINDOW_LAYERS = (("ground", np.float32), ("cls", np.uint8), ("veg", np.float32), ("solid", np.float32),
+                  ("kind", np.uint8), ("hills", np.float32), ("rmod", np.float32), ("tint1", np.float16),
+                  ("tint2", np.float16), ("top", np.float32), ("vfill", np.float32))
 
 
 @dataclass
@@ -77,12 +81,14 @@ class Objects:
 class Window:
     """A mosaic of tiles covering a rectangle, for fast vectorised lookups (lidar, rasters)."""
 
-    def __init__(self, x0, y0, res, layers):
+    def __init__(self, x0, y0, res, layers, tile0=(0, 0), filled=None):
         self.x0 = x0
         self.y0 = y0
         self.res = res
         self.layers = layers
         self.shape = layers["ground"].shape
+        self.tile0 = tile0  # (tx, ty) of the mosaic's first tile
+        self.filled = filled  # bool per tile of the mosaic: copied in yet (World fills lazily)
 
     def _frac(self, x, y):
         fi = (np.asarray(x) - self.x0) / self.res
@@ -461,39 +467,55 @@ class World:
 
     # ---- lookups --------------------------------------------------------------------------------
 
-    def window(self, xmin, ymin, xmax, ymax) -> Window:
-        """A mosaic of the tiles covering [xmin, xmax] x [ymin, ymax] (cached while unchanged)."""
+    def window(self, xmin, ymin, xmax, ymax, need=None) -> Window:
+        """A mosaic of the tiles covering [xmin, xmax] x [ymin, ymax] (cached while unchanged).
+
+        Tiles are copied in lazily: only those that ``need`` (a box, default the whole rectangle)
+        touches now, the rest when a later box reaches them (:meth:`window_for_box`). Tiles agree
+        exactly on their shared edge nodes, so the mosaic's values do not depend on fill order."""
         T = self.tile_size
         a0, a1 = int(np.floor(xmin / T)), int(np.floor(xmax / T))
         b0, b1 = int(np.floor(ymin / T)), int(np.floor(ymax / T))
         key = (a0, a1, b0, b1)
-        hit = self._windows.get(key)
-        if hit is not None:
+        w = self._windows.get(key)
+        if w is not None:
             self._windows.move_to_end(key)
-            self._window = hit
-            return hit
+        else:
+            n = self.n
+            shape = ((a1 - a0 + 1) * n + 1, (b1 - b0 + 1) * n + 1)
+            layers = {name: np.empty(shape, dtype) for name, dtype in _WINDOW_LAYERS}
+            w = Window(a0 * T, b0 * T, self.res, layers, (a0, b0), np.zeros((a1 - a0 + 1, b1 - b0 + 1), dtype=bool))
+            self._windows[key] = w
+            while len(self._windows) > 3:  # the lidar's and the wheels' windows, plus a transition
+                self._windows.popitem(last=False)
+        self._window = w
+        self._fill(w, *((xmin, ymin, xmax, ymax) if need is None else need))
+        return w
+
+    def _fill(self, w: Window, x0, y0, x1, y1):
+        """Copy into ``w`` the tiles that the box [x0, x1] x [y0, y1] touches and it lacks."""
+        T = self.tile_size
+        a0, b0 = w.tile0
+        na, nb = w.filled.shape
+        i0, i1 = max(int(np.floor(x0 / T)) - a0, 0), min(int(np.floor(x1 / T)) - a0, na - 1)
+        j0, j1 = max(int(np.floor(y0 / T)) - b0, 0), min(int(np.floor(y1 / T)) - b0, nb - 1)
+        if w.filled[i0:i1 + 1, j0:j1 + 1].all():
+            return
         n = self.n
-        shape = ((a1 - a0 + 1) * n + 1, (b1 - b0 + 1) * n + 1)
-        layers = {
-            "ground": np.empty(shape, np.float32), "cls": np.empty(shape, np.uint8),
-            "veg": np.empty(shape, np.float32), "solid": np.empty(shape, np.float32),
-            "kind": np.empty(shape, np.uint8), "hills": np.empty(shape, np.float32),
-            "rmod": np.empty(shape, np.float32), "tint1": np.empty(shape, np.float16),
-            "tint2": np.empty(shape, np.float16)}
-        for a in range(a0, a1 + 1):
-            for b in range(b0, b1 + 1):
-                t = self.tile(a, b)
-                i, j = (a - a0) * n, (b - b0) * n
+        L = w.layers
+        for a in range(i0, i1 + 1):
+            for b in range(j0, j1 + 1):
+                if w.filled[a, b]:
+                    continue
+                t = self.tile(a0 + a, b0 + b)
+                blk = (slice(a * n, a * n + n + 1), slice(b * n, b * n + n + 1))
                 for name in _LAYERS:
-                    layers[name][i:i + n + 1, j:j + n + 1] = getattr(t, name)
-        layers["top"] = layers["ground"] + layers["solid"]  # the rigid surface the lidar hits
-        # Canopy depth the lidar can reach into: veg * canopy_fill of the node's class.
-        layers["vfill"] = layers["veg"] * _CANOPY_FILL[np.minimum(layers["cls"], terrain.N_GROUND - 1)]
-        self._window = Window(a0 * T, b0 * T, self.res, layers)
-        self._windows[key] = self._window
-        while len(self._windows) > 3:  # the lidar's and the wheels' windows, plus a transition
-            self._windows.popitem(last=False)
-        return self._window
+                    L[name][blk] = getattr(t, name)
+                # The rigid surface the lidar hits, and the canopy depth it can reach into
+                # (veg * canopy_fill of the node's class).
+                np.add(t.ground, t.solid, out=L["top"][blk])
+                np.multiply(t.veg, _CANOPY_FILL[np.minimum(t.cls, terrain.N_GROUND - 1)], out=L["vfill"][blk])
+                w.filled[a, b] = True
 
     def around(self, x, y, radius) -> Window:
         return self.window(x - radius, y - radius, x + radius, y + radius)
@@ -512,13 +534,16 @@ class World:
 
     def window_for_box(self, x0, y0, x1, y1) -> Window:
         """A cached window holding the box, or a new one padded by half a tile on every side so
-        that the next boxes nearby (the moving vehicle's) still fit in it."""
+        that the next boxes nearby (the moving vehicle's) still fit in it. Either way only the
+        tiles the box itself touches are generated and copied in."""
         for w in reversed(self._windows.values()):
             if w.contains_box(x0, y0, x1, y1):
+                self._window = w
+                self._fill(w, x0, y0, x1, y1)
                 return w
         # Pad to whole neighbouring tiles so the next few lookups around here hit this window.
         pad = 0.5 * self.tile_size
-        return self.window(x0 - pad, y0 - pad, x1 + pad, y1 + pad)
+        return self.window(x0 - pad, y0 - pad, x1 + pad, y1 + pad, need=(x0, y0, x1, y1))
 
     def ground_height(self, x, y):
         """Heightfield as the lidar sees it (bilinear)."""
