@@ -1,12 +1,15 @@
 """The simulator's speed-ups change no output: drives, scans and lookups are compared exactly with
 plain reference implementations kept here (eagerly filled windows, the original lidar ray caster)."""
 
-import numpy as np
-from hypothesis import given, settings, strategies as st
+import math
 
-from hdif.sim import PurePursuit, RobotProfile, Simulator, World, drive
-from hdif.sim import terrain
-from hdif.sim.sensors import ImuSample, LidarScan, Lidar, Odometry
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hdif.sim import PurePursuit, RobotProfile, Simulator, World, drive, terrain
+from hdif.sim.camera import SKY_RGB, Camera, CameraImage
+from hdif.sim.sensors import ImuSample, Lidar, LidarScan, Odometry
 from hdif.sim.world import _CANOPY_FILL, _LAYERS, Window
 
 ATV = RobotProfile.load("atv")
@@ -118,9 +121,79 @@ class ReferenceLidar(Lidar):
     scan = reference_scan
 
 
-def _drive(reference: bool, raw: bool, seconds: float):
+def reference_render(self, world, t, base_xyz, base_R):
+    """The camera's renderer as first written (its own copy of the lidar's ray caster)."""
+    R = base_R @ self.mount_R
+    p = base_xyz + base_R @ self.mount_xyz
+    d = R @ self.rays_body  # world directions (3, M)
+    horiz = np.hypot(d[0], d[1])
+    alpha = np.arctan2(d[1], d[0])
+    tan_e = d[2] / np.maximum(horiz, 1e-9)
+    # Azimuth bins: unwrap around the view's centre so a view across +-pi stays one span.
+    centre = math.atan2(R[1, 0], R[0, 0])
+    rel = np.angle(np.exp(1j * (alpha - centre)))
+    b = np.floor(rel / self.bin).astype(np.int64)
+    b0 = int(b.min())
+    b -= b0
+    A = int(b.max()) + 1
+    az = centre + (np.arange(A) + b0 + 0.5) * self.bin
+    K = len(self.ranges)
+    dx, dy = np.cos(az), np.sin(az)
+    px = p[0] + dx[:, None] * self.ranges[None, :]
+    py = p[1] + dy[:, None] * self.ranges[None, :]
+    w = world.window_for_box(float(px.min()), float(py.min()), float(px.max()), float(py.max()))
+    smp = w.sample(px, py, nearest=("veg", "vfill"), bilinear=("top",))
+    surf, veg = smp["top"], smp["veg"]
+    canopy = np.zeros_like(veg)
+    has = veg > 0
+    if has.any():
+        canopy[has] = veg[has] - smp["vfill"][has] * self.rng.random(int(has.sum()), dtype=np.float32)
+        surf = surf + canopy
+    slope = (surf - p[2]) / self.ranges[None, :]
+    run = np.maximum.accumulate(slope, axis=1)
+    span = 1000.0
+    flat = (np.clip(run, -400.0, 400.0) + (np.arange(A) * span)[:, None]).ravel()
+    q = np.clip(tan_e, -400.0, 400.0) + b * span
+    k = np.searchsorted(flat, q, side="left") - b * K
+    hit = k < K
+    m = np.flatnonzero(hit)
+    kk, bb, te = k[m], b[m], tan_e[m]
+    r1 = self.ranges[kk]
+    d1 = p[2] + r1 * te - surf[bb, kk]
+    k0 = np.maximum(kk - 1, 0)
+    r0 = self.ranges[k0]
+    d0 = p[2] + r0 * te - surf[bb, k0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        frac = np.where(kk > 0, d0 / (d0 - d1), 0.0)
+    frac = np.clip(np.nan_to_num(frac, nan=1.0), 0.0, 1.0)
+    rh = np.where(kk > 0, r0 + frac * (r1 - r0), r1)
+    # The hit along the pixel's own ray (its exact azimuth), at the bin's horizontal range.
+    ux, uy = d[0, m] / horiz[m], d[1, m] / horiz[m]
+    hx, hy, hz = p[0] + ux * rh, p[1] + uy * rh, p[2] + te * rh
+    at = w.sample(px[bb, kk], py[bb, kk], nearest=("solid", "kind", "cls", "ground", "tint1", "tint2"))
+    hit_canopy = canopy[bb, kk]
+    is_obj = (at["solid"] >= hit_canopy) & (at["solid"] > 0.005)
+    on_canopy = (~is_obj) & (hit_canopy > 0.0) & (hz > at["ground"] + 0.02)
+    kind = np.where(is_obj, at["kind"], terrain.KIND_NONE)
+    rgb = world.colour(hx, hy, at["cls"], kind, on_canopy, tints=(at["tint1"], at["tint2"]))
+    img = np.empty((self.height * self.width, 3), dtype=np.uint8)
+    img[:] = SKY_RGB
+    img[m] = np.rint(rgb).astype(np.uint8)
+    depth = np.full(self.height * self.width, np.inf, dtype=np.float32)
+    fwd = R[:, 0]  # the optical axis in the world
+    depth[m] = (hx - p[0]) * fwd[0] + (hy - p[1]) * fwd[1] + (hz - p[2]) * fwd[2]
+    return CameraImage(t, img.reshape(self.height, self.width, 3), self.fx, self.fy, self.cx, self.cy,
+                       depth=depth.reshape(self.height, self.width))
+
+
+class ReferenceCamera(Camera):
+    render = reference_render
+
+
+def _drive(reference: bool, raw: bool, seconds: float, camera: bool = False):
     world = (EagerWorld if reference else World).from_course("blue", seed=3)
-    sim = Simulator(world, ATV, seed=3, raw_lidar=raw)
+    cam = (ReferenceCamera if reference else Camera)(ATV, 64, 48, seed=3) if camera else None
+    sim = Simulator(world, ATV, seed=3, raw_lidar=raw, camera=cam, camera_every_n_scans=2)
     if reference:
         sim.lidar.__class__ = ReferenceLidar
     ctrl = PurePursuit(world.course.route, ATV, target_speed=6.0)
@@ -139,6 +212,11 @@ def _assert_same_events(a, b):
             np.testing.assert_array_equal(x.rgb, y.rgb)
             if x.in_view is not None:
                 np.testing.assert_array_equal(x.in_view, y.in_view)
+            if x.seen is not None:
+                np.testing.assert_array_equal(x.seen, y.seen)
+        elif isinstance(x, CameraImage):
+            np.testing.assert_array_equal(x.rgb, y.rgb)
+            np.testing.assert_array_equal(x.depth, y.depth)
         elif isinstance(x, ImuSample):
             assert x.t == y.t and x.orientation == y.orientation
             np.testing.assert_array_equal(x.linear_acceleration, y.linear_acceleration)
@@ -157,9 +235,10 @@ def test_drive_with_lidar_matches_the_reference_exactly():
     assert world.tiles_generated <= ref_world.tiles_generated
 
 
-def test_raw_lidar_matches_the_reference_exactly():
-    fast, _ = _drive(False, True, 2.0)
-    ref, _ = _drive(True, True, 2.0)
+def test_raw_lidar_and_camera_match_the_reference_exactly():
+    fast, _ = _drive(False, True, 2.0, camera=True)
+    ref, _ = _drive(True, True, 2.0, camera=True)
+    assert any(isinstance(e, CameraImage) for e in fast)
     _assert_same_events(fast, ref)
 
 

@@ -1,7 +1,7 @@
-"""A pinhole colour camera rendered by the lidar's ray caster (hdif.sim.sensors).
+"""A pinhole colour camera rendered by the lidar's ray caster (hdif.sim.raycast).
 
 Each pixel's ray is cast like a lidar beam: rays are grouped into thin azimuth bins (a fraction of a
-pixel wide), the terrain is sampled once per bin at the lidar's ranges r_k, and a ray of world
+pixel wide) that are the caster's columns, sampled at the lidar's ranges r_k; a ray of world
 elevation e hits at the first k where the running maximum of (surface_k - z_camera) / r_k reaches
 tan e (one sorted search over all rays), refined between samples. The pixel takes the world's colour
 at the hit (ground texture, canopy or object, as the coloured cloud does); rays that hit nothing
@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import terrain
+from .raycast import cast_columns, first_hits, hit_surface, range_samples
 from .robot import RobotProfile
 
 SKY_RGB = np.array([150, 190, 235], dtype=np.uint8)
@@ -59,10 +59,7 @@ class Camera:
         d_opt = np.stack([U.ravel(), V.ravel(), np.ones(U.size)], axis=0)
         self.rays_body = BODY_FROM_OPTICAL @ d_opt  # (3, H*W), camera body frame
         self.bin = bin_px / self.fx  # azimuth bin (rad)
-        r = [max(L.min_range_m, 0.3)]
-        while r[-1] < L.max_range_m:
-            r.append(r[-1] + L.step0_m + L.step_gain * r[-1])
-        self.ranges = np.array(r)
+        self.ranges = range_samples(L.min_range_m, L.max_range_m, L.step0_m, L.step_gain)
         self.max_range = float(L.max_range_m)
         self.rng = np.random.default_rng([int(seed), 0xCA3])  # its own: the lidar's draws stay as they were
 
@@ -81,45 +78,14 @@ class Camera:
         b -= b0
         A = int(b.max()) + 1
         az = centre + (np.arange(A) + b0 + 0.5) * self.bin
-        K = len(self.ranges)
         dx, dy = np.cos(az), np.sin(az)
-        px = p[0] + dx[:, None] * self.ranges[None, :]
-        py = p[1] + dy[:, None] * self.ranges[None, :]
-        w = world.window_for_box(float(px.min()), float(py.min()), float(px.max()), float(py.max()))
-        smp = w.sample(px, py, nearest=("veg", "vfill"), bilinear=("top",))
-        surf, veg = smp["top"], smp["veg"]
-        canopy = np.zeros_like(veg)
-        has = veg > 0
-        if has.any():
-            canopy[has] = veg[has] - smp["vfill"][has] * self.rng.random(int(has.sum()), dtype=np.float32)
-            surf = surf + canopy
-        slope = (surf - p[2]) / self.ranges[None, :]
-        run = np.maximum.accumulate(slope, axis=1)
-        span = 1000.0
-        flat = (np.clip(run, -400.0, 400.0) + (np.arange(A) * span)[:, None]).ravel()
-        q = np.clip(tan_e, -400.0, 400.0) + b * span
-        k = np.searchsorted(flat, q, side="left") - b * K
-        hit = k < K
-        m = np.flatnonzero(hit)
-        kk, bb, te = k[m], b[m], tan_e[m]
-        r1 = self.ranges[kk]
-        d1 = p[2] + r1 * te - surf[bb, kk]
-        k0 = np.maximum(kk - 1, 0)
-        r0 = self.ranges[k0]
-        d0 = p[2] + r0 * te - surf[bb, k0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            frac = np.where(kk > 0, d0 / (d0 - d1), 0.0)
-        frac = np.clip(np.nan_to_num(frac, nan=1.0), 0.0, 1.0)
-        rh = np.where(kk > 0, r0 + frac * (r1 - r0), r1)
+        cols = cast_columns(world, p, dx, dy, self.ranges, self.rng)
+        m, bb, kk, te, rh = first_hits(cols, self.ranges, p[2], b, tan_e)
         # The hit along the pixel's own ray (its exact azimuth), at the bin's horizontal range.
         ux, uy = d[0, m] / horiz[m], d[1, m] / horiz[m]
         hx, hy, hz = p[0] + ux * rh, p[1] + uy * rh, p[2] + te * rh
-        at = w.sample(px[bb, kk], py[bb, kk], nearest=("solid", "kind", "cls", "ground", "tint1", "tint2"))
-        hit_canopy = canopy[bb, kk]
-        is_obj = (at["solid"] >= hit_canopy) & (at["solid"] > 0.005)
-        on_canopy = (~is_obj) & (hit_canopy > 0.0) & (hz > at["ground"] + 0.02)
-        kind = np.where(is_obj, at["kind"], terrain.KIND_NONE)
-        rgb = world.colour(hx, hy, at["cls"], kind, on_canopy, tints=(at["tint1"], at["tint2"]))
+        hs = hit_surface(cols, bb, kk, hz)
+        rgb = world.colour(hx, hy, hs.cls, hs.kind, hs.on_canopy, tints=(hs.tint1, hs.tint2))
         img = np.empty((self.height * self.width, 3), dtype=np.uint8)
         img[:] = SKY_RGB
         img[m] = np.rint(rgb).astype(np.uint8)

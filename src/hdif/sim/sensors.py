@@ -1,13 +1,7 @@
 """Sensors: colourised rotating lidar, IMU and odometry. Outputs are plain numpy (no ROS).
 
-Lidar ray casting is vectorised over a heightfield. All beams of one azimuth share one vertical
-plane, so the terrain is sampled once per azimuth at ranges r_k (spacing growing with range) and
-every beam of that azimuth is resolved at once: with the surface seen from the sensor at slope
-t_k = (surface_k - z_s) / r_k, a beam with elevation e first hits the surface at the first k where
-the running maximum of t reaches tan(e) (a sorted search per beam). The surface is the rigid
-ground plus objects, or a compliant canopy whose apparent height at each sample is drawn between
-(1 - canopy_fill) and 1 times the canopy height, new every scan (lidar penetrates vegetation
-stochastically). The hit is refined by interpolating between the bracketing samples.
+The lidar is cast over the heightfield by hdif.sim.raycast: all beams of one azimuth share one
+column, and each beam's world elevation is resolved against that column's running maximum slope.
 
 Approximations (documented, not hidden): the scan is instantaneous (no motion distortion); under
 roll/pitch each beam keeps its exact world elevation but the azimuth of the beam's column; hit
@@ -24,7 +18,7 @@ from typing import Optional
 
 import numpy as np
 
-from . import terrain
+from .raycast import cast_columns, first_hits, hit_surface, range_samples
 from .robot import RobotProfile, rpy_to_matrix
 
 
@@ -107,12 +101,14 @@ class Lidar:
         self.raw = bool(raw)
         if self.raw:
             self.azimuths = np.arange(int(round(2 * math.pi / res))) * res - math.pi
-        # Range samples: spacing step0 + step_gain * r (fine near the vehicle, coarse far away).
-        r = [max(L.min_range_m, 0.3)]
-        while r[-1] < L.max_range_m:
-            r.append(r[-1] + L.step0_m + L.step_gain * r[-1])
-        self.ranges = np.array(r)
+        self.ranges = range_samples(L.min_range_m, L.max_range_m, L.step0_m, L.step_gain)
         self.period = 1.0 / L.rate_hz
+        # Pose-independent parts of every scan.
+        A, B = len(self.azimuths), len(self.elev)
+        self._ca, self._sa = np.cos(self.azimuths), np.sin(self.azimuths)
+        self._col0 = np.stack([self._ca, self._sa, np.zeros(A)])  # e = 0 direction of each column
+        self._ce, self._se = np.cos(self.elev), np.sin(self.elev)
+        self._rows = np.repeat(np.arange(A), B)  # column of each (azimuth, beam), row-major
 
     def to_world(self, scan: LidarScan, base_xyz, base_R) -> np.ndarray:
         return scan.xyz.astype(np.float64) @ (base_R @ self.mount_R).T + (base_xyz + base_R @ self.mount_xyz)
@@ -120,49 +116,16 @@ class Lidar:
     def scan(self, world, t: float, base_xyz, base_R, rng) -> LidarScan:
         R = base_R @ self.mount_R
         p = base_xyz + base_R @ self.mount_xyz
-        A, K = len(self.azimuths), len(self.ranges)
-        ca, sa = np.cos(self.azimuths), np.sin(self.azimuths)
+        ca, sa = self._ca, self._sa
         # Column azimuth in the world: the e = 0 direction of each column, projected.
-        col = R @ np.stack([ca, sa, np.zeros(A)])  # (3, A)
+        col = R @ self._col0  # (3, A)
         alpha = np.arctan2(col[1], col[0])
         dx, dy = np.cos(alpha), np.sin(alpha)
         # Exact world elevation of each (azimuth, beam).
-        ce, se = np.cos(self.elev), np.sin(self.elev)
-        dz = (R[2, 0] * ca[:, None] + R[2, 1] * sa[:, None]) * ce[None, :] + R[2, 2] * se[None, :]
+        dz = (R[2, 0] * ca[:, None] + R[2, 1] * sa[:, None]) * self._ce[None, :] + R[2, 2] * self._se[None, :]
         tan_e = dz / np.sqrt(np.maximum(1.0 - dz * dz, 1e-12))  # (A, B)
-        px = p[0] + dx[:, None] * self.ranges[None, :]
-        py = p[1] + dy[:, None] * self.ranges[None, :]
-        w = world.window_for_box(float(px.min()), float(py.min()), float(px.max()), float(py.max()))
-        # The rigid surface (ground + objects, pre-summed per window) and the canopy height; canopy
-        # and objects never share a node, so the surface is rigid top + apparent canopy.
-        d = w.sample(px, py, nearest=("veg", "vfill"), bilinear=("top",))
-        surf, veg = d["top"], d["veg"]
-        canopy = np.zeros_like(veg)
-        has = veg > 0
-        if has.any():
-            canopy[has] = veg[has] - d["vfill"][has] * rng.random(int(has.sum()), dtype=np.float32)
-            surf = surf + canopy
-        slope = (surf - p[2]) / self.ranges[None, :]
-        run = np.maximum.accumulate(slope, axis=1)
-        # Sorted search per row: offset each row into its own band of a flat sorted array.
-        span = 1000.0
-        off = (np.arange(A) * span)[:, None]
-        flat = (np.clip(run, -400.0, 400.0) + off).ravel()
-        q = np.clip(tan_e, -400.0, 400.0) + off
-        k = np.searchsorted(flat, q.ravel(), side="left").reshape(A, -1) - (np.arange(A) * K)[:, None]
-        hit = k < K
-        ai, bi = np.nonzero(hit)
-        kk = k[ai, bi]
-        te = tan_e[ai, bi]
-        r1 = self.ranges[kk]
-        d1 = p[2] + r1 * te - surf[ai, kk]
-        k0 = np.maximum(kk - 1, 0)
-        r0 = self.ranges[k0]
-        d0 = p[2] + r0 * te - surf[ai, k0]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            frac = np.where(kk > 0, d0 / (d0 - d1), 0.0)
-        frac = np.clip(np.nan_to_num(frac, nan=1.0), 0.0, 1.0)
-        rh = np.where(kk > 0, r0 + frac * (r1 - r0), r1)
+        cols = cast_columns(world, p, dx, dy, self.ranges, rng)
+        _, ai, kk, te, rh = first_hits(cols, self.ranges, p[2], self._rows, tan_e.ravel())
         rng_3d = rh * np.sqrt(1.0 + te * te)
         ok = (rng_3d >= self.cfg.min_range_m) & (rng_3d <= self.cfg.max_range_m)
         ai, kk, te, rh, rng_3d = ai[ok], kk[ok], te[ok], rh[ok], rng_3d[ok]
@@ -174,13 +137,7 @@ class Lidar:
         hy = p[1] + dy[ai] * rh
         hz = p[2] + te * rh
         # What was hit: look the layers up at the hit samples only.
-        at = w.sample(px[ai, kk], py[ai, kk], nearest=("solid", "kind", "cls", "ground", "tint1", "tint2"))
-        hit_solid = at["solid"]
-        hit_canopy = canopy[ai, kk]
-        is_obj = (hit_solid >= hit_canopy) & (hit_solid > 0.005)
-        on_canopy = (~is_obj) & (hit_canopy > 0.0) & (hz > at["ground"] + 0.02)
-        kind = np.where(is_obj, at["kind"], terrain.KIND_NONE)
-        cls_hit = at["cls"]
+        hs = hit_surface(cols, ai, kk, hz)
         world_pts = np.stack([hx, hy, hz], axis=1)
         # Camera view: keep only points the forward camera sees (and therefore can colour).
         Rc = base_R @ self.cam_R
@@ -191,12 +148,12 @@ class Lidar:
         in_v = np.abs(np.arctan2(cam[:, 2], np.hypot(cam[:, 0], cam[:, 1]))) <= 0.5 * self.vfov
         vis = fwd & in_h & in_v
         if self.raw:
-            rgb = world.colour(hx, hy, cls_hit, kind, on_canopy, tints=(at["tint1"], at["tint2"]))
+            rgb = world.colour(hx, hy, hs.cls, hs.kind, hs.on_canopy, tints=(hs.tint1, hs.tint2))
             xyz = ((world_pts - p) @ R).astype(np.float32)
             return LidarScan(t, xyz, np.rint(rgb).astype(np.uint8), raw=True, in_view=vis)
         world_pts = world_pts[vis]
-        rgb = world.colour(hx[vis], hy[vis], cls_hit[vis], kind[vis], on_canopy[vis],
-                           tints=(at["tint1"][vis], at["tint2"][vis]))
+        hs = hs.subset(vis)
+        rgb = world.colour(hx[vis], hy[vis], hs.cls, hs.kind, hs.on_canopy, tints=(hs.tint1, hs.tint2))
         xyz = ((world_pts - p) @ R).astype(np.float32)
         return LidarScan(t, xyz, np.rint(rgb).astype(np.uint8))
 
