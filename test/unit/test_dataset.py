@@ -557,6 +557,44 @@ def test_time_going_backwards_in_clouds_leaves_no_partial_output(tmp_path, bags)
 
 
 @needs_bags
+def test_jobs_2_writes_the_same_shards_as_one_job(bags, built, tmp_path):
+    from hdif.learning import shards
+
+    out = tmp_path / "par"
+    man = _build([bags["a"][0], bags["b"][0]], out, jobs=2)
+    ref_out, ref = built
+    assert [e["file"] for e in man["shards"]] == [e["file"] for e in ref["shards"]]
+    for e in ref["shards"]:  # byte for byte, every shard
+        assert (out / e["file"]).read_bytes() == (ref_out / e["file"]).read_bytes(), e["file"]
+    _same_dataset(out, ref_out)
+    a, b = shards.read_manifest(out), shards.read_manifest(ref_out)
+    assert a["counts"] == b["counts"] and a["metadata"]["bags"] == b["metadata"]["bags"]  # reports came back
+    assert a["metadata"]["plan_digest"] == b["metadata"]["plan_digest"]
+    assert not list(tmp_path.glob(".*spool*"))  # the workers' spool is gone
+
+
+@needs_bags
+def test_jobs_2_error_in_a_worker_leaves_only_finished_bags(tmp_path, bags):
+    bag = _short_bag(tmp_path / "cloudback.bag", backwards_at_s=4.0, backwards_topic="/points")
+    out = tmp_path / "o"
+    with pytest.raises(ds.DatasetError, match=r"cloudback.bag.*point clouds: time goes backwards"):
+        _build([bags["a"][0], bag], out, _profile(val_fraction=0.0, chunk_m=2.0), jobs=2)
+    from hdif.learning import shards
+
+    man = shards.read_manifest(out)
+    assert {f.name for f in out.glob("*.safetensors")} == {e["file"] for e in man["shards"]}
+    assert man["shards"] and all((shards.open_shard(out / e["file"])["bag"] == 0).all() for e in man["shards"])
+    assert not list(tmp_path.glob(".*spool*"))
+
+
+def test_jobs_must_be_a_positive_integer(tmp_path, capsys):
+    with pytest.raises(ds.DatasetError, match="jobs must be an integer >= 1, got 0"):
+        ds.build_dataset(["x.bag"], _profile(), tmp_path / "o", jobs=0, show_progress=False)
+    assert ds.main(["x.bag", "--profile", "sim_atv", "--out", str(tmp_path / "o"), "--jobs", "0"]) == 1
+    assert "jobs must be an integer >= 1" in capsys.readouterr().err
+
+
+@needs_bags
 def test_out_of_order_stamps_are_sorted_and_give_the_same_samples(tmp_path):
     clean = _short_bag(tmp_path / "clean.bag")
     swapped = _short_bag(tmp_path / "swapped.bag", imu_swap_every=9, cloud_swap_every=4)

@@ -868,8 +868,9 @@ def _bag_counts(bp: BagPlan, written: dict) -> dict:
             "report": bp.report}
 
 
-def write_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, writer, threshold, progress=None) -> dict:
-    """Crop one bag and add its samples to ``writer`` (flushed at the end); returns counts."""
+def crop_bag_batches(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, threshold, emit, progress=None) -> dict:
+    """Crop one bag and hand its samples to ``emit(split, arrays)`` (arrays: ShardWriter.add's
+    keyword arguments) in a fixed order; returns counts."""
     written = {"train": 0, "val": 0, "train_high": 0, "val_high": 0, "unknown_dropped": 0}
     for idx, patches in crop_bag(bp, clouds, cfg, progress):
         unknown = patches[:, 7].mean(axis=(1, 2))
@@ -881,16 +882,85 @@ def write_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, writer, thresho
                 continue
             sel = idx[m]
             pose = np.stack([bp.position[sel, 0], bp.position[sel, 1], bp.position[sel, 2], bp.yaw[sel]], axis=1)
-            writer.add(split, patches[m], bp.cost[sel].astype(np.float32), bp.speed[sel].astype(np.float32),
-                       trajectory=bp.unit[sel].astype(np.int64), bag=np.full(sel.size, bp.index, np.int32),
-                       time=bp.time[sel].astype(np.float64), pose=pose.astype(np.float64),
-                       bandpower=bp.bandpower[sel].astype(np.float32),
-                       unknown_fraction=unknown[m].astype(np.float32))
+            emit(split, dict(patches=patches[m], cost=bp.cost[sel].astype(np.float32),
+                             speed=bp.speed[sel].astype(np.float32), trajectory=bp.unit[sel].astype(np.int64),
+                             bag=np.full(sel.size, bp.index, np.int32), time=bp.time[sel].astype(np.float64),
+                             pose=pose.astype(np.float64), bandpower=bp.bandpower[sel].astype(np.float32),
+                             unknown_fraction=unknown[m].astype(np.float32)))
             written[split] += int(sel.size)
             if threshold is not None:
                 written[f"{split}_high"] += int((bp.cost[sel] > threshold).sum())
+    return written
+
+
+def write_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, writer, threshold, progress=None) -> dict:
+    """Crop one bag and add its samples to ``writer`` (flushed at the end); returns counts."""
+    written = crop_bag_batches(bp, clouds, cfg, threshold, lambda split, a: writer.add(split, **a), progress)
     writer.flush()
     return written
+
+
+# ---------------------------------------------------------------------------------------------
+# Bags in parallel (--jobs): worker processes plan and crop whole bags; the parent writes the
+# shards in bag order, so the output is the same as with one process.
+# ---------------------------------------------------------------------------------------------
+
+
+def _worker_init(package_path):
+    # The parent's hdif package may span several directories (the catkin devel space adds the
+    # generated messages to it): give the worker the same, whatever its sys.path finds first.
+    import hdif
+
+    hdif.__path__.extend(p for p in package_path if p not in hdif.__path__)
+    # One process per bag: each keeps to one thread so N jobs use N cores.
+    os.environ["OMP_NUM_THREADS"] = os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # pragma: no cover - torch is a dependency
+        pass
+
+
+def _plan_one(k: int, path: str, profile: DatasetProfile, cfg: DatasetConfig) -> BagPlan:
+    from hdif.ros import bags as bagio
+
+    return plan_bag(k, bagio.read_motion(path, profile.topics), bagio.summarize(path, profile.topics), profile, cfg)
+
+
+def _crop_to_spool(bp: BagPlan, topics, cfg: DatasetConfig, threshold, spool: str):
+    """Crop one bag in a worker: its batches go to .npz files in ``spool`` (patches are too large
+    to pass back in memory); returns (files in order, counts, the bag's report)."""
+    from hdif.ros import bags as bagio
+
+    files = []
+
+    def emit(split, arrays):
+        f = Path(spool) / f"bag{bp.index:05d}-{len(files):06d}.npz"
+        np.savez(f, split=np.array(split), **arrays)
+        files.append(str(f))
+
+    written = crop_bag_batches(bp, bagio.iter_clouds(bp.path, topics), cfg, threshold, emit)
+    return files, written, bp.report
+
+
+def _add_spooled(writer, files) -> None:
+    for f in files:
+        with np.load(f) as z:
+            writer.add(str(z["split"]), **{k: z[k] for k in z.files if k != "split"})
+        os.remove(f)
+    writer.flush()
+
+
+def _pool(jobs: int):
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    import hdif
+
+    # spawn, not fork: the parent may hold torch/BLAS thread pools that a forked child would inherit broken.
+    return ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init,
+                               initargs=(list(hdif.__path__),))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -899,11 +969,9 @@ def write_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, writer, thresho
 
 
 def build_dataset(bags: list, profile: DatasetProfile, out, cfg: Optional[DatasetConfig] = None,
-                  overwrite: bool = False, show_progress: bool = True, log=print) -> dict:
-    """Build (or resume) a shard data set from bags; returns the final manifest."""
-    from hdif.ros import bags as bagio
-    from hdif.learning import shards
-
+                  overwrite: bool = False, show_progress: bool = True, log=print, jobs: int = 1) -> dict:
+    """Build (or resume) a shard data set from bags; returns the final manifest. ``jobs`` > 1 plans
+    and crops that many bags at once in worker processes (same output as ``jobs=1``)."""
     cfg = cfg or profile.dataset
     out = Path(out)
     if not bags:
@@ -912,14 +980,33 @@ def build_dataset(bags: list, profile: DatasetProfile, out, cfg: Optional[Datase
     dup = {p for p in paths if paths.count(p) > 1}
     if dup:
         raise DatasetError(f"bags given more than once: {sorted(dup)}")
+    if not isinstance(jobs, int) or jobs < 1:
+        raise DatasetError(f"jobs must be an integer >= 1, got {jobs!r}")
+    jobs = min(jobs, len(paths))
     tqdm = _tqdm(show_progress)
     t_start = time.perf_counter()
 
-    plans = []
-    for k, path in enumerate(tqdm(paths, desc="plan (odometry + IMU)", unit="bag")):
-        summary = bagio.summarize(path, profile.topics)
-        motion = bagio.read_motion(path, profile.topics)
-        plans.append(plan_bag(k, motion, summary, profile, cfg))
+    pool = _pool(jobs) if jobs > 1 else None
+    try:
+        return _build(paths, profile, out, cfg, overwrite, show_progress, log, pool, jobs, tqdm, t_start)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _build(paths, profile, out, cfg, overwrite, show_progress, log, pool, jobs, tqdm, t_start) -> dict:
+    from hdif.ros import bags as bagio
+    from hdif.learning import shards
+
+    if pool is None:
+        plans = []
+        for k, path in enumerate(tqdm(paths, desc="plan (odometry + IMU)", unit="bag")):
+            summary = bagio.summarize(path, profile.topics)
+            motion = bagio.read_motion(path, profile.topics)
+            plans.append(plan_bag(k, motion, summary, profile, cfg))
+    else:
+        futures = [pool.submit(_plan_one, k, path, profile, cfg) for k, path in enumerate(paths)]
+        plans = [f.result() for f in tqdm(futures, desc=f"plan (odometry + IMU, {jobs} jobs)", unit="bag")]
     plan = make_plan(plans, profile, cfg)
     digest = plan_digest(plan, profile, cfg)
     t_plan = time.perf_counter() - t_start
@@ -957,24 +1044,55 @@ def build_dataset(bags: list, profile: DatasetProfile, out, cfg: Optional[Datase
     t_crop = time.perf_counter()
     bag_seconds = 0.0
     n_new = 0
-    for bp in plans:
-        if bp.index in done:
-            continue
-        bar = tqdm(total=bp.n_clouds, desc=f"crop {Path(bp.path).name}", unit="cloud", leave=False) if show_progress else None
-        try:
-            written = write_bag(bp, bagio.iter_clouds(bp.path, profile.topics), cfg, writer, plan.threshold, bar)
-        except BaseException:
-            # Leave the output at the last finished bag: no shard of a half-read bag survives.
-            _truncate_output(out, n_shards_done)
-            raise
-        finally:
-            if bar is not None:
-                bar.close()
-        n_shards_done = len(writer.manifest["shards"])
-        prog["bags_done"].append(dict(_bag_counts(bp, written), shards_after=n_shards_done))
-        _write_progress(out, prog)
-        bag_seconds += bp.duration_s
-        n_new += written["train"] + written["val"]
+    todo = [bp for bp in plans if bp.index not in done]
+    spool = None
+    if pool is not None:
+        import tempfile
+
+        spool = tempfile.mkdtemp(prefix=f".{out.name}.spool-", dir=out.parent)
+        futures = {}
+
+        def submit(i):
+            if i < len(todo):
+                futures[i] = pool.submit(_crop_to_spool, todo[i], profile.topics, cfg, plan.threshold, spool)
+
+        for i in range(jobs):  # at most `jobs` bags in flight, so the spool holds a few bags at most
+            submit(i)
+    bags_bar = tqdm(total=len(todo), desc=f"crop ({jobs} jobs)", unit="bag") if pool is not None and show_progress else None
+    try:
+        for i, bp in enumerate(todo):
+            bar = None
+            if pool is None and show_progress:
+                bar = tqdm(total=bp.n_clouds, desc=f"crop {Path(bp.path).name}", unit="cloud", leave=False)
+            try:
+                if pool is None:
+                    written = write_bag(bp, bagio.iter_clouds(bp.path, profile.topics), cfg, writer, plan.threshold,
+                                        bar)
+                else:
+                    files, written, bp.report = futures.pop(i).result()
+                    submit(i + jobs)
+                    _add_spooled(writer, files)
+            except BaseException:
+                # Leave the output at the last finished bag: no shard of a half-read bag survives.
+                _truncate_output(out, n_shards_done)
+                raise
+            finally:
+                if bar is not None:
+                    bar.close()
+            if bags_bar is not None:
+                bags_bar.update(1)
+            n_shards_done = len(writer.manifest["shards"])
+            prog["bags_done"].append(dict(_bag_counts(bp, written), shards_after=n_shards_done))
+            _write_progress(out, prog)
+            bag_seconds += bp.duration_s
+            n_new += written["train"] + written["val"]
+    finally:
+        if bags_bar is not None:
+            bags_bar.close()
+        if spool is not None:
+            import shutil
+
+            shutil.rmtree(spool, ignore_errors=True)
     elapsed_crop = time.perf_counter() - t_crop
     writer.manifest["metadata"]["bags"] = [
         {k: b[k] for k in ("index", "path", "duration_s", "written", "report")} for b in prog["bags_done"]]
@@ -1065,6 +1183,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shard-size", type=int, default=None, help="samples per shard (default 1024)")
     p.add_argument("--overwrite", action="store_true", help="delete an existing dataset in --out and start over")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="plan and crop N bags at once in worker processes (default 1); the output is the same")
     return p
 
 
@@ -1106,7 +1226,7 @@ def main(argv=None) -> int:
         profile = load_dataset_profile(args.profile)
         cfg = config_from_args(profile.dataset, args)
         build_dataset(args.bags, profile, args.out, cfg, overwrite=args.overwrite, show_progress=not args.quiet,
-                      log=lambda m: print(m, file=sys.stderr))
+                      log=lambda m: print(m, file=sys.stderr), jobs=args.jobs)
     except (DatasetError, BagError, ShardError) as e:
         print(f"hdif dataset: error: {e}", file=sys.stderr)
         return 1
