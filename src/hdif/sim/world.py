@@ -122,31 +122,54 @@ class Window:
         """Several layers at once from one index computation: {name: values}.
 
         Gathers use flat indices into the contiguous mosaic (np.take), much faster than 2-D
-        fancy indexing on large index arrays."""
+        fancy indexing on large index arrays. Node indices are formed in float64 (exact: far below
+        2**53) and converted once; the interpolation runs in place, in the same operation order."""
         fi, fj = self._frac(x, y)
         ncol = self.shape[1]
         out = {}
         if nearest:
-            i = np.clip(np.rint(fi), 0, self.shape[0] - 1).astype(np.int64)
-            j = np.clip(np.rint(fj), 0, ncol - 1).astype(np.int64)
-            flat = i * ncol + j
+            i = np.rint(fi)
+            np.clip(i, 0, self.shape[0] - 1, out=i)
+            j = np.rint(fj)
+            np.clip(j, 0, ncol - 1, out=j)
+            i *= ncol
+            i += j
+            flat = i.astype(np.int64)
             for name in nearest:
                 out[name] = np.take(self.layers[name].reshape(-1), flat)
         if bilinear:
             gi = np.clip(fi, 0, self.shape[0] - 1.000001)
             gj = np.clip(fj, 0, ncol - 1.000001)
-            i = gi.astype(np.int64)
-            j = gj.astype(np.int64)
+            i = np.floor(gi)  # gi >= 0: the same as truncation to int
+            j = np.floor(gj)
             ti = (gi - i).astype(np.float32)
             tj = (gj - j).astype(np.float32)
-            f00 = i * ncol + j
+            i *= ncol
+            i += j
+            f00 = i.astype(np.int64)
+            f10, f01 = f00 + ncol, f00 + 1
+            f11 = f10 + 1
+            one_tj = 1 - tj
             for name in bilinear:
                 a = self.layers[name].reshape(-1)
                 v00 = np.take(a, f00)
-                v10 = np.take(a, f00 + ncol)
-                v01 = np.take(a, f00 + 1)
-                v11 = np.take(a, f00 + ncol + 1)
-                out[name] = (v00 + (v10 - v00) * ti) * (1 - tj) + (v01 + (v11 - v01) * ti) * tj
+                v01 = np.take(a, f01)
+                if a.dtype != np.float32:  # in place would round intermediates to the layer's dtype
+                    v10, v11 = np.take(a, f10), np.take(a, f11)
+                    out[name] = (v00 + (v10 - v00) * ti) * (1 - tj) + (v01 + (v11 - v01) * ti) * tj
+                    continue
+                lo = np.take(a, f10)
+                lo -= v00
+                lo *= ti
+                lo += v00  # v00 + (v10 - v00) * ti
+                hi = np.take(a, f11)
+                hi -= v01
+                hi *= ti
+                hi += v01  # v01 + (v11 - v01) * ti
+                lo *= one_tj
+                hi *= tj
+                lo += hi
+                out[name] = lo
         return out
 
     def nearest(self, name, x, y):
