@@ -34,14 +34,18 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="drive duration (s)")
     ap.add_argument("--points", type=int, default=7200, help="points per cloud")
+    ap.add_argument("--bags", type=int, default=1, help="bags (drives with different seeds) to build from")
+    ap.add_argument("--jobs", type=int, default=1, help="hdif dataset --jobs")
     args = ap.parse_args()
     torch_threads()
     with tempfile.TemporaryDirectory() as tmp:
-        bag = Path(tmp) / "drive.bag"
+        bags = [Path(tmp) / f"drive{k}.bag" for k in range(max(args.bags, 1))]
+        bag = bags[0]
         t0 = time.perf_counter()
-        drive = bf.Drive(duration_s=args.seconds, speed=3.5, yaw_rate=0.03, imu_hz=100.0,
-                         points_per_cloud=args.points)
-        bf.write_drive_bag(bag, drive)
+        for k, b in enumerate(bags):
+            drive = bf.Drive(duration_s=args.seconds, speed=3.5, yaw_rate=0.03, imu_hz=100.0,
+                             points_per_cloud=args.points, seed=k)
+            bf.write_drive_bag(b, drive)
         t_write = time.perf_counter() - t0
         size_mb = bag.stat().st_size / 1e6
 
@@ -54,19 +58,19 @@ def main():
 
         profile = ds.load_dataset_profile("sim_atv")
         t0 = time.perf_counter()
-        man = ds.build_dataset([str(bag)], profile, Path(tmp) / "out", profile.dataset, show_progress=False,
-                               log=lambda m: None)
+        man = ds.build_dataset([str(b) for b in bags], profile, Path(tmp) / "out", profile.dataset,
+                               show_progress=False, log=lambda m: None, jobs=args.jobs)
         t_build = time.perf_counter() - t0
         n = sum(man["counts"].values())
         timing = man["_timing"]
-        print(f"bag: {args.seconds:.0f} s drive at {drive.speed} m/s, {n_clouds} clouds x {args.points} points, "
+        print(f"{len(bags)} bag(s), --jobs {args.jobs}; each: {args.seconds:.0f} s drive at {drive.speed} m/s, {n_clouds} clouds x {args.points} points, "
               f"{size_mb:.0f} MB (written in {t_write:.1f} s)")
-        print(f"read clouds only:  {t_read:6.2f} s  ({n_points / t_read / 1e6:.2f} M points/s, "
+        print(f"read clouds only (first bag):  {t_read:6.2f} s  ({n_points / t_read / 1e6:.2f} M points/s, "
               f"{args.seconds / t_read:.1f} bag-s/s)")
         print(f"hdif dataset:      {t_build:6.2f} s  (plan {timing['plan_s']:.2f} s, crop+write {timing['crop_s']:.2f} s)")
         print(f"  samples written: {n} ({man['counts']}); candidates {man['metadata']['plan']['candidates']}")
-        print(f"  throughput:      {n / t_build:.1f} samples/s, {args.seconds / t_build:.2f} bag-s/s")
-        print(f"  build / read-only time: {t_build / t_read:.2f}x")
+        print(f"  throughput:      {n / t_build:.1f} samples/s, {len(bags) * args.seconds / t_build:.2f} bag-s/s")
+        print(f"  build / read-only time: {t_build / (len(bags) * t_read):.2f}x")
         rep = man["metadata"]["bags"][0]["report"]
         print(f"  aggregated maps: {rep['chunks']} chunks, at most {rep['peak_map_mib']:.0f} MiB live at once")
 

@@ -912,14 +912,10 @@ def _worker_init(package_path):
     import hdif
 
     hdif.__path__.extend(p for p in package_path if p not in hdif.__path__)
-    # One process per bag: each keeps to one thread so N jobs use N cores.
-    os.environ["OMP_NUM_THREADS"] = os.environ["OPENBLAS_NUM_THREADS"] = "1"
-    try:
-        import torch
-
-        torch.set_num_threads(1)
-    except ImportError:  # pragma: no cover - torch is a dependency
-        pass
+    # One process per bag: each keeps to one thread so N jobs use N cores (set before torch or
+    # BLAS is first imported in this fresh process, which they read at start-up).
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = "1"
 
 
 def _plan_one(k: int, path: str, profile: DatasetProfile, cfg: DatasetConfig) -> BagPlan:
