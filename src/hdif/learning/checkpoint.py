@@ -25,6 +25,7 @@ import torch
 import hdif
 from hdif import features as feat
 from hdif import models
+from hdif.learning.checkpoint_schema import SchemaError, validate_metadata
 
 FORMAT = "hdif-checkpoint"
 FORMAT_VERSION = 1
@@ -215,6 +216,10 @@ def read_checkpoint(path, *, allow_version_mismatch: bool = False) -> tuple[dict
     if meta.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(f"checkpoint {json_path}: format version {meta.get('format_version')} "
                               f"but this hdif reads version {FORMAT_VERSION}")
+    try:
+        validate_metadata(meta, f"checkpoint {json_path}")
+    except SchemaError as e:
+        raise CheckpointError(str(e)) from None
     ck_version = str(meta.get("hdif_version"))
     if _minor(ck_version) != _minor(hdif.__version__) and not allow_version_mismatch:
         raise CheckpointError(f"checkpoint {json_path}: written by hdif {ck_version}, this is hdif "
@@ -263,7 +268,7 @@ def load_checkpoint(path, *, expect: dict | None = None, device="cpu", allow_ver
             raise CheckpointError(f"checkpoint {path} is not the expected model: " + "; ".join(diffs))
     try:
         model = models.build_model(cfg)
-    except models.ModelConfigError as e:
+    except (models.ModelConfigError, TypeError) as e:  # TypeError: a type the schema does not pin
         raise CheckpointError(f"checkpoint {path}: invalid model config ({e})") from e
     state = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
     own = model.state_dict()
