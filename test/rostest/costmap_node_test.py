@@ -85,14 +85,19 @@ class Harness:
                 self.proc.kill()
             self.proc = None
 
-    def odom(self, t, x, y=0.0, yaw=0.0, speed=2.0):
+    def odom(self, t, x, y=0.0, yaw=0.0, speed=2.0, q=None, send_tf=True):
         o = Odometry()
         o.header.stamp = rospy.Time.from_sec(t)
         o.header.frame_id, o.child_frame_id = "odom", "base_link"
         o.pose.pose.position.x, o.pose.pose.position.y = x, y
         o.pose.pose.orientation.z, o.pose.pose.orientation.w = np.sin(yaw / 2), np.cos(yaw / 2)
+        if q is not None:
+            (o.pose.pose.orientation.x, o.pose.pose.orientation.y, o.pose.pose.orientation.z,
+             o.pose.pose.orientation.w) = q
         o.twist.twist.linear.x = speed
         self.pub_odom.publish(o)
+        if not send_tf:
+            return
         tr = TransformStamped()
         tr.header = o.header
         tr.child_frame_id = "base_link"
@@ -193,6 +198,29 @@ class CostmapNodeTest(unittest.TestCase):
         self.assertIsNotNone(h.wait_diag("clouds dropped (tf)", lambda v: v is not None and int(v) >= 1))
         t = h.drive(t + 0.04, 0.6, x0=4.4, n=60000)
         self.assertIsNotNone(h.wait_diag("points subsampled away (max_points)", lambda v: v is not None and int(v) > 0))
+
+        # Frame ids as ROS users write them: "/lidar" is lidar, "" is refused and counted.
+        tf_drops = int(h.diag[2].get("clouds dropped (tf)", "0"))
+        t = h.drive(t, 0.6, x0=5.6, frame="/lidar")
+        time.sleep(0.5)
+        self.assertEqual(int(h.diag[2].get("clouds dropped (tf)", "0")), tf_drops, "'/lidar' was not resolved")
+        h.odom(t + 0.02, 6.8)
+        h.cloud(t + 0.02, frame="")
+        self.assertIsNotNone(h.wait_diag("clouds rejected (frame_id)", lambda v: v == "1"))
+
+        # Quaternions: zero-norm odometry is refused, a non-unit one is normalised; both counted.
+        h.odom(t + 0.03, 6.8, q=(0.0, 0.0, 0.0, 0.0), send_tf=False)
+        self.assertIsNotNone(h.wait_diag("odometry rejected (quaternion)", lambda v: v == "1"))
+        h.odom(t + 0.04, 6.8, q=(0.0, 0.0, 0.0, 2.0), send_tf=False)
+        self.assertIsNotNone(h.wait_diag("odometry quaternions normalised", lambda v: v == "1"))
+
+        # One cloud and one odometry message stamped 0 among good ones: outliers, not a bag loop.
+        h.odom(0.0, 6.8, send_tf=False)
+        h.cloud(0.0)
+        t = h.drive(t + 0.06, 0.6, x0=6.8)
+        self.assertIsNotNone(h.wait_diag("cloud stamps ignored (outliers)", lambda v: v == "1"))
+        self.assertIsNotNone(h.wait_diag("odometry stamps ignored (outliers)", lambda v: v == "1"))
+        self.assertNotIn("map resets", h.diag[2], "a lone stamp-0 message reset the map")
 
         # Odometry that jumps, then time going backwards (a bag loop): each resets the map.
         h.odom(t + 0.02, 500.0)

@@ -33,27 +33,23 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import OccupancyGrid, Odometry
 from sensor_msgs.msg import PointCloud2
 
+from hdif.frames import FrameIdError, normalize_frame_id
+from hdif.geometry import QuaternionError, matrix_of_unit, unit_quaternion_of, yaw_of_unit
 from hdif.infer import CostmapPredictor
 from hdif.mapping import LAYERS, LocalMap, LocalMapConfig
+from hdif.stamps import Stamp, StampFilter
 from hdif.ros.conversions import (GridMapFast, MessageFormatError, gridmap_from_arrays, pointcloud2_to_xyzrgb,
                                   xyzrgb_to_pointcloud2)
 
 
 def quaternion_to_matrix(q) -> np.ndarray:
-    x, y, z, w = q.x, q.y, q.z, q.w
-    n = x * x + y * y + z * z + w * w
-    if not (n > 1e-12 and math.isfinite(n)):
-        raise ValueError("degenerate quaternion")
-    s = 2.0 / n
-    return np.array([
-        [1 - s * (y * y + z * z), s * (x * y - z * w), s * (x * z + y * w)],
-        [s * (x * y + z * w), 1 - s * (x * x + z * z), s * (y * z - x * w)],
-        [s * (x * z - y * w), s * (y * z + x * w), 1 - s * (x * x + y * y)],
-    ])
+    """Rotation of a message quaternion (normalised); :class:`QuaternionError` if it is no rotation."""
+    return matrix_of_unit(unit_quaternion_of(q)[0])
 
 
 def yaw_of(q) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    """Heading of a message quaternion (normalised first, as the MPPI nodelet does)."""
+    return yaw_of_unit(unit_quaternion_of(q)[0])
 
 
 def occupancy_from_cost(cost: np.ndarray, unknown: np.ndarray) -> np.ndarray:
@@ -101,10 +97,17 @@ class Rate:
 class CostmapNode:
     def __init__(self):
         p = lambda name, default: rospy.get_param("~" + name, default)  # noqa: E731
-        self.map_frame = p("map_frame", "odom")
+        self.map_frame = normalize_frame_id(p("map_frame", "odom"))
         self.max_points = int(p("max_points", 400_000))
         self.odom_jump_m = float(p("odom_jump_m", 5.0))
         self.backwards_tolerance_s = float(p("time_backwards_tolerance", 0.5))
+        # A jump back in time resets the map only after this many messages in a row agree with it
+        # (one stamp-0 message among good ones is an outlier); 1 = reset on the first.
+        confirm = int(p("time_jump_confirm", 3))
+        self.cloud_stamps = StampFilter(self.backwards_tolerance_s, confirm)
+        self.odom_stamps = StampFilter(self.backwards_tolerance_s, confirm)
+        # The child frame odometry poses; odometry naming another one is counted (used all the same).
+        self.base_frame = normalize_frame_id(p("base_frame", "")) if p("base_frame", "") else ""
         self.stale_after_s = float(p("stale_after", 1.0))
         self.tf_timeout = float(p("tf_timeout", 0.05))
         self.odom_wait_s = float(p("odom_wait", 0.1))  # wall s to wait for odometry to reach a cloud
@@ -184,7 +187,7 @@ class CostmapNode:
                 unknown_threshold=float(p("unknown_threshold", 0.5)),
                 unknown_cost=float(p("unknown_cost", 0.5)),
                 autocast=p("bf16", None), device=p("device", None) or None, map_resolution=trained)
-        except (CheckpointError, ValueError, OSError) as e:
+        except (CheckpointError, ValueError, TypeError, OSError) as e:
             self.model_status = (DiagnosticStatus.ERROR, f"model not loaded, publishing the local map only: {e}")
             rospy.logerr("costmap_node: %s", self.model_status[1])
             return None
@@ -199,6 +202,8 @@ class CostmapNode:
         self.local_map = LocalMap(self.map_config)
         self.odom.clear()
         self.tf_buffer.clear()
+        self.cloud_stamps.reset()
+        self.odom_stamps.reset()
         self.last_cloud_stamp = None
         self.new_data = False
         self.counts["map resets"] += 1
@@ -211,19 +216,43 @@ class CostmapNode:
         if not all(math.isfinite(v) for v in vals):
             self.counts["odometry rejected (NaN/inf)"] += 1
             return
+        try:
+            q, scaled = unit_quaternion_of(pose.orientation)
+        except QuaternionError as e:
+            self.counts["odometry rejected (quaternion)"] += 1
+            rospy.logwarn_throttle(5.0, f"costmap_node: dropping odometry: {e}")
+            return
+        if scaled:
+            self.counts["odometry quaternions normalised"] += 1
+        if self.base_frame and msg.child_frame_id and msg.child_frame_id.lstrip("/") != self.base_frame:
+            self.counts["odometry child frame mismatch"] += 1
+            rospy.logwarn_throttle(5.0, f"costmap_node: odometry child_frame_id '{msg.child_frame_id}' is not "
+                                        f"~base_frame '{self.base_frame}'")
         t = msg.header.stamp.to_sec()
-        rec = (t, pose.position.x, pose.position.y, pose.position.z, yaw_of(pose.orientation),
+        rec = (t, pose.position.x, pose.position.y, pose.position.z, yaw_of_unit(q),
                math.sqrt(tw.x * tw.x + tw.y * tw.y + tw.z * tw.z))
         with self.lock:
-            if self.odom:
+            verdict = self._check_stamp(self.odom_stamps, t, "odometry")
+            if verdict in (Stamp.HELD, Stamp.OLD):
+                return  # a held jump, a duplicate or a slightly out-of-order one: keep the newest
+            if self.odom and verdict is not Stamp.RESET:
                 last = self.odom[-1]
-                if t < last[0] - self.backwards_tolerance_s:
-                    self._reset(f"odometry time went backwards by {last[0] - t:.2f} s (bag loop?)")
-                elif math.hypot(rec[1] - last[1], rec[2] - last[2]) > self.odom_jump_m:
+                if math.hypot(rec[1] - last[1], rec[2] - last[2]) > self.odom_jump_m:
                     self._reset(f"odometry jumped {math.hypot(rec[1] - last[1], rec[2] - last[2]):.1f} m")
-                elif t <= last[0]:
-                    return  # duplicate or slightly out of order: keep the newest
+                    self.odom_stamps.feed(t)
             self.odom.append(rec)
+
+    def _check_stamp(self, filt: StampFilter, t: float, what: str) -> Stamp:
+        """Feed one stamp to its filter (lock held); a confirmed jump back resets the map."""
+        before = filt.outliers
+        verdict = filt.feed(t)
+        if filt.outliers > before:
+            self.counts[f"{what} stamps ignored (outliers)"] += filt.outliers - before
+            rospy.logwarn_throttle(5.0, f"costmap_node: ignored {what} stamped out of line with the stream")
+        if verdict is Stamp.RESET:
+            self._reset(f"{what} time went backwards (confirmed by {filt.confirm} messages; bag loop?)")
+            filt.feed(t)  # the reset cleared both filters: this message begins the new timeline
+        return verdict
 
     def _odom_covers(self, t: float) -> bool:
         return bool(self.odom) and self.odom[-1][0] >= t - 1e-6
@@ -281,9 +310,15 @@ class CostmapNode:
             keep = self.rng.choice(len(xyz), self.max_points, replace=False)
             self.counts["points subsampled away (max_points)"] += len(xyz) - self.max_points
             xyz, rgb = xyz[keep], rgb[keep]
+        try:
+            frame_id = normalize_frame_id(msg.header.frame_id)
+        except FrameIdError as e:
+            self.counts["clouds rejected (frame_id)"] += 1
+            rospy.logwarn_throttle(5.0, f"costmap_node: dropping cloud: {e}")
+            return
         with self.lock:
-            if self.last_cloud_stamp is not None and t < self.last_cloud_stamp - self.backwards_tolerance_s:
-                self._reset(f"cloud time went backwards by {self.last_cloud_stamp - t:.2f} s (bag loop?)")
+            if self._check_stamp(self.cloud_stamps, t, "cloud") is Stamp.HELD:
+                return
             pose = self._pose_at(t) if self._odom_covers(t) else None
         # Odometry arrives on its own connection and may trail the cloud by a few messages: wait
         # (wall time, bounded) for it to cover the cloud's stamp rather than drop the cloud.
@@ -299,13 +334,13 @@ class CostmapNode:
             self.counts["clouds dropped (no odometry at stamp)"] += 1
             return
         try:
-            tf = self._lookup_transform(msg.header.frame_id, msg.header.stamp)
-        except (tf2_ros.LookupException, tf2_ros.ConnectivityException, tf2_ros.ExtrapolationException) as e:
+            tf = self._lookup_transform(frame_id, msg.header.stamp)
+            R = quaternion_to_matrix(tf.transform.rotation)
+        except (tf2_ros.LookupException, tf2_ros.ConnectivityException, tf2_ros.ExtrapolationException,
+                tf2_ros.InvalidArgumentException, QuaternionError) as e:
             self.counts["clouds dropped (tf)"] += 1
-            rospy.logwarn_throttle(5.0, f"costmap_node: no transform {self.map_frame} <- "
-                                        f"{msg.header.frame_id or '<empty frame>'} at {t:.3f}: {e}")
+            rospy.logwarn_throttle(5.0, f"costmap_node: no transform {self.map_frame} <- {frame_id} at {t:.3f}: {e}")
             return
-        R = quaternion_to_matrix(tf.transform.rotation)
         tr = tf.transform.translation
         pts = xyz.astype(np.float64) @ R.T + np.array([tr.x, tr.y, tr.z])
         x, y, z, yaw, _ = pose

@@ -21,6 +21,7 @@ from sensor_msgs.msg import Imu
 
 from hdif.cost import CostStats, StreamingImuCost, load_profile
 from hdif.msg import TraversabilityCost
+from hdif.stamps import Stamp, StampFilter
 
 
 class ImuCostNode:
@@ -37,6 +38,8 @@ class ImuCostNode:
         self.speeds: list = []  # (stamp, speed) over the last window
         self.frame_id = ""
         self.last_stamp = None
+        # A jump back of more than 1 s resets only once ~time_jump_confirm IMU messages agree with it.
+        self.stamps = StampFilter(1.0, int(rospy.get_param("~time_jump_confirm", 3)))
         self.resets = 0
         self.published = 0
         self.pub = rospy.Publisher("hdif/traversability_cost", TraversabilityCost, queue_size=10)
@@ -53,14 +56,17 @@ class ImuCostNode:
     def on_imu(self, msg: Imu):
         t = msg.header.stamp.to_sec()
         with self.lock:
-            if self.last_stamp is not None and t + 1e-9 < self.last_stamp - 1.0:
+            verdict = self.stamps.feed(t)
+            if verdict is Stamp.HELD:
+                return  # a lone bad stamp (or the first of a loop, not yet confirmed)
+            if verdict is Stamp.RESET:
                 rospy.logwarn("imu_cost_node: time went backwards by %.2f s (bag loop?): resetting",
                               self.last_stamp - t)
                 self.stream.reset()
                 self.speeds.clear()
                 self.resets += 1
             self.last_stamp = t
-            self.frame_id = msg.header.frame_id
+            self.frame_id = msg.header.frame_id.lstrip("/")
             self.stream.push(t, msg.linear_acceleration.z)
 
     def on_odom(self, msg: Odometry):
@@ -99,6 +105,7 @@ class ImuCostNode:
             st.message = "ok" if st.level == DiagnosticStatus.OK else "no complete gap-free IMU window"
             st.values = [KeyValue("profile", self.profile.name), KeyValue("published", str(self.published)),
                          KeyValue("resets (time went backwards)", str(self.resets)),
+                         KeyValue("stamps ignored (outliers)", str(self.stamps.outliers)),
                          KeyValue("dropped late samples", str(self.stream.dropped_late)),
                          KeyValue("dropped non-finite samples", str(self.stream.dropped_nonfinite))]
         arr = DiagnosticArray(status=[st])
