@@ -11,6 +11,8 @@ import importlib
 import os
 import sys
 
+from hdif.yaml_files import YamlFileError
+
 # name -> (module, one-line summary)
 COMMANDS = {
     "dataset": ("hdif.learning.dataset", "build a self-supervised training set (shards) from bags"),
@@ -52,6 +54,19 @@ def main(argv=None) -> int:
         # The simulator's tile generation is many small matrix products: multi-threaded BLAS only
         # adds contention (9-35 ms instead of 1.5 ms per tile on a loaded 2-core machine).
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    try:
+        return _dispatch(name, rest)
+    except KeyboardInterrupt:
+        # Ctrl-C: the commands write their state atomically, so what is on disk is consistent;
+        # say so in one line and exit as a shell expects of SIGINT (128 + 2).
+        print(f"hdif {name}: interrupted", file=sys.stderr)
+        return 130
+    except YamlFileError as e:  # a command that let a user's malformed YAML through
+        print(f"hdif {name}: error: {e}", file=sys.stderr)
+        return 2
+
+
+def _dispatch(name: str, rest: list) -> int:
     module = importlib.import_module(COMMANDS[name][0])
     if name == "experiment" and rest and rest[0] in CLOSED_LOOP:  # the navigation trials: hdif.experiments.closed_loop
         module = importlib.import_module("hdif.experiments.closed_loop")

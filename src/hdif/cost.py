@@ -352,12 +352,11 @@ def load_profile(name_or_path) -> ImuCostProfile:
     s = str(name_or_path)
     path = Path(s)
     if path.suffix in (".yaml", ".yml") or path.exists():
-        import yaml
+        from hdif.yaml_files import load_yaml_file
 
         if not path.is_file():
             raise ValueError(f"load_profile: no such profile file {s!r}")
-        with open(path) as f:
-            data = yaml.safe_load(f)
+        data = load_yaml_file(path)  # YamlFileError is a ValueError, one line
         if data is None:
             raise ValueError(f"load_profile: {s!r} is empty")
         return ImuCostProfile.from_dict(data, name=path.stem)

@@ -51,6 +51,7 @@ from typing import Iterable, Optional
 import numpy as np
 
 from hdif import cost as costmod
+from hdif.yaml_files import YamlFileError, load_yaml_file
 
 PROGRESS = "progress.json"
 PROGRESS_FORMAT = "hdif-dataset-progress"
@@ -190,10 +191,10 @@ def load_dataset_profile(spec) -> DatasetProfile:
                                f"(known: {sorted(costmod.BUILTIN_PROFILES)}; or give a .yaml path)")
     if not path.is_file():
         raise DatasetError(f"profile {s!r}: no such file")
-    import yaml
-
-    with open(path) as f:
-        data = yaml.safe_load(f)
+    try:
+        data = load_yaml_file(path)
+    except YamlFileError as e:
+        raise DatasetError(f"profile: {e}") from None
     if not isinstance(data, dict):
         raise DatasetError(f"profile {str(path)!r}: expected a mapping with imu_cost/topics/dataset sections")
     if "imu_cost" not in data:

@@ -45,6 +45,7 @@ from hdif.learning import checkpoint as ckpt
 from hdif import features as feat
 from hdif import models
 from hdif.learning import shards
+from hdif.yaml_files import YamlFileError, load_yaml_file
 
 DEFAULTS = {
     "model": {"type": "patch-fourier-vel"},
@@ -645,10 +646,10 @@ def build_parser() -> argparse.ArgumentParser:
 def config_from_args(args) -> dict:
     cfg: dict = {}
     if args.config:
-        import yaml
-
-        with open(args.config) as f:
-            loaded = yaml.safe_load(f) or {}
+        try:
+            loaded = load_yaml_file(args.config) or {}
+        except YamlFileError as e:
+            raise TrainConfigError(str(e)) from None
         if not isinstance(loaded, dict):
             raise TrainConfigError(f"{args.config}: expected a mapping of train-config keys")
         cfg.update(loaded)
