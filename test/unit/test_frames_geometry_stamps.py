@@ -148,3 +148,34 @@ def test_one_outlier_in_a_monotonic_stream_never_resets(stamps, where):
     seq = good[:where] + [0.0] + good[where:]
     f = StampFilter(tolerance_s=0.5, confirm=2)
     assert Stamp.RESET not in feed(f, seq)
+
+
+# ---- odometry -------------------------------------------------------------------------------
+
+def odom_msg(q=(0.0, 0.0, 0.0, 1.0), x=1.0, vx=2.0, child="base_link", stamp=10.0):
+    from types import SimpleNamespace as NS
+    return NS(header=NS(stamp=NS(to_sec=lambda: stamp)), child_frame_id=child,
+              pose=NS(pose=NS(position=NS(x=x, y=0.0, z=0.0), orientation=NS(x=q[0], y=q[1], z=q[2], w=q[3]))),
+              twist=NS(twist=NS(linear=NS(x=vx, y=0.0, z=0.0))))
+
+
+def test_odometry_with_a_zero_quaternion_is_refused_not_heading_zero():
+    from hdif.odometry import OdometryError, odometry_sample
+    with pytest.raises(OdometryError) as e:
+        odometry_sample(odom_msg(q=(0, 0, 0, 0)))
+    assert e.value.reason == "quaternion"
+
+
+def test_odometry_with_a_non_unit_quaternion_reads_the_heading_it_means():
+    from hdif.odometry import odometry_sample
+    s = odometry_sample(odom_msg(q=(0, 0, 0.8, 0.8), child="/base_link"))
+    assert math.degrees(s.yaw) == pytest.approx(90.0) and s.quaternion_normalised
+    assert s.child_frame == "base_link" and s.speed == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("kw", [dict(x=math.nan), dict(vx=math.inf), dict(stamp=math.nan), dict(vx=1e200)])
+def test_odometry_with_non_finite_values_is_refused(kw):
+    from hdif.odometry import OdometryError, odometry_sample
+    with pytest.raises(OdometryError) as e:
+        odometry_sample(odom_msg(**kw))
+    assert e.value.reason == "NaN/inf"

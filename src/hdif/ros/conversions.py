@@ -129,12 +129,19 @@ def gridmap_from_arrays(
     return msg
 
 
+MAX_CELLS = 1 << 20  # cells a side: a length / resolution beyond this is a corrupt header, not a map
+
+
 def gridmap_to_arrays(msg: GridMap) -> GridMapData:
     """Decodes any GridMap (any start index, list or ndarray data) into logical-order arrays."""
     info = msg.info
     res = float(info.resolution)
     if not (np.isfinite(res) and res > 0):
         raise MessageFormatError(f"GridMap resolution must be finite and > 0, got {res}")
+    cells_x, cells_y = info.length_x / res, info.length_y / res
+    if not (np.isfinite(cells_x) and np.isfinite(cells_y) and abs(cells_x) <= MAX_CELLS and abs(cells_y) <= MAX_CELLS):
+        raise MessageFormatError(f"GridMap length {info.length_x} x {info.length_y} m at {res} m is not a grid of "
+                                 f"at most {MAX_CELLS} cells a side")
     rows = int(round(info.length_x / res))
     cols = int(round(info.length_y / res))
     if rows < 0 or cols < 0 or abs(rows * res - info.length_x) > 1e-6 * max(1.0, info.length_x) \
@@ -213,7 +220,11 @@ class _Reader:
         return _U32.unpack(self.take(4))[0]
 
     def string(self) -> str:
-        return bytes(self.take(self.u32())).decode("utf-8")
+        raw = bytes(self.take(self.u32()))
+        try:
+            return raw.decode("utf-8")
+        except UnicodeDecodeError as e:
+            raise genpy.DeserializationError(f"GridMap string is not UTF-8 ({e})") from None
 
 
 class GridMapFast(GridMap):

@@ -37,6 +37,7 @@ from hdif.frames import FrameIdError, normalize_frame_id
 from hdif.geometry import QuaternionError, matrix_of_unit, unit_quaternion_of, yaw_of_unit
 from hdif.infer import CostmapPredictor
 from hdif.mapping import LAYERS, LocalMap, LocalMapConfig
+from hdif.odometry import OdometryError, odometry_sample
 from hdif.stamps import Stamp, StampFilter
 from hdif.ros.conversions import (GridMapFast, MessageFormatError, gridmap_from_arrays, pointcloud2_to_xyzrgb,
                                   xyzrgb_to_pointcloud2)
@@ -108,6 +109,7 @@ class CostmapNode:
         self.odom_stamps = StampFilter(self.backwards_tolerance_s, confirm)
         # The child frame odometry poses; odometry naming another one is counted (used all the same).
         self.base_frame = normalize_frame_id(p("base_frame", "")) if p("base_frame", "") else ""
+        self.child_mismatch = None  # (child frame, monotonic time) of the last odometry naming another
         self.stale_after_s = float(p("stale_after", 1.0))
         self.tf_timeout = float(p("tf_timeout", 0.05))
         self.odom_wait_s = float(p("odom_wait", 0.1))  # wall s to wait for odometry to reach a cloud
@@ -210,27 +212,21 @@ class CostmapNode:
 
     def on_odom(self, msg: Odometry):
         self.odom_rate.tick()
-        pose, tw = msg.pose.pose, msg.twist.twist.linear
-        vals = (pose.position.x, pose.position.y, pose.position.z, pose.orientation.x,
-                pose.orientation.y, pose.orientation.z, pose.orientation.w, tw.x, tw.y, tw.z)
-        if not all(math.isfinite(v) for v in vals):
-            self.counts["odometry rejected (NaN/inf)"] += 1
-            return
         try:
-            q, scaled = unit_quaternion_of(pose.orientation)
-        except QuaternionError as e:
-            self.counts["odometry rejected (quaternion)"] += 1
+            o = odometry_sample(msg)
+        except OdometryError as e:
+            self.counts[f"odometry rejected ({e.reason})"] += 1
             rospy.logwarn_throttle(5.0, f"costmap_node: dropping odometry: {e}")
             return
-        if scaled:
+        if o.quaternion_normalised:
             self.counts["odometry quaternions normalised"] += 1
-        if self.base_frame and msg.child_frame_id and msg.child_frame_id.lstrip("/") != self.base_frame:
+        if self.base_frame and o.child_frame is not None and o.child_frame != self.base_frame:
             self.counts["odometry child frame mismatch"] += 1
+            self.child_mismatch = (o.child_frame, time.monotonic())
             rospy.logwarn_throttle(5.0, f"costmap_node: odometry child_frame_id '{msg.child_frame_id}' is not "
                                         f"~base_frame '{self.base_frame}'")
-        t = msg.header.stamp.to_sec()
-        rec = (t, pose.position.x, pose.position.y, pose.position.z, yaw_of_unit(q),
-               math.sqrt(tw.x * tw.x + tw.y * tw.y + tw.z * tw.z))
+        t = o.stamp
+        rec = (t, o.x, o.y, o.z, o.yaw, o.speed)
         with self.lock:
             verdict = self._check_stamp(self.odom_stamps, t, "odometry")
             if verdict in (Stamp.HELD, Stamp.OLD):
@@ -422,6 +418,10 @@ class CostmapNode:
             counts = dict(self.counts)
         if level == DiagnosticStatus.OK and age > self.stale_after_s:
             level, msg = DiagnosticStatus.WARN, f"map is stale: newest cloud {age:.1f} s old (nothing republished)"
+        mismatch = self.child_mismatch
+        if level == DiagnosticStatus.OK and mismatch is not None and time.monotonic() - mismatch[1] < 2.0:
+            level, msg = DiagnosticStatus.WARN, (f"odometry poses child frame '{mismatch[0]}', not ~base_frame "
+                                                 f"'{self.base_frame}' (used as the robot pose all the same)")
         st.level, st.message = level, msg
         st.values = [KeyValue("clouds/s", f"{self.cloud_rate.hz():.1f}"),
                      KeyValue("odometry/s", f"{self.odom_rate.hz():.1f}"),

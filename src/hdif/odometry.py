@@ -1,0 +1,60 @@
+"""One odometry message -> the pose and speed a node may use, or a one-line reason it may not.
+
+Shared by the nodes that read ``nav_msgs/Odometry`` (duck-typed: anything with its attributes), so
+they accept and refuse the same messages as the MPPI nodelet: every number finite, the orientation
+a quaternion :mod:`hdif.geometry` accepts (normalised when it is off unit norm).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional
+
+from hdif.frames import FrameIdError, normalize_frame_id
+from hdif.geometry import QuaternionError, unit_quaternion_of, yaw_of_unit
+
+
+class OdometryError(ValueError):
+    """An odometry message that cannot be used; ``reason`` is a short counter key."""
+
+    def __init__(self, reason: str, detail: str):
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class OdometrySample:
+    stamp: float  # s
+    x: float
+    y: float
+    z: float
+    yaw: float  # rad, from the normalised quaternion
+    speed: float  # |linear twist|, m/s
+    quaternion_normalised: bool  # the message's quaternion was off unit norm
+    child_frame: Optional[str]  # normalised child_frame_id, None when the message leaves it empty
+
+
+def odometry_sample(msg) -> OdometrySample:
+    """Validate and reduce one Odometry message; :class:`OdometryError` with a ``reason`` otherwise."""
+    try:
+        t = float(msg.header.stamp.to_sec())
+        pose, tw = msg.pose.pose, msg.twist.twist.linear
+        p = (float(pose.position.x), float(pose.position.y), float(pose.position.z))
+        v = (float(tw.x), float(tw.y), float(tw.z))
+    except (AttributeError, TypeError, ValueError) as e:
+        raise OdometryError("malformed", str(e)) from None
+    if not all(math.isfinite(a) for a in (t, *p, *v)):
+        raise OdometryError("NaN/inf", "a position, twist or stamp value is not finite")
+    try:
+        q, scaled = unit_quaternion_of(pose.orientation)
+    except QuaternionError as e:
+        raise OdometryError("quaternion", str(e)) from None
+    speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if not math.isfinite(speed):  # finite components whose squares overflow
+        raise OdometryError("NaN/inf", f"twist {v} has no finite magnitude")
+    try:
+        child = normalize_frame_id(msg.child_frame_id) if msg.child_frame_id else None
+    except FrameIdError:
+        child = None
+    return OdometrySample(t, *p, yaw_of_unit(q), speed, scaled, child)
