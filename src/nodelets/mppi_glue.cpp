@@ -1,3 +1,4 @@
+#include <hdif/quaternion.hpp>
 #include <hdif/ros/mppi_glue.hpp>
 
 #include <algorithm>
@@ -34,10 +35,31 @@ bool sameGeometry(const GridGeometry& a, const GridGeometry& b) {
 }  // namespace
 
 double yawOf(const geometry_msgs::Quaternion& q) {
-  const double n = std::sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w);
-  if (!std::isfinite(n) || n < 1e-6) return std::numeric_limits<double>::quiet_NaN();
-  const double x = q.x / n, y = q.y / n, z = q.z / n, w = q.w / n;
-  return std::atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z));
+  const UnitQuaternion u = unitQuaternion(q.x, q.y, q.z, q.w);
+  return u.valid ? yawOfUnit(u) : std::numeric_limits<double>::quiet_NaN();
+}
+
+bool quaternionNormalised(const geometry_msgs::Quaternion& q) {
+  const UnitQuaternion u = unitQuaternion(q.x, q.y, q.z, q.w);
+  return u.valid && u.normalised;
+}
+
+std::string normalizeFrameId(const std::string& frame_id) {
+  const size_t first = frame_id.find_first_not_of('/');
+  return first == std::string::npos ? std::string() : frame_id.substr(first);
+}
+
+std::string waypointProblem(const std::vector<Eigen::Vector2d>& waypoints, double x, double y) {
+  for (size_t i = 0; i < waypoints.size(); ++i) {
+    const double d = std::hypot(waypoints[i].x() - x, waypoints[i].y() - y);
+    if (!std::isfinite(d) || d > kMaxGoalDistance) {
+      char buf[160];
+      std::snprintf(buf, sizeof(buf), "%s %zu is %.3g m away (beyond %.0f m: not a reachable goal)",
+                    waypoints.size() > 1 ? "waypoint" : "goal", i, d, kMaxGoalDistance);
+      return buf;
+    }
+  }
+  return "";
 }
 
 Pose2D toPose2D(const geometry_msgs::Pose& pose) {
@@ -199,8 +221,24 @@ FusedCostmap fuseCostmap(Grid costmap, const Grid* local_map, const OccupancyGri
   if (!fusion.use_learned && out.lethal_from.empty() && !external)
     throw MessageFormatError("baseline mode (use_learned_cost false) has nothing to plan on: " + out.note);
 
+  // Infinite learned costs become lethal cells (and unknown learned ones underneath), in every
+  // speed layer, whichever layer held the infinity.
+  if (fusion.use_learned) {
+    Eigen::Array<bool, Eigen::Dynamic, Eigen::Dynamic> infinite =
+        Eigen::Array<bool, Eigen::Dynamic, Eigen::Dynamic>::Constant(geom.rows, geom.cols, false);
+    for (const std::string& name : learned) infinite = infinite || costmap.at(name).array().isInf();
+    out.infinite_cells = static_cast<int>(infinite.count());
+    if (out.infinite_cells > 0) {
+      if (out.lethal_from.empty()) lethal = Grid::Layer::Constant(geom.rows, geom.cols, kNaN);
+      const Grid::Layer nan = Grid::Layer::Constant(geom.rows, geom.cols, kNaN);
+      lethal = infinite.select(Grid::Layer::Ones(geom.rows, geom.cols), lethal);
+      for (const std::string& name : learned) costmap.at(name) = infinite.select(nan, costmap.at(name));
+    }
+  }
+  const bool have_lethal = !out.lethal_from.empty() || out.infinite_cells > 0;
+
   try {
-    out.grid = fuseCostmaps(geom, &costmap, out.lethal_from.empty() ? nullptr : &lethal, external, fusion);
+    out.grid = fuseCostmaps(geom, &costmap, have_lethal ? &lethal : nullptr, external, fusion);
     if (!learned.empty())
       out.grid.add("learned", costmap.at(costmap.has(fusion.learned_fallback) ? fusion.learned_fallback
                                                                              : speeds.front().name));

@@ -8,6 +8,9 @@
 //    600 x 600 map) and hands the result over as an immutable shared_ptr;
 //  - the control timer has its own callback queue and spinner thread: watchdog, state, solve,
 //    command, then the plan; it never waits for a costmap to be fused;
+//  - a watchdog timer has a queue and thread of its own too: a solve that overruns the control
+//    period cannot delay the stop when the costmap or odometry goes stale (it publishes the zero
+//    command itself), and solves longer than ~solve_deadline periods shrink the samples K;
 //  - a visualisation thread turns a throttled snapshot of some rollouts into a MarkerArray, so
 //    building and serialising markers for rviz never delays the next control step.
 #include <hdif/AckermannDriveStamped.h>
@@ -73,6 +76,8 @@ geometry_msgs::Quaternion yawQuaternion(double yaw) {
 class MppiControllerNodelet : public nodelet::Nodelet {
  public:
   ~MppiControllerNodelet() override {
+    if (watchdog_spinner_) watchdog_spinner_->stop();
+    watchdog_timer_.stop();
     if (control_spinner_) control_spinner_->stop();
     control_timer_.stop();
     {
@@ -103,6 +108,13 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     steering_min_speed_ = pnh.param("steering_min_speed", 0.5);
     base_frame_ = pnh.param<std::string>("base_frame", "base_link");
     publish_speed_layers_ = pnh.param("publish_speed_layers", false);
+    base_frame_ = glue::normalizeFrameId(base_frame_);
+    // A solve longer than this many control periods shrinks K (0: never); see adaptSamples.
+    solve_deadline_ = pnh.param("solve_deadline", 1.0);
+    if (!(solve_deadline_ >= 0.0) || !std::isfinite(solve_deadline_)) {
+      NODELET_ERROR_STREAM("MppiController: ~solve_deadline must be >= 0, got " << solve_deadline_ << "; using 1");
+      solve_deadline_ = 1.0;
+    }
     const std::string lethal_source = pnh.param<std::string>("lethal_source", "auto");
     try {
       lethal_source_ = glue::parseLethalSource(lethal_source);
@@ -147,6 +159,13 @@ class MppiControllerNodelet : public nodelet::Nodelet {
                                             &MppiControllerNodelet::onControl, this);
     control_spinner_ = std::make_unique<ros::AsyncSpinner>(1, &control_queue_);
     control_spinner_->start();
+    // The watchdog: its own queue and thread, at the control rate but at least 20 Hz.
+    ros::NodeHandle watchdog_nh(getNodeHandle());
+    watchdog_nh.setCallbackQueue(&watchdog_queue_);
+    watchdog_timer_ = watchdog_nh.createTimer(ros::Duration(std::min(1.0 / control_rate_, 0.05)),
+                                              &MppiControllerNodelet::onWatchdog, this);
+    watchdog_spinner_ = std::make_unique<ros::AsyncSpinner>(1, &watchdog_queue_);
+    watchdog_spinner_->start();
     NODELET_INFO_STREAM("MppiController: " << control_rate_ << " Hz, wheelbase " << vehicle_.wheelbase
                         << " m, max speed " << vehicle_.v_max << " m/s, lethal source " << lethal_source);
   }
@@ -181,7 +200,25 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   }
 
   void onReconfigure(hdif::MppiControllerConfig& config, uint32_t /*level*/) {
+    // Check the whole change before taking it: a refused one is handed back to the server as the
+    // previous values (so `dynparam get` shows what is in force) and reported in the diagnostics.
+    std::string problem;
+    try {
+      MppiConfig c = solverConfig(config);
+      c.samples = config.samples;
+      c.validate();
+      pipelineConfig(config).validate();
+    } catch (const std::invalid_argument& e) {
+      problem = e.what();
+    }
     std::lock_guard<std::mutex> lock(params_mutex_);
+    if (!problem.empty() && have_params_) {
+      reconfigure_problem_ = "dynamic_reconfigure change refused (" + problem + "); previous values kept";
+      NODELET_ERROR_STREAM("MppiController: " << reconfigure_problem_);
+      config = params_;
+      return;
+    }
+    reconfigure_problem_.clear();
     params_ = config;
     solver_dirty_ = true;  // applied at the next control tick (Mppi::retune, or a rebuild)
     have_params_ = true;
@@ -189,7 +226,8 @@ class MppiControllerNodelet : public nodelet::Nodelet {
 
   MppiConfig solverConfig(const hdif::MppiControllerConfig& p) const {
     MppiConfig c;
-    c.samples = p.samples;
+    const int cap = samples_cap_.load();
+    c.samples = cap > 0 ? std::min(p.samples, cap) : p.samples;
     c.horizon = p.horizon;
     c.dt = p.dt;
     c.temperature = p.temperature;
@@ -323,6 +361,13 @@ class MppiControllerNodelet : public nodelet::Nodelet {
         fuse_ms_ = fuse_ms;
         ++costmaps_used_;
       }
+      {
+        std::lock_guard<std::mutex> lock(input_mutex_);
+        infinite_cells_ = fused.infinite_cells;
+      }
+      if (fused.infinite_cells > 0)
+        NODELET_WARN_STREAM_THROTTLE(5.0, "MppiController: " << fused.infinite_cells
+                                                             << " learned costmap cells are infinite: planned as lethal");
       if (fused_pub_.getNumSubscribers() > 0) publishFused(fused.grid, *msg);
     } catch (const MessageFormatError& e) {
       rejectCostmap(e.what());
@@ -357,11 +402,18 @@ class MppiControllerNodelet : public nodelet::Nodelet {
 
   void onOdom(const nav_msgs::Odometry::ConstPtr& msg) {
     const std::string problem = glue::odometryProblem(*msg);
+    const bool normalised = problem.empty() && glue::quaternionNormalised(msg->pose.pose.orientation);
+    const std::string child = glue::normalizeFrameId(msg->child_frame_id);
     std::lock_guard<std::mutex> lock(input_mutex_);
     odom_received_ = true;
     odom_problem_ = problem;
     if (problem.empty()) {
       odom_ = msg;
+      if (normalised) ++odom_normalised_;
+      // The pose is used as the pose of ~base_frame; another child frame is said so, not hidden.
+      odom_child_note_ = (!child.empty() && child != base_frame_)
+                             ? "odometry child_frame_id '" + child + "' is not ~base_frame '" + base_frame_ + "'"
+                             : std::string();
     } else {
       ++odom_rejected_;
     }
@@ -411,8 +463,13 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   }
 
   // target <- source at the latest common time; identity for the same frame.
-  bool lookup(const std::string& target, const std::string& source, geometry_msgs::TransformStamped& tf,
+  bool lookup(const std::string& target_id, const std::string& source_id, geometry_msgs::TransformStamped& tf,
               std::string& err) {
+    const std::string target = glue::normalizeFrameId(target_id), source = glue::normalizeFrameId(source_id);
+    if (target.empty() || source.empty()) {
+      err = "empty frame_id ('" + source_id + "' to '" + target_id + "')";
+      return false;
+    }
     if (source == target) {
       tf = geometry_msgs::TransformStamped();
       tf.transform.rotation.w = 1.0;
@@ -447,6 +504,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   }
 
   void publishCommand(const Control& u, const ros::Time& now) {
+    std::lock_guard<std::mutex> lock(command_mutex_);  // the watchdog thread publishes too
     cmd_pub_.publish(boost::make_shared<geometry_msgs::Twist>(glue::toTwist(u, vehicle_.wheelbase)));
     hdif::AckermannDriveStampedPtr a = boost::make_shared<hdif::AckermannDriveStamped>();
     a->header.stamp = now;
@@ -460,7 +518,8 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     // Zero speed; the steering is held where it is (a stop is not a reason to jerk the wheel).
     Control u;
     u.v_des = 0.0;
-    u.delta_des = std::isfinite(last_command_.delta_des) ? last_command_.delta_des : 0.0;
+    const Control last = lastCommand();
+    u.delta_des = std::isfinite(last.delta_des) ? last.delta_des : 0.0;
     publishCommand(u, now);
     if (mppi_) mppi_->reset();
     verdict_ = why;
@@ -476,7 +535,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     const double tick_dt = have_last_tick_ ? t - last_tick_ : 0.0;
     last_tick_ = t;
     have_last_tick_ = true;
-    model_steering_ = glue::lagSteering(model_steering_, last_command_.delta_des, vehicle_.k_delta,
+    model_steering_ = glue::lagSteering(model_steering_, lastCommand().delta_des, vehicle_.k_delta,
                                         tick_dt, vehicle_.delta_max);
 
     hdif::MppiControllerConfig p;
@@ -487,7 +546,11 @@ class MppiControllerNodelet : public nodelet::Nodelet {
       dirty = solver_dirty_ && have_params_;
       solver_dirty_ = false;
     }
-    if (dirty) rebuildSolver(p);
+    if (dirty) {
+      samples_cap_ = 0;  // new settings: measured afresh
+      samples_cap_note_.clear();
+      rebuildSolver(p);
+    }
 
     controlStep(p, now);
     if (verdict_.key != published_key_) {
@@ -575,6 +638,9 @@ class MppiControllerNodelet : public nodelet::Nodelet {
       waypoints.emplace_back(q.x, q.y);
     }
 
+    why = glue::waypointProblem(waypoints, state.x, state.y);
+    if (!why.empty()) return stop({DiagnosticStatus::ERROR, "goal_invalid", "stopped: " + why}, now);
+
     const auto t0 = std::chrono::steady_clock::now();
     MppiResult r;
     try {
@@ -586,6 +652,17 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     }
     solve_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
     last_result_ = r;
+    adaptSamples(p);
+    // The inputs may have gone stale during a long solve (the watchdog has stopped the robot
+    // then): a command planned on them is not sent.
+    const double t_done = ros::Time::now().toSec();
+    {
+      std::lock_guard<std::mutex> lock(input_mutex_);
+      why = glue::staleReason("costmap", costmap_received_, costmap_stamp_, t_done, p.costmap_timeout);
+      if (why.empty() && odom_)
+        why = glue::staleReason("odometry", true, odom_->header.stamp.toSec(), t_done, p.odom_timeout);
+    }
+    if (!why.empty()) return stop({DiagnosticStatus::ERROR, "stale_after_solve", "stopped: " + why}, now);
     {
       std::lock_guard<std::mutex> lock(input_mutex_);
       if (goal_version_ == goal_version) {  // a new goal that came in meanwhile wins
@@ -609,6 +686,66 @@ class MppiControllerNodelet : public nodelet::Nodelet {
 
     publishPlan(state, costmap_frame, now);
     maybeSnapshotRollouts(state, volume, costmap_frame, now);
+  }
+
+  Control lastCommand() {
+    std::lock_guard<std::mutex> lock(command_mutex_);
+    return last_command_;
+  }
+
+  // The watchdog (own thread): when the costmap or odometry is stale and the last command moves,
+  // publish the stop now instead of after the solve in progress. The control thread stops too on
+  // its next step; this only makes the stop independent of how long that step takes.
+  void onWatchdog(const ros::TimerEvent&) {
+    hdif::MppiControllerConfig p;
+    if (!params(p)) return;
+    const ros::Time now = ros::Time::now();
+    const double t = now.toSec();
+    std::string why;
+    {
+      std::lock_guard<std::mutex> lock(input_mutex_);
+      if (!costmap_received_ || !odom_) return;  // nothing ever drove: the control thread idles
+      why = glue::staleReason("costmap", true, costmap_stamp_, t, p.costmap_timeout);
+      if (why.empty()) why = glue::staleReason("odometry", true, odom_->header.stamp.toSec(), t, p.odom_timeout);
+    }
+    if (why.empty()) return;
+    {
+      std::lock_guard<std::mutex> lock(command_mutex_);
+      if (!(std::abs(last_command_.v_des) > 0.0)) return;  // already stopped
+    }
+    Control u;
+    u.v_des = 0.0;
+    u.delta_des = lastCommand().delta_des;
+    if (!std::isfinite(u.delta_des)) u.delta_des = 0.0;
+    publishCommand(u, now);
+    ++watchdog_stops_;
+    NODELET_WARN_STREAM_THROTTLE(1.0, "MppiController: watchdog stop (" << why << ")");
+  }
+
+  // The solve deadline: a solve longer than ~solve_deadline control periods rebuilds the solver
+  // with fewer samples (K scaled to fit 80 % of the deadline, at least kMinSamples); once solves
+  // take under 40 % of it, K doubles back toward the configured value. The horizon is kept.
+  void adaptSamples(const hdif::MppiControllerConfig& p) {
+    if (!(solve_deadline_ > 0.0) || !mppi_ || !std::isfinite(solve_ms_)) return;
+    constexpr int kMinSamples = 16;
+    const double deadline_ms = 1000.0 * solve_deadline_ / control_rate_;
+    const int k = mppi_->config().samples;
+    int next = k;
+    if (solve_ms_ > deadline_ms && k > kMinSamples)
+      next = std::max(kMinSamples, static_cast<int>(k * 0.8 * deadline_ms / solve_ms_));
+    else if (k < p.samples && solve_ms_ < 0.4 * deadline_ms)
+      next = std::min(p.samples, 2 * k);
+    if (next == k) return;
+    samples_cap_ = next < p.samples ? next : 0;
+    char buf[200];
+    std::snprintf(buf, sizeof(buf), "samples %d of %d: a solve of %d took %.0f ms, deadline %.0f ms", next, p.samples,
+                  k, solve_ms_, deadline_ms);
+    samples_cap_note_ = next < p.samples ? buf : "";
+    try {
+      mppi_ = std::make_unique<Mppi>(solverConfig(p));
+    } catch (const std::invalid_argument& e) {
+      solver_problem_ = std::string("MPPI parameters rejected: ") + e.what();
+    }
   }
 
   std::string lethal_from_snapshot() {
@@ -709,7 +846,19 @@ class MppiControllerNodelet : public nodelet::Nodelet {
 
   void diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat) {
     stat.summary(verdict_.level, verdict_.message);
+    std::string reconfigure_problem;
+    {
+      std::lock_guard<std::mutex> lock(params_mutex_);
+      reconfigure_problem = reconfigure_problem_;
+    }
+    if (!reconfigure_problem.empty()) stat.mergeSummary(DiagnosticStatus::WARN, reconfigure_problem);
+    if (!samples_cap_note_.empty()) stat.mergeSummary(DiagnosticStatus::WARN, samples_cap_note_);
+    stat.add("watchdog stops", watchdog_stops_.load());
+    const Control last = lastCommand();
     std::lock_guard<std::mutex> lock(input_mutex_);
+    if (!odom_child_note_.empty()) stat.mergeSummary(DiagnosticStatus::WARN, odom_child_note_);
+    stat.add("odometry quaternions normalised", odom_normalised_);
+    stat.add("learned cells infinite (lethal)", infinite_cells_);
     stat.add("costmap age [s]", costmap_age_);
     stat.add("odometry age [s]", odom_age_);
     stat.add("costmaps used", costmaps_used_);
@@ -725,8 +874,8 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     stat.add("best rollout cost", last_result_.min_cost);
     stat.add("blocked rollouts", last_result_.blocked_samples);
     stat.add("effective samples", last_result_.effective_samples);
-    stat.add("command speed [m/s]", last_command_.v_des);
-    stat.add("command steering [rad]", last_command_.delta_des);
+    stat.add("command speed [m/s]", last.v_des);
+    stat.add("command steering [rad]", last.delta_des);
     if (!solver_problem_.empty()) stat.add("solver", solver_problem_);
   }
 
@@ -756,6 +905,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   hdif::MppiControllerConfig params_;
   bool have_params_ = false;
   bool solver_dirty_ = false;
+  std::string reconfigure_problem_;  // the last refused change, until one is accepted
 
   // Inputs and what they became (input_mutex_)
   std::mutex input_mutex_;
@@ -773,8 +923,23 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   size_t goal_next_ = 0, waypoint_total_ = 0;
   bool goal_reached_ = false;
   uint64_t goal_version_ = 0;
-  int costmaps_used_ = 0, costmaps_rejected_ = 0, odom_rejected_ = 0;
+  int costmaps_used_ = 0, costmaps_rejected_ = 0, odom_rejected_ = 0, odom_normalised_ = 0, infinite_cells_ = 0;
+  std::string odom_child_note_;
   double fuse_ms_ = NAN;
+
+  // Commands: published by the control thread and the watchdog (command_mutex_)
+  std::mutex command_mutex_;
+
+  // Watchdog thread
+  ros::CallbackQueue watchdog_queue_;
+  std::unique_ptr<ros::AsyncSpinner> watchdog_spinner_;
+  ros::Timer watchdog_timer_;
+  std::atomic<int> watchdog_stops_{0};
+
+  // Solve deadline (samples_cap_ also read by solverConfig on the reconfigure thread)
+  double solve_deadline_ = 1.0;
+  std::atomic<int> samples_cap_{0};
+  std::string samples_cap_note_;  // control thread only
 
   // Control thread only
   ros::CallbackQueue control_queue_;

@@ -71,6 +71,21 @@ TEST(MppiGlue, YawOfQuaternion) {
   EXPECT_TRUE(std::isnan(glue::yawOf(quat(0, 0, NAN, 1))));
 }
 
+TEST(MppiGlue, FrameIdsAndGoalDistances) {
+  EXPECT_EQ(glue::normalizeFrameId("/lidar"), "lidar");
+  EXPECT_EQ(glue::normalizeFrameId("//a/b"), "a/b");
+  EXPECT_EQ(glue::normalizeFrameId("odom"), "odom");
+  EXPECT_EQ(glue::normalizeFrameId("/"), "");
+  EXPECT_EQ(glue::normalizeFrameId(""), "");
+  EXPECT_TRUE(glue::quaternionNormalised(quat(0, 0, 0.8, 0.8)));
+  EXPECT_FALSE(glue::quaternionNormalised(quat(0, 0, 0, 1)));
+  EXPECT_FALSE(glue::quaternionNormalised(quat(0, 0, 0, 0)));  // invalid, not "normalised"
+  EXPECT_EQ(glue::waypointProblem({{10.0, 5.0}, {1e5, 0.0}}, 0.0, 0.0), "");
+  const std::string far = glue::waypointProblem({{1e300, 0.0}}, 0.0, 0.0);
+  EXPECT_NE(far.find("not a reachable goal"), std::string::npos) << far;
+  EXPECT_NE(glue::waypointProblem({{1.0, 1.0}, {2e6, 0.0}}, 0.0, 0.0).find("waypoint 1"), std::string::npos);
+}
+
 TEST(MppiGlue, StaleReason) {
   EXPECT_EQ(glue::staleReason("costmap", true, 10.0, 10.2, 0.3), "");
   EXPECT_EQ(glue::staleReason("costmap", false, 0.0, 10.0, 0.3), "no costmap received yet");
@@ -219,6 +234,45 @@ TEST(MppiGlue, UnknownMaskGetsThePlannersUnknownCost) {
   EXPECT_FLOAT_EQ(scaled.grid.at("fused")(5, 6), 8.0f);
   EXPECT_FLOAT_EQ(scaled.grid.at("fused")(5, 7), 2.0f);
   EXPECT_FLOAT_EQ(scaled.volume->unknownCost(), 8.0f);
+}
+
+TEST(MppiGlue, InfiniteLearnedCostIsLethalNaNIsUnknown) {
+  Grid costmap = learnedCostmap(0.2f);
+  const float inf = std::numeric_limits<float>::infinity();
+  costmap.at("cost")(3, 4) = inf;
+  costmap.at("cost")(5, 6) = -inf;
+  costmap.at("cost")(7, 8) = kNaN;
+  glue::FusedCostmap fused = glue::fuseCostmap(costmap, nullptr, nullptr, config());
+  EXPECT_EQ(fused.infinite_cells, 2);
+  EXPECT_EQ(fused.lethal_from, "");  // no height layer: the diagnostics still say so
+  for (const auto& rc : {std::make_pair(3, 4), std::make_pair(5, 6)}) {
+    const Eigen::Vector2d p = costmap.position(rc.first, rc.second);
+    EXPECT_TRUE(fused.volume->lethalAt(p.x(), p.y())) << rc.first << ", " << rc.second;
+  }
+  const Eigen::Vector2d q = costmap.position(7, 8);
+  EXPECT_FALSE(fused.volume->lethalAt(q.x(), q.y()));
+  EXPECT_NEAR(fused.volume->costAt(q.x(), q.y(), 2.0), 0.5, 1e-6);  // the unknown cost
+  const Eigen::Vector2d free = costmap.position(10, 10);
+  EXPECT_FALSE(fused.volume->lethalAt(free.x(), free.y()));
+
+  // With a height layer too: both the block and the infinite cell are lethal.
+  addHeights(costmap);
+  fused = glue::fuseCostmap(costmap, nullptr, nullptr, config());
+  EXPECT_EQ(fused.lethal_from, "costmap");
+  EXPECT_TRUE(fused.volume->lethalAt(6.0, -2.0));
+  const Eigen::Vector2d p = costmap.position(3, 4);
+  EXPECT_TRUE(fused.volume->lethalAt(p.x(), p.y()));
+
+  // An infinity in one speed layer makes the cell lethal at every speed.
+  Grid speeds(geometry());
+  speeds.add("cost_v2.0", 0.2f);
+  speeds.add("cost_v6.0", 0.3f);
+  speeds.at("cost_v6.0")(3, 4) = inf;
+  glue::CostmapPipelineConfig c = config();
+  c.fusion.use_speed_layers = true;
+  fused = glue::fuseCostmap(speeds, nullptr, nullptr, c);
+  EXPECT_EQ(fused.infinite_cells, 1);
+  EXPECT_TRUE(fused.volume->lethalAt(p.x(), p.y()));
 }
 
 TEST(MppiGlue, SpeedLayersAreInterpolated) {

@@ -21,6 +21,7 @@
 
 #include <memory>
 #include <string>
+#include <vector>
 
 namespace hdif {
 namespace glue {
@@ -33,6 +34,18 @@ struct Pose2D {
 // Heading (rotation about z) of a quaternion of any norm; NaN when it is not finite or has a norm
 // below 1e-6 (an all-zero quaternion is a common uninitialised message, not "no rotation").
 double yawOf(const geometry_msgs::Quaternion& q);
+// True when q is a valid quaternion that was off unit norm (and so normalised; include/hdif/quaternion.hpp).
+bool quaternionNormalised(const geometry_msgs::Quaternion& q);
+
+// A frame id as tf2 accepts it: leading slashes (the tf1 convention) removed; "" stays "" (and
+// "/" becomes ""), which callers refuse. The Python nodes keep the same rule (hdif/frames.py).
+std::string normalizeFrameId(const std::string& frame_id);
+
+// Beyond this a goal is a corrupt message (1e300 m), not a destination: every rollout's goal cost
+// would overflow and the planner would report all rollouts blocked.
+constexpr double kMaxGoalDistance = 1e6;  // m
+// Why the waypoints (in the costmap frame) cannot be planned to from (x, y) ("" when they can).
+std::string waypointProblem(const std::vector<Eigen::Vector2d>& waypoints, double x, double y);
 Pose2D toPose2D(const geometry_msgs::Pose& pose);
 
 // Why an input stream is not usable now ("" when it is): never received, older than `timeout`
@@ -85,12 +98,15 @@ struct FusedCostmap {
   std::shared_ptr<const CostVolume> volume;  // what MPPI reads
   std::string lethal_from;  // "costmap", "local_map", or "" when no lethal-height layer was made
   std::string note;         // why the lethal layer is missing, or a local map was not used
+  int infinite_cells = 0;   // learned cells of +-inf, planned as lethal (not as unknown, as NaN is)
 };
 
 // The costmap pipeline: checks the learned layers (used ones must exist and hold a finite cell),
 // applies the `unknown` mask, builds the lethal layer from the chosen height source (resampled
 // onto the costmap's cells when it comes from a local map of another geometry), fuses with the
-// optional external occupancy, and lays out the cost volume. `local_map` may be null; it is used
+// optional external occupancy, and lays out the cost volume. A learned cell of +-inf (a producer
+// that overflowed) is lethal: a cost too large to represent is not "unknown", and the fusion would
+// otherwise read every non-finite value as the unknown cost. `local_map` may be null; it is used
 // only when it is in the costmap's frame. Throws MessageFormatError for a costmap the planner
 // cannot use: missing or all-NaN learned layers, bad speed-layer names, baseline mode without
 // any height information, a grid too small for the planner.
