@@ -21,6 +21,7 @@
 #include <hdif/ros/mppi_glue.hpp>
 
 #include <boost/make_shared.hpp>
+#include <diagnostic_msgs/DiagnosticArray.h>
 #include <diagnostic_msgs/DiagnosticStatus.h>
 #include <diagnostic_updater/diagnostic_updater.h>
 #include <dynamic_reconfigure/server.h>
@@ -164,6 +165,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     watchdog_nh.setCallbackQueue(&watchdog_queue_);
     watchdog_timer_ = watchdog_nh.createTimer(ros::Duration(std::min(1.0 / control_rate_, 0.05)),
                                               &MppiControllerNodelet::onWatchdog, this);
+    watchdog_diag_pub_ = nh.advertise<diagnostic_msgs::DiagnosticArray>("/diagnostics", 1);
     watchdog_spinner_ = std::make_unique<ros::AsyncSpinner>(1, &watchdog_queue_);
     watchdog_spinner_->start();
     NODELET_INFO_STREAM("MppiController: " << control_rate_ << " Hz, wheelbase " << vehicle_.wheelbase
@@ -646,8 +648,11 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     try {
       mppi_->setCostVolume(volume);
       mppi_->setWaypoints(waypoints);
+      solving_ = true;
       r = mppi_->solve(state, t);
+      solving_ = false;
     } catch (const std::exception& e) {  // a non-finite waypoint after a bad transform
+      solving_ = false;
       return stop({DiagnosticStatus::ERROR, "solve", std::string("stopped: ") + e.what()}, now);
     }
     solve_ms_ = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
@@ -708,33 +713,52 @@ class MppiControllerNodelet : public nodelet::Nodelet {
       why = glue::staleReason("costmap", true, costmap_stamp_, t, p.costmap_timeout);
       if (why.empty()) why = glue::staleReason("odometry", true, odom_->header.stamp.toSec(), t, p.odom_timeout);
     }
-    if (why.empty()) return;
-    {
-      std::lock_guard<std::mutex> lock(command_mutex_);
-      if (!(std::abs(last_command_.v_des) > 0.0)) return;  // already stopped
+    if (why.empty()) {
+      watchdog_stopping_ = false;
+      return;
     }
+    // Moving, or busy in a solve (the control thread then sends nothing): zero now, every tick.
+    const bool moving = std::abs(lastCommand().v_des) > 0.0;
+    if (!moving && !solving_) return;
     Control u;
     u.v_des = 0.0;
     u.delta_des = lastCommand().delta_des;
     if (!std::isfinite(u.delta_des)) u.delta_des = 0.0;
     publishCommand(u, now);
-    ++watchdog_stops_;
-    NODELET_WARN_STREAM_THROTTLE(1.0, "MppiController: watchdog stop (" << why << ")");
+    if (moving) {
+      ++watchdog_stops_;
+      NODELET_WARN_STREAM_THROTTLE(1.0, "MppiController: watchdog stop (" << why << ")");
+    }
+    if (!watchdog_stopping_) {
+      // The control thread's diagnostics wait for its solve: say why now.
+      watchdog_stopping_ = true;
+      diagnostic_msgs::DiagnosticArrayPtr arr = boost::make_shared<diagnostic_msgs::DiagnosticArray>();
+      arr->header.stamp = now;
+      diagnostic_msgs::DiagnosticStatus st;
+      st.level = DiagnosticStatus::ERROR;
+      st.name = glue::normalizeFrameId(getName()) + ": MPPI controller";
+      st.hardware_id = base_frame_;
+      st.message = "stopped by the watchdog during a solve: " + why;
+      arr->status.push_back(st);
+      watchdog_diag_pub_.publish(arr);
+    }
   }
 
   // The solve deadline: a solve longer than ~solve_deadline control periods rebuilds the solver
   // with fewer samples (K scaled to fit 80 % of the deadline, at least kMinSamples); once solves
-  // take under 40 % of it, K doubles back toward the configured value. The horizon is kept.
+  // take under half of it, K grows back toward the configured value (to fit 80 %, at most 2x per
+  // step, so it settles instead of oscillating). The horizon is kept.
   void adaptSamples(const hdif::MppiControllerConfig& p) {
     if (!(solve_deadline_ > 0.0) || !mppi_ || !std::isfinite(solve_ms_)) return;
     constexpr int kMinSamples = 16;
     const double deadline_ms = 1000.0 * solve_deadline_ / control_rate_;
     const int k = mppi_->config().samples;
     int next = k;
+    const double fit = k * 0.8 * deadline_ms / std::max(solve_ms_, 1e-3);  // K for 80 % of the deadline
     if (solve_ms_ > deadline_ms && k > kMinSamples)
-      next = std::max(kMinSamples, static_cast<int>(k * 0.8 * deadline_ms / solve_ms_));
-    else if (k < p.samples && solve_ms_ < 0.4 * deadline_ms)
-      next = std::min(p.samples, 2 * k);
+      next = std::max(kMinSamples, static_cast<int>(fit));
+    else if (k < p.samples && solve_ms_ < 0.5 * deadline_ms)
+      next = std::min({p.samples, 2 * k, static_cast<int>(fit)});
     if (next == k) return;
     samples_cap_ = next < p.samples ? next : 0;
     char buf[200];
@@ -845,18 +869,28 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   // Diagnostics (called from the control thread by update / force_update)
 
   void diagnose(diagnostic_updater::DiagnosticStatusWrapper& stat) {
-    stat.summary(verdict_.level, verdict_.message);
-    std::string reconfigure_problem;
+    // The verdict first, then whatever else is true and worth a WARN (mergeSummary would drop the
+    // verdict's text when the level rises).
+    int8_t level = verdict_.level;
+    std::string message = verdict_.message;
+    const auto note = [&](const std::string& text) {
+      if (text.empty()) return;
+      level = std::max<int8_t>(level, DiagnosticStatus::WARN);
+      message += "; " + text;
+    };
     {
       std::lock_guard<std::mutex> lock(params_mutex_);
-      reconfigure_problem = reconfigure_problem_;
+      note(reconfigure_problem_);
     }
-    if (!reconfigure_problem.empty()) stat.mergeSummary(DiagnosticStatus::WARN, reconfigure_problem);
-    if (!samples_cap_note_.empty()) stat.mergeSummary(DiagnosticStatus::WARN, samples_cap_note_);
+    note(samples_cap_note_);
+    {
+      std::lock_guard<std::mutex> lock(input_mutex_);
+      note(odom_child_note_);
+    }
+    stat.summary(level, message);
     stat.add("watchdog stops", watchdog_stops_.load());
     const Control last = lastCommand();
     std::lock_guard<std::mutex> lock(input_mutex_);
-    if (!odom_child_note_.empty()) stat.mergeSummary(DiagnosticStatus::WARN, odom_child_note_);
     stat.add("odometry quaternions normalised", odom_normalised_);
     stat.add("learned cells infinite (lethal)", infinite_cells_);
     stat.add("costmap age [s]", costmap_age_);
@@ -935,6 +969,9 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   std::unique_ptr<ros::AsyncSpinner> watchdog_spinner_;
   ros::Timer watchdog_timer_;
   std::atomic<int> watchdog_stops_{0};
+  std::atomic<bool> solving_{false};  // the control thread is inside Mppi::solve
+  bool watchdog_stopping_ = false;    // watchdog thread only: inside one stale episode
+  ros::Publisher watchdog_diag_pub_;
 
   // Solve deadline (samples_cap_ also read by solverConfig on the reconfigure thread)
   double solve_deadline_ = 1.0;

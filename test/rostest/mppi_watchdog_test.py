@@ -33,12 +33,29 @@ class Watchdog(unittest.TestCase):
         self.goal_pub.publish(goal)
 
     def assert_drives(self, since, what):
-        self.assertTrue(wait_for(lambda: self.rec.driving_since(since, 1.0), 10.0),
+        # Under the heaviest settings without a solve deadline (a solve of seconds on a loaded
+        # machine) the speed builds up slowly: the .test sets a lower bar and a longer wait.
+        speed, timeout = rospy.get_param("~drive_speed", 1.0), rospy.get_param("~drive_timeout", 10.0)
+        self.assertTrue(wait_for(lambda: self.rec.driving_since(since, speed), timeout),
                         f"not driving {what}; last diagnostic {self.rec.last_diag()}")
 
     def test_stale_costmap_then_stale_odometry(self):
         rec = self.rec
         self.assert_drives(0, "at the start")
+        # Under heavy solver settings (mppi_watchdog_heavy*.test): once the solve deadline has
+        # shrunk K, commands come at the control rate again.
+        max_gap = rospy.get_param("~max_command_gap", 0.0)
+        if max_gap > 0:
+            time.sleep(8.0)  # K settles
+            t0 = time.monotonic()
+            time.sleep(2.0)
+            stamps = [c[0] for c in rec.cmds_since(t0)]
+            gaps = [b - a for a, b in zip(stamps, stamps[1:])]
+            gap = max(gaps) if gaps else float("inf")
+            print(f"[mppi_watchdog] largest command gap over 2 s while driving: {gap:.3f} s "
+                  f"({len(stamps)} commands, {sum(g > 0.1 for g in gaps)} gaps over 0.1 s); "
+                  f"last diagnostic {rec.last_diag()[2] if rec.last_diag() else None}")
+            self.assertLessEqual(gap, max_gap)
 
         # --- costmap stops ---
         self.costmap.set_mode("off")
@@ -49,6 +66,9 @@ class Watchdog(unittest.TestCase):
         delay = stop[0] - t_last
         print(f"[mppi_watchdog] costmap stopped: stop command after {delay:.3f} s")
         self.assertLessEqual(delay, MAX_STOP_DELAY)
+        if rospy.get_param("~expect_watchdog_stop", False):  # the stop came from the watchdog thread
+            self.assertTrue(wait_for(lambda: rec.last_diag() and int(rec.last_diag()[3].get("watchdog stops", "0")) >= 1,
+                                     10.0), f"the watchdog thread never stopped; last {rec.last_diag()}")
         diag = wait_for(lambda: rec.diag_since(t_last, DiagnosticStatus.ERROR, "costmap"), 2.0)
         self.assertTrue(diag, f"no ERROR diagnostic about the costmap; last {rec.last_diag()}")
         self.assertIn("old", diag[2])
@@ -63,7 +83,9 @@ class Watchdog(unittest.TestCase):
         t_back = time.monotonic()
         self.costmap.set_mode("ok")
         self.assert_drives(t_back, "after the costmap came back")
-        self.assertTrue(wait_for(lambda: rec.diag_since(t_back, DiagnosticStatus.OK, "driving"), 3.0))
+        # WARN where the solve deadline has capped the samples (the summary says so).
+        level = rospy.get_param("~driving_level", int(DiagnosticStatus.OK))
+        self.assertTrue(wait_for(lambda: rec.diag_since(t_back, level, "driving"), 3.0), f"last {rec.last_diag()}")
 
         # --- odometry stops ---
         self.vehicle.publish_odom = False
