@@ -155,6 +155,61 @@ class BadInput(unittest.TestCase):
         self.assertEqual(d[1], DiagnosticStatus.OK)
         self.assertTrue(rec.driving_since(t0, 0.5), "a malformed external costmap stopped the vehicle")
 
+    def test_infinite_costs_far_goals_and_refused_reconfigure(self):
+        rec = self.rec
+        self.assert_drives(0, "at the start")
+
+        # A wall of +inf learned cost ahead is lethal (it used to be read as the unknown cost and
+        # driven through): the vehicle stops in front of it and says the cells were infinite.
+        x, _, _, _ = self.vehicle.pose()
+        self.costmap.wall = (x + 6.0, x + 7.0)
+        t0 = time.monotonic()
+        self.costmap.set_mode("inf_wall")
+        furthest = x
+        deadline = time.monotonic() + 6.0
+        while time.monotonic() < deadline:
+            furthest = max(furthest, self.vehicle.pose()[0])
+            time.sleep(0.05)
+        self.assertLess(furthest, self.costmap.wall[0], "drove into the +inf cells")
+        recent = [c[1] for c in rec.cmds_since(time.monotonic() - 0.5)]
+        self.assertTrue(recent and max(recent) < 0.5, f"still commanding {max(recent or [0]):.2f} m/s at the wall")
+        d = rec.last_diag()
+        self.assertGreater(int(d[3].get("learned cells infinite (lethal)", "0")), 0, d)
+        print(f"[mppi_bad_input] +inf wall {self.costmap.wall[0] - x:.1f} m ahead: closest {self.costmap.wall[0] - furthest:.2f} m, "
+              f"command {max(recent):.2f} m/s after 6 s, diagnostic '{d[2]}'")
+        t_ok = time.monotonic()
+        self.costmap.set_mode("ok")
+        self.assert_drives(t_ok, "after the +inf wall")
+
+        # A goal 1e300 m away is refused as such, not reported as "every rollout blocked".
+        t0 = time.monotonic()
+        goal = PoseStamped()
+        goal.header.frame_id = "odom"
+        goal.pose.position.x = 1e300
+        goal.pose.orientation.w = 1.0
+        self.goal_pub.publish(goal)
+        self.assert_stops_and_says(t0, "not a reachable goal", "a goal at 1e300 m")
+        t_ok = time.monotonic()
+        self.send_goal("odom")
+        self.assert_drives(t_ok, "after a good goal")
+
+        # A dynamic_reconfigure change the solver refuses: handed back (the server shows the
+        # values in force), a WARN that says so, and driving on with the previous values.
+        from dynamic_reconfigure.client import Client
+        client = Client("mppi_controller", timeout=10)
+        before = client.get_configuration(timeout=5)
+        t0 = time.monotonic()
+        after = client.update_configuration({"smoothing_order": 10})  # must be < 2 * half window + 1
+        self.assertEqual(after["smoothing_order"], before["smoothing_order"])
+        self.assertEqual(client.get_configuration(timeout=5)["smoothing_order"], before["smoothing_order"])
+        d = wait_for(lambda: rec.diag_since(t0, DiagnosticStatus.WARN, "refused"), 3.0)
+        self.assertTrue(d, f"refused change not reported; last {rec.last_diag()}")
+        self.assertIn("driving", d[2])
+        self.assertTrue(rec.driving_since(t0, 0.5), "a refused change stopped the vehicle")
+        client.update_configuration({"smoothing_order": before["smoothing_order"]})  # an accepted one clears it
+        t1 = time.monotonic()
+        self.assertTrue(wait_for(lambda: rec.diag_since(t1, DiagnosticStatus.OK, "driving"), 3.0))
+
 
 if __name__ == "__main__":
     rospy.init_node("mppi_bad_input_test")

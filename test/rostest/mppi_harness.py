@@ -149,9 +149,10 @@ class SyntheticCostmap:
     def __init__(self, vehicle, world=flat_world):
         self.vehicle = vehicle
         self.world = world
-        self.mode = "ok"  # ok | off | wrong_size | missing | nan | start_index
+        self.mode = "ok"  # ok | off | wrong_size | missing | nan | start_index | inf_wall
         self.lock = threading.Lock()
         self.last_published = None  # (wall time, mode) of the newest message out
+        self.wall = (math.inf, math.inf)  # world x interval of +inf cost in mode inf_wall
         self.pub = rospy.Publisher("hdif/costmap", GridMapFast, queue_size=1)
         self.timer = rospy.Timer(rospy.Duration(0.1), self.publish)
 
@@ -192,6 +193,12 @@ class SyntheticCostmap:
                 layers[name] = np.full_like(layers[name], np.nan)
         elif mode == "start_index":
             layers["cost"] = start_index_pattern(geom)
+        elif mode == "inf_wall":  # +inf learned cost for world x in self.wall, across the whole map
+            rows, cols = np.meshgrid(np.arange(geom.rows), np.arange(geom.cols), indexing="ij")
+            px, _ = geom.position(rows, cols)
+            band = (px > self.wall[0]) & (px < self.wall[1])
+            for name in ("cost", "cost_v1.0", "cost_v5.0"):
+                layers[name][band] = np.inf
         stamp = rospy.Time.now()
         if mode == "start_index":
             outer, inner = 37, 11
