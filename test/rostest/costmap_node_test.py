@@ -150,6 +150,15 @@ class CostmapNodeTest(unittest.TestCase):
             blob = f.read()
         with open(cls.corrupt + ".safetensors", "wb") as f:
             f.write(blob[: len(blob) // 2])
+        # A sidecar with an integer where a list is expected (it used to escape as TypeError).
+        import json
+        cls.wrong_type = os.path.join(cls.tmp, "wrong_type")
+        shutil.copy(cls.model + ".safetensors", cls.wrong_type + ".safetensors")
+        with open(cls.model + ".json") as f:
+            meta = json.load(f)
+        meta["model"]["trunk_channels"] = 3
+        with open(cls.wrong_type + ".json", "w") as f:
+            json.dump(meta, f)
         cls.h = Harness()
 
     @classmethod
@@ -242,6 +251,19 @@ class CostmapNodeTest(unittest.TestCase):
         d = h.wait_diag("clouds/s", lambda v: v is not None)
         self.assertEqual(d[0], DiagnosticStatus.ERROR)
         self.assertIn("corrupt", d[1])
+        time.sleep(0.5)
+        with h.lock:
+            self.assertTrue(h.maps, "the local map is still published")
+            self.assertFalse(h.costmaps, "no costmap without a model")
+        self.assertIsNone(h.proc.poll(), "costmap_node died")
+
+    def test_wrong_type_checkpoint_is_a_diagnostic_not_a_crash(self):
+        h = self.h
+        h.start(model=self.wrong_type)
+        h.drive(300.0, 1.0)
+        d = h.wait_diag("clouds/s", lambda v: v is not None)
+        self.assertEqual(d[0], DiagnosticStatus.ERROR)
+        self.assertIn("trunk_channels", d[1])
         time.sleep(0.5)
         with h.lock:
             self.assertTrue(h.maps, "the local map is still published")
