@@ -35,7 +35,7 @@ from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import Odometry, Path
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, PointCloud2
-from std_msgs.msg import String
+from std_msgs.msg import Float64, String
 from tf2_msgs.msg import TFMessage
 
 from hdif.msg import AckermannDriveStamped
@@ -84,7 +84,12 @@ class SimNode:
                      for k, (topic, cls) in PUBLISHED.items()}
         self.clock = rospy.Publisher("/clock", Clock, queue_size=10)
         self.score_pub = rospy.Publisher("hdif/sim/score", String, queue_size=1, latch=True)
-        self.messages = SimMessages(lambda key, msg, t: self.pubs[key].publish(msg), self.sim, start_time=self.t0)
+        # Fault injection (the soak test, tools/soak.py): a Float64 on hdif/sim/odom_gap withholds
+        # odometry for that many simulated seconds, as a driver that stalls would.
+        self.odom_gap_until = -math.inf
+        self.odom_withheld = 0
+        rospy.Subscriber("hdif/sim/odom_gap", Float64, self.on_odom_gap, queue_size=1)
+        self.messages = SimMessages(self._publish_message, self.sim, start_time=self.t0)
         self.static = tf2_ros.StaticTransformBroadcaster()
         self.static.sendTransform(self.messages.static_transforms().transforms)
         self._publish_route(course)
@@ -209,6 +214,17 @@ class SimNode:
         with open(tmp, "w") as f:
             json.dump(out, f)
         os.replace(tmp, self.result_file)
+
+    def on_odom_gap(self, msg):
+        if math.isfinite(msg.data) and msg.data > 0:
+            self.odom_gap_until = self.sim.t + msg.data  # simulator seconds, as the sink receives them
+            rospy.logwarn("sim_node: withholding odometry for %.2f simulated s (hdif/sim/odom_gap)", msg.data)
+
+    def _publish_message(self, key, msg, t):
+        if key == "odom" and t < self.odom_gap_until:
+            self.odom_withheld += 1
+            return
+        self.pubs[key].publish(msg)
 
     def run(self):
         try:

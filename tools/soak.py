@@ -1,0 +1,361 @@
+#!/usr/bin/env python3
+"""Soak test: the closed loop on a long course for a long simulated time, with faults on a schedule.
+
+    python3 tools/soak.py --sim-minutes 30 --course proving_ground --out /tmp/soak
+    (source tools/env.sh first; docs/reliability.md has the figures)
+
+It starts its own ROS master (a free port, so it does not meet other runs), the demo stack against
+the wall clock (``demo.launch lockstep:=false``: a killed node must not freeze simulated time), and
+then, every ``--fault-every`` simulated seconds after ``--warmup``, one fault in turn:
+
+- ``costmap_node``: SIGKILL, restarted ``--down`` s later with the same launch arguments;
+- ``manager``: SIGKILL of the nodelet manager (and the controller's loader), restarted likewise;
+- ``odom_gap``: sim_node withholds odometry for ``--down`` s (``hdif/sim/odom_gap``).
+
+Recorded: RSS and CPU of every node process (from /proc, every ``--sample`` wall s), the
+controller's reported costmap age, gaps between commands, and for each fault the time from the
+fault to the first zero command (for the manager, which publishes the commands, sim_node's command
+timeout stops the vehicle; the vehicle's speed is reported instead) and from the restart to the
+first moving command. Times are ROS (simulated) seconds unless marked wall. The result is a JSON
+file and a table; the exit status is 1 if a pass criterion failed (see ``criteria``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import xmlrpc.client
+from pathlib import Path
+
+log = logging.getLogger("soak")
+ROOT = Path(__file__).resolve().parents[1]
+NODES = ("/costmap_node", "/hdif_manager", "/sim_node")
+STOP_WITHIN_S = 0.5  # a fault must be followed by a zero command within this (simulated) time
+RSS_GROWTH_MAX = 0.05  # after warm-up
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Stack:
+    """The processes this run started (and only those): the master, the demo launch, restarts."""
+
+    def __init__(self, args, env, logdir: Path):
+        self.args, self.env, self.logdir = args, env, logdir
+        self.procs: list[subprocess.Popen] = []
+        self.model = str(ROOT / "models" / "dense_sim_atv")
+        common = [f"robot:={args.robot}", f"resolution:={args.resolution}", "output:=log"]
+        self.demo_args = ["hdif", "demo.launch", "lockstep:=false", f"real_time_factor:={args.rtf}",
+                          f"course:={args.course}", f"max_time:={args.sim_minutes * 60 + 30}", f"model:={self.model}",
+                          "exit_when_done:=true", f"lethal_height:={args.lethal_height}", *common]
+        self.costmap_args = ["hdif", "costmap.launch", f"model:={self.model}", f"resolution:={args.resolution}",
+                             "output:=log"]
+        self.manager_args = ["hdif", "hdif.launch", "with_costmap:=false", f"lethal_height:={args.lethal_height}",
+                             *common]
+
+    def spawn(self, cmd, name):
+        out = open(self.logdir / f"{name}.log", "ab")
+        p = subprocess.Popen(cmd, env=self.env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True)
+        self.procs.append(p)
+        return p
+
+    def start(self, port):
+        self.spawn(["roscore", "-p", str(port)], "roscore")
+        self.spawn(["roslaunch", "--wait", *self.demo_args], "demo")
+
+    def restart(self, which):
+        self.spawn(["roslaunch", *(self.costmap_args if which == "costmap_node" else self.manager_args)],
+                   f"restart_{which}_{len(self.procs)}")
+
+    def stop(self):
+        for p in reversed(self.procs):
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGINT)  # its own session: roslaunch and its children
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + 20
+        for p in reversed(self.procs):
+            try:
+                p.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+
+
+def node_pid(name: str):
+    import rosgraph
+    try:
+        uri = rosgraph.Master("/soak").lookupNode(name)
+        code, _, pid = xmlrpc.client.ServerProxy(uri).getPid("/soak")
+        return int(pid) if code == 1 else None
+    except Exception:  # noqa: BLE001 (a node that is down or going down: no pid)
+        return None
+
+
+def proc_sample(pid: int):
+    """(RSS MiB, CPU seconds) of a process, None if it is gone."""
+    try:
+        rss = next(int(line.split()[1]) for line in open(f"/proc/{pid}/status") if line.startswith("VmRSS:"))
+        fields = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+        cpu = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        return rss / 1024.0, cpu
+    except (OSError, StopIteration, ValueError, IndexError):
+        return None
+
+
+class Recorder:
+    def __init__(self):
+        import rospy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import Twist
+        from nav_msgs.msg import Odometry
+
+        from hdif.ros.conversions import GridMapFast
+        self.rospy = rospy
+        self.lock = threading.Lock()
+        self.cmds = []  # (ros t, v)
+        self.costmaps = []  # ros t of arrival
+        self.odom = []  # (ros t, speed) ground truth
+        self.costmap_age = []  # (ros t, age) from the controller's diagnostics
+        rospy.Subscriber("cmd_vel", Twist, self.on_cmd, queue_size=100)
+        rospy.Subscriber("hdif/costmap", GridMapFast, self.on_costmap, queue_size=2, buff_size=2 ** 26)
+        rospy.Subscriber("hdif/ground_truth/odom", Odometry, self.on_truth, queue_size=100)
+        rospy.Subscriber("/diagnostics", DiagnosticArray, self.on_diag, queue_size=20)
+
+    def now(self):
+        return self.rospy.get_rostime().to_sec()
+
+    def on_cmd(self, m):
+        with self.lock:
+            self.cmds.append((self.now(), m.linear.x))
+
+    def on_costmap(self, _m):
+        with self.lock:
+            self.costmaps.append(self.now())
+
+    def on_truth(self, m):
+        with self.lock:
+            self.odom.append((self.now(), m.twist.twist.linear.x))
+
+    def on_diag(self, m):
+        for st in m.status:
+            if "MPPI controller" in st.name:
+                for kv in st.values:
+                    if kv.key == "costmap age [s]":
+                        try:
+                            with self.lock:
+                                self.costmap_age.append((self.now(), float(kv.value)))
+                        except ValueError:
+                            pass
+
+    def first_cmd(self, t0, pred, t1=float("inf")):
+        with self.lock:
+            return next((t for t, v in self.cmds if t0 <= t <= t1 and pred(v)), None)
+
+    def speed_at(self, t):
+        with self.lock:
+            before = [v for s, v in self.odom if s <= t]
+        return before[-1] if before else float("nan")
+
+
+def sleep_sim(rec, until, stack):
+    while rec.now() < until:
+        if stack.procs[1].poll() is not None:
+            raise RuntimeError("the demo launch ended early (see its log)")
+        time.sleep(0.05)
+
+
+def run(args) -> dict:
+    logdir = Path(args.out)
+    logdir.mkdir(parents=True, exist_ok=True)
+    port = free_port()
+    env = dict(os.environ, ROS_MASTER_URI=f"http://127.0.0.1:{port}", ROS_HOME=str(logdir / "ros_home"))
+    os.environ.update(ROS_MASTER_URI=env["ROS_MASTER_URI"], ROS_HOME=env["ROS_HOME"])
+    stack = Stack(args, env, logdir)
+    result = {"settings": vars(args), "faults": [], "samples": []}
+    try:
+        stack.start(port)
+        import rospy
+        deadline = time.monotonic() + 120
+        while True:
+            try:
+                rospy.set_param("/use_sim_time", True)
+                break
+            except Exception:  # noqa: BLE001 (the master is still starting)
+                if time.monotonic() > deadline:
+                    raise RuntimeError("no ROS master")
+                time.sleep(0.5)
+        rospy.init_node("soak", disable_signals=True)
+        log.disabled = False  # rospy's logging setup disables the loggers that existed before it
+        rec = Recorder()
+        from std_msgs.msg import Float64
+        gap_pub = rospy.Publisher("hdif/sim/odom_gap", Float64, queue_size=1, latch=False)
+        log.info("waiting for the first costmap and command")
+        deadline = time.monotonic() + 300
+        while not (rec.costmaps and rec.cmds):
+            if time.monotonic() > deadline or stack.procs[1].poll() is not None:
+                raise RuntimeError("the stack never produced a costmap and a command")
+            time.sleep(0.2)
+        t_start = rec.now()
+        t_end = t_start + args.sim_minutes * 60.0
+        pids, cpu_base = {}, {}
+        stop_sampling = threading.Event()
+
+        def sampler():
+            while not stop_sampling.is_set():
+                row = {"t": rec.now(), "wall": time.monotonic()}
+                for n in NODES:
+                    pid = pids.get(n)
+                    s = proc_sample(pid) if pid else None
+                    if s is None:
+                        pid = node_pid(n)
+                        pids[n] = pid
+                        s = proc_sample(pid) if pid else None
+                    if s is not None:
+                        row[n] = {"pid": pid, "rss_mib": s[0], "cpu_s": s[1]}
+                result["samples"].append(row)
+                stop_sampling.wait(args.sample)
+
+        threading.Thread(target=sampler, daemon=True).start()
+        kinds = ["costmap_node", "manager", "odom_gap"]
+        t_next, k = t_start + args.warmup, 0
+        while t_next + args.down + 15 < t_end:
+            sleep_sim(rec, t_next, stack)
+            kind = kinds[k % len(kinds)]
+            k += 1
+            fault = {"kind": kind, "t": rec.now()}
+            speed_before = rec.speed_at(fault["t"])
+            if kind == "odom_gap":
+                gap_pub.publish(Float64(args.down))
+            else:
+                victims = ["/costmap_node"] if kind == "costmap_node" else ["/hdif_manager", "/mppi_controller"]
+                for v in victims:
+                    pid = node_pid(v)
+                    if pid:
+                        os.kill(pid, signal.SIGKILL)  # a process of the launch this run started
+                fault["killed"] = victims
+            t_fault = fault["t"]
+            sleep_sim(rec, t_fault + args.down, stack)
+            if kind != "odom_gap":
+                stack.restart(kind)
+            fault["restart_t"] = rec.now()
+            sleep_sim(rec, fault["restart_t"] + 1.0, stack)
+            tz = rec.first_cmd(t_fault, lambda v: v == 0.0)
+            fault["stop_after_s"] = None if tz is None else tz - t_fault
+            fault["speed_at_fault"] = speed_before
+            fault["speed_1s_after"] = rec.speed_at(t_fault + 1.0)
+            # Recovery: a moving command after the restart (the node may take its time to load).
+            rec_deadline = time.monotonic() + args.recover_timeout
+            tm = None
+            while tm is None and time.monotonic() < rec_deadline:
+                tm = rec.first_cmd(fault["restart_t"], lambda v: v > 0.05)
+                time.sleep(0.2)
+            fault["recovered_after_s"] = None if tm is None else tm - fault["restart_t"]
+            log.info("fault %s", json.dumps(fault))
+            result["faults"].append(fault)
+            t_next = max(t_fault + args.fault_every, rec.now() + 5.0)
+        sleep_sim(rec, t_end, stack)
+        stop_sampling.set()
+        result["summary"] = summarise(result, rec, t_start, t_end, args)
+    finally:
+        stack.stop()
+    return result
+
+
+def summarise(result, rec, t_start, t_end, args) -> dict:
+    import numpy as np
+    with rec.lock:
+        cmds = [t for t, _ in rec.cmds if t_start <= t <= t_end]
+        ages = [a for t, a in rec.costmap_age if t_start <= t <= t_end and np.isfinite(a)]
+    faults = result["faults"]
+    windows = [(f["t"], f["restart_t"] + (f["recovered_after_s"] or 30.0)) for f in faults]
+    gaps = np.diff(cmds) if len(cmds) > 1 else np.array([np.inf])
+    mids = (np.array(cmds[:-1]) + np.array(cmds[1:])) / 2 if len(cmds) > 1 else np.array([])
+    healthy = np.array([not any(a <= m <= b for a, b in windows) for m in mids], bool)
+    rss = {}
+    for n in NODES:
+        lives = {}
+        for row in result["samples"]:
+            if n in row:
+                lives.setdefault(row[n]["pid"], []).append((row["t"], row[n]["rss_mib"], row[n]["cpu_s"], row["wall"]))
+        growth, cpu = [], []
+        for pid, rows in lives.items():
+            warm = [r for r in rows if r[0] >= rows[0][0] + args.warmup]
+            if len(warm) >= 2:
+                base = warm[0][1]
+                growth.append((max(r[1] for r in warm) - base) / base)
+            if len(rows) >= 2 and rows[-1][3] > rows[0][3]:
+                cpu.append((rows[-1][2] - rows[0][2]) / (rows[-1][3] - rows[0][3]))
+        rss[n] = {"lives": len(lives), "rss_mib_last": rows[-1][1] if lives else None,
+                  "rss_growth_after_warmup_max": max(growth) if growth else None,
+                  "cpu_cores_mean": float(np.mean(cpu)) if cpu else None}
+    stops = {f["kind"]: [] for f in faults}
+    for f in faults:
+        stops[f["kind"]].append(f["stop_after_s"])
+    criteria = {
+        "no crash": all(f["recovered_after_s"] is not None for f in faults),
+        "stop within 0.5 s of costmap_node kills and odometry gaps": all(
+            s is not None and s <= STOP_WITHIN_S for f in faults if f["kind"] != "manager" for s in [f["stop_after_s"]]),
+        "vehicle slows after manager kills (sim_node command timeout)": all(
+            f["speed_1s_after"] < max(0.2, 0.7 * f["speed_at_fault"]) for f in faults if f["kind"] == "manager"),
+        "RSS growth <= 5 % after warm-up": all(v["rss_growth_after_warmup_max"] is None
+                                               or v["rss_growth_after_warmup_max"] <= RSS_GROWTH_MAX for v in rss.values()),
+    }
+    return {
+        "simulated_s": t_end - t_start, "faults": len(faults),
+        "stop_after_s": stops,
+        "recovered_after_s": [f["recovered_after_s"] for f in faults],
+        "command_gap_max_healthy_s": float(gaps[healthy].max()) if healthy.any() else None,
+        "command_gap_p99_healthy_s": float(np.percentile(gaps[healthy], 99)) if healthy.any() else None,
+        "costmap_age_median_s": float(np.median(ages)) if ages else None,
+        "costmap_age_p99_s": float(np.percentile(ages, 99)) if ages else None,
+        "processes": rss, "criteria": criteria,
+    }
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--sim-minutes", type=float, default=30.0)
+    p.add_argument("--course", default="proving_ground")
+    p.add_argument("--robot", default="atv")
+    p.add_argument("--rtf", type=float, default=0.5, help="real-time factor (a 2-core machine keeps up at 0.5)")
+    p.add_argument("--resolution", type=float, default=0.05)
+    p.add_argument("--lethal-height", type=float, default=0.5)
+    p.add_argument("--warmup", type=float, default=60.0, help="simulated s before the first fault and before RSS counts")
+    p.add_argument("--fault-every", type=float, default=60.0, help="simulated s between faults")
+    p.add_argument("--down", type=float, default=5.0, help="simulated s a killed node stays down / odometry is withheld")
+    p.add_argument("--sample", type=float, default=5.0, help="wall s between RSS/CPU samples")
+    p.add_argument("--recover-timeout", type=float, default=120.0, help="wall s to wait for a moving command")
+    p.add_argument("--out", default="/tmp/hdif_soak")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s soak: %(message)s")
+    try:
+        result = run(args)
+    except RuntimeError as e:
+        log.error("%s", e)
+        return 2
+    except KeyboardInterrupt:
+        log.error("interrupted")
+        return 130
+    (Path(args.out) / "soak.json").write_text(json.dumps(result, indent=1))
+    s = result["summary"]
+    print(json.dumps({k: v for k, v in s.items() if k != "processes"}, indent=1))
+    for n, v in s["processes"].items():
+        print(f"{n:16s} lives {v['lives']}  RSS {v['rss_mib_last']} MiB  growth after warm-up "
+              f"{v['rss_growth_after_warmup_max']}  CPU {v['cpu_cores_mean']} cores")
+    return 0 if all(s["criteria"].values()) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
