@@ -1,6 +1,7 @@
 #include <hdif/ros/grid_map_conversions.hpp>
 
 #include <cmath>
+#include <cstdint>
 #include <unordered_set>
 
 namespace hdif {
@@ -14,8 +15,15 @@ Grid fromMessage(const hdif::GridMap& msg, const std::vector<std::string>& layer
   const double res = msg.info.resolution;
   if (!(res > 0.0) || !std::isfinite(res))
     throw MessageFormatError("GridMap resolution must be finite and > 0, got " + std::to_string(res));
-  const long rows = std::lround(msg.info.length_x / res);
-  const long cols = std::lround(msg.info.length_y / res);
+  // A length / resolution beyond this is a corrupt header, not a map (and lround of it is undefined).
+  constexpr double kMaxCells = 1 << 20;
+  const double cells_x = msg.info.length_x / res, cells_y = msg.info.length_y / res;
+  if (!(std::abs(cells_x) <= kMaxCells) || !(std::abs(cells_y) <= kMaxCells))
+    throw MessageFormatError("GridMap length " + std::to_string(msg.info.length_x) + " x " +
+                             std::to_string(msg.info.length_y) + " m at " + std::to_string(res) +
+                             " m is not a grid of at most 2^20 cells a side");
+  const long rows = std::lround(cells_x);
+  const long cols = std::lround(cells_y);
   if (rows < 0 || cols < 0 || std::abs(rows * res - msg.info.length_x) > 1e-6 * std::max(1.0, msg.info.length_x) ||
       std::abs(cols * res - msg.info.length_y) > 1e-6 * std::max(1.0, msg.info.length_y))
     throw MessageFormatError("GridMap length " + std::to_string(msg.info.length_x) + " x " +
@@ -26,10 +34,13 @@ Grid fromMessage(const hdif::GridMap& msg, const std::vector<std::string>& layer
   std::unordered_set<std::string> seen;
   for (const auto& n : msg.layers)
     if (!seen.insert(n).second) throw MessageFormatError("GridMap layer name '" + n + "' is repeated");
-  const int outer = msg.outer_start_index, inner = msg.inner_start_index;
-  if ((rows && outer >= rows) || (cols && inner >= cols))
-    throw MessageFormatError("GridMap start index (" + std::to_string(outer) + ", " +
-                             std::to_string(inner) + ") outside the " + dims(rows, cols) + " buffer");
+  // uint32 on the wire: compared as such, so a huge index cannot wrap to a negative int; an empty
+  // grid takes only 0 (a block copy with a negative size would read outside the buffer).
+  const uint32_t outer_u = msg.outer_start_index, inner_u = msg.inner_start_index;
+  if ((outer_u != 0 && outer_u >= static_cast<uint64_t>(rows)) || (inner_u != 0 && inner_u >= static_cast<uint64_t>(cols)))
+    throw MessageFormatError("GridMap start index (" + std::to_string(outer_u) + ", " +
+                             std::to_string(inner_u) + ") outside the " + dims(rows, cols) + " buffer");
+  const int outer = static_cast<int>(outer_u), inner = static_cast<int>(inner_u);
 
   GridGeometry g;
   g.resolution = res;
