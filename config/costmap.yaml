@@ -10,6 +10,8 @@ unknown_cost: 0.5          # ... gets this cost (the paper's choice)
 max_points: 400000         # bounded work per cloud: larger clouds are randomly subsampled
 odom_jump_m: 5.0           # an odometry jump larger than this resets the map
 time_backwards_tolerance: 0.5   # s; time going back further (bag loop) resets the map
+time_jump_confirm: 3       # messages in a row that must agree with a jump back before it resets (1 = the first)
+base_frame: ""             # odometry child_frame_id expected ("" = not checked); another one is a WARN
 stale_after: 1.0           # s without clouds before /diagnostics reports the map stale
 tf_timeout: 0.05          # wall s to wait for the cloud's transform
 odom_wait: 0.1            # wall s to wait for odometry to reach the cloud's stamp (else the newest pose, <= 0.2 s old)

@@ -9,6 +9,7 @@ mppi_controller:
   threads: 2                  # MPPI rollout threads (this machine class has 2 cores)
   seed: 1                     # sampling seed (results are identical for any thread count)
   base_frame: base_link       # frame_id of hdif/ackermann_cmd
+  solve_deadline: 1.0         # control periods: a longer solve shrinks the samples K (0 = never)
   lethal_source: auto         # auto | costmap | local_map | none (docs/nodelet.md)
   steering_min_speed: 0.5     # m/s; above it the steering is inferred from the yaw rate
   rollouts_rate: 2.0          # Hz of hdif/rollouts (only while someone subscribes)
