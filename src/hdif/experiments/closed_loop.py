@@ -599,8 +599,11 @@ def _parser(name: str, doc: str, trials: int, seeds0: int = 1) -> argparse.Argum
                    help=f"scale of the known learned cost in the fused map (default {EXPERIMENT_MPPI['learned_weight']:g})")
     p.add_argument("--goal-weight", type=float, default=None, help="MPPI goal_weight K_g (default: config/hdif.yaml's 5)")
     p.add_argument("--unscaled-unknown", action="store_true",
-                   help="HDIF's unknown cost stays 0.5 while its learned cost is scaled (the setting before "
-                        "2026-12-12; default: scaled with it, fusion scale_unknown)")
+                   help="HDIF's unknown cost stays 0.5 while its learned cost is scaled (an earlier experiment "
+                        "setting; default: scaled with it, fusion scale_unknown)")
+    p.add_argument("--constant-unknown", action="store_true",
+                   help="HDIF's unknown cells cost the constant unknown cost (the paper's way; default: the "
+                        "expected cost of the known terrain around them, fusion unknown_model expected)")
     p.add_argument("--force", action="store_true", help="rerun cached trials")
     p.add_argument("--port", type=int, default=11411, help="first ROS master port (jobs use PORT, PORT+1, ...)")
     p.add_argument("--report-only", action="store_true",
@@ -631,25 +634,41 @@ EXPERIMENT_MPPI = {"learned_weight": 10.0}
 # shadows and the map's edge (forest_fork: 22 interventions, 16 of them trees; docs/results.md
 # section 3). Where chosen: on the reported short-scale trials (seeds 1-5), before the tuning set.
 EXPERIMENT_HDIF = {"scale_unknown": True}
+# HDIF's unseen ground is priced by the planner's explicit unknown model: an unknown cell costs the
+# mean of the known, non-lethal learned cost around it (fusion `unknown_model: expected`; beyond the
+# map, the whole map's mean), so a rollout that reaches past the ~6 m known view is neither charged
+# the 10 x 0.5 wall that made slow rollouts and stops the cheapest plans, nor given free ground.
+# Where chosen: `hdif experiment tune` on the tuning set (grass_patch and red, seeds 1001-1002;
+# docs/results/tuning.md): against the paper's constant unknown cost it cut Red's time from 201 to
+# 169 s (the baseline: 124 s) with 0 interventions either way, and grass_patch's from 44 to 39 s
+# (the baseline: 40 s), but it left the grass on one seed of two, where the constant cost left it on
+# both. The per-distance objective (`map_cost: per_distance`) was slower on Red (212 s) and stopped
+# once per run: it makes any cell dearer per metre than the goal term pays (learned cost above
+# goal_weight x reference speed x dt / learned_weight, 0.175 here: the cobbles) a wall, so it stays
+# an option, off in the experiments. `--constant-unknown` gives the paper's constant unknown cost.
+EXPERIMENT_HDIF_UNKNOWN = {"unknown_model": "expected"}
 
 
 def planner_settings(stack: str, scale_unknown: bool = True, learned_weight: float | None = None,
-                     goal_weight: float | None = None) -> tuple:
+                     goal_weight: float | None = None, expected_unknown: bool = True) -> tuple:
     """The experiments' planner settings for ``stack`` (Trial.mppi): EXPERIMENT_MPPI for every
-    stack, EXPERIMENT_HDIF on top for the learned ones (unless ``scale_unknown`` is False)."""
+    stack, EXPERIMENT_HDIF (unless ``scale_unknown`` is False) and EXPERIMENT_HDIF_UNKNOWN (unless
+    ``expected_unknown`` is False) on top for the learned ones; the baseline stays the paper's."""
     m = dict(EXPERIMENT_MPPI)
     if learned_weight is not None:
         m["learned_weight"] = learned_weight
     if goal_weight is not None:
         m["goal_weight"] = goal_weight
     if stack != "baseline" and scale_unknown:
-        m.update(EXPERIMENT_HDIF)  # the baseline's settings (and cached trials) stay the same
+        m.update(EXPERIMENT_HDIF)
+    if stack != "baseline" and expected_unknown:
+        m.update(EXPERIMENT_HDIF_UNKNOWN)
     return tuple(sorted(m.items()))
 
 
 def _mppi(a, stack: str = "baseline") -> tuple:
     return planner_settings(stack, scale_unknown=not a.unscaled_unknown, learned_weight=a.learned_weight,
-                            goal_weight=a.goal_weight)
+                            goal_weight=a.goal_weight, expected_unknown=not a.constant_unknown)
 
 
 # The tuning set: settings are chosen on these seeds (`hdif experiment tune`), and the reported
