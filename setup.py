@@ -1,6 +1,6 @@
 # Installs the Python package src/hdif for catkin (devel and install spaces). Do not run directly.
-from setuptools import setup
 from catkin_pkg.python_setup import generate_distutils_setup
+from setuptools import setup
 
 setup(**generate_distutils_setup(
     packages=["hdif", "hdif.experiments", "hdif.learning", "hdif.ros", "hdif.sim"],

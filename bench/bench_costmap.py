@@ -158,7 +158,7 @@ def main():
         r4, c4 = patch04.query_lattice(lm.geometry)
         row(f"per-patch, 0.4 m stride ({len(r4) * len(c4)})", t_p04, c_p04, p_p04)
         row(f"per-patch, 0.2 m stride ({len(ri) * len(ci)})*", t_p02, c_p02)
-        print("  * extrapolated from a map 1/%d the area" % (n * n))
+        print(f"  * extrapolated from a map 1/{n * n} the area")
         print(f"speed-up dense vs 900 patches (CPU time) : {c_p04 / c_dense:.1f}x   (wall {t_p04 / t_dense:.1f}x)")
         print(f"speed-up dense vs 0.2 m stride (CPU time): {c_p02 / c_dense:.1f}x   (wall {t_p02 / t_dense:.1f}x)")
     print(f"dense >= 10 Hz end to end: wall {'met' if t_dense <= 0.1 else 'NOT met'} at load {load0:.2f}; "

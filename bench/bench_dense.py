@@ -101,8 +101,9 @@ def terrain_patches(n, seed, hw=64):
 
 
 def mse_comparison(args):
-    from hdif.learning import shards, train
     import tempfile
+
+    from hdif.learning import shards, train
 
     tr = shards.TensorPatchDataset(*terrain_patches(args.train, 0))
     va = shards.TensorPatchDataset(*terrain_patches(args.train // 5, 1))
@@ -166,13 +167,13 @@ def main(argv=None):
     for amp in (False, True):
         pred = CostmapPredictor(dense, SPEEDS, method="dense", autocast=amp, device="cpu")
         res = pred.predict(layers, geom, pose, 4.0)
-        rows[f"dense end-to-end, {'bf16' if amp else 'fp32'}"] = (timeit(lambda: pred.predict(layers, geom, pose, 4.0), args.reps), res.n_queries)
+        rows[f"dense end-to-end, {'bf16' if amp else 'fp32'}"] = (timeit(lambda pred=pred: pred.predict(layers, geom, pose, 4.0), args.reps), res.n_queries)
     strides = (0.4,) if args.quick else (0.4, 0.2)
     for stride in strides:
         pred = CostmapPredictor(patch, SPEEDS, method="patch", stride_m=stride, autocast=True, device="cpu")
         res = pred.predict(layers, geom, pose, 4.0)
         rows[f"per-patch ResNet18 end-to-end, stride {stride} m, bf16"] = (
-            timeit(lambda: pred.predict(layers, geom, pose, 4.0), args.patch_reps), res.n_queries)
+            timeit(lambda pred=pred: pred.predict(layers, geom, pose, 4.0), args.patch_reps), res.n_queries)
     x = torch.zeros(900, 8, 64, 64)
     with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
         rows["ResNet18 trunk only, 900 patches, bf16"] = (timeit(lambda: [patch.trunk(x[i:i + 256]) for i in range(0, 900, 256)], args.patch_reps), 900)

@@ -199,7 +199,7 @@ def main():
         torch.set_num_threads(1)
         devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
         for dev in devices:
-            def run_torch():
+            def run_torch(dev=dev):
                 out = extract_patches_torch(layers, g, poses, device=dev)
                 if dev == "cuda":
                     torch.cuda.synchronize()

@@ -194,7 +194,7 @@ def run(args) -> dict:
                 break
             except Exception:  # noqa: BLE001 (the master is still starting)
                 if time.monotonic() > deadline:
-                    raise RuntimeError("no ROS master")
+                    raise RuntimeError("no ROS master") from None
                 time.sleep(0.5)
         rospy.init_node("soak", disable_signals=True)
         log.disabled = False  # rospy's logging setup disables the loggers that existed before it
@@ -209,7 +209,7 @@ def run(args) -> dict:
             time.sleep(0.2)
         t_start = rec.now()
         t_end = t_start + args.sim_minutes * 60.0
-        pids, cpu_base = {}, {}
+        pids = {}
         stop_sampling = threading.Event()
 
         def sampler():
@@ -290,7 +290,7 @@ def summarise(result, rec, t_start, t_end, args) -> dict:
             if n in row:
                 lives.setdefault(row[n]["pid"], []).append((row["t"], row[n]["rss_mib"], row[n]["cpu_s"], row["wall"]))
         growth, cpu = [], []
-        for pid, rows in lives.items():
+        for _pid, rows in lives.items():
             warm = [r for r in rows if r[0] >= rows[0][0] + args.warmup]
             if len(warm) >= 2:
                 base = warm[0][1]

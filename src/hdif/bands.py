@@ -20,9 +20,9 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional, Sequence
 
 import numpy as np
 
@@ -128,7 +128,7 @@ def band_correlations(
     segments: ScoredSegments,
     f_mins: Sequence[float] = DEFAULT_F_MINS,
     f_maxs: Sequence[float] = DEFAULT_F_MAXS,
-    profile: Optional[ImuCostProfile] = None,
+    profile: ImuCostProfile | None = None,
     hop_s: float = 0.5,
     sort: bool = False,
 ) -> BandTable:

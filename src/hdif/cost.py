@@ -35,7 +35,6 @@ import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -142,9 +141,9 @@ class CostStats:
     min: float
     max: float
     method: str = "minmax"
-    lo_pct: Optional[float] = None  # percentile method only
-    hi_pct: Optional[float] = None
-    n_windows: Optional[int] = None  # how many windows the statistics were fitted on
+    lo_pct: float | None = None  # percentile method only
+    hi_pct: float | None = None
+    n_windows: int | None = None  # how many windows the statistics were fitted on
 
     def __post_init__(self):
         if self.method not in STATS_METHODS:
@@ -170,7 +169,7 @@ class CostStats:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "CostStats":
+    def from_dict(cls, d: dict) -> CostStats:
         if not isinstance(d, dict):
             raise ValueError(f"CostStats.from_dict: expected a mapping, got {type(d).__name__}")
         unknown = set(d) - {"method", "min", "max", "lo_pct", "hi_pct", "n_windows"}
@@ -241,9 +240,9 @@ class ImuCostProfile:
     name: str
     window_s: float = 1.0
     band_hz: tuple = (1.0, 30.0)
-    rate_hz: Optional[float] = None
+    rate_hz: float | None = None
     gap_factor: float = 3.0
-    stats: Optional[CostStats] = None
+    stats: CostStats | None = None
 
     def __post_init__(self):
         if not (isinstance(self.window_s, (int, float)) and math.isfinite(self.window_s) and self.window_s > 0):
@@ -268,7 +267,7 @@ class ImuCostProfile:
     def window_samples(self, fs: float) -> int:
         return max(2, int(round(self.window_s * fs)))
 
-    def with_stats(self, stats: CostStats) -> "ImuCostProfile":
+    def with_stats(self, stats: CostStats) -> ImuCostProfile:
         return ImuCostProfile(self.name, self.window_s, self.band_hz, self.rate_hz, self.gap_factor, stats)
 
     def to_dict(self) -> dict:
@@ -282,7 +281,7 @@ class ImuCostProfile:
         }
 
     @classmethod
-    def from_dict(cls, d: dict, name: Optional[str] = None) -> "ImuCostProfile":
+    def from_dict(cls, d: dict, name: str | None = None) -> ImuCostProfile:
         """Build from a dict; accepts a whole profile YAML (with an ``imu_cost`` section) too."""
         if not isinstance(d, dict):
             raise ValueError(f"ImuCostProfile.from_dict: expected a mapping, got {type(d).__name__}")
@@ -511,7 +510,7 @@ def imu_window_costs(
     accel_z,
     query_times,
     profile: ImuCostProfile,
-    stats: Optional[CostStats] = None,
+    stats: CostStats | None = None,
     sort: bool = False,
 ) -> WindowCosts:
     """Cost of the window of the last ``profile.window_s`` seconds ending at each query time."""
@@ -526,7 +525,7 @@ def imu_window_costs(
     return WindowCosts(q, bp, cost, ok, fs, stream.n_gaps, stream.n_dropped_nonfinite)
 
 
-def sample_aligned_windows(stamps, accel_z, profile: ImuCostProfile, stats=None, hop_s: Optional[float] = None,
+def sample_aligned_windows(stamps, accel_z, profile: ImuCostProfile, stats=None, hop_s: float | None = None,
                            sort: bool = False) -> WindowCosts:
     """Costs of windows ending every ``hop_s`` seconds (default: at every sample) over a whole stream."""
     stream = prepare_stream(stamps, accel_z, profile.gap_factor, sort=sort)
@@ -565,8 +564,8 @@ class StreamingImuCost:
     """
 
     profile: ImuCostProfile
-    stats: Optional[CostStats] = None
-    buffer_s: Optional[float] = None  # default: 3 windows
+    stats: CostStats | None = None
+    buffer_s: float | None = None  # default: 3 windows
     dropped_late: int = field(default=0, init=False)
     dropped_nonfinite: int = field(default=0, init=False)
     _t: list = field(default_factory=list, init=False, repr=False)
@@ -604,7 +603,7 @@ class StreamingImuCost:
         self._t.clear()
         self._a.clear()
 
-    def latest(self) -> Optional[LatestCost]:
+    def latest(self) -> LatestCost | None:
         """Cost of the window ending at the newest sample, or None while the window is not covered
         by gap-free data (start-up, or within a window's length after a gap)."""
         if len(self._t) < 3:

@@ -60,5 +60,5 @@ class GridGeometry:
         col = np.floor(np.where(inside, fc, 0)).astype(np.int64)
         return row, col, inside
 
-    def moved_to(self, center_x: float, center_y: float) -> "GridGeometry":
+    def moved_to(self, center_x: float, center_y: float) -> GridGeometry:
         return GridGeometry(self.resolution, self.rows, self.cols, center_x, center_y)

@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Dict, Optional, Sequence
 
 import numpy as np
 import torch
@@ -49,7 +49,7 @@ def speed_layer_name(speed: float) -> str:
     return f"cost_v{float(speed):.1f}"
 
 
-def check_map_resolution(local: float, trained: Optional[float]) -> None:
+def check_map_resolution(local: float, trained: float | None) -> None:
     """Raise ValueError, saying both values, unless the local map's cell size equals the training
     maps' (``trained`` None: not recorded, nothing to check)."""
     if trained is not None and not math.isclose(float(local), float(trained), rel_tol=1e-6, abs_tol=1e-9):
@@ -69,7 +69,7 @@ def bf16_supported(device: torch.device) -> bool:
     return "amx_bf16" in flags or "avx512_bf16" in flags
 
 
-def stack_layers(layers: Dict[str, np.ndarray]) -> np.ndarray:
+def stack_layers(layers: dict[str, np.ndarray]) -> np.ndarray:
     """The 8 mapping layers as one raw (8, rows, cols) float32 array in :data:`LAYERS` order."""
     missing = [n for n in LAYERS if n not in layers]
     if missing:
@@ -107,7 +107,7 @@ def _affine_grid(gx_rows: torch.Tensor, gx_cols: torch.Tensor, gy_rows: torch.Te
 
 @dataclass
 class CostmapResult:
-    layers: Dict[str, np.ndarray]  # name -> (rows, cols) float32
+    layers: dict[str, np.ndarray]  # name -> (rows, cols) float32
     inference_s: float = 0.0
     n_queries: int = 0  # patches (patch path) or dense cells evaluated
     timings: dict = field(default_factory=dict)
@@ -119,8 +119,8 @@ class CostmapPredictor:
     def __init__(self, model: torch.nn.Module, speeds: Sequence[float] = (3.0, 5.0, 7.0, 10.0),
                  method: str = "dense", stride_m: float = 0.2, batch_size: int = 256,
                  unknown_threshold: float = 0.5, unknown_cost: float = 0.5,
-                 autocast: Optional[bool] = None, device: Optional[str] = None,
-                 map_resolution: Optional[float] = None, view_size: Optional[Sequence[float]] = None):
+                 autocast: bool | None = None, device: str | None = None,
+                 map_resolution: float | None = None, view_size: Sequence[float] | None = None):
         if method not in METHODS:
             raise ValueError(f"CostmapPredictor: method must be one of {METHODS}, got {method!r}")
         mtype = model.config["type"]
@@ -162,7 +162,7 @@ class CostmapPredictor:
     # ---- public ---------------------------------------------------------------------------------
 
     @torch.no_grad()
-    def predict(self, layers: Dict[str, np.ndarray], geometry: GridGeometry, pose, speed: float) -> CostmapResult:
+    def predict(self, layers: dict[str, np.ndarray], geometry: GridGeometry, pose, speed: float) -> CostmapResult:
         """Cost layers for ``layers`` (the 8 mapping layers on ``geometry``), robot ``pose``
         (x, y, yaw) in the map frame and current ``speed`` (m/s)."""
         x, y, yaw = (float(v) for v in pose[:3])
@@ -202,7 +202,7 @@ class CostmapPredictor:
         c, s = math.cos(yaw), math.sin(yaw)
         return (np.abs(c * dx + s * dy) <= 0.5 * lu) & (np.abs(-s * dx + c * dy) <= 0.5 * lv)
 
-    def cost_confidence(self, layers: Dict[str, np.ndarray], geometry: GridGeometry, unknown: np.ndarray) -> np.ndarray:
+    def cost_confidence(self, layers: dict[str, np.ndarray], geometry: GridGeometry, unknown: np.ndarray) -> np.ndarray:
         """The ``confidence`` of each cost: the mean input confidence (:mod:`hdif.sparse_fill`: 1
         observed, below 1 filled, 0 empty) over the patch-sized square centred on the cell, in the
         map's axes (the model's window up to its rotation to the heading; beyond the map counts as

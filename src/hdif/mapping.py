@@ -35,8 +35,8 @@ NumPy 1.25); no Python loop runs per point or per cell.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Iterable, Optional
 
 import numpy as np
 
@@ -60,7 +60,7 @@ class InsertReport:
     n_too_high: int = 0  # more than max_height_above_base above the robot
     n_outside: int = 0  # outside the map (or outside an aggregated map's region)
 
-    def __iadd__(self, other: "InsertReport") -> "InsertReport":
+    def __iadd__(self, other: InsertReport) -> InsertReport:
         for k in ("n_points", "n_inserted", "n_nonfinite", "n_too_high", "n_outside"):
             setattr(self, k, getattr(self, k) + getattr(other, k))
         return self
@@ -163,7 +163,7 @@ class CellStatistics:
     def clear_cols(self, cols) -> None:
         self.data[:, :, cols] = _FILL.astype(self.dtype)[:, None, None]
 
-    def layers(self, reference_z: float = 0.0, data: Optional[np.ndarray] = None) -> dict:
+    def layers(self, reference_z: float = 0.0, data: np.ndarray | None = None) -> dict:
         """The 8 map layers (see module doc), heights relative to ``reference_z``."""
         d = self.data if data is None else data
         count = d[_COUNT].astype(np.float64)
@@ -222,7 +222,7 @@ class LocalMapConfig:
         return int(round(self.length_y / self.resolution))
 
     @classmethod
-    def from_dict(cls, d: dict) -> "LocalMapConfig":
+    def from_dict(cls, d: dict) -> LocalMapConfig:
         if not isinstance(d, dict):
             raise ValueError(f"LocalMapConfig.from_dict: expected a mapping, got {type(d).__name__}")
         unknown = set(d) - set(cls.__dataclass_fields__)
@@ -255,9 +255,9 @@ class LocalMap:
         self._off_c = 0
         # Integer lattice position of the map's (+x, +y) edge: edge = index * resolution. Keeping
         # integers means scrolling never accumulates float drift.
-        self._edge_ix: Optional[int] = None
-        self._edge_iy: Optional[int] = None
-        self.pose: Optional[tuple[float, float, float, float]] = None
+        self._edge_ix: int | None = None
+        self._edge_iy: int | None = None
+        self.pose: tuple[float, float, float, float] | None = None
         self.n_scrolls = 0
 
     @property
@@ -309,7 +309,7 @@ class LocalMap:
             entered = np.arange(dcol) if dcol > 0 else np.arange(cols + dcol, cols)
             self.stats.clear_cols((entered + self._off_c) % cols)
 
-    def insert(self, xyz, rgb, pose: Optional[Iterable[float]] = None) -> InsertReport:
+    def insert(self, xyz, rgb, pose: Iterable[float] | None = None) -> InsertReport:
         """Add a cloud (odom-frame xyz float (N, 3), rgb uint8 (N, 3)); ``pose`` = (x, y, yaw, z)
         of the robot when the cloud was taken (scrolls the map there first)."""
         xyz, rgb = _validate_points(xyz, rgb)
@@ -339,7 +339,7 @@ class LocalMap:
         report.n_inserted += int(len(z))
         return report
 
-    def layers(self, reference_z: Optional[float] = None) -> dict:
+    def layers(self, reference_z: float | None = None) -> dict:
         """The 8 layers, heights relative to ``reference_z`` (default: the robot's current z)."""
         if self.pose is None:
             raise RuntimeError("LocalMap.layers: no pose yet")
@@ -410,9 +410,9 @@ class AggregatedMap:
         self.tile_cells = int(tile_cells)
         self.max_height_above_base = float(max_height_above_base)
         self.dtype = np.dtype(dtype)
-        self.z_offset: Optional[float] = None
+        self.z_offset: float | None = None
         self.tiles: dict[tuple[int, int], CellStatistics] = {}
-        self._allowed: Optional[set] = None
+        self._allowed: set | None = None
 
     # --- construction --------------------------------------------------------------------------
 

@@ -434,13 +434,13 @@ class LinearRoughnessBaseline(_CostModel):
         return torch.stack(cols, dim=1)
 
     @torch.no_grad()
-    def fit(self, x: torch.Tensor, speed: torch.Tensor, cost: torch.Tensor) -> "LinearRoughnessBaseline":
+    def fit(self, x: torch.Tensor, speed: torch.Tensor, cost: torch.Tensor) -> LinearRoughnessBaseline:
         """Least-squares fit on normalised patches, speeds (m/s) and costs."""
         speed = self._check(x, speed)
         return self.fit_statistics(self.statistics(x.float(), speed), cost)
 
     @torch.no_grad()
-    def fit_statistics(self, stats: torch.Tensor, cost: torch.Tensor) -> "LinearRoughnessBaseline":
+    def fit_statistics(self, stats: torch.Tensor, cost: torch.Tensor) -> LinearRoughnessBaseline:
         """Least-squares fit on precomputed :meth:`statistics` (N, F) (lets callers stream batches)."""
         X = torch.as_tensor(stats).double().cpu()
         if X.ndim != 2 or X.shape[1] != self.n_features:
@@ -473,7 +473,7 @@ class RandomCost(_CostModel):
         self.config = cfg
         self.generator = torch.Generator().manual_seed(int(cfg["seed"]))
 
-    def fit(self, x=None, speed=None, cost=None) -> "RandomCost":
+    def fit(self, x=None, speed=None, cost=None) -> RandomCost:
         """Nothing to learn; re-seeds so that evaluations are reproducible."""
         self.generator.manual_seed(int(self.config["seed"]))
         return self

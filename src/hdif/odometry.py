@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional
 
 from hdif.frames import FrameIdError, normalize_frame_id
 from hdif.geometry import QuaternionError, unit_quaternion_of, yaw_of_unit
@@ -32,7 +31,7 @@ class OdometrySample:
     yaw: float  # rad, from the normalised quaternion
     speed: float  # |linear twist|, m/s
     quaternion_normalised: bool  # the message's quaternion was off unit norm
-    child_frame: Optional[str]  # normalised child_frame_id, None when the message leaves it empty
+    child_frame: str | None  # normalised child_frame_id, None when the message leaves it empty
 
 
 def odometry_sample(msg) -> OdometrySample:

@@ -22,8 +22,8 @@ form in which :mod:`hdif.infer` publishes the confidence of a cost (its 2 m inpu
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Dict, Optional, Sequence
 
 import numpy as np
 from scipy import ndimage
@@ -54,7 +54,7 @@ def window_mean(a: np.ndarray, k: int) -> np.ndarray:
     return (box_sum(a, k) / float((2 * k + 1) ** 2)).astype(np.float32)
 
 
-def cell_confidence(layers: Dict[str, np.ndarray]) -> np.ndarray:
+def cell_confidence(layers: dict[str, np.ndarray]) -> np.ndarray:
     """A map's per-cell input confidence: its ``confidence`` layer if it has one (a filled map),
     else 1 where a cell is observed and 0 where it is unknown."""
     if "confidence" in layers:
@@ -93,8 +93,8 @@ class FillConfig:
         return max(1, int(round(self.radius / resolution)))
 
 
-def fill_region(geometry, pose, from_m: float = -math.inf, view: Optional[Sequence[float]] = None,
-                margin_m: float = 1.0) -> Optional[np.ndarray]:
+def fill_region(geometry, pose, from_m: float = -math.inf, view: Sequence[float] | None = None,
+                margin_m: float = 1.0) -> np.ndarray | None:
     """(rows, cols) bool: the cells worth filling for a map on ``geometry`` seen from ``pose`` (x,
     y, yaw): at least ``from_m`` ahead of the robot along its heading and, with ``view`` = (along,
     across), inside the heading-aligned rectangle the model is run on (centred on the map centre,
@@ -115,16 +115,16 @@ def fill_region(geometry, pose, from_m: float = -math.inf, view: Optional[Sequen
     return region
 
 
-def apply_fill(layers: Dict[str, np.ndarray], counts: np.ndarray, config: FillConfig, geometry, pose,
-               view: Optional[Sequence[float]] = None) -> Dict[str, np.ndarray]:
+def apply_fill(layers: dict[str, np.ndarray], counts: np.ndarray, config: FillConfig, geometry, pose,
+               view: Sequence[float] | None = None) -> dict[str, np.ndarray]:
     """:func:`fill_sparse` as ``config`` says, for a map on ``geometry`` seen from ``pose``, only
     where the model will look (``view``, see :func:`fill_region`)."""
     region = fill_region(geometry, pose, config.from_m, view)
     return fill_sparse(layers, counts, config.cells(geometry.resolution), config.min_confidence, region)
 
 
-def fill_sparse(layers: Dict[str, np.ndarray], counts: np.ndarray, k: int,
-                min_confidence: float = 0.05, eligible: Optional[np.ndarray] = None) -> Dict[str, np.ndarray]:
+def fill_sparse(layers: dict[str, np.ndarray], counts: np.ndarray, k: int,
+                min_confidence: float = 0.05, eligible: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The map layers with empty cells filled from observed neighbours within ``k`` cells, plus
     ``confidence`` (module doc). ``counts``: points per cell (0 = unobserved); ``eligible``
     (bool, optional): only these cells may be filled. ``k`` = 0 returns the layers unchanged plus

@@ -6,6 +6,7 @@ import pytest
 pytest.importorskip("rosbag", reason="needs the ROS 1 Python package rosbag")
 
 import bagfixtures as bf  # noqa: E402
+
 from hdif.ros.bags import BagError, TopicConfig, iter_clouds, read_motion, summarize  # noqa: E402
 
 SHORT = dict(duration_s=3.0, points_per_cloud=400)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.stats import pearsonr
 
-from hdif.bands import band_correlations, cost_bands, read_scores_csv, ScoredSegments
+from hdif.bands import ScoredSegments, band_correlations, cost_bands, read_scores_csv
 from hdif.cost import ImuCostProfile, imu_window_costs
 
 

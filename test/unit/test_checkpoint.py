@@ -7,9 +7,9 @@ import pytest
 import torch
 
 import hdif
-from hdif.learning import checkpoint as ckpt
 from hdif import features as feat
 from hdif import models
+from hdif.learning import checkpoint as ckpt
 
 
 def batch(n=4, hw=64, seed=0):

@@ -4,21 +4,26 @@ import io
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 pytest.importorskip("hdif.msg", reason="generated messages need the catkin devel space")
 
 import genpy  # noqa: E402
 from sensor_msgs.msg import PointCloud2, PointField  # noqa: E402
-from std_msgs.msg import Float32MultiArray, MultiArrayDimension  # noqa: E402
+from std_msgs.msg import Float32MultiArray  # noqa: E402
 
 from hdif.grid import GridGeometry  # noqa: E402
-from hdif.msg import AckermannDrive, AckermannDriveStamped, GridMap, GridMapInfo, TraversabilityCost  # noqa: E402
+from hdif.msg import AckermannDrive, AckermannDriveStamped, GridMap, TraversabilityCost  # noqa: E402
 from hdif.ros.conversions import (  # noqa: E402
-    GridMapFast, MessageFormatError, gridmap_from_arrays, gridmap_to_arrays,
-    pointcloud2_to_xyzrgb, xyzrgb_to_pointcloud2)
-
+    GridMapFast,
+    MessageFormatError,
+    gridmap_from_arrays,
+    gridmap_to_arrays,
+    pointcloud2_to_xyzrgb,
+    xyzrgb_to_pointcloud2,
+)
 
 # ---------------------------------------------------------------------------------------------
 # Upstream wire compatibility

@@ -11,12 +11,20 @@ import numpy as np
 import pytest
 import torch
 
-from hdif.learning.checkpoint import load_checkpoint
-from hdif.experiments.costmap_eval import (DriveRecord, Snapshot, boundary_offset, class_cost_table, drive_and_predict,
-                               imu_cost_by_class, predicted_cost_by_class, predicted_cost_near_robot)
-from hdif.grid import GridGeometry
+from hdif.experiments.costmap_eval import (
+    DriveRecord,
+    Snapshot,
+    boundary_offset,
+    class_cost_table,
+    drive_and_predict,
+    imu_cost_by_class,
+    predicted_cost_by_class,
+    predicted_cost_near_robot,
+)
 from hdif.features import normalize_patches
+from hdif.grid import GridGeometry
 from hdif.infer import CostmapPredictor
+from hdif.learning.checkpoint import load_checkpoint
 from hdif.models import build_model
 from hdif.patches import extract_patches
 from hdif.sim.course import parse_course

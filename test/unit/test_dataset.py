@@ -8,12 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hdif import cost as costmod
 from hdif.learning import dataset as ds
 from hdif.ros.bags import StaticTransform
-
 
 # ---------------------------------------------------------------------------------------------
 # Streams and frames
@@ -268,6 +268,7 @@ def test_cli_help_and_argument_errors(capsys):
 
 try:  # rosbag (ROS 1) writes the bags; hdif.ros.conversions (catkin devel space) reads clouds
     import rosbag  # noqa: F401
+
     import hdif.ros.conversions  # noqa: F401
     HAVE_BAGS = True
 except ImportError:
@@ -349,7 +350,7 @@ def test_labels_speed_and_poses_match_the_drive(bags, built):
     profile = _profile()
     for split in ("train", "val"):
         arr = _arrays(out, split)
-        for key, (path, d) in (("a", bags["a"]), ("b", bags["b"])):
+        for key, (_path, d) in (("a", bags["a"]), ("b", bags["b"])):
             sel = arr["bag"] == (0 if key == "a" else 1)
             t = arr["time"][sel]
             x, y, z, yaw = d.state(t - d.t0)
@@ -457,8 +458,8 @@ def _same_dataset(out1, out2):
 
 @needs_bags
 def test_failed_run_leaves_no_shard_of_the_failed_bag_and_resume_matches(bags, built, tmp_path, monkeypatch):
-    from hdif.ros import bags as bagio
     from hdif.learning import shards
+    from hdif.ros import bags as bagio
 
     out = tmp_path / "o"
     real = bagio.iter_clouds

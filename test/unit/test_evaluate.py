@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import torch
 
+from hdif import models
 from hdif.learning import checkpoint as ckpt
 from hdif.learning import evaluate as ev
-from hdif import models
 from hdif.learning import shards
 from hdif.learning.train import predict
 

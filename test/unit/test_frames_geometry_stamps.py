@@ -9,7 +9,6 @@ from hdif.frames import FrameIdError, normalize_frame_id
 from hdif.geometry import MIN_NORM, QuaternionError, matrix_of_unit, unit_quaternion, yaw_of_unit
 from hdif.stamps import Stamp, StampFilter
 
-
 # ---- frame ids ------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("raw, expected", [("lidar", "lidar"), ("/lidar", "lidar"), ("//a/b", "a/b"),

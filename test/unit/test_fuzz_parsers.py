@@ -27,11 +27,16 @@ from std_msgs.msg import Float32MultiArray, MultiArrayDimension  # noqa: E402
 
 from hdif import features as feat  # noqa: E402
 from hdif import models  # noqa: E402
+from hdif.grid import GridGeometry  # noqa: E402
 from hdif.learning.checkpoint_schema import SchemaError, validate_metadata  # noqa: E402
 from hdif.odometry import OdometryError, OdometrySample, odometry_sample  # noqa: E402
-from hdif.ros.conversions import (GridMapFast, MessageFormatError, gridmap_from_arrays,  # noqa: E402
-                                  gridmap_to_arrays, pointcloud2_to_xyzrgb)
-from hdif.grid import GridGeometry  # noqa: E402
+from hdif.ros.conversions import (  # noqa: E402
+    GridMapFast,
+    MessageFormatError,
+    gridmap_from_arrays,
+    gridmap_to_arrays,
+    pointcloud2_to_xyzrgb,
+)
 
 EXAMPLES = int(os.environ.get("HDIF_FUZZ_EXAMPLES", "40"))
 FUZZ = settings(max_examples=EXAMPLES, deadline=None, database=None,

@@ -3,11 +3,19 @@ fails fast with a message naming the problem."""
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hdif.sim import World
-from hdif.sim.course import (CourseError, available_courses, chaikin, dist_to_polyline, load_course,
-                             parse_course, resample)
+from hdif.sim.course import (
+    CourseError,
+    available_courses,
+    chaikin,
+    dist_to_polyline,
+    load_course,
+    parse_course,
+    resample,
+)
 
 GOOD = """
 name: t

@@ -7,9 +7,19 @@ import math
 import numpy as np
 import pytest
 
-from hdif.sim import (DataCollectionPolicy, PurePursuit, RobotProfile, SafetyDriver, Simulator, World,
-                      drive, run_course, scores_csv, scores_table)
-from hdif.sim import terrain
+from hdif.sim import (
+    DataCollectionPolicy,
+    PurePursuit,
+    RobotProfile,
+    SafetyDriver,
+    Simulator,
+    World,
+    drive,
+    run_course,
+    scores_csv,
+    scores_table,
+    terrain,
+)
 from hdif.sim.course import parse_course
 from hdif.sim.plot import course_picture
 from hdif.sim.robot import Section

@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from hdif.sim import RobotProfile, Simulator, World
-from hdif.sim import terrain
+from hdif.sim import RobotProfile, Simulator, World, terrain
 from hdif.sim.robot import Section
 from hdif.sim.sensors import ImuSample, LidarScan, Odometry
 

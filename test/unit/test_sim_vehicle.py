@@ -39,7 +39,7 @@ def test_at_rest_imu_reads_gravity_and_nothing_moves():
 
 def test_speed_follows_first_order_lag():
     sim = _sim()
-    ev = _run(sim, 4.0, 0.0, 1.0 / ATV.kinematics.k_v)
+    _run(sim, 4.0, 0.0, 1.0 / ATV.kinematics.k_v)
     v = sim.truth().speed
     # One time constant: 63 % of the setpoint (concrete has no drag; the accel limit of 3 m/s^2 is
     # not reached at k_v * 4 = 4 m/s^2 only in the first few tens of ms).
@@ -129,7 +129,7 @@ def test_profiles_load_and_differ():
     w = RobotProfile.load("warthog")
     assert w.lidar.z < ATV.lidar.z and w.suspension.spring_npm != ATV.suspension.spring_npm
     assert ATV.kinematics.wheelbase_m == pytest.approx(2.0) and ATV.kinematics.max_speed_mps == 10.0
-    for parent, child, xyz, q in ATV.static_transforms():
+    for parent, child, _xyz, q in ATV.static_transforms():
         assert parent == "base_link" and child in ("lidar", "camera", "imu_link")
         assert np.linalg.norm(q) == pytest.approx(1.0)
     sim = Simulator(World.uniform("concrete", tile_size_m=12.8), w, lidar=False)
@@ -164,7 +164,8 @@ def test_quaternion_round_trip(rpy):
     assert np.allclose(Q, R, atol=1e-12)
 
 
-from hypothesis import given, settings, strategies as st  # noqa: E402
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
 
 
 @settings(max_examples=60, deadline=None)

@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from hdif.grid import GridGeometry
-from hdif.sim import CLASS_NAMES, World
-from hdif.sim import terrain
+from hdif.sim import CLASS_NAMES, World, terrain
 
 CID = terrain.CLASS_IDS
 
@@ -122,8 +121,8 @@ def test_blue_has_cobbles_on_slopes_only():
     assert np.all(grade[cob] >= 0.06 - 1e-9) and np.all(grade[~cob] < 0.06 + 1e-9)
 
 
-from hypothesis import given, settings, strategies as st  # noqa: E402
-
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
 
 # Built once: hypothesis examples then reuse their cached tiles.
 _TILINGS = (World.uniform("cobbles", seed=5, tile_size_m=25.6), World.uniform("cobbles", seed=5, tile_size_m=12.8))

@@ -161,7 +161,7 @@ def model_digest(model: str) -> str:
         return ""
 
 
-def trial_model(trial: "Trial") -> str:
+def trial_model(trial: Trial) -> str:
     """The checkpoint a trial drives with ('' for the baseline)."""
     return trial.model or ("" if trial.stack == "baseline" else default_model(trial.robot))
 
@@ -924,9 +924,9 @@ def main_speed(argv=None) -> int:
                    help="world/sensor seeds (one drive per speed each)")
     p.add_argument("--docs", default="docs")
     a = p.parse_args(argv)
-    from hdif.learning.checkpoint import load_checkpoint
     from hdif.experiments.costmap_eval import speed_sweep
     from hdif.infer import CostmapPredictor
+    from hdif.learning.checkpoint import load_checkpoint
 
     t0 = time.perf_counter()
     model, meta, _ = load_checkpoint(a.model)
@@ -951,7 +951,7 @@ def main_speed(argv=None) -> int:
     table = md_table(["speed (m/s)", "predicted cost on the trajectory", "IMU cost", "costmap energy",
                       "paper (pred / IMU / energy)"], lines)
     wall = time.perf_counter() - t0
-    text = [f"# `hdif experiment speed`", "", doc, "", table, "",
+    text = ["# `hdif experiment speed`", "", doc, "", table, "",
             f"Mean ± std over seeds {a.seeds}; per-drive rows in `docs/results/speed_sweep.csv`. Model `{a.model}`.",
             f"Command: `hdif experiment speed {' '.join(shlex.quote(x) for x in (argv or []))}`; {wall / 60:.1f} min wall. "
             f"Machine: {machine()}.", ""]

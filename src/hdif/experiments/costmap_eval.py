@@ -15,7 +15,6 @@ and compares it with the world's ground-truth class raster on the same cells:
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -60,13 +59,13 @@ def drive_and_predict(course, predictor=None, robot: str = "atv", seed: int = 0,
     """Drive ``course`` (name, path or :class:`hdif.sim.course.Course`) and record costmap
     snapshots (``predictor`` None: the local map only, in ``layers``) with ground truth; ``fill``
     (enabled): sparse cells filled from their neighbours before the model, as costmap_node does."""
+    from hdif.sim.course import Course, load_course
     from hdif.sim.offline import drive, make_controller
     from hdif.sim.robot import RobotProfile
     from hdif.sim.safety import SafetyDriver
     from hdif.sim.sensors import ImuSample, LidarScan, Odometry
     from hdif.sim.simulator import Simulator, TruthState
     from hdif.sim.world import World
-    from hdif.sim.course import Course, load_course
 
     crs = course if isinstance(course, Course) else load_course(course)
     world = World(crs, seed)
@@ -399,8 +398,8 @@ def main(argv=None) -> int:
     import argparse
     import json
 
-    from hdif.learning.checkpoint import load_checkpoint
     from hdif.infer import CostmapPredictor
+    from hdif.learning.checkpoint import load_checkpoint
 
     ap = argparse.ArgumentParser(prog="hdif costmap-check", description=__doc__.split("\n\n")[0])
     ap.add_argument("what", choices=("classes", "speed-sweep", "view"),
@@ -424,8 +423,8 @@ def main(argv=None) -> int:
                     help="view: fill only cells at least this far ahead (m; -inf: everywhere)")
     ap.add_argument("--json", default=None, help="write the result here too")
     a = ap.parse_args(argv)
-    from hdif.learning.checkpoint import map_resolution
     from hdif.infer import check_map_resolution
+    from hdif.learning.checkpoint import map_resolution
 
     model, meta, _ = load_checkpoint(a.model)
     trained = map_resolution(meta, a.model)

@@ -107,9 +107,9 @@ def table(results) -> str:
 
 
 def picture(course: str, results, path: Path):
+    from hdif.sim.course import load_course
     from hdif.sim.plot import course_picture
     from hdif.sim.world import World
-    from hdif.sim.course import load_course
 
     c = load_course(course)
     world = World(c, c.seed)

@@ -45,9 +45,9 @@ import math
 import os
 import sys
 import time
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Iterable, Optional
 
 import numpy as np
 
@@ -88,7 +88,7 @@ class DatasetConfig:
     split_by: str = "segment"
     segment_m: float = 50.0
     guard_m: float = 3.0  # > the patch diagonal (2.83 m): train and val patches never overlap
-    balance_ratio: Optional[float] = 2.0  # high:low; None or 0 = keep the natural distribution
+    balance_ratio: float | None = 2.0  # high:low; None or 0 = keep the natural distribution
     high_cost_threshold: object = "median"  # "median" (of the train split) or a cost in [0, 1]
     stats_method: str = "minmax"
     stats_percentiles: tuple = (1.0, 99.0)
@@ -138,7 +138,7 @@ class DatasetConfig:
         return bool(self.balance_ratio)
 
     @classmethod
-    def from_dict(cls, d: Optional[dict]) -> "DatasetConfig":
+    def from_dict(cls, d: dict | None) -> DatasetConfig:
         if d is None:
             return cls()
         if not isinstance(d, dict):
@@ -442,7 +442,7 @@ class BagPlan:
     keep: np.ndarray = None  # chosen by the plan (guard + balance)
 
 
-def imu_native_rate(stamps) -> Optional[float]:
+def imu_native_rate(stamps) -> float | None:
     """The IMU's own rate, from its stamps (1 / median interval; hdif.cost reads it the same way)."""
     t = np.sort(np.asarray(stamps, np.float64))
     dt = np.diff(t)
@@ -585,7 +585,7 @@ class Plan:
     bags: list
     stats: costmod.CostStats
     stats_source: str
-    threshold: Optional[float]
+    threshold: float | None
     summary: dict
 
 
@@ -819,7 +819,7 @@ def crop_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, progress=None):
 # ---------------------------------------------------------------------------------------------
 
 
-def _read_progress(out: Path) -> Optional[dict]:
+def _read_progress(out: Path) -> dict | None:
     path = out / PROGRESS
     if not path.exists():
         return None
@@ -993,7 +993,7 @@ def _pool(jobs: int):
 # ---------------------------------------------------------------------------------------------
 
 
-def build_dataset(bags: list, profile: DatasetProfile, out, cfg: Optional[DatasetConfig] = None,
+def build_dataset(bags: list, profile: DatasetProfile, out, cfg: DatasetConfig | None = None,
                   overwrite: bool = False, show_progress: bool = True, log=print, jobs: int = 1) -> dict:
     """Build (or resume) a shard data set from bags; returns the final manifest. ``jobs`` > 1 plans
     and crops that many bags at once in worker processes (same output as ``jobs=1``)."""
@@ -1020,8 +1020,8 @@ def build_dataset(bags: list, profile: DatasetProfile, out, cfg: Optional[Datase
 
 
 def _build(paths, profile, out, cfg, overwrite, show_progress, log, pool, jobs, tqdm, t_start) -> dict:
-    from hdif.ros import bags as bagio
     from hdif.learning import shards
+    from hdif.ros import bags as bagio
 
     if pool is None:
         plans = []
@@ -1245,8 +1245,8 @@ def config_from_args(base: DatasetConfig, args) -> DatasetConfig:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="hdif dataset: %(message)s")  # the IMU rate line per bag
-    from hdif.ros.bags import BagError
     from hdif.learning.shards import ShardError
+    from hdif.ros.bags import BagError
 
     try:
         profile = load_dataset_profile(args.profile)

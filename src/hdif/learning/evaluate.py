@@ -35,8 +35,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hdif.learning import checkpoint as ckpt
 from hdif import models
+from hdif.learning import checkpoint as ckpt
 from hdif.learning import shards
 
 # The paper's tables (appendix and Table "roughness estimators"), MSE x 10^-2, mean ± std over 5

@@ -41,9 +41,9 @@ import torch.distributed as dist
 import torch.nn as nn
 import torch.nn.functional as F
 
-from hdif.learning import checkpoint as ckpt
 from hdif import features as feat
 from hdif import models
+from hdif.learning import checkpoint as ckpt
 from hdif.learning import shards
 from hdif.yaml_files import YamlFileError, load_yaml_file
 

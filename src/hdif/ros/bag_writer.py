@@ -107,8 +107,8 @@ class SimMessages:
 
     def on_events(self, events):
         from hdif.sim.camera import CameraImage
-        from hdif.sim.sensors import ImuSample, LidarScan, Odometry
         from hdif.sim.safety import Intervention
+        from hdif.sim.sensors import ImuSample, LidarScan, Odometry
         from hdif.sim.simulator import Collision, TruthState
 
         for e in events:

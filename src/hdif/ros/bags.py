@@ -16,9 +16,9 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator, Optional
 
 import numpy as np
 
@@ -44,11 +44,11 @@ class TopicConfig:
     points: str = "/points"
     imu: str = "/imu"
     odom: str = "/odom"
-    tf: Optional[str] = "/tf"
-    tf_static: Optional[str] = "/tf_static"
+    tf: str | None = "/tf"
+    tf_static: str | None = "/tf_static"
 
     @classmethod
-    def from_dict(cls, d: Optional[dict]) -> "TopicConfig":
+    def from_dict(cls, d: dict | None) -> TopicConfig:
         if d is None:
             return cls()
         if not isinstance(d, dict):
@@ -112,7 +112,7 @@ class MotionRecords:
     imu_frame: str
     static_transforms: list = field(default_factory=list)  # from tf_static (latched)
     tf_transforms: list = field(default_factory=list)  # first of each non-odometry pair seen on tf
-    cloud_frame: Optional[str] = None  # frame of the first point cloud
+    cloud_frame: str | None = None  # frame of the first point cloud
     n_clouds: int = 0
 
 

@@ -18,12 +18,11 @@ publish and subscribe with it. Its wire bytes are tested to equal genpy's.
 from __future__ import annotations
 
 import struct
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Dict, Iterable, Mapping, Optional, Sequence, Tuple
-
-import numpy as np
 
 import genpy
+import numpy as np
 from geometry_msgs.msg import Pose
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Float32MultiArray, Header, MultiArrayDimension
@@ -58,10 +57,10 @@ class GridMapData:
     """A decoded GridMap: geometry plus layers of shape (rows, cols) in logical index order."""
 
     geometry: GridGeometry
-    layers: Dict[str, np.ndarray]
+    layers: dict[str, np.ndarray]
     frame_id: str = ""
     stamp: genpy.Time = field(default_factory=genpy.Time)
-    basic_layers: Tuple[str, ...] = ()
+    basic_layers: tuple[str, ...] = ()
     center_z: float = 0.0
 
     def __getitem__(self, name: str) -> np.ndarray:
@@ -88,11 +87,11 @@ def gridmap_from_arrays(
     layers: Mapping[str, np.ndarray],
     geometry: GridGeometry,
     frame_id: str = "",
-    stamp: Optional[genpy.Time] = None,
+    stamp: genpy.Time | None = None,
     basic_layers: Iterable[str] = (),
     center_z: float = 0.0,
     seq: int = 0,
-) -> "GridMapFast":
+) -> GridMapFast:
     """Builds a GridMap from ``{name: (rows, cols) array}``; start indices are written as zero."""
     names = list(layers.keys())
     basic = list(basic_layers)
@@ -160,7 +159,7 @@ def gridmap_to_arrays(msg: GridMap) -> GridMapData:
     if (rows and outer >= rows) or (cols and inner >= cols):
         raise MessageFormatError(
             f"GridMap start index ({outer}, {inner}) outside the {rows} x {cols} buffer")
-    layers: Dict[str, np.ndarray] = {}
+    layers: dict[str, np.ndarray] = {}
     for name, arr_msg in zip(names, msg.data):
         dims = arr_msg.layout.dim
         if len(dims) != 2:
@@ -302,7 +301,7 @@ _PF_NUMPY = {
 }
 
 
-def _field_table(msg: PointCloud2) -> Dict[str, PointField]:
+def _field_table(msg: PointCloud2) -> dict[str, PointField]:
     table = {}
     for f in msg.fields:
         if f.datatype not in _PF_NUMPY:
@@ -399,8 +398,8 @@ _XYZRGB_DTYPE = np.dtype({"names": ["x", "y", "z", "b", "g", "r", "a"],
                           "offsets": [0, 4, 8, 12, 13, 14, 15], "itemsize": 16})
 
 
-def xyzrgb_to_pointcloud2(xyz: np.ndarray, rgb: Optional[np.ndarray], frame_id: str = "",
-                          stamp: Optional[genpy.Time] = None) -> PointCloud2:
+def xyzrgb_to_pointcloud2(xyz: np.ndarray, rgb: np.ndarray | None, frame_id: str = "",
+                          stamp: genpy.Time | None = None) -> PointCloud2:
     """Builds an unorganised x, y, z, rgb (PCL packed float32) cloud from (N, 3) arrays."""
     xyz = np.asarray(xyz)
     if xyz.ndim != 2 or xyz.shape[1] != 3:
@@ -436,7 +435,7 @@ _XYZI_FIELDS = [
 
 
 def xyzi_to_pointcloud2(xyz: np.ndarray, intensity: np.ndarray, frame_id: str = "",
-                        stamp: Optional[genpy.Time] = None) -> PointCloud2:
+                        stamp: genpy.Time | None = None) -> PointCloud2:
     """Builds an unorganised x, y, z, intensity (float32) cloud: a raw lidar scan, no colour."""
     xyz = np.asarray(xyz, dtype=np.float32)
     if xyz.ndim != 2 or xyz.shape[1] != 3:
@@ -460,7 +459,7 @@ def xyzi_to_pointcloud2(xyz: np.ndarray, intensity: np.ndarray, frame_id: str = 
     return msg
 
 
-def rgb_valid_mask(msg: PointCloud2) -> Optional[np.ndarray]:
+def rgb_valid_mask(msg: PointCloud2) -> np.ndarray | None:
     """Per point (row by row), False where the packed float32 ``rgb`` field is NaN: the colouriser's
     (and PCL's) mark for a point no camera coloured. None when the cloud has no float32 ``rgb``
     field (a uint32 or ``rgba`` colour cannot carry the mark)."""

@@ -38,10 +38,16 @@ from hdif.geometry import QuaternionError, matrix_of_unit, unit_quaternion_of, y
 from hdif.infer import CostmapPredictor
 from hdif.mapping import LAYERS, LocalMap, LocalMapConfig, far_view_config
 from hdif.odometry import OdometryError, odometry_sample
+from hdif.ros.conversions import (
+    GridMapFast,
+    MessageFormatError,
+    gridmap_from_arrays,
+    pointcloud2_to_xyzrgb,
+    rgb_valid_mask,
+    xyzrgb_to_pointcloud2,
+)
 from hdif.sparse_fill import FillConfig, apply_fill
 from hdif.stamps import Stamp, StampFilter
-from hdif.ros.conversions import (GridMapFast, MessageFormatError, gridmap_from_arrays, pointcloud2_to_xyzrgb,
-                                  rgb_valid_mask, xyzrgb_to_pointcloud2)
 
 
 def quaternion_to_matrix(q) -> np.ndarray:
@@ -178,8 +184,8 @@ class CostmapNode:
     def _load_predictor(self, p):
         import warnings
 
-        from hdif.learning.checkpoint import CheckpointError, load_checkpoint, map_resolution
         from hdif.infer import check_map_resolution
+        from hdif.learning.checkpoint import CheckpointError, load_checkpoint, map_resolution
 
         path = p("model", "")
         if not path:
@@ -465,5 +471,5 @@ def main():
         CostmapNode()
     except ValueError as e:
         rospy.logfatal(str(e))
-        raise SystemExit(2)
+        raise SystemExit(2) from None
     rospy.spin()

@@ -440,5 +440,5 @@ def main():
         node = SimNode()
     except (CourseError, RobotError, ValueError) as e:
         rospy.logfatal(f"sim_node: {e}")
-        raise SystemExit(2)
+        raise SystemExit(2) from None
     node.run()

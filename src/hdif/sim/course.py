@@ -29,7 +29,6 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 import yaml
@@ -49,9 +48,9 @@ class PathFeature:
     cls: int
     width: float
     points: np.ndarray  # smoothed centreline (M, 2)
-    border_cls: Optional[int] = None
+    border_cls: int | None = None
     border_width: float = 0.0
-    slope_cls: Optional[int] = None
+    slope_cls: int | None = None
     slope_min_grade: float = 0.0
 
     @property

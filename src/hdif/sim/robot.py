@@ -88,7 +88,7 @@ class RobotProfile:
     source: str = ""
 
     @staticmethod
-    def load(name_or_path) -> "RobotProfile":
+    def load(name_or_path) -> RobotProfile:
         s = str(name_or_path)
         if s.endswith((".yaml", ".yml")) or os.sep in s:
             path = Path(s)
@@ -102,7 +102,7 @@ class RobotProfile:
         return RobotProfile.parse(path.read_text(), str(path))
 
     @staticmethod
-    def parse(text: str, source: str = "<string>") -> "RobotProfile":
+    def parse(text: str, source: str = "<string>") -> RobotProfile:
         try:
             doc = yaml.safe_load(text)
         except yaml.YAMLError as e:

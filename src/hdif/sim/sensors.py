@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
@@ -31,10 +30,10 @@ class LidarScan:
     # Raw scans (Lidar(raw=True)): every return, uncoloured on the wire; `rgb` is then the world's
     # colour at each hit (ground truth) and `in_view` whether the camera's frustum holds it.
     raw: bool = False
-    in_view: Optional[np.ndarray] = None
+    in_view: np.ndarray | None = None
     # Set by the simulator when a camera image is rendered at the scan: the points that image
     # shows (in view and not hidden behind something nearer).
-    seen: Optional[np.ndarray] = None
+    seen: np.ndarray | None = None
 
 
 @dataclass

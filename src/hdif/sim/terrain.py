@@ -204,11 +204,11 @@ class WaveSet:
     phase: np.ndarray
     n: np.ndarray  # (C, K) cycles/m
 
-    def lidar_part(self) -> "WaveSet":
+    def lidar_part(self) -> WaveSet:
         keep = self.n <= 1.0 / LIDAR_MIN_WAVELENGTH_M
         return WaveSet(np.where(keep, self.amp, 0.0), self.kx, self.ky, self.phase, self.n)
 
-    def filtered(self, contact_length_m: float) -> "WaveSet":
+    def filtered(self, contact_length_m: float) -> WaveSet:
         """Tyre enveloping: a contact patch averages out wavelengths shorter than itself."""
         h = 1.0 / (1.0 + (self.n * contact_length_m) ** 2)
         return WaveSet(self.amp * h, self.kx, self.ky, self.phase, self.n)

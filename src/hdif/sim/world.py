@@ -24,8 +24,16 @@ from scipy import ndimage
 
 from ..grid import GridGeometry
 from . import terrain
-from .course import (AreaFeature, Course, PathFeature, dist_to_polyline, load_course,
-                     polygon_contains, resample, uniform_course)
+from .course import (
+    AreaFeature,
+    Course,
+    PathFeature,
+    dist_to_polyline,
+    load_course,
+    polygon_contains,
+    resample,
+    uniform_course,
+)
 
 # Per-class appearance tables: (colour, tint direction) and (brightness var, tint var, grain, amp).
 _LOOK_RGB = (np.array([c.colour for c in terrain.GROUND_CLASSES], dtype=np.float64),
@@ -215,12 +223,12 @@ class World:
     # ---- construction --------------------------------------------------------------------------
 
     @classmethod
-    def from_course(cls, name_or_path, seed: int | None = None, **kw) -> "World":
+    def from_course(cls, name_or_path, seed: int | None = None, **kw) -> World:
         """A world for a course in config/courses/ (by name) or a course YAML path."""
         return cls(load_course(name_or_path), seed, **kw)
 
     @classmethod
-    def uniform(cls, class_name: str, seed: int = 0, length_m: float = 200.0, **kw) -> "World":
+    def uniform(cls, class_name: str, seed: int = 0, length_m: float = 200.0, **kw) -> World:
         """One flat, obstacle-free ground class everywhere (speed sweeps, feel statistics)."""
         return cls(uniform_course(class_name, length_m, seed), seed, **kw)
 
@@ -391,7 +399,6 @@ class World:
     def _smooth_field(self, fn, x0, y0):
         """A slowly varying field (features >= 3 m) evaluated on every 4th node and linearly
         upsampled: the coarse nodes sit on a global lattice, so tiles still agree on shared edges."""
-        n1 = self.n + 1
         step = 4 if self.n % 4 == 0 else 1
         nc = self.n // step + 1
         cx = x0 + np.arange(nc) * step * self.res
@@ -455,7 +462,6 @@ class World:
         veg_noise = None
         for c in np.unique(cls):
             m = cls == c
-            xm, ym = X[m], Y[m]
             var = terrain.GROUND_CLASSES[c].roughness_var
             rmod[m] = 1.0 + var * mod_noise[m]
             relief[m] = self.lidar_waves.eval_grid(xs, ys, int(c))[m] * rmod[m]
