@@ -2,7 +2,9 @@
 from catkin_pkg.python_setup import generate_distutils_setup
 from setuptools import setup
 
-setup(**generate_distutils_setup(
-    packages=["hdif", "hdif.experiments", "hdif.learning", "hdif.ros", "hdif.sim"],
-    package_dir={"": "src"},
-))
+setup(
+    **generate_distutils_setup(
+        packages=["hdif", "hdif.experiments", "hdif.learning", "hdif.ros", "hdif.sim"],
+        package_dir={"": "src"},
+    )
+)

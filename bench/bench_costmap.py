@@ -15,6 +15,7 @@ CPU time, with the load average before and after: on a shared machine wall time 
 other jobs, while the CPU time of the 1-thread dense row bounds what one idle core would take.
 `python3 bench/bench_costmap.py [--repeats N] [--no-bf16] [--threads T]`
 """
+
 import argparse
 import io
 import math
@@ -77,8 +78,12 @@ def main():
     ap.add_argument("--fill-radius", type=float, default=0.3, help="far view's sparse-cell fill radius (m)")
     ap.add_argument("--fill-from", type=float, default=6.0, help="far view: fill only cells this far ahead (m)")
     ap.add_argument("--no-patch", action="store_true", help="skip the (slow) per-patch rows")
-    ap.add_argument("--patch-subset", type=int, default=2,
-                    help="per-patch @0.2 m is timed on a map 1/N^2 the area and scaled (it is slow)")
+    ap.add_argument(
+        "--patch-subset",
+        type=int,
+        default=2,
+        help="per-patch @0.2 m is timed on a map 1/N^2 the area and scaled (it is slow)",
+    )
     a = ap.parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
@@ -105,9 +110,11 @@ def main():
     lm = LocalMap(cfg)
     lm.insert(*cloud, pose=(*pose[:2], pose[2], 0.0))
     load0 = os.getloadavg()[0]
-    print(f"map {cfg.rows} x {cfg.cols} at {cfg.resolution} m, {a.points} points per cloud, "
-          f"{len(speeds)} speed layers, torch threads {a.threads}, bf16 {dense.autocast}, "
-          f"load average {load0:.2f} on {os.cpu_count()} cores")
+    print(
+        f"map {cfg.rows} x {cfg.cols} at {cfg.resolution} m, {a.points} points per cloud, "
+        f"{len(speeds)} speed layers, torch threads {a.threads}, bf16 {dense.autocast}, "
+        f"load average {load0:.2f} on {os.cpu_count()} cores"
+    )
     time_cycle(lm, dense, cloud, pose, 4.0, publish, 1)  # warm-up (oneDNN kernel selection)
     t_dense, c_dense, p_dense = time_cycle(lm, dense, cloud, pose, 4.0, publish, a.repeats)
     torch.set_num_threads(1)
@@ -131,8 +138,9 @@ def main():
         t_p04, c_p04, p_p04 = time_cycle(lm, patch04, cloud, pose, 4.0, publish, max(1, a.repeats // 3))
         # 0.2 m stride on a smaller map (same cell size), scaled by the number of patches.
         n = a.patch_subset
-        small_cfg = LocalMapConfig(resolution=cfg.resolution, length_x=cfg.length_x / n, length_y=cfg.length_y / n,
-                                   lookahead=cfg.lookahead / n)
+        small_cfg = LocalMapConfig(
+            resolution=cfg.resolution, length_x=cfg.length_x / n, length_y=cfg.length_y / n, lookahead=cfg.lookahead / n
+        )
         lm_small = LocalMap(small_cfg)
         lm_small.insert(*cloud, pose=(*pose[:2], pose[2], 0.0))
         t_small, c_small, _ = time_cycle(lm_small, patch02, cloud, pose, 4.0, None, 1)
@@ -150,10 +158,14 @@ def main():
     far_name = f"far {far_cfg.rows}x{far_cfg.cols}, view {far_view[0]:g}x{far_view[1]:g} m, fill"
     row(f"{far_name}, {a.threads} thr", t_far, c_far, p_far)
     row(f"{far_name}, 1 thr", t_far1, c_far1, p_far1)
-    print(f"far view / reference ({a.threads} threads): wall {t_far / t_dense:.2f}x, CPU {c_far / c_dense:.2f}x; "
-          f"(1 thread): wall {t_far1 / t_dense1:.2f}x, CPU {c_far1 / c_dense1:.2f}x")
-    print(f"far view >= 10 Hz end to end: wall {'met' if t_far <= 0.1 else 'NOT met'} ({1.0 / t_far:.1f} Hz, "
-          f"{a.threads} threads); 1 thread, CPU time {c_far1 * 1e3:.0f} ms: {'met' if c_far1 <= 0.1 else 'NOT met'}")
+    print(
+        f"far view / reference ({a.threads} threads): wall {t_far / t_dense:.2f}x, CPU {c_far / c_dense:.2f}x; "
+        f"(1 thread): wall {t_far1 / t_dense1:.2f}x, CPU {c_far1 / c_dense1:.2f}x"
+    )
+    print(
+        f"far view >= 10 Hz end to end: wall {'met' if t_far <= 0.1 else 'NOT met'} ({1.0 / t_far:.1f} Hz, "
+        f"{a.threads} threads); 1 thread, CPU time {c_far1 * 1e3:.0f} ms: {'met' if c_far1 <= 0.1 else 'NOT met'}"
+    )
     if not a.no_patch:
         r4, c4 = patch04.query_lattice(lm.geometry)
         row(f"per-patch, 0.4 m stride ({len(r4) * len(c4)})", t_p04, c_p04, p_p04)
@@ -161,8 +173,10 @@ def main():
         print(f"  * extrapolated from a map 1/{n * n} the area")
         print(f"speed-up dense vs 900 patches (CPU time) : {c_p04 / c_dense:.1f}x   (wall {t_p04 / t_dense:.1f}x)")
         print(f"speed-up dense vs 0.2 m stride (CPU time): {c_p02 / c_dense:.1f}x   (wall {t_p02 / t_dense:.1f}x)")
-    print(f"dense >= 10 Hz end to end: wall {'met' if t_dense <= 0.1 else 'NOT met'} at load {load0:.2f}; "
-          f"1 thread, CPU time {c_dense1 * 1e3:.0f} ms per cycle: {'met' if c_dense1 <= 0.1 else 'NOT met'} on one core")
+    print(
+        f"dense >= 10 Hz end to end: wall {'met' if t_dense <= 0.1 else 'NOT met'} at load {load0:.2f}; "
+        f"1 thread, CPU time {c_dense1 * 1e3:.0f} ms per cycle: {'met' if c_dense1 <= 0.1 else 'NOT met'} on one core"
+    )
     print(f"load average after: {os.getloadavg()[0]:.2f}")
 
 

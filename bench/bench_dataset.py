@@ -11,6 +11,7 @@ read every cloud out of the bag (rosbag + PointCloud2 decoding), the floor for a
 Single core: BLAS/OpenMP threads are pinned to 1. Run: `source tools/env.sh && python3
 bench/bench_dataset.py [--seconds 60]` (or via tools/bench.sh).
 """
+
 import os
 
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -43,8 +44,9 @@ def main():
         bag = bags[0]
         t0 = time.perf_counter()
         for k, b in enumerate(bags):
-            drive = bf.Drive(duration_s=args.seconds, speed=3.5, yaw_rate=0.03, imu_hz=100.0,
-                             points_per_cloud=args.points, seed=k)
+            drive = bf.Drive(
+                duration_s=args.seconds, speed=3.5, yaw_rate=0.03, imu_hz=100.0, points_per_cloud=args.points, seed=k
+            )
             bf.write_drive_bag(b, drive)
         t_write = time.perf_counter() - t0
         size_mb = bag.stat().st_size / 1e6
@@ -58,16 +60,29 @@ def main():
 
         profile = ds.load_dataset_profile("sim_atv")
         t0 = time.perf_counter()
-        man = ds.build_dataset([str(b) for b in bags], profile, Path(tmp) / "out", profile.dataset,
-                               show_progress=False, log=lambda m: None, jobs=args.jobs)
+        man = ds.build_dataset(
+            [str(b) for b in bags],
+            profile,
+            Path(tmp) / "out",
+            profile.dataset,
+            show_progress=False,
+            log=lambda m: None,
+            jobs=args.jobs,
+        )
         t_build = time.perf_counter() - t0
         n = sum(man["counts"].values())
         timing = man["_timing"]
-        print(f"{len(bags)} bag(s), --jobs {args.jobs}; each: {args.seconds:.0f} s drive at {drive.speed} m/s, {n_clouds} clouds x {args.points} points, "
-              f"{size_mb:.0f} MB (written in {t_write:.1f} s)")
-        print(f"read clouds only (first bag):  {t_read:6.2f} s  ({n_points / t_read / 1e6:.2f} M points/s, "
-              f"{args.seconds / t_read:.1f} bag-s/s)")
-        print(f"hdif dataset:      {t_build:6.2f} s  (plan {timing['plan_s']:.2f} s, crop+write {timing['crop_s']:.2f} s)")
+        print(
+            f"{len(bags)} bag(s), --jobs {args.jobs}; each: {args.seconds:.0f} s drive at {drive.speed} m/s, {n_clouds} clouds x {args.points} points, "
+            f"{size_mb:.0f} MB (written in {t_write:.1f} s)"
+        )
+        print(
+            f"read clouds only (first bag):  {t_read:6.2f} s  ({n_points / t_read / 1e6:.2f} M points/s, "
+            f"{args.seconds / t_read:.1f} bag-s/s)"
+        )
+        print(
+            f"hdif dataset:      {t_build:6.2f} s  (plan {timing['plan_s']:.2f} s, crop+write {timing['crop_s']:.2f} s)"
+        )
         print(f"  samples written: {n} ({man['counts']}); candidates {man['metadata']['plan']['candidates']}")
         print(f"  throughput:      {n / t_build:.1f} samples/s, {len(bags) * args.seconds / t_build:.2f} bag-s/s")
         print(f"  build / read-only time: {t_build / (len(bags) * t_read):.2f}x")

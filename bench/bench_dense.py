@@ -51,11 +51,11 @@ def synthetic_layers(n=600, seed=0):
 # Terrain classes: base RGB, colour-texture amplitude, texture frequency (cycles per patch),
 # height roughness (m), cost at rest, cost slope per 10 m/s.
 TERRAIN = [
-    ((0.45, 0.35, 0.25), 0.05, 2.0, 0.01, 0.05, 0.05),   # packed dirt
-    ((0.25, 0.45, 0.20), 0.15, 6.0, 0.08, 0.30, 0.25),   # grass
+    ((0.45, 0.35, 0.25), 0.05, 2.0, 0.01, 0.05, 0.05),  # packed dirt
+    ((0.25, 0.45, 0.20), 0.15, 6.0, 0.08, 0.30, 0.25),  # grass
     ((0.48, 0.38, 0.28), 0.20, 14.0, 0.03, 0.25, 0.45),  # gravel: dirt's colour, finer texture
-    ((0.30, 0.30, 0.28), 0.25, 4.0, 0.20, 0.60, 0.35),   # cobbles
-    ((0.22, 0.40, 0.18), 0.10, 9.0, 0.30, 0.20, 0.10),   # tall vegetation: rough-looking, compliant
+    ((0.30, 0.30, 0.28), 0.25, 4.0, 0.20, 0.60, 0.35),  # cobbles
+    ((0.22, 0.40, 0.18), 0.10, 9.0, 0.30, 0.20, 0.10),  # tall vegetation: rough-looking, compliant
 ]
 
 
@@ -84,8 +84,17 @@ def terrain_patches(n, seed, hw=64):
     rgb = (rgb + amp[cls].unsqueeze(1) * tex.unsqueeze(1)).clamp(0, 1)
     hmean = rough[cls] * (tex + 0.3 * torch.randn(n, hw, hw, generator=g))
     hstd = rough[cls] * (0.5 + 0.5 * torch.rand(n, hw, hw, generator=g))
-    raw = torch.cat([rgb, (hmean - hstd).unsqueeze(1), (hmean + hstd).unsqueeze(1), hmean.unsqueeze(1),
-                     hstd.unsqueeze(1), torch.zeros(n, 1, hw, hw)], dim=1)
+    raw = torch.cat(
+        [
+            rgb,
+            (hmean - hstd).unsqueeze(1),
+            (hmean + hstd).unsqueeze(1),
+            hmean.unsqueeze(1),
+            hstd.unsqueeze(1),
+            torch.zeros(n, 1, hw, hw),
+        ],
+        dim=1,
+    )
     # A third of the patches have an unobserved band along one edge.
     band = (torch.rand(n, generator=g) < 0.33).view(-1, 1, 1) & (xx > 1 - 0.6 * torch.rand(n, 1, 1, generator=g))
     raw[:, 7] = band.float()
@@ -107,17 +116,33 @@ def mse_comparison(args):
 
     tr = shards.TensorPatchDataset(*terrain_patches(args.train, 0))
     va = shards.TensorPatchDataset(*terrain_patches(args.train // 5, 1))
-    print(f"synthetic terrain: {len(tr)} train / {len(va)} val patches, {args.epochs} epochs, batch {args.batch}, lr {args.lr}")
+    print(
+        f"synthetic terrain: {len(tr)} train / {len(va)} val patches, {args.epochs} epochs, batch {args.batch}, lr {args.lr}"
+    )
     out = {}
     for mtype in ("dense-fourier-vel", "patch-fourier-vel", "sigma-z-rgb-v"):
         t0 = time.perf_counter()
         with tempfile.TemporaryDirectory() as d:
-            res = train.train({"model": {"type": mtype}, "out": d, "epochs": args.epochs, "batch_size": args.batch,
-                               "lr": args.lr, "progress": False, "plot": False, "seed": args.seed}, tr, va)
+            res = train.train(
+                {
+                    "model": {"type": mtype},
+                    "out": d,
+                    "epochs": args.epochs,
+                    "batch_size": args.batch,
+                    "lr": args.lr,
+                    "progress": False,
+                    "plot": False,
+                    "seed": args.seed,
+                },
+                tr,
+                va,
+            )
         h = res["history"]
         out[mtype] = min(r["val_mse"] for r in h)
-        print(f"{mtype:20s} val MSE per epoch {[round(r['val_mse'], 5) for r in h]}  best {out[mtype]:.5f}  "
-              f"({time.perf_counter() - t0:.0f} s)")
+        print(
+            f"{mtype:20s} val MSE per epoch {[round(r['val_mse'], 5) for r in h]}  best {out[mtype]:.5f}  "
+            f"({time.perf_counter() - t0:.0f} s)"
+        )
     ratio = out["dense-fourier-vel"] / out["patch-fourier-vel"]
     print(f"dense / per-patch best val MSE: {ratio:.3f} ({(ratio - 1) * 100:+.1f} %)")
     return 0
@@ -163,26 +188,41 @@ def main(argv=None):
     rows = {}
     with torch.no_grad():
         rows["dense model only, fp32"] = (timeit(lambda: dense.costmap(raw, 0.02, SPEEDS), args.reps), None)
-        rows["dense model only, bf16"] = (timeit(lambda: dense.costmap(raw, 0.02, SPEEDS, autocast_dtype=torch.bfloat16), args.reps), None)
+        rows["dense model only, bf16"] = (
+            timeit(lambda: dense.costmap(raw, 0.02, SPEEDS, autocast_dtype=torch.bfloat16), args.reps),
+            None,
+        )
     for amp in (False, True):
         pred = CostmapPredictor(dense, SPEEDS, method="dense", autocast=amp, device="cpu")
         res = pred.predict(layers, geom, pose, 4.0)
-        rows[f"dense end-to-end, {'bf16' if amp else 'fp32'}"] = (timeit(lambda pred=pred: pred.predict(layers, geom, pose, 4.0), args.reps), res.n_queries)
+        rows[f"dense end-to-end, {'bf16' if amp else 'fp32'}"] = (
+            timeit(lambda pred=pred: pred.predict(layers, geom, pose, 4.0), args.reps),
+            res.n_queries,
+        )
     strides = (0.4,) if args.quick else (0.4, 0.2)
     for stride in strides:
         pred = CostmapPredictor(patch, SPEEDS, method="patch", stride_m=stride, autocast=True, device="cpu")
         res = pred.predict(layers, geom, pose, 4.0)
         rows[f"per-patch ResNet18 end-to-end, stride {stride} m, bf16"] = (
-            timeit(lambda pred=pred: pred.predict(layers, geom, pose, 4.0), args.patch_reps), res.n_queries)
+            timeit(lambda pred=pred: pred.predict(layers, geom, pose, 4.0), args.patch_reps),
+            res.n_queries,
+        )
     x = torch.zeros(900, 8, 64, 64)
     with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
-        rows["ResNet18 trunk only, 900 patches, bf16"] = (timeit(lambda: [patch.trunk(x[i:i + 256]) for i in range(0, 900, 256)], args.patch_reps), 900)
+        rows["ResNet18 trunk only, 900 patches, bf16"] = (
+            timeit(lambda: [patch.trunk(x[i : i + 256]) for i in range(0, 900, 256)], args.patch_reps),
+            900,
+        )
     ref = rows["dense end-to-end, bf16"][0]
-    print("wall = min wall-clock time; cpu = min CPU time of this process (all its threads); "
-          f"ratios on CPU time; load average {os.getloadavg()[0]:.2f}")
+    print(
+        "wall = min wall-clock time; cpu = min CPU time of this process (all its threads); "
+        f"ratios on CPU time; load average {os.getloadavg()[0]:.2f}"
+    )
     print(f"{'path':58s} {'wall ms':>9s} {'cpu ms':>9s} {'Hz(cpu)':>8s} {'queries':>8s} {'x dense':>8s}")
     for name, ((w, c), n) in rows.items():
-        print(f"{name:58s} {w * 1e3:9.1f} {c * 1e3:9.1f} {1 / c:8.1f} {n if n is not None else '':>8} {c / ref[1]:8.1f}")
+        print(
+            f"{name:58s} {w * 1e3:9.1f} {c * 1e3:9.1f} {1 / c:8.1f} {n if n is not None else '':>8} {c / ref[1]:8.1f}"
+        )
     return 0
 
 

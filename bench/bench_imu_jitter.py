@@ -9,6 +9,7 @@ true-stamp reading relative to the tone's power (0.5).
 
     python3 bench/bench_imu_jitter.py [--tone-hz 27] [--jitter-ms 0 1 3]
 """
+
 import argparse
 import warnings
 

@@ -93,8 +93,14 @@ def latencies(rec: dict) -> dict:
         a.append(w_map - w_cloud)
         b.append(cmds[i] - w_map)
     a, b = np.asarray(a), np.asarray(b)
-    return {"cloud_to_costmap": a, "costmap_to_cmd": b, "end_to_end": a + b, "clouds": len(rec["points"]),
-            "costmaps": len(rec["costmap"]), "cmds": len(cmds)}
+    return {
+        "cloud_to_costmap": a,
+        "costmap_to_cmd": b,
+        "end_to_end": a + b,
+        "clouds": len(rec["points"]),
+        "costmaps": len(rec["costmap"]),
+        "cmds": len(cmds),
+    }
 
 
 def _free_port() -> int:
@@ -107,11 +113,28 @@ def run_config(threads: int, seconds: float, rtf: float, course: str, model: str
     port = _free_port()
     overrides = work / f"threads{threads}.yaml"
     overrides.write_text(f"mppi_controller: {{threads: {threads}}}\n")
-    env = dict(os.environ, ROS_MASTER_URI=f"http://localhost:{port}", PYTHONUNBUFFERED="1",
-               OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
-    cmd = ["roslaunch", "-p", str(port), "hdif", "demo.launch", f"course:={course}", f"model:={model}",
-           "lockstep:=false", f"real_time_factor:={rtf}", f"max_time:={seconds:.0f}", "exit_when_done:=true",
-           f"result_file:={work / f'threads{threads}.result.json'}", f"overrides:={overrides}"]
+    env = dict(
+        os.environ,
+        ROS_MASTER_URI=f"http://localhost:{port}",
+        PYTHONUNBUFFERED="1",
+        OMP_NUM_THREADS=str(threads),
+        MKL_NUM_THREADS=str(threads),
+    )
+    cmd = [
+        "roslaunch",
+        "-p",
+        str(port),
+        "hdif",
+        "demo.launch",
+        f"course:={course}",
+        f"model:={model}",
+        "lockstep:=false",
+        f"real_time_factor:={rtf}",
+        f"max_time:={seconds:.0f}",
+        "exit_when_done:=true",
+        f"result_file:={work / f'threads{threads}.result.json'}",
+        f"overrides:={overrides}",
+    ]
     log = work / f"threads{threads}.log"
     rec_file = work / f"threads{threads}.probe.json"
     with open(log, "w") as f:
@@ -119,8 +142,13 @@ def run_config(threads: int, seconds: float, rtf: float, course: str, model: str
         try:
             time.sleep(3.0)  # the master first: the probe's init_node waits for it anyway
             budget = seconds / rtf + 90.0  # start-up (model load) + the drive at rtf
-            p = subprocess.run([sys.executable, __file__, "--probe", str(rec_file), "--probe-seconds", str(budget)],
-                               env=env, timeout=budget + 60, stdout=f, stderr=subprocess.STDOUT)
+            p = subprocess.run(
+                [sys.executable, __file__, "--probe", str(rec_file), "--probe-seconds", str(budget)],
+                env=env,
+                timeout=budget + 60,
+                stdout=f,
+                stderr=subprocess.STDOUT,
+            )
             launch.wait(timeout=60)
         finally:
             if launch.poll() is None:
@@ -168,14 +196,20 @@ def main(argv=None) -> int:
         load0 = os.getloadavg()
         r = run_config(n, a.seconds, a.real_time_factor, a.course, a.model, work)
         rows.append((n, load0, r))
-    print(f"bench_latency: {a.course}, {a.seconds:g} simulated s per run at real_time_factor {a.real_time_factor:g} "
-          f"(not lock-step), model {Path(a.model).name}; {os.cpu_count()} CPUs; ms of wall time")
-    print("  threads  clouds costmaps  cloud->costmap p50/p99   costmap->cmd p50/p99   end-to-end p50/p99   "
-          "load 1-min before/after")
+    print(
+        f"bench_latency: {a.course}, {a.seconds:g} simulated s per run at real_time_factor {a.real_time_factor:g} "
+        f"(not lock-step), model {Path(a.model).name}; {os.cpu_count()} CPUs; ms of wall time"
+    )
+    print(
+        "  threads  clouds costmaps  cloud->costmap p50/p99   costmap->cmd p50/p99   end-to-end p50/p99   "
+        "load 1-min before/after"
+    )
     for n, load0, r in rows:
-        print(f"  {n:7d}  {r['clouds']:6d} {len(r['end_to_end']):8d}  {_ms(r['cloud_to_costmap'], 50)} "
-              f"{_ms(r['cloud_to_costmap'], 99)}      {_ms(r['costmap_to_cmd'], 50)} {_ms(r['costmap_to_cmd'], 99)}"
-              f"     {_ms(r['end_to_end'], 50)} {_ms(r['end_to_end'], 99)}   {load0[0]:5.2f} / {r['load'][0]:5.2f}")
+        print(
+            f"  {n:7d}  {r['clouds']:6d} {len(r['end_to_end']):8d}  {_ms(r['cloud_to_costmap'], 50)} "
+            f"{_ms(r['cloud_to_costmap'], 99)}      {_ms(r['costmap_to_cmd'], 50)} {_ms(r['costmap_to_cmd'], 99)}"
+            f"     {_ms(r['end_to_end'], 50)} {_ms(r['end_to_end'], 99)}   {load0[0]:5.2f} / {r['load'][0]:5.2f}"
+        )
     print(f"  logs and raw records: {work}")
     return 0
 

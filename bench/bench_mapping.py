@@ -12,6 +12,7 @@
 Single core: BLAS/OpenMP threads are pinned to 1 (the mapping code is single-threaded NumPy anyway).
 Run: `PYTHONPATH=src .venv/bin/python bench/bench_mapping.py` (or via tools/bench.sh).
 """
+
 import os
 
 for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -156,8 +157,10 @@ def main():
     n_pts = args.frames * args.points
 
     rep = args.repeats
-    print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores "
-          "(throughput by wall time; [by process CPU time] in brackets)")
+    print(
+        f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores "
+        "(throughput by wall time; [by process CPU time] in brackets)"
+    )
     t_local, local = timed(lambda: run_local(frames), rep)
     c_local = CPU_TIME["last"]
     t_naive, _ = timed(lambda: run_naive(frames), rep)
@@ -167,12 +170,18 @@ def main():
     t_layers, layers = timed(local.layers, rep)
 
     print(f"mapping ({args.frames} frames x {args.points} points, 600 x 600 local map, 1 core)")
-    print(f"  hdif LocalMap insert+scroll : {n_pts / t_local / 1e6:7.2f} M points/s [{n_pts / c_local / 1e6:6.2f}]"
-          f"  ({local.n_scrolls} scrolls)")
-    print(f"  naive ufunc.at reference    : {n_pts / t_naive / 1e6:7.2f} M points/s [{n_pts / c_naive / 1e6:6.2f}]"
-          f"  -> hdif is {t_naive / t_local:.1f}x [{c_naive / c_local:.1f}x] faster")
-    print(f"  hdif AggregatedMap insert   : {n_pts / t_agg / 1e6:7.2f} M points/s [{n_pts / c_agg / 1e6:6.2f}]"
-          f"  ({len(agg.tiles)} tiles, {agg.memory_bytes / 2**20:.0f} MiB)")
+    print(
+        f"  hdif LocalMap insert+scroll : {n_pts / t_local / 1e6:7.2f} M points/s [{n_pts / c_local / 1e6:6.2f}]"
+        f"  ({local.n_scrolls} scrolls)"
+    )
+    print(
+        f"  naive ufunc.at reference    : {n_pts / t_naive / 1e6:7.2f} M points/s [{n_pts / c_naive / 1e6:6.2f}]"
+        f"  -> hdif is {t_naive / t_local:.1f}x [{c_naive / c_local:.1f}x] faster"
+    )
+    print(
+        f"  hdif AggregatedMap insert   : {n_pts / t_agg / 1e6:7.2f} M points/s [{n_pts / c_agg / 1e6:6.2f}]"
+        f"  ({len(agg.tiles)} tiles, {agg.memory_bytes / 2**20:.0f} MiB)"
+    )
     print(f"  LocalMap.layers() 8 layers  : {t_layers * 1e3:7.1f} ms [{CPU_TIME['last'] * 1e3:.1f}]")
 
     g = local.geometry
@@ -189,16 +198,21 @@ def main():
     t_ref, R = timed(lambda: naive_patches(layers, g, poses[:n_ref]), rep)
     c_ref = CPU_TIME["last"]
     print(f"patches ({len(poses)} x 8 x 64 x 64 from the local map, 1 core)")
-    print(f"  hdif extract_patches        : {len(poses) / t_patch:7.0f} patches/s [{len(poses) / c_patch:5.0f}]"
-          f"  ({t_patch * 1e3:.0f} ms for {len(poses)})")
-    print(f"  per-patch map_coordinates   : {n_ref / t_ref:7.0f} patches/s [{n_ref / c_ref:5.0f}]"
-          f"  -> hdif is {(len(poses) / t_patch) / (n_ref / t_ref):.2f}x [{(len(poses) / c_patch) / (n_ref / c_ref):.2f}x] the speed")
+    print(
+        f"  hdif extract_patches        : {len(poses) / t_patch:7.0f} patches/s [{len(poses) / c_patch:5.0f}]"
+        f"  ({t_patch * 1e3:.0f} ms for {len(poses)})"
+    )
+    print(
+        f"  per-patch map_coordinates   : {n_ref / t_ref:7.0f} patches/s [{n_ref / c_ref:5.0f}]"
+        f"  -> hdif is {(len(poses) / t_patch) / (n_ref / t_ref):.2f}x [{(len(poses) / c_patch) / (n_ref / c_ref):.2f}x] the speed"
+    )
     try:
         import torch
 
         torch.set_num_threads(1)
         devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
         for dev in devices:
+
             def run_torch(dev=dev):
                 out = extract_patches_torch(layers, g, poses, device=dev)
                 if dev == "cuda":
@@ -207,16 +221,20 @@ def main():
 
             run_torch()  # warm-up (CUDA context, kernels)
             t_t, _ = timed(run_torch, rep)
-            print(f"  extract_patches_torch ({dev:4s}): {len(poses) / t_t:7.0f} patches/s [{len(poses) / CPU_TIME['last']:5.0f}]"
-                  "  "
-                  f"({t_t * 1e3:.0f} ms for {len(poses)}, map upload included)")
+            print(
+                f"  extract_patches_torch ({dev:4s}): {len(poses) / t_t:7.0f} patches/s [{len(poses) / CPU_TIME['last']:5.0f}]"
+                "  "
+                f"({t_t * 1e3:.0f} ms for {len(poses)}, map upload included)"
+            )
     except ImportError:
         print("  extract_patches_torch       : torch not installed")
     # bilinear channels only: the reference interpolates the unknown mask, hdif takes the nearest cell
     R, Pc = R[:, :7], P[:n_ref, :7]
     both = np.isfinite(R) & np.isfinite(Pc)
-    print(f"  agreement where both defined: max |diff| = {np.max(np.abs(R[both] - Pc[both])):.2e}; "
-          f"reference leaves {np.isnan(R[:, 0]).mean() * 100:.1f}% NaN pixels, hdif {np.isnan(Pc[:, 0]).mean() * 100:.1f}%")
+    print(
+        f"  agreement where both defined: max |diff| = {np.max(np.abs(R[both] - Pc[both])):.2e}; "
+        f"reference leaves {np.isnan(R[:, 0]).mean() * 100:.1f}% NaN pixels, hdif {np.isnan(Pc[:, 0]).mean() * 100:.1f}%"
+    )
 
 
 if __name__ == "__main__":

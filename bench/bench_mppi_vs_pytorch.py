@@ -18,6 +18,7 @@ Without --bench-binary the C++ benchmark is compiled into a temporary directory 
 Prints ms per solve (minimum over iterations: the machine is shared; median in brackets) and
 the ratio pytorch_mppi / hdif.
 """
+
 import argparse
 import json
 import math
@@ -45,16 +46,46 @@ START_SPEED = 0.8 * V_MAX
 def build_binary(tmp):
     exe = pathlib.Path(tmp) / "bench_mppi"
     sources = sorted(str(p) for p in (REPO / "src" / "core").glob("*.cpp"))
-    cmd = ["g++", "-O2", "-std=c++17", "-I", str(REPO / "include"), "-I", "/usr/include/eigen3",
-           *sources, str(REPO / "bench" / "bench_mppi.cpp"), "-pthread", "-o", str(exe)]
+    cmd = [
+        "g++",
+        "-O2",
+        "-std=c++17",
+        "-I",
+        str(REPO / "include"),
+        "-I",
+        "/usr/include/eigen3",
+        *sources,
+        str(REPO / "bench" / "bench_mppi.cpp"),
+        "-pthread",
+        "-o",
+        str(exe),
+    ]
     subprocess.run(cmd, check=True)
     return exe
 
 
 def run_hdif(exe, samples, horizon, dt, threads, iters):
-    out = subprocess.run([str(exe), "--solve", "--samples", str(samples), "--horizon", str(horizon),
-                          "--dt", str(dt), "--threads", str(threads), "--iters", str(iters),
-                          "--speed", str(V_MAX)], check=True, capture_output=True, text=True).stdout
+    out = subprocess.run(
+        [
+            str(exe),
+            "--solve",
+            "--samples",
+            str(samples),
+            "--horizon",
+            str(horizon),
+            "--dt",
+            str(dt),
+            "--threads",
+            str(threads),
+            "--iters",
+            str(iters),
+            "--speed",
+            str(V_MAX),
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
     fields = dict(kv.split("=") for kv in out.split())
     return float(fields["ms_per_solve_min"]), float(fields["ms_per_solve_median"])
 
@@ -111,7 +142,7 @@ class TorchProblem:
         seg = (v.unsqueeze(1) > self.speeds[1:-1]).sum(1)
         knot = self.speeds[seg]
         ws = ((v - knot) / (self.speeds[seg + 1] - knot)).clamp(0, 1)
-        base = ((c0.long() * self.rows + r0.long()) * self.ns + seg)
+        base = (c0.long() * self.rows + r0.long()) * self.ns + seg
         col = self.rows * self.ns
 
         def at(offset):
@@ -138,12 +169,20 @@ def run_pytorch(problem, samples, horizon, threads, iters):
 
     torch.set_num_threads(threads)
     torch.manual_seed(0)
-    ctrl = MPPI(problem.dynamics, problem.running_cost, 5,
-                noise_sigma=torch.diag(torch.tensor([SIGMA_V ** 2, SIGMA_DELTA ** 2])),
-                num_samples=samples, horizon=horizon, device="cpu",
-                terminal_state_cost=problem.terminal_cost, lambda_=TEMPERATURE,
-                u_min=torch.tensor([0.0, -DELTA_MAX]), u_max=torch.tensor([V_MAX, DELTA_MAX]),
-                u_init=torch.tensor([START_SPEED, 0.0]))
+    ctrl = MPPI(
+        problem.dynamics,
+        problem.running_cost,
+        5,
+        noise_sigma=torch.diag(torch.tensor([SIGMA_V**2, SIGMA_DELTA**2])),
+        num_samples=samples,
+        horizon=horizon,
+        device="cpu",
+        terminal_state_cost=problem.terminal_cost,
+        lambda_=TEMPERATURE,
+        u_min=torch.tensor([0.0, -DELTA_MAX]),
+        u_max=torch.tensor([V_MAX, DELTA_MAX]),
+        u_init=torch.tensor([START_SPEED, 0.0]),
+    )
     state = torch.tensor([0.0, 0.0, 0.0, START_SPEED, 0.0])
     times = []
     with torch.no_grad():
@@ -175,14 +214,18 @@ def main():
         map_dir.mkdir()
         subprocess.run([str(exe), "--dump-map", str(map_dir)], check=True)
         problem = TorchProblem(map_dir, args.dt)
-        print(f"problem: K={args.samples} T={args.horizon} dt={args.dt}, 600x600 cost volume at 0.02 m, "
-              f"4 speed layers, bicycle model with lag; torch {torch.__version__}, {os.cpu_count()} CPUs")
+        print(
+            f"problem: K={args.samples} T={args.horizon} dt={args.dt}, 600x600 cost volume at 0.02 m, "
+            f"4 speed layers, bicycle model with lag; torch {torch.__version__}, {os.cpu_count()} CPUs"
+        )
         for threads in args.threads:
             ours = run_hdif(exe, args.samples, args.horizon, args.dt, threads, args.iters)
             theirs = run_pytorch(problem, args.samples, args.horizon, threads, args.iters)
-            print(f"threads={threads}: hdif {ours[0]:.3f} ms ({ours[1]:.3f}), "
-                  f"pytorch_mppi {theirs[0]:.2f} ms ({theirs[1]:.2f}), "
-                  f"ratio pytorch_mppi/hdif = {theirs[0] / ours[0]:.1f}x (medians {theirs[1] / ours[1]:.1f}x)")
+            print(
+                f"threads={threads}: hdif {ours[0]:.3f} ms ({ours[1]:.3f}), "
+                f"pytorch_mppi {theirs[0]:.2f} ms ({theirs[1]:.2f}), "
+                f"ratio pytorch_mppi/hdif = {theirs[0] / ours[0]:.1f}x (medians {theirs[1] / ours[1]:.1f}x)"
+            )
     return 0
 
 

@@ -6,6 +6,7 @@ times `hdif.ros.conversions.pointcloud2_to_xyzrgb` and, as the reference every R
 `sensor_msgs.point_cloud2.read_points` (on a subset: it is a Python loop), and prints points/s and
 the ratio. Run inside the catkin environment: `source tools/env.sh; python3 bench/bench_pointcloud.py`.
 """
+
 import argparse
 import time
 
@@ -28,13 +29,15 @@ def best_of(fn, repeats):
 def padded_cloud(n, rng):
     """An Ouster-like layout: x y z pad intensity t reflectivity ring rgb, 48-byte points."""
     F = PointField
-    fields = [F(name="x", offset=0, datatype=F.FLOAT32, count=1),
-              F(name="y", offset=4, datatype=F.FLOAT32, count=1),
-              F(name="z", offset=8, datatype=F.FLOAT32, count=1),
-              F(name="intensity", offset=16, datatype=F.FLOAT32, count=1),
-              F(name="t", offset=20, datatype=F.UINT32, count=1),
-              F(name="ring", offset=26, datatype=F.UINT16, count=1),
-              F(name="rgb", offset=32, datatype=F.FLOAT32, count=1)]
+    fields = [
+        F(name="x", offset=0, datatype=F.FLOAT32, count=1),
+        F(name="y", offset=4, datatype=F.FLOAT32, count=1),
+        F(name="z", offset=8, datatype=F.FLOAT32, count=1),
+        F(name="intensity", offset=16, datatype=F.FLOAT32, count=1),
+        F(name="t", offset=20, datatype=F.UINT32, count=1),
+        F(name="ring", offset=26, datatype=F.UINT16, count=1),
+        F(name="rgb", offset=32, datatype=F.FLOAT32, count=1),
+    ]
     msg = xyzrgb_to_pointcloud2(np.zeros((0, 3), np.float32), None)
     msg.fields, msg.point_step, msg.width, msg.height = fields, 48, n, 1
     msg.row_step = 48 * n
@@ -46,8 +49,9 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--points", type=int, default=500_000)
     ap.add_argument("--repeats", type=int, default=20)
-    ap.add_argument("--reference-points", type=int, default=50_000,
-                    help="subset size for the (slow) read_points reference")
+    ap.add_argument(
+        "--reference-points", type=int, default=50_000, help="subset size for the (slow) read_points reference"
+    )
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     n = args.points
@@ -65,8 +69,10 @@ def main():
     print(f"cloud: {n} points, x y z rgb, 16-byte points")
     print(f"hdif pointcloud2_to_xyzrgb : {t_ours * 1e3:7.2f} ms  {ours_pps / 1e6:8.1f} M points/s")
     print(f"  padded 48-byte points    : {t_pad * 1e3:7.2f} ms  {pad_pps / 1e6:8.1f} M points/s")
-    print(f"sensor_msgs read_points    : {m / ref_pps * n / m * 1e3:7.0f} ms* {ref_pps / 1e6:8.2f} M points/s"
-          f"  (*extrapolated from {m} points)")
+    print(
+        f"sensor_msgs read_points    : {m / ref_pps * n / m * 1e3:7.0f} ms* {ref_pps / 1e6:8.2f} M points/s"
+        f"  (*extrapolated from {m} points)"
+    )
     print(f"speed-up vs read_points    : {ours_pps / ref_pps:.0f}x")
     print(f"target >= 20 M points/s    : {'met' if ours_pps >= 20e6 else 'NOT met'}")
 

@@ -45,8 +45,19 @@ def run(robot, seconds, lidar, speed, seed=0):
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     sim_s = sim.t - t0
     dist = np.hypot(*(np.array([sim.truth().x, sim.truth().y]) - world.course.route[0]))
-    return dict(sim_s=sim_s, wall=wall, cpu=cpu, scans=n_scans, points=n_pts, imu=n_imu,
-                tiles=world.tiles_generated - tiles0, interventions=safety.count, sim=sim, world=world, dist=dist)
+    return dict(
+        sim_s=sim_s,
+        wall=wall,
+        cpu=cpu,
+        scans=n_scans,
+        points=n_pts,
+        imu=n_imu,
+        tiles=world.tiles_generated - tiles0,
+        interventions=safety.count,
+        sim=sim,
+        world=world,
+        dist=dist,
+    )
 
 
 def main():
@@ -69,14 +80,20 @@ def main():
     scan_ms = (time.process_time() - c0) / n * 1e3
     print(f"bench_sim: {robot.name} on the Blue course at {a.speed:g} m/s, {a.seconds:g} simulated s")
     for name, r in (("lidar + IMU + odometry + dynamics + safety", full), ("same without lidar", nolidar)):
-        print(f"  {name:<44} {r['sim_s'] / r['cpu']:6.1f} x real time (CPU)   "
-              f"{r['sim_s'] / r['wall']:6.1f} x real time (wall)   tiles {r['tiles']}")
+        print(
+            f"  {name:<44} {r['sim_s'] / r['cpu']:6.1f} x real time (CPU)   "
+            f"{r['sim_s'] / r['wall']:6.1f} x real time (wall)   tiles {r['tiles']}"
+        )
     pts = full["points"] / max(full["scans"], 1)
-    print(f"  lidar: {full['scans']} scans, {pts:.0f} coloured points/scan, {full['points'] / full['sim_s']:.0f} points/s; "
-          f"one scan {scan_ms:.2f} ms CPU = {scan_ms * robot.lidar.rate_hz / 10:.1f} % of real time")
+    print(
+        f"  lidar: {full['scans']} scans, {pts:.0f} coloured points/scan, {full['points'] / full['sim_s']:.0f} points/s; "
+        f"one scan {scan_ms:.2f} ms CPU = {scan_ms * robot.lidar.rate_hz / 10:.1f} % of real time"
+    )
     print(f"  IMU {full['imu'] / full['sim_s']:.0f} Hz; interventions {full['interventions']}")
-    print(f"  offline generation with the lidar on: {full['sim_s'] / full['cpu']:.1f} x real time "
-          f"(target >= 10 on one core)")
+    print(
+        f"  offline generation with the lidar on: {full['sim_s'] / full['cpu']:.1f} x real time "
+        f"(target >= 10 on one core)"
+    )
 
 
 if __name__ == "__main__":

@@ -61,8 +61,10 @@ def main(argv=None):
     raw[:, 7] = 0
     speed = torch.rand(args.batch, generator=g) * 10
     cost = torch.rand(args.batch, generator=g)
-    print(f"torch {torch.__version__}, threads {torch.get_num_threads()}, batch {args.batch}, 8x64x64 patches, "
-          f"CPU bf16 native: {train.cpu_supports_bf16()}")
+    print(
+        f"torch {torch.__version__}, threads {torch.get_num_threads()}, batch {args.batch}, 8x64x64 patches, "
+        f"CPU bf16 native: {train.cpu_supports_bf16()}"
+    )
     print(f"load average before: {os.getloadavg()[0]:.2f}")
     gen = torch.Generator().manual_seed(0)
     t, c = [], []
@@ -72,7 +74,9 @@ def main(argv=None):
         t.append(time.perf_counter() - t0)
         c.append(time.process_time() - c0)
     print(f"{'':44s} {'samples/s':>10s} {'per CPU-s':>10s}")
-    print(f"{'input pipeline only (normalise + augment)':44s} {args.batch / min(t[1:]):10.0f} {args.batch / min(c[1:]):10.0f}")
+    print(
+        f"{'input pipeline only (normalise + augment)':44s} {args.batch / min(t[1:]):10.0f} {args.batch / min(c[1:]):10.0f}"
+    )
     for mtype in ("patch-fourier-vel", "dense-fourier-vel"):
         fp32 = run(mtype, args.batch, args.steps, False, raw, speed, cost)
         bf16 = run(mtype, args.batch, args.steps, True, raw, speed, cost)

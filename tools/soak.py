@@ -56,13 +56,32 @@ class Stack:
         self.procs: list[subprocess.Popen] = []
         self.model = str(ROOT / "models" / "dense_sim_atv")
         common = [f"robot:={args.robot}", f"resolution:={args.resolution}", "output:=log"]
-        self.demo_args = ["hdif", "demo.launch", "lockstep:=false", f"real_time_factor:={args.rtf}",
-                          f"course:={args.course}", f"max_time:={args.sim_minutes * 60 + 30}", f"model:={self.model}",
-                          "exit_when_done:=true", f"lethal_height:={args.lethal_height}", *common]
-        self.costmap_args = ["hdif", "costmap.launch", f"model:={self.model}", f"resolution:={args.resolution}",
-                             "output:=log"]
-        self.manager_args = ["hdif", "hdif.launch", "with_costmap:=false", f"lethal_height:={args.lethal_height}",
-                             *common]
+        self.demo_args = [
+            "hdif",
+            "demo.launch",
+            "lockstep:=false",
+            f"real_time_factor:={args.rtf}",
+            f"course:={args.course}",
+            f"max_time:={args.sim_minutes * 60 + 30}",
+            f"model:={self.model}",
+            "exit_when_done:=true",
+            f"lethal_height:={args.lethal_height}",
+            *common,
+        ]
+        self.costmap_args = [
+            "hdif",
+            "costmap.launch",
+            f"model:={self.model}",
+            f"resolution:={args.resolution}",
+            "output:=log",
+        ]
+        self.manager_args = [
+            "hdif",
+            "hdif.launch",
+            "with_costmap:=false",
+            f"lethal_height:={args.lethal_height}",
+            *common,
+        ]
 
     def spawn(self, cmd, name):
         out = open(self.logdir / f"{name}.log", "ab")
@@ -75,8 +94,10 @@ class Stack:
         self.spawn(["roslaunch", "--wait", *self.demo_args], "demo")
 
     def restart(self, which):
-        self.spawn(["roslaunch", *(self.costmap_args if which == "costmap_node" else self.manager_args)],
-                   f"restart_{which}_{len(self.procs)}")
+        self.spawn(
+            ["roslaunch", *(self.costmap_args if which == "costmap_node" else self.manager_args)],
+            f"restart_{which}_{len(self.procs)}",
+        )
 
     def stop(self):
         for p in reversed(self.procs):
@@ -95,6 +116,7 @@ class Stack:
 
 def node_pid(name: str):
     import rosgraph
+
     try:
         uri = rosgraph.Master("/soak").lookupNode(name)
         code, _, pid = xmlrpc.client.ServerProxy(uri).getPid("/soak")
@@ -122,6 +144,7 @@ class Recorder:
         from nav_msgs.msg import Odometry
 
         from hdif.ros.conversions import GridMapFast
+
         self.rospy = rospy
         self.lock = threading.Lock()
         self.cmds = []  # (ros t, v)
@@ -129,7 +152,7 @@ class Recorder:
         self.odom = []  # (ros t, speed) ground truth
         self.costmap_age = []  # (ros t, age) from the controller's diagnostics
         rospy.Subscriber("cmd_vel", Twist, self.on_cmd, queue_size=100)
-        rospy.Subscriber("hdif/costmap", GridMapFast, self.on_costmap, queue_size=2, buff_size=2 ** 26)
+        rospy.Subscriber("hdif/costmap", GridMapFast, self.on_costmap, queue_size=2, buff_size=2**26)
         rospy.Subscriber("hdif/ground_truth/odom", Odometry, self.on_truth, queue_size=100)
         rospy.Subscriber("/diagnostics", DiagnosticArray, self.on_diag, queue_size=20)
 
@@ -187,6 +210,7 @@ def run(args) -> dict:
     try:
         stack.start(port)
         import rospy
+
         deadline = time.monotonic() + 120
         while True:
             try:
@@ -200,6 +224,7 @@ def run(args) -> dict:
         log.disabled = False  # rospy's logging setup disables the loggers that existed before it
         rec = Recorder()
         from std_msgs.msg import Float64
+
         gap_pub = rospy.Publisher("hdif/sim/odom_gap", Float64, queue_size=1, latch=False)
         log.info("waiting for the first costmap and command")
         deadline = time.monotonic() + 300
@@ -275,6 +300,7 @@ def run(args) -> dict:
 
 def summarise(result, rec, t_start, t_end, args) -> dict:
     import numpy as np
+
     with rec.lock:
         cmds = [t for t, _ in rec.cmds if t_start <= t <= t_end]
         ages = [a for t, a in rec.costmap_age if t_start <= t <= t_end and np.isfinite(a)]
@@ -297,30 +323,39 @@ def summarise(result, rec, t_start, t_end, args) -> dict:
                 growth.append((max(r[1] for r in warm) - base) / base)
             if len(rows) >= 2 and rows[-1][3] > rows[0][3]:
                 cpu.append((rows[-1][2] - rows[0][2]) / (rows[-1][3] - rows[0][3]))
-        rss[n] = {"lives": len(lives), "rss_mib_last": rows[-1][1] if lives else None,
-                  "rss_growth_after_warmup_max": max(growth) if growth else None,
-                  "cpu_cores_mean": float(np.mean(cpu)) if cpu else None}
+        rss[n] = {
+            "lives": len(lives),
+            "rss_mib_last": rows[-1][1] if lives else None,
+            "rss_growth_after_warmup_max": max(growth) if growth else None,
+            "cpu_cores_mean": float(np.mean(cpu)) if cpu else None,
+        }
     stops = {f["kind"]: [] for f in faults}
     for f in faults:
         stops[f["kind"]].append(f["stop_after_s"])
     criteria = {
         "no crash": all(f["recovered_after_s"] is not None for f in faults),
         "stop within 0.5 s of costmap_node kills and odometry gaps": all(
-            s is not None and s <= STOP_WITHIN_S for f in faults if f["kind"] != "manager" for s in [f["stop_after_s"]]),
+            s is not None and s <= STOP_WITHIN_S for f in faults if f["kind"] != "manager" for s in [f["stop_after_s"]]
+        ),
         "vehicle slows after manager kills (sim_node command timeout)": all(
-            f["speed_1s_after"] < max(0.2, 0.7 * f["speed_at_fault"]) for f in faults if f["kind"] == "manager"),
-        "RSS growth <= 5 % after warm-up": all(v["rss_growth_after_warmup_max"] is None
-                                               or v["rss_growth_after_warmup_max"] <= RSS_GROWTH_MAX for v in rss.values()),
+            f["speed_1s_after"] < max(0.2, 0.7 * f["speed_at_fault"]) for f in faults if f["kind"] == "manager"
+        ),
+        "RSS growth <= 5 % after warm-up": all(
+            v["rss_growth_after_warmup_max"] is None or v["rss_growth_after_warmup_max"] <= RSS_GROWTH_MAX
+            for v in rss.values()
+        ),
     }
     return {
-        "simulated_s": t_end - t_start, "faults": len(faults),
+        "simulated_s": t_end - t_start,
+        "faults": len(faults),
         "stop_after_s": stops,
         "recovered_after_s": [f["recovered_after_s"] for f in faults],
         "command_gap_max_healthy_s": float(gaps[healthy].max()) if healthy.any() else None,
         "command_gap_p99_healthy_s": float(np.percentile(gaps[healthy], 99)) if healthy.any() else None,
         "costmap_age_median_s": float(np.median(ages)) if ages else None,
         "costmap_age_p99_s": float(np.percentile(ages, 99)) if ages else None,
-        "processes": rss, "criteria": criteria,
+        "processes": rss,
+        "criteria": criteria,
     }
 
 
@@ -332,9 +367,13 @@ def main(argv=None) -> int:
     p.add_argument("--rtf", type=float, default=0.5, help="real-time factor (a 2-core machine keeps up at 0.5)")
     p.add_argument("--resolution", type=float, default=0.05)
     p.add_argument("--lethal-height", type=float, default=0.5)
-    p.add_argument("--warmup", type=float, default=60.0, help="simulated s before the first fault and before RSS counts")
+    p.add_argument(
+        "--warmup", type=float, default=60.0, help="simulated s before the first fault and before RSS counts"
+    )
     p.add_argument("--fault-every", type=float, default=60.0, help="simulated s between faults")
-    p.add_argument("--down", type=float, default=5.0, help="simulated s a killed node stays down / odometry is withheld")
+    p.add_argument(
+        "--down", type=float, default=5.0, help="simulated s a killed node stays down / odometry is withheld"
+    )
     p.add_argument("--sample", type=float, default=5.0, help="wall s between RSS/CPU samples")
     p.add_argument("--recover-timeout", type=float, default=120.0, help="wall s to wait for a moving command")
     p.add_argument("--out", default="/tmp/hdif_soak")
@@ -352,8 +391,10 @@ def main(argv=None) -> int:
     s = result["summary"]
     print(json.dumps({k: v for k, v in s.items() if k != "processes"}, indent=1))
     for n, v in s["processes"].items():
-        print(f"{n:16s} lives {v['lives']}  RSS {v['rss_mib_last']} MiB  growth after warm-up "
-              f"{v['rss_growth_after_warmup_max']}  CPU {v['cpu_cores_mean']} cores")
+        print(
+            f"{n:16s} lives {v['lives']}  RSS {v['rss_mib_last']} MiB  growth after warm-up "
+            f"{v['rss_growth_after_warmup_max']}  CPU {v['cpu_cores_mean']} cores"
+        )
     return 0 if all(s["criteria"].values()) else 1
 
 

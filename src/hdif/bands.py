@@ -199,8 +199,15 @@ def plot_band_correlations(table: BandTable, path) -> None:
     for i in range(len(f_mins)):
         for j in range(len(f_maxs)):
             if math.isfinite(grid[i, j]):
-                ax.text(j, i, f"{grid[i, j]:.2f}", ha="center", va="center", fontsize=7,
-                        color="k" if grid[i, j] > 0.3 else "w")  # readable on viridis
+                ax.text(
+                    j,
+                    i,
+                    f"{grid[i, j]:.2f}",
+                    ha="center",
+                    va="center",
+                    fontsize=7,
+                    color="k" if grid[i, j] > 0.3 else "w",
+                )  # readable on viridis
     fig.colorbar(im, ax=ax)
     ax2 = fig.add_subplot(1, 2, 2)
     try:
@@ -309,8 +316,18 @@ def main(argv=None) -> int:
             t, a = read_imu_bag(args.bag, topic)
         else:
             t, a = read_imu_csv(args.imu_csv)
-        table = cost_bands(t, a, args.scores, args.out_png, args.out_csv, args.profile,
-                           _float_list(args.f_min), _float_list(args.f_max), args.hop, args.sort)
+        table = cost_bands(
+            t,
+            a,
+            args.scores,
+            args.out_png,
+            args.out_csv,
+            args.profile,
+            _float_list(args.f_min),
+            _float_list(args.f_max),
+            args.hop,
+            args.sort,
+        )
     except ValueError as err:
         print(f"hdif cost-bands: {err}", file=sys.stderr)
         return 2
@@ -318,6 +335,8 @@ def main(argv=None) -> int:
     print(f"{'f_min':>6} {'f_max':>6} {'r':>7} {'n':>5}")
     for r in sorted(table.rows, key=lambda r: -(r.r if math.isfinite(r.r) else -2))[:10]:
         print(f"{r.f_min:6g} {r.f_max:6g} {r.r:7.3f} {r.n_segments:5d}")
-    print(f"best band: {best.f_min:g}-{best.f_max:g} Hz, r = {best.r:.3f} over {best.n_segments} segments "
-          f"({table.n_segments_skipped} skipped); wrote {args.out_png}, {args.out_csv}")
+    print(
+        f"best band: {best.f_min:g}-{best.f_max:g} Hz, r = {best.r:.3f} over {best.n_segments} segments "
+        f"({table.n_segments_skipped} skipped); wrote {args.out_png}, {args.out_csv}"
+    )
     return 0

@@ -19,24 +19,45 @@ COMMANDS = {
     "cost-bands": ("hdif.bands", "correlate IMU frequency bands with roughness scores, pick a band"),
     "train": ("hdif.learning.train", "train a cost model (paper defaults; torchrun for DDP)"),
     "record-sim": ("hdif.ros.bag_writer", "drive the simulated proving ground and write a bag (no ROS master)"),
-    "costmap-check": ("hdif.experiments.costmap_eval", "the online costmap vs ground truth: class ranking, the speed table"),
+    "costmap-check": (
+        "hdif.experiments.costmap_eval",
+        "the online costmap vs ground truth: class ranking, the speed table",
+    ),
     "demo": ("hdif.experiments.demo", "the closed loop on the proving ground: HDIF vs the baseline (make demo)"),
     "sim": ("hdif.sim.run", "drive a course under a controller with the safety driver and score it"),
     "eval": ("hdif.learning.evaluate", "evaluate checkpoints on a data set: the paper's MSE table, models.csv, plots"),
-    "experiment": ("hdif.experiments.learning", "rerun a whole experiment: learning, transfer (hdif.experiments.learning); speed, "
-                                       "short-scale, large-scale, speed-aware, dense-vs-patch, weights, "
-                                       "transfer-loop, footprint, map-edge, tune (hdif.experiments.closed_loop, docs/results.md)"),
+    "experiment": (
+        "hdif.experiments.learning",
+        "rerun a whole experiment: learning, transfer (hdif.experiments.learning); speed, "
+        "short-scale, large-scale, speed-aware, dense-vs-patch, weights, "
+        "transfer-loop, footprint, map-edge, tune (hdif.experiments.closed_loop, docs/results.md)",
+    ),
 }
 
 # `hdif experiment NAME` for these runs closed-loop trials through ROS (hdif.experiments.closed_loop).
-CLOSED_LOOP = ("speed", "short-scale", "large-scale", "speed-aware", "dense-vs-patch", "weights", "transfer-loop",
-               "footprint", "map-edge", "tune")
+CLOSED_LOOP = (
+    "speed",
+    "short-scale",
+    "large-scale",
+    "speed-aware",
+    "dense-vs-patch",
+    "weights",
+    "transfer-loop",
+    "footprint",
+    "map-edge",
+    "tune",
+)
 
 
 def usage() -> str:
     width = max(len(n) for n in COMMANDS)
-    lines = ["usage: hdif COMMAND [options]   (hdif COMMAND --help for each)", "",
-             "Self-supervised traversability costmaps: offline tools.", "", "commands:"]
+    lines = [
+        "usage: hdif COMMAND [options]   (hdif COMMAND --help for each)",
+        "",
+        "Self-supervised traversability costmaps: offline tools.",
+        "",
+        "commands:",
+    ]
     lines += [f"  {n.ljust(width)}  {summary}" for n, (_, summary) in COMMANDS.items()]
     return "\n".join(lines)
 

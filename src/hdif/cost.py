@@ -482,7 +482,8 @@ def imu_windows(stamps, accel_z, query_times, profile: ImuCostProfile, sort: boo
         warnings.warn(
             f"imu_windows: the stream's rate ({stream.native_rate_hz:.4g} Hz) cannot resolve the band up to "
             f"{f_max} Hz; the part above {stream.native_rate_hz / 2:.4g} Hz is interpolation, not vibration",
-            UserWarning, stacklevel=2,
+            UserWarning,
+            stacklevel=2,
         )
     if profile.rate_hz is not None and stream.native_rate_hz > 1.1 * fs:
         accel = _lowpass_segments(stream, 0.45 * fs)
@@ -525,8 +526,9 @@ def imu_window_costs(
     return WindowCosts(q, bp, cost, ok, fs, stream.n_gaps, stream.n_dropped_nonfinite)
 
 
-def sample_aligned_windows(stamps, accel_z, profile: ImuCostProfile, stats=None, hop_s: float | None = None,
-                           sort: bool = False) -> WindowCosts:
+def sample_aligned_windows(
+    stamps, accel_z, profile: ImuCostProfile, stats=None, hop_s: float | None = None, sort: bool = False
+) -> WindowCosts:
     """Costs of windows ending every ``hop_s`` seconds (default: at every sample) over a whole stream."""
     stream = prepare_stream(stamps, accel_z, profile.gap_factor, sort=sort)
     if hop_s is None:
@@ -577,7 +579,9 @@ class StreamingImuCost:
         if self.buffer_s is None:
             self.buffer_s = 3.0 * self.profile.window_s
         if not self.buffer_s > self.profile.window_s:
-            raise ValueError(f"StreamingImuCost: buffer_s ({self.buffer_s}) must exceed the window ({self.profile.window_s} s)")
+            raise ValueError(
+                f"StreamingImuCost: buffer_s ({self.buffer_s}) must exceed the window ({self.profile.window_s} s)"
+            )
 
     def push(self, stamp: float, accel_z: float) -> None:
         stamp, accel_z = float(stamp), float(accel_z)

@@ -74,7 +74,7 @@ def normalize_patches(raw) -> torch.Tensor:
     rgb = (x[:, RGB] - mean) / std
     heights = (x[:, HEIGHTS].clamp(-HEIGHT_CLAMP_M, HEIGHT_CLAMP_M) + HEIGHT_CLAMP_M) / (2 * HEIGHT_CLAMP_M)
     # clamp() keeps NaN, so the NaN -> 0 replacement below sees every invalid cell.
-    unknown = x[:, UNKNOWN_CHANNEL:UNKNOWN_CHANNEL + 1]
+    unknown = x[:, UNKNOWN_CHANNEL : UNKNOWN_CHANNEL + 1]
     out = torch.cat([rgb, heights, unknown], dim=1)
     out = torch.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
     return out[0] if squeeze else out
@@ -146,7 +146,7 @@ class AugmentConfig:
 
 def _grayscale(rgb: torch.Tensor) -> torch.Tensor:
     # ITU-R 601 luma, the weights torchvision uses for rgb_to_grayscale.
-    return (0.299 * rgb[:, 0:1] + 0.587 * rgb[:, 1:2] + 0.114 * rgb[:, 2:3])
+    return 0.299 * rgb[:, 0:1] + 0.587 * rgb[:, 1:2] + 0.114 * rgb[:, 2:3]
 
 
 def _rgb_to_hsv(rgb: torch.Tensor):
@@ -222,7 +222,7 @@ def augment_batch(x: torch.Tensor, generator: torch.Generator, cfg: AugmentConfi
     std = x.new_tensor(IMAGENET_STD).view(1, 3, 1, 1)
     rgb01 = (x[:, RGB] * std + mean).clamp(0, 1)
     jittered = (color_jitter(rgb01, b, c, s, h) - mean) / std
-    known = (x[:, UNKNOWN_CHANNEL:UNKNOWN_CHANNEL + 1] < 0.5).to(x.dtype)
+    known = (x[:, UNKNOWN_CHANNEL : UNKNOWN_CHANNEL + 1] < 0.5).to(x.dtype)
     jittered = jittered * known
     rgb = torch.where(jitter.view(-1, 1, 1, 1), jittered, x[:, RGB])
     x = torch.cat([rgb, x[:, 3:]], dim=1)
@@ -248,6 +248,6 @@ def augment_batch(x: torch.Tensor, generator: torch.Generator, cfg: AugmentConfi
     )
     grid = F.affine_grid(theta, list(x.shape), align_corners=False)
     # Sample "known" (1 - unknown) so that zero padding outside the patch reads as unknown.
-    staged = torch.cat([x[:, :UNKNOWN_CHANNEL], 1.0 - x[:, UNKNOWN_CHANNEL:UNKNOWN_CHANNEL + 1]], dim=1)
+    staged = torch.cat([x[:, :UNKNOWN_CHANNEL], 1.0 - x[:, UNKNOWN_CHANNEL : UNKNOWN_CHANNEL + 1]], dim=1)
     warped = F.grid_sample(staged, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
-    return torch.cat([warped[:, :UNKNOWN_CHANNEL], 1.0 - warped[:, UNKNOWN_CHANNEL:UNKNOWN_CHANNEL + 1]], dim=1)
+    return torch.cat([warped[:, :UNKNOWN_CHANNEL], 1.0 - warped[:, UNKNOWN_CHANNEL : UNKNOWN_CHANNEL + 1]], dim=1)

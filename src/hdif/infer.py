@@ -53,9 +53,11 @@ def check_map_resolution(local: float, trained: float | None) -> None:
     """Raise ValueError, saying both values, unless the local map's cell size equals the training
     maps' (``trained`` None: not recorded, nothing to check)."""
     if trained is not None and not math.isclose(float(local), float(trained), rel_tol=1e-6, abs_tol=1e-9):
-        raise ValueError(f"local map resolution {float(local):g} m differs from the model's training map "
-                         f"resolution {float(trained):g} m; map at {float(trained):g} m or use a model trained on "
-                         f"{float(local):g} m maps")
+        raise ValueError(
+            f"local map resolution {float(local):g} m differs from the model's training map "
+            f"resolution {float(trained):g} m; map at {float(trained):g} m or use a model trained on "
+            f"{float(local):g} m maps"
+        )
 
 
 def bf16_supported(device: torch.device) -> bool:
@@ -116,11 +118,20 @@ class CostmapResult:
 class CostmapPredictor:
     """Predicts cost layers for a local map. Thread-compatible (one call at a time)."""
 
-    def __init__(self, model: torch.nn.Module, speeds: Sequence[float] = (3.0, 5.0, 7.0, 10.0),
-                 method: str = "dense", stride_m: float = 0.2, batch_size: int = 256,
-                 unknown_threshold: float = 0.5, unknown_cost: float = 0.5,
-                 autocast: bool | None = None, device: str | None = None,
-                 map_resolution: float | None = None, view_size: Sequence[float] | None = None):
+    def __init__(
+        self,
+        model: torch.nn.Module,
+        speeds: Sequence[float] = (3.0, 5.0, 7.0, 10.0),
+        method: str = "dense",
+        stride_m: float = 0.2,
+        batch_size: int = 256,
+        unknown_threshold: float = 0.5,
+        unknown_cost: float = 0.5,
+        autocast: bool | None = None,
+        device: str | None = None,
+        map_resolution: float | None = None,
+        view_size: Sequence[float] | None = None,
+    ):
         if method not in METHODS:
             raise ValueError(f"CostmapPredictor: method must be one of {METHODS}, got {method!r}")
         mtype = model.config["type"]
@@ -271,17 +282,23 @@ class CostmapPredictor:
         logits = np.empty((n, len(speeds)), np.float32)
         frac_unknown = np.empty(n, np.float32)
         for s in range(0, n, self.batch_size):
-            raw = extract_patches(layers, geometry, poses[s:s + self.batch_size], self.patch_size_m, self.patch_pixels)
-            frac_unknown[s:s + len(raw)] = raw[:, feat.UNKNOWN_CHANNEL].mean(axis=(1, 2))
+            raw = extract_patches(
+                layers, geometry, poses[s : s + self.batch_size], self.patch_size_m, self.patch_pixels
+            )
+            frac_unknown[s : s + len(raw)] = raw[:, feat.UNKNOWN_CHANNEL].mean(axis=(1, 2))
             x = feat.normalize_patches(torch.from_numpy(raw)).to(self.device)
-            logits[s:s + len(raw)] = self._image_and_speed_logits(x, speeds).cpu().numpy()
+            logits[s : s + len(raw)] = self._image_and_speed_logits(x, speeds).cpu().numpy()
         unknown_coarse = (frac_unknown > self.unknown_threshold).reshape(len(ri), len(ci))
         wr = interpolation_matrix(geometry.rows, ri)
         wc = interpolation_matrix(geometry.cols, ci)
         # Interpolate logits (not costs) so the sigmoid shape is kept between samples, then mask
         # every cell whose nearest query was mostly unknown.
-        near_r = np.clip(np.rint(np.interp(np.arange(geometry.rows), ri, np.arange(len(ri)))), 0, len(ri) - 1).astype(int)
-        near_c = np.clip(np.rint(np.interp(np.arange(geometry.cols), ci, np.arange(len(ci)))), 0, len(ci) - 1).astype(int)
+        near_r = np.clip(np.rint(np.interp(np.arange(geometry.rows), ri, np.arange(len(ri)))), 0, len(ri) - 1).astype(
+            int
+        )
+        near_c = np.clip(np.rint(np.interp(np.arange(geometry.cols), ci, np.arange(len(ci)))), 0, len(ci) - 1).astype(
+            int
+        )
         unknown = unknown_coarse[np.ix_(near_r, near_c)]
         costs = []
         for k in range(len(speeds)):
@@ -323,8 +340,12 @@ class CostmapPredictor:
         # Map offsets (dx, dy) from the centre -> grid_sample coordinates (x = col, y = row) of the
         # map with align_corners=False: gx = -2 dy / Ly, gy = -2 dx / Lx. Both are affine in (u, v):
         # per-axis terms in float64, one broadcast add each.
-        grid = _affine_grid((-2.0 / geometry.length_y) * s * u, (-2.0 / geometry.length_y) * c * v,
-                            (-2.0 / geometry.length_x) * c * u, (2.0 / geometry.length_x) * s * v)
+        grid = _affine_grid(
+            (-2.0 / geometry.length_y) * s * u,
+            (-2.0 / geometry.length_y) * c * v,
+            (-2.0 / geometry.length_x) * c * u,
+            (2.0 / geometry.length_x) * s * v,
+        )
 
         nv = raw.shape[0] - 1
         known_cell = raw[-1] < 0.5
@@ -340,8 +361,16 @@ class CostmapPredictor:
             src = torch.cat([torch.where(finite, raw[:-1], zero), finite.float()])
         acc = F.grid_sample(src.unsqueeze(0), grid, mode="bilinear", padding_mode="zeros", align_corners=False)[0]
         num, den = acc[:nv], acc[nv:]
-        known = F.grid_sample(src[None, nv:nv + 1] if src.shape[0] == nv + 1 else known_cell.float()[None, None],
-                              grid, mode="nearest", padding_mode="zeros", align_corners=False)[0] > 0.5
+        known = (
+            F.grid_sample(
+                src[None, nv : nv + 1] if src.shape[0] == nv + 1 else known_cell.float()[None, None],
+                grid,
+                mode="nearest",
+                padding_mode="zeros",
+                align_corners=False,
+            )[0]
+            > 0.5
+        )
         cont = torch.where(known & (den > 1e-6), num / den.clamp_min(1e-6), torch.full_like(num, float("nan")))
         x = feat.normalize_patches(torch.cat([cont, (~known).float()]).unsqueeze(0))
         if d > 1:
@@ -361,15 +390,20 @@ class CostmapPredictor:
         # unknown fraction), clamped at the border like the unrotated interpolation.
         sr, sc = m.stride * sy, m.stride * sx
         res = geometry.resolution
-        dx = 0.5 * geometry.length_x - (torch.arange(geometry.rows, dtype=torch.float64, device=self.device) + 0.5) * res
-        dy = 0.5 * geometry.length_y - (torch.arange(geometry.cols, dtype=torch.float64, device=self.device) + 0.5) * res
+        dx = (
+            0.5 * geometry.length_x - (torch.arange(geometry.rows, dtype=torch.float64, device=self.device) + 0.5) * res
+        )
+        dy = (
+            0.5 * geometry.length_y - (torch.arange(geometry.cols, dtype=torch.float64, device=self.device) + 0.5) * res
+        )
         c, s = math.cos(yaw), math.sin(yaw)
         # k = (Lx/2 - u) / Sr and l = (Ly/2 - v) / Sc, in align_corners=True coordinates.
         ay, ax = 2.0 / (sr * max(gh - 1, 1)), 2.0 / (sc * max(gw - 1, 1))
         lu, lv = self.view_extent(geometry)
         back = _affine_grid(ax * (0.5 * lv + s * dx) - 1.0, -ax * c * dy, ay * (0.5 * lu - c * dx) - 1.0, -ay * s * dy)
-        both = F.grid_sample(torch.stack([grid, unknown]).unsqueeze(0), back, mode="bilinear",
-                             padding_mode="border", align_corners=True)[0]
+        both = F.grid_sample(
+            torch.stack([grid, unknown]).unsqueeze(0), back, mode="bilinear", padding_mode="border", align_corners=True
+        )[0]
         logit, invalid = both[0], both[1] > self.unknown_threshold
         # The model keys its layers by (float32) speed, so evaluate each distinct speed once and
         # map the requested ones (the current speed often equals a configured one) back by index.

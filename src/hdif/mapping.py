@@ -360,8 +360,9 @@ class LocalMap:
         self.stats.clear()
 
 
-def far_view_config(base: LocalMapConfig, speed: float, horizon_s: float, behind_m: float = 2.0,
-                    margin_m: float = 1.0) -> tuple:
+def far_view_config(
+    base: LocalMapConfig, speed: float, horizon_s: float, behind_m: float = 2.0, margin_m: float = 1.0
+) -> tuple:
     """The far view's map and inference window: ``(config, (along, across))``.
 
     The map reaches ``speed * horizon_s`` (the planner's rollouts) plus ``margin_m`` ahead of the
@@ -379,8 +380,13 @@ def far_view_config(base: LocalMapConfig, speed: float, horizon_s: float, behind
     if want <= base.length_x:
         return base, (base.length_x, base.length_y)
     length = math.ceil(want / res - 1e-9) * res
-    cfg = LocalMapConfig(resolution=res, length_x=length, length_y=length, lookahead=0.5 * length - behind_m,
-                         max_height_above_base=base.max_height_above_base)
+    cfg = LocalMapConfig(
+        resolution=res,
+        length_x=length,
+        length_y=length,
+        lookahead=0.5 * length - behind_m,
+        max_height_above_base=base.max_height_above_base,
+    )
     return cfg, (length, min(base.length_y, length))
 
 
@@ -400,8 +406,9 @@ class AggregatedMap:
     the swath the patches are cut from).
     """
 
-    def __init__(self, resolution: float = 0.02, tile_cells: int = 256, max_height_above_base: float = 2.0,
-                 dtype=np.float32):
+    def __init__(
+        self, resolution: float = 0.02, tile_cells: int = 256, max_height_above_base: float = 2.0, dtype=np.float32
+    ):
         if not (math.isfinite(resolution) and resolution > 0):
             raise ValueError(f"AggregatedMap: resolution must be finite and > 0, got {resolution}")
         if int(tile_cells) < 1:

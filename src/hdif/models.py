@@ -83,8 +83,12 @@ def complete_config(config: dict) -> dict:
     cfg.update(copy.deepcopy({k: v for k, v in config.items() if k != "type"}))
     cfg.setdefault("channels", _default_channels(model_type))
     channels = cfg["channels"]
-    if (not isinstance(channels, list) or not channels or len(set(channels)) != len(channels)
-            or not all(isinstance(c, int) and 0 <= c < feat.NUM_CHANNELS for c in channels)):
+    if (
+        not isinstance(channels, list)
+        or not channels
+        or len(set(channels)) != len(channels)
+        or not all(isinstance(c, int) and 0 <= c < feat.NUM_CHANNELS for c in channels)
+    ):
         raise ModelConfigError(f"model config: channels must be distinct indices in 0..7, got {channels!r}")
     for key in ("embed", "mlp_hidden", "mlp_layers", "fourier_m", "downsample", "trunk_features", "patch_pixels"):
         if key in cfg and not (isinstance(cfg[key], int) and cfg[key] >= 1):
@@ -101,12 +105,20 @@ def complete_config(config: dict) -> dict:
             cfg["fourier_B"] = B[:, 0].tolist()
         if len(cfg["fourier_B"]) != cfg["fourier_m"]:
             raise ModelConfigError(
-                f"model config: fourier_B has {len(cfg['fourier_B'])} entries but fourier_m = {cfg['fourier_m']}")
+                f"model config: fourier_B has {len(cfg['fourier_B'])} entries but fourier_m = {cfg['fourier_m']}"
+            )
     if model_type in DENSE_TYPES:
         ch, st = cfg["trunk_channels"], cfg["trunk_strides"]
-        if len(ch) != len(st) or not ch or not all(isinstance(c, int) and c > 0 for c in ch) or not all(s in (1, 2) for s in st):
-            raise ModelConfigError(f"model config: trunk_channels/trunk_strides must be equal-length lists of "
-                                   f"positive ints / strides in (1, 2), got {ch!r} / {st!r}")
+        if (
+            len(ch) != len(st)
+            or not ch
+            or not all(isinstance(c, int) and c > 0 for c in ch)
+            or not all(s in (1, 2) for s in st)
+        ):
+            raise ModelConfigError(
+                f"model config: trunk_channels/trunk_strides must be equal-length lists of "
+                f"positive ints / strides in (1, 2), got {ch!r} / {st!r}"
+            )
         if cfg["patch_pixels"] % cfg["downsample"]:
             raise ModelConfigError("model config: patch_pixels must be divisible by downsample")
     return cfg
@@ -153,7 +165,9 @@ class _CostModel(nn.Module):
             raise ValueError(f"{self.config['type']}: expected normalised patches (N, 8, H, W), got {tuple(x.shape)}")
         speed = torch.as_tensor(speed)
         if speed.ndim != 1 or speed.shape[0] != x.shape[0]:
-            raise ValueError(f"{self.config['type']}: expected speed of shape ({x.shape[0]},), got {tuple(speed.shape)}")
+            raise ValueError(
+                f"{self.config['type']}: expected speed of shape ({x.shape[0]},), got {tuple(speed.shape)}"
+            )
         return speed
 
     def _select(self, x: torch.Tensor) -> torch.Tensor:
@@ -223,8 +237,11 @@ class DenseCostNet(_CostModel):
         layers: list[nn.Module] = []
         c_in = len(cfg["channels"])
         for c_out, stride in zip(cfg["trunk_channels"], cfg["trunk_strides"]):
-            layers += [nn.Conv2d(c_in, c_out, 3, stride=stride, padding=0, bias=False),
-                       nn.BatchNorm2d(c_out), nn.ReLU(inplace=True)]
+            layers += [
+                nn.Conv2d(c_in, c_out, 3, stride=stride, padding=0, bias=False),
+                nn.BatchNorm2d(c_out),
+                nn.ReLU(inplace=True),
+            ]
             c_in = c_out
         layers += [nn.Conv2d(c_in, cfg["trunk_features"], 1), nn.ReLU(inplace=True)]
         self.trunk = nn.Sequential(*layers)
@@ -321,14 +338,19 @@ class DenseCostNet(_CostModel):
         padded (1, 8, h, w) working-resolution map: cell (i, j) is the patch whose top-left working
         pixel is (stride*i, stride*j), i.e. centred ``stride*i`` pixels past the pad."""
         grid = self.dense_image_logit(x_work, autocast_dtype)[0, 0]
-        unknown = _box_mean(x_work[:, feat.UNKNOWN_CHANNEL:feat.UNKNOWN_CHANNEL + 1], self.work_pixels, self.stride)[0, 0]
+        unknown = _box_mean(x_work[:, feat.UNKNOWN_CHANNEL : feat.UNKNOWN_CHANNEL + 1], self.work_pixels, self.stride)[
+            0, 0
+        ]
         gh, gw = min(grid.shape[0], unknown.shape[0]), min(grid.shape[1], unknown.shape[1])
         return grid[:gh, :gw], unknown[:gh, :gw]
 
     def _to_work(self, raw_map: torch.Tensor, resolution: float):
         x = feat.normalize_patches(raw_map).unsqueeze(0)
         h, w = x.shape[-2:]
-        size = (max(1, round(h * resolution / self.work_resolution_m)), max(1, round(w * resolution / self.work_resolution_m)))
+        size = (
+            max(1, round(h * resolution / self.work_resolution_m)),
+            max(1, round(w * resolution / self.work_resolution_m)),
+        )
         if size != (h, w):
             x = F.adaptive_avg_pool2d(x, size)
         pad = self.work_pixels // 2
@@ -354,8 +376,15 @@ class DenseCostNet(_CostModel):
         return mat
 
     @torch.no_grad()
-    def costmap(self, raw_map, resolution: float, speeds, unknown_threshold: float = 0.5,
-                unknown_cost: float = 0.5, autocast_dtype: torch.dtype | None = None) -> DenseCostmap:
+    def costmap(
+        self,
+        raw_map,
+        resolution: float,
+        speeds,
+        unknown_threshold: float = 0.5,
+        unknown_cost: float = 0.5,
+        autocast_dtype: torch.dtype | None = None,
+    ) -> DenseCostmap:
         """Cost layers for a raw (8, H, W) map at ``resolution`` m/cell, one per speed in ``speeds``.
 
         The value at a cell is the model applied to the 2 x 2 m window centred on it, in the map's own
@@ -379,7 +408,9 @@ class DenseCostNet(_CostModel):
         unknown_full = ay @ unknown @ ax.T
         invalid = unknown_full > unknown_threshold
         costs = {}
-        for s, b in zip(torch.as_tensor(speeds, dtype=torch.float32).reshape(-1).tolist(), self.speed_logit(speeds).tolist()):
+        for s, b in zip(
+            torch.as_tensor(speeds, dtype=torch.float32).reshape(-1).tolist(), self.speed_logit(speeds).tolist()
+        ):
             costs[s] = torch.sigmoid(logit + b).masked_fill_(invalid, unknown_cost)
         return DenseCostmap(costs, unknown_full, logit, self.stride * sy)
 
@@ -399,7 +430,9 @@ class LinearRoughnessBaseline(_CostModel):
         self.use_rgb = cfg["type"] == "sigma-z-rgb-v"
         n = self.n_features + 1
         w = cfg.get("weights")
-        self.register_buffer("weights", torch.tensor(w, dtype=torch.float32) if w is not None else torch.full((n,), float("nan")))
+        self.register_buffer(
+            "weights", torch.tensor(w, dtype=torch.float32) if w is not None else torch.full((n,), float("nan"))
+        )
         if self.weights.shape != (n,):
             raise ModelConfigError(f"{cfg['type']}: weights must have {n} entries, got {tuple(self.weights.shape)}")
 
@@ -444,7 +477,9 @@ class LinearRoughnessBaseline(_CostModel):
         """Least-squares fit on precomputed :meth:`statistics` (N, F) (lets callers stream batches)."""
         X = torch.as_tensor(stats).double().cpu()
         if X.ndim != 2 or X.shape[1] != self.n_features:
-            raise ValueError(f"{self.config['type']}.fit: expected ({X.shape[0] if X.ndim else '?'}, {self.n_features}) statistics, got {tuple(X.shape)}")
+            raise ValueError(
+                f"{self.config['type']}.fit: expected ({X.shape[0] if X.ndim else '?'}, {self.n_features}) statistics, got {tuple(X.shape)}"
+            )
         X = torch.cat([X, torch.ones(X.shape[0], 1, dtype=X.dtype)], dim=1)
         y = torch.as_tensor(cost).double().cpu().view(-1, 1)
         if y.shape[0] != X.shape[0] or X.shape[0] == 0:

@@ -78,7 +78,9 @@ class _MapTable:
             raise ValueError(f"patches: layers missing {missing} (need {list(LAYERS)})")
         for k in LAYERS:
             if np.shape(layers[k]) != geometry.shape:
-                raise ValueError(f"patches: layer {k!r} has shape {np.shape(layers[k])}, geometry says {geometry.shape}")
+                raise ValueError(
+                    f"patches: layer {k!r} has shape {np.shape(layers[k])}, geometry says {geometry.shape}"
+                )
         n = geometry.rows * geometry.cols
         values = np.stack([np.asarray(layers[k], dtype=np.float32).reshape(n) for k in _CONTINUOUS], axis=1)
         unknown = np.asarray(layers["unknown"], dtype=np.float32).reshape(n) >= 0.5
@@ -89,7 +91,9 @@ class _MapTable:
         values = np.where(finite, values, np.float32(0.0))
         valid = finite.astype(np.float32) if self.per_channel else (~unknown).astype(np.float32)[:, None]
         # A final sentinel row stands for every out-of-map cell: no value, unknown.
-        self.table = np.concatenate([np.hstack([values, valid]), np.zeros((1, values.shape[1] + valid.shape[1]), np.float32)])
+        self.table = np.concatenate(
+            [np.hstack([values, valid]), np.zeros((1, values.shape[1] + valid.shape[1]), np.float32)]
+        )
         self.unknown = np.concatenate([unknown, [True]])
         self.outside = n
         self.geometry = geometry
@@ -203,7 +207,9 @@ def extract_patches_from_aggregated(
     margin = size_m / math.sqrt(2.0) + 2 * res
     limit = max_window_cells * res - 2 * margin
     if limit <= 0:
-        raise ValueError(f"extract_patches_from_aggregated: max_window_cells {max_window_cells} too small for {size_m} m patches")
+        raise ValueError(
+            f"extract_patches_from_aggregated: max_window_cells {max_window_cells} too small for {size_m} m patches"
+        )
     out = np.empty((len(poses), len(LAYERS), int(pixels), int(pixels)), np.float32)
     start = 0
     while start < len(poses):
@@ -274,8 +280,12 @@ def extract_patches_torch(
     u, v = patch_pixel_offsets(size_m, pixels)
     du = torch.from_numpy((u / g.resolution).astype(np.float32)).to(dev)
     dv = torch.from_numpy((v / g.resolution).astype(np.float32)).to(dev)
-    fr0 = torch.from_numpy(((g.center_x + 0.5 * g.length_x - poses[:, 0]) / g.resolution - 0.5).astype(np.float32)).to(dev)
-    fc0 = torch.from_numpy(((g.center_y + 0.5 * g.length_y - poses[:, 1]) / g.resolution - 0.5).astype(np.float32)).to(dev)
+    fr0 = torch.from_numpy(((g.center_x + 0.5 * g.length_x - poses[:, 0]) / g.resolution - 0.5).astype(np.float32)).to(
+        dev
+    )
+    fc0 = torch.from_numpy(((g.center_y + 0.5 * g.length_y - poses[:, 1]) / g.resolution - 0.5).astype(np.float32)).to(
+        dev
+    )
     c = torch.from_numpy(np.cos(poses[:, 2]).astype(np.float32)).to(dev)[:, None, None]
     s = torch.from_numpy(np.sin(poses[:, 2]).astype(np.float32)).to(dev)[:, None, None]
     fr = fr0[:, None, None] - (c * du - s * dv)  # world x grows -> row decreases
@@ -284,8 +294,9 @@ def extract_patches_torch(
     # align_corners=False: normalised -1 and 1 are the outer edges, so centre-based index i maps
     # to (i + 0.5) * 2 / size - 1.
     grid = torch.stack([(fc + 0.5) * (2.0 / g.cols) - 1.0, (fr + 0.5) * (2.0 / g.rows) - 1.0], dim=-1)
-    acc = F.grid_sample(img, grid.reshape(1, k * pixels, pixels, 2), mode="bilinear", padding_mode="zeros",
-                        align_corners=False)
+    acc = F.grid_sample(
+        img, grid.reshape(1, k * pixels, pixels, 2), mode="bilinear", padding_mode="zeros", align_corners=False
+    )
     acc = acc[0].reshape(img.shape[1], k, pixels, pixels).permute(1, 0, 2, 3)
     vals = acc[:, :nv] / acc[:, nv:]  # 0/0 -> NaN where no neighbour holds a value
 

@@ -93,8 +93,9 @@ class FillConfig:
         return max(1, int(round(self.radius / resolution)))
 
 
-def fill_region(geometry, pose, from_m: float = -math.inf, view: Sequence[float] | None = None,
-                margin_m: float = 1.0) -> np.ndarray | None:
+def fill_region(
+    geometry, pose, from_m: float = -math.inf, view: Sequence[float] | None = None, margin_m: float = 1.0
+) -> np.ndarray | None:
     """(rows, cols) bool: the cells worth filling for a map on ``geometry`` seen from ``pose`` (x,
     y, yaw): at least ``from_m`` ahead of the robot along its heading and, with ``view`` = (along,
     across), inside the heading-aligned rectangle the model is run on (centred on the map centre,
@@ -115,16 +116,27 @@ def fill_region(geometry, pose, from_m: float = -math.inf, view: Sequence[float]
     return region
 
 
-def apply_fill(layers: dict[str, np.ndarray], counts: np.ndarray, config: FillConfig, geometry, pose,
-               view: Sequence[float] | None = None) -> dict[str, np.ndarray]:
+def apply_fill(
+    layers: dict[str, np.ndarray],
+    counts: np.ndarray,
+    config: FillConfig,
+    geometry,
+    pose,
+    view: Sequence[float] | None = None,
+) -> dict[str, np.ndarray]:
     """:func:`fill_sparse` as ``config`` says, for a map on ``geometry`` seen from ``pose``, only
     where the model will look (``view``, see :func:`fill_region`)."""
     region = fill_region(geometry, pose, config.from_m, view)
     return fill_sparse(layers, counts, config.cells(geometry.resolution), config.min_confidence, region)
 
 
-def fill_sparse(layers: dict[str, np.ndarray], counts: np.ndarray, k: int,
-                min_confidence: float = 0.05, eligible: np.ndarray | None = None) -> dict[str, np.ndarray]:
+def fill_sparse(
+    layers: dict[str, np.ndarray],
+    counts: np.ndarray,
+    k: int,
+    min_confidence: float = 0.05,
+    eligible: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
     """The map layers with empty cells filled from observed neighbours within ``k`` cells, plus
     ``confidence`` (module doc). ``counts``: points per cell (0 = unobserved); ``eligible``
     (bool, optional): only these cells may be filled. ``k`` = 0 returns the layers unchanged plus
@@ -152,8 +164,10 @@ def fill_sparse(layers: dict[str, np.ndarray], counts: np.ndarray, k: int,
         return out
     # The crop: every target cell's whole neighbourhood is inside it (or beyond the map, zero in both).
     rows, cols = np.flatnonzero(target.any(axis=1)), np.flatnonzero(target.any(axis=0))
-    crop = (slice(max(rows[0] - k, 0), min(rows[-1] + k + 1, shape[0])),
-            slice(max(cols[0] - k, 0), min(cols[-1] + k + 1, shape[1])))
+    crop = (
+        slice(max(rows[0] - k, 0), min(rows[-1] + k + 1, shape[0])),
+        slice(max(cols[0] - k, 0), min(cols[-1] + k + 1, shape[1])),
+    )
     cnt, obs = counts[crop], observed[crop]
     support = box_sum(obs.astype(np.float64), k) / float((2 * k + 1) ** 2)
     fill = target[crop] & (support >= min_confidence)

@@ -25,8 +25,9 @@ class Stamp(enum.Enum):
 
 
 class StampFilter:
-    def __init__(self, tolerance_s: float = 0.5, confirm: int = 3, window_s: float = 2.0,
-                 forward_jump_s: float = math.inf):
+    def __init__(
+        self, tolerance_s: float = 0.5, confirm: int = 3, window_s: float = 2.0, forward_jump_s: float = math.inf
+    ):
         if not (tolerance_s >= 0 and math.isfinite(tolerance_s)):
             raise ValueError(f"stamp filter: tolerance must be finite and >= 0, got {tolerance_s}")
         if int(confirm) != confirm or confirm < 1:

@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """rostest node for costmap_bag_replay.test: every output of costmap_node is published while a
 simulator bag replays, in sim time, with the layers and frames the contract names."""
+
 import threading
 import time
 import unittest
@@ -22,6 +23,7 @@ class BagReplayCheck(unittest.TestCase):
             def cb(m):
                 with lock:
                     got.setdefault(name, []).append(m)
+
             return cb
 
         rospy.Subscriber("hdif/costmap", GridMapFast, keep("costmap"))
@@ -41,8 +43,9 @@ class BagReplayCheck(unittest.TestCase):
             same = [m for m in got["local_map"] if m.info.header.stamp == cm.stamp]
             lm = gridmap_to_arrays(same[-1] if same else got["local_map"][-1])
             grid = got["grid"][-1]
-        self.assertEqual(list(cm.layers), ["cost", "cost_v3.0", "cost_v5.0", "cost_v7.0", "cost_v10.0", "unknown",
-                                           "confidence"])
+        self.assertEqual(
+            list(cm.layers), ["cost", "cost_v3.0", "cost_v5.0", "cost_v7.0", "cost_v10.0", "unknown", "confidence"]
+        )
         self.assertEqual(cm.frame_id, "odom")
         self.assertTrue(same, "no local map with the costmap's stamp")
         self.assertEqual(cm.geometry, lm.geometry)

@@ -2,6 +2,7 @@
 """rostest helper node: records a short simulator bag and a small model at test time (nothing is
 committed), starts costmap_node on them in sim time, and replays the bag in a loop with --clock.
 Ends its children on shutdown. Used by costmap_bag_replay.test."""
+
 import os
 import shutil
 import subprocess
@@ -21,12 +22,24 @@ def main():
     tmp = tempfile.mkdtemp(prefix="hdif_replay_")
     bag = os.path.join(tmp, "sim.bag")
     seconds = float(rospy.get_param("~seconds", 8.0))
-    record(bag, course=rospy.get_param("~course", "grass_patch"), controller="pure_pursuit",
-           duration_s=seconds, progress=False)
+    record(
+        bag,
+        course=rospy.get_param("~course", "grass_patch"),
+        controller="pure_pursuit",
+        duration_s=seconds,
+        progress=False,
+    )
     model = os.path.join(tmp, "dense")
     save_checkpoint(model, build_model({"type": "dense-fourier-vel"}))
-    rospy.set_param("/costmap_node", dict(model=model, rate=5.0, speeds=[3.0, 5.0, 7.0, 10.0],
-                                          map=dict(resolution=0.05, length_x=8.0, length_y=8.0, lookahead=2.0)))
+    rospy.set_param(
+        "/costmap_node",
+        dict(
+            model=model,
+            rate=5.0,
+            speeds=[3.0, 5.0, 7.0, 10.0],
+            map=dict(resolution=0.05, length_x=8.0, length_y=8.0, lookahead=2.0),
+        ),
+    )
     exe = roslib.packages.find_node("hdif", "costmap_node")[0]
     children = [subprocess.Popen([exe, "__name:=costmap_node"])]
     children.append(subprocess.Popen(["rosbag", "play", "--clock", "-q", "-l", "--delay=3", bag]))

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
 """rostest node for colorize_bad_input.test."""
+
 import threading
 import time
 import unittest
@@ -27,18 +28,20 @@ class ColorizeBadInput(unittest.TestCase):
         self.pub_info = rospy.Publisher("cam_a/camera_info", CameraInfo, queue_size=5)
         self.static = tf2_ros.StaticTransformBroadcaster()
         trs = []
-        for parent, child, q in (("odom", "lidar", (0.0, 0.0, 0.0, 1.0)),
-                                 ("lidar", "cam_a_optical", (-0.5, 0.5, -0.5, 0.5))):  # z along the lidar's x
+        for parent, child, q in (
+            ("odom", "lidar", (0.0, 0.0, 0.0, 1.0)),
+            ("lidar", "cam_a_optical", (-0.5, 0.5, -0.5, 0.5)),
+        ):  # z along the lidar's x
             tr = TransformStamped()
             tr.header.stamp = rospy.Time.now()
             tr.header.frame_id, tr.child_frame_id = parent, child
-            (tr.transform.rotation.x, tr.transform.rotation.y, tr.transform.rotation.z,
-             tr.transform.rotation.w) = q
+            (tr.transform.rotation.x, tr.transform.rotation.y, tr.transform.rotation.z, tr.transform.rotation.w) = q
             trs.append(tr)
         self.static.sendTransform(trs)
         deadline = time.time() + 20
-        while time.time() < deadline and (self.pub_cloud.get_num_connections() == 0
-                                          or self.pub_img.get_num_connections() == 0):
+        while time.time() < deadline and (
+            self.pub_cloud.get_num_connections() == 0 or self.pub_img.get_num_connections() == 0
+        ):
             time.sleep(0.1)
         time.sleep(0.5)
 
@@ -112,8 +115,15 @@ class ColorizeBadInput(unittest.TestCase):
         self.assertEqual(d[0], DiagnosticStatus.WARN)
 
         # A malformed cloud (no z): rejected with the reason.
-        bad = PointCloud2(height=1, width=1, point_step=8, row_step=8, is_bigendian=False, data=bytes(8),
-                          fields=[PointField("x", 0, PointField.FLOAT32, 1), PointField("y", 4, PointField.FLOAT32, 1)])
+        bad = PointCloud2(
+            height=1,
+            width=1,
+            point_step=8,
+            row_step=8,
+            is_bigendian=False,
+            data=bytes(8),
+            fields=[PointField("x", 0, PointField.FLOAT32, 1), PointField("y", 4, PointField.FLOAT32, 1)],
+        )
         bad.header.stamp, bad.header.frame_id = rospy.Time.now(), "lidar"
         self.pub_cloud.publish(bad)
         self.wait_diag("clouds rejected (malformed)", lambda v: int(v) >= 1)

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
 """rostest node for colorize_sim.test: colourised clouds against the simulator's ground truth."""
+
 import threading
 import time
 import unittest
@@ -12,8 +13,12 @@ from sensor_msgs.msg import PointCloud2
 
 from hdif.ros.conversions import pointcloud2_to_xyzrgb, rgb_valid_mask
 
-TOPICS = {"truth": "hdif/ground_truth/points", "occl": "points", "plain": "points_no_occlusion",
-          "drop": "points_dropped"}
+TOPICS = {
+    "truth": "hdif/ground_truth/points",
+    "occl": "points",
+    "plain": "points_no_occlusion",
+    "drop": "points_dropped",
+}
 CLOUDS = 6
 WARM_UP = 10  # the first second: subscriptions still connecting
 TOLERANCE = 40  # per channel: texture varies inside a pixel's footprint
@@ -29,6 +34,7 @@ class ColorizeCheck(unittest.TestCase):
             def cb(m):
                 with lock:
                     by_stamp.setdefault(m.header.stamp.to_nsec(), {})[name] = m
+
             return cb
 
         def on_diag(m):
@@ -57,17 +63,27 @@ class ColorizeCheck(unittest.TestCase):
         # A cloud whose image came too late for one colouriser (a loaded machine) is published
         # uncoloured by it (counted as stale in its diagnostics): such sets are not comparable.
         usable = [c for c in clouds if all(rgb_valid_mask(c[k]).any() for k in ("occl", "plain")) and c["drop"].width]
-        self.assertGreaterEqual(len(usable), 0.7 * len(clouds), f"{len(clouds) - len(usable)} of {len(clouds)} sets stale")
+        self.assertGreaterEqual(
+            len(usable), 0.7 * len(clouds), f"{len(clouds) - len(usable)} of {len(clouds)} sets stale"
+        )
         for c in usable:
             xyz_t, rgb_t = pointcloud2_to_xyzrgb(c["truth"])
             xyz_o, rgb_o = pointcloud2_to_xyzrgb(c["occl"])
             xyz_p, rgb_p = pointcloud2_to_xyzrgb(c["plain"])
-            self.assertTrue(np.array_equal(xyz_t, xyz_o) and np.array_equal(xyz_t, xyz_p),
-                            "out_of_view nan keeps every point in order")
+            self.assertTrue(
+                np.array_equal(xyz_t, xyz_o) and np.array_equal(xyz_t, xyz_p),
+                "out_of_view nan keeps every point in order",
+            )
             shown, painted, plain = rgb_valid_mask(c["truth"]), rgb_valid_mask(c["occl"]), rgb_valid_mask(c["plain"])
             self.assertEqual(c["drop"].width, int(painted.sum()), "out_of_view drop keeps the coloured points only")
-            rospy.loginfo("colorize_check: stamp %d: %d points, %d shown, %d painted, %d painted without occlusion",
-                          c["truth"].header.stamp.to_nsec(), len(xyz_t), shown.sum(), painted.sum(), plain.sum())
+            rospy.loginfo(
+                "colorize_check: stamp %d: %d points, %d shown, %d painted, %d painted without occlusion",
+                c["truth"].header.stamp.to_nsec(),
+                len(xyz_t),
+                shown.sum(),
+                painted.sum(),
+                plain.sum(),
+            )
             err = np.abs(rgb_o.astype(int) - rgb_t.astype(int)).max(axis=1)
             err_p = np.abs(rgb_p.astype(int) - rgb_t.astype(int)).max(axis=1)
             hidden = plain & ~shown  # in the image, but behind something the camera shows

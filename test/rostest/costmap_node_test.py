@@ -5,6 +5,7 @@ It writes a small dense model checkpoint (and a corrupt copy) to a temporary fol
 costmap_node itself (the model must exist before the node starts), feeds synthetic clouds, odometry
 and tf, and reads the node's outputs and /diagnostics.
 """
+
 import os
 import shutil
 import subprocess
@@ -65,9 +66,17 @@ class Harness:
         with self.lock:
             self.costmaps.clear(), self.maps.clear(), self.grids.clear()
             self.diag = None
-        rospy.set_param(f"/{NODE}", dict(rate=20.0, method="dense", speeds=[2.0, 6.0], max_points=20000,
-                                         map=dict(resolution=0.05, length_x=6.0, length_y=6.0, lookahead=2.0),
-                                         **params))
+        rospy.set_param(
+            f"/{NODE}",
+            dict(
+                rate=20.0,
+                method="dense",
+                speeds=[2.0, 6.0],
+                max_points=20000,
+                map=dict(resolution=0.05, length_x=6.0, length_y=6.0, lookahead=2.0),
+                **params,
+            ),
+        )
         # catkin's devel/install relay first (it runs the venv interpreter), as roslaunch does.
         exe = roslib.packages.find_node("hdif", "costmap_node")[0]
         self.proc = subprocess.Popen([exe, f"__name:={NODE}"])
@@ -92,8 +101,12 @@ class Harness:
         o.pose.pose.position.x, o.pose.pose.position.y = x, y
         o.pose.pose.orientation.z, o.pose.pose.orientation.w = np.sin(yaw / 2), np.cos(yaw / 2)
         if q is not None:
-            (o.pose.pose.orientation.x, o.pose.pose.orientation.y, o.pose.pose.orientation.z,
-             o.pose.pose.orientation.w) = q
+            (
+                o.pose.pose.orientation.x,
+                o.pose.pose.orientation.y,
+                o.pose.pose.orientation.z,
+                o.pose.pose.orientation.w,
+            ) = q
         o.twist.twist.linear.x = speed
         self.pub_odom.publish(o)
         if not send_tf:
@@ -107,7 +120,9 @@ class Harness:
 
     def cloud(self, t, n=3000, frame="lidar", nan=0, seed=0, colourless=0):
         rng = np.random.default_rng(seed)
-        xyz = np.column_stack([rng.uniform(0, 5, n), rng.uniform(-3, 3, n), rng.normal(-1.5, 0.02, n)]).astype(np.float32)
+        xyz = np.column_stack([rng.uniform(0, 5, n), rng.uniform(-3, 3, n), rng.normal(-1.5, 0.02, n)]).astype(
+            np.float32
+        )
         if nan:
             xyz[:nan, 0] = np.nan
         rgb = rng.integers(0, 255, (n, 3), dtype=np.uint8)
@@ -157,6 +172,7 @@ class CostmapNodeTest(unittest.TestCase):
             f.write(blob[: len(blob) // 2])
         # A sidecar with an integer where a list is expected (it used to escape as TypeError).
         import json
+
         cls.wrong_type = os.path.join(cls.tmp, "wrong_type")
         shutil.copy(cls.model + ".safetensors", cls.wrong_type + ".safetensors")
         with open(cls.model + ".json") as f:
@@ -188,8 +204,10 @@ class CostmapNodeTest(unittest.TestCase):
         self.assertEqual(data.geometry.rows, 120)
         self.assertTrue(np.all((data["cost"] >= 0) & (data["cost"] <= 1)))
         self.assertLessEqual(newest, t)
-        self.assertEqual(set(gridmap_to_arrays(h.maps[-1]).layers),
-                         {"r", "g", "b", "height_min", "height_max", "height_mean", "height_std", "unknown"})
+        self.assertEqual(
+            set(gridmap_to_arrays(h.maps[-1]).layers),
+            {"r", "g", "b", "height_min", "height_max", "height_mean", "height_std", "unknown"},
+        )
         level, _, _ = h.wait_diag("costmaps published", lambda v: v is not None and int(v) > 0)
         self.assertEqual(level, DiagnosticStatus.OK)
 
@@ -258,8 +276,9 @@ class CostmapNodeTest(unittest.TestCase):
         """far_view lengthens the map to speed x horizon (+ 1 m) ahead; fill_radius fills sparse
         cells, and both maps carry a confidence layer in [0, 1] (1 on observed cells)."""
         h = self.h
-        h.start(model=self.model, far_view=True, far_view_speed=2.0, far_view_horizon=3.0, fill_radius=0.15,
-                fill_from=1.0)
+        h.start(
+            model=self.model, far_view=True, far_view_speed=2.0, far_view_horizon=3.0, fill_radius=0.15, fill_from=1.0
+        )
         h.drive(300.0, 1.0)
         time.sleep(1.0)
         with h.lock:

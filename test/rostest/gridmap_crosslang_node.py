@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
 """rostest node: rospy and roscpp read the same GridMap cell for cell (see gridmap_crosslang.test)."""
+
 import threading
 import unittest
 
@@ -15,8 +16,10 @@ class CrossLanguageGridMap(unittest.TestCase):
     def test_nodelet_agrees_cell_for_cell(self):
         rng = np.random.default_rng(3)
         geom = GridGeometry(0.25, 7, 5, 3.5, -1.25)  # odd, non-square, off-origin
-        logical = {"elevation": rng.normal(size=(7, 5)).astype(np.float32),
-                   "cost": rng.uniform(size=(7, 5)).astype(np.float32)}
+        logical = {
+            "elevation": rng.normal(size=(7, 5)).astype(np.float32),
+            "cost": rng.uniform(size=(7, 5)).astype(np.float32),
+        }
         logical["cost"][2, 3] = np.nan
         outer, inner = 4, 2
         storage = {k: np.roll(v, shift=(outer, inner), axis=(0, 1)) for k, v in logical.items()}

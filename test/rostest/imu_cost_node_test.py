@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
 """rostest node for imu_cost.test."""
+
 import threading
 import time
 import unittest
@@ -61,7 +62,7 @@ class ImuCostNodeTest(unittest.TestCase):
         last = got[-1]
         end = last.header.stamp.to_sec()
         k = int(np.argmin(np.abs(t - end)))
-        window = a[k - int(FS) + 1:k + 1]
+        window = a[k - int(FS) + 1 : k + 1]
         expected = float(bandpower(window, FS, 1.0, 30.0))
         self.assertAlmostEqual(last.bandpower, expected, delta=1e-3 * expected)
         self.assertAlmostEqual(last.cost, min(1.0, expected / 2.0), delta=1e-3)

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
 """rostest node for lockstep_loop.test."""
+
 import struct
 import threading
 import time
@@ -25,6 +26,7 @@ class LockStep(unittest.TestCase):
         def on_odom(m):
             with lock:
                 odom.append((m.header.stamp.to_sec(), m.pose.pose.position.x, m.pose.pose.position.y))
+
         rospy.Subscriber("odom", Odometry, on_odom, queue_size=100)
         deadline = time.monotonic() + 170.0
         while time.monotonic() < deadline and not rospy.is_shutdown():
@@ -46,8 +48,9 @@ class LockStep(unittest.TestCase):
         got = set(round(f, 3) for f in fused)
         missing = [c for c in paced if round(c, 3) not in got]
         self.assertGreater(len(paced), 40)
-        self.assertLessEqual(len(missing), 1, f"{len(missing)} of {len(paced)} paced clouds got no fused costmap: "
-                                              f"{missing[:5]}")
+        self.assertLessEqual(
+            len(missing), 1, f"{len(missing)} of {len(paced)} paced clouds got no fused costmap: {missing[:5]}"
+        )
         self.assertEqual(fused, sorted(fused), "fused costmaps out of order")
 
 

@@ -4,6 +4,7 @@ command and a diagnostic that names it, and good input afterwards drives again. 
 with wrong sizes, one without learned layers, all-NaN cost layers, NaN odometry and a goal in a
 frame tf does not know; a circular-buffer GridMap (non-zero start index) read correctly; an
 external OccupancyGrid fused, and a malformed one ignored with a note."""
+
 import os
 import sys
 import time
@@ -42,8 +43,10 @@ class BadInput(unittest.TestCase):
         self.goal_pub.publish(goal)
 
     def assert_drives(self, since, what):
-        self.assertTrue(wait_for(lambda: self.rec.driving_since(since, 0.5), 10.0),
-                        f"not driving {what}; last diagnostic {self.rec.last_diag()}")
+        self.assertTrue(
+            wait_for(lambda: self.rec.driving_since(since, 0.5), 10.0),
+            f"not driving {what}; last diagnostic {self.rec.last_diag()}",
+        )
 
     def assert_stops_and_says(self, since, needle, what):
         stop = wait_for(lambda: self.rec.first_stop_since(since), 3.0)
@@ -62,8 +65,9 @@ class BadInput(unittest.TestCase):
         t_bad = max(t_bad, t0)
         self.assert_stops_and_says(t_bad, needle, f"costmap '{mode}'")
         time.sleep(0.3)
-        self.assertTrue(all(c[1] == 0.0 for c in self.rec.cmds_since(t_bad + MAX_STOP_DELAY)),
-                        f"moved on a '{mode}' costmap")
+        self.assertTrue(
+            all(c[1] == 0.0 for c in self.rec.cmds_since(t_bad + MAX_STOP_DELAY)), f"moved on a '{mode}' costmap"
+        )
         t_ok = time.monotonic()
         self.costmap.set_mode("ok")
         self.assert_drives(t_ok, f"after the '{mode}' costmap")
@@ -72,7 +76,7 @@ class BadInput(unittest.TestCase):
         rec = self.rec
         self.assert_drives(0, "at the start")
 
-        self.bad_costmap("wrong_size", "values")          # a layer shorter than its dims
+        self.bad_costmap("wrong_size", "values")  # a layer shorter than its dims
         self.bad_costmap("missing", "no learned cost layer")
         self.bad_costmap("nan", "no finite cell")
 
@@ -175,8 +179,10 @@ class BadInput(unittest.TestCase):
         self.assertTrue(recent and max(recent) < 0.5, f"still commanding {max(recent or [0]):.2f} m/s at the wall")
         d = rec.last_diag()
         self.assertGreater(int(d[3].get("learned cells infinite (lethal)", "0")), 0, d)
-        print(f"[mppi_bad_input] +inf wall {self.costmap.wall[0] - x:.1f} m ahead: closest {self.costmap.wall[0] - furthest:.2f} m, "
-              f"command {max(recent):.2f} m/s after 6 s, diagnostic '{d[2]}'")
+        print(
+            f"[mppi_bad_input] +inf wall {self.costmap.wall[0] - x:.1f} m ahead: closest {self.costmap.wall[0] - furthest:.2f} m, "
+            f"command {max(recent):.2f} m/s after 6 s, diagnostic '{d[2]}'"
+        )
         t_ok = time.monotonic()
         self.costmap.set_mode("ok")
         self.assert_drives(t_ok, "after the +inf wall")
@@ -196,6 +202,7 @@ class BadInput(unittest.TestCase):
         # A dynamic_reconfigure change the solver refuses: handed back (the server shows the
         # values in force), a WARN that says so, and driving on with the previous values.
         from dynamic_reconfigure.client import Client
+
         client = Client("mppi_controller", timeout=10)
         before = client.get_configuration(timeout=5)
         t0 = time.monotonic()

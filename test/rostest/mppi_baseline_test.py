@@ -2,6 +2,7 @@
 """rostest (mppi_baseline.test): the learned cost steers the vehicle around a rough patch (high
 learned cost, no geometric obstacle); switched to the paper's baseline through dynamic_reconfigure
 (use_learned_cost false: lethal height only), it drives straight through the next one."""
+
 import os
 import sys
 import time
@@ -27,9 +28,12 @@ def rough_patches(x, y):
     for x0, x1 in PATCHES:
         rough |= (x >= x0) & (x <= x1) & (np.abs(y) < PATCH_HALF_WIDTH)
     zero = np.zeros_like(x, dtype=np.float32)
-    return {"cost_slow": np.where(rough, 0.95, 0.1).astype(np.float32),
-            "cost_fast": np.where(rough, 1.0, 0.2).astype(np.float32),
-            "height_max": zero + 0.05, "height_min": zero}
+    return {
+        "cost_slow": np.where(rough, 0.95, 0.1).astype(np.float32),
+        "cost_fast": np.where(rough, 1.0, 0.2).astype(np.float32),
+        "height_max": zero + 0.05,
+        "height_min": zero,
+    }
 
 
 class LearnedVersusBaseline(unittest.TestCase):
@@ -40,8 +44,10 @@ class LearnedVersusBaseline(unittest.TestCase):
         goal.pose.orientation.w = 1.0
         self.goal_pub.publish(goal)
         reached = wait_for(lambda: self.rec.diag_since(since, DiagnosticStatus.OK, "goal reached"), 30.0)
-        self.assertTrue(reached, f"goal x = {x_goal} not reached; vehicle at {self.vehicle.pose()}, "
-                                 f"last diagnostic {self.rec.last_diag()}")
+        self.assertTrue(
+            reached,
+            f"goal x = {x_goal} not reached; vehicle at {self.vehicle.pose()}, last diagnostic {self.rec.last_diag()}",
+        )
         return reached[0]
 
     def in_patch(self, patch, t0, t1):

@@ -2,6 +2,7 @@
 """rostest (mppi_drive.test): the controller drives a kinematic vehicle to a goal 15 m away,
 around a lethal block on the straight line, with the goal given in another frame (map) that only
 tf relates to the costmap's (odom)."""
+
 import math
 import os
 import sys
@@ -21,17 +22,21 @@ from mppi_harness import KinematicVehicle, Recorder, SyntheticCostmap, wait_for 
 
 from hdif.ros.conversions import gridmap_to_arrays  # noqa: E402
 
-BOX_X, BOX_Y = (7.0, 8.0), (-0.5, 0.5)   # a 1 m high block across the straight line
-MAP_TO_ODOM = (-5.0, 0.0)                 # odom's origin in map
-GOAL_MAP = (10.0, 0.0)                    # = (15, 0) in odom
-WAYPOINTS = [(22.0, 4.0), (28.0, 0.0)]    # odom, after the goal
+BOX_X, BOX_Y = (7.0, 8.0), (-0.5, 0.5)  # a 1 m high block across the straight line
+MAP_TO_ODOM = (-5.0, 0.0)  # odom's origin in map
+GOAL_MAP = (10.0, 0.0)  # = (15, 0) in odom
+WAYPOINTS = [(22.0, 4.0), (28.0, 0.0)]  # odom, after the goal
 
 
 def world_with_block(x, y):
     inside = (x >= BOX_X[0]) & (x <= BOX_X[1]) & (y >= BOX_Y[0]) & (y <= BOX_Y[1])
     zero = np.zeros_like(x, dtype=np.float32)
-    return {"cost_slow": zero + 0.1, "cost_fast": zero + 0.2,
-            "height_max": np.where(inside, 1.0, 0.05).astype(np.float32), "height_min": zero}
+    return {
+        "cost_slow": zero + 0.1,
+        "cost_fast": zero + 0.2,
+        "height_max": np.where(inside, 1.0, 0.05).astype(np.float32),
+        "height_min": zero,
+    }
 
 
 class DrivesToGoal(unittest.TestCase):
@@ -50,8 +55,10 @@ class DrivesToGoal(unittest.TestCase):
         static.sendTransform(t)
 
         # Idle until a goal comes: stopped and saying so.
-        self.assertTrue(wait_for(lambda: rec.diag_since(0, DiagnosticStatus.OK, "no goal"), 20.0),
-                        f"controller never reported idle; last diagnostic {rec.last_diag()}")
+        self.assertTrue(
+            wait_for(lambda: rec.diag_since(0, DiagnosticStatus.OK, "no goal"), 20.0),
+            f"controller never reported idle; last diagnostic {rec.last_diag()}",
+        )
         self.assertEqual(rec.first_stop_since(0)[1], 0.0)
 
         goal = PoseStamped()
@@ -74,12 +81,16 @@ class DrivesToGoal(unittest.TestCase):
         # from it, and it left the straight line to do so.
         near = (traj[:, 0] > BOX_X[0] - 0.75) & (traj[:, 0] < BOX_X[1] + 0.75)
         self.assertTrue(near.any(), "never passed the block")
-        self.assertTrue(np.all(np.abs(traj[near, 1]) > BOX_Y[1] + 0.75),
-                        f"passed too close: min |y| {np.abs(traj[near, 1]).min():.2f} m")
+        self.assertTrue(
+            np.all(np.abs(traj[near, 1]) > BOX_Y[1] + 0.75),
+            f"passed too close: min |y| {np.abs(traj[near, 1]).min():.2f} m",
+        )
         self.assertGreater(traj[:, 2].max(), 1.5, "never got going")
-        print(f"[mppi_drive] goal reached {reached[0] - t_goal:.1f} s after the goal was sent, "
-              f"stopped {np.linalg.norm(final - goal_odom):.2f} m from it, top speed {traj[:, 2].max():.2f} m/s, "
-              f"min |y| beside the block {np.abs(traj[near, 1]).min():.2f} m")
+        print(
+            f"[mppi_drive] goal reached {reached[0] - t_goal:.1f} s after the goal was sent, "
+            f"stopped {np.linalg.norm(final - goal_odom):.2f} m from it, top speed {traj[:, 2].max():.2f} m/s, "
+            f"min |y| beside the block {np.abs(traj[near, 1]).min():.2f} m"
+        )
 
         # After the goal: stop commands; the vehicle comes to rest.
         t_reached = reached[0]

@@ -11,6 +11,7 @@
   switch makes it publish the bad messages the controller must survive.
 - :class:`Recorder`: cmd_vel, Ackermann commands, the controller's /diagnostics and the fused map.
 """
+
 import math
 import threading
 import time
@@ -218,11 +219,11 @@ class SyntheticCostmap:
 class Recorder:
     def __init__(self):
         self.lock = threading.Lock()
-        self.cmds = []      # (wall time, v, omega)
-        self.acks = []      # (wall time, speed, steering)
-        self.diags = []     # (wall time, level, message, {key: value})
+        self.cmds = []  # (wall time, v, omega)
+        self.acks = []  # (wall time, speed, steering)
+        self.diags = []  # (wall time, level, message, {key: value})
         self.fused = None
-        self.plans = []     # nav_msgs/Path
+        self.plans = []  # nav_msgs/Path
         self.rollouts = []  # visualization_msgs/MarkerArray
         rospy.Subscriber("hdif/plan", Path, lambda m: self.keep(self.plans, m), queue_size=5)
         rospy.Subscriber("hdif/rollouts", MarkerArray, lambda m: self.keep(self.rollouts, m), queue_size=5)

@@ -10,6 +10,7 @@ set (so the speed lag from the previous mode has settled) and lasts 12 s (the ti
 vehicle's speed). unknown_margin stays at its default 0: a margin makes every metre past the view
 dearer, which per distance slows the vehicle (0.05 measured 91 % here). Then bad names for both options: a diagnostic each, and the
 vehicle keeps driving (map_cost) or stops (unknown_model: the costmap is rejected) until fixed."""
+
 import math
 import os
 import sys
@@ -67,9 +68,11 @@ class UnknownAhead(unittest.TestCase):
         wait_for(lambda: False, SETTLE + WINDOW)
         speed = self.mean_speed(t0 + SETTLE, t0 + SETTLE + WINDOW)
         x, y, _, v = self.vehicle.pose()
-        print(f"[mppi_unknown_ahead] {label}: mean speed {speed:.2f} m/s over {WINDOW:.0f} s "
-              f"({100 * speed / self.target:.0f} % of {self.target:.1f}); now at x = {x:.1f}, y = {y:.2f}, "
-              f"v = {v:.2f}")
+        print(
+            f"[mppi_unknown_ahead] {label}: mean speed {speed:.2f} m/s over {WINDOW:.0f} s "
+            f"({100 * speed / self.target:.0f} % of {self.target:.1f}); now at x = {x:.1f}, y = {y:.2f}, "
+            f"v = {v:.2f}"
+        )
         return speed
 
     def test_new_objective_holds_the_target_speed(self):
@@ -93,15 +96,17 @@ class UnknownAhead(unittest.TestCase):
         self.assertTrue(wait_for(lambda: self.rec.driving_since(0.0, 0.1), 10.0), "the controller never drove")
 
         paper = self.drive("paper (per_step, constant unknown)")
-        applied = client.update_configuration({"map_cost": "per_distance", "unknown_model": "expected",
-                                               "min_confidence": 0.5})
+        applied = client.update_configuration(
+            {"map_cost": "per_distance", "unknown_model": "expected", "min_confidence": 0.5}
+        )
         self.assertEqual(applied["map_cost"], "per_distance")
         self.assertEqual(applied["unknown_model"], "expected")
         new = self.drive("per_distance + expected unknown")
         _, y, _, _ = self.vehicle.pose()
         self.assertLess(abs(y), 1.0, "left the trail")
-        self.assertGreaterEqual(new, 0.95 * self.target,
-                                f"per_distance + expected drove {new:.2f} m/s, target {self.target:.2f}")
+        self.assertGreaterEqual(
+            new, 0.95 * self.target, f"per_distance + expected drove {new:.2f} m/s, target {self.target:.2f}"
+        )
         # Measured 1.26 m/s (36 %): the plan that keeps 5 s inside the known 6 m. Asserted loosely.
         self.assertLess(paper, 0.6 * self.target, f"the paper's objective drove {paper:.2f} m/s")
 
@@ -109,13 +114,17 @@ class UnknownAhead(unittest.TestCase):
         # a bad unknown_model rejects the costmap (a stop), and a good value recovers.
         t = time.monotonic()
         client.update_configuration({"map_cost": "per_metre"})
-        self.assertTrue(wait_for(lambda: self.solver_note_since(t, "map_cost must be per_step or per_distance"), 5.0),
-                        f"no solver diagnostic; last {self.rec.last_diag()}")
+        self.assertTrue(
+            wait_for(lambda: self.solver_note_since(t, "map_cost must be per_step or per_distance"), 5.0),
+            f"no solver diagnostic; last {self.rec.last_diag()}",
+        )
         self.assertTrue(wait_for(lambda: self.rec.driving_since(t + 0.5, 1.0), 5.0), "stopped for a bad map_cost")
         t = time.monotonic()
         client.update_configuration({"map_cost": "per_distance", "unknown_model": "mean"})
-        self.assertTrue(wait_for(lambda: self.rec.diag_since(t, None, "unknown_model must be constant or expected"), 5.0),
-                        f"no costmap rejection; last {self.rec.last_diag()}")
+        self.assertTrue(
+            wait_for(lambda: self.rec.diag_since(t, None, "unknown_model must be constant or expected"), 5.0),
+            f"no costmap rejection; last {self.rec.last_diag()}",
+        )
         self.assertTrue(wait_for(lambda: self.rec.first_stop_since(t), 5.0), "drove on a rejected costmap")
         t = time.monotonic()
         client.update_configuration({"unknown_model": "expected"})

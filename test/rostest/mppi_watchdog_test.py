@@ -2,6 +2,7 @@
 """rostest (mppi_watchdog.test): when the costmap publisher stops, the controller commands a stop
 within 0.5 s and says why in /diagnostics; when it comes back, driving resumes. The same for
 odometry."""
+
 import os
 import sys
 import time
@@ -36,8 +37,10 @@ class Watchdog(unittest.TestCase):
         # Under the heaviest settings without a solve deadline (a solve of seconds on a loaded
         # machine) the speed builds up slowly: the .test sets a lower bar and a longer wait.
         speed, timeout = rospy.get_param("~drive_speed", 1.0), rospy.get_param("~drive_timeout", 10.0)
-        self.assertTrue(wait_for(lambda: self.rec.driving_since(since, speed), timeout),
-                        f"not driving {what}; last diagnostic {self.rec.last_diag()}")
+        self.assertTrue(
+            wait_for(lambda: self.rec.driving_since(since, speed), timeout),
+            f"not driving {what}; last diagnostic {self.rec.last_diag()}",
+        )
 
     def test_stale_costmap_then_stale_odometry(self):
         rec = self.rec
@@ -52,9 +55,11 @@ class Watchdog(unittest.TestCase):
             stamps = [c[0] for c in rec.cmds_since(t0)]
             gaps = [b - a for a, b in zip(stamps, stamps[1:])]
             gap = max(gaps) if gaps else float("inf")
-            print(f"[mppi_watchdog] largest command gap over 2 s while driving: {gap:.3f} s "
-                  f"({len(stamps)} commands, {sum(g > 0.1 for g in gaps)} gaps over 0.1 s); "
-                  f"last diagnostic {rec.last_diag()[2] if rec.last_diag() else None}")
+            print(
+                f"[mppi_watchdog] largest command gap over 2 s while driving: {gap:.3f} s "
+                f"({len(stamps)} commands, {sum(g > 0.1 for g in gaps)} gaps over 0.1 s); "
+                f"last diagnostic {rec.last_diag()[2] if rec.last_diag() else None}"
+            )
             self.assertLessEqual(gap, max_gap)
 
         # --- costmap stops ---
@@ -67,8 +72,10 @@ class Watchdog(unittest.TestCase):
         print(f"[mppi_watchdog] costmap stopped: stop command after {delay:.3f} s")
         self.assertLessEqual(delay, MAX_STOP_DELAY)
         if rospy.get_param("~expect_watchdog_stop", False):  # the stop came from the watchdog thread
-            self.assertTrue(wait_for(lambda: rec.last_diag() and int(rec.last_diag()[3].get("watchdog stops", "0")) >= 1,
-                                     10.0), f"the watchdog thread never stopped; last {rec.last_diag()}")
+            self.assertTrue(
+                wait_for(lambda: rec.last_diag() and int(rec.last_diag()[3].get("watchdog stops", "0")) >= 1, 10.0),
+                f"the watchdog thread never stopped; last {rec.last_diag()}",
+            )
         diag = wait_for(lambda: rec.diag_since(t_last, DiagnosticStatus.ERROR, "costmap"), 2.0)
         self.assertTrue(diag, f"no ERROR diagnostic about the costmap; last {rec.last_diag()}")
         self.assertIn("old", diag[2])

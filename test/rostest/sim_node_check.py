@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
 """rostest node for sim_node.test."""
+
 import math
 import threading
 import time
@@ -27,12 +28,17 @@ class SimNodeCheck(unittest.TestCase):
                 with lock:
                     seen[name] = seen.get(name, 0) + 1
                     last[name] = m
+
             return cb
 
-        for name, topic, cls in (("clock", "/clock", Clock), ("points", "points", PointCloud2),
-                                 ("imu", "imu", Imu), ("odom", "odom", Odometry),
-                                 ("terrain", "hdif/ground_truth/terrain", GridMapFast),
-                                 ("waypoints", "waypoints", Path)):
+        for name, topic, cls in (
+            ("clock", "/clock", Clock),
+            ("points", "points", PointCloud2),
+            ("imu", "imu", Imu),
+            ("odom", "odom", Odometry),
+            ("terrain", "hdif/ground_truth/terrain", GridMapFast),
+            ("waypoints", "waypoints", Path),
+        ):
             rospy.Subscriber(topic, cls, keep(name))
         twist = rospy.Publisher("cmd_vel", Twist, queue_size=1)
         acker = rospy.Publisher("hdif/ackermann_cmd", AckermannDriveStamped, queue_size=1)
@@ -68,8 +74,9 @@ class SimNodeCheck(unittest.TestCase):
         time.sleep(1.0)
         with lock:
             self.assertGreater(seen["odom"], n, "sim stopped after bad commands")
-            self.assertTrue(all(math.isfinite(v) for v in (last["odom"].pose.pose.position.x,
-                                                          last["odom"].pose.pose.position.y)))
+            self.assertTrue(
+                all(math.isfinite(v) for v in (last["odom"].pose.pose.position.x, last["odom"].pose.pose.position.y))
+            )
         # Silence: the vehicle stops by itself.
         end = time.time() + 30.0
         while time.time() < end and speed() >= 0.5:

@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
 """rostest node for sim_node_partial.test."""
+
 import json
 import os
 import time

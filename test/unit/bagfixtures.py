@@ -102,8 +102,14 @@ def _pointcloud2(xyz, rgb, frame, stamp):
     from sensor_msgs.msg import PointCloud2, PointField
 
     n = len(xyz)
-    dt = np.dtype({"names": ["x", "y", "z", "rgb"], "formats": ["<f4", "<f4", "<f4", "<u4"],
-                   "offsets": [0, 4, 8, 16], "itemsize": 20})  # 4 bytes of padding after z
+    dt = np.dtype(
+        {
+            "names": ["x", "y", "z", "rgb"],
+            "formats": ["<f4", "<f4", "<f4", "<u4"],
+            "offsets": [0, 4, 8, 16],
+            "itemsize": 20,
+        }
+    )  # 4 bytes of padding after z
     pts = np.zeros(n, dt)
     pts["x"], pts["y"], pts["z"] = xyz[:, 0], xyz[:, 1], xyz[:, 2]
     pts["rgb"] = (rgb[:, 0].astype(np.uint32) << 16) | (rgb[:, 1].astype(np.uint32) << 8) | rgb[:, 2]
@@ -111,8 +117,12 @@ def _pointcloud2(xyz, rgb, frame, stamp):
     msg.header.frame_id = frame
     msg.header.stamp = stamp
     msg.height, msg.width = 1, n
-    msg.fields = [PointField("x", 0, PointField.FLOAT32, 1), PointField("y", 4, PointField.FLOAT32, 1),
-                  PointField("z", 8, PointField.FLOAT32, 1), PointField("rgb", 16, PointField.UINT32, 1)]
+    msg.fields = [
+        PointField("x", 0, PointField.FLOAT32, 1),
+        PointField("y", 4, PointField.FLOAT32, 1),
+        PointField("z", 8, PointField.FLOAT32, 1),
+        PointField("rgb", 16, PointField.UINT32, 1),
+    ]
     msg.is_bigendian = False
     msg.point_step, msg.row_step = 20, 20 * n
     msg.data = pts.tobytes()
@@ -132,9 +142,20 @@ def _tf(parent, child, R, t, stamp):
     return ts
 
 
-def write_drive_bag(path, drive: Drive = None, *, skip_topics=(), imu_swap_every=0, cloud_swap_every=0,
-                    nan_fraction=0.0, empty_every=0, backwards_at_s=None, backwards_topic="/odom",
-                    no_lidar_tf=False, topic_names=None):
+def write_drive_bag(
+    path,
+    drive: Drive = None,
+    *,
+    skip_topics=(),
+    imu_swap_every=0,
+    cloud_swap_every=0,
+    nan_fraction=0.0,
+    empty_every=0,
+    backwards_at_s=None,
+    backwards_topic="/odom",
+    no_lidar_tf=False,
+    topic_names=None,
+):
     """Write a synthetic drive bag; returns the Drive.
 
     Faults: ``skip_topics`` (topic names not written), ``imu_swap_every`` (every k-th IMU message is

@@ -1,4 +1,5 @@
 """pytest setup: make `hdif` importable from src/ when the catkin devel space is not sourced."""
+
 import os
 import sys
 

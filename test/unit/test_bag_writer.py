@@ -13,8 +13,7 @@ from hdif.ros.conversions import gridmap_to_arrays, pointcloud2_to_xyzrgb  # noq
 @pytest.fixture(scope="module")
 def bag(tmp_path_factory):
     out = tmp_path_factory.mktemp("bags") / "drive.bag"
-    counts, sim_s, _ = record(str(out), course="grass_patch", controller="pure_pursuit", duration_s=4.0,
-                              progress=False)
+    counts, sim_s, _ = record(str(out), course="grass_patch", controller="pure_pursuit", duration_s=4.0, progress=False)
     return out, counts, sim_s
 
 

@@ -20,8 +20,9 @@ def _have_conversions() -> bool:
     return True
 
 
-needs_conversions = pytest.mark.skipif(not _have_conversions(),
-                                       reason="hdif.ros.conversions needs the catkin devel space (hdif.msg)")
+needs_conversions = pytest.mark.skipif(
+    not _have_conversions(), reason="hdif.ros.conversions needs the catkin devel space (hdif.msg)"
+)
 
 
 @pytest.fixture(scope="module")

@@ -35,7 +35,9 @@ def write_csv(path, segs, raters=1):
 def test_correlated_band_wins_and_r_matches_an_independent_computation():
     t, a, segs = synthetic_drive()
     prof = ImuCostProfile("test")
-    table = band_correlations(t, a, segs, f_mins=(1.0, 5.0, 30.0), f_maxs=(20.0, 30.0, 50.0, 100.0, 150.0), profile=prof)
+    table = band_correlations(
+        t, a, segs, f_mins=(1.0, 5.0, 30.0), f_maxs=(20.0, 30.0, 50.0, 100.0, 150.0), profile=prof
+    )
     best = table.best()
     assert best.f_max <= 30.0 and best.r > 0.9
     assert table.lookup(30.0, 50.0).r < 0.5  # the engine band says nothing about roughness
@@ -114,8 +116,22 @@ def test_cli_main_with_imu_csv(tmp_path, capsys):
     scores = tmp_path / "scores.csv"
     write_csv(scores, segs)
     png, out_csv = tmp_path / "b.png", tmp_path / "b.csv"
-    rc = main(["--imu-csv", str(imu), "--scores", str(scores), "--f-min", "1,30", "--f-max", "20,50",
-               "--out-png", str(png), "--out-csv", str(out_csv)])
+    rc = main(
+        [
+            "--imu-csv",
+            str(imu),
+            "--scores",
+            str(scores),
+            "--f-min",
+            "1,30",
+            "--f-max",
+            "20,50",
+            "--out-png",
+            str(png),
+            "--out-csv",
+            str(out_csv),
+        ]
+    )
     assert rc == 0 and png.exists() and out_csv.exists()
     assert "best band: 1-20 Hz" in capsys.readouterr().out
     rc = main(["--imu-csv", str(imu), "--scores", str(tmp_path / "missing.csv")])

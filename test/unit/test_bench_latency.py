@@ -10,7 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 _spec = importlib.util.spec_from_file_location(
-    "bench_latency", Path(__file__).resolve().parents[2] / "bench" / "bench_latency.py")
+    "bench_latency", Path(__file__).resolve().parents[2] / "bench" / "bench_latency.py"
+)
 bl = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(bl)
 
@@ -21,9 +22,11 @@ def test_header_stamp_is_read_from_the_raw_message():
 
 
 def test_each_costmap_pairs_with_its_cloud_and_the_first_later_command():
-    rec = {"points": [(1000.0, 10.0), (1000.1, 10.1), (1000.2, 10.2)],
-           "costmap": [(1000.0, 10.25), (1000.2, 10.5), (999.9, 10.6)],  # the last: a cloud never seen
-           "cmd": [10.2, 10.3, 10.35, 10.55, 10.6]}
+    rec = {
+        "points": [(1000.0, 10.0), (1000.1, 10.1), (1000.2, 10.2)],
+        "costmap": [(1000.0, 10.25), (1000.2, 10.5), (999.9, 10.6)],  # the last: a cloud never seen
+        "cmd": [10.2, 10.3, 10.35, 10.55, 10.6],
+    }
     r = bl.latencies(rec)
     np.testing.assert_allclose(r["cloud_to_costmap"], [0.25, 0.3])
     np.testing.assert_allclose(r["costmap_to_cmd"], [0.05, 0.05])

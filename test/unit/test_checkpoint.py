@@ -88,10 +88,15 @@ def saved(tmp_path, **cfg):
     return tmp_path / "m"
 
 
-@pytest.mark.parametrize("expect,match", [({"type": "patch-fourier-vel"}, "type: checkpoint has 'dense-fourier-vel'"),
-                                          ({"channels": [0, 1, 2]}, "channels"),
-                                          ({"fourier_m": 32}, "fourier_m"),
-                                          ({"embed": 512}, "embed: checkpoint has 16, expected 512")])
+@pytest.mark.parametrize(
+    "expect,match",
+    [
+        ({"type": "patch-fourier-vel"}, "type: checkpoint has 'dense-fourier-vel'"),
+        ({"channels": [0, 1, 2]}, "channels"),
+        ({"fourier_m": 32}, "fourier_m"),
+        ({"embed": 512}, "embed: checkpoint has 16, expected 512"),
+    ],
+)
 def test_mismatch_refused_saying_what_differs(tmp_path, expect, match):
     path = saved(tmp_path)
     with pytest.raises(ckpt.CheckpointError, match=match):
@@ -189,5 +194,6 @@ def test_the_same_weights_give_the_same_file_and_checksum(tmp_path):
     for k, v in model.state_dict().items():
         torch.testing.assert_close(loaded.state_dict()[k], v, rtol=0, atol=0, equal_nan=True)
     from safetensors import safe_open
+
     with safe_open(str(tmp_path / "m0.safetensors"), "pt") as f:  # still a valid safetensors file
         assert f.metadata() == {"format": ckpt.FORMAT, "format_version": str(ckpt.FORMAT_VERSION)}

@@ -1,4 +1,5 @@
 """The checkpoint sidecar schema: wrong types and another normalisation are CheckpointErrors, not TypeErrors."""
+
 import copy
 import json
 import shutil
@@ -15,8 +16,16 @@ from hdif.learning.checkpoint_schema import SchemaError, normalization_differenc
 @pytest.fixture(scope="module")
 def saved(tmp_path_factory):
     d = tmp_path_factory.mktemp("schema")
-    m = models.build_model({"type": "dense-fourier-vel", "trunk_channels": [4, 8], "trunk_strides": [1, 2],
-                            "trunk_features": 8, "mlp_hidden": 16, "embed": 16})
+    m = models.build_model(
+        {
+            "type": "dense-fourier-vel",
+            "trunk_channels": [4, 8],
+            "trunk_strides": [1, 2],
+            "trunk_features": 8,
+            "mlp_hidden": 16,
+            "embed": 16,
+        }
+    )
     ckpt.save_checkpoint(d / "good", m, cost_statistics={"min": 0.0, "max": 1.0}, map_resolution=0.05)
     return d, json.loads((d / "good.json").read_text())
 
@@ -35,15 +44,27 @@ def test_the_saved_sidecar_follows_the_schema(saved):
     ckpt.load_checkpoint(saved[0] / "good")
 
 
-@pytest.mark.parametrize("where, key, bad", [
-    ("model", "trunk_channels", 3), ("model", "trunk_strides", None), ("model", "fourier_B", 2.5),
-    ("model", "embed", True), ("model", "mlp_hidden", "16"), ("model", "type", 7),
-    ("top", "normalization", 3), ("top", "cost_statistics", "x"), ("top", "training", [1]),
-    ("top", "map_resolution_m", "0.05"), ("top", "tensors_bytes", "12"), ("top", "model", [1]),
-])
+@pytest.mark.parametrize(
+    "where, key, bad",
+    [
+        ("model", "trunk_channels", 3),
+        ("model", "trunk_strides", None),
+        ("model", "fourier_B", 2.5),
+        ("model", "embed", True),
+        ("model", "mlp_hidden", "16"),
+        ("model", "type", 7),
+        ("top", "normalization", 3),
+        ("top", "cost_statistics", "x"),
+        ("top", "training", [1]),
+        ("top", "map_resolution_m", "0.05"),
+        ("top", "tensors_bytes", "12"),
+        ("top", "model", [1]),
+    ],
+)
 def test_wrong_types_are_checkpoint_errors_naming_the_field(saved, where, key, bad):
     def edit(meta):
         (meta if where == "top" else meta["model"])[key] = bad
+
     path = write_variant(saved, f"bad_{where}_{key}", edit)
     with pytest.raises(ckpt.CheckpointError, match=key):
         ckpt.load_checkpoint(path)
@@ -55,7 +76,9 @@ def test_cost_statistics_must_be_numbers(saved):
         ckpt.load_checkpoint(path)
 
 
-@pytest.mark.parametrize("key, value", [("max_speed_mps", 10.0), ("height_clamp_m", 3.0), ("rgb_mean", [0.5, 0.5, 0.5])])
+@pytest.mark.parametrize(
+    "key, value", [("max_speed_mps", 10.0), ("height_clamp_m", 3.0), ("rgb_mean", [0.5, 0.5, 0.5])]
+)
 def test_another_recorded_normalisation_is_refused(saved, key, value):
     path = write_variant(saved, f"norm_{key}", lambda m: m["normalization"].update({key: value}))
     with pytest.raises(ckpt.CheckpointError, match=key):

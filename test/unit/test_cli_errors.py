@@ -1,4 +1,5 @@
 """The command line's failure modes: malformed YAML is one line and rc 2, Ctrl-C is one line and rc 130."""
+
 import os
 import signal
 import subprocess
@@ -31,6 +32,7 @@ def test_unreadable_yaml_is_a_yaml_file_error(tmp_path):
 
 def test_describe_without_a_mark_is_still_one_line():
     import yaml
+
     assert "\n" not in describe_yaml_error(yaml.YAMLError("a\nb"), "x.yaml")
 
 
@@ -51,6 +53,7 @@ def test_train_config_with_a_syntax_error_is_rc_2_and_one_line(tmp_path, capsys)
 
 def test_dataset_profile_with_a_syntax_error_is_a_dataset_error(tmp_path):
     from hdif.learning.dataset import DatasetError, load_dataset_profile
+
     p = tmp_path / "prof.yaml"
     p.write_text(BAD_YAML)
     with pytest.raises(DatasetError, match="malformed YAML"):
@@ -58,17 +61,21 @@ def test_dataset_profile_with_a_syntax_error_is_a_dataset_error(tmp_path):
 
 
 def test_sigint_ends_with_one_line_and_rc_130(tmp_path):
-    (tmp_path / "sleeper.py").write_text(textwrap.dedent("""
+    (tmp_path / "sleeper.py").write_text(
+        textwrap.dedent("""
         import time
         def main(argv):
             print("ready", flush=True)
             time.sleep(60)
-    """))
-    code = ("import sys; from hdif import cli; cli.COMMANDS['sleep'] = ('sleeper', 'test'); "
-            "sys.exit(cli.main(['sleep']))")
+    """)
+    )
+    code = (
+        "import sys; from hdif import cli; cli.COMMANDS['sleep'] = ('sleeper', 'test'); sys.exit(cli.main(['sleep']))"
+    )
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), SRC, os.environ.get("PYTHONPATH", "")]))
-    proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+    )
     assert proc.stdout.readline().strip() == "ready"
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=30)

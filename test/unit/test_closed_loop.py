@@ -1,4 +1,5 @@
 """hdif.experiments.closed_loop: the pieces around the roslaunch (CTE, rows, summaries, cache, port guard)."""
+
 import json
 import socket
 from pathlib import Path
@@ -18,17 +19,33 @@ def test_cross_track_is_distance_to_the_start_goal_line():
 
 
 def fake_result(traj, interventions=0, completed=True):
-    return {"score": {"completed": completed, "interventions": interventions, "waypoint_missed": interventions,
-                      "collision": 0, "damage": 0, "stuck": 0, "distance_m": 100.0, "time_s": 40.0,
-                      "roughness_cost_per_m": 0.02, "mean_speed_mps": 2.5},
-            "trajectory": traj, "interventions": [], "wall_s": 12.0, "pace_timeouts": 0}
+    return {
+        "score": {
+            "completed": completed,
+            "interventions": interventions,
+            "waypoint_missed": interventions,
+            "collision": 0,
+            "damage": 0,
+            "stuck": 0,
+            "distance_m": 100.0,
+            "time_s": 40.0,
+            "roughness_cost_per_m": 0.02,
+            "mean_speed_mps": 2.5,
+        },
+        "trajectory": traj,
+        "interventions": [],
+        "wall_s": 12.0,
+        "pace_timeouts": 0,
+    }
 
 
 def test_trial_row_and_summary():
     t_base = cl.Trial("grass_patch", "baseline", 1)
     t_hdif = cl.Trial("grass_patch", "hdif", 1, tag="w10")
-    rows = [cl.trial_row(t_base, fake_result([(0, 0), (50, 0.5), (110, 0)])),
-            cl.trial_row(t_hdif, fake_result([(0, 0), (50, 7.5), (110, 0)], interventions=1))]
+    rows = [
+        cl.trial_row(t_base, fake_result([(0, 0), (50, 0.5), (110, 0)])),
+        cl.trial_row(t_hdif, fake_result([(0, 0), (50, 7.5), (110, 0)], interventions=1)),
+    ]
     assert rows[0]["stack"] == "baseline" and rows[1]["stack"] == "hdif[w10]"
     assert rows[1]["cte_max_m"] == pytest.approx(7.5) and rows[1]["cte_mean_m"] == pytest.approx(2.5)
     assert set(cl.CSV_COLUMNS) <= set(rows[0])
@@ -45,7 +62,9 @@ def test_a_result_of_other_settings_under_the_same_name_is_set_aside_not_lost(tm
     tdir = tmp_path / "trials"
     tdir.mkdir()
     f = tdir / f"{lockstep.name}.json"
-    base = dict(fake_result([(0, 0), (10, 0)]), code_sha256=cl.code_digest(), course_sha256=cl.course_digest("grass_patch"))
+    base = dict(
+        fake_result([(0, 0), (10, 0)]), code_sha256=cl.code_digest(), course_sha256=cl.course_digest("grass_patch")
+    )
     f.write_text(json.dumps(dict(base, settings_hash=lockstep.settings_hash())))
     cl._set_aside(f, wallclock.settings_hash())  # what a run of the wall-clock trial does before writing
     f.write_text(json.dumps(dict(base, settings_hash=wallclock.settings_hash())))
@@ -56,8 +75,16 @@ def test_a_result_of_other_settings_under_the_same_name_is_set_aside_not_lost(tm
 def test_a_report_over_a_subset_keeps_the_other_courses_cached_rows(tmp_path):
     a, b, c = (cl.Trial(course, "baseline", 1) for course in ("grass_patch", "gravel_border", "concrete_loop"))
     (tmp_path / "trials").mkdir()
-    (tmp_path / "trials" / f"{a.name}.json").write_text(json.dumps(dict(
-        fake_result([(0, 0), (10, 0)]), settings_hash=a.settings_hash(), code_sha256=cl.code_digest(), course_sha256=cl.course_digest(a.course))))
+    (tmp_path / "trials" / f"{a.name}.json").write_text(
+        json.dumps(
+            dict(
+                fake_result([(0, 0), (10, 0)]),
+                settings_hash=a.settings_hash(),
+                code_sha256=cl.code_digest(),
+                course_sha256=cl.course_digest(a.course),
+            )
+        )
+    )
     just_run = fake_result([(0, 0), (20, 0)])
     pairs = cl.with_cached([(b, just_run)], [a, b, c], tmp_path)  # c was never run: left out
     assert [t for t, _ in pairs] == [a, b]
@@ -68,7 +95,9 @@ def test_collisions_are_summarised_by_what_was_hit():
     t = cl.Trial("red", "baseline", 1, lethal_height=0.5)
     res = fake_result([(0, 0), (10, 0)])
     res["score"].update(interventions=3, waypoint_missed=0, collision=3)
-    res["interventions"] = [{"t": 1.0, "reason": "collision", "x": 0, "y": 0, "what": w} for w in ("stone", "tree", "stone")]
+    res["interventions"] = [
+        {"t": 1.0, "reason": "collision", "x": 0, "y": 0, "what": w} for w in ("stone", "tree", "stone")
+    ]
     row = cl.trial_row(t, res)
     assert row["collided_with"] == "stone 2 tree 1"
     s = cl.summary([row, dict(row, seed=2)])[0]
@@ -96,8 +125,12 @@ def test_only_the_learned_stacks_scale_their_unknown_cost():
 def test_cached_trial_is_not_rerun_but_a_changed_one_is(tmp_path):
     t = cl.Trial("grass_patch", "baseline", 3)
     (tmp_path / "trials").mkdir()
-    cached = dict(fake_result([(0, 0), (110, 0)]), settings_hash=t.settings_hash(),
-                  code_sha256=cl.code_digest(), course_sha256=cl.course_digest(t.course))
+    cached = dict(
+        fake_result([(0, 0), (110, 0)]),
+        settings_hash=t.settings_hash(),
+        code_sha256=cl.code_digest(),
+        course_sha256=cl.course_digest(t.course),
+    )
     (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(cached))
     assert cl.run_trial(t, tmp_path, port=1, quiet=True)["settings_hash"] == t.settings_hash()
     # Same settings, but driven on another version of the course file: not reused.
@@ -123,10 +156,15 @@ def test_mean_std_ignores_nan():
 
 
 def test_code_digest_follows_the_sources_not_the_docs(tmp_path):
-    for rel, text in (("src/hdif/sim/world.py", "x = 1\n"), ("src/core/mppi.cpp", "int a;\n"),
-                      ("launch/demo.launch", "<launch/>\n"), ("config/hdif.yaml", "a: 1\n"),
-                      ("config/courses/c.yaml", "b: 2\n"), ("docs/results.md", "# r\n"),
-                      ("test/unit/test_x.py", "y = 2\n")):
+    for rel, text in (
+        ("src/hdif/sim/world.py", "x = 1\n"),
+        ("src/core/mppi.cpp", "int a;\n"),
+        ("launch/demo.launch", "<launch/>\n"),
+        ("config/hdif.yaml", "a: 1\n"),
+        ("config/courses/c.yaml", "b: 2\n"),
+        ("docs/results.md", "# r\n"),
+        ("test/unit/test_x.py", "y = 2\n"),
+    ):
         (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / rel).write_text(text)
     rel_files = {f.relative_to(tmp_path).as_posix() for f in cl.code_files(tmp_path)}
@@ -149,8 +187,12 @@ def test_code_digest_follows_the_sources_not_the_docs(tmp_path):
 def test_a_trial_driven_by_other_code_is_stale_never_reused(tmp_path, capsys):
     t = cl.Trial("grass_patch", "baseline", 4)
     (tmp_path / "trials").mkdir()
-    old = dict(fake_result([(0, 0), (110, 0)]), settings_hash=t.settings_hash(),
-               course_sha256=cl.course_digest(t.course), code_sha256="0" * 16)
+    old = dict(
+        fake_result([(0, 0), (110, 0)]),
+        settings_hash=t.settings_hash(),
+        course_sha256=cl.course_digest(t.course),
+        code_sha256="0" * 16,
+    )
     (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(old))
     assert cl.cached_result(t, tmp_path) is None
     assert cl.stale_result(t, tmp_path)["code_sha256"] == "0" * 16
@@ -158,7 +200,9 @@ def test_a_trial_driven_by_other_code_is_stale_never_reused(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "driven by other code" in err and t.name in err
     # The same row without any code digest (from before it was recorded) is stale too.
-    (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps({k: v for k, v in old.items() if k != "code_sha256"}))
+    (tmp_path / "trials" / f"{t.name}.json").write_text(
+        json.dumps({k: v for k, v in old.items() if k != "code_sha256"})
+    )
     assert cl.cached_result(t, tmp_path) is None and cl.stale_result(t, tmp_path) is not None
     fresh = dict(old, code_sha256=cl.code_digest())
     (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(fresh))
@@ -168,6 +212,7 @@ def test_a_trial_driven_by_other_code_is_stale_never_reused(tmp_path, capsys):
 
 class _FakeLaunch:
     """Stands in for roslaunch: records the command and writes the result sim_node would."""
+
     commands: list = []  # noqa: RUF012 (shared on purpose: the test reads what each launch got)
 
     def __init__(self, cmd, **kwargs):
@@ -184,13 +229,22 @@ class _FakeLaunch:
 def test_trial_overrides_reach_the_launch_and_the_code_digest_the_result(tmp_path, monkeypatch):
     monkeypatch.setattr(cl.subprocess, "Popen", _FakeLaunch)
     monkeypatch.setattr(cl, "port_in_use", lambda port: False)
-    t = cl.Trial("grass_patch", "hdif", 7, mppi=(("learned_weight", 3.0),),
-                 costmap=(("map/resolution", 0.05), ("max_points", 1000)))
+    t = cl.Trial(
+        "grass_patch",
+        "hdif",
+        7,
+        mppi=(("learned_weight", 3.0),),
+        costmap=(("map/resolution", 0.05), ("max_points", 1000)),
+    )
     res = cl.run_trial(t, tmp_path, port=1, quiet=True, attempts=1)
     args = dict(c.split(":=", 1) for c in _FakeLaunch.commands[-1] if ":=" in c)
     import yaml
+
     assert yaml.safe_load(Path(args["overrides"]).read_text()) == {"mppi_controller": {"learned_weight": 3.0}}
-    assert yaml.safe_load(Path(args["costmap_overrides"]).read_text()) == {"max_points": 1000, "map": {"resolution": 0.05}}
+    assert yaml.safe_load(Path(args["costmap_overrides"]).read_text()) == {
+        "max_points": 1000,
+        "map": {"resolution": 0.05},
+    }
     assert res["code_sha256"] == cl.code_digest()
     assert [list(kv) for kv in res["trial"]["costmap"]] == [["map/resolution", 0.05], ["max_points", 1000]]
     # Without costmap settings no file is passed, and the settings hash is the one from before the field.
@@ -205,6 +259,7 @@ def test_settings_hash_of_a_trial_without_costmap_settings_is_unchanged():
     # The hash older cached trials carry: the dataclass without the costmap field.
     import dataclasses
     import hashlib
+
     t = cl.Trial("grass_patch", "baseline", 1, mppi=(("learned_weight", 10.0),))
     d = dataclasses.asdict(t)
     for k in ("lockstep", "real_time_factor", "costmap"):
@@ -219,7 +274,9 @@ def test_tuning_grid_parses_every_combination():
     assert len(settings) == 4
     assert settings[0] == ({"learned_weight": 3, "speed_aware": True}, {"max_points": 1000})
     assert cl.grid_settings([], []) == [({}, {})]
-    assert cl.setting_tag({"learned_weight": 3}, {"map/resolution": 0.05}) == "learned_weight3_costmap.map-resolution0.05"
+    assert (
+        cl.setting_tag({"learned_weight": 3}, {"map/resolution": 0.05}) == "learned_weight3_costmap.map-resolution0.05"
+    )
     for bad in (["learned_weight"], ["=3"], ["k="], ["k=[1,2"], ["k=1", "k=2"]):
         with pytest.raises(SystemExit, match="tune"):
             cl.parse_grid(bad, "--mppi")
@@ -228,7 +285,9 @@ def test_tuning_grid_parses_every_combination():
 
 
 def test_a_whole_setting_parses_into_planner_and_costmap_parts():
-    m, c = cl.parse_setting("map_cost=per_distance unknown_model=expected costmap:far_view=true costmap:fill_radius=0.3")
+    m, c = cl.parse_setting(
+        "map_cost=per_distance unknown_model=expected costmap:far_view=true costmap:fill_radius=0.3"
+    )
     assert m == {"map_cost": "per_distance", "unknown_model": "expected"}
     assert c == {"far_view": True, "fill_radius": 0.3}
     assert cl.parse_setting("") == ({}, {})
@@ -241,6 +300,7 @@ def test_a_whole_setting_parses_into_planner_and_costmap_parts():
 
 def test_reported_experiments_refuse_the_tuning_seeds_and_tune_refuses_the_rest():
     from types import SimpleNamespace
+
     a = SimpleNamespace(trials=5, jobs=1, first_seed=1)
     assert cl._seeds(a) == [1, 2, 3, 4, 5]
     with pytest.raises(SystemExit, match="tuning set"):

@@ -45,8 +45,12 @@ def test_nan_rgb_is_found_and_real_colours_never_are(n, seed):
 
 def test_mask_follows_padded_rows_and_reordered_fields():
     # rgb first, then x, y, z, 4 bytes of padding per point and 8 per row.
-    fields = [PointField("rgb", 0, PointField.FLOAT32, 1), PointField("x", 4, PointField.FLOAT32, 1),
-              PointField("y", 8, PointField.FLOAT32, 1), PointField("z", 12, PointField.FLOAT32, 1)]
+    fields = [
+        PointField("rgb", 0, PointField.FLOAT32, 1),
+        PointField("x", 4, PointField.FLOAT32, 1),
+        PointField("y", 8, PointField.FLOAT32, 1),
+        PointField("z", 12, PointField.FLOAT32, 1),
+    ]
     rows = []
     for r in range(2):
         row = b""
@@ -54,8 +58,16 @@ def test_mask_follows_padded_rows_and_reordered_fields():
             colour = np.float32(np.nan) if (r + c) % 2 else np.array([0x00102030], "<u4").view("<f4")[0]
             row += np.array([colour, c, r, 0.0, 0.0], "<f4").tobytes()
         rows.append(row + b"\0" * 8)
-    msg = PointCloud2(height=2, width=3, fields=fields, is_bigendian=False, point_step=20, row_step=68,
-                      data=b"".join(rows), is_dense=True)
+    msg = PointCloud2(
+        height=2,
+        width=3,
+        fields=fields,
+        is_bigendian=False,
+        point_step=20,
+        row_step=68,
+        data=b"".join(rows),
+        is_dense=True,
+    )
     assert rgb_valid_mask(msg).tolist() == [True, False, True, False, True, False]
 
 

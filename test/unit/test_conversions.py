@@ -29,6 +29,7 @@ from hdif.ros.conversions import (  # noqa: E402
 # Upstream wire compatibility
 # ---------------------------------------------------------------------------------------------
 
+
 def test_gridmap_md5_matches_grid_map_msgs():
     assert GridMap._md5sum == "95681e052b1f73bf87b7eb984382b401"
 
@@ -49,6 +50,7 @@ def test_traversability_cost_fields():
 # ---------------------------------------------------------------------------------------------
 # GridMap: the index convention, pinned by hand
 # ---------------------------------------------------------------------------------------------
+
 
 def test_hand_computed_grid_map_convention():
     # 3 rows (x) by 2 cols (y), 1 m cells, centre (10, 20): the map spans x 8.5..11.5, y 19..21.
@@ -89,19 +91,27 @@ def test_start_index_is_honoured_on_read():
 # GridMap: round trips (property tests)
 # ---------------------------------------------------------------------------------------------
 
-layer_names = st.lists(st.text(alphabet="abcdefghij_", min_size=1, max_size=6), min_size=1,
-                       max_size=4, unique=True)
+layer_names = st.lists(st.text(alphabet="abcdefghij_", min_size=1, max_size=6), min_size=1, max_size=4, unique=True)
 
 
 @settings(max_examples=60, deadline=None)
-@given(rows=st.integers(1, 9), cols=st.integers(1, 9), names=layer_names,
-       res=st.sampled_from([0.02, 0.1, 0.25, 1.0]), cx=st.floats(-1e3, 1e3), cy=st.floats(-1e3, 1e3),
-       data=st.data())
+@given(
+    rows=st.integers(1, 9),
+    cols=st.integers(1, 9),
+    names=layer_names,
+    res=st.sampled_from([0.02, 0.1, 0.25, 1.0]),
+    cx=st.floats(-1e3, 1e3),
+    cy=st.floats(-1e3, 1e3),
+    data=st.data(),
+)
 def test_gridmap_roundtrip_through_wire(rows, cols, names, res, cx, cy, data):
     geom = GridGeometry(res, rows, cols, cx, cy)
-    layers = {n: data.draw(hnp.arrays(np.float32, (rows, cols),
-                                      elements=st.floats(width=32, allow_infinity=False) | st.just(np.nan)))
-              for n in names}
+    layers = {
+        n: data.draw(
+            hnp.arrays(np.float32, (rows, cols), elements=st.floats(width=32, allow_infinity=False) | st.just(np.nan))
+        )
+        for n in names
+    }
     msg = gridmap_from_arrays(layers, geom, "odom", genpy.Time(12, 34), basic_layers=names[:1])
     buf = io.BytesIO()
     msg.serialize(buf)
@@ -115,8 +125,7 @@ def test_gridmap_roundtrip_through_wire(rows, cols, names, res, cx, cy, data):
 
 
 @settings(max_examples=40, deadline=None)
-@given(rows=st.integers(1, 7), cols=st.integers(1, 7), outer=st.integers(0, 6), inner=st.integers(0, 6),
-       data=st.data())
+@given(rows=st.integers(1, 7), cols=st.integers(1, 7), outer=st.integers(0, 6), inner=st.integers(0, 6), data=st.data())
 def test_any_start_index_unrolls_to_logical(rows, cols, outer, inner, data):
     outer, inner = outer % rows, inner % cols
     logical = data.draw(hnp.arrays(np.float32, (rows, cols), elements=st.floats(-10, 10, width=32)))
@@ -129,8 +138,7 @@ def test_any_start_index_unrolls_to_logical(rows, cols, outer, inner, data):
 @settings(max_examples=30, deadline=None)
 @given(rows=st.integers(1, 6), cols=st.integers(1, 6), names=layer_names, data=st.data())
 def test_fast_serialiser_matches_genpy_bytes(rows, cols, names, data):
-    layers = {n: data.draw(hnp.arrays(np.float32, (rows, cols), elements=st.floats(-5, 5, width=32)))
-              for n in names}
+    layers = {n: data.draw(hnp.arrays(np.float32, (rows, cols), elements=st.floats(-5, 5, width=32))) for n in names}
     fast = gridmap_from_arrays(layers, GridGeometry(0.1, rows, cols, 1.0, -2.0), "map", genpy.Time(5, 6))
     fast.outer_start_index = 1 % rows
     plain = GridMap()
@@ -145,8 +153,8 @@ def test_fast_serialiser_matches_genpy_bytes(rows, cols, names, data):
     # And genpy reads what the fast path writes, and vice versa.
     assert list(GridMap().deserialize(b_fast.getvalue()).layers) == names
     np.testing.assert_array_equal(
-        gridmap_to_arrays(GridMapFast().deserialize(b_plain.getvalue()))[names[0]],
-        gridmap_to_arrays(fast)[names[0]])
+        gridmap_to_arrays(GridMapFast().deserialize(b_plain.getvalue()))[names[0]], gridmap_to_arrays(fast)[names[0]]
+    )
 
 
 def test_truncated_wire_buffer_is_rejected():
@@ -161,9 +169,11 @@ def test_truncated_wire_buffer_is_rejected():
 # GridMap: bad input
 # ---------------------------------------------------------------------------------------------
 
+
 def _msg():
-    return gridmap_from_arrays({"a": np.arange(6, dtype=np.float32).reshape(3, 2),
-                                "b": np.zeros((3, 2), np.float32)}, GridGeometry(1.0, 3, 2))
+    return gridmap_from_arrays(
+        {"a": np.arange(6, dtype=np.float32).reshape(3, 2), "b": np.zeros((3, 2), np.float32)}, GridGeometry(1.0, 3, 2)
+    )
 
 
 def test_data_length_disagreeing_with_dims_is_rejected():
@@ -220,24 +230,37 @@ def test_other_malformations_are_rejected():
 # PointCloud2
 # ---------------------------------------------------------------------------------------------
 
+
 def _cloud(fields, step, records, width=None, height=1, row_pad=0, bigendian=False):
     """Packs `records` (list of dicts name->value) by the given field table, as a driver would."""
     n = len(records)
     width = n // height if width is None else width
-    np_types = {PointField.FLOAT32: "<f4", PointField.FLOAT64: "<f8", PointField.UINT32: "<u4",
-                PointField.UINT8: "u1"}
-    dtype = np.dtype({"names": [f.name for f in fields],
-                      "formats": [np_types[f.datatype] for f in fields],
-                      "offsets": [f.offset for f in fields], "itemsize": step})
+    np_types = {PointField.FLOAT32: "<f4", PointField.FLOAT64: "<f8", PointField.UINT32: "<u4", PointField.UINT8: "u1"}
+    dtype = np.dtype(
+        {
+            "names": [f.name for f in fields],
+            "formats": [np_types[f.datatype] for f in fields],
+            "offsets": [f.offset for f in fields],
+            "itemsize": step,
+        }
+    )
     arr = np.zeros(n, dtype=dtype)
     for k, rec in enumerate(records):
         for name, v in rec.items():
             arr[name][k] = v
     rows = arr.tobytes()
     row_step = width * step + row_pad
-    data = b"".join(rows[r * width * step:(r + 1) * width * step] + b"\xee" * row_pad for r in range(height))
-    return PointCloud2(height=height, width=width, fields=fields, is_bigendian=bigendian,
-                       point_step=step, row_step=row_step, data=data, is_dense=False)
+    data = b"".join(rows[r * width * step : (r + 1) * width * step] + b"\xee" * row_pad for r in range(height))
+    return PointCloud2(
+        height=height,
+        width=width,
+        fields=fields,
+        is_bigendian=bigendian,
+        point_step=step,
+        row_step=row_step,
+        data=data,
+        is_dense=False,
+    )
 
 
 def _packed(r, g, b):
@@ -246,15 +269,19 @@ def _packed(r, g, b):
 
 def test_reordered_padded_float_rgb_cloud():
     F = PointField
-    fields = [F(name="rgb", offset=0, datatype=F.FLOAT32, count=1),
-              F(name="intensity", offset=4, datatype=F.FLOAT32, count=1),
-              F(name="z", offset=8, datatype=F.FLOAT32, count=1),
-              F(name="x", offset=16, datatype=F.FLOAT32, count=1),
-              F(name="y", offset=20, datatype=F.FLOAT32, count=1)]
-    recs = [dict(x=1.0, y=2.0, z=3.0, rgb=_packed(10, 20, 30), intensity=7.0),
-            dict(x=np.nan, y=0.0, z=0.0, rgb=_packed(255, 0, 128), intensity=1.0),
-            dict(x=-4.0, y=5.0, z=-6.0, rgb=_packed(1, 2, 3), intensity=0.0),
-            dict(x=0.5, y=0.25, z=0.125, rgb=_packed(0, 0, 0), intensity=2.0)]
+    fields = [
+        F(name="rgb", offset=0, datatype=F.FLOAT32, count=1),
+        F(name="intensity", offset=4, datatype=F.FLOAT32, count=1),
+        F(name="z", offset=8, datatype=F.FLOAT32, count=1),
+        F(name="x", offset=16, datatype=F.FLOAT32, count=1),
+        F(name="y", offset=20, datatype=F.FLOAT32, count=1),
+    ]
+    recs = [
+        dict(x=1.0, y=2.0, z=3.0, rgb=_packed(10, 20, 30), intensity=7.0),
+        dict(x=np.nan, y=0.0, z=0.0, rgb=_packed(255, 0, 128), intensity=1.0),
+        dict(x=-4.0, y=5.0, z=-6.0, rgb=_packed(1, 2, 3), intensity=0.0),
+        dict(x=0.5, y=0.25, z=0.125, rgb=_packed(0, 0, 0), intensity=2.0),
+    ]
     msg = _cloud(fields, 32, recs, width=2, height=2, row_pad=8)  # organised, padded rows
     xyz, rgb = pointcloud2_to_xyzrgb(msg)
     np.testing.assert_array_equal(xyz[[0, 2, 3]], [[1, 2, 3], [-4, 5, -6], [0.5, 0.25, 0.125]])
@@ -266,10 +293,12 @@ def test_reordered_padded_float_rgb_cloud():
 
 def test_uint32_rgba_and_float64_xyz():
     F = PointField
-    fields = [F(name="x", offset=0, datatype=F.FLOAT64, count=1),
-              F(name="y", offset=8, datatype=F.FLOAT64, count=1),
-              F(name="z", offset=16, datatype=F.FLOAT64, count=1),
-              F(name="rgba", offset=24, datatype=F.UINT32, count=1)]
+    fields = [
+        F(name="x", offset=0, datatype=F.FLOAT64, count=1),
+        F(name="y", offset=8, datatype=F.FLOAT64, count=1),
+        F(name="z", offset=16, datatype=F.FLOAT64, count=1),
+        F(name="rgba", offset=24, datatype=F.UINT32, count=1),
+    ]
     recs = [dict(x=1.5, y=-2.5, z=0.25, rgba=(0xFF << 24) | (9 << 16) | (8 << 8) | 7)]
     xyz, rgb = pointcloud2_to_xyzrgb(_cloud(fields, 28, recs))
     np.testing.assert_array_equal(xyz, [[1.5, -2.5, 0.25]])
@@ -277,9 +306,14 @@ def test_uint32_rgba_and_float64_xyz():
 
 
 @settings(max_examples=40, deadline=None)
-@given(pts=hnp.arrays(np.float32, st.tuples(st.integers(0, 50), st.just(3)),
-                      elements=st.floats(-100, 100, width=32) | st.just(np.float32(np.nan))),
-       seed=st.integers(0, 2**31 - 1))
+@given(
+    pts=hnp.arrays(
+        np.float32,
+        st.tuples(st.integers(0, 50), st.just(3)),
+        elements=st.floats(-100, 100, width=32) | st.just(np.float32(np.nan)),
+    ),
+    seed=st.integers(0, 2**31 - 1),
+)
 def test_pointcloud_roundtrip(pts, seed):
     rgb = np.random.default_rng(seed).integers(0, 256, size=pts.shape, dtype=np.uint8)
     msg = xyzrgb_to_pointcloud2(pts, rgb, "lidar", genpy.Time(1, 2))
@@ -325,6 +359,5 @@ def test_bad_clouds_are_rejected_with_the_reason():
 
 
 def test_empty_cloud():
-    xyz, rgb = pointcloud2_to_xyzrgb(xyzrgb_to_pointcloud2(np.zeros((0, 3), np.float32),
-                                                           np.zeros((0, 3), np.uint8)))
+    xyz, rgb = pointcloud2_to_xyzrgb(xyzrgb_to_pointcloud2(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.uint8)))
     assert xyz.shape == (0, 3) and rgb.shape == (0, 3)

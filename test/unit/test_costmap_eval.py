@@ -45,8 +45,9 @@ DIRT = CLASS_NAMES.index("smooth_dirt")
 
 @pytest.fixture(scope="module")
 def drive():
-    rec = drive_and_predict(parse_course(COURSE), predictor=None, seed=3, duration_s=22.0, speed=3.5,
-                            predict_every_s=0.5)
+    rec = drive_and_predict(
+        parse_course(COURSE), predictor=None, seed=3, duration_s=22.0, speed=3.5, predict_every_s=0.5
+    )
     assert rec.snapshots
     return rec
 
@@ -147,8 +148,9 @@ def test_shipped_model_ranks_terrain_classes_as_the_imu_does(shipped):
     # Five 30 m pads on a straight drive (grass before and after): ~15 one-second IMU windows per
     # class, a costmap every second (about 10 s of CPU).
     predictor = CostmapPredictor(shipped, speeds=(3.0, 5.0, 7.0, 10.0), method="dense")
-    rec = drive_and_predict(parse_course(CLASSES_COURSE), predictor, seed=0, duration_s=48.0, speed=3.5,
-                            predict_every_s=1.0)
+    rec = drive_and_predict(
+        parse_course(CLASSES_COURSE), predictor, seed=0, duration_s=48.0, speed=3.5, predict_every_s=1.0
+    )
     rows, rho = class_cost_table(rec)
     names = {r[0] for r in rows}
     assert names == {"concrete", "smooth_dirt", "fine_gravel", "cobbles", "short_grass"}, names
@@ -170,13 +172,12 @@ def test_imu_windows_across_a_class_change_are_left_out():
     assert pure[1][0] > mixed[1][0]
 
 
-
 def test_cost_near_the_robot_is_told_apart_from_the_same_class_in_view():
     # A 10 x 10 m map at 0.1 m, all class 5; the robot (off-centre, at x = 2) sits where the model
     # says 0.4, everything farther than 1 m away says 0.1; one unknown cell under the robot is skipped.
     g = GridGeometry(0.1, 100, 100, 0.0, 0.0)
     px, py = g.position(np.arange(100)[:, None], np.arange(100)[None, :])
-    near = (px - 2.0) ** 2 + py ** 2 <= 1.0
+    near = (px - 2.0) ** 2 + py**2 <= 1.0
     cost = np.where(near, 0.4, 0.1).astype(np.float32)
     unknown = np.zeros((100, 100), bool)
     r, c, _ = g.index(2.0, 0.0)

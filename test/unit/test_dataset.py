@@ -47,8 +47,14 @@ def _tf(parent, child, yaw, t):
 
 
 def test_frame_tree_chains_and_inverts():
-    tree = ds.FrameTree([_tf("base_link", "mount", math.pi / 2, (1, 0, 0)), _tf("mount", "lidar", 0.0, (0, 2, 0)),
-                         _tf("base_link", "imu", 0.0, (0, 0, 0.5))], "bag 'x'")
+    tree = ds.FrameTree(
+        [
+            _tf("base_link", "mount", math.pi / 2, (1, 0, 0)),
+            _tf("mount", "lidar", 0.0, (0, 2, 0)),
+            _tf("base_link", "imu", 0.0, (0, 0, 0.5)),
+        ],
+        "bag 'x'",
+    )
     R, t = tree.lookup("base_link", "lidar")
     # lidar origin: mount (1, 0, 0) + R_z(90) (0, 2, 0) = (-1, 0, 0)
     np.testing.assert_allclose(R @ np.zeros(3) + t, [-1, 0, 0], atol=1e-12)
@@ -172,7 +178,7 @@ def test_guard_leaves_no_train_sample_near_val(seed, guard):
     s = np.arange(600) * 0.2
     pos = np.stack([10 * np.cos(s / 10), 10 * np.sin(s / 10), np.zeros_like(s)], 1)
     t = s / 2.0
-    is_val = (np.floor(s / 20) % 3 == rng.integers(0, 3))
+    is_val = np.floor(s / 20) % 3 == rng.integers(0, 3)
     drop = ds.guard_mask(pos, t, is_val, guard, guard_s=1.0)
     assert not drop[is_val].any()
     train = ~is_val & ~drop
@@ -270,6 +276,7 @@ try:  # rosbag (ROS 1) writes the bags; hdif.ros.conversions (catkin devel space
     import rosbag  # noqa: F401
 
     import hdif.ros.conversions  # noqa: F401
+
     HAVE_BAGS = True
 except ImportError:
     HAVE_BAGS = False
@@ -278,8 +285,16 @@ needs_bags = pytest.mark.skipif(not HAVE_BAGS, reason="needs rosbag and the catk
 import bagfixtures as bf  # noqa: E402
 
 # Small and coarse: a few seconds of driving, 5 cm cells, 32 px patches.
-FAST = dict(resolution=0.05, patch_pixels=32, history_m=12.0, chunk_m=6.0, segment_m=5.0, guard_m=3.0,
-            val_fraction=0.25, shard_size=16)
+FAST = dict(
+    resolution=0.05,
+    patch_pixels=32,
+    history_m=12.0,
+    chunk_m=6.0,
+    segment_m=5.0,
+    guard_m=3.0,
+    val_fraction=0.25,
+    shard_size=16,
+)
 DRIVE = dict(duration_s=12.0, points_per_cloud=1500)
 
 
@@ -290,8 +305,9 @@ def _profile(**over):
 
 def _build(bags, out, profile=None, **kw):
     profile = profile or _profile()
-    return ds.build_dataset([str(b) for b in bags], profile, out, profile.dataset, show_progress=False,
-                            log=lambda m: None, **kw)
+    return ds.build_dataset(
+        [str(b) for b in bags], profile, out, profile.dataset, show_progress=False, log=lambda m: None, **kw
+    )
 
 
 def _arrays(out, split):
@@ -299,8 +315,10 @@ def _arrays(out, split):
 
     d = shards.ShardDataset(out, split)
     idx = np.arange(len(d))
-    return {k: d.get_array(k, idx).numpy() for k in ("patches", "cost", "speed", "pose", "time", "bag", "trajectory",
-                                                     "bandpower")}
+    return {
+        k: d.get_array(k, idx).numpy()
+        for k in ("patches", "cost", "speed", "pose", "time", "bag", "trajectory", "bandpower")
+    }
 
 
 @pytest.fixture(scope="module")
@@ -631,11 +649,28 @@ def test_cli_builds_with_progress_and_overrides(tmp_path, capsys):
     out = tmp_path / "o"
     # A robot's own profile file: coarse cells for the sparse test clouds, remapped topic names.
     prof = tmp_path / "myrobot.yaml"
-    prof.write_text("imu_cost: {window_s: 1.0, band_hz: [1.0, 30.0], rate_hz: null}\n"
-                    "topics: {points: /points, imu: /imu, odom: /odom}\n"
-                    "dataset: {resolution: 0.05, patch_pixels: 32, every_m: 0.2}\n")
-    rc = ds.main([str(bag), "--profile", str(prof), "--out", str(out), "--every-cm", "40", "--val-fraction", "0",
-                  "--balance", "0", "--shard-size", "8"])
+    prof.write_text(
+        "imu_cost: {window_s: 1.0, band_hz: [1.0, 30.0], rate_hz: null}\n"
+        "topics: {points: /points, imu: /imu, odom: /odom}\n"
+        "dataset: {resolution: 0.05, patch_pixels: 32, every_m: 0.2}\n"
+    )
+    rc = ds.main(
+        [
+            str(bag),
+            "--profile",
+            str(prof),
+            "--out",
+            str(out),
+            "--every-cm",
+            "40",
+            "--val-fraction",
+            "0",
+            "--balance",
+            "0",
+            "--shard-size",
+            "8",
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 0, err
     assert "wrote" in err and "train" in err
@@ -649,8 +684,27 @@ def test_cli_builds_with_progress_and_overrides(tmp_path, capsys):
     assert man["metadata"]["config"]["balance_ratio"] is None and man["metadata"]["high_cost_threshold"] is None
     assert all(e["count"] <= 8 for e in man["shards"])
     # The same command again: complete, nothing to do.
-    assert ds.main([str(bag), "--profile", str(prof), "--out", str(out), "--every-cm", "40", "--val-fraction", "0",
-                    "--balance", "0", "--shard-size", "8", "--quiet"]) == 0
+    assert (
+        ds.main(
+            [
+                str(bag),
+                "--profile",
+                str(prof),
+                "--out",
+                str(out),
+                "--every-cm",
+                "40",
+                "--val-fraction",
+                "0",
+                "--balance",
+                "0",
+                "--shard-size",
+                "8",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     assert "already complete" in capsys.readouterr().err
 
 
@@ -672,6 +726,7 @@ def test_imu_native_rate_reads_the_stamps():
 
 def test_imu_rate_line_says_when_the_stream_is_resampled(caplog):
     import logging
+
     with caplog.at_level(logging.INFO, logger="hdif.learning.dataset"):
         ds.log_imu_rate("bag 'a.bag'", "/imu", 200.0, 100.0)
         ds.log_imu_rate("bag 'b.bag'", "/imu", 100.0, 100.0)
@@ -685,6 +740,7 @@ def test_imu_rate_line_says_when_the_stream_is_resampled(caplog):
 @needs_bags
 def test_manifest_records_the_imu_native_and_used_rate(built, bags, tmp_path, caplog):
     import logging
+
     _, man = built
     for entry in man["metadata"]["bags"]:
         rep = entry["report"]

@@ -39,14 +39,19 @@ def make_data(root):
 
 
 def torchrun(argv):
-    env = dict(os.environ, PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""), OMP_NUM_THREADS="1",
-               PYTHONWARNINGS="ignore::FutureWarning")
+    env = dict(
+        os.environ,
+        PYTHONPATH=SRC + os.pathsep + os.environ.get("PYTHONPATH", ""),
+        OMP_NUM_THREADS="1",
+        PYTHONWARNINGS="ignore::FutureWarning",
+    )
     for k in ("RANK", "WORLD_SIZE", "LOCAL_RANK", "MASTER_ADDR", "MASTER_PORT"):
         env.pop(k, None)
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2", *argv]
     # Own session, so that on a timeout the workers die with the launcher instead of lingering.
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
     try:
         # A hang guard, not a speed check: gloo ranks spin while waiting, so on a 2-core machine that
         # is busy with other work this 13 s run has taken over 240 s.
@@ -60,9 +65,28 @@ def torchrun(argv):
 
 
 def args(data, out, cfg):
-    return ["--data", str(data), "--out", str(out), "--config", str(cfg), "--model", "dense-fourier-vel",
-            "--epochs", "2", "--batch-size", "16", "--no-augment", "--amp", "off",
-            "--threads", "1", "--no-progress", "--device", "cpu"]
+    return [
+        "--data",
+        str(data),
+        "--out",
+        str(out),
+        "--config",
+        str(cfg),
+        "--model",
+        "dense-fourier-vel",
+        "--epochs",
+        "2",
+        "--batch-size",
+        "16",
+        "--no-augment",
+        "--amp",
+        "off",
+        "--threads",
+        "1",
+        "--no-progress",
+        "--device",
+        "cpu",
+    ]
 
 
 GRAD_CHECK = """
@@ -99,8 +123,10 @@ sys.exit(rc)
 def test_two_gloo_ranks_match_one_process(tmp_path, capsys):
     make_data(tmp_path / "data")
     cfg = tmp_path / "cfg.yaml"
-    cfg.write_text("model:\n  type: dense-fourier-vel\n  embed: 32\n  mlp_hidden: 32\n  patch_pixels: 32\n  downsample: 2\n"
-                   "  trunk_channels: [8, 16, 16, 32]\n  trunk_features: 32\nplot: false\n")
+    cfg.write_text(
+        "model:\n  type: dense-fourier-vel\n  embed: 32\n  mlp_hidden: 32\n  patch_pixels: 32\n  downsample: 2\n"
+        "  trunk_channels: [8, 16, 16, 32]\n  trunk_features: 32\nplot: false\n"
+    )
     script = tmp_path / "ddp_run.py"
     script.write_text(GRAD_CHECK)
     # One launch does both: one step's gradients against one process, then `hdif train` itself.
@@ -131,4 +157,3 @@ def test_two_gloo_ranks_match_one_process(tmp_path, capsys):
         assert moved > 0, k  # training changed it, so agreement is not trivial
         # Within 10 % of how far training moved it (Adam-amplified rounding noise, see the docstring).
         assert (a.float() - b.float()).norm() < 0.1 * moved + 1e-6, k
-

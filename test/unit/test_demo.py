@@ -1,5 +1,6 @@
 """`hdif demo --course path/to/mine.yaml --out DIR` writes everything into DIR, named after the
 course file's stem (the drives themselves are stood in for: no ROS)."""
+
 import json
 from pathlib import Path
 
@@ -33,10 +34,23 @@ def test_demo_with_a_course_path_writes_into_out(tmp_path, monkeypatch):
         def __init__(self, cmd, **kwargs):
             launched.append(cmd)
             args = dict(c.split(":=", 1) for c in cmd if ":=" in c)
-            Path(args["result_file"]).write_text(json.dumps({
-                "score": {"completed": True, "interventions": 0, "roughness_cost_per_m": 0.01,
-                          "cte_straight_mean_m": 0.3, "time_s": 40.0, "distance_m": 110.0},
-                "trajectory": [[0.0, 0.0], [50.0, 1.0], [110.0, 0.0]], "interventions": [], "pace_timeouts": 0}))
+            Path(args["result_file"]).write_text(
+                json.dumps(
+                    {
+                        "score": {
+                            "completed": True,
+                            "interventions": 0,
+                            "roughness_cost_per_m": 0.01,
+                            "cte_straight_mean_m": 0.3,
+                            "time_s": 40.0,
+                            "distance_m": 110.0,
+                        },
+                        "trajectory": [[0.0, 0.0], [50.0, 1.0], [110.0, 0.0]],
+                        "interventions": [],
+                        "pace_timeouts": 0,
+                    }
+                )
+            )
             self.pid = 0
 
         def wait(self, timeout=None):

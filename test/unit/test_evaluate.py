@@ -66,11 +66,41 @@ def checkpoints(tmp_path_factory, data_dir):
     for seed in (0, 1):
         out.append(_save(tmp, "random", {"type": "random", "seed": seed}, seed, 1))
         out.append(_save(tmp, "sigma-z-v", {"type": "sigma-z-v"}, seed, 1, fit_data))
-        out.append(_save(tmp, "dense", {"type": "dense-fourier-vel", "trunk_channels": [4, 4], "trunk_strides": [1, 2],
-                                        "trunk_features": 4, "embed": 8, "mlp_hidden": 8, "downsample": 1}, seed, 3))
-    out.append(_save(tmp, "dense-s1", {"type": "dense-fourier-vel", "trunk_channels": [4, 4], "trunk_strides": [1, 2],
-                                       "trunk_features": 4, "embed": 8, "mlp_hidden": 8, "downsample": 1,
-                                       "fourier_sigma": 1.0}, 0, 3))
+        out.append(
+            _save(
+                tmp,
+                "dense",
+                {
+                    "type": "dense-fourier-vel",
+                    "trunk_channels": [4, 4],
+                    "trunk_strides": [1, 2],
+                    "trunk_features": 4,
+                    "embed": 8,
+                    "mlp_hidden": 8,
+                    "downsample": 1,
+                },
+                seed,
+                3,
+            )
+        )
+    out.append(
+        _save(
+            tmp,
+            "dense-s1",
+            {
+                "type": "dense-fourier-vel",
+                "trunk_channels": [4, 4],
+                "trunk_strides": [1, 2],
+                "trunk_features": 4,
+                "embed": 8,
+                "mlp_hidden": 8,
+                "downsample": 1,
+                "fourier_sigma": 1.0,
+            },
+            0,
+            3,
+        )
+    )
     return out
 
 
@@ -107,8 +137,14 @@ def test_fitted_baseline_beats_random(data_dir, checkpoints):
 
 def test_variant_names():
     assert ev.variant_name(models.complete_config({"type": "patch-fourier-vel"})) == "patch-fourier-vel"
-    assert ev.variant_name(models.complete_config({"type": "patch-fourier-vel", "fourier_sigma": 1})) == "patch-fourier-vel[sigma=1]"
-    assert ev.variant_name(models.complete_config({"type": "patch-fourier-vel", "fourier_m": 32})) == "patch-fourier-vel[m=32]"
+    assert (
+        ev.variant_name(models.complete_config({"type": "patch-fourier-vel", "fourier_sigma": 1}))
+        == "patch-fourier-vel[sigma=1]"
+    )
+    assert (
+        ev.variant_name(models.complete_config({"type": "patch-fourier-vel", "fourier_m": 32}))
+        == "patch-fourier-vel[m=32]"
+    )
     assert ev.variant_name(models.complete_config({"type": "rgb-fourier-vel"})) == "rgb-fourier-vel"
     assert ev.variant_name(models.complete_config({"type": "patch", "channels": [0, 1, 2]})) == "patch[ch=012]"
 
@@ -130,26 +166,50 @@ def test_ordering_checks_report_both_outcomes():
     def agg(vals):
         return {k: {"val": (v, 0.0)} for k, v in vals.items()}
 
-    good = ev.ordering_checks(agg({"random": 0.22, "sigma-z-v": 0.06, "sigma-z-rgb-v": 0.059, "patch": 0.057,
-                                   "patch-vel": 0.052, "patch-fourier-vel": 0.05}))
+    good = ev.ordering_checks(
+        agg(
+            {
+                "random": 0.22,
+                "sigma-z-v": 0.06,
+                "sigma-z-rgb-v": 0.059,
+                "patch": 0.057,
+                "patch-vel": 0.052,
+                "patch-fourier-vel": 0.05,
+            }
+        )
+    )
     assert len(good) == 5 and all(ok for _, ok, _ in good)
-    bad = dict((c, ok) for c, ok, _ in ev.ordering_checks(agg({"random": 0.22, "sigma-z-v": 0.04, "patch": 0.057,
-                                                               "patch-vel": 0.06})))
+    bad = dict(
+        (c, ok)
+        for c, ok, _ in ev.ordering_checks(agg({"random": 0.22, "sigma-z-v": 0.04, "patch": 0.057, "patch-vel": 0.06}))
+    )
     assert bad["random is worst"] and not bad["baselines worse than every network"]
     assert not bad["velocity helps (patch-vel < patch)"]
 
 
 def test_run_writes_csv_doc_plots_and_keeps_hand_written_text(tmp_path, data_dir, checkpoints):
     doc = tmp_path / "learning_results.md"
-    doc.write_text("# Results\n\nHand-written intro.\n\n" + ev.BEGIN + "\nSTALE-BLOCK\n" + ev.END + "\n\nHand-written outro.\n")
+    doc.write_text(
+        "# Results\n\nHand-written intro.\n\n" + ev.BEGIN + "\nSTALE-BLOCK\n" + ev.END + "\n\nHand-written outro.\n"
+    )
     timings = tmp_path / "timings.json"
-    timings.write_text(json.dumps({"stages": {"train subset": {"seconds": 6.0}}, "commands": [
-        {"command": "hdif record-sim --out a.bag", "seconds": 50.0, "rc": 0},
-        {"command": "hdif record-sim --out b.bag", "seconds": 99.0, "rc": 1},  # failed, then redone
-        {"command": "hdif record-sim --out b.bag", "seconds": 70.0, "rc": 0},
-        {"command": "hdif dataset a.bag b.bag --out d", "seconds": 120.0, "rc": 0},
-        {"command": "hdif dataset a.bag b.bag --out d", "seconds": 3.0, "rc": 0}]}))
-    (checkpoints[2].parent / "loss.csv").write_text("epoch,train_mse,val_mse,lr,seconds,samples_per_s\n1,0,0,0,30,1\n2,0,0,0,60,1\n")
+    timings.write_text(
+        json.dumps(
+            {
+                "stages": {"train subset": {"seconds": 6.0}},
+                "commands": [
+                    {"command": "hdif record-sim --out a.bag", "seconds": 50.0, "rc": 0},
+                    {"command": "hdif record-sim --out b.bag", "seconds": 99.0, "rc": 1},  # failed, then redone
+                    {"command": "hdif record-sim --out b.bag", "seconds": 70.0, "rc": 0},
+                    {"command": "hdif dataset a.bag b.bag --out d", "seconds": 120.0, "rc": 0},
+                    {"command": "hdif dataset a.bag b.bag --out d", "seconds": 3.0, "rc": 0},
+                ],
+            }
+        )
+    )
+    (checkpoints[2].parent / "loss.csv").write_text(
+        "epoch,train_mse,val_mse,lr,seconds,samples_per_s\n1,0,0,0,30,1\n2,0,0,0,60,1\n"
+    )
     res = ev.run(data_dir, checkpoints, tmp_path, doc=doc, train_samples=50, timings_path=timings)
     text = doc.read_text()
     assert text.startswith("# Results\n\nHand-written intro.") and text.rstrip().endswith("Hand-written outro.")
@@ -176,11 +236,15 @@ def test_run_writes_csv_doc_plots_and_keeps_hand_written_text(tmp_path, data_dir
 
 
 def test_ablation_tables_only_with_two_settings():
-    a = {"patch-fourier-vel": {"n": 3, "train": (0.03, 0.001), "val": (0.05, 0.002)},
-         "patch-fourier-vel[sigma=1]": {"n": 1, "train": (0.04, 0.0), "val": (0.06, 0.0)}}
+    a = {
+        "patch-fourier-vel": {"n": 3, "train": (0.03, 0.001), "val": (0.05, 0.002)},
+        "patch-fourier-vel[sigma=1]": {"n": 1, "train": (0.04, 0.0), "val": (0.06, 0.0)},
+    }
     tables = dict(ev.ablation_tables(a))
     assert list(tables) == ["Fourier scale σ (patch-fourier-vel, m = 16)"]
-    assert "| σ = 1 | 1 | 4.00 | 6.00 | 3.8 ± 0.09 | 4.9 ± 0.06 |" in tables["Fourier scale σ (patch-fourier-vel, m = 16)"]
+    assert (
+        "| σ = 1 | 1 | 4.00 | 6.00 | 3.8 ± 0.09 | 4.9 ± 0.06 |" in tables["Fourier scale σ (patch-fourier-vel, m = 16)"]
+    )
 
 
 def test_subset_indices():
@@ -243,7 +307,9 @@ def test_checkpoint_given_twice_and_none(tmp_path, data_dir, checkpoints):
 
 def test_patch_size_mismatch(tmp_path, data_dir):
     stem = tmp_path / "m" / "model"
-    ckpt.save_checkpoint(stem, models.build_model({"type": "random", "patch_pixels": 32}), training={"method": "closed-form"})
+    ckpt.save_checkpoint(
+        stem, models.build_model({"type": "random", "patch_pixels": 32}), training={"method": "closed-form"}
+    )
     with pytest.raises(ev.EvalError, match="32x32 patches, the data set has 16x16"):
         ev.run(data_dir, [stem], tmp_path, plots=False)
 
@@ -259,8 +325,18 @@ def test_malformed_doc_markers(tmp_path, data_dir, checkpoints):
 def test_cli_errors_and_success(tmp_path, data_dir, checkpoints, capsys):
     assert ev.main(["--data", str(tmp_path / "none"), "--models", str(checkpoints[0]), "--out", str(tmp_path)]) == 2
     assert "hdif eval: error:" in capsys.readouterr().err
-    rc = ev.main(["--data", str(data_dir), "--models", str(checkpoints[1]), str(checkpoints[4]), "--out", str(tmp_path),
-                  "--no-plots"])
+    rc = ev.main(
+        [
+            "--data",
+            str(data_dir),
+            "--models",
+            str(checkpoints[1]),
+            str(checkpoints[4]),
+            "--out",
+            str(tmp_path),
+            "--no-plots",
+        ]
+    )
     assert rc == 0
     assert "| sigma-z-v | 2 | closed form |" in capsys.readouterr().out
     assert (tmp_path / "learning_results.md").exists()
@@ -280,7 +356,9 @@ def test_train_mse_on_the_data_a_checkpoint_was_trained_on(tmp_path, data_dir):
     from hdif import features as feat
 
     raw, speed, cost = sub_train.get_batch(np.arange(30))
-    model = models.build_model({"type": "sigma-z-v", "patch_pixels": PX}).fit(feat.normalize_patches(raw.float()), speed, cost)
+    model = models.build_model({"type": "sigma-z-v", "patch_pixels": PX}).fit(
+        feat.normalize_patches(raw.float()), speed, cost
+    )
     ckpt.save_checkpoint(stem, model, training={"method": "closed-form", "config": {"seed": 0, "data": str(sub)}})
     own = ev.run(data_dir, [stem], tmp_path / "a", plots=False)["results"][0]
     other = ev.run(data_dir, [stem], tmp_path / "b", plots=False, own_train=False)["results"][0]
@@ -302,10 +380,16 @@ def test_publish_best_copies_the_lowest_val_seed(tmp_path, data_dir, checkpoints
     runs = tmp_path / "runs"
     for seed, stem in ((0, checkpoints[2]), (1, checkpoints[5])):  # the two dense seeds
         shutil.copytree(stem.parent, runs / f"dense-fourier-vel-seed{seed}")
-    res = ev.run(data_dir, [runs / "dense-fourier-vel-seed0" / "model", runs / "dense-fourier-vel-seed1" / "model"],
-                 tmp_path / "docs", plots=False)
+    res = ev.run(
+        data_dir,
+        [runs / "dense-fourier-vel-seed0" / "model", runs / "dense-fourier-vel-seed1" / "model"],
+        tmp_path / "docs",
+        plots=False,
+    )
     best = min(res["results"], key=lambda r: r.val_mse)
-    pub = publish_best(tmp_path / "docs" / "results" / "models.csv", runs, "dense-fourier-vel", tmp_path / "m" / "dense_sim")
+    pub = publish_best(
+        tmp_path / "docs" / "results" / "models.csv", runs, "dense-fourier-vel", tmp_path / "m" / "dense_sim"
+    )
     assert pub["seed"] == best.seed and pub["val_mse"] == pytest.approx(best.val_mse, abs=1e-6)
     model, meta, _ = ckpt.load_checkpoint(tmp_path / "m" / "dense_sim")
     assert meta["copied_from"]["seed"] == best.seed and meta["tensors_file"] == "dense_sim.safetensors"

@@ -1,5 +1,6 @@
 """`hdif experiment learning --dry-run` prints the commands the real run runs (the ResNets' train
 subset included), and the full protocol publishes the shipped model."""
+
 import json
 
 from hdif.experiments import learning as ex

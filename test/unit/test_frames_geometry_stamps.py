@@ -1,4 +1,5 @@
 """Frame ids, quaternions and stamps as the nodes receive them (hdif.frames, hdif.geometry, hdif.stamps)."""
+
 import math
 
 import pytest
@@ -11,8 +12,10 @@ from hdif.stamps import Stamp, StampFilter
 
 # ---- frame ids ------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("raw, expected", [("lidar", "lidar"), ("/lidar", "lidar"), ("//a/b", "a/b"),
-                                           ("base_link", "base_link")])
+
+@pytest.mark.parametrize(
+    "raw, expected", [("lidar", "lidar"), ("/lidar", "lidar"), ("//a/b", "a/b"), ("base_link", "base_link")]
+)
 def test_frame_id_leading_slashes_are_stripped(raw, expected):
     assert normalize_frame_id(raw) == expected
 
@@ -34,6 +37,7 @@ def test_frame_id_normaliser_returns_a_tf2_name_or_refuses(raw):
 
 
 # ---- quaternions ----------------------------------------------------------------------------
+
 
 def test_zero_quaternion_is_refused():
     with pytest.raises(QuaternionError):
@@ -72,6 +76,7 @@ def test_accepted_quaternions_are_unit_and_rotations(x, y, z, w):
 
 
 # ---- stamps ---------------------------------------------------------------------------------
+
 
 def feed(f, stamps):
     return [f.feed(t) for t in stamps]
@@ -125,8 +130,7 @@ def test_stamp_filter_refuses_bad_settings(kw):
 
 
 @settings(max_examples=200)
-@given(st.lists(st.floats(0, 1e4, allow_nan=False), min_size=1, max_size=40),
-       st.integers(1, 5))
+@given(st.lists(st.floats(0, 1e4, allow_nan=False), min_size=1, max_size=40), st.integers(1, 5))
 def test_accepted_stamps_never_go_back_beyond_tolerance_without_a_reset(stamps, confirm):
     f = StampFilter(tolerance_s=0.5, confirm=confirm)
     newest = None
@@ -151,15 +155,21 @@ def test_one_outlier_in_a_monotonic_stream_never_resets(stamps, where):
 
 # ---- odometry -------------------------------------------------------------------------------
 
+
 def odom_msg(q=(0.0, 0.0, 0.0, 1.0), x=1.0, vx=2.0, child="base_link", stamp=10.0):
     from types import SimpleNamespace as NS
-    return NS(header=NS(stamp=NS(to_sec=lambda: stamp)), child_frame_id=child,
-              pose=NS(pose=NS(position=NS(x=x, y=0.0, z=0.0), orientation=NS(x=q[0], y=q[1], z=q[2], w=q[3]))),
-              twist=NS(twist=NS(linear=NS(x=vx, y=0.0, z=0.0))))
+
+    return NS(
+        header=NS(stamp=NS(to_sec=lambda: stamp)),
+        child_frame_id=child,
+        pose=NS(pose=NS(position=NS(x=x, y=0.0, z=0.0), orientation=NS(x=q[0], y=q[1], z=q[2], w=q[3]))),
+        twist=NS(twist=NS(linear=NS(x=vx, y=0.0, z=0.0))),
+    )
 
 
 def test_odometry_with_a_zero_quaternion_is_refused_not_heading_zero():
     from hdif.odometry import OdometryError, odometry_sample
+
     with pytest.raises(OdometryError) as e:
         odometry_sample(odom_msg(q=(0, 0, 0, 0)))
     assert e.value.reason == "quaternion"
@@ -167,6 +177,7 @@ def test_odometry_with_a_zero_quaternion_is_refused_not_heading_zero():
 
 def test_odometry_with_a_non_unit_quaternion_reads_the_heading_it_means():
     from hdif.odometry import odometry_sample
+
     s = odometry_sample(odom_msg(q=(0, 0, 0.8, 0.8), child="/base_link"))
     assert math.degrees(s.yaw) == pytest.approx(90.0) and s.quaternion_normalised
     assert s.child_frame == "base_link" and s.speed == pytest.approx(2.0)
@@ -175,6 +186,7 @@ def test_odometry_with_a_non_unit_quaternion_reads_the_heading_it_means():
 @pytest.mark.parametrize("kw", [dict(x=math.nan), dict(vx=math.inf), dict(stamp=math.nan), dict(vx=1e200)])
 def test_odometry_with_non_finite_values_is_refused(kw):
     from hdif.odometry import OdometryError, odometry_sample
+
     with pytest.raises(OdometryError) as e:
         odometry_sample(odom_msg(**kw))
     assert e.value.reason == "NaN/inf"

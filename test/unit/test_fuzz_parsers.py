@@ -9,6 +9,7 @@ C++ GridMap reader are fuzzed through ``test_fuzz_cpp_parsers.py``.
 ``make test`` runs a few examples per parser; the long run is
 ``HDIF_FUZZ_EXAMPLES=10000 python3 -m pytest test/unit/test_fuzz_parsers.py --hypothesis-show-statistics``.
 """
+
 import copy
 import json
 import math
@@ -39,14 +40,18 @@ from hdif.ros.conversions import (  # noqa: E402
 )
 
 EXAMPLES = int(os.environ.get("HDIF_FUZZ_EXAMPLES", "40"))
-FUZZ = settings(max_examples=EXAMPLES, deadline=None, database=None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
-                                       HealthCheck.filter_too_much])
+FUZZ = settings(
+    max_examples=EXAMPLES,
+    deadline=None,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much],
+)
 
 anyfloat = st.floats(allow_nan=True, allow_infinity=True, width=64)
-nice = st.one_of(st.floats(-1e3, 1e3), st.sampled_from([0.0, -0.0, 1.0, math.nan, math.inf, -math.inf, 1e300, -1e300,
-                                                        1e-300, 1e38]))
-u32 = st.integers(0, 2 ** 32 - 1)
+nice = st.one_of(
+    st.floats(-1e3, 1e3), st.sampled_from([0.0, -0.0, 1.0, math.nan, math.inf, -math.inf, 1e300, -1e300, 1e-300, 1e38])
+)
+u32 = st.integers(0, 2**32 - 1)
 small = st.integers(0, 40)
 
 # ---- PointCloud2 ----------------------------------------------------------------------------
@@ -57,8 +62,9 @@ DATATYPES = st.sampled_from([0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 200])
 
 @st.composite
 def pointfields(draw):
-    return PointField(name=draw(FIELD_NAMES), offset=draw(st.integers(0, 48)), datatype=draw(DATATYPES),
-                      count=draw(st.integers(0, 3)))
+    return PointField(
+        name=draw(FIELD_NAMES), offset=draw(st.integers(0, 48)), datatype=draw(DATATYPES), count=draw(st.integers(0, 3))
+    )
 
 
 @st.composite
@@ -83,9 +89,16 @@ def clouds(draw):
     row_step = width * step + draw(st.sampled_from([0, 0, 0, 1, 4, -1]))
     n_bytes = max(0, row_step) * height + draw(st.sampled_from([0, 0, 0, 1, -1, 7]))
     data = draw(st.binary(min_size=max(0, n_bytes), max_size=max(0, n_bytes)))
-    msg = PointCloud2(height=height, width=width, fields=fields, is_bigendian=draw(st.booleans()) and
-                      draw(st.booleans()), point_step=step, row_step=max(0, row_step), data=data,
-                      is_dense=draw(st.booleans()))
+    msg = PointCloud2(
+        height=height,
+        width=width,
+        fields=fields,
+        is_bigendian=draw(st.booleans()) and draw(st.booleans()),
+        point_step=step,
+        row_step=max(0, row_step),
+        data=data,
+        is_dense=draw(st.booleans()),
+    )
     return msg
 
 
@@ -111,8 +124,12 @@ def gridmaps(draw):
     res = draw(st.one_of(st.sampled_from([0.1, 0.25, 1.0]), nice))
     names = draw(st.lists(LAYER_NAMES, max_size=3))
     if draw(st.booleans()) and rows and cols and res > 0 and math.isfinite(res):  # a valid one, then mutated
-        layers = {n: np.asarray(draw(st.lists(nice, min_size=rows * cols, max_size=rows * cols)),
-                                dtype=np.float32).reshape(rows, cols) for n in dict.fromkeys(n for n in names if n)}
+        layers = {
+            n: np.asarray(draw(st.lists(nice, min_size=rows * cols, max_size=rows * cols)), dtype=np.float32).reshape(
+                rows, cols
+            )
+            for n in dict.fromkeys(n for n in names if n)
+        }
         if not layers:
             layers = {"cost": np.zeros((rows, cols), np.float32)}
         msg = gridmap_from_arrays(layers, GridGeometry(res, rows, cols, draw(nice), draw(nice)), frame_id="odom")
@@ -124,9 +141,14 @@ def gridmaps(draw):
         msg.data = []
         for _ in range(draw(st.integers(0, 3))):
             m = Float32MultiArray()
-            m.layout.dim = [MultiArrayDimension(label=draw(st.sampled_from(["column_index", "row_index", "x"])),
-                                                size=draw(st.integers(0, 6)), stride=draw(st.integers(0, 40)))
-                            for _ in range(draw(st.integers(0, 3)))]
+            m.layout.dim = [
+                MultiArrayDimension(
+                    label=draw(st.sampled_from(["column_index", "row_index", "x"])),
+                    size=draw(st.integers(0, 6)),
+                    stride=draw(st.integers(0, 40)),
+                )
+                for _ in range(draw(st.integers(0, 3)))
+            ]
             m.layout.data_offset = draw(st.integers(0, 3))
             m.data = draw(st.lists(nice, max_size=30))
             msg.data.append(m)
@@ -151,6 +173,7 @@ def test_fuzz_gridmap_message(msg):
 def test_fuzz_gridmap_bytes(msg, data):
     """Serialised GridMaps, truncated, extended or with bytes overwritten, through our deserialiser."""
     import io
+
     buf = io.BytesIO()
     try:
         msg.serialize(buf)
@@ -174,16 +197,22 @@ def test_fuzz_gridmap_bytes(msg, data):
 
 # ---- Odometry -------------------------------------------------------------------------------
 
+
 @st.composite
 def odometries(draw):
     o = Odometry()
-    o.header.stamp = genpy.Time(draw(st.integers(0, 2 ** 31)), draw(st.integers(0, 999_999_999)))
+    o.header.stamp = genpy.Time(draw(st.integers(0, 2**31)), draw(st.integers(0, 999_999_999)))
     o.header.frame_id = draw(st.sampled_from(["odom", "/odom", "", " "]))
     o.child_frame_id = draw(st.sampled_from(["base_link", "/base_link", "", "//", "a b"]))
     p = o.pose.pose
     p.position.x, p.position.y, p.position.z = draw(nice), draw(nice), draw(nice)
-    q = draw(st.one_of(st.tuples(nice, nice, nice, nice), st.just((0.0, 0.0, 0.0, 0.0)),
-                       st.tuples(st.just(0.0), st.just(0.0), st.floats(-2, 2), st.floats(-2, 2))))
+    q = draw(
+        st.one_of(
+            st.tuples(nice, nice, nice, nice),
+            st.just((0.0, 0.0, 0.0, 0.0)),
+            st.tuples(st.just(0.0), st.just(0.0), st.floats(-2, 2), st.floats(-2, 2)),
+        )
+    )
     p.orientation = Quaternion(*q)
     tw = o.twist.twist.linear
     tw.x, tw.y, tw.z = draw(nice), draw(nice), draw(nice)
@@ -206,20 +235,43 @@ def test_fuzz_odometry(msg):
 
 # ---- checkpoint JSON ------------------------------------------------------------------------
 
-json_leaf = st.one_of(st.none(), st.booleans(), st.integers(-2 ** 40, 2 ** 40), st.floats(allow_nan=False),
-                      st.text(max_size=8))
-json_value = st.recursive(json_leaf, lambda kids: st.one_of(st.lists(kids, max_size=4),
-                                                            st.dictionaries(st.text(max_size=6), kids, max_size=4)),
-                          max_leaves=12)
+json_leaf = st.one_of(
+    st.none(), st.booleans(), st.integers(-(2**40), 2**40), st.floats(allow_nan=False), st.text(max_size=8)
+)
+json_value = st.recursive(
+    json_leaf,
+    lambda kids: st.one_of(st.lists(kids, max_size=4), st.dictionaries(st.text(max_size=6), kids, max_size=4)),
+    max_leaves=12,
+)
 
 GOOD_META = {
-    "format": "hdif-checkpoint", "format_version": 1, "hdif_version": "0.0", "tensors_file": "m.safetensors",
-    "tensors_sha256": "0" * 64, "tensors_bytes": 10, "training": {}, "state": None, "map_resolution_m": 0.05,
-    "cost_statistics": {"min": 0.0, "max": 1.0}, "normalization": copy.deepcopy(feat.NORMALIZATION),
-    "model": {"type": "dense-fourier-vel", "channels": list(range(8)), "embed": 16, "mlp_hidden": 16,
-              "mlp_layers": 2, "fourier_m": 4, "fourier_sigma": 10.0, "fourier_seed": 0, "downsample": 1,
-              "trunk_channels": [4, 8], "trunk_strides": [1, 2], "trunk_features": 8, "patch_pixels": 64,
-              "patch_size_m": 2.0},
+    "format": "hdif-checkpoint",
+    "format_version": 1,
+    "hdif_version": "0.0",
+    "tensors_file": "m.safetensors",
+    "tensors_sha256": "0" * 64,
+    "tensors_bytes": 10,
+    "training": {},
+    "state": None,
+    "map_resolution_m": 0.05,
+    "cost_statistics": {"min": 0.0, "max": 1.0},
+    "normalization": copy.deepcopy(feat.NORMALIZATION),
+    "model": {
+        "type": "dense-fourier-vel",
+        "channels": list(range(8)),
+        "embed": 16,
+        "mlp_hidden": 16,
+        "mlp_layers": 2,
+        "fourier_m": 4,
+        "fourier_sigma": 10.0,
+        "fourier_seed": 0,
+        "downsample": 1,
+        "trunk_channels": [4, 8],
+        "trunk_strides": [1, 2],
+        "trunk_features": 8,
+        "patch_pixels": 64,
+        "patch_size_m": 2.0,
+    },
 }
 
 
@@ -245,6 +297,7 @@ def sidecars(draw):
 @given(sidecars())
 def test_fuzz_checkpoint_sidecar(meta):
     import warnings
+
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

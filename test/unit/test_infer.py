@@ -17,8 +17,16 @@ def red_half_map(geom: GridGeometry, axis: str, boundary: float):
     x, y = geom.position(rr, cc)
     red = ((x if axis == "x" else y) < boundary).astype(np.float32)
     zeros = np.zeros(geom.shape, np.float32)
-    return {"r": red, "g": zeros + 0.3, "b": zeros + 0.3, "height_min": zeros, "height_max": zeros,
-            "height_mean": zeros, "height_std": zeros, "unknown": zeros.copy()}
+    return {
+        "r": red,
+        "g": zeros + 0.3,
+        "b": zeros + 0.3,
+        "height_min": zeros,
+        "height_max": zeros,
+        "height_mean": zeros,
+        "height_std": zeros,
+        "unknown": zeros.copy(),
+    }
 
 
 def red_model():
@@ -183,6 +191,7 @@ def test_speed_layers_follow_the_velocity_branch():
     # And the shared-feature shortcut equals the model's own forward on the same patches.
     from hdif.features import normalize_patches
     from hdif.patches import extract_patches
+
     ri, ci = p.query_lattice(g)
     px, py = g.position(ri[1], ci[2])
     raw = extract_patches(layers, g, [[float(px), float(py), 0.3]])
@@ -207,7 +216,11 @@ def test_dense_path_agrees_with_patch_path_and_keeps_orientation():
     layers["height_std"] = (0.05 * (1 + np.sin(2 * np.pi * (x + y) / 2.0))).astype(np.float32)
     pose = (1.0, 2.0, 0.6)
     d = CostmapPredictor(m, speeds=(4.0,), method="dense", autocast=False).predict(layers, g, pose, 4.0).layers["cost"]
-    p = CostmapPredictor(m, speeds=(4.0,), method="patch", stride_m=0.2, autocast=False).predict(layers, g, pose, 4.0).layers["cost"]
+    p = (
+        CostmapPredictor(m, speeds=(4.0,), method="patch", stride_m=0.2, autocast=False)
+        .predict(layers, g, pose, 4.0)
+        .layers["cost"]
+    )
     inner = (slice(30, 120), slice(30, 120))  # away from the unknown border
     assert np.std(p[inner]) > 1e-3
     assert np.corrcoef(d[inner].ravel(), p[inner].ravel())[0, 1] > 0.95
@@ -234,7 +247,9 @@ def test_local_map_of_another_resolution_than_the_training_maps_is_refused(tmp_p
 
     g = GridGeometry(0.02, 40, 40)
     p = CostmapPredictor(red_model(), speeds=(3.0,), method="patch", map_resolution=0.05)
-    with pytest.raises(ValueError, match=r"local map resolution 0\.02 m differs from the model's training map resolution 0\.05 m"):
+    with pytest.raises(
+        ValueError, match=r"local map resolution 0\.02 m differs from the model's training map resolution 0\.05 m"
+    ):
         p.predict(red_half_map(g, "x", 0.0), g, (0, 0, 0), 1.0)
     g5 = GridGeometry(0.05, 40, 40)
     assert p.predict(red_half_map(g5, "x", 0.0), g5, (0, 0, 0), 1.0).layers["cost"].shape == (40, 40)

@@ -1,5 +1,6 @@
 """demo.launch's parameters as roslaunch resolves them (`roslaunch --dump-params`, no master): the
 lock-step waits, and the experiments' costmap_node overrides loaded after config/costmap.yaml."""
+
 import shutil
 import subprocess
 from pathlib import Path
@@ -11,8 +12,9 @@ pytestmark = pytest.mark.skipif(shutil.which("roslaunch") is None, reason="needs
 
 
 def dump(*args):
-    r = subprocess.run(["roslaunch", "--dump-params", "hdif", "demo.launch", *args], capture_output=True, text=True,
-                       check=False)
+    r = subprocess.run(
+        ["roslaunch", "--dump-params", "hdif", "demo.launch", *args], capture_output=True, text=True, check=False
+    )
     if r.returncode != 0:
         pytest.skip(f"roslaunch cannot resolve hdif/demo.launch here: {r.stderr.strip()[:200]}")
     return yaml.safe_load(r.stdout)

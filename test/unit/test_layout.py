@@ -28,8 +28,14 @@ def core_modules() -> list[str]:
 
 def test_core_module_list_covers_the_packages():
     names = core_modules()
-    for expected in ("hdif.cost", "hdif.learning.dataset", "hdif.learning.train", "hdif.experiments.closed_loop",
-                     "hdif.sim.simulator", "hdif.cli"):
+    for expected in (
+        "hdif.cost",
+        "hdif.learning.dataset",
+        "hdif.learning.train",
+        "hdif.experiments.closed_loop",
+        "hdif.sim.simulator",
+        "hdif.cli",
+    ):
         assert expected in names
     assert not [n for n in names if n.startswith("hdif.ros")]
 

@@ -5,6 +5,7 @@ with `roslaunch hdif demo.launch`, the second time beside a busy-loop process, a
 trajectories and scores bit for bit. Needs the built catkin workspace (`source tools/env.sh`);
 skipped without roslaunch.
 """
+
 import shutil
 import subprocess
 import sys
@@ -14,8 +15,9 @@ import pytest
 
 from hdif.experiments.closed_loop import Trial, planner_settings, run_trial
 
-pytestmark = pytest.mark.skipif(shutil.which("roslaunch") is None or shutil.which("rospack") is None,
-                                reason="needs ROS (source tools/env.sh)")
+pytestmark = pytest.mark.skipif(
+    shutil.which("roslaunch") is None or shutil.which("rospack") is None, reason="needs ROS (source tools/env.sh)"
+)
 
 
 def _drive(out, port):

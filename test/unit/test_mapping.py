@@ -240,8 +240,9 @@ def test_circular_buffer_matches_an_independent_model_over_many_scrolls():
         ey = round((g.center_y + g.length_y / 2) / g.resolution)
         # cells that left the window are forgotten
         model = {w: v for w, v in model.items() if 0 <= w[0] + ex < g.rows and 0 <= w[1] + ey < g.cols}
-        xyz = np.column_stack([g.center_x + rng.uniform(-3, 3, 80), g.center_y + rng.uniform(-2.5, 2.5, 80),
-                               rng.normal(0, 0.3, 80)])
+        xyz = np.column_stack(
+            [g.center_x + rng.uniform(-3, 3, 80), g.center_y + rng.uniform(-2.5, 2.5, 80), rng.normal(0, 0.3, 80)]
+        )
         m.insert(xyz, np.zeros((80, 3), np.uint8))
         r, c, inside = g.index(xyz[:, 0], xyz[:, 1])
         for rr, cc, z in zip(r[inside], c[inside], xyz[inside, 2]):

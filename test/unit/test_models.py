@@ -87,15 +87,25 @@ def test_model_config_stores_B_and_rebuilds_identically():
     assert again.config == m.config
 
 
-@pytest.mark.parametrize("name,fn,factor", [("brightness", "adjust_brightness", 1.1),
-                                             ("contrast", "adjust_contrast", 0.9),
-                                             ("saturation", "adjust_saturation", 1.1),
-                                             ("hue", "adjust_hue", 0.05)])
+@pytest.mark.parametrize(
+    "name,fn,factor",
+    [
+        ("brightness", "adjust_brightness", 1.1),
+        ("contrast", "adjust_contrast", 0.9),
+        ("saturation", "adjust_saturation", 1.1),
+        ("hue", "adjust_hue", 0.05),
+    ],
+)
 def test_color_jitter_matches_torchvision_per_factor(name, fn, factor):
     import torchvision.transforms.v2.functional as TF
 
     rgb = torch.rand(2, 3, 16, 16, generator=torch.Generator().manual_seed(1))
-    neutral = {"brightness": torch.ones(2), "contrast": torch.ones(2), "saturation": torch.ones(2), "hue": torch.zeros(2)}
+    neutral = {
+        "brightness": torch.ones(2),
+        "contrast": torch.ones(2),
+        "saturation": torch.ones(2),
+        "hue": torch.zeros(2),
+    }
     neutral[name] = torch.full((2,), factor)
     ours = feat.color_jitter(rgb, neutral["brightness"], neutral["contrast"], neutral["saturation"], neutral["hue"])
     ref = torch.stack([getattr(TF, fn)(rgb[i], factor) for i in range(2)])
@@ -191,12 +201,17 @@ def test_speed_changes_velocity_models_only():
         assert f[0] != f[1]
 
 
-@pytest.mark.parametrize("bad,match", [({"type": "resnet50"}, "unknown type"),
-                                       ({"type": "patch", "emb": 3}, "unknown keys"),
-                                       ({"type": "patch", "channels": [0, 9]}, "channels"),
-                                       ({"type": "patch-fourier-vel", "fourier_m": 0}, "fourier_m"),
-                                       ({"type": "patch-fourier-vel", "fourier_sigma": -1.0}, "fourier_sigma"),
-                                       ({"type": "sigma-z-v", "sigma_z": "max"}, "sigma_z")])
+@pytest.mark.parametrize(
+    "bad,match",
+    [
+        ({"type": "resnet50"}, "unknown type"),
+        ({"type": "patch", "emb": 3}, "unknown keys"),
+        ({"type": "patch", "channels": [0, 9]}, "channels"),
+        ({"type": "patch-fourier-vel", "fourier_m": 0}, "fourier_m"),
+        ({"type": "patch-fourier-vel", "fourier_sigma": -1.0}, "fourier_sigma"),
+        ({"type": "sigma-z-v", "sigma_z": "max"}, "sigma_z"),
+    ],
+)
 def test_bad_configs_are_refused(bad, match):
     with pytest.raises(models.ModelConfigError, match=match):
         models.build_model(bad)
@@ -221,7 +236,7 @@ def test_dense_costmap_cell_equals_patch_model_exactly():
         half = m.config["patch_pixels"] // 2
         for i, j in [(8, 8), (10, 18), (20, 14), (31, 25)]:  # cells whose whole patch lies inside the map
             ci, cj = ds * i, ds * j  # cell centre in raw pixels (edge coordinates)
-            patch = xn[:, ci - half:ci + half, cj - half:cj + half].unsqueeze(0)
+            patch = xn[:, ci - half : ci + half, cj - half : cj + half].unsqueeze(0)
             for speed in (0.0, 4.5):
                 p = m(patch, torch.tensor([speed]))
                 dense = torch.sigmoid(grid[i, j] + m.speed_logit([speed])[0])

@@ -136,18 +136,25 @@ def test_resume_continues_numbering(tmp_path):
     w2.add("train", p[4:], c[4:], s[4:])
     man = w2.close()
     assert man["complete"] and man["counts"] == {"train": 9}
-    assert [e["file"] for e in man["shards"]] == ["train-00000.safetensors", "train-00001.safetensors", "train-00002.safetensors"]
+    assert [e["file"] for e in man["shards"]] == [
+        "train-00000.safetensors",
+        "train-00001.safetensors",
+        "train-00002.safetensors",
+    ]
     ds = shards.ShardDataset(tmp_path, "train")
     assert np.allclose(ds.get_array("cost", range(9)).numpy(), c.numpy())
     assert not list(tmp_path.glob("*.tmp"))
 
 
-@pytest.mark.parametrize("args,match", [
-    ((torch.zeros(2, 3, 4, 4), torch.zeros(2), torch.zeros(2)), "patches must be"),
-    ((torch.zeros(2, 8, 4, 4), torch.zeros(3), torch.zeros(2)), "2 patches but 3 costs"),
-    ((torch.zeros(2, 8, 4, 4), torch.tensor([0.0, float("nan")]), torch.zeros(2)), "finite"),
-    ((torch.zeros(0, 8, 4, 4), torch.zeros(0), torch.zeros(0)), "no samples"),
-])
+@pytest.mark.parametrize(
+    "args,match",
+    [
+        ((torch.zeros(2, 3, 4, 4), torch.zeros(2), torch.zeros(2)), "patches must be"),
+        ((torch.zeros(2, 8, 4, 4), torch.zeros(3), torch.zeros(2)), "2 patches but 3 costs"),
+        ((torch.zeros(2, 8, 4, 4), torch.tensor([0.0, float("nan")]), torch.zeros(2)), "finite"),
+        ((torch.zeros(0, 8, 4, 4), torch.zeros(0), torch.zeros(0)), "no samples"),
+    ],
+)
 def test_bad_samples_refused(tmp_path, args, match):
     w = shards.ShardWriter(tmp_path)
     with pytest.raises(ValueError, match=match):

@@ -14,9 +14,13 @@ ATV = RobotProfile.load("atv")
 
 def _quat_matrix(q):
     x, y, z, w = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def test_optical_frame_rotation_and_its_quaternion_agree():
@@ -35,6 +39,7 @@ def test_image_shows_sky_above_and_ground_below():
     img = cam.render(w, 0.0, xyz, R)
     assert isinstance(img, CameraImage) and img.rgb.shape == (48, 64, 3) and img.rgb.dtype == np.uint8
     from hdif.sim.camera import SKY_RGB
+
     # Pitched 10 deg down with a 60 deg vertical view: the top 20 deg are sky on flat ground.
     assert np.all(img.rgb[0] == SKY_RGB)
     assert not np.any(np.all(img.rgb[-1] == SKY_RGB, axis=1))

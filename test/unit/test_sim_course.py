@@ -28,8 +28,17 @@ route: {feature: trail}
 
 def test_shipped_courses_load_with_paper_lengths():
     names = set(available_courses())
-    want = {"grass_patch", "gravel_border", "concrete_loop", "forest_fork", "red", "blue", "green",
-            "speed_sweep", "proving_ground"}
+    want = {
+        "grass_patch",
+        "gravel_border",
+        "concrete_loop",
+        "forest_fork",
+        "red",
+        "blue",
+        "green",
+        "speed_sweep",
+        "proving_ground",
+    }
     assert want <= names
     lengths = {n: load_course(n).length for n in want}
     assert abs(lengths["red"] - 400) < 20
@@ -65,21 +74,30 @@ def test_malformed_yaml_names_file_and_line(tmp_path):
         load_course(str(p))
 
 
-@pytest.mark.parametrize("text, match", [
-    (GOOD.replace("background: smooth_dirt", "background: lava"), r"background: unknown terrain class 'lava'"),
-    (GOOD.replace("class: fine_gravel", "class: gravel"), r"features\[0\]\.class: unknown terrain class 'gravel'"),
-    (GOOD + "colour: red\n", r"top level: unknown key\(s\) \['colour'\]"),
-    (GOOD.replace("width_m: 3", "width_m: -3"), r"features\[0\]\.width_m: must be > 0"),
-    (GOOD.replace("[[0, 0], [100, 0]]", "[[0, 0]]"), r"features\[0\]\.points: expected a list of at least 2"),
-    (GOOD.replace("[[0, 0], [100, 0]]", "[[0, 0], [1, .nan]]"), r"features\[0\]\.points"),
-    (GOOD.replace("type: path", "type: blob"), r"features\[0\]\.type: expected one of"),
-    (GOOD.replace("route: {feature: trail}", "route: {feature: road}"), r"route\.feature: no path feature named 'road'"),
-    (GOOD.replace("route: {feature: trail}", "route: {}"), r"route: give exactly one of"),
-    (GOOD.replace("route: {feature: trail}", ""), r"missing required key 'route'"),
-    (GOOD + "scatter: [{kind: boulder, density_per_100m2: 1}]\n", r"scatter\[0\]\.kind: unknown object kind 'boulder'"),
-    (GOOD + "scatter: [{kind: tree, density_per_100m2: 1, clear_of: [nope]}]\n", r"scatter\[0\]\.clear_of"),
-    ("- a\n- b\n", r"expected a mapping at the top level"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        (GOOD.replace("background: smooth_dirt", "background: lava"), r"background: unknown terrain class 'lava'"),
+        (GOOD.replace("class: fine_gravel", "class: gravel"), r"features\[0\]\.class: unknown terrain class 'gravel'"),
+        (GOOD + "colour: red\n", r"top level: unknown key\(s\) \['colour'\]"),
+        (GOOD.replace("width_m: 3", "width_m: -3"), r"features\[0\]\.width_m: must be > 0"),
+        (GOOD.replace("[[0, 0], [100, 0]]", "[[0, 0]]"), r"features\[0\]\.points: expected a list of at least 2"),
+        (GOOD.replace("[[0, 0], [100, 0]]", "[[0, 0], [1, .nan]]"), r"features\[0\]\.points"),
+        (GOOD.replace("type: path", "type: blob"), r"features\[0\]\.type: expected one of"),
+        (
+            GOOD.replace("route: {feature: trail}", "route: {feature: road}"),
+            r"route\.feature: no path feature named 'road'",
+        ),
+        (GOOD.replace("route: {feature: trail}", "route: {}"), r"route: give exactly one of"),
+        (GOOD.replace("route: {feature: trail}", ""), r"missing required key 'route'"),
+        (
+            GOOD + "scatter: [{kind: boulder, density_per_100m2: 1}]\n",
+            r"scatter\[0\]\.kind: unknown object kind 'boulder'",
+        ),
+        (GOOD + "scatter: [{kind: tree, density_per_100m2: 1, clear_of: [nope]}]\n", r"scatter\[0\]\.clear_of"),
+        ("- a\n- b\n", r"expected a mapping at the top level"),
+    ],
+)
 def test_invalid_course_fails_naming_the_problem(text, match):
     with pytest.raises(CourseError, match=match):
         parse_course(text, source="t.yaml")

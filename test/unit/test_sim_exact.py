@@ -35,7 +35,7 @@ class EagerWorld(World):
                 t = self.tile(a, b)
                 i, j = (a - a0) * n, (b - b0) * n
                 for name in _LAYERS:
-                    layers[name][i:i + n + 1, j:j + n + 1] = getattr(t, name)
+                    layers[name][i : i + n + 1, j : j + n + 1] = getattr(t, name)
         layers["top"] = layers["ground"] + layers["solid"]
         layers["vfill"] = layers["veg"] * _CANOPY_FILL[np.minimum(layers["cls"], terrain.N_GROUND - 1)]
         w = Window(a0 * T, b0 * T, self.res, layers)
@@ -106,14 +106,19 @@ def reference_scan(self, world, t, base_xyz, base_R, rng):
     world_pts = np.stack([hx, hy, hz], axis=1)
     Rc = base_R @ self.cam_R
     cam = (world_pts - (base_xyz + base_R @ self.cam_xyz)) @ Rc
-    vis = ((cam[:, 0] > 0.1) & (np.abs(np.arctan2(cam[:, 1], cam[:, 0])) <= 0.5 * self.hfov)
-           & (np.abs(np.arctan2(cam[:, 2], np.hypot(cam[:, 0], cam[:, 1]))) <= 0.5 * self.vfov))
+    vis = (
+        (cam[:, 0] > 0.1)
+        & (np.abs(np.arctan2(cam[:, 1], cam[:, 0])) <= 0.5 * self.hfov)
+        & (np.abs(np.arctan2(cam[:, 2], np.hypot(cam[:, 0], cam[:, 1]))) <= 0.5 * self.vfov)
+    )
     if self.raw:
         rgb = world.colour(hx, hy, at["cls"], kind, on_canopy, tints=(at["tint1"], at["tint2"]))
-        return LidarScan(t, ((world_pts - p) @ R).astype(np.float32), np.rint(rgb).astype(np.uint8), raw=True,
-                         in_view=vis)
-    rgb = world.colour(hx[vis], hy[vis], at["cls"][vis], kind[vis], on_canopy[vis],
-                       tints=(at["tint1"][vis], at["tint2"][vis]))
+        return LidarScan(
+            t, ((world_pts - p) @ R).astype(np.float32), np.rint(rgb).astype(np.uint8), raw=True, in_view=vis
+        )
+    rgb = world.colour(
+        hx[vis], hy[vis], at["cls"][vis], kind[vis], on_canopy[vis], tints=(at["tint1"][vis], at["tint2"][vis])
+    )
     return LidarScan(t, ((world_pts[vis] - p) @ R).astype(np.float32), np.rint(rgb).astype(np.uint8))
 
 
@@ -182,8 +187,15 @@ def reference_render(self, world, t, base_xyz, base_R):
     depth = np.full(self.height * self.width, np.inf, dtype=np.float32)
     fwd = R[:, 0]  # the optical axis in the world
     depth[m] = (hx - p[0]) * fwd[0] + (hy - p[1]) * fwd[1] + (hz - p[2]) * fwd[2]
-    return CameraImage(t, img.reshape(self.height, self.width, 3), self.fx, self.fy, self.cx, self.cy,
-                       depth=depth.reshape(self.height, self.width))
+    return CameraImage(
+        t,
+        img.reshape(self.height, self.width, 3),
+        self.fx,
+        self.fy,
+        self.cx,
+        self.cy,
+        depth=depth.reshape(self.height, self.width),
+    )
 
 
 class ReferenceCamera(Camera):
@@ -247,8 +259,14 @@ _eager = EagerWorld.from_course("blue", seed=5)
 
 
 @settings(max_examples=12, deadline=None)
-@given(st.lists(st.tuples(st.floats(-40.0, 60.0), st.floats(-40.0, 60.0), st.floats(0.0, 30.0),
-                          st.floats(0.0, 30.0)), min_size=1, max_size=4), st.integers(0, 2 ** 31 - 1))
+@given(
+    st.lists(
+        st.tuples(st.floats(-40.0, 60.0), st.floats(-40.0, 60.0), st.floats(0.0, 30.0), st.floats(0.0, 30.0)),
+        min_size=1,
+        max_size=4,
+    ),
+    st.integers(0, 2**31 - 1),
+)
 def test_lazy_windows_sample_like_eager_ones(boxes, seed):
     """Any sequence of boxes (re-using and padding cached windows) reads the same values."""
     rng = np.random.default_rng(seed)
@@ -256,9 +274,11 @@ def test_lazy_windows_sample_like_eager_ones(boxes, seed):
         x = x0 + wx * rng.random(200)
         y = y0 + wy * rng.random(200)
         box = (float(x.min()), float(y.min()), float(x.max()), float(y.max()))
-        a = _lazy.window_for_box(*box).sample(x, y, nearest=("cls", "kind", "veg", "vfill", "tint1"),
-                                              bilinear=("top", "hills"))
-        b = _eager.window_for_box(*box).sample(x, y, nearest=("cls", "kind", "veg", "vfill", "tint1"),
-                                               bilinear=("top", "hills"))
+        a = _lazy.window_for_box(*box).sample(
+            x, y, nearest=("cls", "kind", "veg", "vfill", "tint1"), bilinear=("top", "hills")
+        )
+        b = _eager.window_for_box(*box).sample(
+            x, y, nearest=("cls", "kind", "veg", "vfill", "tint1"), bilinear=("top", "hills")
+        )
         for name in a:
             np.testing.assert_array_equal(a[name], b[name], err_msg=name)

@@ -24,8 +24,14 @@ SEEDS = range(20)
 SPEEDS = (2.0, 5.0, 8.0)
 ORDER = ("concrete", "smooth_dirt", "fine_gravel", "short_grass", "tall_vegetation", "cobbles")
 # The designed partial order of feel at equal speed: (smoother, rougher).
-PAIRS = (("concrete", "smooth_dirt"), ("smooth_dirt", "fine_gravel"), ("fine_gravel", "short_grass"),
-         ("fine_gravel", "tall_vegetation"), ("short_grass", "cobbles"), ("tall_vegetation", "cobbles"))
+PAIRS = (
+    ("concrete", "smooth_dirt"),
+    ("smooth_dirt", "fine_gravel"),
+    ("fine_gravel", "short_grass"),
+    ("fine_gravel", "tall_vegetation"),
+    ("short_grass", "cobbles"),
+    ("tall_vegetation", "cobbles"),
+)
 SETTLE_S = 0.3
 MEASURE_S = 2.0
 ALPHA = 0.01
@@ -43,7 +49,7 @@ def _ride(world, robot, seed, speed, lane):
             if isinstance(e, ImuSample):
                 az.append(e.linear_acceleration[2])
     n = int(fs)
-    az = np.asarray(az[int(SETTLE_S * fs):])
+    az = np.asarray(az[int(SETTLE_S * fs) :])
     w = len(az) // n
     return float(bandpower(az[: w * n].reshape(w, n), fs, 1.0, 30.0).mean())
 

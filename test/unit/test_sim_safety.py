@@ -72,8 +72,12 @@ def test_missed_waypoint_is_an_intervention_and_the_vehicle_is_put_back():
 def test_imminent_collision_stops_short_of_the_obstacle_and_the_run_goes_on():
     text = STRAIGHT + "scatter:\n  - {kind: rock, density_per_100m2: 40.0, within_features: [tree_spot]}\n"
     w = _world(text)
-    assert np.any(np.isin(w.class_raster(__import__("hdif.grid", fromlist=["GridGeometry"]).GridGeometry(
-        0.1, 40, 40, 60.0, 0.0)), [terrain.OBSTACLE_ID]))
+    assert np.any(
+        np.isin(
+            w.class_raster(__import__("hdif.grid", fromlist=["GridGeometry"]).GridGeometry(0.1, 40, 40, 60.0, 0.0)),
+            [terrain.OBSTACLE_ID],
+        )
+    )
     sim = Simulator(w, ATV, seed=0, lidar=False)
     safety = SafetyDriver(sim)
     ctrl = PurePursuit(w.course.route, ATV, target_speed=4.0)
@@ -158,15 +162,18 @@ def test_data_collection_policy_spans_speeds_and_terrains():
 def test_course_picture_writes_a_png(tmp_path):
     w = World.from_course("concrete_loop")
     iv = Intervention(1.0, "collision", 10.0, -10.0, 12.0, -12.0, 0.0, 1)
-    out = course_picture(w, tmp_path / "c.png", trajectories=[[(0, 0), (10, -10), (38, -36)]],
-                         interventions=[iv], max_cells=200)
+    out = course_picture(
+        w, tmp_path / "c.png", trajectories=[[(0, 0), (10, -10), (38, -36)]], interventions=[iv], max_cells=200
+    )
     data = open(out, "rb").read()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10000
 
 
 def test_run_command_prints_the_table_and_rejects_unknown_courses(tmp_path, capsys):
-    assert run_main(["--course", "concrete_loop", "--robot", "warthog", "--no-lidar",
-                     "--csv", str(tmp_path / "s.csv")]) == 0
+    assert (
+        run_main(["--course", "concrete_loop", "--robot", "warthog", "--no-lidar", "--csv", str(tmp_path / "s.csv")])
+        == 0
+    )
     out = capsys.readouterr().out
     assert "interventions" in out and "concrete_loop" in out
     assert (tmp_path / "s.csv").read_text().startswith("course,")
@@ -177,7 +184,8 @@ def test_run_command_prints_the_table_and_rejects_unknown_courses(tmp_path, caps
 def test_a_stone_below_the_lethal_height_is_still_a_collision():
     """Stones (0.25-0.45 m) pass a 0.5 m lethal-height layer but not the vehicle: rigid, named."""
     text = STRAIGHT.replace("radius_m: 1", "radius_m: 2.5") + (
-        "scatter:\n  - {kind: stone, density_per_100m2: 40.0, within_features: [tree_spot]}\n")
+        "scatter:\n  - {kind: stone, density_per_100m2: 40.0, within_features: [tree_spot]}\n"
+    )
     w = _world(text)
     tx = int(60.0 // w.tile_size)
     objs = [w.tile_objects(tx, ty) for ty in (-1, 0)]  # the spot straddles two tiles

@@ -109,6 +109,7 @@ def test_odometry_is_truth_without_drift_and_drifts_with_it():
 def test_quaternions_match_rotation_matrices():
     from hdif.sim.robot import matrix_to_quaternion, rpy_to_matrix
     from hdif.sim.sensors import rpy_quaternion
+
     for rpy in [(0.1, -0.2, 0.3), (0.0, 0.0, -3.0), (0.4, 0.3, 2.0)]:
         q = np.array(rpy_quaternion(*rpy))
         r = np.array(matrix_to_quaternion(rpy_to_matrix(*rpy)))
@@ -131,6 +132,7 @@ def test_scans_registered_with_odometry_and_static_transforms_land_on_the_world(
     """What a mapping node does: odom -> base_link from Odometry at the scan stamp, then the static
     base_link -> lidar transform. On Blue's hills (pitch, heave) the cloud must land on the ground."""
     from hdif.sim.robot import rpy_to_matrix
+
     w = World.from_course("blue", seed=0)
     sim = Simulator(w, ATV, seed=0)
     tf = {child: (np.array(xyz), q) for _, child, xyz, q in ATV.static_transforms()}
@@ -146,7 +148,12 @@ def test_scans_registered_with_odometry_and_static_transforms_land_on_the_world(
                 R = rpy_to_matrix(*odom.rpy)
                 pts = e.xyz.astype(np.float64) @ (R @ m_R).T + (odom.position + R @ m_xyz)
                 cls, solid, _ = w.lookup(pts[:, 0], pts[:, 1])
-                bare = (w.window_for_box(pts[:, 0].min(), pts[:, 1].min(), pts[:, 0].max(), pts[:, 1].max()).nearest("veg", pts[:, 0], pts[:, 1]) == 0) & (solid == 0)  # trail, no canopy
+                bare = (
+                    w.window_for_box(pts[:, 0].min(), pts[:, 1].min(), pts[:, 0].max(), pts[:, 1].max()).nearest(
+                        "veg", pts[:, 0], pts[:, 1]
+                    )
+                    == 0
+                ) & (solid == 0)  # trail, no canopy
                 assert bare.sum() > 200
                 p = pts[bare]
                 errs.append(np.median(np.abs(p[:, 2] - w.ground_height(p[:, 0], p[:, 1]))))

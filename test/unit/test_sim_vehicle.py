@@ -66,14 +66,17 @@ def test_loose_ground_slips_and_drags():
     assert abs(b.yaw_rate) < abs(a.yaw_rate) * 0.95  # yaw slip
 
 
-@pytest.mark.parametrize("speed, steer, want_speed, want_steer", [
-    (float("nan"), 0.1, 0.0, 0.1),
-    (3.0, float("inf"), 3.0, 0.0),
-    (99.0, 0.0, 10.0, 0.0),
-    (-50.0, 0.0, -2.0, 0.0),
-    (2.0, -3.0, 2.0, -0.52),
-    (None, None, 0.0, 0.0),
-])
+@pytest.mark.parametrize(
+    "speed, steer, want_speed, want_steer",
+    [
+        (float("nan"), 0.1, 0.0, 0.1),
+        (3.0, float("inf"), 3.0, 0.0),
+        (99.0, 0.0, 10.0, 0.0),
+        (-50.0, 0.0, -2.0, 0.0),
+        (2.0, -3.0, 2.0, -0.52),
+        (None, None, 0.0, 0.0),
+    ],
+)
 def test_clamp_command(speed, steer, want_speed, want_steer):
     v, d, problems = clamp_command(speed, steer, ATV)
     assert (v, d) == (pytest.approx(want_speed), pytest.approx(want_steer))
@@ -138,7 +141,7 @@ def test_profiles_load_and_differ():
 
 
 def test_robot_profile_errors(tmp_path):
-    text = (RobotProfile.load("atv").source and open(RobotProfile.load("atv").source).read())
+    text = RobotProfile.load("atv").source and open(RobotProfile.load("atv").source).read()
     with pytest.raises(RobotError, match="unknown robot profile 'tank'"):
         RobotProfile.load("tank")
     with pytest.raises(RobotError, match=r"kinematics\.wheelbase_m: 99.0 outside"):
@@ -156,11 +159,13 @@ def test_quaternion_round_trip(rpy):
     R = rpy_to_matrix(*rpy)
     x, y, z, w = matrix_to_quaternion(R)
     # Rebuild R from the quaternion.
-    Q = np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    Q = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
     assert np.allclose(Q, R, atol=1e-12)
 
 
@@ -169,15 +174,23 @@ from hypothesis import strategies as st  # noqa: E402
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.none()),
-       st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.none()))
+@given(
+    st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.none()),
+    st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.none()),
+)
 def test_clamped_commands_are_always_within_limits(speed, steer):
     v, d, problems = clamp_command(speed, steer, ATV)
     k = ATV.kinematics
     assert math.isfinite(v) and math.isfinite(d)
     assert -k.max_reverse_mps <= v <= k.max_speed_mps and abs(d) <= k.max_steer_rad
-    valid = (speed is not None and steer is not None and math.isfinite(speed) and math.isfinite(steer)
-             and -k.max_reverse_mps <= speed <= k.max_speed_mps and abs(steer) <= k.max_steer_rad)
+    valid = (
+        speed is not None
+        and steer is not None
+        and math.isfinite(speed)
+        and math.isfinite(steer)
+        and -k.max_reverse_mps <= speed <= k.max_speed_mps
+        and abs(steer) <= k.max_steer_rad
+    )
     assert (not problems) == valid
     if valid:
         assert (v, d) == (speed, steer)

@@ -145,6 +145,7 @@ def test_terrain_does_not_depend_on_the_tiling(x, y):
 @given(st.floats(0.0, 12.7), st.floats(0.0, 12.7))
 def test_window_bilinear_is_exact_on_planes(x, y):
     from hdif.sim.world import Window
+
     res = 0.1
     n = 129
     I, J = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")

@@ -31,7 +31,7 @@ def test_box_sum_matches_a_direct_sum():
     ref = np.zeros_like(a)
     for r in range(7):
         for c in range(9):
-            ref[r, c] = a[max(r - k, 0):r + k + 1, max(c - k, 0):c + k + 1].sum()
+            ref[r, c] = a[max(r - k, 0) : r + k + 1, max(c - k, 0) : c + k + 1].sum()
     np.testing.assert_allclose(box_sum(a, k), ref, rtol=1e-12, atol=1e-12)
     np.testing.assert_array_equal(box_sum(a, 0), a)
     with pytest.raises(ValueError, match="k must be"):
@@ -89,8 +89,12 @@ def test_bad_input_is_refused_with_a_clear_message():
 
 
 @settings(max_examples=60, deadline=None)
-@given(counts=hnp.arrays(np.int64, st.tuples(st.integers(1, 12), st.integers(1, 12)), elements=st.integers(0, 4)),
-       k=st.integers(0, 4), min_conf=st.floats(0.01, 1.0), seed=st.integers(0, 2 ** 16))
+@given(
+    counts=hnp.arrays(np.int64, st.tuples(st.integers(1, 12), st.integers(1, 12)), elements=st.integers(0, 4)),
+    k=st.integers(0, 4),
+    min_conf=st.floats(0.01, 1.0),
+    seed=st.integers(0, 2**16),
+)
 def test_fill_invariants(counts, k, min_conf, seed):
     """Confidence in [0, 1] and exactly 1 on observed cells; observed cells unchanged; every filled
     value within the range of its layer's observed values (and of its own neighbourhood's);
@@ -115,13 +119,13 @@ def test_fill_invariants(counts, k, min_conf, seed):
             assert np.all(np.isfinite(vals))
             assert vals.min() >= L[n][observed].min() and vals.max() <= L[n][observed].max()
             for r, c in zip(*np.nonzero(filled)):
-                near = L[n][max(r - k, 0):r + k + 1, max(c - k, 0):c + k + 1]
+                near = L[n][max(r - k, 0) : r + k + 1, max(c - k, 0) : c + k + 1]
                 near = near[np.isfinite(near)]
                 assert near.min() - 1e-6 <= out[n][r, c] <= near.max() + 1e-6
 
 
 @settings(max_examples=30, deadline=None)
-@given(value=st.floats(-3.0, 3.0, width=32), density=st.floats(0.05, 0.9), seed=st.integers(0, 2 ** 16))
+@given(value=st.floats(-3.0, 3.0, width=32), density=st.floats(0.05, 0.9), seed=st.integers(0, 2**16))
 def test_a_uniform_surface_is_filled_with_its_own_value(value, density, seed):
     rng = np.random.default_rng(seed)
     counts = (rng.uniform(size=(15, 15)) < density) * rng.integers(1, 5, (15, 15))
@@ -189,8 +193,9 @@ def test_costmap_confidence_layer():
     from hdif.models import build_model
 
     torch.manual_seed(0)
-    pred = CostmapPredictor(build_model({"type": "dense-fourier-vel"}), speeds=(3.0,), method="dense", autocast=False,
-                            device="cpu")
+    pred = CostmapPredictor(
+        build_model({"type": "dense-fourier-vel"}), speeds=(3.0,), method="dense", autocast=False, device="cpu"
+    )
     g = GridGeometry(0.1, 60, 60, 0.0, 0.0)
     rng = np.random.default_rng(4)
     counts = np.zeros(g.shape)

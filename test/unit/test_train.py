@@ -9,8 +9,15 @@ import torch
 from hdif.learning import checkpoint as ckpt
 from hdif.learning import shards, train
 
-SMALL = {"type": "dense-fourier-vel", "embed": 32, "mlp_hidden": 32, "trunk_channels": [8, 16, 16, 32],
-         "trunk_features": 32, "patch_pixels": 32, "downsample": 2}
+SMALL = {
+    "type": "dense-fourier-vel",
+    "embed": 32,
+    "mlp_hidden": 32,
+    "trunk_channels": [8, 16, 16, 32],
+    "trunk_features": 32,
+    "patch_pixels": 32,
+    "downsample": 2,
+}
 
 
 def synthetic(n, seed, hw=32):
@@ -28,8 +35,15 @@ def synthetic(n, seed, hw=32):
 
 
 def base(tmp_path, **kw):
-    cfg = {"model": dict(SMALL), "out": str(tmp_path / "run"), "epochs": 2, "batch_size": 32, "progress": False,
-           "plot": False, "num_threads": 2}
+    cfg = {
+        "model": dict(SMALL),
+        "out": str(tmp_path / "run"),
+        "epochs": 2,
+        "batch_size": 32,
+        "progress": False,
+        "plot": False,
+        "num_threads": 2,
+    }
     cfg.update(kw)
     return cfg
 
@@ -42,7 +56,7 @@ def test_training_reduces_loss_on_learnable_task(tmp_path):
     assert len(hist) == 6
     assert hist[-1]["train_mse"] < 0.5 * hist[0]["train_mse"]
     assert hist[-1]["val_mse"] < 0.35 * constant_mse
-    assert [round(h["lr"], 10) for h in hist[:3]] == [round(3e-3 * 0.99 ** k, 10) for k in range(3)]
+    assert [round(h["lr"], 10) for h in hist[:3]] == [round(3e-3 * 0.99**k, 10) for k in range(3)]
 
 
 def test_resume_gives_same_result_as_uninterrupted(tmp_path):
@@ -120,9 +134,26 @@ def test_train_from_shard_directory_and_cli(tmp_path, capsys):
         w.add("train", tr.patches, tr.cost, tr.speed)
         w.add("val", va.patches, va.cost, va.speed)
     cfg = tmp_path / "cfg.yaml"
-    cfg.write_text("model:\n  type: dense-fourier-vel\n  embed: 16\n  mlp_hidden: 16\n  patch_pixels: 32\n  downsample: 2\nplot: false\n")
-    rc = train.main(["--data", str(tmp_path / "data"), "--out", str(tmp_path / "out"), "--config", str(cfg),
-                     "--model", "dense-fourier-vel", "--epochs", "2", "--batch-size", "16", "--no-progress"])
+    cfg.write_text(
+        "model:\n  type: dense-fourier-vel\n  embed: 16\n  mlp_hidden: 16\n  patch_pixels: 32\n  downsample: 2\nplot: false\n"
+    )
+    rc = train.main(
+        [
+            "--data",
+            str(tmp_path / "data"),
+            "--out",
+            str(tmp_path / "out"),
+            "--config",
+            str(cfg),
+            "--model",
+            "dense-fourier-vel",
+            "--epochs",
+            "2",
+            "--batch-size",
+            "16",
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     lines = [json.loads(l) for l in capsys.readouterr().out.strip().splitlines()]
     assert [l["epoch"] for l in lines] == [1, 2]
@@ -144,8 +175,22 @@ def test_cli_seed_reaches_the_random_model_and_checkpoints_carry_the_map_resolut
     preds = {}
     for seed in (3, 4):
         out = tmp_path / f"r{seed}"
-        assert train.main(["--data", str(tmp_path / "data"), "--out", str(out), "--model", "random",
-                           "--seed", str(seed), "--no-progress"]) == 0
+        assert (
+            train.main(
+                [
+                    "--data",
+                    str(tmp_path / "data"),
+                    "--out",
+                    str(out),
+                    "--model",
+                    "random",
+                    "--seed",
+                    str(seed),
+                    "--no-progress",
+                ]
+            )
+            == 0
+        )
         model, meta, _ = ckpt.load_checkpoint(out / "model")
         assert meta["model"]["seed"] == seed and meta["map_resolution_m"] == 0.05
         preds[seed] = model.fit()(va.patches, va.speed)
@@ -153,8 +198,22 @@ def test_cli_seed_reaches_the_random_model_and_checkpoints_carry_the_map_resolut
     # A YAML model seed that contradicts --seed is a clear error, not a silent pick.
     cfg = tmp_path / "cfg.yaml"
     cfg.write_text("model:\n  type: random\n  seed: 5\n")
-    assert train.main(["--data", str(tmp_path / "data"), "--out", str(tmp_path / "r5"), "--config", str(cfg),
-                       "--seed", "3", "--no-progress"]) == 2
+    assert (
+        train.main(
+            [
+                "--data",
+                str(tmp_path / "data"),
+                "--out",
+                str(tmp_path / "r5"),
+                "--config",
+                str(cfg),
+                "--seed",
+                "3",
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
     assert "conflicts with the random model's seed 5" in capsys.readouterr().err
     # Through the Python API the run's seed is the random model's unless its config has one.
     res = train.train(base(tmp_path / "api", model={"type": "random"}, seed=7), tr, va)
@@ -169,9 +228,15 @@ def test_cli_help(capsys):
     assert "torchrun" in text and "--batch-size" in text and "patch-fourier-vel" in text
 
 
-@pytest.mark.parametrize("bad,match", [({"epochs": 0}, "epochs"), ({"amp": "fp16"}, "amp"),
-                                       ({"learning_rate": 1}, "unknown keys"),
-                                       ({"augment_params": {"vflip_p": 2}}, "vflip_p")])
+@pytest.mark.parametrize(
+    "bad,match",
+    [
+        ({"epochs": 0}, "epochs"),
+        ({"amp": "fp16"}, "amp"),
+        ({"learning_rate": 1}, "unknown keys"),
+        ({"augment_params": {"vflip_p": 2}}, "vflip_p"),
+    ],
+)
 def test_bad_train_config(tmp_path, bad, match):
     with pytest.raises(ValueError, match=match):
         train.train(base(tmp_path, **bad), synthetic(8, 0), synthetic(8, 1))
@@ -202,7 +267,10 @@ def test_init_from_starts_at_the_checkpoint_and_fine_tunes(tmp_path):
     tuned = train.train(base(tmp_path / "d", epochs=1, lr=1e-4, model=None, init_from=str(start)), tr, va)
     _, meta, _ = ckpt.load_checkpoint(tmp_path / "d" / "run" / "model")
     assert meta["training"]["init_from"]["checkpoint"] == str(start)
-    assert meta["training"]["init_from"]["tensors_sha256"] == json.loads(start.with_suffix(".json").read_text())["tensors_sha256"]
+    assert (
+        meta["training"]["init_from"]["tensors_sha256"]
+        == json.loads(start.with_suffix(".json").read_text())["tensors_sha256"]
+    )
     assert meta["model"] == base_run["model"].config and len(tuned["history"]) == 1
 
 
@@ -212,7 +280,9 @@ def test_init_from_refuses_other_model_type_channels_or_settings(tmp_path):
     start = str(tmp_path / "a" / "run" / "model")
     with pytest.raises(train.TrainConfigError, match="is a dense-fourier-vel model, this run trains patch-fourier-vel"):
         train.train(base(tmp_path / "b", model={"type": "patch-fourier-vel"}, init_from=start), tr, va)
-    with pytest.raises(train.TrainConfigError, match=r"input channels \[r, g, b, height_min.*differ from this run's \[r, g, b\]"):
+    with pytest.raises(
+        train.TrainConfigError, match=r"input channels \[r, g, b, height_min.*differ from this run's \[r, g, b\]"
+    ):
         train.train(base(tmp_path / "b", model=dict(SMALL, channels=[0, 1, 2]), init_from=start), tr, va)
     with pytest.raises(train.TrainConfigError, match="fourier_m: checkpoint has 16, expected 8"):
         train.train(base(tmp_path / "b", model={"type": "dense-fourier-vel", "fourier_m": 8}, init_from=start), tr, va)
@@ -232,7 +302,9 @@ def test_init_from_resume_refuses_another_start_checkpoint(tmp_path):
     train.train(base(tmp_path / "b", epochs=1, init_from=start), tr, va)
     # Same path, other weights behind it: the resumed run would not be the one that was started.
     for suffix in (".safetensors", ".json"):
-        (tmp_path / "a" / "run" / ("model" + suffix)).write_bytes((tmp_path / "a2" / "run" / ("model" + suffix)).read_bytes())
+        (tmp_path / "a" / "run" / ("model" + suffix)).write_bytes(
+            (tmp_path / "a2" / "run" / ("model" + suffix)).read_bytes()
+        )
     with pytest.raises(train.TrainConfigError, match="init_from: .* not the checkpoint the run started from"):
         train.train(base(tmp_path / "b", epochs=2, init_from=start), tr, va)
 
@@ -244,13 +316,39 @@ def test_init_from_cli(tmp_path, capsys):
         w.add("val", va.patches, va.cost, va.speed)
     train.train(base(tmp_path / "a", epochs=1), tr, va)
     start = str(tmp_path / "a" / "run" / "model.json")
-    rc = train.main(["--data", str(tmp_path / "data"), "--out", str(tmp_path / "ft"), "--init-from", start,
-                     "--epochs", "1", "--batch-size", "16", "--lr", "1e-4", "--no-progress"])
+    rc = train.main(
+        [
+            "--data",
+            str(tmp_path / "data"),
+            "--out",
+            str(tmp_path / "ft"),
+            "--init-from",
+            start,
+            "--epochs",
+            "1",
+            "--batch-size",
+            "16",
+            "--lr",
+            "1e-4",
+            "--no-progress",
+        ]
+    )
     assert rc == 0
     _, meta, _ = ckpt.load_checkpoint(tmp_path / "ft" / "model")
     assert meta["model"]["type"] == "dense-fourier-vel" and meta["model"]["embed"] == SMALL["embed"]
     capsys.readouterr()
-    rc = train.main(["--data", str(tmp_path / "data"), "--out", str(tmp_path / "ft2"), "--init-from", start,
-                     "--model", "patch-vel", "--no-progress"])
+    rc = train.main(
+        [
+            "--data",
+            str(tmp_path / "data"),
+            "--out",
+            str(tmp_path / "ft2"),
+            "--init-from",
+            start,
+            "--model",
+            "patch-vel",
+            "--no-progress",
+        ]
+    )
     assert rc == 2
     assert "fine-tuning needs the same model type (pass --model dense-fourier-vel)" in capsys.readouterr().err

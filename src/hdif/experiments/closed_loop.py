@@ -41,14 +41,37 @@ import numpy as np
 import yaml
 
 STACKS = ("baseline", "hdif", "hdif-fixed-speed", "hdif-patch")
-SHORT_COURSES = (("grass_patch", "atv"), ("gravel_border", "atv"), ("concrete_loop", "warthog"),
-                 ("forest_fork", "warthog"))
+SHORT_COURSES = (
+    ("grass_patch", "atv"),
+    ("gravel_border", "atv"),
+    ("concrete_loop", "warthog"),
+    ("forest_fork", "warthog"),
+)
 LONG_COURSES = ("red", "blue", "green")
 # The paper's numbers (docs/reference.md; Table "large-scale navigation"): interventions baseline -> HDIF.
 PAPER_INTERVENTIONS = {"red": (7, 3, 400), "blue": (9, 6, 3150), "green": (11, 7, 950)}
-CSV_COLUMNS = ("course", "stack", "seed", "robot", "completed", "interventions", "waypoint_missed", "collision",
-               "damage", "stuck", "collided_with", "distance_m", "time_s", "roughness", "cte_mean_m", "cte_std_m", "cte_max_m",
-               "mean_speed_mps", "wall_s", "pace_timeouts")
+CSV_COLUMNS = (
+    "course",
+    "stack",
+    "seed",
+    "robot",
+    "completed",
+    "interventions",
+    "waypoint_missed",
+    "collision",
+    "damage",
+    "stuck",
+    "collided_with",
+    "distance_m",
+    "time_s",
+    "roughness",
+    "cte_mean_m",
+    "cte_std_m",
+    "cte_max_m",
+    "mean_speed_mps",
+    "wall_s",
+    "pace_timeouts",
+)
 
 
 def repo_root() -> Path:
@@ -91,7 +114,11 @@ class Trial:
 
     def settings_hash(self) -> str:
         d = asdict(self)
-        for k, default in (("lockstep", True), ("real_time_factor", 1.0), ("costmap", ())):  # added later: keep older hashes
+        for k, default in (
+            ("lockstep", True),
+            ("real_time_factor", 1.0),
+            ("costmap", ()),
+        ):  # added later: keep older hashes
             if d[k] == default:
                 del d[k]
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
@@ -121,20 +148,25 @@ def trial_row(trial: Trial, result: dict) -> dict:
     s = result["score"]
     c = load_course(trial.course)
     cte = cross_track(result.get("trajectory", []), c.route[0], c.route[-1])
-    return {"course": trial.course, "stack": trial.stack + (f"[{trial.tag}]" if trial.tag else ""),
-            "seed": trial.seed, "robot": trial.robot, "completed": bool(s.get("completed")),
-            "interventions": int(s.get("interventions", 0)),
-            **{k: int(s.get(k, 0)) for k in ("waypoint_missed", "collision", "damage", "stuck")},
-            "collided_with": _what_counts(result.get("interventions", [])),
-            "distance_m": round(float(s.get("distance_m", float("nan"))), 1),
-            "time_s": round(float(s.get("time_s", float("nan"))), 1),
-            "roughness": round(float(s.get("roughness_cost_per_m", float("nan"))), 5),
-            "cte_mean_m": round(float(cte.mean()) if len(cte) else float("nan"), 3),
-            "cte_std_m": round(float(cte.std()) if len(cte) else float("nan"), 3),
-            "cte_max_m": round(float(cte.max()) if len(cte) else float("nan"), 3),
-            "mean_speed_mps": round(float(s.get("mean_speed_mps", float("nan"))), 2),
-            "wall_s": round(float(result.get("wall_s", float("nan"))), 1),
-            "pace_timeouts": int(result.get("pace_timeouts", 0))}
+    return {
+        "course": trial.course,
+        "stack": trial.stack + (f"[{trial.tag}]" if trial.tag else ""),
+        "seed": trial.seed,
+        "robot": trial.robot,
+        "completed": bool(s.get("completed")),
+        "interventions": int(s.get("interventions", 0)),
+        **{k: int(s.get(k, 0)) for k in ("waypoint_missed", "collision", "damage", "stuck")},
+        "collided_with": _what_counts(result.get("interventions", [])),
+        "distance_m": round(float(s.get("distance_m", float("nan"))), 1),
+        "time_s": round(float(s.get("time_s", float("nan"))), 1),
+        "roughness": round(float(s.get("roughness_cost_per_m", float("nan"))), 5),
+        "cte_mean_m": round(float(cte.mean()) if len(cte) else float("nan"), 3),
+        "cte_std_m": round(float(cte.std()) if len(cte) else float("nan"), 3),
+        "cte_max_m": round(float(cte.max()) if len(cte) else float("nan"), 3),
+        "mean_speed_mps": round(float(s.get("mean_speed_mps", float("nan"))), 2),
+        "wall_s": round(float(result.get("wall_s", float("nan"))), 1),
+        "pace_timeouts": int(result.get("pace_timeouts", 0)),
+    }
 
 
 def _counts_text(counts: dict, sep: str = " ") -> str:
@@ -178,9 +210,19 @@ def course_digest(course: str) -> str:
 # node scripts, launch files, dynamic_reconfigure and message definitions, and the config YAMLs
 # (planner, costmap, robots, sensor profiles; the course files are digested on their own too).
 # docs/, test/, bench/ and tools/ are not in it: they cannot change a trial.
-CODE_PATTERNS = ("src/hdif/**/*.py", "src/core/**/*.cpp", "src/nodelets/**/*.cpp", "include/hdif/**/*.hpp",
-                 "scripts/*", "launch/*.launch", "cfg/*.cfg", "msg/*.msg", "config/**/*.yaml",
-                 "CMakeLists.txt", "nodelet_plugins.xml")
+CODE_PATTERNS = (
+    "src/hdif/**/*.py",
+    "src/core/**/*.cpp",
+    "src/nodelets/**/*.cpp",
+    "include/hdif/**/*.hpp",
+    "scripts/*",
+    "launch/*.launch",
+    "cfg/*.cfg",
+    "msg/*.msg",
+    "config/**/*.yaml",
+    "CMakeLists.txt",
+    "nodelet_plugins.xml",
+)
 
 
 def code_files(root: Path | None = None) -> list[Path]:
@@ -224,6 +266,7 @@ class TrialError(RuntimeError):
 
 def port_in_use(port: int) -> bool:
     import socket
+
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.settimeout(0.5)
         return s.connect_ex(("127.0.0.1", port)) == 0
@@ -239,8 +282,11 @@ def run_trial(trial: Trial, out: Path, port: int, force: bool = False, quiet: bo
         except TrialError as e:
             if attempt == attempts:
                 raise
-            print(f"[closed-loop] {trial.name}: attempt {attempt} failed, retrying: {str(e).splitlines()[0]}",
-                  file=sys.stderr, flush=True)
+            print(
+                f"[closed-loop] {trial.name}: attempt {attempt} failed, retrying: {str(e).splitlines()[0]}",
+                file=sys.stderr,
+                flush=True,
+            )
     raise AssertionError("unreachable")
 
 
@@ -270,14 +316,28 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
     # crawl on by interventions for 20 simulated minutes; a run cut off is scored completed=false.
     max_time = trial.max_time or (2.0 * course.length / max(trial.target_speed, 0.5) + 60.0)
     model = trial_model(trial)
-    cmd = ["roslaunch", "-p", str(port), "hdif", "demo.launch", f"course:={trial.course}", f"robot:={trial.robot}",
-           f"seed:={trial.seed}", f"baseline:={'true' if trial.stack == 'baseline' else 'false'}", f"model:={model}",
-           f"method:={'patch' if trial.stack == 'hdif-patch' else 'dense'}",
-           f"lethal_height:={trial.lethal_height}", f"target_speed:={trial.target_speed}", f"max_time:={max_time:.0f}",
-           f"costmap_every_n_clouds:={trial.costmap_every_n_clouds}", f"result_file:={raw}",
-           f"lockstep:={'true' if trial.lockstep else 'false'}", f"real_time_factor:={trial.real_time_factor}",
-           f"overrides:={overrides if mppi else ''}",
-           f"costmap_overrides:={costmap_overrides if trial.costmap else ''}"]
+    cmd = [
+        "roslaunch",
+        "-p",
+        str(port),
+        "hdif",
+        "demo.launch",
+        f"course:={trial.course}",
+        f"robot:={trial.robot}",
+        f"seed:={trial.seed}",
+        f"baseline:={'true' if trial.stack == 'baseline' else 'false'}",
+        f"model:={model}",
+        f"method:={'patch' if trial.stack == 'hdif-patch' else 'dense'}",
+        f"lethal_height:={trial.lethal_height}",
+        f"target_speed:={trial.target_speed}",
+        f"max_time:={max_time:.0f}",
+        f"costmap_every_n_clouds:={trial.costmap_every_n_clouds}",
+        f"result_file:={raw}",
+        f"lockstep:={'true' if trial.lockstep else 'false'}",
+        f"real_time_factor:={trial.real_time_factor}",
+        f"overrides:={overrides if mppi else ''}",
+        f"costmap_overrides:={costmap_overrides if trial.costmap else ''}",
+    ]
     if port_in_use(port):  # a master left over from an interrupted run would mix two stacks
         raise TrialError(f"{trial.name}: port {port} is in use (a ROS master left running? `pkill rosmaster`)")
     env = dict(os.environ, ROS_MASTER_URI=f"http://localhost:{port}", PYTHONUNBUFFERED="1")
@@ -309,20 +369,32 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
     if res.get("interrupted"):  # stopped before the end (the time bound above, or a signal): kept aside
         partial = tdir / f"{trial.name}.partial.json"
         os.replace(raw, partial)
-        raise TrialError(f"{trial.name}: stopped at {res.get('sim_time_s', float('nan')):.0f} sim s after "
-                         f"{wall:.0f} s wall; partial result in {partial}")
+        raise TrialError(
+            f"{trial.name}: stopped at {res.get('sim_time_s', float('nan')):.0f} sim s after "
+            f"{wall:.0f} s wall; partial result in {partial}"
+        )
     raw.unlink()
-    res.update(wall_s=wall, settings_hash=h, trial=asdict(trial), command=cmd, model_sha256=model_digest(model),
-               course_sha256=course_digest(trial.course), code_sha256=code_digest())
+    res.update(
+        wall_s=wall,
+        settings_hash=h,
+        trial=asdict(trial),
+        command=cmd,
+        model_sha256=model_digest(model),
+        course_sha256=course_digest(trial.course),
+        code_sha256=code_digest(),
+    )
     _set_aside(result_file, h)
     tmp = result_file.with_suffix(".tmp")
     tmp.write_text(json.dumps(res))
     os.replace(tmp, result_file)
     if not quiet:
         row = trial_row(trial, res)
-        print(f"[{time.strftime('%H:%M:%S')}] {trial.name}: {row['interventions']} interventions, "
-              f"roughness {row['roughness']:.4f}, CTE {row['cte_mean_m']:.2f} m, {row['time_s']:.0f} sim s "
-              f"in {wall:.0f} s wall", flush=True)
+        print(
+            f"[{time.strftime('%H:%M:%S')}] {trial.name}: {row['interventions']} interventions, "
+            f"roughness {row['roughness']:.4f}, CTE {row['cte_mean_m']:.2f} m, {row['time_s']:.0f} sim s "
+            f"in {wall:.0f} s wall",
+            flush=True,
+        )
     return res
 
 
@@ -345,9 +417,12 @@ def _cached(trial: Trial, out: Path, stale: bool = False):
     for f in (tdir / f"{trial.name}.json", tdir / f"{trial.name}.{h}.json"):
         if f.exists():
             res = json.loads(f.read_text())
-            if (res.get("settings_hash") == h and res.get("course_sha256") == course_digest(trial.course)
-                    and res.get("model_sha256", "") == model_digest(trial_model(trial))
-                    and (res.get("code_sha256") == code_digest()) != stale):
+            if (
+                res.get("settings_hash") == h
+                and res.get("course_sha256") == course_digest(trial.course)
+                and res.get("model_sha256", "") == model_digest(trial_model(trial))
+                and (res.get("code_sha256") == code_digest()) != stale
+            ):
                 return res
     return None
 
@@ -371,17 +446,24 @@ def cached_result(trial: Trial, out: Path):
         res = json.loads(raw.read_text())
         if res.get("interrupted"):  # a partial drive is not a result
             return None
-        res.update(wall_s=float("nan"), settings_hash=trial.settings_hash(), trial=asdict(trial), adopted=True,
-                   course_sha256=course_digest(trial.course),
-                   model_sha256=model_digest(trial_model(trial)), code_sha256=code_digest())
+        res.update(
+            wall_s=float("nan"),
+            settings_hash=trial.settings_hash(),
+            trial=asdict(trial),
+            adopted=True,
+            course_sha256=course_digest(trial.course),
+            model_sha256=model_digest(trial_model(trial)),
+            code_sha256=code_digest(),
+        )
         f.write_text(json.dumps(res))
         raw.unlink()
         return res
     return None
 
 
-def run_trials(trials, out: Path, jobs: int = 2, force: bool = False, base_port: int = 11411,
-               report_only: bool = False):
+def run_trials(
+    trials, out: Path, jobs: int = 2, force: bool = False, base_port: int = 11411, report_only: bool = False
+):
     """Run trials on ``jobs`` ROS masters side by side; returns [(trial, result)] in input order.
     ``report_only``: only the cached ones (the missing ones are named on stderr)."""
     if report_only:
@@ -389,12 +471,19 @@ def run_trials(trials, out: Path, jobs: int = 2, force: bool = False, base_port:
         stale = [t.name for t, r in pairs if r is None and stale_result(t, out) is not None]
         missing = [t.name for t, r in pairs if r is None and t.name not in stale]
         if stale:
-            print(f"[closed-loop] --report-only: {len(stale)} of {len(trials)} cached trials were driven by other "
-                  f"code than the current (code digest {code_digest()}), left out: {', '.join(stale)}",
-                  file=sys.stderr, flush=True)
+            print(
+                f"[closed-loop] --report-only: {len(stale)} of {len(trials)} cached trials were driven by other "
+                f"code than the current (code digest {code_digest()}), left out: {', '.join(stale)}",
+                file=sys.stderr,
+                flush=True,
+            )
         if missing:
-            print(f"[closed-loop] --report-only: {len(missing)} of {len(trials)} trials not run yet, left out: "
-                  f"{', '.join(missing)}", file=sys.stderr, flush=True)
+            print(
+                f"[closed-loop] --report-only: {len(missing)} of {len(trials)} trials not run yet, left out: "
+                f"{', '.join(missing)}",
+                file=sys.stderr,
+                flush=True,
+            )
         return [(t, r) for t, r in pairs if r is not None]
     results = [None] * len(trials)
     ports = [base_port + i for i in range(max(1, jobs))]
@@ -425,6 +514,7 @@ def run_trials(trials, out: Path, jobs: int = 2, force: bool = False, base_port:
 
 
 # ---- tables ----------------------------------------------------------------------------------
+
 
 def write_csv(path: Path, rows) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -463,9 +553,11 @@ def t_interval(values, level: float = 0.95) -> tuple:
     return float(v.mean() - half), float(v.mean() + half)
 
 
-CI_NOTE = ("Intervals: mean [95 % Student-t interval of the mean over the seeds, n - 1 degrees of freedom]; a row "
-           "with fewer than 5 seeds is too few for a claim. Claims from these tables are measured ranges over "
-           "these seeds, not more.")
+CI_NOTE = (
+    "Intervals: mean [95 % Student-t interval of the mean over the seeds, n - 1 degrees of freedom]; a row "
+    "with fewer than 5 seeds is too few for a claim. Claims from these tables are measured ranges over "
+    "these seeds, not more."
+)
 
 
 def _what_sum(rows) -> str:
@@ -484,22 +576,29 @@ def summary(rows, by=("course", "stack")) -> list[dict]:
         groups.setdefault(tuple(r[k] for k in by), []).append(r)
     out = []
     for key, rs in groups.items():
-        out.append({**dict(zip(by, key)), "trials": len(rs),
-                    "interventions": sum(r["interventions"] for r in rs),
-                    "interventions_per_trial": float(np.mean([r["interventions"] for r in rs])),
-                    "reasons": ", ".join(f"{k} {sum(r[k] for r in rs)}" + (_what_sum(rs) if k == "collision" else "")
-                                         for k in ("waypoint_missed", "collision", "damage", "stuck")
-                                         if sum(r[k] for r in rs)),
-                    "completed": sum(bool(r["completed"]) for r in rs),
-                    "cte": mean_ci([r["cte_mean_m"] for r in rs]),
-                    "roughness": mean_ci([r["roughness"] for r in rs]),
-                    "interventions_ci": mean_ci([r["interventions"] for r in rs]),
-                    "distance": float(np.mean([r["distance_m"] for r in rs])),
-                    "time": float(np.mean([r["time_s"] for r in rs])),
-                    "time_ci": mean_ci([r["time_s"] for r in rs]),
-                    "speed": float(np.mean([r["mean_speed_mps"] for r in rs])),
-                    "speed_ci": mean_ci([r["mean_speed_mps"] for r in rs]),
-                    "wall": float(np.sum([r["wall_s"] for r in rs]))})
+        out.append(
+            {
+                **dict(zip(by, key)),
+                "trials": len(rs),
+                "interventions": sum(r["interventions"] for r in rs),
+                "interventions_per_trial": float(np.mean([r["interventions"] for r in rs])),
+                "reasons": ", ".join(
+                    f"{k} {sum(r[k] for r in rs)}" + (_what_sum(rs) if k == "collision" else "")
+                    for k in ("waypoint_missed", "collision", "damage", "stuck")
+                    if sum(r[k] for r in rs)
+                ),
+                "completed": sum(bool(r["completed"]) for r in rs),
+                "cte": mean_ci([r["cte_mean_m"] for r in rs]),
+                "roughness": mean_ci([r["roughness"] for r in rs]),
+                "interventions_ci": mean_ci([r["interventions"] for r in rs]),
+                "distance": float(np.mean([r["distance_m"] for r in rs])),
+                "time": float(np.mean([r["time_s"] for r in rs])),
+                "time_ci": mean_ci([r["time_s"] for r in rs]),
+                "speed": float(np.mean([r["mean_speed_mps"] for r in rs])),
+                "speed_ci": mean_ci([r["mean_speed_mps"] for r in rs]),
+                "wall": float(np.sum([r["wall_s"] for r in rs])),
+            }
+        )
     return out
 
 
@@ -519,13 +618,33 @@ def stack_table(summ) -> str:
         b = base.get(s["course"])
         return f"{100.0 * s['speed'] / b:.0f} %" if b and np.isfinite(b) and b > 0 else "-"
 
-    return md_table(["course", "stack", "trials", "CTE to the straight line (m), mean [95 % t-interval]",
-                     "ride roughness (IMU cost/m), mean [95 % t-interval]", "interventions", "time (s)",
-                     "mean speed (m/s)", "speed vs the baseline's"],
-                    [[s["course"], s["stack"], s["trials"], s["cte"], s["roughness"],
-                      f"{s['interventions']}" + (f" ({s['reasons']})" if s["reasons"] else ""), s["time_ci"],
-                      s["speed_ci"], share(s)]
-                     for s in summ])
+    return md_table(
+        [
+            "course",
+            "stack",
+            "trials",
+            "CTE to the straight line (m), mean [95 % t-interval]",
+            "ride roughness (IMU cost/m), mean [95 % t-interval]",
+            "interventions",
+            "time (s)",
+            "mean speed (m/s)",
+            "speed vs the baseline's",
+        ],
+        [
+            [
+                s["course"],
+                s["stack"],
+                s["trials"],
+                s["cte"],
+                s["roughness"],
+                f"{s['interventions']}" + (f" ({s['reasons']})" if s["reasons"] else ""),
+                s["time_ci"],
+                s["speed_ci"],
+                share(s),
+            ]
+            for s in summ
+        ],
+    )
 
 
 def machine() -> str:
@@ -556,27 +675,43 @@ def trajectory_figures(pairs, docs: Path, experiment: str) -> list[Path]:
         ivs = [SimpleNamespace(**iv) for _, res in items for iv in res.get("interventions", [])]
         path = docs / "results" / f"{experiment}_{course_label(course)}.png"
         path.parent.mkdir(parents=True, exist_ok=True)
-        course_picture(world, str(path), trajectories=trajs, interventions=ivs, labels=labels,
-                       title=f"{experiment}: {course}")
+        course_picture(
+            world, str(path), trajectories=trajs, interventions=ivs, labels=labels, title=f"{experiment}: {course}"
+        )
         paths.append(path)
     return paths
 
 
-def write_report(experiment: str, docs: Path, intro: str, tables: list[str], pairs, argv, wall: float,
-                 figures=()) -> Path:
+def write_report(
+    experiment: str, docs: Path, intro: str, tables: list[str], pairs, argv, wall: float, figures=()
+) -> Path:
     rows = [trial_row(t, r) for t, r in pairs]
     write_csv(docs / "results" / f"{experiment.replace('-', '_')}.csv", rows)
     seeds = sorted({t.seed for t, _ in pairs})
-    few = sorted({f"{t.course}/{t.stack}" for t, _ in pairs
-                  if sum(1 for u, _ in pairs if (u.course, u.stack, u.tag) == (t.course, t.stack, t.tag)) < 5})
-    text = [f"# `hdif experiment {experiment}`", "", intro, "", *sum(([t, ""] for t in tables), []), CI_NOTE,
-            *([f"Fewer than 5 seeds: {', '.join(few)}.", ""] if few else [""]),
-            f"Per-trial rows: `docs/results/{experiment.replace('-', '_')}.csv`.",
-            *(f"![{p.stem}]({p.name})" for p in figures), "",
-            f"Command: `hdif experiment {experiment} {' '.join(shlex.quote(a) for a in argv)}`; seeds {seeds}; "
-            f"{len(pairs)} trials; {wall / 60:.1f} min wall (trials taken from the cache are not re-timed: "
-            f"sum of trial wall times {sum(r.get('wall_s', 0) for _, r in pairs) / 60:.1f} min). "
-            f"Code digest {code_digest()} (every row's). Machine: {machine()}.", ""]
+    few = sorted(
+        {
+            f"{t.course}/{t.stack}"
+            for t, _ in pairs
+            if sum(1 for u, _ in pairs if (u.course, u.stack, u.tag) == (t.course, t.stack, t.tag)) < 5
+        }
+    )
+    text = [
+        f"# `hdif experiment {experiment}`",
+        "",
+        intro,
+        "",
+        *sum(([t, ""] for t in tables), []),
+        CI_NOTE,
+        *([f"Fewer than 5 seeds: {', '.join(few)}.", ""] if few else [""]),
+        f"Per-trial rows: `docs/results/{experiment.replace('-', '_')}.csv`.",
+        *(f"![{p.stem}]({p.name})" for p in figures),
+        "",
+        f"Command: `hdif experiment {experiment} {' '.join(shlex.quote(a) for a in argv)}`; seeds {seeds}; "
+        f"{len(pairs)} trials; {wall / 60:.1f} min wall (trials taken from the cache are not re-timed: "
+        f"sum of trial wall times {sum(r.get('wall_s', 0) for _, r in pairs) / 60:.1f} min). "
+        f"Code digest {code_digest()} (every row's). Machine: {machine()}.",
+        "",
+    ]
     path = docs / "results" / f"{experiment}.md"
     path.write_text("\n".join(text))
     return path
@@ -584,30 +719,56 @@ def write_report(experiment: str, docs: Path, intro: str, tables: list[str], pai
 
 # ---- experiments -----------------------------------------------------------------------------
 
+
 def _parser(name: str, doc: str, trials: int, seeds0: int = 1) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=f"hdif experiment {name}", description=doc,
-                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
-    p.add_argument("--trials", type=int, default=trials, help=f"trials (world seeds) per stack and course (default {trials})")
+    p = argparse.ArgumentParser(
+        prog=f"hdif experiment {name}",
+        description=doc,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__,
+    )
+    p.add_argument(
+        "--trials", type=int, default=trials, help=f"trials (world seeds) per stack and course (default {trials})"
+    )
     p.add_argument("--first-seed", type=int, default=seeds0, help="seeds are FIRST..FIRST+TRIALS-1")
     p.add_argument("--jobs", type=int, default=2, help="trials side by side, one ROS master each")
     p.add_argument("--out", default="data/closed_loop", help="trial cache and logs")
     p.add_argument("--docs", default="docs", help="where results/<experiment>.{md,csv,png} go")
     p.add_argument("--courses", nargs="+", default=None, help="a subset of the courses")
-    p.add_argument("--model", default="", help="checkpoint for the learned stacks (default: models/dense_sim_atv; "
-                                               "Warthog courses: data/models/dense_sim_warthog when present)")
-    p.add_argument("--learned-weight", type=float, default=None,
-                   help=f"scale of the known learned cost in the fused map (default {EXPERIMENT_MPPI['learned_weight']:g})")
-    p.add_argument("--goal-weight", type=float, default=None, help="MPPI goal_weight K_g (default: config/hdif.yaml's 5)")
-    p.add_argument("--unscaled-unknown", action="store_true",
-                   help="HDIF's unknown cost stays 0.5 while its learned cost is scaled (an earlier experiment "
-                        "setting; default: scaled with it, fusion scale_unknown)")
-    p.add_argument("--constant-unknown", action="store_true",
-                   help="HDIF's unknown cells cost the constant unknown cost (the paper's way; default: the "
-                        "expected cost of the known terrain around them, fusion unknown_model expected)")
+    p.add_argument(
+        "--model",
+        default="",
+        help="checkpoint for the learned stacks (default: models/dense_sim_atv; "
+        "Warthog courses: data/models/dense_sim_warthog when present)",
+    )
+    p.add_argument(
+        "--learned-weight",
+        type=float,
+        default=None,
+        help=f"scale of the known learned cost in the fused map (default {EXPERIMENT_MPPI['learned_weight']:g})",
+    )
+    p.add_argument(
+        "--goal-weight", type=float, default=None, help="MPPI goal_weight K_g (default: config/hdif.yaml's 5)"
+    )
+    p.add_argument(
+        "--unscaled-unknown",
+        action="store_true",
+        help="HDIF's unknown cost stays 0.5 while its learned cost is scaled (an earlier experiment "
+        "setting; default: scaled with it, fusion scale_unknown)",
+    )
+    p.add_argument(
+        "--constant-unknown",
+        action="store_true",
+        help="HDIF's unknown cells cost the constant unknown cost (the paper's way; default: the "
+        "expected cost of the known terrain around them, fusion unknown_model expected)",
+    )
     p.add_argument("--force", action="store_true", help="rerun cached trials")
     p.add_argument("--port", type=int, default=11411, help="first ROS master port (jobs use PORT, PORT+1, ...)")
-    p.add_argument("--report-only", action="store_true",
-                   help="drive nothing: tables from the trials already cached (missing ones are listed and left out)")
+    p.add_argument(
+        "--report-only",
+        action="store_true",
+        help="drive nothing: tables from the trials already cached (missing ones are listed and left out)",
+    )
     return p
 
 
@@ -649,8 +810,13 @@ EXPERIMENT_HDIF = {"scale_unknown": True}
 EXPERIMENT_HDIF_UNKNOWN = {"unknown_model": "expected"}
 
 
-def planner_settings(stack: str, scale_unknown: bool = True, learned_weight: float | None = None,
-                     goal_weight: float | None = None, expected_unknown: bool = True) -> tuple:
+def planner_settings(
+    stack: str,
+    scale_unknown: bool = True,
+    learned_weight: float | None = None,
+    goal_weight: float | None = None,
+    expected_unknown: bool = True,
+) -> tuple:
     """The experiments' planner settings for ``stack`` (Trial.mppi): EXPERIMENT_MPPI for every
     stack, EXPERIMENT_HDIF (unless ``scale_unknown`` is False) and EXPERIMENT_HDIF_UNKNOWN (unless
     ``expected_unknown`` is False) on top for the learned ones; the baseline stays the paper's."""
@@ -667,8 +833,13 @@ def planner_settings(stack: str, scale_unknown: bool = True, learned_weight: flo
 
 
 def _mppi(a, stack: str = "baseline") -> tuple:
-    return planner_settings(stack, scale_unknown=not a.unscaled_unknown, learned_weight=a.learned_weight,
-                            goal_weight=a.goal_weight, expected_unknown=not a.constant_unknown)
+    return planner_settings(
+        stack,
+        scale_unknown=not a.unscaled_unknown,
+        learned_weight=a.learned_weight,
+        goal_weight=a.goal_weight,
+        expected_unknown=not a.constant_unknown,
+    )
 
 
 # The tuning set: settings are chosen on these seeds (`hdif experiment tune`), and the reported
@@ -682,37 +853,58 @@ def _seeds(a, tuning: bool = False):
         raise SystemExit("hdif experiment: --trials and --jobs must be >= 1")
     seeds = list(range(a.first_seed, a.first_seed + a.trials))
     if not tuning and seeds[-1] >= TUNING_FIRST_SEED:
-        raise SystemExit(f"hdif experiment: seeds {TUNING_FIRST_SEED}+ are the tuning set (hdif experiment tune); "
-                         f"a reported experiment uses seeds below {TUNING_FIRST_SEED}")
+        raise SystemExit(
+            f"hdif experiment: seeds {TUNING_FIRST_SEED}+ are the tuning set (hdif experiment tune); "
+            f"a reported experiment uses seeds below {TUNING_FIRST_SEED}"
+        )
     if tuning and seeds[0] < TUNING_FIRST_SEED:
-        raise SystemExit(f"hdif experiment tune: the tuning set is seeds {TUNING_FIRST_SEED}+; seeds below are "
-                         f"the reported experiments'")
+        raise SystemExit(
+            f"hdif experiment tune: the tuning set is seeds {TUNING_FIRST_SEED}+; seeds below are "
+            f"the reported experiments'"
+        )
     return seeds
 
 
 def main_short_scale(argv=None) -> int:
-    doc = ("The paper's short-scale runs: four short courses (ATV grass_patch, gravel_border; Warthog "
-           "concrete_loop, forest_fork), baseline vs HDIF, lethal height 1.5 m, unknown 0.5, the goal only: "
-           "cross-track error to the straight start-goal line and ride roughness, mean ± std over trials.")
+    doc = (
+        "The paper's short-scale runs: four short courses (ATV grass_patch, gravel_border; Warthog "
+        "concrete_loop, forest_fork), baseline vs HDIF, lethal height 1.5 m, unknown 0.5, the goal only: "
+        "cross-track error to the straight start-goal line and ride roughness, mean ± std over trials."
+    )
     a = _parser("short-scale", doc, trials=5).parse_args(argv)
     t0 = time.perf_counter()
+
     def trials_on(courses):
-        return [Trial(c, s, seed, robot=r, lethal_height=1.5, model=a.model, mppi=_mppi(a, s))
-                for c, r in courses for s in ("baseline", "hdif") for seed in _seeds(a)]
+        return [
+            Trial(c, s, seed, robot=r, lethal_height=1.5, model=a.model, mppi=_mppi(a, s))
+            for c, r in courses
+            for s in ("baseline", "hdif")
+            for seed in _seeds(a)
+        ]
+
     courses = [(c, r) for c, r in SHORT_COURSES if not a.courses or c in a.courses]
-    return run_and_report("short-scale", doc, trials_on(courses), a, argv, t0, figures=True,
-                          report_trials=trials_on(SHORT_COURSES))
+    return run_and_report(
+        "short-scale", doc, trials_on(courses), a, argv, t0, figures=True, report_trials=trials_on(SHORT_COURSES)
+    )
 
 
 def main_large_scale(argv=None) -> int:
-    doc = ("The paper's large-scale runs: Red, Blue, Green with waypoints every 50 m, target 3.5 m/s, lethal "
-           "height 0.5 m, unknown 0.5, baseline vs HDIF: interventions (waypoint missed by > 4 m, imminent "
-           "collision, sustained damaging ride, stuck), distance, time, ride roughness.")
+    doc = (
+        "The paper's large-scale runs: Red, Blue, Green with waypoints every 50 m, target 3.5 m/s, lethal "
+        "height 0.5 m, unknown 0.5, baseline vs HDIF: interventions (waypoint missed by > 4 m, imminent "
+        "collision, sustained damaging ride, stuck), distance, time, ride roughness."
+    )
     a = _parser("large-scale", doc, trials=5).parse_args(argv)
     t0 = time.perf_counter()
+
     def trials_on(courses):
-        return [Trial(c, s, seed, lethal_height=0.5, model=a.model, mppi=_mppi(a, s))
-                for c in courses for seed in _seeds(a) for s in ("baseline", "hdif")]
+        return [
+            Trial(c, s, seed, lethal_height=0.5, model=a.model, mppi=_mppi(a, s))
+            for c in courses
+            for seed in _seeds(a)
+            for s in ("baseline", "hdif")
+        ]
+
     trials = trials_on([c for c in LONG_COURSES if not a.courses or c in a.courses])
     pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
     pairs = with_cached(pairs, trials_on(LONG_COURSES), Path(a.out))  # the other courses' rows stay
@@ -729,18 +921,39 @@ def main_large_scale(argv=None) -> int:
         bp, hp = b["interventions_per_trial"], h["interventions_per_trial"]
         red = (1 - hp / bp) * 100 if bp else float("nan")
         pb, ph, plen = PAPER_INTERVENTIONS[c]
-        lines.append([c, f"{b['interventions_per_trial']:.1f} (all {b['trials']} runs: {b['reasons'] or '-'})",
-                      f"{h['interventions_per_trial']:.1f} (all {h['trials']} runs: {h['reasons'] or '-'})",
-                      f"{red:.0f} %" if not math.isnan(red) else "-", f"{pb} → {ph} ({(1 - ph / pb) * 100:.0f} %)",
-                      f"{b['distance']:.0f} / {h['distance']:.0f}", f"{b['time']:.0f} / {h['time']:.0f}",
-                      f"{b['speed_ci']} / {h['speed_ci']}",
-                      f"{100.0 * h['speed'] / b['speed']:.0f} %" if b["speed"] > 0 else "-",
-                      f"{b['roughness']} / {h['roughness']}", f"{b['completed']} / {h['completed']}",
-                      f"{h['trials']}"])
-    table = md_table(["course", "baseline interventions / run", "HDIF interventions / run", "reduction",
-                      "paper (baseline → HDIF)", "distance m (B / H)", "time s (B / H)",
-                      "mean speed m/s (B / H)", "HDIF speed vs baseline", "roughness (B / H)",
-                      "completed (B / H)", "seeds"], lines)
+        lines.append(
+            [
+                c,
+                f"{b['interventions_per_trial']:.1f} (all {b['trials']} runs: {b['reasons'] or '-'})",
+                f"{h['interventions_per_trial']:.1f} (all {h['trials']} runs: {h['reasons'] or '-'})",
+                f"{red:.0f} %" if not math.isnan(red) else "-",
+                f"{pb} → {ph} ({(1 - ph / pb) * 100:.0f} %)",
+                f"{b['distance']:.0f} / {h['distance']:.0f}",
+                f"{b['time']:.0f} / {h['time']:.0f}",
+                f"{b['speed_ci']} / {h['speed_ci']}",
+                f"{100.0 * h['speed'] / b['speed']:.0f} %" if b["speed"] > 0 else "-",
+                f"{b['roughness']} / {h['roughness']}",
+                f"{b['completed']} / {h['completed']}",
+                f"{h['trials']}",
+            ]
+        )
+    table = md_table(
+        [
+            "course",
+            "baseline interventions / run",
+            "HDIF interventions / run",
+            "reduction",
+            "paper (baseline → HDIF)",
+            "distance m (B / H)",
+            "time s (B / H)",
+            "mean speed m/s (B / H)",
+            "HDIF speed vs baseline",
+            "roughness (B / H)",
+            "completed (B / H)",
+            "seeds",
+        ],
+        lines,
+    )
     figs = trajectory_figures(pairs, Path(a.docs), "large-scale")
     write_report("large-scale", Path(a.docs), doc, [table], pairs, argv or [], time.perf_counter() - t0, figs)
     print(table)
@@ -761,13 +974,16 @@ def with_cached(pairs, report_trials, out: Path):
         elif stale_result(t, out) is not None:
             stale.append(t.name)
     if stale:
-        print(f"[closed-loop] {len(stale)} cached trials driven by other code than the current left out of the "
-              f"report (rerun them): {', '.join(stale)}", file=sys.stderr, flush=True)
+        print(
+            f"[closed-loop] {len(stale)} cached trials driven by other code than the current left out of the "
+            f"report (rerun them): {', '.join(stale)}",
+            file=sys.stderr,
+            flush=True,
+        )
     return out_pairs + list(done.items())
 
 
-def run_and_report(name: str, doc: str, trials, a, argv, t0: float, figures: bool = True,
-                   report_trials=None) -> int:
+def run_and_report(name: str, doc: str, trials, a, argv, t0: float, figures: bool = True, report_trials=None) -> int:
     """Run (or read) the trials, write docs/results/<name>.{md,csv}(+ figures), print the table.
     ``report_trials``: what the report covers (default: the trials run), cached ones included."""
     pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
@@ -787,40 +1003,70 @@ def _ablation(name: str, doc: str, stacks, default_courses, lethal: float, argv,
     a = p.parse_args(argv)
     t0 = time.perf_counter()
     courses = a.courses or list(default_courses)
-    trials = [Trial(c, s, seed, lethal_height=lethal, model=a.model, mppi=_mppi(a, s), **trial_kw)
-              for c in courses for seed in _seeds(a) for s in stacks]
+    trials = [
+        Trial(c, s, seed, lethal_height=lethal, model=a.model, mppi=_mppi(a, s), **trial_kw)
+        for c in courses
+        for seed in _seeds(a)
+        for s in stacks
+    ]
     pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
     rows = [trial_row(t, r) for t, r in pairs]
     summ = summary(rows)
-    table = md_table(["course", "stack", "trials", "interventions", "ride roughness", "CTE (m)", "time (s)",
-                      "mean speed (m/s)"],
-                     [[s["course"], s["stack"], s["trials"],
-                       f"{s['interventions']}" + (f" ({s['reasons']})" if s["reasons"] else ""), s["roughness"],
-                       s["cte"], s["time_ci"], s["speed_ci"]]
-                      for s in summ])
+    table = md_table(
+        ["course", "stack", "trials", "interventions", "ride roughness", "CTE (m)", "time (s)", "mean speed (m/s)"],
+        [
+            [
+                s["course"],
+                s["stack"],
+                s["trials"],
+                f"{s['interventions']}" + (f" ({s['reasons']})" if s["reasons"] else ""),
+                s["roughness"],
+                s["cte"],
+                s["time_ci"],
+                s["speed_ci"],
+            ]
+            for s in summ
+        ],
+    )
     write_report(name, Path(a.docs), doc, [table], pairs, argv or [], time.perf_counter() - t0)
     print(table)
     return 0
 
 
 def main_speed_aware(argv=None) -> int:
-    doc = ("Beyond the paper: speed-aware MPPI (each rollout reads the learned cost at its own speed, from the "
-           "costmap's cost_v<speed> layers) against a costmap fixed at the current speed (the paper's way).")
+    doc = (
+        "Beyond the paper: speed-aware MPPI (each rollout reads the learned cost at its own speed, from the "
+        "costmap's cost_v<speed> layers) against a costmap fixed at the current speed (the paper's way)."
+    )
     return _ablation("speed-aware", doc, ("hdif", "hdif-fixed-speed"), ("red",), 0.5, argv)
 
 
 def main_dense_vs_patch(argv=None) -> int:
-    doc = ("Beyond the paper: the dense one-pass costmap against the paper's per-patch inference (queries every "
-           "0.2 m), in closed loop against the wall clock (real time, not lock-step: here inference time is part "
-           "of the loop, as on the robot), same model, same planner, costmaps requested at 10 Hz. A costmap older "
-           "than the controller's costmap_timeout (0.4 s) makes it command a stop.")
-    return _ablation("dense-vs-patch", doc, ("hdif", "hdif-patch"), ("grass_patch",), 1.5, argv,
-                     lockstep=False, real_time_factor=1.0, max_time=150.0, tag="wallclock")
+    doc = (
+        "Beyond the paper: the dense one-pass costmap against the paper's per-patch inference (queries every "
+        "0.2 m), in closed loop against the wall clock (real time, not lock-step: here inference time is part "
+        "of the loop, as on the robot), same model, same planner, costmaps requested at 10 Hz. A costmap older "
+        "than the controller's costmap_timeout (0.4 s) makes it command a stop."
+    )
+    return _ablation(
+        "dense-vs-patch",
+        doc,
+        ("hdif", "hdif-patch"),
+        ("grass_patch",),
+        1.5,
+        argv,
+        lockstep=False,
+        real_time_factor=1.0,
+        max_time=150.0,
+        tag="wallclock",
+    )
 
 
 def main_weights(argv=None) -> int:
-    doc = ("How the experiments' learned-cost weight was chosen (the paper: K_g 'found empirically'): HDIF on a "
-           "short course for several learned weights, against the baseline.")
+    doc = (
+        "How the experiments' learned-cost weight was chosen (the paper: K_g 'found empirically'): HDIF on a "
+        "short course for several learned weights, against the baseline."
+    )
     p = _parser("weights", doc, trials=5)
     p.add_argument("--learned-weights", type=float, nargs="+", default=[1.0, 3.0, 10.0, 20.0])
     a = p.parse_args(argv)
@@ -833,21 +1079,34 @@ def main_weights(argv=None) -> int:
             trials.append(Trial(c, "baseline", seed, robot=robot.get(c, "atv"), mppi=_mppi(a)))
             for w in a.learned_weights:
                 m = dict(_mppi(a, "hdif"), learned_weight=w)
-                trials.append(Trial(c, "hdif", seed, robot=robot.get(c, "atv"), model=a.model,
-                                    mppi=tuple(sorted(m.items())), tag=f"w{w:g}"))
+                trials.append(
+                    Trial(
+                        c,
+                        "hdif",
+                        seed,
+                        robot=robot.get(c, "atv"),
+                        model=a.model,
+                        mppi=tuple(sorted(m.items())),
+                        tag=f"w{w:g}",
+                    )
+                )
     return run_and_report("weights", doc, trials, a, argv, t0, figures=False)
 
 
 def main_transfer_loop(argv=None) -> int:
-    doc = ("Transfer in closed loop: the Warthog short courses (concrete_loop, forest_fork) driven by HDIF with the "
-           "ATV model as shipped (zero-shot) and with the model fine-tuned on Warthog data by `hdif experiment "
-           "transfer` (data/models/dense_sim_warthog), beside the baseline.")
+    doc = (
+        "Transfer in closed loop: the Warthog short courses (concrete_loop, forest_fork) driven by HDIF with the "
+        "ATV model as shipped (zero-shot) and with the model fine-tuned on Warthog data by `hdif experiment "
+        "transfer` (data/models/dense_sim_warthog), beside the baseline."
+    )
     p = _parser("transfer-loop", doc, trials=5)
     p.add_argument("--finetuned", default=str(repo_root() / "data" / "models" / "dense_sim_warthog"))
     a = p.parse_args(argv)
     if not Path(a.finetuned + ".json").exists():
-        raise SystemExit(f"hdif experiment transfer-loop: no fine-tuned model at {a.finetuned} "
-                         f"(run `hdif experiment transfer` first)")
+        raise SystemExit(
+            f"hdif experiment transfer-loop: no fine-tuned model at {a.finetuned} "
+            f"(run `hdif experiment transfer` first)"
+        )
     t0 = time.perf_counter()
     courses = a.courses or ["concrete_loop", "forest_fork"]
     atv = default_model("atv")
@@ -855,8 +1114,12 @@ def main_transfer_loop(argv=None) -> int:
     for c in courses:
         for seed in _seeds(a):
             trials.append(Trial(c, "baseline", seed, robot="warthog", mppi=_mppi(a)))
-            trials.append(Trial(c, "hdif", seed, robot="warthog", model=atv, mppi=_mppi(a, "hdif"), tag="atv-zero-shot"))
-            trials.append(Trial(c, "hdif", seed, robot="warthog", model=a.finetuned, mppi=_mppi(a, "hdif"), tag="fine-tuned"))
+            trials.append(
+                Trial(c, "hdif", seed, robot="warthog", model=atv, mppi=_mppi(a, "hdif"), tag="atv-zero-shot")
+            )
+            trials.append(
+                Trial(c, "hdif", seed, robot="warthog", model=a.finetuned, mppi=_mppi(a, "hdif"), tag="fine-tuned")
+            )
     return run_and_report("transfer-loop", doc, trials, a, argv, t0, figures=True)
 
 
@@ -868,8 +1131,9 @@ def robot_front(robot: str) -> float:
     return float(k.length_m - k.rear_overhang_m)
 
 
-def _setting_ablation(name: str, doc: str, argv, default_courses, setting, tag: str,
-                      tagged_stacks=("baseline", "hdif"), trials: int = 5) -> int:
+def _setting_ablation(
+    name: str, doc: str, argv, default_courses, setting, tag: str, tagged_stacks=("baseline", "hdif"), trials: int = 5
+) -> int:
     """Each stack as the other experiments run it, and the ``tagged_stacks`` once more with the
     planner settings ``setting(robot)`` added (tagged ``tag``). The untagged trials are those of
     short-scale / large-scale, so they come from the cache when those have run."""
@@ -891,37 +1155,62 @@ def _setting_ablation(name: str, doc: str, argv, default_courses, setting, tag: 
 
 
 def main_footprint(argv=None) -> int:
-    doc = ("Beyond the paper: MPPI checking lethal cells along the whole vehicle (footprint_front = rear axle to "
-           "front, from the robot profile) against the point check at the rear axle (footprint_front 0, the "
-           "default), for both stacks: forest_fork (Warthog, trees beside the trail, lethal 1.5 m) and Red "
-           "(ATV, lethal 0.5 m).")
-    return _setting_ablation("footprint", doc, argv, ("forest_fork", "red"),
-                             lambda r: {"footprint_front": round(robot_front(r), 3)}, "footprint")
+    doc = (
+        "Beyond the paper: MPPI checking lethal cells along the whole vehicle (footprint_front = rear axle to "
+        "front, from the robot profile) against the point check at the rear axle (footprint_front 0, the "
+        "default), for both stacks: forest_fork (Warthog, trees beside the trail, lethal 1.5 m) and Red "
+        "(ATV, lethal 0.5 m)."
+    )
+    return _setting_ablation(
+        "footprint",
+        doc,
+        argv,
+        ("forest_fork", "red"),
+        lambda r: {"footprint_front": round(robot_front(r), 3)},
+        "footprint",
+    )
 
 
 def main_map_edge(argv=None) -> int:
-    doc = ("Beyond the paper: what the planner charges beyond the map's edge. The paper's way charges the unknown "
-           "cost there; with HDIF's unknown cost scaled with its learned cost (scale_unknown) every rollout that "
-           "leaves the 10 m the map reaches ahead is then dear, so slow rollouts win. hold_map_edge charges the "
-           "nearest edge cell's cost instead. HDIF with and without it on the four short courses (lethal 1.5 m), "
-           "beside the baseline.")
-    return _setting_ablation("map-edge", doc, argv, [c for c, _ in SHORT_COURSES], lambda r: {"hold_map_edge": True},
-                             "edge", tagged_stacks=("hdif",), trials=5)
+    doc = (
+        "Beyond the paper: what the planner charges beyond the map's edge. The paper's way charges the unknown "
+        "cost there; with HDIF's unknown cost scaled with its learned cost (scale_unknown) every rollout that "
+        "leaves the 10 m the map reaches ahead is then dear, so slow rollouts win. hold_map_edge charges the "
+        "nearest edge cell's cost instead. HDIF with and without it on the four short courses (lethal 1.5 m), "
+        "beside the baseline."
+    )
+    return _setting_ablation(
+        "map-edge",
+        doc,
+        argv,
+        [c for c, _ in SHORT_COURSES],
+        lambda r: {"hold_map_edge": True},
+        "edge",
+        tagged_stacks=("hdif",),
+        trials=5,
+    )
 
 
-PAPER_SPEED = {3.0: (0.093, 0.038, 0.185), 5.0: (0.163, 0.055, 0.250), 7.0: (0.201, 0.084, 0.289),
-               10.0: (0.195, 0.106, 0.266)}
+PAPER_SPEED = {
+    3.0: (0.093, 0.038, 0.185),
+    5.0: (0.163, 0.055, 0.250),
+    7.0: (0.201, 0.084, 0.289),
+    10.0: (0.195, 0.106, 0.266),
+}
 
 
 def main_speed(argv=None) -> int:
-    doc = ("The paper's speed table: the straight 200 m uniform fine-gravel trail (speed_sweep course) driven at "
-           "3, 5, 7, 10 m/s; per speed the predicted cost on the trajectory (the costmap under the vehicle, at its "
-           "speed), the IMU cost felt (normalised with the model's cost statistics) and the costmap energy (mean "
-           "cost over known cells). ROS-free (hdif.experiments.costmap_eval), the same predictor costmap_node runs.")
+    doc = (
+        "The paper's speed table: the straight 200 m uniform fine-gravel trail (speed_sweep course) driven at "
+        "3, 5, 7, 10 m/s; per speed the predicted cost on the trajectory (the costmap under the vehicle, at its "
+        "speed), the IMU cost felt (normalised with the model's cost statistics) and the costmap energy (mean "
+        "cost over known cells). ROS-free (hdif.experiments.costmap_eval), the same predictor costmap_node runs."
+    )
     p = argparse.ArgumentParser(prog="hdif experiment speed", description=doc)
     p.add_argument("--model", default=default_model("atv"))
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4],
-                   help="world/sensor seeds (one drive per speed each)")
+    p.add_argument(
+        "--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4], help="world/sensor seeds (one drive per speed each)"
+    )
     p.add_argument("--docs", default="docs")
     a = p.parse_args(argv)
     from hdif.experiments.costmap_eval import speed_sweep
@@ -946,15 +1235,38 @@ def main_speed(argv=None) -> int:
     for v in sorted({r["speed"] for r in rows}):
         rs = [r for r in rows if r["speed"] == v]
         pp = PAPER_SPEED.get(v, ("-", "-", "-"))
-        lines.append([f"{v:g}", mean_std([r["pred_cost"] for r in rs]), mean_std([r["imu_cost"] for r in rs]),
-                      mean_std([r["energy"] for r in rs]), f"{pp[0]} / {pp[1]} / {pp[2]}"])
-    table = md_table(["speed (m/s)", "predicted cost on the trajectory", "IMU cost", "costmap energy",
-                      "paper (pred / IMU / energy)"], lines)
+        lines.append(
+            [
+                f"{v:g}",
+                mean_std([r["pred_cost"] for r in rs]),
+                mean_std([r["imu_cost"] for r in rs]),
+                mean_std([r["energy"] for r in rs]),
+                f"{pp[0]} / {pp[1]} / {pp[2]}",
+            ]
+        )
+    table = md_table(
+        [
+            "speed (m/s)",
+            "predicted cost on the trajectory",
+            "IMU cost",
+            "costmap energy",
+            "paper (pred / IMU / energy)",
+        ],
+        lines,
+    )
     wall = time.perf_counter() - t0
-    text = ["# `hdif experiment speed`", "", doc, "", table, "",
-            f"Mean ± std over seeds {a.seeds}; per-drive rows in `docs/results/speed_sweep.csv`. Model `{a.model}`.",
-            f"Command: `hdif experiment speed {' '.join(shlex.quote(x) for x in (argv or []))}`; {wall / 60:.1f} min wall. "
-            f"Machine: {machine()}.", ""]
+    text = [
+        "# `hdif experiment speed`",
+        "",
+        doc,
+        "",
+        table,
+        "",
+        f"Mean ± std over seeds {a.seeds}; per-drive rows in `docs/results/speed_sweep.csv`. Model `{a.model}`.",
+        f"Command: `hdif experiment speed {' '.join(shlex.quote(x) for x in (argv or []))}`; {wall / 60:.1f} min wall. "
+        f"Machine: {machine()}.",
+        "",
+    ]
     (Path(a.docs) / "results" / "speed.md").write_text("\n".join(text))
     print(table)
     return 0
@@ -962,8 +1274,16 @@ def main_speed(argv=None) -> int:
 
 # costmap_node parameters that launch/costmap.launch sets with <param> from its args: roslaunch
 # applies those after every rosparam file, so a costmap override cannot change them.
-COSTMAP_LAUNCH_PARAMS = ("model", "local_map_only", "method", "rate", "sync_every_n_clouds", "map_frame",
-                         "map/resolution", "speeds")
+COSTMAP_LAUNCH_PARAMS = (
+    "model",
+    "local_map_only",
+    "method",
+    "rate",
+    "sync_every_n_clouds",
+    "map_frame",
+    "map/resolution",
+    "speeds",
+)
 
 
 def parse_grid(items, what: str) -> list:
@@ -1033,23 +1353,41 @@ def setting_text(mppi: dict, costmap: dict) -> str:
 
 
 def main_tune(argv=None) -> int:
-    doc = ("Tuning apart from reporting: drive a grid of settings over the tuning set (seeds "
-           f"{TUNING_FIRST_SEED}+, which every reported experiment refuses) and tabulate each setting per course. "
-           "Settings: the MPPI nodelet's parameters (--mppi KEY=V1,V2,...: config/hdif.yaml's mppi_controller "
-           "section, over the experiments' own planner settings) and costmap_node's (--costmap KEY=V1,V2,...: "
-           "loaded into its private namespace after config/costmap.yaml; a/b keys nest). Every combination "
-           "of the values is one setting. Writes docs/results/tuning.md and tuning.csv.")
+    doc = (
+        "Tuning apart from reporting: drive a grid of settings over the tuning set (seeds "
+        f"{TUNING_FIRST_SEED}+, which every reported experiment refuses) and tabulate each setting per course. "
+        "Settings: the MPPI nodelet's parameters (--mppi KEY=V1,V2,...: config/hdif.yaml's mppi_controller "
+        "section, over the experiments' own planner settings) and costmap_node's (--costmap KEY=V1,V2,...: "
+        "loaded into its private namespace after config/costmap.yaml; a/b keys nest). Every combination "
+        "of the values is one setting. Writes docs/results/tuning.md and tuning.csv."
+    )
     p = _parser("tune", doc, trials=3, seeds0=TUNING_FIRST_SEED)
-    p.add_argument("--mppi", action="append", default=[], metavar="KEY=V1,V2,...",
-                   help="an MPPI nodelet parameter and the values to try (repeatable)")
-    p.add_argument("--costmap", action="append", default=[], metavar="KEY=V1,V2,...",
-                   help="a costmap_node parameter and the values to try (repeatable)")
-    p.add_argument("--setting", action="append", default=[], metavar="'KEY=V costmap:KEY=V ...'",
-                   help="one whole setting to try (repeatable), beside the grid's combinations: for settings that "
-                        "only make sense together")
+    p.add_argument(
+        "--mppi",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="an MPPI nodelet parameter and the values to try (repeatable)",
+    )
+    p.add_argument(
+        "--costmap",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="a costmap_node parameter and the values to try (repeatable)",
+    )
+    p.add_argument(
+        "--setting",
+        action="append",
+        default=[],
+        metavar="'KEY=V costmap:KEY=V ...'",
+        help="one whole setting to try (repeatable), beside the grid's combinations: for settings that "
+        "only make sense together",
+    )
     p.add_argument("--stacks", nargs="+", default=["hdif"], choices=STACKS, help="stacks to tune (default hdif)")
-    p.add_argument("--max-time", type=float, default=0.0,
-                   help="simulated s per trial (0: the course's bound, as the experiments)")
+    p.add_argument(
+        "--max-time", type=float, default=0.0, help="simulated s per trial (0: the course's bound, as the experiments)"
+    )
     a = p.parse_args(argv)
     t0 = time.perf_counter()
     seeds = _seeds(a, tuning=True)
@@ -1058,23 +1396,37 @@ def main_tune(argv=None) -> int:
     fixed = [k for k, _ in costmap_grid if k in COSTMAP_LAUNCH_PARAMS]
     fixed += [k for _, c in explicit for k in c if k in COSTMAP_LAUNCH_PARAMS]
     if fixed:
-        raise SystemExit(f"hdif experiment tune: costmap_node's {', '.join(fixed)} are set by demo.launch's args "
-                         f"(a <param> there wins over any override file); not tunable with --costmap")
+        raise SystemExit(
+            f"hdif experiment tune: costmap_node's {', '.join(fixed)} are set by demo.launch's args "
+            f"(a <param> there wins over any override file); not tunable with --costmap"
+        )
     known = {c for c, _ in TUNING_COURSES}
     courses = [(c, r) for c, r in TUNING_COURSES if not a.courses or c in a.courses]
     if a.courses and set(a.courses) - known:
-        raise SystemExit(f"hdif experiment tune: the tuning set's courses are {sorted(known)}; "
-                         f"got {sorted(set(a.courses) - known)}")
-    settings = explicit + (grid_settings(mppi_grid, costmap_grid) if (mppi_grid or costmap_grid or not explicit) else [])
+        raise SystemExit(
+            f"hdif experiment tune: the tuning set's courses are {sorted(known)}; got {sorted(set(a.courses) - known)}"
+        )
+    settings = explicit + (
+        grid_settings(mppi_grid, costmap_grid) if (mppi_grid or costmap_grid or not explicit) else []
+    )
     trials, setting_of = [], {}
     for m, c in settings:
         for course, robot in courses:
             for stack in a.stacks:
                 for seed in seeds:
                     base = dict(_mppi(a, stack))
-                    t = Trial(course, stack, seed, robot=robot, lethal_height=0.5 if course in LONG_COURSES else 1.5,
-                              model=a.model, mppi=tuple(sorted(dict(base, **m).items())),
-                              costmap=tuple(sorted(c.items())), max_time=a.max_time, tag=setting_tag(m, c))
+                    t = Trial(
+                        course,
+                        stack,
+                        seed,
+                        robot=robot,
+                        lethal_height=0.5 if course in LONG_COURSES else 1.5,
+                        model=a.model,
+                        mppi=tuple(sorted(dict(base, **m).items())),
+                        costmap=tuple(sorted(c.items())),
+                        max_time=a.max_time,
+                        tag=setting_tag(m, c),
+                    )
                     trials.append(t)
                     setting_of[t] = setting_text(m, c)
     pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
@@ -1085,17 +1437,44 @@ def main_tune(argv=None) -> int:
     for setting in dict.fromkeys(setting_of[t] for t in trials):
         for course, _ in courses:
             for stack in a.stacks:
-                rs = [r for r in rows if r["setting"] == setting and r["course"] == course
-                      and r["stack"].split("[")[0] == stack]
+                rs = [
+                    r
+                    for r in rows
+                    if r["setting"] == setting and r["course"] == course and r["stack"].split("[")[0] == stack
+                ]
                 if not rs:
                     continue
-                lines.append([setting, course, stack, len(rs), mean_ci([r["cte_mean_m"] for r in rs]),
-                              mean_ci([r["roughness"] for r in rs]), mean_ci([r["interventions"] for r in rs]),
-                              mean_ci([r["time_s"] for r in rs]), mean_ci([r["mean_speed_mps"] for r in rs]),
-                              sum(bool(r["completed"]) for r in rs),
-                              sum(r["stuck"] for r in rs)])
-    table = md_table(["setting", "course", "stack", "seeds", "CTE (m)", "ride roughness (IMU cost/m)",
-                      "interventions / run", "time (s)", "mean speed (m/s)", "completed", "stuck"], lines)
+                lines.append(
+                    [
+                        setting,
+                        course,
+                        stack,
+                        len(rs),
+                        mean_ci([r["cte_mean_m"] for r in rs]),
+                        mean_ci([r["roughness"] for r in rs]),
+                        mean_ci([r["interventions"] for r in rs]),
+                        mean_ci([r["time_s"] for r in rs]),
+                        mean_ci([r["mean_speed_mps"] for r in rs]),
+                        sum(bool(r["completed"]) for r in rs),
+                        sum(r["stuck"] for r in rs),
+                    ]
+                )
+    table = md_table(
+        [
+            "setting",
+            "course",
+            "stack",
+            "seeds",
+            "CTE (m)",
+            "ride roughness (IMU cost/m)",
+            "interventions / run",
+            "time (s)",
+            "mean speed (m/s)",
+            "completed",
+            "stuck",
+        ],
+        lines,
+    )
     docs = Path(a.docs) / "results"
     docs.mkdir(parents=True, exist_ok=True)
     with open(docs / "tuning.csv", "w", newline="") as f:
@@ -1103,18 +1482,44 @@ def main_tune(argv=None) -> int:
         w.writeheader()
         w.writerows(rows)
     wall = time.perf_counter() - t0
-    where = (f"Tuned on the tuning set: courses {', '.join(c for c, _ in courses)}, seeds {seeds} (seeds "
-             f"{TUNING_FIRST_SEED}+ are never in a reported experiment). A value chosen from this table is "
-             f"recorded as tuned here, on these courses and seeds.")
-    text = ["# `hdif experiment tune`", "", doc, "", where, "", table, "", CI_NOTE, "",
-            "Per-trial rows: `docs/results/tuning.csv`.", "",
-            (f"Command: `hdif experiment tune {' '.join(shlex.quote(x) for x in (argv or []))}`; {len(pairs)} trials; "
-             f"{wall / 60:.1f} min wall. Code digest {code_digest()}. Machine: {machine()}."), ""]
+    where = (
+        f"Tuned on the tuning set: courses {', '.join(c for c, _ in courses)}, seeds {seeds} (seeds "
+        f"{TUNING_FIRST_SEED}+ are never in a reported experiment). A value chosen from this table is "
+        f"recorded as tuned here, on these courses and seeds."
+    )
+    text = [
+        "# `hdif experiment tune`",
+        "",
+        doc,
+        "",
+        where,
+        "",
+        table,
+        "",
+        CI_NOTE,
+        "",
+        "Per-trial rows: `docs/results/tuning.csv`.",
+        "",
+        (
+            f"Command: `hdif experiment tune {' '.join(shlex.quote(x) for x in (argv or []))}`; {len(pairs)} trials; "
+            f"{wall / 60:.1f} min wall. Code digest {code_digest()}. Machine: {machine()}."
+        ),
+        "",
+    ]
     (docs / "tuning.md").write_text("\n".join(text))
     print(table)
     return 0
 
 
-EXPERIMENTS = {"speed": main_speed, "short-scale": main_short_scale, "large-scale": main_large_scale, "speed-aware": main_speed_aware,
-               "dense-vs-patch": main_dense_vs_patch, "weights": main_weights, "transfer-loop": main_transfer_loop,
-               "footprint": main_footprint, "map-edge": main_map_edge, "tune": main_tune}
+EXPERIMENTS = {
+    "speed": main_speed,
+    "short-scale": main_short_scale,
+    "large-scale": main_large_scale,
+    "speed-aware": main_speed_aware,
+    "dense-vs-patch": main_dense_vs_patch,
+    "weights": main_weights,
+    "transfer-loop": main_transfer_loop,
+    "footprint": main_footprint,
+    "map-edge": main_map_edge,
+    "tune": main_tune,
+}

@@ -49,13 +49,23 @@ class DriveRecord:
 
 def _rpy_matrix(roll, pitch, yaw):
     from hdif.sim.robot import rpy_to_matrix
+
     return rpy_to_matrix(roll, pitch, yaw)
 
 
-def drive_and_predict(course, predictor=None, robot: str = "atv", seed: int = 0, duration_s: float = 30.0,
-                      speed: float = 3.5, resolution: float = 0.05, predict_every_s: float = 1.0,
-                      keep_layers: bool = False, map_config: LocalMapConfig | None = None,
-                      fill: FillConfig | None = None) -> DriveRecord:
+def drive_and_predict(
+    course,
+    predictor=None,
+    robot: str = "atv",
+    seed: int = 0,
+    duration_s: float = 30.0,
+    speed: float = 3.5,
+    resolution: float = 0.05,
+    predict_every_s: float = 1.0,
+    keep_layers: bool = False,
+    map_config: LocalMapConfig | None = None,
+    fill: FillConfig | None = None,
+) -> DriveRecord:
     """Drive ``course`` (name, path or :class:`hdif.sim.course.Course`) and record costmap
     snapshots (``predictor`` None: the local map only, in ``layers``) with ground truth; ``fill``
     (enabled): sparse cells filled from their neighbours before the model, as costmap_node does."""
@@ -99,8 +109,9 @@ def drive_and_predict(course, predictor=None, robot: str = "atv", seed: int = 0,
                 geom = lm.geometry
                 x, y, yaw = float(odom.position[0]), float(odom.position[1]), float(odom.rpy[2])
                 if fill is not None and fill.enabled:
-                    layers = apply_fill(layers, lm.counts(), fill, geom, (x, y, yaw),
-                                        getattr(predictor, "view_size", None))
+                    layers = apply_fill(
+                        layers, lm.counts(), fill, geom, (x, y, yaw), getattr(predictor, "view_size", None)
+                    )
                 v = odom.speed
                 if predictor is not None:
                     out = predictor.predict(layers, geom, (x, y, yaw), v).layers
@@ -108,14 +119,26 @@ def drive_and_predict(course, predictor=None, robot: str = "atv", seed: int = 0,
                 else:
                     cost, unknown = np.full(geom.shape, np.nan, np.float32), layers["unknown"] > 0.5
                     conf = layers.get("confidence", (~unknown).astype(np.float32))
-                snaps.append(Snapshot(ev.t, (x, y, yaw, v), geom, cost, unknown, world.class_raster(geom),
-                                      layers if keep else {}, conf))
-    return DriveRecord(snaps, np.asarray(imu_t), np.asarray(imu_az), np.asarray(tr_t), np.asarray(tr_c),
-                       np.asarray(tr_v))
+                snaps.append(
+                    Snapshot(
+                        ev.t,
+                        (x, y, yaw, v),
+                        geom,
+                        cost,
+                        unknown,
+                        world.class_raster(geom),
+                        layers if keep else {},
+                        conf,
+                    )
+                )
+    return DriveRecord(
+        snaps, np.asarray(imu_t), np.asarray(imu_az), np.asarray(tr_t), np.asarray(tr_c), np.asarray(tr_v)
+    )
 
 
-def imu_cost_by_class(rec: DriveRecord, profile: str = "sim_atv", hop_s: float = 0.5, min_speed: float = 0.5,
-                      pure: bool = True):
+def imu_cost_by_class(
+    rec: DriveRecord, profile: str = "sim_atv", hop_s: float = 0.5, min_speed: float = 0.5, pure: bool = True
+):
     """Mean IMU cost (1 s windows every ``hop_s``, normalised on this drive) per class under the
     vehicle at the window's end; windows slower than ``min_speed`` are skipped, and with ``pure``
     so are windows during which the class under the vehicle changed (a window half on the
@@ -170,7 +193,7 @@ def predicted_cost_near_robot(rec: DriveRecord, ahead_m: float = 0.0, radius_m: 
         rows = slice(max(int(r0) - k, 0), int(r0) + k + 1)
         cols = slice(max(int(c0) - k, 0), int(c0) + k + 1)
         px, py = g.position(np.arange(g.rows)[rows, None], np.arange(g.cols)[None, cols])
-        near = ((px - x) ** 2 + (py - y) ** 2 <= radius_m ** 2) & ~s.unknown[rows, cols] & np.isfinite(s.cost[rows, cols])
+        near = ((px - x) ** 2 + (py - y) ** 2 <= radius_m**2) & ~s.unknown[rows, cols] & np.isfinite(s.cost[rows, cols])
         if not near.any():
             continue
         c = int(s.classes[int(r0), int(c0)])
@@ -187,8 +210,11 @@ def class_cost_table(rec: DriveRecord, profile: str = "sim_atv", min_windows: in
 
     imu = imu_cost_by_class(rec, profile)
     pred = predicted_cost_by_class(rec)
-    rows = [(CLASS_NAMES[c], pred[c][0], imu[c][0]) for c in sorted(set(imu) & set(pred))
-            if imu[c][1] >= min_windows and pred[c][1] >= min_cells]
+    rows = [
+        (CLASS_NAMES[c], pred[c][0], imu[c][0])
+        for c in sorted(set(imu) & set(pred))
+        if imu[c][1] >= min_windows and pred[c][1] >= min_cells
+    ]
     rho = float(spearmanr([r[1] for r in rows], [r[2] for r in rows]).statistic) if len(rows) >= 3 else float("nan")
     return rows, rho
 
@@ -221,11 +247,13 @@ def known_by_distance(rec: DriveRecord, edges=tuple(range(0, 21)), half_width: f
         known_area += np.bincount(band[known], minlength=n)[:n]
         conf = (~s.unknown).astype(np.float32) if s.confidence is None else s.confidence
         conf_area += np.bincount(band[ok], weights=conf[ok], minlength=n)[:n]
-        res2 = s.geometry.resolution ** 2
+        res2 = s.geometry.resolution**2
         # The band's full area (cells), in the map or not.
         area += (edges[1:] - edges[:-1]) * 2 * half_width / res2
-    return [(float(edges[i]), float(edges[i + 1]), float(known_area[i] / area[i]), float(conf_area[i] / area[i]))
-            for i in range(n)]
+    return [
+        (float(edges[i]), float(edges[i + 1]), float(known_area[i] / area[i]), float(conf_area[i] / area[i]))
+        for i in range(n)
+    ]
 
 
 def cost_by_class_and_band(rec: DriveRecord, bands=((0.0, 6.0), (10.0, 18.0)), half_width: float = 3.0):
@@ -246,16 +274,26 @@ def cost_by_class_and_band(rec: DriveRecord, bands=((0.0, 6.0), (10.0, 18.0)), h
                 counts[key] = counts.get(key, 0) + int(m.sum())
     out = {}
     for c in sorted({k[0] for k in sums}):
-        out[c] = [(sums[(c, b)] / counts[(c, b)], counts[(c, b)]) if (c, b) in sums else (float("nan"), 0)
-                  for b in range(len(bands))]
+        out[c] = [
+            (sums[(c, b)] / counts[(c, b)], counts[(c, b)]) if (c, b) in sums else (float("nan"), 0)
+            for b in range(len(bands))
+        ]
     return out
 
 
 BOUNDARY_CRITERIA = ("half", "transition")
 
 
-def boundary_offset(snapshot: Snapshot, axis: str, near_class: int, far_class: int, true_position: float,
-                    band: tuple, side_width: float = 1.5, criterion: str = "half"):
+def boundary_offset(
+    snapshot: Snapshot,
+    axis: str,
+    near_class: int,
+    far_class: int,
+    true_position: float,
+    band: tuple,
+    side_width: float = 1.5,
+    criterion: str = "half",
+):
     """Offset (m) of the predicted cost boundary from ``true_position``, and the contrast.
 
     The boundary is a straight line of constant ``axis`` (``"x"`` or ``"y"``) between ``near_class``
@@ -308,17 +346,26 @@ def boundary_offset(snapshot: Snapshot, axis: str, near_class: int, far_class: i
     return float(found - true_position), float(hi - lo)
 
 
-def speed_sweep(predictor, speeds=(3.0, 5.0, 7.0, 10.0), course: str = "speed_sweep", seed: int = 0,
-                distance_m: float = 120.0, profile: str = "sim_atv", cost_statistics: dict | None = None):
+def speed_sweep(
+    predictor,
+    speeds=(3.0, 5.0, 7.0, 10.0),
+    course: str = "speed_sweep",
+    seed: int = 0,
+    distance_m: float = 120.0,
+    profile: str = "sim_atv",
+    cost_statistics: dict | None = None,
+):
     """The paper's speed table: drive the uniform trail at each speed and report, per speed, the
     predicted cost under the vehicle (the costmap at the robot's cell, at the current speed), the
     IMU cost felt (1 s windows, normalised with the stats stored in the model when there are any,
     else on the pooled sweep) and the costmap energy (mean cost over the known cells)."""
     from hdif.cost import CostStats
+
     rows, bandpowers = [], []
     for v in speeds:
-        rec = drive_and_predict(course, predictor, seed=seed, duration_s=distance_m / v + 2.0, speed=v,
-                                predict_every_s=0.5)
+        rec = drive_and_predict(
+            course, predictor, seed=seed, duration_s=distance_m / v + 2.0, speed=v, predict_every_s=0.5
+        )
         settled = [s for s in rec.snapshots if s.pose[3] > 0.9 * v]
         under, energy = [], []
         for s in settled:
@@ -333,20 +380,37 @@ def speed_sweep(predictor, speeds=(3.0, 5.0, 7.0, 10.0), course: str = "speed_sw
         ends = np.arange(t_settle + prof.window_s, rec.imu_t[-1], 0.5)
         res = imu_window_costs(rec.imu_t, rec.imu_az, ends, prof, None)
         bandpowers.append(res.bandpower[res.valid])
-        rows.append({"speed": float(v), "pred_cost": float(np.mean(under)) if under else float("nan"),
-                     "energy": float(np.mean(energy)) if energy else float("nan"), "snapshots": len(settled)})
-    stats = (CostStats.from_dict(cost_statistics) if cost_statistics
-             else fit_stats(np.concatenate(bandpowers), "percentile"))
+        rows.append(
+            {
+                "speed": float(v),
+                "pred_cost": float(np.mean(under)) if under else float("nan"),
+                "energy": float(np.mean(energy)) if energy else float("nan"),
+                "snapshots": len(settled),
+            }
+        )
+    stats = (
+        CostStats.from_dict(cost_statistics) if cost_statistics else fit_stats(np.concatenate(bandpowers), "percentile")
+    )
     for row, bp in zip(rows, bandpowers):
         row["imu_cost"] = float(np.mean(stats.normalise(bp)))
         row["imu_bandpower"] = float(np.mean(bp))
     return rows
 
 
-def compare_views(model, course: str = "proving_ground", robot: str = "atv", seed: int = 0,
-                  duration_s: float = 120.0, speed: float = 3.5, resolution: float = 0.05,
-                  far_view_speed: float = 3.5, far_view_horizon: float = 5.0, fill: FillConfig | None = None,
-                  edges=tuple(range(0, 21)), bands=((0.0, 6.0), (6.0, 10.0), (10.0, 18.0))) -> dict:
+def compare_views(
+    model,
+    course: str = "proving_ground",
+    robot: str = "atv",
+    seed: int = 0,
+    duration_s: float = 120.0,
+    speed: float = 3.5,
+    resolution: float = 0.05,
+    far_view_speed: float = 3.5,
+    far_view_horizon: float = 5.0,
+    fill: FillConfig | None = None,
+    edges=tuple(range(0, 21)),
+    bands=((0.0, 6.0), (6.0, 10.0), (10.0, 18.0)),
+) -> dict:
     """The same drive twice, with the paper's map (12 m, 4 m look-ahead, no fill) and with the far
     view (:func:`hdif.mapping.far_view_config` + ``fill``), through ``model`` (a
     :class:`hdif.infer.CostmapPredictor` factory: view_size -> predictor): known fraction and mean
@@ -360,8 +424,9 @@ def compare_views(model, course: str = "proving_ground", robot: str = "atv", see
     out = {"bands": [list(b) for b in bands], "views": {}}
     for name, (mc, fl, vs) in views.items():
         predictor = model(vs)
-        rec = drive_and_predict(course, predictor, robot=robot, seed=seed, duration_s=duration_s, speed=speed,
-                                map_config=mc, fill=fl)
+        rec = drive_and_predict(
+            course, predictor, robot=robot, seed=seed, duration_s=duration_s, speed=speed, map_config=mc, fill=fl
+        )
         out["views"][name] = {
             "map": {"length_x": mc.length_x, "length_y": mc.length_y, "lookahead": mc.lookahead, "view": vs},
             "fill": None if fl is None else {"radius": fl.radius, "min_confidence": fl.min_confidence},
@@ -377,7 +442,9 @@ def print_view_comparison(result: dict) -> None:
     print("known fraction of the cost (mean confidence) per metre ahead, corridor |lateral| <= 3 m")
     print(f"{'ahead (m)':>10} " + " ".join(f"{n:>14}" for n in views))
     for i, (lo, hi, _, _) in enumerate(next(iter(views.values()))["known_by_distance"]):
-        cells = " ".join(f"{v['known_by_distance'][i][2]:6.2f} ({v['known_by_distance'][i][3]:4.2f})" for v in views.values())
+        cells = " ".join(
+            f"{v['known_by_distance'][i][2]:6.2f} ({v['known_by_distance'][i][3]:4.2f})" for v in views.values()
+        )
         print(f"{lo:4.0f}-{hi:<5.0f} {cells}")
     bands = result["bands"]
     print("mean cost per class and band of distance ahead (known cells; cells in thousands)")
@@ -402,10 +469,13 @@ def main(argv=None) -> int:
     from hdif.learning.checkpoint import load_checkpoint
 
     ap = argparse.ArgumentParser(prog="hdif costmap-check", description=__doc__.split("\n\n")[0])
-    ap.add_argument("what", choices=("classes", "speed-sweep", "view"),
-                    help="classes: per-class predicted vs IMU cost and Spearman rho; speed-sweep: the paper's speed "
-                         "table; view: known fraction vs distance ahead and near/far cost per class, the paper's map "
-                         "against the far view")
+    ap.add_argument(
+        "what",
+        choices=("classes", "speed-sweep", "view"),
+        help="classes: per-class predicted vs IMU cost and Spearman rho; speed-sweep: the paper's speed "
+        "table; view: known fraction vs distance ahead and near/far cost per class, the paper's map "
+        "against the far view",
+    )
     ap.add_argument("--model", required=True, help="checkpoint (x, x.json or x.safetensors)")
     ap.add_argument("--method", default=None, choices=("dense", "patch"), help="default: dense for dense models")
     ap.add_argument("--course", default=None, help="classes: proving_ground; speed-sweep: speed_sweep")
@@ -419,8 +489,12 @@ def main(argv=None) -> int:
     ap.add_argument("--far-view-horizon", type=float, default=5.0, help="view: planning horizon (s)")
     ap.add_argument("--fill-radius", type=float, default=0.3, help="view: far view's sparse-cell fill radius (m)")
     ap.add_argument("--fill-min-confidence", type=float, default=0.01, help="view: least observed share to fill")
-    ap.add_argument("--fill-from", type=float, default=6.0,
-                    help="view: fill only cells at least this far ahead (m; -inf: everywhere)")
+    ap.add_argument(
+        "--fill-from",
+        type=float,
+        default=6.0,
+        help="view: fill only cells at least this far ahead (m; -inf: everywhere)",
+    )
     ap.add_argument("--json", default=None, help="write the result here too")
     a = ap.parse_args(argv)
     from hdif.infer import check_map_resolution
@@ -435,34 +509,56 @@ def main(argv=None) -> int:
     method = a.method or ("dense" if model.config["type"].startswith("dense") else "patch")
     predictor = CostmapPredictor(model, speeds=(3.0, 5.0, 7.0, 10.0), method=method, map_resolution=trained)
     if a.what == "classes":
-        rec = drive_and_predict(a.course or "proving_ground", predictor, robot=a.robot, seed=a.seed,
-                                duration_s=a.duration, resolution=a.resolution, speed=a.speed)
+        rec = drive_and_predict(
+            a.course or "proving_ground",
+            predictor,
+            robot=a.robot,
+            seed=a.seed,
+            duration_s=a.duration,
+            resolution=a.resolution,
+            speed=a.speed,
+        )
         rows, rho = class_cost_table(rec, profile=a.profile or f"sim_{a.robot}")
         from hdif.sim.terrain import CLASS_NAMES
 
-        near = {key: {CLASS_NAMES[c]: v[0] for c, v in predicted_cost_near_robot(rec, ahead_m=d).items()}
-                for key, d in (("under_robot", 0.0), ("ahead_4m", 4.0))}
+        near = {
+            key: {CLASS_NAMES[c]: v[0] for c, v in predicted_cost_near_robot(rec, ahead_m=d).items()}
+            for key, d in (("under_robot", 0.0), ("ahead_4m", 4.0))
+        }
         print(f"{'class':<18} {'predicted':>9} {'under robot':>11} {'4 m ahead':>9} {'IMU':>7}")
         for name, p, i in rows:
             u, h = (near[k].get(name, float("nan")) for k in ("under_robot", "ahead_4m"))
             print(f"{name:<18} {p:9.3f} {u:11.3f} {h:9.3f} {i:7.3f}")
-        print("predicted: every known cell of the class in view; under robot / 4 m ahead: within 0.5 m "
-              "of that point, classed by what is there")
+        print(
+            "predicted: every known cell of the class in view; under robot / 4 m ahead: within 0.5 m "
+            "of that point, classed by what is there"
+        )
         print(f"Spearman rho (predicted vs IMU ranking): {rho:.2f}")
         result = {"rows": rows, "spearman": rho, **near}
     elif a.what == "view":
-        def factory(view_size):
-            return CostmapPredictor(model, speeds=(3.0, 5.0, 7.0, 10.0), method=method, map_resolution=trained,
-                                    view_size=view_size)
 
-        result = compare_views(factory, a.course or "proving_ground", robot=a.robot, seed=a.seed,
-                               duration_s=a.duration, speed=a.speed, resolution=a.resolution,
-                               far_view_speed=a.far_view_speed, far_view_horizon=a.far_view_horizon,
-                               fill=FillConfig(a.fill_radius, a.fill_min_confidence, a.fill_from))
+        def factory(view_size):
+            return CostmapPredictor(
+                model, speeds=(3.0, 5.0, 7.0, 10.0), method=method, map_resolution=trained, view_size=view_size
+            )
+
+        result = compare_views(
+            factory,
+            a.course or "proving_ground",
+            robot=a.robot,
+            seed=a.seed,
+            duration_s=a.duration,
+            speed=a.speed,
+            resolution=a.resolution,
+            far_view_speed=a.far_view_speed,
+            far_view_horizon=a.far_view_horizon,
+            fill=FillConfig(a.fill_radius, a.fill_min_confidence, a.fill_from),
+        )
         print_view_comparison(result)
     else:
-        rows = speed_sweep(predictor, course=a.course or "speed_sweep", seed=a.seed,
-                           cost_statistics=meta.get("cost_statistics"))
+        rows = speed_sweep(
+            predictor, course=a.course or "speed_sweep", seed=a.seed, cost_statistics=meta.get("cost_statistics")
+        )
         print(f"{'speed':>6} {'pred. cost':>10} {'IMU cost':>9} {'energy':>7}")
         for r in rows:
             print(f"{r['speed']:6.1f} {r['pred_cost']:10.3f} {r['imu_cost']:9.3f} {r['energy']:7.3f}")

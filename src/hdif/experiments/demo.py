@@ -23,8 +23,16 @@ from types import SimpleNamespace
 
 # Score fields shown (hdif.sim.scorer.Score): ride roughness is the mean IMU cost per metre,
 # cross-track error is to the straight start-goal line (the paper's short-scale measure).
-COLUMNS = ("stack", "completed", "interventions", "roughness_cost_per_m", "cte_straight_mean_m",
-           "time_s", "distance_m", "mean_speed_mps")
+COLUMNS = (
+    "stack",
+    "completed",
+    "interventions",
+    "roughness_cost_per_m",
+    "cte_straight_mean_m",
+    "time_s",
+    "distance_m",
+    "mean_speed_mps",
+)
 
 
 def shipped_model(name: str = "dense_sim_atv") -> Path | None:
@@ -47,7 +55,9 @@ def _run(cmd, log, timeout):
         p = subprocess.run(cmd, stdout=f, stderr=subprocess.STDOUT, timeout=timeout)
     if p.returncode != 0:
         tail = Path(log).read_text().splitlines()[-25:]
-        raise RuntimeError(f"{' '.join(map(str, cmd[:4]))} ... failed (exit {p.returncode}); log {log}:\n" + "\n".join(tail))
+        raise RuntimeError(
+            f"{' '.join(map(str, cmd[:4]))} ... failed (exit {p.returncode}); log {log}:\n" + "\n".join(tail)
+        )
     return time.perf_counter() - t0
 
 
@@ -60,33 +70,99 @@ def train_demo_model(work: Path, minutes_of_driving: float, epochs: int, seeds=(
     for s in seeds:
         bag = work / f"drive_{s}.bag"
         if not bag.exists():
-            dt = _run([py, "-m", "hdif.cli", "record-sim", "--out", str(bag), "--course", "proving_ground",
-                       "--controller", "data_collection", "--duration", f"{per_bag:.0f}", "--seed", str(s)],
-                      work / f"record_{s}.log", timeout=1800)
+            dt = _run(
+                [
+                    py,
+                    "-m",
+                    "hdif.cli",
+                    "record-sim",
+                    "--out",
+                    str(bag),
+                    "--course",
+                    "proving_ground",
+                    "--controller",
+                    "data_collection",
+                    "--duration",
+                    f"{per_bag:.0f}",
+                    "--seed",
+                    str(s),
+                ],
+                work / f"record_{s}.log",
+                timeout=1800,
+            )
             print(f"[demo] recorded {per_bag:.0f} simulated s of driving (seed {s}) in {dt:.0f} s", flush=True)
         bags.append(str(bag))
     data = work / "dataset"
     if not (data / "manifest.json").exists():
-        dt = _run([py, "-m", "hdif.cli", "dataset", *bags, "--profile", "sim_atv", "--out", str(data),
-                   "--split-by", "bag", "--quiet"], work / "dataset.log", timeout=1800)
+        dt = _run(
+            [
+                py,
+                "-m",
+                "hdif.cli",
+                "dataset",
+                *bags,
+                "--profile",
+                "sim_atv",
+                "--out",
+                str(data),
+                "--split-by",
+                "bag",
+                "--quiet",
+            ],
+            work / "dataset.log",
+            timeout=1800,
+        )
         print(f"[demo] built the dataset in {dt:.0f} s", flush=True)
     run = work / "train"
-    dt = _run([py, "-m", "hdif.cli", "train", "--data", str(data), "--out", str(run), "--model", "dense-fourier-vel",
-               "--epochs", str(epochs), "--no-progress"], work / "train.log", timeout=3600)
+    dt = _run(
+        [
+            py,
+            "-m",
+            "hdif.cli",
+            "train",
+            "--data",
+            str(data),
+            "--out",
+            str(run),
+            "--model",
+            "dense-fourier-vel",
+            "--epochs",
+            str(epochs),
+            "--no-progress",
+        ],
+        work / "train.log",
+        timeout=3600,
+    )
     print(f"[demo] trained dense-fourier-vel for {epochs} epochs in {dt:.0f} s", flush=True)
     return run / "model"
 
 
-def run_stack(course: str, baseline: bool, model: str, out: Path, max_time: float, lethal_height: float = 1.5,
-              robot: str = "atv", port: int = 11399) -> dict:
+def run_stack(
+    course: str,
+    baseline: bool,
+    model: str,
+    out: Path,
+    max_time: float,
+    lethal_height: float = 1.5,
+    robot: str = "atv",
+    port: int = 11399,
+) -> dict:
     """One drive through ROS, as one trial of ``hdif experiment short-scale`` (lock-step, the
     experiments' planner settings), always driven again (``force``)."""
     from hdif.experiments.closed_loop import Trial, planner_settings, run_trial
     from hdif.sim.course import load_course
 
     name = "baseline" if baseline else "hdif"
-    trial = Trial(course, name, load_course(course).seed, robot=robot, lethal_height=lethal_height,
-                  model="" if baseline else model, mppi=planner_settings(name), max_time=max_time)
+    trial = Trial(
+        course,
+        name,
+        load_course(course).seed,
+        robot=robot,
+        lethal_height=lethal_height,
+        model="" if baseline else model,
+        mppi=planner_settings(name),
+        max_time=max_time,
+    )
     res = run_trial(trial, out, port, force=True, quiet=True)
     res["stack"] = name
     return res
@@ -96,11 +172,18 @@ def table(results) -> str:
     rows = []
     for r in results:
         s = r["score"]
-        rows.append([r["stack"], str(s.get("completed")), str(s.get("interventions")),
-                     f"{s.get('roughness_cost_per_m', float('nan')):.4f}",
-                     f"{s.get('cte_straight_mean_m', float('nan')):.2f}",
-                     f"{s.get('time_s', float('nan')):.1f}", f"{s.get('distance_m', float('nan')):.1f}",
-                     f"{s.get('mean_speed_mps', float('nan')):.2f}"])
+        rows.append(
+            [
+                r["stack"],
+                str(s.get("completed")),
+                str(s.get("interventions")),
+                f"{s.get('roughness_cost_per_m', float('nan')):.4f}",
+                f"{s.get('cte_straight_mean_m', float('nan')):.2f}",
+                f"{s.get('time_s', float('nan')):.1f}",
+                f"{s.get('distance_m', float('nan')):.1f}",
+                f"{s.get('mean_speed_mps', float('nan')):.2f}",
+            ]
+        )
     widths = [max(len(c), *(len(row[i]) for row in rows)) for i, c in enumerate(COLUMNS)]
     line = lambda cells: "  ".join(c.ljust(w) for c, w in zip(cells, widths))  # noqa: E731
     return "\n".join([line(COLUMNS), line(["-" * w for w in widths])] + [line(r) for r in rows])
@@ -117,23 +200,38 @@ def picture(course: str, results, path: Path):
     ivs = []
     for r in results:
         ivs += [SimpleNamespace(**iv) for iv in r["interventions"]]
-    course_picture(world, str(path), trajectories=trajs, interventions=ivs, labels=[r["stack"] for r in results],
-                   title=f"{course}: " + " vs ".join(r["stack"] for r in results))
+    course_picture(
+        world,
+        str(path),
+        trajectories=trajs,
+        interventions=ivs,
+        labels=[r["stack"] for r in results],
+        title=f"{course}: " + " vs ".join(r["stack"] for r in results),
+    )
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="hdif demo", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__)
-    ap.add_argument("--course", default="grass_patch",
-                    help="course to drive: a name in config/courses or a path to a course YAML")
+    ap = argparse.ArgumentParser(
+        prog="hdif demo",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__,
+    )
+    ap.add_argument(
+        "--course", default="grass_patch", help="course to drive: a name in config/courses or a path to a course YAML"
+    )
     ap.add_argument("--model", default=None, help="dense model checkpoint; default: models/dense_sim_atv")
     ap.add_argument("--retrain", action="store_true", help="train a demo model here instead of the shipped one")
     ap.add_argument("--driving-minutes", type=float, default=4.0, help="simulated driving to train on")
     ap.add_argument("--epochs", type=int, default=4, help="training epochs for the demo model")
     ap.add_argument("--max-time", type=float, default=120.0, help="simulated seconds per run")
     ap.add_argument("--out", default=None, help="folder for results (default: the state folder's demo/)")
-    ap.add_argument("--lethal-height", type=float, default=1.5,
-                    help="m; the paper's short-scale runs used 1.5 (tall grass is not an obstacle)")
+    ap.add_argument(
+        "--lethal-height",
+        type=float,
+        default=1.5,
+        help="m; the paper's short-scale runs used 1.5 (tall grass is not an obstacle)",
+    )
     ap.add_argument("--stacks", default="hdif,baseline", help="comma list of hdif, baseline")
     a = ap.parse_args(argv)
     out = Path(a.out) if a.out else state_dir() / "demo"
@@ -156,8 +254,9 @@ def main(argv=None) -> int:
     results = []
     for s in stacks:
         print(f"[demo] driving {a.course} with the {s} stack (lock-step, as fast as the CPU allows) ...", flush=True)
-        results.append(run_stack(a.course, s == "baseline", model or "", out, a.max_time,
-                                 lethal_height=a.lethal_height))
+        results.append(
+            run_stack(a.course, s == "baseline", model or "", out, a.max_time, lethal_height=a.lethal_height)
+        )
         r = results[-1]
         print(f"[demo]   done in {r['wall_s']:.0f} s wall; {len(r['interventions'])} interventions", flush=True)
     print()

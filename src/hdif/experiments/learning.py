@@ -68,7 +68,9 @@ class Runner:
         self.out = out
         self.dry_run = dry_run
         self.timings_path = out / "timings.json"
-        self.timings = json.loads(self.timings_path.read_text()) if self.timings_path.exists() else {"stages": {}, "commands": []}
+        self.timings = (
+            json.loads(self.timings_path.read_text()) if self.timings_path.exists() else {"stages": {}, "commands": []}
+        )
 
     def log(self, msg: str) -> None:
         print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
@@ -83,8 +85,9 @@ class Runner:
         t0 = time.perf_counter()
         rc = subprocess.call(cmd, env=dict(os.environ, PYTHONUNBUFFERED="1"))
         dt = time.perf_counter() - t0
-        self.timings["commands"].append({"command": shown, "seconds": round(dt, 1), "rc": rc,
-                                         "finished": time.strftime("%Y-%m-%d %H:%M:%S")})
+        self.timings["commands"].append(
+            {"command": shown, "seconds": round(dt, 1), "rc": rc, "finished": time.strftime("%Y-%m-%d %H:%M:%S")}
+        )
         self.save()
         if rc != 0:
             raise ExperimentError(f"command failed (exit {rc}): {shown}")
@@ -131,7 +134,7 @@ def make_train_subset(src: Path, dst: Path, n: int, seed: int = 0) -> dict:
     meta = {**src_man.get("metadata", {}), "subset": {"of": str(src), "n": n, "seed": seed}}
     w = shards.ShardWriter(dst, shard_size=1024, metadata=meta)
     for i in range(0, n, 1024):
-        p, s, c = train.get_batch(idx[i:i + 1024])
+        p, s, c = train.get_batch(idx[i : i + 1024])
         w.add("train", p, c, s)
     w.flush()
     for e in src_man["shards"]:
@@ -167,8 +170,12 @@ def publish_best(csv_path: Path, runs_dir: Path, model: str, dest: Path, command
     st_dst.parent.mkdir(parents=True, exist_ok=True)
     meta = json.loads(js_src.read_text())
     meta["tensors_file"] = st_dst.name
-    meta["copied_from"] = {"checkpoint": str(src), "val_mse": float(best["val_mse"]), "seed": int(best["seed"]),
-                           "chosen_by": f"lowest val MSE of {len(rows)} {model} seeds in {csv_path}"}
+    meta["copied_from"] = {
+        "checkpoint": str(src),
+        "val_mse": float(best["val_mse"]),
+        "seed": int(best["seed"]),
+        "chosen_by": f"lowest val MSE of {len(rows)} {model} seeds in {csv_path}",
+    }
     if command:
         meta["copied_from"]["command"] = command
     tmp = st_dst.with_name("." + st_dst.name + ".tmp")
@@ -197,37 +204,63 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="hdif experiment",
         description="Reproducible experiments. `hdif experiment learning`: record proving-ground bags, build the "
-                    "data set, train every model over several seeds, evaluate, write the results into docs/. "
-                    "`hdif experiment transfer`: the ATV model on Warthog data, zero-shot / fine-tuned / from "
-                    "scratch (its own options: hdif experiment transfer --help). "
-                    "Stages already complete are skipped (rerun the same command to continue).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("name", choices=("learning", *OTHER_EXPERIMENTS),
-                   help="which experiment (`hdif experiment NAME --help` for each one's options)")
-    p.add_argument("--out", default=None, help="working directory for bags, data set, runs (default data/learning, "
-                                               "data/learning-quick with --quick)")
-    p.add_argument("--docs", default=None, help="where eval writes the table/plots (default docs; "
-                                                "<out>/docs with --quick)")
+        "data set, train every model over several seeds, evaluate, write the results into docs/. "
+        "`hdif experiment transfer`: the ATV model on Warthog data, zero-shot / fine-tuned / from "
+        "scratch (its own options: hdif experiment transfer --help). "
+        "Stages already complete are skipped (rerun the same command to continue).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument(
+        "name",
+        choices=("learning", *OTHER_EXPERIMENTS),
+        help="which experiment (`hdif experiment NAME --help` for each one's options)",
+    )
+    p.add_argument(
+        "--out",
+        default=None,
+        help="working directory for bags, data set, runs (default data/learning, data/learning-quick with --quick)",
+    )
+    p.add_argument(
+        "--docs", default=None, help="where eval writes the table/plots (default docs; <out>/docs with --quick)"
+    )
     p.add_argument("--bags", type=int, default=12, help="number of simulated drives (world seeds 1..N)")
-    p.add_argument("--duration", type=float, default=240.0,
-                   help="simulated seconds per drive at most (a drive also ends when the controller has driven "
-                        "the course's route once: ~134 s, ~740 m on proving_ground)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=240.0,
+        help="simulated seconds per drive at most (a drive also ends when the controller has driven "
+        "the course's route once: ~134 s, ~740 m on proving_ground)",
+    )
     p.add_argument("--epochs", type=int, default=1, help="epochs for the ResNet18 models")
     p.add_argument("--dense-epochs", type=int, default=3, help="epochs for dense-fourier-vel")
     p.add_argument("--batch-size", type=int, default=64, help="training batch (see module doc for why not 1024)")
-    p.add_argument("--resnet-train-samples", type=int, default=8000,
-                   help="the ResNet18 models train on this many train samples (seeded random subset; 0 = all)")
+    p.add_argument(
+        "--resnet-train-samples",
+        type=int,
+        default=8000,
+        help="the ResNet18 models train on this many train samples (seeded random subset; 0 = all)",
+    )
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
     p.add_argument("--ablations", action="store_true", help="also train the sigma / m / RGB-only ablations")
     p.add_argument("--ablation-seeds", type=int, nargs="+", default=[0], help="seeds for the ablations")
-    p.add_argument("--train-eval-samples", type=int, default=4096,
-                   help="train-split samples (fixed random subset) for train MSE in eval; 0 = all")
+    p.add_argument(
+        "--train-eval-samples",
+        type=int,
+        default=4096,
+        help="train-split samples (fixed random subset) for train MSE in eval; 0 = all",
+    )
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads for training")
-    p.add_argument("--quick", action="store_true",
-                   help="a smoke run in minutes: 2 drives x 30 s, 1 epoch, one seed, 64 train-eval samples")
-    p.add_argument("--dense-dest", default=SHIPPED_DENSE,
-                   help="checkpoint stem the best dense-fourier-vel seed (lowest val MSE) is copied to: by default "
-                        "the shipped model every closed-loop experiment drives with")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="a smoke run in minutes: 2 drives x 30 s, 1 epoch, one seed, 64 train-eval samples",
+    )
+    p.add_argument(
+        "--dense-dest",
+        default=SHIPPED_DENSE,
+        help="checkpoint stem the best dense-fourier-vel seed (lowest val MSE) is copied to: by default "
+        "the shipped model every closed-loop experiment drives with",
+    )
     p.add_argument("--skip-record", action="store_true", help="use the bags already in <out>/bags")
     p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     return p
@@ -266,8 +299,19 @@ def main(argv=None) -> int:
                 if bag.exists():
                     r.log(f"record: {bag} exists, kept")
                     continue
-                r.hdif("record-sim", "--out", str(bag), "--course", "proving_ground", "--controller", "data_collection",
-                       "--duration", f"{a.duration:g}", "--seed", str(seed))
+                r.hdif(
+                    "record-sim",
+                    "--out",
+                    str(bag),
+                    "--course",
+                    "proving_ground",
+                    "--controller",
+                    "data_collection",
+                    "--duration",
+                    f"{a.duration:g}",
+                    "--seed",
+                    str(seed),
+                )
         missing = [str(b) for b in bags if not b.exists()]
         if missing and not a.dry_run:
             raise ExperimentError(f"bags missing: {missing}")
@@ -289,13 +333,18 @@ def main(argv=None) -> int:
         if a.resnet_train_samples:
             # A dry run prints the commands the real run will run: the subset too, when the data set
             # is not built yet (then the subset is assumed smaller than train, as with the defaults).
-            n_train = (json.loads((data / "manifest.json").read_text())["counts"]["train"]
-                       if (data / "manifest.json").exists() else None)
+            n_train = (
+                json.loads((data / "manifest.json").read_text())["counts"]["train"]
+                if (data / "manifest.json").exists()
+                else None
+            )
             if n_train is None or a.resnet_train_samples < n_train:
                 subset = out / f"dataset-train{a.resnet_train_samples}"
             if a.dry_run and subset != data:
-                r.log(f"ResNet training subset {subset}: {a.resnet_train_samples} train samples of {data} "
-                      f"(seed 0)" + (" if train has more" if n_train is None else ""))
+                r.log(
+                    f"ResNet training subset {subset}: {a.resnet_train_samples} train samples of {data} "
+                    f"(seed 0)" + (" if train has more" if n_train is None else "")
+                )
             elif subset != data:
                 t0 = time.perf_counter()
                 man = make_train_subset(data, subset, a.resnet_train_samples, seed=0)
@@ -311,8 +360,23 @@ def main(argv=None) -> int:
                 continue
             epochs = a.dense_epochs if t == "dense-fourier-vel" else a.epochs
             run_data = subset if t in RESNET_TYPES else data
-            args = ["train", "--data", str(run_data), "--out", str(run_out), "--model", t, "--seed", str(seed),
-                    "--epochs", str(epochs), "--batch-size", str(a.batch_size), "--no-progress", *flags]
+            args = [
+                "train",
+                "--data",
+                str(run_data),
+                "--out",
+                str(run_out),
+                "--model",
+                t,
+                "--seed",
+                str(seed),
+                "--epochs",
+                str(epochs),
+                "--batch-size",
+                str(a.batch_size),
+                "--no-progress",
+                *flags,
+            ]
             if t == "random":
                 # `hdif train --seed` seeds initialisation, shuffling and augmentation; the random
                 # model's draws come from its own config seed, so each seed gets its config.
@@ -326,24 +390,45 @@ def main(argv=None) -> int:
             dt = r.hdif(*args)
             key = f"train/{label}"
             prev = r.timings["stages"].get(key, {"seconds": 0.0, "runs": 0})
-            r.timings["stages"][key] = {"seconds": round(prev["seconds"] + dt, 1), "runs": prev["runs"] + 1,
-                                        "epochs": epochs}
+            r.timings["stages"][key] = {
+                "seconds": round(prev["seconds"] + dt, 1),
+                "runs": prev["runs"] + 1,
+                "epochs": epochs,
+            }
             r.save()
 
         # 4. eval
         t0 = time.perf_counter()
-        ev = ["eval", "--data", str(data), "--out", str(docs), "--models", *checkpoints,
-              "--train-samples", str(a.train_eval_samples), "--timings", str(r.timings_path)]
+        ev = [
+            "eval",
+            "--data",
+            str(data),
+            "--out",
+            str(docs),
+            "--models",
+            *checkpoints,
+            "--train-samples",
+            str(a.train_eval_samples),
+            "--timings",
+            str(r.timings_path),
+        ]
         r.hdif(*ev)
         r.stage("eval", time.perf_counter() - t0)
 
         # 5. the costmap node's model for the closed-loop demo
         if "dense-fourier-vel" in MAIN_MODELS and a.dry_run:
-            r.log(f"publish: the dense-fourier-vel seed with the lowest val MSE in {docs / 'results' / 'models.csv'} "
-                  f"-> {a.dense_dest}")
+            r.log(
+                f"publish: the dense-fourier-vel seed with the lowest val MSE in {docs / 'results' / 'models.csv'} "
+                f"-> {a.dense_dest}"
+            )
         if "dense-fourier-vel" in MAIN_MODELS and not a.dry_run:
-            pub = publish_best(docs / "results" / "models.csv", runs_dir, "dense-fourier-vel", Path(a.dense_dest),
-                               command="hdif experiment " + " ".join(shlex.quote(x) for x in argv))
+            pub = publish_best(
+                docs / "results" / "models.csv",
+                runs_dir,
+                "dense-fourier-vel",
+                Path(a.dense_dest),
+                command="hdif experiment " + " ".join(shlex.quote(x) for x in argv),
+            )
             r.log(f"best dense-fourier-vel: {pub}")
             r.timings["published"] = pub
             r.save()
@@ -377,13 +462,26 @@ def main(argv=None) -> int:
 # 4. eval    -- `hdif eval` per group (they share a model type, so one call would pool them).
 # 5. results -- docs/results/transfer.{csv,md}; the best fine-tuned seed is copied to --dest.
 
-TRANSFER_CSV_COLUMNS = ("model", "init", "epochs", "train_windows", "val_windows", "val_mse", "wall_s",
-                        "seed", "lr", "cpu_s", "label")
+TRANSFER_CSV_COLUMNS = (
+    "model",
+    "init",
+    "epochs",
+    "train_windows",
+    "val_windows",
+    "val_mse",
+    "wall_s",
+    "seed",
+    "lr",
+    "cpu_s",
+    "label",
+)
 TRANSFER_BEGIN = "<!-- hdif experiment transfer: begin -->"
 TRANSFER_END = "<!-- hdif experiment transfer: end -->"
-TRANSFER_PAPER = ("the paper (§IV-A): the ATV base model fine-tuned with 9.5k train / 1.3k val Warthog frames; "
-                  "no validation loss reported, closed loop only (UGV-Hill-Base-Right: 5/5 runs take the concrete "
-                  "path around the grass; UGV-Forest-Fork: 3/3 take the smoother fork)")
+TRANSFER_PAPER = (
+    "the paper (§IV-A): the ATV base model fine-tuned with 9.5k train / 1.3k val Warthog frames; "
+    "no validation loss reported, closed loop only (UGV-Hill-Base-Right: 5/5 runs take the concrete "
+    "path around the grass; UGV-Forest-Fork: 3/3 take the smoother fork)"
+)
 
 
 class MeasuredRunner(Runner):
@@ -406,14 +504,16 @@ class MeasuredRunner(Runner):
         dt = super().hdif(*args)
         self.last_cpu = self.children_cpu() - c0
         if len(self.timings["commands"]) > n:
-            self.timings["commands"][-1].update(cpu_seconds=round(self.last_cpu, 1),
-                                                loadavg_1m=round(os.getloadavg()[0], 2))
+            self.timings["commands"][-1].update(
+                cpu_seconds=round(self.last_cpu, 1), loadavg_1m=round(os.getloadavg()[0], 2)
+            )
             self.save()
         return dt
 
 
-def transfer_plan(seeds, finetune_lr: float, scratch_lr: float, sweep_lrs=(), sweep_seed: int = 0,
-                  subsets=()) -> list[dict]:
+def transfer_plan(
+    seeds, finetune_lr: float, scratch_lr: float, sweep_lrs=(), sweep_seed: int = 0, subsets=()
+) -> list[dict]:
     """Training runs in the order they run: fine-tune and scratch per seed on all of train (a run cut
     short still has matched pairs), then the same pairs on each ``subsets`` size (a seeded random
     subset of train: how much Warthog data the ATV start saves), then the fine-tuning lr sweep at
@@ -423,14 +523,38 @@ def transfer_plan(seeds, finetune_lr: float, scratch_lr: float, sweep_lrs=(), sw
     for n in (None, *subsets):
         tag, note = ("", "") if n is None else (f"-n{n}", f" ({n} windows)")
         for s in seeds:
-            runs.append({"group": f"finetune{tag}", "label": f"fine-tuned{note}", "init": "atv", "seed": s,
-                         "lr": finetune_lr, "subset": n})
-            runs.append({"group": f"scratch{tag}", "label": f"scratch{note}", "init": "scratch", "seed": s,
-                         "lr": scratch_lr, "subset": n})
+            runs.append(
+                {
+                    "group": f"finetune{tag}",
+                    "label": f"fine-tuned{note}",
+                    "init": "atv",
+                    "seed": s,
+                    "lr": finetune_lr,
+                    "subset": n,
+                }
+            )
+            runs.append(
+                {
+                    "group": f"scratch{tag}",
+                    "label": f"scratch{note}",
+                    "init": "scratch",
+                    "seed": s,
+                    "lr": scratch_lr,
+                    "subset": n,
+                }
+            )
     for lr in sweep_lrs:
         if not math.isclose(lr, finetune_lr, rel_tol=1e-9):
-            runs.append({"group": f"finetune-lr{lr:g}", "label": f"fine-tuned lr={lr:g}", "init": "atv",
-                         "seed": sweep_seed, "lr": lr, "subset": None})
+            runs.append(
+                {
+                    "group": f"finetune-lr{lr:g}",
+                    "label": f"fine-tuned lr={lr:g}",
+                    "init": "atv",
+                    "seed": sweep_seed,
+                    "lr": lr,
+                    "subset": None,
+                }
+            )
     return runs
 
 
@@ -439,28 +563,58 @@ def read_models_csv(path: Path) -> dict:
     import csv
 
     with open(path) as f:
-        return {int(r["seed"]): {"train_mse": float(r["train_mse"]), "val_mse": float(r["val_mse"]),
-                                 "epochs": int(r["epochs"])} for r in csv.DictReader(f)}
+        return {
+            int(r["seed"]): {
+                "train_mse": float(r["train_mse"]),
+                "val_mse": float(r["val_mse"]),
+                "epochs": int(r["epochs"]),
+            }
+            for r in csv.DictReader(f)
+        }
 
 
-def transfer_rows(init_label: str, model_type: str, counts: dict, zero_shot: dict, groups: dict, runs: list,
-                  run_times: dict) -> list[dict]:
+def transfer_rows(
+    init_label: str, model_type: str, counts: dict, zero_shot: dict, groups: dict, runs: list, run_times: dict
+) -> list[dict]:
     """transfer.csv rows: the zero-shot model, then every training run with its val MSE."""
     rows = []
     for seed, res in sorted(zero_shot.items()):
         # The seed is the ATV model's own training seed; it saw no Warthog window.
-        rows.append({"model": model_type, "init": init_label, "epochs": 0, "train_windows": 0,
-                     "val_windows": counts["val"], "val_mse": res["val_mse"], "wall_s": 0.0, "seed": seed, "lr": "",
-                     "cpu_s": 0.0, "label": "zero-shot"})
+        rows.append(
+            {
+                "model": model_type,
+                "init": init_label,
+                "epochs": 0,
+                "train_windows": 0,
+                "val_windows": counts["val"],
+                "val_mse": res["val_mse"],
+                "wall_s": 0.0,
+                "seed": seed,
+                "lr": "",
+                "cpu_s": 0.0,
+                "label": "zero-shot",
+            }
+        )
     for run in runs:
         res = groups.get(run["group"], {}).get(run["seed"])
         if res is None:
             continue
         t = run_times.get(f"{run['group']}/seed{run['seed']}", {})  # absent: trained outside this log
-        rows.append({"model": model_type, "init": init_label if run["init"] == "atv" else "scratch",
-                     "epochs": res["epochs"], "train_windows": run.get("subset") or counts["train"],
-                     "val_windows": counts["val"], "val_mse": res["val_mse"], "wall_s": t.get("wall_s", ""),
-                     "seed": run["seed"], "lr": run["lr"], "cpu_s": t.get("cpu_s", ""), "label": run["label"]})
+        rows.append(
+            {
+                "model": model_type,
+                "init": init_label if run["init"] == "atv" else "scratch",
+                "epochs": res["epochs"],
+                "train_windows": run.get("subset") or counts["train"],
+                "val_windows": counts["val"],
+                "val_mse": res["val_mse"],
+                "wall_s": t.get("wall_s", ""),
+                "seed": run["seed"],
+                "lr": run["lr"],
+                "cpu_s": t.get("cpu_s", ""),
+                "label": run["label"],
+            }
+        )
     return rows
 
 
@@ -474,8 +628,20 @@ def write_transfer_csv(path: Path, rows: list[dict]) -> None:
     w = csv.DictWriter(buf, fieldnames=TRANSFER_CSV_COLUMNS, lineterminator="\n")
     w.writeheader()
     for r in rows:
-        w.writerow({k: (f"{r[k]:.6f}" if k == "val_mse" else f"{r[k]:.1f}" if k in ("wall_s", "cpu_s") and r[k] != ""
-                        else f"{r[k]:g}" if k == "lr" and r[k] != "" else r[k]) for k in TRANSFER_CSV_COLUMNS})
+        w.writerow(
+            {
+                k: (
+                    f"{r[k]:.6f}"
+                    if k == "val_mse"
+                    else f"{r[k]:.1f}"
+                    if k in ("wall_s", "cpu_s") and r[k] != ""
+                    else f"{r[k]:g}"
+                    if k == "lr" and r[k] != ""
+                    else r[k]
+                )
+                for k in TRANSFER_CSV_COLUMNS
+            }
+        )
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, buf.getvalue().encode())
     os.chmod(path, 0o644)
@@ -503,11 +669,21 @@ def transfer_summary(rows: list[dict]) -> list[dict]:
         m, s = _mean_std(r["val_mse"] for r in rs)
         walls = [r["wall_s"] for r in rs if r["wall_s"] != ""]
         cpus = [r["cpu_s"] for r in rs if r["cpu_s"] != ""]
-        summary.append({"label": label, "init": rs[0]["init"], "epochs": rs[0]["epochs"], "lr": rs[0]["lr"],
-                        "train_windows": rs[0]["train_windows"], "n": len(rs), "val_mean": m, "val_std": s,
-                        "seeds": [r["seed"] for r in rs],
-                        "wall_s": sum(walls) / len(walls) if walls else None,
-                        "cpu_s": sum(cpus) / len(cpus) if cpus else None})
+        summary.append(
+            {
+                "label": label,
+                "init": rs[0]["init"],
+                "epochs": rs[0]["epochs"],
+                "lr": rs[0]["lr"],
+                "train_windows": rs[0]["train_windows"],
+                "n": len(rs),
+                "val_mean": m,
+                "val_std": s,
+                "seeds": [r["seed"] for r in rs],
+                "wall_s": sum(walls) / len(walls) if walls else None,
+                "cpu_s": sum(cpus) / len(cpus) if cpus else None,
+            }
+        )
     return summary
 
 
@@ -524,24 +700,39 @@ def machine_info() -> dict:
         pass
     import torch
 
-    return {"cpu": cpu, "cores": os.cpu_count(), "os": platform.platform(), "python": platform.python_version(),
-            "torch": torch.__version__, "loadavg": [round(x, 2) for x in os.getloadavg()]}
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "os": platform.platform(),
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "loadavg": [round(x, 2) for x in os.getloadavg()],
+    }
 
 
 def transfer_block(summary, rows, info: dict) -> str:
     """The generated part of transfer.md (between the markers)."""
+
     def x100(v):
         return f"{100 * v:.2f}"
 
     L = [TRANSFER_BEGIN, "<!-- generated by `hdif experiment transfer`; edit the text outside the markers -->", ""]
-    L += [f"Warthog val split: {info['counts']['val']} windows; train split: {info['counts']['train']} windows "
-          f"(paper: 9.5k / 1.3k). Val MSE ×10⁻², mean ± sample std over seeds.", "",
-          "| model | Warthog training | epochs | lr | val MSE ×10⁻² | seeds | wall s / run | CPU s / run |",
-          "|---|---|---|---|---|---|---|---|",
-          f"| constant (Warthog train mean) | closed form | — | — | {x100(info['constant_val_mse'])} | — | — | — |"]
+    L += [
+        f"Warthog val split: {info['counts']['val']} windows; train split: {info['counts']['train']} windows "
+        f"(paper: 9.5k / 1.3k). Val MSE ×10⁻², mean ± sample std over seeds.",
+        "",
+        "| model | Warthog training | epochs | lr | val MSE ×10⁻² | seeds | wall s / run | CPU s / run |",
+        "|---|---|---|---|---|---|---|---|",
+        f"| constant (Warthog train mean) | closed form | — | — | {x100(info['constant_val_mse'])} | — | — | — |",
+    ]
     for s in summary:
-        what = ("none (zero-shot)" if s["label"] == "zero-shot" else
-                f"fine-tuned from `{s['init']}`" if s["init"] != "scratch" else "from scratch, same architecture")
+        what = (
+            "none (zero-shot)"
+            if s["label"] == "zero-shot"
+            else f"fine-tuned from `{s['init']}`"
+            if s["init"] != "scratch"
+            else "from scratch, same architecture"
+        )
         pm = f"{x100(s['val_mean'])} ± {x100(s['val_std'])}" if s["n"] > 1 else x100(s["val_mean"])
         wall = "—" if not s["wall_s"] else f"{s['wall_s']:.0f}"
         cpu = "—" if not s["cpu_s"] else f"{s['cpu_s']:.0f}"
@@ -552,45 +743,67 @@ def transfer_block(summary, rows, info: dict) -> str:
     L.append("")
     if "zero-shot" in by and "fine-tuned" in by:
         z, f = by["zero-shot"]["val_mean"], by["fine-tuned"]["val_mean"]
-        L.append(f"Fine-tuning changes the Warthog val MSE by {100 * (f - z) / z:+.0f} % against the ATV model zero-shot.")
+        L.append(
+            f"Fine-tuning changes the Warthog val MSE by {100 * (f - z) / z:+.0f} % against the ATV model zero-shot."
+        )
     for s in summary:
         if s["label"].startswith("fine-tuned") and "lr=" not in s["label"]:
             other = by.get(s["label"].replace("fine-tuned", "scratch", 1))
             if other is not None:
                 f, sc = s["val_mean"], other["val_mean"]
-                L.append(f"On {s['train_windows']} train windows, {s['epochs']} epochs each: fine-tuned "
-                         f"{x100(f)} vs scratch {x100(sc)} ×10⁻², the fine-tuned model's val MSE "
-                         f"{100 * abs(sc - f) / sc:.0f} % {'lower' if f < sc else 'higher'}.")
-    L += ["", f"Beside {TRANSFER_PAPER}.", "",
-          "Per run (docs/results/transfer.csv):", "",
-          "| label | seed | epochs | lr | val MSE ×10⁻² | wall s | CPU s |", "|---|---|---|---|---|---|---|"]
+                L.append(
+                    f"On {s['train_windows']} train windows, {s['epochs']} epochs each: fine-tuned "
+                    f"{x100(f)} vs scratch {x100(sc)} ×10⁻², the fine-tuned model's val MSE "
+                    f"{100 * abs(sc - f) / sc:.0f} % {'lower' if f < sc else 'higher'}."
+                )
+    L += [
+        "",
+        f"Beside {TRANSFER_PAPER}.",
+        "",
+        "Per run (docs/results/transfer.csv):",
+        "",
+        "| label | seed | epochs | lr | val MSE ×10⁻² | wall s | CPU s |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         lr = f"{r['lr']:g}" if r["lr"] != "" else "—"
         wall = f"{r['wall_s']:.0f}" if r["wall_s"] != "" else "—"
         cpu = f"{r['cpu_s']:.0f}" if r["cpu_s"] != "" else "—"
         L.append(f"| {r['label']} | {r['seed']} | {r['epochs']} | {lr} | {x100(r['val_mse'])} | {wall} | {cpu} |")
     st_w, st_a = info["stats"], info["init_stats"] or {}
-    L += ["", "**Data.** " + f"{len(info['bags'])} Warthog drives on proving_ground (world seeds "
-          f"{info['bag_seeds'][0]}-{info['bag_seeds'][-1]}, at most {info['duration']:g} simulated s each, data_collection "
-          f"controller, 1-5 m/s), `hdif dataset --profile sim_warthog` (0.05 m cells). IMU-cost statistics: Warthog "
-          f"{st_w.get('method')} min {st_w.get('min', float('nan')):.4g}, max {st_w.get('max', float('nan')):.4g}; the ATV "
-          f"model's {st_a.get('method')} min {st_a.get('min', float('nan')):.4g}, max {st_a.get('max', float('nan')):.4g} "
-          "(each robot's labels are normalised by its own bandpower range, so the zero-shot model also meets another "
-          "label scale)."]
-    L += ["", f"**Machine.** {info['machine']['cpu']}, {info['machine']['cores']} cores, shared with other "
-          f"engineers' jobs; {info['machine']['os']}, Python {info['machine']['python']}, torch "
-          f"{info['machine']['torch']}. Load average (1/5/15 min) at the start {info['load_start']}, at the end "
-          f"{info['machine']['loadavg']}. Torch threads: {info['threads'] or 'default'}.", "",
-          "**Stages** (wall / CPU seconds of the child processes, summed over invocations):", "",
-          "| stage | wall s | CPU s |", "|---|---|---|"]
+    L += [
+        "",
+        "**Data.** " + f"{len(info['bags'])} Warthog drives on proving_ground (world seeds "
+        f"{info['bag_seeds'][0]}-{info['bag_seeds'][-1]}, at most {info['duration']:g} simulated s each, data_collection "
+        f"controller, 1-5 m/s), `hdif dataset --profile sim_warthog` (0.05 m cells). IMU-cost statistics: Warthog "
+        f"{st_w.get('method')} min {st_w.get('min', float('nan')):.4g}, max {st_w.get('max', float('nan')):.4g}; the ATV "
+        f"model's {st_a.get('method')} min {st_a.get('min', float('nan')):.4g}, max {st_a.get('max', float('nan')):.4g} "
+        "(each robot's labels are normalised by its own bandpower range, so the zero-shot model also meets another "
+        "label scale).",
+    ]
+    L += [
+        "",
+        f"**Machine.** {info['machine']['cpu']}, {info['machine']['cores']} cores, shared with other "
+        f"engineers' jobs; {info['machine']['os']}, Python {info['machine']['python']}, torch "
+        f"{info['machine']['torch']}. Load average (1/5/15 min) at the start {info['load_start']}, at the end "
+        f"{info['machine']['loadavg']}. Torch threads: {info['threads'] or 'default'}.",
+        "",
+        "**Stages** (wall / CPU seconds of the child processes, summed over invocations):",
+        "",
+        "| stage | wall s | CPU s |",
+        "|---|---|---|",
+    ]
     for name, st in info["stages"].items():
         L.append(f"| {name} | {st.get('seconds', 0):.0f} | {st.get('cpu_seconds', 0):.0f} |")
     L += ["", "**Commands** (each as run, in order; `hdif experiment transfer` runs them):", "", "```"]
     L += info["commands"] + ["```"]
     if info.get("published"):
         p = info["published"]
-        L += ["", f"Published: `{p['dest']}` = fine-tuned seed {p['seed']} (lowest val MSE of the fine-tuned seeds, "
-              f"{100 * p['val_mse']:.2f} ×10⁻²), for the closed-loop runs on Warthog courses."]
+        L += [
+            "",
+            f"Published: `{p['dest']}` = fine-tuned seed {p['seed']} (lowest val MSE of the fine-tuned seeds, "
+            f"{100 * p['val_mse']:.2f} ×10⁻²), for the closed-loop runs on Warthog courses.",
+        ]
     L.append(TRANSFER_END)
     return "\n".join(L) + "\n"
 
@@ -620,37 +833,71 @@ def build_transfer_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="hdif experiment transfer",
         description="Transfer to the Warthog (paper §IV-A): record Warthog drives in the proving ground, build a "
-                    "~9.5k/1.3k-window data set, fine-tune the shipped ATV model on it and train the same "
-                    "architecture from scratch with the same budget, and compare them with the ATV model zero-shot "
-                    "on the Warthog val split. Writes docs/results/transfer.{csv,md}; the best fine-tuned seed goes "
-                    "to --dest for closed-loop runs. Default budget: about 40 min wall on the shared 2-core CPU "
-                    "(5 drives; 2 epochs x 3 seeds x fine-tuned/scratch on all of train and on 1000 windows; measured ~10 min at load 2, ~45 min at load 6). Stages already "
-                    "complete are skipped (rerun the same command to continue).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--out", default=None, help="working directory (default data/transfer, data/transfer-quick with --quick)")
-    p.add_argument("--docs", default=None, help="transfer.csv/.md go to DOCS/results (default docs; <out>/docs with --quick)")
+        "~9.5k/1.3k-window data set, fine-tune the shipped ATV model on it and train the same "
+        "architecture from scratch with the same budget, and compare them with the ATV model zero-shot "
+        "on the Warthog val split. Writes docs/results/transfer.{csv,md}; the best fine-tuned seed goes "
+        "to --dest for closed-loop runs. Default budget: about 40 min wall on the shared 2-core CPU "
+        "(5 drives; 2 epochs x 3 seeds x fine-tuned/scratch on all of train and on 1000 windows; measured ~10 min at load 2, ~45 min at load 6). Stages already "
+        "complete are skipped (rerun the same command to continue).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument(
+        "--out", default=None, help="working directory (default data/transfer, data/transfer-quick with --quick)"
+    )
+    p.add_argument(
+        "--docs", default=None, help="transfer.csv/.md go to DOCS/results (default docs; <out>/docs with --quick)"
+    )
     p.add_argument("--init", default="models/dense_sim_atv", help="the ATV model (checkpoint stem) to transfer")
     p.add_argument("--bags", type=int, default=5, help="Warthog drives (5 x the ~610 m route: ~9.6k train / 1.2k val)")
-    p.add_argument("--first-seed", type=int, default=101,
-                   help="world seed of the first drive (the ATV model's drives used 1-12: these worlds are new to it)")
-    p.add_argument("--duration", type=float, default=300.0,
-                   help="simulated seconds per drive at most (a drive ends when the route is driven once: ~205-235 s)")
+    p.add_argument(
+        "--first-seed",
+        type=int,
+        default=101,
+        help="world seed of the first drive (the ATV model's drives used 1-12: these worlds are new to it)",
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        default=300.0,
+        help="simulated seconds per drive at most (a drive ends when the route is driven once: ~205-235 s)",
+    )
     p.add_argument("--epochs", type=int, default=2, help="epochs for both the fine-tuned and the scratch model")
     p.add_argument("--batch-size", type=int, default=64, help="training batch (as the ATV model's)")
-    p.add_argument("--finetune-lr", type=float, default=1e-4,
-                   help="Adam lr for fine-tuning (the paper's 1e-5-3e-5 is for 50 epochs at batch 1024)")
-    p.add_argument("--scratch-lr", type=float, default=3e-4, help="Adam lr from scratch (the paper's, and the ATV model's)")
+    p.add_argument(
+        "--finetune-lr",
+        type=float,
+        default=1e-4,
+        help="Adam lr for fine-tuning (the paper's 1e-5-3e-5 is for 50 epochs at batch 1024)",
+    )
+    p.add_argument(
+        "--scratch-lr", type=float, default=3e-4, help="Adam lr from scratch (the paper's, and the ATV model's)"
+    )
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
-    p.add_argument("--subsets", type=int, nargs="*", default=[1000],
-                   help="also fine-tune / train from scratch on seeded random train subsets of these sizes "
-                        "(all seeds, same epochs): how much Warthog data starting from the ATV model saves")
-    p.add_argument("--lr-sweep", type=float, nargs="*", default=[],
-                   help="extra fine-tuning lrs, one run each at the first seed (reported as their own rows)")
-    p.add_argument("--train-eval-samples", type=int, default=2048,
-                   help="train-split samples for eval's train MSE (fixed random subset); val is always all of val")
+    p.add_argument(
+        "--subsets",
+        type=int,
+        nargs="*",
+        default=[1000],
+        help="also fine-tune / train from scratch on seeded random train subsets of these sizes "
+        "(all seeds, same epochs): how much Warthog data starting from the ATV model saves",
+    )
+    p.add_argument(
+        "--lr-sweep",
+        type=float,
+        nargs="*",
+        default=[],
+        help="extra fine-tuning lrs, one run each at the first seed (reported as their own rows)",
+    )
+    p.add_argument(
+        "--train-eval-samples",
+        type=int,
+        default=2048,
+        help="train-split samples for eval's train MSE (fixed random subset); val is always all of val",
+    )
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads for training")
-    p.add_argument("--dest", default="data/models/dense_sim_warthog",
-                   help="checkpoint stem the best fine-tuned seed is copied to")
+    p.add_argument(
+        "--dest", default="data/models/dense_sim_warthog", help="checkpoint stem the best fine-tuned seed is copied to"
+    )
     p.add_argument("--quick", action="store_true", help="a smoke run in minutes: 2 drives x 40 s, 1 epoch, one seed")
     p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     return p
@@ -667,7 +914,15 @@ def main_transfer(argv=None) -> int:
 
     a = build_transfer_parser().parse_args(argv)
     if a.quick:
-        a.bags, a.duration, a.epochs, a.seeds, a.lr_sweep, a.subsets, a.train_eval_samples = 2, 40.0, 1, [0], [], [100], 256
+        a.bags, a.duration, a.epochs, a.seeds, a.lr_sweep, a.subsets, a.train_eval_samples = (
+            2,
+            40.0,
+            1,
+            [0],
+            [],
+            [100],
+            256,
+        )
         if a.dest == "data/models/dense_sim_warthog":
             a.dest = str(Path(a.out or "data/transfer-quick") / "models" / "dense_sim_warthog")
     out = Path(a.out or ("data/transfer-quick" if a.quick else "data/transfer"))
@@ -680,8 +935,10 @@ def main_transfer(argv=None) -> int:
         print("hdif experiment transfer: error: --duration and the learning rates must be > 0", file=sys.stderr)
         return 2
     if a.first_seed < 0 or a.train_eval_samples < 0 or any(n < 1 for n in a.subsets):
-        print("hdif experiment transfer: error: --first-seed and --train-eval-samples must be >= 0, --subsets >= 1",
-              file=sys.stderr)
+        print(
+            "hdif experiment transfer: error: --first-seed and --train-eval-samples must be >= 0, --subsets >= 1",
+            file=sys.stderr,
+        )
         return 2
     try:
         _, init_meta = ckpt.read_checkpoint(a.init)
@@ -697,7 +954,9 @@ def main_transfer(argv=None) -> int:
     def stage(name, t0, c0, **info):
         prev = r.timings["stages"].get(name, {})
         r.stage(name, time.perf_counter() - t0, **info)
-        r.timings["stages"][name]["cpu_seconds"] = round(prev.get("cpu_seconds", 0.0) + MeasuredRunner.children_cpu() - c0, 1)
+        r.timings["stages"][name]["cpu_seconds"] = round(
+            prev.get("cpu_seconds", 0.0) + MeasuredRunner.children_cpu() - c0, 1
+        )
         r.save()
 
     try:
@@ -711,8 +970,21 @@ def main_transfer(argv=None) -> int:
             if bag.exists():
                 r.log(f"record: {bag} exists, kept")
                 continue
-            r.hdif("record-sim", "--out", str(bag), "--course", "proving_ground", "--robot", "warthog",
-                   "--controller", "data_collection", "--duration", f"{a.duration:g}", "--seed", str(seed))
+            r.hdif(
+                "record-sim",
+                "--out",
+                str(bag),
+                "--course",
+                "proving_ground",
+                "--robot",
+                "warthog",
+                "--controller",
+                "data_collection",
+                "--duration",
+                f"{a.duration:g}",
+                "--seed",
+                str(seed),
+            )
         stage("record", t0, c0, bags=len(bags), sim_seconds_each=a.duration)
 
         # 2. dataset
@@ -747,16 +1019,35 @@ def main_transfer(argv=None) -> int:
             if (run_out / "model.json").exists():
                 r.log(f"train: {run_out} done, kept")
                 continue
-            args = ["train", "--data", str(subset_dirs[run["subset"]]), "--out", str(run_out), "--model", model_type,
-                    "--seed", str(run["seed"]), "--epochs", str(a.epochs), "--batch-size", str(a.batch_size),
-                    "--lr", f"{run['lr']:g}", "--no-progress"]
+            args = [
+                "train",
+                "--data",
+                str(subset_dirs[run["subset"]]),
+                "--out",
+                str(run_out),
+                "--model",
+                model_type,
+                "--seed",
+                str(run["seed"]),
+                "--epochs",
+                str(a.epochs),
+                "--batch-size",
+                str(a.batch_size),
+                "--lr",
+                f"{run['lr']:g}",
+                "--no-progress",
+            ]
             args += ["--init-from", a.init] if run["init"] == "atv" else ["--config", str(scratch_cfg)]
             if a.threads:
                 args += ["--threads", str(a.threads)]
             t0, c0 = time.perf_counter(), MeasuredRunner.children_cpu()
             dt = r.hdif(*args)
-            run_times[f"{run['group']}/seed{run['seed']}"] = {"wall_s": round(dt, 1), "cpu_s": round(r.last_cpu, 1),
-                                                              "epochs": a.epochs, "lr": run["lr"]}
+            run_times[f"{run['group']}/seed{run['seed']}"] = {
+                "wall_s": round(dt, 1),
+                "cpu_s": round(r.last_cpu, 1),
+                "epochs": a.epochs,
+                "lr": run["lr"],
+            }
             stage(f"train/{run['group']}", t0, c0)
 
         # 4. eval, one call per group
@@ -767,8 +1058,20 @@ def main_transfer(argv=None) -> int:
         results = {}
         for group, ckpts in groups.items():
             ev_out = out / "eval" / group
-            args = ["eval", "--data", str(data), "--models", *ckpts, "--out", str(ev_out), "--doc",
-                    str(ev_out / "eval.md"), "--train-on-data", "--train-samples", str(a.train_eval_samples)]
+            args = [
+                "eval",
+                "--data",
+                str(data),
+                "--models",
+                *ckpts,
+                "--out",
+                str(ev_out),
+                "--doc",
+                str(ev_out / "eval.md"),
+                "--train-on-data",
+                "--train-samples",
+                str(a.train_eval_samples),
+            ]
             if group not in ("zero-shot", "finetune", "scratch"):
                 args.append("--no-plots")  # the figures show the main three only
             r.hdif(*args)
@@ -779,8 +1082,9 @@ def main_transfer(argv=None) -> int:
             return 0
 
         # 5. results and the published model
-        published = publish_best(out / "eval" / "finetune" / "results" / "models.csv", out / "runs" / "finetune",
-                                 model_type, Path(a.dest))
+        published = publish_best(
+            out / "eval" / "finetune" / "results" / "models.csv", out / "runs" / "finetune", model_type, Path(a.dest)
+        )
         r.log(f"best fine-tuned seed: {published}")
         r.timings["published"] = published
         zero = results.pop("zero-shot")
@@ -801,12 +1105,26 @@ def main_transfer(argv=None) -> int:
             if c["command"] not in seen:
                 seen.add(c["command"])
                 commands.append(c["command"])
-        info = {"counts": counts, "constant_val_mse": float(((vc - tc.mean()) ** 2).mean()), "stats": stats,
-                "init_stats": init_meta.get("cost_statistics"), "bags": bags, "bag_seeds": seeds,
-                "duration": a.duration, "machine": machine_info(), "load_start": load_start, "threads": a.threads,
-                "stages": r.timings["stages"], "commands": commands, "published": published}
-        write_marked_doc(res_dir / "transfer.md", transfer_block(transfer_summary(rows), rows, info),
-                         "Transfer: the ATV model on the Warthog")
+        info = {
+            "counts": counts,
+            "constant_val_mse": float(((vc - tc.mean()) ** 2).mean()),
+            "stats": stats,
+            "init_stats": init_meta.get("cost_statistics"),
+            "bags": bags,
+            "bag_seeds": seeds,
+            "duration": a.duration,
+            "machine": machine_info(),
+            "load_start": load_start,
+            "threads": a.threads,
+            "stages": r.timings["stages"],
+            "commands": commands,
+            "published": published,
+        }
+        write_marked_doc(
+            res_dir / "transfer.md",
+            transfer_block(transfer_summary(rows), rows, info),
+            "Transfer: the ATV model on the Warthog",
+        )
         r.log(f"experiment transfer finished in {time.perf_counter() - t_all:.0f} s; {res_dir / 'transfer.md'}")
     except ExperimentError as e:
         print(f"hdif experiment transfer: error: {e}", file=sys.stderr)

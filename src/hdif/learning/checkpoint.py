@@ -145,18 +145,25 @@ def canonical_header(blob: bytes) -> bytes:
     import struct
 
     n = struct.unpack("<Q", blob[:8])[0]
-    header = json.loads(blob[8:8 + n])
+    header = json.loads(blob[8 : 8 + n])
     meta = header.pop("__metadata__", None)
     if meta is None:
         return blob
     text = json.dumps({"__metadata__": dict(sorted(meta.items())), **header}, separators=(",", ":")).encode()
     if len(text) > n:  # never longer (same keys and values); keep the original if it ever were
         return blob
-    return blob[:8] + text + b" " * (n - len(text)) + blob[8 + n:]
+    return blob[:8] + text + b" " * (n - len(text)) + blob[8 + n :]
 
 
-def save_checkpoint(path, model, *, cost_statistics: dict | None = None, training: dict | None = None,
-                    state: dict | None = None, map_resolution: float | None = None) -> tuple[Path, Path]:
+def save_checkpoint(
+    path,
+    model,
+    *,
+    cost_statistics: dict | None = None,
+    training: dict | None = None,
+    state: dict | None = None,
+    map_resolution: float | None = None,
+) -> tuple[Path, Path]:
     """Save a model (and optional extra training ``state``: optimizer, scheduler, ...) to ``path``.
 
     ``map_resolution`` is the cell size (m) of the maps the training patches were cut from (the
@@ -207,8 +214,11 @@ def map_resolution(meta: dict, path=None) -> float | None:
     for a checkpoint written before it was recorded: callers then cannot check their map's."""
     value = meta.get("map_resolution_m")
     if value is None:
-        warnings.warn(f"checkpoint {path or ''}: no map_resolution_m (written before it was recorded); the local "
-                      "map's resolution cannot be checked against the training data's", stacklevel=2)
+        warnings.warn(
+            f"checkpoint {path or ''}: no map_resolution_m (written before it was recorded); the local "
+            "map's resolution cannot be checked against the training data's",
+            stacklevel=2,
+        )
         return None
     return _check_resolution(value, f"checkpoint {path or ''}")
 
@@ -230,24 +240,32 @@ def read_checkpoint(path, *, allow_version_mismatch: bool = False) -> tuple[dict
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise CheckpointError(f"checkpoint {json_path}: corrupt JSON ({e})") from e
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise CheckpointError(f"checkpoint {json_path}: not an hdif checkpoint (format {meta.get('format') if isinstance(meta, dict) else None!r})")
+        raise CheckpointError(
+            f"checkpoint {json_path}: not an hdif checkpoint (format {meta.get('format') if isinstance(meta, dict) else None!r})"
+        )
     if meta.get("format_version") != FORMAT_VERSION:
-        raise CheckpointError(f"checkpoint {json_path}: format version {meta.get('format_version')} "
-                              f"but this hdif reads version {FORMAT_VERSION}")
+        raise CheckpointError(
+            f"checkpoint {json_path}: format version {meta.get('format_version')} "
+            f"but this hdif reads version {FORMAT_VERSION}"
+        )
     try:
         validate_metadata(meta, f"checkpoint {json_path}")
     except SchemaError as e:
         raise CheckpointError(str(e)) from None
     ck_version = str(meta.get("hdif_version"))
     if _minor(ck_version) != _minor(hdif.__version__) and not allow_version_mismatch:
-        raise CheckpointError(f"checkpoint {json_path}: written by hdif {ck_version}, this is hdif "
-                              f"{hdif.__version__} (major.minor differ); retrain or pass allow_version_mismatch")
+        raise CheckpointError(
+            f"checkpoint {json_path}: written by hdif {ck_version}, this is hdif "
+            f"{hdif.__version__} (major.minor differ); retrain or pass allow_version_mismatch"
+        )
     if not st_path.exists():
         raise CheckpointError(f"checkpoint {st_path}: tensor file not found")
     blob = st_path.read_bytes()
     if len(blob) != meta.get("tensors_bytes") or sha256_bytes(blob) != meta.get("tensors_sha256"):
-        raise CheckpointError(f"checkpoint {st_path}: corrupt or truncated ({len(blob)} bytes, expected "
-                              f"{meta.get('tensors_bytes')}, checksum mismatch with {json_path.name})")
+        raise CheckpointError(
+            f"checkpoint {st_path}: corrupt or truncated ({len(blob)} bytes, expected "
+            f"{meta.get('tensors_bytes')}, checksum mismatch with {json_path.name})"
+        )
     try:
         tensors = st_load(blob)
     except (SafetensorError, ValueError, RuntimeError) as e:
@@ -288,7 +306,7 @@ def load_checkpoint(path, *, expect: dict | None = None, device="cpu", allow_ver
         model = models.build_model(cfg)
     except (models.ModelConfigError, TypeError) as e:  # TypeError: a type the schema does not pin
         raise CheckpointError(f"checkpoint {path}: invalid model config ({e})") from e
-    state = {k[len("model."):]: v for k, v in tensors.items() if k.startswith("model.")}
+    state = {k[len("model.") :]: v for k, v in tensors.items() if k.startswith("model.")}
     own = model.state_dict()
     problems = []
     missing = sorted(set(own) - set(state))
@@ -299,7 +317,9 @@ def load_checkpoint(path, *, expect: dict | None = None, device="cpu", allow_ver
         problems.append(f"unexpected tensors {unexpected[:5]}{' ...' if len(unexpected) > 5 else ''}")
     for k in sorted(set(own) & set(state)):
         if own[k].shape != state[k].shape:
-            problems.append(f"{k}: checkpoint shape {tuple(state[k].shape)}, model {meta['model']['type']} expects {tuple(own[k].shape)}")
+            problems.append(
+                f"{k}: checkpoint shape {tuple(state[k].shape)}, model {meta['model']['type']} expects {tuple(own[k].shape)}"
+            )
     if problems:
         raise CheckpointError(f"checkpoint {path}: tensors do not fit its model config: " + "; ".join(problems[:8]))
     model.load_state_dict(state, strict=True)

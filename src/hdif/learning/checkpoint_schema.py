@@ -49,8 +49,14 @@ def _optional(check):
     return lambda v: v is None or check(v)
 
 
-_KINDS = {_is_int: "an integer", _is_number: "a finite number", _is_int_list: "a list of integers",
-          _is_number_list: "a list of finite numbers", _is_str: "a string", _is_dict: "a mapping"}
+_KINDS = {
+    _is_int: "an integer",
+    _is_number: "a finite number",
+    _is_int_list: "a list of integers",
+    _is_number_list: "a list of finite numbers",
+    _is_str: "a string",
+    _is_dict: "a mapping",
+}
 
 # Top level: field -> (check, what it must be, required).
 TOP_LEVEL = {
@@ -69,12 +75,25 @@ TOP_LEVEL = {
 
 # Model config keys (any model type): key -> check. Unknown keys are the model builder's concern.
 MODEL_KEYS = {
-    "type": _is_str, "trunk": _is_str, "sigma_z": _is_str,
-    "channels": _is_int_list, "trunk_channels": _is_int_list, "trunk_strides": _is_int_list,
-    "fourier_B": _optional(_is_number_list), "weights": _optional(_is_number_list),
-    "embed": _is_int, "mlp_hidden": _is_int, "mlp_layers": _is_int, "fourier_m": _is_int,
-    "fourier_seed": _is_int, "downsample": _is_int, "trunk_features": _is_int, "patch_pixels": _is_int,
-    "seed": _is_int, "fourier_sigma": _is_number, "patch_size_m": _is_number,
+    "type": _is_str,
+    "trunk": _is_str,
+    "sigma_z": _is_str,
+    "channels": _is_int_list,
+    "trunk_channels": _is_int_list,
+    "trunk_strides": _is_int_list,
+    "fourier_B": _optional(_is_number_list),
+    "weights": _optional(_is_number_list),
+    "embed": _is_int,
+    "mlp_hidden": _is_int,
+    "mlp_layers": _is_int,
+    "fourier_m": _is_int,
+    "fourier_seed": _is_int,
+    "downsample": _is_int,
+    "trunk_features": _is_int,
+    "patch_pixels": _is_int,
+    "seed": _is_int,
+    "fourier_sigma": _is_number,
+    "patch_size_m": _is_number,
 }
 
 # Normalisation fields that change what the network is fed; the descriptive strings are not compared.
@@ -129,8 +148,11 @@ def validate_metadata(meta, where: str = "checkpoint") -> None:
             if key in stats and not _is_number(stats[key]):
                 raise SchemaError(f"{where}: cost_statistics.{key} must be a finite number, got {stats[key]!r:.60}")
     if "normalization" not in meta:
-        warnings.warn(f"{where}: no normalization recorded (an older checkpoint); its inputs are assumed to be "
-                      "normalised as this code does", stacklevel=2)
+        warnings.warn(
+            f"{where}: no normalization recorded (an older checkpoint); its inputs are assumed to be "
+            "normalised as this code does",
+            stacklevel=2,
+        )
         return
     diffs = normalization_differences(meta["normalization"])
     if diffs:

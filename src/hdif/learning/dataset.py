@@ -100,11 +100,27 @@ class DatasetConfig:
     def __post_init__(self):
         def positive(name, allow_zero=False):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-                raise DatasetError(f"dataset config: {name} must be a finite number {'>= 0' if allow_zero else '> 0'}, got {v!r}")
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float))
+                or not math.isfinite(v)
+                or v < 0
+                or (v == 0 and not allow_zero)
+            ):
+                raise DatasetError(
+                    f"dataset config: {name} must be a finite number {'>= 0' if allow_zero else '> 0'}, got {v!r}"
+                )
 
-        for n in ("every_m", "patch_size_m", "resolution", "max_height_above_base", "chunk_m", "segment_m",
-                  "reorder_tolerance_s", "max_odom_gap_s"):
+        for n in (
+            "every_m",
+            "patch_size_m",
+            "resolution",
+            "max_height_above_base",
+            "chunk_m",
+            "segment_m",
+            "reorder_tolerance_s",
+            "max_odom_gap_s",
+        ):
             positive(n)
         for n in ("history_m", "future_m", "min_speed", "guard_m"):
             positive(n, allow_zero=True)
@@ -117,7 +133,9 @@ class DatasetConfig:
         if not (isinstance(self.val_fraction, (int, float)) and 0.0 <= self.val_fraction < 1.0):
             raise DatasetError(f"dataset config: val_fraction must be in [0, 1), got {self.val_fraction!r}")
         if not (0.0 <= self.max_unknown_fraction <= 1.0):
-            raise DatasetError(f"dataset config: max_unknown_fraction must be in [0, 1], got {self.max_unknown_fraction!r}")
+            raise DatasetError(
+                f"dataset config: max_unknown_fraction must be in [0, 1], got {self.max_unknown_fraction!r}"
+            )
         if self.split_by not in SPLIT_UNITS:
             raise DatasetError(f"dataset config: split_by must be one of {SPLIT_UNITS}, got {self.split_by!r}")
         r = self.balance_ratio
@@ -127,10 +145,14 @@ class DatasetConfig:
         if not (t == "median" or (isinstance(t, (int, float)) and not isinstance(t, bool) and 0.0 <= t <= 1.0)):
             raise DatasetError(f"dataset config: high_cost_threshold must be 'median' or a cost in [0, 1], got {t!r}")
         if self.stats_method not in costmod.STATS_METHODS:
-            raise DatasetError(f"dataset config: stats_method must be one of {costmod.STATS_METHODS}, got {self.stats_method!r}")
+            raise DatasetError(
+                f"dataset config: stats_method must be one of {costmod.STATS_METHODS}, got {self.stats_method!r}"
+            )
         p = tuple(self.stats_percentiles)
         if len(p) != 2 or not (0.0 <= p[0] < p[1] <= 100.0):
-            raise DatasetError(f"dataset config: stats_percentiles must be [lo, hi] with 0 <= lo < hi <= 100, got {self.stats_percentiles!r}")
+            raise DatasetError(
+                f"dataset config: stats_percentiles must be [lo, hi] with 0 <= lo < hi <= 100, got {self.stats_percentiles!r}"
+            )
         object.__setattr__(self, "stats_percentiles", (float(p[0]), float(p[1])))
 
     @property
@@ -145,7 +167,9 @@ class DatasetConfig:
             raise DatasetError(f"dataset config: expected a mapping, got {type(d).__name__}")
         unknown = set(d) - set(cls.__dataclass_fields__)
         if unknown:
-            raise DatasetError(f"dataset config: unknown keys {sorted(unknown)} (allowed: {sorted(cls.__dataclass_fields__)})")
+            raise DatasetError(
+                f"dataset config: unknown keys {sorted(unknown)} (allowed: {sorted(cls.__dataclass_fields__)})"
+            )
         d = dict(d)
         if "stats_percentiles" in d:
             d["stats_percentiles"] = tuple(d["stats_percentiles"])
@@ -190,8 +214,10 @@ def load_dataset_profile(spec) -> DatasetProfile:
             if s in costmod.BUILTIN_PROFILES:
                 imu = costmod.load_profile(s)
                 return DatasetProfile(s, imu, TopicConfig(), DatasetConfig())
-            raise DatasetError(f"profile {s!r}: no such file, and not a profile name "
-                               f"(known: {sorted(costmod.BUILTIN_PROFILES)}; or give a .yaml path)")
+            raise DatasetError(
+                f"profile {s!r}: no such file, and not a profile name "
+                f"(known: {sorted(costmod.BUILTIN_PROFILES)}; or give a .yaml path)"
+            )
     if not path.is_file():
         raise DatasetError(f"profile {s!r}: no such file")
     try:
@@ -232,7 +258,9 @@ def order_stream(stamps, what: str, tolerance_s: float) -> StreamOrder:
         raise DatasetError(f"{what}: no messages")
     bad = ~np.isfinite(t)
     if bad.any():
-        raise DatasetError(f"{what}: {int(bad.sum())} non-finite stamps (first at message {int(np.flatnonzero(bad)[0])})")
+        raise DatasetError(
+            f"{what}: {int(bad.sum())} non-finite stamps (first at message {int(np.flatnonzero(bad)[0])})"
+        )
     if np.all(t == 0):
         raise DatasetError(f"{what}: every header stamp is zero (the publisher did not stamp its messages)")
     running = np.maximum.accumulate(t)
@@ -242,7 +270,8 @@ def order_stream(stamps, what: str, tolerance_s: float) -> StreamOrder:
         raise DatasetError(
             f"{what}: time goes backwards at message {i}: stamp {t[i]:.6f} s after {running[i]:.6f} s "
             f"({back[i]:.3f} s back, more than the {tolerance_s} s reorder tolerance); split the bag "
-            "there (rosbag filter) or re-stamp it")
+            "there (rosbag filter) or re-stamp it"
+        )
     n_reordered = int(np.count_nonzero(back > 0))
     order = np.argsort(t, kind="stable")
     ts = t[order]
@@ -266,7 +295,9 @@ class FrameTree:
             q = np.asarray(tf.rotation, np.float64)
             n = np.linalg.norm(q)
             if not np.all(np.isfinite(q)) or n < 1e-9 or not np.all(np.isfinite(tf.translation)):
-                raise DatasetError(f"{where}: transform {tf.parent} -> {tf.child} is not finite / has a zero quaternion")
+                raise DatasetError(
+                    f"{where}: transform {tf.parent} -> {tf.child} is not finite / has a zero quaternion"
+                )
             if tf.child in self.parent:
                 continue  # latched tf_static may be recorded more than once: first wins
             self.parent[tf.child] = (tf.parent, _quat_to_matrix(q / n), np.asarray(tf.translation, np.float64))
@@ -291,16 +322,25 @@ class FrameTree:
         rt, Rt, tt = self._to_root(target)
         if rs != rt:
             have = ", ".join(f"{p} -> {c}" for c, (p, _, _) in sorted(self.parent.items())) or "none"
-            raise DatasetError(f"{self.where}: missing tf: no transform between {target!r} and {source!r} "
-                               f"(static transforms: {have})")
+            raise DatasetError(
+                f"{self.where}: missing tf: no transform between {target!r} and {source!r} (static transforms: {have})"
+            )
         return Rt.T @ Rs, Rt.T @ (ts - tt)
 
 
 class Trajectory:
     """Odometry as a continuous pose: linear position, slerp rotation, speed; travel along it."""
 
-    def __init__(self, stamps, position, orientation, linear_velocity, min_speed: float = 0.1,
-                 max_gap_s: float = 0.5, what: str = "odometry"):
+    def __init__(
+        self,
+        stamps,
+        position,
+        orientation,
+        linear_velocity,
+        min_speed: float = 0.1,
+        max_gap_s: float = 0.5,
+        what: str = "odometry",
+    ):
         from scipy.spatial.transform import Rotation, Slerp
 
         t = np.asarray(stamps, np.float64)
@@ -454,11 +494,23 @@ def log_imu_rate(where: str, topic: str, native_hz: float, used_hz: float) -> No
     """Say at which rate a bag's IMU is read, and when it is resampled (docs/dataset.md: low-pass
     then linear interpolation at the stamps, so stamp jitter low-passes the vibration too)."""
     if native_hz > 1.1 * used_hz:  # hdif.cost.imu_windows low-passes before it downsamples
-        logger.info("%s: IMU %r at %.1f Hz resampled to the profile's %.1f Hz (low-pass at %.1f Hz, then linear "
-                 "interpolation at the stamps)", where, topic, native_hz, used_hz, 0.45 * used_hz)
+        logger.info(
+            "%s: IMU %r at %.1f Hz resampled to the profile's %.1f Hz (low-pass at %.1f Hz, then linear "
+            "interpolation at the stamps)",
+            where,
+            topic,
+            native_hz,
+            used_hz,
+            0.45 * used_hz,
+        )
     elif abs(native_hz - used_hz) > 1e-3 * used_hz:
-        logger.info("%s: IMU %r at %.1f Hz resampled to the profile's %.1f Hz (linear interpolation at the stamps)",
-                 where, topic, native_hz, used_hz)
+        logger.info(
+            "%s: IMU %r at %.1f Hz resampled to the profile's %.1f Hz (linear interpolation at the stamps)",
+            where,
+            topic,
+            native_hz,
+            used_hz,
+        )
     else:
         logger.info("%s: IMU %r at %.1f Hz, read at its own rate", where, topic, native_hz)
 
@@ -470,10 +522,21 @@ def plan_bag(index: int, motion, summary, profile: DatasetProfile, cfg: DatasetC
     report = {}
     o = order_stream(motion.odom_stamps, f"{where}: topic {topics.odom!r}", cfg.reorder_tolerance_s)
     i = order_stream(motion.imu_stamps, f"{where}: topic {topics.imu!r}", cfg.reorder_tolerance_s)
-    report.update(odom_reordered=o.n_reordered, odom_duplicates=o.n_duplicates,
-                  imu_reordered=i.n_reordered, imu_duplicates=i.n_duplicates)
-    traj = Trajectory(motion.odom_stamps[o.index], motion.odom_position[o.index], motion.odom_orientation[o.index],
-                      motion.odom_linear_velocity[o.index], cfg.min_speed, cfg.max_odom_gap_s, f"{where}: {topics.odom!r}")
+    report.update(
+        odom_reordered=o.n_reordered,
+        odom_duplicates=o.n_duplicates,
+        imu_reordered=i.n_reordered,
+        imu_duplicates=i.n_duplicates,
+    )
+    traj = Trajectory(
+        motion.odom_stamps[o.index],
+        motion.odom_position[o.index],
+        motion.odom_orientation[o.index],
+        motion.odom_linear_velocity[o.index],
+        cfg.min_speed,
+        cfg.max_odom_gap_s,
+        f"{where}: {topics.odom!r}",
+    )
     report["odom_nonfinite"] = traj.n_nonfinite
     tree = FrameTree(list(motion.static_transforms) + list(motion.tf_transforms), where)
     base = motion.base_frame
@@ -488,26 +551,47 @@ def plan_bag(index: int, motion, summary, profile: DatasetProfile, cfg: DatasetC
     az = acc @ R_bi[2]  # vertical in the base frame
     times = sample_by_travel(traj, cfg.every_m)
     try:
-        wc = costmod.imu_window_costs(motion.imu_stamps[i.index], az, times, profile.imu, stats=None) if times.size else None
+        wc = (
+            costmod.imu_window_costs(motion.imu_stamps[i.index], az, times, profile.imu, stats=None)
+            if times.size
+            else None
+        )
     except ValueError as e:
         raise DatasetError(f"{where}: IMU {topics.imu!r}: {e}") from e
     valid = wc.valid if wc is not None else np.zeros(0, bool)
     native = imu_native_rate(motion.imu_stamps[i.index])
-    report.update(candidates=int(times.size), imu_window_invalid=int((~valid).sum()),
-                  imu_rate_hz=float(wc.rate_hz) if wc is not None else None,
-                  imu_native_rate_hz=native, travel_m=traj.length)
+    report.update(
+        candidates=int(times.size),
+        imu_window_invalid=int((~valid).sum()),
+        imu_rate_hz=float(wc.rate_hz) if wc is not None else None,
+        imu_native_rate_hz=native,
+        travel_m=traj.length,
+    )
     if wc is not None and native is not None:
         log_imu_rate(where, topics.imu, native, float(wc.rate_hz))
     times = times[valid]
     bp = wc.bandpower[valid] if wc is not None else np.zeros(0)
     R, p = traj.pose(times) if times.size else (np.zeros((0, 3, 3)), np.zeros((0, 3)))
     return BagPlan(
-        index=index, path=motion.bag, identity=summary.identity(), duration_s=summary.duration,
-        n_clouds=motion.n_clouds, trajectory=traj,
-        R_base_cloud=R_bc, t_base_cloud=t_bc, cloud_frame=motion.cloud_frame,
-        odom_frame=motion.odom_frame, base_frame=base,
-        time=times, position=p, yaw=np.arctan2(R[:, 1, 0], R[:, 0, 0]), speed=traj.speed_at(times),
-        travel=traj.travel_at(times), bandpower=bp, report=report)
+        index=index,
+        path=motion.bag,
+        identity=summary.identity(),
+        duration_s=summary.duration,
+        n_clouds=motion.n_clouds,
+        trajectory=traj,
+        R_base_cloud=R_bc,
+        t_base_cloud=t_bc,
+        cloud_frame=motion.cloud_frame,
+        odom_frame=motion.odom_frame,
+        base_frame=base,
+        time=times,
+        position=p,
+        yaw=np.arctan2(R[:, 1, 0], R[:, 0, 0]),
+        speed=traj.speed_at(times),
+        travel=traj.travel_at(times),
+        bandpower=bp,
+        report=report,
+    )
 
 
 def assign_split_units(plans: list, cfg: DatasetConfig) -> None:
@@ -530,7 +614,8 @@ def choose_val_units(unit_ids: np.ndarray, counts: np.ndarray, val_fraction: flo
     if len(unit_ids) < 2:
         raise DatasetError(
             f"cannot split by trajectory: all {total} samples are in one split unit; lower segment_m, "
-            "split by segment instead of bag, add bags, or use --val-fraction 0")
+            "split by segment instead of bag, add bags, or use --val-fraction 0"
+        )
     rng = np.random.default_rng([seed, 1])
     target = val_fraction * total
     val, n = set(), 0
@@ -540,12 +625,16 @@ def choose_val_units(unit_ids: np.ndarray, counts: np.ndarray, val_fraction: flo
         val.add(int(unit_ids[k]))
         n += int(counts[k])
     if len(val) == len(unit_ids):
-        raise DatasetError(f"cannot split by trajectory: val_fraction {val_fraction} takes every split unit "
-                           f"({len(unit_ids)} units); lower it or add data")
+        raise DatasetError(
+            f"cannot split by trajectory: val_fraction {val_fraction} takes every split unit "
+            f"({len(unit_ids)} units); lower it or add data"
+        )
     return val
 
 
-def guard_mask(position: np.ndarray, time: np.ndarray, is_val: np.ndarray, guard_m: float, guard_s: float) -> np.ndarray:
+def guard_mask(
+    position: np.ndarray, time: np.ndarray, is_val: np.ndarray, guard_m: float, guard_s: float
+) -> np.ndarray:
     """True for train samples within guard_m (xy) or guard_s of any val sample (to drop)."""
     from scipy.spatial import cKDTree
 
@@ -565,14 +654,18 @@ def guard_mask(position: np.ndarray, time: np.ndarray, is_val: np.ndarray, guard
     return drop
 
 
-def balance_indices(cost: np.ndarray, threshold: float, ratio: float, rng: np.random.Generator, what: str = "") -> np.ndarray:
+def balance_indices(
+    cost: np.ndarray, threshold: float, ratio: float, rng: np.random.Generator, what: str = ""
+) -> np.ndarray:
     """Sorted indices that enforce high:low = ratio by subsampling the over-represented side."""
     cost = np.asarray(cost, np.float64)
     high = np.flatnonzero(cost > threshold)
     low = np.flatnonzero(cost <= threshold)
     if high.size == 0 or low.size == 0:
-        raise DatasetError(f"cannot balance {what}: {high.size} high-cost and {low.size} low-cost samples "
-                           f"(threshold {threshold:.4g}); set another high_cost_threshold or --balance 0")
+        raise DatasetError(
+            f"cannot balance {what}: {high.size} high-cost and {low.size} low-cost samples "
+            f"(threshold {threshold:.4g}); set another high_cost_threshold or --balance 0"
+        )
     if high.size > ratio * low.size:
         high = rng.choice(high, size=max(1, int(round(ratio * low.size))), replace=False)
     else:
@@ -594,8 +687,10 @@ def make_plan(plans: list, profile: DatasetProfile, cfg: DatasetConfig) -> Plan:
     assign_split_units(plans, cfg)
     units = np.concatenate([bp.unit for bp in plans]) if plans else np.zeros(0, np.int64)
     if units.size == 0:
-        raise DatasetError("no samples: the bags hold no stretch of travel with IMU coverage "
-                           f"(every_m={cfg.every_m}, IMU window {profile.imu.window_s} s)")
+        raise DatasetError(
+            "no samples: the bags hold no stretch of travel with IMU coverage "
+            f"(every_m={cfg.every_m}, IMU window {profile.imu.window_s} s)"
+        )
     ids, counts = np.unique(units, return_counts=True)
     val_units = choose_val_units(ids, counts, cfg.val_fraction, cfg.seed)
     guard_s = profile.imu.window_s
@@ -622,21 +717,32 @@ def make_plan(plans: list, profile: DatasetProfile, cfg: DatasetConfig) -> Plan:
         bp.cost = stats.normalise(bp.bandpower)
     train_cost = stats.normalise(train_bp)
     threshold = None
-    summary = {"candidates": int(units.size), "guard_dropped": n_guard, "val_units": len(val_units),
-               "units": int(len(ids))}
+    summary = {
+        "candidates": int(units.size),
+        "guard_dropped": n_guard,
+        "val_units": len(val_units),
+        "units": int(len(ids)),
+    }
     for split in ("train", "val"):
         sel = [(bp, np.flatnonzero((bp.split == split) & bp.keep)) for bp in plans]
         summary[f"{split}_before_balance"] = int(sum(len(s) for _, s in sel))
     if cfg.balancing:
-        threshold = float(np.median(train_cost)) if cfg.high_cost_threshold == "median" else float(cfg.high_cost_threshold)
+        threshold = (
+            float(np.median(train_cost)) if cfg.high_cost_threshold == "median" else float(cfg.high_cost_threshold)
+        )
         for k, split in enumerate(("train", "val")):
             sel = [(bp, np.flatnonzero((bp.split == split) & bp.keep)) for bp in plans]
             n = sum(len(s) for _, s in sel)
             if n == 0:
                 continue
             flat_cost = np.concatenate([bp.cost[s] for bp, s in sel])
-            chosen = balance_indices(flat_cost, threshold, float(cfg.balance_ratio),
-                                     np.random.default_rng([cfg.seed, 2, k]), f"the {split} split")
+            chosen = balance_indices(
+                flat_cost,
+                threshold,
+                float(cfg.balance_ratio),
+                np.random.default_rng([cfg.seed, 2, k]),
+                f"the {split} split",
+            )
             mask = np.zeros(n, bool)
             mask[chosen] = True
             start = 0
@@ -654,9 +760,19 @@ def make_plan(plans: list, profile: DatasetProfile, cfg: DatasetConfig) -> Plan:
 def plan_digest(plan: Plan, profile: DatasetProfile, cfg: DatasetConfig) -> str:
     """What a resume must match: inputs, settings and every planned sample."""
     h = hashlib.sha256()
-    h.update(json.dumps({"profile": profile.imu.to_dict(), "topics": profile.topics.to_dict(),
-                         "config": cfg.to_dict(), "bags": [bp.identity for bp in plan.bags],
-                         "stats": plan.stats.to_dict(), "threshold": plan.threshold}, sort_keys=True).encode())
+    h.update(
+        json.dumps(
+            {
+                "profile": profile.imu.to_dict(),
+                "topics": profile.topics.to_dict(),
+                "config": cfg.to_dict(),
+                "bags": [bp.identity for bp in plan.bags],
+                "stats": plan.stats.to_dict(),
+                "threshold": plan.threshold,
+            },
+            sort_keys=True,
+        ).encode()
+    )
     for bp in plan.bags:
         for a in (bp.time, bp.keep, bp.unit):
             h.update(np.ascontiguousarray(a).tobytes())
@@ -697,7 +813,9 @@ def make_chunks(bp: BagPlan, cfg: DatasetConfig) -> list:
         t_close = float(traj.last_time_at_travel(bp.travel[sel[-1]] + cfg.future_m)[0])
         t_close = max(t_close, float(bp.time[sel[-1]]))
         xy = bp.position[sel, :2]
-        bbox = np.array([xy[:, 0].min() - radius, xy[:, 0].max() + radius, xy[:, 1].min() - radius, xy[:, 1].max() + radius])
+        bbox = np.array(
+            [xy[:, 0].min() - radius, xy[:, 0].max() + radius, xy[:, 1].min() - radius, xy[:, 1].max() + radius]
+        )
         chunks.append(_Chunk(sel, t_open, t_close, bbox))
         start = end
     return chunks
@@ -711,8 +829,18 @@ def crop_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, progress=None):
 
     chunks = make_chunks(bp, cfg)
     where = f"bag {bp.path!r}"
-    rep = {"clouds": 0, "clouds_empty": 0, "clouds_without_odometry": 0, "clouds_late": 0, "clouds_reordered": 0,
-           "points": 0, "points_nonfinite": 0, "points_too_high": 0, "chunks": len(chunks), "peak_map_mib": 0.0}
+    rep = {
+        "clouds": 0,
+        "clouds_empty": 0,
+        "clouds_without_odometry": 0,
+        "clouds_late": 0,
+        "clouds_reordered": 0,
+        "points": 0,
+        "points_nonfinite": 0,
+        "points_too_high": 0,
+        "chunks": len(chunks),
+        "peak_map_mib": 0.0,
+    }
     radius = 0.5 * cfg.patch_size_m * math.sqrt(2.0) + 2 * cfg.resolution
     cfg_batch_points = 100_000
     lo = 0  # first chunk not yet closed
@@ -742,8 +870,9 @@ def crop_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, progress=None):
             patches[:, 7] = 1.0
         else:
             poses = np.stack([bp.position[ch.idx, 0], bp.position[ch.idx, 1], bp.yaw[ch.idx]], axis=1)
-            patches = extract_patches_from_aggregated(ch.amap, poses, cfg.patch_size_m, cfg.patch_pixels,
-                                                      height_reference=bp.position[ch.idx, 2])
+            patches = extract_patches_from_aggregated(
+                ch.amap, poses, cfg.patch_size_m, cfg.patch_pixels, height_reference=bp.position[ch.idx, 2]
+            )
         ch.amap = None
         return ch.idx, patches
 
@@ -754,9 +883,11 @@ def crop_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, progress=None):
         tc = float(cloud.stamp)
         if tc < latest:
             if latest - tc > cfg.reorder_tolerance_s:
-                raise DatasetError(f"{where}: point clouds: time goes backwards at cloud {rep['clouds'] - 1}: stamp "
-                                   f"{tc:.6f} s after {latest:.6f} s ({latest - tc:.3f} s back, more than the "
-                                   f"{cfg.reorder_tolerance_s} s reorder tolerance); split the bag there or re-stamp it")
+                raise DatasetError(
+                    f"{where}: point clouds: time goes backwards at cloud {rep['clouds'] - 1}: stamp "
+                    f"{tc:.6f} s after {latest:.6f} s ({latest - tc:.3f} s back, more than the "
+                    f"{cfg.reorder_tolerance_s} s reorder tolerance); split the bag there or re-stamp it"
+                )
             rep["clouds_reordered"] += 1
         latest = max(latest, tc)
         # Close the chunks whose window ended (a reordered cloud may still come within the tolerance).
@@ -766,8 +897,10 @@ def crop_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, progress=None):
         if lo >= len(chunks):
             continue  # keep reading: the progress bar and the time check cover the whole bag
         if cloud.frame_id != bp.cloud_frame:
-            raise DatasetError(f"{where}: cloud {rep['clouds'] - 1} is in frame {cloud.frame_id!r}, earlier clouds in "
-                               f"{bp.cloud_frame!r}; one sensor frame per points topic is supported")
+            raise DatasetError(
+                f"{where}: cloud {rep['clouds'] - 1} is in frame {cloud.frame_id!r}, earlier clouds in "
+                f"{bp.cloud_frame!r}; one sensor frame per points topic is supported"
+            )
         n = len(cloud.xyz)
         if n == 0:
             rep["clouds_empty"] += 1
@@ -875,14 +1008,23 @@ def _prepare_out(out: Path, digest: str, overwrite: bool) -> dict:
                 f.unlink()
         prog = None
     elif prog is None and ((out / shards.MANIFEST).exists() or any(out.glob("*.safetensors"))):
-        raise DatasetError(f"{out}: holds shards but no {PROGRESS} (not written by hdif dataset, or by an older "
-                           "version); use another --out or --overwrite")
+        raise DatasetError(
+            f"{out}: holds shards but no {PROGRESS} (not written by hdif dataset, or by an older "
+            "version); use another --out or --overwrite"
+        )
     elif prog is not None and prog["digest"] != digest:
-        raise DatasetError(f"{out}: holds a dataset built from other bags or settings (plan digest differs); "
-                           "use another --out, the same arguments as before, or --overwrite")
+        raise DatasetError(
+            f"{out}: holds a dataset built from other bags or settings (plan digest differs); "
+            "use another --out, the same arguments as before, or --overwrite"
+        )
     if prog is None:
-        prog = {"format": PROGRESS_FORMAT, "version": PROGRESS_VERSION, "digest": digest, "bags_done": [],
-                "complete": False}
+        prog = {
+            "format": PROGRESS_FORMAT,
+            "version": PROGRESS_VERSION,
+            "digest": digest,
+            "bags_done": [],
+            "complete": False,
+        }
     return prog
 
 
@@ -893,8 +1035,7 @@ def _write_progress(out: Path, prog: dict) -> None:
 
 
 def _bag_counts(bp: BagPlan, written: dict) -> dict:
-    return {"index": bp.index, "path": bp.path, "duration_s": bp.duration_s, "written": written,
-            "report": bp.report}
+    return {"index": bp.index, "path": bp.path, "duration_s": bp.duration_s, "written": written, "report": bp.report}
 
 
 def crop_bag_batches(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, threshold, emit, progress=None) -> dict:
@@ -911,11 +1052,20 @@ def crop_bag_batches(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, threshol
                 continue
             sel = idx[m]
             pose = np.stack([bp.position[sel, 0], bp.position[sel, 1], bp.position[sel, 2], bp.yaw[sel]], axis=1)
-            emit(split, dict(patches=patches[m], cost=bp.cost[sel].astype(np.float32),
-                             speed=bp.speed[sel].astype(np.float32), trajectory=bp.unit[sel].astype(np.int64),
-                             bag=np.full(sel.size, bp.index, np.int32), time=bp.time[sel].astype(np.float64),
-                             pose=pose.astype(np.float64), bandpower=bp.bandpower[sel].astype(np.float32),
-                             unknown_fraction=unknown[m].astype(np.float32)))
+            emit(
+                split,
+                dict(
+                    patches=patches[m],
+                    cost=bp.cost[sel].astype(np.float32),
+                    speed=bp.speed[sel].astype(np.float32),
+                    trajectory=bp.unit[sel].astype(np.int64),
+                    bag=np.full(sel.size, bp.index, np.int32),
+                    time=bp.time[sel].astype(np.float64),
+                    pose=pose.astype(np.float64),
+                    bandpower=bp.bandpower[sel].astype(np.float32),
+                    unknown_fraction=unknown[m].astype(np.float32),
+                ),
+            )
             written[split] += int(sel.size)
             if threshold is not None:
                 written[f"{split}_high"] += int((bp.cost[sel] > threshold).sum())
@@ -984,8 +1134,9 @@ def _pool(jobs: int):
     import hdif
 
     # spawn, not fork: the parent may hold torch/BLAS thread pools that a forked child would inherit broken.
-    return ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init,
-                               initargs=(list(hdif.__path__),))
+    return ProcessPoolExecutor(
+        jobs, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init, initargs=(list(hdif.__path__),)
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -993,8 +1144,16 @@ def _pool(jobs: int):
 # ---------------------------------------------------------------------------------------------
 
 
-def build_dataset(bags: list, profile: DatasetProfile, out, cfg: DatasetConfig | None = None,
-                  overwrite: bool = False, show_progress: bool = True, log=print, jobs: int = 1) -> dict:
+def build_dataset(
+    bags: list,
+    profile: DatasetProfile,
+    out,
+    cfg: DatasetConfig | None = None,
+    overwrite: bool = False,
+    show_progress: bool = True,
+    log=print,
+    jobs: int = 1,
+) -> dict:
     """Build (or resume) a shard data set from bags; returns the final manifest. ``jobs`` > 1 plans
     and crops that many bags at once in worker processes (same output as ``jobs=1``)."""
     cfg = cfg or profile.dataset
@@ -1045,8 +1204,10 @@ def _build(paths, profile, out, cfg, overwrite, show_progress, log, pool, jobs, 
     n_shards_done = prog["bags_done"][-1]["shards_after"] if prog["bags_done"] else 0
     removed = _truncate_output(out, n_shards_done)
     if done or removed:
-        log(f"hdif dataset: resuming in {out}: {len(done)} of {len(plans)} bag(s) done"
-            + (f", removed {removed} shard(s) of an unfinished bag" if removed else ""))
+        log(
+            f"hdif dataset: resuming in {out}: {len(done)} of {len(plans)} bag(s) done"
+            + (f", removed {removed} shard(s) of an unfinished bag" if removed else "")
+        )
     metadata = {
         "builder": "hdif dataset",
         "cost_statistics": plan.stats.to_dict(),
@@ -1060,9 +1221,14 @@ def _build(paths, profile, out, cfg, overwrite, show_progress, log, pool, jobs, 
         "plan_digest": digest,
         "splits_by": f"{cfg.split_by} (segment_m={cfg.segment_m}); guard {cfg.guard_m} m / {profile.imu.window_s} s",
         "speed_units": "m/s",
-        "extra_arrays": {"trajectory": "split unit id", "bag": "index into metadata.bags", "time": "s",
-                         "pose": "x, y, z, yaw of base in odom", "bandpower": "IMU bandpower",
-                         "unknown_fraction": "fraction of unknown patch pixels"},
+        "extra_arrays": {
+            "trajectory": "split unit id",
+            "bag": "index into metadata.bags",
+            "time": "s",
+            "pose": "x, y, z, yaw of base in odom",
+            "bandpower": "IMU bandpower",
+            "unknown_fraction": "fraction of unknown patch pixels",
+        },
         "version": _version(),
     }
     writer = shards.ShardWriter(out, cfg.shard_size, metadata)
@@ -1083,7 +1249,9 @@ def _build(paths, profile, out, cfg, overwrite, show_progress, log, pool, jobs, 
 
         for i in range(jobs):  # at most `jobs` bags in flight, so the spool holds a few bags at most
             submit(i)
-    bags_bar = tqdm(total=len(todo), desc=f"crop ({jobs} jobs)", unit="bag") if pool is not None and show_progress else None
+    bags_bar = (
+        tqdm(total=len(todo), desc=f"crop ({jobs} jobs)", unit="bag") if pool is not None and show_progress else None
+    )
     try:
         for i, bp in enumerate(todo):
             bar = None
@@ -1091,8 +1259,9 @@ def _build(paths, profile, out, cfg, overwrite, show_progress, log, pool, jobs, 
                 bar = tqdm(total=bp.n_clouds, desc=f"crop {Path(bp.path).name}", unit="cloud", leave=False)
             try:
                 if pool is None:
-                    written = write_bag(bp, bagio.iter_clouds(bp.path, profile.topics), cfg, writer, plan.threshold,
-                                        bar)
+                    written = write_bag(
+                        bp, bagio.iter_clouds(bp.path, profile.topics), cfg, writer, plan.threshold, bar
+                    )
                 else:
                     files, written, bp.report = futures.pop(i).result()
                     submit(i + jobs)
@@ -1120,34 +1289,46 @@ def _build(paths, profile, out, cfg, overwrite, show_progress, log, pool, jobs, 
             shutil.rmtree(spool, ignore_errors=True)
     elapsed_crop = time.perf_counter() - t_crop
     writer.manifest["metadata"]["bags"] = [
-        {k: b[k] for k in ("index", "path", "duration_s", "written", "report")} for b in prog["bags_done"]]
+        {k: b[k] for k in ("index", "path", "duration_s", "written", "report")} for b in prog["bags_done"]
+    ]
     final = {"train": 0, "val": 0, "train_high": 0, "val_high": 0, "unknown_dropped": 0}
     for b in prog["bags_done"]:
         for k in final:
             final[k] += b["written"][k]
     if plan.threshold is not None:
-        final["achieved_ratio"] = {s: (final[f"{s}_high"] / (final[s] - final[f"{s}_high"])
-                                       if final[s] - final[f"{s}_high"] > 0 else None) for s in ("train", "val")}
+        final["achieved_ratio"] = {
+            s: (final[f"{s}_high"] / (final[s] - final[f"{s}_high"]) if final[s] - final[f"{s}_high"] > 0 else None)
+            for s in ("train", "val")
+        }
     writer.manifest["metadata"]["written"] = final
     planned = plan.summary["train_planned"] + plan.summary["val_planned"]
     if final["train"] == 0:
         raise DatasetError(
             f"no train samples written to {out}: {final['unknown_dropped']} of {planned} planned patches were more than "
             f"{cfg.max_unknown_fraction:.0%} unknown (clouds too sparse for {cfg.resolution} m cells, no clouds "
-            "near the path, or a wrong sensor extrinsic?); the manifest is left incomplete")
+            "near the path, or a wrong sensor extrinsic?); the manifest is left incomplete"
+        )
     if final["unknown_dropped"] > 0.25 * planned:
-        log(f"hdif dataset: warning: {final['unknown_dropped']} of {planned} planned patches were dropped as more than "
-            f"{cfg.max_unknown_fraction:.0%} unknown; check the clouds' coverage near the path (metadata.bags[].report)")
+        log(
+            f"hdif dataset: warning: {final['unknown_dropped']} of {planned} planned patches were dropped as more than "
+            f"{cfg.max_unknown_fraction:.0%} unknown; check the clouds' coverage near the path (metadata.bags[].report)"
+        )
     manifest = writer.close()
     prog["complete"] = True
     _write_progress(out, prog)
     total = time.perf_counter() - t_start
-    rate = {"plan_s": t_plan, "crop_s": elapsed_crop, "total_s": total,
-            "samples_per_s": n_new / elapsed_crop if elapsed_crop > 0 else None,
-            "bag_seconds_per_s": bag_seconds / total if total > 0 else None}
-    log(f"hdif dataset: wrote {final['train']} train / {final['val']} val samples to {out} "
+    rate = {
+        "plan_s": t_plan,
+        "crop_s": elapsed_crop,
+        "total_s": total,
+        "samples_per_s": n_new / elapsed_crop if elapsed_crop > 0 else None,
+        "bag_seconds_per_s": bag_seconds / total if total > 0 else None,
+    }
+    log(
+        f"hdif dataset: wrote {final['train']} train / {final['val']} val samples to {out} "
         f"({manifest['counts']}); {n_new} new in {total:.1f} s ({rate['samples_per_s'] or 0:.1f} samples/s cropping, "
-        f"{rate['bag_seconds_per_s'] or 0:.2f} bag-s/s overall)")
+        f"{rate['bag_seconds_per_s'] or 0:.2f} bag-s/s overall)"
+    )
     manifest["_timing"] = rate  # for callers (benchmarks); not written to disk
     return manifest
 
@@ -1184,32 +1365,52 @@ def build_parser() -> argparse.ArgumentParser:
             "with odometry into aggregated maps, sample the driven trajectory every N cm, and at each sample "
             "cut the rotated 2 x 2 m patch under the robot (64 x 64 x 8) with the IMU cost of the 1 s window "
             "ending there and the speed. Splits by trajectory (no leakage), balances high:low cost, writes "
-            "shards + manifest atomically, resumes an interrupted run (same arguments) at the next bag."),
+            "shards + manifest atomically, resumes an interrupted run (same arguments) at the next bag."
+        ),
         epilog=(
             "Topics, IMU-cost settings and defaults for every option come from the profile "
             "(config/profiles/NAME.yaml: imu_cost:, topics:, dataset:); options given here override it. "
             "Without statistics in the profile, cost statistics are fitted on the train split and stored in "
             "the manifest. Example: hdif dataset drive1.bag drive2.bag --profile sim_atv --out data/sim "
-            "(interrupted? run the same command again). See docs/dataset.md."),
+            "(interrupted? run the same command again). See docs/dataset.md."
+        ),
     )
     p.add_argument("bags", nargs="+", metavar="BAG", help="ROS 1 bag files (one drive each, or pieces of one)")
     p.add_argument("--profile", required=True, help="profile name (config/profiles/NAME.yaml) or a YAML path")
     p.add_argument("--out", required=True, help="output directory (shards, manifest.json, progress.json)")
     p.add_argument("--every-cm", type=float, default=None, help="travel between samples in cm (profile default: 20)")
-    p.add_argument("--val-fraction", type=float, default=None, help="fraction of samples for validation (profile default: 0.2)")
-    p.add_argument("--split-by", choices=SPLIT_UNITS, default=None,
-                   help="split unit: contiguous segments of --segment-m travel (default), or whole bags")
+    p.add_argument(
+        "--val-fraction", type=float, default=None, help="fraction of samples for validation (profile default: 0.2)"
+    )
+    p.add_argument(
+        "--split-by",
+        choices=SPLIT_UNITS,
+        default=None,
+        help="split unit: contiguous segments of --segment-m travel (default), or whole bags",
+    )
     p.add_argument("--segment-m", type=float, default=None, help="length of a split segment in metres (default 50)")
-    p.add_argument("--balance", type=float, default=None,
-                   help="high:low cost ratio enforced by subsampling (paper: 2.0); 0 keeps the natural distribution")
-    p.add_argument("--threshold", default=None,
-                   help="high/low cost threshold: 'median' of the train split (default) or a cost in [0, 1]")
+    p.add_argument(
+        "--balance",
+        type=float,
+        default=None,
+        help="high:low cost ratio enforced by subsampling (paper: 2.0); 0 keeps the natural distribution",
+    )
+    p.add_argument(
+        "--threshold",
+        default=None,
+        help="high/low cost threshold: 'median' of the train split (default) or a cost in [0, 1]",
+    )
     p.add_argument("--seed", type=int, default=None, help="seed of the split and the balancing subsample (default 0)")
     p.add_argument("--shard-size", type=int, default=None, help="samples per shard (default 1024)")
     p.add_argument("--overwrite", action="store_true", help="delete an existing dataset in --out and start over")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
-    p.add_argument("--jobs", type=int, default=1, metavar="N",
-                   help="plan and crop N bags at once in worker processes (default 1); the output is the same")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        metavar="N",
+        help="plan and crop N bags at once in worker processes (default 1); the output is the same",
+    )
     return p
 
 
@@ -1251,8 +1452,16 @@ def main(argv=None) -> int:
     try:
         profile = load_dataset_profile(args.profile)
         cfg = config_from_args(profile.dataset, args)
-        build_dataset(args.bags, profile, args.out, cfg, overwrite=args.overwrite, show_progress=not args.quiet,
-                      log=lambda m: print(m, file=sys.stderr), jobs=args.jobs)
+        build_dataset(
+            args.bags,
+            profile,
+            args.out,
+            cfg,
+            overwrite=args.overwrite,
+            show_progress=not args.quiet,
+            log=lambda m: print(m, file=sys.stderr),
+            jobs=args.jobs,
+        )
     except (DatasetError, BagError, ShardError) as e:
         print(f"hdif dataset: error: {e}", file=sys.stderr)
         return 1

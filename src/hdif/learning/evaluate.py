@@ -62,8 +62,16 @@ PAPER_NAMES = {
     "sigma-z-v": "σ_z + v (linear)",
     "sigma-z-rgb-v": "σ_z + RGB + v (linear)",
 }
-ROW_ORDER = ("random", "sigma-z-v", "sigma-z-rgb-v", "patch", "patch-vel", "patch-fourier-vel", "dense-fourier-vel",
-             "rgb-fourier-vel")
+ROW_ORDER = (
+    "random",
+    "sigma-z-v",
+    "sigma-z-rgb-v",
+    "patch",
+    "patch-vel",
+    "patch-fourier-vel",
+    "dense-fourier-vel",
+    "rgb-fourier-vel",
+)
 NETWORKS = ("patch", "patch-vel", "patch-fourier-vel")
 BASELINES = ("sigma-z-v", "sigma-z-rgb-v")
 SPEED_BINS = (0.0, 2.0, 4.0, 6.0, 8.0, math.inf)
@@ -129,7 +137,7 @@ class _Preloaded(shards.PatchDataset):
     """Selected samples of a split held in memory once, so many checkpoints read the disk once."""
 
     def __init__(self, ds: shards.PatchDataset, indices: np.ndarray, chunk: int = 2048):
-        parts = [ds.get_batch(indices[i:i + chunk]) for i in range(0, len(indices), chunk)]
+        parts = [ds.get_batch(indices[i : i + chunk]) for i in range(0, len(indices), chunk)]
         self.patches = torch.cat([p[0] for p in parts])
         self.speed = torch.cat([p[1] for p in parts]).float()
         self.cost = torch.cat([p[2] for p in parts]).float()
@@ -159,7 +167,11 @@ def load_splits(data, train_samples: int = 0, seed: int = 0, verify: bool = True
         val = shards.ShardDataset(data, "val", verify=verify)
     except shards.ShardError as e:
         raise EvalError(f"data set {data}: {e}") from e
-    return _Preloaded(train, subset_indices(len(train), train_samples, seed)), _Preloaded(val, np.arange(len(val))), train
+    return (
+        _Preloaded(train, subset_indices(len(train), train_samples, seed)),
+        _Preloaded(val, np.arange(len(val))),
+        train,
+    )
 
 
 @torch.no_grad()
@@ -181,14 +193,27 @@ def evaluate_checkpoint(path, train: shards.PatchDataset, val: shards.PatchDatas
     cfg = meta["model"]
     shape = tuple(train.patches.shape[-2:]) if hasattr(train, "patches") else None
     if shape is not None and shape != (cfg["patch_pixels"], cfg["patch_pixels"]):
-        raise EvalError(f"checkpoint {path}: model expects {cfg['patch_pixels']}x{cfg['patch_pixels']} patches, "
-                        f"the data set has {shape[0]}x{shape[1]}")
+        raise EvalError(
+            f"checkpoint {path}: model expects {cfg['patch_pixels']}x{cfg['patch_pixels']} patches, "
+            f"the data set has {shape[0]}x{shape[1]}"
+        )
     seed, epochs = _training_info(meta)
     tp = _predict(model, train, batch_size)
     vp = _predict(model, val, batch_size)
     tc, vc = train.cost.numpy().astype(np.float64), val.cost.numpy().astype(np.float64)
-    return Result(str(path), variant_name(cfg), cfg["type"], cfg, seed, epochs,
-                  float(np.mean((tp - tc) ** 2)), float(np.mean((vp - vc) ** 2)), vp, vc, val.speed.numpy().copy())
+    return Result(
+        str(path),
+        variant_name(cfg),
+        cfg["type"],
+        cfg,
+        seed,
+        epochs,
+        float(np.mean((tp - tc) ** 2)),
+        float(np.mean((vp - vc) ** 2)),
+        vp,
+        vc,
+        val.speed.numpy().copy(),
+    )
 
 
 # ---- aggregation ---------------------------------------------------------------------------------
@@ -212,8 +237,14 @@ def aggregate(results: list[Result]) -> dict:
         seeds = sorted(r.seed for r in rs)
         if len(set(seeds)) != len(seeds):
             raise EvalError(f"variant {name}: seed given twice ({seeds}); pass each checkpoint once")
-        out[name] = {"n": len(rs), "seeds": seeds, "epochs": sorted({r.epochs for r in rs}), "type": rs[0].model_type,
-                     "train": mean_std(r.train_mse for r in rs), "val": mean_std(r.val_mse for r in rs)}
+        out[name] = {
+            "n": len(rs),
+            "seeds": seeds,
+            "epochs": sorted({r.epochs for r in rs}),
+            "type": rs[0].model_type,
+            "train": mean_std(r.train_mse for r in rs),
+            "val": mean_std(r.val_mse for r in rs),
+        }
     return out
 
 
@@ -232,21 +263,34 @@ def ordering_checks(agg: dict) -> list[tuple[str, bool | None, str]]:
     checks = []
     others = [k for k in v if k != "random"]
     if "random" in v and others:
-        checks.append(("random is worst", all(v["random"] > v[k] for k in others), fmt("random", max(others, key=v.get))))
+        checks.append(
+            ("random is worst", all(v["random"] > v[k] for k in others), fmt("random", max(others, key=v.get)))
+        )
     nets = [k for k in NETWORKS if k in v]
     base = [k for k in BASELINES if k in v]
     if nets and base:
-        checks.append(("baselines worse than every network", min(v[b] for b in base) > max(v[n] for n in nets),
-                       fmt(*base, *nets)))
+        checks.append(
+            ("baselines worse than every network", min(v[b] for b in base) > max(v[n] for n in nets), fmt(*base, *nets))
+        )
     if "patch" in v and "patch-vel" in v:
         checks.append(("velocity helps (patch-vel < patch)", v["patch-vel"] < v["patch"], fmt("patch", "patch-vel")))
     if "patch-vel" in v and "patch-fourier-vel" in v:
-        checks.append(("Fourier features help (patch-fourier-vel < patch-vel)", v["patch-fourier-vel"] < v["patch-vel"],
-                       fmt("patch-vel", "patch-fourier-vel")))
+        checks.append(
+            (
+                "Fourier features help (patch-fourier-vel < patch-vel)",
+                v["patch-fourier-vel"] < v["patch-vel"],
+                fmt("patch-vel", "patch-fourier-vel"),
+            )
+        )
     if "patch-fourier-vel" in v and len(nets) + len(base) > 1:
         rest = [k for k in nets + base if k != "patch-fourier-vel"]
-        checks.append(("patch-fourier-vel best of the paper's models", all(v["patch-fourier-vel"] < v[k] for k in rest),
-                       fmt("patch-fourier-vel", *rest)))
+        checks.append(
+            (
+                "patch-fourier-vel best of the paper's models",
+                all(v["patch-fourier-vel"] < v[k] for k in rest),
+                fmt("patch-fourier-vel", *rest),
+            )
+        )
     return checks
 
 
@@ -264,11 +308,15 @@ def speed_table(results: list[Result], variants: list[str]) -> str:
     """Val MSE x10^-2 per speed bin (mean over seeds of the per-seed bin MSE)."""
     labels = [f"{lo:g}–{hi:g}" if math.isfinite(hi) else f"≥ {lo:g}" for lo, hi in zip(SPEED_BINS[:-1], SPEED_BINS[1:])]
     any_r = next(r for r in results if r.variant in variants)
-    counts = [int(((any_r.val_speed >= lo) & (any_r.val_speed < hi)).sum()) for lo, hi in zip(SPEED_BINS[:-1], SPEED_BINS[1:])]
+    counts = [
+        int(((any_r.val_speed >= lo) & (any_r.val_speed < hi)).sum()) for lo, hi in zip(SPEED_BINS[:-1], SPEED_BINS[1:])
+    ]
     keep = [i for i, c in enumerate(counts) if c > 0]
-    lines = ["| model | " + " | ".join(f"{labels[i]} m/s" for i in keep) + " |",
-             "|---|" + "---|" * len(keep),
-             "| (val samples) | " + " | ".join(str(counts[i]) for i in keep) + " |"]
+    lines = [
+        "| model | " + " | ".join(f"{labels[i]} m/s" for i in keep) + " |",
+        "|---|" + "---|" * len(keep),
+        "| (val samples) | " + " | ".join(str(counts[i]) for i in keep) + " |",
+    ]
     for name in variants:
         rs = [r for r in results if r.variant == name]
         cells = []
@@ -294,44 +342,77 @@ def ablation_tables(agg: dict) -> list[tuple[str, str]]:
         lines = ["| setting | seeds | train ×10⁻² | val ×10⁻² | paper train | paper val |", "|---|---|---|---|---|---|"]
         for label, name in present:
             a = agg[name]
-            lines.append(f"| {label} | {a['n']} | {_pm(a['train'], a['n'])} | {_pm(a['val'], a['n'])} | "
-                         f"{_paper(name, 0)} | {_paper(name, 1)} |")
+            lines.append(
+                f"| {label} | {a['n']} | {_pm(a['train'], a['n'])} | {_pm(a['val'], a['n'])} | "
+                f"{_paper(name, 0)} | {_paper(name, 1)} |"
+            )
         tables.append((title, "\n".join(lines)))
 
-    table("Fourier scale σ (patch-fourier-vel, m = 16)",
-          [("σ = 1", "patch-fourier-vel[sigma=1]"), ("σ = 10 (default)", "patch-fourier-vel"),
-           ("σ = 100", "patch-fourier-vel[sigma=100]")])
-    table("Fourier features m (patch-fourier-vel, σ = 10)",
-          [("m = 8", "patch-fourier-vel[m=8]"), ("m = 16 (default)", "patch-fourier-vel"),
-           ("m = 32", "patch-fourier-vel[m=32]")])
-    table("Inputs: RGB only vs RGB + height (Fourier velocity)",
-          [("RGB only (rgb-fourier-vel)", "rgb-fourier-vel"), ("RGB + height (patch-fourier-vel)", "patch-fourier-vel")])
+    table(
+        "Fourier scale σ (patch-fourier-vel, m = 16)",
+        [
+            ("σ = 1", "patch-fourier-vel[sigma=1]"),
+            ("σ = 10 (default)", "patch-fourier-vel"),
+            ("σ = 100", "patch-fourier-vel[sigma=100]"),
+        ],
+    )
+    table(
+        "Fourier features m (patch-fourier-vel, σ = 10)",
+        [
+            ("m = 8", "patch-fourier-vel[m=8]"),
+            ("m = 16 (default)", "patch-fourier-vel"),
+            ("m = 32", "patch-fourier-vel[m=32]"),
+        ],
+    )
+    table(
+        "Inputs: RGB only vs RGB + height (Fourier velocity)",
+        [("RGB only (rgb-fourier-vel)", "rgb-fourier-vel"), ("RGB + height (patch-fourier-vel)", "patch-fourier-vel")],
+    )
     return tables
 
 
-def markdown_block(results: list[Result], agg: dict, data_info: dict, timings: dict | None,
-                   pngs: list[str], doc_dir: Path, out: Path) -> str:
+def markdown_block(
+    results: list[Result], agg: dict, data_info: dict, timings: dict | None, pngs: list[str], doc_dir: Path, out: Path
+) -> str:
     names = sorted(agg, key=_order_key)
-    lines = [BEGIN, "", f"_Generated by `hdif eval` on {time.strftime('%Y-%m-%d %H:%M')}; rerun it to refresh this block._", ""]
+    lines = [
+        BEGIN,
+        "",
+        f"_Generated by `hdif eval` on {time.strftime('%Y-%m-%d %H:%M')}; rerun it to refresh this block._",
+        "",
+    ]
     d = data_info
-    lines += ["**Data set** " + f"`{d['root']}`: {d['train']} train / {d['val']} val samples "
-              f"(train MSE on {d['train_eval']} {'(all)' if d['train_eval'] == d['train'] else 'randomly chosen, seed 0'}"
-              f"); val cost mean {d['val_cost_mean']:.3f}, variance {d['val_cost_var'] * 100:.2f} ×10⁻² "
-              f"(the MSE of a constant prediction at the val mean; {d['train_mean_on_val'] * 100:.2f} ×10⁻² "
-              "predicting the train mean).", ""]
+    lines += [
+        "**Data set** " + f"`{d['root']}`: {d['train']} train / {d['val']} val samples "
+        f"(train MSE on {d['train_eval']} {'(all)' if d['train_eval'] == d['train'] else 'randomly chosen, seed 0'}"
+        f"); val cost mean {d['val_cost_mean']:.3f}, variance {d['val_cost_var'] * 100:.2f} ×10⁻² "
+        f"(the MSE of a constant prediction at the val mean; {d['train_mean_on_val'] * 100:.2f} ×10⁻² "
+        "predicting the train mean).",
+        "",
+    ]
     for root, (n_all, n_eval) in d.get("other_train", {}).items():
-        lines += [f"{', '.join(d['other_train_variants'])}: trained on `{root}` ({n_all} train samples); their train "
-                  f"MSE is on {n_eval} of those.", ""]
-    lines += ["| model | seeds | epochs | train MSE ×10⁻² | val MSE ×10⁻² | paper train | paper val |",
-              "|---|---|---|---|---|---|---|"]
+        lines += [
+            f"{', '.join(d['other_train_variants'])}: trained on `{root}` ({n_all} train samples); their train "
+            f"MSE is on {n_eval} of those.",
+            "",
+        ]
+    lines += [
+        "| model | seeds | epochs | train MSE ×10⁻² | val MSE ×10⁻² | paper train | paper val |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for name in names:
         a = agg[name]
         ep = "/".join(str(e) for e in a["epochs"])
         ep = "closed form" if ep == "0" else ep
-        lines.append(f"| {name} | {a['n']} | {ep} | {_pm(a['train'], a['n'])} | {_pm(a['val'], a['n'])} | "
-                     f"{_paper(name, 0)} | {_paper(name, 1)} |")
-    lines += ["", "Mean ± sample standard deviation over seeds. Paper: its appendix table and roughness-estimator "
-                  "table (TartanDrive, 5 seeds, 50 epochs; its best model's val loss in the latter is 4.82)."]
+        lines.append(
+            f"| {name} | {a['n']} | {ep} | {_pm(a['train'], a['n'])} | {_pm(a['val'], a['n'])} | "
+            f"{_paper(name, 0)} | {_paper(name, 1)} |"
+        )
+    lines += [
+        "",
+        "Mean ± sample standard deviation over seeds. Paper: its appendix table and roughness-estimator "
+        "table (TartanDrive, 5 seeds, 50 epochs; its best model's val loss in the latter is 4.82).",
+    ]
     checks = ordering_checks(agg)
     if checks:
         lines += ["", "**The paper's ordering on these numbers** (mean val MSE ×10⁻²):", ""]
@@ -345,13 +426,23 @@ def markdown_block(results: list[Result], agg: dict, data_info: dict, timings: d
     if pngs:
         lines += ["", "**Predicted vs IMU cost** (val, first seed, colour = speed):", ""]
         for p in pngs:
-            rel = Path(p).resolve().relative_to(doc_dir.resolve()) if Path(p).resolve().is_relative_to(doc_dir.resolve()) else Path(p)
+            rel = (
+                Path(p).resolve().relative_to(doc_dir.resolve())
+                if Path(p).resolve().is_relative_to(doc_dir.resolve())
+                else Path(p)
+            )
             lines.append(f"![{Path(p).stem}]({rel.as_posix()})")
-    rel_csv = (out / "results" / "models.csv")
+    rel_csv = out / "results" / "models.csv"
     lines += ["", f"Per checkpoint: `{rel_csv.as_posix()}` (columns {', '.join(CSV_COLUMNS)})."]
     if timings or any(r.train_seconds for r in results):
-        lines += ["", "**Wall time per stage** (this machine; training from each run's loss.csv, the rest from "
-                  "`hdif experiment`'s command log):", "", "| stage | runs | wall time |", "|---|---|---|"]
+        lines += [
+            "",
+            "**Wall time per stage** (this machine; training from each run's loss.csv, the rest from "
+            "`hdif experiment`'s command log):",
+            "",
+            "| stage | runs | wall time |",
+            "|---|---|---|",
+        ]
         for name, (n, seconds) in stage_times(timings or {}).items():
             lines.append(f"| {name} | {n} | {seconds / 60:.1f} min |")
         per_variant: dict = {}
@@ -363,8 +454,7 @@ def markdown_block(results: list[Result], agg: dict, data_info: dict, timings: d
             n, t = per_variant[name]
             ep = "/".join(str(e) for e in agg[name]["epochs"])
             how = "closed form" if ep == "0" else f"{ep} epoch{'s' if ep != '1' else ''} each"
-            lines.append(f"| train {name} ({how}) | {n} | {t / 60:.1f} min "
-                         f"({t / n / 60:.1f} per run) |")
+            lines.append(f"| train {name} ({how}) | {n} | {t / 60:.1f} min ({t / n / 60:.1f} per run) |")
     lines += ["", END]
     return "\n".join(lines) + "\n"
 
@@ -453,8 +543,18 @@ def scatter_plots(results: list[Result], out_dir: Path) -> list[str]:
     vmax = max(10.0, max(float(r.val_speed.max()) for r in firsts.values()))
 
     def panel(ax, r):
-        sc = ax.scatter(r.val_cost, r.val_pred, c=r.val_speed, s=3, alpha=0.5, cmap="viridis", vmin=0, vmax=vmax,
-                        rasterized=True, linewidths=0)
+        sc = ax.scatter(
+            r.val_cost,
+            r.val_pred,
+            c=r.val_speed,
+            s=3,
+            alpha=0.5,
+            cmap="viridis",
+            vmin=0,
+            vmax=vmax,
+            rasterized=True,
+            linewidths=0,
+        )
         ax.plot([0, 1], [0, 1], color="k", lw=0.8, ls="--")
         ax.set_xlim(0, 1)
         ax.set_ylim(0, 1)
@@ -514,8 +614,19 @@ def _own_train_data(path) -> str | None:
     return d if d and (Path(d) / shards.MANIFEST).exists() else None
 
 
-def run(data, checkpoints, out, doc=None, train_samples: int = 0, timings_path=None, plots: bool = True,
-        batch_size: int = 256, verify: bool = True, progress: bool = True, own_train: bool = True) -> dict:
+def run(
+    data,
+    checkpoints,
+    out,
+    doc=None,
+    train_samples: int = 0,
+    timings_path=None,
+    plots: bool = True,
+    batch_size: int = 256,
+    verify: bool = True,
+    progress: bool = True,
+    own_train: bool = True,
+) -> dict:
     """Evaluate ``checkpoints`` on ``data`` and write everything; returns {"results", "aggregate", ...}.
 
     With ``own_train`` a checkpoint trained on another shard directory (e.g. a train subset) gets
@@ -555,49 +666,80 @@ def run(data, checkpoints, out, doc=None, train_samples: int = 0, timings_path=N
         r.train_seconds = _train_seconds(c)
         results.append(r)
         if progress:
-            print(f"[{i + 1}/{len(checkpoints)}] {r.variant} seed {r.seed}: train {r.train_mse:.5f} val {r.val_mse:.5f} "
-                  f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+            print(
+                f"[{i + 1}/{len(checkpoints)}] {r.variant} seed {r.seed}: train {r.train_mse:.5f} val {r.val_mse:.5f} "
+                f"({time.perf_counter() - t0:.0f} s)",
+                file=sys.stderr,
+                flush=True,
+            )
     agg = aggregate(results)
     vc = val.cost.numpy().astype(np.float64)
     train_mean = float(full_train.get_array("cost", np.arange(len(full_train))).double().mean())
-    data_info = {"root": str(data), "train": len(full_train), "val": len(val), "train_eval": len(train),
-                 "val_cost_mean": float(vc.mean()), "val_cost_var": float(vc.var()),
-                 "train_mean_on_val": float(np.mean((vc - train_mean) ** 2)),
-                 "other_train": {shown[k]: (len(v[1]), len(v[0])) for k, v in trains.items() if k != Path(data).resolve()},
-                 "other_train_variants": sorted({r.variant for r in results if r.train_data != str(data)})}
+    data_info = {
+        "root": str(data),
+        "train": len(full_train),
+        "val": len(val),
+        "train_eval": len(train),
+        "val_cost_mean": float(vc.mean()),
+        "val_cost_var": float(vc.var()),
+        "train_mean_on_val": float(np.mean((vc - train_mean) ** 2)),
+        "other_train": {shown[k]: (len(v[1]), len(v[0])) for k, v in trains.items() if k != Path(data).resolve()},
+        "other_train_variants": sorted({r.variant for r in results if r.train_data != str(data)}),
+    }
     results_dir = out / "results"
     results_dir.mkdir(parents=True, exist_ok=True)
     write_csv(results_dir / "models.csv", results)
     pngs = scatter_plots(results, results_dir) if plots else []
     block = markdown_block(results, agg, data_info, timings, pngs, doc.parent, out)
     write_doc(doc, block)
-    return {"results": results, "aggregate": agg, "data": data_info, "doc": str(doc), "pngs": pngs,
-            "csv": str(results_dir / "models.csv"), "block": block}
+    return {
+        "results": results,
+        "aggregate": agg,
+        "data": data_info,
+        "doc": str(doc),
+        "pngs": pngs,
+        "csv": str(results_dir / "models.csv"),
+        "block": block,
+    }
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="hdif eval",
         description="Evaluate checkpoints on a shard data set's train and val splits (MSE) and write the paper's "
-                    "appendix table (x10^-2, mean ± std over seeds) beside the paper's numbers, models.csv, "
-                    "predicted-vs-IMU-cost plots and, when their checkpoints are given, the sigma / m / RGB-only "
-                    "ablation tables.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        "appendix table (x10^-2, mean ± std over seeds) beside the paper's numbers, models.csv, "
+        "predicted-vs-IMU-cost plots and, when their checkpoints are given, the sigma / m / RGB-only "
+        "ablation tables.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     p.add_argument("--data", required=True, help="shard directory (from `hdif dataset`) with train and val splits")
-    p.add_argument("--models", required=True, nargs="+", metavar="CKPT",
-                   help="checkpoint stems (path/model, or .json/.safetensors) written by `hdif train`")
+    p.add_argument(
+        "--models",
+        required=True,
+        nargs="+",
+        metavar="CKPT",
+        help="checkpoint stems (path/model, or .json/.safetensors) written by `hdif train`",
+    )
     p.add_argument("--out", default="docs", help="writes OUT/results/models.csv and OUT/results/*.png")
-    p.add_argument("--doc", default=None, help="markdown file whose eval block is (re)written "
-                                               "(default OUT/learning_results.md)")
-    p.add_argument("--train-samples", type=int, default=0,
-                   help="train MSE on this many randomly chosen train samples (seed 0); 0 = all")
+    p.add_argument(
+        "--doc", default=None, help="markdown file whose eval block is (re)written (default OUT/learning_results.md)"
+    )
+    p.add_argument(
+        "--train-samples",
+        type=int,
+        default=0,
+        help="train MSE on this many randomly chosen train samples (seed 0); 0 = all",
+    )
     p.add_argument("--timings", default=None, help="timings.json of `hdif experiment` to include")
     p.add_argument("--batch-size", type=int, default=256, help="evaluation batch")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG scatter plots")
     p.add_argument("--no-verify", action="store_true", help="check shard sizes only, not their SHA-256")
-    p.add_argument("--train-on-data", action="store_true",
-                   help="train MSE on --data's train split for every checkpoint, even one trained on another "
-                        "shard directory (default: on the directory recorded in the checkpoint, if it exists)")
+    p.add_argument(
+        "--train-on-data",
+        action="store_true",
+        help="train MSE on --data's train split for every checkpoint, even one trained on another "
+        "shard directory (default: on the directory recorded in the checkpoint, if it exists)",
+    )
     return p
 
 
@@ -606,8 +748,18 @@ def main(argv=None) -> int:
     try:
         if a.batch_size < 1:
             raise EvalError("--batch-size must be >= 1")
-        res = run(a.data, a.models, a.out, a.doc, a.train_samples, a.timings, not a.no_plots, a.batch_size,
-                  not a.no_verify, own_train=not a.train_on_data)
+        res = run(
+            a.data,
+            a.models,
+            a.out,
+            a.doc,
+            a.train_samples,
+            a.timings,
+            not a.no_plots,
+            a.batch_size,
+            not a.no_verify,
+            own_train=not a.train_on_data,
+        )
     except EvalError as e:
         print(f"hdif eval: error: {e}", file=sys.stderr)
         return 2

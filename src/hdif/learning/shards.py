@@ -31,8 +31,17 @@ FORMAT = "hdif-shards"
 FORMAT_VERSION = 1
 REQUIRED = ("patches", "cost", "speed")
 SPLITS = ("train", "val", "test")
-_NP_DTYPES = {"F16": np.float16, "F32": np.float32, "F64": np.float64, "I64": np.int64, "I32": np.int32,
-              "I16": np.int16, "I8": np.int8, "U8": np.uint8, "BOOL": np.bool_}
+_NP_DTYPES = {
+    "F16": np.float16,
+    "F32": np.float32,
+    "F64": np.float64,
+    "I64": np.int64,
+    "I32": np.int32,
+    "I16": np.int16,
+    "I8": np.int8,
+    "U8": np.uint8,
+    "BOOL": np.bool_,
+}
 
 
 class ShardError(RuntimeError):
@@ -52,8 +61,11 @@ def _check_arrays(patches, cost, speed, extra) -> dict:
         raise ValueError(f"shard: {n} patches but {cost.shape[0]} costs and {speed.shape[0]} speeds")
     if not torch.isfinite(cost).all() or not torch.isfinite(speed).all():
         raise ValueError("shard: cost and speed must be finite")
-    arrays = {"patches": patches.to(torch.float16).contiguous(), "cost": cost.float().contiguous(),
-              "speed": speed.float().contiguous()}
+    arrays = {
+        "patches": patches.to(torch.float16).contiguous(),
+        "cost": cost.float().contiguous(),
+        "speed": speed.float().contiguous(),
+    }
     for name, arr in (extra or {}).items():
         if name in arrays:
             raise ValueError(f"shard: extra array name {name!r} clashes with a required array")
@@ -72,8 +84,13 @@ def write_shard(path, patches, cost, speed, extra: dict | None = None) -> dict:
     blob = st_save(arrays, metadata={"format": FORMAT})
     path = Path(path)
     atomic_write_bytes(path, blob)
-    return {"file": path.name, "count": int(arrays["patches"].shape[0]), "bytes": len(blob),
-            "sha256": sha256_bytes(blob), "arrays": sorted(arrays)}
+    return {
+        "file": path.name,
+        "count": int(arrays["patches"].shape[0]),
+        "bytes": len(blob),
+        "sha256": sha256_bytes(blob),
+        "arrays": sorted(arrays),
+    }
 
 
 def _read_header(path: Path) -> tuple[int, dict]:
@@ -97,7 +114,9 @@ def _read_header(path: Path) -> tuple[int, dict]:
             continue
         end = info["data_offsets"][1]
         if data_start + end > size:
-            raise ShardError(f"shard {path}: truncated (array {name!r} ends at byte {data_start + end}, file has {size})")
+            raise ShardError(
+                f"shard {path}: truncated (array {name!r} ends at byte {data_start + end}, file has {size})"
+            )
     return data_start, header
 
 
@@ -179,8 +198,15 @@ class ShardWriter:
             if metadata:
                 self.manifest["metadata"].update(metadata)
         else:
-            self.manifest = {"format": FORMAT, "format_version": FORMAT_VERSION, "shards": [], "counts": {},
-                             "patch_shape": None, "metadata": dict(metadata or {}), "complete": False}
+            self.manifest = {
+                "format": FORMAT,
+                "format_version": FORMAT_VERSION,
+                "shards": [],
+                "counts": {},
+                "patch_shape": None,
+                "metadata": dict(metadata or {}),
+                "complete": False,
+            }
         self._buffers: dict[str, list] = {}
 
     def __enter__(self):
@@ -198,7 +224,9 @@ class ShardWriter:
         if self.manifest["patch_shape"] is None:
             self.manifest["patch_shape"] = shape
         elif self.manifest["patch_shape"] != shape:
-            raise ValueError(f"ShardWriter.add: patch shape {shape} differs from the dataset's {self.manifest['patch_shape']}")
+            raise ValueError(
+                f"ShardWriter.add: patch shape {shape} differs from the dataset's {self.manifest['patch_shape']}"
+            )
         buf = self._buffers.setdefault(split, [])
         if buf and sorted(buf[0]) != sorted(arrays):
             raise ValueError(f"ShardWriter.add: arrays {sorted(arrays)} differ from earlier ones {sorted(buf[0])}")
@@ -281,12 +309,16 @@ class ShardDataset(PatchDataset):
         self.manifest = read_manifest(self.root)
         self.split = split
         if not self.manifest.get("complete", False):
-            raise ShardError(f"dataset {self.root}: the manifest is incomplete (its writer did not finish: an "
-                             "interrupted `hdif dataset` run resumes when run again with the same arguments)")
+            raise ShardError(
+                f"dataset {self.root}: the manifest is incomplete (its writer did not finish: an "
+                "interrupted `hdif dataset` run resumes when run again with the same arguments)"
+            )
         self.entries = [e for e in self.manifest["shards"] if e["split"] == split]
         if not self.entries:
-            raise ShardError(f"dataset {self.root}: no shards for split {split!r} "
-                             f"(has {sorted(set(e['split'] for e in self.manifest['shards']))})")
+            raise ShardError(
+                f"dataset {self.root}: no shards for split {split!r} "
+                f"(has {sorted(set(e['split'] for e in self.manifest['shards']))})"
+            )
         for e in self.manifest["shards"]:
             verify_shard(self.root, e, checksum=verify and e["split"] == split)
         self._maps = [None] * len(self.entries)
@@ -305,7 +337,9 @@ class ShardDataset(PatchDataset):
             path = self.root / self.entries[k]["file"]
             arrays = open_shard(path)
             if arrays["patches"].shape[0] != self.entries[k]["count"]:
-                raise ShardError(f"shard {path}: holds {arrays['patches'].shape[0]} samples, manifest says {self.entries[k]['count']}")
+                raise ShardError(
+                    f"shard {path}: holds {arrays['patches'].shape[0]} samples, manifest says {self.entries[k]['count']}"
+                )
             self._maps[k] = arrays
         return self._maps[k]
 
@@ -344,4 +378,3 @@ class ShardDataset(PatchDataset):
 
 def open_dataset(root, split: str, verify: bool = True) -> ShardDataset:
     return ShardDataset(root, split, verify=verify)
-

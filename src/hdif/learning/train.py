@@ -75,8 +75,19 @@ DEFAULTS = {
     "init_from": None,  # checkpoint whose weights the network starts from (fine-tuning)
 }
 # Keys that may change between a checkpoint and a resumed run without changing the result.
-_RESUME_FREE_KEYS = {"epochs", "out", "resume", "progress", "plot", "keep_checkpoints", "num_threads",
-                     "verify_data", "data", "eval_batch_size", "device"}
+_RESUME_FREE_KEYS = {
+    "epochs",
+    "out",
+    "resume",
+    "progress",
+    "plot",
+    "keep_checkpoints",
+    "num_threads",
+    "verify_data",
+    "data",
+    "eval_batch_size",
+    "device",
+}
 
 
 class TrainConfigError(ValueError):
@@ -98,8 +109,12 @@ def complete_train_config(config: dict) -> dict:
     for key in ("epochs", "batch_size", "eval_batch_size"):
         if not (isinstance(cfg[key], int) and cfg[key] >= 1):
             raise TrainConfigError(f"train config: {key} must be a positive integer, got {cfg[key]!r}")
-    if cfg["per_rank_batch_size"] is not None and not (isinstance(cfg["per_rank_batch_size"], int) and cfg["per_rank_batch_size"] >= 1):
-        raise TrainConfigError(f"train config: per_rank_batch_size must be a positive integer, got {cfg['per_rank_batch_size']!r}")
+    if cfg["per_rank_batch_size"] is not None and not (
+        isinstance(cfg["per_rank_batch_size"], int) and cfg["per_rank_batch_size"] >= 1
+    ):
+        raise TrainConfigError(
+            f"train config: per_rank_batch_size must be a positive integer, got {cfg['per_rank_batch_size']!r}"
+        )
     for key in ("lr", "weight_decay", "lr_gamma"):
         if not (isinstance(cfg[key], (int, float)) and math.isfinite(cfg[key]) and cfg[key] >= 0):
             raise TrainConfigError(f"train config: {key} must be a finite number >= 0, got {cfg[key]!r}")
@@ -229,10 +244,14 @@ def convert_cross_rank_batchnorm(module: nn.Module, group) -> nn.Module:
     """
     # torch.distributed.nn.functional.all_reduce (the public differentiable all-reduce) warns that
     # it will move; it is still the supported way to back-propagate through a collective.
-    warnings.filterwarnings("ignore", category=FutureWarning, message=r".*torch\.distributed\.nn\.functional\.all_reduce.*")
+    warnings.filterwarnings(
+        "ignore", category=FutureWarning, message=r".*torch\.distributed\.nn\.functional\.all_reduce.*"
+    )
     for name, child in list(module.named_children()):
         if isinstance(child, nn.BatchNorm2d) and not isinstance(child, CrossRankBatchNorm2d):
-            new = CrossRankBatchNorm2d(child.num_features, child.eps, child.momentum, child.affine, child.track_running_stats)
+            new = CrossRankBatchNorm2d(
+                child.num_features, child.eps, child.momentum, child.affine, child.track_running_stats
+            )
             if child.affine:
                 new.weight, new.bias = child.weight, child.bias
             if child.track_running_stats:
@@ -249,8 +268,14 @@ def convert_cross_rank_batchnorm(module: nn.Module, group) -> nn.Module:
 
 
 @torch.no_grad()
-def predict(model: nn.Module, dataset: shards.PatchDataset, batch_size: int = 1024, device="cpu",
-            amp_dtype: torch.dtype | None = None, indices=None) -> tuple[torch.Tensor, torch.Tensor]:
+def predict(
+    model: nn.Module,
+    dataset: shards.PatchDataset,
+    batch_size: int = 1024,
+    device="cpu",
+    amp_dtype: torch.dtype | None = None,
+    indices=None,
+) -> tuple[torch.Tensor, torch.Tensor]:
     """(predictions, targets) over ``indices`` (default: all) of a dataset, model in eval mode."""
     device = torch.device(device)
     was_training = model.training
@@ -258,7 +283,7 @@ def predict(model: nn.Module, dataset: shards.PatchDataset, batch_size: int = 10
     idx = torch.arange(len(dataset)) if indices is None else torch.as_tensor(indices)
     preds, targets = [], []
     for start in range(0, len(idx), batch_size):
-        raw, speed, cost = dataset.get_batch(idx[start:start + batch_size])
+        raw, speed, cost = dataset.get_batch(idx[start : start + batch_size])
         x = feat.normalize_patches(raw.to(device).float())
         with torch.autocast(device_type=device.type, dtype=amp_dtype or torch.bfloat16, enabled=amp_dtype is not None):
             p = model(x, speed.to(device))
@@ -275,7 +300,9 @@ def _sq_err(model, dataset, batch_size, device, amp_dtype, indices) -> tuple[flo
     return float(((p.double() - t.double()) ** 2).sum()), int(t.numel())
 
 
-def evaluate(model, dataset, batch_size: int = 1024, device="cpu", amp_dtype=None, ctx: DistContext | None = None) -> float:
+def evaluate(
+    model, dataset, batch_size: int = 1024, device="cpu", amp_dtype=None, ctx: DistContext | None = None
+) -> float:
     """MSE over a dataset; under DDP each rank evaluates rank::world and the sums are reduced."""
     if ctx is not None and ctx.world > 1:
         indices = torch.arange(ctx.rank, len(dataset), ctx.world)
@@ -378,29 +405,41 @@ def resolve_init(init_from, requested_model) -> tuple[dict, dict, dict]:
     ck_cfg = meta["model"]
     ck_type = ck_cfg["type"]
     if ck_type in models.FITTED_TYPES:
-        raise TrainConfigError(f"train: --init-from {init_from}: a {ck_type} model is fitted in closed form; "
-                               f"only networks can be fine-tuned")
+        raise TrainConfigError(
+            f"train: --init-from {init_from}: a {ck_type} model is fitted in closed form; "
+            f"only networks can be fine-tuned"
+        )
     req_type = requested.get("type", ck_type)
     if req_type != ck_type:
-        raise TrainConfigError(f"train: --init-from {init_from} is a {ck_type} model, this run trains {req_type}: "
-                               f"fine-tuning needs the same model type (pass --model {ck_type})")
+        raise TrainConfigError(
+            f"train: --init-from {init_from} is a {ck_type} model, this run trains {req_type}: "
+            f"fine-tuning needs the same model type (pass --model {ck_type})"
+        )
     try:
-        req_channels = models.complete_config({"type": req_type, **{k: v for k, v in requested.items()
-                                                                     if k in ("type", "channels")}})["channels"]
+        req_channels = models.complete_config(
+            {"type": req_type, **{k: v for k, v in requested.items() if k in ("type", "channels")}}
+        )["channels"]
     except models.ModelConfigError as e:
         raise TrainConfigError(f"train: {e}") from e
     if list(req_channels) != list(ck_cfg["channels"]):
-        raise TrainConfigError(f"train: --init-from {init_from}: its input channels {_channel_names(ck_cfg['channels'])} "
-                               f"differ from this run's {_channel_names(req_channels)}; fine-tuning needs the same inputs")
+        raise TrainConfigError(
+            f"train: --init-from {init_from}: its input channels {_channel_names(ck_cfg['channels'])} "
+            f"differ from this run's {_channel_names(req_channels)}; fine-tuning needs the same inputs"
+        )
     explicit = {k: v for k, v in requested.items() if k not in ("type", "channels")}
     diffs = ckpt.config_differences(explicit, ck_cfg)
     if diffs:
-        raise TrainConfigError(f"train: --init-from {init_from}: the model asked for differs from the checkpoint's "
-                               f"({'; '.join(diffs)}); drop these settings to fine-tune the checkpoint's architecture")
-    info = {"checkpoint": str(init_from), "tensors_sha256": meta.get("tensors_sha256"),
-            "cost_statistics": meta.get("cost_statistics"),
-            "epochs": (meta.get("training") or {}).get("epoch"),
-            "data": ((meta.get("training") or {}).get("config") or {}).get("data")}
+        raise TrainConfigError(
+            f"train: --init-from {init_from}: the model asked for differs from the checkpoint's "
+            f"({'; '.join(diffs)}); drop these settings to fine-tune the checkpoint's architecture"
+        )
+    info = {
+        "checkpoint": str(init_from),
+        "tensors_sha256": meta.get("tensors_sha256"),
+        "cost_statistics": meta.get("cost_statistics"),
+        "epochs": (meta.get("training") or {}).get("epoch"),
+        "data": ((meta.get("training") or {}).get("config") or {}).get("data"),
+    }
     weights = {k: v.detach().clone() for k, v in model.state_dict().items()}
     return dict(ck_cfg), weights, info
 
@@ -430,7 +469,9 @@ def fit(cfg: dict, train_data, val_data, ctx: DistContext, amp_dtype=None) -> di
     if isinstance(model, models.LinearRoughnessBaseline):
         stats, costs = [], []
         for start in range(0, len(train_data), cfg["eval_batch_size"]):
-            raw, speed, cost = train_data.get_batch(torch.arange(start, min(start + cfg["eval_batch_size"], len(train_data))))
+            raw, speed, cost = train_data.get_batch(
+                torch.arange(start, min(start + cfg["eval_batch_size"], len(train_data)))
+            )
             x = feat.normalize_patches(raw.to(ctx.device).float())
             stats.append(model.statistics(x, speed.to(ctx.device)).cpu())
             costs.append(cost)
@@ -441,20 +482,37 @@ def fit(cfg: dict, train_data, val_data, ctx: DistContext, amp_dtype=None) -> di
     if isinstance(model, models.RandomCost):
         model.fit(None, None, None)  # val draws independent of how many train samples there were
     val_mse = evaluate(model, val_data, cfg["eval_batch_size"], ctx.device, None)
-    row = {"epoch": 1, "train_mse": train_mse, "val_mse": val_mse, "lr": 0.0, "seconds": time.perf_counter() - t0,
-           "samples_per_s": len(train_data) / max(time.perf_counter() - t0, 1e-9), "model": cfg["model"]["type"]}
+    row = {
+        "epoch": 1,
+        "train_mse": train_mse,
+        "val_mse": val_mse,
+        "lr": 0.0,
+        "seconds": time.perf_counter() - t0,
+        "samples_per_s": len(train_data) / max(time.perf_counter() - t0, 1e-9),
+        "model": cfg["model"]["type"],
+    }
     history = [row]
     if ctx.is_main:
         out.mkdir(parents=True, exist_ok=True)
-        ckpt.save_checkpoint(out / "model", model, cost_statistics=getattr(train_data, "cost_statistics", None),
-                             map_resolution=getattr(train_data, "map_resolution", None),
-                             training={"config": cfg, "history": history, "method": "closed-form",
-                                       "resolved": resolved_run(ctx.device, None)})
+        ckpt.save_checkpoint(
+            out / "model",
+            model,
+            cost_statistics=getattr(train_data, "cost_statistics", None),
+            map_resolution=getattr(train_data, "map_resolution", None),
+            training={
+                "config": cfg,
+                "history": history,
+                "method": "closed-form",
+                "resolved": resolved_run(ctx.device, None),
+            },
+        )
         write_curves(out, history, plot=False)
     return {"history": history, "model": model, "out": str(out), "checkpoint": str(out / "model")}
 
 
-def train(config: dict, train_data: shards.PatchDataset | None = None, val_data: shards.PatchDataset | None = None) -> dict:
+def train(
+    config: dict, train_data: shards.PatchDataset | None = None, val_data: shards.PatchDataset | None = None
+) -> dict:
     """Train (or fit) the model ``config`` describes. Returns {"history": [per-epoch dicts], ...}.
 
     Each history row: epoch, train_mse (running MSE over the epoch's training batches, augmented),
@@ -495,8 +553,13 @@ def resolved_run(device: torch.device, amp_dtype) -> dict:
                 hardware = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), "")
         except OSError:
             hardware = ""
-    return {"precision": "bf16 autocast" if amp_dtype is not None else "fp32", "device": str(device),
-            "hardware": hardware, "torch": torch.__version__, "threads": torch.get_num_threads()}
+    return {
+        "precision": "bf16 autocast" if amp_dtype is not None else "fp32",
+        "device": str(device),
+        "hardware": hardware,
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+    }
 
 
 def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=None) -> dict:
@@ -514,9 +577,12 @@ def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=
         old_stats = init_info.get("cost_statistics") or {}
         span = lambda st: (st.get("min"), st.get("max"))  # noqa: E731
         if ctx.is_main and new_stats and old_stats and span(new_stats) != span(old_stats):
-            print(f"hdif.learning.train: starting from {init_info['checkpoint']}, whose labels were normalised by other cost "
-                  f"statistics (min, max {span(old_stats)}) than this data set's ({span(new_stats)}); "
-                  f"the fine-tuned model carries this data set's", file=sys.stderr)
+            print(
+                f"hdif.learning.train: starting from {init_info['checkpoint']}, whose labels were normalised by other cost "
+                f"statistics (min, max {span(old_stats)}) than this data set's ({span(new_stats)}); "
+                f"the fine-tuned model carries this data set's",
+                file=sys.stderr,
+            )
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
     scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=cfg["lr_gamma"])
     history: list[dict] = []
@@ -526,14 +592,24 @@ def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=
     if latest is not None:
         loaded, meta, state = ckpt.load_checkpoint(latest, expect=cfg["model"], device=device)
         saved_cfg = meta["training"].get("config", {})
-        diffs = [f"{k}: checkpoint {saved_cfg.get(k)!r}, now {v!r}" for k, v in _resume_key(cfg).items()
-                 if k != "model" and saved_cfg.get(k) != v]
-        if init_info is not None and (meta["training"].get("init_from") or {}).get("tensors_sha256") != init_info["tensors_sha256"]:
-            diffs.append(f"init_from: {init_info['checkpoint']} is not the checkpoint the run started from "
-                         f"(tensors checksum differs)")
+        diffs = [
+            f"{k}: checkpoint {saved_cfg.get(k)!r}, now {v!r}"
+            for k, v in _resume_key(cfg).items()
+            if k != "model" and saved_cfg.get(k) != v
+        ]
+        if (
+            init_info is not None
+            and (meta["training"].get("init_from") or {}).get("tensors_sha256") != init_info["tensors_sha256"]
+        ):
+            diffs.append(
+                f"init_from: {init_info['checkpoint']} is not the checkpoint the run started from "
+                f"(tensors checksum differs)"
+            )
         if diffs:
-            raise TrainConfigError(f"train: cannot resume from {latest}: training config differs ({'; '.join(diffs)}); "
-                                   f"use another out directory or resume=False")
+            raise TrainConfigError(
+                f"train: cannot resume from {latest}: training config differs ({'; '.join(diffs)}); "
+                f"use another out directory or resume=False"
+            )
         model.load_state_dict(loaded.state_dict())
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
@@ -562,7 +638,9 @@ def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=
     from torch.utils.data.distributed import DistributedSampler
     from tqdm import tqdm
 
-    sampler = DistributedSampler(train_data, num_replicas=world, rank=ctx.rank, shuffle=True, seed=cfg["seed"], drop_last=False)
+    sampler = DistributedSampler(
+        train_data, num_replicas=world, rank=ctx.rank, shuffle=True, seed=cfg["seed"], drop_last=False
+    )
     for epoch in range(start_epoch, cfg["epochs"]):
         t0 = time.perf_counter()
         net.train()
@@ -572,15 +650,23 @@ def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=
         gen = torch.Generator().manual_seed(cfg["seed"] * 1_000_003 + epoch * 1009 + ctx.rank)
         se, count = 0.0, 0
         batches = range(0, len(order), per_rank)
-        bar = tqdm(batches, desc=f"epoch {epoch + 1}/{cfg['epochs']}", disable=not (cfg["progress"] and ctx.is_main),
-                   leave=False, unit="batch", file=sys.stderr)
+        bar = tqdm(
+            batches,
+            desc=f"epoch {epoch + 1}/{cfg['epochs']}",
+            disable=not (cfg["progress"] and ctx.is_main),
+            leave=False,
+            unit="batch",
+            file=sys.stderr,
+        )
         for start in bar:
-            raw, speed, cost = train_data.get_batch(order[start:start + per_rank])
+            raw, speed, cost = train_data.get_batch(order[start : start + per_rank])
             x = feat.normalize_patches(raw.to(device, non_blocking=True).float())
             if cfg["augment"]:
                 x = feat.augment_batch(x, gen, aug_cfg)
             speed, cost = speed.to(device), cost.to(device).float()
-            with torch.autocast(device_type=device.type, dtype=amp_dtype or torch.bfloat16, enabled=amp_dtype is not None):
+            with torch.autocast(
+                device_type=device.type, dtype=amp_dtype or torch.bfloat16, enabled=amp_dtype is not None
+            ):
                 pred = net(x, speed)
             loss = F.mse_loss(pred.float(), cost)
             optimizer.zero_grad(set_to_none=True)
@@ -595,29 +681,59 @@ def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=
         scheduler.step()
         train_seconds = time.perf_counter() - t0
         val_mse = evaluate(net.module if world > 1 else net, val_data, cfg["eval_batch_size"], device, amp_dtype, ctx)
-        row = {"epoch": epoch + 1, "train_mse": se / max(count, 1), "val_mse": val_mse, "lr": lr,
-               "seconds": time.perf_counter() - t0, "samples_per_s": count / max(train_seconds, 1e-9),
-               "model": cfg["model"]["type"]}
+        row = {
+            "epoch": epoch + 1,
+            "train_mse": se / max(count, 1),
+            "val_mse": val_mse,
+            "lr": lr,
+            "seconds": time.perf_counter() - t0,
+            "samples_per_s": count / max(train_seconds, 1e-9),
+            "model": cfg["model"]["type"],
+        }
         history.append(row)
         if ctx.is_main:
             state = {"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict()}
             name = _checkpoint_dir(out) / f"epoch-{epoch + 1:04d}"
-            ckpt.save_checkpoint(name, model, cost_statistics=getattr(train_data, "cost_statistics", None),
-                                 map_resolution=getattr(train_data, "map_resolution", None),
-                                 training={"config": cfg, "history": history, "epoch": epoch + 1, "world_size": world,
-                                           "amp": str(amp_dtype) if amp_dtype else "off", "init_from": init_info,
-                                           "resolved": resolved_run(device, amp_dtype)}, state=state)
+            ckpt.save_checkpoint(
+                name,
+                model,
+                cost_statistics=getattr(train_data, "cost_statistics", None),
+                map_resolution=getattr(train_data, "map_resolution", None),
+                training={
+                    "config": cfg,
+                    "history": history,
+                    "epoch": epoch + 1,
+                    "world_size": world,
+                    "amp": str(amp_dtype) if amp_dtype else "off",
+                    "init_from": init_info,
+                    "resolved": resolved_run(device, amp_dtype),
+                },
+                state=state,
+            )
             _prune(out, cfg["keep_checkpoints"])
             write_curves(out, history, plot=cfg["plot"])
             if cfg["progress"]:
-                print(f"epoch {epoch + 1}/{cfg['epochs']}: train_mse {row['train_mse']:.5f} val_mse {val_mse:.5f} "
-                      f"({row['samples_per_s']:.0f} samples/s)", file=sys.stderr)
+                print(
+                    f"epoch {epoch + 1}/{cfg['epochs']}: train_mse {row['train_mse']:.5f} val_mse {val_mse:.5f} "
+                    f"({row['samples_per_s']:.0f} samples/s)",
+                    file=sys.stderr,
+                )
         ctx.barrier()
     if ctx.is_main:
-        ckpt.save_checkpoint(out / "model", model, cost_statistics=getattr(train_data, "cost_statistics", None),
-                             map_resolution=getattr(train_data, "map_resolution", None),
-                             training={"config": cfg, "history": history, "epoch": cfg["epochs"], "world_size": world,
-                                       "init_from": init_info, "resolved": resolved_run(device, amp_dtype)})
+        ckpt.save_checkpoint(
+            out / "model",
+            model,
+            cost_statistics=getattr(train_data, "cost_statistics", None),
+            map_resolution=getattr(train_data, "map_resolution", None),
+            training={
+                "config": cfg,
+                "history": history,
+                "epoch": cfg["epochs"],
+                "world_size": world,
+                "init_from": init_info,
+                "resolved": resolved_run(device, amp_dtype),
+            },
+        )
     ctx.barrier()
     return {"history": history, "model": model, "out": str(out), "checkpoint": str(out / "model")}
 
@@ -629,17 +745,25 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="hdif train",
         description="Train an hdif cost model on a shard dataset (paper hyperparameters by default). "
-                    "Run under `torchrun --nproc_per_node N` for DDP (gloo on CPU, nccl on GPU). "
-                    "Linear baselines (sigma-z-v, sigma-z-rgb-v) and random are fitted in closed form.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        "Run under `torchrun --nproc_per_node N` for DDP (gloo on CPU, nccl on GPU). "
+        "Linear baselines (sigma-z-v, sigma-z-rgb-v) and random are fitted in closed form.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     p.add_argument("--data", required=False, help="shard directory with manifest.json (from `hdif dataset`)")
     p.add_argument("--out", default=DEFAULTS["out"], help="output directory: checkpoints/, model.*, loss.csv, loss.png")
-    p.add_argument("--model", default=None, choices=models.MODEL_TYPES,
-                   help="model type (default patch-fourier-vel; with --init-from the checkpoint's)")
-    p.add_argument("--init-from", metavar="CHECKPOINT",
-                   help="start from this checkpoint's weights (fine-tuning, e.g. models/dense_sim_atv); the architecture "
-                        "is the checkpoint's, a different --model / channels / Fourier setting is refused; the optimizer "
-                        "and lr schedule start fresh (fine-tune at a lower --lr, ~1e-5-1e-4)")
+    p.add_argument(
+        "--model",
+        default=None,
+        choices=models.MODEL_TYPES,
+        help="model type (default patch-fourier-vel; with --init-from the checkpoint's)",
+    )
+    p.add_argument(
+        "--init-from",
+        metavar="CHECKPOINT",
+        help="start from this checkpoint's weights (fine-tuning, e.g. models/dense_sim_atv); the architecture "
+        "is the checkpoint's, a different --model / channels / Fourier setting is refused; the optimizer "
+        "and lr schedule start fresh (fine-tune at a lower --lr, ~1e-5-1e-4)",
+    )
     p.add_argument("--config", help="YAML file with train-config keys (command-line flags override it)")
     p.add_argument("--epochs", type=int, help=f"epochs (default {DEFAULTS['epochs']})")
     p.add_argument("--batch-size", type=int, help=f"global batch size (default {DEFAULTS['batch_size']})")
@@ -683,13 +807,26 @@ def config_from_args(args) -> dict:
             model[key] = getattr(args, flag)
     if args.seed is not None and model.get("type") == "random":
         if "seed" in model and model["seed"] != args.seed:
-            raise TrainConfigError(f"--seed {args.seed} conflicts with the random model's seed {model['seed']} in "
-                                   f"{args.config}; give one of them")
+            raise TrainConfigError(
+                f"--seed {args.seed} conflicts with the random model's seed {model['seed']} in "
+                f"{args.config}; give one of them"
+            )
         model["seed"] = args.seed
     cfg["model"] = model
-    simple = {"data": "data", "out": "out", "epochs": "epochs", "batch_size": "batch_size",
-              "per_rank_batch_size": "per_rank_batch_size", "lr": "lr", "weight_decay": "weight_decay",
-              "lr_gamma": "lr_gamma", "seed": "seed", "amp": "amp", "device": "device", "threads": "num_threads"}
+    simple = {
+        "data": "data",
+        "out": "out",
+        "epochs": "epochs",
+        "batch_size": "batch_size",
+        "per_rank_batch_size": "per_rank_batch_size",
+        "lr": "lr",
+        "weight_decay": "weight_decay",
+        "lr_gamma": "lr_gamma",
+        "seed": "seed",
+        "amp": "amp",
+        "device": "device",
+        "threads": "num_threads",
+    }
     for attr, key in simple.items():
         v = getattr(args, attr)
         if v is not None and not (attr == "out" and v == DEFAULTS["out"] and "out" in cfg):

@@ -63,8 +63,16 @@ class SimMessages:
     t)`` with ``key`` one of :data:`TOPICS` and ``t`` the simulated time. The bag writer's sink
     writes to a bag; sim_node's publishes."""
 
-    def __init__(self, sink, sim, start_time: float = 1000.0, truth_rate: float = 10.0,
-                 terrain_rate: float = 1.0, terrain_size_m: float = 20.0, terrain_resolution: float = 0.1):
+    def __init__(
+        self,
+        sink,
+        sim,
+        start_time: float = 1000.0,
+        truth_rate: float = 10.0,
+        terrain_rate: float = 1.0,
+        terrain_size_m: float = 20.0,
+        terrain_resolution: float = 0.1,
+    ):
         self.sink = sink
         self.sim = sim
         self.t0 = float(start_time)
@@ -92,16 +100,17 @@ class SimMessages:
             tr.header.stamp = self.stamp(0.0)
             tr.header.frame_id, tr.child_frame_id = parent, child
             tr.transform.translation.x, tr.transform.translation.y, tr.transform.translation.z = xyz
-            (tr.transform.rotation.x, tr.transform.rotation.y, tr.transform.rotation.z,
-             tr.transform.rotation.w) = q
+            (tr.transform.rotation.x, tr.transform.rotation.y, tr.transform.rotation.z, tr.transform.rotation.w) = q
             msg.transforms.append(tr)
         if getattr(self.sim, "camera", None) is not None:
             from hdif.sim.camera import BODY_FROM_OPTICAL_QUAT
+
             tr = TransformStamped()
             tr.header.stamp = self.stamp(0.0)
             tr.header.frame_id, tr.child_frame_id = "camera", "camera_optical"
-            (tr.transform.rotation.x, tr.transform.rotation.y, tr.transform.rotation.z,
-             tr.transform.rotation.w) = BODY_FROM_OPTICAL_QUAT
+            (tr.transform.rotation.x, tr.transform.rotation.y, tr.transform.rotation.z, tr.transform.rotation.w) = (
+                BODY_FROM_OPTICAL_QUAT
+            )
             msg.transforms.append(tr)
         return msg
 
@@ -117,13 +126,17 @@ class SimMessages:
                 m.header.stamp = self.stamp(e.t)
                 m.header.frame_id = e.frame_id
                 m.orientation_covariance[0] = -1.0  # no orientation estimate
-                (m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z) = (float(v) for v in e.angular_velocity)
+                (m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z) = (
+                    float(v) for v in e.angular_velocity
+                )
                 (m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z) = (
-                    float(v) for v in e.linear_acceleration)
+                    float(v) for v in e.linear_acceleration
+                )
                 self._write("imu", m, e.t)
             elif isinstance(e, Odometry):
-                m = self._odometry(e.t, e.position, e.rpy, e.linear_velocity, e.angular_velocity,
-                                   e.frame_id, e.child_frame_id)
+                m = self._odometry(
+                    e.t, e.position, e.rpy, e.linear_velocity, e.angular_velocity, e.frame_id, e.child_frame_id
+                )
                 self._write("odom", m, e.t)
                 tr = TransformStamped()
                 tr.header = m.header
@@ -141,18 +154,39 @@ class SimMessages:
             elif isinstance(e, TruthState):
                 if e.t >= self.next_truth:
                     self.next_truth = e.t + self.truth_period
-                    m = self._odometry(e.t, (e.x, e.y, e.z), (e.roll, e.pitch, e.yaw), (e.speed, 0.0, 0.0),
-                                       (0.0, 0.0, e.yaw_rate), "odom", "base_link_truth")
+                    m = self._odometry(
+                        e.t,
+                        (e.x, e.y, e.z),
+                        (e.roll, e.pitch, e.yaw),
+                        (e.speed, 0.0, 0.0),
+                        (0.0, 0.0, e.yaw_rate),
+                        "odom",
+                        "base_link_truth",
+                    )
                     self._write("truth", m, e.t)
                 if e.t >= self.next_terrain:
                     self.next_terrain = e.t + self.terrain_period
                     self._write_terrain(e)
             elif isinstance(e, Collision):
-                self._write("events", String(data=json.dumps({"type": "collision", "t": self.t0 + e.t,
-                                                              "x": e.x, "y": e.y, "kind": int(e.kind)})), e.t)
+                self._write(
+                    "events",
+                    String(
+                        data=json.dumps(
+                            {"type": "collision", "t": self.t0 + e.t, "x": e.x, "y": e.y, "kind": int(e.kind)}
+                        )
+                    ),
+                    e.t,
+                )
             elif isinstance(e, Intervention):
-                self._write("events", String(data=json.dumps({"type": "intervention", "t": self.t0 + e.t,
-                                                              "reason": e.reason, "x": e.x, "y": e.y})), e.t)
+                self._write(
+                    "events",
+                    String(
+                        data=json.dumps(
+                            {"type": "intervention", "t": self.t0 + e.t, "reason": e.reason, "x": e.x, "y": e.y}
+                        )
+                    ),
+                    e.t,
+                )
 
     def _write_raw_scan(self, e):
         """The lidar's own message (x, y, z, intensity; intensity a stand-in: the hit's grey level)
@@ -199,8 +233,7 @@ class SimMessages:
         self.odom_seq += 1
         m.pose.pose.position.x, m.pose.pose.position.y, m.pose.pose.position.z = (float(c) for c in xyz)
         q = rpy_to_quaternion(*(float(a) for a in rpy))
-        (m.pose.pose.orientation.x, m.pose.pose.orientation.y, m.pose.pose.orientation.z,
-         m.pose.pose.orientation.w) = q
+        (m.pose.pose.orientation.x, m.pose.pose.orientation.y, m.pose.pose.orientation.z, m.pose.pose.orientation.w) = q
         m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.linear.z = (float(c) for c in v)
         m.twist.twist.angular.x, m.twist.twist.angular.y, m.twist.twist.angular.z = (float(c) for c in w)
         return m
@@ -215,8 +248,19 @@ class SimMessages:
         self._write("terrain", msg, e.t)
 
 
-def record(out, course="proving_ground", robot="atv", controller="data_collection", duration_s=60.0,
-           seed=None, lidar=True, target_speed=3.5, start_time=1000.0, compression="lz4", progress=True):
+def record(
+    out,
+    course="proving_ground",
+    robot="atv",
+    controller="data_collection",
+    duration_s=60.0,
+    seed=None,
+    lidar=True,
+    target_speed=3.5,
+    start_time=1000.0,
+    compression="lz4",
+    progress=True,
+):
     """Drive and write ``out``; returns (counts per topic, simulated seconds, wall seconds)."""
     from hdif.sim.course import load_course
     from hdif.sim.offline import drive, make_controller
@@ -236,15 +280,28 @@ def record(out, course="proving_ground", robot="atv", controller="data_collectio
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=float(duration_s), unit="sim s", desc=f"record {crs.name}", leave=False,
-                   bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]")
+
+        bar = tqdm(
+            total=float(duration_s),
+            unit="sim s",
+            desc=f"record {crs.name}",
+            leave=False,
+            bar_format="{l_bar}{bar}| {n:.0f}/{total:.0f} sim s [{elapsed}<{remaining}]",
+        )
     with rosbag.Bag(tmp, "w", compression=compression) as bag:
-        writer = SimMessages(lambda key, msg, t: bag.write(TOPICS[key], msg, writer.stamp(t)), sim,
-                             start_time=start_time)
+        writer = SimMessages(
+            lambda key, msg, t: bag.write(TOPICS[key], msg, writer.stamp(t)), sim, start_time=start_time
+        )
         static = writer.static_transforms()
         # Latched, as tf2_ros.StaticTransformBroadcaster publishes it, so `rosbag play` latches it too.
-        header = {"topic": TOPICS["tf_static"], "type": static._type, "md5sum": static._md5sum,
-                  "message_definition": static._full_text, "callerid": "/hdif_record_sim", "latching": "1"}
+        header = {
+            "topic": TOPICS["tf_static"],
+            "type": static._type,
+            "md5sum": static._md5sum,
+            "message_definition": static._full_text,
+            "callerid": "/hdif_record_sim",
+            "latching": "1",
+        }
         bag.write(TOPICS["tf_static"], static, writer.stamp(0.0), connection_header=header)
         writer.counts["tf_static"] += 1
         buf, last = [], 0.0
@@ -268,14 +325,22 @@ def main(argv=None) -> int:
     from hdif.sim.offline import CONTROLLERS
     from hdif.sim.robot import RobotError
 
-    ap = argparse.ArgumentParser(prog="hdif record-sim", description=__doc__.split("\n\n")[0],
-                                 epilog="Topics: " + ", ".join(TOPICS.values()))
+    ap = argparse.ArgumentParser(
+        prog="hdif record-sim", description=__doc__.split("\n\n")[0], epilog="Topics: " + ", ".join(TOPICS.values())
+    )
     ap.add_argument("--out", required=True, help="bag file to write (written as OUT.tmp, then renamed)")
-    ap.add_argument("--course", default="proving_ground",
-                    help=f"course name ({', '.join(available_courses())}) or a course YAML path")
+    ap.add_argument(
+        "--course",
+        default="proving_ground",
+        help=f"course name ({', '.join(available_courses())}) or a course YAML path",
+    )
     ap.add_argument("--robot", default="atv", help="robot profile (atv, warthog) or YAML path")
-    ap.add_argument("--controller", default="data_collection", choices=CONTROLLERS,
-                    help="data_collection covers all terrains at 1-10 m/s; pure_pursuit follows the waypoints")
+    ap.add_argument(
+        "--controller",
+        default="data_collection",
+        choices=CONTROLLERS,
+        help="data_collection covers all terrains at 1-10 m/s; pure_pursuit follows the waypoints",
+    )
     ap.add_argument("--duration", type=float, default=60.0, help="simulated seconds")
     ap.add_argument("--seed", type=int, default=None, help="world and sensor seed (default: the course's)")
     ap.add_argument("--speed", type=float, default=3.5, help="target speed for pure_pursuit, m/s")
@@ -284,8 +349,18 @@ def main(argv=None) -> int:
     ap.add_argument("--start-time", type=float, default=1000.0, help="stamp of simulated t = 0 [s]")
     a = ap.parse_args(argv)
     try:
-        counts, sim_s, wall = record(a.out, a.course, a.robot, a.controller, a.duration, a.seed,
-                                     not a.no_lidar, a.speed, a.start_time, a.compression)
+        counts, sim_s, wall = record(
+            a.out,
+            a.course,
+            a.robot,
+            a.controller,
+            a.duration,
+            a.seed,
+            not a.no_lidar,
+            a.speed,
+            a.start_time,
+            a.compression,
+        )
     except (CourseError, RobotError, ValueError) as e:
         print(f"hdif record-sim: error: {e}", file=sys.stderr)
         return 2

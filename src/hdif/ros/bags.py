@@ -165,8 +165,10 @@ def summarize(path, topics: TopicConfig) -> BagSummary:
             counts[role] = int(entry.message_count)
         if problems:
             have = ", ".join(f"{t} [{e.msg_type}]" for t, e in sorted(present.items())) or "no topics"
-            raise BagError(f"bag {str(path)!r}: " + "; ".join(problems) + f" (the bag has: {have}); "
-                           "map your robot's topics in the profile's topics: section")
+            raise BagError(
+                f"bag {str(path)!r}: " + "; ".join(problems) + f" (the bag has: {have}); "
+                "map your robot's topics in the profile's topics: section"
+            )
         start, end = bag.get_start_time(), bag.get_end_time()
     finally:
         bag.close()
@@ -181,8 +183,12 @@ def _stamp(msg) -> float:
 
 def _transform(ts) -> StaticTransform:
     t, q = ts.transform.translation, ts.transform.rotation
-    return StaticTransform(ts.header.frame_id.lstrip("/"), ts.child_frame_id.lstrip("/"),
-                           np.array([t.x, t.y, t.z], np.float64), np.array([q.x, q.y, q.z, q.w], np.float64))
+    return StaticTransform(
+        ts.header.frame_id.lstrip("/"),
+        ts.child_frame_id.lstrip("/"),
+        np.array([t.x, t.y, t.z], np.float64),
+        np.array([q.x, q.y, q.z, q.w], np.float64),
+    )
 
 
 def read_motion(path, topics: TopicConfig) -> MotionRecords:

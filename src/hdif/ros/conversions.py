@@ -114,8 +114,7 @@ def gridmap_from_arrays(
     for name in names:
         arr = np.asarray(layers[name])
         if arr.shape != (rows, cols):
-            raise MessageFormatError(
-                f"GridMap layer '{name}' has shape {arr.shape}, geometry is {rows} x {cols}")
+            raise MessageFormatError(f"GridMap layer '{name}' has shape {arr.shape}, geometry is {rows} x {cols}")
         m = Float32MultiArray()
         m.layout.dim = [
             MultiArrayDimension(label="column_index", size=cols, stride=rows * cols),
@@ -141,24 +140,28 @@ def gridmap_to_arrays(msg: GridMap) -> GridMapData:
         raise MessageFormatError(f"GridMap resolution must be finite and > 0, got {res}")
     cells_x, cells_y = info.length_x / res, info.length_y / res
     if not (np.isfinite(cells_x) and np.isfinite(cells_y) and abs(cells_x) <= MAX_CELLS and abs(cells_y) <= MAX_CELLS):
-        raise MessageFormatError(f"GridMap length {info.length_x} x {info.length_y} m at {res} m is not a grid of "
-                                 f"at most {MAX_CELLS} cells a side")
+        raise MessageFormatError(
+            f"GridMap length {info.length_x} x {info.length_y} m at {res} m is not a grid of "
+            f"at most {MAX_CELLS} cells a side"
+        )
     rows = int(round(info.length_x / res))
     cols = int(round(info.length_y / res))
-    if rows < 0 or cols < 0 or abs(rows * res - info.length_x) > 1e-6 * max(1.0, info.length_x) \
-            or abs(cols * res - info.length_y) > 1e-6 * max(1.0, info.length_y):
+    if (
+        rows < 0
+        or cols < 0
+        or abs(rows * res - info.length_x) > 1e-6 * max(1.0, info.length_x)
+        or abs(cols * res - info.length_y) > 1e-6 * max(1.0, info.length_y)
+    ):
         raise MessageFormatError(
-            f"GridMap length {info.length_x} x {info.length_y} m is not a whole number of "
-            f"{res} m cells")
+            f"GridMap length {info.length_x} x {info.length_y} m is not a whole number of {res} m cells"
+        )
     names = list(msg.layers)
     _check_layer_names(names, list(msg.basic_layers))
     if len(msg.data) != len(names):
-        raise MessageFormatError(
-            f"GridMap has {len(names)} layer names but {len(msg.data)} data arrays")
+        raise MessageFormatError(f"GridMap has {len(names)} layer names but {len(msg.data)} data arrays")
     outer, inner = int(msg.outer_start_index), int(msg.inner_start_index)
     if (rows and outer >= rows) or (cols and inner >= cols):
-        raise MessageFormatError(
-            f"GridMap start index ({outer}, {inner}) outside the {rows} x {cols} buffer")
+        raise MessageFormatError(f"GridMap start index ({outer}, {inner}) outside the {rows} x {cols} buffer")
     layers: dict[str, np.ndarray] = {}
     for name, arr_msg in zip(names, msg.data):
         dims = arr_msg.layout.dim
@@ -167,16 +170,17 @@ def gridmap_to_arrays(msg: GridMap) -> GridMapData:
         if dims[0].label != "column_index" or dims[1].label != "row_index":
             raise MessageFormatError(
                 f"GridMap layer '{name}' is not column-major: dim labels "
-                f"({dims[0].label!r}, {dims[1].label!r}), expected ('column_index', 'row_index')")
+                f"({dims[0].label!r}, {dims[1].label!r}), expected ('column_index', 'row_index')"
+            )
         if dims[0].size != cols or dims[1].size != rows:
             raise MessageFormatError(
                 f"GridMap layer '{name}' dims {dims[1].size} rows x {dims[0].size} cols disagree "
-                f"with the info's {rows} x {cols}")
+                f"with the info's {rows} x {cols}"
+            )
         data = np.asarray(arr_msg.data, dtype=np.float32)
         offset = int(arr_msg.layout.data_offset)
         if data.size - offset != rows * cols:
-            raise MessageFormatError(
-                f"GridMap layer '{name}' has {data.size - offset} values, dims say {rows * cols}")
+            raise MessageFormatError(f"GridMap layer '{name}' has {data.size - offset} values, dims say {rows * cols}")
         buf = data[offset:].reshape(cols, rows).T  # storage order (row, col)
         if outer or inner:
             # Storage index = (logical + start) mod size, so logical = roll by -start.
@@ -184,8 +188,7 @@ def gridmap_to_arrays(msg: GridMap) -> GridMapData:
         layers[name] = np.ascontiguousarray(buf)
     p = info.pose.position
     geometry = GridGeometry(res, rows, cols, float(p.x), float(p.y))
-    return GridMapData(geometry, layers, info.header.frame_id, info.header.stamp,
-                       tuple(msg.basic_layers), float(p.z))
+    return GridMapData(geometry, layers, info.header.frame_id, info.header.stamp, tuple(msg.basic_layers), float(p.z))
 
 
 _U32 = struct.Struct("<I")
@@ -211,9 +214,8 @@ class _Reader:
     def take(self, n: int) -> memoryview:
         end = self.pos + n
         if end > len(self.data):
-            raise genpy.DeserializationError(
-                f"GridMap buffer truncated: need {end} bytes, have {len(self.data)}")
-        out = self.data[self.pos:end]
+            raise genpy.DeserializationError(f"GridMap buffer truncated: need {end} bytes, have {len(self.data)}")
+        out = self.data[self.pos : end]
         self.pos = end
         return out
 
@@ -238,8 +240,11 @@ class GridMapFast(GridMap):
         buff.write(_HEADER_NUMS.pack(h.seq, h.stamp.secs, h.stamp.nsecs))
         _write_string(buff, h.frame_id)
         p, q = self.info.pose.position, self.info.pose.orientation
-        buff.write(_INFO_NUMS.pack(self.info.resolution, self.info.length_x, self.info.length_y,
-                                   p.x, p.y, p.z, q.x, q.y, q.z, q.w))
+        buff.write(
+            _INFO_NUMS.pack(
+                self.info.resolution, self.info.length_x, self.info.length_y, p.x, p.y, p.z, q.x, q.y, q.z, q.w
+            )
+        )
         for names in (self.layers, self.basic_layers):
             buff.write(_U32.pack(len(names)))
             for n in names:
@@ -264,9 +269,15 @@ class GridMapFast(GridMap):
         nums = _INFO_NUMS.unpack(r.take(80))
         info.resolution, info.length_x, info.length_y = nums[:3]
         info.pose = Pose()
-        (info.pose.position.x, info.pose.position.y, info.pose.position.z,
-         info.pose.orientation.x, info.pose.orientation.y, info.pose.orientation.z,
-         info.pose.orientation.w) = nums[3:]
+        (
+            info.pose.position.x,
+            info.pose.position.y,
+            info.pose.position.z,
+            info.pose.orientation.x,
+            info.pose.orientation.y,
+            info.pose.orientation.z,
+            info.pose.orientation.w,
+        ) = nums[3:]
         self.info = info
         self.layers = [r.string() for _ in range(r.u32())]
         self.basic_layers = [r.string() for _ in range(r.u32())]
@@ -285,8 +296,7 @@ class GridMapFast(GridMap):
             self.data.append(m)
         self.outer_start_index, self.inner_start_index = _START.unpack(r.take(4))
         if r.pos != len(r.data):
-            raise genpy.DeserializationError(
-                f"GridMap buffer has {len(r.data) - r.pos} trailing bytes")
+            raise genpy.DeserializationError(f"GridMap buffer has {len(r.data) - r.pos} trailing bytes")
         return self
 
 
@@ -295,9 +305,14 @@ class GridMapFast(GridMap):
 # --------------------------------------------------------------------------------------------
 
 _PF_NUMPY = {
-    PointField.INT8: "i1", PointField.UINT8: "u1", PointField.INT16: "i2",
-    PointField.UINT16: "u2", PointField.INT32: "i4", PointField.UINT32: "u4",
-    PointField.FLOAT32: "f4", PointField.FLOAT64: "f8",
+    PointField.INT8: "i1",
+    PointField.UINT8: "u1",
+    PointField.INT16: "i2",
+    PointField.UINT16: "u2",
+    PointField.INT32: "i4",
+    PointField.UINT32: "u4",
+    PointField.FLOAT32: "f4",
+    PointField.FLOAT64: "f8",
 }
 
 
@@ -309,14 +324,13 @@ def _field_table(msg: PointCloud2) -> dict[str, PointField]:
         size = np.dtype(_PF_NUMPY[f.datatype]).itemsize * max(1, f.count)
         if f.offset + size > msg.point_step:
             raise MessageFormatError(
-                f"PointCloud2 field '{f.name}' (offset {f.offset}, {size} bytes) overruns "
-                f"point_step {msg.point_step}")
+                f"PointCloud2 field '{f.name}' (offset {f.offset}, {size} bytes) overruns point_step {msg.point_step}"
+            )
         table[f.name] = f
     return table
 
 
-def pointcloud2_to_xyzrgb(msg: PointCloud2, require_rgb: bool = True,
-                          drop_invalid: bool = False):
+def pointcloud2_to_xyzrgb(msg: PointCloud2, require_rgb: bool = True, drop_invalid: bool = False):
     """Returns ``(xyz float32 (N, 3), rgb uint8 (N, 3) or None)`` for a PointCloud2.
 
     Accepts x, y, z as float32 or float64 and colour as ``rgb`` (packed float32 or uint32, PCL's
@@ -340,12 +354,11 @@ def pointcloud2_to_xyzrgb(msg: PointCloud2, require_rgb: bool = True,
     if step <= 0 and n_points:
         raise MessageFormatError(f"PointCloud2 point_step is {step}")
     if row_step < width * step:
-        raise MessageFormatError(
-            f"PointCloud2 row_step {row_step} < width {width} x point_step {step}")
+        raise MessageFormatError(f"PointCloud2 row_step {row_step} < width {width} x point_step {step}")
     if len(data) != row_step * height:
         raise MessageFormatError(
-            f"PointCloud2 data has {len(data)} bytes, row_step {row_step} x height {height} "
-            f"= {row_step * height}")
+            f"PointCloud2 data has {len(data)} bytes, row_step {row_step} x height {height} = {row_step * height}"
+        )
     names, formats, offsets = [], [], []
     for n in ("x", "y", "z"):
         f = table[n]
@@ -356,7 +369,8 @@ def pointcloud2_to_xyzrgb(msg: PointCloud2, require_rgb: bool = True,
         f = table[colour]
         if f.datatype not in (PointField.FLOAT32, PointField.UINT32):
             raise MessageFormatError(
-                f"PointCloud2 field '{colour}' must be packed float32 or uint32, got datatype {f.datatype}")
+                f"PointCloud2 field '{colour}' must be packed float32 or uint32, got datatype {f.datatype}"
+            )
         # Little-endian 0x00RRGGBB (or 0xAARRGGBB): bytes are B, G, R[, A]; read them directly.
         names += ["b", "g", "r"]
         formats += ["u1", "u1", "u1"]
@@ -393,13 +407,19 @@ _XYZRGB_FIELDS = [
     PointField(name="z", offset=8, datatype=PointField.FLOAT32, count=1),
     PointField(name="rgb", offset=12, datatype=PointField.FLOAT32, count=1),
 ]
-_XYZRGB_DTYPE = np.dtype({"names": ["x", "y", "z", "b", "g", "r", "a"],
-                          "formats": ["<f4", "<f4", "<f4", "u1", "u1", "u1", "u1"],
-                          "offsets": [0, 4, 8, 12, 13, 14, 15], "itemsize": 16})
+_XYZRGB_DTYPE = np.dtype(
+    {
+        "names": ["x", "y", "z", "b", "g", "r", "a"],
+        "formats": ["<f4", "<f4", "<f4", "u1", "u1", "u1", "u1"],
+        "offsets": [0, 4, 8, 12, 13, 14, 15],
+        "itemsize": 16,
+    }
+)
 
 
-def xyzrgb_to_pointcloud2(xyz: np.ndarray, rgb: np.ndarray | None, frame_id: str = "",
-                          stamp: genpy.Time | None = None) -> PointCloud2:
+def xyzrgb_to_pointcloud2(
+    xyz: np.ndarray, rgb: np.ndarray | None, frame_id: str = "", stamp: genpy.Time | None = None
+) -> PointCloud2:
     """Builds an unorganised x, y, z, rgb (PCL packed float32) cloud from (N, 3) arrays."""
     xyz = np.asarray(xyz)
     if xyz.ndim != 2 or xyz.shape[1] != 3:
@@ -434,8 +454,9 @@ _XYZI_FIELDS = [
 ]
 
 
-def xyzi_to_pointcloud2(xyz: np.ndarray, intensity: np.ndarray, frame_id: str = "",
-                        stamp: genpy.Time | None = None) -> PointCloud2:
+def xyzi_to_pointcloud2(
+    xyz: np.ndarray, intensity: np.ndarray, frame_id: str = "", stamp: genpy.Time | None = None
+) -> PointCloud2:
     """Builds an unorganised x, y, z, intensity (float32) cloud: a raw lidar scan, no colour."""
     xyz = np.asarray(xyz, dtype=np.float32)
     if xyz.ndim != 2 or xyz.shape[1] != 3:
@@ -471,5 +492,5 @@ def rgb_valid_mask(msg: PointCloud2) -> np.ndarray | None:
     if n == 0:
         return np.zeros(0, dtype=bool)
     raw = np.frombuffer(msg.data, dtype=np.uint8).reshape(msg.height, msg.row_step)[:, : msg.width * msg.point_step]
-    raw = np.ascontiguousarray(raw).reshape(n, msg.point_step)[:, f.offset:f.offset + 4]
+    raw = np.ascontiguousarray(raw).reshape(n, msg.point_step)[:, f.offset : f.offset + 4]
     return ~np.isnan(np.ascontiguousarray(raw).view("<f4").reshape(-1))

@@ -129,13 +129,20 @@ class CostmapNode:
         # horizon ahead, and sparse cells filled from observed neighbours with a confidence layer.
         self.view_size = None  # the model runs on the whole map
         if bool(p("far_view", False)):
-            self.map_config, self.view_size = far_view_config(self.map_config, float(p("far_view_speed", 3.5)),
-                                                              float(p("far_view_horizon", 5.0)))
-        self.fill = FillConfig(float(p("fill_radius", 0.0)), float(p("fill_min_confidence", 0.01)),
-                               float(p("fill_from", 6.0)))
-        rospy.loginfo("costmap_node: local map %.1f x %.1f m at %g m, look-ahead %.2f m, fill radius %g m",
-                      self.map_config.length_x, self.map_config.length_y, self.map_config.resolution,
-                      self.map_config.lookahead, self.fill.radius)
+            self.map_config, self.view_size = far_view_config(
+                self.map_config, float(p("far_view_speed", 3.5)), float(p("far_view_horizon", 5.0))
+            )
+        self.fill = FillConfig(
+            float(p("fill_radius", 0.0)), float(p("fill_min_confidence", 0.01)), float(p("fill_from", 6.0))
+        )
+        rospy.loginfo(
+            "costmap_node: local map %.1f x %.1f m at %g m, look-ahead %.2f m, fill radius %g m",
+            self.map_config.length_x,
+            self.map_config.length_y,
+            self.map_config.resolution,
+            self.map_config.lookahead,
+            self.fill.radius,
+        )
         self.local_map = LocalMap(self.map_config)
         self.lock = threading.Lock()
         self.rng = np.random.default_rng(0)
@@ -171,8 +178,7 @@ class CostmapNode:
             raise ValueError(f"costmap_node: ~sync_every_n_clouds must be >= 0, got {self.sync_every}")
         self.clouds_since_publish = 0
         # One cloud queued: when inference is slower than the sensor, old clouds are dropped.
-        rospy.Subscriber("points", PointCloud2, self.on_cloud, queue_size=max(1, 2 * self.sync_every),
-                         buff_size=2 ** 26)
+        rospy.Subscriber("points", PointCloud2, self.on_cloud, queue_size=max(1, 2 * self.sync_every), buff_size=2**26)
         # reset=True: a bag loop moves ROS time backwards, which otherwise kills the timer thread.
         self.timer = None
         if self.sync_every == 0:
@@ -189,8 +195,9 @@ class CostmapNode:
 
         path = p("model", "")
         if not path:
-            raise ValueError("costmap_node: ~model is not set (set ~local_map_only:=true to publish "
-                             "the local map without a model)")
+            raise ValueError(
+                "costmap_node: ~model is not set (set ~local_map_only:=true to publish the local map without a model)"
+            )
         expect = p("expect_model", {}) or None
         try:
             model, meta, _ = load_checkpoint(path, expect=expect)
@@ -201,13 +208,18 @@ class CostmapNode:
                 rospy.logwarn("costmap_node: %s", w.message)
             check_map_resolution(self.map_config.resolution, trained)  # ~map/resolution vs training
             predictor = CostmapPredictor(
-                model, speeds=[float(s) for s in p("speeds", [3.0, 5.0, 7.0, 10.0])],
+                model,
+                speeds=[float(s) for s in p("speeds", [3.0, 5.0, 7.0, 10.0])],
                 method=p("method", "dense" if model.config["type"].startswith("dense") else "patch"),
-                stride_m=float(p("stride", 0.2)), batch_size=int(p("batch_size", 256)),
+                stride_m=float(p("stride", 0.2)),
+                batch_size=int(p("batch_size", 256)),
                 unknown_threshold=float(p("unknown_threshold", 0.5)),
                 unknown_cost=float(p("unknown_cost", 0.5)),
-                autocast=p("bf16", None), device=p("device", None) or None, map_resolution=trained,
-                view_size=self.view_size)
+                autocast=p("bf16", None),
+                device=p("device", None) or None,
+                map_resolution=trained,
+                view_size=self.view_size,
+            )
         except (CheckpointError, ValueError, TypeError, OSError) as e:
             self.model_status = (DiagnosticStatus.ERROR, f"model not loaded, publishing the local map only: {e}")
             rospy.logerr("costmap_node: %s", self.model_status[1])
@@ -242,8 +254,10 @@ class CostmapNode:
         if self.base_frame and o.child_frame is not None and o.child_frame != self.base_frame:
             self.counts["odometry child frame mismatch"] += 1
             self.child_mismatch = (o.child_frame, time.monotonic())
-            rospy.logwarn_throttle(5.0, f"costmap_node: odometry child_frame_id '{msg.child_frame_id}' is not "
-                                        f"~base_frame '{self.base_frame}'")
+            rospy.logwarn_throttle(
+                5.0,
+                f"costmap_node: odometry child_frame_id '{msg.child_frame_id}' is not ~base_frame '{self.base_frame}'",
+            )
         t = o.stamp
         rec = (t, o.x, o.y, o.z, o.yaw, o.speed)
         with self.lock:
@@ -285,8 +299,13 @@ class CostmapNode:
         a, b = self.odom[k - 1], self.odom[k]
         w = (t - a[0]) / max(1e-9, b[0] - a[0])
         dyaw = math.remainder(b[4] - a[4], 2 * math.pi)
-        return (a[1] + w * (b[1] - a[1]), a[2] + w * (b[2] - a[2]), a[3] + w * (b[3] - a[3]),
-                a[4] + w * dyaw, a[5] + w * (b[5] - a[5]))
+        return (
+            a[1] + w * (b[1] - a[1]),
+            a[2] + w * (b[2] - a[2]),
+            a[3] + w * (b[3] - a[3]),
+            a[4] + w * dyaw,
+            a[5] + w * (b[5] - a[5]),
+        )
 
     def on_cloud(self, msg: PointCloud2):
         self._integrate_cloud(msg)
@@ -358,8 +377,13 @@ class CostmapNode:
         try:
             tf = self._lookup_transform(frame_id, msg.header.stamp)
             R = quaternion_to_matrix(tf.transform.rotation)
-        except (tf2_ros.LookupException, tf2_ros.ConnectivityException, tf2_ros.ExtrapolationException,
-                tf2_ros.InvalidArgumentException, QuaternionError) as e:
+        except (
+            tf2_ros.LookupException,
+            tf2_ros.ConnectivityException,
+            tf2_ros.ExtrapolationException,
+            tf2_ros.InvalidArgumentException,
+            QuaternionError,
+        ) as e:
             self.counts["clouds dropped (tf)"] += 1
             rospy.logwarn_throttle(5.0, f"costmap_node: no transform {self.map_frame} <- {frame_id} at {t:.3f}: {e}")
             return
@@ -451,14 +475,21 @@ class CostmapNode:
             level, msg = DiagnosticStatus.WARN, f"map is stale: newest cloud {age:.1f} s old (nothing republished)"
         mismatch = self.child_mismatch
         if level == DiagnosticStatus.OK and mismatch is not None and time.monotonic() - mismatch[1] < 2.0:
-            level, msg = DiagnosticStatus.WARN, (f"odometry poses child frame '{mismatch[0]}', not ~base_frame "
-                                                 f"'{self.base_frame}' (used as the robot pose all the same)")
+            level, msg = (
+                DiagnosticStatus.WARN,
+                (
+                    f"odometry poses child frame '{mismatch[0]}', not ~base_frame "
+                    f"'{self.base_frame}' (used as the robot pose all the same)"
+                ),
+            )
         st.level, st.message = level, msg
-        st.values = [KeyValue("clouds/s", f"{self.cloud_rate.hz():.1f}"),
-                     KeyValue("odometry/s", f"{self.odom_rate.hz():.1f}"),
-                     KeyValue("map age [s]", f"{age:.2f}"),
-                     KeyValue("latency cloud->costmap [s]", f"{self.last_latency:.3f}"),
-                     KeyValue("inference [s]", f"{self.last_inference:.3f}")]
+        st.values = [
+            KeyValue("clouds/s", f"{self.cloud_rate.hz():.1f}"),
+            KeyValue("odometry/s", f"{self.odom_rate.hz():.1f}"),
+            KeyValue("map age [s]", f"{age:.2f}"),
+            KeyValue("latency cloud->costmap [s]", f"{self.last_latency:.3f}"),
+            KeyValue("inference [s]", f"{self.last_inference:.3f}"),
+        ]
         st.values += [KeyValue(k, str(v)) for k, v in sorted(counts.items())]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = rospy.Time.now()

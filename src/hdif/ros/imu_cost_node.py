@@ -30,8 +30,11 @@ class ImuCostNode:
         stats = rospy.get_param("~stats", None)
         stats = CostStats.from_dict(stats) if stats else profile.stats
         if stats is None:
-            rospy.logwarn("imu_cost_node: profile '%s' has no normalisation statistics: publishing "
-                          "raw bandpower with cost = NaN until ~stats is set", profile.name)
+            rospy.logwarn(
+                "imu_cost_node: profile '%s' has no normalisation statistics: publishing "
+                "raw bandpower with cost = NaN until ~stats is set",
+                profile.name,
+            )
         self.profile = profile
         self.stream = StreamingImuCost(profile, stats)
         self.lock = threading.Lock()
@@ -60,8 +63,9 @@ class ImuCostNode:
             if verdict is Stamp.HELD:
                 return  # a lone bad stamp (or the first of a loop, not yet confirmed)
             if verdict is Stamp.RESET:
-                rospy.logwarn("imu_cost_node: time went backwards by %.2f s (bag loop?): resetting",
-                              self.last_stamp - t)
+                rospy.logwarn(
+                    "imu_cost_node: time went backwards by %.2f s (bag loop?): resetting", self.last_stamp - t
+                )
                 self.stream.reset()
                 self.speeds.clear()
                 self.resets += 1
@@ -103,11 +107,14 @@ class ImuCostNode:
         with self.lock:
             st.level = DiagnosticStatus.OK if self.stream.latest() is not None else DiagnosticStatus.WARN
             st.message = "ok" if st.level == DiagnosticStatus.OK else "no complete gap-free IMU window"
-            st.values = [KeyValue("profile", self.profile.name), KeyValue("published", str(self.published)),
-                         KeyValue("resets (time went backwards)", str(self.resets)),
-                         KeyValue("stamps ignored (outliers)", str(self.stamps.outliers)),
-                         KeyValue("dropped late samples", str(self.stream.dropped_late)),
-                         KeyValue("dropped non-finite samples", str(self.stream.dropped_nonfinite))]
+            st.values = [
+                KeyValue("profile", self.profile.name),
+                KeyValue("published", str(self.published)),
+                KeyValue("resets (time went backwards)", str(self.resets)),
+                KeyValue("stamps ignored (outliers)", str(self.stamps.outliers)),
+                KeyValue("dropped late samples", str(self.stream.dropped_late)),
+                KeyValue("dropped non-finite samples", str(self.stream.dropped_nonfinite)),
+            ]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = rospy.Time.now()
         self.diag.publish(arr)

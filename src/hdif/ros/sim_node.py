@@ -110,16 +110,25 @@ class SimNode:
         camera = None
         if self.raw_sensors:
             from hdif.sim.camera import Camera
+
             camera = Camera(profile, int(p("camera_width", 320)), int(p("camera_height", 240)), seed=seed)
-        self.sim = Simulator(self.world, profile, seed=seed, lidar=bool(p("lidar", True)),
-                             raw_lidar=self.raw_sensors, camera=camera,
-                             camera_every_n_scans=int(p("camera_every_n_scans", 1)))
+        self.sim = Simulator(
+            self.world,
+            profile,
+            seed=seed,
+            lidar=bool(p("lidar", True)),
+            raw_lidar=self.raw_sensors,
+            camera=camera,
+            camera_every_n_scans=int(p("camera_every_n_scans", 1)),
+        )
         self.safety = SafetyDriver(self.sim) if p("safety_driver", True) else None
         self.scorer = Scorer(course, profile, controller=self.controller_name, seed=seed)
         self.t0 = float(p("start_time", 1000.0))
         published = dict(PUBLISHED, **(RAW_SENSORS if self.raw_sensors else {}))
-        self.pubs = {k: rospy.Publisher(topic, cls, queue_size=20 if k not in ("points", "points_raw", "image") else 2)
-                     for k, (topic, cls) in published.items()}
+        self.pubs = {
+            k: rospy.Publisher(topic, cls, queue_size=20 if k not in ("points", "points_raw", "image") else 2)
+            for k, (topic, cls) in published.items()
+        }
         self.clock = rospy.Publisher("/clock", Clock, queue_size=10)
         self.score_pub = rospy.Publisher("hdif/sim/score", String, queue_size=1, latch=True)
         # Fault injection (the soak test, tools/soak.py): a Float64 on hdif/sim/odom_gap withholds
@@ -166,9 +175,10 @@ class SimNode:
             self._pace_sub = rospy.Subscriber(self.pace_topic, rospy.AnyMsg, self.on_paced, queue_size=5)
         self.trajectory = []
         self.sim_has_lidar = bool(p("lidar", True))
-        self._cmd_subs = [rospy.Subscriber("cmd_vel", Twist, self.on_twist, queue_size=1),
-                          rospy.Subscriber("hdif/ackermann_cmd", AckermannDriveStamped, self.on_ackermann,
-                                           queue_size=1)]
+        self._cmd_subs = [
+            rospy.Subscriber("cmd_vel", Twist, self.on_twist, queue_size=1),
+            rospy.Subscriber("hdif/ackermann_cmd", AckermannDriveStamped, self.on_ackermann, queue_size=1),
+        ]
 
     def _publish_route(self, course):
         path = Path()
@@ -215,8 +225,9 @@ class SimNode:
         deadline = time.monotonic() + self.pace_timeout
         while not rospy.is_shutdown():
             with self.lock:
-                answered = self.changed.wait_for(lambda: self.paced_stamp >= stamp - 1e-3,
-                                                 timeout=min(0.1, max(0.0, deadline - time.monotonic())))
+                answered = self.changed.wait_for(
+                    lambda: self.paced_stamp >= stamp - 1e-3, timeout=min(0.1, max(0.0, deadline - time.monotonic()))
+                )
             if answered:
                 self.pace_timeouts_in_a_row = 0
                 return
@@ -228,15 +239,23 @@ class SimNode:
                 # Until the stack has answered once it may still be loading (torch and the model
                 # take a minute on a busy machine): give up only after pace_startup_timeout then.
                 startup = not started and time.monotonic() - self.wall_start < self.pace_startup_timeout
-                if (self.pace_give_up_after > 0 and self.pace_timeouts_in_a_row >= self.pace_give_up_after
-                        and not startup):
-                    rospy.logerr(f"sim_node: {self.pace_timeouts_in_a_row} waits in a row for {self.pace_topic} "
-                                 f"went unanswered: the stack is not running; ending the run (partial result)")
+                if (
+                    self.pace_give_up_after > 0
+                    and self.pace_timeouts_in_a_row >= self.pace_give_up_after
+                    and not startup
+                ):
+                    rospy.logerr(
+                        f"sim_node: {self.pace_timeouts_in_a_row} waits in a row for {self.pace_topic} "
+                        f"went unanswered: the stack is not running; ending the run (partial result)"
+                    )
                     rospy.signal_shutdown("paced stack not answering")
                     return
-                rospy.logwarn_throttle(10.0, f"sim_node: nothing on {self.pace_topic} for the cloud at "
-                                             f"{stamp:.2f} within {self.pace_timeout} s; going on "
-                                             f"({self.pace_timeouts} timeouts)")
+                rospy.logwarn_throttle(
+                    10.0,
+                    f"sim_node: nothing on {self.pace_topic} for the cloud at "
+                    f"{stamp:.2f} within {self.pace_timeout} s; going on "
+                    f"({self.pace_timeouts} timeouts)",
+                )
                 return
 
     def _command(self):
@@ -255,10 +274,15 @@ class SimNode:
 
     def write_result(self, score, interrupted: bool = False):
         import os
+
         ivs = self.safety.interventions if self.safety is not None else []
-        out = {"score": score.row(), "trajectory": [list(map(float, p)) for p in self.scorer.positions],
-               "interventions": [{"t": iv.t, "reason": iv.reason, "x": iv.x, "y": iv.y, "what": iv.what} for iv in ivs],
-               "pace_timeouts": self.pace_timeouts, "clouds_sent": self.clouds_sent}
+        out = {
+            "score": score.row(),
+            "trajectory": [list(map(float, p)) for p in self.scorer.positions],
+            "interventions": [{"t": iv.t, "reason": iv.reason, "x": iv.x, "y": iv.y, "what": iv.what} for iv in ivs],
+            "pace_timeouts": self.pace_timeouts,
+            "clouds_sent": self.clouds_sent,
+        }
         if self.pace:
             out.update(command_timeouts=self.command_timeouts, tick_misses=self.tick_misses)
         if interrupted:  # shut down before the course's end: what was driven so far, marked as such
@@ -362,17 +386,21 @@ class SimNode:
         controller's sim-time timer starts at the first clock and no early message is lost."""
         deadline = time.monotonic() + self.pace_startup_timeout
         while not rospy.is_shutdown() and time.monotonic() < deadline:
-            ready = (self.pubs["odom"].get_num_connections() > 0
-                     and (not self.sim_has_lidar or self.pubs["points"].get_num_connections() > 0)
-                     and (self._pace_sub is None or self._pace_sub.get_num_connections() > 0)
-                     and any(s.get_num_connections() > 0 for s in self._cmd_subs))
+            ready = (
+                self.pubs["odom"].get_num_connections() > 0
+                and (not self.sim_has_lidar or self.pubs["points"].get_num_connections() > 0)
+                and (self._pace_sub is None or self._pace_sub.get_num_connections() > 0)
+                and any(s.get_num_connections() > 0 for s in self._cmd_subs)
+            )
             if ready:
                 # A connection shows that a node advertised; its timer is made right after.
                 time.sleep(0.5)
                 return True
             time.sleep(0.05)
-        rospy.logwarn("sim_node: the stack did not connect within %.0f s; starting anyway (this run may not "
-                      "repeat exactly)", self.pace_startup_timeout)
+        rospy.logwarn(
+            "sim_node: the stack did not connect within %.0f s; starting anyway (this run may not repeat exactly)",
+            self.pace_startup_timeout,
+        )
         return False
 
     def _wait_for_command(self, stamp_ns: int, last_seq: int) -> int:
@@ -382,10 +410,12 @@ class SimNode:
         # A stack that publishes Ackermann commands is waited for on those (they carry the tick).
         ackermann = self._cmd_subs[1].get_num_connections() > 0
         with self.lock:
+
             def answered():
                 if ackermann or self.ackermann_seen:
                     return self.cmd_stamp_ns is not None and self.cmd_stamp_ns >= stamp_ns
                 return self.cmd_seq != last_seq
+
             while not rospy.is_shutdown() and not answered() and time.monotonic() < deadline:
                 self.changed.wait(timeout=min(0.1, max(0.0, deadline - time.monotonic())))
             ok = answered()
@@ -397,8 +427,11 @@ class SimNode:
             seq = self.cmd_seq
         if not ok and not rospy.is_shutdown():
             self.command_timeouts += 1
-            rospy.logwarn_throttle(10.0, f"sim_node: no command for the tick at {stamp_ns * 1e-9:.3f} within "
-                                         f"{self.command_timeout} s; going on ({self.command_timeouts} timeouts)")
+            rospy.logwarn_throttle(
+                10.0,
+                f"sim_node: no command for the tick at {stamp_ns * 1e-9:.3f} within "
+                f"{self.command_timeout} s; going on ({self.command_timeouts} timeouts)",
+            )
         return seq
 
     def _run_lockstep(self) -> bool:
@@ -436,6 +469,7 @@ def main():
     rospy.init_node("sim_node")
     from hdif.sim.course import CourseError
     from hdif.sim.robot import RobotError
+
     try:
         node = SimNode()
     except (CourseError, RobotError, ValueError) as e:

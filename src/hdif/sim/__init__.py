@@ -1,10 +1,10 @@
 """ROS-free simulated off-road proving ground (see docs/simulator.md).
 
-    from hdif.sim import World, RobotProfile, Simulator, SafetyDriver, PurePursuit, drive
-    world = World.from_course("blue", seed=0)
-    sim = Simulator(world, RobotProfile.load("atv"), seed=0)
-    for ev in drive(sim, PurePursuit(world.course.waypoints, sim.robot), duration_s=60, safety=SafetyDriver(sim)):
-        ...
+from hdif.sim import World, RobotProfile, Simulator, SafetyDriver, PurePursuit, drive
+world = World.from_course("blue", seed=0)
+sim = Simulator(world, RobotProfile.load("atv"), seed=0)
+for ev in drive(sim, PurePursuit(world.course.waypoints, sim.robot), duration_s=60, safety=SafetyDriver(sim)):
+    ...
 """
 
 from .control import DataCollectionPolicy, PurePursuit
@@ -19,9 +19,35 @@ from .terrain import CLASS_NAMES, GROUND_CLASSES
 from .world import World
 
 __all__ = [
-    "World", "Course", "CourseError", "load_course", "parse_course", "available_courses",
-    "RobotProfile", "RobotError", "Simulator", "TruthState", "Collision", "ImuSample", "LidarScan", "Odometry",
-    "SafetyDriver", "Intervention", "PurePursuit", "DataCollectionPolicy", "drive", "run_course", "CourseRun",
-    "make_controller", "Scorer", "Score", "scores_csv", "scores_table", "CLASS_NAMES", "GROUND_CLASSES",
-    "rpy_to_matrix", "rpy_to_quaternion", "matrix_to_quaternion",
+    "World",
+    "Course",
+    "CourseError",
+    "load_course",
+    "parse_course",
+    "available_courses",
+    "RobotProfile",
+    "RobotError",
+    "Simulator",
+    "TruthState",
+    "Collision",
+    "ImuSample",
+    "LidarScan",
+    "Odometry",
+    "SafetyDriver",
+    "Intervention",
+    "PurePursuit",
+    "DataCollectionPolicy",
+    "drive",
+    "run_course",
+    "CourseRun",
+    "make_controller",
+    "Scorer",
+    "Score",
+    "scores_csv",
+    "scores_table",
+    "CLASS_NAMES",
+    "GROUND_CLASSES",
+    "rpy_to_matrix",
+    "rpy_to_quaternion",
+    "matrix_to_quaternion",
 ]

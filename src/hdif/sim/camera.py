@@ -42,8 +42,7 @@ class CameraImage:
 class Camera:
     """Renders ``width`` x ``height`` images of the profile's camera (its hfov and vfov)."""
 
-    def __init__(self, profile: RobotProfile, width: int = 320, height: int = 240, bin_px: float = 0.25,
-                 seed: int = 0):
+    def __init__(self, profile: RobotProfile, width: int = 320, height: int = 240, bin_px: float = 0.25, seed: int = 0):
         if width < 8 or height < 8 or width > 4096 or height > 4096:
             raise ValueError(f"camera: image size must be 8..4096 pixels, got {width} x {height}")
         C = profile.camera
@@ -92,11 +91,19 @@ class Camera:
         depth = np.full(self.height * self.width, np.inf, dtype=np.float32)
         fwd = R[:, 0]  # the optical axis in the world
         depth[m] = (hx - p[0]) * fwd[0] + (hy - p[1]) * fwd[1] + (hz - p[2]) * fwd[2]
-        return CameraImage(t, img.reshape(self.height, self.width, 3), self.fx, self.fy, self.cx, self.cy,
-                           depth=depth.reshape(self.height, self.width))
+        return CameraImage(
+            t,
+            img.reshape(self.height, self.width, 3),
+            self.fx,
+            self.fy,
+            self.cx,
+            self.cy,
+            depth=depth.reshape(self.height, self.width),
+        )
 
-    def seen(self, image: CameraImage, world_pts, base_xyz, base_R, margin_m: float = 0.3,
-             margin_ratio: float = 0.1) -> np.ndarray:
+    def seen(
+        self, image: CameraImage, world_pts, base_xyz, base_R, margin_m: float = 0.3, margin_ratio: float = 0.1
+    ) -> np.ndarray:
         """Ground truth for a colouriser: which world points ``image`` shows, i.e. inside the image
         and not behind what its pixel hit (depth within ``margin_m + margin_ratio * depth``)."""
         R = base_R @ self.mount_R

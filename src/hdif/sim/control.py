@@ -21,8 +21,16 @@ class PurePursuit:
     ramped down over the last ``stop_distance`` metres so the vehicle stops at the end.
     """
 
-    def __init__(self, path, robot: RobotProfile, target_speed: float = 3.5, lookahead_gain: float = 0.9,
-                 min_lookahead: float = 3.0, max_lookahead: float = 12.0, stop_distance: float = 6.0):
+    def __init__(
+        self,
+        path,
+        robot: RobotProfile,
+        target_speed: float = 3.5,
+        lookahead_gain: float = 0.9,
+        min_lookahead: float = 3.0,
+        max_lookahead: float = 12.0,
+        stop_distance: float = 6.0,
+    ):
         path = np.asarray(path, dtype=np.float64)
         if path.ndim != 2 or path.shape[1] != 2 or len(path) < 2:
             raise ValueError(f"PurePursuit: path must be (M >= 2, 2), got {path.shape}")
@@ -95,8 +103,16 @@ class DataCollectionPolicy:
     random 4-12 s, changed gradually) and a slow lateral weave, so a drive covers every terrain the
     route passes and its borders at speeds across the range, as the paper's data drives did."""
 
-    def __init__(self, path, robot: RobotProfile, seed: int = 0, v_min: float = 1.0, v_max: float = 10.0,
-                 weave_m: float = 2.5, weave_period_s: float = 17.0):
+    def __init__(
+        self,
+        path,
+        robot: RobotProfile,
+        seed: int = 0,
+        v_min: float = 1.0,
+        v_max: float = 10.0,
+        weave_m: float = 2.5,
+        weave_period_s: float = 17.0,
+    ):
         if not (0 < v_min <= v_max):
             raise ValueError(f"DataCollectionPolicy: need 0 < v_min <= v_max, got {v_min}, {v_max}")
         v_max = min(v_max, robot.kinematics.max_speed_mps)

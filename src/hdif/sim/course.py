@@ -135,6 +135,7 @@ class Course:
 # Geometry helpers
 # ---------------------------------------------------------------------------------------------
 
+
 def chaikin(points: np.ndarray, iterations: int) -> np.ndarray:
     """Corner cutting (keeps the end points): smooth trails from a few control points."""
     p = np.asarray(points, dtype=np.float64)
@@ -180,12 +181,16 @@ def dist_to_polyline(x, y, pts: np.ndarray, chunk: int = 64, max_dist: float | N
     if max_dist is not None and len(a) > chunk and px.size:
         lo_x, hi_x = px.min() - max_dist, px.max() + max_dist
         lo_y, hi_y = py.min() - max_dist, py.max() + max_dist
-        near = ((np.maximum(a[:, 0], b[:, 0]) >= lo_x) & (np.minimum(a[:, 0], b[:, 0]) <= hi_x)
-                & (np.maximum(a[:, 1], b[:, 1]) >= lo_y) & (np.minimum(a[:, 1], b[:, 1]) <= hi_y))
+        near = (
+            (np.maximum(a[:, 0], b[:, 0]) >= lo_x)
+            & (np.minimum(a[:, 0], b[:, 0]) <= hi_x)
+            & (np.maximum(a[:, 1], b[:, 1]) >= lo_y)
+            & (np.minimum(a[:, 1], b[:, 1]) <= hi_y)
+        )
         a, b = a[near], b[near]
     for i in range(0, len(a), chunk):
-        ax, ay = a[i:i + chunk, 0], a[i:i + chunk, 1]
-        dx, dy = b[i:i + chunk, 0] - ax, b[i:i + chunk, 1] - ay
+        ax, ay = a[i : i + chunk, 0], a[i : i + chunk, 1]
+        dx, dy = b[i : i + chunk, 0] - ax, b[i : i + chunk, 1] - ay
         L2 = np.maximum(dx * dx + dy * dy, 1e-12)
         t = np.clip(((px - ax) * dx + (py - ay) * dy) / L2, 0.0, 1.0)
         ex = px - (ax + t * dx)
@@ -240,15 +245,13 @@ def polygon_contains(x, y, poly: np.ndarray) -> np.ndarray:
 # Loading and validation
 # ---------------------------------------------------------------------------------------------
 
-_TOP_KEYS = {"name", "description", "seed", "background", "hills", "features", "scatter", "route",
-             "waypoint_spacing_m"}
+_TOP_KEYS = {"name", "description", "seed", "background", "hills", "features", "scatter", "route", "waypoint_spacing_m"}
 _FEATURE_KEYS = {
     "path": {"type", "name", "class", "width_m", "points", "smooth", "border", "on_slope"},
     "area": {"type", "name", "class", "points"},
     "circle": {"type", "name", "class", "center", "radius_m"},
 }
-_SCATTER_KEYS = {"kind", "density_per_100m2", "within_classes", "within_features", "clear_of",
-                 "clearance_m"}
+_SCATTER_KEYS = {"kind", "density_per_100m2", "within_classes", "within_features", "clear_of", "clearance_m"}
 
 
 def available_courses() -> list:
@@ -308,10 +311,16 @@ class _Checker:
         return terrain.CLASS_IDS[v]
 
     def points(self, v, where, min_n=2):
-        ok = isinstance(v, list) and len(v) >= min_n and all(
-            isinstance(p, list) and len(p) == 2 and all(
-                isinstance(c, (int, float)) and not isinstance(c, bool) and np.isfinite(c) for c in p)
-            for p in v)
+        ok = (
+            isinstance(v, list)
+            and len(v) >= min_n
+            and all(
+                isinstance(p, list)
+                and len(p) == 2
+                and all(isinstance(c, (int, float)) and not isinstance(c, bool) and np.isfinite(c) for c in p)
+                for p in v
+            )
+        )
         if not ok:
             self.fail(where, f"expected a list of at least {min_n} [x, y] pairs of finite numbers")
         return np.asarray(v, dtype=np.float64)
@@ -354,8 +363,10 @@ def parse_course(text: str, source: str = "<string>") -> Course:
     for i, f in enumerate(feats):
         where = f"features[{i}]"
         if not isinstance(f, dict) or f.get("type") not in _FEATURE_KEYS:
-            ck.fail(where + ".type", f"expected one of {sorted(_FEATURE_KEYS)}, got "
-                    f"{f.get('type') if isinstance(f, dict) else f!r}")
+            ck.fail(
+                where + ".type",
+                f"expected one of {sorted(_FEATURE_KEYS)}, got {f.get('type') if isinstance(f, dict) else f!r}",
+            )
         ck.keys(f, _FEATURE_KEYS[f["type"]], where)
         fname = f.get("name", f"{f['type']}{i}")
         if not isinstance(fname, str) or fname in names:
@@ -433,13 +444,37 @@ def parse_course(text: str, source: str = "<string>") -> Course:
     desc = doc.get("description", "")
     if not isinstance(desc, str):
         ck.fail("description", "expected a string")
-    return Course(name, desc, seed, background, hill_amp, hill_wl, tuple(features), tuple(scatter),
-                  route, waypoints, spacing, source)
+    return Course(
+        name,
+        desc,
+        seed,
+        background,
+        hill_amp,
+        hill_wl,
+        tuple(features),
+        tuple(scatter),
+        route,
+        waypoints,
+        spacing,
+        source,
+    )
 
 
 def uniform_course(class_name: str, length_m: float = 200.0, seed: int = 0) -> Course:
     """A flat, obstacle-free world of one ground class with a straight route along +x."""
     cid = terrain.class_id(class_name)
     route = resample(np.array([[0.0, 0.0], [float(length_m), 0.0]]), 1.0)
-    return Course(f"uniform_{class_name}", f"uniform {class_name}", seed, cid, 0.0, 200.0, (), (),
-                  route, resample(route, 50.0), 50.0, "<uniform>")
+    return Course(
+        f"uniform_{class_name}",
+        f"uniform {class_name}",
+        seed,
+        cid,
+        0.0,
+        200.0,
+        (),
+        (),
+        route,
+        resample(route, 50.0),
+        50.0,
+        "<uniform>",
+    )

@@ -21,8 +21,13 @@ from .world import World
 CONTROLLERS = ("pure_pursuit", "data_collection")
 
 
-def drive(sim: Simulator, controller, duration_s: float | None = None, safety: SafetyDriver | None = None,
-          stop_when_done: bool = True):
+def drive(
+    sim: Simulator,
+    controller,
+    duration_s: float | None = None,
+    safety: SafetyDriver | None = None,
+    stop_when_done: bool = True,
+):
     """Yield events until ``duration_s`` simulated seconds pass or the controller/safety is done."""
     if duration_s is not None and not duration_s > 0:
         raise ValueError(f"drive: duration_s must be > 0, got {duration_s}")
@@ -65,9 +70,17 @@ class CourseRun:
     sim: Simulator
 
 
-def run_course(course, robot="atv", controller="pure_pursuit", seed: int | None = None, lidar: bool = True,
-               target_speed: float = 3.5, max_time_s: float | None = None, path: str = "waypoints",
-               on_events=None) -> CourseRun:
+def run_course(
+    course,
+    robot="atv",
+    controller="pure_pursuit",
+    seed: int | None = None,
+    lidar: bool = True,
+    target_speed: float = 3.5,
+    max_time_s: float | None = None,
+    path: str = "waypoints",
+    on_events=None,
+) -> CourseRun:
     """Drive a course to its end under a controller with the safety driver, and score it.
     ``seed=None`` uses the course's seed (for the world, the sensors and the data policy alike)."""
     world = course if isinstance(course, World) else World.from_course(course, seed=seed)

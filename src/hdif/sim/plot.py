@@ -11,10 +11,20 @@ from . import terrain
 _CLASS_RGB = np.array([c.colour for c in terrain.GROUND_CLASSES] + [(200, 120, 40), (30, 30, 30)]) / 255.0
 
 
-def course_picture(world, path, trajectories=(), interventions=(), resolution: float | None = None,
-                   margin: float = 15.0, title: str | None = None, max_cells: int = 1600, labels=None):
+def course_picture(
+    world,
+    path,
+    trajectories=(),
+    interventions=(),
+    resolution: float | None = None,
+    margin: float = 15.0,
+    title: str | None = None,
+    max_cells: int = 1600,
+    labels=None,
+):
     """Write a PNG of the world's ground-truth classes around its course."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
@@ -34,7 +44,7 @@ def course_picture(world, path, trajectories=(), interventions=(), resolution: f
             nr, nc = min(block, rows - r0), min(block, cols - c0)
             gx, gy = geom.position(r0 + 0.5 * nr - 0.5, c0 + 0.5 * nc - 0.5)
             sub = GridGeometry(res, nr, nc, float(gx), float(gy))
-            cls[r0:r0 + nr, c0:c0 + nc] = world.class_raster(sub)
+            cls[r0 : r0 + nr, c0 : c0 + nc] = world.class_raster(sub)
     # grid_map index (0,0) is the (+x,+y) corner: flip both axes so +x is right, +y is up.
     # Image row i (top = highest y) is grid column i; image column j (x growing) is row rows-1-j.
     img = _CLASS_RGB[cls[::-1, :].T]
@@ -48,10 +58,20 @@ def course_picture(world, path, trajectories=(), interventions=(), resolution: f
     for i, tr in enumerate(trajectories):
         tr = np.asarray(tr)
         if len(tr):
-            ax.plot(tr[:, 0], tr[:, 1], lw=1.2, label=labels[i] if labels else (f"trajectory {i}" if len(trajectories) > 1 else "trajectory"))
+            ax.plot(
+                tr[:, 0],
+                tr[:, 1],
+                lw=1.2,
+                label=labels[i] if labels else (f"trajectory {i}" if len(trajectories) > 1 else "trajectory"),
+            )
     if len(interventions):
-        ax.plot([iv.x for iv in interventions], [iv.y for iv in interventions], "r^", ms=8,
-                label=f"interventions ({len(interventions)})")
+        ax.plot(
+            [iv.x for iv in interventions],
+            [iv.y for iv in interventions],
+            "r^",
+            ms=8,
+            label=f"interventions ({len(interventions)})",
+        )
     handles = [Patch(color=_CLASS_RGB[i], label=n) for i, n in enumerate(terrain.CLASS_NAMES)]
     leg1 = ax.legend(handles=handles, loc="upper left", fontsize=7, framealpha=0.8)
     ax.add_artist(leg1)

@@ -100,8 +100,9 @@ class HitSurface:
 
 def hit_surface(cols: Columns, rows, kk, hz) -> HitSurface:
     """Look the world's layers up at the samples ``(rows, kk)`` of hits at heights ``hz``."""
-    at = cols.window.sample(cols.px[rows, kk], cols.py[rows, kk],
-                            nearest=("solid", "kind", "cls", "ground", "tint1", "tint2"))
+    at = cols.window.sample(
+        cols.px[rows, kk], cols.py[rows, kk], nearest=("solid", "kind", "cls", "ground", "tint1", "tint2")
+    )
     hit_canopy = cols.canopy[rows, kk]
     is_obj = (at["solid"] >= hit_canopy) & (at["solid"] > 0.005)
     on_canopy = (~is_obj) & (hit_canopy > 0.0) & (hz > at["ground"] + 0.02)

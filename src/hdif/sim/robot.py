@@ -19,40 +19,83 @@ ROBOT_DIR = Path(__file__).resolve().parents[3] / "config" / "robots"
 # (key, (lo, hi)) per section; all values are floats unless listed in _INTS / _BOOLS.
 _SCHEMA = {
     "kinematics": {
-        "wheelbase_m": (0.3, 6.0), "track_m": (0.3, 4.0), "max_speed_mps": (0.5, 40.0),
-        "max_reverse_mps": (0.0, 10.0), "max_steer_rad": (0.05, 1.2), "max_steer_rate_radps": (0.1, 10.0),
-        "max_accel_mps2": (0.1, 20.0), "k_v": (0.05, 20.0), "k_steer": (0.1, 50.0),
-        "length_m": (0.3, 8.0), "width_m": (0.3, 4.0), "rear_overhang_m": (0.0, 3.0),
+        "wheelbase_m": (0.3, 6.0),
+        "track_m": (0.3, 4.0),
+        "max_speed_mps": (0.5, 40.0),
+        "max_reverse_mps": (0.0, 10.0),
+        "max_steer_rad": (0.05, 1.2),
+        "max_steer_rate_radps": (0.1, 10.0),
+        "max_accel_mps2": (0.1, 20.0),
+        "k_v": (0.05, 20.0),
+        "k_steer": (0.1, 50.0),
+        "length_m": (0.3, 8.0),
+        "width_m": (0.3, 4.0),
+        "rear_overhang_m": (0.0, 3.0),
         "slope_gain": (0.0, 1.0),
     },
     "suspension": {
-        "sprung_mass_kg": (10.0, 10000.0), "pitch_inertia_kgm2": (1.0, 20000.0),
-        "roll_inertia_kgm2": (1.0, 20000.0), "cg_from_rear_m": (0.0, 6.0), "cg_height_m": (0.05, 3.0),
-        "spring_npm": (100.0, 1e6), "damper_nspm": (1.0, 1e5), "unsprung_mass_kg": (1.0, 500.0),
-        "tyre_npm": (1000.0, 1e7), "tyre_contact_m": (0.0, 1.0),
+        "sprung_mass_kg": (10.0, 10000.0),
+        "pitch_inertia_kgm2": (1.0, 20000.0),
+        "roll_inertia_kgm2": (1.0, 20000.0),
+        "cg_from_rear_m": (0.0, 6.0),
+        "cg_height_m": (0.05, 3.0),
+        "spring_npm": (100.0, 1e6),
+        "damper_nspm": (1.0, 1e5),
+        "unsprung_mass_kg": (1.0, 500.0),
+        "tyre_npm": (1000.0, 1e7),
+        "tyre_contact_m": (0.0, 1.0),
     },
     "lidar": {
-        "x": (-5, 5), "y": (-5, 5), "z": (0.0, 5.0), "roll_deg": (-30, 30), "pitch_deg": (-30, 30),
-        "yaw_deg": (-180, 180), "rate_hz": (1.0, 40.0), "beams": (1, 256), "elev_min_deg": (-60, 0),
-        "elev_max_deg": (-30, 60), "az_res_deg": (0.05, 5.0), "min_range_m": (0.0, 10.0),
-        "max_range_m": (2.0, 200.0), "range_noise_m": (0.0, 1.0), "step0_m": (0.01, 1.0),
+        "x": (-5, 5),
+        "y": (-5, 5),
+        "z": (0.0, 5.0),
+        "roll_deg": (-30, 30),
+        "pitch_deg": (-30, 30),
+        "yaw_deg": (-180, 180),
+        "rate_hz": (1.0, 40.0),
+        "beams": (1, 256),
+        "elev_min_deg": (-60, 0),
+        "elev_max_deg": (-30, 60),
+        "az_res_deg": (0.05, 5.0),
+        "min_range_m": (0.0, 10.0),
+        "max_range_m": (2.0, 200.0),
+        "range_noise_m": (0.0, 1.0),
+        "step0_m": (0.01, 1.0),
         "step_gain": (0.0, 0.2),
     },
     "camera": {
-        "x": (-5, 5), "y": (-5, 5), "z": (0.0, 5.0), "roll_deg": (-30, 30), "pitch_deg": (-45, 45),
-        "yaw_deg": (-180, 180), "hfov_deg": (10, 180), "vfov_deg": (10, 150),
+        "x": (-5, 5),
+        "y": (-5, 5),
+        "z": (0.0, 5.0),
+        "roll_deg": (-30, 30),
+        "pitch_deg": (-45, 45),
+        "yaw_deg": (-180, 180),
+        "hfov_deg": (10, 180),
+        "vfov_deg": (10, 150),
     },
     "imu": {
-        "x": (-5, 5), "y": (-5, 5), "z": (-2, 5), "rate_hz": (50.0, 400.0),
-        "accel_noise_mps2": (0.0, 2.0), "gyro_noise_radps": (0.0, 1.0), "accel_bias_mps2": (0.0, 1.0),
-        "gyro_bias_radps": (0.0, 0.5), "bias_walk_per_s": (0.0, 0.1),
+        "x": (-5, 5),
+        "y": (-5, 5),
+        "z": (-2, 5),
+        "rate_hz": (50.0, 400.0),
+        "accel_noise_mps2": (0.0, 2.0),
+        "gyro_noise_radps": (0.0, 1.0),
+        "accel_bias_mps2": (0.0, 1.0),
+        "gyro_bias_radps": (0.0, 0.5),
+        "bias_walk_per_s": (0.0, 0.1),
     },
     "odometry": {
-        "rate_hz": (1.0, 200.0), "drift_yaw_radps": (0.0, 0.1), "drift_scale": (0.0, 0.2),
+        "rate_hz": (1.0, 200.0),
+        "drift_yaw_radps": (0.0, 0.1),
+        "drift_scale": (0.0, 0.2),
     },
     "safety": {
-        "waypoint_miss_m": (0.5, 50.0), "collision_horizon_s": (0.1, 5.0), "damage_cost": (0.05, 1.0),
-        "damage_seconds": (0.5, 30.0), "cost_min": (0.0, 100.0), "cost_max": (0.01, 1000.0),
+        "waypoint_miss_m": (0.5, 50.0),
+        "collision_horizon_s": (0.1, 5.0),
+        "damage_cost": (0.05, 1.0),
+        "damage_seconds": (0.5, 30.0),
+        "cost_min": (0.0, 100.0),
+        "cost_max": (0.01, 1000.0),
         "stuck_seconds": (1.0, 120.0),
     },
 }
@@ -171,11 +214,13 @@ def rpy_to_matrix(roll, pitch, yaw) -> np.ndarray:
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
 def matrix_to_quaternion(R) -> tuple:

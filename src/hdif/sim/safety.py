@@ -54,8 +54,9 @@ class SafetyDriver:
         cs = np.concatenate([[0.0], np.cumsum(seg)])
         self.route_s = cs
         self.wp_s = np.array([project_to_polyline(w, self.route)[0] for w in wps])
-        self.wp_dir = np.array([[math.cos(point_at(self.route, s)[1]), math.sin(point_at(self.route, s)[1])]
-                                for s in self.wp_s])
+        self.wp_dir = np.array(
+            [[math.cos(point_at(self.route, s)[1]), math.sin(point_at(self.route, s)[1])] for s in self.wp_s]
+        )
         self.next_wp = 1
         self.min_dist = math.inf
         self.interventions: list = []
@@ -167,7 +168,9 @@ class SafetyDriver:
         px, py = sim.swept_points(truth.x, truth.y, truth.yaw, ahead)
         return sim.rigid_in(px, py)
 
-    def _intervene(self, truth: TruthState, reason: str, at_waypoint: int | None = None, what: str = "") -> Intervention:
+    def _intervene(
+        self, truth: TruthState, reason: str, at_waypoint: int | None = None, what: str = ""
+    ) -> Intervention:
         sim = self.sim
         if at_waypoint is not None:
             s = self.wp_s[at_waypoint]
@@ -189,8 +192,17 @@ class SafetyDriver:
         self._best_s, self._best_t = s, truth.t
         self._high_since = None
         self._az.clear()
-        iv = Intervention(truth.t, reason, truth.x, truth.y, float(q[0]), float(q[1]), float(yaw),
-                          int(min(self.next_wp, len(self.waypoints) - 1)), what)
+        iv = Intervention(
+            truth.t,
+            reason,
+            truth.x,
+            truth.y,
+            float(q[0]),
+            float(q[1]),
+            float(yaw),
+            int(min(self.next_wp, len(self.waypoints) - 1)),
+            what,
+        )
         self.interventions.append(iv)
         if self.next_wp >= len(self.waypoints) and s >= self.route_s[-1] - 1.0:
             self.done = True

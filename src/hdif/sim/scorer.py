@@ -44,10 +44,27 @@ class Score:
     cte_route_mean_m: float
     course_length_m: float
 
-    FIELDS = ("course", "robot", "controller", "seed", "completed", "interventions", "waypoint_missed",
-              "collision", "damage", "stuck", "distance_m", "time_s", "mean_speed_mps", "roughness_cost_per_m",
-              "mean_bandpower", "cte_straight_mean_m", "cte_straight_max_m", "cte_route_mean_m",
-              "course_length_m")
+    FIELDS = (
+        "course",
+        "robot",
+        "controller",
+        "seed",
+        "completed",
+        "interventions",
+        "waypoint_missed",
+        "collision",
+        "damage",
+        "stuck",
+        "distance_m",
+        "time_s",
+        "mean_speed_mps",
+        "roughness_cost_per_m",
+        "mean_bandpower",
+        "cte_straight_mean_m",
+        "cte_straight_max_m",
+        "cte_route_mean_m",
+        "course_length_m",
+    )
 
     def row(self) -> dict:
         r = {k: getattr(self, k) for k in self.FIELDS if hasattr(self, k) and k != "FIELDS"}
@@ -79,8 +96,21 @@ def scores_csv(scores, path=None) -> str:
 
 
 def scores_table(scores) -> str:
-    cols = ("course", "controller", "seed", "completed", "interventions", "waypoint_missed", "collision",
-            "damage", "stuck", "distance_m", "time_s", "roughness_cost_per_m", "cte_straight_mean_m")
+    cols = (
+        "course",
+        "controller",
+        "seed",
+        "completed",
+        "interventions",
+        "waypoint_missed",
+        "collision",
+        "damage",
+        "stuck",
+        "distance_m",
+        "time_s",
+        "roughness_cost_per_m",
+        "cte_straight_mean_m",
+    )
     rows = [[(f"{v:.3g}" if isinstance(v, float) else str(v)) for v in (s.row()[c] for c in cols)] for s in scores]
     widths = [max(len(c), *(len(r[i]) for r in rows)) for i, c in enumerate(cols)]
     out = ["  ".join(c.ljust(w) for c, w in zip(cols, widths))]
@@ -152,10 +182,11 @@ class Scorer:
         if len(P):
             rel = P - self._a
             cte = np.abs(rel[:, 0] * self._u[1] - rel[:, 1] * self._u[0])
-            new = P[len(self._route_dist):]
+            new = P[len(self._route_dist) :]
             if len(new):
                 self._route_dist = np.concatenate(
-                    [self._route_dist, dist_to_polyline(new[:, 0], new[:, 1], self.course.route)])
+                    [self._route_dist, dist_to_polyline(new[:, 0], new[:, 1], self.course.route)]
+                )
             cte_route = self._route_dist
         else:
             cte = cte_route = np.array([float("nan")])
@@ -163,8 +194,21 @@ class Scorer:
         for iv in self.interventions:
             by[iv.reason] = by.get(iv.reason, 0) + 1
         t = (self.t1 - self.t0) if self.t0 is not None else 0.0
-        return Score(self.course.name, self.robot.name, self.controller, self.seed,
-                     self.completed if completed is None else bool(completed), len(self.interventions), by,
-                     self.distance, t, self.distance / t if t > 0 else 0.0, rough,
-                     float(bp.mean()) if len(bp) else float("nan"), float(np.mean(cte)), float(np.max(cte)),
-                     float(np.mean(cte_route)), self.course.length)
+        return Score(
+            self.course.name,
+            self.robot.name,
+            self.controller,
+            self.seed,
+            self.completed if completed is None else bool(completed),
+            len(self.interventions),
+            by,
+            self.distance,
+            t,
+            self.distance / t if t > 0 else 0.0,
+            rough,
+            float(bp.mean()) if len(bp) else float("nan"),
+            float(np.mean(cte)),
+            float(np.max(cte)),
+            float(np.mean(cte_route)),
+            self.course.length,
+        )

@@ -70,10 +70,12 @@ def rpy_quaternion(roll, pitch, yaw) -> tuple:
     cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
     cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
     cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return (sr * cp * cy - cr * sp * sy, cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy,
-            cr * cp * cy + sr * sp * sy)
-
-
+    return (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    )
 
 
 class Lidar:
@@ -227,8 +229,9 @@ class OdometrySource:
                 self._pose[2] = math.atan2(math.sin(self._pose[2] + dyaw), math.cos(self._pose[2] + dyaw))
                 self._last = (t, xyz.copy(), rpy[2])
             xyz[0], xyz[1], rpy[2] = self._pose
-        return Odometry(t, xyz, rpy, np.asarray(v_body, dtype=np.float64) * self.scale,
-                        np.asarray(w_body, dtype=np.float64))
+        return Odometry(
+            t, xyz, rpy, np.asarray(v_body, dtype=np.float64) * self.scale, np.asarray(w_body, dtype=np.float64)
+        )
 
 
 def pose_matrix(roll, pitch, yaw):

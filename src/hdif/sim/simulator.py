@@ -65,9 +65,18 @@ class Collision:
 
 
 class Simulator:
-    def __init__(self, world, robot: RobotProfile, seed: int = 0, lidar: bool = True,
-                 internal_rate_hz: float = 400.0, start=None, raw_lidar: bool = False, camera=None,
-                 camera_every_n_scans: int = 1):
+    def __init__(
+        self,
+        world,
+        robot: RobotProfile,
+        seed: int = 0,
+        lidar: bool = True,
+        internal_rate_hz: float = 400.0,
+        start=None,
+        raw_lidar: bool = False,
+        camera=None,
+        camera_every_n_scans: int = 1,
+    ):
         self.world = world
         self.robot = robot
         self.rng = np.random.default_rng([int(seed), 0x51A])
@@ -76,12 +85,15 @@ class Simulator:
         self.dt = self.dt_ctrl / self.n_sub
         imu_div = (1.0 / robot.imu.rate_hz) / self.dt
         if abs(imu_div - round(imu_div)) > 1e-6 or round(imu_div) < 1:
-            raise ValueError(f"Simulator: IMU rate {robot.imu.rate_hz} Hz must divide the internal rate "
-                             f"{1 / self.dt:g} Hz")
+            raise ValueError(
+                f"Simulator: IMU rate {robot.imu.rate_hz} Hz must divide the internal rate {1 / self.dt:g} Hz"
+            )
         self.imu_div = int(round(imu_div))
         if self.n_sub % self.imu_div:
-            raise ValueError(f"Simulator: the IMU rate {robot.imu.rate_hz} Hz must divide the odometry rate "
-                             f"times the internal steps ({self.n_sub} per {self.dt_ctrl:g} s)")
+            raise ValueError(
+                f"Simulator: the IMU rate {robot.imu.rate_hz} Hz must divide the odometry rate "
+                f"times the internal steps ({self.n_sub} per {self.dt_ctrl:g} s)"
+            )
         self.planar = Planar(robot)
         self.susp = Suspension(robot, self.dt)
         self.susp.batch(self.n_sub)
@@ -178,8 +190,20 @@ class Simulator:
         xyz, _, rpy = self.base_pose if pose is None else pose
         s = self.state
         cls = self._cls_cg if self._cls_cg is not None else self._class_under_cg()
-        return TruthState(self.t, float(xyz[0]), float(xyz[1]), float(xyz[2]), float(rpy[0]), float(rpy[1]),
-                          float(rpy[2]), s.v, s.steer, self._yaw_rate, int(cls), self._collided)
+        return TruthState(
+            self.t,
+            float(xyz[0]),
+            float(xyz[1]),
+            float(xyz[2]),
+            float(rpy[0]),
+            float(rpy[1]),
+            float(rpy[2]),
+            s.v,
+            s.steer,
+            self._yaw_rate,
+            int(cls),
+            self._collided,
+        )
 
     def _body_rates(self):
         roll, pitch = self.susp.roll, self.susp.pitch
@@ -198,8 +222,9 @@ class Simulator:
     def _warn(self, problems):
         self.stats["clamped_commands"] += 1
         if self.t - self._warned_at >= 1.0:  # at most one log line per simulated second
-            log.warning("t=%.2f s: invalid command: %s (%d so far)", self.t, "; ".join(problems),
-                        self.stats["clamped_commands"])
+            log.warning(
+                "t=%.2f s: invalid command: %s (%d so far)", self.t, "; ".join(problems), self.stats["clamped_commands"]
+            )
             self._warned_at = self.t
 
     def step_twist(self, linear_x: float, angular_z: float):
@@ -278,8 +303,9 @@ class Simulator:
         # Round away float drift so stamps stay on the control grid.
         self.t = round(self.t / self.dt_ctrl) * self.dt_ctrl
         pose = self.base_pose
-        events.append(self.odom.measure(self.t, pose[0], pose[2], np.array([self.state.v, 0.0, 0.0]),
-                                        self._body_rates()))
+        events.append(
+            self.odom.measure(self.t, pose[0], pose[2], np.array([self.state.v, 0.0, 0.0]), self._body_rates())
+        )
         if self.lidar is not None and self.t + 1e-9 >= self._next_scan:
             xyz, R, _ = pose
             scan = self.lidar.scan(self.world, self.t, xyz, R, self.rng)

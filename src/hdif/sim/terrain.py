@@ -60,27 +60,117 @@ class TerrainClass:
 # ride alike: short grass has more short waves, so it is the rougher one at low speed).
 # tall_vegetation looks rough (1 m canopy) but its ground is soft, so it rides smoother than cobbles.
 GROUND_CLASSES = (
-    TerrainClass("concrete", (152, 150, 144), (1.0, 1.0, 1.05), 0.07, 6.0, 0.02, 0.04,
-                 road_rms_m=0.0037, road_w=2.0, road_n_min=0.05, road_n_max=10.0, roughness_var=0.25,
-                 veg_height_m=0.0, canopy_fill=0.0, drag=0.0, yaw_slip=0.0),
-    TerrainClass("smooth_dirt", (128, 100, 74), (1.0, 0.55, 0.2), 0.14, 14.0, 0.40, 0.07,
-                 road_rms_m=0.013, road_w=2.3, road_n_min=0.05, road_n_max=10.0, roughness_var=0.25,
-                 veg_height_m=0.0, canopy_fill=0.0, drag=0.03, yaw_slip=0.03),
+    TerrainClass(
+        "concrete",
+        (152, 150, 144),
+        (1.0, 1.0, 1.05),
+        0.07,
+        6.0,
+        0.02,
+        0.04,
+        road_rms_m=0.0037,
+        road_w=2.0,
+        road_n_min=0.05,
+        road_n_max=10.0,
+        roughness_var=0.25,
+        veg_height_m=0.0,
+        canopy_fill=0.0,
+        drag=0.0,
+        yaw_slip=0.0,
+    ),
+    TerrainClass(
+        "smooth_dirt",
+        (128, 100, 74),
+        (1.0, 0.55, 0.2),
+        0.14,
+        14.0,
+        0.40,
+        0.07,
+        road_rms_m=0.013,
+        road_w=2.3,
+        road_n_min=0.05,
+        road_n_max=10.0,
+        roughness_var=0.25,
+        veg_height_m=0.0,
+        canopy_fill=0.0,
+        drag=0.03,
+        yaw_slip=0.03,
+    ),
     # Hue overlaps dirt; a flatter spectrum (more short waves, below what the 0.1 m heightfield shows):
     # looks like dirt, rides rougher.
-    TerrainClass("fine_gravel", (130, 106, 80), (1.0, 0.8, 0.55), 0.12, 12.0, 0.03, 0.20,
-                 road_rms_m=0.0115, road_w=1.7, road_n_min=0.05, road_n_max=12.0, roughness_var=0.25,
-                 veg_height_m=0.0, canopy_fill=0.0, drag=0.06, yaw_slip=0.08),
-    TerrainClass("cobbles", (122, 117, 110), (1.0, 0.9, 0.8), 0.12, 10.0, 0.18, 0.28,
-                 road_rms_m=0.034, road_w=1.4, road_n_min=0.05, road_n_max=10.0, roughness_var=0.25,
-                 veg_height_m=0.0, canopy_fill=0.0, drag=0.10, yaw_slip=0.06),
+    TerrainClass(
+        "fine_gravel",
+        (130, 106, 80),
+        (1.0, 0.8, 0.55),
+        0.12,
+        12.0,
+        0.03,
+        0.20,
+        road_rms_m=0.0115,
+        road_w=1.7,
+        road_n_min=0.05,
+        road_n_max=12.0,
+        roughness_var=0.25,
+        veg_height_m=0.0,
+        canopy_fill=0.0,
+        drag=0.06,
+        yaw_slip=0.08,
+    ),
+    TerrainClass(
+        "cobbles",
+        (122, 117, 110),
+        (1.0, 0.9, 0.8),
+        0.12,
+        10.0,
+        0.18,
+        0.28,
+        road_rms_m=0.034,
+        road_w=1.4,
+        road_n_min=0.05,
+        road_n_max=10.0,
+        roughness_var=0.25,
+        veg_height_m=0.0,
+        canopy_fill=0.0,
+        drag=0.10,
+        yaw_slip=0.06,
+    ),
     # Dry patches tint grass toward the dirt hues.
-    TerrainClass("short_grass", (86, 116, 56), (0.9, 0.5, 0.1), 0.16, 28.0, 0.05, 0.12,
-                 road_rms_m=0.023, road_w=1.8, road_n_min=0.05, road_n_max=10.0, roughness_var=0.25,
-                 veg_height_m=0.10, canopy_fill=0.6, drag=0.05, yaw_slip=0.05),
-    TerrainClass("tall_vegetation", (72, 104, 46), (1.0, 0.8, 0.2), 0.18, 30.0, 0.08, 0.22,
-                 road_rms_m=0.032, road_w=2.0, road_n_min=0.05, road_n_max=10.0, roughness_var=0.25,
-                 veg_height_m=1.0, canopy_fill=0.5, drag=0.18, yaw_slip=0.06),
+    TerrainClass(
+        "short_grass",
+        (86, 116, 56),
+        (0.9, 0.5, 0.1),
+        0.16,
+        28.0,
+        0.05,
+        0.12,
+        road_rms_m=0.023,
+        road_w=1.8,
+        road_n_min=0.05,
+        road_n_max=10.0,
+        roughness_var=0.25,
+        veg_height_m=0.10,
+        canopy_fill=0.6,
+        drag=0.05,
+        yaw_slip=0.05,
+    ),
+    TerrainClass(
+        "tall_vegetation",
+        (72, 104, 46),
+        (1.0, 0.8, 0.2),
+        0.18,
+        30.0,
+        0.08,
+        0.22,
+        road_rms_m=0.032,
+        road_w=2.0,
+        road_n_min=0.05,
+        road_n_max=10.0,
+        roughness_var=0.25,
+        veg_height_m=1.0,
+        canopy_fill=0.5,
+        drag=0.18,
+        yaw_slip=0.06,
+    ),
 )
 CLASS_IDS = {c.name: i for i, c in enumerate(GROUND_CLASSES)}
 N_GROUND = len(GROUND_CLASSES)
@@ -94,8 +184,14 @@ CLASS_NAMES = tuple(c.name for c in GROUND_CLASSES) + ("debris", "obstacle")
 # passes it, the vehicle cannot (the hazard of a rocky shoulder that a geometry-only stack drives into).
 KIND_NONE, KIND_DEBRIS_ROCK, KIND_BRANCH, KIND_ROCK, KIND_TREE, KIND_LOG, KIND_STONE = range(7)
 RIGID_KINDS = (KIND_ROCK, KIND_TREE, KIND_LOG, KIND_STONE)  # keep them the highest ids: kind >= KIND_ROCK
-OBJECT_KINDS = {"debris": KIND_DEBRIS_ROCK, "branch": KIND_BRANCH, "rock": KIND_ROCK,
-                "tree": KIND_TREE, "log": KIND_LOG, "stone": KIND_STONE}
+OBJECT_KINDS = {
+    "debris": KIND_DEBRIS_ROCK,
+    "branch": KIND_BRANCH,
+    "rock": KIND_ROCK,
+    "tree": KIND_TREE,
+    "log": KIND_LOG,
+    "stone": KIND_STONE,
+}
 KIND_NAMES = {v: k for k, v in OBJECT_KINDS.items()}
 # Sizes drawn per object (uniform ranges, metres): radius, length (None: round, not lying), height
 # (None: a lying cylinder, as high as thick).
@@ -107,15 +203,18 @@ OBJECT_SIZES = {
     KIND_LOG: ((0.3, 0.42), (2.0, 5.0), None),
     KIND_STONE: ((0.25, 0.45), None, (0.25, 0.45)),
 }
-OBJECT_COLOURS = np.array([
-    [0, 0, 0],
-    [118, 114, 106],  # small rock
-    [98, 78, 58],  # branch
-    [108, 106, 100],  # boulder
-    [78, 58, 40],  # trunk
-    [92, 72, 52],  # log
-    [112, 109, 102],  # stone
-], dtype=np.float32)
+OBJECT_COLOURS = np.array(
+    [
+        [0, 0, 0],
+        [118, 114, 106],  # small rock
+        [98, 78, 58],  # branch
+        [108, 106, 100],  # boulder
+        [78, 58, 40],  # trunk
+        [92, 72, 52],  # log
+        [112, 109, 102],  # stone
+    ],
+    dtype=np.float32,
+)
 assert len(OBJECT_COLOURS) == KIND_STONE + 1
 
 
@@ -195,9 +294,11 @@ def grain(x, y, period: float, seed: int) -> np.ndarray:
 # Road spectra as plane-wave sums
 # ---------------------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class WaveSet:
     """Plane waves per class: h(p) = sum_k amp[c,k] cos(kx[c,k] x + ky[c,k] y + phase[c,k])."""
+
     amp: np.ndarray  # (C, K) metres
     kx: np.ndarray  # (C, K) rad/m
     ky: np.ndarray

@@ -69,30 +69,30 @@ class Suspension:
         # and down on wheel i; generalised body force = Jc^T F.
         Kbb = -ks * Jc.T @ Jc
         Kbu = ks * Jc.T
-        A[n:n + 3, 0:3] = Minv @ Kbb
-        A[n:n + 3, 3:7] = Minv @ Kbu
-        A[n:n + 3, n:n + 3] = Minv @ (-cs * Jc.T @ Jc)
-        A[n:n + 3, n + 3:n + 7] = Minv @ (cs * Jc.T)
+        A[n : n + 3, 0:3] = Minv @ Kbb
+        A[n : n + 3, 3:7] = Minv @ Kbu
+        A[n : n + 3, n : n + 3] = Minv @ (-cs * Jc.T @ Jc)
+        A[n : n + 3, n + 3 : n + 7] = Minv @ (cs * Jc.T)
         # Wheels: mu zu'' = -F_i + kt (zr_i - zu_i) - mu g
-        A[n + 3:, 0:3] = ks * Jc / mu
-        A[n + 3:, 3:7] = (-ks - kt) * np.eye(4) / mu
-        A[n + 3:, n:n + 3] = cs * Jc / mu
-        A[n + 3:, n + 3:] = -cs * np.eye(4) / mu
-        B[n + 3:, 0:4] = kt * np.eye(4) / mu
+        A[n + 3 :, 0:3] = ks * Jc / mu
+        A[n + 3 :, 3:7] = (-ks - kt) * np.eye(4) / mu
+        A[n + 3 :, n : n + 3] = cs * Jc / mu
+        A[n + 3 :, n + 3 :] = -cs * np.eye(4) / mu
+        B[n + 3 :, 0:4] = kt * np.eye(4) / mu
         # Inertial loads at the CG height: accelerating pitches the nose up (negative pitch),
         # a left turn (a_y > 0) rolls the body outwards, i.e. lifts the left side (positive roll).
         B[n + 1, 4] = -ms * h / Iy
         B[n + 2, 5] = ms * h / Ix
         B[n, 6] = -G
-        B[n + 3:, 6] = -G
+        B[n + 3 :, 6] = -G
         self.A, self.B = A, B
         # Exact ZOH discretisation via the augmented matrix exponential.
         aug = np.zeros((2 * n + 7, 2 * n + 7))
-        aug[:2 * n, :2 * n] = A * dt
-        aug[:2 * n, 2 * n:] = B * dt
+        aug[: 2 * n, : 2 * n] = A * dt
+        aug[: 2 * n, 2 * n :] = B * dt
         E = expm(aug)
-        self.Ad = E[:2 * n, :2 * n]
-        self.Bd = E[:2 * n, 2 * n:]
+        self.Ad = E[: 2 * n, : 2 * n]
+        self.Bd = E[: 2 * n, 2 * n :]
         self.dt = dt
         self.x = np.zeros(2 * n)
         # Static sag on flat ground: body reference height = state z - z0.

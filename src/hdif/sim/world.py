@@ -36,15 +36,27 @@ from .course import (
 )
 
 # Per-class appearance tables: (colour, tint direction) and (brightness var, tint var, grain, amp).
-_LOOK_RGB = (np.array([c.colour for c in terrain.GROUND_CLASSES], dtype=np.float64),
-             np.array([c.tint_dir for c in terrain.GROUND_CLASSES], dtype=np.float64))
+_LOOK_RGB = (
+    np.array([c.colour for c in terrain.GROUND_CLASSES], dtype=np.float64),
+    np.array([c.tint_dir for c in terrain.GROUND_CLASSES], dtype=np.float64),
+)
 _LOOK = np.array([[c.brightness_var, c.tint_var, c.grain_m, c.grain_amp] for c in terrain.GROUND_CLASSES]).T
 _LAYERS = ("ground", "cls", "veg", "solid", "kind", "hills", "rmod", "tint1", "tint2")
 _CANOPY_FILL = np.array([c.canopy_fill for c in terrain.GROUND_CLASSES], dtype=np.float32)
 # A window's layers: the tiles' own, then "top" (ground + solid) and "vfill" derived at fill time.
-_WINDOW_LAYERS = (("ground", np.float32), ("cls", np.uint8), ("veg", np.float32), ("solid", np.float32),
-                  ("kind", np.uint8), ("hills", np.float32), ("rmod", np.float32), ("tint1", np.float16),
-                  ("tint2", np.float16), ("top", np.float32), ("vfill", np.float32))
+_WINDOW_LAYERS = (
+    ("ground", np.float32),
+    ("cls", np.uint8),
+    ("veg", np.float32),
+    ("solid", np.float32),
+    ("kind", np.uint8),
+    ("hills", np.float32),
+    ("rmod", np.float32),
+    ("tint1", np.float16),
+    ("tint2", np.float16),
+    ("top", np.float32),
+    ("vfill", np.float32),
+)
 
 
 @dataclass
@@ -82,8 +94,12 @@ class Objects:
         items = [o for o in items if len(o.x)]
         if not items:
             return Objects.empty()
-        return Objects(*[np.concatenate([getattr(o, f) for o in items]) for f in
-                         ("kind", "x", "y", "yaw", "radius", "length", "height")])
+        return Objects(
+            *[
+                np.concatenate([getattr(o, f) for o in items])
+                for f in ("kind", "x", "y", "yaw", "radius", "length", "height")
+            ]
+        )
 
 
 class Window:
@@ -104,8 +120,12 @@ class Window:
         return fi, fj
 
     def contains_box(self, x0, y0, x1, y1):
-        return (x0 >= self.x0 and y0 >= self.y0 and x1 <= self.x0 + (self.shape[0] - 1) * self.res
-                and y1 <= self.y0 + (self.shape[1] - 1) * self.res)
+        return (
+            x0 >= self.x0
+            and y0 >= self.y0
+            and x1 <= self.x0 + (self.shape[0] - 1) * self.res
+            and y1 <= self.y0 + (self.shape[1] - 1) * self.res
+        )
 
     def contains(self, x, y):
         fi, fj = self._frac(x, y)
@@ -191,13 +211,21 @@ class Window:
 class World:
     """Seeded procedural terrain for a course. Build with :meth:`from_course` or :meth:`uniform`."""
 
-    def __init__(self, course: Course, seed: int | None = None, tile_size_m: float = 25.6,
-                 resolution_m: float = 0.1, max_tiles: int = 64):
+    def __init__(
+        self,
+        course: Course,
+        seed: int | None = None,
+        tile_size_m: float = 25.6,
+        resolution_m: float = 0.1,
+        max_tiles: int = 64,
+    ):
         if resolution_m <= 0 or tile_size_m <= 0:
             raise ValueError("World: tile_size_m and resolution_m must be > 0")
         n = int(round(tile_size_m / resolution_m))
         if abs(n * resolution_m - tile_size_m) > 1e-9 or n < 8:
-            raise ValueError(f"World: tile_size_m {tile_size_m} must be a multiple (>= 8) of resolution_m {resolution_m}")
+            raise ValueError(
+                f"World: tile_size_m {tile_size_m} must be a multiple (>= 8) of resolution_m {resolution_m}"
+            )
         if max_tiles < 4:
             raise ValueError(f"World: max_tiles must be >= 4, got {max_tiles}")
         self.course = course
@@ -217,8 +245,9 @@ class World:
         self.waves = terrain.make_waves(self.seed)
         self.lidar_waves = self.waves.lidar_part()
         # Dense centreline samples of every path, for distance transforms in tiles.
-        self._path_samples = {f.name: resample(f.points, 0.5 * self.res)
-                              for f in course.features if isinstance(f, PathFeature)}
+        self._path_samples = {
+            f.name: resample(f.points, 0.5 * self.res) for f in course.features if isinstance(f, PathFeature)
+        }
 
     # ---- construction --------------------------------------------------------------------------
 
@@ -278,7 +307,10 @@ class World:
         if isinstance(f, AreaFeature):
             inside = polygon_contains(x, y, f.points)
             if margin > 0:
-                inside |= dist_to_polyline(x, y, np.vstack([f.points, f.points[:1]]), max_dist=float(np.max(margin)) + 1.0) <= margin
+                inside |= (
+                    dist_to_polyline(x, y, np.vstack([f.points, f.points[:1]]), max_dist=float(np.max(margin)) + 1.0)
+                    <= margin
+                )
             return inside
         return np.hypot(x - f.center[0], y - f.center[1]) <= f.radius + margin
 
@@ -292,7 +324,7 @@ class World:
         out = []
         T = self.tile_size
         for si, spec in enumerate(self.course.scatter):
-            rng = np.random.default_rng([self.seed, 101, si, tx + 2 ** 31, ty + 2 ** 31])
+            rng = np.random.default_rng([self.seed, 101, si, tx + 2**31, ty + 2**31])
             n = rng.poisson(spec.density_per_100m2 * T * T / 100.0)
             if n == 0:
                 continue
@@ -342,8 +374,8 @@ class World:
             i1, j1 = min(i1, self.n), min(j1, self.n)
             if i1 < i0 or j1 < j0:
                 continue
-            px = xs[i0:i1 + 1, None] - objs.x[o]
-            py = ys[None, j0:j1 + 1] - objs.y[o]
+            px = xs[i0 : i1 + 1, None] - objs.x[o]
+            py = ys[None, j0 : j1 + 1] - objs.y[o]
             r = objs.radius[o]
             k = objs.kind[o]
             if objs.length[o] > 0:  # capsule lying on the ground
@@ -358,10 +390,10 @@ class World:
             else:  # hemi-ellipsoid rock
                 q = 1.0 - (px * px + py * py) / (r * r)
                 h = np.where(q > 0, objs.height[o] * np.sqrt(np.maximum(q, 0.0)), 0.0)
-            sub = solid[i0:i1 + 1, j0:j1 + 1]
+            sub = solid[i0 : i1 + 1, j0 : j1 + 1]
             higher = h > sub
             sub[higher] = h[higher]
-            kind[i0:i1 + 1, j0:j1 + 1][higher] = k
+            kind[i0 : i1 + 1, j0 : j1 + 1][higher] = k
         return solid, kind
 
     # ---- tiles ----------------------------------------------------------------------------------
@@ -394,7 +426,7 @@ class World:
         mask = np.ones((size, size), dtype=bool)
         mask[ii[ok], jj[ok]] = False
         d = ndimage.distance_transform_edt(mask, sampling=self.res)
-        return d[pad:pad + n_nodes, pad:pad + n_nodes]
+        return d[pad : pad + n_nodes, pad : pad + n_nodes]
 
     def _smooth_field(self, fn, x0, y0):
         """A slowly varying field (features >= 3 m) evaluated on every 4th node and linearly
@@ -528,7 +560,7 @@ class World:
         na, nb = w.filled.shape
         i0, i1 = max(int(np.floor(x0 / T)) - a0, 0), min(int(np.floor(x1 / T)) - a0, na - 1)
         j0, j1 = max(int(np.floor(y0 / T)) - b0, 0), min(int(np.floor(y1 / T)) - b0, nb - 1)
-        if w.filled[i0:i1 + 1, j0:j1 + 1].all():
+        if w.filled[i0 : i1 + 1, j0 : j1 + 1].all():
             return
         n = self.n
         L = w.layers
