@@ -14,21 +14,21 @@
 // Timings are reported as the minimum (least disturbed: this machine is shared) and the median.
 //
 // Build: g++ -O2 -std=c++17 -I include -I /usr/include/eigen3 src/core/*.cpp bench/bench_mppi.cpp -pthread
-#include "hdif/cost_volume.hpp"
-#include "hdif/fusion.hpp"
-#include "hdif/lethal.hpp"
-#include "hdif/mppi.hpp"
-
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
-#include <algorithm>
 #include <limits>
 #include <random>
 #include <string>
 #include <vector>
+
+#include "hdif/cost_volume.hpp"
+#include "hdif/fusion.hpp"
+#include "hdif/lethal.hpp"
+#include "hdif/mppi.hpp"
 
 namespace {
 
@@ -103,8 +103,7 @@ struct Timing {
 };
 
 // ms per solve over `iters` solves (after 3 warm-up solves), stamps advancing by dt.
-Timing timeSolves(const Options& o, const std::shared_ptr<const hdif::CostVolume>& volume,
-                  double* inside_fraction) {
+Timing timeSolves(const Options& o, const std::shared_ptr<const hdif::CostVolume>& volume, double* inside_fraction) {
   hdif::Mppi mppi(makeConfig(o));
   mppi.setCostVolume(volume);
   mppi.setGoal({40.0, 0.0});
@@ -151,8 +150,9 @@ void dumpMap(const hdif::CostVolume& volume, const std::string& dir) {
   }
   std::fwrite(raw.data, sizeof(float), cells * raw.nspeeds, f);
   std::fwrite(raw.lethal, 1, cells, l);
-  std::fprintf(m, "{\"rows\": %d, \"cols\": %d, \"nspeeds\": %d, \"resolution\": %.17g, "
-                  "\"center\": [%.17g, %.17g], \"unknown\": %.9g, \"speeds\": [",
+  std::fprintf(m,
+               "{\"rows\": %d, \"cols\": %d, \"nspeeds\": %d, \"resolution\": %.17g, "
+               "\"center\": [%.17g, %.17g], \"unknown\": %.9g, \"speeds\": [",
                raw.rows, raw.cols, raw.nspeeds, g.resolution, g.center.x(), g.center.y(), raw.unknown);
   for (int s = 0; s < raw.nspeeds; ++s) std::fprintf(m, "%s%.9g", s ? ", " : "", raw.knots[s]);
   std::fprintf(m, "], \"layout\": \"(col * rows + row) * nspeeds + speed\"}\n");
@@ -210,15 +210,24 @@ int main(int argc, char** argv) {
       }
       return argv[++i];
     };
-    if (a == "--solve") o.solve_only = true;
-    else if (a == "--dump-map") o.dump_dir = next();
-    else if (a == "--samples") o.samples = std::atoi(next());
-    else if (a == "--horizon") o.horizon = std::atoi(next());
-    else if (a == "--threads") o.threads = std::atoi(next());
-    else if (a == "--iters") o.iters = std::atoi(next());
-    else if (a == "--dt") o.dt = std::atof(next());
-    else if (a == "--speed") o.speed = std::atof(next());
-    else if (a == "--footprint-front") o.footprint_front = std::atof(next());
+    if (a == "--solve")
+      o.solve_only = true;
+    else if (a == "--dump-map")
+      o.dump_dir = next();
+    else if (a == "--samples")
+      o.samples = std::atoi(next());
+    else if (a == "--horizon")
+      o.horizon = std::atoi(next());
+    else if (a == "--threads")
+      o.threads = std::atoi(next());
+    else if (a == "--iters")
+      o.iters = std::atoi(next());
+    else if (a == "--dt")
+      o.dt = std::atof(next());
+    else if (a == "--speed")
+      o.speed = std::atof(next());
+    else if (a == "--footprint-front")
+      o.footprint_front = std::atof(next());
     else {
       std::fprintf(stderr, "bench_mppi: unknown argument '%s'\n", a.c_str());
       return 2;
@@ -260,8 +269,10 @@ int main(int argc, char** argv) {
       fuse_ms = std::min(fuse_ms, std::chrono::duration<double, std::milli>(t2 - t1).count());
       volume_ms = std::min(volume_ms, std::chrono::duration<double, std::milli>(t3 - t2).count());
     }
-    std::printf("per costmap: lethal layer (1 m ground window, 1 m inflation) %.2f ms, fusion of 4 speed "
-                "layers %.2f ms, cost volume %.2f ms\n", lethal_ms, fuse_ms, volume_ms);
+    std::printf(
+        "per costmap: lethal layer (1 m ground window, 1 m inflation) %.2f ms, fusion of 4 speed "
+        "layers %.2f ms, cost volume %.2f ms\n",
+        lethal_ms, fuse_ms, volume_ms);
     // The expected unknown model on a view known to 6 m ahead (x < 4 m here) and unknown beyond.
     hdif::Grid partial(fused.geometry());
     for (const char* n : {"cost_v1.0", "cost_v3.0", "cost_v5.0", "cost_v7.0"}) {
@@ -287,9 +298,10 @@ int main(int argc, char** argv) {
       expected_ms = std::min(expected_ms, std::chrono::duration<double, std::milli>(t2 - t1).count());
       expected_volume_ms = std::min(expected_volume_ms, std::chrono::duration<double, std::milli>(t3 - t2).count());
     }
-    std::printf("per costmap, half the map unknown: fusion of 4 speed layers, unknown_model constant %.2f ms, "
-                "expected %.2f ms (cost volume with outside costs %.2f ms)\n", constant_ms, expected_ms,
-                expected_volume_ms);
+    std::printf(
+        "per costmap, half the map unknown: fusion of 4 speed layers, unknown_model constant %.2f ms, "
+        "expected %.2f ms (cost volume with outside costs %.2f ms)\n",
+        constant_ms, expected_ms, expected_volume_ms);
   }
   for (double dt : {0.1, 0.05}) {
     Options k = o;
@@ -298,43 +310,53 @@ int main(int argc, char** argv) {
     Options probe = k;
     probe.iters = 1;
     timeSolves(probe, volume, &inside);
-    std::printf("kernel (bilinear at own speed + bicycle), 1 thread, dt=%.2f, %.0f%% of points in map: "
-                "%.2f ns/sample-step\n",
-                dt, 100.0 * inside, kernelNs(k, *volume));
+    std::printf(
+        "kernel (bilinear at own speed + bicycle), 1 thread, dt=%.2f, %.0f%% of points in map: "
+        "%.2f ns/sample-step\n",
+        dt, 100.0 * inside, kernelNs(k, *volume));
   }
   {
     Options point = o, footprint = o;
     point.footprint_front = 0.0;
     footprint.footprint_front = 2.5;  // the ATV: 2 extra lethal checks per step
     const double a = kernelNs(point, *volume), b = kernelNs(footprint, *volume);
-    std::printf("kernel, dt=%.2f: lethal checked at the rear axle %.2f ns/sample-step, up to the front "
-                "(footprint_front 2.5 m) %.2f ns/sample-step (%.2fx)\n", o.dt, a, b, b / a);
+    std::printf(
+        "kernel, dt=%.2f: lethal checked at the rear axle %.2f ns/sample-step, up to the front "
+        "(footprint_front 2.5 m) %.2f ns/sample-step (%.2fx)\n",
+        o.dt, a, b, b / a);
     // Beyond the map: the unknown cost (the paper's way) or the edge cell's (hold_map_edge).
     const auto held = hdif::CostVolume::fromFused(fused, 0.5f, true);
     const double e = kernelNs(point, *held);
-    std::printf("kernel, dt=%.2f: beyond the map the unknown cost %.2f ns/sample-step, the edge's "
-                "(hold_map_edge) %.2f ns/sample-step (%.2fx)\n", o.dt, a, e, e / a);
+    std::printf(
+        "kernel, dt=%.2f: beyond the map the unknown cost %.2f ns/sample-step, the edge's "
+        "(hold_map_edge) %.2f ns/sample-step (%.2fx)\n",
+        o.dt, a, e, e / a);
     // Map cost per metre instead of per step; beyond the map a cost per speed (expected model).
     Options per_distance = point;
     per_distance.per_distance = true;
     const double d = kernelNs(per_distance, *volume);
-    std::printf("kernel, dt=%.2f: map cost per_step %.2f ns/sample-step, per_distance %.2f ns/sample-step "
-                "(%.2fx)\n", o.dt, a, d, d / a);
-    const hdif::OutsideCosts outside{{"fused_v1.0", 0.4f}, {"fused_v3.0", 0.5f}, {"fused_v5.0", 0.6f},
-                                     {"fused_v7.0", 0.7f}};
+    std::printf(
+        "kernel, dt=%.2f: map cost per_step %.2f ns/sample-step, per_distance %.2f ns/sample-step "
+        "(%.2fx)\n",
+        o.dt, a, d, d / a);
+    const hdif::OutsideCosts outside{
+        {"fused_v1.0", 0.4f}, {"fused_v3.0", 0.5f}, {"fused_v5.0", 0.6f}, {"fused_v7.0", 0.7f}};
     const auto by_speed = hdif::CostVolume::fromFused(fused, 0.5f, false, &outside);
     const double b2 = kernelNs(point, *by_speed);
-    std::printf("kernel, dt=%.2f: beyond the map one unknown cost %.2f ns/sample-step, a cost per speed "
-                "(unknown_model expected) %.2f ns/sample-step (%.2fx)\n", o.dt, a, b2, b2 / a);
+    std::printf(
+        "kernel, dt=%.2f: beyond the map one unknown cost %.2f ns/sample-step, a cost per speed "
+        "(unknown_model expected) %.2f ns/sample-step (%.2fx)\n",
+        o.dt, a, b2, b2 / a);
   }
   for (int threads : {1, 2}) {
     Options s = o;
     s.threads = threads;
     const Timing t = timeSolves(s, volume, nullptr);
-    std::printf("full solve %d x %d (noise, rollouts, softmax, average, smoothing), %d thread%s: "
-                "min %.3f ms = %.0f Hz (median %.3f ms = %.0f Hz), %.2f ns/sample-step at min\n",
-                s.samples, s.horizon, threads, threads > 1 ? "s" : "", t.min_ms, 1000.0 / t.min_ms,
-                t.median_ms, 1000.0 / t.median_ms, 1e6 * t.min_ms / (double(s.samples) * s.horizon));
+    std::printf(
+        "full solve %d x %d (noise, rollouts, softmax, average, smoothing), %d thread%s: "
+        "min %.3f ms = %.0f Hz (median %.3f ms = %.0f Hz), %.2f ns/sample-step at min\n",
+        s.samples, s.horizon, threads, threads > 1 ? "s" : "", t.min_ms, 1000.0 / t.min_ms, t.median_ms,
+        1000.0 / t.median_ms, 1e6 * t.min_ms / (double(s.samples) * s.horizon));
   }
   return 0;
 }

@@ -26,13 +26,13 @@
 namespace hdif {
 
 struct BicycleParams {
-  double wheelbase = 2.0;      // L [m]
-  double k_v = 1.0;            // K_v, velocity lag gain [1/s]
-  double k_delta = 4.0;        // K_delta, steering lag gain [1/s]
-  double v_min = 0.0;          // speed limits [m/s]
+  double wheelbase = 2.0;  // L [m]
+  double k_v = 1.0;        // K_v, velocity lag gain [1/s]
+  double k_delta = 4.0;    // K_delta, steering lag gain [1/s]
+  double v_min = 0.0;      // speed limits [m/s]
   double v_max = 5.0;
-  double delta_max = 0.5;      // |delta| limit [rad]
-  double v_des_min = 0.0;      // setpoint limits
+  double delta_max = 0.5;  // |delta| limit [rad]
+  double v_des_min = 0.0;  // setpoint limits
   double v_des_max = 5.0;
   double delta_des_max = 0.5;
 
@@ -43,8 +43,7 @@ struct BicycleParams {
 struct VehicleState {
   double x = 0.0, y = 0.0, theta = 0.0, v = 0.0, delta = 0.0;
   bool finite() const {
-    return std::isfinite(x) && std::isfinite(y) && std::isfinite(theta) && std::isfinite(v) &&
-           std::isfinite(delta);
+    return std::isfinite(x) && std::isfinite(y) && std::isfinite(theta) && std::isfinite(v) && std::isfinite(delta);
   }
 };
 
@@ -103,16 +102,15 @@ template <typename T>
 struct BicycleStepper {
   T dt = T(0.1);
   T inv_wheelbase = T(0.5);
-  T decay_v = T(0), decay_delta = T(0);   // e^{-K dt}
-  T mean_v = T(1), mean_delta = T(1);     // (1 - e^{-K dt}) / (K dt): weight of (x0 - x_des) in the step mean
+  T decay_v = T(0), decay_delta = T(0);  // e^{-K dt}
+  T mean_v = T(1), mean_delta = T(1);    // (1 - e^{-K dt}) / (K dt): weight of (x0 - x_des) in the step mean
   T v_min = T(0), v_max = T(5), delta_max = T(0.5);
   T v_des_min = T(0), v_des_max = T(5), delta_des_max = T(0.5);
 
   BicycleStepper() = default;
   BicycleStepper(const BicycleParams& p, double step) {
     p.validate();
-    if (!(step > 0.0) || !std::isfinite(step))
-      throw std::invalid_argument("BicycleStepper: dt must be finite and > 0");
+    if (!(step > 0.0) || !std::isfinite(step)) throw std::invalid_argument("BicycleStepper: dt must be finite and > 0");
     dt = T(step);
     inv_wheelbase = T(1.0 / p.wheelbase);
     decay_v = T(std::exp(-p.k_v * step));
@@ -138,12 +136,11 @@ struct BicycleStepper {
 
   // One step. The heading is carried both as an angle and as (cos, sin) so the hot loop never
   // calls atan2 and rotates instead of re-evaluating trig of the absolute heading.
-  inline void step(T& x, T& y, T& theta, T& cos_th, T& sin_th, T& v, T& delta, T v_des,
-                   T delta_des) const {
+  inline void step(T& x, T& y, T& theta, T& cos_th, T& sin_th, T& v, T& delta, T v_des, T delta_des) const {
     const T dv = v - v_des;
     const T dd = delta - delta_des;
-    const T v_bar = v_des + dv * mean_v;              // exact mean speed over the step
-    const T d_bar = delta_des + dd * mean_delta;      // exact mean steering over the step
+    const T v_bar = v_des + dv * mean_v;          // exact mean speed over the step
+    const T d_bar = delta_des + dd * mean_delta;  // exact mean steering over the step
     const T dtheta = v_bar * StepperTrig<T>::tan(d_bar) * inv_wheelbase * dt;
     const T half = T(0.5) * dtheta;
     T sh, ch;

@@ -17,8 +17,7 @@ inline bool continuousIndexInside(double r, double c, int rows, int cols) {
   return r >= -0.5 && c >= -0.5 && r < rows - 0.5 && c < cols - 0.5;
 }
 
-inline float bilinearAtIndex(const float* data, int rows, int cols, double r, double c,
-                             float unknown) {
+inline float bilinearAtIndex(const float* data, int rows, int cols, double r, double c, float unknown) {
   if (!continuousIndexInside(r, c, rows, cols)) return unknown;  // also rejects NaN r or c
   r = std::min(std::max(r, 0.0), static_cast<double>(rows - 1));
   c = std::min(std::max(c, 0.0), static_cast<double>(cols - 1));
@@ -33,8 +32,7 @@ inline float bilinearAtIndex(const float* data, int rows, int cols, double r, do
   };
   // Skip neighbours of zero weight so a NaN (or inf) there cannot leak in through 0 * inf.
   double acc = 0.0;
-  const double w00 = (1.0 - wr) * (1.0 - wc), w10 = wr * (1.0 - wc), w01 = (1.0 - wr) * wc,
-               w11 = wr * wc;
+  const double w00 = (1.0 - wr) * (1.0 - wc), w10 = wr * (1.0 - wc), w01 = (1.0 - wr) * wc, w11 = wr * wc;
   if (w00 != 0.0) acc += w00 * value(r0, c0);
   if (w10 != 0.0) acc += w10 * value(r1, c0);
   if (w01 != 0.0) acc += w01 * value(r0, c1);

@@ -5,14 +5,14 @@
 // built. Built once per costmap update; immutable afterwards, so solver threads share it freely.
 #pragma once
 
-#include "hdif/fusion.hpp"
-#include "hdif/grid.hpp"
-
 #include <algorithm>
 #include <cstdint>
 #include <memory>
 #include <string>
 #include <vector>
+
+#include "hdif/fusion.hpp"
+#include "hdif/grid.hpp"
 
 namespace hdif {
 
@@ -34,13 +34,12 @@ class CostVolume {
   // edge hold still wins. Throws std::invalid_argument on mismatched sizes, unsorted speeds, or a
   // grid smaller than 2 x 2.
   CostVolume(const GridGeometry& geometry, const std::vector<double>& speeds,
-             const std::vector<const Grid::Layer*>& layers, const Grid::Layer* lethal,
-             float unknown_cost, bool hold_edge = false, const std::vector<float>* outside = nullptr);
+             const std::vector<const Grid::Layer*>& layers, const Grid::Layer* lethal, float unknown_cost,
+             bool hold_edge = false, const std::vector<float>* outside = nullptr);
 
   // From the output of fuseCostmaps: "fused_v<speed>" layers (or the single "fused" layer)
   // and "lethal"; `outside` as fuseCostmaps filled it (layers it does not name: unknown_cost).
-  static std::shared_ptr<const CostVolume> fromFused(const Grid& fused, float unknown_cost,
-                                                     bool hold_edge = false,
+  static std::shared_ptr<const CostVolume> fromFused(const Grid& fused, float unknown_cost, bool hold_edge = false,
                                                      const OutsideCosts* outside = nullptr);
 
   const GridGeometry& geometry() const { return geom_; }
@@ -109,17 +108,29 @@ class CostVolume {
   struct Raw {
     const float* data;
     const uint8_t* lethal;
-    const float* knots;           // nspeeds speeds (a single layer is stored twice)
-    const float* inv_step;        // 1 / (knots[s+1] - knots[s])
-    const float* outside;         // nspeeds costs beyond the map, or null: `unknown` there
+    const float* knots;     // nspeeds speeds (a single layer is stored twice)
+    const float* inv_step;  // 1 / (knots[s+1] - knots[s])
+    const float* outside;   // nspeeds costs beyond the map, or null: `unknown` there
     int rows, cols, nspeeds, last_segment;
     float row_limit, col_limit, max_row, max_col, unknown;
     bool hold_edge;
   };
   Raw raw() const {
-    return Raw{data_.data(), lethal_.data(), speeds_f_.data(), inv_speed_step_.data(),
-               outside_by_speed_ ? outside_.data() : nullptr, rows_, cols_, nspeeds_, last_segment_,
-               row_limit_, col_limit_, max_row_, max_col_, unknown_, hold_edge_};
+    return Raw{data_.data(),
+               lethal_.data(),
+               speeds_f_.data(),
+               inv_speed_step_.data(),
+               outside_by_speed_ ? outside_.data() : nullptr,
+               rows_,
+               cols_,
+               nspeeds_,
+               last_segment_,
+               row_limit_,
+               col_limit_,
+               max_row_,
+               max_col_,
+               unknown_,
+               hold_edge_};
   }
 
   // Double-precision convenience for callers outside the hot loop (absolute position).

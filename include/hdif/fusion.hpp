@@ -15,12 +15,12 @@
 //   "fused"    from the learned "cost" layer if present, else from the slowest speed layer
 #pragma once
 
-#include "hdif/grid.hpp"
-
 #include <cstdint>
 #include <map>
 #include <string>
 #include <vector>
+
+#include "hdif/grid.hpp"
 
 namespace hdif {
 
@@ -44,8 +44,7 @@ void bracketSpeed(const std::vector<double>& speeds, double speed, int& i0, int&
 // back to the single `fallback` layer (speed-independent).
 class SpeedCostLookup {
  public:
-  SpeedCostLookup(const Grid& grid, const std::string& prefix = "cost_v",
-                  const std::string& fallback = "cost");
+  SpeedCostLookup(const Grid& grid, const std::string& prefix = "cost_v", const std::string& fallback = "cost");
   float at(double x, double y, double speed, float unknown) const;
   const std::vector<SpeedLayer>& layers() const { return layers_; }
 
@@ -79,10 +78,10 @@ const char* toString(UnknownModel model);
 UnknownModel parseUnknownModel(const std::string& name);
 
 struct FusionConfig {
-  bool use_learned = true;           // false = the paper's baseline (lethal height only)
+  bool use_learned = true;  // false = the paper's baseline (lethal height only)
   double unknown_cost = 0.5;
-  double lethal_cost = 1000.0;       // value added to lethal cells in the fused layers
-  double external_weight = 1.0;      // weight of occupancy / 100
+  double lethal_cost = 1000.0;   // value added to lethal cells in the fused layers
+  double external_weight = 1.0;  // weight of occupancy / 100
   // Scale of the (known) learned cost in the fused layers; 1 = the paper. The lethal layer is
   // never scaled; the unknown cost only with scale_unknown.
   double learned_weight = 1.0;
@@ -102,8 +101,8 @@ struct FusionConfig {
   // of all of them (unless hold_map_edge). A layer with no known cell at all keeps the constant
   // model's value. Lethal cells stay lethal: the lethal layer is added on top as always.
   UnknownModel unknown_model = UnknownModel::kConstant;
-  double unknown_radius = 2.0;       // [m]
-  double unknown_margin = 0.0;       // >= 0, on the learned cost's own scale
+  double unknown_radius = 2.0;          // [m]
+  double unknown_margin = 0.0;          // >= 0, on the learned cost's own scale
   int external_lethal_threshold = 100;  // occupancy >= this is lethal (101 disables)
   // false: plan on the single cost layer (`learned_fallback`, the cost at the speed the vehicle
   // had when the costmap was made) instead of reading each rollout's cost at its own speed.

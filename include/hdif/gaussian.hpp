@@ -48,7 +48,8 @@ class ZigguratNormal {
 #if defined(__GNUC__)
   __attribute__((noinline))
 #endif
-  float sampleEdge(Rng& rng, int32_t hz, uint32_t iz) const {
+  float
+  sampleEdge(Rng& rng, int32_t hz, uint32_t iz) const {
     while (true) {
       const float x = static_cast<float>(hz) * w_[iz];
       if (iz == 0) {  // the tail beyond R: Marsaglia's exponential rejection
@@ -71,7 +72,7 @@ class ZigguratNormal {
 
   static constexpr float kR = 3.442619855899f;  // start of the tail
   ZigguratNormal() {
-    const double m = 2147483648.0;  // 2^31
+    const double m = 2147483648.0;          // 2^31
     const double vn = 9.91256303526217e-3;  // area of every layer
     double dn = 3.442619855899, tn = dn;
     const double q = vn / std::exp(-0.5 * dn * dn);

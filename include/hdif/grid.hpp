@@ -11,9 +11,6 @@
 #pragma once
 
 #include <Eigen/Core>
-
-#include "hdif/bilinear.hpp"
-
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -21,13 +18,15 @@
 #include <unordered_map>
 #include <vector>
 
+#include "hdif/bilinear.hpp"
+
 namespace hdif {
 
 struct GridGeometry {
-  double resolution = 0.1;               // metres per cell
-  int rows = 0;                          // cells along x
-  int cols = 0;                          // cells along y
-  Eigen::Vector2d center{0.0, 0.0};      // map centre in the map frame [m]
+  double resolution = 0.1;           // metres per cell
+  int rows = 0;                      // cells along x
+  int cols = 0;                      // cells along y
+  Eigen::Vector2d center{0.0, 0.0};  // map centre in the map frame [m]
   std::string frame_id;
 
   double lengthX() const { return rows * resolution; }
@@ -42,8 +41,7 @@ class Grid {
   explicit Grid(const GridGeometry& geometry) : geom_(geometry) {
     if (!(geometry.resolution > 0.0) || !std::isfinite(geometry.resolution))
       throw std::invalid_argument("Grid: resolution must be finite and > 0");
-    if (geometry.rows < 0 || geometry.cols < 0)
-      throw std::invalid_argument("Grid: rows and cols must be >= 0");
+    if (geometry.rows < 0 || geometry.cols < 0) throw std::invalid_argument("Grid: rows and cols must be >= 0");
   }
 
   const GridGeometry& geometry() const { return geom_; }
@@ -66,9 +64,9 @@ class Grid {
   // Adds a layer from existing data (must be rows x cols).
   Layer& add(const std::string& name, const Layer& data) {
     if (data.rows() != geom_.rows || data.cols() != geom_.cols)
-      throw std::invalid_argument("Grid: layer '" + name + "' is " + std::to_string(data.rows()) +
-                                  "x" + std::to_string(data.cols()) + ", grid is " +
-                                  std::to_string(geom_.rows) + "x" + std::to_string(geom_.cols));
+      throw std::invalid_argument("Grid: layer '" + name + "' is " + std::to_string(data.rows()) + "x" +
+                                  std::to_string(data.cols()) + ", grid is " + std::to_string(geom_.rows) + "x" +
+                                  std::to_string(geom_.cols));
     Layer& l = add(name, 0.0f);
     l = data;
     return l;

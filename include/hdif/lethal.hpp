@@ -13,16 +13,16 @@
 // passes) for the circular inflation.
 #pragma once
 
-#include "hdif/grid.hpp"
-
 #include <string>
+
+#include "hdif/grid.hpp"
 
 namespace hdif {
 
 struct LethalConfig {
-  double height_threshold = 0.5;   // [m] above local ground; the paper used 0.5 and 1.5
-  double inflation_radius = 1.0;   // [m] footprint radius
-  double ground_window = 1.0;      // [m] half-width of the ground-estimate window
+  double height_threshold = 0.5;  // [m] above local ground; the paper used 0.5 and 1.5
+  double inflation_radius = 1.0;  // [m] footprint radius
+  double ground_window = 1.0;     // [m] half-width of the ground-estimate window
   std::string height_max_layer = "height_max";
   std::string ground_layer = "height_min";
 
@@ -42,7 +42,6 @@ Grid::Layer slidingMinimum(const Grid::Layer& layer, int half_window);
 
 // Squared Euclidean distance, in cells, from every cell to the nearest cell where mask != 0
 // (+inf when the mask is empty).
-Eigen::MatrixXd squaredDistanceTransform(const Eigen::Matrix<unsigned char, Eigen::Dynamic,
-                                                             Eigen::Dynamic>& mask);
+Eigen::MatrixXd squaredDistanceTransform(const Eigen::Matrix<unsigned char, Eigen::Dynamic, Eigen::Dynamic>& mask);
 
 }  // namespace hdif

@@ -29,12 +29,7 @@
 // order, so results are bit-identical for any thread count. The solve path allocates nothing.
 #pragma once
 
-#include "hdif/bicycle.hpp"
-#include "hdif/cost_volume.hpp"
-#include "hdif/savitzky_golay.hpp"
-
 #include <Eigen/Core>
-
 #include <condition_variable>
 #include <cstdint>
 #include <memory>
@@ -42,6 +37,10 @@
 #include <string>
 #include <thread>
 #include <vector>
+
+#include "hdif/bicycle.hpp"
+#include "hdif/cost_volume.hpp"
+#include "hdif/savitzky_golay.hpp"
 
 namespace hdif {
 
@@ -55,26 +54,26 @@ const char* toString(MapCost mode);
 MapCost parseMapCost(const std::string& name);
 
 struct MppiConfig {
-  int samples = 2048;                // K
-  int horizon = 50;                  // T steps
-  double dt = 0.1;                   // [s] model step
-  double temperature = 0.3;          // lambda (nav2's default; costs are O(1) per step)
+  int samples = 2048;                  // K
+  int horizon = 50;                    // T steps
+  double dt = 0.1;                     // [s] model step
+  double temperature = 0.3;            // lambda (nav2's default; costs are O(1) per step)
   double control_cost_weight = 0.015;  // gamma, separate from lambda (nav2's default gamma)
-  double sigma_v = 0.5;              // [m/s] noise std on v_des
-  double sigma_delta = 0.3;          // [rad] noise std on delta_des
-  double noise_correlation = 0.8;    // AR(1) coefficient of the noise between steps (0 = white)
-  double map_weight = 1.0;           // weight of sum_t J_map
+  double sigma_v = 0.5;                // [m/s] noise std on v_des
+  double sigma_delta = 0.3;            // [rad] noise std on delta_des
+  double noise_correlation = 0.8;      // AR(1) coefficient of the noise between steps (0 = white)
+  double map_weight = 1.0;             // weight of sum_t J_map
   MapCost map_cost = MapCost::kPerStep;
   // [m/s] kPerDistance: the speed at which a step's map cost equals the per-step cost, so the
   // weights keep their meaning at that speed (the nodelet uses its target speed).
   double map_cost_reference_speed = 3.5;
-  double goal_weight = 5.0;          // K_g [cost per metre to go]
-  double blocked_cost = 1e6;         // added to a rollout that enters a lethal cell
+  double goal_weight = 5.0;   // K_g [cost per metre to go]
+  double blocked_cost = 1e6;  // added to a rollout that enters a lethal cell
   int threads = 1;
   uint64_t seed = 1;
-  int smoothing_half_window = 4;     // Savitzky–Golay window = 2*half+1 (0 disables)
+  int smoothing_half_window = 4;  // Savitzky–Golay window = 2*half+1 (0 disables)
   int smoothing_order = 3;
-  double waypoint_radius = 2.0;      // [m] advance to the next waypoint within this distance
+  double waypoint_radius = 2.0;  // [m] advance to the next waypoint within this distance
   // [m] from the reference point (rear axle) to the vehicle's front. 0: lethal cells are checked at
   // the reference point only (the inflation radius then has to cover the vehicle). > 0: also at
   // ceil(front / 1.25 m) points spaced evenly up to the front (at most 3), so a vehicle whose
@@ -88,23 +87,23 @@ struct MppiConfig {
 
 enum class MppiStatus {
   kOk,
-  kAllBlocked,     // every rollout entered a lethal cell: stop
-  kInvalidState,   // non-finite state (e.g. NaN odometry): stop
-  kNoGoal,         // no goal or waypoints set: stop
-  kNoCostmap,      // no cost volume set: stop
-  kGoalReached,    // within waypoint_radius of the last waypoint: stop
+  kAllBlocked,    // every rollout entered a lethal cell: stop
+  kInvalidState,  // non-finite state (e.g. NaN odometry): stop
+  kNoGoal,        // no goal or waypoints set: stop
+  kNoCostmap,     // no cost volume set: stop
+  kGoalReached,   // within waypoint_radius of the last waypoint: stop
 };
 
 const char* toString(MppiStatus status);
 
 struct MppiResult {
-  Control command;             // v_des, delta_des to send now
+  Control command;  // v_des, delta_des to send now
   MppiStatus status = MppiStatus::kOk;
-  bool stop = false;           // true for every status but kOk
-  double min_cost = 0.0;       // best rollout cost
-  int blocked_samples = 0;     // rollouts that entered a lethal cell
+  bool stop = false;               // true for every status but kOk
+  double min_cost = 0.0;           // best rollout cost
+  int blocked_samples = 0;         // rollouts that entered a lethal cell
   double effective_samples = 0.0;  // 1 / sum w^2: how many rollouts the average really used
-  int waypoint_index = 0;      // current goal within the waypoint list
+  int waypoint_index = 0;          // current goal within the waypoint list
 };
 
 // What a rollout's cost is made of, in the local frame of the rollout (origin at the start).
@@ -143,9 +142,9 @@ struct RolloutResult {
 // of v_des, delta_des). The MPPI hot loop; exposed for the benchmark and tests. A rollout's
 // result does not depend on `count` or on its position in the batch.
 constexpr int kRolloutLanes = 4;
-void rolloutCosts(const CostVolume& volume, const CostVolume::Frame& frame,
-                  const BicycleStepper<float>& stepper, const VehicleState& s0, const float* controls,
-                  int count, int horizon, const RolloutTerms& terms, RolloutResult* out);
+void rolloutCosts(const CostVolume& volume, const CostVolume::Frame& frame, const BicycleStepper<float>& stepper,
+                  const VehicleState& s0, const float* controls, int count, int horizon, const RolloutTerms& terms,
+                  RolloutResult* out);
 
 // Warm-start shift of n (v_des, delta_des) pairs at dt spacing by `shift` steps (fractional:
 // linear interpolation): out[j] = in(j + shift), held at the first / last pair beyond the ends.
@@ -194,7 +193,7 @@ class Mppi {
   void average(int worker);           // one worker's share of the time steps
   void runParallel(void (Mppi::*job)(int));
   void workerLoop(int worker);
-  MppiResult stopResult(MppiStatus status, double delta) ;
+  MppiResult stopResult(MppiStatus status, double delta);
 
   MppiConfig config_;
   BicycleStepper<float> stepper_;
@@ -204,7 +203,7 @@ class Mppi {
 
   // [history | sequence] at dt spacing, (history_ + T) x 2 floats; sequence starts at history_.
   std::vector<float> sequence_, scratch_;
-  std::vector<float> samples_;   // K x T x 2, clamped
+  std::vector<float> samples_;  // K x T x 2, clamped
   std::vector<double> costs_, weights_;
   std::vector<uint8_t> blocked_;
   std::vector<float> control_costs_;

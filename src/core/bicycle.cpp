@@ -4,8 +4,7 @@ namespace hdif {
 
 namespace {
 void requireFinite(double value, const char* name) {
-  if (!std::isfinite(value))
-    throw std::invalid_argument(std::string("BicycleParams: ") + name + " must be finite");
+  if (!std::isfinite(value)) throw std::invalid_argument(std::string("BicycleParams: ") + name + " must be finite");
 }
 }  // namespace
 
@@ -23,8 +22,7 @@ void BicycleParams::validate() const {
   if (!(k_v > 0.0)) throw std::invalid_argument("BicycleParams: k_v must be > 0");
   if (!(k_delta > 0.0)) throw std::invalid_argument("BicycleParams: k_delta must be > 0");
   if (!(v_max >= v_min)) throw std::invalid_argument("BicycleParams: v_max must be >= v_min");
-  if (!(v_des_max >= v_des_min))
-    throw std::invalid_argument("BicycleParams: v_des_max must be >= v_des_min");
+  if (!(v_des_max >= v_des_min)) throw std::invalid_argument("BicycleParams: v_des_max must be >= v_des_min");
   // tan(delta) must stay finite and the turn well defined: |delta| < pi/2.
   if (!(delta_max > 0.0 && delta_max < 1.5))
     throw std::invalid_argument("BicycleParams: delta_max must be in (0, 1.5) rad");

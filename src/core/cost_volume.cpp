@@ -6,15 +6,15 @@
 namespace hdif {
 
 CostVolume::CostVolume(const GridGeometry& geometry, const std::vector<double>& speeds,
-                       const std::vector<const Grid::Layer*>& layers, const Grid::Layer* lethal,
-                       float unknown_cost, bool hold_edge, const std::vector<float>* outside)
+                       const std::vector<const Grid::Layer*>& layers, const Grid::Layer* lethal, float unknown_cost,
+                       bool hold_edge, const std::vector<float>* outside)
     : geom_(geometry), unknown_(unknown_cost), hold_edge_(hold_edge) {
   if (!std::isfinite(unknown_cost)) throw std::invalid_argument("CostVolume: unknown_cost must be finite");
   if (!(geometry.resolution > 0.0) || !std::isfinite(geometry.resolution))
     throw std::invalid_argument("CostVolume: resolution must be finite and > 0");
   if (geometry.rows < 2 || geometry.cols < 2)
-    throw std::invalid_argument("CostVolume: grid must be at least 2x2 cells, got " +
-                                std::to_string(geometry.rows) + "x" + std::to_string(geometry.cols));
+    throw std::invalid_argument("CostVolume: grid must be at least 2x2 cells, got " + std::to_string(geometry.rows) +
+                                "x" + std::to_string(geometry.cols));
   if (speeds.empty() || speeds.size() != layers.size())
     throw std::invalid_argument("CostVolume: need one layer per speed and at least one speed");
   for (size_t i = 0; i < speeds.size(); ++i) {
@@ -22,9 +22,8 @@ CostVolume::CostVolume(const GridGeometry& geometry, const std::vector<double>& 
     if (i > 0 && !(speeds[i] > speeds[i - 1]))
       throw std::invalid_argument("CostVolume: speeds must be strictly increasing");
     if (!layers[i] || layers[i]->rows() != geometry.rows || layers[i]->cols() != geometry.cols)
-      throw std::invalid_argument("CostVolume: layer for speed " + std::to_string(speeds[i]) +
-                                  " is missing or not " + std::to_string(geometry.rows) + "x" +
-                                  std::to_string(geometry.cols));
+      throw std::invalid_argument("CostVolume: layer for speed " + std::to_string(speeds[i]) + " is missing or not " +
+                                  std::to_string(geometry.rows) + "x" + std::to_string(geometry.cols));
   }
   if (outside) {
     if (outside->size() != speeds.size())
@@ -34,8 +33,8 @@ CostVolume::CostVolume(const GridGeometry& geometry, const std::vector<double>& 
       if (!std::isfinite(o)) throw std::invalid_argument("CostVolume: outside costs must be finite");
   }
   if (lethal && (lethal->rows() != geometry.rows || lethal->cols() != geometry.cols))
-    throw std::invalid_argument("CostVolume: lethal layer is not " + std::to_string(geometry.rows) +
-                                "x" + std::to_string(geometry.cols));
+    throw std::invalid_argument("CostVolume: lethal layer is not " + std::to_string(geometry.rows) + "x" +
+                                std::to_string(geometry.cols));
 
   rows_ = geometry.rows;
   cols_ = geometry.cols;
@@ -55,8 +54,7 @@ CostVolume::CostVolume(const GridGeometry& geometry, const std::vector<double>& 
     outside_ = *outside;
     if (outside_.size() == 1) outside_.push_back(outside_[0]);
   }
-  for (int s = 0; s + 1 < nspeeds_; ++s)
-    inv_speed_step_.push_back(static_cast<float>(1.0 / (knots[s + 1] - knots[s])));
+  for (int s = 0; s + 1 < nspeeds_; ++s) inv_speed_step_.push_back(static_cast<float>(1.0 / (knots[s + 1] - knots[s])));
   col_stride_ = static_cast<size_t>(rows_) * nspeeds_;
   row_limit_ = rows_ - 0.5f;
   col_limit_ = cols_ - 0.5f;
@@ -80,7 +78,7 @@ CostVolume::CostVolume(const GridGeometry& geometry, const std::vector<double>& 
 }
 
 std::shared_ptr<const CostVolume> CostVolume::fromFused(const Grid& fused, float unknown_cost, bool hold_edge,
-                                                       const OutsideCosts* outside) {
+                                                        const OutsideCosts* outside) {
   const std::vector<SpeedLayer> layers = findSpeedLayers(fused, "fused_v");
   std::vector<double> speeds;
   std::vector<const Grid::Layer*> ptrs;

@@ -22,16 +22,15 @@ std::vector<SpeedLayer> findSpeedLayers(const Grid& grid, const std::string& pre
     errno = 0;
     layer.speed = std::strtod(begin, &end);
     if (end == begin || *end != '\0' || errno != 0 || !std::isfinite(layer.speed))
-      throw std::invalid_argument("findSpeedLayers: layer '" + name + "' has prefix '" + prefix +
-                                  "' but '" + layer.suffix + "' is not a speed");
+      throw std::invalid_argument("findSpeedLayers: layer '" + name + "' has prefix '" + prefix + "' but '" +
+                                  layer.suffix + "' is not a speed");
     out.push_back(layer);
   }
-  std::sort(out.begin(), out.end(),
-            [](const SpeedLayer& a, const SpeedLayer& b) { return a.speed < b.speed; });
+  std::sort(out.begin(), out.end(), [](const SpeedLayer& a, const SpeedLayer& b) { return a.speed < b.speed; });
   for (size_t i = 1; i < out.size(); ++i)
     if (out[i].speed == out[i - 1].speed)
-      throw std::invalid_argument("findSpeedLayers: layers '" + out[i - 1].name + "' and '" +
-                                  out[i].name + "' have the same speed");
+      throw std::invalid_argument("findSpeedLayers: layers '" + out[i - 1].name + "' and '" + out[i].name +
+                                  "' have the same speed");
   return out;
 }
 
@@ -55,13 +54,12 @@ void bracketSpeed(const std::vector<double>& speeds, double speed, int& i0, int&
   w = (speed - speeds[i]) / (speeds[i + 1] - speeds[i]);
 }
 
-SpeedCostLookup::SpeedCostLookup(const Grid& grid, const std::string& prefix,
-                                 const std::string& fallback)
+SpeedCostLookup::SpeedCostLookup(const Grid& grid, const std::string& prefix, const std::string& fallback)
     : grid_(&grid), layers_(findSpeedLayers(grid, prefix)), fallback_(fallback) {
   for (const SpeedLayer& l : layers_) speeds_.push_back(l.speed);
   if (layers_.empty() && !grid.has(fallback))
-    throw std::invalid_argument("SpeedCostLookup: grid has neither '" + prefix +
-                                "<speed>' layers nor a '" + fallback + "' layer");
+    throw std::invalid_argument("SpeedCostLookup: grid has neither '" + prefix + "<speed>' layers nor a '" + fallback +
+                                "' layer");
 }
 
 float SpeedCostLookup::at(double x, double y, double speed, float unknown) const {
@@ -83,12 +81,10 @@ void OccupancyGrid::validate() const {
     throw std::invalid_argument("OccupancyGrid: origin must be finite");
   if (data.size() != static_cast<size_t>(width) * static_cast<size_t>(height))
     throw std::invalid_argument("OccupancyGrid: data has " + std::to_string(data.size()) +
-                                " cells, width x height is " + std::to_string(width) + "x" +
-                                std::to_string(height));
+                                " cells, width x height is " + std::to_string(width) + "x" + std::to_string(height));
   for (int8_t v : data)
     if (v < -1 || v > 100)
-      throw std::invalid_argument("OccupancyGrid: value " + std::to_string(int(v)) +
-                                  " outside 0..100 and -1");
+      throw std::invalid_argument("OccupancyGrid: value " + std::to_string(int(v)) + " outside 0..100 and -1");
 }
 
 int OccupancyGrid::valueAt(double x, double y) const {
@@ -102,8 +98,10 @@ int OccupancyGrid::valueAt(double x, double y) const {
 
 const char* toString(UnknownModel model) {
   switch (model) {
-    case UnknownModel::kConstant: return "constant";
-    case UnknownModel::kExpected: return "expected";
+    case UnknownModel::kConstant:
+      return "constant";
+    case UnknownModel::kExpected:
+      return "expected";
   }
   return "unknown";
 }
@@ -186,16 +184,15 @@ void requireSameGeometry(const GridGeometry& a, const GridGeometry& b, const cha
   const double tol = 1e-6 * a.resolution;
   if (a.rows != b.rows || a.cols != b.cols || std::abs(a.resolution - b.resolution) > 1e-9 ||
       std::abs(a.center.x() - b.center.x()) > tol || std::abs(a.center.y() - b.center.y()) > tol)
-    throw std::invalid_argument(std::string("fuseCostmaps: ") + what + " is " + std::to_string(b.rows) +
-                                "x" + std::to_string(b.cols) + " at " + std::to_string(b.resolution) +
-                                " m centred (" + std::to_string(b.center.x()) + ", " +
-                                std::to_string(b.center.y()) + "), expected " + std::to_string(a.rows) +
-                                "x" + std::to_string(a.cols) + " at " + std::to_string(a.resolution) +
-                                " m centred (" + std::to_string(a.center.x()) + ", " +
+    throw std::invalid_argument(std::string("fuseCostmaps: ") + what + " is " + std::to_string(b.rows) + "x" +
+                                std::to_string(b.cols) + " at " + std::to_string(b.resolution) + " m centred (" +
+                                std::to_string(b.center.x()) + ", " + std::to_string(b.center.y()) + "), expected " +
+                                std::to_string(a.rows) + "x" + std::to_string(a.cols) + " at " +
+                                std::to_string(a.resolution) + " m centred (" + std::to_string(a.center.x()) + ", " +
                                 std::to_string(a.center.y()) + ")");
   if (!a.frame_id.empty() && !b.frame_id.empty() && a.frame_id != b.frame_id)
-    throw std::invalid_argument(std::string("fuseCostmaps: ") + what + " is in frame '" + b.frame_id +
-                                "', expected '" + a.frame_id + "'");
+    throw std::invalid_argument(std::string("fuseCostmaps: ") + what + " is in frame '" + b.frame_id + "', expected '" +
+                                a.frame_id + "'");
 }
 }  // namespace
 
@@ -208,8 +205,8 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
   const float nan = std::numeric_limits<float>::quiet_NaN();
   if (lethal && (lethal->rows() != rows || lethal->cols() != cols))
     throw std::invalid_argument("fuseCostmaps: lethal layer is " + std::to_string(lethal->rows()) + "x" +
-                                std::to_string(lethal->cols()) + ", expected " + std::to_string(rows) +
-                                "x" + std::to_string(cols));
+                                std::to_string(lethal->cols()) + ", expected " + std::to_string(rows) + "x" +
+                                std::to_string(cols));
   if (external) external->validate();
 
   // Which learned layers become which fused layers.

@@ -7,14 +7,12 @@
 namespace hdif {
 
 void LethalConfig::validate() const {
-  if (!std::isfinite(height_threshold))
-    throw std::invalid_argument("LethalConfig: height_threshold must be finite");
+  if (!std::isfinite(height_threshold)) throw std::invalid_argument("LethalConfig: height_threshold must be finite");
   if (!(inflation_radius >= 0.0) || !std::isfinite(inflation_radius))
     throw std::invalid_argument("LethalConfig: inflation_radius must be finite and >= 0");
   if (!(ground_window >= 0.0) || !std::isfinite(ground_window))
     throw std::invalid_argument("LethalConfig: ground_window must be finite and >= 0");
-  if (height_max_layer.empty())
-    throw std::invalid_argument("LethalConfig: height_max_layer must be named");
+  if (height_max_layer.empty()) throw std::invalid_argument("LethalConfig: height_max_layer must be named");
   if (ground_layer.empty()) throw std::invalid_argument("LethalConfig: ground_layer must be named");
 }
 
@@ -94,15 +92,14 @@ Grid::Layer slidingMinimum(const Grid::Layer& layer, int half_window) {
   std::vector<int> queue(std::max(rows, cols) + 1);
   // Along the rows axis: each column is contiguous (column-major).
   for (int c = 0; c < cols; ++c)
-    slidingMin1d(layer.data() + static_cast<long>(c) * rows, tmp.data() + static_cast<long>(c) * rows,
-                 rows, 1, half_window, queue);
+    slidingMin1d(layer.data() + static_cast<long>(c) * rows, tmp.data() + static_cast<long>(c) * rows, rows, 1,
+                 half_window, queue);
   // Along the columns axis: stride = rows.
   for (int r = 0; r < rows; ++r) slidingMin1d(tmp.data() + r, out.data() + r, cols, rows, half_window, queue);
   return out;
 }
 
-Eigen::MatrixXd squaredDistanceTransform(
-    const Eigen::Matrix<unsigned char, Eigen::Dynamic, Eigen::Dynamic>& mask) {
+Eigen::MatrixXd squaredDistanceTransform(const Eigen::Matrix<unsigned char, Eigen::Dynamic, Eigen::Dynamic>& mask) {
   const int rows = static_cast<int>(mask.rows()), cols = static_cast<int>(mask.cols());
   const double inf = std::numeric_limits<double>::infinity();
   Eigen::MatrixXd f(rows, cols), g(rows, cols);
@@ -111,8 +108,8 @@ Eigen::MatrixXd squaredDistanceTransform(
   const int n = std::max(rows, cols);
   std::vector<int> v(n + 1);
   std::vector<double> z(n + 2), line_in(n), line_out(n);
-  for (int c = 0; c < cols; ++c) distance1d(f.data() + static_cast<long>(c) * rows,
-                                            g.data() + static_cast<long>(c) * rows, rows, v, z);
+  for (int c = 0; c < cols; ++c)
+    distance1d(f.data() + static_cast<long>(c) * rows, g.data() + static_cast<long>(c) * rows, rows, v, z);
   for (int r = 0; r < rows; ++r) {
     for (int c = 0; c < cols; ++c) line_in[c] = g(r, c);
     distance1d(line_in.data(), line_out.data(), cols, v, z);

@@ -1,11 +1,11 @@
 #include "hdif/mppi.hpp"
 
-#include "hdif/gaussian.hpp"
-
 #include <algorithm>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
+
+#include "hdif/gaussian.hpp"
 
 namespace hdif {
 
@@ -32,8 +32,7 @@ inline bool any(v4i m) { return (m[0] | m[1] | m[2] | m[3]) != 0; }
 // lethal byte and the 8 interleaved cost values (4 cells x 2 speeds), blended in vectors. Lanes
 // outside the map get the unknown cost and are never lethal; their (clamped) addresses stay valid.
 // Cell indices are computed in float, exact below 2^24 cells x speeds.
-inline v4f lookupPack(const CostVolume::Raw& m, const CostVolume::Frame& f, v4f x, v4f y, v4f v,
-                      v4i& lethal_out) {
+inline v4f lookupPack(const CostVolume::Raw& m, const CostVolume::Frame& f, v4f x, v4f y, v4f v, v4i& lethal_out) {
   const v4f r = f.row_offset - x * f.inv_resolution;
   const v4f c = f.col_offset - y * f.inv_resolution;
   const v4i inside = (r >= -0.5f) & (c >= -0.5f) & (r < m.row_limit) & (c < m.col_limit);
@@ -147,18 +146,16 @@ void MppiConfig::validate() const {
   require(std::isfinite(map_weight) && map_weight >= 0.0, "map_weight must be finite and >= 0");
   require(std::isfinite(goal_weight) && goal_weight >= 0.0, "goal_weight must be finite and >= 0");
   require(map_cost == MapCost::kPerStep || map_cost == MapCost::kPerDistance, "map_cost is not a MapCost");
-  require(map_cost != MapCost::kPerDistance ||
-              (std::isfinite(map_cost_reference_speed) && map_cost_reference_speed > 0.0),
-          "map_cost_reference_speed must be finite and > 0 for map_cost per_distance");
+  require(
+      map_cost != MapCost::kPerDistance || (std::isfinite(map_cost_reference_speed) && map_cost_reference_speed > 0.0),
+      "map_cost_reference_speed must be finite and > 0 for map_cost per_distance");
   require(std::isfinite(blocked_cost) && blocked_cost > 0.0, "blocked_cost must be finite and > 0");
   require(threads >= 1 && threads <= 256, "threads must be in [1, 256]");
   require(smoothing_half_window >= 0, "smoothing_half_window must be >= 0");
   require(smoothing_half_window < horizon, "smoothing_half_window must be < horizon");
-  require(smoothing_half_window == 0 ||
-              (smoothing_order >= 0 && smoothing_order < 2 * smoothing_half_window + 1),
+  require(smoothing_half_window == 0 || (smoothing_order >= 0 && smoothing_order < 2 * smoothing_half_window + 1),
           "smoothing_order must be in [0, 2 * smoothing_half_window]");
-  require(std::isfinite(waypoint_radius) && waypoint_radius > 0.0,
-          "waypoint_radius must be finite and > 0");
+  require(std::isfinite(waypoint_radius) && waypoint_radius > 0.0, "waypoint_radius must be finite and > 0");
   require(std::isfinite(footprint_front) && footprint_front >= 0.0 && footprint_front <= 20.0,
           "footprint_front must be in [0, 20] m");
   try {
@@ -170,8 +167,10 @@ void MppiConfig::validate() const {
 
 const char* toString(MapCost mode) {
   switch (mode) {
-    case MapCost::kPerStep: return "per_step";
-    case MapCost::kPerDistance: return "per_distance";
+    case MapCost::kPerStep:
+      return "per_step";
+    case MapCost::kPerDistance:
+      return "per_distance";
   }
   return "unknown";
 }
@@ -184,19 +183,25 @@ MapCost parseMapCost(const std::string& name) {
 
 const char* toString(MppiStatus status) {
   switch (status) {
-    case MppiStatus::kOk: return "ok";
-    case MppiStatus::kAllBlocked: return "every rollout is blocked by a lethal cell";
-    case MppiStatus::kInvalidState: return "vehicle state is not finite";
-    case MppiStatus::kNoGoal: return "no goal";
-    case MppiStatus::kNoCostmap: return "no costmap";
-    case MppiStatus::kGoalReached: return "goal reached";
+    case MppiStatus::kOk:
+      return "ok";
+    case MppiStatus::kAllBlocked:
+      return "every rollout is blocked by a lethal cell";
+    case MppiStatus::kInvalidState:
+      return "vehicle state is not finite";
+    case MppiStatus::kNoGoal:
+      return "no goal";
+    case MppiStatus::kNoCostmap:
+      return "no costmap";
+    case MppiStatus::kGoalReached:
+      return "goal reached";
   }
   return "unknown";
 }
 
-void rolloutCosts(const CostVolume& volume, const CostVolume::Frame& frame,
-                  const BicycleStepper<float>& stepper, const VehicleState& s0, const float* controls,
-                  int count, int horizon, const RolloutTerms& terms, RolloutResult* out) {
+void rolloutCosts(const CostVolume& volume, const CostVolume::Frame& frame, const BicycleStepper<float>& stepper,
+                  const VehicleState& s0, const float* controls, int count, int horizon, const RolloutTerms& terms,
+                  RolloutResult* out) {
   // Rollouts are advanced kRolloutLanes at a time, step by step: a single rollout is one long
   // chain of dependent float operations (latency bound); interleaving independent ones lets the
   // CPU overlap them. Every lane runs the same instructions, and a short last pack repeats its last
@@ -310,9 +315,8 @@ bool Mppi::retune(const MppiConfig& c) {
                             a.v_min == b.v_min && a.v_max == b.v_max && a.delta_max == b.delta_max &&
                             a.v_des_min == b.v_des_min && a.v_des_max == b.v_des_max &&
                             a.delta_des_max == b.delta_des_max;
-  if (!same_vehicle || c.samples != o.samples || c.horizon != o.horizon || c.dt != o.dt ||
-      c.threads != o.threads || c.seed != o.seed || c.smoothing_half_window != o.smoothing_half_window ||
-      c.smoothing_order != o.smoothing_order)
+  if (!same_vehicle || c.samples != o.samples || c.horizon != o.horizon || c.dt != o.dt || c.threads != o.threads ||
+      c.seed != o.seed || c.smoothing_half_window != o.smoothing_half_window || c.smoothing_order != o.smoothing_order)
     return false;
   config_ = c;  // everything else is read from config_ at each solve
   return true;

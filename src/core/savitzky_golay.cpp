@@ -1,7 +1,6 @@
 #include "hdif/savitzky_golay.hpp"
 
 #include <Eigen/Dense>
-
 #include <stdexcept>
 #include <string>
 
@@ -11,8 +10,8 @@ SavitzkyGolay::SavitzkyGolay(int half, int order) : half_(half) {
   if (half < 0) throw std::invalid_argument("SavitzkyGolay: half window must be >= 0");
   const int w = 2 * half + 1;
   if (half > 0 && (order < 0 || order >= w))
-    throw std::invalid_argument("SavitzkyGolay: order must be in [0, " + std::to_string(w - 1) +
-                                "] for a window of " + std::to_string(w));
+    throw std::invalid_argument("SavitzkyGolay: order must be in [0, " + std::to_string(w - 1) + "] for a window of " +
+                                std::to_string(w));
   if (half == 0) {
     coeff_ = {1.0};
     return;

@@ -1,7 +1,6 @@
-#include <hdif/ros/grid_map_conversions.hpp>
-
 #include <cmath>
 #include <cstdint>
+#include <hdif/ros/grid_map_conversions.hpp>
 #include <unordered_set>
 
 namespace hdif {
@@ -37,9 +36,10 @@ Grid fromMessage(const hdif::GridMap& msg, const std::vector<std::string>& layer
   // uint32 on the wire: compared as such, so a huge index cannot wrap to a negative int; an empty
   // grid takes only 0 (a block copy with a negative size would read outside the buffer).
   const uint32_t outer_u = msg.outer_start_index, inner_u = msg.inner_start_index;
-  if ((outer_u != 0 && outer_u >= static_cast<uint64_t>(rows)) || (inner_u != 0 && inner_u >= static_cast<uint64_t>(cols)))
-    throw MessageFormatError("GridMap start index (" + std::to_string(outer_u) + ", " +
-                             std::to_string(inner_u) + ") outside the " + dims(rows, cols) + " buffer");
+  if ((outer_u != 0 && outer_u >= static_cast<uint64_t>(rows)) ||
+      (inner_u != 0 && inner_u >= static_cast<uint64_t>(cols)))
+    throw MessageFormatError("GridMap start index (" + std::to_string(outer_u) + ", " + std::to_string(inner_u) +
+                             ") outside the " + dims(rows, cols) + " buffer");
   const int outer = static_cast<int>(outer_u), inner = static_cast<int>(inner_u);
 
   GridGeometry g;
@@ -66,8 +66,8 @@ Grid fromMessage(const hdif::GridMap& msg, const std::vector<std::string>& layer
     const size_t off = arr.layout.data_offset;
     if (arr.data.size() < off || arr.data.size() - off != static_cast<size_t>(rows * cols))
       throw MessageFormatError("GridMap layer '" + name + "' has " +
-                               std::to_string(arr.data.size() - std::min(off, arr.data.size())) +
-                               " values, dims say " + std::to_string(rows * cols));
+                               std::to_string(arr.data.size() - std::min(off, arr.data.size())) + " values, dims say " +
+                               std::to_string(rows * cols));
     // The wire buffer is column-major like Eigen's default, so with zero start indices it maps
     // directly; otherwise storage (r, c) holds logical ((r - outer) mod rows, (c - inner) mod cols).
     Eigen::Map<const Eigen::MatrixXf> buf(arr.data.data() + off, rows, cols);

@@ -1,11 +1,11 @@
 // Relays hdif/GridMap through the C++ conversions: in `grid_map_in`, out `grid_map_out` with zero
 // start indices plus layers `cell_x`, `cell_y` holding each cell centre as hdif::Grid computes it.
 // It exists so a rostest can check that rospy and roscpp read the same message cell for cell.
-#include <hdif/ros/grid_map_conversions.hpp>
-
 #include <nodelet/nodelet.h>
-#include <pluginlib/class_list_macros.hpp>
 #include <ros/ros.h>
+
+#include <hdif/ros/grid_map_conversions.hpp>
+#include <pluginlib/class_list_macros.hpp>
 
 namespace hdif {
 

@@ -1,9 +1,8 @@
-#include <hdif/quaternion.hpp>
-#include <hdif/ros/mppi_glue.hpp>
-
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <hdif/quaternion.hpp>
+#include <hdif/ros/mppi_glue.hpp>
 #include <limits>
 #include <stdexcept>
 
@@ -66,8 +65,7 @@ Pose2D toPose2D(const geometry_msgs::Pose& pose) {
   return Pose2D{pose.position.x, pose.position.y, yawOf(pose.orientation)};
 }
 
-std::string staleReason(const std::string& name, bool received, double stamp, double now,
-                        double timeout) {
+std::string staleReason(const std::string& name, bool received, double stamp, double now, double timeout) {
   if (!received) return "no " + name + " received yet";
   const double age = now - stamp;
   if (!std::isfinite(age)) return name + " stamp is not finite";
@@ -78,26 +76,22 @@ std::string staleReason(const std::string& name, bool received, double stamp, do
 
 std::string odometryProblem(const nav_msgs::Odometry& odom) {
   const auto& p = odom.pose.pose.position;
-  if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z))
-    return "odometry position is not finite";
-  if (!std::isfinite(yawOf(odom.pose.pose.orientation)))
-    return "odometry orientation is not a valid quaternion";
+  if (!std::isfinite(p.x) || !std::isfinite(p.y) || !std::isfinite(p.z)) return "odometry position is not finite";
+  if (!std::isfinite(yawOf(odom.pose.pose.orientation))) return "odometry orientation is not a valid quaternion";
   const auto& t = odom.twist.twist;
   if (!std::isfinite(t.linear.x) || !std::isfinite(t.angular.z)) return "odometry twist is not finite";
   return "";
 }
 
-double estimateSteering(double speed, double yaw_rate, const BicycleParams& vehicle,
-                        double model_estimate, double min_speed) {
+double estimateSteering(double speed, double yaw_rate, const BicycleParams& vehicle, double model_estimate,
+                        double min_speed) {
   double delta = std::isfinite(model_estimate) ? model_estimate : 0.0;
-  if (std::isfinite(speed) && std::isfinite(yaw_rate) && std::abs(speed) >= min_speed &&
-      std::abs(speed) > 0.0)
+  if (std::isfinite(speed) && std::isfinite(yaw_rate) && std::abs(speed) >= min_speed && std::abs(speed) > 0.0)
     delta = std::atan(vehicle.wheelbase * yaw_rate / speed);
   return std::min(std::max(delta, -vehicle.delta_max), vehicle.delta_max);
 }
 
-double lagSteering(double current, double commanded, double k_delta, double elapsed,
-                   double delta_max) {
+double lagSteering(double current, double commanded, double k_delta, double elapsed, double delta_max) {
   double d = std::isfinite(current) ? current : 0.0;
   if (std::isfinite(elapsed) && elapsed > 0.0 && std::isfinite(commanded))
     d = commanded + (d - commanded) * std::exp(-k_delta * elapsed);
@@ -126,8 +120,7 @@ LethalSource parseLethalSource(const std::string& name) {
   if (name == "costmap") return LethalSource::kCostmap;
   if (name == "local_map") return LethalSource::kLocalMap;
   if (name == "none") return LethalSource::kNone;
-  throw std::invalid_argument("lethal_source must be one of auto, costmap, local_map, none; got '" +
-                              name + "'");
+  throw std::invalid_argument("lethal_source must be one of auto, costmap, local_map, none; got '" + name + "'");
 }
 
 void CostmapPipelineConfig::validate() const {
@@ -156,8 +149,8 @@ FusedCostmap fuseCostmap(Grid costmap, const Grid* local_map, const OccupancyGri
   config.validate();
   const GridGeometry geom = costmap.geometry();
   if (geom.rows < 2 || geom.cols < 2)
-    throw MessageFormatError("costmap is " + std::to_string(geom.rows) + " x " +
-                             std::to_string(geom.cols) + " cells; the planner needs at least 2 x 2");
+    throw MessageFormatError("costmap is " + std::to_string(geom.rows) + " x " + std::to_string(geom.cols) +
+                             " cells; the planner needs at least 2 x 2");
   const FusionConfig& fusion = config.fusion;
 
   // The learned layers the fusion will read.
@@ -173,8 +166,7 @@ FusedCostmap fuseCostmap(Grid costmap, const Grid* local_map, const OccupancyGri
   if (fusion.use_learned) {
     if (learned.empty())
       throw MessageFormatError("costmap has no learned cost layer (neither '" + fusion.learned_prefix +
-                               "<speed>' nor '" + fusion.learned_fallback + "') among " +
-                               layerList(costmap));
+                               "<speed>' nor '" + fusion.learned_fallback + "') among " + layerList(costmap));
     // A layer without a single valid cell is a broken producer, not an unexplored world (that is
     // what the `unknown` layer says): refuse it rather than plan on the unknown cost everywhere.
     for (const std::string& name : learned)
@@ -219,8 +211,7 @@ FusedCostmap fuseCostmap(Grid costmap, const Grid* local_map, const OccupancyGri
       out.note = std::string(source == LethalSource::kAuto ? "costmap has no " + heights + " layers and " : "") +
                  "no local map received";
     } else if (local_map->geometry().frame_id != geom.frame_id) {
-      out.note = "local map is in frame '" + local_map->geometry().frame_id + "', costmap in '" +
-                 geom.frame_id + "'";
+      out.note = "local map is in frame '" + local_map->geometry().frame_id + "', costmap in '" + geom.frame_id + "'";
     } else if (!local_map->has(lc.height_max_layer) || !local_map->has(lc.ground_layer)) {
       out.note = "local map has no " + heights + " layers";
     } else {
@@ -254,8 +245,8 @@ FusedCostmap fuseCostmap(Grid costmap, const Grid* local_map, const OccupancyGri
     OutsideCosts outside;
     out.grid = fuseCostmaps(geom, &costmap, have_lethal ? &lethal : nullptr, external, fusion, &outside);
     if (!learned.empty())
-      out.grid.add("learned", costmap.at(costmap.has(fusion.learned_fallback) ? fusion.learned_fallback
-                                                                             : speeds.front().name));
+      out.grid.add("learned",
+                   costmap.at(costmap.has(fusion.learned_fallback) ? fusion.learned_fallback : speeds.front().name));
     out.volume = CostVolume::fromFused(out.grid, static_cast<float>(fusion.effectiveUnknownCost()),
                                        fusion.hold_map_edge, &outside);
   } catch (const std::invalid_argument& e) {

@@ -13,25 +13,19 @@
 //    command itself), and solves longer than ~solve_deadline periods shrink the samples K;
 //  - a visualisation thread turns a throttled snapshot of some rollouts into a MarkerArray, so
 //    building and serialising markers for rviz never delays the next control step.
-#include <hdif/AckermannDriveStamped.h>
-#include <hdif/GridMap.h>
-#include <hdif/MppiControllerConfig.h>
-#include <hdif/mppi.hpp>
-#include <hdif/ros/grid_map_conversions.hpp>
-#include <hdif/ros/mppi_glue.hpp>
-
-#include <boost/make_shared.hpp>
 #include <diagnostic_msgs/DiagnosticArray.h>
 #include <diagnostic_msgs/DiagnosticStatus.h>
 #include <diagnostic_updater/diagnostic_updater.h>
 #include <dynamic_reconfigure/server.h>
 #include <geometry_msgs/PoseStamped.h>
 #include <geometry_msgs/Twist.h>
+#include <hdif/AckermannDriveStamped.h>
+#include <hdif/GridMap.h>
+#include <hdif/MppiControllerConfig.h>
 #include <nav_msgs/OccupancyGrid.h>
 #include <nav_msgs/Odometry.h>
 #include <nav_msgs/Path.h>
 #include <nodelet/nodelet.h>
-#include <pluginlib/class_list_macros.hpp>
 #include <ros/callback_queue.h>
 #include <ros/ros.h>
 #include <tf2/exceptions.h>
@@ -41,12 +35,17 @@
 #include <visualization_msgs/MarkerArray.h>
 
 #include <atomic>
+#include <boost/make_shared.hpp>
 #include <chrono>
 #include <cmath>
 #include <condition_variable>
+#include <hdif/mppi.hpp>
+#include <hdif/ros/grid_map_conversions.hpp>
+#include <hdif/ros/mppi_glue.hpp>
 #include <map>
 #include <memory>
 #include <mutex>
+#include <pluginlib/class_list_macros.hpp>
 #include <string>
 #include <thread>
 #include <vector>
@@ -130,8 +129,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
 
     // Parameters first (the server's first callback fills them), so no input finds them missing.
     reconfigure_ = std::make_unique<dynamic_reconfigure::Server<hdif::MppiControllerConfig>>(reconfigure_mutex_, pnh);
-    reconfigure_->setCallback(
-        [this](hdif::MppiControllerConfig& c, uint32_t level) { onReconfigure(c, level); });
+    reconfigure_->setCallback([this](hdif::MppiControllerConfig& c, uint32_t level) { onReconfigure(c, level); });
 
     costmap_sub_ = nh.subscribe("hdif/costmap", 1, &MppiControllerNodelet::onCostmap, this);
     local_map_sub_ = nh.subscribe("hdif/local_map", 1, &MppiControllerNodelet::onLocalMap, this);
@@ -150,15 +148,14 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     diagnostics_->setHardwareID(base_frame_);
     diagnostics_->add("MPPI controller", this, &MppiControllerNodelet::diagnose);
 
-
     vis_thread_ = std::thread(&MppiControllerNodelet::visualizationLoop, this);
 
     // The control loop gets its own queue and thread: a costmap being fused on the shared pool
     // must not delay a command (or a watchdog stop).
     ros::NodeHandle control_nh(getNodeHandle());
     control_nh.setCallbackQueue(&control_queue_);
-    control_timer_ = control_nh.createTimer(ros::Duration(1.0 / control_rate_),
-                                            &MppiControllerNodelet::onControl, this);
+    control_timer_ =
+        control_nh.createTimer(ros::Duration(1.0 / control_rate_), &MppiControllerNodelet::onControl, this);
     control_spinner_ = std::make_unique<ros::AsyncSpinner>(1, &control_queue_);
     control_spinner_->start();
     // The watchdog: its own queue and thread, at the control rate but at least 20 Hz.
@@ -170,7 +167,8 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     watchdog_spinner_ = std::make_unique<ros::AsyncSpinner>(1, &watchdog_queue_);
     watchdog_spinner_->start();
     NODELET_INFO_STREAM("MppiController: " << control_rate_ << " Hz, wheelbase " << vehicle_.wheelbase
-                        << " m, max speed " << vehicle_.v_max << " m/s, lethal source " << lethal_source);
+                                           << " m, max speed " << vehicle_.v_max << " m/s, lethal source "
+                                           << lethal_source);
   }
 
   // The robot profile (config/robots/<name>.yaml) loaded under ~robot.
@@ -178,8 +176,9 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     vehicle_ = BicycleParams();
     const std::string k = "robot/kinematics/";
     if (!pnh.hasParam(k + "wheelbase_m"))
-      NODELET_WARN("MppiController: no robot profile under ~robot (load config/robots/<name>.yaml "
-                   "there); using the core's default vehicle");
+      NODELET_WARN(
+          "MppiController: no robot profile under ~robot (load config/robots/<name>.yaml "
+          "there); using the core's default vehicle");
     vehicle_.wheelbase = pnh.param(k + "wheelbase_m", vehicle_.wheelbase);
     vehicle_.k_v = pnh.param(k + "k_v", vehicle_.k_v);
     vehicle_.k_delta = pnh.param(k + "k_steer", vehicle_.k_delta);
@@ -192,7 +191,8 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     try {
       vehicle_.validate();
     } catch (const std::invalid_argument& e) {
-      NODELET_ERROR_STREAM("MppiController: robot profile rejected (" << e.what() << "); using the core's default vehicle");
+      NODELET_ERROR_STREAM("MppiController: robot profile rejected (" << e.what()
+                                                                      << "); using the core's default vehicle");
       vehicle_ = BicycleParams();
     }
     // Footprint inflation: rollouts are checked at the rear-axle point, so lethal cells grow by
@@ -356,8 +356,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
 
       glue::FusedCostmap fused =
           glue::fuseCostmap(std::move(costmap), local_map.get(), have_external ? &external_grid : nullptr, config);
-      const double fuse_ms =
-          std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+      const double fuse_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
       {
         std::lock_guard<std::mutex> lock(input_mutex_);
         volume_ = fused.volume;
@@ -376,8 +375,9 @@ class MppiControllerNodelet : public nodelet::Nodelet {
         infinite_cells_ = fused.infinite_cells;
       }
       if (fused.infinite_cells > 0)
-        NODELET_WARN_STREAM_THROTTLE(5.0, "MppiController: " << fused.infinite_cells
-                                                             << " learned costmap cells are infinite: planned as lethal");
+        NODELET_WARN_STREAM_THROTTLE(
+            5.0,
+            "MppiController: " << fused.infinite_cells << " learned costmap cells are infinite: planned as lethal");
       if (fused_pub_.getNumSubscribers() > 0) publishFused(fused.grid, *msg);
     } catch (const MessageFormatError& e) {
       rejectCostmap(e.what());
@@ -439,8 +439,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   }
 
   static std::string poseProblem(const geometry_msgs::PoseStamped& p, const std::string& what) {
-    if (!std::isfinite(p.pose.position.x) || !std::isfinite(p.pose.position.y))
-      return what + " position is not finite";
+    if (!std::isfinite(p.pose.position.x) || !std::isfinite(p.pose.position.y)) return what + " position is not finite";
     if (p.header.frame_id.empty()) return what + " has an empty frame_id";
     return "";
   }
@@ -546,8 +545,8 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     const double tick_dt = have_last_tick_ ? t - last_tick_ : 0.0;
     last_tick_ = t;
     have_last_tick_ = true;
-    model_steering_ = glue::lagSteering(model_steering_, lastCommand().delta_des, vehicle_.k_delta,
-                                        tick_dt, vehicle_.delta_max);
+    model_steering_ =
+        glue::lagSteering(model_steering_, lastCommand().delta_des, vehicle_.k_delta, tick_dt, vehicle_.delta_max);
 
     hdif::MppiControllerConfig p;
     bool dirty = false;
@@ -643,8 +642,8 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     state.y = pose2d.y;
     state.theta = pose2d.yaw;
     state.v = odom->twist.twist.linear.x;  // twist is in the child (body) frame, REP 105
-    state.delta = glue::estimateSteering(state.v, odom->twist.twist.angular.z, vehicle_, model_steering_,
-                                         steering_min_speed_);
+    state.delta =
+        glue::estimateSteering(state.v, odom->twist.twist.angular.z, vehicle_, model_steering_, steering_min_speed_);
 
     // The remaining waypoints in the costmap frame, re-transformed every step so a goal in a
     // global frame follows the odom drift; the solver's own waypoint switching then runs on
@@ -701,11 +700,12 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     }
     if (r.stop) {
       const bool reached = r.status == MppiStatus::kGoalReached;
-      const int8_t level = reached ? DiagnosticStatus::OK
+      const int8_t level = reached                               ? DiagnosticStatus::OK
                            : r.status == MppiStatus::kAllBlocked ? DiagnosticStatus::WARN
                                                                  : DiagnosticStatus::ERROR;
       return stop({level, reached ? "goal_reached" : toString(r.status),
-                   reached ? "goal reached" : std::string("stopped: ") + toString(r.status)}, now);
+                   reached ? "goal reached" : std::string("stopped: ") + toString(r.status)},
+                  now);
     }
     publishCommand(r.command, now);
     verdict_ = {DiagnosticStatus::OK, "driving", "driving"};
@@ -836,7 +836,8 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     VisSnapshot snap;
     const int K = mppi_->config().samples;
     const int n = std::min(rollouts_shown_, K);
-    for (int i = 0; i < n; ++i) snap.rollouts.push_back(mppi_->sampleRollout(static_cast<int>(static_cast<long>(i) * K / n), state));
+    for (int i = 0; i < n; ++i)
+      snap.rollouts.push_back(mppi_->sampleRollout(static_cast<int>(static_cast<long>(i) * K / n), state));
     snap.volume = volume;
     snap.frame = frame;
     snap.stamp = now;

@@ -2,13 +2,12 @@
 // OccupancyGrid (glue::occupancyFromMessage) and GridMap (fromMessage, then the costmap pipeline).
 // Every message either parses or raises MessageFormatError; any other exception, or a crash, fails.
 // HDIF_FUZZ_EXAMPLES sets the count (default 2000; the long run uses 10000).
-#include <hdif/ros/grid_map_conversions.hpp>
-#include <hdif/ros/mppi_glue.hpp>
-
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <cstdlib>
+#include <hdif/ros/grid_map_conversions.hpp>
+#include <hdif/ros/mppi_glue.hpp>
 #include <limits>
 #include <random>
 #include <string>
@@ -23,8 +22,19 @@ int examples() {
 }
 
 double hostile(std::mt19937& rng) {
-  static const double values[] = {0.0, -0.0, 0.05, 0.1, 0.2, 1.0, -1.0, 1e-300, 1e300, -1e300, 1e38,
-                                  std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::infinity(),
+  static const double values[] = {0.0,
+                                  -0.0,
+                                  0.05,
+                                  0.1,
+                                  0.2,
+                                  1.0,
+                                  -1.0,
+                                  1e-300,
+                                  1e300,
+                                  -1e300,
+                                  1e38,
+                                  std::numeric_limits<double>::quiet_NaN(),
+                                  std::numeric_limits<double>::infinity(),
                                   -std::numeric_limits<double>::infinity()};
   std::uniform_int_distribution<int> pick(0, 2 * static_cast<int>(sizeof(values) / sizeof(values[0])) - 1);
   const int k = pick(rng);
@@ -48,7 +58,8 @@ TEST(FuzzParsers, OccupancyGridMessagesParseOrRaiseMessageFormatError) {
     msg.info.origin.orientation.w = coin(rng) ? 1.0 : hostile(rng);
     const int n = std::max(0, static_cast<int>(msg.info.width * msg.info.height) + (coin(rng) ? 0 : delta(rng)));
     msg.data.resize(n);
-    for (auto& v : msg.data) v = static_cast<int8_t>(coin(rng) ? std::uniform_int_distribution<int>(-1, 100)(rng) : byte(rng));
+    for (auto& v : msg.data)
+      v = static_cast<int8_t>(coin(rng) ? std::uniform_int_distribution<int>(-1, 100)(rng) : byte(rng));
     glue::Pose2D origin{hostile(rng), hostile(rng), coin(rng) ? 0.0 : hostile(rng)};
     try {
       const hdif::OccupancyGrid grid = glue::occupancyFromMessage(msg, origin);
@@ -97,7 +108,8 @@ TEST(FuzzParsers, GridMapMessagesParseOrRaiseMessageFormatError) {
       a.layout.data_offset = coin(rng) ? 0 : size(rng) % 3;
       const int n = std::max(0, rows * cols + static_cast<int>(a.layout.data_offset) + (good ? 0 : delta(rng)));
       a.data.resize(n);
-      for (auto& v : a.data) v = static_cast<float>(coin(rng) ? std::uniform_real_distribution<double>(0, 1)(rng) : hostile(rng));
+      for (auto& v : a.data)
+        v = static_cast<float>(coin(rng) ? std::uniform_real_distribution<double>(0, 1)(rng) : hostile(rng));
       msg.data.push_back(a);
     }
     if (coin(rng) == 0 && !msg.layers.empty()) msg.basic_layers.push_back(names[name(rng)]);
@@ -118,8 +130,8 @@ TEST(FuzzParsers, GridMapMessagesParseOrRaiseMessageFormatError) {
       ADD_FAILURE() << "example " << i << ": uncaught " << e.what();
     }
   }
-  std::printf("[fuzz] GridMap: %d parsed, %d of them also fused, %d refused by the reader or the pipeline, 0 other\n", parsed,
-              fused, refused);
+  std::printf("[fuzz] GridMap: %d parsed, %d of them also fused, %d refused by the reader or the pipeline, 0 other\n",
+              parsed, fused, refused);
   EXPECT_GT(parsed, 0);
   EXPECT_GT(refused, 0);
 }

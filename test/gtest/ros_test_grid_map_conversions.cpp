@@ -1,10 +1,9 @@
 // hdif/GridMap <-> hdif::Grid: the grid_map index convention pinned by a hand-computed example
 // (the same one as test/unit/test_conversions.py), start indices, round trips and bad input.
-#include <hdif/ros/grid_map_conversions.hpp>
-
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <hdif/ros/grid_map_conversions.hpp>
 #include <random>
 
 namespace {
@@ -80,8 +79,7 @@ TEST(GridMapConversions, StartIndexUnrolled) {
           msg.outer_start_index = outer;
           msg.inner_start_index = inner;
           hdif::Grid back = hdif::fromMessage(msg);
-          ASSERT_TRUE(back.at("a").isApprox(l, 0.0f))
-              << rows << "x" << cols << " start " << outer << "," << inner;
+          ASSERT_TRUE(back.at("a").isApprox(l, 0.0f)) << rows << "x" << cols << " start " << outer << "," << inner;
         }
 }
 

@@ -1,10 +1,9 @@
 // The MPPI nodelet's glue (include/hdif/ros/mppi_glue.hpp): message checks, steering estimate,
 // staleness, the costmap pipeline's layer rules and the command conversions, without a ROS master.
-#include <hdif/ros/mppi_glue.hpp>
-
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <hdif/ros/mppi_glue.hpp>
 #include <limits>
 
 namespace {
@@ -146,7 +145,7 @@ TEST(MppiGlue, OccupancyGridMessage) {
   const hdif::OccupancyGrid grid = glue::occupancyFromMessage(msg, origin);
   EXPECT_EQ(grid.valueAt(1.0 + 0.25 + 1.0, 2.0 + 0.25), 20);  // i = 2, j = 0
   EXPECT_EQ(grid.valueAt(1.0 + 0.25, 2.0 + 0.75), 40);        // i = 0, j = 1
-  EXPECT_EQ(grid.valueAt(0.9, 2.1), -1);                       // outside
+  EXPECT_EQ(grid.valueAt(0.9, 2.1), -1);                      // outside
 
   nav_msgs::OccupancyGrid short_data = msg;
   short_data.data.pop_back();
@@ -280,7 +279,7 @@ TEST(MppiGlue, ExpectedUnknownModelFillsMaskedAndOutsideCells) {
   Grid costmap = learnedCostmap(0.2f);
   for (int c = 20; c < 30; ++c)
     for (int r = 0; r < 40; ++r) {
-      costmap.at("cost")(r, c) = 0.5f;  // the producer's fill ...
+      costmap.at("cost")(r, c) = 0.5f;     // the producer's fill ...
       costmap.at("unknown")(r, c) = 1.0f;  // ... flagged unknown
     }
   costmap.at("cost")(3, 3) = kNaN;
@@ -392,8 +391,8 @@ TEST(MppiGlue, BaselineIgnoresTheLearnedCost) {
   const glue::FusedCostmap fused = glue::fuseCostmap(costmap, nullptr, nullptr, baseline);
   int r, c;
   ASSERT_TRUE(costmap.index(3.0, -2.0, r, c));
-  EXPECT_FLOAT_EQ(fused.grid.at("fused")(r, c), 0.0f);      // known height, not lethal: free
-  EXPECT_FLOAT_EQ(fused.grid.at("learned")(r, c), 0.9f);    // still published for comparison
+  EXPECT_FLOAT_EQ(fused.grid.at("fused")(r, c), 0.0f);    // known height, not lethal: free
+  EXPECT_FLOAT_EQ(fused.grid.at("learned")(r, c), 0.9f);  // still published for comparison
   EXPECT_TRUE(fused.volume->lethalAt(6.0, -2.0));
   // Baseline with only an external layer has something to plan on.
   hdif::OccupancyGrid ext;

@@ -1,12 +1,12 @@
 // The bicycle model against analytic cases: straight line, constant-steer circle of radius
 // L / tan(delta), first-order lag step response; the ODE itself; limits; the float stepper's
 // inline trigonometry.
-#include "hdif/bicycle.hpp"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <random>
+
+#include "hdif/bicycle.hpp"
 
 namespace hdif {
 namespace {

@@ -1,13 +1,13 @@
 // Fusion of learned + lethal + external occupancy with unknowns; speed layers and the learned
 // cost at an arbitrary speed; the MPPI cost volume agrees with both.
-#include "hdif/cost_volume.hpp"
-#include "hdif/fusion.hpp"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <limits>
 #include <random>
+
+#include "hdif/cost_volume.hpp"
+#include "hdif/fusion.hpp"
 
 namespace hdif {
 namespace {
@@ -253,8 +253,8 @@ TEST(OccupancyGrid, RotatedOrigin) {
   g.origin_y = 0.0;
   g.origin_yaw = M_PI / 2;  // grid x axis points along world +y
   g.data = {0, 1, 2, 3, 4, 5};
-  EXPECT_EQ(g.valueAt(9.5, 2.5), 2);   // grid (2, 0)
-  EXPECT_EQ(g.valueAt(8.5, 0.5), 3);   // grid (0, 1)
+  EXPECT_EQ(g.valueAt(9.5, 2.5), 2);    // grid (2, 0)
+  EXPECT_EQ(g.valueAt(8.5, 0.5), 3);    // grid (0, 1)
   EXPECT_EQ(g.valueAt(10.5, 0.5), -1);  // behind the origin along grid y
 }
 
@@ -468,8 +468,8 @@ TEST(UnknownModel, ExpectedIsTheLocalMeanOfKnownNonLethalGround) {
   const Grid fused = fuseCostmaps(g, &with_rock, &lethal, nullptr, cfg, &outside);
   const Grid::Layer& f1 = fused.at("fused_v1.0");
   const Grid::Layer& f3 = fused.at("fused_v3.0");
-  EXPECT_FLOAT_EQ(f1(0, 9), 0.3f);   // next to the middle third only
-  EXPECT_FLOAT_EQ(f3(0, 9), 0.6f);   // per speed layer
+  EXPECT_FLOAT_EQ(f1(0, 9), 0.3f);                           // next to the middle third only
+  EXPECT_FLOAT_EQ(f3(0, 9), 0.6f);                           // per speed layer
   EXPECT_FLOAT_EQ(f1(5, 4), 9.0f + float(cfg.lethal_cost));  // a known lethal cell: as before
   for (int c = 8; c < 12; ++c)
     for (int r = 0; r < g.rows; ++r) {
@@ -512,7 +512,7 @@ TEST(UnknownModel, FallbackMarginAndWeights) {
   cfg.unknown_margin = 0.1;
   OutsideCosts outside;
   const Grid fused = fuseCostmaps(g, &learned, nullptr, nullptr, cfg, &outside);
-  EXPECT_NEAR(fused.at("fused_v1.0")(6, 8), 0.3 + 0.1, 1e-6);   // local mean + margin
+  EXPECT_NEAR(fused.at("fused_v1.0")(6, 8), 0.3 + 0.1, 1e-6);    // local mean + margin
   EXPECT_NEAR(fused.at("fused_v1.0")(6, 11), 0.25 + 0.1, 1e-6);  // no known cell near: the map's mean
   EXPECT_NEAR(outside.at("fused_v1.0"), 0.25 + 0.1, 1e-6);
   // learned_weight scales the expected cost like any learned cost, margin included; scale_unknown

@@ -1,12 +1,12 @@
 // The ziggurat normal sampler: moments, tail probabilities and a Kolmogorov–Smirnov distance
 // against the exact normal CDF; per-seed reproducibility.
-#include "hdif/gaussian.hpp"
-
 #include <gtest/gtest.h>
 
 #include <algorithm>
 #include <cmath>
 #include <vector>
+
+#include "hdif/gaussian.hpp"
 
 namespace hdif {
 namespace {

@@ -1,11 +1,11 @@
 // Bilinear lookup on a Grid layer, hand-computed, with grid_map's index conventions; out-of-map
 // and NaN cells give the caller's unknown value.
-#include "hdif/grid.hpp"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <limits>
+
+#include "hdif/grid.hpp"
 
 namespace hdif {
 namespace {

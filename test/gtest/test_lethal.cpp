@@ -1,12 +1,12 @@
 // Lethal-height layer: threshold above local ground, circular inflation, unknown cells; and its
 // O(N) building blocks against brute force.
-#include "hdif/lethal.hpp"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <limits>
 #include <random>
+
+#include "hdif/lethal.hpp"
 
 namespace hdif {
 namespace {

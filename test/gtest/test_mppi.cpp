@@ -1,11 +1,6 @@
 // MPPI behaviour in closed loop with the bicycle model: reaches a goal, avoids a lethal block,
 // prefers a cheap corridor, slows where cost grows with speed, stops when every rollout is
 // blocked, survives NaN state; config validation; thread-count independence; waypoints.
-#include "hdif/cost_volume.hpp"
-#include "hdif/fusion.hpp"
-#include "hdif/lethal.hpp"
-#include "hdif/mppi.hpp"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -15,6 +10,11 @@
 #include <memory>
 #include <random>
 #include <string>
+
+#include "hdif/cost_volume.hpp"
+#include "hdif/fusion.hpp"
+#include "hdif/lethal.hpp"
+#include "hdif/mppi.hpp"
 
 namespace hdif {
 namespace {
@@ -42,9 +42,8 @@ void addLayer(Grid& grid, const std::string& name, const std::function<float(dou
 
 // Fused volume from a learned grid and (optionally) a local map with obstacles of height_max;
 // `outside`: beyond the map a cost per speed layer instead of the single unknown cost.
-std::shared_ptr<const CostVolume> makeVolume(const Grid& learned, const Grid* local = nullptr,
-                                             double inflation = 0.6, bool hold_edge = false,
-                                             const OutsideCosts* outside = nullptr) {
+std::shared_ptr<const CostVolume> makeVolume(const Grid& learned, const Grid* local = nullptr, double inflation = 0.6,
+                                             bool hold_edge = false, const OutsideCosts* outside = nullptr) {
   FusionConfig fc;
   Grid::Layer lethal;
   if (local) {
@@ -82,8 +81,8 @@ Trace drive(Mppi& mppi, VehicleState s, int max_steps, const BicycleModel& model
     trace.results.push_back(r);
     trace.final_status = r.status;
     if (std::getenv("HDIF_TEST_TRACE"))
-      std::printf("%3d x=%6.2f y=%6.2f th=%5.2f v=%4.2f d=%5.2f -> v=%4.2f d=%5.2f blocked=%d ess=%.0f %s\n", i,
-                  s.x, s.y, s.theta, s.v, s.delta, r.command.v_des, r.command.delta_des, r.blocked_samples,
+      std::printf("%3d x=%6.2f y=%6.2f th=%5.2f v=%4.2f d=%5.2f -> v=%4.2f d=%5.2f blocked=%d ess=%.0f %s\n", i, s.x,
+                  s.y, s.theta, s.v, s.delta, r.command.v_des, r.command.delta_des, r.blocked_samples,
                   r.effective_samples, toString(r.status));
     if (r.stop) break;
     s = model.step(s, r.command, 0.1);
@@ -625,7 +624,8 @@ TEST(RolloutCosts, FootprintCheckBlocksTheFrontNotJustTheRearAxle) {
   learned.add("cost", 0.1f);
   Grid local(testGeometry());
   local.add("height_min", 0.0f);
-  addLayer(local, "height_max", [](double x, double y) { return x > 12.0 && x < 13.0 && std::abs(y) < 3.0 ? 1.0f : 0.0f; });
+  addLayer(local, "height_max",
+           [](double x, double y) { return x > 12.0 && x < 13.0 && std::abs(y) < 3.0 ? 1.0f : 0.0f; });
   const auto volume = makeVolume(learned, &local, 0.5);  // lethal from x = 11.5
   const MppiConfig cfg = testConfig();
   const BicycleStepper<float> stepper(cfg.vehicle, cfg.dt);
@@ -693,7 +693,8 @@ TEST(MppiConfig, RejectsBadParametersByName) {
       {"noise_correlation", [](MppiConfig& c) { c.noise_correlation = 1.0; }},
       {"map_weight", [](MppiConfig& c) { c.map_weight = -1.0; }},
       {"goal_weight", [&](MppiConfig& c) { c.goal_weight = nan; }},
-      {"map_cost_reference_speed", [](MppiConfig& c) {
+      {"map_cost_reference_speed",
+       [](MppiConfig& c) {
          c.map_cost = MapCost::kPerDistance;
          c.map_cost_reference_speed = 0.0;
        }},

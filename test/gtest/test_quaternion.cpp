@@ -1,10 +1,9 @@
 // include/hdif/quaternion.hpp: the same rule as hdif/geometry.py (refuse zero and non-finite,
 // normalise the rest, say which).
-#include <hdif/quaternion.hpp>
-
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <hdif/quaternion.hpp>
 #include <limits>
 
 namespace {

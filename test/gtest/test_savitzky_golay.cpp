@@ -1,13 +1,13 @@
 // Savitzky–Golay smoothing: polynomials up to the order pass unchanged (centre and ends),
 // noise is reduced, history is read and not written, bad arguments throw.
-#include "hdif/savitzky_golay.hpp"
-
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <random>
 #include <stdexcept>
 #include <vector>
+
+#include "hdif/savitzky_golay.hpp"
 
 namespace hdif {
 namespace {

@@ -6,8 +6,8 @@
 #pragma once
 
 #include <hdif/GridMap.h>
-#include <hdif/grid.hpp>
 
+#include <hdif/grid.hpp>
 #include <stdexcept>
 #include <string>
 #include <vector>

@@ -5,20 +5,19 @@
 // every rule without a ROS master.
 #pragma once
 
+#include <geometry_msgs/Pose.h>
+#include <geometry_msgs/Quaternion.h>
+#include <geometry_msgs/Twist.h>
 #include <hdif/AckermannDrive.h>
+#include <nav_msgs/OccupancyGrid.h>
+#include <nav_msgs/Odometry.h>
+
 #include <hdif/bicycle.hpp>
 #include <hdif/cost_volume.hpp>
 #include <hdif/fusion.hpp>
 #include <hdif/grid.hpp>
 #include <hdif/lethal.hpp>
 #include <hdif/ros/grid_map_conversions.hpp>
-
-#include <geometry_msgs/Pose.h>
-#include <geometry_msgs/Quaternion.h>
-#include <geometry_msgs/Twist.h>
-#include <nav_msgs/OccupancyGrid.h>
-#include <nav_msgs/Odometry.h>
-
 #include <memory>
 #include <string>
 #include <vector>
@@ -51,8 +50,7 @@ Pose2D toPose2D(const geometry_msgs::Pose& pose);
 // Why an input stream is not usable now ("" when it is): never received, older than `timeout`
 // by its header stamp, or stamped more than `timeout` in the future (a clock jump or a publisher
 // on another clock). Times in seconds of the same clock (ROS time, so sim time works).
-std::string staleReason(const std::string& name, bool received, double stamp, double now,
-                        double timeout);
+std::string staleReason(const std::string& name, bool received, double stamp, double now, double timeout);
 
 // Why an odometry message cannot give a vehicle state ("" when it can): non-finite position,
 // orientation or twist, or a degenerate quaternion.
@@ -62,13 +60,12 @@ std::string odometryProblem(const nav_msgs::Odometry& odom);
 // the yaw rate (delta = atan(L * omega / v)) while the speed is at least `min_speed`, where that is
 // well conditioned, and otherwise taken from `model_estimate` (the first-order actuator lag driven
 // by the commands, see lagSteering). Clamped to the vehicle's |delta| limit.
-double estimateSteering(double speed, double yaw_rate, const BicycleParams& vehicle,
-                        double model_estimate, double min_speed);
+double estimateSteering(double speed, double yaw_rate, const BicycleParams& vehicle, double model_estimate,
+                        double min_speed);
 
 // The actuator lag of the bicycle model (delta' = K_delta (delta_des - delta)) solved exactly over
 // `elapsed` seconds, clamped to +-delta_max. Non-positive or non-finite `elapsed` returns `current`.
-double lagSteering(double current, double commanded, double k_delta, double elapsed,
-                   double delta_max);
+double lagSteering(double current, double commanded, double k_delta, double elapsed, double delta_max);
 
 // nav_msgs/OccupancyGrid -> core OccupancyGrid whose origin is `origin_in_map` (the message's
 // origin already transformed into the costmap frame). Throws MessageFormatError naming the
@@ -94,16 +91,16 @@ struct CostmapPipelineConfig {
   // min_confidence > 0, cells below it (or NaN) are unknown to the fusion (its unknown model);
   // 0 ignores the layer. A costmap without the layer is used as it is.
   std::string confidence_layer = "confidence";
-  double min_confidence = 0.0;            // in [0, 1]
-  void validate() const;                   // throws std::invalid_argument
+  double min_confidence = 0.0;  // in [0, 1]
+  void validate() const;        // throws std::invalid_argument
 };
 
 struct FusedCostmap {
   Grid grid;  // "learned" (copy of the input's cost layer), "lethal", "external", "fused", "fused_v*"
   std::shared_ptr<const CostVolume> volume;  // what MPPI reads
-  std::string lethal_from;  // "costmap", "local_map", or "" when no lethal-height layer was made
-  std::string note;         // why the lethal layer is missing, or a local map was not used
-  int infinite_cells = 0;   // learned cells of +-inf, planned as lethal (not as unknown, as NaN is)
+  std::string lethal_from;                   // "costmap", "local_map", or "" when no lethal-height layer was made
+  std::string note;                          // why the lethal layer is missing, or a local map was not used
+  int infinite_cells = 0;                    // learned cells of +-inf, planned as lethal (not as unknown, as NaN is)
 };
 
 // The costmap pipeline: checks the learned layers (used ones must exist and hold a finite cell),
