@@ -19,6 +19,11 @@ if [ $pytest_only -eq 0 ]; then
   grep -E "^\[ *(RUN|  FAILED|  PASSED) *\]|^\[ROSTEST\]|^\[ROSUNIT\]|FAILURE|ERROR:" "$WS/run_tests.log" | grep -v "OK \]" | tail -n 40 || true
 fi
 
+echo "[hdif] lint (ruff check, ruff format --check, clang-format)"
+(cd "$root" && python3 -m ruff check --quiet . && python3 -m ruff format --check --quiet .) || { echo "[hdif] ruff: fix the above (ruff check --fix; ruff format)"; rc=1; }
+(cd "$root" && find include src bench test \( -name '*.cpp' -o -name '*.hpp' \) -print0 | xargs -0 clang-format --dry-run -Werror) ||
+  { echo "[hdif] clang-format: run clang-format -i on the files above"; rc=1; }
+
 echo "[hdif] pytest"
 mkdir -p "$results/hdif"
 (cd "$root" && python3 -m pytest -q -p no:cacheprovider test/unit --junitxml="$results/hdif/pytest-unit.xml" "$@")
