@@ -110,8 +110,8 @@ class UnknownAhead(unittest.TestCase):
         # Measured 1.26 m/s (36 %): the plan that keeps 5 s inside the known 6 m. Asserted loosely.
         self.assertLess(paper, 0.6 * self.target, f"the paper's objective drove {paper:.2f} m/s")
 
-        # Bad names: a one-line diagnostic each; a bad map_cost keeps the previous solver driving,
-        # a bad unknown_model rejects the costmap (a stop), and a good value recovers.
+        # Bad names: a one-line diagnostic each; the change is refused and the previous values
+        # keep driving, and a good value is taken again.
         t = time.monotonic()
         client.update_configuration({"map_cost": "per_metre"})
         self.assertTrue(
@@ -125,14 +125,20 @@ class UnknownAhead(unittest.TestCase):
             wait_for(lambda: self.rec.diag_since(t, None, "unknown_model must be constant or expected"), 5.0),
             f"no costmap rejection; last {self.rec.last_diag()}",
         )
-        self.assertTrue(wait_for(lambda: self.rec.first_stop_since(t), 5.0), "drove on a rejected costmap")
+        # The reconfigure callback validates the change and hands the previous values back, so
+        # the bad name never reaches the costmap pipeline: the controller drives on.
+        self.assertTrue(
+            wait_for(lambda: self.rec.driving_since(t + 0.5, 1.0), 5.0), "stopped for a refused unknown_model"
+        )
         t = time.monotonic()
         client.update_configuration({"unknown_model": "expected"})
-        self.assertTrue(wait_for(lambda: self.rec.driving_since(t, 1.0), 10.0), "did not recover")
+        self.assertTrue(wait_for(lambda: self.rec.driving_since(t, 1.0), 10.0), "did not drive on")
 
     def solver_note_since(self, t0, needle):
         with self.rec.lock:
-            return any(d[0] >= t0 and needle in d[3].get("solver", "") for d in self.rec.diags)
+            # A refused dynamic_reconfigure change is reported in the summary ("driving;
+            # dynamic_reconfigure change refused (...)"), a solver rebuilt with a note in "solver".
+            return any(d[0] >= t0 and (needle in d[2] or needle in d[3].get("solver", "")) for d in self.rec.diags)
 
 
 if __name__ == "__main__":
