@@ -11,7 +11,7 @@ add_compile_options(-Wall -Wextra)
 set(HDIF_CATKIN_COMPONENTS
   roscpp rospy nodelet pluginlib std_msgs geometry_msgs sensor_msgs nav_msgs visualization_msgs
   diagnostic_msgs diagnostic_updater tf2 tf2_ros tf2_geometry_msgs dynamic_reconfigure
-  cv_bridge tf2_eigen)
+  cv_bridge tf2_eigen actionlib move_base_msgs)
 find_package(catkin REQUIRED COMPONENTS ${HDIF_CATKIN_COMPONENTS} message_generation)
 find_package(Eigen3 REQUIRED)
 find_package(Threads REQUIRED)
@@ -37,7 +37,7 @@ catkin_package(
   INCLUDE_DIRS include
   LIBRARIES hdif_core hdif_nodelets
   CATKIN_DEPENDS message_runtime roscpp nodelet std_msgs geometry_msgs sensor_msgs nav_msgs
-                 visualization_msgs diagnostic_msgs
+                 visualization_msgs diagnostic_msgs actionlib move_base_msgs
   DEPENDS EIGEN3
 )
 

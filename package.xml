@@ -34,6 +34,8 @@
   <depend>dynamic_reconfigure</depend>
   <depend>cv_bridge</depend>
   <depend>tf2_eigen</depend>
+  <depend>actionlib</depend>
+  <depend>move_base_msgs</depend>
 
   <exec_depend>message_runtime</exec_depend>
   <exec_depend>rosbag</exec_depend>
