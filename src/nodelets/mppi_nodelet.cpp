@@ -13,6 +13,7 @@
 //    command itself), and solves longer than ~solve_deadline periods shrink the samples K;
 //  - a visualisation thread turns a throttled snapshot of some rollouts into a MarkerArray, so
 //    building and serialising markers for rviz never delays the next control step.
+#include <actionlib/server/action_server.h>
 #include <diagnostic_msgs/DiagnosticArray.h>
 #include <diagnostic_msgs/DiagnosticStatus.h>
 #include <diagnostic_updater/diagnostic_updater.h>
@@ -22,6 +23,7 @@
 #include <hdif/AckermannDriveStamped.h>
 #include <hdif/GridMap.h>
 #include <hdif/MppiControllerConfig.h>
+#include <move_base_msgs/MoveBaseAction.h>
 #include <nav_msgs/OccupancyGrid.h>
 #include <nav_msgs/Odometry.h>
 #include <nav_msgs/Path.h>
@@ -40,6 +42,7 @@
 #include <cmath>
 #include <condition_variable>
 #include <hdif/mppi.hpp>
+#include <hdif/ros/goal_action.hpp>
 #include <hdif/ros/grid_map_conversions.hpp>
 #include <hdif/ros/mppi_glue.hpp>
 #include <map>
@@ -55,6 +58,7 @@ namespace hdif {
 namespace {
 
 using diagnostic_msgs::DiagnosticStatus;
+using MoveBaseServer = actionlib::ActionServer<move_base_msgs::MoveBaseAction>;
 
 // Why the controller is doing what it does; `key` (no numbers in it) decides when a change is
 // worth an immediate /diagnostics message.
@@ -76,6 +80,7 @@ geometry_msgs::Quaternion yawQuaternion(double yaw) {
 class MppiControllerNodelet : public nodelet::Nodelet {
  public:
   ~MppiControllerNodelet() override {
+    action_server_.reset();  // no goal callbacks into a nodelet being torn down
     if (watchdog_spinner_) watchdog_spinner_->stop();
     watchdog_timer_.stop();
     if (control_spinner_) control_spinner_->stop();
@@ -124,6 +129,16 @@ class MppiControllerNodelet : public nodelet::Nodelet {
       lethal_source_ = glue::LethalSource::kAuto;
     }
     loadRobotProfile(pnh);
+    // rviz's "2D Nav Goal" topic, taken like `goal`; "" = not subscribed.
+    const std::string simple_goal_topic = pnh.param<std::string>("move_base_simple_topic", "/move_base_simple/goal");
+    // How long every rollout must stay blocked (or a goal's frame untransformable) before the
+    // move_base action goal is aborted.
+    double stuck_timeout = pnh.param("action_stuck_timeout", 3.0);
+    if (!(stuck_timeout >= 0.0) || !std::isfinite(stuck_timeout)) {
+      NODELET_ERROR_STREAM("MppiController: ~action_stuck_timeout must be >= 0, got " << stuck_timeout << "; using 3");
+      stuck_timeout = 3.0;
+    }
+    action_ = glue::GoalActionTracker(stuck_timeout);
 
     tf_listener_ = std::make_unique<tf2_ros::TransformListener>(tf_buffer_, nh, true);
 
@@ -137,12 +152,19 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     odom_sub_ = nh.subscribe("odom", 5, &MppiControllerNodelet::onOdom, this, ros::TransportHints().tcpNoDelay());
     goal_sub_ = nh.subscribe("goal", 1, &MppiControllerNodelet::onGoal, this);
     waypoints_sub_ = nh.subscribe("waypoints", 1, &MppiControllerNodelet::onWaypoints, this);
+    if (!simple_goal_topic.empty())
+      simple_goal_sub_ = nh.subscribe(simple_goal_topic, 1, &MppiControllerNodelet::onGoal, this);
 
     fused_pub_ = nh.advertise<hdif::GridMap>("hdif/fused_costmap", 1);
     cmd_pub_ = nh.advertise<geometry_msgs::Twist>("cmd_vel", 1);
     ackermann_pub_ = nh.advertise<hdif::AckermannDriveStamped>("hdif/ackermann_cmd", 1);
     plan_pub_ = nh.advertise<nav_msgs::Path>("hdif/plan", 1);
     rollouts_pub_ = nh.advertise<visualization_msgs::MarkerArray>("hdif/rollouts", 1);
+    // move_base's action beside the topics (relative name: a namespace works).
+    action_server_ = std::make_unique<MoveBaseServer>(
+        nh, "move_base", [this](MoveBaseServer::GoalHandle gh) { onActionGoal(gh); },
+        [this](MoveBaseServer::GoalHandle gh) { onActionCancel(gh); }, false);
+    action_server_->start();
 
     diagnostics_ = std::make_unique<diagnostic_updater::Updater>(getNodeHandle(), pnh, getName());
     diagnostics_->setHardwareID(base_frame_);
@@ -429,13 +451,93 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     }
   }
 
-  void setGoalPoses(std::vector<geometry_msgs::PoseStamped> poses, const std::string& problem) {
+  // Returns the new goal's version.
+  uint64_t setGoalPoses(std::vector<geometry_msgs::PoseStamped> poses, const std::string& problem) {
     std::lock_guard<std::mutex> lock(input_mutex_);
     goal_poses_ = problem.empty() ? std::move(poses) : std::vector<geometry_msgs::PoseStamped>();
     goal_problem_ = problem;
     goal_next_ = 0;
     goal_reached_ = false;
-    ++goal_version_;
+    return ++goal_version_;
+  }
+
+  // ---------------------------------------------------------------------------------------------
+  // move_base action. Callbacks run with the action server's lock held, so action_mutex_ is always
+  // taken after it; the control thread ends goals through a handle copied out of action_mutex_.
+
+  void onActionGoal(MoveBaseServer::GoalHandle gh) {
+    std::lock_guard<std::mutex> lock(action_mutex_);
+    if (action_.active()) action_goal_.setCanceled(move_base_msgs::MoveBaseResult(), "preempted by a new goal");
+    action_.clear();
+    gh.setAccepted();
+    const std::string problem = poseProblem(gh.getGoal()->target_pose, "goal");
+    // A refused goal stops the vehicle as the goal topic's would (the diagnostic says why).
+    const uint64_t version = setGoalPoses({gh.getGoal()->target_pose}, problem);
+    if (!problem.empty()) {
+      gh.setAborted(move_base_msgs::MoveBaseResult(), "stopped: " + problem);
+      return;
+    }
+    action_goal_ = gh;
+    action_.start(version, ros::Time::now().toSec());
+  }
+
+  void onActionCancel(MoveBaseServer::GoalHandle gh) {
+    std::lock_guard<std::mutex> lock(action_mutex_);
+    if (!action_.active() || !(gh == action_goal_)) return;  // ended already
+    action_.clear();
+    {
+      // The zero command now, not after the solve in progress (whose command is then not sent).
+      std::lock_guard<std::mutex> command_lock(command_mutex_);
+      setGoalPoses({}, "");
+      Control u;
+      u.v_des = 0.0;
+      u.delta_des = std::isfinite(last_command_.delta_des) ? last_command_.delta_des : 0.0;
+      publishCommandLocked(u, ros::Time::now());
+    }
+    gh.setCanceled(move_base_msgs::MoveBaseResult(), "cancelled: stopped");
+  }
+
+  static glue::StepOutcome stepOutcome(const std::string& verdict_key) {
+    if (verdict_key == "goal_reached") return glue::StepOutcome::kReached;
+    if (verdict_key == "goal_invalid") return glue::StepOutcome::kGoalRefused;
+    if (verdict_key == "goal_tf") return glue::StepOutcome::kNoTransform;
+    if (verdict_key == toString(MppiStatus::kAllBlocked)) return glue::StepOutcome::kBlocked;
+    if (verdict_key == "driving" || verdict_key == "driving_no_lethal") return glue::StepOutcome::kDriving;
+    return glue::StepOutcome::kOther;
+  }
+
+  // After every control step: end the action goal if the step's verdict does, else feedback.
+  void updateAction(const ros::Time& now) {
+    MoveBaseServer::GoalHandle gh;
+    glue::ActionUpdate u;
+    {
+      std::lock_guard<std::mutex> lock(action_mutex_);
+      if (!action_.active()) return;
+      uint64_t current;
+      {
+        std::lock_guard<std::mutex> input_lock(input_mutex_);
+        current = goal_version_;
+      }
+      u = action_.update(stepOutcome(verdict_.key), verdict_.message, step_goal_version_, current, now.toSec());
+      gh = action_goal_;
+    }
+    // A goal cancelled or preempted since the lock was released ends once only: actionlib refuses
+    // (and logs) a second terminal state.
+    std::string to_go;
+    if (std::isfinite(distance_to_go_)) {
+      char buf[64];
+      std::snprintf(buf, sizeof(buf), "; %.1f m to go", distance_to_go_);
+      to_go = buf;
+    }
+    if (u.state == glue::ActionState::kSucceeded) {
+      gh.setSucceeded(move_base_msgs::MoveBaseResult(), u.text);
+    } else if (u.state == glue::ActionState::kAborted) {
+      gh.setAborted(move_base_msgs::MoveBaseResult(), u.text + to_go);
+    } else if (have_pose_) {
+      move_base_msgs::MoveBaseFeedback fb;
+      fb.base_position = last_pose_;
+      gh.publishFeedback(fb);
+    }
   }
 
   static std::string poseProblem(const geometry_msgs::PoseStamped& p, const std::string& what) {
@@ -514,6 +616,22 @@ class MppiControllerNodelet : public nodelet::Nodelet {
 
   void publishCommand(const Control& u, const ros::Time& now) {
     std::lock_guard<std::mutex> lock(command_mutex_);  // the watchdog thread publishes too
+    publishCommandLocked(u, now);
+  }
+
+  // The check and the command under one command_mutex_ (taken before input_mutex_), so a cancel
+  // (which clears the goal and sends its stop under the same lock) cannot fall between them.
+  bool publishCommandIfGoal(const Control& u, const ros::Time& now) {
+    std::lock_guard<std::mutex> lock(command_mutex_);
+    {
+      std::lock_guard<std::mutex> input_lock(input_mutex_);
+      if (goal_poses_.empty()) return false;
+    }
+    publishCommandLocked(u, now);
+    return true;
+  }
+
+  void publishCommandLocked(const Control& u, const ros::Time& now) {
     cmd_pub_.publish(boost::make_shared<geometry_msgs::Twist>(glue::toTwist(u, vehicle_.wheelbase)));
     hdif::AckermannDriveStampedPtr a = boost::make_shared<hdif::AckermannDriveStamped>();
     a->header.stamp = now;
@@ -563,6 +681,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     }
 
     controlStep(p, now);
+    updateAction(now);
     if (verdict_.key != published_key_) {
       published_key_ = verdict_.key;
       diagnostics_->force_update();  // a new reason to stop (or to go) is news now, not in a second
@@ -610,6 +729,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
       goal_reached = goal_reached_;
       goal_next = goal_next_;
       goal_version = goal_version_;
+      step_goal_version_ = goal_version;
       if (!goal_reached && goal_next < goal_poses_.size())
         goals.assign(goal_poses_.begin() + goal_next, goal_poses_.end());
     }
@@ -637,6 +757,10 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     geometry_msgs::Pose pose;
     tf2::doTransform(odom->pose.pose, pose, tf);
     const glue::Pose2D pose2d = glue::toPose2D(pose);
+    last_pose_.header.stamp = odom->header.stamp;
+    last_pose_.header.frame_id = costmap_frame;
+    last_pose_.pose = pose;
+    have_pose_ = true;
     VehicleState state;
     state.x = pose2d.x;
     state.y = pose2d.y;
@@ -662,6 +786,9 @@ class MppiControllerNodelet : public nodelet::Nodelet {
       waypoints.emplace_back(q.x, q.y);
     }
 
+    distance_to_go_ = 0.0;
+    for (size_t i = 0; i < waypoints.size(); ++i)
+      distance_to_go_ += (waypoints[i] - (i ? waypoints[i - 1] : Eigen::Vector2d(state.x, state.y))).norm();
     why = glue::waypointProblem(waypoints, state.x, state.y);
     if (!why.empty()) return stop({DiagnosticStatus::ERROR, "goal_invalid", "stopped: " + why}, now);
 
@@ -707,7 +834,8 @@ class MppiControllerNodelet : public nodelet::Nodelet {
                    reached ? "goal reached" : std::string("stopped: ") + toString(r.status)},
                   now);
     }
-    publishCommand(r.command, now);
+    // A goal cancelled during the solve has had its zero command already: this one is not sent.
+    if (!publishCommandIfGoal(r.command, now)) return stop({DiagnosticStatus::OK, "no_goal", "idle: no goal"}, now);
     verdict_ = {DiagnosticStatus::OK, "driving", "driving"};
     if (lethal_from_snapshot().empty())
       verdict_ = {DiagnosticStatus::WARN, "driving_no_lethal", "driving without a lethal-height layer"};
@@ -929,6 +1057,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     stat.add("solve time [ms]", solve_ms_);
     stat.add("waypoint", waypoint_total_ ? std::to_string(goal_next_ + 1) + " of " + std::to_string(waypoint_total_)
                                          : std::string("none"));
+    stat.add("distance to go [m]", distance_to_go_);
     stat.add("best rollout cost", last_result_.min_cost);
     stat.add("blocked rollouts", last_result_.blocked_samples);
     stat.add("effective samples", last_result_.effective_samples);
@@ -951,7 +1080,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   glue::LethalSource lethal_source_ = glue::LethalSource::kAuto;
   BicycleParams vehicle_;
 
-  ros::Subscriber costmap_sub_, local_map_sub_, external_sub_, odom_sub_, goal_sub_, waypoints_sub_;
+  ros::Subscriber costmap_sub_, local_map_sub_, external_sub_, odom_sub_, goal_sub_, waypoints_sub_, simple_goal_sub_;
   ros::Publisher fused_pub_, cmd_pub_, ackermann_pub_, plan_pub_, rollouts_pub_;
   tf2_ros::Buffer tf_buffer_;
   std::unique_ptr<tf2_ros::TransformListener> tf_listener_;
@@ -986,6 +1115,12 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   std::string odom_child_note_;
   double fuse_ms_ = NAN;
 
+  // move_base action (action_mutex_, taken after the server's own lock)
+  std::unique_ptr<MoveBaseServer> action_server_;
+  std::mutex action_mutex_;
+  glue::GoalActionTracker action_{3.0};
+  MoveBaseServer::GoalHandle action_goal_;
+
   // Commands: published by the control thread and the watchdog (command_mutex_)
   std::mutex command_mutex_;
 
@@ -1015,6 +1150,10 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   std::string published_key_;
   double last_tick_ = 0.0, model_steering_ = 0.0, solve_ms_ = NAN, costmap_age_ = NAN, odom_age_ = NAN;
   bool have_last_tick_ = false;
+  uint64_t step_goal_version_ = 0;        // the goal the last step planned to
+  geometry_msgs::PoseStamped last_pose_;  // the vehicle in the planning frame, for action feedback
+  bool have_pose_ = false;
+  double distance_to_go_ = NAN;  // along the remaining waypoints, at the last step that had a goal
   ros::Time last_vis_;
 
   // Visualisation thread
