@@ -15,6 +15,8 @@ mppi_controller:
   rollouts_rate: 2.0          # Hz of hdif/rollouts (only while someone subscribes)
   rollouts_shown: 16
   publish_speed_layers: false # true adds every fused_v<speed> layer to hdif/fused_costmap
+  move_base_simple_topic: /move_base_simple/goal  # rviz's 2D Nav Goal, taken like goal ("" = off)
+  action_stuck_timeout: 3.0   # s every rollout stays blocked before the move_base action goal aborts
 
   # --- MPPI (reconfigurable) --------------------------------------------------------------------
   samples: 2048               # K
