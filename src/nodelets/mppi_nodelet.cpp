@@ -80,11 +80,11 @@ geometry_msgs::Quaternion yawQuaternion(double yaw) {
 class MppiControllerNodelet : public nodelet::Nodelet {
  public:
   ~MppiControllerNodelet() override {
-    action_server_.reset();  // no goal callbacks into a nodelet being torn down
     if (watchdog_spinner_) watchdog_spinner_->stop();
     watchdog_timer_.stop();
     if (control_spinner_) control_spinner_->stop();
     control_timer_.stop();
+    action_server_.reset();  // after the control thread (it ends goals); no goal callbacks after this
     {
       std::lock_guard<std::mutex> lock(vis_mutex_);
       vis_quit_ = true;
