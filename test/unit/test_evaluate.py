@@ -398,3 +398,21 @@ def test_publish_best_copies_the_lowest_val_seed(tmp_path, data_dir, checkpoints
         assert torch.equal(v, model.state_dict()[k])
     with pytest.raises(ExperimentError, match="no patch rows"):
         publish_best(tmp_path / "docs" / "results" / "models.csv", runs, "patch", tmp_path / "m" / "x")
+
+
+def test_default_out_is_not_the_current_directorys_docs(tmp_path, data_dir, checkpoints, monkeypatch, capsys):
+    assert ev.build_parser().parse_args(["--data", "d", "--models", "m"]).out == "runs/eval"
+    monkeypatch.chdir(tmp_path)
+    rc = ev.main(["--data", str(data_dir), "--models", str(checkpoints[1]), "--no-plots"])
+    assert rc == 0
+    capsys.readouterr()
+    assert (tmp_path / "runs" / "eval" / "learning_results.md").exists()
+    assert (tmp_path / "runs" / "eval" / "results" / "models.csv").exists()
+    assert not (tmp_path / "docs").exists()
+
+
+def test_out_docs_when_asked(tmp_path, data_dir, checkpoints, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    assert ev.main(["--data", str(data_dir), "--models", str(checkpoints[1]), "--no-plots", "--out", "docs"]) == 0
+    capsys.readouterr()
+    assert (tmp_path / "docs" / "learning_results.md").exists()

@@ -703,6 +703,10 @@ def run(
     }
 
 
+# Not docs/: run from a clone, that would overwrite the repository's own results document.
+DEFAULT_OUT = "runs/eval"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="hdif eval",
@@ -720,7 +724,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="CKPT",
         help="checkpoint stems (path/model, or .json/.safetensors) written by `hdif train`",
     )
-    p.add_argument("--out", default="docs", help="writes OUT/results/models.csv and OUT/results/*.png")
+    p.add_argument(
+        "--out",
+        default=DEFAULT_OUT,
+        help="writes OUT/results/models.csv, OUT/results/*.png and OUT/learning_results.md; relative to the "
+        "current directory, never its docs/ unless asked (--out docs regenerates the repository's results)",
+    )
     p.add_argument(
         "--doc", default=None, help="markdown file whose eval block is (re)written (default OUT/learning_results.md)"
     )
