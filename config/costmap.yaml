@@ -1,7 +1,8 @@
 # costmap_node defaults (loaded by launch/costmap.launch into the node's private namespace).
 map_frame: odom
 rate: 10.0                 # Hz; a costmap is published only when a new cloud arrived
-method: dense              # dense (hdif's one-pass path) | patch (the paper's per-patch method)
+# method: unset, dense for a dense model (hdif's one-pass path), patch (the paper's per-patch
+# method) for a patch model; set it to force one
 stride: 0.2                # m between patch queries (patch path); the reference used 0.4 (900 patches)
 batch_size: 256
 speeds: [3.0, 5.0, 7.0, 10.0]   # one cost_v<speed> layer each, for speed-aware planning
@@ -22,7 +23,8 @@ fill_radius: 0.0           # m; > 0: empty cells take the count-weighted mean of
 fill_min_confidence: 0.01  # ... if at least this share of that square is observed ...
 fill_from: 6.0             # ... and the cell lies at least this far ahead (m): the near field stays as observed
 map:
-  resolution: 0.02
+  # resolution: unset, the map follows the model's checkpoint (its training map cell, sim: 0.05 m;
+  # 0.02 m without a model). Set it (here, in an override, or resolution:=) to override the model.
   length_x: 12.0
   length_y: 12.0
   lookahead: 4.0           # map centre = robot + 4 m along the heading (the paper's -2..10 m)

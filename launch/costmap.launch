@@ -3,14 +3,14 @@
 <launch>
   <arg name="points" default="points"/>
   <arg name="odom" default="odom"/>
-  <arg name="model" default="" doc="checkpoint path (x, x.json or x.safetensors)"/>
+  <arg name="model" default="" doc="checkpoint path (x, x.json or x.safetensors); '': the shipped models/dense_sim_atv (WARN)"/>
   <arg name="local_map_only" default="false" doc="publish the local map without a model"/>
-  <arg name="method" default="dense" doc="dense | patch"/>
+  <arg name="method" default="" doc="dense | patch; '': the model's (dense for a dense model, else patch)"/>
   <arg name="rate" default="10.0"/>
   <arg name="sync_every_n_clouds" default="0" doc="0: on the timer; N: publish after every N-th cloud"/>
   <arg name="speeds" default="[3.0, 5.0, 7.0, 10.0]"/>
   <arg name="map_frame" default="odom"/>
-  <arg name="resolution" default="0.02" doc="local map cell [m]; must equal the training data's (sim: 0.05)"/>
+  <arg name="resolution" default="" doc="local map cell [m]; '': the model's training map cell from its checkpoint (sim: 0.05); set: overrides the model (WARN if it disagrees)"/>
   <arg name="far_view" default="false" doc="lengthen the map to far_view_speed x far_view_horizon ahead (false: the paper's 12 m map)"/>
   <arg name="far_view_speed" default="3.5" doc="m/s, with far_view: the speed the map must look ahead for"/>
   <arg name="far_view_horizon" default="5.0" doc="s, with far_view: the planner's horizon"/>
@@ -27,11 +27,12 @@
     <rosparam command="load" file="$(arg config)"/>
     <param name="model" value="$(arg model)"/>
     <param name="local_map_only" value="$(arg local_map_only)"/>
-    <param name="method" value="$(arg method)"/>
+    <param if="$(eval method != '')" name="method" value="$(arg method)"/>
     <param name="rate" value="$(arg rate)"/>
     <param name="sync_every_n_clouds" value="$(arg sync_every_n_clouds)"/>
     <param name="map_frame" value="$(arg map_frame)"/>
-    <param name="map/resolution" value="$(arg resolution)"/>
+    <!-- Only when given: unset, costmap_node maps at the checkpoint's resolution. -->
+    <param if="$(eval resolution != '')" name="map/resolution" value="$(arg resolution)"/>
     <rosparam param="speeds" subst_value="true">$(arg speeds)</rosparam>
     <!-- rosparam, not param: roslaunch applies a node's <param>s after all its <rosparam>s, and the
          overrides below must win over these too. -->

@@ -7,7 +7,7 @@
      (its height layers give the lethal layer; the learned layer is off), so no model is needed. -->
 <launch>
   <arg name="robot" default="atv" doc="config/robots/ROBOT.yaml"/>
-  <arg name="model" default="" doc="cost model checkpoint for costmap_node (x, x.json or x.safetensors)"/>
+  <arg name="model" default="" doc="cost model checkpoint for costmap_node (x, x.json or x.safetensors); '': the shipped models/dense_sim_atv (WARN)"/>
   <arg name="baseline" default="false" doc="true: the paper's baseline (learned layer off)"/>
   <arg name="with_costmap" default="true" doc="start costmap_node (false: hdif/costmap comes from elsewhere)"/>
   <arg name="manager" default="hdif_manager"/>
@@ -20,11 +20,11 @@
   <arg name="external_costmap" default="external_costmap"/>
   <arg name="cmd_vel" default="cmd_vel"/>
   <arg name="ackermann_cmd" default="hdif/ackermann_cmd"/>
-  <arg name="resolution" default="0.02" doc="local map cell [m]; must equal the model's training data (sim: 0.05)"/>
+  <arg name="resolution" default="" doc="local map cell [m]; '': the model's training map cell from its checkpoint (sim: 0.05); set: overrides the model (WARN if it disagrees)"/>
   <arg name="costmap_rate" default="10.0"/>
   <arg name="costmap_sync_every_n_clouds" default="0" doc="0: costmap on a timer (costmap_rate); N: after every N-th cloud (lock-step simulation)"/>
   <arg name="overrides" default="" doc="YAML over config (same layout), e.g. MPPI weights for an experiment"/>
-  <arg name="method" default="dense" doc="costmap inference path: dense | patch (the paper's)"/>
+  <arg name="method" default="" doc="costmap inference path: dense | patch (the paper's); '': the model's (dense for a dense model)"/>
   <arg name="lethal_height" default="0.5" doc="m; the paper: 0.5 on long courses, 1.5 short-scale"/>
   <arg name="target_speed" default="3.5"/>
   <arg name="far_view" default="false" doc="costmap reaches target_speed x far_view_horizon ahead (false: the paper's 12 m map)"/>

@@ -42,3 +42,24 @@ def test_costmap_overrides_are_loaded_last_into_costmap_node(tmp_path):
     # <param>s last): those are launch args, and `hdif experiment tune` refuses them as overrides.
     assert p["/costmap_node/map/resolution"] == 0.05
     assert "/max_points" not in p
+
+
+def dump_hdif(*args):
+    r = subprocess.run(
+        ["roslaunch", "--dump-params", "hdif", "hdif.launch", *args], capture_output=True, text=True, check=False
+    )
+    if r.returncode != 0:
+        pytest.skip(f"roslaunch cannot resolve hdif/hdif.launch here: {r.stderr.strip()[:200]}")
+    return yaml.safe_load(r.stdout)
+
+
+def test_hdif_launch_leaves_the_map_resolution_to_the_model_unless_given():
+    # The launch default must not look like the user's choice: unset, costmap_node follows the checkpoint.
+    assert "/costmap_node/map/resolution" not in dump_hdif()
+    assert dump_hdif("resolution:=0.1")["/costmap_node/map/resolution"] == 0.1
+    assert dump_hdif()["/costmap_node/model"] == ""  # the node picks the shipped model itself
+
+
+def test_hdif_launch_leaves_the_inference_path_to_the_model_unless_given():
+    assert "/costmap_node/method" not in dump_hdif()  # dense model: dense path, patch model: patch path
+    assert dump_hdif("method:=patch")["/costmap_node/method"] == "patch"

@@ -16,7 +16,9 @@ keeps the map, runs the predictor on a timer and publishes. Rules it keeps:
   cloud queue holds one message (older ones are dropped by rospy and counted from sequence gaps);
 - bad input never kills it: malformed/empty clouds, NaN points, unresolvable tf, NaN or jumping
   odometry and time going backwards (a looping bag: map reset, logged) become diagnostics;
-- a model that fails to load (corrupt, mismatched) is reported and only the local map is published.
+- a model that fails to load (corrupt, mismatched) is reported and only the local map is published;
+- the map's cell size follows the checkpoint unless ``~map/resolution`` is set (an explicit value
+  wins, with a WARN when it disagrees); no ``~model``: the shipped ``models/dense_sim_atv``, with a WARN.
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ from hdif.frames import FrameIdError, normalize_frame_id
 from hdif.geometry import QuaternionError, matrix_of_unit, unit_quaternion_of, yaw_of_unit
 from hdif.infer import CostmapPredictor
 from hdif.mapping import LAYERS, LocalMap, LocalMapConfig, far_view_config
+from hdif.model_settings import SHIPPED_MODEL, find_shipped_model, package_roots, resolve_map_resolution
+from hdif.models import DENSE_TYPES
 from hdif.odometry import OdometryError, odometry_sample
 from hdif.ros.conversions import (
     GridMapFast,
@@ -124,7 +128,22 @@ class CostmapNode:
         rate = float(p("rate", 10.0))
         if not (rate > 0 and math.isfinite(rate)):
             raise ValueError(f"costmap_node: ~rate must be > 0, got {rate}")
-        self.map_config = LocalMapConfig.from_dict(p("map", {}))
+        self.model_status = (DiagnosticStatus.OK, "local map only (by request)")
+        loaded = None if self.local_map_only else self._load_model(p)
+        # The map's cell size follows the checkpoint unless ~map/resolution is set (the launch files
+        # leave it unset by default, so only the user's own value counts as explicit).
+        map_params = p("map", {})
+        if isinstance(map_params, dict):
+            map_params = dict(map_params)
+            resolved = resolve_map_resolution(
+                map_params.get("resolution"), loaded[2] if loaded else None, LocalMapConfig().resolution
+            )
+            map_params["resolution"] = resolved.value
+            if resolved.disagrees:
+                rospy.logwarn("costmap_node: map resolution: %s", resolved.reason)
+            else:
+                rospy.loginfo("costmap_node: map resolution: %s", resolved.reason)
+        self.map_config = LocalMapConfig.from_dict(map_params)
         # The far view (off: the paper's map): the map lengthened to the planner's reach, speed x
         # horizon ahead, and sparse cells filled from observed neighbours with a confidence layer.
         self.view_size = None  # the model runs on the whole map
@@ -155,10 +174,9 @@ class CostmapNode:
         self.cloud_rate, self.odom_rate = Rate(), Rate()
         self.last_latency = float("nan")
         self.last_inference = float("nan")
-        self.model_status = (DiagnosticStatus.OK, "local map only (by request)")
         self.predictor = None
-        if not self.local_map_only:
-            self.predictor = self._load_predictor(p)
+        if loaded is not None:
+            self.predictor = self._build_predictor(p, *loaded)
 
         self.tf_buffer = tf2_ros.Buffer(cache_time=rospy.Duration(30.0))
         self.tf_listener = tf2_ros.TransformListener(self.tf_buffer)
@@ -187,17 +205,37 @@ class CostmapNode:
 
     # ---- model --------------------------------------------------------------------------------
 
-    def _load_predictor(self, p):
+    def _model_path(self, p) -> str:
+        """~model, or the shipped model (with a WARN) when it is unset; '' if there is none."""
+        path = p("model", "")
+        if path:
+            return str(path)
+        shipped = find_shipped_model(package_roots())
+        if shipped is None:
+            rospy.logerr(
+                "costmap_node: ~model is not set and the shipped model models/%s is not installed; publishing "
+                "the local map only (set ~model, or ~local_map_only:=true to silence this)",
+                SHIPPED_MODEL,
+            )
+            return ""
+        rospy.logwarn(
+            "costmap_node: ~model is not set: using the shipped model %s (trained in the simulated proving "
+            "ground, not on your robot's terrain; set ~model to your own checkpoint)",
+            shipped,
+        )
+        return str(shipped)
+
+    def _load_model(self, p):
+        """(model, metadata, training map resolution or None, path), or None when there is no usable
+        model (reported in model_status; only the local map is published then)."""
         import warnings
 
-        from hdif.infer import check_map_resolution
         from hdif.learning.checkpoint import CheckpointError, load_checkpoint, map_resolution
 
-        path = p("model", "")
+        path = self._model_path(p)
         if not path:
-            raise ValueError(
-                "costmap_node: ~model is not set (set ~local_map_only:=true to publish the local map without a model)"
-            )
+            self.model_status = (DiagnosticStatus.ERROR, "no model: ~model unset and no shipped model; local map only")
+            return None
         expect = p("expect_model", {}) or None
         try:
             model, meta, _ = load_checkpoint(path, expect=expect)
@@ -206,11 +244,27 @@ class CostmapNode:
                 trained = map_resolution(meta, path)
             for w in caught:
                 rospy.logwarn("costmap_node: %s", w.message)
-            check_map_resolution(self.map_config.resolution, trained)  # ~map/resolution vs training
+        except (CheckpointError, ValueError, TypeError, OSError) as e:
+            self.model_status = (DiagnosticStatus.ERROR, f"model not loaded, publishing the local map only: {e}")
+            rospy.logerr("costmap_node: %s", self.model_status[1])
+            return None
+        return model, meta, trained, path
+
+    def _build_predictor(self, p, model, meta, trained, path):
+        from hdif.infer import check_map_resolution
+
+        # The inference path follows the model (a dense model: the one-pass path, a patch model: the
+        # paper's) unless ~method is set; a dense ~method with a patch model is refused below.
+        method = p("method", "") or ("dense" if model.config["type"] in DENSE_TYPES else "patch")
+        rospy.loginfo(
+            "costmap_node: inference path %s (%s)", method, "~method set" if p("method", "") else "the model's type"
+        )
+        try:
+            check_map_resolution(self.map_config.resolution, trained)  # an explicit ~map/resolution vs training
             predictor = CostmapPredictor(
                 model,
                 speeds=[float(s) for s in p("speeds", [3.0, 5.0, 7.0, 10.0])],
-                method=p("method", "dense" if model.config["type"].startswith("dense") else "patch"),
+                method=method,
                 stride_m=float(p("stride", 0.2)),
                 batch_size=int(p("batch_size", 256)),
                 unknown_threshold=float(p("unknown_threshold", 0.5)),
@@ -220,7 +274,7 @@ class CostmapNode:
                 map_resolution=trained,
                 view_size=self.view_size,
             )
-        except (CheckpointError, ValueError, TypeError, OSError) as e:
+        except (ValueError, TypeError) as e:
             self.model_status = (DiagnosticStatus.ERROR, f"model not loaded, publishing the local map only: {e}")
             rospy.logerr("costmap_node: %s", self.model_status[1])
             return None
