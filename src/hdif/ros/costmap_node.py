@@ -133,12 +133,14 @@ class CostmapNode:
         # The map's cell size follows the checkpoint unless ~map/resolution is set (the launch files
         # leave it unset by default, so only the user's own value counts as explicit).
         map_params = p("map", {})
+        self.resolution_source = "parameter"
         if isinstance(map_params, dict):
             map_params = dict(map_params)
             resolved = resolve_map_resolution(
                 map_params.get("resolution"), loaded[2] if loaded else None, LocalMapConfig().resolution
             )
             map_params["resolution"] = resolved.value
+            self.resolution_source = resolved.source
             if resolved.disagrees:
                 rospy.logwarn("costmap_node: map resolution: %s", resolved.reason)
             else:
@@ -275,7 +277,7 @@ class CostmapNode:
                 view_size=self.view_size,
             )
         except (ValueError, TypeError) as e:
-            self.model_status = (DiagnosticStatus.ERROR, f"model not loaded, publishing the local map only: {e}")
+            self.model_status = (DiagnosticStatus.ERROR, f"model {path} not loaded, publishing the local map only: {e}")
             rospy.logerr("costmap_node: %s", self.model_status[1])
             return None
         self.model_status = (DiagnosticStatus.OK, f"{model.config['type']} from {path} ({predictor.method} path)")
@@ -543,6 +545,8 @@ class CostmapNode:
             KeyValue("map age [s]", f"{age:.2f}"),
             KeyValue("latency cloud->costmap [s]", f"{self.last_latency:.3f}"),
             KeyValue("inference [s]", f"{self.last_inference:.3f}"),
+            KeyValue("model", self.model_status[1]),
+            KeyValue("map resolution [m]", f"{self.map_config.resolution:g} ({self.resolution_source})"),
         ]
         st.values += [KeyValue(k, str(v)) for k, v in sorted(counts.items())]
         arr = DiagnosticArray(status=[st])
