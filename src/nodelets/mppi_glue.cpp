@@ -269,5 +269,70 @@ hdif::AckermannDrive toAckermann(const Control& command) {
   return d;
 }
 
+const std::vector<std::string> kRobotSections = {"name",   "description", "kinematics", "suspension", "lidar",
+                                                 "camera", "imu",         "odometry",   "safety"};
+const std::vector<std::string> kRobotKinematicsKeys = {
+    "wheelbase_m",    "track_m", "max_speed_mps", "max_reverse_mps", "max_steer_rad", "max_steer_rate_radps",
+    "max_accel_mps2", "k_v",     "k_steer",       "length_m",        "width_m",       "rear_overhang_m",
+    "slope_gain"};
+
+namespace {
+
+bool known(const std::vector<std::string>& names, const std::string& name) {
+  return std::find(names.begin(), names.end(), name) != names.end();
+}
+
+double profileNumber(XmlRpc::XmlRpcValue& section, const std::string& key) {
+  const std::string where = "robot profile: kinematics." + key;
+  if (!section.hasMember(key)) throw std::invalid_argument(where + ": missing");
+  XmlRpc::XmlRpcValue& v = section[key];
+  double x = 0.0;
+  if (v.getType() == XmlRpc::XmlRpcValue::TypeDouble)
+    x = static_cast<double>(v);
+  else if (v.getType() == XmlRpc::XmlRpcValue::TypeInt)
+    x = static_cast<int>(v);
+  else
+    throw std::invalid_argument(where + ": expected a number");
+  if (!std::isfinite(x)) throw std::invalid_argument(where + ": expected a finite number");
+  return x;
+}
+
+}  // namespace
+
+RobotVehicle vehicleFromRobotProfile(XmlRpc::XmlRpcValue& robot) {
+  if (robot.getType() != XmlRpc::XmlRpcValue::TypeStruct)
+    throw std::invalid_argument("robot profile: expected a mapping at the top level");
+  for (auto it = robot.begin(); it != robot.end(); ++it) {
+    if (!known(kRobotSections, it->first)) throw std::invalid_argument("robot profile: unknown key " + it->first);
+    const bool text = it->first == "name" || it->first == "description";
+    const auto type = it->second.getType();
+    if (text && type != XmlRpc::XmlRpcValue::TypeString)
+      throw std::invalid_argument("robot profile: " + it->first + ": expected a string");
+    if (!text && type != XmlRpc::XmlRpcValue::TypeStruct)
+      throw std::invalid_argument("robot profile: " + it->first + ": expected a mapping");
+  }
+  if (!robot.hasMember("kinematics")) throw std::invalid_argument("robot profile: missing section kinematics");
+  XmlRpc::XmlRpcValue& k = robot["kinematics"];
+  for (auto it = k.begin(); it != k.end(); ++it) {
+    if (!known(kRobotKinematicsKeys, it->first))
+      throw std::invalid_argument("robot profile: kinematics: unknown key " + it->first);
+    profileNumber(k, it->first);  // every key a number, read or not, as the Python loader requires
+  }
+  RobotVehicle out;
+  BicycleParams& v = out.vehicle;
+  v.wheelbase = profileNumber(k, "wheelbase_m");
+  v.k_v = profileNumber(k, "k_v");
+  v.k_delta = profileNumber(k, "k_steer");
+  v.v_min = 0.0;  // forward only, as in the paper: the setpoint noise never reverses
+  v.v_max = profileNumber(k, "max_speed_mps");
+  v.delta_max = profileNumber(k, "max_steer_rad");
+  v.v_des_min = 0.0;
+  v.v_des_max = v.v_max;
+  v.delta_des_max = v.delta_max;
+  out.width_m = profileNumber(k, "width_m");
+  v.validate();
+  return out;
+}
+
 }  // namespace glue
 }  // namespace hdif

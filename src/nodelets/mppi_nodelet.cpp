@@ -174,32 +174,26 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   // The robot profile (config/robots/<name>.yaml) loaded under ~robot.
   void loadRobotProfile(ros::NodeHandle& pnh) {
     vehicle_ = BicycleParams();
-    const std::string k = "robot/kinematics/";
-    if (!pnh.hasParam(k + "wheelbase_m"))
+    XmlRpc::XmlRpcValue robot;
+    if (!pnh.getParam("robot", robot)) {
       NODELET_WARN(
           "MppiController: no robot profile under ~robot (load config/robots/<name>.yaml "
           "there); using the core's default vehicle");
-    vehicle_.wheelbase = pnh.param(k + "wheelbase_m", vehicle_.wheelbase);
-    vehicle_.k_v = pnh.param(k + "k_v", vehicle_.k_v);
-    vehicle_.k_delta = pnh.param(k + "k_steer", vehicle_.k_delta);
-    vehicle_.v_min = 0.0;  // forward only, as in the paper: the setpoint noise never reverses
-    vehicle_.v_max = pnh.param(k + "max_speed_mps", vehicle_.v_max);
-    vehicle_.delta_max = pnh.param(k + "max_steer_rad", vehicle_.delta_max);
-    vehicle_.v_des_min = 0.0;
-    vehicle_.v_des_max = vehicle_.v_max;
-    vehicle_.delta_des_max = vehicle_.delta_max;
+      return;
+    }
+    glue::RobotVehicle profile;
     try {
-      vehicle_.validate();
+      profile = glue::vehicleFromRobotProfile(robot);
     } catch (const std::invalid_argument& e) {
       NODELET_ERROR_STREAM("MppiController: robot profile rejected (" << e.what()
                                                                       << "); using the core's default vehicle");
-      vehicle_ = BicycleParams();
+      return;
     }
+    vehicle_ = profile.vehicle;
     // Footprint inflation: rollouts are checked at the rear-axle point, so lethal cells grow by
     // half the width plus a margin unless the user set a radius.
-    double width = 0.0;
-    if (!pnh.hasParam("lethal_inflation_radius") && pnh.getParam(k + "width_m", width) && width > 0.0)
-      pnh.setParam("lethal_inflation_radius", 0.5 * width + 0.25);
+    if (!pnh.hasParam("lethal_inflation_radius") && profile.width_m > 0.0)
+      pnh.setParam("lethal_inflation_radius", 0.5 * profile.width_m + 0.25);
   }
 
   void onReconfigure(hdif::MppiControllerConfig& config, uint32_t /*level*/) {

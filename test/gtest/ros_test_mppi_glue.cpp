@@ -5,6 +5,9 @@
 #include <cmath>
 #include <hdif/ros/mppi_glue.hpp>
 #include <limits>
+#include <string>
+#include <utility>
+#include <vector>
 
 namespace {
 
@@ -474,6 +477,89 @@ TEST(MppiGlue, LethalSourceNames) {
   EXPECT_EQ(glue::parseLethalSource("auto"), glue::LethalSource::kAuto);
   EXPECT_EQ(glue::parseLethalSource("local_map"), glue::LethalSource::kLocalMap);
   EXPECT_THROW(glue::parseLethalSource("lidar"), std::invalid_argument);
+}
+
+// --- the robot profile ---------------------------------------------------------------------------
+
+// A valid profile; `without` names a kinematics key (or the kinematics section) to leave out.
+XmlRpc::XmlRpcValue robotProfile(const std::string& without = "") {
+  XmlRpc::XmlRpcValue robot;
+  robot["name"] = std::string("atv");
+  robot["description"] = std::string("test vehicle");
+  robot["lidar"]["beams"] = 32;
+  if (without == "kinematics") return robot;
+  // k_steer is an integer: one in the YAML is a number too.
+  const std::vector<std::pair<std::string, XmlRpc::XmlRpcValue>> kinematics = {
+      {"wheelbase_m", 2.5},   {"k_v", 1.5},     {"k_steer", 3},  {"max_speed_mps", 8.0},
+      {"max_steer_rad", 0.4}, {"width_m", 1.5}, {"track_m", 1.3}};
+  for (const auto& kv : kinematics)
+    if (kv.first != without) robot["kinematics"][kv.first] = kv.second;
+  return robot;
+}
+
+std::string profileError(XmlRpc::XmlRpcValue robot) {
+  try {
+    glue::vehicleFromRobotProfile(robot);
+  } catch (const std::invalid_argument& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(RobotProfile, ReadsTheKinematicsTheControllerUses) {
+  XmlRpc::XmlRpcValue robot = robotProfile();
+  const glue::RobotVehicle r = glue::vehicleFromRobotProfile(robot);
+  EXPECT_DOUBLE_EQ(r.vehicle.wheelbase, 2.5);
+  EXPECT_DOUBLE_EQ(r.vehicle.k_v, 1.5);
+  EXPECT_DOUBLE_EQ(r.vehicle.k_delta, 3.0);
+  EXPECT_DOUBLE_EQ(r.vehicle.v_max, 8.0);
+  EXPECT_DOUBLE_EQ(r.vehicle.v_des_max, 8.0);
+  EXPECT_DOUBLE_EQ(r.vehicle.v_min, 0.0);
+  EXPECT_DOUBLE_EQ(r.vehicle.delta_max, 0.4);
+  EXPECT_DOUBLE_EQ(r.vehicle.delta_des_max, 0.4);
+  EXPECT_DOUBLE_EQ(r.width_m, 1.5);
+}
+
+TEST(RobotProfile, UnknownKeysAndWrongTypesNameTheKey) {
+  XmlRpc::XmlRpcValue robot = robotProfile();
+  robot["kinematics"]["wheel_base_m"] = 2.0;
+  EXPECT_EQ(profileError(robot), "robot profile: kinematics: unknown key wheel_base_m");
+
+  robot = robotProfile();
+  robot["sensors"]["x"] = 1.0;
+  EXPECT_EQ(profileError(robot), "robot profile: unknown key sensors");
+
+  robot = robotProfile();
+  robot["kinematics"]["k_v"] = std::string("fast");
+  EXPECT_EQ(profileError(robot), "robot profile: kinematics.k_v: expected a number");
+
+  robot = robotProfile();
+  robot["kinematics"]["track_m"] = true;  // not read by the controller, still checked
+  EXPECT_EQ(profileError(robot), "robot profile: kinematics.track_m: expected a number");
+
+  robot = robotProfile();
+  robot["lidar"] = 3.0;
+  EXPECT_EQ(profileError(robot), "robot profile: lidar: expected a mapping");
+
+  robot = robotProfile();
+  robot["name"] = 7;
+  EXPECT_EQ(profileError(robot), "robot profile: name: expected a string");
+
+  XmlRpc::XmlRpcValue flat;
+  flat[0] = 1.0;
+  EXPECT_EQ(profileError(flat), "robot profile: expected a mapping at the top level");
+}
+
+TEST(RobotProfile, MissingKeysAndBadValuesAreErrors) {
+  EXPECT_EQ(profileError(robotProfile("max_steer_rad")), "robot profile: kinematics.max_steer_rad: missing");
+  EXPECT_EQ(profileError(robotProfile("kinematics")), "robot profile: missing section kinematics");
+  EXPECT_EQ(profileError(robotProfile("track_m")), "");  // the controller does not need every key
+
+  XmlRpc::XmlRpcValue robot;
+
+  robot = robotProfile();
+  robot["kinematics"]["wheelbase_m"] = -1.0;  // the core's own check (BicycleParams::validate)
+  EXPECT_FALSE(profileError(robot).empty());
 }
 
 }  // namespace

@@ -240,3 +240,23 @@ def test_unknown_cost_is_one_value_in_both_yaml_files():
     costmap = yaml.safe_load(COSTMAP_YAML.read_text())["unknown_cost"]
     controller = yaml.safe_load(HDIF_YAML.read_text())["mppi_controller"]["unknown_cost"]
     assert same(costmap, controller), f"unknown_cost: costmap.yaml {costmap!r}, hdif.yaml {controller!r}"
+
+
+def cpp_string_list(text: str, name: str) -> list[str]:
+    """The strings of `const std::vector<std::string> <name> = {...};`."""
+    m = re.search(rf"std::vector<std::string> {name} = \{{([^}}]*)\}};", text)
+    if m is None:
+        raise ValueError(f"{name} not found")
+    return re.findall(r'"([^"]*)"', m.group(1))
+
+
+def test_cpp_robot_loader_allows_the_keys_of_the_python_schema():
+    from hdif.sim import robot
+
+    glue = (ROOT / "src" / "nodelets" / "mppi_glue.cpp").read_text()
+    sections = cpp_string_list(glue, "kRobotSections")
+    kinematics = cpp_string_list(glue, "kRobotKinematicsKeys")
+    assert sorted(sections) == sorted({"name", "description"} | set(robot._SCHEMA))
+    assert sorted(kinematics) == sorted(robot._SCHEMA["kinematics"])
+    with pytest.raises(ValueError, match="kMissing"):
+        cpp_string_list(glue, "kMissing")

@@ -11,6 +11,7 @@
 #include <hdif/AckermannDrive.h>
 #include <nav_msgs/OccupancyGrid.h>
 #include <nav_msgs/Odometry.h>
+#include <xmlrpcpp/XmlRpcValue.h>
 
 #include <hdif/bicycle.hpp>
 #include <hdif/cost_volume.hpp>
@@ -125,6 +126,20 @@ Grid::Layer resampleNearest(const Grid& src, const Grid::Layer& layer, const Gri
 // rate at the commanded setpoint), and the Ackermann drive (speed, steering_angle).
 geometry_msgs::Twist toTwist(const Control& command, double wheelbase);
 hdif::AckermannDrive toAckermann(const Control& command);
+
+// The robot profile (config/robots/<name>.yaml, loaded under the nodelet's ~robot) as the
+// controller uses it, checked as strictly as hdif/sim/robot.py checks the file: the top level
+// holds only the sections that schema names, `kinematics` only its keys, each a number, and the
+// keys the controller reads are all there. The other sections belong to the simulator and are
+// only checked to be mappings. Throws std::invalid_argument naming the key.
+struct RobotVehicle {
+  BicycleParams vehicle;  // forward only, setpoint limits = the vehicle's limits
+  double width_m = 0.0;   // footprint width, for the default lethal inflation radius
+};
+// The names the schema in hdif/sim/robot.py allows (a pytest keeps the two lists equal).
+extern const std::vector<std::string> kRobotSections;
+extern const std::vector<std::string> kRobotKinematicsKeys;
+RobotVehicle vehicleFromRobotProfile(XmlRpc::XmlRpcValue& robot);
 
 }  // namespace glue
 }  // namespace hdif
