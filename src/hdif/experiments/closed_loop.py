@@ -40,6 +40,8 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from hdif.config import models_dir, source_root
+
 STACKS = ("baseline", "hdif", "hdif-fixed-speed", "hdif-patch")
 SHORT_COURSES = (
     ("grass_patch", "atv"),
@@ -75,7 +77,8 @@ CSV_COLUMNS = (
 
 
 def repo_root() -> Path:
-    return Path(__file__).resolve().parents[3]
+    """The checkout the experiments run in (their data/ folder, the code their cache keys digest)."""
+    return source_root()
 
 
 def default_model(robot: str = "atv") -> str:
@@ -85,7 +88,7 @@ def default_model(robot: str = "atv") -> str:
         ft = repo_root() / "data" / "models" / "dense_sim_warthog"
         if Path(str(ft) + ".json").exists():
             return str(ft)
-    return str(repo_root() / "models" / "dense_sim_atv")
+    return str(models_dir() / "dense_sim_atv")
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,8 @@ import time
 from pathlib import Path
 from types import SimpleNamespace
 
+from hdif.config import ShareNotFound, models_dir
+
 # Score fields shown (hdif.sim.scorer.Score): ride roughness is the mean IMU cost per metre,
 # cross-track error is to the straight start-goal line (the paper's short-scale measure).
 COLUMNS = (
@@ -37,10 +39,12 @@ COLUMNS = (
 
 def shipped_model(name: str = "dense_sim_atv") -> Path | None:
     """The model shipped in the package's ``models/`` folder (source tree or install share)."""
-    for root in (Path(__file__).resolve().parents[3], Path(os.environ.get("HDIF_SHARE", "/nonexistent"))):
-        p = root / "models" / name
-        if Path(str(p) + ".json").exists() and Path(str(p) + ".safetensors").exists():
-            return p
+    try:
+        p = models_dir() / name
+    except ShareNotFound:
+        return None
+    if Path(str(p) + ".json").exists() and Path(str(p) + ".safetensors").exists():
+        return p
     return None
 
 

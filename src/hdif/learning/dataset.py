@@ -52,6 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from hdif import cost as costmod
+from hdif.config import ShareNotFound, config_dir
 from hdif.yaml_files import YamlFileError, load_yaml_file
 
 logger = logging.getLogger(__name__)
@@ -195,7 +196,10 @@ def _profile_dirs() -> list:
     dirs = []
     if os.environ.get("HDIF_PROFILE_DIR"):
         dirs.append(Path(os.environ["HDIF_PROFILE_DIR"]))
-    dirs.append(Path(__file__).resolve().parents[3] / "config" / "profiles")  # source / devel tree
+    try:
+        dirs.append(config_dir("profiles"))  # source tree or install share
+    except ShareNotFound:
+        pass  # only explicit paths and cost's built-in profiles then
     return dirs
 
 

@@ -33,9 +33,14 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from hdif.config import config_dir
+
 from . import terrain
 
-COURSE_DIR = Path(__file__).resolve().parents[3] / "config" / "courses"
+
+def course_dir() -> Path:
+    """config/courses of the package (source tree or install share: hdif.config)."""
+    return config_dir("courses")
 
 
 class CourseError(ValueError):
@@ -255,7 +260,7 @@ _SCATTER_KEYS = {"kind", "density_per_100m2", "within_classes", "within_features
 
 
 def available_courses() -> list:
-    return sorted(p.stem for p in COURSE_DIR.glob("*.yaml"))
+    return sorted(p.stem for p in course_dir().glob("*.yaml"))
 
 
 def resolve_course_path(name_or_path) -> Path:
@@ -265,7 +270,7 @@ def resolve_course_path(name_or_path) -> Path:
         if not p.is_file():
             raise CourseError(f"course file not found: {p}")
         return p
-    p = COURSE_DIR / f"{s}.yaml"
+    p = course_dir() / f"{s}.yaml"
     if not p.is_file():
         raise CourseError(f"unknown course {s!r}; known courses: {', '.join(available_courses())}")
     return p

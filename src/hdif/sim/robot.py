@@ -14,7 +14,13 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-ROBOT_DIR = Path(__file__).resolve().parents[3] / "config" / "robots"
+from hdif.config import config_dir
+
+
+def robot_dir() -> Path:
+    """config/robots of the package (source tree or install share: hdif.config)."""
+    return config_dir("robots")
+
 
 # (key, (lo, hi)) per section; all values are floats unless listed in _INTS / _BOOLS.
 _SCHEMA = {
@@ -136,9 +142,9 @@ class RobotProfile:
         if s.endswith((".yaml", ".yml")) or os.sep in s:
             path = Path(s)
         else:
-            path = ROBOT_DIR / f"{s}.yaml"
+            path = robot_dir() / f"{s}.yaml"
             if not path.is_file():
-                known = sorted(p.stem for p in ROBOT_DIR.glob("*.yaml"))
+                known = sorted(p.stem for p in robot_dir().glob("*.yaml"))
                 raise RobotError(f"unknown robot profile {s!r}; known: {', '.join(known)}")
         if not path.is_file():
             raise RobotError(f"robot profile not found: {path}")
