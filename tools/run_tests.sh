@@ -19,6 +19,11 @@ if [ $pytest_only -eq 0 ]; then
   grep -E "^\[ *(RUN|  FAILED|  PASSED) *\]|^\[ROSTEST\]|^\[ROSUNIT\]|FAILURE|ERROR:" "$WS/run_tests.log" | grep -v "OK \]" | tail -n 40 || true
 fi
 
+if [ $pytest_only -eq 0 ]; then
+  echo "[hdif] install space (tools/install_space_test.sh)"
+  bash "$root/tools/install_space_test.sh" || rc=1
+fi
+
 echo "[hdif] lint (ruff check, ruff format --check, clang-format)"
 (cd "$root" && python3 -m ruff check --quiet . && python3 -m ruff format --check --quiet .) || { echo "[hdif] ruff: fix the above (ruff check --fix; ruff format)"; rc=1; }
 (cd "$root" && find include src bench test \( -name '*.cpp' -o -name '*.hpp' \) -print0 | xargs -0 clang-format --dry-run -Werror) ||
