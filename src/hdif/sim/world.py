@@ -559,7 +559,12 @@ class World:
         return w
 
     def _fill(self, w: Window, x0, y0, x1, y1):
-        """Copy into ``w`` the tiles that the box [x0, x1] x [y0, y1] touches and it lacks."""
+        """Copy into ``w`` the tiles that the box [x0, x1] x [y0, y1] touches and it lacks.
+
+        The box is widened by one node first: a point within rounding of a tile's edge can index
+        the neighbouring tile's first node (its tile from floor(x / T), its node from
+        (x - x0) / res), and that node must be there."""
+        x0, y0, x1, y1 = x0 - self.res, y0 - self.res, x1 + self.res, y1 + self.res
         T = self.tile_size
         a0, b0 = w.tile0
         na, nb = w.filled.shape
