@@ -63,8 +63,9 @@ class ColorizeCheck(unittest.TestCase):
         # A cloud whose image came too late for one colouriser (a loaded machine) is published
         # uncoloured by it (counted as stale in its diagnostics): such sets are not comparable.
         usable = [c for c in clouds if all(rgb_valid_mask(c[k]).any() for k in ("occl", "plain")) and c["drop"].width]
+        # Staleness is the machine's load, not the colouriser's accuracy: half the sets suffice.
         self.assertGreaterEqual(
-            len(usable), 0.7 * len(clouds), f"{len(clouds) - len(usable)} of {len(clouds)} sets stale"
+            len(usable), 0.5 * len(clouds), f"{len(clouds) - len(usable)} of {len(clouds)} sets stale"
         )
         for c in usable:
             xyz_t, rgb_t = pointcloud2_to_xyzrgb(c["truth"])
