@@ -1,5 +1,5 @@
 # Wire-compatible with grid_map_msgs/GridMap (MD5 95681e052b1f73bf87b7eb984382b401), so grid_map
-# tools subscribe to hdif topics directly. Conventions: DESIGN.md §3 (column-major layers, index
+# tools subscribe to hdif topics directly. Conventions: docs/design.md (column-major layers, index
 # (0,0) at the (+x,+y) corner, NaN = invalid).
 
 # Grid map header.
