@@ -1289,18 +1289,6 @@ COSTMAP_LAUNCH_PARAMS = (
 )
 
 
-def setting_value(text: str, what: str, item) -> object:
-    """One parameter value of a tuning option, read as YAML (3, 0.5, true, text): a scalar, or a
-    one-line error naming the option and the item it came from."""
-    try:
-        v = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        raise SystemExit(f"hdif experiment tune: {what} {item!r}: {e}") from None
-    if v is None or isinstance(v, (dict, list)):
-        raise SystemExit(f"hdif experiment tune: {what} {item!r}: every value must be a number, bool or word")
-    return v
-
-
 def parse_grid(items, what: str) -> list:
     """``key=v1,v2,...`` items as [(key, [values])]; each value read as YAML (3, 0.5, true, text)."""
     grid = []
@@ -1309,7 +1297,12 @@ def parse_grid(items, what: str) -> list:
         key = key.strip()
         if not key or not eq or not values.strip():
             raise SystemExit(f"hdif experiment tune: {what} expects key=v1,v2,..., got {item!r}")
-        vals = [setting_value(v, what, item) for v in values.split(",")]
+        try:
+            vals = [yaml.safe_load(v) for v in values.split(",")]
+        except yaml.YAMLError as e:
+            raise SystemExit(f"hdif experiment tune: {what} {item!r}: {e}") from None
+        if any(v is None or isinstance(v, (dict, list)) for v in vals):
+            raise SystemExit(f"hdif experiment tune: {what} {item!r}: every value must be a number, bool or word")
         if key in dict(grid):
             raise SystemExit(f"hdif experiment tune: {what} names {key!r} twice")
         grid.append((key, vals))
@@ -1325,7 +1318,13 @@ def parse_setting(text: str) -> tuple:
         kind, _, name = key.rpartition(":")
         if not eq or not name or not value or kind not in ("", "costmap"):
             raise SystemExit(f"hdif experiment tune: --setting expects 'KEY=V costmap:KEY=V ...', got {item!r}")
-        (c if kind else m)[name] = setting_value(value, "--setting", item)
+        try:
+            v = yaml.safe_load(value)
+        except yaml.YAMLError as e:
+            raise SystemExit(f"hdif experiment tune: --setting {item!r}: {e}") from None
+        if v is None or isinstance(v, (dict, list)):
+            raise SystemExit(f"hdif experiment tune: --setting {item!r}: the value must be a number, bool or word")
+        (c if kind else m)[name] = v
     return m, c
 
 

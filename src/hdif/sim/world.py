@@ -159,12 +159,10 @@ class Window:
             # The nearest node on the world's lattice, then its index in this window: rounding
             # x / res (not (x - x0) / res) gives a point halfway between two nodes the same node
             # whatever window or tiling holds it (the window origin is itself a lattice node).
-            i = np.divide(x, self.res, dtype=np.float64)
-            np.rint(i, out=i)
+            i = np.rint(np.asarray(x) / self.res)
             i -= np.rint(self.x0 / self.res)
             np.clip(i, 0, self.shape[0] - 1, out=i)
-            j = np.divide(y, self.res, dtype=np.float64)
-            np.rint(j, out=j)
+            j = np.rint(np.asarray(y) / self.res)
             j -= np.rint(self.y0 / self.res)
             np.clip(j, 0, ncol - 1, out=j)
             i *= ncol
