@@ -51,6 +51,8 @@ mppi_controller:
   unknown_model: constant     # the paper's; expected: unknown costs the known ground around it
   unknown_radius: 2.0         # m, expected: the local mean's half-width
   unknown_margin: 0.0         # expected: added to that mean (learned cost units)
+  learned_floor: none         # the paper's; quantile: cost above the smoothest ground in view at that speed
+  learned_floor_quantile: 0.05  # quantile: the floor's quantile of known, non-lethal cells
   min_confidence: 0.0         # cells of the optional 'confidence' layer below it are unknown (0: ignored)
   external_weight: 1.0
   external_lethal_threshold: 100

@@ -77,6 +77,15 @@ const char* toString(UnknownModel model);
 // "constant" | "expected"; throws std::invalid_argument otherwise.
 UnknownModel parseUnknownModel(const std::string& name);
 
+// What the learned cost is measured from, per speed layer (learned mode only).
+enum class LearnedFloor {
+  kNone,      // the paper: the learned cost as predicted
+  kQuantile,  // minus the layer's learned_floor_quantile of its known, non-lethal cells, clamped at 0
+};
+const char* toString(LearnedFloor floor);
+// "none" | "quantile"; throws std::invalid_argument otherwise.
+LearnedFloor parseLearnedFloor(const std::string& name);
+
 struct FusionConfig {
   bool use_learned = true;  // false = the paper's baseline (lethal height only)
   double unknown_cost = 0.5;
@@ -104,6 +113,15 @@ struct FusionConfig {
   double unknown_radius = 2.0;          // [m]
   double unknown_margin = 0.0;          // >= 0, on the learned cost's own scale
   int external_lethal_threshold = 100;  // occupancy >= this is lethal (101 disables)
+  // kQuantile: each learned layer is charged relative to the smoothest ground the map holds at that
+  // speed: cost - q-quantile(known, non-lethal cells of the layer), clamped at 0, before the
+  // unknown model fills its cells and before learned_weight. Why: the IMU cost of even the
+  // smoothest ground grows with speed, so with the paper's absolute cost every rollout is cheaper
+  // the slower it drives, on a clear trail too, and the planner trades speed for nothing. Measured
+  // from the floor, the trail costs ~0 at every speed and only ground rougher than it is avoided
+  // (or crossed slower). A layer with no known, non-lethal cell is left as it is.
+  LearnedFloor learned_floor = LearnedFloor::kNone;
+  double learned_floor_quantile = 0.05;  // in [0, 1]
   // false: plan on the single cost layer (`learned_fallback`, the cost at the speed the vehicle
   // had when the costmap was made) instead of reading each rollout's cost at its own speed.
   bool use_speed_layers = true;
@@ -133,5 +151,11 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
 // mean plus margin; with no such cell nothing changes and it returns NaN. O(cells) for any radius
 // (integral images).
 float fillExpected(Grid::Layer& layer, const Grid::Layer* lethal, int radius_cells, float margin);
+
+// The learned floor on one layer, in place: the lower `quantile` (0..1; the value at rank
+// floor(quantile * (n - 1)) of the n finite cells that `lethal` (optional, same size) does not mark
+// lethal) is subtracted from every finite cell, clamped at 0; non-finite cells stay as they are.
+// Returns the floor, or NaN (and changes nothing) when there is no such cell.
+float subtractFloor(Grid::Layer& layer, const Grid::Layer* lethal, double quantile);
 
 }  // namespace hdif

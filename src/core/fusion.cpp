@@ -112,6 +112,44 @@ UnknownModel parseUnknownModel(const std::string& name) {
   throw std::invalid_argument("unknown_model must be constant or expected; got '" + name + "'");
 }
 
+const char* toString(LearnedFloor floor) {
+  switch (floor) {
+    case LearnedFloor::kNone:
+      return "none";
+    case LearnedFloor::kQuantile:
+      return "quantile";
+  }
+  return "unknown";
+}
+
+LearnedFloor parseLearnedFloor(const std::string& name) {
+  if (name == "none") return LearnedFloor::kNone;
+  if (name == "quantile") return LearnedFloor::kQuantile;
+  throw std::invalid_argument("learned_floor must be none or quantile; got '" + name + "'");
+}
+
+float subtractFloor(Grid::Layer& layer, const Grid::Layer* lethal, double quantile) {
+  if (!(quantile >= 0.0 && quantile <= 1.0)) throw std::invalid_argument("subtractFloor: quantile must be in [0, 1]");
+  if (lethal && (lethal->rows() != layer.rows() || lethal->cols() != layer.cols()))
+    throw std::invalid_argument("subtractFloor: lethal layer is not the layer's size");
+  const Eigen::Index n_cells = layer.size();
+  std::vector<float> usable;
+  usable.reserve(static_cast<size_t>(n_cells));
+  const float* v = layer.data();
+  const float* l = lethal ? lethal->data() : nullptr;
+  for (Eigen::Index i = 0; i < n_cells; ++i)
+    if (std::isfinite(v[i]) && !(l && l[i] >= 0.5f)) usable.push_back(v[i]);
+  if (usable.empty()) return std::numeric_limits<float>::quiet_NaN();
+  // nth_element is O(n); the rank is fixed by the count alone, so the floor is exact and repeatable.
+  const size_t rank = static_cast<size_t>(std::floor(quantile * static_cast<double>(usable.size() - 1)));
+  std::nth_element(usable.begin(), usable.begin() + static_cast<std::ptrdiff_t>(rank), usable.end());
+  const float floor = usable[rank];
+  float* out = layer.data();
+  for (Eigen::Index i = 0; i < n_cells; ++i)
+    if (std::isfinite(out[i])) out[i] = std::max(out[i] - floor, 0.0f);
+  return floor;
+}
+
 float fillExpected(Grid::Layer& layer, const Grid::Layer* lethal, int radius_cells, float margin) {
   const int rows = static_cast<int>(layer.rows()), cols = static_cast<int>(layer.cols());
   if (lethal && (lethal->rows() != rows || lethal->cols() != cols))
@@ -177,6 +215,10 @@ void FusionConfig::validate() const {
     throw std::invalid_argument("FusionConfig: unknown_radius must be finite and >= 0");
   if (!(unknown_margin >= 0.0) || !std::isfinite(unknown_margin))
     throw std::invalid_argument("FusionConfig: unknown_margin must be finite and >= 0");
+  if (learned_floor != LearnedFloor::kNone && learned_floor != LearnedFloor::kQuantile)
+    throw std::invalid_argument("FusionConfig: learned_floor is not a LearnedFloor");
+  if (!(learned_floor_quantile >= 0.0 && learned_floor_quantile <= 1.0))
+    throw std::invalid_argument("FusionConfig: learned_floor_quantile must be in [0, 1]");
 }
 
 namespace {
@@ -253,24 +295,29 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
   const float lethal_cost = static_cast<float>(config.lethal_cost);
   const float learned_weight = static_cast<float>(config.learned_weight);
   const bool expected = config.use_learned && config.unknown_model == UnknownModel::kExpected;
+  const bool floored = config.use_learned && config.learned_floor == LearnedFloor::kQuantile;
   const int radius_cells = static_cast<int>(std::floor(config.unknown_radius / geometry.resolution + 1e-6));
-  std::map<std::string, std::pair<Grid::Layer, float>> filled;  // learned layer -> (filled, outside)
+  std::map<std::string, std::pair<Grid::Layer, float>> prepared;  // learned layer -> (layer, outside)
   for (const auto& src : sources) {
     Grid::Layer fused(rows, cols);
     const Grid::Layer* learned_layer = src.first.empty() ? nullptr : &learned->at(src.first);
-    if (expected && learned_layer) {
-      // Unknown cells take the expected cost of the known ground around them (in the learned
+    if ((expected || floored) && learned_layer) {
+      // The floor first, so the unknown model fills with costs measured from the same floor; then
+      // unknown cells take the expected cost of the known ground around them (in the learned
       // cost's own units, scaled below like any known cell); a layer with nothing known keeps the
-      // constant unknown cost. "fused" often comes from a speed layer already filled: reuse it.
-      auto it = filled.find(src.first);
-      if (it == filled.end()) {
+      // constant unknown cost. "fused" often comes from a speed layer already prepared: reuse it.
+      auto it = prepared.find(src.first);
+      if (it == prepared.end()) {
         Grid::Layer layer = *learned_layer;
-        const float beyond = fillExpected(layer, &lethal_out, radius_cells, static_cast<float>(config.unknown_margin));
-        it = filled.emplace(src.first, std::make_pair(std::move(layer), beyond)).first;
+        if (floored) subtractFloor(layer, &lethal_out, config.learned_floor_quantile);
+        const float beyond =
+            expected ? fillExpected(layer, &lethal_out, radius_cells, static_cast<float>(config.unknown_margin))
+                     : std::numeric_limits<float>::quiet_NaN();
+        it = prepared.emplace(src.first, std::make_pair(std::move(layer), beyond)).first;
       }
       learned_layer = &it->second.first;
       const float beyond = it->second.second;
-      if (outside) (*outside)[src.second] = std::isfinite(beyond) ? learned_weight * beyond : unknown;
+      if (outside && expected) (*outside)[src.second] = std::isfinite(beyond) ? learned_weight * beyond : unknown;
     }
     for (int c = 0; c < cols; ++c)
       for (int r = 0; r < rows; ++r) {

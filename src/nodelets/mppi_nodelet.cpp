@@ -281,6 +281,8 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     c.fusion.unknown_model = parseUnknownModel(p.unknown_model);  // throws for a bad name: costmap rejected
     c.fusion.unknown_radius = p.unknown_radius;
     c.fusion.unknown_margin = p.unknown_margin;
+    c.fusion.learned_floor = parseLearnedFloor(p.learned_floor);  // throws for a bad name: costmap rejected
+    c.fusion.learned_floor_quantile = p.learned_floor_quantile;
     c.min_confidence = p.min_confidence;
     c.fusion.external_weight = p.external_weight;
     c.fusion.external_lethal_threshold = p.external_lethal_threshold;

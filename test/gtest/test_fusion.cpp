@@ -2,6 +2,7 @@
 // cost at an arbitrary speed; the MPPI cost volume agrees with both.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <random>
@@ -564,6 +565,99 @@ TEST(CostVolume, OutsideCostsAreValidated) {
   EXPECT_THROW(CostVolume(geom, {1.0}, {&a}, nullptr, 0.5f, false, &bad), std::invalid_argument);
   const CostVolume single(geom, {1.0}, {&a}, nullptr, 0.5f, false, &one);
   EXPECT_FLOAT_EQ(single.costAt(100.0, 0.0, 3.0), 0.1f);
+}
+
+// subtractFloor against a sort of the usable cells, on random layers with unknown and lethal cells.
+TEST(LearnedFloor, SubtractFloorMatchesSorting) {
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<float> cost(0.0f, 2.0f);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (int trial = 0; trial < 40; ++trial) {
+    const int rows = 1 + trial % 9, cols = 1 + (trial * 7) % 11;
+    Grid::Layer layer(rows, cols), lethal = Grid::Layer::Zero(rows, cols);
+    for (int c = 0; c < cols; ++c)
+      for (int r = 0; r < rows; ++r) {
+        layer(r, c) = unit(rng) < 0.2 ? kNan : cost(rng);
+        lethal(r, c) = unit(rng) < 0.1 ? 1.0f : 0.0f;
+      }
+    const double q = trial == 0 ? 0.0 : (trial == 1 ? 1.0 : unit(rng));
+    std::vector<float> usable;
+    for (int c = 0; c < cols; ++c)
+      for (int r = 0; r < rows; ++r)
+        if (std::isfinite(layer(r, c)) && lethal(r, c) < 0.5f) usable.push_back(layer(r, c));
+    Grid::Layer out = layer;
+    const float floor = subtractFloor(out, &lethal, q);
+    if (usable.empty()) {
+      EXPECT_TRUE(std::isnan(floor));
+      continue;
+    }
+    std::sort(usable.begin(), usable.end());
+    const float want = usable[static_cast<size_t>(std::floor(q * (usable.size() - 1)))];
+    EXPECT_EQ(floor, want) << "trial " << trial;
+    for (int c = 0; c < cols; ++c)
+      for (int r = 0; r < rows; ++r) {
+        if (!std::isfinite(layer(r, c))) {
+          EXPECT_TRUE(std::isnan(out(r, c)));
+          continue;
+        }
+        EXPECT_EQ(out(r, c), std::max(layer(r, c) - want, 0.0f)) << "trial " << trial;  // lethal cells too
+      }
+  }
+  Grid::Layer empty = Grid::Layer::Constant(3, 3, kNan);
+  EXPECT_TRUE(std::isnan(subtractFloor(empty, nullptr, 0.5)));
+  EXPECT_THROW(subtractFloor(empty, nullptr, 1.5), std::invalid_argument);
+  EXPECT_THROW(subtractFloor(empty, nullptr, -0.1), std::invalid_argument);
+  Grid::Layer small(2, 2);
+  EXPECT_THROW(subtractFloor(empty, &small, 0.5), std::invalid_argument);
+}
+
+TEST(LearnedFloor, NoneIsThePaperAndTheDefault) {
+  EXPECT_EQ(FusionConfig().learned_floor, LearnedFloor::kNone);
+  EXPECT_EQ(parseLearnedFloor("none"), LearnedFloor::kNone);
+  EXPECT_EQ(parseLearnedFloor("quantile"), LearnedFloor::kQuantile);
+  EXPECT_STREQ(toString(LearnedFloor::kQuantile), "quantile");
+  EXPECT_THROW(parseLearnedFloor("min"), std::invalid_argument);
+  FusionConfig bad;
+  bad.learned_floor_quantile = 1.5;
+  EXPECT_THROW(bad.validate(), std::invalid_argument);
+  const GridGeometry g = squareGeometry();
+  const Grid learned = partlyKnown(g);
+  FusionConfig cfg;
+  cfg.learned_floor_quantile = 0.9;  // ignored while the floor is off
+  const Grid fused = fuseCostmaps(g, &learned, nullptr, nullptr, cfg);
+  EXPECT_FLOAT_EQ(fused.at("fused_v1.0")(0, 0), 0.2f);
+  EXPECT_FLOAT_EQ(fused.at("fused_v3.0")(0, 6), 0.6f);
+  EXPECT_FLOAT_EQ(fused.at("fused_v3.0")(0, 9), float(cfg.unknown_cost));
+}
+
+TEST(LearnedFloor, EachSpeedLayerFromItsOwnFloorBeforeWeightAndUnknownModel) {
+  const GridGeometry g = squareGeometry();
+  Grid learned = partlyKnown(g);  // v1: 0.2 | 0.3 | NaN, v3: 0.4 | 0.6 | NaN
+  // A lethal stripe known at a cost below every other: it must not set the floor.
+  Grid::Layer lethal = Grid::Layer::Zero(g.rows, g.cols);
+  for (const char* name : {"cost_v1.0", "cost_v3.0"})
+    for (int c = 0; c < 8; ++c) learned.at(name)(5, c) = 0.01f;
+  for (int c = 0; c < 8; ++c) lethal(5, c) = 1.0f;
+  FusionConfig cfg;
+  cfg.learned_floor = LearnedFloor::kQuantile;
+  cfg.learned_floor_quantile = 0.0;  // the minimum of the usable cells
+  cfg.learned_weight = 10.0;
+  Grid fused = fuseCostmaps(g, &learned, &lethal, nullptr, cfg);
+  EXPECT_NEAR(fused.at("fused_v1.0")(0, 0), 0.0, 1e-6);
+  EXPECT_NEAR(fused.at("fused_v1.0")(0, 6), 10 * 0.1, 1e-5);
+  EXPECT_NEAR(fused.at("fused_v3.0")(0, 0), 0.0, 1e-6);
+  EXPECT_NEAR(fused.at("fused_v3.0")(0, 6), 10 * 0.2, 1e-5);
+  EXPECT_NEAR(fused.at("fused_v1.0")(5, 0), cfg.lethal_cost, 1e-3);        // lethal: 0.01 - 0.2 clamps to 0
+  EXPECT_FLOAT_EQ(fused.at("fused_v1.0")(0, 9), float(cfg.unknown_cost));  // constant unknown: as before
+  // The expected unknown model fills with the floored costs: the local mean of 0.1 (v1), and beyond
+  // the map the mean of every usable floored cell.
+  cfg.unknown_model = UnknownModel::kExpected;
+  cfg.unknown_radius = 1.0;
+  OutsideCosts outside;
+  fused = fuseCostmaps(g, &learned, &lethal, nullptr, cfg, &outside);
+  EXPECT_NEAR(fused.at("fused_v1.0")(0, 9), 10 * 0.1, 1e-5);
+  EXPECT_NEAR(fused.at("fused_v3.0")(0, 9), 10 * 0.2, 1e-5);
+  EXPECT_NEAR(outside.at("fused_v1.0"), 10 * (44 * 0.1) / 88, 1e-5);
 }
 
 }  // namespace

@@ -214,6 +214,45 @@ TEST_P(MppiBehaviour, SlowsWhereLearnedCostRisesWithSpeed) {
   EXPECT_LT(rough_speed, free_speed - 0.7) << "free " << free_speed << " rough " << rough_speed;
 }
 
+// Mean speed while 7 < x < 13 on a trail whose learned cost rises with speed everywhere (0.2 at
+// 1 m/s, 1.2 at 3 m/s: even smooth ground shakes more when driven faster), with a band
+// 6 < x < 14 that costs `band_cost` at 3 m/s, fused with the learned floor `floor`.
+double trailSpeed(LearnedFloor floor, float band_cost, uint64_t seed) {
+  Grid learned(testGeometry());
+  auto band = [](double x) { return x > 6.0 && x < 14.0; };
+  addLayer(learned, "cost_v1.0", [](double, double) { return 0.2f; });
+  addLayer(learned, "cost_v3.0", [&](double x, double) { return band(x) ? band_cost : 1.2f; });
+  FusionConfig fc;
+  fc.learned_floor = floor;
+  const Grid fused = fuseCostmaps(learned.geometry(), &learned, nullptr, nullptr, fc);
+  Mppi mppi(testConfig(seed));
+  mppi.setCostVolume(CostVolume::fromFused(fused, 0.5f, false));
+  mppi.setGoal({60.0, 0.0});
+  const BicycleModel model(testConfig().vehicle);
+  VehicleState s0;
+  s0.v = 2.5;
+  const Trace t = drive(mppi, s0, 150, model);
+  EXPECT_GT(t.states.back().x, 13.0);
+  double sum = 0.0;
+  int n = 0;
+  for (const VehicleState& s : t.states)
+    if (s.x > 7.0 && s.x < 13.0) sum += s.v, ++n;
+  EXPECT_GT(n, 0);
+  return n ? sum / n : 0.0;
+}
+
+TEST_P(MppiBehaviour, LearnedFloorDrivesTheTrailAtSpeedAndStillSlowsOnRougherGround) {
+  const double paper_trail = trailSpeed(LearnedFloor::kNone, 1.2f, GetParam());
+  const double floored_trail = trailSpeed(LearnedFloor::kQuantile, 1.2f, GetParam());
+  const double floored_band = trailSpeed(LearnedFloor::kQuantile, 3.2f, GetParam());
+  // The paper's absolute cost: the trail itself is cheaper slower, so the vehicle holds back on it.
+  EXPECT_LT(paper_trail, floored_trail - 0.3) << paper_trail << " vs " << floored_trail;
+  // Measured from the smoothest ground in view, the trail is free at any speed ...
+  EXPECT_GT(floored_trail, 2.5) << floored_trail;
+  // ... and ground rougher than it still costs more the faster it is crossed.
+  EXPECT_LT(floored_band, floored_trail - 0.7) << floored_band << " vs " << floored_trail;
+}
+
 TEST(Mppi, StopsWhenEveryRolloutIsBlocked) {
   const GridGeometry g = testGeometry();
   Grid learned(g);

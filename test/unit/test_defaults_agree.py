@@ -43,6 +43,7 @@ CPP_FIELD = {
 CPP_ENUM = {
     "map_cost": {"per_step": "MapCost::kPerStep", "per_distance": "MapCost::kPerDistance"},
     "unknown_model": {"constant": "UnknownModel::kConstant", "expected": "UnknownModel::kExpected"},
+    "learned_floor": {"none": "LearnedFloor::kNone", "quantile": "LearnedFloor::kQuantile"},
 }
 # Parameters the launch files leave to a derived value: hdif.yaml omits them on purpose.
 YAML_UNSET = {
