@@ -48,7 +48,7 @@ mppi_controller:
   # lethal_inflation_radius: unset = half the robot width + 0.25 m (from config/robots/<robot>.yaml)
   ground_window: 1.0
   unknown_cost: 0.5           # the paper's value
-  unknown_model: constant     # the paper's; expected: unknown costs the known ground around it
+  unknown_model: constant     # the paper's; expected: the known ground around it; ray: the last known cell on the ray from the vehicle
   unknown_radius: 2.0         # m, expected: the local mean's half-width
   unknown_margin: 0.0         # expected: added to that mean (learned cost units)
   learned_floor: none         # the paper's; quantile: cost above the smoothest ground in view at that speed

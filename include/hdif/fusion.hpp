@@ -72,9 +72,10 @@ struct OccupancyGrid {
 enum class UnknownModel {
   kConstant,  // the paper: unknown_cost (scaled with scale_unknown)
   kExpected,  // what the known, non-lethal learned cost around it costs, plus unknown_margin
+  kRay,       // what the last known, non-lethal cell on the ray from the vehicle to it costs (+ margin)
 };
 const char* toString(UnknownModel model);
-// "constant" | "expected"; throws std::invalid_argument otherwise.
+// "constant" | "expected" | "ray"; throws std::invalid_argument otherwise.
 UnknownModel parseUnknownModel(const std::string& name);
 
 // What the learned cost is measured from, per speed layer (learned mode only).
@@ -109,6 +110,14 @@ struct FusionConfig {
   // +-unknown_radius of it (a square), else of all of them; beyond the map the same with the mean
   // of all of them (unless hold_map_edge). A layer with no known cell at all keeps the constant
   // model's value. Lethal cells stay lethal: the lethal layer is added on top as always.
+  // kRay (learned mode only): an unknown cell costs learned_weight * (c + unknown_margin), c = the
+  // learned cost of the last known, non-lethal cell on the straight ray from the vehicle to it
+  // (cells with none there: as kExpected); beyond the map the nearest edge cell's cost (as
+  // hold_map_edge), so the ground beyond the view continues what the view ends with along each
+  // ray. Why: rollouts leave the vehicle roughly radially, and what lies past the known view
+  // along a trail is most likely more trail; a mean over the view (kExpected) is dominated by the
+  // rougher ground beside the trail and makes every fast rollout, which reaches furthest into the
+  // unseen, dearer than a slow one.
   UnknownModel unknown_model = UnknownModel::kConstant;
   double unknown_radius = 2.0;          // [m]
   double unknown_margin = 0.0;          // >= 0, on the learned cost's own scale
@@ -129,6 +138,8 @@ struct FusionConfig {
   std::string learned_fallback = "cost";
 
   void validate() const;
+  // Whether the planner charges the nearest edge cell's cost beyond the map.
+  bool holdsMapEdge() const { return hold_map_edge || (use_learned && unknown_model == UnknownModel::kRay); }
   // The cost the fused map gives unknown cells and the planner gives cells outside the map.
   double effectiveUnknownCost() const {
     return (use_learned && scale_unknown) ? learned_weight * unknown_cost : unknown_cost;
@@ -140,10 +151,13 @@ using OutsideCosts = std::map<std::string, float>;
 
 // `learned` (required when use_learned) must have the geometry `geometry`; `lethal` (optional,
 // from lethalLayer) must be rows x cols. Throws std::invalid_argument on a mismatch, a missing
-// learned layer, or a bad config. With the expected unknown model in learned mode, `outside`
-// (if given) receives each fused layer's cost beyond the map; otherwise it is left empty.
+// learned layer, or a bad config. With the expected or ray unknown model in learned mode,
+// `outside` (if given) receives each fused layer's mean cost beyond the map; otherwise it is left
+// empty. `ray_origin` (the ray model's vehicle position; default the map's centre, where a
+// robot-centric map has its robot) is clamped into the map.
 Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid::Layer* lethal,
-                  const OccupancyGrid* external, const FusionConfig& config, OutsideCosts* outside = nullptr);
+                  const OccupancyGrid* external, const FusionConfig& config, OutsideCosts* outside = nullptr,
+                  const Eigen::Vector2d* ray_origin = nullptr);
 
 // The expected unknown model on one layer, in place: every non-finite cell of `layer` becomes the
 // mean of its finite cells that `lethal` (optional, same size) does not mark lethal (>= 0.5) within
@@ -151,6 +165,15 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
 // mean plus margin; with no such cell nothing changes and it returns NaN. O(cells) for any radius
 // (integral images).
 float fillExpected(Grid::Layer& layer, const Grid::Layer* lethal, int radius_cells, float margin);
+
+// The ray unknown model on one layer, in place: every non-finite cell takes the value of the last
+// finite cell that `lethal` (optional, same size) does not mark lethal on the discrete ray from
+// cell (origin_row, origin_col) to it, plus `margin`; a cell with no such cell on its ray stays
+// non-finite. The rays are traced ring by ring (Chebyshev distance k from the origin; a cell's
+// predecessor is the cell at k - 1 on the rounded straight line to the origin), so O(cells).
+// Throws std::invalid_argument for an origin outside the layer or a lethal layer of another size.
+// Returns how many cells it filled.
+int fillAlongRays(Grid::Layer& layer, const Grid::Layer* lethal, int origin_row, int origin_col, float margin);
 
 // The learned floor on one layer, in place: the lower `quantile` (0..1; the value at rank
 // floor(quantile * (n - 1)) of the n finite cells that `lethal` (optional, same size) does not mark

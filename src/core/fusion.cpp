@@ -102,6 +102,8 @@ const char* toString(UnknownModel model) {
       return "constant";
     case UnknownModel::kExpected:
       return "expected";
+    case UnknownModel::kRay:
+      return "ray";
   }
   return "unknown";
 }
@@ -109,7 +111,8 @@ const char* toString(UnknownModel model) {
 UnknownModel parseUnknownModel(const std::string& name) {
   if (name == "constant") return UnknownModel::kConstant;
   if (name == "expected") return UnknownModel::kExpected;
-  throw std::invalid_argument("unknown_model must be constant or expected; got '" + name + "'");
+  if (name == "ray") return UnknownModel::kRay;
+  throw std::invalid_argument("unknown_model must be constant, expected or ray; got '" + name + "'");
 }
 
 const char* toString(LearnedFloor floor) {
@@ -126,6 +129,43 @@ LearnedFloor parseLearnedFloor(const std::string& name) {
   if (name == "none") return LearnedFloor::kNone;
   if (name == "quantile") return LearnedFloor::kQuantile;
   throw std::invalid_argument("learned_floor must be none or quantile; got '" + name + "'");
+}
+
+int fillAlongRays(Grid::Layer& layer, const Grid::Layer* lethal, int origin_row, int origin_col, float margin) {
+  const int rows = static_cast<int>(layer.rows()), cols = static_cast<int>(layer.cols());
+  if (lethal && (lethal->rows() != rows || lethal->cols() != cols))
+    throw std::invalid_argument("fillAlongRays: lethal layer is not the layer's size");
+  if (origin_row < 0 || origin_col < 0 || origin_row >= rows || origin_col >= cols)
+    throw std::invalid_argument("fillAlongRays: origin outside the layer");
+  // carry(cell) = the value of the last usable cell on the ray from the origin up to and including
+  // the cell (NaN: none yet). Each ring only reads the ring inside it, which is complete by then.
+  Grid::Layer carry = Grid::Layer::Constant(rows, cols, std::numeric_limits<float>::quiet_NaN());
+  auto usable = [&](int r, int c) { return std::isfinite(layer(r, c)) && !(lethal && (*lethal)(r, c) >= 0.5f); };
+  int filled = 0;
+  auto visit = [&](int r, int c, int k) {
+    if (r < 0 || c < 0 || r >= rows || c >= cols) return;
+    const double shrink = static_cast<double>(k - 1) / k;
+    const int pr = origin_row + static_cast<int>(std::lround((r - origin_row) * shrink));
+    const int pc = origin_col + static_cast<int>(std::lround((c - origin_col) * shrink));
+    carry(r, c) = usable(r, c) ? layer(r, c) : carry(pr, pc);
+    if (!std::isfinite(layer(r, c)) && std::isfinite(carry(r, c))) {
+      layer(r, c) = carry(r, c) + margin;
+      ++filled;
+    }
+  };
+  if (usable(origin_row, origin_col)) carry(origin_row, origin_col) = layer(origin_row, origin_col);
+  const int rings = std::max(std::max(origin_row, rows - 1 - origin_row), std::max(origin_col, cols - 1 - origin_col));
+  for (int k = 1; k <= rings; ++k) {
+    for (int c = origin_col - k; c <= origin_col + k; ++c) {
+      visit(origin_row - k, c, k);
+      visit(origin_row + k, c, k);
+    }
+    for (int r = origin_row - k + 1; r <= origin_row + k - 1; ++r) {
+      visit(r, origin_col - k, k);
+      visit(r, origin_col + k, k);
+    }
+  }
+  return filled;
 }
 
 float subtractFloor(Grid::Layer& layer, const Grid::Layer* lethal, double quantile) {
@@ -209,7 +249,8 @@ void FusionConfig::validate() const {
   if (!(learned_weight >= 0.0) || !std::isfinite(learned_weight))
     throw std::invalid_argument("FusionConfig: learned_weight must be finite and >= 0");
   if (learned_prefix.empty()) throw std::invalid_argument("FusionConfig: learned_prefix must be named");
-  if (unknown_model != UnknownModel::kConstant && unknown_model != UnknownModel::kExpected)
+  if (unknown_model != UnknownModel::kConstant && unknown_model != UnknownModel::kExpected &&
+      unknown_model != UnknownModel::kRay)
     throw std::invalid_argument("FusionConfig: unknown_model is not an UnknownModel");
   if (!(unknown_radius >= 0.0) || !std::isfinite(unknown_radius))
     throw std::invalid_argument("FusionConfig: unknown_radius must be finite and >= 0");
@@ -239,7 +280,8 @@ void requireSameGeometry(const GridGeometry& a, const GridGeometry& b, const cha
 }  // namespace
 
 Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid::Layer* lethal,
-                  const OccupancyGrid* external, const FusionConfig& config, OutsideCosts* outside) {
+                  const OccupancyGrid* external, const FusionConfig& config, OutsideCosts* outside,
+                  const Eigen::Vector2d* ray_origin) {
   config.validate();
   if (outside) outside->clear();
   Grid out(geometry);
@@ -294,7 +336,16 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
   const float unknown = static_cast<float>(config.effectiveUnknownCost());
   const float lethal_cost = static_cast<float>(config.lethal_cost);
   const float learned_weight = static_cast<float>(config.learned_weight);
-  const bool expected = config.use_learned && config.unknown_model == UnknownModel::kExpected;
+  const bool ray = config.use_learned && config.unknown_model == UnknownModel::kRay;
+  // The ray model fills what its rays reach and leaves the rest (no known cell on the ray) to the
+  // expected model.
+  const bool expected = config.use_learned && (config.unknown_model == UnknownModel::kExpected || ray);
+  int origin_row = rows / 2, origin_col = cols / 2;
+  if (ray_origin && ray_origin->allFinite()) {
+    const Eigen::Vector2d ci = out.continuousIndex(ray_origin->x(), ray_origin->y());
+    origin_row = static_cast<int>(std::lround(std::min(std::max(ci.x(), 0.0), rows - 1.0)));
+    origin_col = static_cast<int>(std::lround(std::min(std::max(ci.y(), 0.0), cols - 1.0)));
+  }
   const bool floored = config.use_learned && config.learned_floor == LearnedFloor::kQuantile;
   const int radius_cells = static_cast<int>(std::floor(config.unknown_radius / geometry.resolution + 1e-6));
   std::map<std::string, std::pair<Grid::Layer, float>> prepared;  // learned layer -> (layer, outside)
@@ -310,6 +361,7 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
       if (it == prepared.end()) {
         Grid::Layer layer = *learned_layer;
         if (floored) subtractFloor(layer, &lethal_out, config.learned_floor_quantile);
+        if (ray) fillAlongRays(layer, &lethal_out, origin_row, origin_col, static_cast<float>(config.unknown_margin));
         const float beyond =
             expected ? fillExpected(layer, &lethal_out, radius_cells, static_cast<float>(config.unknown_margin))
                      : std::numeric_limits<float>::quiet_NaN();

@@ -248,7 +248,7 @@ FusedCostmap fuseCostmap(Grid costmap, const Grid* local_map, const OccupancyGri
       out.grid.add("learned",
                    costmap.at(costmap.has(fusion.learned_fallback) ? fusion.learned_fallback : speeds.front().name));
     out.volume = CostVolume::fromFused(out.grid, static_cast<float>(fusion.effectiveUnknownCost()),
-                                       fusion.hold_map_edge, &outside);
+                                       fusion.holdsMapEdge(), &outside);
   } catch (const std::invalid_argument& e) {
     throw MessageFormatError(std::string("costmap: ") + e.what());
   }

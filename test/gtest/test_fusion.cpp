@@ -660,5 +660,111 @@ TEST(LearnedFloor, EachSpeedLayerFromItsOwnFloorBeforeWeightAndUnknownModel) {
   EXPECT_NEAR(outside.at("fused_v1.0"), 10 * (44 * 0.1) / 88, 1e-5);
 }
 
+// The ray model against a walk down each cell's chain of predecessors (the cell one ring nearer
+// the origin on the rounded line to it), on random layers with unknown and lethal cells.
+float rayReference(const Grid::Layer& layer, const Grid::Layer& lethal, int r, int c, int ro, int co) {
+  while (true) {
+    if (std::isfinite(layer(r, c)) && lethal(r, c) < 0.5f) return layer(r, c);
+    const int k = std::max(std::abs(r - ro), std::abs(c - co));
+    if (k == 0) return kNan;
+    const double shrink = static_cast<double>(k - 1) / k;
+    r = ro + static_cast<int>(std::lround((r - ro) * shrink));
+    c = co + static_cast<int>(std::lround((c - co) * shrink));
+  }
+}
+
+TEST(FillAlongRays, MatchesThePredecessorWalk) {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<float> cost(0.0f, 2.0f);
+  std::uniform_real_distribution<double> unit(0.0, 1.0);
+  for (int trial = 0; trial < 40; ++trial) {
+    const int rows = 1 + trial % 13, cols = 1 + (trial * 5) % 17;
+    const int ro = static_cast<int>(unit(rng) * rows), co = static_cast<int>(unit(rng) * cols);
+    Grid::Layer layer(rows, cols), lethal = Grid::Layer::Zero(rows, cols);
+    for (int c = 0; c < cols; ++c)
+      for (int r = 0; r < rows; ++r) {
+        layer(r, c) = unit(rng) < 0.5 ? kNan : cost(rng);
+        lethal(r, c) = unit(rng) < 0.1 ? 1.0f : 0.0f;
+      }
+    Grid::Layer out = layer;
+    const int filled = fillAlongRays(out, &lethal, ro, co, 0.25f);
+    int want_filled = 0;
+    for (int c = 0; c < cols; ++c)
+      for (int r = 0; r < rows; ++r) {
+        if (std::isfinite(layer(r, c))) {
+          EXPECT_EQ(out(r, c), layer(r, c));  // known cells, lethal ones too, untouched
+          continue;
+        }
+        const float want = rayReference(layer, lethal, r, c, ro, co);
+        if (std::isnan(want)) {
+          EXPECT_TRUE(std::isnan(out(r, c))) << "trial " << trial << " cell " << r << "," << c;
+        } else {
+          ++want_filled;
+          EXPECT_EQ(out(r, c), want + 0.25f) << "trial " << trial << " cell " << r << "," << c;
+        }
+      }
+    EXPECT_EQ(filled, want_filled);
+  }
+  Grid::Layer l = Grid::Layer::Constant(3, 3, kNan), small(2, 2);
+  EXPECT_THROW(fillAlongRays(l, nullptr, 3, 0, 0.f), std::invalid_argument);
+  EXPECT_THROW(fillAlongRays(l, nullptr, 0, -1, 0.f), std::invalid_argument);
+  EXPECT_THROW(fillAlongRays(l, &small, 1, 1, 0.f), std::invalid_argument);
+  EXPECT_EQ(fillAlongRays(l, nullptr, 1, 1, 0.f), 0);  // nothing known: nothing filled
+}
+
+TEST(FillAlongRays, ContinuesWhatTheViewEndsWithAlongEachRay) {
+  // 21 x 21, origin in the middle; known within 5 cells of it: a corridor along the origin's row
+  // (cols) at 0.1, 1.0 elsewhere; a known lethal cell on the corridor at 4 cells with a cost of 9.
+  Grid::Layer layer = Grid::Layer::Constant(21, 21, kNan), lethal = Grid::Layer::Zero(21, 21);
+  for (int c = 5; c <= 15; ++c)
+    for (int r = 5; r <= 15; ++r) layer(r, c) = std::abs(r - 10) <= 1 ? 0.1f : 1.0f;
+  layer(10, 14) = 9.0f;
+  lethal(10, 14) = 1.0f;
+  fillAlongRays(layer, &lethal, 10, 10, 0.0f);
+  for (int c = 16; c <= 20; ++c) {
+    EXPECT_FLOAT_EQ(layer(10, c), 0.1f) << c;  // the corridor goes on, past the rock too
+    EXPECT_FLOAT_EQ(layer(10, 20 - c), 0.1f) << c;
+    EXPECT_FLOAT_EQ(layer(0, c), 1.0f) << c;  // the ground beside it too
+  }
+  EXPECT_FLOAT_EQ(layer(10, 14), 9.0f);  // a known cell keeps its value
+}
+
+TEST(UnknownModel, RayContinuesTheTrailAndHoldsTheMapEdge) {
+  const GridGeometry g = squareGeometry();  // 12 x 12 at 0.5 m around (0, 0)
+  Grid learned(g);
+  for (const char* name : {"cost_v1.0", "cost_v3.0"}) {
+    Grid::Layer& l = learned.add(name, kNan);
+    const float scale = name[6] == '1' ? 1.0f : 2.0f;
+    for (int c = 0; c < g.cols; ++c)
+      for (int r = 0; r < g.rows; ++r) {
+        const Eigen::Vector2d p = learned.position(r, c);
+        if (p.norm() < 2.0) l(r, c) = (std::abs(p.y()) < 0.6 ? 0.1f : 0.5f) * scale;  // known near the vehicle only
+      }
+  }
+  FusionConfig cfg;
+  cfg.unknown_model = UnknownModel::kRay;
+  EXPECT_EQ(parseUnknownModel("ray"), UnknownModel::kRay);
+  EXPECT_STREQ(toString(UnknownModel::kRay), "ray");
+  EXPECT_TRUE(cfg.holdsMapEdge());
+  const Eigen::Vector2d vehicle(0.0, 0.0);
+  OutsideCosts outside;
+  const Grid fused = fuseCostmaps(g, &learned, nullptr, nullptr, cfg, &outside, &vehicle);
+  int r, c;
+  ASSERT_TRUE(fused.index(2.8, 0.1, r, c));  // straight ahead, past the known view: the trail
+  EXPECT_FLOAT_EQ(fused.at("fused_v1.0")(r, c), 0.1f);
+  EXPECT_FLOAT_EQ(fused.at("fused_v3.0")(r, c), 0.2f);
+  ASSERT_TRUE(fused.index(2.0, 2.0, r, c));  // off to the side: the ground beside the trail
+  EXPECT_FLOAT_EQ(fused.at("fused_v1.0")(r, c), 0.5f);
+  // Beyond the map the planner holds the edge, i.e. the trail goes on ahead.
+  const auto volume = CostVolume::fromFused(fused, 0.5f, cfg.holdsMapEdge(), &outside);
+  EXPECT_NEAR(volume->costAt(10.0, 0.1, 1.0), 0.1, 1e-6);
+  EXPECT_NEAR(volume->costAt(10.0, 10.0, 3.0), 1.0, 1e-6);
+  // The expected model on the same map: the unseen trail costs the view's mean, dearer.
+  cfg.unknown_model = UnknownModel::kExpected;
+  const Grid mean = fuseCostmaps(g, &learned, nullptr, nullptr, cfg, &outside, &vehicle);
+  ASSERT_TRUE(mean.index(2.8, 0.1, r, c));
+  EXPECT_GT(mean.at("fused_v1.0")(r, c), 0.2f);
+}
+
 }  // namespace
 }  // namespace hdif

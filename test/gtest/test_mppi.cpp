@@ -253,6 +253,46 @@ TEST_P(MppiBehaviour, LearnedFloorDrivesTheTrailAtSpeedAndStillSlowsOnRougherGro
   EXPECT_LT(floored_band, floored_trail - 0.7) << floored_band << " vs " << floored_trail;
 }
 
+// {how far the vehicle got in 15 s, its mean speed while 2 < x < 12} on a trail (|y| < 1.5,
+// cost 0) through grass (cost 1) that the costmap knows only within 6 m of the start, with
+// unknown model `model` (rays from the start) and the experiments' learned_weight 10.
+std::pair<double, double> partlyKnownTrail(UnknownModel model, uint64_t seed) {
+  Grid learned(testGeometry());
+  addLayer(learned, "cost", [](double x, double y) {
+    if (std::hypot(x, y) > 6.0) return std::numeric_limits<float>::quiet_NaN();
+    return std::abs(y) < 1.5 ? 0.0f : 1.0f;
+  });
+  FusionConfig fc;
+  fc.unknown_model = model;
+  fc.learned_weight = 10.0;
+  OutsideCosts outside;
+  const Eigen::Vector2d start(0.0, 0.0);
+  const Grid fused = fuseCostmaps(learned.geometry(), &learned, nullptr, nullptr, fc, &outside, &start);
+  Mppi mppi(testConfig(seed));
+  mppi.setCostVolume(CostVolume::fromFused(fused, 0.5f, fc.holdsMapEdge(), &outside));
+  mppi.setGoal({60.0, 0.0});
+  const BicycleModel bicycle(testConfig().vehicle);
+  VehicleState s0;
+  s0.v = 2.5;
+  const Trace t = drive(mppi, s0, 150, bicycle);
+  double sum = 0.0;
+  int n = 0;
+  for (const VehicleState& s : t.states)
+    if (s.x > 2.0 && s.x < 12.0) sum += s.v, ++n;
+  return {t.states.back().x, n ? sum / n : 0.0};
+}
+
+TEST_P(MppiBehaviour, RayUnknownModelDrivesOnWhereTheExpectedModelStallsAtTheViewsEdge) {
+  const auto expected = partlyKnownTrail(UnknownModel::kExpected, GetParam());
+  const auto ray = partlyKnownTrail(UnknownModel::kRay, GetParam());
+  // The view's mean prices the unseen trail like the grass around it (10 per step): every rollout
+  // that leaves the known view is dear, and the vehicle stops where the view ends.
+  EXPECT_LT(expected.first, 7.0) << "expected model got to x = " << expected.first;
+  // The ray continues the trail past the view: driven at speed.
+  EXPECT_GT(ray.first, 20.0) << "ray model got to x = " << ray.first;
+  EXPECT_GT(ray.second, 2.7) << "ray model's speed " << ray.second;
+}
+
 TEST(Mppi, StopsWhenEveryRolloutIsBlocked) {
   const GridGeometry g = testGeometry();
   Grid learned(g);

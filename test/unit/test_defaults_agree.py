@@ -42,7 +42,11 @@ CPP_FIELD = {
 # Enumerations: the cfg's string -> the C++ enumerator.
 CPP_ENUM = {
     "map_cost": {"per_step": "MapCost::kPerStep", "per_distance": "MapCost::kPerDistance"},
-    "unknown_model": {"constant": "UnknownModel::kConstant", "expected": "UnknownModel::kExpected"},
+    "unknown_model": {
+        "constant": "UnknownModel::kConstant",
+        "expected": "UnknownModel::kExpected",
+        "ray": "UnknownModel::kRay",
+    },
     "learned_floor": {"none": "LearnedFloor::kNone", "quantile": "LearnedFloor::kQuantile"},
 }
 # Parameters the launch files leave to a derived value: hdif.yaml omits them on purpose.
