@@ -27,26 +27,10 @@ COMMANDS = {
     "sim": ("hdif.sim.run", "drive a course under a controller with the safety driver and score it"),
     "eval": ("hdif.learning.evaluate", "evaluate checkpoints on a data set: the paper's MSE table, models.csv, plots"),
     "experiment": (
-        "hdif.experiments.learning",
-        "rerun a whole experiment: learning, transfer (hdif.experiments.learning); speed, "
-        "short-scale, large-scale, speed-aware, dense-vs-patch, weights, "
-        "transfer-loop, footprint, map-edge, tune (hdif.experiments.closed_loop, docs/results.md)",
+        "hdif.experiments.registry",
+        "rerun a whole experiment: learning, transfer, the navigation trials, tuning (hdif experiment --help lists them)",
     ),
 }
-
-# `hdif experiment NAME` for these runs closed-loop trials through ROS (hdif.experiments.closed_loop).
-CLOSED_LOOP = (
-    "speed",
-    "short-scale",
-    "large-scale",
-    "speed-aware",
-    "dense-vs-patch",
-    "weights",
-    "transfer-loop",
-    "footprint",
-    "map-edge",
-    "tune",
-)
 
 
 def usage() -> str:
@@ -89,9 +73,6 @@ def main(argv=None) -> int:
 
 def _dispatch(name: str, rest: list) -> int:
     module = importlib.import_module(COMMANDS[name][0])
-    if name == "experiment" and rest and rest[0] in CLOSED_LOOP:  # the navigation trials: hdif.experiments.closed_loop
-        module = importlib.import_module("hdif.experiments.closed_loop")
-        return int(module.EXPERIMENTS[rest[0]](rest[1:]) or 0)
     rc = module.main(rest)
     return int(rc or 0)
 

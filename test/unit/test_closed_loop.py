@@ -1,4 +1,4 @@
-"""hdif.experiments.closed_loop: the pieces around the roslaunch (CTE, rows, summaries, cache, port guard)."""
+"""hdif.experiments.{trials,reports,navigation,tuning}: the pieces around the roslaunch (CTE, rows, summaries, cache, port guard)."""
 
 import json
 import socket
@@ -7,14 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hdif.experiments import closed_loop as cl
+from hdif.experiments import navigation, reports, trials, tuning
 
 
 def test_cross_track_is_distance_to_the_start_goal_line():
     traj = [(0, 0), (5, 3), (10, -4), (20, 0)]
-    d = cl.cross_track(traj, (0, 0), (20, 0))
+    d = trials.cross_track(traj, (0, 0), (20, 0))
     assert np.allclose(d, [0, 3, 4, 0])
-    d = cl.cross_track([(1, 1)], (0, 0), (10, 10))  # on a diagonal line
+    d = trials.cross_track([(1, 1)], (0, 0), (10, 10))  # on a diagonal line
     assert np.allclose(d, [0])
 
 
@@ -40,119 +40,124 @@ def fake_result(traj, interventions=0, completed=True):
 
 
 def test_trial_row_and_summary():
-    t_base = cl.Trial("grass_patch", "baseline", 1)
-    t_hdif = cl.Trial("grass_patch", "hdif", 1, tag="w10")
+    t_base = trials.Trial("grass_patch", "baseline", 1)
+    t_hdif = trials.Trial("grass_patch", "hdif", 1, tag="w10")
     rows = [
-        cl.trial_row(t_base, fake_result([(0, 0), (50, 0.5), (110, 0)])),
-        cl.trial_row(t_hdif, fake_result([(0, 0), (50, 7.5), (110, 0)], interventions=1)),
+        trials.trial_row(t_base, fake_result([(0, 0), (50, 0.5), (110, 0)])),
+        trials.trial_row(t_hdif, fake_result([(0, 0), (50, 7.5), (110, 0)], interventions=1)),
     ]
     assert rows[0]["stack"] == "baseline" and rows[1]["stack"] == "hdif[w10]"
     assert rows[1]["cte_max_m"] == pytest.approx(7.5) and rows[1]["cte_mean_m"] == pytest.approx(2.5)
-    assert set(cl.CSV_COLUMNS) <= set(rows[0])
-    s = {r["stack"]: r for r in cl.summary(rows + [dict(rows[1], seed=2)])}
+    assert set(trials.CSV_COLUMNS) <= set(rows[0])
+    s = {r["stack"]: r for r in reports.summary(rows + [dict(rows[1], seed=2)])}
     assert s["hdif[w10]"]["trials"] == 2 and s["hdif[w10]"]["interventions"] == 2
     assert s["hdif[w10]"]["reasons"] == "waypoint_missed 2"
     assert s["baseline"]["cte"] == "0.167 (n=1)"
 
 
 def test_a_result_of_other_settings_under_the_same_name_is_set_aside_not_lost(tmp_path):
-    lockstep = cl.Trial("grass_patch", "baseline", 1)
-    wallclock = cl.Trial("grass_patch", "baseline", 1, lockstep=False)
+    lockstep = trials.Trial("grass_patch", "baseline", 1)
+    wallclock = trials.Trial("grass_patch", "baseline", 1, lockstep=False)
     assert lockstep.name == wallclock.name
     tdir = tmp_path / "trials"
     tdir.mkdir()
     f = tdir / f"{lockstep.name}.json"
     base = dict(
-        fake_result([(0, 0), (10, 0)]), code_sha256=cl.code_digest(), course_sha256=cl.course_digest("grass_patch")
+        fake_result([(0, 0), (10, 0)]),
+        code_sha256=trials.code_digest(),
+        course_sha256=trials.course_digest("grass_patch"),
     )
     f.write_text(json.dumps(dict(base, settings_hash=lockstep.settings_hash())))
-    cl._set_aside(f, wallclock.settings_hash())  # what a run of the wall-clock trial does before writing
+    trials._set_aside(f, wallclock.settings_hash())  # what a run of the wall-clock trial does before writing
     f.write_text(json.dumps(dict(base, settings_hash=wallclock.settings_hash())))
-    assert cl._cached(wallclock, tmp_path)["settings_hash"] == wallclock.settings_hash()
-    assert cl._cached(lockstep, tmp_path)["settings_hash"] == lockstep.settings_hash()
+    assert trials._cached(wallclock, tmp_path)["settings_hash"] == wallclock.settings_hash()
+    assert trials._cached(lockstep, tmp_path)["settings_hash"] == lockstep.settings_hash()
 
 
 def test_a_report_over_a_subset_keeps_the_other_courses_cached_rows(tmp_path):
-    a, b, c = (cl.Trial(course, "baseline", 1) for course in ("grass_patch", "gravel_border", "concrete_loop"))
+    a, b, c = (trials.Trial(course, "baseline", 1) for course in ("grass_patch", "gravel_border", "concrete_loop"))
     (tmp_path / "trials").mkdir()
     (tmp_path / "trials" / f"{a.name}.json").write_text(
         json.dumps(
             dict(
                 fake_result([(0, 0), (10, 0)]),
                 settings_hash=a.settings_hash(),
-                code_sha256=cl.code_digest(),
-                course_sha256=cl.course_digest(a.course),
+                code_sha256=trials.code_digest(),
+                course_sha256=trials.course_digest(a.course),
             )
         )
     )
     just_run = fake_result([(0, 0), (20, 0)])
-    pairs = cl.with_cached([(b, just_run)], [a, b, c], tmp_path)  # c was never run: left out
+    pairs = navigation.with_cached([(b, just_run)], [a, b, c], tmp_path)  # c was never run: left out
     assert [t for t, _ in pairs] == [a, b]
     assert pairs[1][1] is just_run and pairs[0][1]["trajectory"] == [[0, 0], [10, 0]]
 
 
 def test_collisions_are_summarised_by_what_was_hit():
-    t = cl.Trial("red", "baseline", 1, lethal_height=0.5)
+    t = trials.Trial("red", "baseline", 1, lethal_height=0.5)
     res = fake_result([(0, 0), (10, 0)])
     res["score"].update(interventions=3, waypoint_missed=0, collision=3)
     res["interventions"] = [
         {"t": 1.0, "reason": "collision", "x": 0, "y": 0, "what": w} for w in ("stone", "tree", "stone")
     ]
-    row = cl.trial_row(t, res)
+    row = trials.trial_row(t, res)
     assert row["collided_with"] == "stone 2 tree 1"
-    s = cl.summary([row, dict(row, seed=2)])[0]
+    s = reports.summary([row, dict(row, seed=2)])[0]
     assert s["reasons"] == "collision 6 (stone 4, tree 2)"
 
 
 def test_settings_hash_changes_with_any_setting():
-    a = cl.Trial("red", "hdif", 1, mppi=(("map_weight", 10.0),))
-    assert a.settings_hash() == cl.Trial("red", "hdif", 1, mppi=(("map_weight", 10.0),)).settings_hash()
-    assert a.settings_hash() != cl.Trial("red", "hdif", 1, mppi=(("map_weight", 5.0),)).settings_hash()
-    assert a.settings_hash() != cl.Trial("red", "hdif", 2, mppi=(("map_weight", 10.0),)).settings_hash()
+    a = trials.Trial("red", "hdif", 1, mppi=(("map_weight", 10.0),))
+    assert a.settings_hash() == trials.Trial("red", "hdif", 1, mppi=(("map_weight", 10.0),)).settings_hash()
+    assert a.settings_hash() != trials.Trial("red", "hdif", 1, mppi=(("map_weight", 5.0),)).settings_hash()
+    assert a.settings_hash() != trials.Trial("red", "hdif", 2, mppi=(("map_weight", 10.0),)).settings_hash()
     assert a.name == "red_hdif_s1"
 
 
 def test_only_the_learned_stacks_scale_their_unknown_cost():
-    a = cl._parser("x", "", trials=1).parse_args([])
-    base, hdif = dict(cl._mppi(a, "baseline")), dict(cl._mppi(a, "hdif"))
+    a = navigation.experiment_parser("x", "", trials=1).parse_args([])
+    base, hdif = (
+        dict(navigation.experiment_planner_settings(a, "baseline")),
+        dict(navigation.experiment_planner_settings(a, "hdif")),
+    )
     assert "scale_unknown" not in base  # the baseline's settings, and so its cached trials, unchanged
     assert hdif["scale_unknown"] is True and hdif["learned_weight"] == base["learned_weight"] == 10.0
-    assert dict(cl._mppi(a, "hdif-patch"))["scale_unknown"] is True
-    old = cl._parser("x", "", trials=1).parse_args(["--unscaled-unknown"])
-    assert "scale_unknown" not in dict(cl._mppi(old, "hdif"))
+    assert dict(navigation.experiment_planner_settings(a, "hdif-patch"))["scale_unknown"] is True
+    old = navigation.experiment_parser("x", "", trials=1).parse_args(["--unscaled-unknown"])
+    assert "scale_unknown" not in dict(navigation.experiment_planner_settings(old, "hdif"))
 
 
 def test_cached_trial_is_not_rerun_but_a_changed_one_is(tmp_path):
-    t = cl.Trial("grass_patch", "baseline", 3)
+    t = trials.Trial("grass_patch", "baseline", 3)
     (tmp_path / "trials").mkdir()
     cached = dict(
         fake_result([(0, 0), (110, 0)]),
         settings_hash=t.settings_hash(),
-        code_sha256=cl.code_digest(),
-        course_sha256=cl.course_digest(t.course),
+        code_sha256=trials.code_digest(),
+        course_sha256=trials.course_digest(t.course),
     )
     (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(cached))
-    assert cl.run_trial(t, tmp_path, port=1, quiet=True)["settings_hash"] == t.settings_hash()
+    assert trials.run_trial(t, tmp_path, port=1, quiet=True)["settings_hash"] == t.settings_hash()
     # Same settings, but driven on another version of the course file: not reused.
     (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(dict(cached, course_sha256="0" * 16)))
-    assert cl._cached(t, tmp_path) is None
+    assert trials._cached(t, tmp_path) is None
     # ... or with other weights than the trial's model has now.
     (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(dict(cached, model_sha256="0" * 16)))
-    assert cl._cached(t, tmp_path) is None
+    assert trials._cached(t, tmp_path) is None
     # Same name, other settings: the cache does not answer; with the port taken it refuses to launch.
-    t2 = cl.Trial("grass_patch", "baseline", 3, lethal_height=0.5)
+    t2 = trials.Trial("grass_patch", "baseline", 3, lethal_height=0.5)
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         s.listen(1)
         port = s.getsockname()[1]
-        assert cl.port_in_use(port)
-        with pytest.raises(cl.TrialError, match="in use"):
-            cl.run_trial(t2, tmp_path, port=port, quiet=True, attempts=1)
+        assert trials.port_in_use(port)
+        with pytest.raises(trials.TrialError, match="in use"):
+            trials.run_trial(t2, tmp_path, port=port, quiet=True, attempts=1)
 
 
 def test_mean_std_ignores_nan():
-    assert cl.mean_std([1.0, 3.0, float("nan")]) == "2.000 ± 1.414"
-    assert cl.mean_std([]) == "-"
+    assert reports.mean_std([1.0, 3.0, float("nan")]) == "2.000 ± 1.414"
+    assert reports.mean_std([]) == "-"
 
 
 def test_code_digest_follows_the_sources_not_the_docs(tmp_path):
@@ -167,47 +172,47 @@ def test_code_digest_follows_the_sources_not_the_docs(tmp_path):
     ):
         (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / rel).write_text(text)
-    rel_files = {f.relative_to(tmp_path).as_posix() for f in cl.code_files(tmp_path)}
+    rel_files = {f.relative_to(tmp_path).as_posix() for f in trials.code_files(tmp_path)}
     assert "docs/results.md" not in rel_files and "test/unit/test_x.py" not in rel_files
     assert {"src/hdif/sim/world.py", "src/core/mppi.cpp", "launch/demo.launch", "config/hdif.yaml"} <= rel_files
-    d0 = cl.code_digest(tmp_path, fresh=True)
-    assert cl.code_digest(tmp_path) == d0  # cached within a process
+    d0 = trials.code_digest(tmp_path, fresh=True)
+    assert trials.code_digest(tmp_path) == d0  # cached within a process
     (tmp_path / "docs/results.md").write_text("# other\n")
     (tmp_path / "test/unit/test_x.py").write_text("y = 3\n")
-    assert cl.code_digest(tmp_path, fresh=True) == d0
+    assert trials.code_digest(tmp_path, fresh=True) == d0
     for rel in ("src/hdif/sim/world.py", "src/core/mppi.cpp", "launch/demo.launch", "config/hdif.yaml"):
-        before = cl.code_digest(tmp_path, fresh=True)
+        before = trials.code_digest(tmp_path, fresh=True)
         (tmp_path / rel).write_text((tmp_path / rel).read_text() + " ")
-        assert cl.code_digest(tmp_path, fresh=True) != before, rel
-    before = cl.code_digest(tmp_path, fresh=True)
+        assert trials.code_digest(tmp_path, fresh=True) != before, rel
+    before = trials.code_digest(tmp_path, fresh=True)
     (tmp_path / "src/hdif/sim/new_module.py").write_text("")  # a new module counts too
-    assert cl.code_digest(tmp_path, fresh=True) != before
+    assert trials.code_digest(tmp_path, fresh=True) != before
 
 
 def test_a_trial_driven_by_other_code_is_stale_never_reused(tmp_path, capsys):
-    t = cl.Trial("grass_patch", "baseline", 4)
+    t = trials.Trial("grass_patch", "baseline", 4)
     (tmp_path / "trials").mkdir()
     old = dict(
         fake_result([(0, 0), (110, 0)]),
         settings_hash=t.settings_hash(),
-        course_sha256=cl.course_digest(t.course),
+        course_sha256=trials.course_digest(t.course),
         code_sha256="0" * 16,
     )
     (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(old))
-    assert cl.cached_result(t, tmp_path) is None
-    assert cl.stale_result(t, tmp_path)["code_sha256"] == "0" * 16
-    assert cl.run_trials([t], tmp_path, report_only=True) == []
+    assert trials.cached_result(t, tmp_path) is None
+    assert trials.stale_result(t, tmp_path)["code_sha256"] == "0" * 16
+    assert trials.run_trials([t], tmp_path, report_only=True) == []
     err = capsys.readouterr().err
     assert "driven by other code" in err and t.name in err
     # The same row without any code digest (from before it was recorded) is stale too.
     (tmp_path / "trials" / f"{t.name}.json").write_text(
         json.dumps({k: v for k, v in old.items() if k != "code_sha256"})
     )
-    assert cl.cached_result(t, tmp_path) is None and cl.stale_result(t, tmp_path) is not None
-    fresh = dict(old, code_sha256=cl.code_digest())
+    assert trials.cached_result(t, tmp_path) is None and trials.stale_result(t, tmp_path) is not None
+    fresh = dict(old, code_sha256=trials.code_digest())
     (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(fresh))
-    assert cl.stale_result(t, tmp_path) is None
-    assert [r["code_sha256"] for _, r in cl.run_trials([t], tmp_path, report_only=True)] == [cl.code_digest()]
+    assert trials.stale_result(t, tmp_path) is None
+    assert [r["code_sha256"] for _, r in trials.run_trials([t], tmp_path, report_only=True)] == [trials.code_digest()]
 
 
 class _FakeLaunch:
@@ -227,16 +232,16 @@ class _FakeLaunch:
 
 
 def test_trial_overrides_reach_the_launch_and_the_code_digest_the_result(tmp_path, monkeypatch):
-    monkeypatch.setattr(cl.subprocess, "Popen", _FakeLaunch)
-    monkeypatch.setattr(cl, "port_in_use", lambda port: False)
-    t = cl.Trial(
+    monkeypatch.setattr(trials.subprocess, "Popen", _FakeLaunch)
+    monkeypatch.setattr(trials, "port_in_use", lambda port: False)
+    t = trials.Trial(
         "grass_patch",
         "hdif",
         7,
         mppi=(("learned_weight", 3.0),),
         costmap=(("map/resolution", 0.05), ("max_points", 1000)),
     )
-    res = cl.run_trial(t, tmp_path, port=1, quiet=True, attempts=1)
+    res = trials.run_trial(t, tmp_path, port=1, quiet=True, attempts=1)
     args = dict(c.split(":=", 1) for c in _FakeLaunch.commands[-1] if ":=" in c)
     import yaml
 
@@ -245,11 +250,11 @@ def test_trial_overrides_reach_the_launch_and_the_code_digest_the_result(tmp_pat
         "max_points": 1000,
         "map": {"resolution": 0.05},
     }
-    assert res["code_sha256"] == cl.code_digest()
+    assert res["code_sha256"] == trials.code_digest()
     assert [list(kv) for kv in res["trial"]["costmap"]] == [["map/resolution", 0.05], ["max_points", 1000]]
     # Without costmap settings no file is passed, and the settings hash is the one from before the field.
-    plain = cl.Trial("grass_patch", "hdif", 7, mppi=(("learned_weight", 3.0),))
-    cl.run_trial(plain, tmp_path, port=1, quiet=True, attempts=1)
+    plain = trials.Trial("grass_patch", "hdif", 7, mppi=(("learned_weight", 3.0),))
+    trials.run_trial(plain, tmp_path, port=1, quiet=True, attempts=1)
     args = dict(c.split(":=", 1) for c in _FakeLaunch.commands[-1] if ":=" in c)
     assert args["costmap_overrides"] == ""
     assert plain.settings_hash() != t.settings_hash()
@@ -260,7 +265,7 @@ def test_settings_hash_of_a_trial_without_costmap_settings_is_unchanged():
     import dataclasses
     import hashlib
 
-    t = cl.Trial("grass_patch", "baseline", 1, mppi=(("learned_weight", 10.0),))
+    t = trials.Trial("grass_patch", "baseline", 1, mppi=(("learned_weight", 10.0),))
     d = dataclasses.asdict(t)
     for k in ("lockstep", "real_time_factor", "costmap"):
         del d[k]
@@ -268,56 +273,57 @@ def test_settings_hash_of_a_trial_without_costmap_settings_is_unchanged():
 
 
 def test_tuning_grid_parses_every_combination():
-    grid = cl.parse_grid(["learned_weight=3,10", "speed_aware=true,false"], "--mppi")
+    grid = tuning.parse_grid(["learned_weight=3,10", "speed_aware=true,false"], "--mppi")
     assert grid == [("learned_weight", [3, 10]), ("speed_aware", [True, False])]
-    settings = cl.grid_settings(grid, cl.parse_grid(["max_points=1000"], "--costmap"))
+    settings = tuning.grid_settings(grid, tuning.parse_grid(["max_points=1000"], "--costmap"))
     assert len(settings) == 4
     assert settings[0] == ({"learned_weight": 3, "speed_aware": True}, {"max_points": 1000})
-    assert cl.grid_settings([], []) == [({}, {})]
+    assert tuning.grid_settings([], []) == [({}, {})]
     assert (
-        cl.setting_tag({"learned_weight": 3}, {"map/resolution": 0.05}) == "learned_weight3_costmap.map-resolution0.05"
+        tuning.setting_tag({"learned_weight": 3}, {"map/resolution": 0.05})
+        == "learned_weight3_costmap.map-resolution0.05"
     )
     for bad in (["learned_weight"], ["=3"], ["k="], ["k=[1,2"], ["k=1", "k=2"]):
         with pytest.raises(SystemExit, match="tune"):
-            cl.parse_grid(bad, "--mppi")
+            tuning.parse_grid(bad, "--mppi")
     with pytest.raises(SystemExit, match="demo.launch"):  # set by the launch itself, an override cannot
-        cl.main_tune(["--costmap", "map/resolution=0.1", "--report-only"])
+        tuning.main_tune(["--costmap", "map/resolution=0.1", "--report-only"])
 
 
 def test_a_whole_setting_parses_into_planner_and_costmap_parts():
-    m, c = cl.parse_setting(
+    m, c = tuning.parse_setting(
         "map_cost=per_distance unknown_model=expected costmap:far_view=true costmap:fill_radius=0.3"
     )
     assert m == {"map_cost": "per_distance", "unknown_model": "expected"}
     assert c == {"far_view": True, "fill_radius": 0.3}
-    assert cl.parse_setting("") == ({}, {})
+    assert tuning.parse_setting("") == ({}, {})
     for bad in ("map_cost", "=3", "k=", "other:k=1", "k=[1,2", "costmap:=1"):
         with pytest.raises(SystemExit, match="--setting"):
-            cl.parse_setting(bad)
+            tuning.parse_setting(bad)
     with pytest.raises(SystemExit, match="demo.launch"):
-        cl.main_tune(["--setting", "costmap:map/resolution=0.1", "--report-only"])
+        tuning.main_tune(["--setting", "costmap:map/resolution=0.1", "--report-only"])
 
 
 def test_reported_experiments_refuse_the_tuning_seeds_and_tune_refuses_the_rest():
     from types import SimpleNamespace
 
     a = SimpleNamespace(trials=5, jobs=1, first_seed=1)
-    assert cl._seeds(a) == [1, 2, 3, 4, 5]
+    assert navigation.experiment_seeds(a) == [1, 2, 3, 4, 5]
     with pytest.raises(SystemExit, match="tuning set"):
-        cl._seeds(a, tuning=True)
+        navigation.experiment_seeds(a, tuning=True)
     a.first_seed = 998  # 998..1002 reaches into the tuning set
     with pytest.raises(SystemExit, match="tuning set"):
-        cl._seeds(a)
-    a.first_seed = cl.TUNING_FIRST_SEED
-    assert cl._seeds(a, tuning=True)[0] == 1001
+        navigation.experiment_seeds(a)
+    a.first_seed = navigation.TUNING_FIRST_SEED
+    assert navigation.experiment_seeds(a, tuning=True)[0] == 1001
     with pytest.raises(SystemExit, match="tuning set"):
-        cl.main_short_scale(["--first-seed", "1001", "--report-only"])
+        navigation.main_short_scale(["--first-seed", "1001", "--report-only"])
 
 
 def test_mean_ci_is_the_student_t_interval():
     # n = 5, mean 3, sample std sqrt(2.5): half-width t(0.975, 4) * sqrt(2.5) / sqrt(5) = 2.776 * 0.7071
-    text = cl.mean_ci([1.0, 2.0, 3.0, 4.0, 5.0])
+    text = reports.mean_ci([1.0, 2.0, 3.0, 4.0, 5.0])
     assert text == "3.000 [1.037, 4.963]"
-    assert cl.mean_ci([2.0]) == "2.000 (n=1)" and cl.mean_ci([float("nan")]) == "-"
-    lo, hi = cl.t_interval([1.0, 1.0, 1.0])
+    assert reports.mean_ci([2.0]) == "2.000 (n=1)" and reports.mean_ci([float("nan")]) == "-"
+    lo, hi = reports.t_interval([1.0, 1.0, 1.0])
     assert lo == hi == 1.0

@@ -4,12 +4,11 @@ course file's stem (the drives themselves are stood in for: no ROS)."""
 import json
 from pathlib import Path
 
-from hdif.experiments import closed_loop as cl
-from hdif.experiments import demo
+from hdif.experiments import demo, trials
 
 
 def _course_file(tmp_path) -> Path:
-    src = cl.repo_root() / "config" / "courses" / "grass_patch.yaml"
+    src = trials.repo_root() / "config" / "courses" / "grass_patch.yaml"
     f = tmp_path / "elsewhere" / "mine.yaml"
     f.parent.mkdir(parents=True)
     text = src.read_text()
@@ -19,10 +18,10 @@ def _course_file(tmp_path) -> Path:
 
 
 def test_course_label_is_the_name_or_the_files_stem():
-    assert cl.course_label("grass_patch") == "grass_patch"
-    assert cl.course_label("/a/b/mine.yaml") == "mine" and cl.course_label("rel/dir/x.yml") == "x"
-    assert cl.Trial("/a/b/mine.yaml", "hdif", 3).name == "mine_hdif_s3"
-    assert cl.Trial("grass_patch", "hdif", 3).name == "grass_patch_hdif_s3"  # unchanged for named courses
+    assert trials.course_label("grass_patch") == "grass_patch"
+    assert trials.course_label("/a/b/mine.yaml") == "mine" and trials.course_label("rel/dir/x.yml") == "x"
+    assert trials.Trial("/a/b/mine.yaml", "hdif", 3).name == "mine_hdif_s3"
+    assert trials.Trial("grass_patch", "hdif", 3).name == "grass_patch_hdif_s3"  # unchanged for named courses
 
 
 def test_demo_with_a_course_path_writes_into_out(tmp_path, monkeypatch):
@@ -56,8 +55,8 @@ def test_demo_with_a_course_path_writes_into_out(tmp_path, monkeypatch):
         def wait(self, timeout=None):
             return 0
 
-    monkeypatch.setattr(cl.subprocess, "Popen", FakeLaunch)
-    monkeypatch.setattr(cl, "port_in_use", lambda port: False)
+    monkeypatch.setattr(trials.subprocess, "Popen", FakeLaunch)
+    monkeypatch.setattr(trials, "port_in_use", lambda port: False)
     assert demo.main(["--course", str(course), "--out", str(out), "--stacks", "baseline", "--max-time", "5"]) == 0
     assert (out / "mine_trajectories.png").is_file()
     assert (out / "mine_results.csv").read_text().splitlines()[1].startswith("baseline,True,0")

@@ -32,7 +32,7 @@ def test_core_module_list_covers_the_packages():
         "hdif.cost",
         "hdif.learning.dataset",
         "hdif.learning.train",
-        "hdif.experiments.closed_loop",
+        "hdif.experiments.trials",
         "hdif.sim.simulator",
         "hdif.cli",
     ):

@@ -13,7 +13,8 @@ import sys
 import numpy as np
 import pytest
 
-from hdif.experiments.closed_loop import Trial, planner_settings, run_trial
+from hdif.experiments.navigation import planner_settings
+from hdif.experiments.trials import Trial, run_trial
 
 pytestmark = pytest.mark.skipif(
     shutil.which("roslaunch") is None or shutil.which("rospack") is None, reason="needs ROS (source tools/env.sh)"

@@ -153,7 +153,8 @@ def run_stack(
 ) -> dict:
     """One drive through ROS, as one trial of ``hdif experiment short-scale`` (lock-step, the
     experiments' planner settings), always driven again (``force``)."""
-    from hdif.experiments.closed_loop import Trial, planner_settings, run_trial
+    from hdif.experiments.navigation import planner_settings
+    from hdif.experiments.trials import Trial, run_trial
     from hdif.sim.course import load_course
 
     name = "baseline" if baseline else "hdif"
@@ -265,7 +266,7 @@ def main(argv=None) -> int:
         print(f"[demo]   done in {r['wall_s']:.0f} s wall; {len(r['interventions'])} interventions", flush=True)
     print()
     print(table(results))
-    from hdif.experiments.closed_loop import course_label
+    from hdif.experiments.trials import course_label
 
     label = course_label(a.course)  # a course given as a path: its files are named by the stem, in --out
     png = out / f"{label}_trajectories.png"

@@ -202,18 +202,11 @@ def plan_runs(seeds, with_ablations: bool, ablation_seeds) -> list[tuple[str, li
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="hdif experiment",
-        description="Reproducible experiments. `hdif experiment learning`: record proving-ground bags, build the "
-        "data set, train every model over several seeds, evaluate, write the results into docs/. "
-        "`hdif experiment transfer`: the ATV model on Warthog data, zero-shot / fine-tuned / from "
-        "scratch (its own options: hdif experiment transfer --help). "
+        prog="hdif experiment learning",
+        description="The paper's learning experiment: record proving-ground bags, build the data set, train every "
+        "model over several seeds, evaluate, write the results into docs/. "
         "Stages already complete are skipped (rerun the same command to continue).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-    )
-    p.add_argument(
-        "name",
-        choices=("learning", *OTHER_EXPERIMENTS),
-        help="which experiment (`hdif experiment NAME --help` for each one's options)",
     )
     p.add_argument(
         "--out",
@@ -267,9 +260,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """``hdif experiment NAME ...``: the registry's dispatch (this module's experiments included)."""
+    from hdif.experiments.registry import main as experiment_main
+
+    return experiment_main(argv)
+
+
+def main_learning(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] in OTHER_EXPERIMENTS:  # experiments with their own options: sections below
-        return OTHER_EXPERIMENTS[argv[0]](argv[1:])
     a = build_parser().parse_args(argv)
     if a.quick:
         a.bags, a.duration, a.epochs, a.dense_epochs = 2, 30.0, 1, 1
@@ -427,7 +425,7 @@ def main(argv=None) -> int:
                 runs_dir,
                 "dense-fourier-vel",
                 Path(a.dense_dest),
-                command="hdif experiment " + " ".join(shlex.quote(x) for x in argv),
+                command="hdif experiment learning " + " ".join(shlex.quote(x) for x in argv),
             )
             r.log(f"best dense-fourier-vel: {pub}")
             r.timings["published"] = pub
@@ -442,7 +440,7 @@ def main(argv=None) -> int:
 
 # =====================================================================================================
 # `hdif experiment transfer`: the ATV model on the Warthog (the paper's transfer question). Its own section and
-# parser; `main` above hands `transfer` over through OTHER_EXPERIMENTS (bottom of the file).
+# parser (hdif.experiments.registry dispatches to it).
 # =====================================================================================================
 #
 # The paper fine-tunes its ATV base model with 9.5k training / 1.3k validation frames collected on
@@ -1130,10 +1128,6 @@ def main_transfer(argv=None) -> int:
         print(f"hdif experiment transfer: error: {e}", file=sys.stderr)
         return 1
     return 0
-
-
-# Experiments with their own parsers, dispatched by `main` on the first argument.
-OTHER_EXPERIMENTS = {"transfer": main_transfer}
 
 
 if __name__ == "__main__":

@@ -1,0 +1,501 @@
+"""A closed-loop trial: its definition, driving it through roslaunch, and its cache.
+
+A :class:`Trial` is one ``roslaunch hdif demo.launch`` (sim_node + costmap_node + the MPPI
+nodelet) on its own ROS master, in lock-step (sim_node waits for every command and for the fused
+costmap of every second cloud), so a trial gives the same closed loop on a busy 2-core machine as
+on a fast one. :func:`run_trials` runs ``jobs`` of them side by side (one master each).
+
+Trials are cached in ``<out>/trials/<name>.json`` with their settings hash and the digests of the
+course file, the model's weights and the code a trial executes (:func:`code_digest`): an
+interrupted experiment continues, a finished one only rebuilds its tables, and a result driven by
+other code is never reused (``--force`` reruns).
+
+Stacks (the paper's two, then hdif's additions):
+
+- ``baseline``: lethal height only (the learned layer off), unknown 0.5;
+- ``hdif``: learned costmap (dense path, each rollout reads the cost at its own speed) + lethal;
+- ``hdif-fixed-speed``: as hdif, but the planner reads one cost layer, made for the current speed;
+- ``hdif-patch``: as hdif, but the costmap comes from the paper's per-patch inference.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import hashlib
+import json
+import os
+import shlex
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from hdif.config import models_dir, source_root
+
+STACKS = ("baseline", "hdif", "hdif-fixed-speed", "hdif-patch")
+CSV_COLUMNS = (
+    "course",
+    "stack",
+    "seed",
+    "robot",
+    "completed",
+    "interventions",
+    "waypoint_missed",
+    "collision",
+    "damage",
+    "stuck",
+    "collided_with",
+    "distance_m",
+    "time_s",
+    "roughness",
+    "cte_mean_m",
+    "cte_std_m",
+    "cte_max_m",
+    "mean_speed_mps",
+    "wall_s",
+    "pace_timeouts",
+)
+
+
+def repo_root() -> Path:
+    """The checkout the experiments run in (their data/ folder, the code their cache keys digest)."""
+    return source_root()
+
+
+def default_model(robot: str = "atv") -> str:
+    """The shipped model for the ATV; the transfer experiment's fine-tuned one for the Warthog
+    (``data/models/dense_sim_warthog``) when it exists, else the ATV model (zero-shot)."""
+    if robot == "warthog":
+        ft = repo_root() / "data" / "models" / "dense_sim_warthog"
+        if Path(str(ft) + ".json").exists():
+            return str(ft)
+    return str(models_dir() / "dense_sim_atv")
+
+
+@dataclass(frozen=True)
+class Trial:
+    course: str
+    stack: str
+    seed: int
+    robot: str = "atv"
+    lethal_height: float = 1.5
+    target_speed: float = 3.5
+    model: str = ""
+    mppi: tuple = ()  # sorted (key, value) pairs over config/hdif.yaml's mppi_controller section
+    # sorted (key, value) pairs loaded into costmap_node's private namespace after config/costmap.yaml
+    # ("a/b" keys nest: map/resolution)
+    costmap: tuple = ()
+    max_time: float = 0.0  # simulated s; 0 = 2 x course length / speed + 60
+    costmap_every_n_clouds: int = 2
+    lockstep: bool = True  # False: against the wall clock at real_time_factor (inference time matters)
+    real_time_factor: float = 1.0
+    tag: str = ""  # distinguishes settings within one experiment (e.g. "w10")
+
+    @property
+    def name(self) -> str:
+        t = f"_{self.tag}" if self.tag else ""
+        return f"{course_label(self.course)}_{self.stack}{t}_s{self.seed}"
+
+    def settings_hash(self) -> str:
+        d = asdict(self)
+        for k, default in (
+            ("lockstep", True),
+            ("real_time_factor", 1.0),
+            ("costmap", ()),
+        ):  # added later: keep older hashes
+            if d[k] == default:
+                del d[k]
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def course_label(course: str) -> str:
+    """The name files about a course are called by: the course's name, or for a course given as a
+    path (path/to/mine.yaml) the file's stem (mine), so no file name carries a path."""
+    c = str(course)
+    if "/" in c or c.endswith((".yaml", ".yml")):
+        return Path(c).stem or "course"
+    return c
+
+
+def cross_track(trajectory, start, goal):
+    """Distances (m) of trajectory points from the straight start-goal line (the paper's CTE)."""
+    p = np.asarray(trajectory, dtype=np.float64).reshape(-1, 2)
+    a, b = np.asarray(start, float), np.asarray(goal, float)
+    d = b - a
+    n = np.array([-d[1], d[0]]) / max(np.linalg.norm(d), 1e-9)
+    return np.abs((p - a) @ n) if len(p) else np.zeros(0)
+
+
+def trial_row(trial: Trial, result: dict) -> dict:
+    from hdif.sim.course import load_course
+
+    s = result["score"]
+    c = load_course(trial.course)
+    cte = cross_track(result.get("trajectory", []), c.route[0], c.route[-1])
+    return {
+        "course": trial.course,
+        "stack": trial.stack + (f"[{trial.tag}]" if trial.tag else ""),
+        "seed": trial.seed,
+        "robot": trial.robot,
+        "completed": bool(s.get("completed")),
+        "interventions": int(s.get("interventions", 0)),
+        **{k: int(s.get(k, 0)) for k in ("waypoint_missed", "collision", "damage", "stuck")},
+        "collided_with": _what_counts(result.get("interventions", [])),
+        "distance_m": round(float(s.get("distance_m", float("nan"))), 1),
+        "time_s": round(float(s.get("time_s", float("nan"))), 1),
+        "roughness": round(float(s.get("roughness_cost_per_m", float("nan"))), 5),
+        "cte_mean_m": round(float(cte.mean()) if len(cte) else float("nan"), 3),
+        "cte_std_m": round(float(cte.std()) if len(cte) else float("nan"), 3),
+        "cte_max_m": round(float(cte.max()) if len(cte) else float("nan"), 3),
+        "mean_speed_mps": round(float(s.get("mean_speed_mps", float("nan"))), 2),
+        "wall_s": round(float(result.get("wall_s", float("nan"))), 1),
+        "pace_timeouts": int(result.get("pace_timeouts", 0)),
+    }
+
+
+def counts_text(counts: dict, sep: str = " ") -> str:
+    """'stone 5 tree 1' (sep ' ') or 'stone 5, tree 1' (sep ', '), most frequent first."""
+    return sep.join(f"{k} {v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
+
+
+def _what_counts(interventions) -> str:
+    """'stone 5 tree 1': what the collisions were with (results older than the field say nothing)."""
+    counts: dict = {}
+    for iv in interventions:
+        if iv.get("reason") == "collision" and iv.get("what"):
+            counts[iv["what"]] = counts.get(iv["what"], 0) + 1
+    return counts_text(counts)
+
+
+def model_digest(model: str) -> str:
+    """The checkpoint's tensors digest (from its JSON), so a trial records which weights drove."""
+    if not model:
+        return ""
+    try:
+        return json.loads(Path(str(model) + ".json").read_text()).get("tensors_sha256", "")[:16]
+    except (OSError, ValueError):
+        return ""
+
+
+def trial_model(trial: Trial) -> str:
+    """The checkpoint a trial drives with ('' for the baseline)."""
+    return trial.model or ("" if trial.stack == "baseline" else default_model(trial.robot))
+
+
+def course_digest(course: str) -> str:
+    """The course file's digest: a cached trial is only reused on the course it was driven on."""
+    from hdif.sim.course import resolve_course_path
+
+    return hashlib.sha256(resolve_course_path(course).read_bytes()).hexdigest()[:16]
+
+
+# Everything besides the settings, the model and the course that can change how a trial drives:
+# the Python package (simulator, costmap node, inference), the C++ planner and its ROS glue, the
+# node scripts, launch files, dynamic_reconfigure and message definitions, and the config YAMLs
+# (planner, costmap, robots, sensor profiles; the course files are digested on their own too).
+# docs/, test/, bench/ and tools/ are not in it: they cannot change a trial.
+CODE_PATTERNS = (
+    "src/hdif/**/*.py",
+    "src/core/**/*.cpp",
+    "src/nodelets/**/*.cpp",
+    "include/hdif/**/*.hpp",
+    "scripts/*",
+    "launch/*.launch",
+    "cfg/*.cfg",
+    "msg/*.msg",
+    "config/**/*.yaml",
+    "CMakeLists.txt",
+    "nodelet_plugins.xml",
+)
+
+
+def code_files(root: Path | None = None) -> list[Path]:
+    """The files :func:`code_digest` covers, sorted by path relative to the repository."""
+    root = Path(root) if root is not None else repo_root()
+    files = {f for pattern in CODE_PATTERNS for f in root.glob(pattern) if f.is_file() and "__pycache__" not in f.parts}
+    return sorted(files, key=lambda f: f.relative_to(root).as_posix())
+
+
+_CODE_DIGESTS: dict = {}
+
+
+def code_digest(root: Path | None = None, fresh: bool = False) -> str:
+    """Digest of :data:`CODE_PATTERNS`' files (names and bytes): part of a cached trial's key, so a
+    row driven by other code is never reused. Computed once per process and root (``fresh``: again)."""
+    root = Path(root).resolve() if root is not None else repo_root()
+    if fresh or root not in _CODE_DIGESTS:
+        h = hashlib.sha256()
+        for f in code_files(root):
+            h.update(f.relative_to(root).as_posix().encode() + b"\0")
+            h.update(hashlib.sha256(f.read_bytes()).digest())
+        _CODE_DIGESTS[root] = h.hexdigest()[:16]
+    return _CODE_DIGESTS[root]
+
+
+def nested_params(pairs) -> dict:
+    """(key, value) pairs as a rosparam dict; 'a/b' keys nest ({'a': {'b': value}})."""
+    out: dict = {}
+    for key, value in pairs:
+        *path, leaf = str(key).split("/")
+        d = out
+        for part in path:
+            d = d.setdefault(part, {})
+        d[leaf] = value
+    return out
+
+
+class TrialError(RuntimeError):
+    pass
+
+
+def port_in_use(port: int) -> bool:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.settimeout(0.5)
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def run_trial(trial: Trial, out: Path, port: int, force: bool = False, quiet: bool = False, attempts: int = 2) -> dict:
+    """Drive one trial (or read it from the cache); returns the result JSON with ``wall_s``.
+    A launch that ends without a result (a node that never came up: sim_node gives up after 8
+    unanswered waits) is retried, ``attempts`` times in all."""
+    for attempt in range(1, attempts + 1):
+        try:
+            return _run_trial_once(trial, out, port, force, quiet)
+        except TrialError as e:
+            if attempt == attempts:
+                raise
+            print(
+                f"[closed-loop] {trial.name}: attempt {attempt} failed, retrying: {str(e).splitlines()[0]}",
+                file=sys.stderr,
+                flush=True,
+            )
+    raise AssertionError("unreachable")
+
+
+def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool) -> dict:
+    from hdif.sim.course import load_course
+
+    tdir = out.resolve() / "trials"
+    tdir.mkdir(parents=True, exist_ok=True)
+    result_file = tdir / f"{trial.name}.json"
+    h = trial.settings_hash()
+    cached = None if force else _cached(trial, out)
+    if cached is not None:
+        return cached
+    raw = tdir / f"{trial.name}.raw.json"
+    raw.unlink(missing_ok=True)
+    overrides = tdir / f"{trial.name}.yaml"
+    mppi = dict(trial.mppi)
+    if trial.stack == "hdif-fixed-speed":
+        mppi["speed_aware"] = False
+    overrides.write_text(yaml.safe_dump({"mppi_controller": mppi}) if mppi else "{}\n")
+    costmap_overrides = tdir / f"{trial.name}.costmap.yaml"
+    if trial.costmap:
+        costmap_overrides.write_text(yaml.safe_dump(nested_params(trial.costmap)))
+    course = load_course(trial.course)
+    # Bounded: twice the course's nominal time (+1 min). On Green's overgrown half both stacks are
+    # stopped every few metres (1 m vegetation above the 0.5 m lethal height) and would otherwise
+    # crawl on by interventions for 20 simulated minutes; a run cut off is scored completed=false.
+    max_time = trial.max_time or (2.0 * course.length / max(trial.target_speed, 0.5) + 60.0)
+    model = trial_model(trial)
+    cmd = [
+        "roslaunch",
+        "-p",
+        str(port),
+        "hdif",
+        "demo.launch",
+        f"course:={trial.course}",
+        f"robot:={trial.robot}",
+        f"seed:={trial.seed}",
+        f"baseline:={'true' if trial.stack == 'baseline' else 'false'}",
+        f"model:={model}",
+        f"method:={'patch' if trial.stack == 'hdif-patch' else 'dense'}",
+        f"lethal_height:={trial.lethal_height}",
+        f"target_speed:={trial.target_speed}",
+        f"max_time:={max_time:.0f}",
+        f"costmap_every_n_clouds:={trial.costmap_every_n_clouds}",
+        f"result_file:={raw}",
+        f"lockstep:={'true' if trial.lockstep else 'false'}",
+        f"real_time_factor:={trial.real_time_factor}",
+        f"overrides:={overrides if mppi else ''}",
+        f"costmap_overrides:={costmap_overrides if trial.costmap else ''}",
+    ]
+    if port_in_use(port):  # a master left over from an interrupted run would mix two stacks
+        raise TrialError(f"{trial.name}: port {port} is in use (a ROS master left running? `pkill rosmaster`)")
+    env = dict(os.environ, ROS_MASTER_URI=f"http://localhost:{port}", PYTHONUNBUFFERED="1")
+    log = tdir / f"{trial.name}.log"
+    # Bounded. A hung stack is caught by sim_node itself (it gives up after 8 unanswered waits);
+    # this only bounds a crawl: lock-step ran at 0.25-2.5x real time here (six trials on 2 cores
+    # at the slow end).
+    timeout = max_time / (0.1 if trial.lockstep else trial.real_time_factor * 0.9) + 300.0
+    if not quiet:
+        print(f"[{time.strftime('%H:%M:%S')}] {trial.name}: roslaunch ... (log {log})", flush=True)
+    t0 = time.perf_counter()
+    with open(log, "w") as f:
+        f.write("$ " + " ".join(shlex.quote(c) for c in cmd) + "\n")
+        f.flush()
+        p = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        try:
+            p.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.terminate()
+            try:
+                p.wait(30)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, 9)  # roslaunch and every node it started (own session)
+    wall = time.perf_counter() - t0
+    if not raw.exists():
+        tail = "\n".join(log.read_text().splitlines()[-30:])
+        raise TrialError(f"{trial.name}: no result after {wall:.0f} s (log {log}):\n{tail}")
+    res = json.loads(raw.read_text())
+    if res.get("interrupted"):  # stopped before the end (the time bound above, or a signal): kept aside
+        partial = tdir / f"{trial.name}.partial.json"
+        os.replace(raw, partial)
+        raise TrialError(
+            f"{trial.name}: stopped at {res.get('sim_time_s', float('nan')):.0f} sim s after "
+            f"{wall:.0f} s wall; partial result in {partial}"
+        )
+    raw.unlink()
+    res.update(
+        wall_s=wall,
+        settings_hash=h,
+        trial=asdict(trial),
+        command=cmd,
+        model_sha256=model_digest(model),
+        course_sha256=course_digest(trial.course),
+        code_sha256=code_digest(),
+    )
+    _set_aside(result_file, h)
+    tmp = result_file.with_suffix(".tmp")
+    tmp.write_text(json.dumps(res))
+    os.replace(tmp, result_file)
+    if not quiet:
+        row = trial_row(trial, res)
+        print(
+            f"[{time.strftime('%H:%M:%S')}] {trial.name}: {row['interventions']} interventions, "
+            f"roughness {row['roughness']:.4f}, CTE {row['cte_mean_m']:.2f} m, {row['time_s']:.0f} sim s "
+            f"in {wall:.0f} s wall",
+            flush=True,
+        )
+    return res
+
+
+def _set_aside(result_file: Path, settings_hash: str) -> None:
+    """Keep a result of other settings under the same name as <name>.<its hash>.json rather than
+    overwrite it (two experiments, or an old and a new setting, that share a trial name); one of
+    the same settings (a --force rerun) is simply replaced."""
+    if result_file.exists():
+        old = json.loads(result_file.read_text()).get("settings_hash", "unknown")
+        if old != settings_hash:
+            os.replace(result_file, result_file.with_name(f"{result_file.stem}.{old}.json"))
+
+
+def _cached(trial: Trial, out: Path, stale: bool = False):
+    """The cached result of exactly this trial's settings, course file, weights and code, or None
+    (the latest result under the trial's name, or one set aside under its settings hash).
+    ``stale``: instead, one that matches in all but the code (driven by older code), or None."""
+    h = trial.settings_hash()
+    tdir = out.resolve() / "trials"
+    for f in (tdir / f"{trial.name}.json", tdir / f"{trial.name}.{h}.json"):
+        if f.exists():
+            res = json.loads(f.read_text())
+            if (
+                res.get("settings_hash") == h
+                and res.get("course_sha256") == course_digest(trial.course)
+                and res.get("model_sha256", "") == model_digest(trial_model(trial))
+                and (res.get("code_sha256") == code_digest()) != stale
+            ):
+                return res
+    return None
+
+
+def stale_result(trial: Trial, out: Path):
+    """A cached result of this trial's settings, course and model driven by other code (or by code
+    from before the digest was recorded), or None: never reused, only named."""
+    return _cached(trial, out, stale=True)
+
+
+def cached_result(trial: Trial, out: Path):
+    """The cached result; or, when an interrupted experiment left its launch running to the end, the
+    raw result that launch wrote (adopted into the cache, wall time unknown)."""
+    res = _cached(trial, out)
+    if res is not None:
+        return res
+    tdir = out.resolve() / "trials"
+    f = tdir / f"{trial.name}.json"
+    raw = tdir / f"{trial.name}.raw.json"
+    if raw.exists() and not f.exists():
+        res = json.loads(raw.read_text())
+        if res.get("interrupted"):  # a partial drive is not a result
+            return None
+        res.update(
+            wall_s=float("nan"),
+            settings_hash=trial.settings_hash(),
+            trial=asdict(trial),
+            adopted=True,
+            course_sha256=course_digest(trial.course),
+            model_sha256=model_digest(trial_model(trial)),
+            code_sha256=code_digest(),
+        )
+        f.write_text(json.dumps(res))
+        raw.unlink()
+        return res
+    return None
+
+
+def run_trials(
+    trials, out: Path, jobs: int = 2, force: bool = False, base_port: int = 11411, report_only: bool = False
+):
+    """Run trials on ``jobs`` ROS masters side by side; returns [(trial, result)] in input order.
+    ``report_only``: only the cached ones (the missing ones are named on stderr)."""
+    if report_only:
+        pairs = [(t, cached_result(t, out)) for t in trials]
+        stale = [t.name for t, r in pairs if r is None and stale_result(t, out) is not None]
+        missing = [t.name for t, r in pairs if r is None and t.name not in stale]
+        if stale:
+            print(
+                f"[closed-loop] --report-only: {len(stale)} of {len(trials)} cached trials were driven by other "
+                f"code than the current (code digest {code_digest()}), left out: {', '.join(stale)}",
+                file=sys.stderr,
+                flush=True,
+            )
+        if missing:
+            print(
+                f"[closed-loop] --report-only: {len(missing)} of {len(trials)} trials not run yet, left out: "
+                f"{', '.join(missing)}",
+                file=sys.stderr,
+                flush=True,
+            )
+        return [(t, r) for t, r in pairs if r is not None]
+    results = [None] * len(trials)
+    ports = [base_port + i for i in range(max(1, jobs))]
+    free = list(ports)
+
+    def work(i):
+        port = free.pop()
+        if i < len(ports):  # stagger the first launches: two roslaunch start-ups at once slow both
+            time.sleep(4.0 * i)
+        try:
+            return i, run_trial(trials[i], out, port, force=force)
+        finally:
+            free.append(port)
+
+    errors = []
+    with cf.ThreadPoolExecutor(max_workers=len(ports)) as ex:
+        futs = [ex.submit(work, i) for i in range(len(trials))]
+        for fu in cf.as_completed(futs):
+            try:
+                i, res = fu.result()
+                results[i] = res
+            except TrialError as e:
+                errors.append(str(e))
+                print(f"[closed-loop] trial failed: {e}", file=sys.stderr, flush=True)
+    if errors:
+        raise TrialError(f"{len(errors)} of {len(trials)} trials failed; first:\n{errors[0]}")
+    return list(zip(trials, results))
