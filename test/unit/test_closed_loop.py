@@ -160,33 +160,102 @@ def test_mean_std_ignores_nan():
     assert reports.mean_std([]) == "-"
 
 
-def test_code_digest_follows_the_sources_not_the_docs(tmp_path):
-    for rel, text in (
-        ("src/hdif/sim/world.py", "x = 1\n"),
-        ("src/core/mppi.cpp", "int a;\n"),
-        ("launch/demo.launch", "<launch/>\n"),
-        ("config/hdif.yaml", "a: 1\n"),
-        ("config/courses/c.yaml", "b: 2\n"),
-        ("docs/results.md", "# r\n"),
-        ("test/unit/test_x.py", "y = 2\n"),
-    ):
-        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
-        (tmp_path / rel).write_text(text)
+def _write(root, files):
+    for rel, text in files.items():
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_text(text)
+
+
+# A tree with the shape of the repository: one launched node script whose module imports the
+# simulator lazily (inside a function) and relatively, the trial module, and what a trial cannot run.
+FAKE_TREE = {
+    "launch/demo.launch": '<launch><node pkg="hdif" type="sim_node" name="sim"/><node pkg="rviz" type="rviz" name="v"/></launch>\n',
+    "scripts/sim_node": "from hdif.ros.sim_node import main\n\nmain()\n",
+    "scripts/hdif": "from hdif.cli import main\n",
+    "src/hdif/__init__.py": "",
+    "src/hdif/ros/__init__.py": "",
+    "src/hdif/ros/sim_node.py": "def main():\n    from hdif.sim import world\n",
+    "src/hdif/sim/__init__.py": "",
+    "src/hdif/sim/world.py": "from . import terrain\n",
+    "src/hdif/sim/terrain.py": "x = 1\n",
+    "src/hdif/experiments/__init__.py": "",
+    "src/hdif/experiments/trials.py": "import numpy\n\nimport hdif.config\n",
+    "src/hdif/config.py": "",
+    "src/hdif/experiments/reports.py": "from hdif.experiments.trials import x\n",
+    "src/hdif/cli.py": "import hdif.experiments.reports\n",
+    "src/core/mppi.cpp": "int a;\n",
+    "config/hdif.yaml": "a: 1\n",
+    "config/courses/c.yaml": "b: 2\n",
+    "docs/results.md": "# r\n",
+    "test/unit/test_x.py": "y = 2\n",
+}
+COVERED = (
+    "scripts/sim_node",
+    "src/hdif/ros/sim_node.py",
+    "src/hdif/sim/world.py",
+    "src/hdif/sim/terrain.py",
+    "src/hdif/sim/__init__.py",
+    "src/hdif/experiments/trials.py",
+    "src/hdif/config.py",
+    "src/core/mppi.cpp",
+    "launch/demo.launch",
+    "config/hdif.yaml",
+)
+EXCLUDED = (
+    "src/hdif/experiments/reports.py",
+    "src/hdif/cli.py",
+    "scripts/hdif",
+    "docs/results.md",
+    "test/unit/test_x.py",
+)
+
+
+def test_code_digest_covers_what_a_trial_executes_not_the_reports_or_the_cli(tmp_path):
+    _write(tmp_path, FAKE_TREE)
     rel_files = {f.relative_to(tmp_path).as_posix() for f in trials.code_files(tmp_path)}
-    assert "docs/results.md" not in rel_files and "test/unit/test_x.py" not in rel_files
-    assert {"src/hdif/sim/world.py", "src/core/mppi.cpp", "launch/demo.launch", "config/hdif.yaml"} <= rel_files
+    assert set(COVERED) <= rel_files
+    assert not set(EXCLUDED) & rel_files
     d0 = trials.code_digest(tmp_path, fresh=True)
     assert trials.code_digest(tmp_path) == d0  # cached within a process
-    (tmp_path / "docs/results.md").write_text("# other\n")
-    (tmp_path / "test/unit/test_x.py").write_text("y = 3\n")
+    for rel in EXCLUDED:
+        (tmp_path / rel).write_text((tmp_path / rel).read_text() + "# changed\n")
     assert trials.code_digest(tmp_path, fresh=True) == d0
-    for rel in ("src/hdif/sim/world.py", "src/core/mppi.cpp", "launch/demo.launch", "config/hdif.yaml"):
+    for rel in COVERED:
         before = trials.code_digest(tmp_path, fresh=True)
         (tmp_path / rel).write_text((tmp_path / rel).read_text() + " ")
         assert trials.code_digest(tmp_path, fresh=True) != before, rel
+    # A new module counts once covered code imports it, not before.
     before = trials.code_digest(tmp_path, fresh=True)
-    (tmp_path / "src/hdif/sim/new_module.py").write_text("")  # a new module counts too
-    assert trials.code_digest(tmp_path, fresh=True) != before
+    (tmp_path / "src/hdif/sim/new_module.py").write_text("")
+    assert trials.code_digest(tmp_path, fresh=True) == before
+    (tmp_path / "src/hdif/sim/terrain.py").write_text("from hdif.sim import new_module\n")
+    changed = trials.code_digest(tmp_path, fresh=True)
+    (tmp_path / "src/hdif/sim/new_module.py").write_text("y = 2\n")
+    assert trials.code_digest(tmp_path, fresh=True) != changed
+
+
+def test_the_repositorys_trial_closure_holds_the_nodes_and_the_simulator_not_the_reports():
+    root = trials.repo_root()
+    files = trials.trial_python_files(root)
+    names = {f.relative_to(root).as_posix() for f in files}
+    modules = {n[len("src/") : -len(".py")].replace("/", ".") for n in names if n.startswith("src/")}
+    assert {"scripts/costmap_node", "scripts/sim_node"} <= names and "scripts/hdif" not in names
+    for m in (
+        "hdif.ros.costmap_node",
+        "hdif.ros.sim_node",
+        "hdif.infer",
+        "hdif.experiments.trials",
+        "hdif.sim.simulator",
+        "hdif.sim.world",
+        "hdif.sim.course",
+        "hdif.sim.safety",
+        "hdif.sim.scorer",
+        "hdif.sim.__init__",
+    ):
+        assert m in modules, m
+    for m in ("hdif.experiments.reports", "hdif.cli", "hdif.experiments.navigation", "hdif.experiments.registry"):
+        assert m not in modules, m
+    assert set(files) <= set(trials.code_files(root))
 
 
 def test_a_trial_driven_by_other_code_is_stale_never_reused(tmp_path, capsys):

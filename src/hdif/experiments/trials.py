@@ -193,17 +193,17 @@ def course_digest(course: str) -> str:
     return hashlib.sha256(resolve_course_path(course).read_bytes()).hexdigest()[:16]
 
 
-# Everything besides the settings, the model and the course that can change how a trial drives:
-# the Python package (simulator, costmap node, inference), the C++ planner and its ROS glue, the
-# node scripts, launch files, dynamic_reconfigure and message definitions, and the config YAMLs
-# (planner, costmap, robots, sensor profiles; the course files are digested on their own too).
-# docs/, test/, bench/ and tools/ are not in it: they cannot change a trial.
+# Everything besides the settings, the model and the course that can change how a trial drives.
+# Python: exactly the sources a trial can execute, the static import closure (import_closure) of
+# the node scripts the launch files start and of this module (which writes the launch's arguments
+# and reads its result); so a change to a report, the CLI or another experiment leaves cached
+# trials valid. Besides: the C++ planner and its ROS glue, launch files, dynamic_reconfigure and
+# message definitions, and the config YAMLs (planner, costmap, robots, sensor profiles; the course
+# files are digested on their own too). docs/, test/, bench/ and tools/ are not in it.
 CODE_PATTERNS = (
-    "src/hdif/**/*.py",
     "src/core/**/*.cpp",
     "src/nodelets/**/*.cpp",
     "include/hdif/**/*.hpp",
-    "scripts/*",
     "launch/*.launch",
     "cfg/*.cfg",
     "msg/*.msg",
@@ -211,12 +211,27 @@ CODE_PATTERNS = (
     "CMakeLists.txt",
     "nodelet_plugins.xml",
 )
+TRIAL_MODULE = __name__
+
+
+def trial_python_files(root: Path | None = None) -> list[Path]:
+    """The Python sources a trial can execute: the launched node scripts, this module, and every
+    hdif module they import (statically, imports inside functions included)."""
+    from hdif.experiments.import_closure import closure, launched_scripts, module_file
+
+    root = Path(root) if root is not None else repo_root()
+    entries = launched_scripts(root)
+    trial_module = module_file(root / "src", TRIAL_MODULE)
+    if trial_module is not None:
+        entries.append(trial_module)
+    return closure(root / "src", entries)
 
 
 def code_files(root: Path | None = None) -> list[Path]:
     """The files :func:`code_digest` covers, sorted by path relative to the repository."""
     root = Path(root) if root is not None else repo_root()
     files = {f for pattern in CODE_PATTERNS for f in root.glob(pattern) if f.is_file() and "__pycache__" not in f.parts}
+    files.update(trial_python_files(root))
     return sorted(files, key=lambda f: f.relative_to(root).as_posix())
 
 
@@ -224,8 +239,8 @@ _CODE_DIGESTS: dict = {}
 
 
 def code_digest(root: Path | None = None, fresh: bool = False) -> str:
-    """Digest of :data:`CODE_PATTERNS`' files (names and bytes): part of a cached trial's key, so a
-    row driven by other code is never reused. Computed once per process and root (``fresh``: again)."""
+    """Digest of :func:`code_files` (names and bytes): part of a cached trial's key, so a row
+    driven by other code is never reused. Computed once per process and root (``fresh``: again)."""
     root = Path(root).resolve() if root is not None else repo_root()
     if fresh or root not in _CODE_DIGESTS:
         h = hashlib.sha256()
