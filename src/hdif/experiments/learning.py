@@ -17,6 +17,10 @@ where it stopped and a finished one only re-evaluates):
    ``--dense-dest`` (default ``models/dense_sim_atv``, the shipped model the costmap node, the demo
    and the closed-loop experiments load; ``--quick`` writes under its ``--out`` instead).
 
+``hdif experiment transfer`` (the second half of this module) is the same :class:`Pipeline` with
+other parameters: Warthog drives, its own data set profile, fine-tuned and scratch training runs,
+one eval per group and a report of its own instead of stages 3-5.
+
 Every stage's wall time goes to ``<out>/timings.json``; every command run is logged with its exact
 argument list, so the log is the recipe. Sub-commands run as child processes of the same
 interpreter (``python -m hdif.cli ...``): each one is what a user would type, and one model's
@@ -93,6 +97,14 @@ class Runner:
             raise ExperimentError(f"command failed (exit {rc}): {shown}")
         self.log(f"  done in {dt:.0f} s")
         return dt
+
+    def mark(self) -> tuple[float, float]:
+        """A stage's start, for :meth:`stage_since`: (wall clock, CPU seconds of the children; 0 here)."""
+        return time.perf_counter(), 0.0
+
+    def stage_since(self, name: str, mark: tuple[float, float], **info) -> None:
+        """Record stage ``name`` as having run since ``mark``."""
+        self.stage(name, time.perf_counter() - mark[0], **info)
 
     def stage(self, name: str, seconds: float, **info) -> None:
         prev = self.timings["stages"].get(name, {})
@@ -266,123 +278,189 @@ def main(argv=None) -> int:
     return experiment_main(argv)
 
 
-def main_learning(argv=None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    a = build_parser().parse_args(argv)
-    if a.quick:
-        a.bags, a.duration, a.epochs, a.dense_epochs = 2, 30.0, 1, 1
-        a.seeds, a.train_eval_samples, a.resnet_train_samples = [0], 256, 200
-        if a.dense_dest == SHIPPED_DENSE:  # a smoke run never replaces the shipped model
-            a.dense_dest = str(Path(a.out or "data/learning-quick") / "models" / "dense_sim")
-    out = Path(a.out or ("data/learning-quick" if a.quick else "data/learning"))
-    docs = Path(a.docs or (out / "docs" if a.quick else "docs"))
-    for name in ("bags", "epochs", "dense_epochs", "batch_size"):
-        if getattr(a, name) < 1:
-            print(f"hdif experiment: error: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
+class Pipeline:
+    """One offline experiment, end to end: parse, validate, record drives, build the data set, then
+    the experiment's own stages. The learning and transfer experiments differ only in the class
+    attributes and the hooks below (``check``, ``bag_seeds``, ``read_dataset``, ``stages``)."""
+
+    prog = "hdif experiment"  # prefix of its error lines
+    name = ""  # `hdif experiment NAME`
+    out_default = ""  # --out's default; --quick appends "-quick"
+    runner_class = Runner
+    robot = ""  # record-sim --robot ('' = record-sim's default, the ATV)
+    bag_stem = "proving_ground"
+    profile = ""  # hdif dataset --profile
+    quick: dict = {}  # --quick: these options set
+    dest_option = ""  # the option naming where the published checkpoint goes ...
+    dest_default = ""  # ... its default, never written by --quick: it writes under <out>/models/NAME
+    dest_quick_name = ""
+    at_least_one: tuple = ()  # integer options that must be >= 1
+
+    def __init__(self, argv):
+        self.argv = list(argv)
+
+    @staticmethod
+    def build_parser() -> argparse.ArgumentParser:
+        raise NotImplementedError
+
+    def run(self) -> int:
+        a = self.a = self.build_parser().parse_args(self.argv)
+        if a.quick:
+            self.apply_quick(a)
+        self.out = Path(a.out or (self.out_default + "-quick" if a.quick else self.out_default))
+        self.docs = Path(a.docs or (self.out / "docs" if a.quick else "docs"))
+        error = self.invalid_option(a)
+        if error:
+            print(f"{self.prog}: error: {error}", file=sys.stderr)
             return 2
-    if a.duration <= 0:
-        print("hdif experiment: error: --duration must be > 0", file=sys.stderr)
-        return 2
-    out.mkdir(parents=True, exist_ok=True)
-    r = Runner(out, a.dry_run)
-    t_all = time.perf_counter()
-    try:
-        # 1. record
-        bag_dir = out / "bags"
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.r = self.runner_class(self.out, a.dry_run)
+        self.load_start = [round(x, 2) for x in os.getloadavg()]
+        self.started = self.r.mark()
+        try:
+            self.record()
+            self.dataset()
+            for stage in self.stages():
+                if stage() is False:  # a dry run ends here
+                    break
+        except ExperimentError as e:
+            print(f"{self.prog}: error: {e}", file=sys.stderr)
+            return 1
+        self.finish()
+        return 0
+
+    def apply_quick(self, a) -> None:
+        for key, value in self.quick.items():
+            setattr(a, key, value)
+        if getattr(a, self.dest_option) == self.dest_default:  # a smoke run never replaces the real one
+            setattr(
+                a, self.dest_option, str(Path(a.out or self.out_default + "-quick") / "models" / self.dest_quick_name)
+            )
+
+    def invalid_option(self, a) -> str | None:
+        """The first invalid option's message, or None."""
+        for name in self.at_least_one:
+            if getattr(a, name) < 1:
+                return f"--{name.replace('_', '-')} must be >= 1"
+        return self.check(a)
+
+    def check(self, a) -> str | None:
+        return None
+
+    def bag_seeds(self, a) -> list[int]:
+        return list(range(1, a.bags + 1))
+
+    def record(self) -> None:
+        """Stage 1: ``hdif record-sim`` once per world seed (a bag already there is kept)."""
+        a, r = self.a, self.r
+        bag_dir = self.out / "bags"
         bag_dir.mkdir(exist_ok=True)
-        bags = [bag_dir / f"proving_ground_seed{s}.bag" for s in range(1, a.bags + 1)]
-        t0 = time.perf_counter()
-        if not a.skip_record:
-            for seed, bag in zip(range(1, a.bags + 1), bags):
-                if bag.exists():
-                    r.log(f"record: {bag} exists, kept")
-                    continue
-                r.hdif(
-                    "record-sim",
-                    "--out",
-                    str(bag),
-                    "--course",
-                    "proving_ground",
-                    "--controller",
-                    "data_collection",
-                    "--duration",
-                    f"{a.duration:g}",
-                    "--seed",
-                    str(seed),
-                )
-        missing = [str(b) for b in bags if not b.exists()]
+        self.seeds = self.bag_seeds(a)
+        self.bags = [bag_dir / f"{self.bag_stem}_seed{s}.bag" for s in self.seeds]
+        mark = r.mark()
+        to_record = [] if getattr(a, "skip_record", False) else list(zip(self.seeds, self.bags))
+        for seed, bag in to_record:
+            if bag.exists():
+                r.log(f"record: {bag} exists, kept")
+                continue
+            robot = ["--robot", self.robot] if self.robot else []
+            r.hdif(
+                "record-sim",
+                *("--out", str(bag), "--course", "proving_ground", *robot, "--controller", "data_collection"),
+                *("--duration", f"{a.duration:g}", "--seed", str(seed)),
+            )
+        missing = [str(b) for b in self.bags if not b.exists()]
         if missing and not a.dry_run:
             raise ExperimentError(f"bags missing: {missing}")
-        r.stage("record", time.perf_counter() - t0, bags=len(bags), sim_seconds_each=a.duration)
+        r.stage_since("record", mark, bags=len(self.bags), sim_seconds_each=a.duration)
 
-        # 2. dataset
-        data = out / "dataset"
-        t0 = time.perf_counter()
-        # `hdif dataset` itself skips a complete output and resumes a partial one.
-        r.hdif("dataset", *map(str, bags), "--profile", "sim_atv", "--out", str(data), "--quiet")
-        counts = {}
-        if not a.dry_run:
-            counts = json.loads((data / "manifest.json").read_text())["counts"]
-            r.log(f"dataset: {counts}")
-        r.stage("dataset", time.perf_counter() - t0, counts=counts)
+    def dataset(self) -> None:
+        """Stage 2: ``hdif dataset`` over all bags (it skips a complete output, resumes a partial one)."""
+        self.data = self.out / "dataset"
+        mark = self.r.mark()
+        self.r.hdif("dataset", *map(str, self.bags), "--profile", self.profile, "--out", str(self.data), "--quiet")
+        self.counts, self.stats = {"train": 0, "val": 0}, {}
+        if not self.a.dry_run:
+            self.counts, self.stats = self.read_dataset(self.data)
+            self.r.log(f"dataset: {self.counts}")
+        self.r.stage_since("dataset", mark, counts=self.counts)
 
-        # 3. train
-        subset = data
-        if a.resnet_train_samples:
-            # A dry run prints the commands the real run will run: the subset too, when the data set
-            # is not built yet (then the subset is assumed smaller than train, as with the defaults).
-            n_train = (
-                json.loads((data / "manifest.json").read_text())["counts"]["train"]
-                if (data / "manifest.json").exists()
-                else None
+    def read_dataset(self, data: Path) -> tuple[dict, dict]:
+        """(split counts, cost statistics) of the built data set."""
+        return json.loads((data / "manifest.json").read_text())["counts"], {}
+
+    def stages(self) -> list:
+        """The experiment's own stages after the data set, in order; one returning False ends the run."""
+        return []
+
+    def finish(self) -> None:
+        pass
+
+
+class LearningPipeline(Pipeline):
+    name = "learning"
+    out_default = "data/learning"
+    profile = "sim_atv"
+    quick = {
+        "bags": 2,
+        "duration": 30.0,
+        "epochs": 1,
+        "dense_epochs": 1,
+        "seeds": [0],
+        "train_eval_samples": 256,
+        "resnet_train_samples": 200,
+    }
+    dest_option, dest_default, dest_quick_name = "dense_dest", SHIPPED_DENSE, "dense_sim"
+    at_least_one = ("bags", "epochs", "dense_epochs", "batch_size")
+    build_parser = staticmethod(build_parser)
+
+    def check(self, a) -> str | None:
+        return "--duration must be > 0" if a.duration <= 0 else None
+
+    def stages(self) -> list:
+        return [self.train, self.evaluate, self.publish]
+
+    def resnet_subset(self) -> Path:
+        """The data the ResNets train on: a seeded random subset of train when it is smaller than
+        train (a dry run assumes so while the data set is not built, as with the defaults)."""
+        a, r, data = self.a, self.r, self.data
+        if not a.resnet_train_samples:
+            return data
+        manifest = data / "manifest.json"
+        n_train = json.loads(manifest.read_text())["counts"]["train"] if manifest.exists() else None
+        if n_train is not None and a.resnet_train_samples >= n_train:
+            return data
+        subset = self.out / f"dataset-train{a.resnet_train_samples}"
+        if a.dry_run:
+            r.log(
+                f"ResNet training subset {subset}: {a.resnet_train_samples} train samples of {data} "
+                f"(seed 0)" + (" if train has more" if n_train is None else "")
             )
-            if n_train is None or a.resnet_train_samples < n_train:
-                subset = out / f"dataset-train{a.resnet_train_samples}"
-            if a.dry_run and subset != data:
-                r.log(
-                    f"ResNet training subset {subset}: {a.resnet_train_samples} train samples of {data} "
-                    f"(seed 0)" + (" if train has more" if n_train is None else "")
-                )
-            elif subset != data:
-                t0 = time.perf_counter()
-                man = make_train_subset(data, subset, a.resnet_train_samples, seed=0)
-                r.log(f"ResNet training subset {subset}: {man['counts']}")
-                r.stage("train subset", time.perf_counter() - t0, counts=man["counts"])
-        runs_dir = out / "runs"
-        checkpoints = []
+        else:
+            mark = r.mark()
+            man = make_train_subset(data, subset, a.resnet_train_samples, seed=0)
+            r.log(f"ResNet training subset {subset}: {man['counts']}")
+            r.stage_since("train subset", mark, counts=man["counts"])
+        return subset
+
+    def train(self) -> None:
+        """Stage 3: ``hdif train`` for every (model, seed) not trained yet."""
+        a, r = self.a, self.r
+        subset = self.resnet_subset()
+        self.runs_dir = self.out / "runs"
+        self.checkpoints = []
         for t, flags, label, seed in plan_runs(a.seeds, a.ablations, a.ablation_seeds):
-            run_out = runs_dir / f"{label}-seed{seed}"
-            checkpoints.append(str(run_out / "model"))
+            run_out = self.runs_dir / f"{label}-seed{seed}"
+            self.checkpoints.append(str(run_out / "model"))
             if (run_out / "model.json").exists():
                 r.log(f"train: {run_out} done, kept")
                 continue
             epochs = a.dense_epochs if t == "dense-fourier-vel" else a.epochs
-            run_data = subset if t in RESNET_TYPES else data
-            args = [
-                "train",
-                "--data",
-                str(run_data),
-                "--out",
-                str(run_out),
-                "--model",
-                t,
-                "--seed",
-                str(seed),
-                "--epochs",
-                str(epochs),
-                "--batch-size",
-                str(a.batch_size),
-                "--no-progress",
-                *flags,
-            ]
+            run_data = subset if t in RESNET_TYPES else self.data
+            args = ["train", "--data", str(run_data), "--out", str(run_out), "--model", t, "--seed", str(seed)]
+            args += ["--epochs", str(epochs), "--batch-size", str(a.batch_size), "--no-progress", *flags]
             if t == "random":
-                # `hdif train --seed` seeds initialisation, shuffling and augmentation; the random
-                # model's draws come from its own config seed, so each seed gets its config.
-                cfg_path = out / "configs" / f"random-seed{seed}.yaml"
-                if not a.dry_run:
-                    cfg_path.parent.mkdir(exist_ok=True)
-                    cfg_path.write_text(f"model:\n  type: random\n  seed: {seed}\n")
-                args += ["--config", str(cfg_path)]
+                args += ["--config", str(self.random_config(seed))]
             if a.threads:
                 args += ["--threads", str(a.threads)]
             dt = r.hdif(*args)
@@ -395,47 +473,50 @@ def main_learning(argv=None) -> int:
             }
             r.save()
 
-        # 4. eval
-        t0 = time.perf_counter()
-        ev = [
-            "eval",
-            "--data",
-            str(data),
-            "--out",
-            str(docs),
-            "--models",
-            *checkpoints,
-            "--train-samples",
-            str(a.train_eval_samples),
-            "--timings",
-            str(r.timings_path),
-        ]
-        r.hdif(*ev)
-        r.stage("eval", time.perf_counter() - t0)
+    def random_config(self, seed: int) -> Path:
+        # `hdif train --seed` seeds initialisation, shuffling and augmentation; the random model's
+        # draws come from its own config seed, so each seed gets its config.
+        cfg_path = self.out / "configs" / f"random-seed{seed}.yaml"
+        if not self.a.dry_run:
+            cfg_path.parent.mkdir(exist_ok=True)
+            cfg_path.write_text(f"model:\n  type: random\n  seed: {seed}\n")
+        return cfg_path
 
-        # 5. the costmap node's model for the closed-loop demo
-        if "dense-fourier-vel" in MAIN_MODELS and a.dry_run:
-            r.log(
-                f"publish: the dense-fourier-vel seed with the lowest val MSE in {docs / 'results' / 'models.csv'} "
-                f"-> {a.dense_dest}"
-            )
-        if "dense-fourier-vel" in MAIN_MODELS and not a.dry_run:
-            pub = publish_best(
-                docs / "results" / "models.csv",
-                runs_dir,
-                "dense-fourier-vel",
-                Path(a.dense_dest),
-                command="hdif experiment learning " + " ".join(shlex.quote(x) for x in argv),
-            )
-            r.log(f"best dense-fourier-vel: {pub}")
-            r.timings["published"] = pub
-            r.save()
-    except ExperimentError as e:
-        print(f"hdif experiment: error: {e}", file=sys.stderr)
-        return 1
-    r.stage("total (this invocation)", time.perf_counter() - t_all)
-    r.log(f"experiment learning finished in {time.perf_counter() - t_all:.0f} s; results in {docs}")
-    return 0
+    def evaluate(self) -> None:
+        """Stage 4: ``hdif eval`` on every final checkpoint."""
+        a, r = self.a, self.r
+        mark = r.mark()
+        r.hdif(
+            "eval",
+            *("--data", str(self.data), "--out", str(self.docs), "--models", *self.checkpoints),
+            *("--train-samples", str(a.train_eval_samples), "--timings", str(r.timings_path)),
+        )
+        r.stage_since("eval", mark)
+
+    def publish(self) -> None:
+        """Stage 5: the costmap node's model for the closed-loop experiments."""
+        a, r = self.a, self.r
+        if "dense-fourier-vel" not in MAIN_MODELS:
+            return
+        models_csv = self.docs / "results" / "models.csv"
+        if a.dry_run:
+            r.log(f"publish: the dense-fourier-vel seed with the lowest val MSE in {models_csv} -> {a.dense_dest}")
+            return
+        command = "hdif experiment learning " + " ".join(shlex.quote(x) for x in self.argv)
+        pub = publish_best(models_csv, self.runs_dir, "dense-fourier-vel", Path(a.dense_dest), command=command)
+        r.log(f"best dense-fourier-vel: {pub}")
+        r.timings["published"] = pub
+        r.save()
+
+    def finish(self) -> None:
+        self.r.stage_since("total (this invocation)", self.started)
+        self.r.log(
+            f"experiment learning finished in {time.perf_counter() - self.started[0]:.0f} s; results in {self.docs}"
+        )
+
+
+def main_learning(argv=None) -> int:
+    return LearningPipeline(sys.argv[1:] if argv is None else argv).run()
 
 
 # =====================================================================================================
@@ -496,6 +577,17 @@ class MeasuredRunner(Runner):
 
         ru = resource.getrusage(resource.RUSAGE_CHILDREN)
         return ru.ru_utime + ru.ru_stime
+
+    def mark(self) -> tuple[float, float]:
+        return time.perf_counter(), self.children_cpu()
+
+    def stage_since(self, name: str, mark: tuple[float, float], **info) -> None:
+        """As Runner's, plus the children's CPU seconds since ``mark`` (added to a resumed stage's)."""
+        prev = self.timings["stages"].get(name, {})
+        super().stage_since(name, mark, **info)
+        cpu = prev.get("cpu_seconds", 0.0) + self.children_cpu() - mark[1]
+        self.timings["stages"][name]["cpu_seconds"] = round(cpu, 1)
+        self.save()
 
     def hdif(self, *args: str) -> float:
         c0, n = self.children_cpu(), len(self.timings["commands"])
@@ -901,233 +993,190 @@ def build_transfer_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main_transfer(argv=None) -> int:
-    import shutil
+class TransferPipeline(Pipeline):
+    prog = "hdif experiment transfer"
+    name = "transfer"
+    out_default = "data/transfer"
+    runner_class = MeasuredRunner
+    robot = "warthog"
+    bag_stem = "proving_ground_warthog"
+    profile = "sim_warthog"
+    quick = {
+        "bags": 2,
+        "duration": 40.0,
+        "epochs": 1,
+        "seeds": [0],
+        "lr_sweep": [],
+        "subsets": [100],
+        "train_eval_samples": 256,
+    }
+    dest_option, dest_default, dest_quick_name = "dest", "data/models/dense_sim_warthog", "dense_sim_warthog"
+    at_least_one = ("bags", "epochs", "batch_size")
+    build_parser = staticmethod(build_transfer_parser)
 
-    import numpy as np
-    import yaml
+    def check(self, a) -> str | None:
+        from hdif.learning import checkpoint as ckpt
 
-    from hdif.learning import checkpoint as ckpt
-    from hdif.learning import shards
+        if a.duration <= 0 or a.finetune_lr <= 0 or a.scratch_lr <= 0 or any(lr <= 0 for lr in a.lr_sweep):
+            return "--duration and the learning rates must be > 0"
+        if a.first_seed < 0 or a.train_eval_samples < 0 or any(n < 1 for n in a.subsets):
+            return "--first-seed and --train-eval-samples must be >= 0, --subsets >= 1"
+        try:
+            _, self.init_meta = ckpt.read_checkpoint(a.init)
+        except ckpt.CheckpointError as e:
+            return f"--init: {e}"
+        self.model_type = self.init_meta["model"]["type"]
+        return None
 
-    a = build_transfer_parser().parse_args(argv)
-    if a.quick:
-        a.bags, a.duration, a.epochs, a.seeds, a.lr_sweep, a.subsets, a.train_eval_samples = (
-            2,
-            40.0,
-            1,
-            [0],
-            [],
-            [100],
-            256,
-        )
-        if a.dest == "data/models/dense_sim_warthog":
-            a.dest = str(Path(a.out or "data/transfer-quick") / "models" / "dense_sim_warthog")
-    out = Path(a.out or ("data/transfer-quick" if a.quick else "data/transfer"))
-    docs = Path(a.docs or (out / "docs" if a.quick else "docs"))
-    for name in ("bags", "epochs", "batch_size"):
-        if getattr(a, name) < 1:
-            print(f"hdif experiment transfer: error: --{name.replace('_', '-')} must be >= 1", file=sys.stderr)
-            return 2
-    if a.duration <= 0 or a.finetune_lr <= 0 or a.scratch_lr <= 0 or any(lr <= 0 for lr in a.lr_sweep):
-        print("hdif experiment transfer: error: --duration and the learning rates must be > 0", file=sys.stderr)
-        return 2
-    if a.first_seed < 0 or a.train_eval_samples < 0 or any(n < 1 for n in a.subsets):
-        print(
-            "hdif experiment transfer: error: --first-seed and --train-eval-samples must be >= 0, --subsets >= 1",
-            file=sys.stderr,
-        )
-        return 2
-    try:
-        _, init_meta = ckpt.read_checkpoint(a.init)
-    except ckpt.CheckpointError as e:
-        print(f"hdif experiment transfer: error: --init: {e}", file=sys.stderr)
-        return 2
-    model_type = init_meta["model"]["type"]
-    out.mkdir(parents=True, exist_ok=True)
-    r = MeasuredRunner(out, a.dry_run)
-    load_start = [round(x, 2) for x in os.getloadavg()]
-    t_all, c_all = time.perf_counter(), MeasuredRunner.children_cpu()
+    def bag_seeds(self, a) -> list[int]:
+        # New worlds to the ATV model (its drives used seeds 1-12).
+        return list(range(a.first_seed, a.first_seed + a.bags))
 
-    def stage(name, t0, c0, **info):
-        prev = r.timings["stages"].get(name, {})
-        r.stage(name, time.perf_counter() - t0, **info)
-        r.timings["stages"][name]["cpu_seconds"] = round(
-            prev.get("cpu_seconds", 0.0) + MeasuredRunner.children_cpu() - c0, 1
-        )
-        r.save()
+    def read_dataset(self, data: Path) -> tuple[dict, dict]:
+        from hdif.learning import shards
 
-    try:
-        # 1. record
-        bag_dir = out / "bags"
-        bag_dir.mkdir(exist_ok=True)
-        seeds = list(range(a.first_seed, a.first_seed + a.bags))
-        bags = [bag_dir / f"proving_ground_warthog_seed{s}.bag" for s in seeds]
-        t0, c0 = time.perf_counter(), MeasuredRunner.children_cpu()
-        for seed, bag in zip(seeds, bags):
-            if bag.exists():
-                r.log(f"record: {bag} exists, kept")
-                continue
-            r.hdif(
-                "record-sim",
-                "--out",
-                str(bag),
-                "--course",
-                "proving_ground",
-                "--robot",
-                "warthog",
-                "--controller",
-                "data_collection",
-                "--duration",
-                f"{a.duration:g}",
-                "--seed",
-                str(seed),
-            )
-        stage("record", t0, c0, bags=len(bags), sim_seconds_each=a.duration)
+        man = shards.read_manifest(data)
+        return man["counts"], man["metadata"].get("cost_statistics") or {}
 
-        # 2. dataset
-        data = out / "dataset"
-        t0, c0 = time.perf_counter(), MeasuredRunner.children_cpu()
-        r.hdif("dataset", *map(str, bags), "--profile", "sim_warthog", "--out", str(data), "--quiet")
-        counts, stats = {"train": 0, "val": 0}, {}
+    def stages(self) -> list:
+        return [self.train, self.evaluate, self.results]
+
+    def training_data(self) -> dict:
+        """{subset size or None: its shard directory}; the subsets are made (val linked unchanged:
+        the same val for all) and the scratch model's config written, unless a dry run."""
+        import yaml
+
+        a = self.a
+        # Scratch gets the init checkpoint's exact model config (Fourier B included), so "same
+        # architecture" holds whatever this version's defaults are.
+        self.scratch_cfg = self.out / "configs" / "scratch-model.yaml"
         if not a.dry_run:
-            man = shards.read_manifest(data)
-            counts, stats = man["counts"], man["metadata"].get("cost_statistics") or {}
-            r.log(f"dataset: {counts}")
-        stage("dataset", t0, c0, counts=counts)
-
-        # 3. train. Scratch gets the init checkpoint's exact model config (Fourier B included), so
-        # "same architecture" holds whatever this version's defaults are.
-        scratch_cfg = out / "configs" / "scratch-model.yaml"
-        if not a.dry_run:
-            scratch_cfg.parent.mkdir(exist_ok=True)
-            scratch_cfg.write_text(yaml.safe_dump({"model": init_meta["model"]}, sort_keys=True))
-        runs = transfer_plan(a.seeds, a.finetune_lr, a.scratch_lr, a.lr_sweep, a.seeds[0], a.subsets)
-        run_times = r.timings.setdefault("runs", {})
-        subset_dirs = {None: data}
+            self.scratch_cfg.parent.mkdir(exist_ok=True)
+            self.scratch_cfg.write_text(yaml.safe_dump({"model": self.init_meta["model"]}, sort_keys=True))
+        dirs = {None: self.data}
         for n in a.subsets:
-            subset_dirs[n] = out / f"dataset-train{n}"
+            dirs[n] = self.out / f"dataset-train{n}"
             if not a.dry_run:
-                if n >= counts["train"]:
-                    raise ExperimentError(f"--subsets {n}: the data set has only {counts['train']} train windows")
-                make_train_subset(data, subset_dirs[n], n, seed=0)  # val linked unchanged: the same val for all
-        for run in runs:
-            run_out = out / "runs" / run["group"] / f"{model_type}-seed{run['seed']}"
+                if n >= self.counts["train"]:
+                    raise ExperimentError(f"--subsets {n}: the data set has only {self.counts['train']} train windows")
+                make_train_subset(self.data, dirs[n], n, seed=0)
+        return dirs
+
+    def train(self) -> None:
+        """Stage 3: fine-tune and scratch per seed (and subset, and lr sweep), each run once."""
+        a, r = self.a, self.r
+        subset_dirs = self.training_data()
+        self.runs = transfer_plan(a.seeds, a.finetune_lr, a.scratch_lr, a.lr_sweep, a.seeds[0], a.subsets)
+        self.run_times = r.timings.setdefault("runs", {})
+        for run in self.runs:
+            run_out = self.out / "runs" / run["group"] / f"{self.model_type}-seed{run['seed']}"
             run["checkpoint"] = str(run_out / "model")
             if (run_out / "model.json").exists():
                 r.log(f"train: {run_out} done, kept")
                 continue
-            args = [
-                "train",
-                "--data",
-                str(subset_dirs[run["subset"]]),
-                "--out",
-                str(run_out),
-                "--model",
-                model_type,
-                "--seed",
-                str(run["seed"]),
-                "--epochs",
-                str(a.epochs),
-                "--batch-size",
-                str(a.batch_size),
-                "--lr",
-                f"{run['lr']:g}",
-                "--no-progress",
-            ]
-            args += ["--init-from", a.init] if run["init"] == "atv" else ["--config", str(scratch_cfg)]
+            args = ["train", "--data", str(subset_dirs[run["subset"]]), "--out", str(run_out)]
+            args += ["--model", self.model_type, "--seed", str(run["seed"]), "--epochs", str(a.epochs)]
+            args += ["--batch-size", str(a.batch_size), "--lr", f"{run['lr']:g}", "--no-progress"]
+            args += ["--init-from", a.init] if run["init"] == "atv" else ["--config", str(self.scratch_cfg)]
             if a.threads:
                 args += ["--threads", str(a.threads)]
-            t0, c0 = time.perf_counter(), MeasuredRunner.children_cpu()
+            mark = r.mark()
             dt = r.hdif(*args)
-            run_times[f"{run['group']}/seed{run['seed']}"] = {
+            self.run_times[f"{run['group']}/seed{run['seed']}"] = {
                 "wall_s": round(dt, 1),
                 "cpu_s": round(r.last_cpu, 1),
                 "epochs": a.epochs,
                 "lr": run["lr"],
             }
-            stage(f"train/{run['group']}", t0, c0)
+            r.stage_since(f"train/{run['group']}", mark)
 
-        # 4. eval, one call per group
-        t0, c0 = time.perf_counter(), MeasuredRunner.children_cpu()
+    def evaluate(self) -> bool:
+        """Stage 4: ``hdif eval`` per group (they share a model type, so one call would pool them);
+        a dry run ends here."""
+        a, r = self.a, self.r
+        mark = r.mark()
         groups = {"zero-shot": [a.init]}
-        for run in runs:
+        for run in self.runs:
             groups.setdefault(run["group"], []).append(run["checkpoint"])
-        results = {}
+        self.results = {}
         for group, ckpts in groups.items():
-            ev_out = out / "eval" / group
-            args = [
-                "eval",
-                "--data",
-                str(data),
-                "--models",
-                *ckpts,
-                "--out",
-                str(ev_out),
-                "--doc",
-                str(ev_out / "eval.md"),
-                "--train-on-data",
-                "--train-samples",
-                str(a.train_eval_samples),
-            ]
+            ev_out = self.out / "eval" / group
+            args = ["eval", "--data", str(self.data), "--models", *ckpts, "--out", str(ev_out)]
+            args += ["--doc", str(ev_out / "eval.md"), "--train-on-data", "--train-samples", str(a.train_eval_samples)]
             if group not in ("zero-shot", "finetune", "scratch"):
                 args.append("--no-plots")  # the figures show the main three only
             r.hdif(*args)
             if not a.dry_run:
-                results[group] = read_models_csv(ev_out / "results" / "models.csv")
-        stage("eval", t0, c0)
-        if a.dry_run:
-            return 0
+                self.results[group] = read_models_csv(ev_out / "results" / "models.csv")
+        r.stage_since("eval", mark)
+        return not a.dry_run
 
-        # 5. results and the published model
+    def results(self) -> None:
+        """Stage 5: the best fine-tuned seed published, docs/results/transfer.{csv,md} and figures."""
+        import shutil
+
+        a, r, model_type = self.a, self.r, self.model_type
         published = publish_best(
-            out / "eval" / "finetune" / "results" / "models.csv", out / "runs" / "finetune", model_type, Path(a.dest)
+            self.out / "eval" / "finetune" / "results" / "models.csv",
+            self.out / "runs" / "finetune",
+            model_type,
+            Path(a.dest),
         )
         r.log(f"best fine-tuned seed: {published}")
         r.timings["published"] = published
-        zero = results.pop("zero-shot")
-        rows = transfer_rows(a.init, model_type, counts, zero, results, runs, run_times)
-        res_dir = docs / "results"
+        zero = self.results.pop("zero-shot")
+        rows = transfer_rows(a.init, model_type, self.counts, zero, self.results, self.runs, self.run_times)
+        res_dir = self.docs / "results"
         write_transfer_csv(res_dir / "transfer.csv", rows)
         for group, name in (("zero-shot", "zero_shot"), ("finetune", "finetuned"), ("scratch", "scratch")):
-            png = out / "eval" / group / "results" / f"pred_vs_imu_{model_type}.png"
+            png = self.out / "eval" / group / "results" / f"pred_vs_imu_{model_type}.png"
             if png.exists():
                 shutil.copyfile(png, res_dir / f"transfer_pred_vs_imu_{name}.png")
-        train = shards.ShardDataset(data, "train", verify=False)
-        val = shards.ShardDataset(data, "val", verify=False)
+        constant_val_mse = self.constant_val_mse()
+        r.stage_since("total", self.started)
+        write_marked_doc(
+            res_dir / "transfer.md",
+            transfer_block(transfer_summary(rows), rows, self.report_info(constant_val_mse, published)),
+            "Transfer: the ATV model on the Warthog",
+        )
+        r.log(
+            f"experiment transfer finished in {time.perf_counter() - self.started[0]:.0f} s; {res_dir / 'transfer.md'}"
+        )
+
+    def constant_val_mse(self) -> float:
+        """Val MSE of the constant predictor (the Warthog train split's mean cost)."""
+        import numpy as np
+
+        from hdif.learning import shards
+
+        train = shards.ShardDataset(self.data, "train", verify=False)
+        val = shards.ShardDataset(self.data, "val", verify=False)
         tc = train.get_array("cost", np.arange(len(train))).double()
         vc = val.get_array("cost", np.arange(len(val))).double()
-        stage("total", t_all, c_all)
-        commands, seen = [], set()
-        for c in r.timings["commands"]:
-            if c["command"] not in seen:
-                seen.add(c["command"])
-                commands.append(c["command"])
-        info = {
-            "counts": counts,
-            "constant_val_mse": float(((vc - tc.mean()) ** 2).mean()),
-            "stats": stats,
-            "init_stats": init_meta.get("cost_statistics"),
-            "bags": bags,
-            "bag_seeds": seeds,
-            "duration": a.duration,
+        return float(((vc - tc.mean()) ** 2).mean())
+
+    def report_info(self, constant_val_mse: float, published: dict) -> dict:
+        """What transfer_block reports besides the rows: data, machine, stages, commands."""
+        commands = list(dict.fromkeys(c["command"] for c in self.r.timings["commands"]))
+        return {
+            "counts": self.counts,
+            "constant_val_mse": constant_val_mse,
+            "stats": self.stats,
+            "init_stats": self.init_meta.get("cost_statistics"),
+            "bags": self.bags,
+            "bag_seeds": self.seeds,
+            "duration": self.a.duration,
             "machine": machine_info(),
-            "load_start": load_start,
-            "threads": a.threads,
-            "stages": r.timings["stages"],
+            "load_start": self.load_start,
+            "threads": self.a.threads,
+            "stages": self.r.timings["stages"],
             "commands": commands,
             "published": published,
         }
-        write_marked_doc(
-            res_dir / "transfer.md",
-            transfer_block(transfer_summary(rows), rows, info),
-            "Transfer: the ATV model on the Warthog",
-        )
-        r.log(f"experiment transfer finished in {time.perf_counter() - t_all:.0f} s; {res_dir / 'transfer.md'}")
-    except ExperimentError as e:
-        print(f"hdif experiment transfer: error: {e}", file=sys.stderr)
-        return 1
-    return 0
+
+
+def main_transfer(argv=None) -> int:
+    return TransferPipeline(sys.argv[1:] if argv is None else argv).run()
 
 
 if __name__ == "__main__":
