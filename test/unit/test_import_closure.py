@@ -1,6 +1,6 @@
 """hdif.experiments.import_closure: imports read with ast, relative ones resolved against their package."""
 
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hdif.experiments import import_closure as ic
@@ -8,14 +8,14 @@ from hdif.experiments import import_closure as ic
 NAME = st.from_regex(r"[a-z][a-z0-9_]{0,6}", fullmatch=True)
 
 
+@settings(deadline=None)  # no assertion on time: the machine is shared
 @given(package=st.lists(NAME, min_size=1, max_size=4), data=st.data(), module=NAME, name=NAME)
-def test_relative_imports_resolve_against_the_package(tmp_path_factory, package, data, module, name):
+def test_relative_imports_resolve_against_the_package(package, data, module, name):
+    # `from ..m import n` inside package a.b.c means a.b.m (one dot: the package itself).
     level = data.draw(st.integers(1, len(package)))
-    f = tmp_path_factory.mktemp("m") / "x.py"
-    f.write_text(f"def g():\n    from {'.' * level}{module} import {name}\n")
-    parent = package[: len(package) - level + 1]
-    base = ".".join([*parent, module])
-    assert ic.imported_modules(f, ".".join(package)) == {base, f"{base}.{name}"}
+    source = f"def g():\n    from {'.' * level}{module} import {name}\n"
+    base = ".".join([*package[: len(package) - level + 1], module])
+    assert ic.imported_names(source, ".".join(package)) == {base, f"{base}.{name}"}
 
 
 def test_imports_anywhere_count_and_the_closure_follows_hdif_only(tmp_path):

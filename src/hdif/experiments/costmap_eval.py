@@ -53,6 +53,24 @@ def _rpy_matrix(roll, pitch, yaw):
     return rpy_to_matrix(roll, pitch, yaw)
 
 
+def _snapshot(t: float, lm: LocalMap, odom, predictor, fill: FillConfig | None, world, keep: bool) -> Snapshot:
+    """The costmap predicted from the local map now (or the map's own unknown layer without a
+    predictor), with the ground-truth classes of the same cells."""
+    layers = lm.layers()
+    geom = lm.geometry
+    x, y, yaw = float(odom.position[0]), float(odom.position[1]), float(odom.rpy[2])
+    if fill is not None and fill.enabled:
+        layers = apply_fill(layers, lm.counts(), fill, geom, (x, y, yaw), getattr(predictor, "view_size", None))
+    v = odom.speed
+    if predictor is not None:
+        out = predictor.predict(layers, geom, (x, y, yaw), v).layers
+        cost, unknown, conf = out["cost"], out["unknown"] > 0.5, out["confidence"]
+    else:
+        cost, unknown = np.full(geom.shape, np.nan, np.float32), layers["unknown"] > 0.5
+        conf = layers.get("confidence", (~unknown).astype(np.float32))
+    return Snapshot(t, (x, y, yaw, v), geom, cost, unknown, world.class_raster(geom), layers if keep else {}, conf)
+
+
 def drive_and_predict(
     course,
     predictor=None,
@@ -105,32 +123,7 @@ def drive_and_predict(
             lm.insert(pts, ev.rgb, pose=(odom.position[0], odom.position[1], odom.rpy[2], odom.position[2]))
             if ev.t >= next_predict:
                 next_predict = ev.t + predict_every_s
-                layers = lm.layers()
-                geom = lm.geometry
-                x, y, yaw = float(odom.position[0]), float(odom.position[1]), float(odom.rpy[2])
-                if fill is not None and fill.enabled:
-                    layers = apply_fill(
-                        layers, lm.counts(), fill, geom, (x, y, yaw), getattr(predictor, "view_size", None)
-                    )
-                v = odom.speed
-                if predictor is not None:
-                    out = predictor.predict(layers, geom, (x, y, yaw), v).layers
-                    cost, unknown, conf = out["cost"], out["unknown"] > 0.5, out["confidence"]
-                else:
-                    cost, unknown = np.full(geom.shape, np.nan, np.float32), layers["unknown"] > 0.5
-                    conf = layers.get("confidence", (~unknown).astype(np.float32))
-                snaps.append(
-                    Snapshot(
-                        ev.t,
-                        (x, y, yaw, v),
-                        geom,
-                        cost,
-                        unknown,
-                        world.class_raster(geom),
-                        layers if keep else {},
-                        conf,
-                    )
-                )
+                snaps.append(_snapshot(ev.t, lm, odom, predictor, fill, world, keep))
     return DriveRecord(
         snaps, np.asarray(imu_t), np.asarray(imu_az), np.asarray(tr_t), np.asarray(tr_c), np.asarray(tr_v)
     )
@@ -460,13 +453,8 @@ def print_view_comparison(result: dict) -> None:
         print(f"{c:<16} {' '.join(vals)}")
 
 
-def main(argv=None) -> int:
-    """``hdif costmap-check``: the online costmap against the proving ground's ground truth."""
+def build_parser():
     import argparse
-    import json
-
-    from hdif.infer import CostmapPredictor
-    from hdif.learning.checkpoint import load_checkpoint
 
     ap = argparse.ArgumentParser(prog="hdif costmap-check", description=__doc__.split("\n\n")[0])
     ap.add_argument(
@@ -496,10 +484,84 @@ def main(argv=None) -> int:
         help="view: fill only cells at least this far ahead (m; -inf: everywhere)",
     )
     ap.add_argument("--json", default=None, help="write the result here too")
-    a = ap.parse_args(argv)
-    from hdif.infer import check_map_resolution
-    from hdif.learning.checkpoint import map_resolution
+    return ap
 
+
+def _check_classes(a, predictor) -> dict:
+    """classes: per-class predicted cost (in view, under the robot, 4 m ahead) against the IMU's."""
+    from hdif.sim.terrain import CLASS_NAMES
+
+    rec = drive_and_predict(
+        a.course or "proving_ground",
+        predictor,
+        robot=a.robot,
+        seed=a.seed,
+        duration_s=a.duration,
+        resolution=a.resolution,
+        speed=a.speed,
+    )
+    rows, rho = class_cost_table(rec, profile=a.profile or f"sim_{a.robot}")
+    near = {
+        key: {CLASS_NAMES[c]: v[0] for c, v in predicted_cost_near_robot(rec, ahead_m=d).items()}
+        for key, d in (("under_robot", 0.0), ("ahead_4m", 4.0))
+    }
+    print(f"{'class':<18} {'predicted':>9} {'under robot':>11} {'4 m ahead':>9} {'IMU':>7}")
+    for name, p, i in rows:
+        u, h = (near[k].get(name, float("nan")) for k in ("under_robot", "ahead_4m"))
+        print(f"{name:<18} {p:9.3f} {u:11.3f} {h:9.3f} {i:7.3f}")
+    print(
+        "predicted: every known cell of the class in view; under robot / 4 m ahead: within 0.5 m "
+        "of that point, classed by what is there"
+    )
+    print(f"Spearman rho (predicted vs IMU ranking): {rho:.2f}")
+    return {"rows": rows, "spearman": rho, **near}
+
+
+def _check_view(a, model, method: str, trained) -> dict:
+    """view: the paper's map against the far view (known fraction ahead, near/far cost per class)."""
+    from hdif.infer import CostmapPredictor
+
+    def factory(view_size):
+        return CostmapPredictor(
+            model, speeds=(3.0, 5.0, 7.0, 10.0), method=method, map_resolution=trained, view_size=view_size
+        )
+
+    result = compare_views(
+        factory,
+        a.course or "proving_ground",
+        robot=a.robot,
+        seed=a.seed,
+        duration_s=a.duration,
+        speed=a.speed,
+        resolution=a.resolution,
+        far_view_speed=a.far_view_speed,
+        far_view_horizon=a.far_view_horizon,
+        fill=FillConfig(a.fill_radius, a.fill_min_confidence, a.fill_from),
+    )
+    print_view_comparison(result)
+    return result
+
+
+def _check_speed_sweep(a, predictor, meta: dict) -> dict:
+    """speed-sweep: the paper's speed table on one seed."""
+    rows = speed_sweep(
+        predictor, course=a.course or "speed_sweep", seed=a.seed, cost_statistics=meta.get("cost_statistics")
+    )
+    print(f"{'speed':>6} {'pred. cost':>10} {'IMU cost':>9} {'energy':>7}")
+    for r in rows:
+        print(f"{r['speed']:6.1f} {r['pred_cost']:10.3f} {r['imu_cost']:9.3f} {r['energy']:7.3f}")
+    return {"rows": rows}
+
+
+def main(argv=None) -> int:
+    """``hdif costmap-check``: the online costmap against the proving ground's ground truth."""
+    import json
+
+    from hdif.infer import CostmapPredictor, check_map_resolution
+    from hdif.learning.checkpoint import load_checkpoint, map_resolution
+
+    ap = build_parser()
+    a = ap.parse_args(argv)
     model, meta, _ = load_checkpoint(a.model)
     trained = map_resolution(meta, a.model)
     try:
@@ -509,60 +571,11 @@ def main(argv=None) -> int:
     method = a.method or ("dense" if model.config["type"].startswith("dense") else "patch")
     predictor = CostmapPredictor(model, speeds=(3.0, 5.0, 7.0, 10.0), method=method, map_resolution=trained)
     if a.what == "classes":
-        rec = drive_and_predict(
-            a.course or "proving_ground",
-            predictor,
-            robot=a.robot,
-            seed=a.seed,
-            duration_s=a.duration,
-            resolution=a.resolution,
-            speed=a.speed,
-        )
-        rows, rho = class_cost_table(rec, profile=a.profile or f"sim_{a.robot}")
-        from hdif.sim.terrain import CLASS_NAMES
-
-        near = {
-            key: {CLASS_NAMES[c]: v[0] for c, v in predicted_cost_near_robot(rec, ahead_m=d).items()}
-            for key, d in (("under_robot", 0.0), ("ahead_4m", 4.0))
-        }
-        print(f"{'class':<18} {'predicted':>9} {'under robot':>11} {'4 m ahead':>9} {'IMU':>7}")
-        for name, p, i in rows:
-            u, h = (near[k].get(name, float("nan")) for k in ("under_robot", "ahead_4m"))
-            print(f"{name:<18} {p:9.3f} {u:11.3f} {h:9.3f} {i:7.3f}")
-        print(
-            "predicted: every known cell of the class in view; under robot / 4 m ahead: within 0.5 m "
-            "of that point, classed by what is there"
-        )
-        print(f"Spearman rho (predicted vs IMU ranking): {rho:.2f}")
-        result = {"rows": rows, "spearman": rho, **near}
+        result = _check_classes(a, predictor)
     elif a.what == "view":
-
-        def factory(view_size):
-            return CostmapPredictor(
-                model, speeds=(3.0, 5.0, 7.0, 10.0), method=method, map_resolution=trained, view_size=view_size
-            )
-
-        result = compare_views(
-            factory,
-            a.course or "proving_ground",
-            robot=a.robot,
-            seed=a.seed,
-            duration_s=a.duration,
-            speed=a.speed,
-            resolution=a.resolution,
-            far_view_speed=a.far_view_speed,
-            far_view_horizon=a.far_view_horizon,
-            fill=FillConfig(a.fill_radius, a.fill_min_confidence, a.fill_from),
-        )
-        print_view_comparison(result)
+        result = _check_view(a, model, method, trained)
     else:
-        rows = speed_sweep(
-            predictor, course=a.course or "speed_sweep", seed=a.seed, cost_statistics=meta.get("cost_statistics")
-        )
-        print(f"{'speed':>6} {'pred. cost':>10} {'IMU cost':>9} {'energy':>7}")
-        for r in rows:
-            print(f"{r['speed']:6.1f} {r['pred_cost']:10.3f} {r['imu_cost']:9.3f} {r['energy']:7.3f}")
-        result = {"rows": rows}
+        result = _check_speed_sweep(a, predictor, meta)
     if a.json:
         with open(a.json, "w") as f:
             json.dump(result, f, indent=1)

@@ -41,7 +41,12 @@ def _package_of(src: Path, path: Path) -> str:
 def imported_modules(path: Path, package: str = "") -> set[str]:
     """The absolute names of the modules ``path`` imports anywhere in it (``from a import b`` gives
     ``a`` and ``a.b``: b may be a module). ``package``: the file's package, for relative imports."""
-    tree = ast.parse(path.read_bytes(), filename=str(path))
+    return imported_names(path.read_bytes(), package, str(path))
+
+
+def imported_names(source, package: str = "", filename: str = "<source>") -> set[str]:
+    """:func:`imported_modules` of Python source text."""
+    tree = ast.parse(source, filename=filename)
     names: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):

@@ -293,18 +293,17 @@ def run_trial(trial: Trial, out: Path, port: int, force: bool = False, quiet: bo
     raise AssertionError("unreachable")
 
 
-def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool) -> dict:
-    from hdif.sim.course import load_course
+def trial_max_time(trial: Trial, course_length: float) -> float:
+    """The trial's bound in simulated s: its own, or twice the course's nominal time (+1 min). On
+    Green's overgrown half both stacks are stopped every few metres (1 m vegetation above the 0.5 m
+    lethal height) and would otherwise crawl on by interventions for 20 simulated minutes; a run cut
+    off is scored completed=false."""
+    return trial.max_time or (2.0 * course_length / max(trial.target_speed, 0.5) + 60.0)
 
-    tdir = out.resolve() / "trials"
-    tdir.mkdir(parents=True, exist_ok=True)
-    result_file = tdir / f"{trial.name}.json"
-    h = trial.settings_hash()
-    cached = None if force else _cached(trial, out)
-    if cached is not None:
-        return cached
-    raw = tdir / f"{trial.name}.raw.json"
-    raw.unlink(missing_ok=True)
+
+def write_overrides(trial: Trial, tdir: Path) -> tuple:
+    """The trial's planner and costmap override files (written when it has any): their paths as
+    demo.launch's ``overrides``/``costmap_overrides`` args ('' for none)."""
     overrides = tdir / f"{trial.name}.yaml"
     mppi = dict(trial.mppi)
     if trial.stack == "hdif-fixed-speed":
@@ -313,13 +312,12 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
     costmap_overrides = tdir / f"{trial.name}.costmap.yaml"
     if trial.costmap:
         costmap_overrides.write_text(yaml.safe_dump(nested_params(trial.costmap)))
-    course = load_course(trial.course)
-    # Bounded: twice the course's nominal time (+1 min). On Green's overgrown half both stacks are
-    # stopped every few metres (1 m vegetation above the 0.5 m lethal height) and would otherwise
-    # crawl on by interventions for 20 simulated minutes; a run cut off is scored completed=false.
-    max_time = trial.max_time or (2.0 * course.length / max(trial.target_speed, 0.5) + 60.0)
-    model = trial_model(trial)
-    cmd = [
+    return (overrides if mppi else ""), (costmap_overrides if trial.costmap else "")
+
+
+def launch_command(trial: Trial, port: int, model: str, max_time: float, raw: Path, overrides: tuple) -> list:
+    """The roslaunch command line that drives ``trial`` and writes its result to ``raw``."""
+    return [
         "roslaunch",
         "-p",
         str(port),
@@ -338,19 +336,15 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
         f"result_file:={raw}",
         f"lockstep:={'true' if trial.lockstep else 'false'}",
         f"real_time_factor:={trial.real_time_factor}",
-        f"overrides:={overrides if mppi else ''}",
-        f"costmap_overrides:={costmap_overrides if trial.costmap else ''}",
+        f"overrides:={overrides[0]}",
+        f"costmap_overrides:={overrides[1]}",
     ]
-    if port_in_use(port):  # a master left over from an interrupted run would mix two stacks
-        raise TrialError(f"{trial.name}: port {port} is in use (a ROS master left running? `pkill rosmaster`)")
+
+
+def launch_and_wait(cmd: list, port: int, log: Path, timeout: float) -> float:
+    """Run the launch in its own session with its output in ``log``; stop it (and every node it
+    started) after ``timeout`` s. Returns the wall time."""
     env = dict(os.environ, ROS_MASTER_URI=f"http://localhost:{port}", PYTHONUNBUFFERED="1")
-    log = tdir / f"{trial.name}.log"
-    # Bounded. A hung stack is caught by sim_node itself (it gives up after 8 unanswered waits);
-    # this only bounds a crawl: lock-step ran at 0.25-2.5x real time here (six trials on 2 cores
-    # at the slow end).
-    timeout = max_time / (0.1 if trial.lockstep else trial.real_time_factor * 0.9) + 300.0
-    if not quiet:
-        print(f"[{time.strftime('%H:%M:%S')}] {trial.name}: roslaunch ... (log {log})", flush=True)
     t0 = time.perf_counter()
     with open(log, "w") as f:
         f.write("$ " + " ".join(shlex.quote(c) for c in cmd) + "\n")
@@ -364,19 +358,53 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
                 p.wait(30)
             except subprocess.TimeoutExpired:
                 os.killpg(p.pid, 9)  # roslaunch and every node it started (own session)
-    wall = time.perf_counter() - t0
+    return time.perf_counter() - t0
+
+
+def read_raw_result(trial: Trial, raw: Path, log: Path, wall: float) -> dict:
+    """The result the launch wrote; a missing or interrupted one (kept aside) is a TrialError."""
     if not raw.exists():
         tail = "\n".join(log.read_text().splitlines()[-30:])
         raise TrialError(f"{trial.name}: no result after {wall:.0f} s (log {log}):\n{tail}")
     res = json.loads(raw.read_text())
-    if res.get("interrupted"):  # stopped before the end (the time bound above, or a signal): kept aside
-        partial = tdir / f"{trial.name}.partial.json"
+    if res.get("interrupted"):  # stopped before the end (the time bound, or a signal): kept aside
+        partial = raw.with_name(f"{trial.name}.partial.json")
         os.replace(raw, partial)
         raise TrialError(
             f"{trial.name}: stopped at {res.get('sim_time_s', float('nan')):.0f} sim s after "
             f"{wall:.0f} s wall; partial result in {partial}"
         )
     raw.unlink()
+    return res
+
+
+def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool) -> dict:
+    from hdif.sim.course import load_course
+
+    tdir = out.resolve() / "trials"
+    tdir.mkdir(parents=True, exist_ok=True)
+    result_file = tdir / f"{trial.name}.json"
+    h = trial.settings_hash()
+    cached = None if force else _cached(trial, out)
+    if cached is not None:
+        return cached
+    raw = tdir / f"{trial.name}.raw.json"
+    raw.unlink(missing_ok=True)
+    overrides = write_overrides(trial, tdir)
+    max_time = trial_max_time(trial, load_course(trial.course).length)
+    model = trial_model(trial)
+    cmd = launch_command(trial, port, model, max_time, raw, overrides)
+    if port_in_use(port):  # a master left over from an interrupted run would mix two stacks
+        raise TrialError(f"{trial.name}: port {port} is in use (a ROS master left running? `pkill rosmaster`)")
+    log = tdir / f"{trial.name}.log"
+    # Bounded. A hung stack is caught by sim_node itself (it gives up after 8 unanswered waits);
+    # this only bounds a crawl: lock-step ran at 0.25-2.5x real time here (six trials on 2 cores
+    # at the slow end).
+    timeout = max_time / (0.1 if trial.lockstep else trial.real_time_factor * 0.9) + 300.0
+    if not quiet:
+        print(f"[{time.strftime('%H:%M:%S')}] {trial.name}: roslaunch ... (log {log})", flush=True)
+    wall = launch_and_wait(cmd, port, log, timeout)
+    res = read_raw_result(trial, raw, log, wall)
     res.update(
         wall_s=wall,
         settings_hash=h,

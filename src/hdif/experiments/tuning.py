@@ -103,16 +103,31 @@ def setting_text(mppi: dict, costmap: dict) -> str:
     return ", ".join(parts) or "the experiments' settings"
 
 
-def main_tune(argv=None) -> int:
-    doc = (
-        "Tuning apart from reporting: drive a grid of settings over the tuning set (seeds "
-        f"{TUNING_FIRST_SEED}+, which every reported experiment refuses) and tabulate each setting per course. "
-        "Settings: the MPPI nodelet's parameters (--mppi KEY=V1,V2,...: config/hdif.yaml's mppi_controller "
-        "section, over the experiments' own planner settings) and costmap_node's (--costmap KEY=V1,V2,...: "
-        "loaded into its private namespace after config/costmap.yaml; a/b keys nest). Every combination "
-        "of the values is one setting. Writes docs/results/tuning.md and tuning.csv."
-    )
-    p = experiment_parser("tune", doc, trials=3, seeds0=TUNING_FIRST_SEED)
+TUNE_DOC = (
+    "Tuning apart from reporting: drive a grid of settings over the tuning set (seeds "
+    f"{TUNING_FIRST_SEED}+, which every reported experiment refuses) and tabulate each setting per course. "
+    "Settings: the MPPI nodelet's parameters (--mppi KEY=V1,V2,...: config/hdif.yaml's mppi_controller "
+    "section, over the experiments' own planner settings) and costmap_node's (--costmap KEY=V1,V2,...: "
+    "loaded into its private namespace after config/costmap.yaml; a/b keys nest). Every combination "
+    "of the values is one setting. Writes docs/results/tuning.md and tuning.csv."
+)
+TUNING_TABLE_HEADER = (
+    "setting",
+    "course",
+    "stack",
+    "seeds",
+    "CTE (m)",
+    "ride roughness (IMU cost/m)",
+    "interventions / run",
+    "time (s)",
+    "mean speed (m/s)",
+    "completed",
+    "stuck",
+)
+
+
+def tune_parser():
+    p = experiment_parser("tune", TUNE_DOC, trials=3, seeds0=TUNING_FIRST_SEED)
     p.add_argument(
         "--mppi",
         action="append",
@@ -139,9 +154,12 @@ def main_tune(argv=None) -> int:
     p.add_argument(
         "--max-time", type=float, default=0.0, help="simulated s per trial (0: the course's bound, as the experiments)"
     )
-    a = p.parse_args(argv)
-    t0 = time.perf_counter()
-    seeds = experiment_seeds(a, tuning=True)
+    return p
+
+
+def tuning_settings(a) -> list:
+    """The settings --setting, --mppi and --costmap ask for: [(mppi dict, costmap dict)], the
+    explicit ones first. Refuses costmap_node parameters that demo.launch's args set."""
     mppi_grid, costmap_grid = parse_grid(a.mppi, "--mppi"), parse_grid(a.costmap, "--costmap")
     explicit = [parse_setting(x) for x in a.setting]
     fixed = [k for k, _ in costmap_grid if k in COSTMAP_LAUNCH_PARAMS]
@@ -151,21 +169,28 @@ def main_tune(argv=None) -> int:
             f"hdif experiment tune: costmap_node's {', '.join(fixed)} are set by demo.launch's args "
             f"(a <param> there wins over any override file); not tunable with --costmap"
         )
+    return explicit + (grid_settings(mppi_grid, costmap_grid) if (mppi_grid or costmap_grid or not explicit) else [])
+
+
+def tuning_courses(a) -> list:
+    """The tuning set's (course, robot) pairs, or the --courses subset of them."""
     known = {c for c, _ in TUNING_COURSES}
     courses = [(c, r) for c, r in TUNING_COURSES if not a.courses or c in a.courses]
     if a.courses and set(a.courses) - known:
         raise SystemExit(
             f"hdif experiment tune: the tuning set's courses are {sorted(known)}; got {sorted(set(a.courses) - known)}"
         )
-    settings = explicit + (
-        grid_settings(mppi_grid, costmap_grid) if (mppi_grid or costmap_grid or not explicit) else []
-    )
+    return courses
+
+
+def tuning_trials(a, settings, courses, seeds) -> tuple[list, dict]:
+    """The trials in the order they run (setting, course, stack, seed), and {trial: its setting's text}."""
     trials, setting_of = [], {}
     for m, c in settings:
         for course, robot in courses:
             for stack in a.stacks:
+                base = dict(experiment_planner_settings(a, stack))
                 for seed in seeds:
-                    base = dict(experiment_planner_settings(a, stack))
                     t = Trial(
                         course,
                         stack,
@@ -180,14 +205,15 @@ def main_tune(argv=None) -> int:
                     )
                     trials.append(t)
                     setting_of[t] = setting_text(m, c)
-    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
-    rows = []
-    for t, r in pairs:
-        rows.append(dict(trial_row(t, r), setting=setting_of[t]))
+    return trials, setting_of
+
+
+def tuning_table(rows, settings: list, courses, stacks) -> str:
+    """Per setting, course and stack: the seeds' intervals, completions and stops."""
     lines = []
-    for setting in dict.fromkeys(setting_of[t] for t in trials):
+    for setting in settings:
         for course, _ in courses:
-            for stack in a.stacks:
+            for stack in stacks:
                 rs = [
                     r
                     for r in rows
@@ -201,62 +227,47 @@ def main_tune(argv=None) -> int:
                         course,
                         stack,
                         len(rs),
-                        mean_ci([r["cte_mean_m"] for r in rs]),
-                        mean_ci([r["roughness"] for r in rs]),
-                        mean_ci([r["interventions"] for r in rs]),
-                        mean_ci([r["time_s"] for r in rs]),
-                        mean_ci([r["mean_speed_mps"] for r in rs]),
+                        *(mean_ci([r[k] for r in rs]) for k in ("cte_mean_m", "roughness", "interventions")),
+                        *(mean_ci([r[k] for r in rs]) for k in ("time_s", "mean_speed_mps")),
                         sum(bool(r["completed"]) for r in rs),
                         sum(r["stuck"] for r in rs),
                     ]
                 )
-    table = md_table(
-        [
-            "setting",
-            "course",
-            "stack",
-            "seeds",
-            "CTE (m)",
-            "ride roughness (IMU cost/m)",
-            "interventions / run",
-            "time (s)",
-            "mean speed (m/s)",
-            "completed",
-            "stuck",
-        ],
-        lines,
-    )
-    docs = Path(a.docs) / "results"
+    return md_table(TUNING_TABLE_HEADER, lines)
+
+
+def write_tuning_report(docs: Path, table: str, rows, courses, seeds, argv, n_trials: int, wall: float) -> None:
+    """docs/results/tuning.md (the table, where it was tuned, the command) and tuning.csv."""
     docs.mkdir(parents=True, exist_ok=True)
     with open(docs / "tuning.csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=("setting",) + CSV_COLUMNS, extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
-    wall = time.perf_counter() - t0
     where = (
         f"Tuned on the tuning set: courses {', '.join(c for c, _ in courses)}, seeds {seeds} (seeds "
         f"{TUNING_FIRST_SEED}+ are never in a reported experiment). A value chosen from this table is "
         f"recorded as tuned here, on these courses and seeds."
     )
-    text = [
-        "# `hdif experiment tune`",
-        "",
-        doc,
-        "",
-        where,
-        "",
-        table,
-        "",
-        CI_NOTE,
-        "",
-        "Per-trial rows: `docs/results/tuning.csv`.",
-        "",
-        (
-            f"Command: `hdif experiment tune {' '.join(shlex.quote(x) for x in (argv or []))}`; {len(pairs)} trials; "
-            f"{wall / 60:.1f} min wall. Code digest {code_digest()}. Machine: {machine()}."
-        ),
-        "",
-    ]
+    command = (
+        f"Command: `hdif experiment tune {' '.join(shlex.quote(x) for x in (argv or []))}`; {n_trials} trials; "
+        f"{wall / 60:.1f} min wall. Code digest {code_digest()}. Machine: {machine()}."
+    )
+    text = ["# `hdif experiment tune`", "", TUNE_DOC, "", where, "", table, "", CI_NOTE, ""]
+    text += ["Per-trial rows: `docs/results/tuning.csv`.", "", command, ""]
     (docs / "tuning.md").write_text("\n".join(text))
+
+
+def main_tune(argv=None) -> int:
+    a = tune_parser().parse_args(argv)
+    t0 = time.perf_counter()
+    seeds = experiment_seeds(a, tuning=True)
+    settings = tuning_settings(a)
+    courses = tuning_courses(a)
+    trials, setting_of = tuning_trials(a, settings, courses, seeds)
+    pairs = run_trials(trials, Path(a.out), a.jobs, a.force, base_port=a.port, report_only=a.report_only)
+    rows = [dict(trial_row(t, r), setting=setting_of[t]) for t, r in pairs]
+    table = tuning_table(rows, list(dict.fromkeys(setting_of[t] for t in trials)), courses, a.stacks)
+    wall = time.perf_counter() - t0
+    write_tuning_report(Path(a.docs) / "results", table, rows, courses, seeds, argv, len(pairs), wall)
     print(table)
     return 0
