@@ -284,7 +284,6 @@ class Pipeline:
     attributes and the hooks below (``check``, ``bag_seeds``, ``read_dataset``, ``stages``)."""
 
     prog = "hdif experiment"  # prefix of its error lines
-    name = ""  # `hdif experiment NAME`
     out_default = ""  # --out's default; --quick appends "-quick"
     runner_class = Runner
     robot = ""  # record-sim --robot ('' = record-sim's default, the ATV)
@@ -398,7 +397,6 @@ class Pipeline:
 
 
 class LearningPipeline(Pipeline):
-    name = "learning"
     out_default = "data/learning"
     profile = "sim_atv"
     quick = {
@@ -1014,7 +1012,6 @@ def build_transfer_parser() -> argparse.ArgumentParser:
 
 class TransferPipeline(Pipeline):
     prog = "hdif experiment transfer"
-    name = "transfer"
     out_default = "data/transfer"
     runner_class = MeasuredRunner
     robot = "warthog"
