@@ -4,12 +4,15 @@
 // Each camera namespace in ~cameras gives `<ns>/image_raw` (sensor_msgs/Image, any encoding
 // cv_bridge turns into rgb8) and `<ns>/camera_info`, paired by exact stamp in a small bounded buffer.
 // A cloud takes, per camera, the image nearest its stamp within ~stamp_tolerance, waiting at most
-// ~image_wait wall seconds for one to arrive. Points go from the cloud frame at the cloud's stamp to
-// the camera's optical frame at the image's stamp through ~fixed_frame (the vehicle moves between
-// the two stamps), each lookup waiting at most ~tf_timeout.
+// ~image_wait wall seconds for one to arrive. Images and CameraInfos come in on the nodelet's own
+// callback queue, served by its own thread: a cloud waiting on the nodelet manager's worker threads
+// (a manager may have only one) never holds up the very images it waits for. Points go from the
+// cloud frame at the cloud's stamp to the camera's optical frame at the image's stamp through
+// ~fixed_frame (the vehicle moves between the two stamps), each lookup waiting at most ~tf_timeout.
 #include <cv_bridge/cv_bridge.h>
 #include <diagnostic_updater/diagnostic_updater.h>
 #include <nodelet/nodelet.h>
+#include <ros/callback_queue.h>
 #include <ros/ros.h>
 #include <sensor_msgs/CameraInfo.h>
 #include <sensor_msgs/Image.h>
@@ -77,6 +80,16 @@ PinholeCamera cameraFromInfo(const sensor_msgs::CameraInfo& info) {
 }  // namespace
 
 class ColorizeCloudNodelet : public nodelet::Nodelet {
+ public:
+  ~ColorizeCloudNodelet() override {
+    // No image callback may run on a half-destroyed nodelet: stop their subscriptions and thread first.
+    for (auto& c : cameras_) {
+      c->image_sub.shutdown();
+      c->info_sub.shutdown();
+    }
+    if (image_spinner_) image_spinner_->stop();
+  }
+
  private:
   void onInit() override {
     ros::NodeHandle& nh = getMTNodeHandle();
@@ -116,17 +129,21 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
       auto cam = std::make_unique<CameraInput>();
       cam->ns = ns;
       CameraInput* raw = cam.get();
-      cam->image_sub =
-          nh.subscribe<sensor_msgs::Image>(ros::names::append(ns, "image_raw"), 4,
-                                           [this, raw](const sensor_msgs::ImageConstPtr& m) { onImage(raw, m); });
-      cam->info_sub = nh.subscribe<sensor_msgs::CameraInfo>(
+      ros::SubscribeOptions image_opts = ros::SubscribeOptions::create<sensor_msgs::Image>(
+          ros::names::append(ns, "image_raw"), 4, [this, raw](const sensor_msgs::ImageConstPtr& m) { onImage(raw, m); },
+          ros::VoidPtr(), &image_queue_);
+      cam->image_sub = nh.subscribe(image_opts);
+      ros::SubscribeOptions info_opts = ros::SubscribeOptions::create<sensor_msgs::CameraInfo>(
           ros::names::append(ns, "camera_info"), 4,
-          [this, raw](const sensor_msgs::CameraInfoConstPtr& m) { onInfo(raw, m); });
+          [this, raw](const sensor_msgs::CameraInfoConstPtr& m) { onInfo(raw, m); }, ros::VoidPtr(), &image_queue_);
+      cam->info_sub = nh.subscribe(info_opts);
       cameras_.push_back(std::move(cam));
     }
+    image_spinner_ = std::make_unique<ros::AsyncSpinner>(1, &image_queue_);
+    image_spinner_->start();
     pub_ = nh.advertise<sensor_msgs::PointCloud2>("points", 2);
     // Clouds on the nodelet's single-threaded queue (one at a time: the colouriser keeps scratch
-    // buffers), images on the multi-threaded one, so a cloud can wait for its images.
+    // buffers); images on image_queue_ above, so a cloud can wait for its images.
     cloud_sub_ = getNodeHandle().subscribe("points_raw", 2, &ColorizeCloudNodelet::onCloud, this);
     diagnostics_ = std::make_unique<diagnostic_updater::Updater>(getNodeHandle(), pnh, getName());
     diagnostics_->setHardwareID("colorize");
@@ -418,6 +435,8 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
   bool keep_uncoloured_ = false;
   std::unique_ptr<Colorizer> colorizer_;
   std::vector<std::unique_ptr<CameraInput>> cameras_;
+  ros::CallbackQueue image_queue_;  // images and CameraInfos of every camera
+  std::unique_ptr<ros::AsyncSpinner> image_spinner_;
   ros::Subscriber cloud_sub_;
   ros::Publisher pub_;
   tf2_ros::Buffer tf_buffer_;

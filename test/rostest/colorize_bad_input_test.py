@@ -91,6 +91,48 @@ class ColorizeBadInput(unittest.TestCase):
             time.sleep(0.1)
         self.fail(f"diagnostic {key!r} never satisfied; last: {self.diag}")
 
+    def stale_count(self):
+        with self.lock:
+            d = self.diag
+        return int(d[2]["cam_a: stale (no image within tolerance)"]) if d else 0
+
+    def test_cloud_before_its_image(self):
+        # The manager has one worker thread (colorize_bad_input.test): the cloud waits on it, so
+        # the image must come in on the nodelet's own image thread to be matched at all.
+        self.wait_diag("cam_a: stale (no image within tolerance)", lambda v: True)
+        stale0 = self.stale_count()
+        # The image (0.03 s off the cloud's stamp: within the tolerance) arrives 0.3 s after the cloud.
+        t = rospy.Time.now()
+        self.cloud(t)
+        time.sleep(0.3)
+        with self.lock:
+            self.assertEqual(len(self.out), 0, "the cloud was published before its image arrived")
+        self.camera(t + rospy.Duration(0.03))
+        out = self.wait_out(1)
+        xyz, rgb = pointcloud2_to_xyzrgb(out)
+        self.assertEqual(len(xyz), 2)
+        self.assertTrue(np.all(rgb == [200, 0, 0]))
+        self.assertEqual(out.header.stamp, t)
+
+        # The next image is 0.2 s newer than the cloud (beyond the tolerance): none will match, so
+        # the cloud goes out uncoloured (empty) and is counted stale.
+        t = rospy.Time.now()
+        self.cloud(t)
+        time.sleep(0.3)
+        self.camera(t + rospy.Duration(0.2))
+        self.assertEqual(self.wait_out(2).width, 0)
+
+        # No image at all within ~image_wait (1 s): stale too; its image, arriving late, is kept
+        # and colours the next cloud of that stamp.
+        t = rospy.Time.now()
+        self.cloud(t)
+        self.assertEqual(self.wait_out(3).width, 0)
+        self.camera(t)
+        time.sleep(0.2)
+        self.cloud(t)
+        self.assertEqual(self.wait_out(4).width, 2)
+        self.wait_diag("cam_a: stale (no image within tolerance)", lambda v: int(v) >= stale0 + 2)
+
     def test_colours_and_bad_input(self):
         # A good frame: two points in view take the image's colour; behind and NaN are dropped.
         t = rospy.Time.now()
