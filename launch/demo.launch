@@ -30,6 +30,7 @@
   <arg name="fill_radius" default="0.0" doc="m; fill sparse map cells, publish confidence (0: off; 0.3 with far_view)"/>
   <arg name="output" default="log"/>
   <arg name="raw_sensors" default="false" doc="raw lidar + rendered camera, colourised by hdif/ColorizeCloud"/>
+  <arg name="rviz" default="false" doc="start rviz with config/rviz/hdif.rviz"/>
 
   <include file="$(find hdif)/launch/sim.launch">
     <arg name="course" value="$(arg course)"/>
@@ -74,5 +75,6 @@
     <arg name="far_view_horizon" value="$(arg far_view_horizon)"/>
     <arg name="fill_radius" value="$(arg fill_radius)"/>
     <arg name="output" value="$(arg output)"/>
+    <arg name="rviz" value="$(arg rviz)"/>
   </include>
 </launch>

@@ -1,0 +1,260 @@
+#!/usr/bin/env python3
+"""rostest node for rviz_screenshot.test: rviz under Xvfb during a closed loop, then a screenshot.
+
+The shipped config (config/rviz/hdif.rviz) looks straight down on the robot (TopDownOrtho, target
+frame base_link, ``Scale`` pixels per metre, the view's centre ``X``, ``Y`` metres from the robot).
+In a screenshot the test finds the 3D view by the background colour and asks:
+
+- the costmap (Map display, ``costmap`` scheme, alpha 1): the box of the scheme's colours has the
+  size of the last OccupancyGrid (width x resolution, +-5 %) and holds the robot, and >= 90 % of
+  the cells the scheme draws (all but value 0) show, at their centre pixel, their value's colour;
+- the planned path (Path display, its configured colour): >= 90 % of the last plan's poses,
+  placed by the costmap's box (both are in the odom frame), have a pixel of the path's colour
+  within 3 px; the first 2.5 m are left out (the vehicle's odometry arrows and tf axes lie above).
+
+The loop stops at the launch's max_time (lock-step: the whole stack with it), so the screenshot,
+the last costmap and the last plan are of one moment.
+
+The run uses the shipped config with one change: the local map's RGB cloud is off, because from
+above its boxes cover the very cells the costmap colours. Without an Xvfb that starts the test
+is skipped with the reason; everything else missing (rviz itself) is a failure.
+"""
+
+import os
+import pathlib
+import select
+import shutil
+import subprocess
+import tempfile
+import threading
+import time
+import unittest
+
+import numpy as np
+import rospy
+import rostest
+import yaml
+from nav_msgs.msg import OccupancyGrid, Odometry, Path
+
+from hdif.screenshot import (
+    bounding_box,
+    colour_mask,
+    costmap_mask,
+    costmap_scheme_rgb,
+    grid_pixels,
+    largest_rectangle_of,
+    read_xwd,
+)
+
+SCREEN = (1280, 800)
+COVERED_DISPLAY = "Local map (RGB)"
+STILL_S = 3.0  # wall seconds without odometry: the simulator has stopped
+SHOTS = 5  # screenshots of the still scene, one a second, until one passes
+PLAN_SKIP_M = 2.5  # the plan's first metres lie under the vehicle's own displays
+
+
+def rgb_of(text: str):
+    return tuple(int(v) for v in str(text).split(";"))
+
+
+def start_xvfb(fbdir: str):
+    """(process, display) of an Xvfb on a free display number, or (None, reason)."""
+    exe = shutil.which("Xvfb")
+    if exe is None:
+        return None, "Xvfb is not installed (Debian package xvfb, tools/apt-packages.txt)"
+    r, w = os.pipe()
+    size = f"{SCREEN[0]}x{SCREEN[1]}x24"
+    cmd = [exe, "-displayfd", str(w), "-screen", "0", size, "-fbdir", fbdir, "-nolisten", "tcp", "-nocursor"]
+    err_log = open(os.path.join(fbdir, "xvfb.log"), "w")  # noqa: SIM115 (closed with the process)
+    proc = subprocess.Popen(cmd, pass_fds=(w,), stdout=subprocess.DEVNULL, stderr=err_log)
+    os.close(w)
+    # Xvfb writes the number, then a newline, when it is ready: read up to the newline (closing the
+    # pipe before that would make its second write fail, a fatal error for Xvfb).
+    got, end = b"", time.monotonic() + 20.0
+    while not got.endswith(b"\n") and time.monotonic() < end:
+        ready, _, _ = select.select([r], [], [], max(0.0, end - time.monotonic()))
+        chunk = os.read(r, 64) if ready else b""
+        if not chunk:
+            break
+        got += chunk
+    os.close(r)
+    number = got.decode().strip() if got.endswith(b"\n") else ""
+    if not number:
+        proc.kill()
+        proc.wait(5)
+        err = pathlib.Path(fbdir, "xvfb.log").read_text(errors="replace").strip().splitlines()
+        return None, f"Xvfb did not start: {err[-1] if err else 'no display number within 20 s'}"
+    return proc, f":{number}"
+
+
+def shipped_config_without_cover(src: str, dst: str) -> dict:
+    """The shipped config minus the display that covers the costmap from above; returns it."""
+    cfg = yaml.safe_load(pathlib.Path(src).read_text())
+    for d in cfg["Visualization Manager"]["Displays"]:
+        if d.get("Name") == COVERED_DISPLAY:
+            d["Enabled"] = False
+    pathlib.Path(dst).write_text(yaml.safe_dump(cfg, sort_keys=False))
+    return cfg
+
+
+def display(cfg: dict, cls: str, topic: str) -> dict:
+    for d in cfg["Visualization Manager"]["Displays"]:
+        if d.get("Class") == cls and d.get("Topic") == topic:
+            return d
+    raise AssertionError(f"the shipped config has no {cls} display on {topic}")
+
+
+def check(rgb: np.ndarray, cfg: dict, grid: OccupancyGrid, plan_xy: np.ndarray) -> tuple[bool, dict]:
+    """Whether the costmap and the path rendered where they should; the figures either way."""
+    vm = cfg["Visualization Manager"]
+    view = vm["Views"]["Current"]
+    scale = float(view["Scale"])
+    figures = {}
+    area = largest_rectangle_of(colour_mask(rgb, rgb_of(vm["Global Options"]["Background Color"])))
+    if area is None:
+        return False, {"problem": "no 3D view (no pixel of the background colour)"}
+    figures["view px"] = (area.width, area.height)
+    sub = rgb[area.y0 : area.y1 + 1, area.x0 : area.x1 + 1]
+    cx, cy = area.centre
+    # The view's centre is (X, Y) m from the robot; screen x is the map's x, screen y its -y.
+    rx, ry = cx - float(view["X"]) * scale - area.x0, cy + float(view["Y"]) * scale - area.y0
+    box = bounding_box(costmap_mask(sub))
+    if box is None:
+        return False, dict(figures, problem="no pixel of the costmap's colours")
+    info = grid.info
+    figures["costmap box px"] = (box.width, box.height)
+    figures["expected box px"] = (
+        round(info.width * info.resolution * scale),
+        round(info.height * info.resolution * scale),
+    )
+    figures["robot in costmap box"] = box.contains(rx, ry)
+    origin = (info.origin.position.x, info.origin.position.y)
+    # Every drawn cell: the pixel at its centre has the scheme's colour of its value.
+    iy, ix = np.divmod(np.arange(info.width * info.height), info.width)
+    want, drawn = costmap_scheme_rgb(grid.data)
+    cell_x = origin[0] + (ix + 0.5) * info.resolution
+    cell_y = origin[1] + (iy + 0.5) * info.resolution
+    col, row = grid_pixels(box, info.width, info.height, info.resolution, origin, cell_x, cell_y)
+    col, row = np.floor(col).astype(int), np.floor(row).astype(int)
+    inside = drawn & (col >= 0) & (col < sub.shape[1]) & (row >= 0) & (row < sub.shape[0])
+    got = sub[row[inside], col[inside]].astype(int)
+    match = np.all(np.abs(got - want[inside].astype(int)) <= 2, axis=1)
+    figures["cells drawn"] = int(inside.sum())
+    figures["cells of their colour"] = round(float(match.mean()), 3) if inside.any() else 0.0
+    # The plan: a pixel of the path's colour within 3 px of each of its poses in view.
+    path_colour = rgb_of(display(cfg, "rviz/Path", "hdif/plan")["Color"])
+    pm = colour_mask(sub, path_colour, tol=3)
+    figures["path px"] = int(pm.sum())
+    # Past the vehicle: its odometry arrows and tf axes are drawn above the plan's first metres.
+    along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(plan_xy, axis=0).T))])
+    ahead = plan_xy[along >= PLAN_SKIP_M]
+    pc, pr = grid_pixels(box, info.width, info.height, info.resolution, origin, ahead[:, 0], ahead[:, 1])
+    in_view = (pc >= 3) & (pc < sub.shape[1] - 3) & (pr >= 3) & (pr < sub.shape[0] - 3)
+    hits = [pm[int(r) - 3 : int(r) + 4, int(c) - 3 : int(c) + 4].any() for c, r in zip(pc[in_view], pr[in_view])]
+    figures["plan poses in view"] = len(hits)
+    figures["plan poses on the path"] = round(float(np.mean(hits)), 3) if hits else 0.0
+    ok = (
+        all(0.95 * e <= s <= 1.05 * e for s, e in zip(figures["costmap box px"], figures["expected box px"]))
+        and figures["robot in costmap box"]
+        and figures["cells drawn"] >= 0.5 * info.width * info.height
+        and figures["cells of their colour"] >= 0.9
+        and figures["plan poses in view"] >= 10
+        and figures["plan poses on the path"] >= 0.9
+    )
+    return ok, figures
+
+
+class RvizScreenshot(unittest.TestCase):
+    def test_costmap_and_path_render(self):
+        lock = threading.Lock()
+        seen = {"grid": None, "plan": None, "odom": None}
+
+        def on_grid(m):
+            with lock:
+                seen["grid"] = m
+
+        def on_plan(m):
+            with lock:
+                if len(m.poses) > 1:
+                    seen["plan"] = np.array([(p.pose.position.x, p.pose.position.y) for p in m.poses])
+
+        def on_odom(m):
+            with lock:
+                seen["odom"] = m.pose.pose.position
+                seen["odom_wall"] = time.monotonic()
+
+        rospy.Subscriber("hdif/costmap_grid", OccupancyGrid, on_grid, queue_size=1)
+        rospy.Subscriber("hdif/plan", Path, on_plan, queue_size=1)
+        rospy.Subscriber("odom", Odometry, on_odom, queue_size=1)
+        png = rospy.get_param("~png", "") or os.path.join(os.environ.get("ROS_HOME", "/tmp"), "rviz_screenshot.png")
+        tmp = tempfile.mkdtemp(prefix="hdif_rviz_")
+        xvfb, disp = start_xvfb(tmp)
+        if xvfb is None:
+            self.skipTest(f"no display server could be started: {disp}")
+        rviz = None
+        try:
+            cfg_path = os.path.join(tmp, "hdif.rviz")
+            cfg = shipped_config_without_cover(rospy.get_param("~config"), cfg_path)
+            self.assertIsNotNone(shutil.which("rviz"), "rviz is not installed (Debian package rviz)")
+            env = dict(os.environ, DISPLAY=disp, LIBGL_ALWAYS_SOFTWARE="1")
+            rviz_log = open(os.path.join(tmp, "rviz.log"), "w")  # noqa: SIM115 (closed with the process)
+            rviz = subprocess.Popen(
+                ["rviz", "-d", cfg_path, "__name:=rviz_under_xvfb"],
+                env=env,
+                stdout=rviz_log,
+                stderr=subprocess.STDOUT,
+            )
+            screen = os.path.join(tmp, "Xvfb_screen0")
+            deadline = time.monotonic() + float(rospy.get_param("~timeout", 200.0))
+            ok, figures, shots, rgb = False, {}, 0, None
+            # The closed loop stops at the launch's max_time and the lock-step stack with it: the
+            # scene then stands still (costmap, plan and robot of one moment) for the screenshots.
+            while time.monotonic() < deadline and not rospy.is_shutdown() and shots < SHOTS:
+                time.sleep(1.0)
+                if rviz.poll() is not None:
+                    tail = pathlib.Path(tmp, "rviz.log").read_text(errors="replace").strip().splitlines()[-5:]
+                    xvfb_tail = pathlib.Path(tmp, "xvfb.log").read_text(errors="replace").strip().splitlines()[-3:]
+                    self.fail(
+                        f"rviz exited with {rviz.returncode}: "
+                        + " | ".join(tail)
+                        + f"; Xvfb {disp} ({'running' if xvfb.poll() is None else 'exited'}): "
+                        + " | ".join(xvfb_tail)
+                    )
+                with lock:
+                    grid, plans, last_odom = seen["grid"], seen["plan"], seen.get("odom_wall")
+                if grid is None or plans is None or last_odom is None or time.monotonic() - last_odom < STILL_S:
+                    continue
+                rgb = read_xwd(pathlib.Path(screen).read_bytes())
+                shots += 1
+                ok, figures = check(rgb, cfg, grid, plans)
+                if ok:
+                    break
+                rospy.loginfo("rviz_screenshot_check: screenshot %d: not yet: %s", shots, figures)
+            with lock:
+                figures["robot at"] = (
+                    None if seen["odom"] is None else (round(seen["odom"].x, 1), round(seen["odom"].y, 1))
+                )
+            figures["screenshots"] = shots
+            if rgb is not None:
+                from PIL import Image
+
+                pathlib.Path(png).parent.mkdir(parents=True, exist_ok=True)
+                Image.fromarray(rgb).save(png, optimize=True)
+                rospy.loginfo("rviz_screenshot_check: screenshot in %s", png)
+            rospy.loginfo("rviz_screenshot_check: %s: %s", "rendered" if ok else "NOT rendered", figures)
+            self.assertIsNotNone(rgb, "no costmap_grid and plan, or the loop never stopped, within the time limit")
+            self.assertTrue(ok, f"the costmap and the path did not render where they should: {figures}")
+        finally:
+            for p in (rviz, xvfb):
+                if p is not None and p.poll() is None:
+                    p.terminate()
+                    try:
+                        p.wait(10)
+                    except subprocess.TimeoutExpired:
+                        p.kill()
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    rospy.init_node("rviz_screenshot_check")
+    rostest.rosrun("hdif", "rviz_screenshot_check", RvizScreenshot)
