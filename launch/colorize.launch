@@ -9,6 +9,7 @@
   <arg name="out_of_view" default="drop" doc="drop | nan (keep points no camera coloured, rgb NaN)"/>
   <arg name="occlusion" default="true"/>
   <arg name="stamp_tolerance" default="0.05"/>
+  <arg name="image_wait" default="0.2" doc="wall s a cloud waits for its images (lock-step simulation: longer)"/>
   <arg name="output" default="screen"/>
 
   <node pkg="nodelet" type="nodelet" name="colorize" args="standalone hdif/ColorizeCloud" output="$(arg output)">
@@ -19,5 +20,6 @@
     <param name="out_of_view" value="$(arg out_of_view)"/>
     <param name="occlusion" value="$(arg occlusion)"/>
     <param name="stamp_tolerance" value="$(arg stamp_tolerance)"/>
+    <param name="image_wait" value="$(arg image_wait)"/>
   </node>
 </launch>

@@ -53,6 +53,8 @@
 
   <include if="$(arg raw_sensors)" file="$(find hdif)/launch/colorize.launch">
     <arg name="output" value="$(arg output)"/>
+    <!-- Lock-step: a cloud waits for its image however loaded the machine (the simulator waits too). -->
+    <arg name="image_wait" value="2.0" if="$(arg lockstep)"/>
   </include>
 
   <include file="$(find hdif)/launch/hdif.launch">

@@ -5,13 +5,12 @@ import threading
 import time
 import unittest
 
-import numpy as np
 import rospy
 import rostest
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import PointCloud2
 
-from hdif.ros.conversions import pointcloud2_to_xyzrgb, rgb_valid_mask
+from hdif.ros import colorize_truth
 
 TOPICS = {
     "truth": "hdif/ground_truth/points",
@@ -59,42 +58,25 @@ class ColorizeCheck(unittest.TestCase):
             clouds = [by_stamp[k] for k in complete]
             diag = dict(diag)
         self.assertGreaterEqual(len(clouds), CLOUDS, f"only {len(clouds)} complete sets of clouds")
-        totals = dict(shown=0, correct=0, painted=0, wrong=0, hidden=0, hidden_painted=0, plain_hidden_wrong=0)
+        totals = {}
         # A cloud whose image came too late for one colouriser (a loaded machine) is published
         # uncoloured by it (counted as stale in its diagnostics): such sets are not comparable.
-        usable = [c for c in clouds if all(rgb_valid_mask(c[k]).any() for k in ("occl", "plain")) and c["drop"].width]
+        usable = [c for c in clouds if colorize_truth.usable(c["occl"], c["plain"]) and c["drop"].width]
         # Staleness is the machine's load, not the colouriser's accuracy: half the sets suffice.
         self.assertGreaterEqual(
             len(usable), 0.5 * len(clouds), f"{len(clouds) - len(usable)} of {len(clouds)} sets stale"
         )
         for c in usable:
-            xyz_t, rgb_t = pointcloud2_to_xyzrgb(c["truth"])
-            xyz_o, rgb_o = pointcloud2_to_xyzrgb(c["occl"])
-            xyz_p, rgb_p = pointcloud2_to_xyzrgb(c["plain"])
-            self.assertTrue(
-                np.array_equal(xyz_t, xyz_o) and np.array_equal(xyz_t, xyz_p),
-                "out_of_view nan keeps every point in order",
-            )
-            shown, painted, plain = rgb_valid_mask(c["truth"]), rgb_valid_mask(c["occl"]), rgb_valid_mask(c["plain"])
-            self.assertEqual(c["drop"].width, int(painted.sum()), "out_of_view drop keeps the coloured points only")
+            counts = colorize_truth.compare_with_truth(c["truth"], c["occl"], c["plain"], TOLERANCE)
+            self.assertEqual(c["drop"].width, counts["painted"], "out_of_view drop keeps the coloured points only")
             rospy.loginfo(
-                "colorize_check: stamp %d: %d points, %d shown, %d painted, %d painted without occlusion",
+                "colorize_check: stamp %d: %d points, %d shown, %d painted",
                 c["truth"].header.stamp.to_nsec(),
-                len(xyz_t),
-                shown.sum(),
-                painted.sum(),
-                plain.sum(),
+                c["truth"].width * c["truth"].height,
+                counts["shown"],
+                counts["painted"],
             )
-            err = np.abs(rgb_o.astype(int) - rgb_t.astype(int)).max(axis=1)
-            err_p = np.abs(rgb_p.astype(int) - rgb_t.astype(int)).max(axis=1)
-            hidden = plain & ~shown  # in the image, but behind something the camera shows
-            totals["shown"] += int(shown.sum())
-            totals["correct"] += int((shown & painted & (err <= TOLERANCE)).sum())
-            totals["painted"] += int(painted.sum())
-            totals["wrong"] += int((painted & ~shown).sum())
-            totals["hidden"] += int(hidden.sum())
-            totals["hidden_painted"] += int((hidden & painted).sum())
-            totals["plain_hidden_wrong"] += int((hidden & (err_p > TOLERANCE)).sum())
+            totals = colorize_truth.add(totals, counts)
         rospy.loginfo("colorize_check: %s", totals)
         self.assertGreater(totals["shown"], 1000 * CLOUDS)
         self.assertGreaterEqual(totals["correct"] / totals["shown"], 0.95, totals)
