@@ -36,25 +36,12 @@ import rostest
 import yaml
 from nav_msgs.msg import OccupancyGrid, Odometry, Path
 
-from hdif.screenshot import (
-    bounding_box,
-    colour_mask,
-    costmap_mask,
-    costmap_scheme_rgb,
-    grid_pixels,
-    largest_rectangle_of,
-    read_xwd,
-)
+from hdif.screenshot import read_xwd, rviz_costmap_and_plan
 
 SCREEN = (1280, 800)
 COVERED_DISPLAY = "Local map (RGB)"
 STILL_S = 3.0  # wall seconds without odometry: the simulator has stopped
 SHOTS = 5  # screenshots of the still scene, one a second, until one passes
-PLAN_SKIP_M = 2.5  # the plan's first metres lie under the vehicle's own displays
-
-
-def rgb_of(text: str):
-    return tuple(int(v) for v in str(text).split(";"))
 
 
 def start_xvfb(fbdir: str):
@@ -95,73 +82,6 @@ def shipped_config_without_cover(src: str, dst: str) -> dict:
             d["Enabled"] = False
     pathlib.Path(dst).write_text(yaml.safe_dump(cfg, sort_keys=False))
     return cfg
-
-
-def display(cfg: dict, cls: str, topic: str) -> dict:
-    for d in cfg["Visualization Manager"]["Displays"]:
-        if d.get("Class") == cls and d.get("Topic") == topic:
-            return d
-    raise AssertionError(f"the shipped config has no {cls} display on {topic}")
-
-
-def check(rgb: np.ndarray, cfg: dict, grid: OccupancyGrid, plan_xy: np.ndarray) -> tuple[bool, dict]:
-    """Whether the costmap and the path rendered where they should; the figures either way."""
-    vm = cfg["Visualization Manager"]
-    view = vm["Views"]["Current"]
-    scale = float(view["Scale"])
-    figures = {}
-    area = largest_rectangle_of(colour_mask(rgb, rgb_of(vm["Global Options"]["Background Color"])))
-    if area is None:
-        return False, {"problem": "no 3D view (no pixel of the background colour)"}
-    figures["view px"] = (area.width, area.height)
-    sub = rgb[area.y0 : area.y1 + 1, area.x0 : area.x1 + 1]
-    cx, cy = area.centre
-    # The view's centre is (X, Y) m from the robot; screen x is the map's x, screen y its -y.
-    rx, ry = cx - float(view["X"]) * scale - area.x0, cy + float(view["Y"]) * scale - area.y0
-    box = bounding_box(costmap_mask(sub))
-    if box is None:
-        return False, dict(figures, problem="no pixel of the costmap's colours")
-    info = grid.info
-    figures["costmap box px"] = (box.width, box.height)
-    figures["expected box px"] = (
-        round(info.width * info.resolution * scale),
-        round(info.height * info.resolution * scale),
-    )
-    figures["robot in costmap box"] = box.contains(rx, ry)
-    origin = (info.origin.position.x, info.origin.position.y)
-    # Every drawn cell: the pixel at its centre has the scheme's colour of its value.
-    iy, ix = np.divmod(np.arange(info.width * info.height), info.width)
-    want, drawn = costmap_scheme_rgb(grid.data)
-    cell_x = origin[0] + (ix + 0.5) * info.resolution
-    cell_y = origin[1] + (iy + 0.5) * info.resolution
-    col, row = grid_pixels(box, info.width, info.height, info.resolution, origin, cell_x, cell_y)
-    col, row = np.floor(col).astype(int), np.floor(row).astype(int)
-    inside = drawn & (col >= 0) & (col < sub.shape[1]) & (row >= 0) & (row < sub.shape[0])
-    got = sub[row[inside], col[inside]].astype(int)
-    match = np.all(np.abs(got - want[inside].astype(int)) <= 2, axis=1)
-    figures["cells drawn"] = int(inside.sum())
-    figures["cells of their colour"] = round(float(match.mean()), 3) if inside.any() else 0.0
-    # The plan: a pixel of the path's colour within 3 px of each of its poses in view.
-    path_colour = rgb_of(display(cfg, "rviz/Path", "hdif/plan")["Color"])
-    pm = colour_mask(sub, path_colour, tol=3)
-    figures["path px"] = int(pm.sum())
-    # Past the vehicle: its odometry arrows and tf axes are drawn above the plan's first metres.
-    along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(plan_xy, axis=0).T))])
-    ahead = plan_xy[along >= PLAN_SKIP_M]
-    pc, pr = grid_pixels(box, info.width, info.height, info.resolution, origin, ahead[:, 0], ahead[:, 1])
-    in_view = (pc >= 3) & (pc < sub.shape[1] - 3) & (pr >= 3) & (pr < sub.shape[0] - 3)
-    hits = [pm[int(r) - 3 : int(r) + 4, int(c) - 3 : int(c) + 4].any() for c, r in zip(pc[in_view], pr[in_view])]
-    figures["plan poses in view"] = len(hits)
-    figures["plan poses on the path"] = round(float(np.mean(hits)), 3) if hits else 0.0
-    ok = (
-        all(0.95 * e <= s <= 1.05 * e for s, e in zip(figures["costmap box px"], figures["expected box px"]))
-        and figures["robot in costmap box"]
-        and figures["cells drawn"] >= 0.5 * info.width * info.height
-        and figures["cells of their colour"] >= 0.9
-        and figures["plan poses in view"] >= 10
-        and figures["plan poses on the path"] >= 0.9
-    )
-    return ok, figures
 
 
 class RvizScreenshot(unittest.TestCase):
@@ -226,7 +146,7 @@ class RvizScreenshot(unittest.TestCase):
                     continue
                 rgb = read_xwd(pathlib.Path(screen).read_bytes())
                 shots += 1
-                ok, figures = check(rgb, cfg, grid, plans)
+                ok, figures = rviz_costmap_and_plan(rgb, cfg, grid, plans)
                 if ok:
                     break
                 rospy.loginfo("rviz_screenshot_check: screenshot %d: not yet: %s", shots, figures)

@@ -18,6 +18,7 @@ from hdif.screenshot import (
     grid_pixels,
     largest_rectangle_of,
     read_xwd,
+    rviz_costmap_and_plan,
 )
 
 
@@ -117,3 +118,83 @@ def test_grid_pixels_puts_the_corners_on_the_box():
     col, row = grid_pixels(box, 40, 20, 0.5, (-3.0, 2.0), np.array([-3.0, 17.0, -3.0]), np.array([2.0, 12.0, 12.0]))
     np.testing.assert_allclose(col, [100, 300, 100])
     np.testing.assert_allclose(row, [150, 50, 50])  # y up on the screen
+
+
+class _Info:
+    def __init__(self, width, height, resolution, ox, oy):
+        self.width, self.height, self.resolution = width, height, resolution
+        self.origin = type("Pose", (), {"position": type("P", (), {"x": ox, "y": oy})()})()
+
+
+class _Grid:
+    def __init__(self, info, data):
+        self.info, self.data = info, data
+
+
+BACKGROUND, PATH = (48, 48, 48), (25, 255, 0)
+CFG = {
+    "Visualization Manager": {
+        "Global Options": {"Background Color": "48; 48; 48"},
+        "Views": {"Current": {"Scale": 10, "X": 4, "Y": 0}},
+        "Displays": [{"Class": "rviz/Path", "Topic": "hdif/plan", "Color": "25; 255; 0"}],
+    }
+}
+
+
+def render(values, plan_row=160, transpose=False, px_per_cell=5):
+    """A 400 x 300 screen as rviz would draw it at 10 px/m: a white panel, the view (columns
+    100-399, rows 20-299), a 24 x 24 grid of 0.5 m from (8, -1) with its box at column 190, row 100
+    (the robot, at (10, 5), 20 px right of the box's left edge), the plan along y = 5 from x = 10."""
+    rgb = np.full((300, 400, 3), 255, np.uint8)
+    rgb[20:, 100:] = BACKGROUND
+    v = np.asarray(values).reshape(24, 24)  # [iy, ix]
+    if transpose:
+        v = v.T
+    colours, drawn = costmap_scheme_rgb(v.reshape(-1))
+    for k in np.nonzero(drawn)[0]:
+        iy, ix = divmod(k, 24)
+        r0, c0 = 100 + (23 - iy) * px_per_cell, 190 + ix * px_per_cell
+        rgb[r0 : r0 + px_per_cell, c0 : c0 + px_per_cell] = colours[k]
+    if plan_row is not None:
+        rgb[plan_row - 1 : plan_row + 2, 210:291] = PATH
+    return rgb
+
+
+def scene(seed=0):
+    g = np.random.default_rng(seed)
+    values = g.integers(0, 101, (24, 24))
+    values[[0, -1], :] = -1  # the map's edge: unknown, so its box is the grid's
+    values[:, [0, -1]] = -1
+    grid = _Grid(_Info(24, 24, 0.5, 8.0, -1.0), values.reshape(-1).tolist())
+    plan = np.stack([np.arange(10.0, 18.01, 0.25), np.full(33, 5.0)], axis=1)
+    return values, grid, plan
+
+
+def test_rviz_check_passes_a_faithful_rendering():
+    values, grid, plan = scene()
+    ok, fig = rviz_costmap_and_plan(render(values), CFG, grid, plan)
+    assert ok, fig
+    assert fig["costmap box px"] == (120, 120) and fig["cells of their colour"] == 1.0
+    assert fig["plan poses on the path"] == 1.0 and fig["robot in costmap box"]
+
+
+@pytest.mark.parametrize(
+    "how, figure",
+    [
+        ("no plan", "plan poses on the path"),
+        ("plan elsewhere", "plan poses on the path"),
+        ("cells transposed", "cells of their colour"),
+        ("grid drawn too small", "costmap box px"),
+    ],
+)
+def test_rviz_check_fails_what_is_not_rendered_right(how, figure):
+    values, grid, plan = scene(1)
+    rgb = {
+        "no plan": lambda: render(values, plan_row=None),
+        "plan elsewhere": lambda: render(values, plan_row=190),
+        "cells transposed": lambda: render(values, transpose=True),
+        "grid drawn too small": lambda: render(values, px_per_cell=4),
+    }[how]()
+    ok, fig = rviz_costmap_and_plan(rgb, CFG, grid, plan)
+    assert not ok, fig
+    assert figure in fig
