@@ -189,8 +189,9 @@ class Mppi {
 
  private:
   void warmStart(const VehicleState& state, double stamp);
-  void sampleAndRollout(int worker);  // one worker's share of the samples
-  void average(int worker);           // one worker's share of the time steps
+  void setRolloutTerms(const VehicleState& state);  // the goal and weights the rollouts read, from `state`
+  void sampleAndRollout(int worker);                // one worker's share of the samples
+  void average(int worker);                         // one worker's share of the time steps
   void runParallel(void (Mppi::*job)(int));
   void workerLoop(int worker);
   MppiResult stopResult(MppiStatus status, double delta);

@@ -196,6 +196,53 @@ void requireSameGeometry(const GridGeometry& a, const GridGeometry& b, const cha
 }
 }  // namespace
 
+namespace {
+
+// Which learned layers become which fused layers: (learned layer, fused layer) pairs, one
+// ("", "fused") without the learned cost.
+std::vector<std::pair<std::string, std::string>> fusedSources(const GridGeometry& geometry, const Grid* learned,
+                                                              const FusionConfig& config) {
+  std::vector<std::pair<std::string, std::string>> sources;
+  if (!config.use_learned) {
+    sources.emplace_back(std::string(), "fused");
+    return sources;
+  }
+  if (!learned) throw std::invalid_argument("fuseCostmaps: use_learned is set but no learned costmap given");
+  requireSameGeometry(geometry, learned->geometry(), "learned costmap");
+  if (!config.use_speed_layers && !learned->has(config.learned_fallback))
+    throw std::invalid_argument("fuseCostmaps: use_speed_layers is off but the learned costmap has no '" +
+                                config.learned_fallback + "' layer");
+  const std::vector<SpeedLayer> speeds =
+      config.use_speed_layers ? findSpeedLayers(*learned, config.learned_prefix) : std::vector<SpeedLayer>{};
+  for (const SpeedLayer& s : speeds) sources.emplace_back(s.name, "fused_v" + s.suffix);
+  if (learned->has(config.learned_fallback))
+    sources.emplace_back(config.learned_fallback, "fused");
+  else if (!speeds.empty())
+    sources.emplace_back(speeds.front().name, "fused");
+  else
+    throw std::invalid_argument("fuseCostmaps: learned costmap has neither '" + config.learned_prefix +
+                                "<speed>' layers nor a '" + config.learned_fallback + "' layer");
+  return sources;
+}
+
+// The external occupancy sampled at every cell of `out`: its "external" layer (0..1, NaN where
+// unknown), its weighted term, and lethal cells at or above the threshold.
+void addExternal(const OccupancyGrid& external, const FusionConfig& config, Grid* out, Grid::Layer* lethal_out,
+                 Grid::Layer* external_term) {
+  Grid::Layer& ext = out->add("external", std::numeric_limits<float>::quiet_NaN());
+  for (int c = 0; c < out->cols(); ++c)
+    for (int r = 0; r < out->rows(); ++r) {
+      const Eigen::Vector2d p = out->position(r, c);
+      const int occ = external.valueAt(p.x(), p.y());
+      if (occ < 0) continue;
+      ext(r, c) = occ / 100.0f;
+      (*external_term)(r, c) = static_cast<float>(config.external_weight * occ / 100.0);
+      if (occ >= config.external_lethal_threshold) (*lethal_out)(r, c) = 1.0f;
+    }
+}
+
+}  // namespace
+
 Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid::Layer* lethal,
                   const OccupancyGrid* external, const FusionConfig& config, OutsideCosts* outside) {
   config.validate();
@@ -209,45 +256,13 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
                                 std::to_string(cols));
   if (external) external->validate();
 
-  // Which learned layers become which fused layers.
-  std::vector<std::pair<std::string, std::string>> sources;  // (learned layer, fused layer)
-  if (config.use_learned) {
-    if (!learned) throw std::invalid_argument("fuseCostmaps: use_learned is set but no learned costmap given");
-    requireSameGeometry(geometry, learned->geometry(), "learned costmap");
-    if (!config.use_speed_layers && !learned->has(config.learned_fallback))
-      throw std::invalid_argument("fuseCostmaps: use_speed_layers is off but the learned costmap has no '" +
-                                  config.learned_fallback + "' layer");
-    const std::vector<SpeedLayer> speeds =
-        config.use_speed_layers ? findSpeedLayers(*learned, config.learned_prefix) : std::vector<SpeedLayer>{};
-    for (const SpeedLayer& s : speeds) sources.emplace_back(s.name, "fused_v" + s.suffix);
-    if (learned->has(config.learned_fallback))
-      sources.emplace_back(config.learned_fallback, "fused");
-    else if (!speeds.empty())
-      sources.emplace_back(speeds.front().name, "fused");
-    else
-      throw std::invalid_argument("fuseCostmaps: learned costmap has neither '" + config.learned_prefix +
-                                  "<speed>' layers nor a '" + config.learned_fallback + "' layer");
-  } else {
-    sources.emplace_back(std::string(), "fused");
-  }
+  const std::vector<std::pair<std::string, std::string>> sources = fusedSources(geometry, learned, config);
 
   // Lethal and external first: they are shared by every speed.
   Grid::Layer& lethal_out = out.add("lethal", nan);
   if (lethal) lethal_out = *lethal;
   Grid::Layer external_term = Grid::Layer::Zero(rows, cols);
-  if (external) {
-    Grid::Layer& ext = out.add("external", nan);
-    Grid tmp(geometry);  // for cell positions
-    for (int c = 0; c < cols; ++c)
-      for (int r = 0; r < rows; ++r) {
-        const Eigen::Vector2d p = tmp.position(r, c);
-        const int occ = external->valueAt(p.x(), p.y());
-        if (occ < 0) continue;
-        ext(r, c) = occ / 100.0f;
-        external_term(r, c) = static_cast<float>(config.external_weight * occ / 100.0);
-        if (occ >= config.external_lethal_threshold) lethal_out(r, c) = 1.0f;
-      }
-  }
+  if (external) addExternal(*external, config, &out, &lethal_out, &external_term);
 
   const float unknown = static_cast<float>(config.effectiveUnknownCost());
   const float lethal_cost = static_cast<float>(config.lethal_cost);

@@ -484,6 +484,23 @@ MppiResult Mppi::stopResult(MppiStatus status, double delta) {
   return r;
 }
 
+void Mppi::setRolloutTerms(const VehicleState& state) {
+  terms_.goal_x = static_cast<float>(waypoints_[waypoint_].x() - state.x);
+  terms_.goal_y = static_cast<float>(waypoints_[waypoint_].y() - state.y);
+  terms_.has_next = waypoint_ + 1 < waypoints_.size();
+  if (terms_.has_next) {
+    terms_.next_x = static_cast<float>(waypoints_[waypoint_ + 1].x() - state.x);
+    terms_.next_y = static_cast<float>(waypoints_[waypoint_ + 1].y() - state.y);
+  }
+  terms_.switch_radius = static_cast<float>(config_.waypoint_radius);
+  terms_.map_weight = static_cast<float>(config_.map_weight);
+  terms_.goal_weight = static_cast<float>(config_.goal_weight);
+  terms_.blocked_cost = static_cast<float>(config_.blocked_cost);
+  terms_.per_distance = config_.map_cost == MapCost::kPerDistance;
+  terms_.distance_scale = terms_.per_distance ? static_cast<float>(1.0 / config_.map_cost_reference_speed) : 1.f;
+  footprintChecks(config_.footprint_front, &terms_);
+}
+
 MppiResult Mppi::solve(const VehicleState& state, double stamp) {
   if (!state.finite()) return stopResult(MppiStatus::kInvalidState, 0.0);
   std::shared_ptr<const CostVolume> volume;
@@ -503,20 +520,7 @@ MppiResult Mppi::solve(const VehicleState& state, double stamp) {
   active_volume_ = volume.get();
   frame_ = volume->frameAt(state.x, state.y);
   start_ = state;
-  terms_.goal_x = static_cast<float>(waypoints_[waypoint_].x() - state.x);
-  terms_.goal_y = static_cast<float>(waypoints_[waypoint_].y() - state.y);
-  terms_.has_next = waypoint_ + 1 < waypoints_.size();
-  if (terms_.has_next) {
-    terms_.next_x = static_cast<float>(waypoints_[waypoint_ + 1].x() - state.x);
-    terms_.next_y = static_cast<float>(waypoints_[waypoint_ + 1].y() - state.y);
-  }
-  terms_.switch_radius = static_cast<float>(config_.waypoint_radius);
-  terms_.map_weight = static_cast<float>(config_.map_weight);
-  terms_.goal_weight = static_cast<float>(config_.goal_weight);
-  terms_.blocked_cost = static_cast<float>(config_.blocked_cost);
-  terms_.per_distance = config_.map_cost == MapCost::kPerDistance;
-  terms_.distance_scale = terms_.per_distance ? static_cast<float>(1.0 / config_.map_cost_reference_speed) : 1.f;
-  footprintChecks(config_.footprint_front, &terms_);
+  setRolloutTerms(state);
 
   runParallel(&Mppi::sampleAndRollout);
 
