@@ -144,101 +144,144 @@ Grid::Layer resampleNearest(const Grid& src, const Grid::Layer& layer, const Gri
   return out;
 }
 
+const char* toString(LethalFrom from) {
+  switch (from) {
+    case LethalFrom::kCostmap:
+      return "costmap";
+    case LethalFrom::kLocalMap:
+      return "local_map";
+    case LethalFrom::kNone:
+      break;
+  }
+  return "";
+}
+
+bool hasHeightLayers(const Grid& grid, const LethalConfig& lethal) {
+  return grid.has(lethal.height_max_layer) && grid.has(lethal.ground_layer);
+}
+
+LethalDecision decideLethalSource(LethalSource source, bool costmap_heights, const LocalMapStatus& local_map,
+                                  const LethalConfig& lethal) {
+  const std::string heights = "'" + lethal.height_max_layer + "' and '" + lethal.ground_layer + "'";
+  const bool from_costmap = source == LethalSource::kAuto || source == LethalSource::kCostmap;
+  if (from_costmap && costmap_heights) return {LethalFrom::kCostmap, ""};
+  if (source == LethalSource::kCostmap) return {LethalFrom::kNone, "costmap has no " + heights + " layers"};
+  if (source == LethalSource::kNone) return {LethalFrom::kNone, "lethal_source is 'none'"};
+  // auto without height layers in the costmap, or local_map.
+  if (!local_map.received)
+    return {LethalFrom::kNone,
+            std::string(source == LethalSource::kAuto ? "costmap has no " + heights + " layers and " : "") +
+                "no local map received"};
+  if (!local_map.problem.empty()) return {LethalFrom::kNone, local_map.problem};
+  return {LethalFrom::kLocalMap, ""};
+}
+
+bool lethalWantsLocalMap(LethalSource source, bool costmap_heights) {
+  return decideLethalSource(source, costmap_heights, {true, ""}, LethalConfig()).from == LethalFrom::kLocalMap;
+}
+
+std::string localMapProblem(const Grid& local_map, const std::string& costmap_frame, const LethalConfig& lethal) {
+  if (local_map.geometry().frame_id != costmap_frame)
+    return "local map is in frame '" + local_map.geometry().frame_id + "', costmap in '" + costmap_frame + "'";
+  if (!hasHeightLayers(local_map, lethal))
+    return "local map has no '" + lethal.height_max_layer + "' and '" + lethal.ground_layer + "' layers";
+  return "";
+}
+
+namespace {
+
+// The learned layers the fusion will read (`speeds`: the speed layers among them). Refuses a
+// costmap without one, or with one that holds no finite cell.
+std::vector<std::string> learnedLayers(const Grid& costmap, const FusionConfig& fusion,
+                                       std::vector<SpeedLayer>* speeds) {
+  try {
+    if (fusion.use_speed_layers) *speeds = findSpeedLayers(costmap, fusion.learned_prefix);
+  } catch (const std::invalid_argument& e) {
+    throw MessageFormatError(std::string("costmap: ") + e.what());
+  }
+  std::vector<std::string> learned;
+  for (const SpeedLayer& s : *speeds) learned.push_back(s.name);
+  if (costmap.has(fusion.learned_fallback)) learned.push_back(fusion.learned_fallback);
+  if (!fusion.use_learned) return learned;
+  if (learned.empty())
+    throw MessageFormatError("costmap has no learned cost layer (neither '" + fusion.learned_prefix + "<speed>' nor '" +
+                             fusion.learned_fallback + "') among " + layerList(costmap));
+  // A layer without a single valid cell is a broken producer, not an unexplored world (that is
+  // what the `unknown` layer says): refuse it rather than plan on the unknown cost everywhere.
+  for (const std::string& name : learned)
+    if (!costmap.at(name).array().isFinite().any())
+      throw MessageFormatError("costmap layer '" + name + "' has no finite cell (all NaN or infinite)");
+  return learned;
+}
+
+// NaN (unknown to the fusion) in every learned layer where `unknown` holds.
+void markUnknown(Grid& costmap, const std::vector<std::string>& learned,
+                 const Eigen::Array<bool, Eigen::Dynamic, Eigen::Dynamic>& unknown) {
+  const Grid::Layer nan = Grid::Layer::Constant(costmap.rows(), costmap.cols(), kNaN);
+  for (const std::string& name : learned) costmap.at(name) = unknown.select(nan, costmap.at(name));
+}
+
+// The producer's unknown mask (its fill value is replaced by this planner's unknown cost) and the
+// confidence threshold (NaN compares false, so a NaN confidence is unknown).
+void applyUnknownAndConfidence(Grid& costmap, const std::vector<std::string>& learned,
+                               const CostmapPipelineConfig& config) {
+  if (!config.unknown_layer.empty() && costmap.has(config.unknown_layer))
+    markUnknown(costmap, learned, costmap.at(config.unknown_layer).array() >= 0.5f);
+  if (config.min_confidence > 0.0 && !config.confidence_layer.empty() && costmap.has(config.confidence_layer))
+    markUnknown(costmap, learned,
+                !(costmap.at(config.confidence_layer).array() >= static_cast<float>(config.min_confidence)));
+}
+
+// The lethal-height layer from the decided source (empty `lethal_from` and a note when none).
+Grid::Layer lethalFromSource(const Grid& costmap, const Grid* local_map, const std::string& local_map_problem,
+                             const CostmapPipelineConfig& config, FusedCostmap* out) {
+  const LethalConfig& lc = config.lethal;
+  const GridGeometry geom = costmap.geometry();
+  LocalMapStatus local{local_map != nullptr || !local_map_problem.empty(), local_map_problem};
+  if (local_map && local.problem.empty()) local.problem = localMapProblem(*local_map, geom.frame_id, lc);
+  const LethalDecision decision = decideLethalSource(config.lethal_source, hasHeightLayers(costmap, lc), local, lc);
+  out->lethal_from = toString(decision.from);
+  out->note = decision.note;
+  if (decision.from == LethalFrom::kCostmap) return lethalLayer(costmap, lc);
+  if (decision.from != LethalFrom::kLocalMap) return Grid::Layer();
+  const Grid::Layer l = lethalLayer(*local_map, lc);
+  return sameGeometry(local_map->geometry(), geom) ? l : resampleNearest(*local_map, l, geom);
+}
+
+// Infinite learned costs become lethal cells (and unknown learned ones underneath), in every
+// speed layer, whichever layer held the infinity. Returns how many cells that was.
+int infiniteToLethal(Grid& costmap, const std::vector<std::string>& learned, bool have_lethal, Grid::Layer* lethal) {
+  const int rows = costmap.rows(), cols = costmap.cols();
+  Eigen::Array<bool, Eigen::Dynamic, Eigen::Dynamic> infinite =
+      Eigen::Array<bool, Eigen::Dynamic, Eigen::Dynamic>::Constant(rows, cols, false);
+  for (const std::string& name : learned) infinite = infinite || costmap.at(name).array().isInf();
+  const int cells = static_cast<int>(infinite.count());
+  if (cells == 0) return 0;
+  if (!have_lethal) *lethal = Grid::Layer::Constant(rows, cols, kNaN);
+  *lethal = infinite.select(Grid::Layer::Ones(rows, cols), *lethal);
+  markUnknown(costmap, learned, infinite);
+  return cells;
+}
+
+}  // namespace
+
 FusedCostmap fuseCostmap(Grid costmap, const Grid* local_map, const OccupancyGrid* external,
-                         const CostmapPipelineConfig& config) {
+                         const CostmapPipelineConfig& config, const std::string& local_map_problem) {
   config.validate();
   const GridGeometry geom = costmap.geometry();
   if (geom.rows < 2 || geom.cols < 2)
     throw MessageFormatError("costmap is " + std::to_string(geom.rows) + " x " + std::to_string(geom.cols) +
                              " cells; the planner needs at least 2 x 2");
   const FusionConfig& fusion = config.fusion;
-
-  // The learned layers the fusion will read.
   std::vector<SpeedLayer> speeds;
-  try {
-    if (fusion.use_speed_layers) speeds = findSpeedLayers(costmap, fusion.learned_prefix);
-  } catch (const std::invalid_argument& e) {
-    throw MessageFormatError(std::string("costmap: ") + e.what());
-  }
-  std::vector<std::string> learned;
-  for (const SpeedLayer& s : speeds) learned.push_back(s.name);
-  if (costmap.has(fusion.learned_fallback)) learned.push_back(fusion.learned_fallback);
-  if (fusion.use_learned) {
-    if (learned.empty())
-      throw MessageFormatError("costmap has no learned cost layer (neither '" + fusion.learned_prefix +
-                               "<speed>' nor '" + fusion.learned_fallback + "') among " + layerList(costmap));
-    // A layer without a single valid cell is a broken producer, not an unexplored world (that is
-    // what the `unknown` layer says): refuse it rather than plan on the unknown cost everywhere.
-    for (const std::string& name : learned)
-      if (!costmap.at(name).array().isFinite().any())
-        throw MessageFormatError("costmap layer '" + name + "' has no finite cell (all NaN or infinite)");
-  }
-
-  // The producer's unknown mask: its fill value is replaced by this planner's unknown cost.
-  if (!config.unknown_layer.empty() && costmap.has(config.unknown_layer)) {
-    const Grid::Layer unknown_mask = costmap.at(config.unknown_layer);
-    const Grid::Layer nan = Grid::Layer::Constant(geom.rows, geom.cols, kNaN);
-    for (const std::string& name : learned) {
-      Grid::Layer& layer = costmap.at(name);
-      layer = (unknown_mask.array() >= 0.5f).select(nan, layer);
-    }
-  }
-
-  // Low-confidence cells are unknown too (NaN compares false, so a NaN confidence is unknown).
-  if (config.min_confidence > 0.0 && !config.confidence_layer.empty() && costmap.has(config.confidence_layer)) {
-    const Grid::Layer confidence = costmap.at(config.confidence_layer);
-    const Grid::Layer nan = Grid::Layer::Constant(geom.rows, geom.cols, kNaN);
-    const float threshold = static_cast<float>(config.min_confidence);
-    for (const std::string& name : learned) {
-      Grid::Layer& layer = costmap.at(name);
-      layer = (confidence.array() >= threshold).select(layer, nan);
-    }
-  }
+  const std::vector<std::string> learned = learnedLayers(costmap, fusion, &speeds);
+  applyUnknownAndConfidence(costmap, learned, config);
 
   FusedCostmap out;
-  Grid::Layer lethal;
-  const LethalConfig& lc = config.lethal;
-  const std::string heights = "'" + lc.height_max_layer + "' and '" + lc.ground_layer + "'";
-  const bool costmap_heights = costmap.has(lc.height_max_layer) && costmap.has(lc.ground_layer);
-  const LethalSource source = config.lethal_source;
-  if ((source == LethalSource::kAuto || source == LethalSource::kCostmap) && costmap_heights) {
-    lethal = lethalLayer(costmap, lc);
-    out.lethal_from = "costmap";
-  } else if (source == LethalSource::kCostmap) {
-    out.note = "costmap has no " + heights + " layers";
-  } else if (source == LethalSource::kAuto || source == LethalSource::kLocalMap) {
-    if (!local_map) {
-      out.note = std::string(source == LethalSource::kAuto ? "costmap has no " + heights + " layers and " : "") +
-                 "no local map received";
-    } else if (local_map->geometry().frame_id != geom.frame_id) {
-      out.note = "local map is in frame '" + local_map->geometry().frame_id + "', costmap in '" + geom.frame_id + "'";
-    } else if (!local_map->has(lc.height_max_layer) || !local_map->has(lc.ground_layer)) {
-      out.note = "local map has no " + heights + " layers";
-    } else {
-      const Grid::Layer l = lethalLayer(*local_map, lc);
-      lethal = sameGeometry(local_map->geometry(), geom) ? l : resampleNearest(*local_map, l, geom);
-      out.lethal_from = "local_map";
-    }
-  } else {
-    out.note = "lethal_source is 'none'";
-  }
+  Grid::Layer lethal = lethalFromSource(costmap, local_map, local_map_problem, config, &out);
   if (!fusion.use_learned && out.lethal_from.empty() && !external)
     throw MessageFormatError("baseline mode (use_learned_cost false) has nothing to plan on: " + out.note);
-
-  // Infinite learned costs become lethal cells (and unknown learned ones underneath), in every
-  // speed layer, whichever layer held the infinity.
-  if (fusion.use_learned) {
-    Eigen::Array<bool, Eigen::Dynamic, Eigen::Dynamic> infinite =
-        Eigen::Array<bool, Eigen::Dynamic, Eigen::Dynamic>::Constant(geom.rows, geom.cols, false);
-    for (const std::string& name : learned) infinite = infinite || costmap.at(name).array().isInf();
-    out.infinite_cells = static_cast<int>(infinite.count());
-    if (out.infinite_cells > 0) {
-      if (out.lethal_from.empty()) lethal = Grid::Layer::Constant(geom.rows, geom.cols, kNaN);
-      const Grid::Layer nan = Grid::Layer::Constant(geom.rows, geom.cols, kNaN);
-      lethal = infinite.select(Grid::Layer::Ones(geom.rows, geom.cols), lethal);
-      for (const std::string& name : learned) costmap.at(name) = infinite.select(nan, costmap.at(name));
-    }
-  }
+  if (fusion.use_learned) out.infinite_cells = infiniteToLethal(costmap, learned, !out.lethal_from.empty(), &lethal);
   const bool have_lethal = !out.lethal_from.empty() || out.infinite_cells > 0;
 
   try {

@@ -479,6 +479,105 @@ TEST(MppiGlue, LethalSourceNames) {
   EXPECT_THROW(glue::parseLethalSource("lidar"), std::invalid_argument);
 }
 
+// Every case of the one lethal-source rule: source x costmap height layers x local map state.
+TEST(MppiGlue, LethalSourceDecision) {
+  using glue::LethalFrom;
+  using glue::LethalSource;
+  const hdif::LethalConfig lc;
+  const std::string heights = "'" + lc.height_max_layer + "' and '" + lc.ground_layer + "'";
+  const glue::LocalMapStatus none{false, ""}, usable{true, ""}, bad{true, "local map is 3 s apart"};
+  struct Case {
+    LethalSource source;
+    bool costmap_heights;
+    glue::LocalMapStatus local;
+    LethalFrom from;
+    std::string note;
+  };
+  const std::vector<Case> cases = {
+      {LethalSource::kAuto, true, none, LethalFrom::kCostmap, ""},
+      {LethalSource::kAuto, true, usable, LethalFrom::kCostmap, ""},
+      {LethalSource::kAuto, true, bad, LethalFrom::kCostmap, ""},
+      {LethalSource::kAuto, false, none, LethalFrom::kNone,
+       "costmap has no " + heights + " layers and no local map received"},
+      {LethalSource::kAuto, false, usable, LethalFrom::kLocalMap, ""},
+      {LethalSource::kAuto, false, bad, LethalFrom::kNone, "local map is 3 s apart"},
+      {LethalSource::kCostmap, true, usable, LethalFrom::kCostmap, ""},
+      {LethalSource::kCostmap, false, none, LethalFrom::kNone, "costmap has no " + heights + " layers"},
+      {LethalSource::kCostmap, false, usable, LethalFrom::kNone, "costmap has no " + heights + " layers"},
+      {LethalSource::kLocalMap, true, usable, LethalFrom::kLocalMap, ""},
+      {LethalSource::kLocalMap, false, usable, LethalFrom::kLocalMap, ""},
+      {LethalSource::kLocalMap, true, none, LethalFrom::kNone, "no local map received"},
+      {LethalSource::kLocalMap, false, bad, LethalFrom::kNone, "local map is 3 s apart"},
+      {LethalSource::kNone, true, usable, LethalFrom::kNone, "lethal_source is 'none'"},
+      {LethalSource::kNone, false, none, LethalFrom::kNone, "lethal_source is 'none'"},
+  };
+  for (size_t i = 0; i < cases.size(); ++i) {
+    const Case& c = cases[i];
+    const glue::LethalDecision d = glue::decideLethalSource(c.source, c.costmap_heights, c.local, lc);
+    EXPECT_EQ(d.from, c.from) << "case " << i;
+    EXPECT_EQ(d.note, c.note) << "case " << i;
+    // The nodelet decodes a local map exactly when the rule would take a usable one.
+    EXPECT_EQ(glue::lethalWantsLocalMap(c.source, c.costmap_heights),
+              glue::decideLethalSource(c.source, c.costmap_heights, usable, lc).from == LethalFrom::kLocalMap)
+        << "case " << i;
+  }
+  EXPECT_TRUE(glue::lethalWantsLocalMap(LethalSource::kAuto, false));
+  EXPECT_FALSE(glue::lethalWantsLocalMap(LethalSource::kAuto, true));
+  EXPECT_TRUE(glue::lethalWantsLocalMap(LethalSource::kLocalMap, true));
+  EXPECT_FALSE(glue::lethalWantsLocalMap(LethalSource::kCostmap, false));
+  EXPECT_FALSE(glue::lethalWantsLocalMap(LethalSource::kNone, false));
+  EXPECT_STREQ(glue::toString(LethalFrom::kCostmap), "costmap");
+  EXPECT_STREQ(glue::toString(LethalFrom::kLocalMap), "local_map");
+  EXPECT_STREQ(glue::toString(LethalFrom::kNone), "");
+}
+
+TEST(MppiGlue, LocalMapProblems) {
+  const hdif::LethalConfig lc;
+  Grid local(geometry());
+  EXPECT_NE(glue::localMapProblem(local, "odom", lc).find("local map has no 'height_max' and 'height_min' layers"),
+            std::string::npos)
+      << glue::localMapProblem(local, "odom", lc);
+  EXPECT_FALSE(glue::hasHeightLayers(local, lc));
+  addHeights(local);
+  EXPECT_TRUE(glue::hasHeightLayers(local, lc));
+  EXPECT_EQ(glue::localMapProblem(local, "odom", lc), "");
+  EXPECT_EQ(glue::localMapProblem(local, "map", lc), "local map is in frame 'odom', costmap in 'map'");
+}
+
+// lethal_source local_map takes the local map even when the costmap has height layers of its own,
+// and a held local map that was not handed over is the note.
+TEST(MppiGlue, LethalSourceLocalMapThroughThePipeline) {
+  Grid costmap = learnedCostmap();
+  addHeights(costmap);  // a block at (6, -2) in the costmap's own heights
+  Grid local(geometry());
+  local.add("height_min", 0.0f);
+  Grid::Layer& hmax = local.add("height_max", 0.0f);
+  int r, c;
+  ASSERT_TRUE(local.index(3.0, -2.0, r, c));
+  hmax(r, c) = 2.0f;  // the local map's block is elsewhere
+  glue::CostmapPipelineConfig only_local = config();
+  only_local.lethal_source = glue::LethalSource::kLocalMap;
+  glue::FusedCostmap fused = glue::fuseCostmap(costmap, &local, nullptr, only_local);
+  EXPECT_EQ(fused.lethal_from, "local_map");
+  EXPECT_TRUE(fused.volume->lethalAt(3.0, -2.0));
+  EXPECT_FALSE(fused.volume->lethalAt(6.0, -2.0));
+  // auto prefers the costmap's own heights.
+  fused = glue::fuseCostmap(costmap, &local, nullptr, config());
+  EXPECT_EQ(fused.lethal_from, "costmap");
+  EXPECT_TRUE(fused.volume->lethalAt(6.0, -2.0));
+
+  // A local map held but not handed over: its problem is the note, for auto and local_map alike.
+  Grid learned_only = learnedCostmap();
+  fused = glue::fuseCostmap(learned_only, nullptr, nullptr, config(), "local map unusable: bad layer");
+  EXPECT_EQ(fused.lethal_from, "");
+  EXPECT_EQ(fused.note, "local map unusable: bad layer");
+  fused =
+      glue::fuseCostmap(learned_only, nullptr, nullptr, only_local, "local map is 2.000000 s apart from the costmap");
+  EXPECT_EQ(fused.note, "local map is 2.000000 s apart from the costmap");
+  fused = glue::fuseCostmap(learned_only, nullptr, nullptr, config());
+  EXPECT_EQ(fused.note, "costmap has no 'height_max' and 'height_min' layers and no local map received");
+}
+
 // --- the robot profile ---------------------------------------------------------------------------
 
 // A valid profile; `without` names a kinematics key (or the kinematics section) to leave out.

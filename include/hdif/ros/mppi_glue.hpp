@@ -83,6 +83,32 @@ enum class LethalSource {
 // "auto" | "costmap" | "local_map" | "none"; throws std::invalid_argument otherwise.
 LethalSource parseLethalSource(const std::string& name);
 
+// The one rule of where a costmap's lethal-height layer comes from, for the nodelet (which decodes
+// a local map only when the rule would use it) and for fuseCostmap alike.
+enum class LethalFrom { kNone, kCostmap, kLocalMap };
+// "costmap", "local_map", or "" for kNone (FusedCostmap::lethal_from, the diagnostics).
+const char* toString(LethalFrom from);
+// What is known of the local map when the source is decided.
+struct LocalMapStatus {
+  bool received = false;  // a local map is held (decoded or not)
+  std::string problem;    // why the one held cannot be used ("" when it can, or before it is looked at)
+};
+struct LethalDecision {
+  LethalFrom from = LethalFrom::kNone;
+  std::string note;  // why there is no lethal-height layer ("" when there is one)
+};
+// auto: the costmap's height layers when it has them (`costmap_heights`), else a usable local map;
+// costmap / local_map: only that one; none: no lethal-height layer.
+LethalDecision decideLethalSource(LethalSource source, bool costmap_heights, const LocalMapStatus& local_map,
+                                  const LethalConfig& lethal);
+// Whether the rule would take a usable local map for this costmap (the nodelet decodes one only then).
+bool lethalWantsLocalMap(LethalSource source, bool costmap_heights);
+// Both height layers the lethal layer is built from are in `grid`.
+bool hasHeightLayers(const Grid& grid, const LethalConfig& lethal);
+// Why `local_map` cannot give the lethal layer of a costmap in `costmap_frame` ("" when it can):
+// another frame, or no height layers.
+std::string localMapProblem(const Grid& local_map, const std::string& costmap_frame, const LethalConfig& lethal);
+
 struct CostmapPipelineConfig {
   FusionConfig fusion;
   LethalConfig lethal;
@@ -111,11 +137,13 @@ struct FusedCostmap {
 // (with the expected unknown model's costs beyond the map). A learned cell of +-inf (a producer
 // that overflowed) is lethal: a cost too large to represent is not "unknown", and the fusion would
 // otherwise read every non-finite value as the unknown cost. `local_map` may be null; it is used
-// only when it is in the costmap's frame. Throws MessageFormatError for a costmap the planner
-// cannot use: missing or all-NaN learned layers, bad speed-layer names, baseline mode without
-// any height information, a grid too small for the planner.
+// only when it is in the costmap's frame; `local_map_problem` says why a local map that was held
+// was not handed over (too far apart in time, undecodable) and becomes the note. The source is
+// decided by decideLethalSource. Throws MessageFormatError for a costmap the planner cannot use:
+// missing or all-NaN learned layers, bad speed-layer names, baseline mode without any height
+// information, a grid too small for the planner.
 FusedCostmap fuseCostmap(Grid costmap, const Grid* local_map, const OccupancyGrid* external,
-                         const CostmapPipelineConfig& config);
+                         const CostmapPipelineConfig& config, const std::string& local_map_problem = "");
 
 // `layer` of `src` sampled at the centre of every cell of `target` (nearest cell; NaN outside
 // `src`). The lethal layer is already inflated by the footprint, so a nearest-cell sample loses
