@@ -1,23 +1,19 @@
 #include "hdif/bicycle.hpp"
 
+#include "hdif/validate.hpp"
+
 namespace hdif {
 
-namespace {
-void requireFinite(double value, const char* name) {
-  if (!std::isfinite(value)) throw std::invalid_argument(std::string("BicycleParams: ") + name + " must be finite");
-}
-}  // namespace
-
 void BicycleParams::validate() const {
-  requireFinite(wheelbase, "wheelbase");
-  requireFinite(k_v, "k_v");
-  requireFinite(k_delta, "k_delta");
-  requireFinite(v_min, "v_min");
-  requireFinite(v_max, "v_max");
-  requireFinite(delta_max, "delta_max");
-  requireFinite(v_des_min, "v_des_min");
-  requireFinite(v_des_max, "v_des_max");
-  requireFinite(delta_des_max, "delta_des_max");
+  requireFinite(wheelbase, "BicycleParams: wheelbase");
+  requireFinite(k_v, "BicycleParams: k_v");
+  requireFinite(k_delta, "BicycleParams: k_delta");
+  requireFinite(v_min, "BicycleParams: v_min");
+  requireFinite(v_max, "BicycleParams: v_max");
+  requireFinite(delta_max, "BicycleParams: delta_max");
+  requireFinite(v_des_min, "BicycleParams: v_des_min");
+  requireFinite(v_des_max, "BicycleParams: v_des_max");
+  requireFinite(delta_des_max, "BicycleParams: delta_des_max");
   if (!(wheelbase > 0.0)) throw std::invalid_argument("BicycleParams: wheelbase must be > 0");
   if (!(k_v > 0.0)) throw std::invalid_argument("BicycleParams: k_v must be > 0");
   if (!(k_delta > 0.0)) throw std::invalid_argument("BicycleParams: k_delta must be > 0");

@@ -5,6 +5,8 @@
 #include <limits>
 #include <stdexcept>
 
+#include "hdif/validate.hpp"
+
 namespace hdif {
 
 namespace {
@@ -98,13 +100,10 @@ bool PinholeCamera::project(const Eigen::Vector3f& p, float min_depth, float* u,
 
 void ColorizeConfig::validate() const {
   if (cell_px < 1) throw std::invalid_argument("colorize: occlusion_cell_px must be >= 1");
-  if (!(point_radius_m >= 0.0 && std::isfinite(point_radius_m)))
-    throw std::invalid_argument("colorize: occlusion_point_radius must be finite and >= 0");
+  requireFiniteNonNegative(point_radius_m, "colorize: occlusion_point_radius");
   if (max_splat_px < 0) throw std::invalid_argument("colorize: occlusion_max_splat_px must be >= 0");
-  if (!(margin_m >= 0.0 && std::isfinite(margin_m)))
-    throw std::invalid_argument("colorize: occlusion_margin must be finite and >= 0");
-  if (!(margin_ratio >= 0.0 && std::isfinite(margin_ratio)))
-    throw std::invalid_argument("colorize: occlusion_margin_ratio must be finite and >= 0");
+  requireFiniteNonNegative(margin_m, "colorize: occlusion_margin");
+  requireFiniteNonNegative(margin_ratio, "colorize: occlusion_margin_ratio");
   if (!(min_depth_m > 0.0 && std::isfinite(min_depth_m)))
     throw std::invalid_argument("colorize: min_depth must be finite and > 0");
 }

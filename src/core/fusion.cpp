@@ -8,6 +8,8 @@
 #include <stdexcept>
 #include <vector>
 
+#include "hdif/validate.hpp"
+
 namespace hdif {
 
 std::vector<SpeedLayer> findSpeedLayers(const Grid& grid, const std::string& prefix) {
@@ -161,22 +163,17 @@ float fillExpected(Grid::Layer& layer, const Grid::Layer* lethal, int radius_cel
 }
 
 void FusionConfig::validate() const {
-  if (!std::isfinite(unknown_cost)) throw std::invalid_argument("FusionConfig: unknown_cost must be finite");
-  if (!(lethal_cost >= 0.0) || !std::isfinite(lethal_cost))
-    throw std::invalid_argument("FusionConfig: lethal_cost must be finite and >= 0");
-  if (!(external_weight >= 0.0) || !std::isfinite(external_weight))
-    throw std::invalid_argument("FusionConfig: external_weight must be finite and >= 0");
+  requireFinite(unknown_cost, "FusionConfig: unknown_cost");
+  requireFiniteNonNegative(lethal_cost, "FusionConfig: lethal_cost");
+  requireFiniteNonNegative(external_weight, "FusionConfig: external_weight");
   if (external_lethal_threshold < 0 || external_lethal_threshold > 101)
     throw std::invalid_argument("FusionConfig: external_lethal_threshold must be in 0..101");
-  if (!(learned_weight >= 0.0) || !std::isfinite(learned_weight))
-    throw std::invalid_argument("FusionConfig: learned_weight must be finite and >= 0");
-  if (learned_prefix.empty()) throw std::invalid_argument("FusionConfig: learned_prefix must be named");
+  requireFiniteNonNegative(learned_weight, "FusionConfig: learned_weight");
+  requireNamed(learned_prefix, "FusionConfig: learned_prefix");
   if (unknown_model != UnknownModel::kConstant && unknown_model != UnknownModel::kExpected)
     throw std::invalid_argument("FusionConfig: unknown_model is not an UnknownModel");
-  if (!(unknown_radius >= 0.0) || !std::isfinite(unknown_radius))
-    throw std::invalid_argument("FusionConfig: unknown_radius must be finite and >= 0");
-  if (!(unknown_margin >= 0.0) || !std::isfinite(unknown_margin))
-    throw std::invalid_argument("FusionConfig: unknown_margin must be finite and >= 0");
+  requireFiniteNonNegative(unknown_radius, "FusionConfig: unknown_radius");
+  requireFiniteNonNegative(unknown_margin, "FusionConfig: unknown_margin");
 }
 
 namespace {

@@ -4,16 +4,16 @@
 #include <stdexcept>
 #include <vector>
 
+#include "hdif/validate.hpp"
+
 namespace hdif {
 
 void LethalConfig::validate() const {
-  if (!std::isfinite(height_threshold)) throw std::invalid_argument("LethalConfig: height_threshold must be finite");
-  if (!(inflation_radius >= 0.0) || !std::isfinite(inflation_radius))
-    throw std::invalid_argument("LethalConfig: inflation_radius must be finite and >= 0");
-  if (!(ground_window >= 0.0) || !std::isfinite(ground_window))
-    throw std::invalid_argument("LethalConfig: ground_window must be finite and >= 0");
-  if (height_max_layer.empty()) throw std::invalid_argument("LethalConfig: height_max_layer must be named");
-  if (ground_layer.empty()) throw std::invalid_argument("LethalConfig: ground_layer must be named");
+  requireFinite(height_threshold, "LethalConfig: height_threshold");
+  requireFiniteNonNegative(inflation_radius, "LethalConfig: inflation_radius");
+  requireFiniteNonNegative(ground_window, "LethalConfig: ground_window");
+  requireNamed(height_max_layer, "LethalConfig: height_max_layer");
+  requireNamed(ground_layer, "LethalConfig: ground_layer");
 }
 
 namespace {
