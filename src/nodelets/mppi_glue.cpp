@@ -145,14 +145,8 @@ Grid::Layer resampleNearest(const Grid& src, const Grid::Layer& layer, const Gri
 }
 
 const char* toString(LethalFrom from) {
-  switch (from) {
-    case LethalFrom::kCostmap:
-      return "costmap";
-    case LethalFrom::kLocalMap:
-      return "local_map";
-    case LethalFrom::kNone:
-      break;
-  }
+  if (from == LethalFrom::kCostmap) return "costmap";
+  if (from == LethalFrom::kLocalMap) return "local_map";
   return "";
 }
 

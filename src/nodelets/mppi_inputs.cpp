@@ -41,6 +41,11 @@ std::string externalAgeProblem(double age, double timeout) {
   return "";
 }
 
+std::string odomChildNote(const std::string& child_frame, const std::string& base_frame) {
+  if (child_frame.empty() || child_frame == base_frame) return "";
+  return "odometry child_frame_id '" + child_frame + "' is not ~base_frame '" + base_frame + "'";
+}
+
 double distanceToGo(const std::vector<Eigen::Vector2d>& waypoints, double x, double y) {
   double d = 0.0;
   for (size_t i = 0; i < waypoints.size(); ++i)

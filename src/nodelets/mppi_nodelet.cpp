@@ -379,18 +379,14 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   void onOdom(const nav_msgs::Odometry::ConstPtr& msg) {
     const std::string problem = glue::odometryProblem(*msg);
     const bool normalised = problem.empty() && glue::quaternionNormalised(msg->pose.pose.orientation);
-    const std::string child = glue::normalizeFrameId(msg->child_frame_id);
-    const std::string& base = start_.base_frame;
+    const std::string child_note = glue::odomChildNote(glue::normalizeFrameId(msg->child_frame_id), start_.base_frame);
     std::lock_guard<std::mutex> lock(input_mutex_);
     in_.odom_received = true;
     in_.odom_problem = problem;
     if (problem.empty()) {
       in_.odom = msg;
       if (normalised) ++in_.odom_normalised;
-      // The pose is used as the pose of ~base_frame; another child frame is said so, not hidden.
-      in_.odom_child_note = (!child.empty() && child != base)
-                                ? "odometry child_frame_id '" + child + "' is not ~base_frame '" + base + "'"
-                                : std::string();
+      in_.odom_child_note = child_note;
     } else {
       ++in_.odom_rejected;
     }

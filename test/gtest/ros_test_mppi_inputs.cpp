@@ -74,6 +74,13 @@ TEST(MppiInputs, TimeWindowsForTheFusedInputs) {
   EXPECT_EQ(glue::localMapSkewProblem(std::nan(""), 1.0), "");  // NaN compares false: used, as before
 }
 
+TEST(MppiInputs, OdometryChildFrameNote) {
+  EXPECT_EQ(glue::odomChildNote("base_link", "base_link"), "");
+  EXPECT_EQ(glue::odomChildNote("", "base_link"), "");  // no child frame given: nothing to say
+  EXPECT_EQ(glue::odomChildNote("imu_link", "base_link"),
+            "odometry child_frame_id 'imu_link' is not ~base_frame 'base_link'");
+}
+
 TEST(MppiInputs, DistanceToGo) {
   EXPECT_DOUBLE_EQ(glue::distanceToGo({}, 1, 1), 0.0);
   EXPECT_DOUBLE_EQ(glue::distanceToGo({{3, 4}}, 0, 0), 5.0);

@@ -34,6 +34,10 @@ std::string localMapSkewProblem(double age, double timeout);
 // `timeout` apart from it (either way).
 std::string externalAgeProblem(double age, double timeout);
 
+// The odometry pose is used as the pose of ~base_frame: another (non-empty) child frame is said
+// so in the diagnostics, not hidden ("" when it matches). Both ids already normalised.
+std::string odomChildNote(const std::string& child_frame, const std::string& base_frame);
+
 // The length of the path from (x, y) through the waypoints in order.
 double distanceToGo(const std::vector<Eigen::Vector2d>& waypoints, double x, double y);
 
