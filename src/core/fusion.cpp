@@ -8,6 +8,8 @@
 #include <stdexcept>
 #include <vector>
 
+#include "hdif/validate.hpp"
+
 namespace hdif {
 
 std::vector<SpeedLayer> findSpeedLayers(const Grid& grid, const std::string& prefix) {
@@ -239,23 +241,18 @@ float fillExpected(Grid::Layer& layer, const Grid::Layer* lethal, int radius_cel
 }
 
 void FusionConfig::validate() const {
-  if (!std::isfinite(unknown_cost)) throw std::invalid_argument("FusionConfig: unknown_cost must be finite");
-  if (!(lethal_cost >= 0.0) || !std::isfinite(lethal_cost))
-    throw std::invalid_argument("FusionConfig: lethal_cost must be finite and >= 0");
-  if (!(external_weight >= 0.0) || !std::isfinite(external_weight))
-    throw std::invalid_argument("FusionConfig: external_weight must be finite and >= 0");
+  requireFinite(unknown_cost, "FusionConfig: unknown_cost");
+  requireFiniteNonNegative(lethal_cost, "FusionConfig: lethal_cost");
+  requireFiniteNonNegative(external_weight, "FusionConfig: external_weight");
   if (external_lethal_threshold < 0 || external_lethal_threshold > 101)
     throw std::invalid_argument("FusionConfig: external_lethal_threshold must be in 0..101");
-  if (!(learned_weight >= 0.0) || !std::isfinite(learned_weight))
-    throw std::invalid_argument("FusionConfig: learned_weight must be finite and >= 0");
-  if (learned_prefix.empty()) throw std::invalid_argument("FusionConfig: learned_prefix must be named");
+  requireFiniteNonNegative(learned_weight, "FusionConfig: learned_weight");
+  requireNamed(learned_prefix, "FusionConfig: learned_prefix");
   if (unknown_model != UnknownModel::kConstant && unknown_model != UnknownModel::kExpected &&
       unknown_model != UnknownModel::kRay)
     throw std::invalid_argument("FusionConfig: unknown_model is not an UnknownModel");
-  if (!(unknown_radius >= 0.0) || !std::isfinite(unknown_radius))
-    throw std::invalid_argument("FusionConfig: unknown_radius must be finite and >= 0");
-  if (!(unknown_margin >= 0.0) || !std::isfinite(unknown_margin))
-    throw std::invalid_argument("FusionConfig: unknown_margin must be finite and >= 0");
+  requireFiniteNonNegative(unknown_radius, "FusionConfig: unknown_radius");
+  requireFiniteNonNegative(unknown_margin, "FusionConfig: unknown_margin");
   if (learned_floor != LearnedFloor::kNone && learned_floor != LearnedFloor::kQuantile)
     throw std::invalid_argument("FusionConfig: learned_floor is not a LearnedFloor");
   if (!(learned_floor_quantile >= 0.0 && learned_floor_quantile <= 1.0))
@@ -279,6 +276,77 @@ void requireSameGeometry(const GridGeometry& a, const GridGeometry& b, const cha
 }
 }  // namespace
 
+namespace {
+
+// Which learned layers become which fused layers: (learned layer, fused layer) pairs, one
+// ("", "fused") without the learned cost.
+std::vector<std::pair<std::string, std::string>> fusedSources(const GridGeometry& geometry, const Grid* learned,
+                                                              const FusionConfig& config) {
+  std::vector<std::pair<std::string, std::string>> sources;
+  if (!config.use_learned) {
+    sources.emplace_back(std::string(), "fused");
+    return sources;
+  }
+  if (!learned) throw std::invalid_argument("fuseCostmaps: use_learned is set but no learned costmap given");
+  requireSameGeometry(geometry, learned->geometry(), "learned costmap");
+  if (!config.use_speed_layers && !learned->has(config.learned_fallback))
+    throw std::invalid_argument("fuseCostmaps: use_speed_layers is off but the learned costmap has no '" +
+                                config.learned_fallback + "' layer");
+  const std::vector<SpeedLayer> speeds =
+      config.use_speed_layers ? findSpeedLayers(*learned, config.learned_prefix) : std::vector<SpeedLayer>{};
+  for (const SpeedLayer& s : speeds) sources.emplace_back(s.name, "fused_v" + s.suffix);
+  if (learned->has(config.learned_fallback))
+    sources.emplace_back(config.learned_fallback, "fused");
+  else if (!speeds.empty())
+    sources.emplace_back(speeds.front().name, "fused");
+  else
+    throw std::invalid_argument("fuseCostmaps: learned costmap has neither '" + config.learned_prefix +
+                                "<speed>' layers nor a '" + config.learned_fallback + "' layer");
+  return sources;
+}
+
+// The external occupancy sampled at every cell of `out`: its "external" layer (0..1, NaN where
+// unknown), its weighted term, and lethal cells at or above the threshold.
+void addExternal(const OccupancyGrid& external, const FusionConfig& config, Grid* out, Grid::Layer* lethal_out,
+                 Grid::Layer* external_term) {
+  Grid::Layer& ext = out->add("external", std::numeric_limits<float>::quiet_NaN());
+  for (int c = 0; c < out->cols(); ++c)
+    for (int r = 0; r < out->rows(); ++r) {
+      const Eigen::Vector2d p = out->position(r, c);
+      const int occ = external.valueAt(p.x(), p.y());
+      if (occ < 0) continue;
+      ext(r, c) = occ / 100.0f;
+      (*external_term)(r, c) = static_cast<float>(config.external_weight * occ / 100.0);
+      if (occ >= config.external_lethal_threshold) (*lethal_out)(r, c) = 1.0f;
+    }
+}
+
+// One learned layer made ready for fusion, in place: the learned floor first (so the unknown
+// model fills with costs measured from the same floor), then the ray model's fill, then the
+// expected model's for what is still unknown (the ray model leaves cells whose ray holds no known
+// cell to it). Returns the expected model's cost beyond the map (NaN with the constant model or
+// nothing known).
+float prepareLearned(Grid::Layer& layer, const Grid::Layer& lethal, const Grid& grid, const FusionConfig& config,
+                     const Eigen::Vector2d* ray_origin) {
+  if (config.learned_floor == LearnedFloor::kQuantile) subtractFloor(layer, &lethal, config.learned_floor_quantile);
+  const float margin = static_cast<float>(config.unknown_margin);
+  if (config.unknown_model == UnknownModel::kRay) {
+    const int rows = grid.rows(), cols = grid.cols();
+    int origin_row = rows / 2, origin_col = cols / 2;
+    if (ray_origin && ray_origin->allFinite()) {
+      const Eigen::Vector2d ci = grid.continuousIndex(ray_origin->x(), ray_origin->y());
+      origin_row = static_cast<int>(std::lround(std::min(std::max(ci.x(), 0.0), rows - 1.0)));
+      origin_col = static_cast<int>(std::lround(std::min(std::max(ci.y(), 0.0), cols - 1.0)));
+    }
+    fillAlongRays(layer, &lethal, origin_row, origin_col, margin);
+  }
+  if (config.unknown_model == UnknownModel::kConstant) return std::numeric_limits<float>::quiet_NaN();
+  const int radius_cells = static_cast<int>(std::floor(config.unknown_radius / grid.resolution() + 1e-6));
+  return fillExpected(layer, &lethal, radius_cells, margin);
+}
+
+}  // namespace
+
 Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid::Layer* lethal,
                   const OccupancyGrid* external, const FusionConfig& config, OutsideCosts* outside,
                   const Eigen::Vector2d* ray_origin) {
@@ -293,83 +361,35 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
                                 std::to_string(cols));
   if (external) external->validate();
 
-  // Which learned layers become which fused layers.
-  std::vector<std::pair<std::string, std::string>> sources;  // (learned layer, fused layer)
-  if (config.use_learned) {
-    if (!learned) throw std::invalid_argument("fuseCostmaps: use_learned is set but no learned costmap given");
-    requireSameGeometry(geometry, learned->geometry(), "learned costmap");
-    if (!config.use_speed_layers && !learned->has(config.learned_fallback))
-      throw std::invalid_argument("fuseCostmaps: use_speed_layers is off but the learned costmap has no '" +
-                                  config.learned_fallback + "' layer");
-    const std::vector<SpeedLayer> speeds =
-        config.use_speed_layers ? findSpeedLayers(*learned, config.learned_prefix) : std::vector<SpeedLayer>{};
-    for (const SpeedLayer& s : speeds) sources.emplace_back(s.name, "fused_v" + s.suffix);
-    if (learned->has(config.learned_fallback))
-      sources.emplace_back(config.learned_fallback, "fused");
-    else if (!speeds.empty())
-      sources.emplace_back(speeds.front().name, "fused");
-    else
-      throw std::invalid_argument("fuseCostmaps: learned costmap has neither '" + config.learned_prefix +
-                                  "<speed>' layers nor a '" + config.learned_fallback + "' layer");
-  } else {
-    sources.emplace_back(std::string(), "fused");
-  }
+  const std::vector<std::pair<std::string, std::string>> sources = fusedSources(geometry, learned, config);
 
   // Lethal and external first: they are shared by every speed.
   Grid::Layer& lethal_out = out.add("lethal", nan);
   if (lethal) lethal_out = *lethal;
   Grid::Layer external_term = Grid::Layer::Zero(rows, cols);
-  if (external) {
-    Grid::Layer& ext = out.add("external", nan);
-    Grid tmp(geometry);  // for cell positions
-    for (int c = 0; c < cols; ++c)
-      for (int r = 0; r < rows; ++r) {
-        const Eigen::Vector2d p = tmp.position(r, c);
-        const int occ = external->valueAt(p.x(), p.y());
-        if (occ < 0) continue;
-        ext(r, c) = occ / 100.0f;
-        external_term(r, c) = static_cast<float>(config.external_weight * occ / 100.0);
-        if (occ >= config.external_lethal_threshold) lethal_out(r, c) = 1.0f;
-      }
-  }
+  if (external) addExternal(*external, config, &out, &lethal_out, &external_term);
 
   const float unknown = static_cast<float>(config.effectiveUnknownCost());
   const float lethal_cost = static_cast<float>(config.lethal_cost);
   const float learned_weight = static_cast<float>(config.learned_weight);
-  const bool ray = config.use_learned && config.unknown_model == UnknownModel::kRay;
-  // The ray model fills what its rays reach and leaves the rest (no known cell on the ray) to the
-  // expected model.
-  const bool expected = config.use_learned && (config.unknown_model == UnknownModel::kExpected || ray);
-  int origin_row = rows / 2, origin_col = cols / 2;
-  if (ray_origin && ray_origin->allFinite()) {
-    const Eigen::Vector2d ci = out.continuousIndex(ray_origin->x(), ray_origin->y());
-    origin_row = static_cast<int>(std::lround(std::min(std::max(ci.x(), 0.0), rows - 1.0)));
-    origin_col = static_cast<int>(std::lround(std::min(std::max(ci.y(), 0.0), cols - 1.0)));
-  }
-  const bool floored = config.use_learned && config.learned_floor == LearnedFloor::kQuantile;
-  const int radius_cells = static_cast<int>(std::floor(config.unknown_radius / geometry.resolution + 1e-6));
+  const bool prepare = config.use_learned &&
+                       (config.unknown_model != UnknownModel::kConstant || config.learned_floor != LearnedFloor::kNone);
   std::map<std::string, std::pair<Grid::Layer, float>> prepared;  // learned layer -> (layer, outside)
   for (const auto& src : sources) {
     Grid::Layer fused(rows, cols);
     const Grid::Layer* learned_layer = src.first.empty() ? nullptr : &learned->at(src.first);
-    if ((expected || floored) && learned_layer) {
-      // The floor first, so the unknown model fills with costs measured from the same floor; then
-      // unknown cells take the expected cost of the known ground around them (in the learned
-      // cost's own units, scaled below like any known cell); a layer with nothing known keeps the
-      // constant unknown cost. "fused" often comes from a speed layer already prepared: reuse it.
+    if (prepare && learned_layer) {
+      // "fused" often comes from a speed layer already prepared: reuse it.
       auto it = prepared.find(src.first);
       if (it == prepared.end()) {
         Grid::Layer layer = *learned_layer;
-        if (floored) subtractFloor(layer, &lethal_out, config.learned_floor_quantile);
-        if (ray) fillAlongRays(layer, &lethal_out, origin_row, origin_col, static_cast<float>(config.unknown_margin));
-        const float beyond =
-            expected ? fillExpected(layer, &lethal_out, radius_cells, static_cast<float>(config.unknown_margin))
-                     : std::numeric_limits<float>::quiet_NaN();
+        const float beyond = prepareLearned(layer, lethal_out, out, config, ray_origin);
         it = prepared.emplace(src.first, std::make_pair(std::move(layer), beyond)).first;
       }
       learned_layer = &it->second.first;
       const float beyond = it->second.second;
-      if (outside && expected) (*outside)[src.second] = std::isfinite(beyond) ? learned_weight * beyond : unknown;
+      if (outside && config.unknown_model != UnknownModel::kConstant)
+        (*outside)[src.second] = std::isfinite(beyond) ? learned_weight * beyond : unknown;
     }
     for (int c = 0; c < cols; ++c)
       for (int r = 0; r < rows; ++r) {
