@@ -38,6 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hdif.strict_keys import reject_unknown_keys, require_mapping
+
 # ---------------------------------------------------------------------------------------------
 # Spectral estimate and integral
 # ---------------------------------------------------------------------------------------------
@@ -170,11 +172,8 @@ class CostStats:
 
     @classmethod
     def from_dict(cls, d: dict) -> CostStats:
-        if not isinstance(d, dict):
-            raise ValueError(f"CostStats.from_dict: expected a mapping, got {type(d).__name__}")
-        unknown = set(d) - {"method", "min", "max", "lo_pct", "hi_pct", "n_windows"}
-        if unknown:
-            raise ValueError(f"CostStats.from_dict: unknown keys {sorted(unknown)}")
+        require_mapping(d, "CostStats.from_dict")
+        reject_unknown_keys(d, {"method", "min", "max", "lo_pct", "hi_pct", "n_windows"}, "CostStats.from_dict")
         for key in ("min", "max"):
             if key not in d:
                 raise ValueError(f"CostStats.from_dict: missing key {key!r}")
@@ -291,9 +290,7 @@ class ImuCostProfile:
             if not isinstance(d, dict):
                 raise ValueError("ImuCostProfile.from_dict: the imu_cost section must be a mapping")
         allowed = {"name", "window_s", "band_hz", "rate_hz", "gap_factor", "stats"}
-        unknown = set(d) - allowed
-        if unknown:
-            raise ValueError(f"ImuCostProfile.from_dict: unknown keys {sorted(unknown)} (allowed: {sorted(allowed)})")
+        reject_unknown_keys(d, allowed, "ImuCostProfile.from_dict")
         name = d.get("name", name) or "custom"
         band = d.get("band_hz", (1.0, 30.0))
         if not isinstance(band, (list, tuple)):

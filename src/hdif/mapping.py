@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hdif.grid import GridGeometry
+from hdif.strict_keys import reject_unknown_keys, require_mapping
 
 LAYERS = ("r", "g", "b", "height_min", "height_max", "height_mean", "height_std", "unknown")
 
@@ -223,11 +224,8 @@ class LocalMapConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> LocalMapConfig:
-        if not isinstance(d, dict):
-            raise ValueError(f"LocalMapConfig.from_dict: expected a mapping, got {type(d).__name__}")
-        unknown = set(d) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ValueError(f"LocalMapConfig.from_dict: unknown keys {sorted(unknown)}")
+        require_mapping(d, "LocalMapConfig.from_dict")
+        reject_unknown_keys(d, cls.__dataclass_fields__, "LocalMapConfig.from_dict")
         return cls(**{k: float(v) for k, v in d.items()})
 
 

@@ -21,6 +21,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from hdif import features as feat
+from hdif.strict_keys import reject_unknown_keys
 
 NETWORK_TYPES = ("patch", "patch-vel", "patch-fourier-vel", "rgb-fourier-vel")
 DENSE_TYPES = ("dense-fourier-vel",)
@@ -76,9 +77,7 @@ def complete_config(config: dict) -> dict:
     if model_type not in MODEL_TYPES:
         raise ModelConfigError(f"model config: unknown type {model_type!r}; expected one of {MODEL_TYPES}")
     allowed = {"type", "channels", "fourier_B", "weights", *DEFAULTS[model_type], *_COMMON_DEFAULTS}
-    unknown = sorted(set(config) - allowed)
-    if unknown:
-        raise ModelConfigError(f"model config for {model_type!r}: unknown keys {unknown}; allowed {sorted(allowed)}")
+    reject_unknown_keys(config, allowed, f"model config for {model_type!r}", ModelConfigError)
     cfg = {"type": model_type, **copy.deepcopy(_COMMON_DEFAULTS), **copy.deepcopy(DEFAULTS[model_type])}
     cfg.update(copy.deepcopy({k: v for k, v in config.items() if k != "type"}))
     cfg.setdefault("channels", _default_channels(model_type))

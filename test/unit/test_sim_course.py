@@ -79,7 +79,7 @@ def test_malformed_yaml_names_file_and_line(tmp_path):
     [
         (GOOD.replace("background: smooth_dirt", "background: lava"), r"background: unknown terrain class 'lava'"),
         (GOOD.replace("class: fine_gravel", "class: gravel"), r"features\[0\]\.class: unknown terrain class 'gravel'"),
-        (GOOD + "colour: red\n", r"top level: unknown key\(s\) \['colour'\]"),
+        (GOOD + "colour: red\n", r"top level: unknown keys \['colour'\]"),
         (GOOD.replace("width_m: 3", "width_m: -3"), r"features\[0\]\.width_m: must be > 0"),
         (GOOD.replace("[[0, 0], [100, 0]]", "[[0, 0]]"), r"features\[0\]\.points: expected a list of at least 2"),
         (GOOD.replace("[[0, 0], [100, 0]]", "[[0, 0], [1, .nan]]"), r"features\[0\]\.points"),

@@ -146,7 +146,7 @@ def test_robot_profile_errors(tmp_path):
         RobotProfile.load("tank")
     with pytest.raises(RobotError, match=r"kinematics\.wheelbase_m: 99.0 outside"):
         RobotProfile.parse(text.replace("wheelbase_m: 2.0", "wheelbase_m: 99.0"), "x.yaml")
-    with pytest.raises(RobotError, match=r"lidar: unknown key\(s\) \['colour'\]"):
+    with pytest.raises(RobotError, match=r"lidar: unknown keys \['colour'\]"):
         RobotProfile.parse(text.replace("lidar:", "lidar:\n  colour: 1"), "x.yaml")
     with pytest.raises(RobotError, match=r"imu\.rate_hz: missing"):
         RobotProfile.parse(text.replace("  rate_hz: 100.0\n", ""), "x.yaml")

@@ -53,6 +53,7 @@ import numpy as np
 
 from hdif import cost as costmod
 from hdif.config import ShareNotFound, config_dir
+from hdif.strict_keys import reject_unknown_keys, require_mapping
 from hdif.yaml_files import YamlFileError, load_yaml_file
 
 logger = logging.getLogger(__name__)
@@ -164,13 +165,8 @@ class DatasetConfig:
     def from_dict(cls, d: dict | None) -> DatasetConfig:
         if d is None:
             return cls()
-        if not isinstance(d, dict):
-            raise DatasetError(f"dataset config: expected a mapping, got {type(d).__name__}")
-        unknown = set(d) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise DatasetError(
-                f"dataset config: unknown keys {sorted(unknown)} (allowed: {sorted(cls.__dataclass_fields__)})"
-            )
+        require_mapping(d, "dataset config", DatasetError)
+        reject_unknown_keys(d, cls.__dataclass_fields__, "dataset config", DatasetError)
         d = dict(d)
         if "stats_percentiles" in d:
             d["stats_percentiles"] = tuple(d["stats_percentiles"])

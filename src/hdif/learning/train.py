@@ -45,6 +45,7 @@ from hdif import features as feat
 from hdif import models
 from hdif.learning import checkpoint as ckpt
 from hdif.learning import shards
+from hdif.strict_keys import reject_unknown_keys
 from hdif.yaml_files import YamlFileError, load_yaml_file
 
 DEFAULTS = {
@@ -95,9 +96,7 @@ class TrainConfigError(ValueError):
 
 
 def complete_train_config(config: dict) -> dict:
-    unknown = sorted(set(config) - set(DEFAULTS))
-    if unknown:
-        raise TrainConfigError(f"train config: unknown keys {unknown}; allowed {sorted(DEFAULTS)}")
+    reject_unknown_keys(config, DEFAULTS, "train config", TrainConfigError)
     cfg = copy.deepcopy(DEFAULTS)
     cfg.update(copy.deepcopy(config))
     if isinstance(cfg["model"], str):

@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hdif.strict_keys import reject_unknown_keys
+
 # Message types each role must have (``rosbag info`` spelling).
 EXPECTED_TYPES = {
     "points": "sensor_msgs/PointCloud2",
@@ -53,9 +55,7 @@ class TopicConfig:
             return cls()
         if not isinstance(d, dict):
             raise ValueError(f"topics: expected a mapping of role -> topic, got {type(d).__name__}")
-        unknown = set(d) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ValueError(f"topics: unknown keys {sorted(unknown)} (allowed: {sorted(cls.__dataclass_fields__)})")
+        reject_unknown_keys(d, cls.__dataclass_fields__, "topics")
         for k, v in d.items():
             if v is not None and (not isinstance(v, str) or not v):
                 raise ValueError(f"topics: {k} must be a topic name or null, got {v!r}")

@@ -34,6 +34,7 @@ import numpy as np
 import yaml
 
 from hdif.config import config_dir
+from hdif.strict_keys import reject_unknown_keys, require_mapping
 
 from . import terrain
 
@@ -293,11 +294,8 @@ class _Checker:
         raise CourseError(f"course {self.source}: {where}: {msg}")
 
     def keys(self, d, allowed, where):
-        if not isinstance(d, dict):
-            self.fail(where, f"expected a mapping, got {type(d).__name__}")
-        extra = sorted(set(d) - set(allowed))
-        if extra:
-            self.fail(where, f"unknown key(s) {extra}; allowed: {sorted(allowed)}")
+        require_mapping(d, f"course {self.source}: {where}", CourseError)
+        reject_unknown_keys(d, allowed, f"course {self.source}: {where}", CourseError)
 
     def number(self, v, where, lo=None, hi=None, positive=False):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):

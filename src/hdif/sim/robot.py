@@ -15,6 +15,7 @@ import numpy as np
 import yaml
 
 from hdif.config import config_dir
+from hdif.strict_keys import reject_unknown_keys
 
 
 def robot_dir() -> Path:
@@ -159,9 +160,7 @@ class RobotProfile:
         if not isinstance(doc, dict):
             raise RobotError(f"robot profile {source}: expected a mapping at the top level")
         allowed = {"name", "description"} | set(_SCHEMA)
-        extra = sorted(set(doc) - allowed)
-        if extra:
-            raise RobotError(f"robot profile {source}: unknown key(s) {extra}; allowed: {sorted(allowed)}")
+        reject_unknown_keys(doc, allowed, f"robot profile {source}", RobotError)
         name = doc.get("name")
         if not isinstance(name, str) or not name:
             raise RobotError(f"robot profile {source}: name: expected a non-empty string")
@@ -170,9 +169,7 @@ class RobotProfile:
             d = doc.get(sec)
             if not isinstance(d, dict):
                 raise RobotError(f"robot profile {source}: missing section {sec!r}")
-            extra = sorted(set(d) - set(keys))
-            if extra:
-                raise RobotError(f"robot profile {source}: {sec}: unknown key(s) {extra}")
+            reject_unknown_keys(d, keys, f"robot profile {source}: {sec}", RobotError)
             vals = {}
             for k, (lo, hi) in keys.items():
                 if k not in d:
