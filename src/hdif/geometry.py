@@ -1,4 +1,5 @@
-"""Quaternions from messages: one rule for every node, the same as the C++ side's.
+"""Rotations: quaternions from messages (one rule for every node, the same as the C++ side's), and
+the roll/pitch/yaw, matrix and quaternion conversions the simulator and the bag writer share.
 
 An odometry or tf quaternion is accepted when all four components are finite and its norm is at
 least :data:`MIN_NORM`; it is then divided by its norm. A zero-norm quaternion is no rotation at all
@@ -56,3 +57,66 @@ def matrix_of_unit(q) -> np.ndarray:
             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
         ]
     )
+
+
+def wrap_angle(a: float) -> float:
+    """``a`` [rad] mapped into [-pi, pi] (the angle with the same sine and cosine)."""
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+def rpy_to_matrix(roll, pitch, yaw) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) (ROS fixed-axis XYZ convention)."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def rpy_quaternion(roll, pitch, yaw) -> tuple:
+    """(x, y, z, w) for R = Rz(yaw) Ry(pitch) Rx(roll), closed form (w may be negative).
+
+    The simulator's odometry and tf use this form; :func:`rpy_to_quaternion` is the same rotation
+    with w >= 0, for the static transforms a bag records."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    return (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    )
+
+
+def matrix_to_quaternion(R) -> tuple:
+    """(x, y, z, w) with w >= 0 of a rotation matrix (Shepperd's method, robust near 180 degrees)."""
+    m = np.asarray(R, dtype=np.float64)
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        w, x, y, z = 0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        w, x, y, z = (m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        w, x, y, z = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        w, x, y, z = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s
+    q = np.array([x, y, z, w])
+    q /= np.linalg.norm(q)
+    if q[3] < 0:
+        q = -q
+    return tuple(float(v) for v in q)
+
+
+def rpy_to_quaternion(roll, pitch, yaw) -> tuple:
+    """(x, y, z, w) with w >= 0 of R = Rz(yaw) Ry(pitch) Rx(roll), through the matrix."""
+    return matrix_to_quaternion(rpy_to_matrix(roll, pitch, yaw))

@@ -107,8 +107,7 @@ def test_odometry_is_truth_without_drift_and_drifts_with_it():
 
 
 def test_quaternions_match_rotation_matrices():
-    from hdif.sim.robot import matrix_to_quaternion, rpy_to_matrix
-    from hdif.sim.sensors import rpy_quaternion
+    from hdif.geometry import matrix_to_quaternion, rpy_quaternion, rpy_to_matrix
 
     for rpy in [(0.1, -0.2, 0.3), (0.0, 0.0, -3.0), (0.4, 0.3, 2.0)]:
         q = np.array(rpy_quaternion(*rpy))
@@ -131,7 +130,7 @@ def test_class_map_around_is_centred():
 def test_scans_registered_with_odometry_and_static_transforms_land_on_the_world():
     """What a mapping node does: odom -> base_link from Odometry at the scan stamp, then the static
     base_link -> lidar transform. On Blue's hills (pitch, heave) the cloud must land on the ground."""
-    from hdif.sim.robot import rpy_to_matrix
+    from hdif.geometry import rpy_to_matrix
 
     w = World.from_course("blue", seed=0)
     sim = Simulator(w, ATV, seed=0)

@@ -6,8 +6,9 @@ import math
 import numpy as np
 import pytest
 
+from hdif.geometry import matrix_to_quaternion, rpy_to_matrix
 from hdif.sim import RobotProfile, Simulator, World
-from hdif.sim.robot import RobotError, matrix_to_quaternion, rpy_to_matrix
+from hdif.sim.robot import RobotError
 from hdif.sim.sensors import ImuSample, Odometry
 from hdif.sim.simulator import TruthState
 from hdif.sim.vehicle import clamp_command, twist_to_steer

@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hdif.cost import fit_stats, imu_window_costs, load_profile
+from hdif.geometry import rpy_to_matrix
 from hdif.grid import GridGeometry
 from hdif.mapping import LocalMap, LocalMapConfig
 from hdif.sparse_fill import FillConfig, apply_fill
@@ -45,12 +46,6 @@ class DriveRecord:
     truth_t: np.ndarray
     truth_class: np.ndarray
     truth_speed: np.ndarray
-
-
-def _rpy_matrix(roll, pitch, yaw):
-    from hdif.sim.robot import rpy_to_matrix
-
-    return rpy_to_matrix(roll, pitch, yaw)
 
 
 def drive_and_predict(
@@ -99,7 +94,7 @@ def drive_and_predict(
             tr_c.append(ev.ground_class)
             tr_v.append(ev.speed)
         elif isinstance(ev, LidarScan) and odom is not None and len(ev.xyz):
-            R = _rpy_matrix(*odom.rpy)
+            R = rpy_to_matrix(*odom.rpy)
             base = ev.xyz.astype(np.float64) @ mount_R.T + mount_t
             pts = base @ R.T + odom.position
             lm.insert(pts, ev.rgb, pose=(odom.position[0], odom.position[1], odom.rpy[2], odom.position[2]))

@@ -37,9 +37,9 @@ from sensor_msgs.msg import CameraInfo, Image, Imu
 from std_msgs.msg import String
 from tf2_msgs.msg import TFMessage
 
+from hdif.geometry import rpy_to_quaternion
 from hdif.grid import GridGeometry
 from hdif.ros.conversions import gridmap_from_arrays, xyzi_to_pointcloud2, xyzrgb_to_pointcloud2
-from hdif.sim.robot import rpy_to_quaternion
 
 TOPICS = {
     "points": "/points",

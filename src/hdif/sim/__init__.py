@@ -7,10 +7,12 @@ for ev in drive(sim, PurePursuit(world.course.waypoints, sim.robot), duration_s=
     ...
 """
 
+from hdif.geometry import matrix_to_quaternion, rpy_to_matrix, rpy_to_quaternion
+
 from .control import DataCollectionPolicy, PurePursuit
 from .course import Course, CourseError, available_courses, load_course, parse_course
 from .offline import CourseRun, drive, make_controller, run_course
-from .robot import RobotError, RobotProfile, matrix_to_quaternion, rpy_to_matrix, rpy_to_quaternion
+from .robot import RobotError, RobotProfile
 from .safety import Intervention, SafetyDriver
 from .scorer import Score, Scorer, scores_csv, scores_table
 from .sensors import ImuSample, LidarScan, Odometry

@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 
+from hdif.geometry import wrap_angle
+
 from .course import project_to_polyline, resample
 from .robot import RobotProfile
 from .sensors import Odometry
@@ -85,7 +87,7 @@ class PurePursuit:
             gx, gy = gx + lateral_offset * n[0], gy + lateral_offset * n[1]
         dx, dy = gx - p[0], gy - p[1]
         alpha = math.atan2(dy, dx) - yaw
-        alpha = math.atan2(math.sin(alpha), math.cos(alpha))
+        alpha = wrap_angle(alpha)
         dist = max(math.hypot(dx, dy), 1e-3)
         L = self.robot.kinematics.wheelbase_m
         steer = math.atan2(2.0 * L * math.sin(alpha), dist)

@@ -15,6 +15,7 @@ import numpy as np
 import yaml
 
 from hdif.config import config_dir
+from hdif.geometry import matrix_to_quaternion, rpy_to_matrix
 from hdif.strict_keys import reject_unknown_keys
 
 
@@ -210,44 +211,3 @@ class RobotProfile:
             xyz, R = self.mount(sensor)
             out.append(("base_link", frame, tuple(float(v) for v in xyz), matrix_to_quaternion(R)))
         return out
-
-
-def rpy_to_matrix(roll, pitch, yaw) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll) (ROS fixed-axis XYZ convention)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
-def matrix_to_quaternion(R) -> tuple:
-    """(x, y, z, w) of a rotation matrix (Shepperd's method, robust near 180 degrees)."""
-    m = np.asarray(R, dtype=np.float64)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        w, x, y, z = 0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        w, x, y, z = (m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        w, x, y, z = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        w, x, y, z = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s
-    q = np.array([x, y, z, w])
-    q /= np.linalg.norm(q)
-    if q[3] < 0:
-        q = -q
-    return tuple(float(v) for v in q)
-
-
-def rpy_to_quaternion(roll, pitch, yaw) -> tuple:
-    return matrix_to_quaternion(rpy_to_matrix(roll, pitch, yaw))

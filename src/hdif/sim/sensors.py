@@ -17,8 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hdif.geometry import rpy_quaternion, wrap_angle
+
 from .raycast import cast_columns, first_hits, hit_surface, range_samples
-from .robot import RobotProfile, rpy_to_matrix
+from .robot import RobotProfile
 
 
 @dataclass
@@ -63,19 +65,6 @@ class Odometry:
     def quaternion(self) -> tuple:
         """(x, y, z, w) of base_link in odom."""
         return rpy_quaternion(*self.rpy)
-
-
-def rpy_quaternion(roll, pitch, yaw) -> tuple:
-    """(x, y, z, w) for R = Rz(yaw) Ry(pitch) Rx(roll), closed form."""
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return (
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-        cr * cp * cy + sr * sp * sy,
-    )
 
 
 class Lidar:
@@ -221,18 +210,14 @@ class OdometrySource:
                 t0, p0, yaw0 = self._last
                 dt = t - t0
                 step = np.linalg.norm(xyz[:2] - p0[:2]) * self.scale
-                dyaw = math.atan2(math.sin(rpy[2] - yaw0), math.cos(rpy[2] - yaw0)) + self.yaw_bias * dt
+                dyaw = wrap_angle(rpy[2] - yaw0) + self.yaw_bias * dt
                 heading = self._pose[2] + 0.5 * dyaw
                 direction = 1.0 if v_body[0] >= 0 else -1.0
                 self._pose[0] += direction * step * math.cos(heading)
                 self._pose[1] += direction * step * math.sin(heading)
-                self._pose[2] = math.atan2(math.sin(self._pose[2] + dyaw), math.cos(self._pose[2] + dyaw))
+                self._pose[2] = wrap_angle(self._pose[2] + dyaw)
                 self._last = (t, xyz.copy(), rpy[2])
             xyz[0], xyz[1], rpy[2] = self._pose
         return Odometry(
             t, xyz, rpy, np.asarray(v_body, dtype=np.float64) * self.scale, np.asarray(w_body, dtype=np.float64)
         )
-
-
-def pose_matrix(roll, pitch, yaw):
-    return rpy_to_matrix(roll, pitch, yaw)

@@ -25,9 +25,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hdif.geometry import rpy_quaternion, rpy_to_matrix
+
 from . import terrain
-from .robot import RobotProfile, rpy_to_matrix
-from .sensors import Imu, Lidar, Odometry, OdometrySource, rpy_quaternion
+from .robot import RobotProfile
+from .sensors import Imu, Lidar, Odometry, OdometrySource
 from .vehicle import G, Planar, PlanarState, Suspension, clamp_command, twist_to_steer
 
 log = logging.getLogger("hdif.sim")

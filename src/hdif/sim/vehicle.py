@@ -25,6 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
+from hdif.geometry import wrap_angle
+
 from .robot import RobotProfile
 
 G = 9.80665
@@ -207,7 +209,7 @@ class Planar:
         s.x += v * math.cos(s.yaw) * dt
         s.y += v * math.sin(s.yaw) * dt
         yaw = s.yaw + yaw_rate * dt
-        s.yaw = math.atan2(math.sin(yaw), math.cos(yaw))
+        s.yaw = wrap_angle(yaw)
         v_new = v + acc * dt
         if v > 0 > v_new and v_des >= 0 or v < 0 < v_new and v_des <= 0:
             v_new = 0.0  # drag and braking stop the vehicle; they do not reverse it
