@@ -35,6 +35,7 @@ import torch
 import torch.nn.functional as F
 
 from hdif import features as feat
+from hdif.cpuinfo import cpu_supports_bf16
 from hdif.grid import GridGeometry
 from hdif.mapping import LAYERS
 from hdif.models import DENSE_TYPES, NETWORK_TYPES
@@ -64,11 +65,7 @@ def bf16_supported(device: torch.device) -> bool:
     """bf16 autocast pays off on CUDA and on CPUs with AMX/AVX512-BF16; elsewhere it is emulated."""
     if device.type == "cuda":
         return torch.cuda.is_bf16_supported()
-    try:
-        flags = open("/proc/cpuinfo").read()
-    except OSError:
-        return False
-    return "amx_bf16" in flags or "avx512_bf16" in flags
+    return cpu_supports_bf16()
 
 
 def stack_layers(layers: dict[str, np.ndarray]) -> np.ndarray:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from hdif.experiments import closed_loop as cl
+from hdif.stats import mean_std_text
 
 
 def test_cross_track_is_distance_to_the_start_goal_line():
@@ -151,8 +152,8 @@ def test_cached_trial_is_not_rerun_but_a_changed_one_is(tmp_path):
 
 
 def test_mean_std_ignores_nan():
-    assert cl.mean_std([1.0, 3.0, float("nan")]) == "2.000 ± 1.414"
-    assert cl.mean_std([]) == "-"
+    assert mean_std_text([1.0, 3.0, float("nan")]) == "2.000 ± 1.414"
+    assert mean_std_text([]) == "-"
 
 
 def test_code_digest_follows_the_sources_not_the_docs(tmp_path):

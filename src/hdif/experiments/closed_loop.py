@@ -41,6 +41,8 @@ import numpy as np
 import yaml
 
 from hdif.config import models_dir, source_root
+from hdif.cpuinfo import model_name, read_cpuinfo
+from hdif.stats import mean_std_text
 
 STACKS = ("baseline", "hdif", "hdif-fixed-speed", "hdif-patch")
 SHORT_COURSES = (
@@ -528,13 +530,6 @@ def write_csv(path: Path, rows) -> None:
             w.writerow(r)
 
 
-def mean_std(values) -> str:
-    v = np.asarray([x for x in values if x is not None and not (isinstance(x, float) and math.isnan(x))], float)
-    if len(v) == 0:
-        return "-"
-    return f"{v.mean():.3f} ± {v.std(ddof=1) if len(v) > 1 else 0.0:.3f}"
-
-
 def mean_ci(values, level: float = 0.95) -> str:
     """'mean [lo, hi]': the mean with its Student-t interval (n - 1 degrees of freedom) at ``level``;
     'mean (n=1)' for one value, '-' for none. NaN values are left out."""
@@ -651,10 +646,8 @@ def stack_table(summ) -> str:
 
 
 def machine() -> str:
-    try:
-        model = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")), "")
-    except OSError:
-        model = platform.processor()
+    text = read_cpuinfo()
+    model = model_name(text) if text is not None else platform.processor()
     load = os.getloadavg()
     return f"{os.cpu_count()} cores ({model}), load average at the end {load[0]:.1f}"
 
@@ -1241,9 +1234,9 @@ def main_speed(argv=None) -> int:
         lines.append(
             [
                 f"{v:g}",
-                mean_std([r["pred_cost"] for r in rs]),
-                mean_std([r["imu_cost"] for r in rs]),
-                mean_std([r["energy"] for r in rs]),
+                mean_std_text([r["pred_cost"] for r in rs]),
+                mean_std_text([r["imu_cost"] for r in rs]),
+                mean_std_text([r["energy"] for r in rs]),
                 f"{pp[0]} / {pp[1]} / {pp[2]}",
             ]
         )

@@ -43,6 +43,9 @@ import sys
 import time
 from pathlib import Path
 
+from hdif.cpuinfo import cpu_model_name
+from hdif.stats import mean_std
+
 # (type, extra `hdif train` flags, label used for the run directory)
 MAIN_MODELS = ("random", "sigma-z-v", "sigma-z-rgb-v", "patch", "patch-vel", "patch-fourier-vel", "dense-fourier-vel")
 ABLATIONS = (
@@ -647,13 +650,6 @@ def write_transfer_csv(path: Path, rows: list[dict]) -> None:
     os.chmod(path, 0o644)
 
 
-def _mean_std(values) -> tuple[float, float]:
-    v = [float(x) for x in values]
-    m = sum(v) / len(v)
-    s = math.sqrt(sum((x - m) ** 2 for x in v) / (len(v) - 1)) if len(v) > 1 else 0.0
-    return m, s
-
-
 def transfer_summary(rows: list[dict]) -> list[dict]:
     """One line per label (zero-shot, fine-tuned, scratch, sweep lrs): val MSE mean ± sample std over
     seeds, mean wall and CPU seconds."""
@@ -666,7 +662,7 @@ def transfer_summary(rows: list[dict]) -> list[dict]:
     summary = []
     for label in order:
         rs = out[label]
-        m, s = _mean_std(r["val_mse"] for r in rs)
+        m, s = mean_std(r["val_mse"] for r in rs)
         walls = [r["wall_s"] for r in rs if r["wall_s"] != ""]
         cpus = [r["cpu_s"] for r in rs if r["cpu_s"] != ""]
         summary.append(
@@ -690,14 +686,7 @@ def transfer_summary(rows: list[dict]) -> list[dict]:
 def machine_info() -> dict:
     import platform
 
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model_name() or "unknown"
     import torch
 
     return {

@@ -38,6 +38,7 @@ import torch
 from hdif import models
 from hdif.learning import checkpoint as ckpt
 from hdif.learning import shards
+from hdif.stats import mean_std
 
 # The paper's tables (appendix and Table "roughness estimators"), MSE x 10^-2, mean ± std over 5
 # seeds as printed; "—" where the paper gives no number. Ablation rows are keyed by variant name.
@@ -217,14 +218,6 @@ def evaluate_checkpoint(path, train: shards.PatchDataset, val: shards.PatchDatas
 
 
 # ---- aggregation ---------------------------------------------------------------------------------
-
-
-def mean_std(values) -> tuple[float, float]:
-    """Mean and sample standard deviation (0 for a single value)."""
-    v = np.asarray(list(values), dtype=np.float64)
-    if v.size == 0:
-        return math.nan, math.nan
-    return float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else 0.0
 
 
 def aggregate(results: list[Result]) -> dict:

@@ -43,6 +43,7 @@ import torch.nn.functional as F
 
 from hdif import features as feat
 from hdif import models
+from hdif.cpuinfo import cpu_model_name, cpu_supports_bf16
 from hdif.learning import checkpoint as ckpt
 from hdif.learning import shards
 from hdif.strict_keys import reject_unknown_keys
@@ -124,16 +125,6 @@ def complete_train_config(config: dict) -> dict:
 
 
 # ---- environment: devices, bf16, distributed ----------------------------------------------------
-
-
-def cpu_supports_bf16() -> bool:
-    """True where the CPU has native bf16 (AVX512-BF16 or AMX-BF16): autocast then speeds up."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            flags = f.read()
-    except OSError:
-        return False
-    return "avx512_bf16" in flags or "amx_bf16" in flags
 
 
 def resolve_device(name: str, local_rank: int = 0) -> torch.device:
@@ -547,11 +538,7 @@ def resolved_run(device: torch.device, amp_dtype) -> dict:
     if device.type == "cuda":
         hardware = torch.cuda.get_device_name(device)
     else:
-        try:
-            with open("/proc/cpuinfo") as f:
-                hardware = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), "")
-        except OSError:
-            hardware = ""
+        hardware = cpu_model_name()
     return {
         "precision": "bf16 autocast" if amp_dtype is not None else "fp32",
         "device": str(device),
