@@ -63,6 +63,15 @@ def candidate_roots() -> list[Path]:
     return roots
 
 
+def search_roots() -> list[Path]:
+    """:func:`candidate_roots`, then the folder rospkg resolves for the package (when it does)."""
+    roots = candidate_roots()
+    found = _rospkg_share()
+    if found is not None:
+        roots.append(found)
+    return roots
+
+
 def share_dir() -> Path:
     """The first candidate folder that holds package.xml and config/; :class:`ShareNotFound` if none."""
     tried = candidate_roots()

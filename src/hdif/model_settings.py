@@ -13,6 +13,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from hdif.config import search_roots
+
 SHIPPED_MODEL = "dense_sim_atv"
 
 
@@ -77,13 +79,6 @@ def find_shipped_model(roots, name: str = SHIPPED_MODEL) -> Path | None:
 
 
 def package_roots() -> list[Path]:
-    """Where the package's shared files may be: the source tree this module lies in (a devel space
-    or a clone), then what rospkg resolves for ``hdif`` (an install space's share), if importable."""
-    roots = [Path(__file__).resolve().parents[2]]
-    try:
-        import rospkg
-
-        roots.append(Path(rospkg.RosPack().get_path("hdif")))
-    except Exception:  # rospkg missing or hdif not on ROS_PACKAGE_PATH: the source tree is all there is
-        pass
-    return roots
+    """Where the package's shared files may be, in :mod:`hdif.config`'s order: $HDIF_SHARE, the
+    source tree (a devel space or a clone), the install share this module lies in, rospkg's."""
+    return search_roots()

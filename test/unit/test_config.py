@@ -92,3 +92,8 @@ load_course('grass_patch')
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, cwd=tmp_path)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == [str(share), "warthog"]
+
+
+def test_search_roots_begin_with_the_candidates():
+    roots = config.search_roots()
+    assert roots[: len(config.candidate_roots())] == config.candidate_roots()
