@@ -1,4 +1,5 @@
-"""One odometry message -> the pose and speed a node may use, or a one-line reason it may not.
+"""One odometry message -> the pose and speed a node may use, or a one-line reason it may not; and
+the pose at a cloud's stamp, interpolated from the recent messages.
 
 Shared by the nodes that read ``nav_msgs/Odometry`` (duck-typed: anything with its attributes), so
 they accept and refuse the same messages as the MPPI nodelet: every number finite, the orientation
@@ -7,6 +8,7 @@ a quaternion :mod:`hdif.geometry` accepts (normalised when it is off unit norm).
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -57,3 +59,41 @@ def odometry_sample(msg) -> OdometrySample:
     except FrameIdError:
         child = None
     return OdometrySample(t, *p, yaw_of_unit(q), speed, scaled, child)
+
+
+# How far past the ends of the history a pose is still taken from the nearest message: a cloud
+# stamped a little before the first odometry (start-up) or after the last (odometry trailing).
+EXTRAPOLATE_BEFORE_S = 0.1
+EXTRAPOLATE_AFTER_S = 0.2
+
+
+def history_covers(history, t: float) -> bool:
+    """Whether the newest record of ``history`` ((stamp, ...) in stamp order) is at or after ``t``."""
+    return bool(history) and history[-1][0] >= t - 1e-6
+
+
+def pose_at(history, t: float):
+    """(x, y, z, yaw, speed) at ``t`` from ``history``, records (stamp, x, y, z, yaw, speed) in stamp order.
+
+    Between two records: position, speed and yaw linear in time, yaw along the shorter arc (for
+    planar odometry the same heading as a slerp of the two orientations). Before the first record
+    by less than :data:`EXTRAPOLATE_BEFORE_S`, or after the last by less than
+    :data:`EXTRAPOLATE_AFTER_S`: that record's values. Otherwise (or with no history) None."""
+    if not history:
+        return None
+    stamps = [o[0] for o in history]
+    k = bisect.bisect_left(stamps, t)
+    if k == 0:
+        return tuple(history[0][1:]) if stamps[0] - t < EXTRAPOLATE_BEFORE_S else None
+    if k == len(stamps):
+        return tuple(history[-1][1:]) if t - stamps[-1] < EXTRAPOLATE_AFTER_S else None
+    a, b = history[k - 1], history[k]
+    w = (t - a[0]) / max(1e-9, b[0] - a[0])
+    dyaw = math.remainder(b[4] - a[4], 2 * math.pi)
+    return (
+        a[1] + w * (b[1] - a[1]),
+        a[2] + w * (b[2] - a[2]),
+        a[3] + w * (b[3] - a[3]),
+        a[4] + w * dyaw,
+        a[5] + w * (b[5] - a[5]),
+    )

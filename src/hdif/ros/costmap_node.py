@@ -41,7 +41,7 @@ from hdif.infer import CostmapPredictor
 from hdif.mapping import LAYERS, LocalMap, LocalMapConfig, far_view_config
 from hdif.model_settings import SHIPPED_MODEL, find_shipped_model, package_roots, resolve_map_resolution
 from hdif.models import DENSE_TYPES
-from hdif.odometry import OdometryError, odometry_sample
+from hdif.odometry import OdometryError, history_covers, odometry_sample, pose_at
 from hdif.ros.conversions import (
     GridMapFast,
     MessageFormatError,
@@ -340,28 +340,11 @@ class CostmapNode:
         return verdict
 
     def _odom_covers(self, t: float) -> bool:
-        return bool(self.odom) and self.odom[-1][0] >= t - 1e-6
+        return history_covers(self.odom, t)
 
     def _pose_at(self, t: float):
         """Robot (x, y, z, yaw, speed) at time t, interpolated from odometry; None if not covered."""
-        if not self.odom:
-            return None
-        stamps = [o[0] for o in self.odom]
-        k = int(np.searchsorted(stamps, t))
-        if k == 0:
-            return self.odom[0][1:] if stamps[0] - t < 0.1 else None
-        if k == len(stamps):
-            return self.odom[-1][1:] if t - stamps[-1] < 0.2 else None
-        a, b = self.odom[k - 1], self.odom[k]
-        w = (t - a[0]) / max(1e-9, b[0] - a[0])
-        dyaw = math.remainder(b[4] - a[4], 2 * math.pi)
-        return (
-            a[1] + w * (b[1] - a[1]),
-            a[2] + w * (b[2] - a[2]),
-            a[3] + w * (b[3] - a[3]),
-            a[4] + w * dyaw,
-            a[5] + w * (b[5] - a[5]),
-        )
+        return pose_at(self.odom, t)
 
     def on_cloud(self, msg: PointCloud2):
         self._integrate_cloud(msg)
