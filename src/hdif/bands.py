@@ -19,6 +19,7 @@ band with the same legacy Simpson rule as the cost itself (:mod:`hdif.cost`).
 from __future__ import annotations
 
 import csv
+import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -27,6 +28,9 @@ from pathlib import Path
 import numpy as np
 
 from hdif.cost import ImuCostProfile, band_mask, imu_windows, load_profile, simpson_legacy_avg, welch_psd_single_segment
+from hdif.log_setup import configure_logging
+
+log = logging.getLogger(__name__)
 
 DEFAULT_F_MINS = (0.0, 1.0, 2.0, 3.0, 5.0, 10.0, 20.0)
 DEFAULT_F_MAXS = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0, 50.0)
@@ -34,6 +38,8 @@ DEFAULT_F_MAXS = (5.0, 10.0, 15.0, 20.0, 25.0, 30.0, 40.0, 50.0)
 
 @dataclass
 class ScoredSegments:
+    """Time segments [start, end] with their roughness score (the mean of the raters present)."""
+
     start: np.ndarray
     end: np.ndarray
     score: np.ndarray  # mean over the score columns present in each row
@@ -41,6 +47,7 @@ class ScoredSegments:
 
 
 def read_scores_csv(path) -> ScoredSegments:
+    """Segments from a CSV with start, end and score or score_* columns; ValueError naming the problem."""
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"scores CSV {str(path)!r} does not exist")
@@ -76,6 +83,8 @@ def read_scores_csv(path) -> ScoredSegments:
 
 @dataclass
 class BandCorrelation:
+    """One candidate band's Pearson correlation with the segment scores."""
+
     f_min: float
     f_max: float
     r: float  # Pearson r between segment bandpower and score; NaN when undefined
@@ -85,24 +94,29 @@ class BandCorrelation:
 
 @dataclass
 class BandTable:
+    """Every candidate band's correlation, with the per-segment bandpowers behind them."""
+
     rows: list
     segment_bandpower: dict = field(default_factory=dict)  # (f_min, f_max) -> (S,) per used segment
     scores: np.ndarray = field(default_factory=lambda: np.zeros(0))
     n_segments_skipped: int = 0  # segments without a single gap-free window
 
     def best(self) -> BandCorrelation:
+        """The band with the highest defined correlation; ValueError if none is defined."""
         finite = [r for r in self.rows if math.isfinite(r.r)]
         if not finite:
             raise ValueError("BandTable.best: no band has a defined correlation")
         return max(finite, key=lambda r: r.r)
 
     def lookup(self, f_min: float, f_max: float) -> BandCorrelation:
+        """The row of the band [f_min, f_max]; KeyError if it was not a candidate."""
         for r in self.rows:
             if r.f_min == f_min and r.f_max == f_max:
                 return r
         raise KeyError((f_min, f_max))
 
     def to_csv(self, path) -> None:
+        """Write the table, best band first, atomically (through a temporary file)."""
         path = Path(path)
         tmp = path.with_name(path.name + ".tmp")
         with open(tmp, "w", newline="") as f:
@@ -287,8 +301,8 @@ def _float_list(text: str) -> list:
 
 
 def main(argv=None) -> int:
+    """``hdif cost-bands``: correlate bands with scores, print the best ten and write the CSV and heat map."""
     import argparse
-    import sys
 
     ap = argparse.ArgumentParser(
         prog="hdif cost-bands",
@@ -308,6 +322,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out-png", default="cost_bands.png")
     ap.add_argument("--out-csv", default="cost_bands.csv")
     args = ap.parse_args(argv)
+    configure_logging()
     try:
         if args.bag:
             topic = args.imu_topic if args.imu_topic.startswith("/") else "/" + args.imu_topic
@@ -329,7 +344,7 @@ def main(argv=None) -> int:
             args.sort,
         )
     except ValueError as err:
-        print(f"hdif cost-bands: {err}", file=sys.stderr)
+        log.error("hdif cost-bands: %s", err)
         return 2
     best = table.best()
     print(f"{'f_min':>6} {'f_max':>6} {'r':>7} {'n':>5}")

@@ -8,10 +8,14 @@ this module only dispatches, importing the module on demand so ``hdif --help`` s
 from __future__ import annotations
 
 import importlib
+import logging
 import os
 import sys
 
+from hdif.log_setup import configure_logging, level_for
 from hdif.yaml_files import YamlFileError
+
+log = logging.getLogger(__name__)
 
 # name -> (module, one-line summary)
 COMMANDS = {
@@ -50,26 +54,41 @@ CLOSED_LOOP = (
 
 
 def usage() -> str:
+    """The top-level help: every command with its one-line summary, and the -v/-q flags."""
     width = max(len(n) for n in COMMANDS)
     lines = [
-        "usage: hdif COMMAND [options]   (hdif COMMAND --help for each)",
+        "usage: hdif [-v | -q] COMMAND [options]   (hdif COMMAND --help for each)",
         "",
         "Self-supervised traversability costmaps: offline tools.",
         "",
         "commands:",
     ]
     lines += [f"  {n.ljust(width)}  {summary}" for n, (_, summary) in COMMANDS.items()]
+    lines += ["", "-v/--verbose: debug messages too; -q/--quiet: warnings and errors only (repeat -q: errors only)."]
     return "\n".join(lines)
 
 
+def _verbosity(argv: list) -> tuple[int, list]:
+    """Leading -v/--verbose and -q/--quiet flags (before the command): the log level, the rest."""
+    verbose = quiet = 0
+    while argv and argv[0] in ("-v", "--verbose", "-q", "--quiet"):
+        if argv.pop(0) in ("-v", "--verbose"):
+            verbose += 1
+        else:
+            quiet += 1
+    return level_for(verbose, quiet), argv
+
+
 def main(argv=None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+    """``hdif [-v|-q] COMMAND ...``: set up logging, dispatch to the command; its exit status."""
+    level, argv = _verbosity(list(sys.argv[1:] if argv is None else argv))
+    configure_logging(level)
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(usage())
         return 0
     name, rest = argv[0], argv[1:]
     if name not in COMMANDS:
-        print(f"hdif: unknown command '{name}'\n\n{usage()}", file=sys.stderr)
+        log.error("hdif: unknown command '%s'\n\n%s", name, usage())
         return 2
     if name in ("record-sim", "sim"):
         # The simulator's tile generation is many small matrix products: multi-threaded BLAS only
@@ -80,10 +99,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         # Ctrl-C: the commands write their state atomically, so what is on disk is consistent;
         # say so in one line and exit as a shell expects of SIGINT (128 + 2).
-        print(f"hdif {name}: interrupted", file=sys.stderr)
+        log.error("hdif %s: interrupted", name)
         return 130
     except YamlFileError as e:  # a command that let a user's malformed YAML through
-        print(f"hdif {name}: error: {e}", file=sys.stderr)
+        log.error("hdif %s: error: %s", name, e)
         return 2
 
 

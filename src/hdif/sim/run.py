@@ -7,16 +7,22 @@ python -m hdif.sim.run --course blue --controller pure_pursuit [--robot atv] [--
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import time
+
+from hdif.log_setup import configure_logging
 
 from .course import CourseError, available_courses
 from .offline import CONTROLLERS, run_course
 from .robot import RobotError
 from .scorer import scores_csv
 
+log = logging.getLogger(__name__)
+
 
 def main(argv=None) -> int:
+    """Drive one course offline, print its score table and interventions; 2 with a one-line error."""
     ap = argparse.ArgumentParser(prog="python -m hdif.sim.run", description=__doc__.split("\n")[0])
     ap.add_argument("--course", required=True, help=f"course name ({', '.join(available_courses())}) or YAML path")
     ap.add_argument("--controller", default="pure_pursuit", choices=CONTROLLERS)
@@ -34,6 +40,7 @@ def main(argv=None) -> int:
     ap.add_argument("--csv", default=None, help="write the score as CSV here")
     ap.add_argument("--png", default=None, help="write a top-down picture with the trajectory here")
     a = ap.parse_args(argv)
+    configure_logging()
     try:
         from .course import load_course
 
@@ -52,7 +59,7 @@ def main(argv=None) -> int:
         )
         wall = time.perf_counter() - t0
     except (CourseError, RobotError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
+        log.error("error: %s", e)
         return 2
     s = run.score
     print(s.table())
