@@ -53,6 +53,7 @@ import numpy as np
 
 from hdif import cost as costmod
 from hdif.config import ShareNotFound, config_dir
+from hdif.log_setup import configure_logging
 from hdif.strict_keys import reject_unknown_keys, require_mapping
 from hdif.yaml_files import YamlFileError, load_yaml_file
 
@@ -75,6 +76,8 @@ class DatasetError(ValueError):
 
 @dataclass(frozen=True)
 class DatasetConfig:
+    """How samples are taken, cropped, labelled, split and balanced (the paper's values by default)."""
+
     every_m: float = 0.20  # travel between samples (the paper's inference stride)
     patch_size_m: float = 2.0
     patch_pixels: int = 64
@@ -159,10 +162,12 @@ class DatasetConfig:
 
     @property
     def balancing(self) -> bool:
+        """Whether high-cost samples are balanced against low-cost ones (``balance_ratio`` set)."""
         return bool(self.balance_ratio)
 
     @classmethod
     def from_dict(cls, d: dict | None) -> DatasetConfig:
+        """A config from a mapping of its fields (None: the defaults); DatasetError on unknown keys."""
         if d is None:
             return cls()
         require_mapping(d, "dataset config", DatasetError)
@@ -173,6 +178,7 @@ class DatasetConfig:
         return cls(**d)
 
     def to_dict(self) -> dict:
+        """The config as plain values (JSON ready)."""
         d = asdict(self)
         d["stats_percentiles"] = list(self.stats_percentiles)
         return d
@@ -244,6 +250,8 @@ def load_dataset_profile(spec) -> DatasetProfile:
 
 @dataclass
 class StreamOrder:
+    """How to put a message stream in stamp order, and what that took."""
+
     index: np.ndarray  # indices that put the stream in strictly increasing stamp order
     n_reordered: int  # messages that arrived after a later stamp (sorted)
     n_duplicates: int  # repeated stamps dropped (first kept)
@@ -374,14 +382,17 @@ class Trajectory:
 
     @property
     def start(self) -> float:
+        """First odometry stamp (s)."""
         return float(self.t[0])
 
     @property
     def end(self) -> float:
+        """Last odometry stamp (s)."""
         return float(self.t[-1])
 
     @property
     def length(self) -> float:
+        """Distance travelled over the whole stream (m)."""
         return float(self.travel[-1])
 
     def covers(self, times) -> np.ndarray:
@@ -400,13 +411,16 @@ class Trajectory:
         return self._slerp(q).as_matrix(), self._interp(q, self.p)
 
     def yaw(self, times) -> np.ndarray:
+        """Heading (rad) at each time, from the interpolated rotation."""
         R, _ = self.pose(times)
         return np.arctan2(R[:, 1, 0], R[:, 0, 0])
 
     def speed_at(self, times) -> np.ndarray:
+        """Speed (m/s) at each time, linear between odometry messages."""
         return np.interp(np.asarray(times, np.float64), self.t, self.speed)
 
     def travel_at(self, times) -> np.ndarray:
+        """Distance travelled (m) at each time, linear between odometry messages."""
         return np.interp(np.asarray(times, np.float64), self.t, self.travel)
 
     def first_time_at_travel(self, s) -> np.ndarray:
@@ -675,6 +689,8 @@ def balance_indices(
 
 @dataclass
 class Plan:
+    """The plan over all bags: per-bag plans, the cost statistics and their source, the balancing threshold."""
+
     bags: list
     stats: costmod.CostStats
     stats_source: str
@@ -797,6 +813,7 @@ class _Chunk:
 
 
 def make_chunks(bp: BagPlan, cfg: DatasetConfig) -> list:
+    """Group a bag's kept samples into chunks of ``chunk_m`` travel, each with the cloud time window and bounding box its patches need."""
     idx = np.flatnonzero(bp.keep)
     chunks = []
     radius = 0.5 * cfg.patch_size_m * math.sqrt(2.0) + 2 * cfg.resolution
@@ -821,50 +838,59 @@ def make_chunks(bp: BagPlan, cfg: DatasetConfig) -> list:
     return chunks
 
 
-def crop_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, progress=None):
-    """Yield (sample indices, patches (K, 8, P, P) float32) chunk by chunk, consuming the clouds
-    (objects with stamp, frame_id, xyz, rgb). Counts go into ``bp.report``."""
-    from hdif.mapping import AggregatedMap
-    from hdif.patches import extract_patches_from_aggregated
+# Clouds go into a chunk's map in batches of about this many points: the map's cost is per insert
+# and per tile touched (a bincount over each tile), so a few clouds at once cost little more than one.
+_CROP_BATCH_POINTS = 100_000
 
-    chunks = make_chunks(bp, cfg)
-    where = f"bag {bp.path!r}"
-    rep = {
-        "clouds": 0,
-        "clouds_empty": 0,
-        "clouds_without_odometry": 0,
-        "clouds_late": 0,
-        "clouds_reordered": 0,
-        "points": 0,
-        "points_nonfinite": 0,
-        "points_too_high": 0,
-        "chunks": len(chunks),
-        "peak_map_mib": 0.0,
-    }
-    radius = 0.5 * cfg.patch_size_m * math.sqrt(2.0) + 2 * cfg.resolution
-    cfg_batch_points = 100_000
-    lo = 0  # first chunk not yet closed
-    latest = -math.inf
 
-    def flush(ch):
-        # Clouds go into the map in batches: the map's cost is per insert and per tile touched
-        # (a bincount over each tile), so a few clouds at once cost little more than one. Each
-        # point was already height-filtered against its own cloud's base height, so the batch's
-        # highest base height makes the map's own filter a no-op.
+class _BagCropper:
+    """The state of :func:`crop_bag` over one bag: the chunks, which are open, and the counts."""
+
+    def __init__(self, bp: BagPlan, cfg: DatasetConfig):
+        self.bp, self.cfg = bp, cfg
+        self.chunks = make_chunks(bp, cfg)
+        self.where = f"bag {bp.path!r}"
+        self.rep = {
+            "clouds": 0,
+            "clouds_empty": 0,
+            "clouds_without_odometry": 0,
+            "clouds_late": 0,
+            "clouds_reordered": 0,
+            "points": 0,
+            "points_nonfinite": 0,
+            "points_too_high": 0,
+            "chunks": len(self.chunks),
+            "peak_map_mib": 0.0,
+        }
+        self.radius = 0.5 * cfg.patch_size_m * math.sqrt(2.0) + 2 * cfg.resolution
+        self.lo = 0  # first chunk not yet closed
+        self.latest = -math.inf
+
+    def flush(self, ch: _Chunk) -> None:
+        """Insert the chunk's pending clouds into its map. Each point was already height-filtered
+        against its own cloud's base height, so the batch's highest base height makes the map's own
+        filter a no-op."""
+        from hdif.mapping import AggregatedMap
+
         if not ch.pending:
             return
+        cfg = self.cfg
         if ch.amap is None:
             ch.amap = AggregatedMap(cfg.resolution, cfg.tile_cells, cfg.max_height_above_base)
-            ch.amap.restrict_to(bp.position[ch.idx, :2], radius)
+            ch.amap.restrict_to(self.bp.position[ch.idx, :2], self.radius)
         xyz = np.concatenate([p[0] for p in ch.pending])
         rgb = np.concatenate([p[1] for p in ch.pending])
         ch.amap.insert(xyz, rgb, max(p[2] for p in ch.pending))
         ch.pending, ch.n_pending = [], 0
-        live_bytes = sum(c.amap.memory_bytes for c in chunks[lo:] if c.amap is not None)
-        rep["peak_map_mib"] = max(rep["peak_map_mib"], live_bytes / 2**20)
+        live_bytes = sum(c.amap.memory_bytes for c in self.chunks[self.lo :] if c.amap is not None)
+        self.rep["peak_map_mib"] = max(self.rep["peak_map_mib"], live_bytes / 2**20)
 
-    def finish(ch):
-        flush(ch)
+    def finish(self, ch: _Chunk):
+        """(sample indices, patches) of a chunk whose window has closed; its map is freed."""
+        from hdif.patches import extract_patches_from_aggregated
+
+        self.flush(ch)
+        bp, cfg = self.bp, self.cfg
         if ch.amap is None or not ch.amap.tiles:
             patches = np.full((len(ch.idx), 8, cfg.patch_pixels, cfg.patch_pixels), np.nan, np.float32)
             patches[:, 7] = 1.0
@@ -876,55 +902,69 @@ def crop_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, progress=None):
         ch.amap = None
         return ch.idx, patches
 
-    for cloud in clouds:
-        if progress is not None:
-            progress.update(1)
-        rep["clouds"] += 1
-        tc = float(cloud.stamp)
-        if tc < latest:
-            if latest - tc > cfg.reorder_tolerance_s:
+    def check_order(self, tc: float) -> None:
+        """Count a cloud stamped before the latest one; :class:`DatasetError` beyond the tolerance."""
+        if tc < self.latest:
+            if self.latest - tc > self.cfg.reorder_tolerance_s:
                 raise DatasetError(
-                    f"{where}: point clouds: time goes backwards at cloud {rep['clouds'] - 1}: stamp "
-                    f"{tc:.6f} s after {latest:.6f} s ({latest - tc:.3f} s back, more than the "
-                    f"{cfg.reorder_tolerance_s} s reorder tolerance); split the bag there or re-stamp it"
+                    f"{self.where}: point clouds: time goes backwards at cloud {self.rep['clouds'] - 1}: stamp "
+                    f"{tc:.6f} s after {self.latest:.6f} s ({self.latest - tc:.3f} s back, more than the "
+                    f"{self.cfg.reorder_tolerance_s} s reorder tolerance); split the bag there or re-stamp it"
                 )
-            rep["clouds_reordered"] += 1
-        latest = max(latest, tc)
-        # Close the chunks whose window ended (a reordered cloud may still come within the tolerance).
-        while lo < len(chunks) and chunks[lo].t_close < tc - cfg.reorder_tolerance_s:
-            yield finish(chunks[lo])
-            lo += 1
-        if lo >= len(chunks):
-            continue  # keep reading: the progress bar and the time check cover the whole bag
+            self.rep["clouds_reordered"] += 1
+        self.latest = max(self.latest, tc)
+
+    def close_before(self, tc: float):
+        """Yield the finished chunks whose window ended (a reordered cloud may still come within the tolerance)."""
+        while self.lo < len(self.chunks) and self.chunks[self.lo].t_close < tc - self.cfg.reorder_tolerance_s:
+            yield self.finish(self.chunks[self.lo])
+            self.lo += 1
+
+    def close_all(self):
+        """Yield every chunk still open, at the end of the bag."""
+        while self.lo < len(self.chunks):
+            yield self.finish(self.chunks[self.lo])
+            self.lo += 1
+
+    def live_chunks(self, tc: float) -> list:
+        """The open chunks whose window holds ``tc``."""
+        live, j = [], self.lo
+        while j < len(self.chunks) and self.chunks[j].t_open <= tc:
+            if self.chunks[j].t_close >= tc:
+                live.append(self.chunks[j])
+            j += 1
+        return live
+
+    def accepts(self, cloud, tc: float) -> list:
+        """The chunks a cloud goes into (counting why when none); :class:`DatasetError` on another frame."""
+        bp, rep = self.bp, self.rep
         if cloud.frame_id != bp.cloud_frame:
             raise DatasetError(
-                f"{where}: cloud {rep['clouds'] - 1} is in frame {cloud.frame_id!r}, earlier clouds in "
+                f"{self.where}: cloud {rep['clouds'] - 1} is in frame {cloud.frame_id!r}, earlier clouds in "
                 f"{bp.cloud_frame!r}; one sensor frame per points topic is supported"
             )
-        n = len(cloud.xyz)
-        if n == 0:
+        if len(cloud.xyz) == 0:
             rep["clouds_empty"] += 1
-            continue
+            return []
         if not bp.trajectory.covers([tc])[0]:
             rep["clouds_without_odometry"] += 1
-            continue
-        live = []
-        j = lo
-        while j < len(chunks) and chunks[j].t_open <= tc:
-            if chunks[j].t_close >= tc:
-                live.append(chunks[j])
-            j += 1
-        if not live:
-            # Between windows, or (out of order) inside the window of a chunk already cut.
-            if lo > 0 and tc <= chunks[lo - 1].t_close:
-                rep["clouds_late"] += 1
-            continue
+            return []
+        live = self.live_chunks(tc)
+        # None: between windows, or (out of order) inside the window of a chunk already cut.
+        if not live and self.lo > 0 and tc <= self.chunks[self.lo - 1].t_close:
+            rep["clouds_late"] += 1
+        return live
+
+    def add(self, cloud, tc: float, live: list) -> None:
+        """Register the cloud in the odometry frame and queue its usable points for each live chunk."""
+        bp, cfg, rep = self.bp, self.cfg, self.rep
         R_ob, p_ob = bp.trajectory.pose([tc])
         if bp.R_base_cloud is None:
             xyz = np.asarray(cloud.xyz, np.float64)
         else:
             xyz = register_points(cloud.xyz, bp.R_base_cloud, bp.t_base_cloud, R_ob[0], p_ob[0])
         base_z = float(p_ob[0, 2])
+        n = len(xyz)
         rep["points"] += n
         finite = np.isfinite(xyz).all(axis=1)
         rep["points_nonfinite"] += int(n - finite.sum())
@@ -939,12 +979,28 @@ def crop_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, progress=None):
                 continue
             ch.pending.append((xyz[inside], cloud.rgb[inside], base_z))
             ch.n_pending += k
-            if ch.n_pending >= cfg_batch_points:
-                flush(ch)
-    while lo < len(chunks):
-        yield finish(chunks[lo])
-        lo += 1
-    bp.report.update(rep)
+            if ch.n_pending >= _CROP_BATCH_POINTS:
+                self.flush(ch)
+
+
+def crop_bag(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, progress=None):
+    """Yield (sample indices, patches (K, 8, P, P) float32) chunk by chunk, consuming the clouds
+    (objects with stamp, frame_id, xyz, rgb). Counts go into ``bp.report``."""
+    crop = _BagCropper(bp, cfg)
+    for cloud in clouds:
+        if progress is not None:
+            progress.update(1)
+        crop.rep["clouds"] += 1
+        tc = float(cloud.stamp)
+        crop.check_order(tc)
+        yield from crop.close_before(tc)
+        if crop.lo >= len(crop.chunks):
+            continue  # keep reading: the progress bar and the time check cover the whole bag
+        live = crop.accepts(cloud, tc)
+        if live:
+            crop.add(cloud, tc, live)
+    yield from crop.close_all()
+    bp.report.update(crop.rep)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -1151,7 +1207,7 @@ def build_dataset(
     cfg: DatasetConfig | None = None,
     overwrite: bool = False,
     show_progress: bool = True,
-    log=print,
+    log=logger.info,
     jobs: int = 1,
 ) -> dict:
     """Build (or resume) a shard data set from bags; returns the final manifest. ``jobs`` > 1 plans
@@ -1178,8 +1234,8 @@ def build_dataset(
             pool.shutdown(wait=True, cancel_futures=True)
 
 
-def _build(paths, profile, out, cfg, overwrite, show_progress, log, pool, jobs, tqdm, t_start) -> dict:
-    from hdif.learning import shards
+def _plan_bags(paths, profile, cfg, pool, jobs, tqdm) -> list:
+    """One :class:`BagPlan` per bag (odometry, IMU costs, splits), in the pool's workers when there is one."""
     from hdif.ros import bags as bagio
 
     if pool is None:
@@ -1188,27 +1244,14 @@ def _build(paths, profile, out, cfg, overwrite, show_progress, log, pool, jobs, 
             summary = bagio.summarize(path, profile.topics)
             motion = bagio.read_motion(path, profile.topics)
             plans.append(plan_bag(k, motion, summary, profile, cfg))
-    else:
-        futures = [pool.submit(_plan_one, k, path, profile, cfg) for k, path in enumerate(paths)]
-        plans = [f.result() for f in tqdm(futures, desc=f"plan (odometry + IMU, {jobs} jobs)", unit="bag")]
-    plan = make_plan(plans, profile, cfg)
-    digest = plan_digest(plan, profile, cfg)
-    t_plan = time.perf_counter() - t_start
+        return plans
+    futures = [pool.submit(_plan_one, k, path, profile, cfg) for k, path in enumerate(paths)]
+    return [f.result() for f in tqdm(futures, desc=f"plan (odometry + IMU, {jobs} jobs)", unit="bag")]
 
-    prog = _prepare_out(out, digest, overwrite)
-    if prog["complete"]:
-        log(f"hdif dataset: {out} is already complete (same bags and settings); nothing to do")
-        return shards.read_manifest(out)
-    _write_progress(out, prog)  # the digest is on disk before any shard is
-    done = {b["index"] for b in prog["bags_done"]}
-    n_shards_done = prog["bags_done"][-1]["shards_after"] if prog["bags_done"] else 0
-    removed = _truncate_output(out, n_shards_done)
-    if done or removed:
-        log(
-            f"hdif dataset: resuming in {out}: {len(done)} of {len(plans)} bag(s) done"
-            + (f", removed {removed} shard(s) of an unfinished bag" if removed else "")
-        )
-    metadata = {
+
+def _dataset_metadata(plan, profile, cfg, digest: str) -> dict:
+    """The manifest's ``metadata``: what labelled the samples, how they were split, the units."""
+    return {
         "builder": "hdif dataset",
         "cost_statistics": plan.stats.to_dict(),
         "cost_statistics_source": plan.stats_source,
@@ -1231,41 +1274,62 @@ def _build(paths, profile, out, cfg, overwrite, show_progress, log, pool, jobs, 
         },
         "version": _version(),
     }
-    writer = shards.ShardWriter(out, cfg.shard_size, metadata)
-    t_crop = time.perf_counter()
-    bag_seconds = 0.0
-    n_new = 0
-    todo = [bp for bp in plans if bp.index not in done]
-    spool = None
-    if pool is not None:
+
+
+class _SpooledCrops:
+    """Bags cropped by the pool's workers into a spool folder, at most ``jobs`` in flight (so the
+    spool holds a few bags at most), collected in the plan's order."""
+
+    def __init__(self, pool, jobs, todo, profile, cfg, threshold, out: Path):
         import tempfile
 
-        spool = tempfile.mkdtemp(prefix=f".{out.name}.spool-", dir=out.parent)
-        futures = {}
+        self.pool, self.jobs, self.todo = pool, jobs, todo
+        self.args = (profile.topics, cfg, threshold)
+        self.spool = tempfile.mkdtemp(prefix=f".{out.name}.spool-", dir=out.parent)
+        self.futures = {}
+        for i in range(jobs):
+            self.submit(i)
 
-        def submit(i):
-            if i < len(todo):
-                futures[i] = pool.submit(_crop_to_spool, todo[i], profile.topics, cfg, plan.threshold, spool)
+    def submit(self, i: int) -> None:
+        """Start cropping bag ``i`` in a worker (nothing past the last bag)."""
+        if i < len(self.todo):
+            self.futures[i] = self.pool.submit(_crop_to_spool, self.todo[i], *self.args, self.spool)
 
-        for i in range(jobs):  # at most `jobs` bags in flight, so the spool holds a few bags at most
-            submit(i)
-    bags_bar = (
-        tqdm(total=len(todo), desc=f"crop ({jobs} jobs)", unit="bag") if pool is not None and show_progress else None
-    )
+    def collect(self, i: int, writer) -> dict:
+        """Bag ``i``'s shards moved into ``writer`` (its report set on the plan); the next bag submitted."""
+        files, written, self.todo[i].report = self.futures.pop(i).result()
+        self.submit(i + self.jobs)
+        _add_spooled(writer, files)
+        return written
+
+    def remove(self) -> None:
+        """Delete the spool folder and whatever is left in it."""
+        import shutil
+
+        shutil.rmtree(self.spool, ignore_errors=True)
+
+
+def _crop_bags(todo, plan, profile, cfg, writer, out, prog, pool, jobs, tqdm, show_progress) -> tuple[float, int]:
+    """Crop the bags not yet done into ``writer``, recording each finished bag in the progress file.
+
+    Returns (bag seconds, samples written). A failure leaves the output at the last finished bag."""
+    from hdif.ros import bags as bagio
+
+    n_shards_done = prog["bags_done"][-1]["shards_after"] if prog["bags_done"] else 0
+    bag_seconds, n_new = 0.0, 0
+    spooled = _SpooledCrops(pool, jobs, todo, profile, cfg, plan.threshold, out) if pool is not None else None
+    bags_bar = tqdm(total=len(todo), desc=f"crop ({jobs} jobs)", unit="bag") if spooled and show_progress else None
     try:
         for i, bp in enumerate(todo):
             bar = None
-            if pool is None and show_progress:
+            if spooled is None and show_progress:
                 bar = tqdm(total=bp.n_clouds, desc=f"crop {Path(bp.path).name}", unit="cloud", leave=False)
             try:
-                if pool is None:
-                    written = write_bag(
-                        bp, bagio.iter_clouds(bp.path, profile.topics), cfg, writer, plan.threshold, bar
-                    )
+                if spooled is None:
+                    clouds = bagio.iter_clouds(bp.path, profile.topics)
+                    written = write_bag(bp, clouds, cfg, writer, plan.threshold, bar)
                 else:
-                    files, written, bp.report = futures.pop(i).result()
-                    submit(i + jobs)
-                    _add_spooled(writer, files)
+                    written = spooled.collect(i, writer)
             except BaseException:
                 # Leave the output at the last finished bag: no shard of a half-read bag survives.
                 _truncate_output(out, n_shards_done)
@@ -1283,24 +1347,28 @@ def _build(paths, profile, out, cfg, overwrite, show_progress, log, pool, jobs, 
     finally:
         if bags_bar is not None:
             bags_bar.close()
-        if spool is not None:
-            import shutil
+        if spooled is not None:
+            spooled.remove()
+    return bag_seconds, n_new
 
-            shutil.rmtree(spool, ignore_errors=True)
-    elapsed_crop = time.perf_counter() - t_crop
-    writer.manifest["metadata"]["bags"] = [
-        {k: b[k] for k in ("index", "path", "duration_s", "written", "report")} for b in prog["bags_done"]
-    ]
+
+def _written_totals(prog: dict, threshold) -> dict:
+    """Samples written over all bags (train, val, their high-cost parts, dropped as unknown) and,
+    with a high-cost threshold, the high:low ratio achieved per split."""
     final = {"train": 0, "val": 0, "train_high": 0, "val_high": 0, "unknown_dropped": 0}
     for b in prog["bags_done"]:
         for k in final:
             final[k] += b["written"][k]
-    if plan.threshold is not None:
+    if threshold is not None:
         final["achieved_ratio"] = {
             s: (final[f"{s}_high"] / (final[s] - final[f"{s}_high"]) if final[s] - final[f"{s}_high"] > 0 else None)
             for s in ("train", "val")
         }
-    writer.manifest["metadata"]["written"] = final
+    return final
+
+
+def _check_written(final: dict, plan, cfg, out, log) -> None:
+    """:class:`DatasetError` when no train sample was written; a warning when many were dropped as unknown."""
     planned = plan.summary["train_planned"] + plan.summary["val_planned"]
     if final["train"] == 0:
         raise DatasetError(
@@ -1313,6 +1381,39 @@ def _build(paths, profile, out, cfg, overwrite, show_progress, log, pool, jobs, 
             f"hdif dataset: warning: {final['unknown_dropped']} of {planned} planned patches were dropped as more than "
             f"{cfg.max_unknown_fraction:.0%} unknown; check the clouds' coverage near the path (metadata.bags[].report)"
         )
+
+
+def _build(paths, profile, out, cfg, overwrite, show_progress, log, pool, jobs, tqdm, t_start) -> dict:
+    from hdif.learning import shards
+
+    plans = _plan_bags(paths, profile, cfg, pool, jobs, tqdm)
+    plan = make_plan(plans, profile, cfg)
+    digest = plan_digest(plan, profile, cfg)
+    t_plan = time.perf_counter() - t_start
+
+    prog = _prepare_out(out, digest, overwrite)
+    if prog["complete"]:
+        log(f"hdif dataset: {out} is already complete (same bags and settings); nothing to do")
+        return shards.read_manifest(out)
+    _write_progress(out, prog)  # the digest is on disk before any shard is
+    done = {b["index"] for b in prog["bags_done"]}
+    removed = _truncate_output(out, prog["bags_done"][-1]["shards_after"] if prog["bags_done"] else 0)
+    if done or removed:
+        log(
+            f"hdif dataset: resuming in {out}: {len(done)} of {len(plans)} bag(s) done"
+            + (f", removed {removed} shard(s) of an unfinished bag" if removed else "")
+        )
+    writer = shards.ShardWriter(out, cfg.shard_size, _dataset_metadata(plan, profile, cfg, digest))
+    t_crop = time.perf_counter()
+    todo = [bp for bp in plans if bp.index not in done]
+    bag_seconds, n_new = _crop_bags(todo, plan, profile, cfg, writer, out, prog, pool, jobs, tqdm, show_progress)
+    elapsed_crop = time.perf_counter() - t_crop
+    writer.manifest["metadata"]["bags"] = [
+        {k: b[k] for k in ("index", "path", "duration_s", "written", "report")} for b in prog["bags_done"]
+    ]
+    final = _written_totals(prog, plan.threshold)
+    writer.manifest["metadata"]["written"] = final
+    _check_written(final, plan, cfg, out, log)
     manifest = writer.close()
     prog["complete"] = True
     _write_progress(out, prog)
@@ -1358,6 +1459,7 @@ def _tqdm(enabled: bool):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``hdif dataset`` argument parser."""
     p = argparse.ArgumentParser(
         prog="hdif dataset",
         description=(
@@ -1415,6 +1517,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def config_from_args(base: DatasetConfig, args) -> DatasetConfig:
+    """``base`` with the values given on the command line replacing its own."""
     over = {}
     if args.every_cm is not None:
         over["every_m"] = args.every_cm / 100.0
@@ -1444,8 +1547,9 @@ def config_from_args(base: DatasetConfig, args) -> DatasetConfig:
 
 
 def main(argv=None) -> int:
+    """``hdif dataset``: build (or resume) a shard data set from bags; 1 with a one-line error."""
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="hdif dataset: %(message)s")  # the IMU rate line per bag
+    configure_logging()
     from hdif.learning.shards import ShardError
     from hdif.ros.bags import BagError
 
@@ -1459,11 +1563,11 @@ def main(argv=None) -> int:
             cfg,
             overwrite=args.overwrite,
             show_progress=not args.quiet,
-            log=lambda m: print(m, file=sys.stderr),
+            log=logger.info,
             jobs=args.jobs,
         )
     except (DatasetError, BagError, ShardError) as e:
-        print(f"hdif dataset: error: {e}", file=sys.stderr)
+        logger.error("hdif dataset: error: %s", e)
         return 1
     return 0
 

@@ -28,6 +28,7 @@ import argparse
 import copy
 import csv
 import json
+import logging
 import math
 import os
 import sys
@@ -46,8 +47,11 @@ from hdif import models
 from hdif.cpuinfo import cpu_model_name, cpu_supports_bf16
 from hdif.learning import checkpoint as ckpt
 from hdif.learning import shards
+from hdif.log_setup import configure_logging
 from hdif.strict_keys import reject_unknown_keys
 from hdif.yaml_files import YamlFileError, load_yaml_file
+
+log = logging.getLogger(__name__)
 
 DEFAULTS = {
     "model": {"type": "patch-fourier-vel"},
@@ -93,10 +97,13 @@ _RESUME_FREE_KEYS = {
 
 
 class TrainConfigError(ValueError):
+    """A training config or command line that cannot run; the message is one line."""
+
     pass
 
 
 def complete_train_config(config: dict) -> dict:
+    """The config with defaults filled in and checked; TrainConfigError on unknown keys or bad values."""
     reject_unknown_keys(config, DEFAULTS, "train config", TrainConfigError)
     cfg = copy.deepcopy(DEFAULTS)
     cfg.update(copy.deepcopy(config))
@@ -128,6 +135,7 @@ def complete_train_config(config: dict) -> dict:
 
 
 def resolve_device(name: str, local_rank: int = 0) -> torch.device:
+    """The torch device ``name`` stands for (``auto``: this rank's GPU, else the CPU)."""
     if name == "auto":
         return torch.device(f"cuda:{local_rank}") if torch.cuda.is_available() else torch.device("cpu")
     dev = torch.device(name)
@@ -137,6 +145,7 @@ def resolve_device(name: str, local_rank: int = 0) -> torch.device:
 
 
 def resolve_amp(amp: str, device: torch.device) -> torch.dtype | None:
+    """The autocast dtype of ``amp`` (off, bf16, auto: bf16 where the device computes it natively) or None."""
     if amp == "off":
         return None
     supported = torch.cuda.is_bf16_supported() if device.type == "cuda" else cpu_supports_bf16()
@@ -170,19 +179,23 @@ class DistContext:
 
     @property
     def is_main(self) -> bool:
+        """Whether this is rank 0 (the rank that writes files)."""
         return self.rank == 0
 
     def barrier(self):
+        """Wait for every rank (no-op on one)."""
         if self.world > 1:
             dist.barrier()
 
     def sum(self, values: list[float]) -> list[float]:
+        """The values summed over all ranks."""
         t = torch.tensor(values, dtype=torch.float64, device=self.device if self.device.type == "cuda" else "cpu")
         if self.world > 1:
             dist.all_reduce(t)
         return t.tolist()
 
     def close(self, clean: bool = True):
+        """Leave the process group this context created (after a barrier when ``clean``)."""
         if self.owns_group and dist.is_initialized():
             # Leave together: a rank tearing gloo down while a peer still talks to it aborts the peer.
             if clean:
@@ -200,6 +213,7 @@ class CrossRankBatchNorm2d(nn.BatchNorm2d):
     group = None
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Batch norm with the batch statistics reduced over all ranks while training."""
         if not self.training or not dist.is_initialized() or dist.get_world_size() == 1:
             return super().forward(x)
         from torch.distributed.nn.functional import all_reduce
@@ -307,6 +321,7 @@ def evaluate(
 
 
 def write_curves(out: Path, history: list[dict], plot: bool = True) -> None:
+    """Write loss.csv from the history (and loss.png when ``plot``)."""
     lines = []
     fields = ["epoch", "train_mse", "val_mse", "lr", "seconds", "samples_per_s"]
     from io import StringIO
@@ -484,18 +499,8 @@ def fit(cfg: dict, train_data, val_data, ctx: DistContext, amp_dtype=None) -> di
     history = [row]
     if ctx.is_main:
         out.mkdir(parents=True, exist_ok=True)
-        ckpt.save_checkpoint(
-            out / "model",
-            model,
-            cost_statistics=getattr(train_data, "cost_statistics", None),
-            map_resolution=getattr(train_data, "map_resolution", None),
-            training={
-                "config": cfg,
-                "history": history,
-                "method": "closed-form",
-                "resolved": resolved_run(ctx.device, None),
-            },
-        )
+        training = {"config": cfg, "history": history, "method": "closed-form"}
+        _save_model(out / "model", model, train_data, {**training, "resolved": resolved_run(ctx.device, None)})
         write_curves(out, history, plot=False)
     return {"history": history, "model": model, "out": str(out), "checkpoint": str(out / "model")}
 
@@ -548,81 +553,146 @@ def resolved_run(device: torch.device, amp_dtype) -> dict:
     }
 
 
+def _save_model(path: Path, model, train_data, training: dict, state: dict | None = None) -> None:
+    """A checkpoint of ``model`` with the data set's cost statistics and map resolution."""
+    ckpt.save_checkpoint(
+        path,
+        model,
+        cost_statistics=getattr(train_data, "cost_statistics", None),
+        map_resolution=getattr(train_data, "map_resolution", None),
+        training=training,
+        state=state,
+    )
+
+
+def _warn_on_other_cost_statistics(init_info: dict, train_data) -> None:
+    """A new robot's labels are normalised by its own bandpower range: say so, since the starting
+    model's outputs are on the old scale until fine-tuning moves them."""
+    new_stats = getattr(train_data, "cost_statistics", None) or {}
+    old_stats = init_info.get("cost_statistics") or {}
+    span = lambda st: (st.get("min"), st.get("max"))  # noqa: E731
+    if new_stats and old_stats and span(new_stats) != span(old_stats):
+        log.warning(
+            "hdif.learning.train: starting from %s, whose labels were normalised by other cost statistics "
+            "(min, max %s) than this data set's (%s); the fine-tuned model carries this data set's",
+            init_info["checkpoint"],
+            span(old_stats),
+            span(new_stats),
+        )
+
+
+def _resume(latest: Path, cfg: dict, model, optimizer, scheduler, init_info, device) -> tuple[list, int]:
+    """Load the run's latest epoch checkpoint into model, optimizer and scheduler: (history, epoch).
+
+    :class:`TrainConfigError` when the checkpoint was written under another training config or
+    started from another ``init_from`` checkpoint."""
+    loaded, meta, state = ckpt.load_checkpoint(latest, expect=cfg["model"], device=device)
+    saved_cfg = meta["training"].get("config", {})
+    diffs = [
+        f"{k}: checkpoint {saved_cfg.get(k)!r}, now {v!r}"
+        for k, v in _resume_key(cfg).items()
+        if k != "model" and saved_cfg.get(k) != v
+    ]
+    if (
+        init_info is not None
+        and (meta["training"].get("init_from") or {}).get("tensors_sha256") != init_info["tensors_sha256"]
+    ):
+        diffs.append(
+            f"init_from: {init_info['checkpoint']} is not the checkpoint the run started from "
+            f"(tensors checksum differs)"
+        )
+    if diffs:
+        raise TrainConfigError(
+            f"train: cannot resume from {latest}: training config differs ({'; '.join(diffs)}); "
+            f"use another out directory or resume=False"
+        )
+    model.load_state_dict(loaded.state_dict())
+    optimizer.load_state_dict(state["optimizer"])
+    scheduler.load_state_dict(state["scheduler"])
+    return list(meta["training"]["history"]), int(meta["training"]["epoch"])
+
+
+def _per_rank_batch(cfg: dict, world: int) -> int:
+    """Samples per rank and step: ``per_rank_batch_size``, or ``batch_size`` split over the ranks."""
+    if cfg["per_rank_batch_size"] is not None:
+        return cfg["per_rank_batch_size"]
+    if cfg["batch_size"] % world:
+        raise TrainConfigError(f"train: batch_size {cfg['batch_size']} is not divisible by world size {world}")
+    return cfg["batch_size"] // world
+
+
+def _distributed(model, cfg: dict, ctx: DistContext):
+    """The module the training steps run: ``model`` itself on one rank, else wrapped for DDP (with
+    batch-norm statistics synchronised across ranks when ``sync_batchnorm``)."""
+    if ctx.world == 1:
+        return model
+    net, device = model, ctx.device
+    if cfg["sync_batchnorm"]:
+        if device.type == "cuda":
+            net = nn.SyncBatchNorm.convert_sync_batchnorm(net)
+        else:
+            net = convert_cross_rank_batchnorm(net, ctx.bn_group)
+    return nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
+
+
+def _train_epoch(net, train_data, order, per_rank: int, cfg: dict, optimizer, amp_dtype, gen, epoch: int, ctx):
+    """One pass over ``order`` in steps of ``per_rank`` samples: (sum of squared errors, samples) on this rank."""
+    from tqdm import tqdm
+
+    device = ctx.device
+    aug_cfg = feat.AugmentConfig(**cfg["augment_params"])
+    se, count = 0.0, 0
+    bar = tqdm(
+        range(0, len(order), per_rank),
+        desc=f"epoch {epoch + 1}/{cfg['epochs']}",
+        disable=not (cfg["progress"] and ctx.is_main),
+        leave=False,
+        unit="batch",
+        file=sys.stderr,
+    )
+    for start in bar:
+        raw, speed, cost = train_data.get_batch(order[start : start + per_rank])
+        x = feat.normalize_patches(raw.to(device, non_blocking=True).float())
+        if cfg["augment"]:
+            x = feat.augment_batch(x, gen, aug_cfg)
+        speed, cost = speed.to(device), cost.to(device).float()
+        with torch.autocast(device_type=device.type, dtype=amp_dtype or torch.bfloat16, enabled=amp_dtype is not None):
+            pred = net(x, speed)
+        loss = F.mse_loss(pred.float(), cost)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        se += float(loss.detach()) * cost.numel()
+        count += cost.numel()
+        bar.set_postfix(mse=f"{se / max(count, 1):.4f}")
+    bar.close()
+    return se, count
+
+
 def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=None) -> dict:
     out = Path(cfg["out"])
-    device = ctx.device
+    device, world = ctx.device, ctx.world
     torch.manual_seed(cfg["seed"])  # identical initial weights on every rank (DDP also broadcasts)
     model = models.build_model(cfg["model"]).to(device)
     init_info = None
     if init is not None:
         weights, init_info = init
         model.load_state_dict(weights, strict=True)  # shapes were checked against the same config
-        # A new robot's labels are normalised by its own bandpower range: say so, since the starting
-        # model's outputs are on the old scale until fine-tuning moves them.
-        new_stats = getattr(train_data, "cost_statistics", None) or {}
-        old_stats = init_info.get("cost_statistics") or {}
-        span = lambda st: (st.get("min"), st.get("max"))  # noqa: E731
-        if ctx.is_main and new_stats and old_stats and span(new_stats) != span(old_stats):
-            print(
-                f"hdif.learning.train: starting from {init_info['checkpoint']}, whose labels were normalised by other cost "
-                f"statistics (min, max {span(old_stats)}) than this data set's ({span(new_stats)}); "
-                f"the fine-tuned model carries this data set's",
-                file=sys.stderr,
-            )
+        if ctx.is_main:
+            _warn_on_other_cost_statistics(init_info, train_data)
     optimizer = torch.optim.Adam(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
     scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=cfg["lr_gamma"])
     history: list[dict] = []
     start_epoch = 0
-
     latest = latest_checkpoint(out) if cfg["resume"] else None
     if latest is not None:
-        loaded, meta, state = ckpt.load_checkpoint(latest, expect=cfg["model"], device=device)
-        saved_cfg = meta["training"].get("config", {})
-        diffs = [
-            f"{k}: checkpoint {saved_cfg.get(k)!r}, now {v!r}"
-            for k, v in _resume_key(cfg).items()
-            if k != "model" and saved_cfg.get(k) != v
-        ]
-        if (
-            init_info is not None
-            and (meta["training"].get("init_from") or {}).get("tensors_sha256") != init_info["tensors_sha256"]
-        ):
-            diffs.append(
-                f"init_from: {init_info['checkpoint']} is not the checkpoint the run started from "
-                f"(tensors checksum differs)"
-            )
-        if diffs:
-            raise TrainConfigError(
-                f"train: cannot resume from {latest}: training config differs ({'; '.join(diffs)}); "
-                f"use another out directory or resume=False"
-            )
-        model.load_state_dict(loaded.state_dict())
-        optimizer.load_state_dict(state["optimizer"])
-        scheduler.load_state_dict(state["scheduler"])
-        history = list(meta["training"]["history"])
-        start_epoch = int(meta["training"]["epoch"])
+        history, start_epoch = _resume(latest, cfg, model, optimizer, scheduler, init_info, device)
         if ctx.is_main:
-            print(f"hdif.learning.train: resuming from {latest} at epoch {start_epoch}", file=sys.stderr)
-
-    world = ctx.world
-    if cfg["per_rank_batch_size"] is not None:
-        per_rank = cfg["per_rank_batch_size"]
-    else:
-        if cfg["batch_size"] % world:
-            raise TrainConfigError(f"train: batch_size {cfg['batch_size']} is not divisible by world size {world}")
-        per_rank = cfg["batch_size"] // world
-    net = model
-    if world > 1:
-        if cfg["sync_batchnorm"]:
-            if device.type == "cuda":
-                net = nn.SyncBatchNorm.convert_sync_batchnorm(net)
-            else:
-                net = convert_cross_rank_batchnorm(net, ctx.bn_group)
-        net = nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
-    aug_cfg = feat.AugmentConfig(**cfg["augment_params"])
+            log.info("hdif.learning.train: resuming from %s at epoch %d", latest, start_epoch)
+    per_rank = _per_rank_batch(cfg, world)
+    net = _distributed(model, cfg, ctx)
 
     from torch.utils.data.distributed import DistributedSampler
-    from tqdm import tqdm
 
     sampler = DistributedSampler(
         train_data, num_replicas=world, rank=ctx.rank, shuffle=True, seed=cfg["seed"], drop_last=False
@@ -634,34 +704,7 @@ def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=
         order = torch.tensor(list(iter(sampler)), dtype=torch.long)
         # Augmentation draws depend on (seed, epoch, rank) only, so a resumed run repeats them.
         gen = torch.Generator().manual_seed(cfg["seed"] * 1_000_003 + epoch * 1009 + ctx.rank)
-        se, count = 0.0, 0
-        batches = range(0, len(order), per_rank)
-        bar = tqdm(
-            batches,
-            desc=f"epoch {epoch + 1}/{cfg['epochs']}",
-            disable=not (cfg["progress"] and ctx.is_main),
-            leave=False,
-            unit="batch",
-            file=sys.stderr,
-        )
-        for start in bar:
-            raw, speed, cost = train_data.get_batch(order[start : start + per_rank])
-            x = feat.normalize_patches(raw.to(device, non_blocking=True).float())
-            if cfg["augment"]:
-                x = feat.augment_batch(x, gen, aug_cfg)
-            speed, cost = speed.to(device), cost.to(device).float()
-            with torch.autocast(
-                device_type=device.type, dtype=amp_dtype or torch.bfloat16, enabled=amp_dtype is not None
-            ):
-                pred = net(x, speed)
-            loss = F.mse_loss(pred.float(), cost)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            se += float(loss.detach()) * cost.numel()
-            count += cost.numel()
-            bar.set_postfix(mse=f"{se / max(count, 1):.4f}")
-        bar.close()
+        se, count = _train_epoch(net, train_data, order, per_rank, cfg, optimizer, amp_dtype, gen, epoch, ctx)
         se, count = ctx.sum([se, float(count)])
         lr = optimizer.param_groups[0]["lr"]
         scheduler.step()
@@ -678,56 +721,49 @@ def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=
         }
         history.append(row)
         if ctx.is_main:
-            state = {"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict()}
-            name = _checkpoint_dir(out) / f"epoch-{epoch + 1:04d}"
-            ckpt.save_checkpoint(
-                name,
-                model,
-                cost_statistics=getattr(train_data, "cost_statistics", None),
-                map_resolution=getattr(train_data, "map_resolution", None),
-                training={
-                    "config": cfg,
-                    "history": history,
-                    "epoch": epoch + 1,
-                    "world_size": world,
-                    "amp": str(amp_dtype) if amp_dtype else "off",
-                    "init_from": init_info,
-                    "resolved": resolved_run(device, amp_dtype),
-                },
-                state=state,
-            )
-            _prune(out, cfg["keep_checkpoints"])
-            write_curves(out, history, plot=cfg["plot"])
-            if cfg["progress"]:
-                print(
-                    f"epoch {epoch + 1}/{cfg['epochs']}: train_mse {row['train_mse']:.5f} val_mse {val_mse:.5f} "
-                    f"({row['samples_per_s']:.0f} samples/s)",
-                    file=sys.stderr,
-                )
+            _end_of_epoch(out, model, train_data, cfg, history, ctx, amp_dtype, init_info, (optimizer, scheduler))
         ctx.barrier()
     if ctx.is_main:
-        ckpt.save_checkpoint(
-            out / "model",
-            model,
-            cost_statistics=getattr(train_data, "cost_statistics", None),
-            map_resolution=getattr(train_data, "map_resolution", None),
-            training={
-                "config": cfg,
-                "history": history,
-                "epoch": cfg["epochs"],
-                "world_size": world,
-                "init_from": init_info,
-                "resolved": resolved_run(device, amp_dtype),
-            },
-        )
+        training = {"config": cfg, "history": history, "epoch": cfg["epochs"], "world_size": world}
+        training.update(init_from=init_info, resolved=resolved_run(device, amp_dtype))
+        _save_model(out / "model", model, train_data, training)
     ctx.barrier()
     return {"history": history, "model": model, "out": str(out), "checkpoint": str(out / "model")}
+
+
+def _end_of_epoch(out: Path, model, train_data, cfg, history, ctx, amp_dtype, init_info, optimizers) -> None:
+    """On the main rank after an epoch: its checkpoint (old ones pruned), the loss curves, the progress line."""
+    epoch, row = history[-1]["epoch"], history[-1]
+    training = {
+        "config": cfg,
+        "history": history,
+        "epoch": epoch,
+        "world_size": ctx.world,
+        "amp": str(amp_dtype) if amp_dtype else "off",
+        "init_from": init_info,
+        "resolved": resolved_run(ctx.device, amp_dtype),
+    }
+    optimizer, scheduler = optimizers
+    state = {"optimizer": optimizer.state_dict(), "scheduler": scheduler.state_dict()}
+    _save_model(_checkpoint_dir(out) / f"epoch-{epoch:04d}", model, train_data, training, state)
+    _prune(out, cfg["keep_checkpoints"])
+    write_curves(out, history, plot=cfg["plot"])
+    if cfg["progress"]:
+        log.info(
+            "epoch %d/%d: train_mse %.5f val_mse %.5f (%.0f samples/s)",
+            epoch,
+            cfg["epochs"],
+            row["train_mse"],
+            row["val_mse"],
+            row["samples_per_s"],
+        )
 
 
 # ---- command line -------------------------------------------------------------------------------
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``hdif train`` argument parser."""
     p = argparse.ArgumentParser(
         prog="hdif train",
         description="Train an hdif cost model on a shard dataset (paper hyperparameters by default). "
@@ -771,6 +807,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def config_from_args(args) -> dict:
+    """A training config from --config's YAML and the flags given (flags win)."""
     cfg: dict = {}
     if args.config:
         try:
@@ -827,19 +864,21 @@ def config_from_args(args) -> dict:
 
 
 def main(argv=None) -> int:
+    """``hdif train``: train, print each epoch's row as JSON, log where the model went; 2 on an error."""
     args = build_parser().parse_args(argv)
+    configure_logging()
     try:
         cfg = config_from_args(args)
         if cfg.get("data") is None:
             raise TrainConfigError("--data (or `data:` in --config) is required")
         result = train(cfg)
     except (TrainConfigError, models.ModelConfigError, ckpt.CheckpointError, shards.ShardError) as e:
-        print(f"hdif train: error: {e}", file=sys.stderr)
+        log.error("hdif train: error: %s", e)
         return 2
     if int(os.environ.get("RANK", "0")) == 0:
         for row in result["history"]:
             print(json.dumps({k: row[k] for k in ("epoch", "train_mse", "val_mse", "lr")}))
-        print(f"model written to {result['checkpoint']}.safetensors/.json", file=sys.stderr)
+        log.info("model written to %s.safetensors/.json", result["checkpoint"])
     return 0
 
 
