@@ -146,6 +146,27 @@ def _extract_chunk(tab: _MapTable, poses: np.ndarray, size_m: float, pixels: int
     return out
 
 
+def _check_patch_args(caller: str, size_m: float, pixels: int, unknown_mode: str) -> None:
+    """ValueError, naming ``caller``, for a patch size that is not finite and > 0, fewer than one
+    pixel, or an unknown-cell rule outside :data:`UNKNOWN_MODES`."""
+    if not (math.isfinite(size_m) and size_m > 0):
+        raise ValueError(f"{caller}: size_m must be finite and > 0, got {size_m}")
+    if int(pixels) < 1:
+        raise ValueError(f"{caller}: pixels must be >= 1, got {pixels}")
+    if unknown_mode not in UNKNOWN_MODES:
+        raise ValueError(f"{caller}: unknown_mode must be one of {UNKNOWN_MODES}, got {unknown_mode!r}")
+
+
+def _height_reference(caller: str, height_reference, k: int):
+    """``height_reference`` (scalar or (K,)) as K float64 values, or None; ValueError if not finite."""
+    if height_reference is None:
+        return None
+    href = np.broadcast_to(np.asarray(height_reference, dtype=np.float64), (k,))
+    if not np.all(np.isfinite(href)):
+        raise ValueError(f"{caller}: height_reference must be finite")
+    return href
+
+
 def extract_patches(
     layers: dict,
     geometry: GridGeometry,
@@ -164,17 +185,8 @@ def extract_patches(
     64 x 64): small chunks keep the working set in cache, which is faster than one big batch.
     """
     poses = _check_poses(poses)
-    if not (math.isfinite(size_m) and size_m > 0):
-        raise ValueError(f"extract_patches: size_m must be finite and > 0, got {size_m}")
-    if int(pixels) < 1:
-        raise ValueError(f"extract_patches: pixels must be >= 1, got {pixels}")
-    if unknown_mode not in UNKNOWN_MODES:
-        raise ValueError(f"extract_patches: unknown_mode must be one of {UNKNOWN_MODES}, got {unknown_mode!r}")
-    href = None
-    if height_reference is not None:
-        href = np.broadcast_to(np.asarray(height_reference, dtype=np.float64), (len(poses),))
-        if not np.all(np.isfinite(href)):
-            raise ValueError("extract_patches: height_reference must be finite")
+    _check_patch_args("extract_patches", size_m, pixels, unknown_mode)
+    href = _height_reference("extract_patches", height_reference, len(poses))
     tab = _MapTable(layers, geometry)
     out = np.empty((len(poses), len(LAYERS), int(pixels), int(pixels)), np.float32)
     step = max(1, int(chunk))
@@ -260,23 +272,40 @@ def extract_patches_torch(
     import torch.nn.functional as F
 
     poses = _check_poses(poses)
-    if not (math.isfinite(size_m) and size_m > 0):
-        raise ValueError(f"extract_patches_torch: size_m must be finite and > 0, got {size_m}")
-    if unknown_mode not in UNKNOWN_MODES:
-        raise ValueError(f"extract_patches_torch: unknown_mode must be one of {UNKNOWN_MODES}, got {unknown_mode!r}")
+    _check_patch_args("extract_patches_torch", size_m, pixels, unknown_mode)
     pixels = int(pixels)
-    if pixels < 1:
-        raise ValueError(f"extract_patches_torch: pixels must be >= 1, got {pixels}")
+    k = len(poses)
+    href = _height_reference("extract_patches_torch", height_reference, k)
     tab = _MapTable(layers, geometry)
     g = geometry
     dev = torch.device(device) if device is not None else torch.device("cpu")
     nv = len(_CONTINUOUS)
-    n = g.rows * g.cols
     # (1, C, rows, cols) image of [sum-ready values, validity]; the sentinel row is not needed here.
-    img = torch.from_numpy(np.ascontiguousarray(tab.table[:n].T)).to(dev).view(1, -1, g.rows, g.cols)
-    unknown_flat = torch.from_numpy(tab.unknown).to(dev)  # n + 1 entries, last = outside
-    # Sample coordinates in cells, centre-based (cell centre at integers): pose part in float64,
-    # per-pixel offsets in float32 (they are small), so large odom coordinates lose nothing.
+    img = torch.from_numpy(np.ascontiguousarray(tab.table[: g.rows * g.cols].T)).to(dev).view(1, -1, g.rows, g.cols)
+    fr, fc = _torch_sample_cells(g, poses, size_m, pixels, dev)
+    # align_corners=False: normalised -1 and 1 are the outer edges, so centre-based index i maps
+    # to (i + 0.5) * 2 / size - 1.
+    grid = torch.stack([(fc + 0.5) * (2.0 / g.cols) - 1.0, (fr + 0.5) * (2.0 / g.rows) - 1.0], dim=-1)
+    acc = F.grid_sample(
+        img, grid.reshape(1, k * pixels, pixels, 2), mode="bilinear", padding_mode="zeros", align_corners=False
+    )
+    acc = acc[0].reshape(img.shape[1], k, pixels, pixels).permute(1, 0, 2, 3)
+    vals = acc[:, :nv] / acc[:, nv:]  # 0/0 -> NaN where no neighbour holds a value
+    unknown = _torch_unknown(torch.from_numpy(tab.unknown).to(dev), g, fr, fc, unknown_mode)
+    vals = vals.masked_fill(unknown[:, None], float("nan"))
+    out = torch.cat([vals, unknown[:, None].float()], dim=1)
+    if href is not None:
+        out[:, list(_HEIGHT_CHANNELS)] -= torch.from_numpy(href.astype(np.float32)).to(dev)[:, None, None, None]
+    return out
+
+
+def _torch_sample_cells(g: GridGeometry, poses: np.ndarray, size_m: float, pixels: int, dev):
+    """(row, col) sample coordinates in cells, centre-based (cell centre at integers), (K, P, P) each.
+
+    The pose part is computed in float64, the per-pixel offsets in float32 (they are small), so
+    large odometry coordinates lose nothing."""
+    import torch
+
     u, v = patch_pixel_offsets(size_m, pixels)
     du = torch.from_numpy((u / g.resolution).astype(np.float32)).to(dev)
     dv = torch.from_numpy((v / g.resolution).astype(np.float32)).to(dev)
@@ -290,34 +319,26 @@ def extract_patches_torch(
     s = torch.from_numpy(np.sin(poses[:, 2]).astype(np.float32)).to(dev)[:, None, None]
     fr = fr0[:, None, None] - (c * du - s * dv)  # world x grows -> row decreases
     fc = fc0[:, None, None] - (s * du + c * dv)
-    k = len(poses)
-    # align_corners=False: normalised -1 and 1 are the outer edges, so centre-based index i maps
-    # to (i + 0.5) * 2 / size - 1.
-    grid = torch.stack([(fc + 0.5) * (2.0 / g.cols) - 1.0, (fr + 0.5) * (2.0 / g.rows) - 1.0], dim=-1)
-    acc = F.grid_sample(
-        img, grid.reshape(1, k * pixels, pixels, 2), mode="bilinear", padding_mode="zeros", align_corners=False
-    )
-    acc = acc[0].reshape(img.shape[1], k, pixels, pixels).permute(1, 0, 2, 3)
-    vals = acc[:, :nv] / acc[:, nv:]  # 0/0 -> NaN where no neighbour holds a value
+    return fr, fc
+
+
+def _torch_unknown(unknown_flat, g: GridGeometry, fr, fc, unknown_mode: str):
+    """The unknown mask at the sample coordinates by the nearest/any cell rule (``unknown_flat``
+    has rows x cols + 1 entries, the last for outside the map)."""
+    import torch
+
+    n = g.rows * g.cols
 
     def unknown_at(r, cc):
         inside = (r >= 0) & (r < g.rows) & (cc >= 0) & (cc < g.cols)
         return unknown_flat[torch.where(inside, r * g.cols + cc, torch.full_like(r, n))]
 
     if unknown_mode == "nearest":
-        unknown = unknown_at(torch.floor(fr + 0.5).long(), torch.floor(fc + 0.5).long())
-    else:
-        r0, c0 = torch.floor(fr), torch.floor(fc)
-        ar, ac = fr - r0, fc - c0
-        r0, c0 = r0.long(), c0.long()
-        unknown = torch.zeros_like(fr, dtype=torch.bool)
-        for dr, dc, w in ((0, 0, (1 - ar) * (1 - ac)), (1, 0, ar * (1 - ac)), (0, 1, (1 - ar) * ac), (1, 1, ar * ac)):
-            unknown |= unknown_at(r0 + dr, c0 + dc) & (w > 0)
-    vals = vals.masked_fill(unknown[:, None], float("nan"))
-    out = torch.cat([vals, unknown[:, None].float()], dim=1)
-    if height_reference is not None:
-        href = np.broadcast_to(np.asarray(height_reference, dtype=np.float64), (k,))
-        if not np.all(np.isfinite(href)):
-            raise ValueError("extract_patches_torch: height_reference must be finite")
-        out[:, list(_HEIGHT_CHANNELS)] -= torch.from_numpy(href.astype(np.float32)).to(dev)[:, None, None, None]
-    return out
+        return unknown_at(torch.floor(fr + 0.5).long(), torch.floor(fc + 0.5).long())
+    r0, c0 = torch.floor(fr), torch.floor(fc)
+    ar, ac = fr - r0, fc - c0
+    r0, c0 = r0.long(), c0.long()
+    unknown = torch.zeros_like(fr, dtype=torch.bool)
+    for dr, dc, w in ((0, 0, (1 - ar) * (1 - ac)), (1, 0, ar * (1 - ac)), (0, 1, (1 - ar) * ac), (1, 1, ar * ac)):
+        unknown |= unknown_at(r0 + dr, c0 + dc) & (w > 0)
+    return unknown

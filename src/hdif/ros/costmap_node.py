@@ -95,20 +95,47 @@ class Rate:
         self.times = collections.deque()
 
     def tick(self):
+        """Count one message now (and forget those older than the window)."""
         now = time.monotonic()
         self.times.append(now)
         while self.times and self.times[0] < now - self.window:
             self.times.popleft()
 
     def hz(self) -> float:
+        """The message rate over the window (0 with fewer than two)."""
         if len(self.times) < 2:
             return 0.0
         return (len(self.times) - 1) / max(1e-6, self.times[-1] - self.times[0])
 
 
 class CostmapNode:
+    """The online costmap: clouds and odometry into the local map, the model's costmap out, with diagnostics."""
+
     def __init__(self):
         p = lambda name, default: rospy.get_param("~" + name, default)  # noqa: E731
+        rate = self._read_input_params(p)
+        self.model_status = (DiagnosticStatus.OK, "local map only (by request)")
+        loaded = None if self.local_map_only else self._load_model(p)
+        self._configure_map(p, loaded)
+        self.local_map = LocalMap(self.map_config)
+        self.lock = threading.Lock()
+        self.rng = np.random.default_rng(0)
+        self.odom = collections.deque(maxlen=200)  # (stamp, x, y, z, yaw, speed)
+        self.last_cloud_stamp = None
+        self.last_cloud_arrival = None  # monotonic wall time: the map's age must not depend on stamps
+        self.last_cloud_seq = None
+        self.new_data = False
+        self.counts = collections.Counter()
+        self.cloud_rate, self.odom_rate = Rate(), Rate()
+        self.last_latency = float("nan")
+        self.last_inference = float("nan")
+        self.predictor = None
+        if loaded is not None:
+            self.predictor = self._build_predictor(p, *loaded)
+        self._connect(p, rate)
+
+    def _read_input_params(self, p) -> float:
+        """Frames, stamp filters, timeouts and limits of the inputs; returns the publish ~rate."""
         self.map_frame = normalize_frame_id(p("map_frame", "odom"))
         self.max_points = int(p("max_points", 400_000))
         self.odom_jump_m = float(p("odom_jump_m", 5.0))
@@ -128,8 +155,10 @@ class CostmapNode:
         rate = float(p("rate", 10.0))
         if not (rate > 0 and math.isfinite(rate)):
             raise ValueError(f"costmap_node: ~rate must be > 0, got {rate}")
-        self.model_status = (DiagnosticStatus.OK, "local map only (by request)")
-        loaded = None if self.local_map_only else self._load_model(p)
+        return rate
+
+    def _configure_map(self, p, loaded) -> None:
+        """The local map's config (cell size from ~map/resolution or the checkpoint), far view and fill."""
         # The map's cell size follows the checkpoint unless ~map/resolution is set (the launch files
         # leave it unset by default, so only the user's own value counts as explicit).
         map_params = p("map", {})
@@ -164,22 +193,9 @@ class CostmapNode:
             self.map_config.lookahead,
             self.fill.radius,
         )
-        self.local_map = LocalMap(self.map_config)
-        self.lock = threading.Lock()
-        self.rng = np.random.default_rng(0)
-        self.odom = collections.deque(maxlen=200)  # (stamp, x, y, z, yaw, speed)
-        self.last_cloud_stamp = None
-        self.last_cloud_arrival = None  # monotonic wall time: the map's age must not depend on stamps
-        self.last_cloud_seq = None
-        self.new_data = False
-        self.counts = collections.Counter()
-        self.cloud_rate, self.odom_rate = Rate(), Rate()
-        self.last_latency = float("nan")
-        self.last_inference = float("nan")
-        self.predictor = None
-        if loaded is not None:
-            self.predictor = self._build_predictor(p, *loaded)
 
+    def _connect(self, p, rate: float) -> None:
+        """tf, publishers, subscribers and timers (the timer only when not in synchronous mode)."""
         self.tf_buffer = tf2_ros.Buffer(cache_time=rospy.Duration(30.0))
         self.tf_listener = tf2_ros.TransformListener(self.tf_buffer)
         self.pub_map = rospy.Publisher("hdif/local_map", GridMapFast, queue_size=1)
@@ -298,6 +314,7 @@ class CostmapNode:
         self.counts["map resets"] += 1
 
     def on_odom(self, msg: Odometry):
+        """Validate an odometry message and add it to the history (a jump or a confirmed step back in time resets the map)."""
         self.odom_rate.tick()
         try:
             o = odometry_sample(msg)
@@ -347,6 +364,7 @@ class CostmapNode:
         return pose_at(self.odom, t)
 
     def on_cloud(self, msg: PointCloud2):
+        """Insert a cloud into the map; in synchronous mode publish after every N-th cloud."""
         self._integrate_cloud(msg)
         if self.sync_every > 0:
             # Every received cloud counts, kept or dropped, so the N-cloud rhythm stays in phase
@@ -452,6 +470,7 @@ class CostmapNode:
     # ---- outputs ------------------------------------------------------------------------------
 
     def on_timer(self, event):
+        """Publish the map and costmap; an error is counted and logged, never raised into rospy's timer thread."""
         # rospy ends a Timer's thread on an uncaught exception: never let one escape.
         try:
             self._publish_outputs()
@@ -505,6 +524,7 @@ class CostmapNode:
         self.counts["costmaps published"] += 1
 
     def on_diagnostics(self, _event):
+        """Publish the node's diagnostics: model status, input ages and rates, the counters."""
         st = DiagnosticStatus(name="hdif: costmap_node", hardware_id="costmap")
         level, msg = self.model_status
         with self.lock:
@@ -538,6 +558,7 @@ class CostmapNode:
 
 
 def main():
+    """Run the node; a bad parameter ends it with one fatal log line."""
     rospy.init_node("costmap_node")
     try:
         CostmapNode()

@@ -82,7 +82,30 @@ RAW_SENSORS = {
 
 
 class SimNode:
+    """The simulated proving ground as a ROS node: sensors and /clock out, commands in, a score at the end."""
+
     def __init__(self):
+        p = lambda n, d: rospy.get_param("~" + n, d)  # noqa: E731
+        course = self._build_simulation(p)
+        self._advertise(course)
+        self.lock = threading.Lock()
+        # Lock-step waits block on this (notified by the command and pace callbacks) instead of
+        # polling: six simulators polling every 0.5 ms cost a quarter of a 2-core machine.
+        self.changed = threading.Condition(self.lock)
+        self.cmd = (0.0, 0.0, "none")  # (speed, steer or yaw rate, kind)
+        self.cmd_sim_t = None  # simulated time at which the latest command arrived
+        self.cmd_seq = 0
+        self.control_period = float(rospy.get_param("~control_period", 0.1))
+        self._configure_pacing(p)
+        self.trajectory = []
+        self.sim_has_lidar = bool(p("lidar", True))
+        self._cmd_subs = [
+            rospy.Subscriber("cmd_vel", Twist, self.on_twist, queue_size=1),
+            rospy.Subscriber("hdif/ackermann_cmd", AckermannDriveStamped, self.on_ackermann, queue_size=1),
+        ]
+
+    def _build_simulation(self, p):
+        """Course, robot, world, simulator, safety driver and scorer from the parameters; returns the course."""
         from hdif.sim.course import load_course
         from hdif.sim.robot import RobotProfile
         from hdif.sim.safety import SafetyDriver
@@ -90,7 +113,6 @@ class SimNode:
         from hdif.sim.simulator import Simulator
         from hdif.sim.world import World
 
-        p = lambda n, d: rospy.get_param("~" + n, d)  # noqa: E731
         course = load_course(p("course", "grass_patch"))
         seed = p("seed", None)
         seed = course.seed if seed is None else int(seed)
@@ -124,6 +146,10 @@ class SimNode:
         self.safety = SafetyDriver(self.sim) if p("safety_driver", True) else None
         self.scorer = Scorer(course, profile, controller=self.controller_name, seed=seed)
         self.t0 = float(p("start_time", 1000.0))
+        return course
+
+    def _advertise(self, course) -> None:
+        """Sensor, clock and score publishers, the fault-injection subscriber, static tf and the route."""
         published = dict(PUBLISHED, **(RAW_SENSORS if self.raw_sensors else {}))
         self.pubs = {
             k: rospy.Publisher(topic, cls, queue_size=20 if k not in ("points", "points_raw", "image") else 2)
@@ -140,14 +166,9 @@ class SimNode:
         self.static = tf2_ros.StaticTransformBroadcaster()
         self.static.sendTransform(self.messages.static_transforms().transforms)
         self._publish_route(course)
-        self.lock = threading.Lock()
-        # Lock-step waits block on this (notified by the command and pace callbacks) instead of
-        # polling: six simulators polling every 0.5 ms cost a quarter of a 2-core machine.
-        self.changed = threading.Condition(self.lock)
-        self.cmd = (0.0, 0.0, "none")  # (speed, steer or yaw rate, kind)
-        self.cmd_sim_t = None  # simulated time at which the latest command arrived
-        self.cmd_seq = 0
-        self.control_period = float(rospy.get_param("~control_period", 0.1))
+
+    def _configure_pacing(self, p) -> None:
+        """Lock-step pacing to the stack (~pace_topic) and its timeouts; subscribes to the pace topic."""
         self.pace_topic = str(p("pace_topic", ""))
         self.pace_every = max(1, int(p("pace_every_n_clouds", 1)))
         self.pace_timeout = float(p("pace_timeout", 5.0))
@@ -173,12 +194,6 @@ class SimNode:
             # stamp is read from the raw bytes (seq uint32, secs uint32, nsecs uint32) without
             # deserialising a whole map.
             self._pace_sub = rospy.Subscriber(self.pace_topic, rospy.AnyMsg, self.on_paced, queue_size=5)
-        self.trajectory = []
-        self.sim_has_lidar = bool(p("lidar", True))
-        self._cmd_subs = [
-            rospy.Subscriber("cmd_vel", Twist, self.on_twist, queue_size=1),
-            rospy.Subscriber("hdif/ackermann_cmd", AckermannDriveStamped, self.on_ackermann, queue_size=1),
-        ]
 
     def _publish_route(self, course):
         path = Path()
@@ -196,6 +211,7 @@ class SimNode:
         self.goal_pub.publish(path.poses[-1])
 
     def on_twist(self, m: Twist):
+        """Take a cmd_vel command (ignored while paced and an Ackermann command has been seen)."""
         with self.lock:
             if self.pace and self.ackermann_seen:  # the same command as the Ackermann one, which carries its tick
                 return
@@ -205,6 +221,7 @@ class SimNode:
             self.changed.notify_all()
 
     def on_ackermann(self, m: AckermannDriveStamped):
+        """Take an Ackermann command, remembering the stamp of the tick it answers."""
         with self.lock:
             self.cmd = (m.drive.speed, m.drive.steering_angle, "ackermann")
             self.cmd_sim_t = self.sim.t
@@ -214,6 +231,7 @@ class SimNode:
             self.changed.notify_all()
 
     def on_paced(self, m):
+        """Note the stamp of a message on the pace topic (read from the raw header bytes)."""
         buf = getattr(m, "_buff", b"")
         if len(buf) >= 12:
             secs, nsecs = struct.unpack_from("<II", buf, 4)
@@ -267,12 +285,14 @@ class SimNode:
         return speed, u, kind
 
     def publish_score(self, finished: bool):
+        """Publish the run's score so far (latched) and return it."""
         s = self.scorer.result(completed=finished)
         row = dict(s.row())
         self.score_pub.publish(String(data=json.dumps(row)))
         return s
 
     def write_result(self, score, interrupted: bool = False):
+        """Write ~result_file: score, trajectory, interventions, and whether the run was interrupted."""
         import os
 
         ivs = self.safety.interventions if self.safety is not None else []
@@ -293,6 +313,7 @@ class SimNode:
         os.replace(tmp, self.result_file)
 
     def on_odom_gap(self, msg):
+        """Fault injection: withhold odometry for the given simulated seconds."""
         if math.isfinite(msg.data) and msg.data > 0:
             self.odom_gap_until = self.sim.t + msg.data  # simulator seconds, as the sink receives them
             rospy.logwarn("sim_node: withholding odometry for %.2f simulated s (hdif/sim/odom_gap)", msg.data)
@@ -304,6 +325,7 @@ class SimNode:
         self.pubs[key].publish(msg)
 
     def run(self):
+        """Run the simulation until the course is done or the node shuts down; a run cut short still writes its partial result."""
         try:
             finished = self._run()
         except rospy.ROSException:  # a publish racing the shutdown: topics close before is_shutdown()
@@ -466,6 +488,7 @@ class SimNode:
 
 
 def main():
+    """Run the node; a bad course or robot ends it with one fatal log line."""
     rospy.init_node("sim_node")
     from hdif.sim.course import CourseError
     from hdif.sim.robot import RobotError

@@ -50,6 +50,8 @@ class CourseError(ValueError):
 
 @dataclass(frozen=True)
 class PathFeature:
+    """A road or trail: a smoothed centre line with a width, optional border and slope class."""
+
     name: str
     cls: int
     width: float
@@ -61,11 +63,14 @@ class PathFeature:
 
     @property
     def reach(self) -> float:
+        """Distance from the centre line to the outer edge of the border (m)."""
         return 0.5 * self.width + self.border_width
 
 
 @dataclass(frozen=True)
 class AreaFeature:
+    """A polygon of one ground class."""
+
     name: str
     cls: int
     points: np.ndarray  # polygon (M, 2)
@@ -73,6 +78,8 @@ class AreaFeature:
 
 @dataclass(frozen=True)
 class CircleFeature:
+    """A disc of one ground class."""
+
     name: str
     cls: int
     center: tuple
@@ -81,6 +88,8 @@ class CircleFeature:
 
 @dataclass(frozen=True)
 class ScatterSpec:
+    """Objects of one kind scattered at a density, limited to classes or features and kept clear of others."""
+
     kind: str
     density_per_100m2: float
     within_classes: tuple = ()
@@ -91,6 +100,8 @@ class ScatterSpec:
 
 @dataclass(frozen=True)
 class Course:
+    """A proving-ground course: background, hills, features, scattered objects and the route to drive."""
+
     name: str
     description: str
     seed: int
@@ -106,24 +117,29 @@ class Course:
 
     @property
     def start_pose(self) -> tuple:
+        """(x, y, yaw) at the route's start, facing along its first segment."""
         d = self.route[1] - self.route[0]
         return float(self.route[0, 0]), float(self.route[0, 1]), float(np.arctan2(d[1], d[0]))
 
     @property
     def goal(self) -> np.ndarray:
+        """The route's last point."""
         return self.route[-1]
 
     @property
     def length(self) -> float:
+        """Length of the route (m)."""
         return float(np.sum(np.linalg.norm(np.diff(self.route, axis=0), axis=1)))
 
     def feature(self, name: str):
+        """The feature called ``name``; KeyError if there is none."""
         for f in self.features:
             if f.name == name:
                 return f
         raise KeyError(name)
 
     def bounds(self, margin: float = 20.0) -> tuple:
+        """(x_min, x_max, y_min, y_max) of the route and features, widened by ``margin``."""
         pts = [self.route]
         for f in self.features:
             if isinstance(f, (PathFeature, AreaFeature)):
@@ -261,10 +277,12 @@ _SCATTER_KEYS = {"kind", "density_per_100m2", "within_classes", "within_features
 
 
 def available_courses() -> list:
+    """Names of the shipped courses."""
     return sorted(p.stem for p in course_dir().glob("*.yaml"))
 
 
 def resolve_course_path(name_or_path) -> Path:
+    """The YAML file of a course name or path; CourseError if it does not exist."""
     s = str(name_or_path)
     if s.endswith((".yaml", ".yml")) or os.sep in s:
         p = Path(s)
@@ -278,6 +296,7 @@ def resolve_course_path(name_or_path) -> Path:
 
 
 def load_course(name_or_path) -> Course:
+    """Read and parse a course by name or path; CourseError naming the problem."""
     path = resolve_course_path(name_or_path)
     try:
         text = path.read_text()
@@ -291,13 +310,16 @@ class _Checker:
         self.source = source
 
     def fail(self, where: str, msg: str):
+        """Raise CourseError for ``where``."""
         raise CourseError(f"course {self.source}: {where}: {msg}")
 
     def keys(self, d, allowed, where):
+        """CourseError unless ``d`` is a mapping of allowed keys."""
         require_mapping(d, f"course {self.source}: {where}", CourseError)
         reject_unknown_keys(d, allowed, f"course {self.source}: {where}", CourseError)
 
     def number(self, v, where, lo=None, hi=None, positive=False):
+        """``v`` as a float, checked finite and within the bounds given."""
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
             self.fail(where, f"expected a finite number, got {v!r}")
         if positive and v <= 0:
@@ -309,11 +331,13 @@ class _Checker:
         return float(v)
 
     def cls(self, v, where):
+        """The id of a terrain class name."""
         if not isinstance(v, str) or v not in terrain.CLASS_IDS:
             self.fail(where, f"unknown terrain class {v!r}; known: {', '.join(terrain.CLASS_IDS)}")
         return terrain.CLASS_IDS[v]
 
     def points(self, v, where, min_n=2):
+        """A list of at least ``min_n`` finite [x, y] pairs as an (N, 2) array."""
         ok = (
             isinstance(v, list)
             and len(v) >= min_n
@@ -329,8 +353,8 @@ class _Checker:
         return np.asarray(v, dtype=np.float64)
 
 
-def parse_course(text: str, source: str = "<string>") -> Course:
-    ck = _Checker(source)
+def _load_course_doc(text: str, source: str) -> dict:
+    """The YAML's top-level mapping; :class:`CourseError` naming the line of a syntax error."""
     try:
         doc = yaml.safe_load(text)
     except yaml.YAMLError as e:
@@ -339,6 +363,11 @@ def parse_course(text: str, source: str = "<string>") -> Course:
         raise CourseError(f"course {source}: malformed YAML{at}: {getattr(e, 'problem', e)}") from None
     if not isinstance(doc, dict):
         raise CourseError(f"course {source}: expected a mapping at the top level, got {type(doc).__name__}")
+    return doc
+
+
+def _parse_header(ck: _Checker, doc: dict, source: str):
+    """(name, seed, background class, hill amplitude, hill wavelength) of the top level."""
     ck.keys(doc, _TOP_KEYS, "top level")
     for req in ("name", "background", "route"):
         if req not in doc:
@@ -357,8 +386,32 @@ def parse_course(text: str, source: str = "<string>") -> Course:
     ck.keys(hills, {"amplitude_m", "wavelength_m"}, "hills")
     hill_amp = ck.number(hills.get("amplitude_m", 0.0), "hills.amplitude_m", lo=0.0, hi=100.0)
     hill_wl = ck.number(hills.get("wavelength_m", 200.0), "hills.wavelength_m", positive=True)
+    return name, seed, background, hill_amp, hill_wl
 
-    feats = doc.get("features") or []
+
+def _parse_path_feature(ck: _Checker, f: dict, where: str, fname: str, cls: int) -> PathFeature:
+    width = ck.number(f.get("width_m"), where + ".width_m", positive=True)
+    pts = ck.points(f.get("points"), where + ".points")
+    smooth = f.get("smooth", 3)
+    if isinstance(smooth, bool) or not isinstance(smooth, int) or not 0 <= smooth <= 8:
+        ck.fail(where + ".smooth", f"expected an integer 0..8, got {smooth!r}")
+    centre = resample(chaikin(pts, smooth), 1.0)
+    bcls, bw, scls, sg = None, 0.0, None, 0.0
+    if "border" in f:
+        b = f["border"]
+        ck.keys(b, {"class", "width_m"}, where + ".border")
+        bcls = ck.cls(b.get("class"), where + ".border.class")
+        bw = ck.number(b.get("width_m"), where + ".border.width_m", positive=True)
+    if "on_slope" in f:
+        s = f["on_slope"]
+        ck.keys(s, {"class", "min_grade"}, where + ".on_slope")
+        scls = ck.cls(s.get("class"), where + ".on_slope.class")
+        sg = ck.number(s.get("min_grade"), where + ".on_slope.min_grade", positive=True)
+    return PathFeature(fname, cls, width, centre, bcls, bw, scls, sg)
+
+
+def _parse_features(ck: _Checker, feats) -> tuple[list, set]:
+    """The ``features`` list (paths, areas, circles) and the set of their names."""
     if not isinstance(feats, list):
         ck.fail("features", "expected a list")
     features = []
@@ -379,24 +432,7 @@ def parse_course(text: str, source: str = "<string>") -> Course:
             ck.fail(where, "missing required key 'class'")
         cls = ck.cls(f["class"], where + ".class")
         if f["type"] == "path":
-            width = ck.number(f.get("width_m"), where + ".width_m", positive=True)
-            pts = ck.points(f.get("points"), where + ".points")
-            smooth = f.get("smooth", 3)
-            if isinstance(smooth, bool) or not isinstance(smooth, int) or not 0 <= smooth <= 8:
-                ck.fail(where + ".smooth", f"expected an integer 0..8, got {smooth!r}")
-            centre = resample(chaikin(pts, smooth), 1.0)
-            bcls, bw, scls, sg = None, 0.0, None, 0.0
-            if "border" in f:
-                b = f["border"]
-                ck.keys(b, {"class", "width_m"}, where + ".border")
-                bcls = ck.cls(b.get("class"), where + ".border.class")
-                bw = ck.number(b.get("width_m"), where + ".border.width_m", positive=True)
-            if "on_slope" in f:
-                s = f["on_slope"]
-                ck.keys(s, {"class", "min_grade"}, where + ".on_slope")
-                scls = ck.cls(s.get("class"), where + ".on_slope.class")
-                sg = ck.number(s.get("min_grade"), where + ".on_slope.min_grade", positive=True)
-            features.append(PathFeature(fname, cls, width, centre, bcls, bw, scls, sg))
+            features.append(_parse_path_feature(ck, f, where, fname, cls))
         elif f["type"] == "area":
             pts = ck.points(f.get("points"), where + ".points", min_n=3)
             features.append(AreaFeature(fname, cls, pts))
@@ -404,8 +440,11 @@ def parse_course(text: str, source: str = "<string>") -> Course:
             c = ck.points([f.get("center")], where + ".center", min_n=1)[0]
             r = ck.number(f.get("radius_m"), where + ".radius_m", positive=True)
             features.append(CircleFeature(fname, cls, (float(c[0]), float(c[1])), r))
+    return features, names
 
-    scat = doc.get("scatter") or []
+
+def _parse_scatter(ck: _Checker, scat, names: set) -> list:
+    """The ``scatter`` list: object kinds, densities and where they may stand."""
     if not isinstance(scat, list):
         ck.fail("scatter", "expected a list")
     scatter = []
@@ -428,7 +467,11 @@ def parse_course(text: str, source: str = "<string>") -> Course:
             lists[key] = tuple(v)
         clr = ck.number(s.get("clearance_m", 1.0), where + ".clearance_m", lo=0.0)
         scatter.append(ScatterSpec(kind, dens, wc, lists["within_features"], lists["clear_of"], clr))
+    return scatter
 
+
+def _parse_route(ck: _Checker, doc: dict, features: list):
+    """(route resampled at 1 m, waypoints, waypoint spacing): a path feature's centre line or points."""
     r = doc["route"]
     ck.keys(r, {"feature", "points"}, "route")
     if ("feature" in r) == ("points" in r):
@@ -443,7 +486,17 @@ def parse_course(text: str, source: str = "<string>") -> Course:
     spacing = ck.number(doc.get("waypoint_spacing_m", 50.0), "waypoint_spacing_m", positive=True)
     if len(route) < 2 or np.sum(np.linalg.norm(np.diff(route, axis=0), axis=1)) < 1.0:
         ck.fail("route", "shorter than 1 m")
-    waypoints = resample(route, spacing)
+    return route, resample(route, spacing), spacing
+
+
+def parse_course(text: str, source: str = "<string>") -> Course:
+    """A course from its YAML text; :class:`CourseError` naming the first problem (``source`` in the message)."""
+    ck = _Checker(source)
+    doc = _load_course_doc(text, source)
+    name, seed, background, hill_amp, hill_wl = _parse_header(ck, doc, source)
+    features, names = _parse_features(ck, doc.get("features") or [])
+    scatter = _parse_scatter(ck, doc.get("scatter") or [], names)
+    route, waypoints, spacing = _parse_route(ck, doc, features)
     desc = doc.get("description", "")
     if not isinstance(desc, str):
         ck.fail("description", "expected a string")

@@ -40,6 +40,8 @@ _SLIP = np.array([c.yaw_slip for c in terrain.GROUND_CLASSES])
 
 @dataclass
 class TruthState:
+    """What the simulator knows at a time: pose, speed, the ground class under the robot, collisions."""
+
     t: float
     x: float  # base_link in the world (= odom) frame
     y: float
@@ -55,11 +57,14 @@ class TruthState:
 
     @property
     def class_name(self) -> str:
+        """Name of the ground class under the robot."""
         return terrain.CLASS_NAMES[self.ground_class]
 
 
 @dataclass
 class Collision:
+    """The robot ran into a rigid object at (x, y)."""
+
     t: float
     x: float
     y: float
@@ -67,6 +72,8 @@ class Collision:
 
 
 class Simulator:
+    """The proving-ground simulator: a planar vehicle with suspension on a generated world, with lidar, IMU, odometry and an optional camera."""
+
     def __init__(
         self,
         world,
@@ -131,12 +138,14 @@ class Simulator:
     # ---- pose helpers ---------------------------------------------------------------------------
 
     def wheel_positions(self, x, y, yaw):
+        """World (x, y) of each wheel for base poses (x, y, yaw)."""
         c, s = np.cos(yaw), np.sin(yaw)
         wx = np.asarray(x)[..., None] + c[..., None] * self.wheel_xy[:, 0] - s[..., None] * self.wheel_xy[:, 1]
         wy = np.asarray(y)[..., None] + s[..., None] * self.wheel_xy[:, 0] + c[..., None] * self.wheel_xy[:, 1]
         return wx, wy
 
     def footprint_points(self, x, y, yaw, ahead: float = 0.0):
+        """World (x, y) of the footprint's points at a pose, shifted ``ahead`` along the heading."""
         fx = self.footprint[:, 0] + ahead
         c, s = math.cos(yaw), math.sin(yaw)
         return x + c * fx - s * self.footprint[:, 1], y + s * fx + c * self.footprint[:, 1]
@@ -189,6 +198,7 @@ class Simulator:
         return int(self.world.lookup(np.array([cx]), np.array([cy]))[0][0])
 
     def truth(self, pose=None) -> TruthState:
+        """The ground truth at the current (or given) pose."""
         xyz, _, rpy = self.base_pose if pose is None else pose
         s = self.state
         cls = self._cls_cg if self._cls_cg is not None else self._class_under_cg()
@@ -216,6 +226,7 @@ class Simulator:
         return np.array([rd - sp * yd, cr * pd + sr * cp * yd, -sr * pd + cr * cp * yd])
 
     def odometry_now(self) -> Odometry:
+        """An odometry measurement at the current time."""
         xyz, _, rpy = self.base_pose
         return self.odom.measure(self.t, xyz, rpy, np.array([self.state.v, 0.0, 0.0]), self._body_rates())
 
@@ -230,31 +241,54 @@ class Simulator:
             self._warned_at = self.t
 
     def step_twist(self, linear_x: float, angular_z: float):
+        """``step`` under a (linear speed, yaw rate) command, turned into a steering angle."""
         steer = twist_to_steer(linear_x, angular_z, self.robot.kinematics.wheelbase_m)
         return self.step(linear_x, steer)
 
     def step(self, speed: float, steer: float) -> list:
+        """Advance one control period under (speed, steer): the IMU samples, odometry, any lidar
+        scan and camera image, a collision, and the ground truth of the period, in stamp order."""
         speed, steer, problems = clamp_command(speed, steer, self.robot)
         if problems:
             self._warn(problems)
+        start = PlanarState(self.state.x, self.state.y, self.state.yaw, self.state.v, self.state.steer)
+        track = self._drive(speed, steer)
+        events = self._collide(start, track)
+        events += self._imu_events(track)
+        self._yaw_rate = float(track[5][-1])
+        self._sub_count += self.n_sub
+        self.t += self.dt_ctrl
+        # Round away float drift so stamps stay on the control grid.
+        self.t = round(self.t / self.dt_ctrl) * self.dt_ctrl
+        pose = self.base_pose
+        events.append(
+            self.odom.measure(self.t, pose[0], pose[2], np.array([self.state.v, 0.0, 0.0]), self._body_rates())
+        )
+        if self.lidar is not None and self.t + 1e-9 >= self._next_scan:
+            events += self._scan(pose)
+        events.append(self.truth(pose))
+        return events
+
+    def _drive(self, speed: float, steer: float) -> list:
+        """The planar model's sub-steps over one control period: [x, y, yaw, v, acc, yaw rate] arrays."""
         s = self.state
         n = self.n_sub
         cls_here = self._cls_cg if self._cls_cg is not None else self._class_under_cg()
         cls_here = min(cls_here, terrain.N_GROUND - 1)
         drag, slip = float(_DRAG[cls_here]), float(_SLIP[cls_here])
-        start = PlanarState(s.x, s.y, s.yaw, s.v, s.steer)
-        xs = np.empty(n)
-        ys = np.empty(n)
-        yaws = np.empty(n)
-        vs = np.empty(n)
-        accs = np.empty(n)
-        yrs = np.empty(n)
+        xs, ys, yaws, vs, accs, yrs = (np.empty(n) for _ in range(6))
         pitch = self.susp.pitch
         for i in range(n):
             accs[i], yrs[i] = self.planar.step(s, speed, steer, self.dt, drag, slip, pitch)
             xs[i], ys[i], yaws[i], vs[i] = s.x, s.y, s.yaw, s.v
-        events = []
-        # One lookup at the end pose: the footprint (collisions) and the CG (traction, truth).
+        return [xs, ys, yaws, vs, accs, yrs]
+
+    def _collide(self, start: PlanarState, track: list) -> list:
+        """Look up the end pose's footprint (collisions) and CG (traction, truth). Against a rigid
+        object the robot stays at the period's start pose at speed zero (``track`` rewritten so);
+        returns the collision event, if any."""
+        s = self.state
+        xs, ys, yaws, vs, accs, yrs = track
         px, py = self.footprint_points(s.x, s.y, s.yaw)
         px = np.append(px, s.x + self.cg_x * math.cos(s.yaw))
         py = np.append(py, s.y + self.cg_x * math.sin(s.yaw))
@@ -263,15 +297,20 @@ class Simulator:
         bad = (kind[:-1] >= terrain.KIND_ROCK) & (solid[:-1] > 0.05)  # rigid kinds are the top ids
         hit = int(kind[:-1][bad][0]) if bad.any() else None
         self._collided = hit is not None
-        if hit is not None:
-            # Stopped against the obstacle: stay at the step's start pose, speed zero.
-            self.state = s = PlanarState(start.x, start.y, start.yaw, 0.0, s.steer)
-            self._cls_cg = None
-            xs[:], ys[:], yaws[:], vs[:] = start.x, start.y, start.yaw, 0.0
-            accs[:] = -start.v / self.dt_ctrl
-            yrs[:] = 0.0
-            self.stats["collisions"] += 1
-            events.append(Collision(self.t + self.dt_ctrl, start.x, start.y, hit))
+        if hit is None:
+            return []
+        self.state = PlanarState(start.x, start.y, start.yaw, 0.0, s.steer)
+        self._cls_cg = None
+        xs[:], ys[:], yaws[:], vs[:] = start.x, start.y, start.yaw, 0.0
+        accs[:] = -start.v / self.dt_ctrl
+        yrs[:] = 0.0
+        self.stats["collisions"] += 1
+        return [Collision(self.t + self.dt_ctrl, start.x, start.y, hit)]
+
+    def _imu_events(self, track: list) -> list:
+        """Run the suspension over the period's sub-steps and emit the IMU samples it yields."""
+        xs, ys, yaws, vs, accs, yrs = track
+        n = self.n_sub
         wx, wy = self.wheel_positions(xs, ys, yaws)
         road = self.world.road_height(wx, wy, self.waves)[0]
         U = np.empty((n, 7))
@@ -294,33 +333,28 @@ class Simulator:
         k = self.imu_div
         fb_mean = fb.reshape(n // k, k, 3).mean(axis=1)
         wb_mean = wb.reshape(n // k, k, 3).mean(axis=1)
+        events = []
         for m in range(n // k):
             self.imu.accumulate(fb_mean[m], wb_mean[m])
             last = (m + 1) * k - 1
             q = rpy_quaternion(float(roll[last]), float(pitch[last]), float(yaws[last]))
             events.append(self.imu.emit(self.t + (m + 1) * k * self.dt, q))
-        self._yaw_rate = float(yrs[-1])
-        self._sub_count += n
-        self.t += self.dt_ctrl
-        # Round away float drift so stamps stay on the control grid.
-        self.t = round(self.t / self.dt_ctrl) * self.dt_ctrl
-        pose = self.base_pose
-        events.append(
-            self.odom.measure(self.t, pose[0], pose[2], np.array([self.state.v, 0.0, 0.0]), self._body_rates())
-        )
-        if self.lidar is not None and self.t + 1e-9 >= self._next_scan:
-            xyz, R, _ = pose
-            scan = self.lidar.scan(self.world, self.t, xyz, R, self.rng)
-            self.stats["scans"] += 1
-            self.stats["points"] += len(scan.xyz)
-            events.append(scan)
-            if self.camera is not None and self.stats["scans"] % self.camera_every == 0:
-                image = self.camera.render(self.world, self.t, xyz, R)
-                events.append(image)
-                if scan.raw:  # what the camera truly shows of the scan (evaluation)
-                    scan.seen = self.camera.seen(image, self.lidar.to_world(scan, xyz, R), xyz, R)
-            self._next_scan += self.lidar.period
-            if self._next_scan < self.t:
-                self._next_scan = self.t + self.lidar.period
-        events.append(self.truth(pose))
+        return events
+
+    def _scan(self, pose) -> list:
+        """The lidar scan that is due (and every ``camera_every``-th scan, the camera image)."""
+        events = []
+        xyz, R, _ = pose
+        scan = self.lidar.scan(self.world, self.t, xyz, R, self.rng)
+        self.stats["scans"] += 1
+        self.stats["points"] += len(scan.xyz)
+        events.append(scan)
+        if self.camera is not None and self.stats["scans"] % self.camera_every == 0:
+            image = self.camera.render(self.world, self.t, xyz, R)
+            events.append(image)
+            if scan.raw:  # what the camera truly shows of the scan (evaluation)
+                scan.seen = self.camera.seen(image, self.lidar.to_world(scan, xyz, R), xyz, R)
+        self._next_scan += self.lidar.period
+        if self._next_scan < self.t:
+            self._next_scan = self.t + self.lidar.period
         return events
