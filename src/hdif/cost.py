@@ -109,6 +109,7 @@ def band_mask(freqs: np.ndarray, f_min: float, f_max: float) -> np.ndarray:
 
 
 def bandpower_from_psd(freqs: np.ndarray, psd: np.ndarray, f_min: float, f_max: float) -> np.ndarray:
+    """Bandpower in [f_min, f_max] from a PSD (Simpson over the band's bins); ValueError below 2 bins."""
     mask = band_mask(freqs, f_min, f_max)
     if mask.sum() < 2:
         raise ValueError(
@@ -158,10 +159,12 @@ class CostStats:
             raise ValueError(f"CostStats: max ({self.max}) must be > min ({self.min})")
 
     def normalise(self, bp) -> np.ndarray:
+        """Bandpower mapped to cost: (bp - min) / (max - min), clipped to [0, 1]."""
         bp = np.asarray(bp, dtype=np.float64)
         return np.clip((bp - self.min) / (self.max - self.min), 0.0, 1.0)
 
     def to_dict(self) -> dict:
+        """The statistics as plain values (percentiles and window count only where they apply)."""
         d = {"method": self.method, "min": float(self.min), "max": float(self.max)}
         if self.method == "percentile":
             d["lo_pct"] = float(self.lo_pct)
@@ -172,6 +175,7 @@ class CostStats:
 
     @classmethod
     def from_dict(cls, d: dict) -> CostStats:
+        """Statistics from :meth:`to_dict`'s form; ValueError on unknown or missing keys."""
         require_mapping(d, "CostStats.from_dict")
         reject_unknown_keys(d, {"method", "min", "max", "lo_pct", "hi_pct", "n_windows"}, "CostStats.from_dict")
         for key in ("min", "max"):
@@ -264,12 +268,15 @@ class ImuCostProfile:
             raise ValueError(f"profile {self.name!r}: gap_factor must be > 1, got {self.gap_factor!r}")
 
     def window_samples(self, fs: float) -> int:
+        """Samples in one cost window at rate ``fs`` (at least 2)."""
         return max(2, int(round(self.window_s * fs)))
 
     def with_stats(self, stats: CostStats) -> ImuCostProfile:
+        """The same profile with other normalisation statistics."""
         return ImuCostProfile(self.name, self.window_s, self.band_hz, self.rate_hz, self.gap_factor, stats)
 
     def to_dict(self) -> dict:
+        """The profile as plain values (YAML/JSON ready)."""
         return {
             "name": self.name,
             "window_s": float(self.window_s),
@@ -392,6 +399,7 @@ class ImuStream:
 
     @property
     def n_gaps(self) -> int:
+        """How many gaps split the stream (segments minus one)."""
         return len(self.segment_start) - 1
 
 
@@ -544,6 +552,8 @@ def sample_aligned_windows(
 
 @dataclass
 class LatestCost:
+    """The newest window's bandpower and cost, and the rate the stream was read at."""
+
     stamp: float
     bandpower: float
     cost: float  # NaN without statistics
@@ -581,6 +591,7 @@ class StreamingImuCost:
             )
 
     def push(self, stamp: float, accel_z: float) -> None:
+        """Add one sample; non-finite or not newer than the last are counted and dropped."""
         stamp, accel_z = float(stamp), float(accel_z)
         if not (math.isfinite(stamp) and math.isfinite(accel_z)):
             self.dropped_nonfinite += 1
@@ -597,10 +608,12 @@ class StreamingImuCost:
             del self._a[:k]
 
     def push_many(self, stamps, accel_z) -> None:
+        """Add samples in order, as :meth:`push` one by one."""
         for s, a in zip(np.asarray(stamps, dtype=np.float64), np.asarray(accel_z, dtype=np.float64)):
             self.push(s, a)
 
     def reset(self) -> None:
+        """Forget the buffered samples (the drop counters stay)."""
         self._t.clear()
         self._a.clear()
 

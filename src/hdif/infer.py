@@ -106,6 +106,8 @@ def _affine_grid(gx_rows: torch.Tensor, gx_cols: torch.Tensor, gy_rows: torch.Te
 
 @dataclass
 class CostmapResult:
+    """One prediction: the output layers, the inference time and how many queries it took."""
+
     layers: dict[str, np.ndarray]  # name -> (rows, cols) float32
     inference_s: float = 0.0
     n_queries: int = 0  # patches (patch path) or dense cells evaluated

@@ -114,10 +114,12 @@ class CellStatistics:
         self.clear()
 
     def clear(self) -> None:
+        """Reset every cell to empty."""
         self.data[...] = _FILL.astype(self.dtype)[:, None, None]
 
     @property
     def n_cells(self) -> int:
+        """Cells in the grid (rows x cols)."""
         return self.rows * self.cols
 
     def add(self, flat: np.ndarray, z: np.ndarray, rgb: np.ndarray) -> None:
@@ -159,9 +161,11 @@ class CellStatistics:
         np.maximum.at(d[_MAX], flat, zs)
 
     def clear_rows(self, rows) -> None:
+        """Reset the given rows to empty (cells scrolled out of the map)."""
         self.data[:, rows, :] = _FILL.astype(self.dtype)[:, None, None]
 
     def clear_cols(self, cols) -> None:
+        """Reset the given columns to empty (cells scrolled out of the map)."""
         self.data[:, :, cols] = _FILL.astype(self.dtype)[:, None, None]
 
     def layers(self, reference_z: float = 0.0, data: np.ndarray | None = None) -> dict:
@@ -193,6 +197,8 @@ class CellStatistics:
 
 @dataclass(frozen=True)
 class LocalMapConfig:
+    """Size, cell size and placement of the robot-centred local map (m)."""
+
     resolution: float = 0.02
     length_x: float = 12.0
     length_y: float = 12.0
@@ -216,14 +222,17 @@ class LocalMapConfig:
 
     @property
     def rows(self) -> int:
+        """Cells along x."""
         return int(round(self.length_x / self.resolution))
 
     @property
     def cols(self) -> int:
+        """Cells along y."""
         return int(round(self.length_y / self.resolution))
 
     @classmethod
     def from_dict(cls, d: dict) -> LocalMapConfig:
+        """A config from a mapping of its fields; ValueError on unknown keys."""
         require_mapping(d, "LocalMapConfig.from_dict")
         reject_unknown_keys(d, cls.__dataclass_fields__, "LocalMapConfig.from_dict")
         return cls(**{k: float(v) for k, v in d.items()})
@@ -260,6 +269,7 @@ class LocalMap:
 
     @property
     def geometry(self) -> GridGeometry:
+        """The map's grid at the current pose; RuntimeError before the first pose."""
         if self._edge_ix is None:
             raise RuntimeError("LocalMap: no pose yet; call set_pose or insert with a pose first")
         c = self.config
@@ -355,6 +365,7 @@ class LocalMap:
         return np.roll(stored, (-self._off_r, -self._off_c), axis=(0, 1))
 
     def clear(self) -> None:
+        """Forget every point (the pose stays)."""
         self.stats.clear()
 
 
@@ -486,6 +497,7 @@ class AggregatedMap:
 
     @property
     def memory_bytes(self) -> int:
+        """Bytes held by the allocated tiles."""
         return sum(t.data.nbytes for t in self.tiles.values())
 
     def bounds(self) -> tuple[float, float, float, float]:

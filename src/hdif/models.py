@@ -149,10 +149,12 @@ class _VelocityEncoder(nn.Module):
         self.mlp = _mlp(n_in, cfg["mlp_hidden"], cfg["mlp_layers"])
 
     def inputs(self, speed: torch.Tensor) -> torch.Tensor:
+        """The speed input: normalised speed, or its Fourier features."""
         v = feat.speed_input(speed).to(self.fourier_B.device if self.fourier else speed.device)
         return feat.fourier_features(v, self.fourier_B) if self.fourier else v.view(-1, 1)
 
     def forward(self, speed: torch.Tensor) -> torch.Tensor:
+        """The speed embedding (N, D)."""
         return self.mlp(self.inputs(speed))
 
 
@@ -192,6 +194,7 @@ class PatchCostNet(_CostModel):
         self.head = nn.Linear(n_head, 1)
 
     def forward(self, x: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
+        """Cost in [0, 1] per patch (N,) at the given speeds."""
         speed = self._check(x, speed)
         f = self.trunk(self._select(x))
         if self.velocity is not None:
@@ -255,6 +258,7 @@ class DenseCostNet(_CostModel):
 
     @property
     def work_resolution_m(self) -> float:
+        """Cell size (m) of the maps the network works on after downsampling."""
         return self.config["patch_size_m"] / self.work_pixels
 
     def _trunk_out(self, n: int) -> int:
@@ -263,6 +267,7 @@ class DenseCostNet(_CostModel):
         return n
 
     def forward(self, x: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
+        """Cost in [0, 1] per patch (N,) at the given speeds."""
         speed = self._check(x, speed)
         x = self._select(x)
         if self.config["downsample"] > 1:
@@ -437,6 +442,7 @@ class LinearRoughnessBaseline(_CostModel):
 
     @property
     def n_features(self) -> int:
+        """Features per sample: sigma_z and speed, plus R, G, B with ``use_rgb``."""
         return 5 if self.use_rgb else 2
 
     def statistics(self, x: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
@@ -492,6 +498,7 @@ class LinearRoughnessBaseline(_CostModel):
         return self
 
     def forward(self, x: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
+        """The fitted linear cost of the patch statistics, clipped to [0, 1]; RuntimeError before fitting."""
         speed = self._check(x, speed)
         if not torch.isfinite(self.weights).all():
             raise RuntimeError(f"{self.config['type']}: baseline is not fitted; call fit() first")
@@ -513,6 +520,7 @@ class RandomCost(_CostModel):
         return self
 
     def forward(self, x: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
+        """Uniform random costs in [0, 1) from the model's own generator."""
         self._check(x, speed)
         return torch.rand(x.shape[0], generator=self.generator).to(x.device)
 

@@ -26,6 +26,8 @@ class OdometryError(ValueError):
 
 @dataclass(frozen=True)
 class OdometrySample:
+    """One usable odometry message: stamp, position, heading, speed and what was normalised."""
+
     stamp: float  # s
     x: float
     y: float

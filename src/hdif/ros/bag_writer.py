@@ -87,6 +87,7 @@ class SimMessages:
         self.odom_seq = 0
 
     def stamp(self, t: float) -> rospy.Time:
+        """The ROS time of simulated time ``t`` (offset by the start time)."""
         return rospy.Time.from_sec(self.t0 + t)
 
     def _write(self, key, msg, t):
@@ -94,6 +95,7 @@ class SimMessages:
         self.counts[key] += 1
 
     def static_transforms(self) -> TFMessage:
+        """base_link -> sensor transforms of the robot profile, stamped at the start."""
         msg = TFMessage()
         for parent, child, xyz, q in self.sim.robot.static_transforms():
             tr = TransformStamped()
@@ -115,6 +117,7 @@ class SimMessages:
         return msg
 
     def on_events(self, events):
+        """Turn simulator events into messages, each passed to the sink with its topic key."""
         from hdif.sim.camera import CameraImage
         from hdif.sim.safety import Intervention
         from hdif.sim.sensors import ImuSample, LidarScan, Odometry
@@ -321,6 +324,7 @@ def record(
 
 
 def main(argv=None) -> int:
+    """``hdif record-sim``: drive a course in the simulator and write the bag; 2 with a one-line error."""
     from hdif.sim.course import CourseError, available_courses
     from hdif.sim.offline import CONTROLLERS
     from hdif.sim.robot import RobotError

@@ -51,6 +51,7 @@ class TopicConfig:
 
     @classmethod
     def from_dict(cls, d: dict | None) -> TopicConfig:
+        """Topics by role from a mapping (None: the defaults); ValueError on unknown roles or non-strings."""
         if d is None:
             return cls()
         if not isinstance(d, dict):
@@ -64,14 +65,18 @@ class TopicConfig:
         return cls(**d)
 
     def to_dict(self) -> dict:
+        """Every role's topic (None where unset)."""
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
     def role_topics(self) -> dict:
+        """The roles that have a topic: role -> topic."""
         return {r: getattr(self, r) for r in EXPECTED_TYPES if getattr(self, r) is not None}
 
 
 @dataclass
 class BagSummary:
+    """What a bag holds: its time span, messages per role and the file identity a resume compares."""
+
     path: str
     start: float  # bag (receive) time of the first and last message, seconds
     end: float
@@ -81,6 +86,7 @@ class BagSummary:
 
     @property
     def duration(self) -> float:
+        """Receive-time span of the bag (s)."""
         return self.end - self.start
 
     def identity(self) -> dict:
@@ -90,6 +96,8 @@ class BagSummary:
 
 @dataclass
 class StaticTransform:
+    """One static transform: the child frame's origin and axes in the parent frame."""
+
     parent: str
     child: str
     translation: np.ndarray  # (3,) child origin in the parent frame
@@ -118,6 +126,8 @@ class MotionRecords:
 
 @dataclass
 class CloudRecord:
+    """One point cloud as read from a bag: stamp, frame, points and colours."""
+
     stamp: float
     frame_id: str
     xyz: np.ndarray  # float32 (N, 3) in frame_id

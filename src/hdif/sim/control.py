@@ -67,6 +67,7 @@ class PurePursuit:
         return s + self.s[i0]
 
     def command(self, odom: Odometry, speed_override: float | None = None, lateral_offset: float = 0.0):
+        """(speed, steer) towards the look-ahead point on the path from the odometry pose."""
         p = odom.position[:2]
         yaw = odom.rpy[2]
         v = odom.speed
@@ -131,12 +132,15 @@ class DataCollectionPolicy:
 
     @property
     def done(self):
+        """Whether the path has been driven to its end."""
         return self.pp.done
 
     def relocalise(self):
+        """Re-find the progress along the path (after a reset by the safety driver)."""
         self.pp.relocalise()
 
     def command(self, odom: Odometry):
+        """Pure pursuit's command with a sinusoidal lateral weave and a speed setpoint redrawn every 4 to 12 s, approached gradually."""
         t = odom.t
         if t >= self._until:
             self._target = self.rng.uniform(self.v_min, self.v_max)

@@ -116,6 +116,8 @@ class RobotError(ValueError):
 
 @dataclass(frozen=True)
 class Section:
+    """One section of a robot profile; its keys read as attributes."""
+
     values: dict
 
     def __getattr__(self, k):
@@ -127,6 +129,8 @@ class Section:
 
 @dataclass(frozen=True)
 class RobotProfile:
+    """A robot's kinematics, suspension, sensors and their mounts, from a validated YAML profile."""
+
     name: str
     description: str
     kinematics: Section
@@ -140,6 +144,7 @@ class RobotProfile:
 
     @staticmethod
     def load(name_or_path) -> RobotProfile:
+        """A shipped profile by name, or a YAML file by path; RobotError if unknown or invalid."""
         s = str(name_or_path)
         if s.endswith((".yaml", ".yml")) or os.sep in s:
             path = Path(s)
@@ -154,6 +159,7 @@ class RobotProfile:
 
     @staticmethod
     def parse(text: str, source: str = "<string>") -> RobotProfile:
+        """A profile from YAML text, every key checked; RobotError naming the first problem."""
         try:
             doc = yaml.safe_load(text)
         except yaml.YAMLError as e:

@@ -25,6 +25,8 @@ from .robot import RobotProfile
 
 @dataclass
 class LidarScan:
+    """One lidar scan: points in the lidar frame with colours (and, for raw scans, the truth behind them)."""
+
     t: float
     xyz: np.ndarray  # float32 (N, 3) in the lidar frame
     rgb: np.ndarray  # uint8 (N, 3)
@@ -40,6 +42,8 @@ class LidarScan:
 
 @dataclass
 class ImuSample:
+    """One IMU message: angular velocity, specific force and orientation."""
+
     t: float
     angular_velocity: np.ndarray  # (3,) rad/s, imu_link frame
     linear_acceleration: np.ndarray  # (3,) m/s^2, specific force (includes +g on z at rest)
@@ -49,6 +53,8 @@ class ImuSample:
 
 @dataclass
 class Odometry:
+    """One odometry message of base_link in odom."""
+
     t: float
     position: np.ndarray  # (3,) base_link in odom
     rpy: np.ndarray  # (3,) roll, pitch, yaw
@@ -59,6 +65,7 @@ class Odometry:
 
     @property
     def speed(self) -> float:
+        """|linear velocity| (m/s)."""
         return float(np.linalg.norm(self.linear_velocity))
 
     @property
@@ -101,9 +108,11 @@ class Lidar:
         self._rows = np.repeat(np.arange(A), B)  # column of each (azimuth, beam), row-major
 
     def to_world(self, scan: LidarScan, base_xyz, base_R) -> np.ndarray:
+        """A scan's points in the world frame, given the base pose it was taken from."""
         return scan.xyz.astype(np.float64) @ (base_R @ self.mount_R).T + (base_xyz + base_R @ self.mount_xyz)
 
     def scan(self, world, t: float, base_xyz, base_R, rng) -> LidarScan:
+        """Cast the lidar's rays from the base pose into the world; returns the scan."""
         R = base_R @ self.mount_R
         p = base_xyz + base_R @ self.mount_xyz
         ca, sa = self._ca, self._sa
@@ -164,11 +173,13 @@ class Imu:
         self._n = 0
 
     def accumulate(self, f_body, w_body):
+        """Add one sub-step's specific force and angular velocity to the sample being averaged."""
         self._acc_sum += f_body
         self._gyro_sum += w_body
         self._n += 1
 
     def emit(self, t: float, orientation=(0.0, 0.0, 0.0, 1.0)) -> ImuSample:
+        """The averaged sample with bias, bias walk and noise added; starts the next average."""
         c = self.cfg
         n = max(self._n, 1)
         walk = c.bias_walk_per_s * math.sqrt(self.period)
@@ -196,10 +207,12 @@ class OdometrySource:
         self._last = None
 
     def reset(self):
+        """Restart the drifting pose from the next measurement's true pose."""
         self._pose = None
         self._last = None
 
     def measure(self, t, xyz, rpy, v_body, w_body) -> Odometry:
+        """Odometry at ``t``: the true pose, or with drift the integrated drifting pose."""
         xyz = np.asarray(xyz, dtype=np.float64).copy()
         rpy = np.asarray(rpy, dtype=np.float64).copy()
         if self.drifting:

@@ -34,6 +34,8 @@ G = 9.80665
 
 @dataclass
 class PlanarState:
+    """The planar vehicle's state: rear-axle position, heading, speed, steering angle."""
+
     x: float  # rear axle, world frame
     y: float
     yaw: float
@@ -129,10 +131,12 @@ class Suspension:
         return X, acc
 
     def equilibrium(self, road: np.ndarray) -> np.ndarray:
+        """The resting state on the given wheel road heights."""
         u = np.concatenate([road, [0.0, 0.0, 1.0]])
         return -np.linalg.solve(self.A, self.B @ u)
 
     def reset(self, road: np.ndarray):
+        """Put the body at rest on the given road heights."""
         self.x = self.equilibrium(np.asarray(road, dtype=np.float64))
 
     def step(self, road, ax, ay):
@@ -144,18 +148,22 @@ class Suspension:
 
     @property
     def heave(self) -> float:
+        """Body height relative to its rest height on flat ground (m)."""
         return float(self.x[0] - self.z0)
 
     @property
     def pitch(self) -> float:
+        """Body pitch (rad)."""
         return float(self.x[1])
 
     @property
     def roll(self) -> float:
+        """Body roll (rad)."""
         return float(self.x[2])
 
     @property
     def rates(self):
+        """(heave, pitch, roll) rates."""
         return float(self.x[7]), float(self.x[8]), float(self.x[9])
 
 
@@ -200,6 +208,7 @@ class Planar:
         self.L = k.wheelbase_m
 
     def step(self, s: PlanarState, v_des, steer_des, dt, drag, slip, pitch):
+        """Advance the state one sub-step toward (v_des, steer_des); returns (longitudinal acceleration, yaw rate)."""
         v = s.v
         acc = self.k_v * (v_des - v) - drag * v + self.slope_g * math.sin(pitch)
         acc = min(max(acc, -2.0 * self.max_acc), self.max_acc)  # braking is stronger
