@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hdif.grid import GridGeometry
+from hdif.strict_keys import reject_unknown_keys, require_mapping
 
 LAYERS = ("r", "g", "b", "height_min", "height_max", "height_mean", "height_std", "unknown")
 
@@ -113,10 +114,12 @@ class CellStatistics:
         self.clear()
 
     def clear(self) -> None:
+        """Reset every cell to empty."""
         self.data[...] = _FILL.astype(self.dtype)[:, None, None]
 
     @property
     def n_cells(self) -> int:
+        """Cells in the grid (rows x cols)."""
         return self.rows * self.cols
 
     def add(self, flat: np.ndarray, z: np.ndarray, rgb: np.ndarray) -> None:
@@ -158,9 +161,11 @@ class CellStatistics:
         np.maximum.at(d[_MAX], flat, zs)
 
     def clear_rows(self, rows) -> None:
+        """Reset the given rows to empty (cells scrolled out of the map)."""
         self.data[:, rows, :] = _FILL.astype(self.dtype)[:, None, None]
 
     def clear_cols(self, cols) -> None:
+        """Reset the given columns to empty (cells scrolled out of the map)."""
         self.data[:, :, cols] = _FILL.astype(self.dtype)[:, None, None]
 
     def layers(self, reference_z: float = 0.0, data: np.ndarray | None = None) -> dict:
@@ -192,6 +197,8 @@ class CellStatistics:
 
 @dataclass(frozen=True)
 class LocalMapConfig:
+    """Size, cell size and placement of the robot-centred local map (m)."""
+
     resolution: float = 0.02
     length_x: float = 12.0
     length_y: float = 12.0
@@ -215,19 +222,19 @@ class LocalMapConfig:
 
     @property
     def rows(self) -> int:
+        """Cells along x."""
         return int(round(self.length_x / self.resolution))
 
     @property
     def cols(self) -> int:
+        """Cells along y."""
         return int(round(self.length_y / self.resolution))
 
     @classmethod
     def from_dict(cls, d: dict) -> LocalMapConfig:
-        if not isinstance(d, dict):
-            raise ValueError(f"LocalMapConfig.from_dict: expected a mapping, got {type(d).__name__}")
-        unknown = set(d) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ValueError(f"LocalMapConfig.from_dict: unknown keys {sorted(unknown)}")
+        """A config from a mapping of its fields; ValueError on unknown keys."""
+        require_mapping(d, "LocalMapConfig.from_dict")
+        reject_unknown_keys(d, cls.__dataclass_fields__, "LocalMapConfig.from_dict")
         return cls(**{k: float(v) for k, v in d.items()})
 
 
@@ -262,6 +269,7 @@ class LocalMap:
 
     @property
     def geometry(self) -> GridGeometry:
+        """The map's grid at the current pose; RuntimeError before the first pose."""
         if self._edge_ix is None:
             raise RuntimeError("LocalMap: no pose yet; call set_pose or insert with a pose first")
         c = self.config
@@ -357,6 +365,7 @@ class LocalMap:
         return np.roll(stored, (-self._off_r, -self._off_c), axis=(0, 1))
 
     def clear(self) -> None:
+        """Forget every point (the pose stays)."""
         self.stats.clear()
 
 
@@ -488,6 +497,7 @@ class AggregatedMap:
 
     @property
     def memory_bytes(self) -> int:
+        """Bytes held by the allocated tiles."""
         return sum(t.data.nbytes for t in self.tiles.values())
 
     def bounds(self) -> tuple[float, float, float, float]:

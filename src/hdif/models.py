@@ -21,6 +21,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from hdif import features as feat
+from hdif.strict_keys import reject_unknown_keys
 
 NETWORK_TYPES = ("patch", "patch-vel", "patch-fourier-vel", "rgb-fourier-vel")
 DENSE_TYPES = ("dense-fourier-vel",)
@@ -76,9 +77,7 @@ def complete_config(config: dict) -> dict:
     if model_type not in MODEL_TYPES:
         raise ModelConfigError(f"model config: unknown type {model_type!r}; expected one of {MODEL_TYPES}")
     allowed = {"type", "channels", "fourier_B", "weights", *DEFAULTS[model_type], *_COMMON_DEFAULTS}
-    unknown = sorted(set(config) - allowed)
-    if unknown:
-        raise ModelConfigError(f"model config for {model_type!r}: unknown keys {unknown}; allowed {sorted(allowed)}")
+    reject_unknown_keys(config, allowed, f"model config for {model_type!r}", ModelConfigError)
     cfg = {"type": model_type, **copy.deepcopy(_COMMON_DEFAULTS), **copy.deepcopy(DEFAULTS[model_type])}
     cfg.update(copy.deepcopy({k: v for k, v in config.items() if k != "type"}))
     cfg.setdefault("channels", _default_channels(model_type))
@@ -150,10 +149,12 @@ class _VelocityEncoder(nn.Module):
         self.mlp = _mlp(n_in, cfg["mlp_hidden"], cfg["mlp_layers"])
 
     def inputs(self, speed: torch.Tensor) -> torch.Tensor:
+        """The speed input: normalised speed, or its Fourier features."""
         v = feat.speed_input(speed).to(self.fourier_B.device if self.fourier else speed.device)
         return feat.fourier_features(v, self.fourier_B) if self.fourier else v.view(-1, 1)
 
     def forward(self, speed: torch.Tensor) -> torch.Tensor:
+        """The speed embedding (N, D)."""
         return self.mlp(self.inputs(speed))
 
 
@@ -193,6 +194,7 @@ class PatchCostNet(_CostModel):
         self.head = nn.Linear(n_head, 1)
 
     def forward(self, x: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
+        """Cost in [0, 1] per patch (N,) at the given speeds."""
         speed = self._check(x, speed)
         f = self.trunk(self._select(x))
         if self.velocity is not None:
@@ -256,6 +258,7 @@ class DenseCostNet(_CostModel):
 
     @property
     def work_resolution_m(self) -> float:
+        """Cell size (m) of the maps the network works on after downsampling."""
         return self.config["patch_size_m"] / self.work_pixels
 
     def _trunk_out(self, n: int) -> int:
@@ -264,6 +267,7 @@ class DenseCostNet(_CostModel):
         return n
 
     def forward(self, x: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
+        """Cost in [0, 1] per patch (N,) at the given speeds."""
         speed = self._check(x, speed)
         x = self._select(x)
         if self.config["downsample"] > 1:
@@ -438,6 +442,7 @@ class LinearRoughnessBaseline(_CostModel):
 
     @property
     def n_features(self) -> int:
+        """Features per sample: sigma_z and speed, plus R, G, B with ``use_rgb``."""
         return 5 if self.use_rgb else 2
 
     def statistics(self, x: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
@@ -493,6 +498,7 @@ class LinearRoughnessBaseline(_CostModel):
         return self
 
     def forward(self, x: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
+        """The fitted linear cost of the patch statistics, clipped to [0, 1]; RuntimeError before fitting."""
         speed = self._check(x, speed)
         if not torch.isfinite(self.weights).all():
             raise RuntimeError(f"{self.config['type']}: baseline is not fitted; call fit() first")
@@ -514,6 +520,7 @@ class RandomCost(_CostModel):
         return self
 
     def forward(self, x: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
+        """Uniform random costs in [0, 1) from the model's own generator."""
         self._check(x, speed)
         return torch.rand(x.shape[0], generator=self.generator).to(x.device)
 

@@ -1,11 +1,14 @@
 """hdif.experiments.import_closure: imports read with ast, relative ones resolved against their package."""
 
+import keyword
+
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hdif.experiments import import_closure as ic
 
-NAME = st.from_regex(r"[a-z][a-z0-9_]{0,6}", fullmatch=True)
+# Identifiers that are not keywords ("as", "if", ... cannot name a module).
+NAME = st.from_regex(r"[a-z][a-z0-9_]{0,6}", fullmatch=True).filter(lambda n: not keyword.iskeyword(n))
 
 
 @settings(deadline=None)  # no assertion on time: the machine is shared

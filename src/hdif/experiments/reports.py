@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hdif.cpuinfo import model_name, read_cpuinfo
 from hdif.experiments.trials import CSV_COLUMNS, code_digest, counts_text, course_label, trial_row
 
 
@@ -26,13 +27,6 @@ def write_csv(path: Path, rows) -> None:
         w.writeheader()
         for r in rows:
             w.writerow(r)
-
-
-def mean_std(values) -> str:
-    v = np.asarray([x for x in values if x is not None and not (isinstance(x, float) and math.isnan(x))], float)
-    if len(v) == 0:
-        return "-"
-    return f"{v.mean():.3f} ± {v.std(ddof=1) if len(v) > 1 else 0.0:.3f}"
 
 
 def mean_ci(values, level: float = 0.95) -> str:
@@ -151,10 +145,8 @@ def stack_table(summ) -> str:
 
 
 def machine() -> str:
-    try:
-        model = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")), "")
-    except OSError:
-        model = platform.processor()
+    text = read_cpuinfo()
+    model = model_name(text) if text is not None else platform.processor()
     load = os.getloadavg()
     return f"{os.cpu_count()} cores ({model}), load average at the end {load[0]:.1f}"
 

@@ -13,8 +13,9 @@ import shlex
 import time
 from pathlib import Path
 
-from hdif.experiments.reports import machine, md_table, mean_std
+from hdif.experiments.reports import machine, md_table
 from hdif.experiments.trials import default_model
+from hdif.stats import mean_std_text
 
 PAPER_SPEED = {
     3.0: (0.093, 0.038, 0.185),
@@ -63,9 +64,9 @@ def main_speed(argv=None) -> int:
         lines.append(
             [
                 f"{v:g}",
-                mean_std([r["pred_cost"] for r in rs]),
-                mean_std([r["imu_cost"] for r in rs]),
-                mean_std([r["energy"] for r in rs]),
+                mean_std_text([r["pred_cost"] for r in rs]),
+                mean_std_text([r["imu_cost"] for r in rs]),
+                mean_std_text([r["energy"] for r in rs]),
                 f"{pp[0]} / {pp[1]} / {pp[2]}",
             ]
         )

@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 
+from hdif.geometry import wrap_angle
+
 from .course import project_to_polyline, resample
 from .robot import RobotProfile
 from .sensors import Odometry
@@ -65,6 +67,7 @@ class PurePursuit:
         return s + self.s[i0]
 
     def command(self, odom: Odometry, speed_override: float | None = None, lateral_offset: float = 0.0):
+        """(speed, steer) towards the look-ahead point on the path from the odometry pose."""
         p = odom.position[:2]
         yaw = odom.rpy[2]
         v = odom.speed
@@ -85,7 +88,7 @@ class PurePursuit:
             gx, gy = gx + lateral_offset * n[0], gy + lateral_offset * n[1]
         dx, dy = gx - p[0], gy - p[1]
         alpha = math.atan2(dy, dx) - yaw
-        alpha = math.atan2(math.sin(alpha), math.cos(alpha))
+        alpha = wrap_angle(alpha)
         dist = max(math.hypot(dx, dy), 1e-3)
         L = self.robot.kinematics.wheelbase_m
         steer = math.atan2(2.0 * L * math.sin(alpha), dist)
@@ -129,12 +132,15 @@ class DataCollectionPolicy:
 
     @property
     def done(self):
+        """Whether the path has been driven to its end."""
         return self.pp.done
 
     def relocalise(self):
+        """Re-find the progress along the path (after a reset by the safety driver)."""
         self.pp.relocalise()
 
     def command(self, odom: Odometry):
+        """Pure pursuit's command with a sinusoidal lateral weave and a speed setpoint redrawn every 4 to 12 s, approached gradually."""
         t = odom.t
         if t >= self._until:
             self._target = self.rng.uniform(self.v_min, self.v_max)

@@ -15,6 +15,8 @@ import numpy as np
 import yaml
 
 from hdif.config import config_dir
+from hdif.geometry import matrix_to_quaternion, rpy_to_matrix
+from hdif.strict_keys import reject_unknown_keys
 
 
 def robot_dir() -> Path:
@@ -114,6 +116,8 @@ class RobotError(ValueError):
 
 @dataclass(frozen=True)
 class Section:
+    """One section of a robot profile; its keys read as attributes."""
+
     values: dict
 
     def __getattr__(self, k):
@@ -125,6 +129,8 @@ class Section:
 
 @dataclass(frozen=True)
 class RobotProfile:
+    """A robot's kinematics, suspension, sensors and their mounts, from a validated YAML profile."""
+
     name: str
     description: str
     kinematics: Section
@@ -138,6 +144,7 @@ class RobotProfile:
 
     @staticmethod
     def load(name_or_path) -> RobotProfile:
+        """A shipped profile by name, or a YAML file by path; RobotError if unknown or invalid."""
         s = str(name_or_path)
         if s.endswith((".yaml", ".yml")) or os.sep in s:
             path = Path(s)
@@ -152,6 +159,7 @@ class RobotProfile:
 
     @staticmethod
     def parse(text: str, source: str = "<string>") -> RobotProfile:
+        """A profile from YAML text, every key checked; RobotError naming the first problem."""
         try:
             doc = yaml.safe_load(text)
         except yaml.YAMLError as e:
@@ -159,9 +167,7 @@ class RobotProfile:
         if not isinstance(doc, dict):
             raise RobotError(f"robot profile {source}: expected a mapping at the top level")
         allowed = {"name", "description"} | set(_SCHEMA)
-        extra = sorted(set(doc) - allowed)
-        if extra:
-            raise RobotError(f"robot profile {source}: unknown key(s) {extra}; allowed: {sorted(allowed)}")
+        reject_unknown_keys(doc, allowed, f"robot profile {source}", RobotError)
         name = doc.get("name")
         if not isinstance(name, str) or not name:
             raise RobotError(f"robot profile {source}: name: expected a non-empty string")
@@ -170,9 +176,7 @@ class RobotProfile:
             d = doc.get(sec)
             if not isinstance(d, dict):
                 raise RobotError(f"robot profile {source}: missing section {sec!r}")
-            extra = sorted(set(d) - set(keys))
-            if extra:
-                raise RobotError(f"robot profile {source}: {sec}: unknown key(s) {extra}")
+            reject_unknown_keys(d, keys, f"robot profile {source}: {sec}", RobotError)
             vals = {}
             for k, (lo, hi) in keys.items():
                 if k not in d:
@@ -213,44 +217,3 @@ class RobotProfile:
             xyz, R = self.mount(sensor)
             out.append(("base_link", frame, tuple(float(v) for v in xyz), matrix_to_quaternion(R)))
         return out
-
-
-def rpy_to_matrix(roll, pitch, yaw) -> np.ndarray:
-    """R = Rz(yaw) Ry(pitch) Rx(roll) (ROS fixed-axis XYZ convention)."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-
-
-def matrix_to_quaternion(R) -> tuple:
-    """(x, y, z, w) of a rotation matrix (Shepperd's method, robust near 180 degrees)."""
-    m = np.asarray(R, dtype=np.float64)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        w, x, y, z = 0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        w, x, y, z = (m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        w, x, y, z = (m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s
-    else:
-        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        w, x, y, z = (m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s
-    q = np.array([x, y, z, w])
-    q /= np.linalg.norm(q)
-    if q[3] < 0:
-        q = -q
-    return tuple(float(v) for v in q)
-
-
-def rpy_to_quaternion(roll, pitch, yaw) -> tuple:
-    return matrix_to_quaternion(rpy_to_matrix(roll, pitch, yaw))
