@@ -84,7 +84,7 @@ def experiment_parser(name: str, doc: str, trials: int, seeds0: int = 1) -> argp
         "--constant-unknown",
         action="store_true",
         help="HDIF's unknown cells cost the constant unknown cost (the paper's way; default: the "
-        "expected cost of the known terrain around them, fusion unknown_model expected)",
+        "cost of the last known cell on the ray from the vehicle, fusion unknown_model ray)",
     )
     p.add_argument("--force", action="store_true", help="rerun cached trials")
     p.add_argument("--port", type=int, default=11411, help="first ROS master port (jobs use PORT, PORT+1, ...)")
@@ -119,19 +119,25 @@ EXPERIMENT_MPPI = {"learned_weight": 10.0}
 # shadows and the map's edge (forest_fork: 22 interventions, 16 of them trees; docs/results.md
 # section 3). Where chosen: on the reported short-scale trials (seeds 1-5), before the tuning set.
 EXPERIMENT_HDIF = {"scale_unknown": True}
-# HDIF's unseen ground is priced by the planner's explicit unknown model: an unknown cell costs the
-# mean of the known, non-lethal learned cost around it (fusion `unknown_model: expected`; beyond the
-# map, the whole map's mean), so a rollout that reaches past the ~6 m known view is neither charged
-# the 10 x 0.5 wall that made slow rollouts and stops the cheapest plans, nor given free ground.
-# Where chosen: `hdif experiment tune` on the tuning set (grass_patch and red, seeds 1001-1002;
-# docs/results/tuning.md): against the paper's constant unknown cost it cut Red's time from 201 to
-# 169 s (the baseline: 124 s) with 0 interventions either way, and grass_patch's from 44 to 39 s
-# (the baseline: 40 s), but it left the grass on one seed of two, where the constant cost left it on
-# both. The per-distance objective (`map_cost: per_distance`) was slower on Red (212 s) and stopped
-# once per run: it makes any cell dearer per metre than the goal term pays (learned cost above
-# goal_weight x reference speed x dt / learned_weight, 0.175 here: the cobbles) a wall, so it stays
-# an option, off in the experiments. `--constant-unknown` gives the paper's constant unknown cost.
-EXPERIMENT_HDIF_UNKNOWN = {"unknown_model": "expected"}
+# HDIF's unseen ground is priced by the planner's explicit unknown model: an unknown cell costs
+# what the last known, non-lethal cell on the ray from the vehicle to it costs (fusion
+# `unknown_model: ray`; beyond the map the edge cell, which the rays have filled), so a rollout that
+# reaches past the ~6 m known view along a trail pays the trail's cost there, and one that heads
+# into the grass pays the grass's. Where chosen: `hdif experiment tune` on the tuning set
+# (grass_patch and red, seeds 1001-1002; docs/results/tuning.md), against the earlier `expected`
+# model (the mean known cost around the cell, else the whole map's mean, beyond the map the whole
+# map's mean): Red 128 s at 3.0 m/s with `ray` vs 169 s at 2.3 m/s with `expected` (the baseline:
+# 124 s at 2.8 m/s), 0 interventions either way; grass_patch 36 s with the grass left on both seeds
+# (`expected`: 39 s, through the grass on one seed). With `expected` the view's mean, dominated by
+# the grass and vegetation beside the trail, was charged at every step a rollout spent beyond the
+# view, so the fastest rollouts were the dearest. The learned floor on top (`learned_floor:
+# quantile`) gave Red 125 s but drove 0.2 m into the grass on one grass_patch seed, so it stays an
+# option, off here. The per-distance objective (`map_cost: per_distance`) was slower on Red (212 s)
+# and stopped once per run: it makes any cell dearer per metre than the goal term pays (learned cost
+# above goal_weight x reference speed x dt / learned_weight, 0.175 here: the cobbles) a wall, so it
+# stays an option, off in the experiments. `--constant-unknown` gives the paper's constant unknown
+# cost.
+EXPERIMENT_HDIF_UNKNOWN = {"unknown_model": "ray"}
 
 
 def planner_settings(
