@@ -18,9 +18,11 @@
   <arg name="stack_name" default="ros"/>
   <arg name="result_file" default=""/>
   <arg name="output" default="screen"/>
+  <arg name="malloc_mmap_threshold" default="131072" doc="bytes; glibc allocations this large are mmapped and returned to the system when freed (a fixed threshold: no heap high-water creep in a long run; 0: glibc's dynamic default)"/>
 
   <param name="/use_sim_time" value="true"/>
   <node pkg="hdif" type="sim_node" name="sim_node" output="$(arg output)" required="$(arg exit_when_done)">
+    <env if="$(eval int(arg('malloc_mmap_threshold')) > 0)" name="MALLOC_MMAP_THRESHOLD_" value="$(arg malloc_mmap_threshold)"/>
     <!-- tile generation: single-threaded BLAS is several times faster on a busy machine -->
     <env name="OPENBLAS_NUM_THREADS" value="1"/>
     <param name="course" value="$(arg course)"/>
