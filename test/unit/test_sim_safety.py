@@ -216,3 +216,28 @@ def test_scoring_during_a_run_matches_scoring_once_at_the_end():
     a, b = during.result(), once.result()
     assert a.cte_route_mean_m > 0.5  # it drove off the route: the distances are not trivially 0
     assert a.row() == b.row()
+
+
+def test_the_scorer_keeps_positions_in_16_bytes_each_and_scores_them_as_before():
+    """The trajectory record grows with the run (the result file holds it): compact, same values."""
+    import sys
+
+    from hdif.sim.scorer import Scorer
+
+    w = _world(STRAIGHT)
+    sim = Simulator(w, ATV, seed=0, lidar=False)
+    sc = Scorer(w.course, ATV)
+    sim.reset(0.0, 0.0, math.radians(10.0))
+    truth = []
+    for e in drive(sim, Steady(4.0), duration_s=10.0):
+        sc.observe([e])
+        if isinstance(e, TruthState):
+            truth.append((e.x, e.y))
+    assert len(truth) > 400 and sc.positions == truth
+    assert sys.getsizeof(sc._xy) < 20 * len(truth)  # 16 bytes each plus the array's slack
+    s = sc.result()
+    P = np.asarray(truth)
+    u = (w.course.route[-1] - w.course.route[0]) / np.linalg.norm(w.course.route[-1] - w.course.route[0])
+    rel = P - w.course.route[0]
+    cte = np.abs(rel[:, 0] * u[1] - rel[:, 1] * u[0])
+    assert s.cte_straight_mean_m == float(np.mean(cte)) and s.cte_straight_max_m == float(np.max(cte))

@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+from array import array
 from dataclasses import dataclass
 
 import numpy as np
@@ -134,7 +135,10 @@ class Scorer:
         self.t0 = None
         self.t1 = 0.0
         self._last = None
-        self.positions = []
+        # The driven positions as x0, y0, x1, y1, ... doubles: 16 bytes a position at the truth
+        # rate (50 Hz), where a list of (x, y) tuples took about 110 (10 MiB of sim_node's RSS in a
+        # 30-minute soak). The record grows with the run by design: the result file holds it.
+        self._xy = array("d")
         # Distance to the route of positions[:len(self._route_dist)], extended at each result():
         # sim_node scores every simulated second, and redoing the whole trajectory each time made
         # scoring quadratic in the course's length (90 % of sim_node's CPU on Blue).
@@ -145,6 +149,12 @@ class Scorer:
         self._a = a
         d = b - a
         self._u = d / max(np.linalg.norm(d), 1e-9)
+
+    @property
+    def positions(self) -> list[tuple[float, float]]:
+        """The driven positions [(x, y)] in time order (a new list each call)."""
+        xy = self._xy
+        return list(zip(xy[0::2], xy[1::2]))
 
     def observe(self, events):
         for e in events:
@@ -165,7 +175,8 @@ class Scorer:
                     self.distance += step
                     self._win_dist += step
                 self._last = p
-                self.positions.append(p)
+                self._xy.append(e.x)
+                self._xy.append(e.y)
             elif isinstance(e, Intervention):
                 self.interventions.append(e)
                 self._last = (e.reset_x, e.reset_y)  # the teleport is not driven distance
@@ -178,7 +189,7 @@ class Scorer:
         wd = np.asarray(self.window_dist)
         cost = np.clip((bp - c.cost_min) / (c.cost_max - c.cost_min), 0.0, 1.0)
         rough = float(np.sum(cost * wd) / np.sum(wd)) if wd.sum() > 0 else float("nan")
-        P = np.asarray(self.positions) if self.positions else np.zeros((0, 2))
+        P = np.array(self._xy, dtype=np.float64).reshape(-1, 2)  # a copy: the record can grow on
         if len(P):
             rel = P - self._a
             cte = np.abs(rel[:, 0] * self._u[1] - rel[:, 1] * self._u[0])
