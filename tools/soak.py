@@ -136,6 +136,27 @@ def proc_sample(pid: int):
         return None
 
 
+def smaps_split(pid: int):
+    """RSS MiB by kind of mapping, from /proc/PID/smaps: ``heap`` (the brk heap: glibc's main arena),
+    ``anon`` (anonymous mappings: thread arenas, mmapped blocks, numpy/torch buffers), ``file``
+    (libraries and other mapped files), ``other`` (stacks, vdso). Tells allocator high-water in the
+    heap from buffers that grow; None if the process is gone."""
+    out = {"heap": 0, "anon": 0, "file": 0, "other": 0}
+    kind = "other"
+    try:
+        with open(f"/proc/{pid}/smaps") as f:
+            for line in f:
+                head = line.split(None, 5)
+                if head and not head[0].endswith(":"):  # a mapping's header: address perms offset dev inode [path]
+                    path = head[5].strip() if len(head) > 5 else ""
+                    kind = "heap" if path == "[heap]" else "anon" if not path else "other" if path[0] == "[" else "file"
+                elif head and head[0] == "Rss:":
+                    out[kind] += int(head[1])
+    except (OSError, ValueError, IndexError):
+        return None
+    return {k: v / 1024.0 for k, v in out.items()}
+
+
 class Recorder:
     def __init__(self):
         import rospy
@@ -239,7 +260,7 @@ def run(args) -> dict:
 
         def sampler():
             while not stop_sampling.is_set():
-                row = {"t": rec.now(), "wall": time.monotonic()}
+                row = {"t": rec.now(), "wall": time.monotonic(), "load1": os.getloadavg()[0]}
                 for n in NODES:
                     pid = pids.get(n)
                     s = proc_sample(pid) if pid else None
@@ -248,7 +269,7 @@ def run(args) -> dict:
                         pids[n] = pid
                         s = proc_sample(pid) if pid else None
                     if s is not None:
-                        row[n] = {"pid": pid, "rss_mib": s[0], "cpu_s": s[1]}
+                        row[n] = {"pid": pid, "rss_mib": s[0], "cpu_s": s[1], "smaps_mib": smaps_split(pid)}
                 result["samples"].append(row)
                 stop_sampling.wait(args.sample)
 
@@ -309,25 +330,45 @@ def summarise(result, rec, t_start, t_end, args) -> dict:
     gaps = np.diff(cmds) if len(cmds) > 1 else np.array([np.inf])
     mids = (np.array(cmds[:-1]) + np.array(cmds[1:])) / 2 if len(cmds) > 1 else np.array([])
     healthy = np.array([not any(a <= m <= b for a, b in windows) for m in mids], bool)
+    loads = [row["load1"] for row in result["samples"] if "load1" in row]
     rss = {}
     for n in NODES:
         lives = {}
         for row in result["samples"]:
             if n in row:
                 lives.setdefault(row[n]["pid"], []).append((row["t"], row[n]["rss_mib"], row[n]["cpu_s"], row["wall"]))
-        growth, cpu = [], []
-        for _pid, rows in lives.items():
-            warm = [r for r in rows if r[0] >= rows[0][0] + args.warmup]
+        growth, strict, cpu, per_life = [], [], [], []
+        for i, (pid, rows) in enumerate(lives.items()):
+            # A node's first process (the stack's own) warms up for --warmup, a restarted one for --life-warmup.
+            warmup = args.warmup if i == 0 else args.life_warmup
+            warm = [r for r in rows if r[0] >= rows[0][0] + warmup]
+            life = {"pid": pid, "t0": rows[0][0], "t1": rows[-1][0], "rss_mib_start": rows[0][1]}
             if len(warm) >= 2:
-                base = warm[0][1]
-                growth.append((max(r[1] for r in warm) - base) / base)
+                peak_before = max(r[1] for r in rows if r[0] <= warm[0][0])
+                peak_after = max(r[1] for r in warm)
+                # Growth: how far the high-water mark rose after the warm-up (a leak keeps raising
+                # it; a working set that comes and goes with the position on the course does not).
+                growth.append((peak_after - peak_before) / peak_before)
+                # Strict: the peak over the first sample after the warm-up (counts that coming and going).
+                strict.append((peak_after - warm[0][1]) / warm[0][1])
+                life.update(
+                    rss_mib_after_warmup=warm[0][1],
+                    rss_mib_peak_warmup=peak_before,
+                    rss_mib_peak_after=peak_after,
+                    rss_mib_end=rows[-1][1],
+                    growth=growth[-1],
+                    strict_growth=strict[-1],
+                )
             if len(rows) >= 2 and rows[-1][3] > rows[0][3]:
                 cpu.append((rows[-1][2] - rows[0][2]) / (rows[-1][3] - rows[0][3]))
+            per_life.append(life)
         rss[n] = {
             "lives": len(lives),
             "rss_mib_last": rows[-1][1] if lives else None,
             "rss_growth_after_warmup_max": max(growth) if growth else None,
+            "rss_strict_growth_after_warmup_max": max(strict) if strict else None,
             "cpu_cores_mean": float(np.mean(cpu)) if cpu else None,
+            "per_life": per_life,
         }
     stops = {f["kind"]: [] for f in faults}
     for f in faults:
@@ -354,6 +395,9 @@ def summarise(result, rec, t_start, t_end, args) -> dict:
         "command_gap_p99_healthy_s": float(np.percentile(gaps[healthy], 99)) if healthy.any() else None,
         "costmap_age_median_s": float(np.median(ages)) if ages else None,
         "costmap_age_p99_s": float(np.percentile(ages, 99)) if ages else None,
+        "load_average_1min": {
+            q: float(np.percentile(loads, p)) if loads else None for q, p in (("min", 0), ("median", 50), ("max", 100))
+        },
         "processes": rss,
         "criteria": criteria,
     }
@@ -370,6 +414,12 @@ def main(argv=None) -> int:
     p.add_argument(
         "--warmup", type=float, default=60.0, help="simulated s before the first fault and before RSS counts"
     )
+    p.add_argument(
+        "--life-warmup",
+        type=float,
+        default=None,
+        help="simulated s after a restarted process's first sample before its RSS counts (default: --warmup)",
+    )
     p.add_argument("--fault-every", type=float, default=60.0, help="simulated s between faults")
     p.add_argument(
         "--down", type=float, default=5.0, help="simulated s a killed node stays down / odometry is withheld"
@@ -378,6 +428,8 @@ def main(argv=None) -> int:
     p.add_argument("--recover-timeout", type=float, default=120.0, help="wall s to wait for a moving command")
     p.add_argument("--out", default="/tmp/hdif_soak")
     args = p.parse_args(argv)
+    if args.life_warmup is None:
+        args.life_warmup = args.warmup
     logging.basicConfig(level=logging.INFO, format="%(asctime)s soak: %(message)s")
     try:
         result = run(args)
@@ -393,7 +445,8 @@ def main(argv=None) -> int:
     for n, v in s["processes"].items():
         print(
             f"{n:16s} lives {v['lives']}  RSS {v['rss_mib_last']} MiB  growth after warm-up "
-            f"{v['rss_growth_after_warmup_max']}  CPU {v['cpu_cores_mean']} cores"
+            f"{v['rss_growth_after_warmup_max']} (strict {v['rss_strict_growth_after_warmup_max']})  "
+            f"CPU {v['cpu_cores_mean']} cores"
         )
     return 0 if all(s["criteria"].values()) else 1
 
