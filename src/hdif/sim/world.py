@@ -2,9 +2,11 @@
 
 The world is unbounded; square tiles (default 25.6 m at 0.1 m) are generated on first use from pure
 functions of (world seed, coordinates), so they are seamless and memory stays bounded by an LRU of
-``max_tiles`` tiles (about 0.9 MB each). Every layer is stored at the tile's grid *nodes*; node (i, j)
-of tile (tx, ty) lies at (tx * T + i * res, ty * T + j * res), and the last row/column duplicates the
-first of the next tile, so bilinear interpolation never crosses a tile.
+``max_tiles`` tiles (26 bytes a node over nine layers: 1.7 MB each at the defaults, 110 MB for 64)
+and the lookup windows (at most three mosaics of tiles, filled lazily, 34 bytes a node). Every layer
+is stored at the tile's grid *nodes*; node (i, j) of tile (tx, ty) lies at (tx * T + i * res,
+ty * T + j * res), and the last row/column duplicates the first of the next tile, so bilinear
+interpolation never crosses a tile.
 
 Layers: ``ground`` (hills + the lidar-visible part of the micro-relief, m), ``cls`` (ground class id),
 ``veg`` (compliant canopy height above ground, m), ``solid`` (rigid object height above ground, m),

@@ -1,0 +1,64 @@
+#!/usr/bin/env python3
+"""The simulated world's memory along a course, without ROS: the lidar's lookups alone.
+
+    python3 tools/world_rss.py --course proving_ground_laps --distance 1400
+    MALLOC_MMAP_THRESHOLD_=131072 python3 tools/world_rss.py ...   (as the launch files run sim_node)
+
+Walks the course's route at the lidar's step (3.5 m/s at 10 Hz), asking the world for the lidar's
+box (the range on every side) and the wheels' box at every step, as sim_node's lidar and vehicle
+do, and prints the process's RSS, the tiles generated so far and those cached every ``--every`` m.
+Tells the world's caches (the tile LRU, the lazily filled windows) from the allocator's high-water
+(docs/reliability.md, soak test).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+
+
+def rss_mib() -> float:
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS:")) / 1024.0
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--course", default="proving_ground_laps")
+    p.add_argument("--distance", type=float, default=1400.0, help="m along the route (a lap is ~680 m)")
+    p.add_argument("--step", type=float, default=0.35, help="m between lookups (3.5 m/s, lidar at 10 Hz)")
+    p.add_argument("--range", type=float, default=35.0, help="the lidar's range (m): half the box's side")
+    p.add_argument("--every", type=float, default=70.0, help="m between printed rows")
+    args = p.parse_args(argv)
+    if not (args.distance > 0 and args.step > 0 and args.range > 0 and args.every > 0):
+        p.error("--distance, --step, --range and --every must be > 0")
+
+    from hdif.sim.course import resample
+    from hdif.sim.world import World
+
+    world = World.from_course(args.course)
+    pts = resample(world.course.route, args.step)
+    n = min(len(pts), int(args.distance / args.step))
+    every = max(1, int(round(args.every / args.step)))
+    r = args.range
+    cpu0 = time.process_time()
+    print(f"{'m':>7s} {'RSS MiB':>8s} {'tiles made':>10s} {'cached':>6s} {'CPU s':>6s}")
+    for k in range(n):
+        x, y = float(pts[k][0]), float(pts[k][1])
+        world.window_for_box(x - r, y - r, x + r, y + r)
+        world.window_for_box(x - 2.0, y - 2.0, x + 2.0, y + 2.0)
+        if k % every == 0 or k == n - 1:
+            print(
+                f"{k * args.step:7.0f} {rss_mib():8.0f} {world.tiles_generated:10d} {len(world._tiles):6d} "
+                f"{time.process_time() - cpu0:6.0f}",
+                flush=True,
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
