@@ -1,0 +1,31 @@
+"""tools/world_rss.py: the world's memory along a course, without ROS."""
+
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def tool():
+    spec = importlib.util.spec_from_file_location("world_rss_tool", ROOT / "tools" / "world_rss.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_it_walks_the_route_and_prints_rss_and_tiles(tool, capsys):
+    assert tool.main(["--course", "proving_ground_laps", "--distance", "7", "--every", "3.5", "--range", "10"]) == 0
+    rows = [line.split() for line in capsys.readouterr().out.splitlines()[1:]]
+    assert [float(r[0]) for r in rows] == [0.0, 4.0, 7.0]  # steps 0 and 10 of 0.35 m, and the last (19)
+    assert all(float(r[1]) > 0 for r in rows)
+    tiles = [int(r[2]) for r in rows]
+    assert tiles == sorted(tiles) and tiles[0] >= 1  # the lidar's box around the start is made first
+
+
+def test_bad_arguments_are_one_line_errors(tool, capsys):
+    with pytest.raises(SystemExit) as e:
+        tool.main(["--distance", "0"])
+    assert e.value.code == 2 and "must be > 0" in capsys.readouterr().err
