@@ -160,3 +160,22 @@ def test_window_bilinear_is_exact_on_planes(x, y):
 def test_lookup_of_no_points_is_empty():
     cls, solid, kind = World.uniform("concrete", tile_size_m=12.8).lookup(np.zeros(0), np.zeros(0))
     assert cls.shape == solid.shape == kind.shape == (0,)
+
+
+def test_window_layers_live_in_their_own_mappings_and_read_as_before():
+    """Dropped windows go back to the system (not to the heap's free lists); the values are the tiles'."""
+    import mmap
+
+    w = World.uniform("smooth_dirt", seed=0, tile_size_m=6.4, max_tiles=16)
+    win = w.window(0.0, 0.0, 10.0, 10.0)
+    for name, a in win.layers.items():
+        base = a
+        while isinstance(base, np.ndarray) and base.base is not None:
+            base = base.base
+        if isinstance(base, memoryview):  # np.frombuffer's view of the mapping
+            base = base.obj
+        assert isinstance(base, mmap.mmap), name
+        assert a.flags.writeable and a.flags.c_contiguous
+    t = w.tile(1, 1)
+    n = w.n
+    np.testing.assert_array_equal(win.layers["ground"][n : 2 * n + 1, n : 2 * n + 1], t.ground)

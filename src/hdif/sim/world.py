@@ -18,6 +18,7 @@ Rasters exported for evaluation use :class:`hdif.grid.GridGeometry` (grid_map co
 
 from __future__ import annotations
 
+import mmap
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -59,6 +60,19 @@ _WINDOW_LAYERS = (
     ("top", np.float32),
     ("vfill", np.float32),
 )
+
+
+def _anonymous_array(shape, dtype) -> np.ndarray:
+    """An array in its own anonymous mapping, unmapped when the array is freed.
+
+    Windows are large (6.5 MB a float32 layer for 5 x 5 tiles), filled lazily and dropped as the
+    vehicle moves on. From malloc, after the first one was freed glibc's dynamic mmap threshold
+    rose to their size and the next ones came from the heap, whose freed middle stays resident:
+    sim_node's RSS crept about 100 MB above its working set. Untouched pages of a mapping cost
+    nothing, as with np.empty."""
+    dtype = np.dtype(dtype)
+    n = int(np.prod(shape)) * dtype.itemsize
+    return np.frombuffer(mmap.mmap(-1, max(n, 1)), dtype=dtype, count=int(np.prod(shape))).reshape(shape)
 
 
 @dataclass
@@ -551,7 +565,7 @@ class World:
         else:
             n = self.n
             shape = ((a1 - a0 + 1) * n + 1, (b1 - b0 + 1) * n + 1)
-            layers = {name: np.empty(shape, dtype) for name, dtype in _WINDOW_LAYERS}
+            layers = {name: _anonymous_array(shape, dtype) for name, dtype in _WINDOW_LAYERS}
             w = Window(a0 * T, b0 * T, self.res, layers, (a0, b0), np.zeros((a1 - a0 + 1, b1 - b0 + 1), dtype=bool))
             self._windows[key] = w
             while len(self._windows) > 3:  # the lidar's and the wheels' windows, plus a transition
