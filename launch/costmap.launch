@@ -22,7 +22,7 @@
   <arg name="odom_wait" default="" doc="wall s to wait for odometry at a cloud's stamp ('': config's; lock-step: longer)"/>
   <arg name="tf_timeout" default="" doc="wall s to wait for a cloud's transform ('': config's)"/>
   <arg name="output" default="screen"/>
-  <arg name="malloc_mmap_threshold" default="131072" doc="bytes; glibc allocations this large are mmapped and returned to the system when freed (a fixed threshold: no heap high-water creep in a long run; 0: glibc's dynamic default)"/>
+  <arg name="malloc_mmap_threshold" default="0" doc="bytes; &gt; 0: glibc allocations this large are mmapped and returned to the system when freed (a fixed threshold; it costs page faults: a third more CPU in this node); 0: glibc's dynamic default"/>
 
   <node pkg="hdif" type="costmap_node" name="costmap_node" output="$(arg output)" required="false">
     <env if="$(eval int(arg('malloc_mmap_threshold')) > 0)" name="MALLOC_MMAP_THRESHOLD_" value="$(arg malloc_mmap_threshold)"/>

@@ -36,7 +36,7 @@
   <arg name="costmap_tf_timeout" default="" doc="costmap_node ~tf_timeout ('': config/costmap.yaml's)"/>
   <arg name="lockstep_odom_wait" default="0" doc="controller: wall s a tick waits for odometry at its stamp (lock-step simulation)"/>
   <arg name="output" default="screen"/>
-  <arg name="malloc_mmap_threshold" default="131072" doc="bytes; glibc allocations this large are mmapped and returned to the system when freed (a fixed threshold: no heap high-water creep in a long run; 0: glibc's dynamic default)"/>
+  <arg name="malloc_mmap_threshold" default="131072" doc="bytes; &gt; 0: glibc allocations this large are mmapped and returned to the system when freed (a fixed threshold, no heap high-water creep in a long run; it costs page faults); 0: glibc's dynamic default"/>
 
   <node if="$(arg start_manager)" pkg="nodelet" type="nodelet" name="$(arg manager)" args="manager"
         output="$(arg output)">

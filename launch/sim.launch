@@ -18,7 +18,7 @@
   <arg name="stack_name" default="ros"/>
   <arg name="result_file" default=""/>
   <arg name="output" default="screen"/>
-  <arg name="malloc_mmap_threshold" default="131072" doc="bytes; glibc allocations this large are mmapped and returned to the system when freed (a fixed threshold: no heap high-water creep in a long run; 0: glibc's dynamic default)"/>
+  <arg name="malloc_mmap_threshold" default="0" doc="bytes; &gt; 0: glibc allocations this large are mmapped and returned to the system when freed (a fixed threshold; it costs page faults: a third more CPU in this node); 0: glibc's dynamic default"/>
 
   <param name="/use_sim_time" value="true"/>
   <node pkg="hdif" type="sim_node" name="sim_node" output="$(arg output)" required="$(arg exit_when_done)">

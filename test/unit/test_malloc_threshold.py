@@ -1,4 +1,4 @@
-"""The fixed glibc mmap threshold the launch files give sim_node, costmap_node and the nodelet
+"""The fixed glibc mmap threshold the launch files can give sim_node, costmap_node and the nodelet
 manager (docs/reliability.md, soak test): the mechanism itself, and which nodes get it.
 
 glibc raises its mmap threshold to the size of each mmapped block freed (up to 32 MiB), so after
@@ -60,11 +60,17 @@ def _node_envs(launch, *args):
 
 @pytest.mark.skipif(shutil.which("roslaunch") is None, reason="needs ROS (source tools/env.sh)")
 @pytest.mark.parametrize(
-    "launch, node",
-    [("sim.launch", "sim_node"), ("costmap.launch", "costmap_node"), ("hdif.launch", "hdif_manager")],
+    "launch, node, default",
+    # The manager's C++ allocations are few and it keeps the fixed threshold; sim_node's world
+    # windows are mapped on their own (hdif.sim.world), and in the Python nodes a fixed threshold
+    # costs a third more CPU in page faults (costmaps late on a loaded machine): glibc's default.
+    [
+        ("sim.launch", "sim_node", None),
+        ("costmap.launch", "costmap_node", None),
+        ("hdif.launch", "hdif_manager", "131072"),
+    ],
 )
-def test_the_long_running_nodes_get_the_threshold_unless_it_is_cleared(launch, node):
-    default = _node_envs(launch)
-    cleared = _node_envs(launch, "malloc_mmap_threshold:=0")
-    assert default[node]["MALLOC_MMAP_THRESHOLD_"] == "131072"
-    assert "MALLOC_MMAP_THRESHOLD_" not in cleared[node]
+def test_which_nodes_get_a_fixed_threshold_and_that_the_arg_sets_or_clears_it(launch, node, default):
+    assert _node_envs(launch)[node].get("MALLOC_MMAP_THRESHOLD_") == default
+    assert _node_envs(launch, "malloc_mmap_threshold:=262144")[node]["MALLOC_MMAP_THRESHOLD_"] == "262144"
+    assert "MALLOC_MMAP_THRESHOLD_" not in _node_envs(launch, "malloc_mmap_threshold:=0")[node]
