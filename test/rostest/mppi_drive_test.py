@@ -40,13 +40,24 @@ def world_with_block(x, y):
 
 
 class DrivesToGoal(unittest.TestCase):
+    # One test method (rostest counts it once); the steps run in order on the same live controller.
     def test_drives_around_the_block_to_the_goal(self):
         rec = Recorder()
         vehicle = KinematicVehicle()
         self.addCleanup(vehicle.close)
         costmap = SyntheticCostmap(vehicle, world_with_block)
         self.addCleanup(costmap.close)
+        self._send_map_to_odom()
+        self._check_idle_without_goal(rec)
+        t_goal, t_reached = self._check_drives_around_the_block(rec, vehicle)
+        self._check_commands(rec, vehicle, t_reached)
+        self._check_plans_and_rollouts(rec, t_goal, t_reached)
+        self._check_waypoints(rec, vehicle)
+        self._check_fused_costmap(rec, vehicle)
+
+    def _send_map_to_odom(self):
         static = tf2_ros.StaticTransformBroadcaster()
+        self._static = static  # kept alive for the whole test
         t = TransformStamped()
         t.header.stamp = rospy.Time.now()
         t.header.frame_id, t.child_frame_id = "map", "odom"
@@ -54,18 +65,22 @@ class DrivesToGoal(unittest.TestCase):
         t.transform.rotation.w = 1.0
         static.sendTransform(t)
 
-        # Idle until a goal comes: stopped and saying so.
+    def _check_idle_without_goal(self, rec):
+        """Idle until a goal comes: stopped and saying so."""
         self.assertTrue(
             wait_for(lambda: rec.diag_since(0, DiagnosticStatus.OK, "no goal"), 20.0),
             f"controller never reported idle; last diagnostic {rec.last_diag()}",
         )
         self.assertEqual(rec.first_stop_since(0)[1], 0.0)
 
+    def _check_drives_around_the_block(self, rec, vehicle):
+        """The goal (map frame) is reached, around the block; returns (goal sent, goal reached) times."""
         goal = PoseStamped()
         goal.header.frame_id = "map"
         goal.pose.position.x, goal.pose.position.y = GOAL_MAP
         goal.pose.orientation.w = 1.0
         pub = rospy.Publisher("goal", PoseStamped, queue_size=1, latch=True)
+        self._goal_pub = pub  # kept alive: the latched goal stays published
         pub.publish(goal)
         t_goal = time.monotonic()
 
@@ -91,9 +106,10 @@ class DrivesToGoal(unittest.TestCase):
             f"stopped {np.linalg.norm(final - goal_odom):.2f} m from it, top speed {traj[:, 2].max():.2f} m/s, "
             f"min |y| beside the block {np.abs(traj[near, 1]).min():.2f} m"
         )
+        return t_goal, reached[0]
 
-        # After the goal: stop commands; the vehicle comes to rest.
-        t_reached = reached[0]
+    def _check_commands(self, rec, vehicle, t_reached):
+        """After the goal: stop commands; cmd_vel and the Ackermann command agree and stay in limits."""
         time.sleep(0.5)
         after = rec.cmds_since(t_reached + 0.1)
         self.assertTrue(after and all(c[1] == 0.0 for c in after), f"commands after the goal: {after[:5]}")
@@ -110,8 +126,9 @@ class DrivesToGoal(unittest.TestCase):
         turn = max(moving, key=lambda c: abs(c[2]))
         self.assertGreater(abs(turn[2]), 0.05, "never steered")
 
-        # The plan (horizon + 1 poses from the vehicle) and the throttled rollouts came out while
-        # driving; some rollouts were marked blocked (red) when the block was in reach.
+    def _check_plans_and_rollouts(self, rec, t_goal, t_reached):
+        """The plan (horizon + 1 poses from the vehicle) and the throttled rollouts came out while
+        driving; some rollouts were marked blocked (red) when the block was in reach."""
         horizon = rospy.get_param("/mppi_controller/horizon")
         with rec.lock:
             plans = [m for t, m in rec.plans if t_goal <= t <= t_reached]
@@ -126,7 +143,8 @@ class DrivesToGoal(unittest.TestCase):
         self.assertTrue(any(mk.color.r > 0.9 for mk in strips), "no rollout was ever marked blocked")
         print(f"[mppi_drive] {len(plans)} plans, {len(rollouts)} rollout arrays ({rate:.1f} Hz)")
 
-        # Then a waypoint list (nav_msgs/Path, odom frame): it passes the first and stops at the last.
+    def _check_waypoints(self, rec, vehicle):
+        """Then a waypoint list (nav_msgs/Path, odom frame): it passes the first and stops at the last."""
         path = Path()
         path.header.frame_id = "odom"
         for wx, wy in WAYPOINTS:
@@ -146,13 +164,15 @@ class DrivesToGoal(unittest.TestCase):
         done = wait_for(lambda: rec.diag_since(t_path, DiagnosticStatus.OK, "goal reached"), 30.0)
         self.assertTrue(done, f"waypoints not completed; vehicle at {vehicle.pose()}, last {rec.last_diag()}")
         self.assertEqual(done[3]["waypoint"], f"{len(WAYPOINTS)} of {len(WAYPOINTS)}")
+        radius = rospy.get_param("/mppi_controller/waypoint_radius")
         leg = np.array([(x, y) for t, x, y, _ in vehicle.trajectory if t >= t_path])
         for i, w in enumerate(WAYPOINTS):
             miss = np.linalg.norm(leg - np.array(w), axis=1).min()
             print(f"[mppi_drive] waypoint {i} {w}: closest approach {miss:.2f} m")
             self.assertLess(miss, radius + 0.5, f"waypoint {i} missed by {miss:.2f} m")
 
-        # The fused costmap: learned, lethal and fused layers; the block is lethal.
+    def _check_fused_costmap(self, rec, vehicle):
+        """The fused costmap: learned, lethal and fused layers; the block is lethal."""
         self.assertTrue(wait_for(lambda: rec.fused is not None, 5.0), "no hdif/fused_costmap")
         fused = gridmap_to_arrays(rec.fused)
         for name in ("learned", "lethal", "fused"):

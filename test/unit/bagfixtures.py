@@ -167,8 +167,6 @@ def write_drive_bag(
     """
     import genpy
     import rosbag
-    from nav_msgs.msg import Odometry
-    from sensor_msgs.msg import Imu
     from tf2_msgs.msg import TFMessage
 
     d = drive or Drive()
@@ -194,6 +192,31 @@ def write_drive_bag(
         static.append(_tf("base_link", "lidar", d.lidar_R, d.lidar_t, st))
     put(names["tf_static"], TFMessage(transforms=static), 0.0)
 
+    _put_odometry(d, names, stamp_of, put)
+    _put_imu(d, names, stamp_of, put, imu_swap_every)
+    _put_clouds(
+        d,
+        names,
+        stamp_of,
+        put,
+        rng,
+        empty_every=empty_every,
+        nan_fraction=nan_fraction,
+        cloud_swap_every=cloud_swap_every,
+    )
+
+    msgs.sort(key=lambda m: m[0])
+    with rosbag.Bag(str(path), "w") as bag:
+        for t_recv, topic, msg in msgs:
+            bag.write(topic, msg, genpy.Time.from_sec(t_recv))
+    return d
+
+
+def _put_odometry(d: Drive, names, stamp_of, put):
+    """The odometry and its odom -> base_link tf, at the drive's odometry rate."""
+    from nav_msgs.msg import Odometry
+    from tf2_msgs.msg import TFMessage
+
     for t in np.arange(0.0, d.duration_s, 1.0 / d.odom_hz):
         x, y, z, yaw = (float(v) for v in d.state(t))
         o = Odometry()
@@ -206,6 +229,12 @@ def write_drive_bag(
         o.twist.twist.angular.z = d.yaw_rate
         put(names["odom"], o, t)
         put(names["tf"], TFMessage(transforms=[_tf("odom", "base_link", _rot_z(yaw), (x, y, z), o.header.stamp)]), t)
+
+
+def _put_imu(d: Drive, names, stamp_of, put, imu_swap_every):
+    """The IMU samples (gravity plus the terrain's vibration, in the IMU frame); every k-th pair's
+    stamps swapped when ``imu_swap_every`` is set."""
+    from sensor_msgs.msg import Imu
 
     imu_times = np.arange(0.0, d.duration_s, 1.0 / d.imu_hz)
     a_base = np.zeros((imu_times.size, 3))
@@ -225,21 +254,14 @@ def write_drive_bag(
         m.orientation.w = 1.0
         put(names["imu"], m, float(slot))  # received in its slot: the stamps are what is out of order
 
+
+def _put_clouds(d: Drive, names, stamp_of, put, rng, *, empty_every, nan_fraction, cloud_swap_every):
+    """The lidar clouds of the world around the vehicle, with the empty, NaN and swapped-order faults."""
     cloud_times = np.arange(0.0, d.duration_s, 1.0 / d.cloud_hz)
     clouds = []
     for k, t in enumerate(cloud_times):
-        x, y, z, yaw = (float(v) for v in d.state(t))
         n = 0 if (empty_every and k % empty_every == empty_every - 1) else d.points_per_cloud
-        fwd = rng.uniform(*d.view_forward_m, n)  # by default forward and a little behind
-        left = rng.uniform(-3.0, 3.0, n)
-        wx = x + fwd * math.cos(yaw) - left * math.sin(yaw)
-        wy = y + fwd * math.sin(yaw) + left * math.cos(yaw)
-        wz = world_height(wx, wy)
-        rgb = world_rgb(wx, wy).reshape(-1, 3)
-        world = np.stack([wx, wy, wz], axis=1)
-        base = (world - np.array([x, y, z])) @ _rot_z(yaw)  # R_ob^T (p - p_ob)
-        lidar = (base - np.array(d.lidar_t)) @ d.lidar_R  # R_bl^T (p_b - t_bl)
-        lidar = lidar.astype(np.float32)
+        lidar, rgb = _cloud_points(d, t, n, rng)
         if nan_fraction and n:
             bad = rng.random(n) < nan_fraction
             lidar[bad, rng.integers(0, 3, int(bad.sum()))] = np.nan
@@ -251,8 +273,17 @@ def write_drive_bag(
     for t, m in clouds:
         put(names["points"], m, t)
 
-    msgs.sort(key=lambda m: m[0])
-    with rosbag.Bag(str(path), "w") as bag:
-        for t_recv, topic, msg in msgs:
-            bag.write(topic, msg, genpy.Time.from_sec(t_recv))
-    return d
+
+def _cloud_points(d: Drive, t, n, rng):
+    """n world points in view of the vehicle at time t, in the lidar frame (float32), and their colours."""
+    x, y, z, yaw = (float(v) for v in d.state(t))
+    fwd = rng.uniform(*d.view_forward_m, n)  # by default forward and a little behind
+    left = rng.uniform(-3.0, 3.0, n)
+    wx = x + fwd * math.cos(yaw) - left * math.sin(yaw)
+    wy = y + fwd * math.sin(yaw) + left * math.cos(yaw)
+    wz = world_height(wx, wy)
+    rgb = world_rgb(wx, wy).reshape(-1, 3)
+    world = np.stack([wx, wy, wz], axis=1)
+    base = (world - np.array([x, y, z])) @ _rot_z(yaw)  # R_ob^T (p - p_ob)
+    lidar = (base - np.array(d.lidar_t)) @ d.lidar_R  # R_bl^T (p_b - t_bl)
+    return lidar.astype(np.float32), rgb
