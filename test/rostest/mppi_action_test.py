@@ -74,6 +74,7 @@ class ActionResults:
 
 
 class MoveBaseActionTest(unittest.TestCase):
+    # One test method (rostest counts it once); the numbered steps run in order on one live controller.
     def test_move_base_action(self):
         rec = Recorder()
         cmds = RosTimedCommands()
@@ -97,8 +98,16 @@ class MoveBaseActionTest(unittest.TestCase):
             wait_for(lambda: rec.diag_since(0, DiagnosticStatus.OK, "no goal"), 20.0),
             f"controller never reported idle; last diagnostic {rec.last_diag()}",
         )
+        x0, y0 = self._check_goal_in_map_succeeds(client, vehicle)
+        self._check_refused_goals_abort(client)
+        self._check_preempted_by_a_new_goal(client, vehicle, results, x0, y0)
+        self._check_cancel_stops(client, cmds, rec)
+        self._check_simple_goal_topic(simple_goal_pub, vehicle, cmds, rec)
+        self._check_blocked_goal_aborts(client, vehicle, costmap, rec)
 
-        # 1. A goal in map (12 m ahead in odom): feedback in the planning frame, then succeeded.
+    def _check_goal_in_map_succeeds(self, client, vehicle):
+        """1. A goal in map (12 m ahead in odom): feedback in the planning frame, then succeeded.
+        Returns the vehicle's (x, y) there."""
         feedback = []
         client.send_goal(goal("map", 7.0, 0.0), feedback_cb=feedback.append)
         self.assertTrue(client.wait_for_result(rospy.Duration(40.0)), f"no result; vehicle at {vehicle.pose()}")
@@ -111,8 +120,10 @@ class MoveBaseActionTest(unittest.TestCase):
         self.assertLess(math.hypot(fx - 12.0, fy), radius + 0.5, f"last feedback at ({fx:.2f}, {fy:.2f})")
         self.assertLess(feedback[0].base_position.pose.position.x, fx)
         x0, y0, _, _ = vehicle.pose()
+        return x0, y0
 
-        # 2. Refused goals: aborted at once, with the reason.
+    def _check_refused_goals_abort(self, client):
+        """2. Refused goals: aborted at once, with the reason."""
         client.send_goal(goal("odom", float("nan"), 0.0))
         self.assertTrue(client.wait_for_result(rospy.Duration(5.0)))
         self.assertEqual(client.get_state(), GoalStatus.ABORTED)
@@ -122,7 +133,8 @@ class MoveBaseActionTest(unittest.TestCase):
         self.assertEqual(client.get_state(), GoalStatus.ABORTED)
         self.assertIn("not a reachable goal", client.get_goal_status_text())
 
-        # 3. Preempted by a new goal: the first ends PREEMPTED, the vehicle drives on to the second.
+    def _check_preempted_by_a_new_goal(self, client, vehicle, results, x0, y0):
+        """3. Preempted by a new goal: the first ends PREEMPTED, the vehicle drives on to the second."""
         client.send_goal(goal("odom", x0 + 40.0, y0))
         self.assertTrue(wait_for(lambda: vehicle.pose()[3] > 1.0, 15.0), "not driving to the far goal")
         client.send_goal(goal("odom", x0 + 40.0, y0 + 4.0))
@@ -133,7 +145,8 @@ class MoveBaseActionTest(unittest.TestCase):
         self.assertEqual(client.get_state(), GoalStatus.ACTIVE)
         self.assertTrue(wait_for(lambda: vehicle.pose()[3] > 1.5, 10.0), "not driving to the second goal")
 
-        # 4. Cancel: a zero command within 0.5 s of ROS time, PREEMPTED, and it stays stopped.
+    def _check_cancel_stops(self, client, cmds, rec):
+        """4. Cancel: a zero command within 0.5 s of ROS time, PREEMPTED, and it stays stopped."""
         t_cancel = rospy.Time.now().to_sec()
         client.cancel_goal()
         self.assertTrue(wait_for(lambda: any(v == 0.0 for _, v in cmds.since(t_cancel)), 5.0), "no stop")
@@ -148,7 +161,8 @@ class MoveBaseActionTest(unittest.TestCase):
         self.assertEqual(moving, [], "a moving command after the cancel's stop")
         self.assertTrue(rec.diag_since(0, DiagnosticStatus.OK, "no goal"))
 
-        # 5. rviz's 2D Nav Goal topic is a goal like `goal`.
+    def _check_simple_goal_topic(self, simple_goal_pub, vehicle, cmds, rec):
+        """5. rviz's 2D Nav Goal topic is a goal like `goal`."""
         x1, y1, yaw1, _ = vehicle.pose()
         t_simple, w_simple = rospy.Time.now().to_sec(), time.monotonic()
         simple_goal_pub.publish(pose("odom", x1 + 8.0 * math.cos(yaw1), y1 + 8.0 * math.sin(yaw1)))
@@ -158,8 +172,9 @@ class MoveBaseActionTest(unittest.TestCase):
             f"simple goal not reached; vehicle at {vehicle.pose()}",
         )
 
-        # 6. Blocked: a lethal (+inf learned cost) band across the whole map around the vehicle, so
-        # every rollout starts in it: aborted after the stuck timeout, with the reason.
+    def _check_blocked_goal_aborts(self, client, vehicle, costmap, rec):
+        """6. Blocked: a lethal (+inf learned cost) band across the whole map around the vehicle, so
+        every rollout starts in it: aborted after the stuck timeout, with the reason."""
         x2, y2, yaw2, _ = vehicle.pose()
         client.send_goal(goal("odom", x2 + 30.0 * math.cos(yaw2), y2 + 30.0 * math.sin(yaw2)))
         self.assertTrue(wait_for(lambda: vehicle.pose()[3] > 1.0, 15.0), "not driving to the blocked goal")

@@ -73,14 +73,19 @@ class BadInput(unittest.TestCase):
         self.assert_drives(t_ok, f"after the '{mode}' costmap")
 
     def test_bad_inputs(self):
-        rec = self.rec
+        # One test method (the steps share one live controller, in order); each step is a helper.
         self.assert_drives(0, "at the start")
 
         self.bad_costmap("wrong_size", "values")  # a layer shorter than its dims
         self.bad_costmap("missing", "no learned cost layer")
         self.bad_costmap("nan", "no finite cell")
+        self._check_nan_odometry()
+        self._check_goal_without_tf()
+        self._check_start_index_costmap()
+        ext_pub, ext = self._check_external_grid_is_fused()
+        self._check_malformed_external_grid_is_noted(ext_pub, ext)
 
-        # NaN odometry.
+    def _check_nan_odometry(self):
         t0 = time.monotonic()
         self.vehicle.nan_odom = True
         self.assert_stops_and_says(t0, "odometry position is not finite", "NaN odometry")
@@ -88,7 +93,8 @@ class BadInput(unittest.TestCase):
         self.vehicle.nan_odom = False
         self.assert_drives(t_ok, "after NaN odometry")
 
-        # A goal in a frame without tf.
+    def _check_goal_without_tf(self):
+        """A goal in a frame without tf."""
         t0 = time.monotonic()
         self.send_goal("nowhere")
         self.assert_stops_and_says(t0, "no transform from 'nowhere'", "goal in an unknown frame")
@@ -96,8 +102,10 @@ class BadInput(unittest.TestCase):
         self.send_goal("odom")
         self.assert_drives(t_ok, "after a good goal")
 
-        # A circular-buffer costmap: accepted, and read in logical order (its learned layer is a
-        # pattern of row and column, so a misread buffer would show as a shifted pattern).
+    def _check_start_index_costmap(self):
+        """A circular-buffer costmap: accepted, and read in logical order (its learned layer is a
+        pattern of row and column, so a misread buffer would show as a shifted pattern)."""
+        rec = self.rec
         t0 = time.monotonic()
         switched = rospy.Time.now() + rospy.Duration(0.15)  # later stamps are start-index maps
         self.costmap.set_mode("start_index")
@@ -114,8 +122,9 @@ class BadInput(unittest.TestCase):
         self.assert_drives(t0, "on a start-index costmap")
         self.assertIsNone(rec.diag_since(t0, DiagnosticStatus.ERROR), "a start-index costmap was refused")
 
-        # An external occupancy grid (another stack's layer) is fused; a malformed one is ignored
-        # with a note in the diagnostics, and does not stop the vehicle.
+    def _check_external_grid_is_fused(self):
+        """An external occupancy grid (another stack's layer) is fused. Returns its publisher and message."""
+        rec = self.rec
         ext_pub = rospy.Publisher("external_costmap", OccupancyGrid, queue_size=1)
         x, y, _, _ = self.vehicle.pose()
         ext = OccupancyGrid()
@@ -145,6 +154,11 @@ class BadInput(unittest.TestCase):
         row, col, inside = fused.geometry.index(x + 5.0, y)  # outside the external grid
         if inside:
             self.assertTrue(np.isnan(fused["external"][row, col]))
+        return ext_pub, ext
+
+    def _check_malformed_external_grid_is_noted(self, ext_pub, ext):
+        """A malformed external grid is ignored with a note in the diagnostics, and does not stop the vehicle."""
+        rec = self.rec
         t0 = time.monotonic()
         ext.data = [50] * 63  # one cell short
 
