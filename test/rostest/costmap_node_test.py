@@ -188,8 +188,20 @@ class CostmapNodeTest(unittest.TestCase):
         shutil.rmtree(cls.tmp, ignore_errors=True)
 
     def test_outputs_and_bad_input(self):
+        # One test method (the steps share one running node, in order, and pass the drive's time on).
         h = self.h
         h.start(model=self.model)
+        t = self._check_outputs(h)
+        self._check_no_stale_republish(h)
+        t = self._check_bad_clouds(h, t)
+        t = self._check_frame_ids(h, t)
+        self._check_quaternions(h, t)
+        t = self._check_stamp_outliers(h, t)
+        self._check_jump_and_loop_reset(h, t)
+        self.assertIsNone(h.proc.poll(), "costmap_node died")
+
+    def _check_outputs(self, h):
+        """The costmap, the map and the grids come out with their layers; returns the drive's end time."""
         t = h.drive(100.0, 1.5)
         time.sleep(1.0)
         with h.lock:
@@ -210,8 +222,10 @@ class CostmapNodeTest(unittest.TestCase):
         )
         level, _, _ = h.wait_diag("costmaps published", lambda v: v is not None and int(v) > 0)
         self.assertEqual(level, DiagnosticStatus.OK)
+        return t
 
-        # No stale map republished as new: inputs stop, so do costmaps.
+    def _check_no_stale_republish(self, h):
+        """No stale map republished as new: inputs stop, so do costmaps."""
         time.sleep(0.5)
         with h.lock:
             n = len(h.costmaps)
@@ -222,8 +236,9 @@ class CostmapNodeTest(unittest.TestCase):
         self.assertEqual(d[0], DiagnosticStatus.WARN)
         self.assertIn("stale", d[1])
 
-        # NaN points (and points with rgb NaN, colourless), an empty cloud, a cloud in a frame tf
-        # cannot resolve, a huge cloud.
+    def _check_bad_clouds(self, h, t):
+        """NaN points (and points with rgb NaN, colourless), an empty cloud, a cloud in a frame tf
+        cannot resolve, a huge cloud."""
         t = h.drive(t, 0.6, x0=3.0, nan=500, colourless=400)
         self.assertIsNotNone(h.wait_diag("points dropped (NaN/inf)", lambda v: v is not None and int(v) >= 500))
         d = h.wait_diag("points without colour (not mapped)", lambda v: v is not None and int(v) >= 400)
@@ -235,8 +250,10 @@ class CostmapNodeTest(unittest.TestCase):
         self.assertIsNotNone(h.wait_diag("clouds dropped (tf)", lambda v: v is not None and int(v) >= 1))
         t = h.drive(t + 0.04, 0.6, x0=4.4, n=60000)
         self.assertIsNotNone(h.wait_diag("points subsampled away (max_points)", lambda v: v is not None and int(v) > 0))
+        return t
 
-        # Frame ids as ROS users write them: "/lidar" is lidar, "" is refused and counted.
+    def _check_frame_ids(self, h, t):
+        """Frame ids as ROS users write them: "/lidar" is lidar, "" is refused and counted."""
         tf_drops = int(h.diag[2].get("clouds dropped (tf)", "0"))
         t = h.drive(t, 0.6, x0=5.6, frame="/lidar")
         time.sleep(0.5)
@@ -244,22 +261,27 @@ class CostmapNodeTest(unittest.TestCase):
         h.odom(t + 0.02, 6.8)
         h.cloud(t + 0.02, frame="")
         self.assertIsNotNone(h.wait_diag("clouds rejected (frame_id)", lambda v: v == "1"))
+        return t
 
-        # Quaternions: zero-norm odometry is refused, a non-unit one is normalised; both counted.
+    def _check_quaternions(self, h, t):
+        """Quaternions: zero-norm odometry is refused, a non-unit one is normalised; both counted."""
         h.odom(t + 0.03, 6.8, q=(0.0, 0.0, 0.0, 0.0), send_tf=False)
         self.assertIsNotNone(h.wait_diag("odometry rejected (quaternion)", lambda v: v == "1"))
         h.odom(t + 0.04, 6.8, q=(0.0, 0.0, 0.0, 2.0), send_tf=False)
         self.assertIsNotNone(h.wait_diag("odometry quaternions normalised", lambda v: v == "1"))
 
-        # One cloud and one odometry message stamped 0 among good ones: outliers, not a bag loop.
+    def _check_stamp_outliers(self, h, t):
+        """One cloud and one odometry message stamped 0 among good ones: outliers, not a bag loop."""
         h.odom(0.0, 6.8, send_tf=False)
         h.cloud(0.0)
         t = h.drive(t + 0.06, 0.6, x0=6.8)
         self.assertIsNotNone(h.wait_diag("cloud stamps ignored (outliers)", lambda v: v == "1"))
         self.assertIsNotNone(h.wait_diag("odometry stamps ignored (outliers)", lambda v: v == "1"))
         self.assertNotIn("map resets", h.diag[2], "a lone stamp-0 message reset the map")
+        return t
 
-        # Odometry that jumps, then time going backwards (a bag loop): each resets the map.
+    def _check_jump_and_loop_reset(self, h, t):
+        """Odometry that jumps, then time going backwards (a bag loop): each resets the map."""
         h.odom(t + 0.02, 500.0)
         self.assertIsNotNone(h.wait_diag("map resets", lambda v: v == "1"))
         with h.lock:
@@ -270,7 +292,6 @@ class CostmapNodeTest(unittest.TestCase):
         with h.lock:
             after = [c.info.header.stamp.to_sec() for c in h.costmaps[n:]]
         self.assertTrue(after and max(after) <= t2, "no costmap after the loop reset")
-        self.assertIsNone(h.proc.poll(), "costmap_node died")
 
     def test_far_view_and_fill(self):
         """far_view lengthens the map to speed x horizon (+ 1 m) ahead; fill_radius fills sparse
