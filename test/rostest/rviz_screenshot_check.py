@@ -84,28 +84,77 @@ def shipped_config_without_cover(src: str, dst: str) -> dict:
     return cfg
 
 
+class Scene:
+    """The newest costmap grid, plan and odometry (with the wall time it came), as rviz shows them."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self.seen = {"grid": None, "plan": None, "odom": None}
+        rospy.Subscriber("hdif/costmap_grid", OccupancyGrid, self.on_grid, queue_size=1)
+        rospy.Subscriber("hdif/plan", Path, self.on_plan, queue_size=1)
+        rospy.Subscriber("odom", Odometry, self.on_odom, queue_size=1)
+
+    def on_grid(self, m):
+        with self.lock:
+            self.seen["grid"] = m
+
+    def on_plan(self, m):
+        with self.lock:
+            if len(m.poses) > 1:
+                self.seen["plan"] = np.array([(p.pose.position.x, p.pose.position.y) for p in m.poses])
+
+    def on_odom(self, m):
+        with self.lock:
+            self.seen["odom"] = m.pose.pose.position
+            self.seen["odom_wall"] = time.monotonic()
+
+    def still(self):
+        """(grid, plan) once both came and the odometry has stopped for STILL_S, else None."""
+        with self.lock:
+            grid, plans, last_odom = self.seen["grid"], self.seen["plan"], self.seen.get("odom_wall")
+        if grid is None or plans is None or last_odom is None or time.monotonic() - last_odom < STILL_S:
+            return None
+        return grid, plans
+
+    def robot_at(self):
+        with self.lock:
+            odom = self.seen["odom"]
+        return None if odom is None else (round(odom.x, 1), round(odom.y, 1))
+
+
+def start_rviz(tmp: str, cfg_path: str, disp: str):
+    """rviz with the config on the display, its output in tmp/rviz.log."""
+    env = dict(os.environ, DISPLAY=disp, LIBGL_ALWAYS_SOFTWARE="1")
+    rviz_log = open(os.path.join(tmp, "rviz.log"), "w")  # noqa: SIM115 (closed with the process)
+    return subprocess.Popen(
+        ["rviz", "-d", cfg_path, "__name:=rviz_under_xvfb"],
+        env=env,
+        stdout=rviz_log,
+        stderr=subprocess.STDOUT,
+    )
+
+
+def stop(procs):
+    for p in procs:
+        if p is not None and p.poll() is None:
+            p.terminate()
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def save_png(rgb, png: str):
+    from PIL import Image
+
+    pathlib.Path(png).parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(rgb).save(png, optimize=True)
+    rospy.loginfo("rviz_screenshot_check: screenshot in %s", png)
+
+
 class RvizScreenshot(unittest.TestCase):
     def test_costmap_and_path_render(self):
-        lock = threading.Lock()
-        seen = {"grid": None, "plan": None, "odom": None}
-
-        def on_grid(m):
-            with lock:
-                seen["grid"] = m
-
-        def on_plan(m):
-            with lock:
-                if len(m.poses) > 1:
-                    seen["plan"] = np.array([(p.pose.position.x, p.pose.position.y) for p in m.poses])
-
-        def on_odom(m):
-            with lock:
-                seen["odom"] = m.pose.pose.position
-                seen["odom_wall"] = time.monotonic()
-
-        rospy.Subscriber("hdif/costmap_grid", OccupancyGrid, on_grid, queue_size=1)
-        rospy.Subscriber("hdif/plan", Path, on_plan, queue_size=1)
-        rospy.Subscriber("odom", Odometry, on_odom, queue_size=1)
+        scene = Scene()
         png = rospy.get_param("~png", "") or os.path.join(os.environ.get("ROS_HOME", "/tmp"), "rviz_screenshot.png")
         tmp = tempfile.mkdtemp(prefix="hdif_rviz_")
         xvfb, disp = start_xvfb(tmp)
@@ -116,63 +165,49 @@ class RvizScreenshot(unittest.TestCase):
             cfg_path = os.path.join(tmp, "hdif.rviz")
             cfg = shipped_config_without_cover(rospy.get_param("~config"), cfg_path)
             self.assertIsNotNone(shutil.which("rviz"), "rviz is not installed (Debian package rviz)")
-            env = dict(os.environ, DISPLAY=disp, LIBGL_ALWAYS_SOFTWARE="1")
-            rviz_log = open(os.path.join(tmp, "rviz.log"), "w")  # noqa: SIM115 (closed with the process)
-            rviz = subprocess.Popen(
-                ["rviz", "-d", cfg_path, "__name:=rviz_under_xvfb"],
-                env=env,
-                stdout=rviz_log,
-                stderr=subprocess.STDOUT,
-            )
-            screen = os.path.join(tmp, "Xvfb_screen0")
-            deadline = time.monotonic() + float(rospy.get_param("~timeout", 200.0))
-            ok, figures, shots, rgb = False, {}, 0, None
-            # The closed loop stops at the launch's max_time and the lock-step stack with it: the
-            # scene then stands still (costmap, plan and robot of one moment) for the screenshots.
-            while time.monotonic() < deadline and not rospy.is_shutdown() and shots < SHOTS:
-                time.sleep(1.0)
-                if rviz.poll() is not None:
-                    tail = pathlib.Path(tmp, "rviz.log").read_text(errors="replace").strip().splitlines()[-5:]
-                    xvfb_tail = pathlib.Path(tmp, "xvfb.log").read_text(errors="replace").strip().splitlines()[-3:]
-                    self.fail(
-                        f"rviz exited with {rviz.returncode}: "
-                        + " | ".join(tail)
-                        + f"; Xvfb {disp} ({'running' if xvfb.poll() is None else 'exited'}): "
-                        + " | ".join(xvfb_tail)
-                    )
-                with lock:
-                    grid, plans, last_odom = seen["grid"], seen["plan"], seen.get("odom_wall")
-                if grid is None or plans is None or last_odom is None or time.monotonic() - last_odom < STILL_S:
-                    continue
-                rgb = read_xwd(pathlib.Path(screen).read_bytes())
-                shots += 1
-                ok, figures = rviz_costmap_and_plan(rgb, cfg, grid, plans)
-                if ok:
-                    break
-                rospy.loginfo("rviz_screenshot_check: screenshot %d: not yet: %s", shots, figures)
-            with lock:
-                figures["robot at"] = (
-                    None if seen["odom"] is None else (round(seen["odom"].x, 1), round(seen["odom"].y, 1))
-                )
+            rviz = start_rviz(tmp, cfg_path, disp)
+            ok, figures, shots, rgb = self._shoot_until_rendered(scene, cfg, tmp, rviz, xvfb, disp)
+            figures["robot at"] = scene.robot_at()
             figures["screenshots"] = shots
             if rgb is not None:
-                from PIL import Image
-
-                pathlib.Path(png).parent.mkdir(parents=True, exist_ok=True)
-                Image.fromarray(rgb).save(png, optimize=True)
-                rospy.loginfo("rviz_screenshot_check: screenshot in %s", png)
+                save_png(rgb, png)
             rospy.loginfo("rviz_screenshot_check: %s: %s", "rendered" if ok else "NOT rendered", figures)
             self.assertIsNotNone(rgb, "no costmap_grid and plan, or the loop never stopped, within the time limit")
             self.assertTrue(ok, f"the costmap and the path did not render where they should: {figures}")
         finally:
-            for p in (rviz, xvfb):
-                if p is not None and p.poll() is None:
-                    p.terminate()
-                    try:
-                        p.wait(10)
-                    except subprocess.TimeoutExpired:
-                        p.kill()
+            stop((rviz, xvfb))
             shutil.rmtree(tmp, ignore_errors=True)
+
+    def _shoot_until_rendered(self, scene, cfg, tmp, rviz, xvfb, disp):
+        """Screenshots of the still scene, one a second, until one passes, SHOTS are taken or the
+        timeout passes; (passed, figures, screenshots taken, the last screenshot or None)."""
+        screen = os.path.join(tmp, "Xvfb_screen0")
+        deadline = time.monotonic() + float(rospy.get_param("~timeout", 200.0))
+        ok, figures, shots, rgb = False, {}, 0, None
+        # The closed loop stops at the launch's max_time and the lock-step stack with it: the
+        # scene then stands still (costmap, plan and robot of one moment) for the screenshots.
+        while time.monotonic() < deadline and not rospy.is_shutdown() and shots < SHOTS:
+            time.sleep(1.0)
+            if rviz.poll() is not None:
+                tail = pathlib.Path(tmp, "rviz.log").read_text(errors="replace").strip().splitlines()[-5:]
+                xvfb_tail = pathlib.Path(tmp, "xvfb.log").read_text(errors="replace").strip().splitlines()[-3:]
+                self.fail(
+                    f"rviz exited with {rviz.returncode}: "
+                    + " | ".join(tail)
+                    + f"; Xvfb {disp} ({'running' if xvfb.poll() is None else 'exited'}): "
+                    + " | ".join(xvfb_tail)
+                )
+            still = scene.still()
+            if still is None:
+                continue
+            grid, plans = still
+            rgb = read_xwd(pathlib.Path(screen).read_bytes())
+            shots += 1
+            ok, figures = rviz_costmap_and_plan(rgb, cfg, grid, plans)
+            if ok:
+                break
+            rospy.loginfo("rviz_screenshot_check: screenshot %d: not yet: %s", shots, figures)
+        return ok, figures, shots, rgb
 
 
 if __name__ == "__main__":
