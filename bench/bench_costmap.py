@@ -68,7 +68,7 @@ def time_cycle(local_map, predictor, cloud, pose, speed, publish, repeats, fill=
     return best[0], best[1], parts
 
 
-def main():
+def parse_args():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--points", type=int, default=100_000, help="points per cloud")
@@ -84,7 +84,56 @@ def main():
         default=2,
         help="per-patch @0.2 m is timed on a map 1/N^2 the area and scaled (it is slow)",
     )
-    a = ap.parse_args()
+    return ap.parse_args()
+
+
+def message_publisher():
+    """A function that builds and serialises the hdif/GridMap message, or None without a devel space."""
+    try:
+        from hdif.ros.conversions import gridmap_from_arrays
+    except ImportError:  # no devel space: time without the message
+        return None
+
+    def publish(layers, geometry):
+        gridmap_from_arrays(layers, geometry, "odom").serialize(io.BytesIO())
+
+    return publish
+
+
+def time_both_thread_counts(lm, predictor, cloud, pose, publish, a, fill=None):
+    """A warm-up cycle, then the best cycle with a.threads torch threads and with 1 (threads restored)."""
+    time_cycle(lm, predictor, cloud, pose, 4.0, publish, 1, fill)  # warm-up (oneDNN kernel selection, shapes)
+    many = time_cycle(lm, predictor, cloud, pose, 4.0, publish, a.repeats, fill)
+    torch.set_num_threads(1)
+    one = time_cycle(lm, predictor, cloud, pose, 4.0, publish, a.repeats, fill)
+    torch.set_num_threads(a.threads)
+    return many, one
+
+
+def time_patches(lm, cfg, cloud, pose, publish, a, patch04, patch02):
+    """The per-patch rows: 0.4 m stride on the map; 0.2 m stride on a map 1/N^2 the area, scaled by
+    the number of patches. ((wall, CPU, parts) at 0.4 m, (wall, CPU) at 0.2 m, 0.2 m patch count)."""
+    p04 = time_cycle(lm, patch04, cloud, pose, 4.0, publish, max(1, a.repeats // 3))
+    n = a.patch_subset
+    small_cfg = LocalMapConfig(
+        resolution=cfg.resolution, length_x=cfg.length_x / n, length_y=cfg.length_y / n, lookahead=cfg.lookahead / n
+    )
+    lm_small = LocalMap(small_cfg)
+    lm_small.insert(*cloud, pose=(*pose[:2], pose[2], 0.0))
+    t_small, c_small, _ = time_cycle(lm_small, patch02, cloud, pose, 4.0, None, 1)
+    ri, ci = patch02.query_lattice(lm.geometry)
+    ri_s, ci_s = patch02.query_lattice(lm_small.geometry)
+    scale = (len(ri) * len(ci)) / (len(ri_s) * len(ci_s))
+    return p04, (t_small * scale, c_small * scale), len(ri) * len(ci)
+
+
+def row(name, t, c, parts=None):
+    extra = "" if not parts else "  (wall: " + ", ".join(f"{k} {v * 1e3:.0f}" for k, v in parts.items()) + " ms)"
+    print(f"{name:<36} wall {t * 1e3:8.1f} ms  CPU {c * 1e3:8.1f} ms  {1.0 / t:6.2f} Hz{extra}")
+
+
+def main():
+    a = parse_args()
     torch.set_num_threads(a.threads)
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
@@ -93,14 +142,7 @@ def main():
     speeds = (3.0, 5.0, 7.0, 10.0)
     bf16 = None if not a.no_bf16 else False
     cloud = synthetic_cloud(rng, a.points, *pose[:2])
-
-    try:
-        from hdif.ros.conversions import gridmap_from_arrays
-
-        def publish(layers, geometry):
-            gridmap_from_arrays(layers, geometry, "odom").serialize(io.BytesIO())
-    except ImportError:  # no devel space: time without the message
-        publish = None
+    publish = message_publisher()
 
     dense = CostmapPredictor(build_model({"type": "dense-fourier-vel"}), speeds, method="dense", autocast=bf16)
     patch_model = build_model({"type": "patch-fourier-vel"})
@@ -115,11 +157,9 @@ def main():
         f"{len(speeds)} speed layers, torch threads {a.threads}, bf16 {dense.autocast}, "
         f"load average {load0:.2f} on {os.cpu_count()} cores"
     )
-    time_cycle(lm, dense, cloud, pose, 4.0, publish, 1)  # warm-up (oneDNN kernel selection)
-    t_dense, c_dense, p_dense = time_cycle(lm, dense, cloud, pose, 4.0, publish, a.repeats)
-    torch.set_num_threads(1)
-    t_dense1, c_dense1, p_dense1 = time_cycle(lm, dense, cloud, pose, 4.0, publish, a.repeats)
-    torch.set_num_threads(a.threads)
+    (t_dense, c_dense, p_dense), (t_dense1, c_dense1, p_dense1) = time_both_thread_counts(
+        lm, dense, cloud, pose, publish, a
+    )
     # The far view: the map reaching 3.5 m/s x 5 s (+ 1 m) ahead, sparse cells filled (0.3 m), the
     # same number of points spread over it; timed right after the reference, in this process.
     far_cfg, far_view = far_view_config(cfg, 3.5, 5.0)
@@ -128,30 +168,9 @@ def main():
     far_cloud = synthetic_cloud(rng, a.points, *pose[:2], ahead=far_cfg.length_x - 2.0)
     lm_far = LocalMap(far_cfg)
     lm_far.insert(*far_cloud, pose=(*pose[:2], pose[2], 0.0))
-    time_cycle(lm_far, dense_far, far_cloud, pose, 4.0, publish, 1, far_fill)  # warm-up (new shapes)
-    t_far, c_far, p_far = time_cycle(lm_far, dense_far, far_cloud, pose, 4.0, publish, a.repeats, far_fill)
-    torch.set_num_threads(1)
-    t_far1, c_far1, p_far1 = time_cycle(lm_far, dense_far, far_cloud, pose, 4.0, publish, a.repeats, far_fill)
-    torch.set_num_threads(a.threads)
-
-    if not a.no_patch:
-        t_p04, c_p04, p_p04 = time_cycle(lm, patch04, cloud, pose, 4.0, publish, max(1, a.repeats // 3))
-        # 0.2 m stride on a smaller map (same cell size), scaled by the number of patches.
-        n = a.patch_subset
-        small_cfg = LocalMapConfig(
-            resolution=cfg.resolution, length_x=cfg.length_x / n, length_y=cfg.length_y / n, lookahead=cfg.lookahead / n
-        )
-        lm_small = LocalMap(small_cfg)
-        lm_small.insert(*cloud, pose=(*pose[:2], pose[2], 0.0))
-        t_small, c_small, _ = time_cycle(lm_small, patch02, cloud, pose, 4.0, None, 1)
-        ri, ci = patch02.query_lattice(lm.geometry)
-        ri_s, ci_s = patch02.query_lattice(lm_small.geometry)
-        scale = (len(ri) * len(ci)) / (len(ri_s) * len(ci_s))
-        t_p02, c_p02 = t_small * scale, c_small * scale
-
-    def row(name, t, c, parts=None):
-        extra = "" if not parts else "  (wall: " + ", ".join(f"{k} {v * 1e3:.0f}" for k, v in parts.items()) + " ms)"
-        print(f"{name:<36} wall {t * 1e3:8.1f} ms  CPU {c * 1e3:8.1f} ms  {1.0 / t:6.2f} Hz{extra}")
+    (t_far, c_far, p_far), (t_far1, c_far1, p_far1) = time_both_thread_counts(
+        lm_far, dense_far, far_cloud, pose, publish, a, far_fill
+    )
 
     row(f"dense (hdif), {a.threads} threads", t_dense, c_dense, p_dense)
     row("dense (hdif), 1 thread", t_dense1, c_dense1, p_dense1)
@@ -167,17 +186,24 @@ def main():
         f"{a.threads} threads); 1 thread, CPU time {c_far1 * 1e3:.0f} ms: {'met' if c_far1 <= 0.1 else 'NOT met'}"
     )
     if not a.no_patch:
-        r4, c4 = patch04.query_lattice(lm.geometry)
-        row(f"per-patch, 0.4 m stride ({len(r4) * len(c4)})", t_p04, c_p04, p_p04)
-        row(f"per-patch, 0.2 m stride ({len(ri) * len(ci)})*", t_p02, c_p02)
-        print(f"  * extrapolated from a map 1/{n * n} the area")
-        print(f"speed-up dense vs 900 patches (CPU time) : {c_p04 / c_dense:.1f}x   (wall {t_p04 / t_dense:.1f}x)")
-        print(f"speed-up dense vs 0.2 m stride (CPU time): {c_p02 / c_dense:.1f}x   (wall {t_p02 / t_dense:.1f}x)")
+        print_patch_rows(lm, cfg, cloud, pose, publish, a, patch04, patch02, t_dense, c_dense)
     print(
         f"dense >= 10 Hz end to end: wall {'met' if t_dense <= 0.1 else 'NOT met'} at load {load0:.2f}; "
         f"1 thread, CPU time {c_dense1 * 1e3:.0f} ms per cycle: {'met' if c_dense1 <= 0.1 else 'NOT met'} on one core"
     )
     print(f"load average after: {os.getloadavg()[0]:.2f}")
+
+
+def print_patch_rows(lm, cfg, cloud, pose, publish, a, patch04, patch02, t_dense, c_dense):
+    """Time the per-patch settings and print their rows and dense's speed-up over them."""
+    (t_p04, c_p04, p_p04), (t_p02, c_p02), n02 = time_patches(lm, cfg, cloud, pose, publish, a, patch04, patch02)
+    r4, c4 = patch04.query_lattice(lm.geometry)
+    n = a.patch_subset
+    row(f"per-patch, 0.4 m stride ({len(r4) * len(c4)})", t_p04, c_p04, p_p04)
+    row(f"per-patch, 0.2 m stride ({n02})*", t_p02, c_p02)
+    print(f"  * extrapolated from a map 1/{n * n} the area")
+    print(f"speed-up dense vs 900 patches (CPU time) : {c_p04 / c_dense:.1f}x   (wall {t_p04 / t_dense:.1f}x)")
+    print(f"speed-up dense vs 0.2 m stride (CPU time): {c_p02 / c_dense:.1f}x   (wall {t_p02 / t_dense:.1f}x)")
 
 
 if __name__ == "__main__":
