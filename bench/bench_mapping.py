@@ -154,13 +154,29 @@ def main():
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     frames = make_frames(args.frames, args.points, rng)
-    n_pts = args.frames * args.points
 
-    rep = args.repeats
     print(
         f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores "
         "(throughput by wall time; [by process CPU time] in brackets)"
     )
+    local, layers = bench_maps(frames, args)
+    g = local.geometry
+    poses = patch_poses(frames[-1][0], args.patches)
+    P, R, n_ref = bench_patches(layers, g, poses, args.repeats)
+    bench_torch_patches(layers, g, poses, args.repeats)
+    # bilinear channels only: the reference interpolates the unknown mask, hdif takes the nearest cell
+    R, Pc = R[:, :7], P[:n_ref, :7]
+    both = np.isfinite(R) & np.isfinite(Pc)
+    print(
+        f"  agreement where both defined: max |diff| = {np.max(np.abs(R[both] - Pc[both])):.2e}; "
+        f"reference leaves {np.isnan(R[:, 0]).mean() * 100:.1f}% NaN pixels, hdif {np.isnan(Pc[:, 0]).mean() * 100:.1f}%"
+    )
+
+
+def bench_maps(frames, args):
+    """Time and print the local map, its reference and the aggregated map; returns (local map, its layers)."""
+    n_pts = args.frames * args.points
+    rep = args.repeats
     t_local, local = timed(lambda: run_local(frames), rep)
     c_local = CPU_TIME["last"]
     t_naive, _ = timed(lambda: run_naive(frames), rep)
@@ -183,14 +199,21 @@ def main():
         f"  ({len(agg.tiles)} tiles, {agg.memory_bytes / 2**20:.0f} MiB)"
     )
     print(f"  LocalMap.layers() 8 layers  : {t_layers * 1e3:7.1f} ms [{CPU_TIME['last'] * 1e3:.1f}]")
+    return local, layers
 
-    g = local.geometry
-    pose = frames[-1][0]
+
+def patch_poses(pose, n_patches):
+    """A square grid of about n_patches patch poses, 0.4 m apart, ahead of and beside the robot, at its heading."""
     c, s = math.cos(pose[2]), math.sin(pose[2])
-    side = int(round(math.sqrt(args.patches)))
+    side = int(round(math.sqrt(n_patches)))
     fwd, left = np.meshgrid(-1.0 + 0.4 * np.arange(side), -5.8 + 0.4 * np.arange(side), indexing="ij")
     fwd, left = fwd.ravel(), left.ravel()
-    poses = np.column_stack([pose[0] + c * fwd - s * left, pose[1] + s * fwd + c * left, np.full(fwd.size, pose[2])])
+    return np.column_stack([pose[0] + c * fwd - s * left, pose[1] + s * fwd + c * left, np.full(fwd.size, pose[2])])
+
+
+def bench_patches(layers, g, poses, rep):
+    """Time and print extract_patches against the per-patch reference (on a subset); returns
+    (hdif's patches, the reference's, how many the reference did)."""
     extract_patches(layers, g, poses[:8])  # warm-up
     t_patch, P = timed(lambda: extract_patches(layers, g, poses), rep)
     c_patch = CPU_TIME["last"]
@@ -206,35 +229,33 @@ def main():
         f"  per-patch map_coordinates   : {n_ref / t_ref:7.0f} patches/s [{n_ref / c_ref:5.0f}]"
         f"  -> hdif is {(len(poses) / t_patch) / (n_ref / t_ref):.2f}x [{(len(poses) / c_patch) / (n_ref / c_ref):.2f}x] the speed"
     )
+    return P, R, n_ref
+
+
+def bench_torch_patches(layers, g, poses, rep):
+    """Time and print extract_patches_torch on the CPU (and CUDA where there is one)."""
     try:
         import torch
-
-        torch.set_num_threads(1)
-        devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
-        for dev in devices:
-
-            def run_torch(dev=dev):
-                out = extract_patches_torch(layers, g, poses, device=dev)
-                if dev == "cuda":
-                    torch.cuda.synchronize()
-                return out
-
-            run_torch()  # warm-up (CUDA context, kernels)
-            t_t, _ = timed(run_torch, rep)
-            print(
-                f"  extract_patches_torch ({dev:4s}): {len(poses) / t_t:7.0f} patches/s [{len(poses) / CPU_TIME['last']:5.0f}]"
-                "  "
-                f"({t_t * 1e3:.0f} ms for {len(poses)}, map upload included)"
-            )
     except ImportError:
         print("  extract_patches_torch       : torch not installed")
-    # bilinear channels only: the reference interpolates the unknown mask, hdif takes the nearest cell
-    R, Pc = R[:, :7], P[:n_ref, :7]
-    both = np.isfinite(R) & np.isfinite(Pc)
-    print(
-        f"  agreement where both defined: max |diff| = {np.max(np.abs(R[both] - Pc[both])):.2e}; "
-        f"reference leaves {np.isnan(R[:, 0]).mean() * 100:.1f}% NaN pixels, hdif {np.isnan(Pc[:, 0]).mean() * 100:.1f}%"
-    )
+        return
+    torch.set_num_threads(1)
+    devices = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+    for dev in devices:
+
+        def run_torch(dev=dev):
+            out = extract_patches_torch(layers, g, poses, device=dev)
+            if dev == "cuda":
+                torch.cuda.synchronize()
+            return out
+
+        run_torch()  # warm-up (CUDA context, kernels)
+        t_t, _ = timed(run_torch, rep)
+        print(
+            f"  extract_patches_torch ({dev:4s}): {len(poses) / t_t:7.0f} patches/s [{len(poses) / CPU_TIME['last']:5.0f}]"
+            "  "
+            f"({t_t * 1e3:.0f} ms for {len(poses)}, map upload included)"
+        )
 
 
 if __name__ == "__main__":
