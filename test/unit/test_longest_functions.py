@@ -1,4 +1,4 @@
-"""tools/longest_functions.py measures what it says, and the experiment harness stays within 80 lines a function."""
+"""tools/longest_functions.py measures what it says, and no function of the tree's Python or C++ sources is over 80 lines."""
 
 import importlib.util
 from pathlib import Path
@@ -41,8 +41,52 @@ def test_cpp_scan_finds_bodies_and_ignores_braces_in_comments_strings_and_contro
     assert got == {"f": (7, 3), "S": (1, 11), "g": (3, 12)}
 
 
-def test_the_experiment_harness_and_the_cli_have_no_function_over_80_lines():
-    files = sorted((ROOT / "src" / "hdif" / "experiments").glob("*.py")) + [ROOT / "src" / "hdif" / "cli.py"]
-    rows = lf.collect(files, "py")
-    too_long = [f"{where} {name}: {length} lines" for length, where, name in rows if length > LIMIT]
-    assert not too_long, "split these into named helpers:\n" + "\n".join(too_long)
+SOURCE_DIRS = ("src", "include", "scripts", "bench", "test", "tools")
+# tools/soak.py's run() is still over the limit, and that file belongs to another change (the memory
+# soak) in progress: it is left out here until that change splits it.
+EXCLUDED = {ROOT / "tools" / "soak.py"}
+
+
+def tree_sources() -> list[Path]:
+    """The Python and C++ files of the source folders, with scripts/' extensionless Python entry points."""
+    files = lf.source_files([str(ROOT / d) for d in SOURCE_DIRS], "all")
+    scripts = [f for f in sorted((ROOT / "scripts").iterdir()) if f.is_file() and not f.suffix and _is_python_script(f)]
+    return [f for f in files + scripts if f not in EXCLUDED]
+
+
+def _is_python_script(path: Path) -> bool:
+    with path.open("rb") as f:
+        return b"python" in f.readline()
+
+
+def too_long(files: list[Path]) -> list[str]:
+    rows = lf.collect([f for f in files if f.suffix], "all")
+    for f in files:
+        if not f.suffix:  # the tool picks languages by suffix; an extensionless script is Python
+            rel = f.relative_to(ROOT)
+            rows += [(n, f"{rel}:{line}", name) for n, line, name in lf.python_functions(f, f.read_text())]
+    return [f"{where} {name}: {length} lines" for length, where, name in rows if length > LIMIT]
+
+
+def test_the_scan_covers_every_source_folder_in_both_languages():
+    files = tree_sources()
+    folders = {f.relative_to(ROOT).parts[0] for f in files}
+    assert folders == set(SOURCE_DIRS)
+    suffixes = {f.suffix for f in files}
+    assert {".py", ".cpp", ".hpp", ""} <= suffixes
+    assert ROOT / "bench" / "bench_mppi.cpp" in files and ROOT / "scripts" / "hdif" in files
+
+
+def test_the_check_finds_a_function_over_the_limit(tmp_path):
+    # The limit check itself can fail: one 81-line Python function and one 81-line C++ one.
+    py = tmp_path / "long.py"
+    py.write_text("def f():\n" + "    x = 1\n" * 79 + "    return x\n")
+    cpp = tmp_path / "long.cpp"
+    cpp.write_text("int g() {\n" + "  int x = 1;\n" * 79 + "}\n")
+    found = too_long([py, cpp])
+    assert len(found) == 2 and all("81 lines" in line for line in found), found
+
+
+def test_no_function_of_the_tree_is_over_80_lines():
+    found = too_long(tree_sources())
+    assert not found, "split these into named helpers:\n" + "\n".join(found)
