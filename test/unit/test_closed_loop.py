@@ -1,6 +1,7 @@
 """hdif.experiments.{trials,reports,navigation,tuning}: the pieces around the roslaunch (CTE, rows, summaries, cache, port guard)."""
 
 import json
+import logging
 import socket
 from pathlib import Path
 
@@ -259,7 +260,7 @@ def test_the_repositorys_trial_closure_holds_the_nodes_and_the_simulator_not_the
     assert set(files) <= set(trials.code_files(root))
 
 
-def test_a_trial_driven_by_other_code_is_stale_never_reused(tmp_path, capsys):
+def test_a_trial_driven_by_other_code_is_stale_never_reused(tmp_path, caplog):
     t = trials.Trial("grass_patch", "baseline", 4)
     (tmp_path / "trials").mkdir()
     old = dict(
@@ -271,9 +272,10 @@ def test_a_trial_driven_by_other_code_is_stale_never_reused(tmp_path, capsys):
     (tmp_path / "trials" / f"{t.name}.json").write_text(json.dumps(old))
     assert trials.cached_result(t, tmp_path) is None
     assert trials.stale_result(t, tmp_path)["code_sha256"] == "0" * 16
-    assert trials.run_trials([t], tmp_path, report_only=True) == []
-    err = capsys.readouterr().err
-    assert "driven by other code" in err and t.name in err
+    with caplog.at_level(logging.WARNING, logger="hdif.experiments.trials"):
+        assert trials.run_trials([t], tmp_path, report_only=True) == []
+    warned = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert any("driven by other code" in m and t.name in m for m in warned), warned
     # The same row without any code digest (from before it was recorded) is stale too.
     (tmp_path / "trials" / f"{t.name}.json").write_text(
         json.dumps({k: v for k, v in old.items() if k != "code_sha256"})

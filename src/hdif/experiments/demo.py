@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import shutil
 import subprocess
@@ -22,6 +23,9 @@ from pathlib import Path
 from types import SimpleNamespace
 
 from hdif.config import ShareNotFound, models_dir
+from hdif.log_setup import configure_logging
+
+logger = logging.getLogger(__name__)
 
 # Score fields shown (hdif.sim.scorer.Score): ride roughness is the mean IMU cost per metre,
 # cross-track error is to the straight start-goal line (the paper's short-scale measure).
@@ -94,7 +98,7 @@ def train_demo_model(work: Path, minutes_of_driving: float, epochs: int, seeds=(
                 work / f"record_{s}.log",
                 timeout=1800,
             )
-            print(f"[demo] recorded {per_bag:.0f} simulated s of driving (seed {s}) in {dt:.0f} s", flush=True)
+            logger.info("[demo] recorded %.0f simulated s of driving (seed %s) in %.0f s", per_bag, s, dt)
         bags.append(str(bag))
     data = work / "dataset"
     if not (data / "manifest.json").exists():
@@ -116,7 +120,7 @@ def train_demo_model(work: Path, minutes_of_driving: float, epochs: int, seeds=(
             work / "dataset.log",
             timeout=1800,
         )
-        print(f"[demo] built the dataset in {dt:.0f} s", flush=True)
+        logger.info("[demo] built the dataset in %.0f s", dt)
     run = work / "train"
     dt = _run(
         [
@@ -137,7 +141,7 @@ def train_demo_model(work: Path, minutes_of_driving: float, epochs: int, seeds=(
         work / "train.log",
         timeout=3600,
     )
-    print(f"[demo] trained dense-fourier-vel for {epochs} epochs in {dt:.0f} s", flush=True)
+    logger.info("[demo] trained dense-fourier-vel for %d epochs in %.0f s", epochs, dt)
     return run / "model"
 
 
@@ -216,6 +220,7 @@ def picture(course: str, results, path: Path):
 
 
 def main(argv=None) -> int:
+    configure_logging()  # run as a module on its own, it logs as under `hdif`
     ap = argparse.ArgumentParser(
         prog="hdif demo",
         description=__doc__.split("\n\n")[0],
@@ -246,7 +251,7 @@ def main(argv=None) -> int:
     model = a.model
     if model is None and "hdif" in stacks and not a.retrain and shipped_model() is not None:
         model = str(shipped_model())
-        print(f"[demo] using the shipped model {model} (--retrain to train one here)", flush=True)
+        logger.info("[demo] using the shipped model %s (--retrain to train one here)", model)
     if model is None and "hdif" in stacks:
         cached = out / "model"
         if a.retrain or not Path(str(cached) + ".json").exists():
@@ -254,16 +259,17 @@ def main(argv=None) -> int:
             for ext in (".json", ".safetensors"):
                 shutil.copy(str(trained) + ext, str(cached) + ext)
         else:
-            print(f"[demo] using the cached demo model {cached} (--retrain to train again)", flush=True)
+            logger.info("[demo] using the cached demo model %s (--retrain to train again)", cached)
         model = str(cached)
     results = []
     for s in stacks:
-        print(f"[demo] driving {a.course} with the {s} stack (lock-step, as fast as the CPU allows) ...", flush=True)
+        logger.info("[demo] driving %s with the %s stack (lock-step, as fast as the CPU allows) ...", a.course, s)
         results.append(
             run_stack(a.course, s == "baseline", model or "", out, a.max_time, lethal_height=a.lethal_height)
         )
         r = results[-1]
-        print(f"[demo]   done in {r['wall_s']:.0f} s wall; {len(r['interventions'])} interventions", flush=True)
+        logger.info("[demo]   done in %.0f s wall; %d interventions", r["wall_s"], len(r["interventions"]))
+    # The requested result: the table and where its files are, on stdout.
     print()
     print(table(results))
     from hdif.experiments.trials import course_label

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import os
 import shlex
@@ -49,6 +50,8 @@ from pathlib import Path
 
 from hdif.cpuinfo import cpu_model_name
 from hdif.stats import mean_std
+
+logger = logging.getLogger(__name__)
 
 # (type, extra `hdif train` flags, label used for the run directory)
 MAIN_MODELS = ("random", "sigma-z-v", "sigma-z-rgb-v", "patch", "patch-vel", "patch-fourier-vel", "dense-fourier-vel")
@@ -80,7 +83,12 @@ class Runner:
         )
 
     def log(self, msg: str) -> None:
-        print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
+        """A stage's progress line: logged; in a dry run it is the plan asked for, so it goes to stdout."""
+        line = f"[{time.strftime('%H:%M:%S')}] {msg}"
+        if self.dry_run:
+            print(line, flush=True)
+        else:
+            logger.info("%s", line)
 
     def hdif(self, *args: str) -> float:
         """Run ``hdif ARGS`` as a child process; returns its wall time. Raises on failure."""
@@ -313,7 +321,7 @@ class Pipeline:
         self.docs = Path(a.docs or (self.out / "docs" if a.quick else "docs"))
         error = self.invalid_option(a)
         if error:
-            print(f"{self.prog}: error: {error}", file=sys.stderr)
+            logger.error("%s: error: %s", self.prog, error)
             return 2
         self.out.mkdir(parents=True, exist_ok=True)
         self.r = self.runner_class(self.out, a.dry_run)
@@ -326,7 +334,7 @@ class Pipeline:
                 if stage() is False:  # a dry run ends here
                     break
         except ExperimentError as e:
-            print(f"{self.prog}: error: {e}", file=sys.stderr)
+            logger.error("%s: error: %s", self.prog, e)
             return 1
         self.finish()
         return 0

@@ -17,8 +17,8 @@ trajectory figure per course (``docs/results/<experiment>_<course>.png``).
 from __future__ import annotations
 
 import argparse
+import logging
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -32,6 +32,8 @@ from hdif.experiments.trials import (
     stale_result,
     trial_row,
 )
+
+logger = logging.getLogger(__name__)
 
 SHORT_COURSES = (
     ("grass_patch", "atv"),
@@ -304,11 +306,11 @@ def with_cached(pairs, report_trials, out: Path):
         elif stale_result(t, out) is not None:
             stale.append(t.name)
     if stale:
-        print(
-            f"[closed-loop] {len(stale)} cached trials driven by other code than the current left out of the "
-            f"report (rerun them): {', '.join(stale)}",
-            file=sys.stderr,
-            flush=True,
+        logger.warning(
+            "[closed-loop] %d cached trials driven by other code than the current left out of the report "
+            "(rerun them): %s",
+            len(stale),
+            ", ".join(stale),
         )
     return out_pairs + list(done.items())
 

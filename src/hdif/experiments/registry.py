@@ -14,6 +14,8 @@ import importlib
 import sys
 from dataclasses import dataclass
 
+from hdif.log_setup import configure_logging
+
 
 @dataclass(frozen=True)
 class Experiment:
@@ -122,6 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    configure_logging()  # run as a module on its own, it logs as under `hdif`
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in EXPERIMENTS:
         return EXPERIMENTS[argv[0]].run(argv[1:])

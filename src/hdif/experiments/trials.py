@@ -23,10 +23,10 @@ from __future__ import annotations
 import concurrent.futures as cf
 import hashlib
 import json
+import logging
 import os
 import shlex
 import subprocess
-import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -35,6 +35,8 @@ import numpy as np
 import yaml
 
 from hdif.config import models_dir, source_root
+
+logger = logging.getLogger(__name__)
 
 STACKS = ("baseline", "hdif", "hdif-fixed-speed", "hdif-patch")
 CSV_COLUMNS = (
@@ -285,10 +287,8 @@ def run_trial(trial: Trial, out: Path, port: int, force: bool = False, quiet: bo
         except TrialError as e:
             if attempt == attempts:
                 raise
-            print(
-                f"[closed-loop] {trial.name}: attempt {attempt} failed, retrying: {str(e).splitlines()[0]}",
-                file=sys.stderr,
-                flush=True,
+            logger.warning(
+                "[closed-loop] %s: attempt %d failed, retrying: %s", trial.name, attempt, str(e).splitlines()[0]
             )
     raise AssertionError("unreachable")
 
@@ -402,7 +402,7 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
     # at the slow end).
     timeout = max_time / (0.1 if trial.lockstep else trial.real_time_factor * 0.9) + 300.0
     if not quiet:
-        print(f"[{time.strftime('%H:%M:%S')}] {trial.name}: roslaunch ... (log {log})", flush=True)
+        logger.info("[%s] %s: roslaunch ... (log %s)", time.strftime("%H:%M:%S"), trial.name, log)
     wall = launch_and_wait(cmd, port, log, timeout)
     res = read_raw_result(trial, raw, log, wall)
     res.update(
@@ -420,11 +420,15 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
     os.replace(tmp, result_file)
     if not quiet:
         row = trial_row(trial, res)
-        print(
-            f"[{time.strftime('%H:%M:%S')}] {trial.name}: {row['interventions']} interventions, "
-            f"roughness {row['roughness']:.4f}, CTE {row['cte_mean_m']:.2f} m, {row['time_s']:.0f} sim s "
-            f"in {wall:.0f} s wall",
-            flush=True,
+        logger.info(
+            "[%s] %s: %s interventions, roughness %.4f, CTE %.2f m, %.0f sim s in %.0f s wall",
+            time.strftime("%H:%M:%S"),
+            trial.name,
+            row["interventions"],
+            row["roughness"],
+            row["cte_mean_m"],
+            row["time_s"],
+            wall,
         )
     return res
 
@@ -496,24 +500,26 @@ def run_trials(
     trials, out: Path, jobs: int = 2, force: bool = False, base_port: int = 11411, report_only: bool = False
 ):
     """Run trials on ``jobs`` ROS masters side by side; returns [(trial, result)] in input order.
-    ``report_only``: only the cached ones (the missing ones are named on stderr)."""
+    ``report_only``: only the cached ones (the missing ones are named in a warning)."""
     if report_only:
         pairs = [(t, cached_result(t, out)) for t in trials]
         stale = [t.name for t, r in pairs if r is None and stale_result(t, out) is not None]
         missing = [t.name for t, r in pairs if r is None and t.name not in stale]
         if stale:
-            print(
-                f"[closed-loop] --report-only: {len(stale)} of {len(trials)} cached trials were driven by other "
-                f"code than the current (code digest {code_digest()}), left out: {', '.join(stale)}",
-                file=sys.stderr,
-                flush=True,
+            logger.warning(
+                "[closed-loop] --report-only: %d of %d cached trials were driven by other code than the current "
+                "(code digest %s), left out: %s",
+                len(stale),
+                len(trials),
+                code_digest(),
+                ", ".join(stale),
             )
         if missing:
-            print(
-                f"[closed-loop] --report-only: {len(missing)} of {len(trials)} trials not run yet, left out: "
-                f"{', '.join(missing)}",
-                file=sys.stderr,
-                flush=True,
+            logger.warning(
+                "[closed-loop] --report-only: %d of %d trials not run yet, left out: %s",
+                len(missing),
+                len(trials),
+                ", ".join(missing),
             )
         return [(t, r) for t, r in pairs if r is not None]
     results = [None] * len(trials)
@@ -538,7 +544,7 @@ def run_trials(
                 results[i] = res
             except TrialError as e:
                 errors.append(str(e))
-                print(f"[closed-loop] trial failed: {e}", file=sys.stderr, flush=True)
+                logger.error("[closed-loop] trial failed: %s", e)
     if errors:
         raise TrialError(f"{len(errors)} of {len(trials)} trials failed; first:\n{errors[0]}")
     return list(zip(trials, results))
