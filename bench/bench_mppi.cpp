@@ -197,10 +197,8 @@ double kernelNs(const Options& o, const hdif::CostVolume& volume) {
   return best;
 }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  Options o;
+// Fills o from the command line; false (after a one-line error) on an unknown argument.
+bool parseOptions(int argc, char** argv, Options* o) {
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
     auto next = [&]() -> const char* {
@@ -211,29 +209,153 @@ int main(int argc, char** argv) {
       return argv[++i];
     };
     if (a == "--solve")
-      o.solve_only = true;
+      o->solve_only = true;
     else if (a == "--dump-map")
-      o.dump_dir = next();
+      o->dump_dir = next();
     else if (a == "--samples")
-      o.samples = std::atoi(next());
+      o->samples = std::atoi(next());
     else if (a == "--horizon")
-      o.horizon = std::atoi(next());
+      o->horizon = std::atoi(next());
     else if (a == "--threads")
-      o.threads = std::atoi(next());
+      o->threads = std::atoi(next());
     else if (a == "--iters")
-      o.iters = std::atoi(next());
+      o->iters = std::atoi(next());
     else if (a == "--dt")
-      o.dt = std::atof(next());
+      o->dt = std::atof(next());
     else if (a == "--speed")
-      o.speed = std::atof(next());
+      o->speed = std::atof(next());
     else if (a == "--footprint-front")
-      o.footprint_front = std::atof(next());
+      o->footprint_front = std::atof(next());
     else {
       std::fprintf(stderr, "bench_mppi: unknown argument '%s'\n", a.c_str());
-      return 2;
+      return false;
     }
   }
-  if (o.iters < 1) o.iters = 1;
+  if (o->iters < 1) o->iters = 1;
+  return true;
+}
+
+// Per-costmap work (not per solve): lethal layer, fusion, volume build.
+void benchPerCostmap(const hdif::Grid& fused, const hdif::Grid& local) {
+  hdif::Grid learned(fused.geometry());
+  for (const char* n : {"cost_v1.0", "cost_v3.0", "cost_v5.0", "cost_v7.0"}) learned.add(n, 0.3f);
+  double lethal_ms = 1e30, fuse_ms = 1e30, volume_ms = 1e30;
+  for (int rep = 0; rep < 5; ++rep) {
+    const auto t0 = Clock::now();
+    const hdif::Grid::Layer lethal = hdif::lethalLayer(local, hdif::LethalConfig());
+    const auto t1 = Clock::now();
+    const hdif::Grid f = hdif::fuseCostmaps(fused.geometry(), &learned, &lethal, nullptr, hdif::FusionConfig());
+    const auto t2 = Clock::now();
+    const auto v = hdif::CostVolume::fromFused(f, 0.5f);
+    const auto t3 = Clock::now();
+    lethal_ms = std::min(lethal_ms, std::chrono::duration<double, std::milli>(t1 - t0).count());
+    fuse_ms = std::min(fuse_ms, std::chrono::duration<double, std::milli>(t2 - t1).count());
+    volume_ms = std::min(volume_ms, std::chrono::duration<double, std::milli>(t3 - t2).count());
+  }
+  std::printf(
+      "per costmap: lethal layer (1 m ground window, 1 m inflation) %.2f ms, fusion of 4 speed "
+      "layers %.2f ms, cost volume %.2f ms\n",
+      lethal_ms, fuse_ms, volume_ms);
+}
+
+// The expected unknown model on a view known to 6 m ahead (x < 4 m here) and unknown beyond.
+void benchUnknownModels(const hdif::Grid& fused, const hdif::Grid& local) {
+  hdif::Grid partial(fused.geometry());
+  for (const char* n : {"cost_v1.0", "cost_v3.0", "cost_v5.0", "cost_v7.0"}) {
+    hdif::Grid::Layer& l = partial.add(n, 0.3f);
+    for (int c = 0; c < l.cols(); ++c)
+      for (int r = 0; r < l.rows(); ++r)
+        if (partial.position(r, c).x() > 4.0) l(r, c) = std::numeric_limits<float>::quiet_NaN();
+  }
+  hdif::FusionConfig expected;
+  expected.unknown_model = hdif::UnknownModel::kExpected;
+  const hdif::Grid::Layer lethal = hdif::lethalLayer(local, hdif::LethalConfig());
+  double constant_ms = 1e30, expected_ms = 1e30, expected_volume_ms = 1e30;
+  for (int rep = 0; rep < 5; ++rep) {
+    const auto t0 = Clock::now();
+    const hdif::Grid a = hdif::fuseCostmaps(fused.geometry(), &partial, &lethal, nullptr, hdif::FusionConfig());
+    const auto t1 = Clock::now();
+    hdif::OutsideCosts outside;
+    const hdif::Grid b = hdif::fuseCostmaps(fused.geometry(), &partial, &lethal, nullptr, expected, &outside);
+    const auto t2 = Clock::now();
+    const auto v = hdif::CostVolume::fromFused(b, 0.5f, false, &outside);
+    const auto t3 = Clock::now();
+    constant_ms = std::min(constant_ms, std::chrono::duration<double, std::milli>(t1 - t0).count());
+    expected_ms = std::min(expected_ms, std::chrono::duration<double, std::milli>(t2 - t1).count());
+    expected_volume_ms = std::min(expected_volume_ms, std::chrono::duration<double, std::milli>(t3 - t2).count());
+  }
+  std::printf(
+      "per costmap, half the map unknown: fusion of 4 speed layers, unknown_model constant %.2f ms, "
+      "expected %.2f ms (cost volume with outside costs %.2f ms)\n",
+      constant_ms, expected_ms, expected_volume_ms);
+}
+
+// The rollout kernel alone: at two time steps, then its options against the paper's point check.
+void benchKernelVariants(const Options& o, const hdif::Grid& fused,
+                         const std::shared_ptr<const hdif::CostVolume>& volume) {
+  for (double dt : {0.1, 0.05}) {
+    Options k = o;
+    k.dt = dt;
+    double inside = 0.0;
+    Options probe = k;
+    probe.iters = 1;
+    timeSolves(probe, volume, &inside);
+    std::printf(
+        "kernel (bilinear at own speed + bicycle), 1 thread, dt=%.2f, %.0f%% of points in map: "
+        "%.2f ns/sample-step\n",
+        dt, 100.0 * inside, kernelNs(k, *volume));
+  }
+  Options point = o, footprint = o;
+  point.footprint_front = 0.0;
+  footprint.footprint_front = 2.5;  // the ATV: 2 extra lethal checks per step
+  const double a = kernelNs(point, *volume), b = kernelNs(footprint, *volume);
+  std::printf(
+      "kernel, dt=%.2f: lethal checked at the rear axle %.2f ns/sample-step, up to the front "
+      "(footprint_front 2.5 m) %.2f ns/sample-step (%.2fx)\n",
+      o.dt, a, b, b / a);
+  // Beyond the map: the unknown cost (the paper's way) or the edge cell's (hold_map_edge).
+  const auto held = hdif::CostVolume::fromFused(fused, 0.5f, true);
+  const double e = kernelNs(point, *held);
+  std::printf(
+      "kernel, dt=%.2f: beyond the map the unknown cost %.2f ns/sample-step, the edge's "
+      "(hold_map_edge) %.2f ns/sample-step (%.2fx)\n",
+      o.dt, a, e, e / a);
+  // Map cost per metre instead of per step; beyond the map a cost per speed (expected model).
+  Options per_distance = point;
+  per_distance.per_distance = true;
+  const double d = kernelNs(per_distance, *volume);
+  std::printf(
+      "kernel, dt=%.2f: map cost per_step %.2f ns/sample-step, per_distance %.2f ns/sample-step "
+      "(%.2fx)\n",
+      o.dt, a, d, d / a);
+  const hdif::OutsideCosts outside{
+      {"fused_v1.0", 0.4f}, {"fused_v3.0", 0.5f}, {"fused_v5.0", 0.6f}, {"fused_v7.0", 0.7f}};
+  const auto by_speed = hdif::CostVolume::fromFused(fused, 0.5f, false, &outside);
+  const double b2 = kernelNs(point, *by_speed);
+  std::printf(
+      "kernel, dt=%.2f: beyond the map one unknown cost %.2f ns/sample-step, a cost per speed "
+      "(unknown_model expected) %.2f ns/sample-step (%.2fx)\n",
+      o.dt, a, b2, b2 / a);
+}
+
+void benchFullSolves(const Options& o, const std::shared_ptr<const hdif::CostVolume>& volume) {
+  for (int threads : {1, 2}) {
+    Options s = o;
+    s.threads = threads;
+    const Timing t = timeSolves(s, volume, nullptr);
+    std::printf(
+        "full solve %d x %d (noise, rollouts, softmax, average, smoothing), %d thread%s: "
+        "min %.3f ms = %.0f Hz (median %.3f ms = %.0f Hz), %.2f ns/sample-step at min\n",
+        s.samples, s.horizon, threads, threads > 1 ? "s" : "", t.min_ms, 1000.0 / t.min_ms, t.median_ms,
+        1000.0 / t.median_ms, 1e6 * t.min_ms / (double(s.samples) * s.horizon));
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  Options o;
+  if (!parseOptions(argc, argv, &o)) return 2;
 
   const hdif::Grid fused = makeFusedMap();
   const auto volume = hdif::CostVolume::fromFused(fused, 0.5f);
@@ -249,114 +371,12 @@ int main(int argc, char** argv) {
   }
 
   std::printf("map: 600 x 600 at 0.02 m, speed layers 1/3/5/7 m/s, lethal rocks inflated 1 m\n");
-  {
-    // Per-costmap work (not per solve): lethal layer, fusion, volume build.
-    hdif::Grid local(fused.geometry());
-    local.add("height_min", 0.0f);
-    local.add("height_max", fused.at("lethal"));  // 1 m where lethal: something to inflate
-    hdif::Grid learned(fused.geometry());
-    for (const char* n : {"cost_v1.0", "cost_v3.0", "cost_v5.0", "cost_v7.0"}) learned.add(n, 0.3f);
-    double lethal_ms = 1e30, fuse_ms = 1e30, volume_ms = 1e30;
-    for (int rep = 0; rep < 5; ++rep) {
-      const auto t0 = Clock::now();
-      const hdif::Grid::Layer lethal = hdif::lethalLayer(local, hdif::LethalConfig());
-      const auto t1 = Clock::now();
-      const hdif::Grid f = hdif::fuseCostmaps(fused.geometry(), &learned, &lethal, nullptr, hdif::FusionConfig());
-      const auto t2 = Clock::now();
-      const auto v = hdif::CostVolume::fromFused(f, 0.5f);
-      const auto t3 = Clock::now();
-      lethal_ms = std::min(lethal_ms, std::chrono::duration<double, std::milli>(t1 - t0).count());
-      fuse_ms = std::min(fuse_ms, std::chrono::duration<double, std::milli>(t2 - t1).count());
-      volume_ms = std::min(volume_ms, std::chrono::duration<double, std::milli>(t3 - t2).count());
-    }
-    std::printf(
-        "per costmap: lethal layer (1 m ground window, 1 m inflation) %.2f ms, fusion of 4 speed "
-        "layers %.2f ms, cost volume %.2f ms\n",
-        lethal_ms, fuse_ms, volume_ms);
-    // The expected unknown model on a view known to 6 m ahead (x < 4 m here) and unknown beyond.
-    hdif::Grid partial(fused.geometry());
-    for (const char* n : {"cost_v1.0", "cost_v3.0", "cost_v5.0", "cost_v7.0"}) {
-      hdif::Grid::Layer& l = partial.add(n, 0.3f);
-      for (int c = 0; c < l.cols(); ++c)
-        for (int r = 0; r < l.rows(); ++r)
-          if (partial.position(r, c).x() > 4.0) l(r, c) = std::numeric_limits<float>::quiet_NaN();
-    }
-    hdif::FusionConfig expected;
-    expected.unknown_model = hdif::UnknownModel::kExpected;
-    const hdif::Grid::Layer lethal = hdif::lethalLayer(local, hdif::LethalConfig());
-    double constant_ms = 1e30, expected_ms = 1e30, expected_volume_ms = 1e30;
-    for (int rep = 0; rep < 5; ++rep) {
-      const auto t0 = Clock::now();
-      const hdif::Grid a = hdif::fuseCostmaps(fused.geometry(), &partial, &lethal, nullptr, hdif::FusionConfig());
-      const auto t1 = Clock::now();
-      hdif::OutsideCosts outside;
-      const hdif::Grid b = hdif::fuseCostmaps(fused.geometry(), &partial, &lethal, nullptr, expected, &outside);
-      const auto t2 = Clock::now();
-      const auto v = hdif::CostVolume::fromFused(b, 0.5f, false, &outside);
-      const auto t3 = Clock::now();
-      constant_ms = std::min(constant_ms, std::chrono::duration<double, std::milli>(t1 - t0).count());
-      expected_ms = std::min(expected_ms, std::chrono::duration<double, std::milli>(t2 - t1).count());
-      expected_volume_ms = std::min(expected_volume_ms, std::chrono::duration<double, std::milli>(t3 - t2).count());
-    }
-    std::printf(
-        "per costmap, half the map unknown: fusion of 4 speed layers, unknown_model constant %.2f ms, "
-        "expected %.2f ms (cost volume with outside costs %.2f ms)\n",
-        constant_ms, expected_ms, expected_volume_ms);
-  }
-  for (double dt : {0.1, 0.05}) {
-    Options k = o;
-    k.dt = dt;
-    double inside = 0.0;
-    Options probe = k;
-    probe.iters = 1;
-    timeSolves(probe, volume, &inside);
-    std::printf(
-        "kernel (bilinear at own speed + bicycle), 1 thread, dt=%.2f, %.0f%% of points in map: "
-        "%.2f ns/sample-step\n",
-        dt, 100.0 * inside, kernelNs(k, *volume));
-  }
-  {
-    Options point = o, footprint = o;
-    point.footprint_front = 0.0;
-    footprint.footprint_front = 2.5;  // the ATV: 2 extra lethal checks per step
-    const double a = kernelNs(point, *volume), b = kernelNs(footprint, *volume);
-    std::printf(
-        "kernel, dt=%.2f: lethal checked at the rear axle %.2f ns/sample-step, up to the front "
-        "(footprint_front 2.5 m) %.2f ns/sample-step (%.2fx)\n",
-        o.dt, a, b, b / a);
-    // Beyond the map: the unknown cost (the paper's way) or the edge cell's (hold_map_edge).
-    const auto held = hdif::CostVolume::fromFused(fused, 0.5f, true);
-    const double e = kernelNs(point, *held);
-    std::printf(
-        "kernel, dt=%.2f: beyond the map the unknown cost %.2f ns/sample-step, the edge's "
-        "(hold_map_edge) %.2f ns/sample-step (%.2fx)\n",
-        o.dt, a, e, e / a);
-    // Map cost per metre instead of per step; beyond the map a cost per speed (expected model).
-    Options per_distance = point;
-    per_distance.per_distance = true;
-    const double d = kernelNs(per_distance, *volume);
-    std::printf(
-        "kernel, dt=%.2f: map cost per_step %.2f ns/sample-step, per_distance %.2f ns/sample-step "
-        "(%.2fx)\n",
-        o.dt, a, d, d / a);
-    const hdif::OutsideCosts outside{
-        {"fused_v1.0", 0.4f}, {"fused_v3.0", 0.5f}, {"fused_v5.0", 0.6f}, {"fused_v7.0", 0.7f}};
-    const auto by_speed = hdif::CostVolume::fromFused(fused, 0.5f, false, &outside);
-    const double b2 = kernelNs(point, *by_speed);
-    std::printf(
-        "kernel, dt=%.2f: beyond the map one unknown cost %.2f ns/sample-step, a cost per speed "
-        "(unknown_model expected) %.2f ns/sample-step (%.2fx)\n",
-        o.dt, a, b2, b2 / a);
-  }
-  for (int threads : {1, 2}) {
-    Options s = o;
-    s.threads = threads;
-    const Timing t = timeSolves(s, volume, nullptr);
-    std::printf(
-        "full solve %d x %d (noise, rollouts, softmax, average, smoothing), %d thread%s: "
-        "min %.3f ms = %.0f Hz (median %.3f ms = %.0f Hz), %.2f ns/sample-step at min\n",
-        s.samples, s.horizon, threads, threads > 1 ? "s" : "", t.min_ms, 1000.0 / t.min_ms, t.median_ms,
-        1000.0 / t.median_ms, 1e6 * t.min_ms / (double(s.samples) * s.horizon));
-  }
+  hdif::Grid local(fused.geometry());
+  local.add("height_min", 0.0f);
+  local.add("height_max", fused.at("lethal"));  // 1 m where lethal: something to inflate
+  benchPerCostmap(fused, local);
+  benchUnknownModels(fused, local);
+  benchKernelVariants(o, fused, volume);
+  benchFullSolves(o, volume);
   return 0;
 }
