@@ -220,6 +220,96 @@ def sleep_sim(rec, until, stack):
         time.sleep(0.05)
 
 
+def connect_to_master() -> None:
+    """Set /use_sim_time once the master answers (up to 120 s) and start this process's node."""
+    import rospy
+
+    deadline = time.monotonic() + 120
+    while True:
+        try:
+            rospy.set_param("/use_sim_time", True)
+            break
+        except Exception:  # noqa: BLE001 (the master is still starting)
+            if time.monotonic() > deadline:
+                raise RuntimeError("no ROS master") from None
+            time.sleep(0.5)
+    rospy.init_node("soak", disable_signals=True)
+    log.disabled = False  # rospy's logging setup disables the loggers that existed before it
+
+
+def wait_for_stack(rec, stack) -> None:
+    """Block until the stack has produced a costmap and a command (at most 300 s)."""
+    log.info("waiting for the first costmap and command")
+    deadline = time.monotonic() + 300
+    while not (rec.costmaps and rec.cmds):
+        if time.monotonic() > deadline or stack.procs[1].poll() is not None:
+            raise RuntimeError("the stack never produced a costmap and a command")
+        time.sleep(0.2)
+
+
+def start_sampler(rec, result, args) -> threading.Event:
+    """A thread that appends one row of every node's RSS, CPU and smaps split per ``args.sample``
+    wall seconds to ``result["samples"]``; set the returned event to stop it."""
+    pids = {}
+    stop = threading.Event()
+
+    def sampler():
+        while not stop.is_set():
+            row = {"t": rec.now(), "wall": time.monotonic(), "load1": os.getloadavg()[0]}
+            for n in NODES:
+                pid = pids.get(n)
+                s = proc_sample(pid) if pid else None
+                if s is None:
+                    pid = node_pid(n)
+                    pids[n] = pid
+                    s = proc_sample(pid) if pid else None
+                if s is not None:
+                    row[n] = {"pid": pid, "rss_mib": s[0], "cpu_s": s[1], "smaps_mib": smaps_split(pid)}
+            result["samples"].append(row)
+            stop.wait(args.sample)
+
+    threading.Thread(target=sampler, daemon=True).start()
+    return stop
+
+
+def inject_fault(kind, rec, stack, gap_pub, args) -> dict:
+    """One fault of ``kind`` now (an odometry gap, or a kill of costmap_node or of the manager),
+    the restart after ``args.down`` s, and its figures: time to the first zero command, the speed
+    before and 1 s after, and the time from the restart to the first moving command."""
+    from std_msgs.msg import Float64
+
+    fault = {"kind": kind, "t": rec.now()}
+    speed_before = rec.speed_at(fault["t"])
+    if kind == "odom_gap":
+        gap_pub.publish(Float64(args.down))
+    else:
+        victims = ["/costmap_node"] if kind == "costmap_node" else ["/hdif_manager", "/mppi_controller"]
+        for v in victims:
+            pid = node_pid(v)
+            if pid:
+                os.kill(pid, signal.SIGKILL)  # a process of the launch this run started
+        fault["killed"] = victims
+    t_fault = fault["t"]
+    sleep_sim(rec, t_fault + args.down, stack)
+    if kind != "odom_gap":
+        stack.restart(kind)
+    fault["restart_t"] = rec.now()
+    sleep_sim(rec, fault["restart_t"] + 1.0, stack)
+    tz = rec.first_cmd(t_fault, lambda v: v == 0.0)
+    fault["stop_after_s"] = None if tz is None else tz - t_fault
+    fault["speed_at_fault"] = speed_before
+    fault["speed_1s_after"] = rec.speed_at(t_fault + 1.0)
+    # Recovery: a moving command after the restart (the node may take its time to load).
+    rec_deadline = time.monotonic() + args.recover_timeout
+    tm = None
+    while tm is None and time.monotonic() < rec_deadline:
+        tm = rec.first_cmd(fault["restart_t"], lambda v: v > 0.05)
+        time.sleep(0.2)
+    fault["recovered_after_s"] = None if tm is None else tm - fault["restart_t"]
+    log.info("fault %s", json.dumps(fault))
+    return fault
+
+
 def run(args) -> dict:
     logdir = Path(args.out)
     logdir.mkdir(parents=True, exist_ok=True)
@@ -230,93 +320,75 @@ def run(args) -> dict:
     result = {"settings": vars(args), "faults": [], "samples": []}
     try:
         stack.start(port)
+        connect_to_master()
         import rospy
-
-        deadline = time.monotonic() + 120
-        while True:
-            try:
-                rospy.set_param("/use_sim_time", True)
-                break
-            except Exception:  # noqa: BLE001 (the master is still starting)
-                if time.monotonic() > deadline:
-                    raise RuntimeError("no ROS master") from None
-                time.sleep(0.5)
-        rospy.init_node("soak", disable_signals=True)
-        log.disabled = False  # rospy's logging setup disables the loggers that existed before it
-        rec = Recorder()
         from std_msgs.msg import Float64
 
+        rec = Recorder()
         gap_pub = rospy.Publisher("hdif/sim/odom_gap", Float64, queue_size=1, latch=False)
-        log.info("waiting for the first costmap and command")
-        deadline = time.monotonic() + 300
-        while not (rec.costmaps and rec.cmds):
-            if time.monotonic() > deadline or stack.procs[1].poll() is not None:
-                raise RuntimeError("the stack never produced a costmap and a command")
-            time.sleep(0.2)
+        wait_for_stack(rec, stack)
         t_start = rec.now()
         t_end = t_start + args.sim_minutes * 60.0
-        pids = {}
-        stop_sampling = threading.Event()
-
-        def sampler():
-            while not stop_sampling.is_set():
-                row = {"t": rec.now(), "wall": time.monotonic(), "load1": os.getloadavg()[0]}
-                for n in NODES:
-                    pid = pids.get(n)
-                    s = proc_sample(pid) if pid else None
-                    if s is None:
-                        pid = node_pid(n)
-                        pids[n] = pid
-                        s = proc_sample(pid) if pid else None
-                    if s is not None:
-                        row[n] = {"pid": pid, "rss_mib": s[0], "cpu_s": s[1], "smaps_mib": smaps_split(pid)}
-                result["samples"].append(row)
-                stop_sampling.wait(args.sample)
-
-        threading.Thread(target=sampler, daemon=True).start()
+        stop_sampling = start_sampler(rec, result, args)
         kinds = ["costmap_node", "manager", "odom_gap"]
         t_next, k = t_start + args.warmup, 0
         while t_next + args.down + 15 < t_end:
             sleep_sim(rec, t_next, stack)
-            kind = kinds[k % len(kinds)]
+            fault = inject_fault(kinds[k % len(kinds)], rec, stack, gap_pub, args)
             k += 1
-            fault = {"kind": kind, "t": rec.now()}
-            speed_before = rec.speed_at(fault["t"])
-            if kind == "odom_gap":
-                gap_pub.publish(Float64(args.down))
-            else:
-                victims = ["/costmap_node"] if kind == "costmap_node" else ["/hdif_manager", "/mppi_controller"]
-                for v in victims:
-                    pid = node_pid(v)
-                    if pid:
-                        os.kill(pid, signal.SIGKILL)  # a process of the launch this run started
-                fault["killed"] = victims
-            t_fault = fault["t"]
-            sleep_sim(rec, t_fault + args.down, stack)
-            if kind != "odom_gap":
-                stack.restart(kind)
-            fault["restart_t"] = rec.now()
-            sleep_sim(rec, fault["restart_t"] + 1.0, stack)
-            tz = rec.first_cmd(t_fault, lambda v: v == 0.0)
-            fault["stop_after_s"] = None if tz is None else tz - t_fault
-            fault["speed_at_fault"] = speed_before
-            fault["speed_1s_after"] = rec.speed_at(t_fault + 1.0)
-            # Recovery: a moving command after the restart (the node may take its time to load).
-            rec_deadline = time.monotonic() + args.recover_timeout
-            tm = None
-            while tm is None and time.monotonic() < rec_deadline:
-                tm = rec.first_cmd(fault["restart_t"], lambda v: v > 0.05)
-                time.sleep(0.2)
-            fault["recovered_after_s"] = None if tm is None else tm - fault["restart_t"]
-            log.info("fault %s", json.dumps(fault))
             result["faults"].append(fault)
-            t_next = max(t_fault + args.fault_every, rec.now() + 5.0)
+            t_next = max(fault["t"] + args.fault_every, rec.now() + 5.0)
         sleep_sim(rec, t_end, stack)
         stop_sampling.set()
         result["summary"] = summarise(result, rec, t_start, t_end, args)
     finally:
         stack.stop()
     return result
+
+
+def node_rss_summary(n, samples, args) -> dict:
+    """One node's RSS and CPU per process life from the sampler's rows: RSS at the start, after the
+    warm-up and at the end, the peaks, the growth figures and the mean CPU (cores)."""
+    import numpy as np
+
+    lives = {}
+    for row in samples:
+        if n in row:
+            lives.setdefault(row[n]["pid"], []).append((row["t"], row[n]["rss_mib"], row[n]["cpu_s"], row["wall"]))
+    growth, strict, cpu, per_life = [], [], [], []
+    rows = []
+    for i, (pid, rows) in enumerate(lives.items()):
+        # A node's first process (the stack's own) warms up for --warmup, a restarted one for --life-warmup.
+        warmup = args.warmup if i == 0 else args.life_warmup
+        warm = [r for r in rows if r[0] >= rows[0][0] + warmup]
+        life = {"pid": pid, "t0": rows[0][0], "t1": rows[-1][0], "rss_mib_start": rows[0][1]}
+        if len(warm) >= 2:
+            peak_before = max(r[1] for r in rows if r[0] <= warm[0][0])
+            peak_after = max(r[1] for r in warm)
+            # High-water: how far the peak rose above the warm-up's (a leak keeps raising it; a
+            # working set that comes and goes with the position on the course does not).
+            growth.append((peak_after - peak_before) / peak_before)
+            # Strict: the peak over the first sample after the warm-up (counts that coming and going).
+            strict.append((peak_after - warm[0][1]) / warm[0][1])
+            life.update(
+                rss_mib_after_warmup=warm[0][1],
+                rss_mib_peak_warmup=peak_before,
+                rss_mib_peak_after=peak_after,
+                rss_mib_end=rows[-1][1],
+                growth=growth[-1],
+                strict_growth=strict[-1],
+            )
+        if len(rows) >= 2 and rows[-1][3] > rows[0][3]:
+            cpu.append((rows[-1][2] - rows[0][2]) / (rows[-1][3] - rows[0][3]))
+        per_life.append(life)
+    return {
+        "lives": len(lives),
+        "rss_mib_last": rows[-1][1] if lives else None,
+        "rss_growth_after_warmup_max": max(growth) if growth else None,
+        "rss_strict_growth_after_warmup_max": max(strict) if strict else None,
+        "cpu_cores_mean": float(np.mean(cpu)) if cpu else None,
+        "per_life": per_life,
+    }
 
 
 def summarise(result, rec, t_start, t_end, args) -> dict:
@@ -331,45 +403,7 @@ def summarise(result, rec, t_start, t_end, args) -> dict:
     mids = (np.array(cmds[:-1]) + np.array(cmds[1:])) / 2 if len(cmds) > 1 else np.array([])
     healthy = np.array([not any(a <= m <= b for a, b in windows) for m in mids], bool)
     loads = [row["load1"] for row in result["samples"] if "load1" in row]
-    rss = {}
-    for n in NODES:
-        lives = {}
-        for row in result["samples"]:
-            if n in row:
-                lives.setdefault(row[n]["pid"], []).append((row["t"], row[n]["rss_mib"], row[n]["cpu_s"], row["wall"]))
-        growth, strict, cpu, per_life = [], [], [], []
-        for i, (pid, rows) in enumerate(lives.items()):
-            # A node's first process (the stack's own) warms up for --warmup, a restarted one for --life-warmup.
-            warmup = args.warmup if i == 0 else args.life_warmup
-            warm = [r for r in rows if r[0] >= rows[0][0] + warmup]
-            life = {"pid": pid, "t0": rows[0][0], "t1": rows[-1][0], "rss_mib_start": rows[0][1]}
-            if len(warm) >= 2:
-                peak_before = max(r[1] for r in rows if r[0] <= warm[0][0])
-                peak_after = max(r[1] for r in warm)
-                # Growth: how far the high-water mark rose after the warm-up (a leak keeps raising
-                # it; a working set that comes and goes with the position on the course does not).
-                growth.append((peak_after - peak_before) / peak_before)
-                # Strict: the peak over the first sample after the warm-up (counts that coming and going).
-                strict.append((peak_after - warm[0][1]) / warm[0][1])
-                life.update(
-                    rss_mib_after_warmup=warm[0][1],
-                    rss_mib_peak_warmup=peak_before,
-                    rss_mib_peak_after=peak_after,
-                    rss_mib_end=rows[-1][1],
-                    growth=growth[-1],
-                    strict_growth=strict[-1],
-                )
-            if len(rows) >= 2 and rows[-1][3] > rows[0][3]:
-                cpu.append((rows[-1][2] - rows[0][2]) / (rows[-1][3] - rows[0][3]))
-            per_life.append(life)
-        rss[n] = {
-            "lives": len(lives),
-            "rss_mib_last": rows[-1][1] if lives else None,
-            "rss_growth_after_warmup_max": max(growth) if growth else None,
-            "rss_strict_growth_after_warmup_max": max(strict) if strict else None,
-            "cpu_cores_mean": float(np.mean(cpu)) if cpu else None,
-            "per_life": per_life,
-        }
+    rss = {n: node_rss_summary(n, result["samples"], args) for n in NODES}
     stops = {f["kind"]: [] for f in faults}
     for f in faults:
         stops[f["kind"]].append(f["stop_after_s"])
@@ -381,8 +415,10 @@ def summarise(result, rec, t_start, t_end, args) -> dict:
         "vehicle slows after manager kills (sim_node command timeout)": all(
             f["speed_1s_after"] < max(0.2, 0.7 * f["speed_at_fault"]) for f in faults if f["kind"] == "manager"
         ),
+        # The strict figure decides: the peak after the warm-up over the RSS when it ended. The
+        # high-water figure (how far the peak rose above the warm-up's) is reported beside it.
         "RSS growth <= 5 % after warm-up": all(
-            v["rss_growth_after_warmup_max"] is None or v["rss_growth_after_warmup_max"] <= RSS_GROWTH_MAX
+            v["rss_strict_growth_after_warmup_max"] is None or v["rss_strict_growth_after_warmup_max"] <= RSS_GROWTH_MAX
             for v in rss.values()
         ),
     }

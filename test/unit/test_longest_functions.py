@@ -42,16 +42,13 @@ def test_cpp_scan_finds_bodies_and_ignores_braces_in_comments_strings_and_contro
 
 
 SOURCE_DIRS = ("src", "include", "scripts", "bench", "test", "tools")
-# tools/soak.py's run() is still over the limit, and that file belongs to another change (the memory
-# soak) in progress: it is left out here until that change splits it.
-EXCLUDED = {ROOT / "tools" / "soak.py"}
 
 
 def tree_sources() -> list[Path]:
     """The Python and C++ files of the source folders, with scripts/' extensionless Python entry points."""
     files = lf.source_files([str(ROOT / d) for d in SOURCE_DIRS], "all")
     scripts = [f for f in sorted((ROOT / "scripts").iterdir()) if f.is_file() and not f.suffix and _is_python_script(f)]
-    return [f for f in files + scripts if f not in EXCLUDED]
+    return files + scripts
 
 
 def _is_python_script(path: Path) -> bool:

@@ -45,7 +45,7 @@ def summary(soak, rows):
     return soak.summarise({"faults": [], "samples": rows}, Recorded, 0.0, 600.0, ARGS)
 
 
-def test_a_working_set_that_comes_and_goes_is_not_growth_but_the_strict_figure_shows_it(soak):
+def test_a_working_set_that_comes_and_goes_is_no_high_water_growth_but_fails_the_strict_criterion(soak):
     # Rises during the warm-up to 110, then swings between 100 and 110 with the position on a lap.
     def rss(t):
         return 100.0 + min(t, 50) / 5.0 if t < 100 else 100.0 + 10.0 * ((t // 25) % 2)
@@ -54,7 +54,8 @@ def test_a_working_set_that_comes_and_goes_is_not_growth_but_the_strict_figure_s
     p = s["processes"]["/sim_node"]
     assert p["rss_growth_after_warmup_max"] == 0.0
     assert p["rss_strict_growth_after_warmup_max"] == pytest.approx(0.10)
-    assert s["criteria"]["RSS growth <= 5 % after warm-up"]
+    # The criterion is the strict figure: a 10 % swing after the warm-up fails it.
+    assert not s["criteria"]["RSS growth <= 5 % after warm-up"]
     assert s["load_average_1min"] == {"min": 3.0, "median": 3.0, "max": 3.0}
 
 
