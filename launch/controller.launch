@@ -18,6 +18,7 @@
   <arg name="lethal_height" default="0.5" doc="m above local ground; the paper: 0.5 long courses, 1.5 short-scale"/>
   <arg name="target_speed" default="3.5" doc="m/s (the paper's 3.5)"/>
   <arg name="lockstep_odom_wait" default="0" doc="lock-step simulation: wall s a tick waits for the odometry stamped at it (0: off)"/>
+  <arg name="solve_deadline" default="" doc="control periods a solve may take before K shrinks (0: never; '': config's)"/>
   <arg name="output" default="screen"/>
 
   <arg name="overrides" default="" doc="YAML loaded after config, same layout (experiments: K_g, speed_aware, ...)"/>
@@ -30,6 +31,7 @@
     <param name="lethal_height" value="$(arg lethal_height)"/>
     <param name="target_speed" value="$(arg target_speed)"/>
     <param name="lockstep_odom_wait" value="$(arg lockstep_odom_wait)"/>
+    <param if="$(eval solve_deadline != '')" name="solve_deadline" value="$(arg solve_deadline)"/>
     <remap from="hdif/costmap" to="$(arg costmap)"/>
     <remap from="hdif/local_map" to="$(arg local_map)"/>
     <remap from="odom" to="$(arg odom)"/>

@@ -73,6 +73,10 @@
     <arg name="lockstep_odom_wait" value="1.0" if="$(arg lockstep)"/>
     <arg name="costmap_odom_wait" value="2.0" if="$(arg lockstep)"/>
     <arg name="costmap_tf_timeout" value="2.0" if="$(arg lockstep)"/>
+    <!-- ... and the controller never shrinks its samples for a slow solve: the deadline measures
+         wall time, so under load it would make the plans depend on the machine's load. In lock-step
+         the simulator waits for the command, so a slow solve cannot delay a stop in simulated time. -->
+    <arg name="solve_deadline" value="0" if="$(arg lockstep)"/>
     <arg name="far_view" value="$(arg far_view)"/>
     <arg name="far_view_horizon" value="$(arg far_view_horizon)"/>
     <arg name="fill_radius" value="$(arg fill_radius)"/>

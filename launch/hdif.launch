@@ -35,6 +35,7 @@
   <arg name="costmap_odom_wait" default="" doc="costmap_node ~odom_wait ('': config/costmap.yaml's)"/>
   <arg name="costmap_tf_timeout" default="" doc="costmap_node ~tf_timeout ('': config/costmap.yaml's)"/>
   <arg name="lockstep_odom_wait" default="0" doc="controller: wall s a tick waits for odometry at its stamp (lock-step simulation)"/>
+  <arg name="solve_deadline" default="" doc="controller: control periods a solve may take before K shrinks (0: never; '': config/hdif.yaml's)"/>
   <arg name="output" default="screen"/>
   <arg name="malloc_mmap_threshold" default="131072" doc="bytes; &gt; 0: glibc allocations this large are mmapped and returned to the system when freed (a fixed threshold, no heap high-water creep in a long run; it costs page faults); 0: glibc's dynamic default"/>
 
@@ -60,6 +61,7 @@
     <arg name="target_speed" value="$(arg target_speed)"/>
     <arg name="overrides" value="$(arg overrides)"/>
     <arg name="lockstep_odom_wait" value="$(arg lockstep_odom_wait)"/>
+    <arg name="solve_deadline" value="$(arg solve_deadline)"/>
     <arg name="output" value="$(arg output)"/>
   </include>
 

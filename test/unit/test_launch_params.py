@@ -32,6 +32,15 @@ def test_lockstep_sets_the_waits_and_wall_clock_keeps_the_config(tmp_path):
     assert wall["/costmap_node/tf_timeout"] == config["tf_timeout"]
 
 
+def test_lockstep_never_shrinks_the_samples_for_a_slow_solve():
+    # The solve deadline measures wall time: under load it would shrink K and make a lock-step
+    # trial's plans depend on the machine. Off in lock-step; the config's value without it.
+    root = subprocess.run(["rospack", "find", "hdif"], capture_output=True, text=True, check=True).stdout.strip()
+    config = yaml.safe_load((Path(root) / "config" / "hdif.yaml").read_text())["mppi_controller"]
+    assert dump()["/mppi_controller/solve_deadline"] == 0
+    assert dump("lockstep:=false")["/mppi_controller/solve_deadline"] == config["solve_deadline"] > 0
+
+
 def test_costmap_overrides_are_loaded_last_into_costmap_node(tmp_path):
     f = tmp_path / "costmap.yaml"
     f.write_text(yaml.safe_dump({"max_points": 1234, "odom_wait": 0.5, "map": {"resolution": 0.1}}))
