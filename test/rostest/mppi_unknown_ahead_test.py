@@ -122,7 +122,7 @@ class UnknownAhead(unittest.TestCase):
         t = time.monotonic()
         client.update_configuration({"map_cost": "per_distance", "unknown_model": "mean"})
         self.assertTrue(
-            wait_for(lambda: self.rec.diag_since(t, None, "unknown_model must be constant or expected"), 5.0),
+            wait_for(lambda: self.rec.diag_since(t, None, "unknown_model must be constant, expected or ray"), 5.0),
             f"no costmap rejection; last {self.rec.last_diag()}",
         )
         # The reconfigure callback validates the change and hands the previous values back, so
