@@ -69,8 +69,11 @@ def test_sigint_ends_with_one_line_and_rc_130(tmp_path):
             time.sleep(60)
     """)
     )
+    # Python leaves SIGINT ignored when it starts with it ignored (as a background job of a shell
+    # without job control is, e.g. `make test &`); a user's terminal delivers it: restore that.
     code = (
-        "import sys; from hdif import cli; cli.COMMANDS['sleep'] = ('sleeper', 'test'); sys.exit(cli.main(['sleep']))"
+        "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+        "from hdif import cli; cli.COMMANDS['sleep'] = ('sleeper', 'test'); sys.exit(cli.main(['sleep']))"
     )
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tmp_path), SRC, os.environ.get("PYTHONPATH", "")]))
     proc = subprocess.Popen(
