@@ -326,20 +326,22 @@ void addExternal(const OccupancyGrid& external, const FusionConfig& config, Grid
 // expected model's for what is still unknown (the ray model leaves cells whose ray holds no known
 // cell to it). Returns the expected model's cost beyond the map (NaN with the constant model or
 // nothing known).
+// The ray model's origin cell: the cell of `ray_origin` clamped into the map (the map's centre
+// without a finite one, where a robot-centric map has its robot).
+std::pair<int, int> rayOriginCell(const Grid& grid, const Eigen::Vector2d* ray_origin) {
+  const int rows = grid.rows(), cols = grid.cols();
+  if (!ray_origin || !ray_origin->allFinite()) return {rows / 2, cols / 2};
+  const Eigen::Vector2d ci = grid.continuousIndex(ray_origin->x(), ray_origin->y());
+  return {static_cast<int>(std::lround(std::min(std::max(ci.x(), 0.0), rows - 1.0))),
+          static_cast<int>(std::lround(std::min(std::max(ci.y(), 0.0), cols - 1.0)))};
+}
+
 float prepareLearned(Grid::Layer& layer, const Grid::Layer& lethal, const Grid& grid, const FusionConfig& config,
-                     const Eigen::Vector2d* ray_origin) {
+                     std::pair<int, int> ray_cell) {
   if (config.learned_floor == LearnedFloor::kQuantile) subtractFloor(layer, &lethal, config.learned_floor_quantile);
   const float margin = static_cast<float>(config.unknown_margin);
-  if (config.unknown_model == UnknownModel::kRay) {
-    const int rows = grid.rows(), cols = grid.cols();
-    int origin_row = rows / 2, origin_col = cols / 2;
-    if (ray_origin && ray_origin->allFinite()) {
-      const Eigen::Vector2d ci = grid.continuousIndex(ray_origin->x(), ray_origin->y());
-      origin_row = static_cast<int>(std::lround(std::min(std::max(ci.x(), 0.0), rows - 1.0)));
-      origin_col = static_cast<int>(std::lround(std::min(std::max(ci.y(), 0.0), cols - 1.0)));
-    }
-    fillAlongRays(layer, &lethal, origin_row, origin_col, margin);
-  }
+  if (config.unknown_model == UnknownModel::kRay)
+    fillAlongRays(layer, &lethal, ray_cell.first, ray_cell.second, margin);
   if (config.unknown_model == UnknownModel::kConstant) return std::numeric_limits<float>::quiet_NaN();
   const int radius_cells = static_cast<int>(std::floor(config.unknown_radius / grid.resolution() + 1e-6));
   return fillExpected(layer, &lethal, radius_cells, margin);
@@ -374,7 +376,8 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
   const float learned_weight = static_cast<float>(config.learned_weight);
   const bool prepare = config.use_learned &&
                        (config.unknown_model != UnknownModel::kConstant || config.learned_floor != LearnedFloor::kNone);
-  std::map<std::string, std::pair<Grid::Layer, float>> prepared;  // learned layer -> (layer, outside)
+  const std::pair<int, int> ray_cell = rayOriginCell(out, ray_origin);  // once for every layer
+  std::map<std::string, std::pair<Grid::Layer, float>> prepared;        // learned layer -> (layer, outside)
   for (const auto& src : sources) {
     Grid::Layer fused(rows, cols);
     const Grid::Layer* learned_layer = src.first.empty() ? nullptr : &learned->at(src.first);
@@ -383,7 +386,7 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
       auto it = prepared.find(src.first);
       if (it == prepared.end()) {
         Grid::Layer layer = *learned_layer;
-        const float beyond = prepareLearned(layer, lethal_out, out, config, ray_origin);
+        const float beyond = prepareLearned(layer, lethal_out, out, config, ray_cell);
         it = prepared.emplace(src.first, std::make_pair(std::move(layer), beyond)).first;
       }
       learned_layer = &it->second.first;

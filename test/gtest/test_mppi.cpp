@@ -181,6 +181,15 @@ TEST_P(MppiBehaviour, PrefersLowCostCorridorOverHighCostStraightLine) {
   EXPECT_LT(in_rough, in_span / 5) << in_rough << " of " << in_span << " states on the rough patch";
 }
 
+// {mean speed, count} of the states with x0 < x < x1 (mean 0 with none).
+std::pair<double, int> speedWhere(const Trace& t, double x0, double x1) {
+  double sum = 0.0;
+  int n = 0;
+  for (const VehicleState& s : t.states)
+    if (s.x > x0 && s.x < x1) sum += s.v, ++n;
+  return {n ? sum / n : 0.0, n};
+}
+
 // Mean speed while 7 < x < 13 for a band whose cost at 3 m/s is `fast_cost` (0 at 1 m/s).
 double meanSpeedInBand(float fast_cost, uint64_t seed) {
   Grid learned(testGeometry());
@@ -196,15 +205,9 @@ double meanSpeedInBand(float fast_cost, uint64_t seed) {
   s0.v = 2.5;
   const Trace t = drive(mppi, s0, 120, model);
   EXPECT_GT(t.states.back().x, 13.0);
-  double sum = 0.0;
-  int n = 0;
-  for (const VehicleState& s : t.states)
-    if (s.x > 7.0 && s.x < 13.0) {
-      sum += s.v;
-      ++n;
-    }
+  const auto [speed, n] = speedWhere(t, 7.0, 13.0);
   EXPECT_GT(n, 0);
-  return n ? sum / n : 0.0;
+  return speed;
 }
 
 TEST_P(MppiBehaviour, SlowsWhereLearnedCostRisesWithSpeed) {
@@ -233,12 +236,9 @@ double trailSpeed(LearnedFloor floor, float band_cost, uint64_t seed) {
   s0.v = 2.5;
   const Trace t = drive(mppi, s0, 150, model);
   EXPECT_GT(t.states.back().x, 13.0);
-  double sum = 0.0;
-  int n = 0;
-  for (const VehicleState& s : t.states)
-    if (s.x > 7.0 && s.x < 13.0) sum += s.v, ++n;
+  const auto [speed, n] = speedWhere(t, 7.0, 13.0);
   EXPECT_GT(n, 0);
-  return n ? sum / n : 0.0;
+  return speed;
 }
 
 TEST_P(MppiBehaviour, LearnedFloorDrivesTheTrailAtSpeedAndStillSlowsOnRougherGround) {
@@ -275,11 +275,7 @@ std::pair<double, double> partlyKnownTrail(UnknownModel model, uint64_t seed) {
   VehicleState s0;
   s0.v = 2.5;
   const Trace t = drive(mppi, s0, 150, bicycle);
-  double sum = 0.0;
-  int n = 0;
-  for (const VehicleState& s : t.states)
-    if (s.x > 2.0 && s.x < 12.0) sum += s.v, ++n;
-  return {t.states.back().x, n ? sum / n : 0.0};
+  return {t.states.back().x, speedWhere(t, 2.0, 12.0).first};
 }
 
 TEST_P(MppiBehaviour, RayUnknownModelDrivesOnWhereTheExpectedModelStallsAtTheViewsEdge) {
