@@ -562,7 +562,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   void onControl(const ros::TimerEvent&) {
     const ros::Time now = ros::Time::now();
     const double t = now.toSec();
-    if (start_.lockstep_odom_wait > 0.0) waitForOdometry(now);
+    if (start_.lockstep_odom_wait > 0.0 && !waitForOdometry(now)) ++odom_waits_given_up_;
     if (ctl_.have_last_tick && t < ctl_.last_tick) {
       // Time went backwards (a looping bag in sim time): the warm start is from another timeline.
       if (mppi_) mppi_->reset();
@@ -600,15 +600,18 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   // Lock-step simulation (the simulator holds /clock until it has this tick's command): odometry
   // stamped at the tick is published before the clock but on its own connection, so it may still
   // be in flight; waiting for it (wall time, bounded) makes the tick's input the same on any load.
-  void waitForOdometry(const ros::Time& now) {
+  // False when the wait ran out: that tick planned on older odometry, so the run may not repeat
+  // (counted in the diagnostics, which the simulator copies into a trial's result).
+  bool waitForOdometry(const ros::Time& now) {
     const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(start_.lockstep_odom_wait);
     while (ros::ok() && std::chrono::steady_clock::now() < deadline) {
       {
         std::lock_guard<std::mutex> lock(input_mutex_);
-        if (in_.odom && in_.odom->header.stamp >= now) return;
+        if (in_.odom && in_.odom->header.stamp >= now) return true;
       }
       std::this_thread::sleep_for(std::chrono::microseconds(200));
     }
+    return false;
   }
 
   // What one control step plans on, copied out of input_mutex_.
@@ -893,6 +896,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     }
     stat.summary(level, message);
     stat.add("watchdog stops", watchdog_stops_.load());
+    stat.add("lock-step odometry waits given up", odom_waits_given_up_.load());
     const Control last = lastCommand();
     std::lock_guard<std::mutex> lock(input_mutex_);
     stat.add("odometry quaternions normalised", in_.odom_normalised);
@@ -977,8 +981,9 @@ class MppiControllerNodelet : public nodelet::Nodelet {
   // Watchdog thread
   TimerThread watchdog_;
   std::atomic<int> watchdog_stops_{0};
-  std::atomic<bool> solving_{false};  // the control thread is inside Mppi::solve
-  bool watchdog_stopping_ = false;    // watchdog thread only: inside one stale episode
+  std::atomic<int> odom_waits_given_up_{0};  // lock-step ticks whose odometry wait ran out
+  std::atomic<bool> solving_{false};         // the control thread is inside Mppi::solve
+  bool watchdog_stopping_ = false;           // watchdog thread only: inside one stale episode
 
   // The solve deadline's cap on K (also read by solverContext on the reconfigure thread)
   std::atomic<int> samples_cap_{0};

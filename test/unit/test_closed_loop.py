@@ -399,3 +399,12 @@ def test_mean_ci_is_the_student_t_interval():
     assert reports.mean_ci([2.0]) == "2.000 (n=1)" and reports.mean_ci([float("nan")]) == "-"
     lo, hi = reports.t_interval([1.0, 1.0, 1.0])
     assert lo == hi == 1.0
+
+
+def test_wait_give_ups_column_is_the_sum_and_blank_when_not_recorded():
+    t = trials.Trial("red", "hdif", 1)
+    res = fake_result([(0, 0), (10, 0)])
+    assert trials.trial_row(t, res)["wait_give_ups"] == ""  # recorded before the nodes' give-ups were counted
+    res["wait_give_ups"] = {"costmap_node odometry": 2, "costmap_node tf": 0, "mppi odometry": 3}
+    assert trials.trial_row(t, res)["wait_give_ups"] == 5
+    assert "wait_give_ups" in trials.CSV_COLUMNS

@@ -41,7 +41,9 @@ def test_same_trial_same_trajectory_under_load(tmp_path):
     assert np.linalg.norm(a[-1] - a[0]) > 5.0, "the vehicle did not move"
     for r in (quiet, loaded):  # no wait given up: such a run is not guaranteed to repeat
         assert (r["pace_timeouts"], r["command_timeouts"], r["tick_misses"]) == (0, 0, 0)
+        assert set(r["wait_give_ups"]) == {"costmap_node odometry", "costmap_node tf", "mppi odometry"}
     assert a.shape == b.shape
-    assert np.array_equal(a, b), f"trajectories differ by up to {np.abs(a - b).max():.3g} m"
+    give_ups = (quiet["wait_give_ups"], loaded["wait_give_ups"])
+    assert np.array_equal(a, b), f"trajectories differ by up to {np.abs(a - b).max():.3g} m (give-ups {give_ups})"
     assert quiet["score"] == loaded["score"]
     assert quiet["interventions"] == loaded["interventions"]

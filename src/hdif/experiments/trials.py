@@ -60,6 +60,7 @@ CSV_COLUMNS = (
     "mean_speed_mps",
     "wall_s",
     "pace_timeouts",
+    "wait_give_ups",
 )
 
 
@@ -156,6 +157,9 @@ def trial_row(trial: Trial, result: dict) -> dict:
         "mean_speed_mps": round(float(s.get("mean_speed_mps", float("nan"))), 2),
         "wall_s": round(float(result.get("wall_s", float("nan"))), 1),
         "pace_timeouts": int(result.get("pace_timeouts", 0)),
+        # The other nodes' bounded waits that ran out (hdif.wait_give_ups); blank for results
+        # recorded before they were counted, so an unknown is never shown as 0.
+        "wait_give_ups": sum(int(v) for v in result["wait_give_ups"].values()) if "wait_give_ups" in result else "",
     }
 
 

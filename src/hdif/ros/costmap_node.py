@@ -426,7 +426,10 @@ class CostmapNode:
             with self.lock:
                 pose = self._pose_at(t) if self._odom_covers(t) else None
         if pose is None:
+            # The wait ran out: the cloud is placed by the odometry there is (or dropped), so a
+            # lock-step run that gives up here may not repeat; counted for the trial's result.
             with self.lock:
+                self.counts["odometry waits given up"] += 1
                 pose = self._pose_at(t)
         if pose is None:
             self.counts["clouds dropped (no odometry at stamp)"] += 1
@@ -464,6 +467,7 @@ class CostmapNode:
                 return self.tf_buffer.lookup_transform(self.map_frame, frame_id, stamp)
             except tf2_ros.ExtrapolationException:
                 if time.monotonic() >= deadline or rospy.is_shutdown():
+                    self.counts["tf waits given up"] += 1
                     raise
             time.sleep(0.002)
 

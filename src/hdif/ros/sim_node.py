@@ -52,6 +52,7 @@ import time
 
 import rospy
 import tf2_ros
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseStamped, Twist
 from nav_msgs.msg import Odometry, Path
 from rosgraph_msgs.msg import Clock
@@ -63,6 +64,7 @@ from hdif.msg import AckermannDriveStamped
 from hdif.ros.bag_writer import SimMessages
 from hdif.ros.conversions import GridMapFast
 from hdif.sim.sensors import LidarScan
+from hdif.wait_give_ups import WaitGiveUps
 
 PUBLISHED = {
     "points": ("points", PointCloud2),
@@ -103,6 +105,13 @@ class SimNode:
             rospy.Subscriber("cmd_vel", Twist, self.on_twist, queue_size=1),
             rospy.Subscriber("hdif/ackermann_cmd", AckermannDriveStamped, self.on_ackermann, queue_size=1),
         ]
+        # The other nodes' wait give-ups (hdif.wait_give_ups), for the result: a run with any may not repeat.
+        self.wait_give_ups = WaitGiveUps()
+        if self.result_file:
+            rospy.Subscriber("/diagnostics", DiagnosticArray, self.on_diagnostics, queue_size=10)
+
+    def on_diagnostics(self, msg):
+        self.wait_give_ups.update(msg.status)
 
     def _build_simulation(self, p):
         """Course, robot, world, simulator, safety driver and scorer from the parameters; returns the course."""
@@ -302,6 +311,7 @@ class SimNode:
             "interventions": [{"t": iv.t, "reason": iv.reason, "x": iv.x, "y": iv.y, "what": iv.what} for iv in ivs],
             "pace_timeouts": self.pace_timeouts,
             "clouds_sent": self.clouds_sent,
+            "wait_give_ups": self.wait_give_ups.as_dict(),
         }
         if self.pace:
             out.update(command_timeouts=self.command_timeouts, tick_misses=self.tick_misses)
