@@ -4,7 +4,7 @@ from setuptools import setup
 
 setup(
     **generate_distutils_setup(
-        packages=["hdif", "hdif.experiments", "hdif.learning", "hdif.ros", "hdif.sim"],
+        packages=["hdif", "hdif.experiments", "hdif.learning", "hdif.online", "hdif.ros", "hdif.sim"],
         package_dir={"": "src"},
     )
 )

@@ -617,6 +617,21 @@ class StreamingImuCost:
         self._t.clear()
         self._a.clear()
 
+    def window_costs(self, times) -> WindowCosts:
+        """Costs of the windows ending at each of ``times`` (:func:`imu_window_costs` over the
+        buffer): what a learner pairs with the poses it samples. A window not inside the buffer's
+        gap-free data (too old, or not yet reached by the newest sample) is invalid."""
+        q = np.atleast_1d(np.asarray(times, dtype=np.float64))
+        if len(self._t) < 3:
+            nan = np.full(q.shape, np.nan)
+            return WindowCosts(q, nan, nan.copy(), np.zeros(q.shape, bool), float("nan"), 0)
+        return imu_window_costs(self._t, self._a, q, self.profile, self.stats)
+
+    @property
+    def newest_stamp(self) -> float | None:
+        """Stamp of the newest buffered sample (None when empty)."""
+        return self._t[-1] if self._t else None
+
     def latest(self) -> LatestCost | None:
         """Cost of the window ending at the newest sample, or None while the window is not covered
         by gap-free data (start-up, or within a window's length after a gap)."""

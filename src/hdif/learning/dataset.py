@@ -336,6 +336,34 @@ class FrameTree:
         return Rt.T @ Rs, Rt.T @ (ts - tt)
 
 
+def travel_increments(stamps, position, speed, min_speed: float, max_gap_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per odometry interval: (the travel it adds, whether it is a gap). An interval adds its xy
+    step only while the mean of its end speeds exceeds ``min_speed`` (jitter at rest adds nothing)
+    and it is no longer than ``max_gap_s``. Shared by :class:`Trajectory` and the online sampler
+    (:mod:`hdif.online.samples`), which sums the same increments one interval at a time."""
+    t = np.asarray(stamps, np.float64)
+    p = np.asarray(position, np.float64)
+    v = np.asarray(speed, np.float64)
+    gap = np.diff(t) > max_gap_s
+    step = np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1)
+    moving = 0.5 * (v[1:] + v[:-1]) > min_speed
+    return np.where(moving & ~gap, step, 0.0), gap
+
+
+def first_time_at_travel(stamps, travel, s) -> np.ndarray:
+    """Earliest time a travel curve (``travel`` at ``stamps``, non-decreasing) reaches each ``s``,
+    linear within an interval and clamped to the curve's ends."""
+    t = np.asarray(stamps, np.float64)
+    travel = np.asarray(travel, np.float64)
+    s = np.atleast_1d(np.asarray(s, np.float64))
+    i = np.clip(np.searchsorted(travel, s, side="left"), 1, len(t) - 1)
+    s0, s1 = travel[i - 1], travel[i]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a = np.where(s1 > s0, (s - s0) / (s1 - s0), 1.0)
+    out = t[i - 1] + np.clip(a, 0.0, 1.0) * (t[i] - t[i - 1])
+    return np.where(s <= travel[0], t[0], out)
+
+
 class Trajectory:
     """Odometry as a continuous pose: linear position, slerp rotation, speed; travel along it."""
 
@@ -374,11 +402,8 @@ class Trajectory:
         self._slerp = Slerp(t, self.rot)
         self.speed = np.linalg.norm(v, axis=1)
         self.max_gap_s = float(max_gap_s)
-        dt = np.diff(t)
-        self.gap = dt > self.max_gap_s  # per interval
-        step = np.linalg.norm(np.diff(p[:, :2], axis=0), axis=1)
-        moving = 0.5 * (self.speed[1:] + self.speed[:-1]) > min_speed
-        self.travel = np.concatenate([[0.0], np.cumsum(np.where(moving & ~self.gap, step, 0.0))])
+        step, self.gap = travel_increments(t, p, self.speed, min_speed, self.max_gap_s)  # per interval
+        self.travel = np.concatenate([[0.0], np.cumsum(step)])
 
     @property
     def start(self) -> float:
@@ -425,13 +450,7 @@ class Trajectory:
 
     def first_time_at_travel(self, s) -> np.ndarray:
         """Earliest time the travel reaches ``s`` (clamped to the stream)."""
-        s = np.atleast_1d(np.asarray(s, np.float64))
-        i = np.clip(np.searchsorted(self.travel, s, side="left"), 1, len(self.t) - 1)
-        s0, s1 = self.travel[i - 1], self.travel[i]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            a = np.where(s1 > s0, (s - s0) / (s1 - s0), 1.0)
-        out = self.t[i - 1] + np.clip(a, 0.0, 1.0) * (self.t[i] - self.t[i - 1])
-        return np.where(s <= self.travel[0], self.t[0], out)
+        return first_time_at_travel(self.t, self.travel, s)
 
     def last_time_at_travel(self, s) -> np.ndarray:
         """Latest time the travel is still <= ``s`` (clamped to the stream)."""
@@ -529,6 +548,18 @@ def log_imu_rate(where: str, topic: str, native_hz: float, used_hz: float) -> No
         logger.info("%s: IMU %r at %.1f Hz, read at its own rate", where, topic, native_hz)
 
 
+def vertical_acceleration(linear_acceleration, R_base_imu) -> np.ndarray:
+    """The base frame's z component of IMU accelerations (N, 3) given in the IMU frame."""
+    return np.asarray(linear_acceleration, np.float64) @ np.asarray(R_base_imu, np.float64)[2]
+
+
+def known_enough(patches: np.ndarray, max_unknown_fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """(unknown fraction per patch, whether it is at most ``max_unknown_fraction``): the guard that
+    drops patches the map barely saw."""
+    unknown = patches[:, 7].mean(axis=(1, 2))
+    return unknown, unknown <= max_unknown_fraction
+
+
 def plan_bag(index: int, motion, summary, profile: DatasetProfile, cfg: DatasetConfig) -> BagPlan:
     """Candidate samples of one bag from its odometry + IMU records (hdif.ros.bags.MotionRecords)."""
     where = f"bag {motion.bag!r}"
@@ -561,8 +592,7 @@ def plan_bag(index: int, motion, summary, profile: DatasetProfile, cfg: DatasetC
     else:
         R_bc, t_bc = tree.lookup(base, motion.cloud_frame)
     R_bi, _ = tree.lookup(base, motion.imu_frame) if motion.imu_frame else (np.eye(3), None)
-    acc = motion.imu_linear_acceleration[i.index]
-    az = acc @ R_bi[2]  # vertical in the base frame
+    az = vertical_acceleration(motion.imu_linear_acceleration[i.index], R_bi)
     times = sample_by_travel(traj, cfg.every_m)
     try:
         wc = (
@@ -1099,8 +1129,7 @@ def crop_bag_batches(bp: BagPlan, clouds: Iterable, cfg: DatasetConfig, threshol
     keyword arguments) in a fixed order; returns counts."""
     written = {"train": 0, "val": 0, "train_high": 0, "val_high": 0, "unknown_dropped": 0}
     for idx, patches in crop_bag(bp, clouds, cfg, progress):
-        unknown = patches[:, 7].mean(axis=(1, 2))
-        ok = unknown <= cfg.max_unknown_fraction
+        unknown, ok = known_enough(patches, cfg.max_unknown_fraction)
         written["unknown_dropped"] += int((~ok).sum())
         for split in ("train", "val"):
             m = ok & (bp.split[idx] == split)
