@@ -21,6 +21,9 @@ the per-speed layers ``cost_v<speed>`` that the planner interpolates are nearly 
 Output layers: ``cost`` (at the current speed), ``cost_v<speed>`` for each configured speed (name
 format :func:`speed_layer_name`), ``unknown`` (1 where the cost is the unknown fill) and
 ``confidence`` (how much of the cost's input window was observed, :meth:`CostmapPredictor.cost_confidence`).
+A dense model with several heads (``heads`` in its config) adds ``uncertainty``: the spread (std) of
+the heads' costs at the current speed, :data:`hdif.models.UNKNOWN_UNCERTAINTY` where the cost is the
+unknown fill; its ``cost`` layers are the heads' mean.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ from hdif import features as feat
 from hdif.cpuinfo import cpu_supports_bf16
 from hdif.grid import GridGeometry
 from hdif.mapping import LAYERS
-from hdif.models import DENSE_TYPES, NETWORK_TYPES
+from hdif.models import DENSE_TYPES, NETWORK_TYPES, UNKNOWN_UNCERTAINTY, head_mean_and_spread
 from hdif.patches import extract_patches
 from hdif.sparse_fill import cell_confidence, window_mean
 
@@ -136,6 +139,8 @@ class CostmapPredictor:
         mtype = model.config["type"]
         if method == "dense" and mtype not in DENSE_TYPES:
             raise ValueError(f"CostmapPredictor: the dense path needs a dense model ({DENSE_TYPES}), got '{mtype}'")
+        if method == "patch" and getattr(model, "heads", 1) > 1:
+            raise ValueError("CostmapPredictor: a model with uncertainty heads runs on the dense path (method 'dense')")
         speeds = [float(s) for s in speeds]
         if not speeds or any(not (math.isfinite(s) and s >= 0) for s in speeds) or sorted(set(speeds)) != speeds:
             raise ValueError(f"CostmapPredictor: speeds must be finite, >= 0, strictly increasing, got {speeds}")
@@ -181,21 +186,26 @@ class CostmapPredictor:
         check_map_resolution(geometry.resolution, self.map_resolution)
         all_speeds = list(self.speeds) + [abs(float(speed))]
         t0 = time.perf_counter()
+        spread = None
         if self.method == "patch":
             costs, unknown, n = self._predict_patches(layers, geometry, yaw, all_speeds)
         else:
-            costs, unknown, n = self._predict_dense(layers, geometry, (x, y, yaw), all_speeds)
+            costs, unknown, n, spread = self._predict_dense(layers, geometry, (x, y, yaw), all_speeds)
         if self.view_size is not None:
             # Cells outside the heading-aligned view: not evaluated (dense) or not wanted (patch).
             outside = ~self.in_view(geometry, yaw)
             unknown = unknown | outside
             for c in costs:
                 c[outside] = self.unknown_cost
+            if spread is not None:
+                spread[outside] = UNKNOWN_UNCERTAINTY
         out = {"cost": costs[-1]}
         for s, c in zip(self.speeds, costs[:-1]):
             out[speed_layer_name(s)] = c
         out["unknown"] = unknown.astype(np.float32)
         out["confidence"] = self.cost_confidence(layers, geometry, unknown)
+        if spread is not None:
+            out["uncertainty"] = spread
         return CostmapResult(out, time.perf_counter() - t0, n)
 
     def view_extent(self, geometry: GridGeometry) -> tuple:
@@ -382,7 +392,8 @@ class CostmapPredictor:
         yaw = pose[2]
         x, (sy, sx) = self._heading_work_map(raw, geometry, yaw)
         grid, unknown = m.window_grids(x, torch.bfloat16 if self.autocast else None)
-        gh, gw = grid.shape
+        gh, gw = grid.shape[-2:]
+        k = m.heads
         # Back to the map's cells: window (k, l) is centred at u = Lx/2 - k Sr, v = Ly/2 - l Sc in
         # the heading frame (Sr = stride * sy); a map cell at offset (dx, dy) from the centre is at
         # u = c dx + s dy, v = -s dx + c dy. One bilinear sample of the coarse grids (logit and
@@ -400,16 +411,26 @@ class CostmapPredictor:
         ay, ax = 2.0 / (sr * max(gh - 1, 1)), 2.0 / (sc * max(gw - 1, 1))
         lu, lv = self.view_extent(geometry)
         back = _affine_grid(ax * (0.5 * lv + s * dx) - 1.0, -ax * c * dy, ay * (0.5 * lu - c * dx) - 1.0, -ay * s * dy)
-        both = F.grid_sample(
-            torch.stack([grid, unknown]).unsqueeze(0), back, mode="bilinear", padding_mode="border", align_corners=True
-        )[0]
-        logit, invalid = both[0], both[1] > self.unknown_threshold
+        stacked = torch.cat([grid, unknown[None]]) if k > 1 else torch.stack([grid, unknown])
+        both = F.grid_sample(stacked.unsqueeze(0), back, mode="bilinear", padding_mode="border", align_corners=True)[0]
+        logit, invalid = (
+            (both[:k], both[k] > self.unknown_threshold) if k > 1 else (both[0], both[1] > self.unknown_threshold)
+        )
         # The model keys its layers by (float32) speed, so evaluate each distinct speed once and
         # map the requested ones (the current speed often equals a configured one) back by index.
         distinct = list(dict.fromkeys(float(np.float32(v)) for v in speeds))
-        bias = m.speed_logit(distinct).float().tolist()
-        by_speed = [torch.sigmoid(logit + b).masked_fill_(invalid, self.unknown_cost).cpu().numpy() for b in bias]
         which = [distinct.index(float(np.float32(v))) for v in speeds]
+        spread = None
+        if k > 1:
+            by_speed = []
+            for j, b in enumerate(m.speed_logit(distinct).float()):
+                mean, std = head_mean_and_spread(torch.sigmoid(logit + b.view(-1, 1, 1)))
+                by_speed.append(mean.masked_fill_(invalid, self.unknown_cost).cpu().numpy())
+                if j == which[-1]:  # the spread at the current speed (the last asked for), as ``cost`` is
+                    spread = std.masked_fill_(invalid, UNKNOWN_UNCERTAINTY).cpu().numpy()
+        else:
+            bias = m.speed_logit(distinct).float().tolist()
+            by_speed = [torch.sigmoid(logit + b).masked_fill_(invalid, self.unknown_cost).cpu().numpy() for b in bias]
         # A layer requested twice (the current speed is a configured one) is copied, not shared.
-        costs = [by_speed[k] if which.index(k) == n else by_speed[k].copy() for n, k in enumerate(which)]
-        return costs, invalid.cpu().numpy(), int(grid.numel())
+        costs = [by_speed[j] if which.index(j) == n else by_speed[j].copy() for n, j in enumerate(which)]
+        return costs, invalid.cpu().numpy(), int(grid[0].numel() if k > 1 else grid.numel()), spread

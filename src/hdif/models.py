@@ -77,6 +77,8 @@ def complete_config(config: dict) -> dict:
     if model_type not in MODEL_TYPES:
         raise ModelConfigError(f"model config: unknown type {model_type!r}; expected one of {MODEL_TYPES}")
     allowed = {"type", "channels", "fourier_B", "weights", *DEFAULTS[model_type], *_COMMON_DEFAULTS}
+    if model_type in DENSE_TYPES:
+        allowed.add("heads")  # optional: absent means one head (the paper's model)
     reject_unknown_keys(config, allowed, f"model config for {model_type!r}", ModelConfigError)
     cfg = {"type": model_type, **copy.deepcopy(_COMMON_DEFAULTS), **copy.deepcopy(DEFAULTS[model_type])}
     cfg.update(copy.deepcopy({k: v for k, v in config.items() if k != "type"}))
@@ -120,6 +122,12 @@ def complete_config(config: dict) -> dict:
             )
         if cfg["patch_pixels"] % cfg["downsample"]:
             raise ModelConfigError("model config: patch_pixels must be divisible by downsample")
+        if "heads" in cfg:
+            k = cfg["heads"]
+            if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+                raise ModelConfigError(f"model config: heads must be a positive integer, got {k!r}")
+            if k == 1:
+                del cfg["heads"]  # one head is the default model: its config (and checkpoint) stay as they were
     return cfg
 
 
@@ -213,10 +221,15 @@ def _box_mean(x: torch.Tensor, k: int, stride: int) -> torch.Tensor:
 class DenseCostmap:
     """Result of :meth:`DenseCostNet.costmap` on an (H, W) map."""
 
-    costs: dict  # speed (m/s) -> (H, W) float32 cost in [0, 1]
+    costs: dict  # speed (m/s) -> (H, W) float32 cost in [0, 1] (with heads: their mean)
     unknown_fraction: torch.Tensor  # (H, W): fraction of unknown cells in the 2 m window
-    image_logit: torch.Tensor  # (H, W): image part of the logit (speed-independent)
+    image_logit: torch.Tensor  # (H, W) (with K heads: (K, H, W)): image part of the logit (speed-independent)
     cell_spacing_m: float  # spacing of the dense grid the model evaluated before upsampling
+    uncertainty: dict | None = None  # with heads: speed -> (H, W) spread (std) of the heads' costs
+
+
+# Where the cost is the unknown fill, its uncertainty is the largest spread costs in [0, 1] can have.
+UNKNOWN_UNCERTAINTY = 0.5
 
 
 class DenseCostNet(_CostModel):
@@ -231,6 +244,11 @@ class DenseCostNet(_CostModel):
     window average over the trunk outputs that one patch covers. With valid convolutions the value at
     a dense cell is *exactly* the patch model applied to the patch at that cell (tested); each extra
     speed then costs one scalar add and a sigmoid over the map.
+
+    ``heads`` K > 1 (config; default 1, the paper's model) gives the head Linear K outputs: K image
+    projections (folded, K 1x1 channels) and K speed logits on the shared trunk and embeddings.
+    The cost is the mean of the K heads' costs, their spread (population std) the uncertainty;
+    training fits each head on its own bootstrap weights of every batch (hdif.learning.train).
     """
 
     def __init__(self, cfg: dict):
@@ -249,7 +267,8 @@ class DenseCostNet(_CostModel):
         self.trunk = nn.Sequential(*layers)
         self.img_fc = nn.Linear(cfg["trunk_features"], cfg["embed"])
         self.velocity = _VelocityEncoder(cfg, fourier=True)
-        self.head = nn.Linear(cfg["embed"] + cfg["mlp_hidden"], 1)
+        self.heads = int(cfg.get("heads", 1))
+        self.head = nn.Linear(cfg["embed"] + cfg["mlp_hidden"], self.heads)
         self.stride = math.prod(cfg["trunk_strides"])
         self.work_pixels = cfg["patch_pixels"] // cfg["downsample"]
         self.window = self._trunk_out(self.work_pixels)
@@ -266,28 +285,32 @@ class DenseCostNet(_CostModel):
             n = (n - 3) // s + 1
         return n
 
-    def forward(self, x: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
-        """Cost in [0, 1] per patch (N,) at the given speeds."""
+    def forward(self, x: torch.Tensor, speed: torch.Tensor, per_head: bool = False) -> torch.Tensor:
+        """Cost in [0, 1] per patch (N,) at the given speeds: with heads, their mean, or with
+        ``per_head`` every head's cost (N, K)."""
         speed = self._check(x, speed)
         x = self._select(x)
         if self.config["downsample"] > 1:
             x = F.avg_pool2d(x, self.config["downsample"])
         f = self.trunk(x).mean(dim=(2, 3))
         f = torch.cat([self.img_fc(f), self.velocity(speed).to(f.dtype)], dim=1)
-        return torch.sigmoid(self.head(f).float()).squeeze(1)
+        costs = torch.sigmoid(self.head(f).float())
+        if per_head:
+            return costs
+        return costs.squeeze(1) if self.heads == 1 else costs.mean(dim=1)
 
     # ---- dense inference ----------------------------------------------------------------------
 
     def _image_projection(self):
-        """(w, b) of the folded linear map trunk features -> image logit."""
+        """(w, b) of the folded linear map trunk features -> image logit, one row per head."""
         e = self.config["embed"]
-        w_img = self.head.weight[:, :e]  # (1, E)
-        w = w_img @ self.img_fc.weight  # (1, C)
-        b = (w_img @ self.img_fc.bias) + self.head.bias  # (1,)
+        w_img = self.head.weight[:, :e]  # (K, E)
+        w = w_img @ self.img_fc.weight  # (K, C)
+        b = (w_img @ self.img_fc.bias) + self.head.bias  # (K,)
         return w, b
 
     def speed_logit(self, speeds) -> torch.Tensor:
-        """Velocity part of the logit for each speed in m/s: (S,)."""
+        """Velocity part of the logit for each speed in m/s: (S,), with K heads (S, K)."""
         e = self.config["embed"]
         v = torch.as_tensor(speeds, dtype=torch.float32).reshape(-1)
         return (self.velocity(v) @ self.head.weight[:, e:].T).squeeze(1)
@@ -334,19 +357,22 @@ class DenseCostNet(_CostModel):
             raise ValueError("dense_image_logit: a reduced-precision trunk needs eval mode")
         f = trunk(x)
         w, b = self._image_projection()
-        a = F.conv2d(f, w.to(f.dtype).view(1, -1, 1, 1), b.to(f.dtype))
+        a = F.conv2d(f, w.to(f.dtype).view(w.shape[0], -1, 1, 1), b.to(f.dtype))
         return _box_mean(a.float().contiguous(), self.window, 1)
 
     def window_grids(self, x_work: torch.Tensor, autocast_dtype: torch.dtype | None = None):
-        """(image logit, unknown fraction), both (gh, gw) float32, of the windows of a normalised,
-        padded (1, 8, h, w) working-resolution map: cell (i, j) is the patch whose top-left working
-        pixel is (stride*i, stride*j), i.e. centred ``stride*i`` pixels past the pad."""
-        grid = self.dense_image_logit(x_work, autocast_dtype)[0, 0]
+        """(image logit, unknown fraction), both (gh, gw) float32 (the logit (K, gh, gw) with K
+        heads), of the windows of a normalised, padded (1, 8, h, w) working-resolution map: cell
+        (i, j) is the patch whose top-left working pixel is (stride*i, stride*j), i.e. centred
+        ``stride*i`` pixels past the pad."""
+        grid = self.dense_image_logit(x_work, autocast_dtype)[0]
+        if self.heads == 1:
+            grid = grid[0]
         unknown = _box_mean(x_work[:, feat.UNKNOWN_CHANNEL : feat.UNKNOWN_CHANNEL + 1], self.work_pixels, self.stride)[
             0, 0
         ]
-        gh, gw = min(grid.shape[0], unknown.shape[0]), min(grid.shape[1], unknown.shape[1])
-        return grid[:gh, :gw], unknown[:gh, :gw]
+        gh, gw = min(grid.shape[-2], unknown.shape[0]), min(grid.shape[-1], unknown.shape[1])
+        return grid[..., :gh, :gw], unknown[:gh, :gw]
 
     def _to_work(self, raw_map: torch.Tensor, resolution: float):
         x = feat.normalize_patches(raw_map).unsqueeze(0)
@@ -404,7 +430,7 @@ class DenseCostNet(_CostModel):
         H, W = raw_map.shape[-2:]
         x, (sy, sx) = self._to_work(raw_map.to(dev), resolution)
         grid, unknown = self.window_grids(x, autocast_dtype)
-        gh, gw = grid.shape
+        gh, gw = grid.shape[-2:]
         # Grid cell k is centred k*stride working pixels from the map edge (the pad is half a patch).
         ay = self._interp_matrix(H, resolution, gh, self.stride * sy, dev)
         ax = self._interp_matrix(W, resolution, gw, self.stride * sx, dev)
@@ -412,11 +438,22 @@ class DenseCostNet(_CostModel):
         unknown_full = ay @ unknown @ ax.T
         invalid = unknown_full > unknown_threshold
         costs = {}
-        for s, b in zip(
-            torch.as_tensor(speeds, dtype=torch.float32).reshape(-1).tolist(), self.speed_logit(speeds).tolist()
-        ):
+        keys = torch.as_tensor(speeds, dtype=torch.float32).reshape(-1).tolist()
+        if self.heads > 1:
+            spread = {}
+            for s, b in zip(keys, self.speed_logit(speeds)):
+                mean, std = head_mean_and_spread(torch.sigmoid(logit + b.view(-1, 1, 1)))
+                costs[s] = mean.masked_fill_(invalid, unknown_cost)
+                spread[s] = std.masked_fill_(invalid, UNKNOWN_UNCERTAINTY)
+            return DenseCostmap(costs, unknown_full, logit, self.stride * sy, spread)
+        for s, b in zip(keys, self.speed_logit(speeds).tolist()):
             costs[s] = torch.sigmoid(logit + b).masked_fill_(invalid, unknown_cost)
         return DenseCostmap(costs, unknown_full, logit, self.stride * sy)
+
+
+def head_mean_and_spread(costs: torch.Tensor, dim: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """The heads' mean cost and their spread (population standard deviation) along ``dim``."""
+    return costs.mean(dim=dim), costs.std(dim=dim, correction=0)
 
 
 class LinearRoughnessBaseline(_CostModel):

@@ -90,6 +90,7 @@ MODEL_KEYS = {
     "fourier_seed": _is_int,
     "downsample": _is_int,
     "trunk_features": _is_int,
+    "heads": _is_int,
     "patch_pixels": _is_int,
     "seed": _is_int,
     "fourier_sigma": _is_number,

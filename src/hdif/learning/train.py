@@ -20,6 +20,12 @@ ExponentialLR gamma 0.99 stepped per epoch, 50 epochs, batch 1024, augmentation 
   for a new robot (the paper fine-tunes its base model on Warthog data). The architecture is the
   checkpoint's; a run asking for another model type, other input channels or another explicitly
   given model setting is refused. Optimizer and schedule start fresh.
+- A dense model with ``heads`` K > 1 (``--heads K``: uncertainty from K heads on one trunk) trains
+  each head on its own bootstrap of every batch: sample n enters head k's squared error with a
+  Poisson(1) weight (the count resampling the batch with replacement would give it), drawn from
+  the epoch's seeded generator after the augmentation, so a resumed run draws the same weights.
+  ``train_mse`` stays the MSE of the heads' mean cost. One head draws nothing: the default run is
+  unchanged.
 """
 
 from __future__ import annotations
@@ -635,12 +641,24 @@ def _distributed(model, cfg: dict, ctx: DistContext):
     return nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
 
 
+def bootstrap_loss(
+    costs: torch.Tensor, target: torch.Tensor, gen: torch.Generator
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(loss, mean cost) of per-head costs (N, K) against targets (N,): each head's squared errors
+    weighted by its own Poisson(1) draw per sample (an online bootstrap of the batch), normalised
+    by the total weight so that the loss keeps the scale of an MSE."""
+    w = torch.poisson(torch.ones(costs.shape, dtype=torch.float32), generator=gen).to(costs.device)
+    err = (costs - target.view(-1, 1)) ** 2
+    return (w * err).sum() / w.sum().clamp_min(1.0), costs.mean(dim=1)
+
+
 def _train_epoch(net, train_data, order, per_rank: int, cfg: dict, optimizer, amp_dtype, gen, epoch: int, ctx):
     """One pass over ``order`` in steps of ``per_rank`` samples: (sum of squared errors, samples) on this rank."""
     from tqdm import tqdm
 
     device = ctx.device
     aug_cfg = feat.AugmentConfig(**cfg["augment_params"])
+    heads = int(cfg["model"].get("heads", 1))
     se, count = 0.0, 0
     bar = tqdm(
         range(0, len(order), per_rank),
@@ -657,12 +675,16 @@ def _train_epoch(net, train_data, order, per_rank: int, cfg: dict, optimizer, am
             x = feat.augment_batch(x, gen, aug_cfg)
         speed, cost = speed.to(device), cost.to(device).float()
         with torch.autocast(device_type=device.type, dtype=amp_dtype or torch.bfloat16, enabled=amp_dtype is not None):
-            pred = net(x, speed)
-        loss = F.mse_loss(pred.float(), cost)
+            pred = net(x, speed, per_head=True) if heads > 1 else net(x, speed)
+        if heads > 1:
+            loss, pred = bootstrap_loss(pred.float(), cost, gen)
+            batch_mse = F.mse_loss(pred.detach(), cost)
+        else:
+            loss = batch_mse = F.mse_loss(pred.float(), cost)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
-        se += float(loss.detach()) * cost.numel()
+        se += float(batch_mse.detach()) * cost.numel()
         count += cost.numel()
         bar.set_postfix(mse=f"{se / max(count, 1):.4f}")
     bar.close()
@@ -797,6 +819,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fourier-m", type=int, help="number of Fourier frequencies m (default 16)")
     p.add_argument("--fourier-sigma", type=float, help="Fourier frequency scale sigma (default 10)")
     p.add_argument("--fourier-seed", type=int, help="seed of the Fourier matrix B (default 0)")
+    p.add_argument(
+        "--heads",
+        type=int,
+        help="dense model only: K > 1 heads on one trunk, each fit on its own bootstrap of every batch; "
+        "the cost is their mean, their spread the costmap's uncertainty layer (default 1: the paper's model)",
+    )
     p.add_argument("--no-augment", action="store_true", help="disable augmentation")
     p.add_argument("--amp", choices=("auto", "bf16", "off"), help="bf16 autocast: auto = where the CPU/GPU supports it")
     p.add_argument("--device", help="auto | cpu | cuda | cuda:N (default auto)")
@@ -825,7 +853,12 @@ def config_from_args(args) -> dict:
         model["type"] = args.model
     elif "type" not in model and not cfg.get("init_from"):
         model["type"] = "patch-fourier-vel"  # with --init-from and no type, the checkpoint's (resolve_init)
-    for flag, key in (("fourier_m", "fourier_m"), ("fourier_sigma", "fourier_sigma"), ("fourier_seed", "fourier_seed")):
+    for flag, key in (
+        ("fourier_m", "fourier_m"),
+        ("fourier_sigma", "fourier_sigma"),
+        ("fourier_seed", "fourier_seed"),
+        ("heads", "heads"),
+    ):
         if getattr(args, flag) is not None:
             model[key] = getattr(args, flag)
     if args.seed is not None and model.get("type") == "random":
