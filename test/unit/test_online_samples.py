@@ -203,3 +203,17 @@ def test_max_delay_is_the_worst_heading():
     # look-ahead, 1 m half patch): worst at sin = 1/6, d = sqrt(6^2 - 1) - 1 - 4, not at heading 0 (1 m).
     assert max_delay_m(LocalMapConfig()) == pytest.approx(math.sqrt(35.0) - 5.0, abs=1e-4)
     assert max_delay_m(LocalMapConfig(length_x=16.0, length_y=16.0)) == pytest.approx(math.sqrt(63.0) - 5.0, abs=1e-4)
+
+
+def test_an_imu_too_slow_for_the_band_is_a_diagnostic_not_a_crash(caplog):
+    # 20 Hz cannot resolve a band up to 30 Hz: every window is skipped, logged once, and counted.
+    profile = costmod.ImuCostProfile("slow", stats=costmod.CostStats(min=0.0, max=1.0))
+    stream = SampleStream(profile)
+    for k in range(200):
+        t = k / 50
+        stream.add_odometry(t, [2.0 * t, 0, 0], [0, 0, 0, 1], [2.0, 0, 0])
+        if k % 2 == 0:
+            stream.add_imu(t + 0.001, [0, 0, 9.8 + 0.1 * math.sin(k)])
+    assert stream.report["candidates"] > 10
+    assert stream.report["imu_window_invalid"] == stream.report["candidates"] - stream.pending
+    assert caplog.text.count("IMU windows skipped") == 1 and "Nyquist" in stream.last_error

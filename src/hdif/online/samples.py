@@ -197,6 +197,7 @@ class SampleStream:
         self._crossed: list = []  # (time, travel) reached in the newest interval, awaiting the next message
         self._awaiting_imu: list = []  # dicts: time, pose, speed, travel
         self._awaiting_map: list = []  # the same plus bandpower, cost
+        self.last_error: str | None = None  # the last IMU error (logged once per distinct message)
         self.report = {
             "odometry": 0,
             "odometry_late": 0,
@@ -408,7 +409,14 @@ class SampleStream:
         if not ready:
             return
         self._awaiting_imu = [c for c in self._awaiting_imu if c["time"] > newest]
-        wc = self.imu.window_costs([c["time"] for c in ready])
+        try:
+            wc = self.imu.window_costs([c["time"] for c in ready])
+        except ValueError as e:  # e.g. an IMU too slow for the band: a diagnostic, not a crash
+            self.report["imu_window_invalid"] += len(ready)
+            if str(e) != self.last_error:
+                logger.warning("SampleStream: IMU windows skipped: %s", e)
+            self.last_error = str(e)
+            return
         for c, ok, bp, cost in zip(ready, wc.valid, wc.bandpower, wc.cost):
             if not ok:
                 self.report["imu_window_invalid"] += 1
