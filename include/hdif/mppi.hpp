@@ -140,11 +140,23 @@ struct RolloutResult {
 
 // Costs of `count` rollouts from `s0` whose clamped controls follow one another (count x T pairs
 // of v_des, delta_des). The MPPI hot loop; exposed for the benchmark and tests. A rollout's
-// result does not depend on `count` or on its position in the batch.
-constexpr int kRolloutLanes = 4;
+// result does not depend on `count`, on its position in the batch, or on the lane count.
 void rolloutCosts(const CostVolume& volume, const CostVolume::Frame& frame, const BicycleStepper<float>& stepper,
                   const VehicleState& s0, const float* controls, int count, int horizon, const RolloutTerms& terms,
                   RolloutResult* out);
+// How many rollouts rolloutCosts advances at once on this CPU: 8 where it has AVX2 (x86-64 with
+// GCC, detected at run time), else 4 (SSE2, NEON or plain vector code).
+int rolloutLanes();
+// rolloutCosts at `lanes` rollouts at once: 4, or 8 where rolloutLanes() is 8 (else throws
+// std::invalid_argument). For the tests and the benchmark that compare the widths.
+void rolloutCostsWithLanes(int lanes, const CostVolume& volume, const CostVolume::Frame& frame,
+                           const BicycleStepper<float>& stepper, const VehicleState& s0, const float* controls,
+                           int count, int horizon, const RolloutTerms& terms, RolloutResult* out);
+// The kernel rolloutCosts replaced (each step's lookups read right after the step, gathers lane by
+// lane), kept as the reference it is tested and benchmarked against: same arguments, same results.
+void rolloutCostsReference(const CostVolume& volume, const CostVolume::Frame& frame,
+                           const BicycleStepper<float>& stepper, const VehicleState& s0, const float* controls,
+                           int count, int horizon, const RolloutTerms& terms, RolloutResult* out);
 
 // Warm-start shift of n (v_des, delta_des) pairs at dt spacing by `shift` steps (fractional:
 // linear interpolation): out[j] = in(j + shift), held at the first / last pair beyond the ends.
