@@ -3,6 +3,8 @@
 // (600 x 600 at 0.02 m, four speed layers, lethal obstacles).
 //
 //   bench_mppi                      the report (kernel ns/sample-step, 2048 x 50 on 1 and 2 threads)
+//   bench_mppi --kernel [options]   only the kernel against the one it replaced, alternating
+//                                   (--rounds R, default 10), thread CPU and wall ns/sample-step
 //   bench_mppi --solve [options]    one configuration, one line
 //                                   "ms_per_solve_min=<x> ms_per_solve_median=<y>", for
 //                                   bench_mppi_vs_pytorch.py
@@ -11,7 +13,9 @@
 // options: --samples K --horizon T --dt S --threads N --iters I --speed V (target speed)
 //          --footprint-front F (lethal also checked up to F m ahead of the rear axle; default 0)
 //
-// Timings are reported as the minimum (least disturbed: this machine is shared) and the median.
+// Timings are reported as the minimum (least disturbed: this machine is shared) and the median; the
+// kernel lines by the thread's CPU time (CLOCK_THREAD_CPUTIME_ID), which leaves out time other
+// processes held the core.
 //
 // Build: g++ -O2 -std=c++17 -I include -I /usr/include/eigen3 src/core/*.cpp bench/bench_mppi.cpp -pthread
 #include <algorithm>
@@ -20,6 +24,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <ctime>
 #include <limits>
 #include <random>
 #include <string>
@@ -36,6 +41,8 @@ using Clock = std::chrono::steady_clock;
 
 struct Options {
   bool solve_only = false;
+  bool kernel_only = false;  // only the kernel against its reference
+  int rounds = 10;           // alternating rounds of that comparison
   std::string dump_dir;
   int samples = 2048, horizon = 50, threads = 1, iters = 30;
   double dt = 0.1, speed = 3.5, footprint_front = 0.0;
@@ -161,8 +168,37 @@ void dumpMap(const hdif::CostVolume& volume, const std::string& dir) {
   std::fclose(m);
 }
 
-// ns per sample-step of rolloutCosts (the hot loop) alone on fixed, pre-clamped random controls.
-double kernelNs(const Options& o, const hdif::CostVolume& volume) {
+// Wall and thread CPU time of one call. The machine is shared: the thread's CPU time leaves out
+// the time other processes held the core, which the wall time includes.
+struct Stopwatch {
+  Clock::time_point wall;
+  timespec cpu;
+  static timespec cpuNow() {
+    timespec t;
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+    return t;
+  }
+  Stopwatch() : wall(Clock::now()), cpu(cpuNow()) {}
+  double wallNs() const { return std::chrono::duration<double, std::nano>(Clock::now() - wall).count(); }
+  double cpuNs() const {
+    const timespec t = cpuNow();
+    return double(t.tv_sec - cpu.tv_sec) * 1e9 + double(t.tv_nsec - cpu.tv_nsec);
+  }
+};
+
+// ns per sample-step, least disturbed of the repetitions, by both clocks.
+struct KernelTiming {
+  double wall_ns = 1e30, cpu_ns = 1e30;
+};
+
+using Kernel = void (*)(const hdif::CostVolume&, const hdif::CostVolume::Frame&, const hdif::BicycleStepper<float>&,
+                        const hdif::VehicleState&, const float*, int, int, const hdif::RolloutTerms&,
+                        hdif::RolloutResult*);
+
+// ns per sample-step of `kernel` (rolloutCosts, the hot loop, unless told otherwise) alone on
+// fixed, pre-clamped random controls; the results of the last repetition in `results` if given.
+KernelTiming kernelNs(const Options& o, const hdif::CostVolume& volume, Kernel kernel = hdif::rolloutCosts,
+                      std::vector<hdif::RolloutResult>* results_out = nullptr, int reps = 7) {
   const hdif::MppiConfig cfg = makeConfig(o);
   const hdif::BicycleStepper<float> stepper(cfg.vehicle, cfg.dt);
   const int K = o.samples, T = o.horizon;
@@ -178,7 +214,7 @@ double kernelNs(const Options& o, const hdif::CostVolume& volume) {
   hdif::VehicleState s;
   s.v = 0.8 * o.speed;
   const hdif::CostVolume::Frame frame = volume.frameAt(0.0, 0.0);
-  double best = 1e30, sink = 0.0;
+  double sink = 0.0;
   std::vector<hdif::RolloutResult> results(K);
   hdif::RolloutTerms terms;
   terms.goal_x = 40.f;
@@ -186,15 +222,64 @@ double kernelNs(const Options& o, const hdif::CostVolume& volume) {
   hdif::footprintChecks(cfg.footprint_front, &terms);
   terms.per_distance = o.per_distance;
   terms.distance_scale = o.per_distance ? static_cast<float>(1.0 / o.speed) : 1.f;
-  for (int rep = 0; rep < 7; ++rep) {
-    const auto t0 = Clock::now();
-    hdif::rolloutCosts(volume, frame, stepper, s, controls.data(), K, T, terms, results.data());
-    const auto t1 = Clock::now();
+  KernelTiming best;
+  const double steps = double(K) * T;
+  for (int rep = 0; rep < reps; ++rep) {
+    const Stopwatch watch;
+    kernel(volume, frame, stepper, s, controls.data(), K, T, terms, results.data());
+    const double cpu = watch.cpuNs(), wall = watch.wallNs();
     sink += results[K / 2].cost;
-    best = std::min(best, std::chrono::duration<double, std::nano>(t1 - t0).count() / (double(K) * T));
+    best.wall_ns = std::min(best.wall_ns, wall / steps);
+    best.cpu_ns = std::min(best.cpu_ns, cpu / steps);
   }
   if (sink == 12345.678) std::printf("%f\n", sink);  // keep the work observable
+  if (results_out) *results_out = results;
   return best;
+}
+
+// rolloutCosts held at 4 lanes (what a CPU without AVX2 runs).
+void rolloutCosts4(const hdif::CostVolume& volume, const hdif::CostVolume::Frame& frame,
+                   const hdif::BicycleStepper<float>& stepper, const hdif::VehicleState& s0, const float* controls,
+                   int count, int horizon, const hdif::RolloutTerms& terms, hdif::RolloutResult* out) {
+  hdif::rolloutCostsWithLanes(4, volume, frame, stepper, s0, controls, count, horizon, terms, out);
+}
+
+// The kernel against the one it replaced (rolloutCostsReference), alternating in one run so both
+// see the same load: per round each runs `reps` times; per kernel the best and the median round.
+void benchKernelAgainstReference(const Options& o, const hdif::CostVolume& volume, int rounds) {
+  std::vector<double> ref_cpu, new_cpu, ref_wall, new_wall, four_cpu;
+  bool identical = true;
+  const auto same = [](const std::vector<hdif::RolloutResult>& a, const std::vector<hdif::RolloutResult>& b) {
+    for (size_t k = 0; k < a.size(); ++k)
+      if (a[k].cost != b[k].cost || a[k].blocked != b[k].blocked) return false;
+    return true;
+  };
+  for (int round = 0; round < rounds; ++round) {
+    std::vector<hdif::RolloutResult> a, b, c;
+    const KernelTiming r = kernelNs(o, volume, hdif::rolloutCostsReference, &a, 5);
+    const KernelTiming n = kernelNs(o, volume, hdif::rolloutCosts, &b, 5);
+    const KernelTiming f = kernelNs(o, volume, rolloutCosts4, &c, 5);
+    identical = identical && same(a, b) && same(a, c);
+    ref_cpu.push_back(r.cpu_ns);
+    new_cpu.push_back(n.cpu_ns);
+    ref_wall.push_back(r.wall_ns);
+    new_wall.push_back(n.wall_ns);
+    four_cpu.push_back(f.cpu_ns);
+  }
+  const auto minOf = [](std::vector<double> v) { return *std::min_element(v.begin(), v.end()); };
+  const auto medianOf = [](std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    return v[v.size() / 2];
+  };
+  std::printf(
+      "kernel vs reference, dt=%.2f, footprint_front %.1f m, %d alternating rounds: thread CPU ns/sample-step "
+      "reference %.2f (median %.2f), kernel %.2f (median %.2f), %.2fx (medians %.2fx); wall reference %.2f "
+      "(median %.2f), kernel %.2f (median %.2f), %.2fx; kernel at 4 lanes (no AVX2) thread CPU %.2f (median %.2f); "
+      "%d lanes here; results identical: %s\n",
+      o.dt, o.footprint_front, rounds, minOf(ref_cpu), medianOf(ref_cpu), minOf(new_cpu), medianOf(new_cpu),
+      minOf(ref_cpu) / minOf(new_cpu), medianOf(ref_cpu) / medianOf(new_cpu), minOf(ref_wall), medianOf(ref_wall),
+      minOf(new_wall), medianOf(new_wall), minOf(ref_wall) / minOf(new_wall), minOf(four_cpu), medianOf(four_cpu),
+      hdif::rolloutLanes(), identical ? "yes" : "NO");
 }
 
 // Fills o from the command line; false (after a one-line error) on an unknown argument.
@@ -210,6 +295,10 @@ bool parseOptions(int argc, char** argv, Options* o) {
     };
     if (a == "--solve")
       o->solve_only = true;
+    else if (a == "--kernel")
+      o->kernel_only = true;
+    else if (a == "--rounds")
+      o->rounds = std::atoi(next());
     else if (a == "--dump-map")
       o->dump_dir = next();
     else if (a == "--samples")
@@ -232,6 +321,7 @@ bool parseOptions(int argc, char** argv, Options* o) {
     }
   }
   if (o->iters < 1) o->iters = 1;
+  if (o->rounds < 1) o->rounds = 1;
   return true;
 }
 
@@ -290,7 +380,8 @@ void benchUnknownModels(const hdif::Grid& fused, const hdif::Grid& local) {
       constant_ms, expected_ms, expected_volume_ms);
 }
 
-// The rollout kernel alone: at two time steps, then its options against the paper's point check.
+// The rollout kernel alone: at two time steps, then its options against the paper's point check
+// (thread CPU time; the first lines also the wall time).
 void benchKernelVariants(const Options& o, const hdif::Grid& fused,
                          const std::shared_ptr<const hdif::CostVolume>& volume) {
   for (double dt : {0.1, 0.05}) {
@@ -300,22 +391,23 @@ void benchKernelVariants(const Options& o, const hdif::Grid& fused,
     Options probe = k;
     probe.iters = 1;
     timeSolves(probe, volume, &inside);
+    const KernelTiming t = kernelNs(k, *volume);
     std::printf(
         "kernel (bilinear at own speed + bicycle), 1 thread, dt=%.2f, %.0f%% of points in map: "
-        "%.2f ns/sample-step\n",
-        dt, 100.0 * inside, kernelNs(k, *volume));
+        "%.2f ns/sample-step thread CPU, %.2f wall\n",
+        dt, 100.0 * inside, t.cpu_ns, t.wall_ns);
   }
   Options point = o, footprint = o;
   point.footprint_front = 0.0;
   footprint.footprint_front = 2.5;  // the ATV: 2 extra lethal checks per step
-  const double a = kernelNs(point, *volume), b = kernelNs(footprint, *volume);
+  const double a = kernelNs(point, *volume).cpu_ns, b = kernelNs(footprint, *volume).cpu_ns;
   std::printf(
       "kernel, dt=%.2f: lethal checked at the rear axle %.2f ns/sample-step, up to the front "
       "(footprint_front 2.5 m) %.2f ns/sample-step (%.2fx)\n",
       o.dt, a, b, b / a);
   // Beyond the map: the unknown cost (the paper's way) or the edge cell's (hold_map_edge).
   const auto held = hdif::CostVolume::fromFused(fused, 0.5f, true);
-  const double e = kernelNs(point, *held);
+  const double e = kernelNs(point, *held).cpu_ns;
   std::printf(
       "kernel, dt=%.2f: beyond the map the unknown cost %.2f ns/sample-step, the edge's "
       "(hold_map_edge) %.2f ns/sample-step (%.2fx)\n",
@@ -323,7 +415,7 @@ void benchKernelVariants(const Options& o, const hdif::Grid& fused,
   // Map cost per metre instead of per step; beyond the map a cost per speed (expected model).
   Options per_distance = point;
   per_distance.per_distance = true;
-  const double d = kernelNs(per_distance, *volume);
+  const double d = kernelNs(per_distance, *volume).cpu_ns;
   std::printf(
       "kernel, dt=%.2f: map cost per_step %.2f ns/sample-step, per_distance %.2f ns/sample-step "
       "(%.2fx)\n",
@@ -331,7 +423,7 @@ void benchKernelVariants(const Options& o, const hdif::Grid& fused,
   const hdif::OutsideCosts outside{
       {"fused_v1.0", 0.4f}, {"fused_v3.0", 0.5f}, {"fused_v5.0", 0.6f}, {"fused_v7.0", 0.7f}};
   const auto by_speed = hdif::CostVolume::fromFused(fused, 0.5f, false, &outside);
-  const double b2 = kernelNs(point, *by_speed);
+  const double b2 = kernelNs(point, *by_speed).cpu_ns;
   std::printf(
       "kernel, dt=%.2f: beyond the map one unknown cost %.2f ns/sample-step, a cost per speed "
       "(unknown_model expected) %.2f ns/sample-step (%.2fx)\n",
@@ -371,11 +463,16 @@ int main(int argc, char** argv) {
   }
 
   std::printf("map: 600 x 600 at 0.02 m, speed layers 1/3/5/7 m/s, lethal rocks inflated 1 m\n");
+  if (o.kernel_only) {
+    benchKernelAgainstReference(o, *volume, o.rounds);
+    return 0;
+  }
   hdif::Grid local(fused.geometry());
   local.add("height_min", 0.0f);
   local.add("height_max", fused.at("lethal"));  // 1 m where lethal: something to inflate
   benchPerCostmap(fused, local);
   benchUnknownModels(fused, local);
+  benchKernelAgainstReference(o, *volume, o.rounds);
   benchKernelVariants(o, fused, volume);
   benchFullSolves(o, volume);
   return 0;
