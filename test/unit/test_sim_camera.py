@@ -126,3 +126,49 @@ def test_camera_every_n_scans():
 def test_camera_rejects_a_bad_size():
     with pytest.raises(ValueError, match="image size"):
         Camera(ATV, 0, 240)
+
+
+def test_scene_depth_marks_what_every_canopy_draw_hides():
+    # Beside tall grass (grass_patch, x 20-90 m, |y| < 5 m) looking along it. The camera's canopy is
+    # its own draw: of the raw returns inside the image that it does not show, most are hidden only
+    # by that draw (a second draw shows about half of them); the scene hides few whatever the draw.
+    course = load_course("grass_patch")
+    world = World(course, course.seed)
+    cam = Camera(ATV, 160, 120, seed=course.seed)
+    sim = Simulator(world, ATV, seed=course.seed, raw_lidar=True, camera=cam)
+    unseen = by_scene = seen_and_hidden = 0
+    for x in (22.0, 28.0, 34.0):
+        sim.reset(x, -6.5, 0.0)
+        xyz, R, _ = sim.base_pose
+        scan = sim.lidar.scan(world, 0.0, xyz, R, sim.rng)
+        plain = Camera(ATV, 160, 120, seed=7).render(world, 0.0, xyz, R)
+        img = Camera(ATV, 160, 120, seed=7).render(world, 0.0, xyz, R, scene_depth=True)
+        np.testing.assert_array_equal(img.rgb, plain.rgb)  # the image and its draws are unchanged
+        assert plain.scene_depth is None and img.scene_depth.shape == img.depth.shape
+        # The canopy at its floor is nowhere above the drawn one: rays reach at least as far.
+        finite = np.isfinite(img.depth)
+        assert np.all(img.scene_depth[finite] >= img.depth[finite] - 0.05 * img.depth[finite] - 0.05)
+        pts = sim.lidar.to_world(scan, xyz, R)
+        inside = cam.seen(img, pts, xyz, R, margin_m=1e9)
+        seen = cam.seen(img, pts, xyz, R)
+        hidden = cam.hidden_by_scene(img, pts, xyz, R)
+        assert not np.any(hidden & ~inside)
+        unseen += int((inside & ~seen).sum())
+        by_scene += int((hidden & ~seen).sum())
+        seen_and_hidden += int((hidden & seen).sum())
+    assert unseen > 20
+    assert by_scene < 0.5 * unseen
+    assert seen_and_hidden <= 0.01 * unseen + 1
+    with pytest.raises(ValueError, match="scene_depth"):
+        cam.hidden_by_scene(plain, pts, xyz, R)
+
+
+def test_simulator_marks_raw_scans_hidden_by_the_scene():
+    course = load_course("grass_patch")
+    world = World(course, course.seed)
+    cam = Camera(ATV, 64, 48, seed=course.seed)
+    sim = Simulator(world, ATV, seed=course.seed, raw_lidar=True, camera=cam)
+    sim.reset(25.0, -6.5, 0.0)
+    scan = next(e for e in sim._scan(sim.base_pose) if isinstance(e, LidarScan))
+    assert scan.hidden is not None and scan.hidden.shape == scan.seen.shape
+    assert not np.any(scan.hidden & scan.seen)

@@ -39,6 +39,7 @@ from tf2_msgs.msg import TFMessage
 
 from hdif.geometry import rpy_to_quaternion
 from hdif.grid import GridGeometry
+from hdif.ros import colorize_truth
 from hdif.ros.conversions import gridmap_from_arrays, xyzi_to_pointcloud2, xyzrgb_to_pointcloud2
 
 TOPICS = {
@@ -194,7 +195,8 @@ class SimMessages:
     def _write_raw_scan(self, e):
         """The lidar's own message (x, y, z, intensity; intensity a stand-in: the hit's grey level)
         and, for evaluation, the same points with the world's colour, NaN where the camera does not
-        show them (outside its view, or hidden when an image was rendered at the scan)."""
+        show them (outside its view, or hidden when an image was rendered at the scan), and then a
+        uint8 field ``hidden``: 1 where whatever the canopy's draw hides them."""
         stamp = self.stamp(e.t)
         grey = e.rgb.astype(np.float32).mean(axis=1) / 255.0
         self._write("points_raw", xyzi_to_pointcloud2(e.xyz, grey, e.frame_id, stamp), e.t)
@@ -205,6 +207,8 @@ class SimMessages:
             nan = np.full(int((~shown).sum()), np.nan, dtype="<f4")
             pts[~shown, 12:16] = nan.view(np.uint8).reshape(-1, 4)
             truth.data = pts.tobytes()
+        if e.hidden is not None:
+            truth = colorize_truth.with_hidden_field(truth, e.hidden)
         self._write("truth_points", truth, e.t)
 
     def _write_image(self, e):

@@ -9,6 +9,13 @@ within the lidar's range see the sky. Distortion-free: CameraInfo carries D = 0 
 
 The optical frame (``camera_optical``: z forward, x right, y down) hangs off the profile's camera
 frame (x forward, z up) by a fixed rotation; sim_node publishes it as a static transform.
+
+The canopy is drawn anew for every cast, so the camera's canopy is not the lidar's: a lidar return
+inside the canopy (tall grass) is hidden in the rendered image about half the time by the camera's
+own draw of the grass in front of it, a coin toss no colouriser can call from the cloud and the
+image. ``render(..., scene_depth=True)`` therefore also gives the depth of what every draw shows
+(the canopy at its floor, the part light never gets through), and ``hidden_by_scene`` the points
+hidden even behind that: hidden whatever the draw (docs/colorize.md, ground truth).
 """
 
 from __future__ import annotations
@@ -37,6 +44,15 @@ class CameraImage:
     cy: float
     frame_id: str = "camera_optical"
     depth: np.ndarray | None = None  # float32 (height, width) along the optical axis; inf: sky
+    # Along the optical axis to what every canopy draw shows (render(scene_depth=True)); inf: sky
+    scene_depth: np.ndarray | None = None
+
+
+class _CanopyFloor:
+    """Stands in for the camera's generator in a cast: every canopy sample drawn at its floor."""
+
+    def random(self, n, dtype=np.float32):
+        return np.ones(n, dtype=dtype)
 
 
 class Camera:
@@ -62,7 +78,9 @@ class Camera:
         self.max_range = float(L.max_range_m)
         self.rng = np.random.default_rng([int(seed), 0xCA3])  # its own: the lidar's draws stay as they were
 
-    def render(self, world, t: float, base_xyz, base_R) -> CameraImage:
+    def render(self, world, t: float, base_xyz, base_R, scene_depth: bool = False) -> CameraImage:
+        """The image at a base pose; with ``scene_depth`` also the depth of what every canopy draw
+        shows (a second cast, the canopy at its floor; the image and the draws are unchanged)."""
         R = base_R @ self.mount_R
         p = base_xyz + base_R @ self.mount_xyz
         d = R @ self.rays_body  # world directions (3, M)
@@ -88,9 +106,13 @@ class Camera:
         img = np.empty((self.height * self.width, 3), dtype=np.uint8)
         img[:] = SKY_RGB
         img[m] = np.rint(rgb).astype(np.uint8)
-        depth = np.full(self.height * self.width, np.inf, dtype=np.float32)
         fwd = R[:, 0]  # the optical axis in the world
-        depth[m] = (hx - p[0]) * fwd[0] + (hy - p[1]) * fwd[1] + (hz - p[2]) * fwd[2]
+        depth = self._depth(m, d, horiz, te, rh, p, fwd)
+        floor = None
+        if scene_depth:
+            fcols = cast_columns(world, p, dx, dy, self.ranges, _CanopyFloor())
+            fm, _, _, fte, frh = first_hits(fcols, self.ranges, p[2], b, tan_e)
+            floor = self._depth(fm, d, horiz, fte, frh, p, fwd)
         return CameraImage(
             t,
             img.reshape(self.height, self.width, 3),
@@ -98,14 +120,49 @@ class Camera:
             self.fy,
             self.cx,
             self.cy,
-            depth=depth.reshape(self.height, self.width),
+            depth=depth,
+            scene_depth=floor,
         )
 
+    def _depth(self, m, d, horiz, te, rh, p, fwd) -> np.ndarray:
+        """(height, width) depth along the optical axis of the hits of rays ``m`` (inf elsewhere):
+        each at horizontal range ``rh`` along its ray's own azimuth, ``te * rh`` above the camera."""
+        hx = p[0] + d[0, m] / horiz[m] * rh
+        hy = p[1] + d[1, m] / horiz[m] * rh
+        hz = p[2] + te * rh
+        depth = np.full(self.height * self.width, np.inf, dtype=np.float32)
+        depth[m] = (hx - p[0]) * fwd[0] + (hy - p[1]) * fwd[1] + (hz - p[2]) * fwd[2]
+        return depth.reshape(self.height, self.width)
+
     def seen(
-        self, image: CameraImage, world_pts, base_xyz, base_R, margin_m: float = 0.3, margin_ratio: float = 0.1
+        self,
+        image: CameraImage,
+        world_pts,
+        base_xyz,
+        base_R,
+        margin_m: float = 0.3,
+        margin_ratio: float = 0.1,
+        depth: np.ndarray | None = None,
     ) -> np.ndarray:
         """Ground truth for a colouriser: which world points ``image`` shows, i.e. inside the image
-        and not behind what its pixel hit (depth within ``margin_m + margin_ratio * depth``)."""
+        and not behind what its pixel hit (depth within ``margin_m + margin_ratio * depth``);
+        against ``depth`` instead of the image's own where given."""
+        return self._in_front(image, world_pts, base_xyz, base_R, margin_m, margin_ratio, depth)[1]
+
+    def hidden_by_scene(
+        self, image: CameraImage, world_pts, base_xyz, base_R, margin_m: float = 0.3, margin_ratio: float = 0.1
+    ) -> np.ndarray:
+        """Points inside the image and behind what every canopy draw shows (the image's
+        ``scene_depth``; ValueError without it): hidden whatever the draw, unlike the points only
+        the image's own draw of the canopy covers."""
+        if image.scene_depth is None:
+            raise ValueError("hidden_by_scene: the image was rendered without scene_depth")
+        inside, front = self._in_front(image, world_pts, base_xyz, base_R, margin_m, margin_ratio, image.scene_depth)
+        return inside & ~front
+
+    def _in_front(self, image, world_pts, base_xyz, base_R, margin_m, margin_ratio, depth):
+        """(inside the image, inside and within the margin of ``depth``) per world point."""
+        depth = image.depth if depth is None else depth
         R = base_R @ self.mount_R
         p = base_xyz + base_R @ self.mount_xyz
         opt = ((np.asarray(world_pts, dtype=np.float64) - p) @ R) @ BODY_FROM_OPTICAL
@@ -119,5 +176,5 @@ class Camera:
         inside = front & (u >= 0) & (v >= 0) & (u < self.width) & (v < self.height)
         iu, iv = u[inside].astype(int), v[inside].astype(int)
         zi = z[inside]
-        out[inside] = zi <= image.depth[iv, iu] + margin_m + margin_ratio * zi
-        return out
+        out[inside] = zi <= depth[iv, iu] + margin_m + margin_ratio * zi
+        return inside, out

@@ -38,6 +38,9 @@ class LidarScan:
     # Set by the simulator when a camera image is rendered at the scan: the points that image
     # shows (in view and not hidden behind something nearer).
     seen: np.ndarray | None = None
+    # With it: the points hidden whatever the canopy's draw (hdif.sim.camera.Camera.hidden_by_scene);
+    # the rest of the image's unseen points are hidden only by its own draw of the canopy.
+    hidden: np.ndarray | None = None
 
 
 @dataclass

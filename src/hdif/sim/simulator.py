@@ -350,10 +350,12 @@ class Simulator:
         self.stats["points"] += len(scan.xyz)
         events.append(scan)
         if self.camera is not None and self.stats["scans"] % self.camera_every == 0:
-            image = self.camera.render(self.world, self.t, xyz, R)
+            image = self.camera.render(self.world, self.t, xyz, R, scene_depth=scan.raw)
             events.append(image)
             if scan.raw:  # what the camera truly shows of the scan (evaluation)
-                scan.seen = self.camera.seen(image, self.lidar.to_world(scan, xyz, R), xyz, R)
+                world_pts = self.lidar.to_world(scan, xyz, R)
+                scan.seen = self.camera.seen(image, world_pts, xyz, R)
+                scan.hidden = self.camera.hidden_by_scene(image, world_pts, xyz, R)
         self._next_scan += self.lidar.period
         if self._next_scan < self.t:
             self._next_scan = self.t + self.lidar.period
