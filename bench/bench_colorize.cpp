@@ -1,6 +1,7 @@
 // Colourising benchmark: points per second on one core for a 64-beam, 360 deg scan (1800 azimuths,
 // ~110 k points on ground and a few boxes) against two 640 x 480 cameras (front and back, 90 deg),
-// occlusion on; and the plain reference (colorizeNaive) on the same input, in the same process.
+// occlusion on, with the default flat footprints and with sloped ones; and the plain reference
+// (colorizeNaive) on the same input, in the same process.
 //
 //   bench_colorize            the report
 //
@@ -97,7 +98,13 @@ int main() {
   const auto fast = timeIt([&] { st = col.colorize(xyz.data(), n, 3, frames, rgb.data(), state.data()); }, 30);
   const auto naive =
       timeIt([&] { hdif::colorizeNaive(col.config(), xyz.data(), n, 3, frames, rgb.data(), state.data()); }, 5);
-  const double pps = n / fast.front(), pps_naive = n / naive.front();
+  hdif::ColorizeConfig sloped_config;
+  sloped_config.splat = hdif::OcclusionSplat::kSloped;
+  hdif::Colorizer sloped(sloped_config);
+  hdif::ColorizeStats st_sloped;
+  const auto fast_sloped =
+      timeIt([&] { st_sloped = sloped.colorize(xyz.data(), n, 3, frames, rgb.data(), state.data()); }, 30);
+  const double pps = n / fast.front(), pps_naive = n / naive.front(), pps_sloped = n / fast_sloped.front();
   std::printf("cloud: %zu points, 2 cameras 640x480; coloured %zu, occluded %zu, out of view %zu\n", n, st.coloured,
               st.occluded, st.out_of_view);
   std::printf("colorize:       %.2f ms min, %.2f ms median  -> %.2f M points/s per core\n", 1e3 * fast.front(),
@@ -106,5 +113,11 @@ int main() {
               1e3 * naive[naive.size() / 2], pps_naive / 1e6);
   std::printf("speed-up over the reference: %.1fx (target: >= 2 M points/s per core: %s)\n", pps / pps_naive,
               pps >= 2e6 ? "met" : "NOT met");
+  std::printf(
+      "sloped footprints: %.2f ms min, %.2f ms median  -> %.2f M points/s per core (%s); %.2fx the flat "
+      "path's time; coloured %zu, occluded %zu\n",
+      1e3 * fast_sloped.front(), 1e3 * fast_sloped[fast_sloped.size() / 2], pps_sloped / 1e6,
+      pps_sloped >= 2e6 ? "met" : "NOT met", fast_sloped.front() / fast.front(), st_sloped.coloured,
+      st_sloped.occluded);
   return 0;
 }

@@ -12,6 +12,17 @@
 // occluded when the nearest depth in its own cell is closer than its depth by more than
 // `margin_m + margin_ratio * depth`; the margin keeps ground points at grazing angles, whose depth
 // grows fast from one pixel row to the next, from hiding each other.
+//
+// Sloped footprints (`splat = OcclusionSplat::kSloped`, an option; flat is the default): a wide
+// fixed margin also lets points a little behind a steep surface (a rock face, a grass front) through.
+// With sloped footprints each return's footprint is a patch of the surface around it rather than a
+// square facing the camera: its depth rises across the footprint along the depth gradient that the
+// neighbouring returns in the image show (per image axis, the nearest return within
+// `slope_search_px` on either side; the gentler side where the two disagree, so a return on an edge
+// takes the slope of its own surface, not the jump to the background). Ground at a grazing angle
+// then writes the far part of its footprint farther away and no longer hides the ground just
+// behind it, while a steep front keeps a flat footprint, so a tighter margin
+// (`sloped_margin_m + sloped_margin_ratio * depth`) can be used.
 #pragma once
 
 #include <Eigen/Geometry>
@@ -71,14 +82,27 @@ struct CameraFrame {
   RgbImageView image;
 };
 
+// Shape of a return's footprint in the depth buffer (see the top of this file).
+enum class OcclusionSplat : std::uint8_t { kFlat = 0, kSloped = 1 };
+
+// "flat" / "sloped"; false for any other name.
+bool parseOcclusionSplat(const std::string& name, OcclusionSplat* out);
+const char* occlusionSplatName(OcclusionSplat s);
+
 struct ColorizeConfig {
   bool occlusion = true;
+  OcclusionSplat splat = OcclusionSplat::kFlat;
   int cell_px = 1;               // depth-buffer cell size in pixels
   double point_radius_m = 0.07;  // footprint half-width of a lidar return, for the depth buffer
   int max_splat_px = 4;          // cap on the footprint half-width in pixels
   double margin_m = 0.3;         // occluded when farther than the cell's nearest by this ...
   double margin_ratio = 0.15;    // ... plus this fraction of the point's depth
   double min_depth_m = 0.1;      // points closer than this along the optical axis are out of view
+  // Sloped footprints only: the margin used instead of margin_m / margin_ratio, and how far (pixels)
+  // to look along each image axis for the neighbouring returns that give the slope.
+  double sloped_margin_m = 0.2;
+  double sloped_margin_ratio = 0.05;
+  int slope_search_px = 16;
 
   void validate() const;  // throws std::invalid_argument naming the bad parameter
 };
@@ -110,10 +134,12 @@ class Colorizer {
   struct Projected {
     std::uint32_t index;
     float u, v, depth;
+    float du = 0, dv = 0;  // sloped footprints: depth gradient per pixel along u and v
   };
   ColorizeConfig config_;
   std::vector<Projected> projected_;
   std::vector<float> depth_;
+  std::vector<float> point_depth_;  // sloped footprints: each return's depth at its own pixel
 };
 
 // The reference the benchmark and the tests compare against: the same rules written plainly (double

@@ -15,7 +15,58 @@ constexpr float kInf = std::numeric_limits<float>::infinity();
 
 bool finite3(const float* p) { return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]); }
 
+// The depth gradient per pixel at a return from its neighbours along one image axis: `ahead` and
+// `behind` are the one-sided differences (depth change per pixel towards +axis) to the nearest
+// return on each side, `has_*` whether there is one. Where both sides agree (same sign, within a
+// factor of 3) the surface is smooth there and the steeper side is taken: a ground plane's depth
+// grows faster on its far side. Otherwise one side is a jump to another surface (an edge) and the
+// gentler side is the return's own surface. No neighbour: flat.
+template <typename T>
+T pickSlope(T ahead, bool has_ahead, T behind, bool has_behind) {
+  if (!has_ahead) return has_behind ? behind : T(0);
+  if (!has_behind) return ahead;
+  const T a = std::abs(ahead), b = std::abs(behind);
+  if (ahead * behind > 0 && std::max(a, b) < 3 * std::min(a, b)) return a > b ? ahead : behind;
+  return a < b ? ahead : behind;
+}
+
+// pickSlope's inputs from a per-pixel image of return depths (inf where none), along (step_u,
+// step_v) from pixel (iu, iv) whose return has depth z, looking at most `reach` pixels each way.
+template <typename T>
+T slopeAlong(const T* image, int w, int h, int iu, int iv, T z, int step_u, int step_v, int reach) {
+  T side[2] = {0, 0};
+  bool has[2] = {false, false};
+  for (int s = 0; s < 2; ++s) {
+    const int sign = s == 0 ? 1 : -1;
+    for (int k = 1; k <= reach; ++k) {
+      const int uu = iu + sign * k * step_u, vv = iv + sign * k * step_v;
+      if (uu < 0 || vv < 0 || uu >= w || vv >= h) break;
+      const T d = image[static_cast<std::size_t>(vv) * w + uu];
+      if (d < std::numeric_limits<T>::infinity()) {
+        side[s] = sign * (d - z) / static_cast<T>(k);
+        has[s] = true;
+        break;
+      }
+    }
+  }
+  return pickSlope(side[0], has[0], side[1], has[1]);
+}
+
 }  // namespace
+
+bool parseOcclusionSplat(const std::string& name, OcclusionSplat* out) {
+  if (name == "flat") {
+    *out = OcclusionSplat::kFlat;
+    return true;
+  }
+  if (name == "sloped") {
+    *out = OcclusionSplat::kSloped;
+    return true;
+  }
+  return false;
+}
+
+const char* occlusionSplatName(OcclusionSplat s) { return s == OcclusionSplat::kSloped ? "sloped" : "flat"; }
 
 PinholeCamera::PinholeCamera(int width, int height, double fx, double fy, double cx, double cy,
                              const std::array<double, 5>& plumb_bob)
@@ -106,6 +157,12 @@ void ColorizeConfig::validate() const {
   requireFiniteNonNegative(margin_ratio, "colorize: occlusion_margin_ratio");
   if (!(min_depth_m > 0.0 && std::isfinite(min_depth_m)))
     throw std::invalid_argument("colorize: min_depth must be finite and > 0");
+  if (splat != OcclusionSplat::kFlat && splat != OcclusionSplat::kSloped)
+    throw std::invalid_argument("colorize: occlusion_splat must be flat or sloped");
+  requireFiniteNonNegative(sloped_margin_m, "colorize: occlusion_sloped_margin");
+  requireFiniteNonNegative(sloped_margin_ratio, "colorize: occlusion_sloped_margin_ratio");
+  if (slope_search_px < 1 || slope_search_px > 256)
+    throw std::invalid_argument("colorize: occlusion_slope_search_px must be 1..256");
 }
 
 Colorizer::Colorizer(const ColorizeConfig& config) : config_(config) { config_.validate(); }
@@ -117,7 +174,9 @@ ColorizeStats Colorizer::colorize(const float* xyz, std::size_t n, std::size_t s
   for (std::size_t i = 0; i < n; ++i)
     state[i] = finite3(xyz + i * stride) ? PointColour::kOutOfView : PointColour::kInvalid;
   const float min_depth = static_cast<float>(config_.min_depth_m);
-  const float margin = static_cast<float>(config_.margin_m), ratio = static_cast<float>(config_.margin_ratio);
+  const bool sloped = config_.splat == OcclusionSplat::kSloped;
+  const float margin = static_cast<float>(sloped ? config_.sloped_margin_m : config_.margin_m);
+  const float ratio = static_cast<float>(sloped ? config_.sloped_margin_ratio : config_.margin_ratio);
   const int cell = config_.cell_px;
   for (const CameraFrame& f : frames) {
     const PinholeCamera& cam = f.camera;
@@ -134,19 +193,48 @@ ColorizeStats Colorizer::colorize(const float* xyz, std::size_t n, std::size_t s
       projected_.push_back({static_cast<std::uint32_t>(i), u, v, q.z()});
     }
     const int gw = (cam.width() + cell - 1) / cell, gh = (cam.height() + cell - 1) / cell;
+    if (config_.occlusion && sloped) {
+      // Each return's depth at its own pixel, then its gradient from the returns around it.
+      const int w = cam.width(), h = cam.height();
+      point_depth_.assign(static_cast<std::size_t>(w) * h, kInf);
+      for (const Projected& p : projected_) {
+        float& d = point_depth_[static_cast<std::size_t>(p.v) * w + static_cast<std::size_t>(p.u)];
+        d = std::min(d, p.depth);
+      }
+      const int reach = config_.slope_search_px;
+      for (Projected& p : projected_) {
+        const int iu = static_cast<int>(p.u), iv = static_cast<int>(p.v);
+        p.du = slopeAlong(point_depth_.data(), w, h, iu, iv, p.depth, 1, 0, reach);
+        p.dv = slopeAlong(point_depth_.data(), w, h, iu, iv, p.depth, 0, 1, reach);
+      }
+    }
     if (config_.occlusion) {
       depth_.assign(static_cast<std::size_t>(gw) * gh, kInf);
       const float focal = static_cast<float>(std::max(cam.fx(), cam.fy()) * config_.point_radius_m);
       const float cap = static_cast<float>(config_.max_splat_px);
+      const float half = 0.5f * static_cast<float>(cell);
       for (const Projected& p : projected_) {
         const float r = std::min(focal / p.depth, cap);
         const int c0 = std::max(0, static_cast<int>((p.u - r) / cell));
         const int c1 = std::min(gw - 1, static_cast<int>((p.u + r) / cell));
         const int r0 = std::max(0, static_cast<int>((p.v - r) / cell));
         const int r1 = std::min(gh - 1, static_cast<int>((p.v + r) / cell));
+        if (!sloped) {
+          for (int rr = r0; rr <= r1; ++rr) {
+            float* row = depth_.data() + static_cast<std::size_t>(rr) * gw;
+            for (int cc = c0; cc <= c1; ++cc) row[cc] = std::min(row[cc], p.depth);
+          }
+          continue;
+        }
+        // The surface patch: depth rises along the gradient from the return (cell centres), and is
+        // never written nearer than the return itself (the near side stays as a flat footprint).
         for (int rr = r0; rr <= r1; ++rr) {
           float* row = depth_.data() + static_cast<std::size_t>(rr) * gw;
-          for (int cc = c0; cc <= c1; ++cc) row[cc] = std::min(row[cc], p.depth);
+          const float rise_v = p.dv * (static_cast<float>(rr * cell) + half - p.v);
+          for (int cc = c0; cc <= c1; ++cc) {
+            const float rise = rise_v + p.du * (static_cast<float>(cc * cell) + half - p.u);
+            row[cc] = std::min(row[cc], p.depth + std::max(0.0f, rise));
+          }
         }
       }
     }
@@ -211,7 +299,28 @@ ColorizeStats colorizeNaive(const ColorizeConfig& config, const float* xyz, std:
       us[i] = u;
       vs[i] = v;
       zs[i] = q.z();
-      const double r = std::min(std::max(cam.fx(), cam.fy()) * config.point_radius_m / q.z(),
+    }
+    const bool sloped = config.splat == OcclusionSplat::kSloped;
+    std::vector<double> grad_u(n, 0.0), grad_v(n, 0.0);
+    if (sloped) {
+      std::vector<double> pixel(static_cast<std::size_t>(cam.width()) * cam.height(),
+                                std::numeric_limits<double>::infinity());
+      for (std::size_t i = 0; i < n; ++i)
+        if (in[i]) {
+          double& d = pixel[static_cast<std::size_t>(vs[i]) * cam.width() + static_cast<std::size_t>(us[i])];
+          d = std::min(d, zs[i]);
+        }
+      for (std::size_t i = 0; i < n; ++i)
+        if (in[i]) {
+          const int iu = static_cast<int>(us[i]), iv = static_cast<int>(vs[i]);
+          grad_u[i] = slopeAlong(pixel.data(), cam.width(), cam.height(), iu, iv, zs[i], 1, 0, config.slope_search_px);
+          grad_v[i] = slopeAlong(pixel.data(), cam.width(), cam.height(), iu, iv, zs[i], 0, 1, config.slope_search_px);
+        }
+    }
+    for (std::size_t i = 0; i < n; ++i) {
+      if (!in[i]) continue;
+      const double u = us[i], v = vs[i];
+      const double r = std::min(std::max(cam.fx(), cam.fy()) * config.point_radius_m / zs[i],
                                 static_cast<double>(config.max_splat_px));
       // Cell (rr, cc) is covered when the footprint square [u - r, u + r] x [v - r, v + r] overlaps it.
       const int rlo = std::max(0, static_cast<int>(std::floor((v - r) / cell)));
@@ -220,16 +329,18 @@ ColorizeStats colorizeNaive(const ColorizeConfig& config, const float* xyz, std:
       const int chi = std::min(gw - 1, static_cast<int>(std::floor((u + r) / cell)));
       for (int rr = rlo; rr <= rhi; ++rr)
         for (int cc = clo; cc <= chi; ++cc) {
-          zbuf[rr * gw + cc] = std::min(zbuf[rr * gw + cc], q.z());
+          double d = zs[i];
+          if (sloped) d += std::max(0.0, grad_u[i] * ((cc + 0.5) * cell - u) + grad_v[i] * ((rr + 0.5) * cell - v));
+          zbuf[rr * gw + cc] = std::min(zbuf[rr * gw + cc], d);
         }
     }
+    const double margin = sloped ? config.sloped_margin_m : config.margin_m;
+    const double ratio = sloped ? config.sloped_margin_ratio : config.margin_ratio;
     for (std::size_t i = 0; i < n; ++i) {
       if (!in[i] || done[i]) continue;
       seen[i] = true;
       const int iu = static_cast<int>(us[i]), iv = static_cast<int>(vs[i]);
-      if (config.occlusion &&
-          zs[i] > zbuf[(iv / cell) * gw + iu / cell] + config.margin_m + config.margin_ratio * zs[i])
-        continue;
+      if (config.occlusion && zs[i] > zbuf[(iv / cell) * gw + iu / cell] + margin + ratio * zs[i]) continue;
       const std::uint8_t* px = f.image.data + static_cast<std::size_t>(iv) * f.image.step + 3 * iu;
       for (int c = 0; c < 3; ++c) rgb[3 * i + c] = px[c];
       done[i] = true;

@@ -118,6 +118,13 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
     c.margin_m = pnh.param("occlusion_margin", c.margin_m);
     c.margin_ratio = pnh.param("occlusion_margin_ratio", c.margin_ratio);
     c.min_depth_m = pnh.param("min_depth", c.min_depth_m);
+    const std::string splat = pnh.param<std::string>("occlusion_splat", occlusionSplatName(c.splat));
+    if (!parseOcclusionSplat(splat, &c.splat))
+      NODELET_ERROR_STREAM("ColorizeCloud: ~occlusion_splat must be 'flat' or 'sloped', got '" << splat
+                                                                                               << "'; using flat");
+    c.sloped_margin_m = pnh.param("occlusion_sloped_margin", c.sloped_margin_m);
+    c.sloped_margin_ratio = pnh.param("occlusion_sloped_margin_ratio", c.sloped_margin_ratio);
+    c.slope_search_px = pnh.param("occlusion_slope_search_px", c.slope_search_px);
     try {
       colorizer_ = std::make_unique<Colorizer>(c);
     } catch (const std::invalid_argument& e) {

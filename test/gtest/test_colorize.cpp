@@ -107,6 +107,19 @@ TEST(ColorizeConfig, ValidateNamesTheParameter) {
   c = {};
   c.min_depth_m = 0;
   EXPECT_THROW(c.validate(), std::invalid_argument);
+  c = {};
+  c.sloped_margin_ratio = -0.1;
+  EXPECT_THROW(c.validate(), std::invalid_argument);
+  c = {};
+  c.slope_search_px = 0;
+  EXPECT_THROW(c.validate(), std::invalid_argument);
+  OcclusionSplat s = OcclusionSplat::kFlat;
+  EXPECT_TRUE(parseOcclusionSplat("sloped", &s));
+  EXPECT_EQ(s, OcclusionSplat::kSloped);
+  EXPECT_STREQ(occlusionSplatName(s), "sloped");
+  EXPECT_FALSE(parseOcclusionSplat("tilted", &s));
+  EXPECT_EQ(s, OcclusionSplat::kSloped) << "an unknown name leaves the value as it was";
+  EXPECT_EQ(ColorizeConfig{}.splat, OcclusionSplat::kFlat) << "flat footprints stay the default";
 }
 
 // A wall (x = 5 m, |y| < 1 m, 0..2 m high) in front of a far plane (x = 15 m): the far points
@@ -219,6 +232,162 @@ TEST_P(FlatGround, AtGrazingAnglesDoesNotHideItself) {
 // per cent of them are taken as occluded (2.8 % with the defaults).
 INSTANTIATE_TEST_SUITE_P(Mounts, FlatGround, ::testing::Values(Mount{1.75f, 10.0f, 0.01}, Mount{0.7f, 0.0f, 0.05}));
 
+// Lidar-like returns (0.4 deg x 1.3 deg, from 1.8 m) on the plane n . p = d (n a unit normal),
+// within 30 m and the camera's rough view ahead.
+std::vector<float> planeScan(const Eigen::Vector3d& n, double d) {
+  std::vector<float> xyz;
+  const Eigen::Vector3d origin(0, 0, 1.8);
+  for (int a = -120; a <= 120; ++a)
+    for (int b = 0; b < 32; ++b) {
+      const double az = a * 0.4 * M_PI / 180, el = (-25.0 + b * 40.0 / 31) * M_PI / 180;
+      const Eigen::Vector3d dir(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el));
+      const double den = n.dot(dir);
+      if (std::abs(den) < 1e-9) continue;
+      const double t = (d - n.dot(origin)) / den;
+      if (t <= 0.5 || t > 30) continue;
+      const Eigen::Vector3d p = origin + t * dir;
+      xyz.insert(xyz.end(), {static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())});
+    }
+  return xyz;
+}
+
+// The share of a scan's points in view that are taken as occluded, for one camera.
+double occludedShare(const ColorizeConfig& c, const std::vector<float>& xyz, const Eigen::Isometry3f& T) {
+  const std::size_t n = xyz.size() / 3;
+  const Image img(320, 240, 90, 80, 60);
+  std::vector<CameraFrame> frames{{camera(), T, img.view()}};
+  std::vector<std::uint8_t> rgb(3 * n);
+  std::vector<PointColour> state(n);
+  Colorizer col(c);
+  const ColorizeStats st = col.colorize(xyz.data(), n, 3, frames, rgb.data(), state.data());
+  EXPECT_GT(st.coloured + st.occluded, 300u);
+  return static_cast<double>(st.occluded) / std::max<std::size_t>(1, st.coloured + st.occluded);
+}
+
+ColorizeConfig sloped(double margin, double ratio) {
+  ColorizeConfig c;
+  c.splat = OcclusionSplat::kSloped;
+  c.sloped_margin_m = margin;
+  c.sloped_margin_ratio = ratio;
+  return c;
+}
+
+ColorizeConfig flatWithMargin(double margin, double ratio) {
+  ColorizeConfig c;
+  c.margin_m = margin;
+  c.margin_ratio = ratio;
+  return c;
+}
+
+TEST(SlopedSplat, GrazingGroundStaysPaintedWithATightMargin) {
+  // Flat ground seen by a level camera at 0.7 m: with a tight margin (0.1 m + 2 %) flat footprints
+  // hide most of the ground from itself (76 %); sloped ones keep it (3.0 % occluded), and with the
+  // sloped defaults fewer are lost (0.6 %) than with the wide flat default (3.0 %).
+  const std::vector<float> ground = planeScan(Eigen::Vector3d::UnitZ(), 0.0);
+  const Eigen::Isometry3f low = forwardCamera(0.7f);
+  EXPECT_GT(occludedShare(flatWithMargin(0.1, 0.02), ground, low), 0.5);
+  EXPECT_LT(occludedShare(sloped(0.1, 0.02), ground, low), 0.05);
+  const double sloped_default = occludedShare(sloped(0.2, 0.05), ground, low);
+  EXPECT_LT(sloped_default, 0.01);
+  EXPECT_LT(sloped_default, occludedShare(ColorizeConfig{}, ground, low));
+  // The roof mount: hardly any.
+  Eigen::Isometry3f roof = forwardCamera(1.75f);
+  roof = Eigen::AngleAxisf(static_cast<float>(10 * M_PI / 180), Eigen::Vector3f::UnitX()) * roof;
+  EXPECT_LT(occludedShare(sloped(0.2, 0.05), ground, roof), 0.01);
+}
+
+// A fronto-parallel wall (x = `wall_x`, |y| < 2, 0..2.5 m high) and, along each lidar ray that hits
+// it, a point `gap` m behind it. Returns {wall points coloured, behind points (inside the wall's
+// silhouette by a margin of 0.15 m) occluded, behind points counted} as shares / count.
+struct FrontResult {
+  double wall_coloured, behind_occluded;
+  std::size_t behind;
+};
+FrontResult wallWithPointsBehind(const ColorizeConfig& c, double wall_x, double gap, double tilt_rad = 0.0) {
+  std::vector<float> xyz;
+  std::vector<int> kind;  // 0 wall, 1 behind (inside), 2 behind (near an edge: not judged)
+  const Eigen::Vector3d origin(0, 0, 1.8);
+  // The wall's plane through (wall_x, 0, *) turned by tilt_rad about the vertical axis.
+  const Eigen::Vector3d normal(std::cos(tilt_rad), std::sin(tilt_rad), 0);
+  for (int a = -120; a <= 120; ++a)
+    for (int b = 0; b < 32; ++b) {
+      const double az = a * 0.4 * M_PI / 180, el = (-25.0 + b * 40.0 / 31) * M_PI / 180;
+      const Eigen::Vector3d dir(std::cos(el) * std::cos(az), std::cos(el) * std::sin(az), std::sin(el));
+      const double t = (wall_x * normal.x() - normal.dot(origin)) / normal.dot(dir);
+      const Eigen::Vector3d p = origin + t * dir;
+      const Eigen::Vector3d along(-normal.y(), normal.x(), 0);
+      const double s = along.dot(p - Eigen::Vector3d(wall_x, 0, 0));
+      if (!(t > 0 && std::abs(s) < 2.0 && p.z() > 0 && p.z() < 2.5)) continue;
+      const Eigen::Vector3d q = p + gap * dir / dir.dot(normal);  // gap m behind, along the ray
+      const bool inside = std::abs(s) < 1.85 && p.z() > 0.15 && p.z() < 2.35;
+      for (const auto& [pt, k] : {std::pair<Eigen::Vector3d, int>{p, 0}, {q, inside ? 1 : 2}}) {
+        xyz.insert(xyz.end(), {static_cast<float>(pt.x()), static_cast<float>(pt.y()), static_cast<float>(pt.z())});
+        kind.push_back(k);
+      }
+    }
+  const std::size_t n = kind.size();
+  const Image img(320, 240, 40, 40, 40);
+  std::vector<CameraFrame> frames{{camera(), forwardCamera(1.75f), img.view()}};
+  std::vector<std::uint8_t> rgb(3 * n);
+  std::vector<PointColour> state(n);
+  Colorizer col(c);
+  col.colorize(xyz.data(), n, 3, frames, rgb.data(), state.data());
+  std::size_t wall = 0, wall_col = 0, behind = 0, behind_occ = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (state[i] == PointColour::kOutOfView) continue;
+    if (kind[i] == 0) {
+      ++wall;
+      wall_col += state[i] == PointColour::kColoured;
+    } else if (kind[i] == 1) {
+      ++behind;
+      behind_occ += state[i] == PointColour::kOccluded;
+    }
+  }
+  return {static_cast<double>(wall_col) / std::max<std::size_t>(1, wall),
+          static_cast<double>(behind_occ) / std::max<std::size_t>(1, behind), behind};
+}
+
+TEST(SlopedSplat, APointJustBehindAVerticalFrontIsOccluded) {
+  // 0.2 m behind a front 3 m away: within the flat default's margin (0.3 m + 15 %: 0.78 m), so
+  // painted; sloped footprints keep the front flat, and the tight margin that leaves grazing
+  // ground painted (0.1 m + 2 %, above) catches it.
+  const FrontResult flat = wallWithPointsBehind(ColorizeConfig{}, 3.0, 0.2);
+  const FrontResult tight = wallWithPointsBehind(sloped(0.1, 0.02), 3.0, 0.2);
+  ASSERT_GT(tight.behind, 200u);
+  EXPECT_LT(flat.behind_occluded, 0.05);
+  EXPECT_EQ(tight.behind_occluded, 1.0);
+  EXPECT_EQ(tight.wall_coloured, 1.0);
+  // With the sloped defaults (0.2 m + 5 %), 0.5 m behind the front is caught; the flat default
+  // does not catch it.
+  EXPECT_EQ(wallWithPointsBehind(sloped(0.2, 0.05), 4.0, 0.5).behind_occluded, 1.0);
+  EXPECT_LT(wallWithPointsBehind(ColorizeConfig{}, 4.0, 0.5).behind_occluded, 0.05);
+}
+
+TEST(SlopedSplat, RandomLayoutsKeepSurfacesAndHideWhatIsBehindFronts) {
+  // Property-style: random ground planes (tilted up to 10 deg, the camera 0.7 or 1.75 m up) stay
+  // painted, and random fronts (3-12 m away, turned up to 35 deg) hide every return behind them by
+  // more than the margin plus the depth change across a footprint, and keep their own.
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> tilt(-10 * M_PI / 180, 10 * M_PI / 180), dist(3, 12),
+      turn(-35 * M_PI / 180, 35 * M_PI / 180), heading(0, 2 * M_PI);
+  const ColorizeConfig c = sloped(0.2, 0.05);
+  for (int trial = 0; trial < 12; ++trial) {
+    const double tx = tilt(rng), h = heading(rng);
+    const Eigen::Vector3d n(std::sin(tx) * std::cos(h), std::sin(tx) * std::sin(h), std::cos(tx));
+    const float cam_h = trial % 2 ? 0.7f : 1.75f;
+    Eigen::Isometry3f T = forwardCamera(cam_h);
+    if (trial % 2 == 0) T = Eigen::AngleAxisf(static_cast<float>(10 * M_PI / 180), Eigen::Vector3f::UnitX()) * T;
+    EXPECT_LT(occludedShare(c, planeScan(n, 0.0), T), trial % 2 ? 0.04 : 0.01) << "trial " << trial;
+    const double x = dist(rng), a = turn(rng);
+    // Margin at depth x + gap, plus the slope of a front turned by `a` across a 4 px footprint.
+    const double gap = (0.2 + 0.05 * (x + 1.0) + 4 * std::tan(std::abs(a)) * x / 160.0) / 0.95 + 0.05;
+    const FrontResult f = wallWithPointsBehind(c, x, gap, a);
+    ASSERT_GT(f.behind, 50u) << "trial " << trial;
+    EXPECT_EQ(f.behind_occluded, 1.0) << "trial " << trial << ": front at " << x << " m turned " << a;
+    EXPECT_EQ(f.wall_coloured, 1.0) << "trial " << trial;
+  }
+}
+
 TEST(Colorizer, FirstCameraWinsAndOutOfViewStaysUnpainted) {
   // Two cameras looking forward and backward; points ahead, behind and straight up.
   const std::vector<float> xyz{5, 0, 1, -5, 0, 1, 0, 0, 10, std::nanf(""), 0, 0};
@@ -255,7 +424,9 @@ TEST(Colorizer, StrideSkipsExtraFields) {
   EXPECT_EQ(col.colorize(xyzi.data(), 2, 4, frames, rgb.data(), state.data()).coloured, 2u);
 }
 
-TEST(Colorizer, AgreesWithThePlainReference) {
+class AgreesWithThePlainReference : public ::testing::TestWithParam<OcclusionSplat> {};
+
+TEST_P(AgreesWithThePlainReference, OnRandomScenes) {
   std::mt19937 rng(3);
   std::uniform_real_distribution<float> ux(-2, 30), uy(-20, 20), uz(-1, 4);
   std::vector<float> xyz;
@@ -268,7 +439,9 @@ TEST(Colorizer, AgreesWithThePlainReference) {
   const std::size_t n = xyz.size() / 3;
   std::vector<std::uint8_t> rgb_a(3 * n, 0), rgb_b(3 * n, 0);
   std::vector<PointColour> sa(n), sb(n);
-  Colorizer col;
+  ColorizeConfig c;
+  c.splat = GetParam();
+  Colorizer col(c);
   const ColorizeStats a = col.colorize(xyz.data(), n, 3, frames, rgb_a.data(), sa.data());
   const ColorizeStats b = colorizeNaive(col.config(), xyz.data(), n, 3, frames, rgb_b.data(), sb.data());
   std::size_t same = 0;
@@ -281,6 +454,9 @@ TEST(Colorizer, AgreesWithThePlainReference) {
   EXPECT_GT(a.coloured, 300u);
   EXPECT_NEAR(static_cast<double>(a.coloured), static_cast<double>(b.coloured), 3.0);
 }
+
+INSTANTIATE_TEST_SUITE_P(Splats, AgreesWithThePlainReference,
+                         ::testing::Values(OcclusionSplat::kFlat, OcclusionSplat::kSloped));
 
 }  // namespace
 }  // namespace hdif
