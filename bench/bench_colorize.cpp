@@ -5,13 +5,16 @@
 //
 //   bench_colorize            the report
 //
-// Timings are the minimum over repeats (least disturbed: this machine is shared) and the median.
+// Timings are the minimum over repeats (least disturbed: this machine is shared) and the median of
+// wall time, and the minimum of the thread's CPU time (what the points per second per core are
+// taken from: other processes on a loaded machine stretch the wall time, not the CPU time).
 //
 // Build: g++ -O2 -std=c++17 -I include -I /usr/include/eigen3 src/core/colorize.cpp bench/bench_colorize.cpp
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <ctime>
 #include <vector>
 
 #include "hdif/colorize.hpp"
@@ -68,16 +71,30 @@ Eigen::Isometry3f camera(float h, float yaw) {
   return T;
 }
 
+double threadCpuSeconds() {
+  timespec ts{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return ts.tv_sec + 1e-9 * ts.tv_nsec;
+}
+
+struct Timing {
+  std::vector<double> wall;  // sorted
+  double cpu_min = 0;
+};
+
 template <class F>
-std::vector<double> timeIt(F f, int repeats) {
-  std::vector<double> s;
+Timing timeIt(F f, int repeats) {
+  Timing t;
+  t.cpu_min = 1e30;
   for (int i = 0; i < repeats; ++i) {
+    const double c0 = threadCpuSeconds();
     const auto t0 = Clock::now();
     f();
-    s.push_back(std::chrono::duration<double>(Clock::now() - t0).count());
+    t.wall.push_back(std::chrono::duration<double>(Clock::now() - t0).count());
+    t.cpu_min = std::min(t.cpu_min, threadCpuSeconds() - c0);
   }
-  std::sort(s.begin(), s.end());
-  return s;
+  std::sort(t.wall.begin(), t.wall.end());
+  return t;
 }
 
 }  // namespace
@@ -104,20 +121,18 @@ int main() {
   hdif::ColorizeStats st_sloped;
   const auto fast_sloped =
       timeIt([&] { st_sloped = sloped.colorize(xyz.data(), n, 3, frames, rgb.data(), state.data()); }, 30);
-  const double pps = n / fast.front(), pps_naive = n / naive.front(), pps_sloped = n / fast_sloped.front();
+  const double pps = n / fast.cpu_min, pps_naive = n / naive.cpu_min, pps_sloped = n / fast_sloped.cpu_min;
   std::printf("cloud: %zu points, 2 cameras 640x480; coloured %zu, occluded %zu, out of view %zu\n", n, st.coloured,
               st.occluded, st.out_of_view);
-  std::printf("colorize:       %.2f ms min, %.2f ms median  -> %.2f M points/s per core\n", 1e3 * fast.front(),
-              1e3 * fast[fast.size() / 2], pps / 1e6);
-  std::printf("naive reference: %.2f ms min, %.2f ms median  -> %.2f M points/s per core\n", 1e3 * naive.front(),
-              1e3 * naive[naive.size() / 2], pps_naive / 1e6);
-  std::printf("speed-up over the reference: %.1fx (target: >= 2 M points/s per core: %s)\n", pps / pps_naive,
-              pps >= 2e6 ? "met" : "NOT met");
-  std::printf(
-      "sloped footprints: %.2f ms min, %.2f ms median  -> %.2f M points/s per core (%s); %.2fx the flat "
-      "path's time; coloured %zu, occluded %zu\n",
-      1e3 * fast_sloped.front(), 1e3 * fast_sloped[fast_sloped.size() / 2], pps_sloped / 1e6,
-      pps_sloped >= 2e6 ? "met" : "NOT met", fast_sloped.front() / fast.front(), st_sloped.coloured,
-      st_sloped.occluded);
+  const auto line = [&](const char* name, const Timing& t, double p) {
+    std::printf("%-18s %6.2f ms wall min, %6.2f ms median, %6.2f ms CPU min -> %5.2f M points/s per core (%s)\n", name,
+                1e3 * t.wall.front(), 1e3 * t.wall[t.wall.size() / 2], 1e3 * t.cpu_min, p / 1e6,
+                p >= 2e6 ? "target 2 M met" : "target 2 M NOT met");
+  };
+  line("colorize (flat):", fast, pps);
+  line("naive reference:", naive, pps_naive);
+  line("sloped footprints:", fast_sloped, pps_sloped);
+  std::printf("flat: %.1fx the reference; sloped: %.2fx the flat path's CPU time (coloured %zu, occluded %zu)\n",
+              pps / pps_naive, fast_sloped.cpu_min / fast.cpu_min, st_sloped.coloured, st_sloped.occluded);
   return 0;
 }

@@ -139,7 +139,8 @@ class Colorizer {
   ColorizeConfig config_;
   std::vector<Projected> projected_;
   std::vector<float> depth_;
-  std::vector<float> point_depth_;  // sloped footprints: each return's depth at its own pixel
+  // Sloped footprints: each return's depth at its own pixel, row-major and column-major.
+  std::vector<float> point_depth_, point_depth_t_;
 };
 
 // The reference the benchmark and the tests compare against: the same rules written plainly (double

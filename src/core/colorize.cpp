@@ -52,6 +52,27 @@ T slopeAlong(const T* image, int w, int h, int iu, int iv, T z, int step_u, int 
   return pickSlope(side[0], has[0], side[1], has[1]);
 }
 
+// slopeAlong on one line of return depths: `line[0 .. len)`, the return at `pos`. The fast path
+// keeps a row-major and a column-major image so that both searches read memory in order.
+float slopeOnLine(const float* line, int len, int pos, float z, int reach) {
+  float side[2] = {0, 0};
+  bool has[2] = {false, false};
+  const int hi = std::min(len - 1, pos + reach), lo = std::max(0, pos - reach);
+  for (int k = pos + 1; k <= hi; ++k)
+    if (line[k] < kInf) {
+      side[0] = (line[k] - z) / static_cast<float>(k - pos);
+      has[0] = true;
+      break;
+    }
+  for (int k = pos - 1; k >= lo; --k)
+    if (line[k] < kInf) {
+      side[1] = (z - line[k]) / static_cast<float>(pos - k);
+      has[1] = true;
+      break;
+    }
+  return pickSlope(side[0], has[0], side[1], has[1]);
+}
+
 }  // namespace
 
 bool parseOcclusionSplat(const std::string& name, OcclusionSplat* out) {
@@ -194,18 +215,28 @@ ColorizeStats Colorizer::colorize(const float* xyz, std::size_t n, std::size_t s
     }
     const int gw = (cam.width() + cell - 1) / cell, gh = (cam.height() + cell - 1) / cell;
     if (config_.occlusion && sloped) {
-      // Each return's depth at its own pixel, then its gradient from the returns around it.
+      // Each return's depth at its own pixel (row- and column-major), then its gradient from the
+      // returns around it. The images stay all-inf between calls: only the pixels written are reset.
       const int w = cam.width(), h = cam.height();
-      point_depth_.assign(static_cast<std::size_t>(w) * h, kInf);
+      const std::size_t pixels = static_cast<std::size_t>(w) * h;
+      if (point_depth_.size() != pixels) point_depth_.assign(pixels, kInf);
+      if (point_depth_t_.size() != pixels) point_depth_t_.assign(pixels, kInf);
       for (const Projected& p : projected_) {
-        float& d = point_depth_[static_cast<std::size_t>(p.v) * w + static_cast<std::size_t>(p.u)];
+        const std::size_t iu = static_cast<std::size_t>(p.u), iv = static_cast<std::size_t>(p.v);
+        float& d = point_depth_[iv * w + iu];
         d = std::min(d, p.depth);
+        point_depth_t_[iu * h + iv] = d;
       }
       const int reach = config_.slope_search_px;
       for (Projected& p : projected_) {
         const int iu = static_cast<int>(p.u), iv = static_cast<int>(p.v);
-        p.du = slopeAlong(point_depth_.data(), w, h, iu, iv, p.depth, 1, 0, reach);
-        p.dv = slopeAlong(point_depth_.data(), w, h, iu, iv, p.depth, 0, 1, reach);
+        p.du = slopeOnLine(point_depth_.data() + static_cast<std::size_t>(iv) * w, w, iu, p.depth, reach);
+        p.dv = slopeOnLine(point_depth_t_.data() + static_cast<std::size_t>(iu) * h, h, iv, p.depth, reach);
+      }
+      for (const Projected& p : projected_) {
+        const std::size_t iu = static_cast<std::size_t>(p.u), iv = static_cast<std::size_t>(p.v);
+        point_depth_[iv * w + iu] = kInf;
+        point_depth_t_[iu * h + iv] = kInf;
       }
     }
     if (config_.occlusion) {
@@ -228,11 +259,12 @@ ColorizeStats Colorizer::colorize(const float* xyz, std::size_t n, std::size_t s
         }
         // The surface patch: depth rises along the gradient from the return (cell centres), and is
         // never written nearer than the return itself (the near side stays as a flat footprint).
+        const float rise_c0 = p.du * (static_cast<float>(c0 * cell) + half - p.u), step = p.du * cell;
         for (int rr = r0; rr <= r1; ++rr) {
           float* row = depth_.data() + static_cast<std::size_t>(rr) * gw;
-          const float rise_v = p.dv * (static_cast<float>(rr * cell) + half - p.v);
+          const float rise_row = rise_c0 + p.dv * (static_cast<float>(rr * cell) + half - p.v);
           for (int cc = c0; cc <= c1; ++cc) {
-            const float rise = rise_v + p.du * (static_cast<float>(cc * cell) + half - p.u);
+            const float rise = rise_row + step * static_cast<float>(cc - c0);
             row[cc] = std::min(row[cc], p.depth + std::max(0.0f, rise));
           }
         }
