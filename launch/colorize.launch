@@ -8,6 +8,7 @@
   <arg name="fixed_frame" default="odom" doc="frame in which the world stands still between stamps"/>
   <arg name="out_of_view" default="drop" doc="drop | nan (keep points no camera coloured, rgb NaN)"/>
   <arg name="occlusion" default="true"/>
+  <arg name="occlusion_splat" default="flat" doc="flat | sloped (footprints along the surface's slope, docs/colorize.md)"/>
   <arg name="stamp_tolerance" default="0.05"/>
   <arg name="image_wait" default="0.2" doc="wall s a cloud waits for its images (lock-step simulation: longer)"/>
   <arg name="output" default="screen"/>
@@ -19,6 +20,7 @@
     <param name="fixed_frame" value="$(arg fixed_frame)"/>
     <param name="out_of_view" value="$(arg out_of_view)"/>
     <param name="occlusion" value="$(arg occlusion)"/>
+    <param name="occlusion_splat" value="$(arg occlusion_splat)"/>
     <param name="stamp_tolerance" value="$(arg stamp_tolerance)"/>
     <param name="image_wait" value="$(arg image_wait)"/>
   </node>

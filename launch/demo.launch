@@ -31,6 +31,7 @@
   <arg name="output" default="log"/>
   <arg name="raw_sensors" default="false" doc="raw lidar + rendered camera, colourised by hdif/ColorizeCloud"/>
   <arg name="rviz" default="false" doc="start rviz with config/rviz/hdif.rviz"/>
+  <arg name="occlusion_splat" default="flat" doc="with raw_sensors: the colouriser's flat | sloped footprints"/>
 
   <include file="$(find hdif)/launch/sim.launch">
     <arg name="course" value="$(arg course)"/>
@@ -53,6 +54,7 @@
 
   <include if="$(arg raw_sensors)" file="$(find hdif)/launch/colorize.launch">
     <arg name="output" value="$(arg output)"/>
+    <arg name="occlusion_splat" value="$(arg occlusion_splat)"/>
     <!-- Lock-step: a cloud waits for its image however loaded the machine (the simulator waits too). -->
     <arg name="image_wait" value="2.0" if="$(arg lockstep)"/>
   </include>

@@ -72,3 +72,8 @@ def test_hdif_launch_leaves_the_map_resolution_to_the_model_unless_given():
 def test_hdif_launch_leaves_the_inference_path_to_the_model_unless_given():
     assert "/costmap_node/method" not in dump_hdif()  # dense model: dense path, patch model: patch path
     assert dump_hdif("method:=patch")["/costmap_node/method"] == "patch"
+
+
+def test_raw_sensors_colouriser_keeps_flat_footprints_unless_asked():
+    assert dump("raw_sensors:=true")["/colorize/occlusion_splat"] == "flat"
+    assert dump("raw_sensors:=true", "occlusion_splat:=sloped")["/colorize/occlusion_splat"] == "sloped"
