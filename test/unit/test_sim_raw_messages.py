@@ -5,6 +5,7 @@ import pytest
 
 pytest.importorskip("hdif.msg", reason="generated messages need the catkin devel space")
 
+from hdif.ros import colorize_truth  # noqa: E402
 from hdif.ros.bag_writer import SimMessages  # noqa: E402
 from hdif.ros.conversions import pointcloud2_to_xyzrgb, rgb_valid_mask  # noqa: E402
 from hdif.sim import RobotProfile, Simulator, World  # noqa: E402
@@ -45,6 +46,9 @@ def test_raw_scan_image_and_truth():
     assert np.array_equal(xyz_raw, xyz_t)
     shown = rgb_valid_mask(truth)
     assert 0 < shown.sum() < len(shown)
+    # And the flag for points hidden whatever the canopy's draw: never a shown one.
+    hidden = colorize_truth.hidden_field(truth)
+    assert hidden is not None and hidden.shape == shown.shape and not np.any(hidden & shown)
     # The static transforms gain the optical frame under the camera.
     tfs = {(t.header.frame_id, t.child_frame_id) for t in msgs.static_transforms().transforms}
     assert ("camera", "camera_optical") in tfs and ("base_link", "camera") in tfs

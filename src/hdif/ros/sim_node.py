@@ -12,7 +12,8 @@ warned by the simulator core, and no command for ``~cmd_timeout`` seconds means 
 ``~camera_width`` x ``~camera_height``, at every ``~camera_every_n_scans``-th scan's stamp) with
 ``camera/camera_info``, the static ``camera -> camera_optical`` transform, and for evaluation
 ``hdif/ground_truth/points`` (the raw points with the world's colour, rgb NaN where the rendered
-image does not show them: outside its view or hidden behind something nearer). hdif/ColorizeCloud turns them into ``points`` (docs/colorize.md).
+image does not show them: outside its view or hidden behind something nearer; a uint8 field
+``hidden``: 1 where hidden whatever the canopy's draw). hdif/ColorizeCloud turns them into ``points`` (docs/colorize.md).
 
 ``~real_time_factor``: 1 = real time, 2 = twice as fast, 0 = as fast as the CPU allows (the
 nodes then see sim time racing; use it for offline-like runs only). With ``~pace_to_controller``
