@@ -19,8 +19,7 @@
 // square facing the camera: its depth rises across the footprint along the depth gradient that the
 // neighbouring returns in the image show (per image axis, the nearest return within
 // `slope_search_px` on either side; the gentler side where the two disagree, so a return on an edge
-// takes the slope of its own surface, not the jump to the background; none for a return nearer or
-// farther than both neighbours, a pole or a stem). Ground at a grazing angle
+// takes the slope of its own surface, not the jump to the background). Ground at a grazing angle
 // then writes the far part of its footprint farther away and no longer hides the ground just
 // behind it, while a steep front keeps a flat footprint, so a tighter margin
 // (`sloped_margin_m + sloped_margin_ratio * depth`) can be used.

@@ -19,17 +19,14 @@ bool finite3(const float* p) { return std::isfinite(p[0]) && std::isfinite(p[1])
 // `behind` are the one-sided differences (depth change per pixel towards +axis) to the nearest
 // return on each side, `has_*` whether there is one. Where both sides agree (same sign, within a
 // factor of 3) the surface is smooth there and the steeper side is taken: a ground plane's depth
-// grows faster on its far side. With the same sign but further apart one side is a jump to another
-// surface (an edge) and the gentler side is the return's own surface. Opposite signs: the return
-// is nearer (or farther) than both neighbours, a thin thing such as a pole or a stem: flat, so it
-// keeps its whole footprint. No neighbour: flat.
+// grows faster on its far side. Otherwise one side is a jump to another surface (an edge) and the
+// gentler side is the return's own surface. No neighbour: flat.
 template <typename T>
 T pickSlope(T ahead, bool has_ahead, T behind, bool has_behind) {
   if (!has_ahead) return has_behind ? behind : T(0);
   if (!has_behind) return ahead;
-  if (ahead * behind < 0) return T(0);
   const T a = std::abs(ahead), b = std::abs(behind);
-  if (std::max(a, b) < 3 * std::min(a, b)) return a > b ? ahead : behind;
+  if (ahead * behind > 0 && std::max(a, b) < 3 * std::min(a, b)) return a > b ? ahead : behind;
   return a < b ? ahead : behind;
 }
 
