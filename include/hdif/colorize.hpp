@@ -101,7 +101,7 @@ struct ColorizeConfig {
   // Sloped footprints only: the margin used instead of margin_m / margin_ratio, and how far (pixels)
   // to look along each image axis for the neighbouring returns that give the slope.
   double sloped_margin_m = 0.2;
-  double sloped_margin_ratio = 0.05;
+  double sloped_margin_ratio = 0.08;
   int slope_search_px = 16;
 
   void validate() const;  // throws std::invalid_argument naming the bad parameter

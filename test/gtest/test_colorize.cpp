@@ -281,15 +281,18 @@ ColorizeConfig flatWithMargin(double margin, double ratio) {
 
 TEST(SlopedSplat, GrazingGroundStaysPaintedWithATightMargin) {
   // Flat ground seen by a level camera at 0.7 m: with a tight margin (0.1 m + 2 %) flat footprints
-  // hide most of the ground from itself (76 %); sloped ones keep it (3.0 % occluded), and with the
-  // sloped defaults fewer are lost (0.6 %) than with the wide flat default (3.0 %).
+  // hide most of the ground from itself (76 %); sloped ones keep it (3.0 % occluded), and with
+  // 0.2 m + 5 % fewer are lost (0.6 %) than with the wide flat default (3.0 %).
   const std::vector<float> ground = planeScan(Eigen::Vector3d::UnitZ(), 0.0);
   const Eigen::Isometry3f low = forwardCamera(0.7f);
   EXPECT_GT(occludedShare(flatWithMargin(0.1, 0.02), ground, low), 0.5);
   EXPECT_LT(occludedShare(sloped(0.1, 0.02), ground, low), 0.05);
-  const double sloped_default = occludedShare(sloped(0.2, 0.05), ground, low);
-  EXPECT_LT(sloped_default, 0.01);
-  EXPECT_LT(sloped_default, occludedShare(ColorizeConfig{}, ground, low));
+  const double sloped_mid = occludedShare(sloped(0.2, 0.05), ground, low);
+  EXPECT_LT(sloped_mid, 0.01);
+  EXPECT_LT(sloped_mid, occludedShare(ColorizeConfig{}, ground, low));
+  ColorizeConfig sloped_defaults;  // 0.2 m + 8 %: wider still
+  sloped_defaults.splat = OcclusionSplat::kSloped;
+  EXPECT_LE(occludedShare(sloped_defaults, ground, low), sloped_mid);
   // The roof mount: hardly any.
   Eigen::Isometry3f roof = forwardCamera(1.75f);
   roof = Eigen::AngleAxisf(static_cast<float>(10 * M_PI / 180), Eigen::Vector3f::UnitX()) * roof;
@@ -357,8 +360,7 @@ TEST(SlopedSplat, APointJustBehindAVerticalFrontIsOccluded) {
   EXPECT_LT(flat.behind_occluded, 0.05);
   EXPECT_EQ(tight.behind_occluded, 1.0);
   EXPECT_EQ(tight.wall_coloured, 1.0);
-  // With the sloped defaults (0.2 m + 5 %), 0.5 m behind the front is caught; the flat default
-  // does not catch it.
+  // With 0.2 m + 5 %, 0.5 m behind the front is caught; the flat default does not catch it.
   EXPECT_EQ(wallWithPointsBehind(sloped(0.2, 0.05), 4.0, 0.5).behind_occluded, 1.0);
   EXPECT_LT(wallWithPointsBehind(ColorizeConfig{}, 4.0, 0.5).behind_occluded, 0.05);
 }
