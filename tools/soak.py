@@ -136,20 +136,35 @@ def proc_sample(pid: int):
         return None
 
 
+SMAPS_KINDS = ("heap", "anon", "shmem", "file", "other")
+
+
+def smaps_kind(path: str) -> str:
+    """The kind of a mapping from the path in its /proc/PID/smaps header: ``heap`` (the brk heap:
+    glibc's main arena), ``anon`` (private anonymous: thread arenas, mmapped blocks, numpy and
+    torch buffers, sim_node's world windows), ``shmem`` (shared anonymous or shared memory: it has
+    a path, /dev/zero (deleted), /dev/shm/..., memfd:..., but is no file on disk), ``file``
+    (libraries and other mapped files), ``other`` (stacks, vdso)."""
+    if path == "[heap]":
+        return "heap"
+    if not path or path.startswith("[anon:"):
+        return "anon"
+    if path.startswith(("/dev/zero", "/dev/shm/", "/memfd:", "/SYSV")):
+        return "shmem"
+    return "other" if path.startswith("[") else "file"
+
+
 def smaps_split(pid: int):
-    """RSS MiB by kind of mapping, from /proc/PID/smaps: ``heap`` (the brk heap: glibc's main arena),
-    ``anon`` (anonymous mappings: thread arenas, mmapped blocks, numpy/torch buffers), ``file``
-    (libraries and other mapped files), ``other`` (stacks, vdso). Tells allocator high-water in the
-    heap from buffers that grow; None if the process is gone."""
-    out = {"heap": 0, "anon": 0, "file": 0, "other": 0}
+    """RSS MiB by kind of mapping (:func:`smaps_kind`) from /proc/PID/smaps: tells allocator
+    high-water in the heap from buffers that grow; None if the process is gone."""
+    out = dict.fromkeys(SMAPS_KINDS, 0)
     kind = "other"
     try:
         with open(f"/proc/{pid}/smaps") as f:
             for line in f:
                 head = line.split(None, 5)
                 if head and not head[0].endswith(":"):  # a mapping's header: address perms offset dev inode [path]
-                    path = head[5].strip() if len(head) > 5 else ""
-                    kind = "heap" if path == "[heap]" else "anon" if not path else "other" if path[0] == "[" else "file"
+                    kind = smaps_kind(head[5].strip() if len(head) > 5 else "")
                 elif head and head[0] == "Rss:":
                     out[kind] += int(head[1])
     except (OSError, ValueError, IndexError):
@@ -346,38 +361,62 @@ def run(args) -> dict:
     return result
 
 
+def life_rss(rows, warmup: float):
+    """One process life's RSS figures from its samples ``rows`` [(t, rss MiB, smaps split or
+    None)] in time order, with the first ``warmup`` s (from its first sample) as its warm-up.
+
+    The warm-up ends at the first sample at least ``warmup`` after the first; its RSS is the base.
+    ``strict_growth``: the peak from there on over the base (the soak's criterion: any rise after
+    the warm-up counts, a working set that comes and goes too). ``growth``: how far that peak rose
+    above the warm-up's own peak (a leak keeps raising it; a working set that comes and goes does
+    not). With the smaps split at the warm-up's end, at the peak after it and at the end, so that
+    what rose (heap, anonymous mappings, files) shows. None when fewer than two samples follow the
+    warm-up."""
+    if not rows:
+        return None
+    k = next((i for i, r in enumerate(rows) if r[0] >= rows[0][0] + warmup), len(rows))
+    if len(rows) - k < 2:
+        return None
+    base = rows[k][1]
+    peak_before = max(r[1] for r in rows[: k + 1])
+    i_peak = max(range(k, len(rows)), key=lambda i: rows[i][1])
+    peak_after = rows[i_peak][1]
+    return {
+        "t_warmup_end": rows[k][0],
+        "rss_mib_after_warmup": base,
+        "rss_mib_peak_warmup": peak_before,
+        "rss_mib_peak_after": peak_after,
+        "t_peak_after": rows[i_peak][0],
+        "rss_mib_end": rows[-1][1],
+        "growth": (peak_after - peak_before) / peak_before,
+        "strict_growth": (peak_after - base) / base,
+        "smaps_mib_after_warmup": rows[k][2],
+        "smaps_mib_peak_after": rows[i_peak][2],
+        "smaps_mib_end": rows[-1][2],
+    }
+
+
 def node_rss_summary(n, samples, args) -> dict:
     """One node's RSS and CPU per process life from the sampler's rows: RSS at the start, after the
-    warm-up and at the end, the peaks, the growth figures and the mean CPU (cores)."""
+    warm-up and at the end, the peaks, the growth figures (:func:`life_rss`) and the mean CPU
+    (cores). A node's first process (the stack's own) warms up for --warmup, a restarted one for
+    --life-warmup."""
     import numpy as np
 
     lives = {}
     for row in samples:
         if n in row:
-            lives.setdefault(row[n]["pid"], []).append((row["t"], row[n]["rss_mib"], row[n]["cpu_s"], row["wall"]))
+            v = row[n]
+            lives.setdefault(v["pid"], []).append((row["t"], v["rss_mib"], v["cpu_s"], row["wall"], v.get("smaps_mib")))
     growth, strict, cpu, per_life = [], [], [], []
     rows = []
     for i, (pid, rows) in enumerate(lives.items()):
-        # A node's first process (the stack's own) warms up for --warmup, a restarted one for --life-warmup.
-        warmup = args.warmup if i == 0 else args.life_warmup
-        warm = [r for r in rows if r[0] >= rows[0][0] + warmup]
         life = {"pid": pid, "t0": rows[0][0], "t1": rows[-1][0], "rss_mib_start": rows[0][1]}
-        if len(warm) >= 2:
-            peak_before = max(r[1] for r in rows if r[0] <= warm[0][0])
-            peak_after = max(r[1] for r in warm)
-            # High-water: how far the peak rose above the warm-up's (a leak keeps raising it; a
-            # working set that comes and goes with the position on the course does not).
-            growth.append((peak_after - peak_before) / peak_before)
-            # Strict: the peak over the first sample after the warm-up (counts that coming and going).
-            strict.append((peak_after - warm[0][1]) / warm[0][1])
-            life.update(
-                rss_mib_after_warmup=warm[0][1],
-                rss_mib_peak_warmup=peak_before,
-                rss_mib_peak_after=peak_after,
-                rss_mib_end=rows[-1][1],
-                growth=growth[-1],
-                strict_growth=strict[-1],
-            )
+        figures = life_rss([(r[0], r[1], r[4]) for r in rows], args.warmup if i == 0 else args.life_warmup)
+        if figures is not None:
+            life.update(figures)
+            growth.append(figures["growth"])
+            strict.append(figures["strict_growth"])
         if len(rows) >= 2 and rows[-1][3] > rows[0][3]:
             cpu.append((rows[-1][2] - rows[0][2]) / (rows[-1][3] - rows[0][3]))
         per_life.append(life)
@@ -389,6 +428,36 @@ def node_rss_summary(n, samples, args) -> dict:
         "cpu_cores_mean": float(np.mean(cpu)) if cpu else None,
         "per_life": per_life,
     }
+
+
+def _split_text(split) -> str:
+    if not split:
+        return "-"
+    return " ".join(f"{k[0]}{split[k]:.0f}" for k in ("heap", "anon", "shmem", "file") if k in split)
+
+
+def rss_table(processes: dict) -> list[str]:
+    """The per-life RSS lines the soak prints: RSS at the warm-up's end, the peak after it, at the
+    end, both growth figures, and the smaps split (h heap, a anonymous, s shared, f files; MiB) at
+    those three moments."""
+    lines = [
+        f"{'process':14s} {'pid':>7s} {'warm-up end':>11s} {'peak after':>10s} {'end':>6s} {'strict':>7s} "
+        f"{'high-water':>10s}  smaps at warm-up end | at the peak | at the end"
+    ]
+    for n, v in processes.items():
+        for life in v["per_life"]:
+            if "strict_growth" not in life:
+                lines.append(
+                    f"{n:14s} {life['pid']:>7} (life {life['t1'] - life['t0']:.0f} s: shorter than its warm-up)"
+                )
+                continue
+            lines.append(
+                f"{n:14s} {life['pid']:>7} {life['rss_mib_after_warmup']:11.1f} {life['rss_mib_peak_after']:10.1f} "
+                f"{life['rss_mib_end']:6.1f} {100 * life['strict_growth']:+6.1f}% {100 * life['growth']:+9.1f}%  "
+                f"{_split_text(life['smaps_mib_after_warmup'])} | {_split_text(life['smaps_mib_peak_after'])} | "
+                f"{_split_text(life['smaps_mib_end'])}"
+            )
+    return lines
 
 
 def summarise(result, rec, t_start, t_end, args) -> dict:
@@ -484,6 +553,7 @@ def main(argv=None) -> int:
             f"{v['rss_growth_after_warmup_max']} (strict {v['rss_strict_growth_after_warmup_max']})  "
             f"CPU {v['cpu_cores_mean']} cores"
         )
+    print("\n".join(rss_table(s["processes"])))
     return 0 if all(s["criteria"].values()) else 1
 
 

@@ -87,3 +87,82 @@ def test_growth_never_exceeds_the_strict_figure_and_is_zero_without_a_new_peak(s
     g, strict = p["rss_growth_after_warmup_max"], p["rss_strict_growth_after_warmup_max"]
     assert g <= strict + 1e-12
     assert (g > 0) == (max(values[20:]) > max(values[:21]))
+
+
+@pytest.mark.parametrize(
+    "path, kind",
+    [
+        ("[heap]", "heap"),
+        ("", "anon"),
+        ("[anon:glibc]", "anon"),
+        # Python's mmap.mmap(-1, n) is shared anonymous memory: smaps names it /dev/zero, no file.
+        ("/dev/zero (deleted)", "shmem"),
+        ("/dev/shm/ros_buffer", "shmem"),
+        ("/memfd:pool (deleted)", "shmem"),
+        ("/usr/lib/x86_64-linux-gnu/libc.so.6", "file"),
+        ("[stack]", "other"),
+        ("[vdso]", "other"),
+    ],
+)
+def test_smaps_kinds_tell_shared_anonymous_memory_from_files(soak, path, kind):
+    assert soak.smaps_kind(path) == kind
+
+
+def test_the_smaps_split_of_this_process_adds_up_to_its_rss(soak):
+    import os
+
+    split = soak.smaps_split(os.getpid())
+    assert set(split) == set(soak.SMAPS_KINDS)
+    assert split["file"] > 0 and split["heap"] + split["anon"] > 0
+    assert soak.smaps_split(2**22 + 12345) is None  # no such process
+
+
+def _life(values, step=5.0):
+    return [(step * i, v, {"heap": v / 2, "anon": v / 4, "shmem": 0.0, "file": v / 4}) for i, v in enumerate(values)]
+
+
+def test_life_rss_names_the_warm_up_end_the_peak_after_it_and_their_smaps_split(soak):
+    values = [50, 80, 90, 85, 88, 95, 87, 86]  # warm-up 10 s: ends at the third sample (90)
+    f = soak.life_rss(_life(values), 10.0)
+    assert f["t_warmup_end"] == 10.0 and f["rss_mib_after_warmup"] == 90
+    assert f["rss_mib_peak_after"] == 95 and f["t_peak_after"] == 25.0 and f["rss_mib_end"] == 86
+    assert f["strict_growth"] == pytest.approx(5 / 90) and f["growth"] == pytest.approx(5 / 90)
+    assert f["smaps_mib_peak_after"]["heap"] == 47.5 and f["smaps_mib_end"]["file"] == 21.5
+    assert soak.life_rss(_life(values[:3]), 10.0) is None  # one sample after the warm-up: no figure
+    assert soak.life_rss([], 10.0) is None
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    st.lists(st.floats(1.0, 1e4), min_size=2, max_size=60),
+    st.floats(0.0, 200.0),
+    st.floats(0.01, 100.0),
+)
+def test_life_rss_figures_agree_with_their_definitions(soak, values, warmup, scale):
+    f = soak.life_rss(_life(values), warmup)
+    k = next((i for i in range(len(values)) if 5.0 * i >= warmup), len(values))
+    if len(values) - k < 2:
+        assert f is None
+        return
+    base, peak = values[k], max(values[k:])
+    assert f["rss_mib_after_warmup"] == base and f["rss_mib_peak_after"] == peak
+    assert f["strict_growth"] == pytest.approx((peak - base) / base)
+    # The strict figure is never below the high-water one, and never negative.
+    assert f["strict_growth"] >= f["growth"] - 1e-12 and f["strict_growth"] >= 0.0
+    # Growth is a ratio: the same run in other units gives the same figures.
+    g = soak.life_rss(_life([scale * v for v in values]), warmup)
+    assert g["strict_growth"] == pytest.approx(f["strict_growth"], rel=1e-9, abs=1e-12)
+    assert g["growth"] == pytest.approx(f["growth"], rel=1e-9, abs=1e-12)
+
+
+def test_the_table_has_a_line_per_life_with_the_figures_and_the_split(soak):
+    rows = samples("/sim_node", [(7, 0, 200, lambda t: 100.0 if t < 150 else 104.0)])
+    for r in rows:
+        r["/sim_node"]["smaps_mib"] = {"heap": 60.0, "anon": 30.0, "shmem": 0.0, "file": 10.0}
+    rows += samples("/sim_node", [(8, 200, 210, lambda t: 90.0)])
+    p = summary(soak, rows)["processes"]
+    lines = soak.rss_table(p)
+    assert len(lines) == 1 + 2
+    assert lines[1].split()[:6] == ["/sim_node", "7", "100.0", "104.0", "104.0", "+4.0%"]
+    assert "h60 a30 s0 f10" in lines[1]
+    assert "shorter than its warm-up" in lines[2]
