@@ -37,11 +37,15 @@
   <arg name="lockstep_odom_wait" default="0" doc="controller: wall s a tick waits for odometry at its stamp (lock-step simulation)"/>
   <arg name="solve_deadline" default="" doc="controller: control periods a solve may take before K shrinks (0: never; '': config/hdif.yaml's)"/>
   <arg name="output" default="screen"/>
-  <arg name="malloc_mmap_threshold" default="131072" doc="bytes; &gt; 0: glibc allocations this large are mmapped and returned to the system when freed (a fixed threshold, no heap high-water creep in a long run; it costs page faults); 0: glibc's dynamic default"/>
+  <arg name="malloc_mmap_threshold" default="33554432" doc="bytes; &gt; 0: glibc allocations this large are mmapped and returned to the system when freed (a fixed threshold; 131072 gives every costmap's blocks their own mappings: RSS swings with the blocks alive, and page faults); 0: glibc's dynamic default. With the next two the manager's heap keeps what it freed and reuses it for the next costmap"/>
+  <arg name="malloc_trim_threshold" default="268435456" doc="bytes; &gt; 0: glibc returns the heap's free top to the system only above this (MALLOC_TRIM_THRESHOLD_); 0: glibc's default"/>
+  <arg name="malloc_arena_max" default="1" doc="&gt; 0: at most this many glibc arenas (MALLOC_ARENA_MAX; 1: every thread allocates from the one heap, so a block one thread frees serves the next costmap whichever thread decodes it); 0: glibc's default (8 per core)"/>
 
   <node if="$(arg start_manager)" pkg="nodelet" type="nodelet" name="$(arg manager)" args="manager"
         output="$(arg output)">
     <env if="$(eval int(arg('malloc_mmap_threshold')) > 0)" name="MALLOC_MMAP_THRESHOLD_" value="$(arg malloc_mmap_threshold)"/>
+    <env if="$(eval int(arg('malloc_trim_threshold')) > 0)" name="MALLOC_TRIM_THRESHOLD_" value="$(arg malloc_trim_threshold)"/>
+    <env if="$(eval int(arg('malloc_arena_max')) > 0)" name="MALLOC_ARENA_MAX" value="$(arg malloc_arena_max)"/>
     <param name="num_worker_threads" value="4"/>
   </node>
 

@@ -61,16 +61,55 @@ def _node_envs(launch, *args):
 @pytest.mark.skipif(shutil.which("roslaunch") is None, reason="needs ROS (source tools/env.sh)")
 @pytest.mark.parametrize(
     "launch, node, default",
-    # The manager's C++ allocations are few and it keeps the fixed threshold; sim_node's world
+    # The manager keeps its blocks in the heap (threshold at glibc's maximum); sim_node's world
     # windows are mapped on their own (hdif.sim.world), and in the Python nodes a fixed threshold
     # costs a third more CPU in page faults (costmaps late on a loaded machine): glibc's default.
     [
         ("sim.launch", "sim_node", None),
         ("costmap.launch", "costmap_node", None),
-        ("hdif.launch", "hdif_manager", "131072"),
+        ("hdif.launch", "hdif_manager", "33554432"),
     ],
 )
 def test_which_nodes_get_a_fixed_threshold_and_that_the_arg_sets_or_clears_it(launch, node, default):
     assert _node_envs(launch)[node].get("MALLOC_MMAP_THRESHOLD_") == default
     assert _node_envs(launch, "malloc_mmap_threshold:=262144")[node]["MALLOC_MMAP_THRESHOLD_"] == "262144"
     assert "MALLOC_MMAP_THRESHOLD_" not in _node_envs(launch, "malloc_mmap_threshold:=0")[node]
+
+
+KEEP_PROBE = """
+import numpy as np
+def rss():
+    return int(open("/proc/self/statm").read().split()[1]) * 4096
+block = np.ones(6 << 20, np.uint8)  # a costmap's worth of blocks, touched
+held = rss()
+del block
+freed = rss()
+again = np.ones(5 << 20, np.uint8)  # the next costmap's, a little smaller
+print((held - freed) >> 20, (rss() - freed) >> 20)
+"""
+
+MANAGER_KEEP = {"MALLOC_MMAP_THRESHOLD_": "33554432", "MALLOC_TRIM_THRESHOLD_": "268435456", "MALLOC_ARENA_MAX": "1"}
+
+
+@pytest.mark.parametrize(
+    "env, released, regrown",
+    # 128 KiB threshold: the freed block goes back to the system and the next one is new pages (RSS
+    # swings with the blocks alive, page faults each time). The manager's settings: the heap keeps
+    # it and the next block reuses it (RSS stays at its high-water).
+    [({"MALLOC_MMAP_THRESHOLD_": "131072"}, 6, 5), (MANAGER_KEEP, 0, 0)],
+)
+def test_the_managers_settings_keep_a_freed_block_for_the_next(env, released, regrown):
+    clean = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    out = subprocess.run([sys.executable, "-c", KEEP_PROBE], env={**clean, **env}, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert [int(v) for v in out.stdout.split()] == [released, regrown]
+
+
+@pytest.mark.skipif(shutil.which("roslaunch") is None, reason="needs ROS (source tools/env.sh)")
+def test_the_manager_alone_gets_the_trim_threshold_and_one_arena_and_the_args_clear_them():
+    env = _node_envs("hdif.launch")["hdif_manager"]
+    assert {k: env.get(k) for k in MANAGER_KEEP} == MANAGER_KEEP
+    cleared = _node_envs("hdif.launch", "malloc_trim_threshold:=0", "malloc_arena_max:=0")["hdif_manager"]
+    assert "MALLOC_TRIM_THRESHOLD_" not in cleared and "MALLOC_ARENA_MAX" not in cleared
+    for launch, node in (("sim.launch", "sim_node"), ("costmap.launch", "costmap_node")):
+        assert not {"MALLOC_TRIM_THRESHOLD_", "MALLOC_ARENA_MAX"} & set(_node_envs(launch)[node])
