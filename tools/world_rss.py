@@ -6,19 +6,23 @@
 
 Walks the course's route at the lidar's step (3.5 m/s at 10 Hz), asking the world for the lidar's
 box (the range on every side) and the wheels' box at every step, as sim_node's lidar and vehicle
-do, and prints the process's RSS, the tiles generated so far and those cached every ``--every`` m.
-Tells the world's caches (the tile LRU, the lazily filled windows) from the allocator's high-water
-(docs/reliability.md, soak test).
+do, and prints the process's RSS (with the brk heap, where the tiles live, and the anonymous
+mappings, where the windows live, from /proc/self/smaps), the tiles generated so far and those
+cached every ``--every`` m. Tells the world's caches (the tile LRU, the lazily filled windows) from
+the allocator's high-water (docs/reliability.md, soak test). ``--window-pool 0`` maps every window
+afresh (hdif.sim.world.WindowMemory).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def rss_mib() -> float:
@@ -33,27 +37,34 @@ def main(argv=None) -> int:
     p.add_argument("--step", type=float, default=0.35, help="m between lookups (3.5 m/s, lidar at 10 Hz)")
     p.add_argument("--range", type=float, default=35.0, help="the lidar's range (m): half the box's side")
     p.add_argument("--every", type=float, default=70.0, help="m between printed rows")
+    p.add_argument("--window-pool", type=int, default=4, help="window mappings kept for reuse (0: none)")
     args = p.parse_args(argv)
     if not (args.distance > 0 and args.step > 0 and args.range > 0 and args.every > 0):
         p.error("--distance, --step, --range and --every must be > 0")
+    if args.window_pool < 0:
+        p.error("--window-pool must be >= 0")
+
+    from soak import smaps_split
 
     from hdif.sim.course import resample
     from hdif.sim.world import World
 
-    world = World.from_course(args.course)
+    world = World.from_course(args.course, window_pool=args.window_pool)
     pts = resample(world.course.route, args.step)
     n = min(len(pts), int(args.distance / args.step))
     every = max(1, int(round(args.every / args.step)))
     r = args.range
     cpu0 = time.process_time()
-    print(f"{'m':>7s} {'RSS MiB':>8s} {'tiles made':>10s} {'cached':>6s} {'CPU s':>6s}")
+    print(f"{'m':>7s} {'RSS MiB':>8s} {'heap':>6s} {'anon':>6s} {'tiles made':>10s} {'cached':>6s} {'CPU s':>6s}")
     for k in range(n):
         x, y = float(pts[k][0]), float(pts[k][1])
         world.window_for_box(x - r, y - r, x + r, y + r)
         world.window_for_box(x - 2.0, y - 2.0, x + 2.0, y + 2.0)
         if k % every == 0 or k == n - 1:
+            split = smaps_split(os.getpid())
             print(
-                f"{k * args.step:7.0f} {rss_mib():8.0f} {world.tiles_generated:10d} {len(world._tiles):6d} "
+                f"{k * args.step:7.0f} {rss_mib():8.0f} {split['heap']:6.0f} {split['anon']:6.0f} "
+                f"{world.tiles_generated:10d} {len(world._tiles):6d} "
                 f"{time.process_time() - cpu0:6.0f}",
                 flush=True,
             )

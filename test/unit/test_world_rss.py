@@ -21,7 +21,8 @@ def test_it_walks_the_route_and_prints_rss_and_tiles(tool, capsys):
     rows = [line.split() for line in capsys.readouterr().out.splitlines()[1:]]
     assert [float(r[0]) for r in rows] == [0.0, 4.0, 7.0]  # steps 0 and 10 of 0.35 m, and the last (19)
     assert all(float(r[1]) > 0 for r in rows)
-    tiles = [int(r[2]) for r in rows]
+    assert all(float(r[2]) + float(r[3]) <= float(r[1]) + 1 for r in rows)  # heap and anonymous: part of the RSS
+    tiles = [int(r[4]) for r in rows]
     assert tiles == sorted(tiles) and tiles[0] >= 1  # the lidar's box around the start is made first
 
 
@@ -29,3 +30,6 @@ def test_bad_arguments_are_one_line_errors(tool, capsys):
     with pytest.raises(SystemExit) as e:
         tool.main(["--distance", "0"])
     assert e.value.code == 2 and "must be > 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        tool.main(["--window-pool", "-1"])
+    assert e.value.code == 2 and "--window-pool must be >= 0" in capsys.readouterr().err

@@ -3,7 +3,8 @@
 The world is unbounded; square tiles (default 25.6 m at 0.1 m) are generated on first use from pure
 functions of (world seed, coordinates), so they are seamless and memory stays bounded by an LRU of
 ``max_tiles`` tiles (26 bytes a node over nine layers: 1.7 MB each at the defaults, 110 MB for 64)
-and the lookup windows (at most three mosaics of tiles, filled lazily, 34 bytes a node). Every layer
+and the lookup windows (at most three mosaics of tiles, filled lazily, 34 bytes a node, in mappings
+that are reused: :class:`WindowMemory`). Every layer
 is stored at the tile's grid *nodes*; node (i, j) of tile (tx, ty) lies at (tx * T + i * res,
 ty * T + j * res), and the last row/column duplicates the first of the next tile, so bilinear
 interpolation never crosses a tile.
@@ -19,6 +20,7 @@ Rasters exported for evaluation use :class:`hdif.grid.GridGeometry` (grid_map co
 from __future__ import annotations
 
 import mmap
+import weakref
 from collections import OrderedDict
 from dataclasses import dataclass
 
@@ -62,17 +64,82 @@ _WINDOW_LAYERS = (
 )
 
 
-def _anonymous_array(shape, dtype) -> np.ndarray:
-    """An array in its own anonymous mapping, unmapped when the array is freed.
+_ALIGN = 64  # bytes: each layer of a window's mapping starts on a cache line
 
-    Windows are large (6.5 MB a float32 layer for 5 x 5 tiles), filled lazily and dropped as the
-    vehicle moves on. From malloc, after the first one was freed glibc's dynamic mmap threshold
-    rose to their size and the next ones came from the heap, whose freed middle stays resident:
-    sim_node's RSS crept about 100 MB above its working set. Untouched pages of a mapping cost
-    nothing, as with np.empty."""
-    dtype = np.dtype(dtype)
-    n = int(np.prod(shape)) * dtype.itemsize
-    return np.frombuffer(mmap.mmap(-1, max(n, 1)), dtype=dtype, count=int(np.prod(shape))).reshape(shape)
+
+def _window_bytes(shape) -> int:
+    """Bytes of one mapping holding every window layer of ``shape``, each aligned to _ALIGN."""
+    n = int(np.prod(shape))
+    return sum(-(-n * np.dtype(dtype).itemsize // _ALIGN) * _ALIGN for _, dtype in _WINDOW_LAYERS)
+
+
+def _private_mapping(nbytes: int) -> mmap.mmap:
+    """A private anonymous mapping (what malloc uses for large blocks; it counts as anonymous
+    memory in /proc/PID/smaps, where a shared one would count as the file /dev/zero)."""
+    return mmap.mmap(-1, max(int(nbytes), 1), flags=mmap.MAP_PRIVATE)
+
+
+def _layers_in(buf, shape) -> tuple[np.ndarray, dict]:
+    """(base, {name: layer}): every window layer of ``shape`` as a view into ``buf``. The layers'
+    views all have ``base`` as their numpy base, so a view anyone still holds keeps it alive."""
+    base = np.frombuffer(buf, dtype=np.uint8, count=_window_bytes(shape))
+    n = int(np.prod(shape))
+    layers, off = {}, 0
+    for name, dtype in _WINDOW_LAYERS:
+        size = n * np.dtype(dtype).itemsize
+        layers[name] = base[off : off + size].view(dtype).reshape(shape)
+        off += -(-size // _ALIGN) * _ALIGN
+    return base, layers
+
+
+class WindowMemory:
+    """The windows' memory: one anonymous mapping per window, kept and reused for later windows.
+
+    Windows are large (6.5 MB a float32 layer for 5 x 5 tiles) and come and go as the vehicle
+    moves. From malloc, after the first one was freed glibc's dynamic mmap threshold rose to their
+    size and the next ones came from the heap, whose freed middle stays resident (sim_node's RSS
+    crept about 100 MB above its working set). In mappings of their own, unmapped when dropped, the
+    RSS still swung by a window or two (27-36 MB each on a lap) with how many were alive and
+    filled, and every new window started as fresh zero pages (page faults). Here a mapping whose
+    window is gone (a weak reference to its arrays' base tells) is zeroed and reused, so the
+    windows' RSS settles at the high-water of the mappings kept (``pool`` of them, each sized for
+    the largest window so far) and stays there. A reused window reads as zeros where it is not
+    filled yet, as a fresh mapping does, so lookups are unchanged bit for bit.
+
+    ``pool=0``: a fresh mapping per window, unmapped when it is dropped (the previous behaviour)."""
+
+    def __init__(self, pool: int):
+        if pool < 0:
+            raise ValueError(f"WindowMemory: pool must be >= 0, got {pool}")
+        self.pool = int(pool)
+        self._kept: list = []  # [mmap, weakref to the base of the window using it, or None]
+        self._largest = 0
+        self.mapped = 0  # mappings made so far (a new window's memory that was not reused)
+
+    def layers(self, shape) -> dict:
+        """{name: array of ``shape``, all zero} for a new window."""
+        need = _window_bytes(shape)
+        self._largest = max(self._largest, need)
+        if self.pool == 0:
+            self.mapped += 1
+            return _layers_in(_private_mapping(need), shape)[1]
+        free = [e for e in self._kept if e[1] is None or e[1]() is None]
+        fit = next((e for e in free if len(e[0]) >= need), None)
+        if fit is None:
+            if free:  # a free mapping too small for this window: replaced by one for the largest
+                self._kept.remove(free[0])
+                free[0][0].close()
+            elif len(self._kept) >= self.pool:  # every kept mapping is in use: this one is not kept
+                self.mapped += 1
+                return _layers_in(_private_mapping(need), shape)[1]
+            fit = [_private_mapping(self._largest), None]
+            self._kept.append(fit)
+            self.mapped += 1
+        else:
+            np.frombuffer(fit[0], dtype=np.uint8, count=need)[:] = 0
+        base, layers = _layers_in(fit[0], shape)
+        fit[1] = weakref.ref(base)
+        return layers
 
 
 @dataclass
@@ -239,6 +306,7 @@ class World:
         tile_size_m: float = 25.6,
         resolution_m: float = 0.1,
         max_tiles: int = 64,
+        window_pool: int = 4,
     ):
         if resolution_m <= 0 or tile_size_m <= 0:
             raise ValueError("World: tile_size_m and resolution_m must be > 0")
@@ -262,6 +330,9 @@ class World:
         self._windows: OrderedDict = OrderedDict()
         self._upsample_cache = {}
         self._window = None
+        # Three windows are cached (the lidar's, the wheels', a transition); one more may be held
+        # by a caller (a lidar cast's columns) while the cache has moved on.
+        self.window_memory = WindowMemory(window_pool)
         self.tiles_generated = 0
         self.waves = terrain.make_waves(self.seed)
         self.lidar_waves = self.waves.lidar_part()
@@ -565,11 +636,16 @@ class World:
         else:
             n = self.n
             shape = ((a1 - a0 + 1) * n + 1, (b1 - b0 + 1) * n + 1)
-            layers = {name: _anonymous_array(shape, dtype) for name, dtype in _WINDOW_LAYERS}
+            # The least recently used window goes before the new one is made, so that its memory
+            # can be reused (the cache ends the same as evicting after the insertion).
+            while len(self._windows) >= 3:  # the lidar's and the wheels' windows, plus a transition
+                _, gone = self._windows.popitem(last=False)
+                if self._window is gone:
+                    self._window = None
+                del gone
+            layers = self.window_memory.layers(shape)
             w = Window(a0 * T, b0 * T, self.res, layers, (a0, b0), np.zeros((a1 - a0 + 1, b1 - b0 + 1), dtype=bool))
             self._windows[key] = w
-            while len(self._windows) > 3:  # the lidar's and the wheels' windows, plus a transition
-                self._windows.popitem(last=False)
         self._window = w
         self._fill(w, *((xmin, ymin, xmax, ymax) if need is None else need))
         return w
@@ -623,11 +699,12 @@ class World:
         """A cached window holding the box, or a new one padded by half a tile on every side so
         that the next boxes nearby (the moving vehicle's) still fit in it. Either way only the
         tiles the box itself touches are generated and copied in."""
-        for w in reversed(self._windows.values()):
-            if w.contains_box(x0, y0, x1, y1):
-                self._window = w
-                self._fill(w, x0, y0, x1, y1)
-                return w
+        # No loop variable left holding a cached window: the one evicted next must be free to reuse.
+        w = next((w for w in reversed(self._windows.values()) if w.contains_box(x0, y0, x1, y1)), None)
+        if w is not None:
+            self._window = w
+            self._fill(w, x0, y0, x1, y1)
+            return w
         # Pad to whole neighbouring tiles so the next few lookups around here hit this window.
         pad = 0.5 * self.tile_size
         return self.window(x0 - pad, y0 - pad, x1 + pad, y1 + pad, need=(x0, y0, x1, y1))
