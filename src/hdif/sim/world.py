@@ -128,7 +128,10 @@ class WindowMemory:
         if fit is None:
             if free:  # a free mapping too small for this window: replaced by one for the largest
                 self._kept.remove(free[0])
-                free[0][0].close()
+                try:
+                    free[0][0].close()
+                except BufferError:  # still exported somewhere: unmapped when that goes
+                    pass
             elif len(self._kept) >= self.pool:  # every kept mapping is in use: this one is not kept
                 self.mapped += 1
                 return _layers_in(_private_mapping(need), shape)[1]
