@@ -508,6 +508,21 @@ def summarise(result, rec, t_start, t_end, args) -> dict:
     }
 
 
+def print_saved(args) -> int:
+    """The RSS table of a saved run's samples, with the warm-ups given now (a vehicle held back by
+    a loaded machine fills sim_node's tile cache later than the warm-up assumed); 2 with a one-line
+    error when the file is unreadable."""
+    try:
+        samples = json.loads(Path(args.from_json).read_text())["samples"]
+        processes = {n: node_rss_summary(n, samples, args) for n in NODES}
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        log.error("%s: not a soak.json: %s", args.from_json, e)
+        return 2
+    print(f"warm-up {args.warmup:g} s, restarted lives {args.life_warmup:g} s")
+    print("\n".join(rss_table(processes)))
+    return 0
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--sim-minutes", type=float, default=30.0)
@@ -532,10 +547,17 @@ def main(argv=None) -> int:
     p.add_argument("--sample", type=float, default=5.0, help="wall s between RSS/CPU samples")
     p.add_argument("--recover-timeout", type=float, default=120.0, help="wall s to wait for a moving command")
     p.add_argument("--out", default="/tmp/hdif_soak")
+    p.add_argument(
+        "--from-json",
+        metavar="SOAK_JSON",
+        help="run nothing: print the RSS table of a saved soak.json with this --warmup and --life-warmup",
+    )
     args = p.parse_args(argv)
     if args.life_warmup is None:
         args.life_warmup = args.warmup
     logging.basicConfig(level=logging.INFO, format="%(asctime)s soak: %(message)s")
+    if args.from_json:
+        return print_saved(args)
     try:
         result = run(args)
     except RuntimeError as e:

@@ -166,3 +166,21 @@ def test_the_table_has_a_line_per_life_with_the_figures_and_the_split(soak):
     assert lines[1].split()[:6] == ["/sim_node", "7", "100.0", "104.0", "104.0", "+4.0%"]
     assert "h60 a30 s0 f10" in lines[1]
     assert "shorter than its warm-up" in lines[2]
+
+
+def test_a_saved_run_is_summarised_again_with_other_warm_ups(soak, tmp_path, capsys, caplog):
+    import json
+
+    # The heap fills for 200 s (a cache still filling when a 100-s warm-up ends), then stays.
+    rows = samples("/sim_node", [(7, 0, 400, lambda t: 100.0 + min(t, 200) / 4.0)])
+    path = tmp_path / "soak.json"
+    path.write_text(json.dumps({"samples": rows}))
+    assert soak.main(["--from-json", str(path), "--warmup", "100"]) == 0
+    short = capsys.readouterr().out.splitlines()
+    assert soak.main(["--from-json", str(path), "--warmup", "200"]) == 0
+    long = capsys.readouterr().out.splitlines()
+    assert short[0] == "warm-up 100 s, restarted lives 100 s" and "+20.0%" in short[2]
+    assert long[2].split()[5] == "+0.0%"
+    (tmp_path / "bad.json").write_text("{")
+    assert soak.main(["--from-json", str(tmp_path / "bad.json")]) == 2
+    assert "not a soak.json" in caplog.text
