@@ -38,11 +38,18 @@ def main(argv=None) -> int:
     p.add_argument("--range", type=float, default=35.0, help="the lidar's range (m): half the box's side")
     p.add_argument("--every", type=float, default=70.0, help="m between printed rows")
     p.add_argument("--window-pool", type=int, default=4, help="window mappings kept for reuse (0: none)")
+    p.add_argument(
+        "--drive",
+        type=float,
+        default=0.0,
+        help="simulated s: drive the route under pure pursuit with the lidar (sim_node's lookups) instead "
+        "of walking it; --every is then simulated s between rows",
+    )
     args = p.parse_args(argv)
     if not (args.distance > 0 and args.step > 0 and args.range > 0 and args.every > 0):
         p.error("--distance, --step, --range and --every must be > 0")
-    if args.window_pool < 0:
-        p.error("--window-pool must be >= 0")
+    if args.window_pool < 0 or args.drive < 0:
+        p.error("--window-pool and --drive must be >= 0")
 
     from soak import smaps_split
 
@@ -50,24 +57,49 @@ def main(argv=None) -> int:
     from hdif.sim.world import World
 
     world = World.from_course(args.course, window_pool=args.window_pool)
+
+    def row(label):
+        split = smaps_split(os.getpid())
+        print(
+            f"{label:7.0f} {rss_mib():8.0f} {split['heap']:6.0f} {split['anon']:6.0f} "
+            f"{world.tiles_generated:10d} {len(world._tiles):6d} {time.process_time() - cpu0:6.0f}",
+            flush=True,
+        )
+
+    cpu0 = time.process_time()
+    if args.drive > 0:
+        return drive_route(world, args, row)
     pts = resample(world.course.route, args.step)
     n = min(len(pts), int(args.distance / args.step))
     every = max(1, int(round(args.every / args.step)))
     r = args.range
-    cpu0 = time.process_time()
     print(f"{'m':>7s} {'RSS MiB':>8s} {'heap':>6s} {'anon':>6s} {'tiles made':>10s} {'cached':>6s} {'CPU s':>6s}")
     for k in range(n):
         x, y = float(pts[k][0]), float(pts[k][1])
         world.window_for_box(x - r, y - r, x + r, y + r)
         world.window_for_box(x - 2.0, y - 2.0, x + 2.0, y + 2.0)
         if k % every == 0 or k == n - 1:
-            split = smaps_split(os.getpid())
-            print(
-                f"{k * args.step:7.0f} {rss_mib():8.0f} {split['heap']:6.0f} {split['anon']:6.0f} "
-                f"{world.tiles_generated:10d} {len(world._tiles):6d} "
-                f"{time.process_time() - cpu0:6.0f}",
-                flush=True,
-            )
+            row(k * args.step)
+    return 0
+
+
+def drive_route(world, args, row) -> int:
+    """Drive the course's route for ``args.drive`` simulated s under pure pursuit with the lidar
+    and the safety driver (no ROS), a row every ``args.every`` simulated s."""
+    from hdif.sim.offline import drive, make_controller
+    from hdif.sim.robot import RobotProfile
+    from hdif.sim.safety import SafetyDriver
+    from hdif.sim.simulator import Simulator
+
+    sim = Simulator(world, RobotProfile.load("atv"), seed=world.seed, lidar=True)
+    ctrl = make_controller("pure_pursuit", sim, target_speed=3.5, path="route")
+    print(f"{'sim s':>7s} {'RSS MiB':>8s} {'heap':>6s} {'anon':>6s} {'tiles made':>10s} {'cached':>6s} {'CPU s':>6s}")
+    t_next = sim.t
+    for _ in drive(sim, ctrl, duration_s=args.drive, safety=SafetyDriver(sim)):
+        if sim.t >= t_next:
+            row(sim.t)
+            t_next += args.every
+    row(sim.t)
     return 0
 
 

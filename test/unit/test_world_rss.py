@@ -32,4 +32,13 @@ def test_bad_arguments_are_one_line_errors(tool, capsys):
     assert e.value.code == 2 and "must be > 0" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         tool.main(["--window-pool", "-1"])
-    assert e.value.code == 2 and "--window-pool must be >= 0" in capsys.readouterr().err
+    assert e.value.code == 2 and "--window-pool and --drive must be >= 0" in capsys.readouterr().err
+
+
+def test_it_drives_the_route_with_the_lidar_and_prints_rows_in_simulated_seconds(tool, capsys):
+    assert tool.main(["--course", "proving_ground_laps", "--drive", "1.0", "--every", "0.5"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].split()[:2] == ["sim", "s"]
+    rows = [line.split() for line in lines[1:]]
+    assert len(rows) >= 3 and float(rows[-1][0]) >= 0.9
+    assert int(rows[-1][4]) >= 1  # the lidar's windows made tiles
