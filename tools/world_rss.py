@@ -10,7 +10,8 @@ do, and prints the process's RSS (with the brk heap, where the tiles live, and t
 mappings, where the windows live, from /proc/self/smaps), the tiles generated so far and those
 cached every ``--every`` m. Tells the world's caches (the tile LRU, the lazily filled windows) from
 the allocator's high-water (docs/reliability.md, soak test). ``--window-pool 0`` maps every window
-afresh (hdif.sim.world.WindowMemory).
+afresh (hdif.sim.world.WindowMemory). ``--drive S`` drives the route instead for S simulated
+seconds under pure pursuit with the lidar and the safety driver, as sim_node's simulator does.
 """
 
 from __future__ import annotations
