@@ -53,6 +53,7 @@ import numpy as np
 
 from hdif import cost as costmod
 from hdif.config import ShareNotFound, config_dir
+from hdif.imu_frame import vertical_acceleration  # the imu_cost_node's rule too
 from hdif.log_setup import configure_logging
 from hdif.strict_keys import reject_unknown_keys, require_mapping
 from hdif.yaml_files import YamlFileError, load_yaml_file
@@ -546,11 +547,6 @@ def log_imu_rate(where: str, topic: str, native_hz: float, used_hz: float) -> No
         )
     else:
         logger.info("%s: IMU %r at %.1f Hz, read at its own rate", where, topic, native_hz)
-
-
-def vertical_acceleration(linear_acceleration, R_base_imu) -> np.ndarray:
-    """The base frame's z component of IMU accelerations (N, 3) given in the IMU frame."""
-    return np.asarray(linear_acceleration, np.float64) @ np.asarray(R_base_imu, np.float64)[2]
 
 
 def known_enough(patches: np.ndarray, max_unknown_fraction: float) -> tuple[np.ndarray, np.ndarray]:

@@ -13,7 +13,7 @@ drive it gives the same samples (``test_online_samples`` checks it against ``pla
   speed from :class:`~hdif.learning.dataset.Trajectory` over the odometry around it;
 - **label**: the IMU bandpower of the ``window_s`` window ending at the sample, computed by
   :meth:`hdif.cost.StreamingImuCost.window_costs` (the imu_cost_node's computation) on the vertical
-  acceleration in the base frame (:func:`~hdif.learning.dataset.vertical_acceleration`), normalised
+  acceleration in the base frame (:func:`~hdif.imu_frame.vertical_acceleration`), normalised
   by the model's cost statistics; a window over an IMU gap is skipped;
 - **window**: the rotated 2 x 2 m patch (64 x 64 x 8) cut from a :class:`hdif.mapping.LocalMap`
   (the costmap node's map) with :func:`hdif.patches.extract_patches`, heights relative to the base
@@ -47,6 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hdif import cost as costmod
+from hdif.imu_frame import vertical_acceleration
 from hdif.learning.dataset import (
     DatasetConfig,
     Trajectory,
@@ -54,7 +55,6 @@ from hdif.learning.dataset import (
     known_enough,
     register_points,
     travel_increments,
-    vertical_acceleration,
 )
 from hdif.mapping import LocalMap, LocalMapConfig
 from hdif.patches import extract_patches
