@@ -4,9 +4,13 @@ in:  ``imu`` (sensor_msgs/Imu), ``odom`` (nav_msgs/Odometry, for the speed over 
 out: ``hdif/traversability_cost`` (hdif/TraversabilityCost) at ``~rate`` Hz, ``/diagnostics``
 
 Parameters: ``~profile`` (a name like ``sim_atv``/``tartandrive`` or a YAML path), ``~stats``
-(optional ``{min, max}`` overriding the profile's normalisation), ``~rate`` (Hz). The computation is
-``hdif.cost.StreamingImuCost``, the same code that labels the training set, so online and offline
-costs agree. Time going backwards (a looping bag) resets the buffer and says so.
+(optional ``{min, max}`` overriding the profile's normalisation), ``~rate`` (Hz), ``~base_frame``
+(``base_link``), ``~assume_level_imu`` (false). The computation is ``hdif.cost.StreamingImuCost``
+on the base frame's vertical acceleration (``hdif.imu_frame``: the IMU sample rotated by the static
+tf ``~base_frame`` <- the message's frame), the same code that labels the training set, so online
+and offline costs agree. Without that tf a sample is dropped, or taken on the IMU's own z when
+``~assume_level_imu`` is true; both are counted in /diagnostics. Time going backwards (a looping
+bag) resets the buffer and says so.
 """
 
 from __future__ import annotations
@@ -15,11 +19,14 @@ import threading
 
 import numpy as np
 import rospy
+import tf2_ros
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Imu
 
 from hdif.cost import CostStats, StreamingImuCost, load_profile
+from hdif.frames import FrameIdError, normalize_frame_id
+from hdif.imu_frame import VerticalAcceleration
 from hdif.msg import TraversabilityCost
 from hdif.stamps import Stamp, StampFilter
 
@@ -44,7 +51,18 @@ class ImuCostNode:
         # A jump back of more than 1 s resets only once ~time_jump_confirm IMU messages agree with it.
         self.stamps = StampFilter(1.0, int(rospy.get_param("~time_jump_confirm", 3)))
         self.resets = 0
+        self.rotation_resets = 0
         self.published = 0
+        base_frame = rospy.get_param("~base_frame", "base_link")
+        try:
+            base_frame = normalize_frame_id(base_frame)
+        except FrameIdError as e:
+            raise ValueError(f"imu_cost_node: ~base_frame: {e}") from None
+        self.tf_buffer = tf2_ros.Buffer()
+        self.tf_listener = tf2_ros.TransformListener(self.tf_buffer)
+        self.vertical = VerticalAcceleration(
+            base_frame, bool(rospy.get_param("~assume_level_imu", False)), self._lookup_rotation
+        )
         self.pub = rospy.Publisher("hdif/traversability_cost", TraversabilityCost, queue_size=10)
         self.diag = rospy.Publisher("/diagnostics", DiagnosticArray, queue_size=2)
         rospy.Subscriber("imu", Imu, self.on_imu, queue_size=400)
@@ -71,7 +89,38 @@ class ImuCostNode:
                 self.resets += 1
             self.last_stamp = t
             self.frame_id = msg.header.frame_id.lstrip("/")
-            self.stream.push(t, msg.linear_acceleration.z)
+            a = msg.linear_acceleration
+            v = self.vertical(msg.header.frame_id, (a.x, a.y, a.z))
+            if v.value is None or v.rotation_changed:
+                self._warn_frame()
+            if v.rotation_changed:
+                # The buffer holds samples on the other axis: a window across the switch would see a
+                # step of gravity's share, broadband power that is no terrain.
+                self.stream.reset()
+                self.rotation_resets += 1
+            if v.value is not None:
+                self.stream.push(t, v.value)
+
+    def _lookup_rotation(self, target: str, source: str) -> tuple:
+        """Rotation (x, y, z, w) of the latest tf target <- source; LookupError with tf2's reason."""
+        try:
+            r = self.tf_buffer.lookup_transform(target, source, rospy.Time(0)).transform.rotation
+        except (
+            tf2_ros.LookupException,
+            tf2_ros.ConnectivityException,
+            tf2_ros.ExtrapolationException,
+            tf2_ros.InvalidArgumentException,
+        ) as e:
+            raise LookupError(str(e) or type(e).__name__) from None
+        return (r.x, r.y, r.z, r.w)
+
+    def _warn_frame(self):
+        vert = self.vertical
+        if vert.problem:
+            then = "using the IMU's own z (~assume_level_imu)" if vert.assume_level_imu else "dropping IMU samples"
+            rospy.logwarn_throttle(10.0, f"imu_cost_node: {vert.problem}: {then}")
+        else:
+            rospy.logwarn("imu_cost_node: the IMU's rotation to %s changed: window reset", vert.base_frame)
 
     def on_odom(self, msg: Odometry):
         v = msg.twist.twist.linear
@@ -105,8 +154,13 @@ class ImuCostNode:
     def on_diag(self, _event):
         st = DiagnosticStatus(name="hdif: imu_cost", hardware_id="imu")
         with self.lock:
+            vert = self.vertical
             st.level = DiagnosticStatus.OK if self.stream.latest() is not None else DiagnosticStatus.WARN
             st.message = "ok" if st.level == DiagnosticStatus.OK else "no complete gap-free IMU window"
+            if vert.problem:
+                st.level = DiagnosticStatus.WARN
+                then = "IMU z used as vertical" if vert.assume_level_imu else "samples dropped"
+                st.message = f"{vert.problem} ({then})"
             st.values = [
                 KeyValue("profile", self.profile.name),
                 KeyValue("published", str(self.published)),
@@ -114,6 +168,11 @@ class ImuCostNode:
                 KeyValue("stamps ignored (outliers)", str(self.stamps.outliers)),
                 KeyValue("dropped late samples", str(self.stream.dropped_late)),
                 KeyValue("dropped non-finite samples", str(self.stream.dropped_nonfinite)),
+                KeyValue("base frame", vert.base_frame),
+                KeyValue("dropped samples (no tf base <- imu)", str(vert.dropped_no_tf)),
+                KeyValue("samples on the IMU's own z (no tf, assume_level_imu)", str(vert.level_assumed)),
+                KeyValue("tf quaternions normalised", str(vert.tf_normalised)),
+                KeyValue("resets (IMU rotation changed)", str(self.rotation_resets)),
             ]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = rospy.Time.now()
