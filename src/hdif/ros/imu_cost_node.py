@@ -111,7 +111,7 @@ class ImuCostNode:
             tf2_ros.ExtrapolationException,
             tf2_ros.InvalidArgumentException,
         ) as e:
-            raise LookupError(str(e) or type(e).__name__) from None
+            raise LookupError(str(e).strip().rstrip(".") or type(e).__name__) from None
         return (r.x, r.y, r.z, r.w)
 
     def _warn_frame(self):
