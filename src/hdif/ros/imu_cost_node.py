@@ -60,9 +60,10 @@ class ImuCostNode:
             raise ValueError(f"imu_cost_node: ~base_frame: {e}") from None
         self.tf_buffer = tf2_ros.Buffer()
         self.tf_listener = tf2_ros.TransformListener(self.tf_buffer)
-        self.vertical = VerticalAcceleration(
-            base_frame, bool(rospy.get_param("~assume_level_imu", False)), self._lookup_rotation
-        )
+        assume_level_imu = rospy.get_param("~assume_level_imu", False)
+        if not isinstance(assume_level_imu, bool):  # bool("false") would be True
+            raise ValueError(f"imu_cost_node: ~assume_level_imu must be true or false, got {assume_level_imu!r}")
+        self.vertical = VerticalAcceleration(base_frame, assume_level_imu, self._lookup_rotation)
         self.pub = rospy.Publisher("hdif/traversability_cost", TraversabilityCost, queue_size=10)
         self.diag = rospy.Publisher("/diagnostics", DiagnosticArray, queue_size=2)
         rospy.Subscriber("imu", Imu, self.on_imu, queue_size=400)
