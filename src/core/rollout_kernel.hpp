@@ -369,6 +369,146 @@ inline F stepPack(const BicycleStepper<float>& k, PackState<W>& st, F v_des, F d
   return v_bar;
 }
 
+// What every pack of one rolloutCosts call shares.
+struct KernelSetup {
+  float th0, c0, sn0;  // the start heading and its cosine and sine
+  size_t stride;       // floats per rollout in `controls`
+  size_t col_stride;   // floats per map column (rows x speed layers)
+  float r2;            // squared waypoint-switch radius; < 0 without a next waypoint
+};
+
+inline KernelSetup kernelSetup(const CostVolume::Raw& raw, const VehicleState& s0, int horizon,
+                               const RolloutTerms& terms) {
+  KernelSetup k;
+  k.th0 = static_cast<float>(s0.theta);
+  k.c0 = static_cast<float>(std::cos(s0.theta));
+  k.sn0 = static_cast<float>(std::sin(s0.theta));
+  k.stride = static_cast<size_t>(horizon) * 2;
+  k.col_stride = static_cast<size_t>(raw.rows) * raw.nspeeds;
+  k.r2 = terms.has_next ? terms.switch_radius * terms.switch_radius : -1.f;
+  return k;
+}
+
+constexpr int kAhead = 8;  // steps computed ahead of their map reads; even: controls load two steps at a time
+
+// One step computed ahead of its reads: where the pack is and which cells it will read.
+template <int W>
+struct Ahead {
+  typedef typename Lanes<W>::F F;
+  typedef typename Lanes<W>::I I;
+  PackIndex<W> index;
+  I check_nearest[RolloutTerms::kMaxChecks], check_inside[RolloutTerms::kMaxChecks];
+  F x, y, v_bar;
+};
+
+// A pack's running totals: map cost, where blocked lanes stopped, the last pose, which lanes reached
+// the waypoint, and which are still live (a bit per lane).
+template <int W>
+struct PackTotals {
+  typedef typename Lanes<W>::F F;
+  typedef typename Lanes<W>::I I;
+  F sum, end_x, end_y, last_x, last_y;
+  I reach;
+  int live;
+};
+
+// The pack's start: the rollouts' control rows (a short last pack repeats its last rollout) and
+// the vehicle's state in every lane.
+template <int W, class F = typename Lanes<W>::F>
+inline void startPack(const KernelSetup& k, const VehicleState& s0, const float* controls, int base, int count,
+                      const float* u[W], PackState<W>& st) {
+  for (int p = 0; p < W; ++p) {
+    const int r = base + p < count ? base + p : count - 1;
+    u[p] = controls + k.stride * static_cast<size_t>(r);
+  }
+  st.x = st.y = splat<F>(0.f);
+  st.theta = splat<F>(k.th0);
+  st.c = splat<F>(k.c0);
+  st.s = splat<F>(k.sn0);
+  st.v = splat<F>(static_cast<float>(s0.v));
+  st.delta = splat<F>(static_cast<float>(s0.delta));
+}
+
+// Steps t0 .. t0+n-1: advance the pack and request the cache lines each step's reads will need.
+template <int W, class F = typename Lanes<W>::F, class I = typename Lanes<W>::I>
+inline void stepAhead(const CostVolume::Raw& raw, const CostVolume::Frame& frame, const BicycleStepper<float>& stepper,
+                      const KernelSetup& k, const RolloutTerms& terms, const float* const* u, int t0, int n,
+                      int horizon, PackState<W>& st, Ahead<W>* ahead) {
+  const F zero = splat<F>(0.f);
+  F v_des = zero, d_des = zero, v_next = zero, d_next = zero;
+  for (int i = 0; i < n; ++i) {
+    Ahead<W>& a = ahead[i];
+    if (i % 2 == 0) {
+      loadControls<W>(u, t0 + i, horizon, v_des, d_des, v_next, d_next);
+      a.v_bar = stepPack<W>(stepper, st, v_des, d_des);
+    } else {
+      a.v_bar = stepPack<W>(stepper, st, v_next, d_next);
+    }
+    a.x = st.x;
+    a.y = st.y;
+    // Cost at the rollout's own speed; reversing reads the layer of the same |v|.
+    a.index = indexPack<W>(raw, frame, st.x, st.y, vabs<F, I>(st.v));
+    prefetchPack<W>(raw, k.col_stride, a.index);
+    for (int q = 0; q < terms.checks; ++q) {  // the rest of the footprint: lethal only
+      const F d = splat<F>(terms.check_offset[q]);
+      lethalIndexPack<W>(raw, frame, st.x + st.c * d, st.y + st.s * d, a.check_nearest[q], a.check_inside[q]);
+      for (int p = 0; p < W; ++p) __builtin_prefetch(raw.lethal + a.check_nearest[q][p]);
+    }
+  }
+}
+
+// The reads of the n steps computed ahead, in step order: costs summed over live lanes, lanes that
+// hit a lethal cell frozen where they hit it, the waypoint's reach recorded.
+template <int W, class F = typename Lanes<W>::F, class I = typename Lanes<W>::I>
+inline void readAhead(const CostVolume::Raw& raw, const KernelSetup& k, const RolloutTerms& terms,
+                      const Ahead<W>* ahead, int n, PackTotals<W>& acc) {
+  for (int i = 0; i < n; ++i) {
+    const Ahead<W>& a = ahead[i];
+    const F cost = gatherPack<W>(raw, k.col_stride, a.index);
+    int lethal = lethalBits<W>(raw, a.index.nearest, a.index.inside);
+    for (int q = 0; q < terms.checks; ++q) lethal |= lethalBits<W>(raw, a.check_nearest[q], a.check_inside[q]);
+    acc.last_x = a.x;
+    acc.last_y = a.y;
+    if (acc.live & lethal) {  // freeze those lanes where they hit the obstacle
+      const I hit = laneMask<W, I>(acc.live & lethal);
+      acc.end_x = hit ? a.x : acc.end_x;
+      acc.end_y = hit ? a.y : acc.end_y;
+      acc.live &= ~lethal;
+      if (!acc.live) return;
+    }
+    const I live_mask = laneMask<W, I>(acc.live);
+    const F step_cost = terms.per_distance ? cost * (vabs<F, I>(a.v_bar) * terms.distance_scale) : cost;
+    acc.sum += live_mask ? step_cost : splat<F>(0.f);
+    if (terms.has_next) {  // without a next waypoint there is nothing to switch to
+      const F gx = a.x - terms.goal_x, gy = a.y - terms.goal_y;
+      acc.reach |= live_mask & (gx * gx + gy * gy < k.r2);
+    }
+  }
+}
+
+// Each real rollout's result from its lane: map cost plus the goal term from where it ended (the
+// next waypoint's distance when it reached this one), plus the blocked cost.
+template <int W, class I = typename Lanes<W>::I>
+inline void writePack(const RolloutTerms& terms, PackTotals<W>& acc, int base, int count, RolloutResult* out) {
+  const I live_mask = laneMask<W, I>(acc.live);
+  acc.end_x = live_mask ? acc.last_x : acc.end_x;
+  acc.end_y = live_mask ? acc.last_y : acc.end_y;
+  for (int p = 0; p < W && base + p < count; ++p) {
+    const float x = acc.end_x[p], y = acc.end_y[p];
+    const bool blocked = (acc.live >> p & 1) == 0;
+    float to_go;
+    if (acc.reach[p]) {
+      to_go = std::hypot(x - terms.next_x, y - terms.next_y);
+    } else {
+      to_go = std::hypot(x - terms.goal_x, y - terms.goal_y);
+      if (terms.has_next) to_go += std::hypot(terms.next_x - terms.goal_x, terms.next_y - terms.goal_y);
+    }
+    out[base + p].blocked = blocked;
+    out[base + p].cost = static_cast<double>(terms.map_weight * acc.sum[p] + terms.goal_weight * to_go) +
+                         (blocked ? static_cast<double>(terms.blocked_cost) : 0.0);
+  }
+}
+
 // rolloutCosts at W lanes.
 template <int W>
 void rolloutCostsLanes(const CostVolume::Raw& raw, const CostVolume::Frame& frame, const BicycleStepper<float>& stepper,
@@ -384,99 +524,22 @@ void rolloutCostsLanes(const CostVolume::Raw& raw, const CostVolume::Frame& fram
   // depend on which pack it lands in (thread-count independence).
   typedef typename Lanes<W>::F F;
   typedef typename Lanes<W>::I I;
-  constexpr int kAhead = 8;  // even: controls are loaded two steps at a time
-  constexpr int kMaxChecks = RolloutTerms::kMaxChecks;
-  constexpr int kAll = (1 << W) - 1;
-  const float th0 = static_cast<float>(s0.theta);
-  const float c0 = static_cast<float>(std::cos(s0.theta)), sn0 = static_cast<float>(std::sin(s0.theta));
-  const size_t stride = static_cast<size_t>(horizon) * 2;
-  const float r2 = terms.has_next ? terms.switch_radius * terms.switch_radius : -1.f;
-  const size_t col_stride = static_cast<size_t>(raw.rows) * raw.nspeeds;
-  const int checks = terms.checks;
-  struct Ahead {  // one step computed ahead of its reads
-    PackIndex<W> index;
-    I check_nearest[kMaxChecks], check_inside[kMaxChecks];
-    F x, y, v_bar;
-  };
-  Ahead ahead[kAhead];
+  const KernelSetup k = kernelSetup(raw, s0, horizon, terms);
+  Ahead<W> ahead[kAhead];
   for (int base = 0; base < count; base += W) {
     const float* u[W];
-    for (int p = 0; p < W; ++p) {
-      const int k = base + p < count ? base + p : count - 1;
-      u[p] = controls + stride * static_cast<size_t>(k);
-    }
     PackState<W> st;
-    st.x = st.y = splat<F>(0.f);
-    st.theta = splat<F>(th0);
-    st.c = splat<F>(c0);
-    st.s = splat<F>(sn0);
-    st.v = splat<F>(static_cast<float>(s0.v));
-    st.delta = splat<F>(static_cast<float>(s0.delta));
-    F sum = splat<F>(0.f), end_x = sum, end_y = sum, last_x = sum, last_y = sum;
-    I reach = I{};
-    int live = kAll;
-    for (int t0 = 0; t0 < horizon && live; t0 += kAhead) {
+    startPack<W>(k, s0, controls, base, count, u, st);
+    PackTotals<W> acc;
+    acc.sum = acc.end_x = acc.end_y = acc.last_x = acc.last_y = splat<F>(0.f);
+    acc.reach = I{};
+    acc.live = (1 << W) - 1;
+    for (int t0 = 0; t0 < horizon && acc.live; t0 += kAhead) {
       const int n = horizon - t0 < kAhead ? horizon - t0 : kAhead;
-      F v_des = sum, d_des = sum, v_next = sum, d_next = sum;
-      for (int i = 0; i < n; ++i) {
-        Ahead& a = ahead[i];
-        if (i % 2 == 0) {
-          loadControls<W>(u, t0 + i, horizon, v_des, d_des, v_next, d_next);
-          a.v_bar = stepPack<W>(stepper, st, v_des, d_des);
-        } else {
-          a.v_bar = stepPack<W>(stepper, st, v_next, d_next);
-        }
-        a.x = st.x;
-        a.y = st.y;
-        // Cost at the rollout's own speed; reversing reads the layer of the same |v|.
-        a.index = indexPack<W>(raw, frame, st.x, st.y, vabs<F, I>(st.v));
-        prefetchPack<W>(raw, col_stride, a.index);
-        for (int q = 0; q < checks; ++q) {  // the rest of the footprint: lethal only
-          const F d = splat<F>(terms.check_offset[q]);
-          lethalIndexPack<W>(raw, frame, st.x + st.c * d, st.y + st.s * d, a.check_nearest[q], a.check_inside[q]);
-          for (int p = 0; p < W; ++p) __builtin_prefetch(raw.lethal + a.check_nearest[q][p]);
-        }
-      }
-      for (int i = 0; i < n; ++i) {
-        const Ahead& a = ahead[i];
-        const F cost = gatherPack<W>(raw, col_stride, a.index);
-        int lethal = lethalBits<W>(raw, a.index.nearest, a.index.inside);
-        for (int q = 0; q < checks; ++q) lethal |= lethalBits<W>(raw, a.check_nearest[q], a.check_inside[q]);
-        last_x = a.x;
-        last_y = a.y;
-        if (live & lethal) {  // freeze those lanes where they hit the obstacle
-          const I hit = laneMask<W, I>(live & lethal);
-          end_x = hit ? a.x : end_x;
-          end_y = hit ? a.y : end_y;
-          live &= ~lethal;
-          if (!live) break;
-        }
-        const I live_mask = laneMask<W, I>(live);
-        const F step_cost = terms.per_distance ? cost * (vabs<F, I>(a.v_bar) * terms.distance_scale) : cost;
-        sum += live_mask ? step_cost : splat<F>(0.f);
-        if (terms.has_next) {  // without a next waypoint there is nothing to switch to
-          const F gx = a.x - terms.goal_x, gy = a.y - terms.goal_y;
-          reach |= live_mask & (gx * gx + gy * gy < r2);
-        }
-      }
+      stepAhead<W>(raw, frame, stepper, k, terms, u, t0, n, horizon, st, ahead);
+      readAhead<W>(raw, k, terms, ahead, n, acc);
     }
-    const I live_mask = laneMask<W, I>(live);
-    end_x = live_mask ? last_x : end_x;
-    end_y = live_mask ? last_y : end_y;
-    for (int p = 0; p < W && base + p < count; ++p) {
-      const float x = end_x[p], y = end_y[p];
-      const bool blocked = (live >> p & 1) == 0;
-      float to_go;
-      if (reach[p]) {
-        to_go = std::hypot(x - terms.next_x, y - terms.next_y);
-      } else {
-        to_go = std::hypot(x - terms.goal_x, y - terms.goal_y);
-        if (terms.has_next) to_go += std::hypot(terms.next_x - terms.goal_x, terms.next_y - terms.goal_y);
-      }
-      out[base + p].blocked = blocked;
-      out[base + p].cost = static_cast<double>(terms.map_weight * sum[p] + terms.goal_weight * to_go) +
-                           (blocked ? static_cast<double>(terms.blocked_cost) : 0.0);
-    }
+    writePack<W>(terms, acc, base, count, out);
   }
 }
 

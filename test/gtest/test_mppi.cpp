@@ -554,78 +554,110 @@ TEST(RolloutCosts, MatchScalarReferenceWithAnOutsideCostPerSpeed) {
 // fallbacks of the inline tan and sin/cos. Every operation is the same IEEE one in both kernels,
 // so on x86-64 (no FMA in the build) the costs are equal bit for bit; elsewhere the compiler may
 // contract multiply-adds differently in the two, so there a relative 1e-6 is allowed.
+// One random kernel problem of EqualTheReferenceKernelOnRandomProblems.
+struct RandomKernelProblem {
+  std::shared_ptr<const CostVolume> volume;
+  MppiConfig cfg;
+  std::vector<float> controls;
+  VehicleState s0;
+  RolloutTerms terms;
+  int K = 0, T = 0;
+};
+
+// The cost volume: 1-4 speed layers of smooth random cost, random lethal rocks, and beyond the map
+// the unknown cost, the held edge or a cost per speed.
+std::shared_ptr<const CostVolume> randomKernelVolume(std::mt19937& rng) {
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  const auto uniform = [&](double lo, double hi) { return lo + (hi - lo) * u01(rng); };
+  Grid learned(testGeometry());
+  const int nspeeds = 1 + static_cast<int>(rng() % 4);
+  OutsideCosts outside;
+  for (int i = 0; i < nspeeds; ++i) {
+    const double a = uniform(0.1, 1.0), fx = uniform(0.1, 2.0), fy = uniform(0.1, 2.0), b = uniform(0.0, 0.5);
+    char name[32];
+    std::snprintf(name, sizeof(name), nspeeds == 1 ? "cost" : "cost_v%.1f", 0.5 + 1.5 * i);
+    addLayer(learned, name, [=](double x, double y) { return float(b + a * (1.0 + std::sin(fx * x + fy * y))); });
+    std::snprintf(name, sizeof(name), nspeeds == 1 ? "fused" : "fused_v%.1f", 0.5 + 1.5 * i);
+    outside[name] = static_cast<float>(uniform(0.0, 2.0));
+  }
+  Grid local(testGeometry());
+  local.add("height_min", 0.0f);
+  std::vector<Eigen::Vector3d> rocks;
+  for (int i = 0; i < 6; ++i) rocks.emplace_back(uniform(-4.0, 24.0), uniform(-10.0, 10.0), uniform(0.3, 1.5));
+  addLayer(local, "height_max", [&](double x, double y) {
+    for (const Eigen::Vector3d& r : rocks)
+      if (std::hypot(x - r.x(), y - r.y()) < r.z()) return 1.0f;
+    return 0.0f;
+  });
+  const int beyond = static_cast<int>(rng() % 3);  // unknown cost, held edge, cost per speed
+  return makeVolume(learned, &local, 0.4, beyond == 1, beyond == 2 ? &outside : nullptr);
+}
+
+// The rest: a random vehicle and step, K x T random controls, a start inside or outside the map, one
+// goal or waypoint switching, per step or per distance, 0-3 footprint checks.
+RandomKernelProblem randomKernelProblem(uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u01(0.0, 1.0);
+  const auto uniform = [&](double lo, double hi) { return lo + (hi - lo) * u01(rng); };
+  RandomKernelProblem pr;
+  pr.volume = randomKernelVolume(rng);
+  MppiConfig& cfg = pr.cfg = testConfig();
+  cfg.dt = uniform(0.05, 0.4);
+  cfg.vehicle.wheelbase = uniform(0.5, 3.0);
+  cfg.vehicle.delta_max = cfg.vehicle.delta_des_max = uniform(0.3, 1.4);
+  cfg.vehicle.v_max = cfg.vehicle.v_des_max = uniform(1.0, 6.0);
+  const BicycleStepper<float> stepper(cfg.vehicle, cfg.dt);
+  pr.K = 1 + static_cast<int>(rng() % 41), pr.T = 1 + static_cast<int>(rng() % 64);
+  pr.controls.resize(static_cast<size_t>(pr.K) * pr.T * 2);
+  for (size_t i = 0; i < pr.controls.size(); i += 2) {
+    float v = static_cast<float>(uniform(-0.5, 1.1) * cfg.vehicle.v_max);
+    float d = static_cast<float>(uniform(-1.2, 1.2) * cfg.vehicle.delta_max);
+    stepper.clampControl(v, d);
+    pr.controls[i] = v;
+    pr.controls[i + 1] = d;
+  }
+  pr.s0.x = uniform(-10.0, 20.0);  // the map spans x -5..25, y -15..15
+  pr.s0.y = uniform(-8.0, 8.0);
+  pr.s0.theta = uniform(-3.2, 3.2);
+  pr.s0.v = uniform(0.0, cfg.vehicle.v_max);
+  pr.s0.delta = uniform(-cfg.vehicle.delta_max, cfg.vehicle.delta_max);
+  RolloutTerms& terms = pr.terms;
+  terms.goal_x = static_cast<float>(uniform(-5.0, 25.0));
+  terms.goal_y = static_cast<float>(uniform(-10.0, 10.0));
+  terms.has_next = rng() % 2 == 0;
+  terms.next_x = static_cast<float>(uniform(-5.0, 25.0));
+  terms.next_y = static_cast<float>(uniform(-10.0, 10.0));
+  terms.switch_radius = static_cast<float>(uniform(0.5, 8.0));
+  terms.map_weight = static_cast<float>(uniform(0.1, 3.0));
+  terms.goal_weight = static_cast<float>(uniform(0.0, 5.0));
+  terms.per_distance = rng() % 2 == 0;
+  terms.distance_scale = static_cast<float>(uniform(0.1, 1.0));
+  footprintChecks(uniform(-1.0, 3.75), &terms);  // <= 0: none, else 1-3
+  return pr;
+}
+
+// The kernel (at every lane count this CPU runs) against the kernel it replaced
+// (rolloutCostsReference), on random problems (randomKernelProblem): batches and horizons of any
+// size (odd ones too), and vehicles that turn hard enough for the standard-function fallbacks of the
+// inline tan and sin/cos. Every operation is the same IEEE one in both kernels, so on x86-64 (no FMA
+// in the build) the costs are equal bit for bit; elsewhere the compiler may contract multiply-adds
+// differently in the two, so there a relative 1e-6 is allowed.
 TEST(RolloutCosts, EqualTheReferenceKernelOnRandomProblems) {
   std::vector<int> widths{4};
   if (rolloutLanes() == 8) widths.push_back(8);
   int blocked = 0, fallbacks = 0, compared = 0;
   for (uint32_t seed = 1; seed <= 24; ++seed) {
-    std::mt19937 rng(seed);
-    std::uniform_real_distribution<double> u01(0.0, 1.0);
-    const auto uniform = [&](double lo, double hi) { return lo + (hi - lo) * u01(rng); };
-    Grid learned(testGeometry());
-    const int nspeeds = 1 + static_cast<int>(rng() % 4);
-    OutsideCosts outside;
-    for (int i = 0; i < nspeeds; ++i) {
-      const double a = uniform(0.1, 1.0), fx = uniform(0.1, 2.0), fy = uniform(0.1, 2.0), b = uniform(0.0, 0.5);
-      char name[32];
-      std::snprintf(name, sizeof(name), nspeeds == 1 ? "cost" : "cost_v%.1f", 0.5 + 1.5 * i);
-      addLayer(learned, name, [=](double x, double y) { return float(b + a * (1.0 + std::sin(fx * x + fy * y))); });
-      std::snprintf(name, sizeof(name), nspeeds == 1 ? "fused" : "fused_v%.1f", 0.5 + 1.5 * i);
-      outside[name] = static_cast<float>(uniform(0.0, 2.0));
-    }
-    Grid local(testGeometry());
-    local.add("height_min", 0.0f);
-    std::vector<Eigen::Vector3d> rocks;
-    for (int i = 0; i < 6; ++i) rocks.emplace_back(uniform(-4.0, 24.0), uniform(-10.0, 10.0), uniform(0.3, 1.5));
-    addLayer(local, "height_max", [&](double x, double y) {
-      for (const Eigen::Vector3d& r : rocks)
-        if (std::hypot(x - r.x(), y - r.y()) < r.z()) return 1.0f;
-      return 0.0f;
-    });
-    const int beyond = static_cast<int>(rng() % 3);  // unknown cost, held edge, cost per speed
-    const auto volume = makeVolume(learned, &local, 0.4, beyond == 1, beyond == 2 ? &outside : nullptr);
-
-    MppiConfig cfg = testConfig();
-    cfg.dt = uniform(0.05, 0.4);
-    cfg.vehicle.wheelbase = uniform(0.5, 3.0);
-    cfg.vehicle.delta_max = cfg.vehicle.delta_des_max = uniform(0.3, 1.4);
-    cfg.vehicle.v_max = cfg.vehicle.v_des_max = uniform(1.0, 6.0);
-    const BicycleStepper<float> stepper(cfg.vehicle, cfg.dt);
-    const int K = 1 + static_cast<int>(rng() % 41), T = 1 + static_cast<int>(rng() % 64);
-    std::vector<float> controls(static_cast<size_t>(K) * T * 2);
-    for (size_t i = 0; i < controls.size(); i += 2) {
-      float v = static_cast<float>(uniform(-0.5, 1.1) * cfg.vehicle.v_max);
-      float d = static_cast<float>(uniform(-1.2, 1.2) * cfg.vehicle.delta_max);
-      stepper.clampControl(v, d);
-      controls[i] = v;
-      controls[i + 1] = d;
-    }
-    VehicleState s0;
-    s0.x = uniform(-10.0, 20.0);  // the map spans x -5..25, y -15..15
-    s0.y = uniform(-8.0, 8.0);
-    s0.theta = uniform(-3.2, 3.2);
-    s0.v = uniform(0.0, cfg.vehicle.v_max);
-    s0.delta = uniform(-cfg.vehicle.delta_max, cfg.vehicle.delta_max);
-    RolloutTerms terms;
-    terms.goal_x = static_cast<float>(uniform(-5.0, 25.0));
-    terms.goal_y = static_cast<float>(uniform(-10.0, 10.0));
-    terms.has_next = rng() % 2 == 0;
-    terms.next_x = static_cast<float>(uniform(-5.0, 25.0));
-    terms.next_y = static_cast<float>(uniform(-10.0, 10.0));
-    terms.switch_radius = static_cast<float>(uniform(0.5, 8.0));
-    terms.map_weight = static_cast<float>(uniform(0.1, 3.0));
-    terms.goal_weight = static_cast<float>(uniform(0.0, 5.0));
-    terms.per_distance = rng() % 2 == 0;
-    terms.distance_scale = static_cast<float>(uniform(0.1, 1.0));
-    footprintChecks(uniform(-1.0, 3.75), &terms);  // <= 0: none, else 1-3
-    const CostVolume::Frame frame = volume->frameAt(s0.x, s0.y);
-
-    std::vector<RolloutResult> want(K);
-    rolloutCostsReference(*volume, frame, stepper, s0, controls.data(), K, T, terms, want.data());
+    const RandomKernelProblem pr = randomKernelProblem(seed);
+    const BicycleParams& veh = pr.cfg.vehicle;
+    const BicycleStepper<float> stepper(veh, pr.cfg.dt);
+    const CostVolume::Frame frame = pr.volume->frameAt(pr.s0.x, pr.s0.y);
+    std::vector<RolloutResult> want(pr.K);
+    rolloutCostsReference(*pr.volume, frame, stepper, pr.s0, pr.controls.data(), pr.K, pr.T, pr.terms, want.data());
     for (int lanes : widths) {
-      std::vector<RolloutResult> got(K);
-      rolloutCostsWithLanes(lanes, *volume, frame, stepper, s0, controls.data(), K, T, terms, got.data());
-      for (int k = 0; k < K; ++k) {
+      std::vector<RolloutResult> got(pr.K);
+      rolloutCostsWithLanes(lanes, *pr.volume, frame, stepper, pr.s0, pr.controls.data(), pr.K, pr.T, pr.terms,
+                            got.data());
+      for (int k = 0; k < pr.K; ++k) {
         EXPECT_EQ(got[k].blocked, want[k].blocked) << "seed " << seed << " lanes " << lanes << " k " << k;
 #if defined(__x86_64__)
         EXPECT_EQ(got[k].cost, want[k].cost) << "seed " << seed << " lanes " << lanes << " k " << k;
@@ -635,10 +667,9 @@ TEST(RolloutCosts, EqualTheReferenceKernelOnRandomProblems) {
         ++compared;
       }
     }
-    for (int k = 0; k < K; ++k) blocked += want[k].blocked;
+    for (int k = 0; k < pr.K; ++k) blocked += want[k].blocked;
     // Did the hard turns reach the fallbacks? (|mean steering| > 1 rad or a half turn > 0.4 rad.)
-    fallbacks += cfg.vehicle.delta_max > 1.0 ||
-                 cfg.vehicle.v_max * std::tan(cfg.vehicle.delta_max) * cfg.dt / (2.0 * cfg.vehicle.wheelbase) > 0.4;
+    fallbacks += veh.delta_max > 1.0 || veh.v_max * std::tan(veh.delta_max) * pr.cfg.dt / (2.0 * veh.wheelbase) > 0.4;
   }
   EXPECT_GT(blocked, 0);  // the cases were exercised
   EXPECT_GT(fallbacks, 0);
