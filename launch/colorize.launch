@@ -11,6 +11,8 @@
   <arg name="occlusion_splat" default="flat" doc="flat | sloped (footprints along the surface's slope, docs/colorize.md)"/>
   <arg name="stamp_tolerance" default="0.05"/>
   <arg name="image_wait" default="0.2" doc="wall s a cloud waits for its images (lock-step simulation: longer)"/>
+  <arg name="motion_compensation" default="false" doc="re-express the points at the stamp from per-point times + odometry"/>
+  <arg name="odom_topic" default="odom" doc="nav_msgs/Odometry used by motion_compensation"/>
   <arg name="output" default="screen"/>
 
   <node pkg="nodelet" type="nodelet" name="colorize" args="standalone hdif/ColorizeCloud" output="$(arg output)">
@@ -23,5 +25,7 @@
     <param name="occlusion_splat" value="$(arg occlusion_splat)"/>
     <param name="stamp_tolerance" value="$(arg stamp_tolerance)"/>
     <param name="image_wait" value="$(arg image_wait)"/>
+    <param name="motion_compensation" value="$(arg motion_compensation)"/>
+    <param name="odom_topic" value="$(arg odom_topic)"/>
   </node>
 </launch>

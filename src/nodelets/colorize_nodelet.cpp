@@ -9,8 +9,11 @@
 // (a manager may have only one) never holds up the very images it waits for. Points go from the
 // cloud frame at the cloud's stamp to the camera's optical frame at the image's stamp through
 // ~fixed_frame (the vehicle moves between the two stamps), each lookup waiting at most ~tf_timeout.
+// With ~motion_compensation (off by default) the points are first re-expressed in the lidar frame at
+// the cloud's stamp from their per-point times and the odometry (include/hdif/motion_compensation.hpp).
 #include <cv_bridge/cv_bridge.h>
 #include <diagnostic_updater/diagnostic_updater.h>
+#include <nav_msgs/Odometry.h>
 #include <nodelet/nodelet.h>
 #include <ros/callback_queue.h>
 #include <ros/ros.h>
@@ -35,6 +38,8 @@
 #include <vector>
 
 #include "hdif/colorize.hpp"
+#include "hdif/motion_compensation.hpp"
+#include "hdif/quaternion.hpp"
 
 namespace hdif {
 
@@ -60,6 +65,70 @@ struct CameraInput {
 
 constexpr std::size_t kBuffer = 8;
 
+// One odometry message: the pose of `child_frame` in the odometry's frame at `stamp`.
+struct OdomSample {
+  ros::Time stamp;
+  std::string child_frame;
+  Eigen::Isometry3d pose;
+};
+
+// Per-point time relative to the header stamp, in seconds, from the first field named `time` or
+// `t` (Velodyne's and Ouster's names): float32 or float64 in seconds, or uint32 in nanoseconds
+// (Ouster's `t`). False (and why) when there is no such field or it has another type. The layout
+// was checked by readXyz.
+bool readPointTimes(const sensor_msgs::PointCloud2& m, std::vector<float>* times, std::string* why) {
+  const sensor_msgs::PointField* field = nullptr;
+  for (const char* name : {"time", "t"}) {
+    for (const auto& f : m.fields)
+      if (f.name == name) {
+        field = &f;
+        break;
+      }
+    if (field) break;
+  }
+  if (!field) {
+    *why = "no per-point time field ('time' or 't')";
+    return false;
+  }
+  std::size_t size = 0;
+  switch (field->datatype) {
+    case sensor_msgs::PointField::FLOAT32:
+    case sensor_msgs::PointField::UINT32:
+      size = 4;
+      break;
+    case sensor_msgs::PointField::FLOAT64:
+      size = 8;
+      break;
+    default:
+      *why = "time field '" + field->name + "' has datatype " + std::to_string(field->datatype) +
+             " (float32, float64 s or uint32 ns expected)";
+      return false;
+  }
+  if (field->offset + size > m.point_step) {
+    *why = "time field '" + field->name + "' overruns point_step";
+    return false;
+  }
+  times->resize(static_cast<std::size_t>(m.width) * m.height);
+  std::size_t i = 0;
+  for (std::uint32_t r = 0; r < m.height; ++r)
+    for (std::uint32_t c = 0; c < m.width; ++c, ++i) {
+      const std::uint8_t* p =
+          m.data.data() + static_cast<std::size_t>(r) * m.row_step + c * m.point_step + field->offset;
+      if (field->datatype == sensor_msgs::PointField::FLOAT32) {
+        std::memcpy(&(*times)[i], p, 4);
+      } else if (field->datatype == sensor_msgs::PointField::FLOAT64) {
+        double v;
+        std::memcpy(&v, p, 8);
+        (*times)[i] = static_cast<float>(v);
+      } else {
+        std::uint32_t ns;
+        std::memcpy(&ns, p, 4);
+        (*times)[i] = static_cast<float>(ns * 1e-9);
+      }
+    }
+  return true;
+}
+
 PinholeCamera cameraFromInfo(const sensor_msgs::CameraInfo& info) {
   const std::string& model = info.distortion_model;
   std::array<double, 5> d{0, 0, 0, 0, 0};
@@ -83,6 +152,7 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
  public:
   ~ColorizeCloudNodelet() override {
     // No image callback may run on a half-destroyed nodelet: stop their subscriptions and thread first.
+    odom_sub_.shutdown();
     for (auto& c : cameras_) {
       c->image_sub.shutdown();
       c->info_sub.shutdown();
@@ -131,7 +201,21 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
       NODELET_ERROR_STREAM("ColorizeCloud: " << e.what() << "; using the defaults");
       colorizer_ = std::make_unique<Colorizer>();
     }
+    motion_compensation_ = pnh.param("motion_compensation", false);
+    odom_topic_ = pnh.param<std::string>("odom_topic", "odom");
+    const int odom_buffer = pnh.param("odom_buffer", 400);
+    if (odom_buffer < 2) {
+      NODELET_ERROR_STREAM("ColorizeCloud: ~odom_buffer must be at least 2, got " << odom_buffer << "; using 400");
+    } else {
+      odom_buffer_ = static_cast<std::size_t>(odom_buffer);
+    }
     tf_listener_ = std::make_unique<tf2_ros::TransformListener>(tf_buffer_, nh, true);
+    if (motion_compensation_) {
+      // On the images' queue: odometry keeps arriving while a cloud waits for its images.
+      ros::SubscribeOptions odom_opts = ros::SubscribeOptions::create<nav_msgs::Odometry>(
+          odom_topic_, 50, [this](const nav_msgs::OdometryConstPtr& m) { onOdom(m); }, ros::VoidPtr(), &image_queue_);
+      odom_sub_ = getNodeHandle().subscribe(odom_opts);
+    }
     for (const std::string& ns : namespaces) {
       auto cam = std::make_unique<CameraInput>();
       cam->ns = ns;
@@ -233,6 +317,91 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
   }
 
   // ---------------------------------------------------------------------------------------------
+  // Odometry: a bounded history of poses, strictly increasing in time.
+
+  void onOdom(const nav_msgs::OdometryConstPtr& m) {
+    const geometry_msgs::Pose& p = m->pose.pose;
+    const UnitQuaternion q = unitQuaternion(p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w);
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (!q.valid || !std::isfinite(p.position.x) || !std::isfinite(p.position.y) || !std::isfinite(p.position.z)) {
+      ++odom_rejected_;
+      last_compensation_problem_ = "odometry with a non-finite position or an invalid quaternion";
+      return;
+    }
+    if (!odom_.empty() && m->header.stamp <= odom_.back().stamp) {
+      if (m->header.stamp == odom_.back().stamp) {
+        ++odom_rejected_;
+        last_compensation_problem_ = "odometry with a repeated stamp";
+        return;
+      }
+      odom_.clear();  // time went back (a bag looped, a simulation restarted): the old poses are another run's
+    }
+    OdomSample s;
+    s.stamp = m->header.stamp;
+    s.child_frame = m->child_frame_id;
+    s.pose = Eigen::Translation3d(p.position.x, p.position.y, p.position.z) * Eigen::Quaterniond(q.w, q.x, q.y, q.z);
+    odom_.push_back(std::move(s));
+    if (odom_.size() > odom_buffer_) odom_.pop_front();
+  }
+
+  // Re-expresses the points in the cloud frame at its stamp (~motion_compensation). A cloud without
+  // per-point times, odometry or the lidar's extrinsic is left as it is and counted.
+  void compensate(const sensor_msgs::PointCloud2& m, std::vector<float>* xyz) {
+    std::vector<float> times;
+    std::string why;
+    if (!readPointTimes(m, &times, &why)) {
+      std::lock_guard<std::mutex> lock(mutex_);
+      ++clouds_without_time_;
+      last_compensated_ = false;
+      last_compensation_problem_ = why;
+      return;
+    }
+    std::vector<OdomSample> history;
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      history.assign(odom_.begin(), odom_.end());
+    }
+    auto fail = [&](const std::string& problem) {
+      std::lock_guard<std::mutex> lock(mutex_);
+      ++clouds_not_compensated_;
+      last_compensated_ = false;
+      last_compensation_problem_ = problem;
+      NODELET_WARN_STREAM_THROTTLE(5.0, "ColorizeCloud: cloud not motion-compensated: " << problem);
+    };
+    if (history.empty()) return fail("no odometry on " + odom_sub_.getTopic() + " yet");
+    // The lidar's pose on the odometry's body (static: the latest transform).
+    Eigen::Isometry3d extrinsic = Eigen::Isometry3d::Identity();
+    const std::string& body = history.back().child_frame;
+    if (!body.empty() && body != m.header.frame_id) {
+      try {
+        extrinsic = tf2::transformToEigen(
+            tf_buffer_.lookupTransform(body, m.header.frame_id, ros::Time(0), ros::Duration(tf_timeout_)));
+      } catch (const tf2::TransformException& e) {
+        return fail("tf " + body + " <- " + m.header.frame_id + ": " + e.what());
+      }
+    }
+    std::vector<SensorPose> poses(history.size());
+    for (std::size_t k = 0; k < history.size(); ++k) {
+      const Eigen::Isometry3d T = history[k].pose * extrinsic;
+      poses[k].t = (history[k].stamp - m.header.stamp).toSec();
+      poses[k].position = T.translation();
+      poses[k].orientation = Eigen::Quaterniond(T.linear());
+    }
+    MotionCompensationStats st;
+    try {
+      st = compensateMotion(std::move(poses), 0.0, times.data(), xyz->data(), times.size());
+    } catch (const std::invalid_argument& e) {
+      return fail(e.what());
+    }
+    std::lock_guard<std::mutex> lock(mutex_);
+    ++clouds_compensated_;
+    last_compensated_ = true;
+    points_time_dropped_ += st.dropped;
+    points_clamped_ += st.clamped;
+    if (st.reference_clamped) ++clouds_stamp_outside_odometry_;
+  }
+
+  // ---------------------------------------------------------------------------------------------
   // Clouds
 
   void onCloud(const sensor_msgs::PointCloud2ConstPtr& msg) {
@@ -275,6 +444,8 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
         pending.push_back({f->frame_id, f->stamp, c.get()});
       }
     }
+    // After the image wait: the odometry covering the scan's end has had that long to arrive.
+    if (motion_compensation_) compensate(*msg, &xyz);
     // tf per matched camera (outside the lock: lookups wait).
     std::vector<CameraFrame> usable;
     for (std::size_t k = 0; k < frames.size(); ++k) {
@@ -411,6 +582,8 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
     else if (last_cameras_used_ < cameras_.size())
       stat.summary(DiagnosticStatus::WARN, "last cloud coloured by " + std::to_string(last_cameras_used_) + " of " +
                                                std::to_string(cameras_.size()) + " cameras (stale image or tf)");
+    else if (motion_compensation_ && !last_compensated_)
+      stat.summary(DiagnosticStatus::WARN, "last cloud not motion-compensated: " + last_compensation_problem_);
     else
       stat.summary(DiagnosticStatus::OK, "colourising");
     stat.add("clouds", clouds_);
@@ -422,6 +595,17 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
     stat.add("points occluded", totals_.occluded);
     stat.add("points invalid (NaN)", totals_.invalid);
     stat.add("last cloud: coloured / points", std::to_string(last_.coloured) + " / " + std::to_string(last_.points));
+    if (motion_compensation_) {
+      stat.add("clouds motion-compensated", clouds_compensated_);
+      stat.add("clouds without a time field", clouds_without_time_);
+      stat.add("clouds not compensated (odometry, tf)", clouds_not_compensated_);
+      stat.add("clouds stamped outside the odometry", clouds_stamp_outside_odometry_);
+      stat.add("points dropped (non-finite time)", points_time_dropped_);
+      stat.add("points clamped (time outside the odometry)", points_clamped_);
+      stat.add("odometry messages rejected", odom_rejected_);
+      stat.add("odometry buffered", odom_.size());
+      if (!last_compensation_problem_.empty()) stat.add("last compensation problem", last_compensation_problem_);
+    }
     for (const auto& c : cameras_) {
       stat.add(c->ns + ": images matched", c->matched);
       stat.add(c->ns + ": stale (no image within tolerance)", c->stale);
@@ -440,6 +624,15 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
   std::string fixed_frame_;
   double tolerance_ = 0.05, image_wait_ = 0.2, tf_timeout_ = 0.1;
   bool keep_uncoloured_ = false;
+  bool motion_compensation_ = false;
+  std::string odom_topic_;
+  std::size_t odom_buffer_ = 400;
+  ros::Subscriber odom_sub_;
+  std::deque<OdomSample> odom_;  // oldest first, strictly increasing stamps (mutex_)
+  std::size_t clouds_compensated_ = 0, clouds_without_time_ = 0, clouds_not_compensated_ = 0;
+  std::size_t clouds_stamp_outside_odometry_ = 0, points_time_dropped_ = 0, points_clamped_ = 0, odom_rejected_ = 0;
+  bool last_compensated_ = true;
+  std::string last_compensation_problem_;
   std::unique_ptr<Colorizer> colorizer_;
   std::vector<std::unique_ptr<CameraInput>> cameras_;
   ros::CallbackQueue image_queue_;  // images and CameraInfos of every camera
