@@ -40,6 +40,7 @@
 #include "hdif/colorize.hpp"
 #include "hdif/motion_compensation.hpp"
 #include "hdif/quaternion.hpp"
+#include "hdif/ros/point_times.hpp"
 
 namespace hdif {
 
@@ -71,63 +72,6 @@ struct OdomSample {
   std::string child_frame;
   Eigen::Isometry3d pose;
 };
-
-// Per-point time relative to the header stamp, in seconds, from the first field named `time` or
-// `t` (Velodyne's and Ouster's names): float32 or float64 in seconds, or uint32 in nanoseconds
-// (Ouster's `t`). False (and why) when there is no such field or it has another type. The layout
-// was checked by readXyz.
-bool readPointTimes(const sensor_msgs::PointCloud2& m, std::vector<float>* times, std::string* why) {
-  const sensor_msgs::PointField* field = nullptr;
-  for (const char* name : {"time", "t"}) {
-    for (const auto& f : m.fields)
-      if (f.name == name) {
-        field = &f;
-        break;
-      }
-    if (field) break;
-  }
-  if (!field) {
-    *why = "no per-point time field ('time' or 't')";
-    return false;
-  }
-  std::size_t size = 0;
-  switch (field->datatype) {
-    case sensor_msgs::PointField::FLOAT32:
-    case sensor_msgs::PointField::UINT32:
-      size = 4;
-      break;
-    case sensor_msgs::PointField::FLOAT64:
-      size = 8;
-      break;
-    default:
-      *why = "time field '" + field->name + "' has datatype " + std::to_string(field->datatype) +
-             " (float32, float64 s or uint32 ns expected)";
-      return false;
-  }
-  if (field->offset + size > m.point_step) {
-    *why = "time field '" + field->name + "' overruns point_step";
-    return false;
-  }
-  times->resize(static_cast<std::size_t>(m.width) * m.height);
-  std::size_t i = 0;
-  for (std::uint32_t r = 0; r < m.height; ++r)
-    for (std::uint32_t c = 0; c < m.width; ++c, ++i) {
-      const std::uint8_t* p =
-          m.data.data() + static_cast<std::size_t>(r) * m.row_step + c * m.point_step + field->offset;
-      if (field->datatype == sensor_msgs::PointField::FLOAT32) {
-        std::memcpy(&(*times)[i], p, 4);
-      } else if (field->datatype == sensor_msgs::PointField::FLOAT64) {
-        double v;
-        std::memcpy(&v, p, 8);
-        (*times)[i] = static_cast<float>(v);
-      } else {
-        std::uint32_t ns;
-        std::memcpy(&ns, p, 4);
-        (*times)[i] = static_cast<float>(ns * 1e-9);
-      }
-    }
-  return true;
-}
 
 PinholeCamera cameraFromInfo(const sensor_msgs::CameraInfo& info) {
   const std::string& model = info.distortion_model;
@@ -349,7 +293,7 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
   void compensate(const sensor_msgs::PointCloud2& m, std::vector<float>* xyz) {
     std::vector<float> times;
     std::string why;
-    if (!readPointTimes(m, &times, &why)) {
+    if (!glue::readPointTimes(m, &times, &why)) {
       std::lock_guard<std::mutex> lock(mutex_);
       ++clouds_without_time_;
       last_compensated_ = false;
