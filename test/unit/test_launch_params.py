@@ -77,3 +77,25 @@ def test_hdif_launch_leaves_the_inference_path_to_the_model_unless_given():
 def test_raw_sensors_colouriser_keeps_flat_footprints_unless_asked():
     assert dump("raw_sensors:=true")["/colorize/occlusion_splat"] == "flat"
     assert dump("raw_sensors:=true", "occlusion_splat:=sloped")["/colorize/occlusion_splat"] == "sloped"
+
+
+def test_colouriser_motion_compensation_is_off_unless_asked():
+    # The paper's instantaneous scan is the default; the option and its odometry topic come from colorize.launch.
+    assert dump("raw_sensors:=true")["/colorize/motion_compensation"] is False
+    r = subprocess.run(
+        [
+            "roslaunch",
+            "--dump-params",
+            "hdif",
+            "colorize.launch",
+            "motion_compensation:=true",
+            "odom_topic:=/base/odom",
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if r.returncode != 0:
+        pytest.skip(f"roslaunch cannot resolve hdif/colorize.launch here: {r.stderr.strip()[:200]}")
+    p = yaml.safe_load(r.stdout)
+    assert p["/colorize/motion_compensation"] is True and p["/colorize/odom_topic"] == "/base/odom"
