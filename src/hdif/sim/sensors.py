@@ -110,6 +110,22 @@ class Lidar:
         self._ce, self._se = np.cos(self.elev), np.sin(self.elev)
         self._rows = np.repeat(np.arange(A), B)  # column of each (azimuth, beam), row-major
 
+    def cast_boxes(self, headings: int = 720, tilt_margin_deg: float = 5.0) -> list[tuple[float, float]]:
+        """The sides (x, y) m of the box a cast asks the world for (hdif.sim.raycast.cast_columns),
+        one per vehicle heading on a grid of ``headings``: the columns from the nearest range
+        sample to the farthest, the sector widened by ``tilt_margin_deg`` on each side for the
+        azimuths a rolled or pitched vehicle projects. What World.presize_windows sizes for."""
+        r = np.array([self.ranges[0], self.ranges[-1]])
+        step = math.radians(self.cfg.az_res_deg)
+        extra = np.arange(1, int(math.ceil(math.radians(tilt_margin_deg) / step)) + 1) * step
+        az = np.concatenate([self.azimuths[0] - extra[::-1], self.azimuths, self.azimuths[-1] + extra])
+        boxes = []
+        for theta in np.arange(headings) * (2 * math.pi / headings):
+            a = theta + az
+            x, y = np.cos(a)[:, None] * r[None, :], np.sin(a)[:, None] * r[None, :]
+            boxes.append((float(x.max() - x.min()), float(y.max() - y.min())))
+        return boxes
+
     def to_world(self, scan: LidarScan, base_xyz, base_R) -> np.ndarray:
         """A scan's points in the world frame, given the base pose it was taken from."""
         return scan.xyz.astype(np.float64) @ (base_R @ self.mount_R).T + (base_xyz + base_R @ self.mount_xyz)

@@ -85,6 +85,7 @@ class Simulator:
         raw_lidar: bool = False,
         camera=None,
         camera_every_n_scans: int = 1,
+        presize_windows: bool = False,
     ):
         self.world = world
         self.robot = robot
@@ -110,6 +111,10 @@ class Simulator:
         self.imu = Imu(robot, self.rng)
         self.odom = OdometrySource(robot, self.rng)
         self.lidar = Lidar(robot, raw=raw_lidar) if lidar else None
+        # The world's window mappings sized and made resident for the lidar's largest box at the
+        # start, so that no later window raises the RSS (hdif.sim.world.WindowMemory.presize).
+        if presize_windows and self.lidar is not None:
+            world.presize_windows(self.lidar.cast_boxes())
         # A hdif.sim.camera.Camera rendered at every n-th scan's instant (same stamp as the cloud).
         self.camera = camera
         self.camera_every = max(1, int(camera_every_n_scans))

@@ -73,6 +73,17 @@ def _window_bytes(shape) -> int:
     return sum(-(-n * np.dtype(dtype).itemsize // _ALIGN) * _ALIGN for _, dtype in _WINDOW_LAYERS)
 
 
+def window_tiles_for_box(box_m: float, tile_size_m: float) -> int:
+    """At most how many tiles a side of a window made by :meth:`World.window_for_box` spans for a box
+    side up to ``box_m``, wherever the box lies: the window covers the box padded by half a tile
+    on each end, and a span of L touches floor(L / T) + 1 tiles, one more when it does not start
+    on a tile edge."""
+    if not (box_m >= 0 and tile_size_m > 0):
+        raise ValueError(f"window_tiles_for_box: need box_m >= 0 and tile_size_m > 0, got {box_m}, {tile_size_m}")
+    span = box_m + tile_size_m  # half a tile of padding on each end
+    return int(np.floor(span / tile_size_m)) + 2
+
+
 def _private_mapping(nbytes: int) -> mmap.mmap:
     """A private anonymous mapping (what malloc uses for large blocks; it counts as anonymous
     memory in /proc/PID/smaps, where a shared one would count as the file /dev/zero)."""
@@ -106,15 +117,46 @@ class WindowMemory:
     the largest window so far) and stays there. A reused window reads as zeros where it is not
     filled yet, as a fresh mapping does, so lookups are unchanged bit for bit.
 
-    ``pool=0``: a fresh mapping per window, unmapped when it is dropped (the previous behaviour)."""
+    ``pool=0``: a fresh mapping per window, unmapped when it is dropped (the previous behaviour).
 
-    def __init__(self, pool: int):
+    Sized only for the largest window so far, a mapping's RSS still steps up when a window larger
+    than any before it comes (a reused mapping is zeroed, so made resident, as far as the new
+    window reaches; a too small one is replaced). :meth:`presize` (``size_bytes``) makes all
+    ``pool`` mappings at once, that large, and writes them, so the windows' RSS is at its plateau
+    from the first window on and no window up to that size changes it."""
+
+    def __init__(self, pool: int, size_bytes: int = 0):
         if pool < 0:
             raise ValueError(f"WindowMemory: pool must be >= 0, got {pool}")
         self.pool = int(pool)
         self._kept: list = []  # [mmap, weakref to the base of the window using it, or None]
         self._largest = 0
+        self.size_bytes = 0
         self.mapped = 0  # mappings made so far (a new window's memory that was not reused)
+        self.presize(size_bytes)
+
+    def presize(self, size_bytes: int) -> None:
+        """Make every kept mapping ``size_bytes`` large (0: sized by the windows as they come) and
+        resident now. Mappings already kept that are smaller are replaced when free."""
+        if size_bytes < 0:
+            raise ValueError(f"WindowMemory: size_bytes must be >= 0, got {size_bytes}")
+        self.size_bytes = int(size_bytes)
+        if self.size_bytes == 0 or self.pool == 0:
+            return
+        self._largest = max(self._largest, self.size_bytes)
+        for e in [e for e in self._kept if len(e[0]) < self.size_bytes and (e[1] is None or e[1]() is None)]:
+            self._kept.remove(e)
+            try:
+                e[0].close()
+            except BufferError:  # still exported somewhere: unmapped when that goes
+                pass
+        while len(self._kept) < self.pool:
+            m = _private_mapping(self.size_bytes)
+            # Written, not only mapped: a page counts in the RSS from its first write, and the
+            # point is that no later window adds to it.
+            np.frombuffer(m, dtype=np.uint8)[:] = 0
+            self._kept.append([m, None])
+            self.mapped += 1
 
     def layers(self, shape) -> dict:
         """{name: array of ``shape``, all zero} for a new window."""
@@ -343,6 +385,24 @@ class World:
         self._path_samples = {
             f.name: resample(f.points, 0.5 * self.res) for f in course.features if isinstance(f, PathFeature)
         }
+
+    def presize_windows(self, boxes) -> int:
+        """Size the window mappings (:meth:`WindowMemory.presize`) for the largest window that
+        :meth:`window_for_box` makes for a box up to any of ``boxes`` [(side x, side y) m], wherever
+        it lies; returns the bytes of a mapping."""
+        size = 0
+        for bx, by in boxes:
+            a, b = window_tiles_for_box(bx, self.tile_size), window_tiles_for_box(by, self.tile_size)
+            size = max(size, _window_bytes((a * self.n + 1, b * self.n + 1)))
+        if size == 0:
+            raise ValueError("World.presize_windows: no boxes")
+        self.window_memory.presize(size)
+        return size
+
+    @property
+    def tiles_cached(self) -> int:
+        """Tiles in the LRU now (at most ``max_tiles``)."""
+        return len(self._tiles)
 
     # ---- construction --------------------------------------------------------------------------
 
