@@ -10,7 +10,8 @@ do, and prints the process's RSS (with the brk heap, where the tiles live, and t
 mappings, where the windows live, from /proc/self/smaps), the tiles generated so far and those
 cached every ``--every`` m. Tells the world's caches (the tile LRU, the lazily filled windows) from
 the allocator's high-water (docs/reliability.md, soak test). ``--window-pool 0`` maps every window
-afresh (hdif.sim.world.WindowMemory). ``--drive S`` drives the route instead for S simulated
+afresh (hdif.sim.world.WindowMemory), ``--presize`` sizes them for the largest box at the start
+(WindowMemory.presize). ``--drive S`` drives the route instead for S simulated
 seconds under pure pursuit with the lidar and the safety driver, as sim_node's simulator does.
 """
 
@@ -46,6 +47,12 @@ def main(argv=None) -> int:
         help="simulated s: drive the route under pure pursuit with the lidar (sim_node's lookups) instead "
         "of walking it; --every is then simulated s between rows",
     )
+    p.add_argument(
+        "--presize",
+        action="store_true",
+        help="size the window mappings for the largest box at the start and make them resident "
+        "(--drive: the lidar's boxes, as sim_node's ~presize_windows; else the box of --range)",
+    )
     args = p.parse_args(argv)
     if not (args.distance > 0 and args.step > 0 and args.range > 0 and args.every > 0):
         p.error("--distance, --step, --range and --every must be > 0")
@@ -58,12 +65,15 @@ def main(argv=None) -> int:
     from hdif.sim.world import World
 
     world = World.from_course(args.course, window_pool=args.window_pool)
+    if args.presize and not args.drive:
+        world.presize_windows([(2 * args.range, 2 * args.range)])
 
     def row(label):
         split = smaps_split(os.getpid())
         print(
             f"{label:7.0f} {rss_mib():8.0f} {split['heap']:6.0f} {split['anon']:6.0f} "
-            f"{world.tiles_generated:10d} {len(world._tiles):6d} {time.process_time() - cpu0:6.0f}",
+            f"{world.tiles_generated:10d} {world.tiles_cached:6d} {world.window_memory.mapped:5d} "
+            f"{time.process_time() - cpu0:6.0f}",
             flush=True,
         )
 
@@ -74,7 +84,9 @@ def main(argv=None) -> int:
     n = min(len(pts), int(args.distance / args.step))
     every = max(1, int(round(args.every / args.step)))
     r = args.range
-    print(f"{'m':>7s} {'RSS MiB':>8s} {'heap':>6s} {'anon':>6s} {'tiles made':>10s} {'cached':>6s} {'CPU s':>6s}")
+    print(
+        f"{'m':>7s} {'RSS MiB':>8s} {'heap':>6s} {'anon':>6s} {'tiles made':>10s} {'cached':>6s} {'maps':>5s} {'CPU s':>6s}"
+    )
     for k in range(n):
         x, y = float(pts[k][0]), float(pts[k][1])
         world.window_for_box(x - r, y - r, x + r, y + r)
@@ -92,9 +104,11 @@ def drive_route(world, args, row) -> int:
     from hdif.sim.safety import SafetyDriver
     from hdif.sim.simulator import Simulator
 
-    sim = Simulator(world, RobotProfile.load("atv"), seed=world.seed, lidar=True)
+    sim = Simulator(world, RobotProfile.load("atv"), seed=world.seed, lidar=True, presize_windows=args.presize)
     ctrl = make_controller("pure_pursuit", sim, target_speed=3.5, path="route")
-    print(f"{'sim s':>7s} {'RSS MiB':>8s} {'heap':>6s} {'anon':>6s} {'tiles made':>10s} {'cached':>6s} {'CPU s':>6s}")
+    print(
+        f"{'sim s':>7s} {'RSS MiB':>8s} {'heap':>6s} {'anon':>6s} {'tiles made':>10s} {'cached':>6s} {'maps':>5s} {'CPU s':>6s}"
+    )
     t_next = sim.t
     for _ in drive(sim, ctrl, duration_s=args.drive, safety=SafetyDriver(sim)):
         if sim.t >= t_next:

@@ -42,3 +42,13 @@ def test_it_drives_the_route_with_the_lidar_and_prints_rows_in_simulated_seconds
     rows = [line.split() for line in lines[1:]]
     assert len(rows) >= 3 and float(rows[-1][0]) >= 0.9
     assert int(rows[-1][4]) >= 1  # the lidar's windows made tiles
+
+
+def test_presize_maps_the_pool_at_the_start_and_nothing_after(tool, capsys):
+    args = ["--course", "proving_ground_laps", "--distance", "7", "--every", "3.5", "--range", "10"]
+    assert tool.main([*args, "--presize"]) == 0
+    rows = [line.split() for line in capsys.readouterr().out.splitlines()[1:]]
+    assert [int(r[6]) for r in rows] == [4, 4, 4]  # the pool of four, made before the first lookup
+    assert tool.main(args) == 0
+    rows = [line.split() for line in capsys.readouterr().out.splitlines()[1:]]
+    assert int(rows[0][6]) < 4  # without it: a mapping per window as they come
