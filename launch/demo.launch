@@ -30,6 +30,7 @@
   <arg name="fill_radius" default="0.0" doc="m; fill sparse map cells, publish confidence (0: off; 0.3 with far_view)"/>
   <arg name="output" default="log"/>
   <arg name="raw_sensors" default="false" doc="raw lidar + rendered camera, colourised by hdif/ColorizeCloud"/>
+  <arg name="sim_presize_windows" default="false" doc="sim_node's ~presize_windows: window mappings sized for the lidar's largest box at the start (the soak sets it)"/>
   <arg name="rviz" default="false" doc="start rviz with config/rviz/hdif.rviz"/>
   <arg name="occlusion_splat" default="flat" doc="with raw_sensors: the colouriser's flat | sloped footprints"/>
 
@@ -49,6 +50,7 @@
     <arg name="stack_name" value="hdif" unless="$(arg baseline)"/>
     <arg name="result_file" value="$(arg result_file)"/>
     <arg name="raw_sensors" value="$(arg raw_sensors)"/>
+    <arg name="presize_windows" value="$(arg sim_presize_windows)"/>
     <arg name="output" value="screen"/>
   </include>
 

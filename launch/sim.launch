@@ -18,6 +18,7 @@
   <arg name="stack_name" default="ros"/>
   <arg name="result_file" default=""/>
   <arg name="output" default="screen"/>
+  <arg name="presize_windows" default="false" doc="the world's window mappings sized for the lidar's largest box and resident from the start (flat RSS, about 4 x 43 MB for the ATV); false: sized as the windows come"/>
   <arg name="malloc_mmap_threshold" default="0" doc="bytes; &gt; 0: glibc allocations this large are mmapped and returned to the system when freed (a fixed threshold; it costs page faults: a third more CPU in this node); 0: glibc's dynamic default"/>
 
   <param name="/use_sim_time" value="true"/>
@@ -41,5 +42,6 @@
     <param name="max_time" value="$(arg max_time)"/>
     <param name="stack_name" value="$(arg stack_name)"/>
     <param name="result_file" value="$(arg result_file)"/>
+    <param name="presize_windows" value="$(arg presize_windows)"/>
   </node>
 </launch>

@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """rostest node for sim_node.test."""
 
+import json
 import math
 import threading
 import time
@@ -12,6 +13,7 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry, Path
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, PointCloud2
+from std_msgs.msg import String
 
 from hdif.msg import AckermannDriveStamped
 from hdif.ros.conversions import GridMapFast, pointcloud2_to_xyzrgb
@@ -82,6 +84,16 @@ class SimNodeCheck(unittest.TestCase):
         while time.time() < end and speed() >= 0.5:
             time.sleep(0.1)
         self.assertLess(speed(), 0.5, "no command should mean stop")
+
+    def test_the_score_carries_the_worlds_caches(self):
+        # Latched and updated every simulated second; with ~presize_windows the pool's four
+        # mappings are made before the first window.
+        m = rospy.wait_for_message("hdif/sim/score", String, timeout=60.0)
+        world = json.loads(m.data)["world"]
+        self.assertEqual(world["tiles_max"], 64)
+        self.assertTrue(1 <= world["tiles_cached"] <= 64)
+        self.assertGreaterEqual(world["tiles_generated"], world["tiles_cached"])
+        self.assertEqual(world["window_mappings"], 4)
 
     @staticmethod
     def _twist(pub, v):

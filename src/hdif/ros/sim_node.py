@@ -152,6 +152,9 @@ class SimNode:
             raw_lidar=self.raw_sensors,
             camera=camera,
             camera_every_n_scans=int(p("camera_every_n_scans", 1)),
+            # The world's window mappings sized for the lidar's largest box and resident from the
+            # start: its RSS does not step up when a larger window first comes (docs/reliability.md).
+            presize_windows=bool(p("presize_windows", False)),
         )
         self.safety = SafetyDriver(self.sim) if p("safety_driver", True) else None
         self.scorer = Scorer(course, profile, controller=self.controller_name, seed=seed)
@@ -298,6 +301,13 @@ class SimNode:
         """Publish the run's score so far (latched) and return it."""
         s = self.scorer.result(completed=finished)
         row = dict(s.row())
+        # The world's caches, for a soak whose warm-up ends when they are full (tools/soak.py).
+        row["world"] = {
+            "tiles_cached": self.world.tiles_cached,
+            "tiles_max": self.world.max_tiles,
+            "tiles_generated": self.world.tiles_generated,
+            "window_mappings": self.world.window_memory.mapped,
+        }
         self.score_pub.publish(String(data=json.dumps(row)))
         return s
 
