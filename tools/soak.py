@@ -42,6 +42,84 @@ STOP_WITHIN_S = 0.5  # a fault must be followed by a zero command within this (s
 RSS_GROWTH_MAX = 0.05  # after warm-up
 
 
+WARMUP_STATES = ("tiles-full", "laps", "distance")
+
+
+def parse_warmup_until(text: str) -> tuple:
+    """``--warmup-until``: comma-separated states that must all hold before the warm-up ends,
+    ``tiles-full`` (sim_node's tile cache holds its maximum), ``laps:N`` (N laps of the route
+    driven) and ``distance:M`` (M metres driven); returns ((name, value or None), ...). An empty
+    text is no state (the warm-up is --warmup alone). ValueError with the offending item."""
+    out = []
+    for item in (t.strip() for t in text.split(",")):
+        if not item:
+            continue
+        name, sep, value = item.partition(":")
+        if name not in WARMUP_STATES:
+            raise ValueError(f"unknown warm-up state {item!r} (one of tiles-full, laps:N, distance:M)")
+        if name == "tiles-full":
+            if sep:
+                raise ValueError(f"tiles-full takes no value: {item!r}")
+            out.append((name, None))
+            continue
+        try:
+            v = float(value)
+        except ValueError:
+            raise ValueError(f"{name} needs a number: {item!r}") from None
+        if not (v > 0 and v < float("inf")):
+            raise ValueError(f"{name} must be > 0 and finite: {item!r}")
+        out.append((name, v))
+    return tuple(out)
+
+
+def lap_length_m(route, near: float = 0.25) -> float | None:
+    """The length along ``route`` [(x, y)] of one lap of a loop driven again and again: to the
+    first point where its distance from the start has a local minimum below ``near`` times the
+    farthest it has been (a smoothed route cuts the start's corner, so it need not pass through
+    the start itself); None for a route that never comes back."""
+    import numpy as np
+
+    r = np.asarray(route, dtype=np.float64).reshape(-1, 2)
+    if len(r) < 3:
+        return None
+    along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(r, axis=0).T))])
+    d = np.hypot(*(r - r[0]).T)
+    far = np.maximum.accumulate(d)
+    nxt = np.append(d[1:], np.inf)  # the last point is a minimum when the route ends coming back
+    back = np.flatnonzero((d[1:] <= d[:-1]) & (d[1:] < nxt[1:]) & (d[1:] < near * far[1:])) + 1
+    return float(along[back[0]]) if len(back) else None
+
+
+def warmup_met(states, sim_state, elapsed_s: float, warmup_s: float, lap_m: float | None) -> bool:
+    """Whether the warm-up is over: ``warmup_s`` simulated s since the start and every state of
+    ``states`` (:func:`parse_warmup_until`) held by ``sim_state`` (sim_node's latest score: its
+    ``distance_m`` and ``world`` caches; None: none yet, so no state holds). ``lap_m``: the
+    route's lap (:func:`lap_length_m`), needed for ``laps``."""
+    if elapsed_s < warmup_s:
+        return False
+    for name, v in states:
+        if sim_state is None:
+            return False
+        if name == "tiles-full":
+            w = sim_state.get("world") or {}
+            if not (w.get("tiles_max") and w.get("tiles_cached", 0) >= w["tiles_max"]):
+                return False
+        elif name == "distance" and not sim_state.get("distance_m", 0.0) >= v:
+            return False
+        elif name == "laps" and not (lap_m and sim_state.get("distance_m", 0.0) >= v * lap_m):
+            return False
+    return True
+
+
+def warmup_end(samples, states, t_start: float, warmup_s: float, lap_m: float | None):
+    """The simulated time of the first sample [{"t", "sim_state"}] at which :func:`warmup_met`
+    holds (the warm-up's end), None if none does."""
+    for row in samples:
+        if warmup_met(states, row.get("sim_state"), row["t"] - t_start, warmup_s, lap_m):
+            return row["t"]
+    return None
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -66,6 +144,7 @@ class Stack:
             f"model:={self.model}",
             "exit_when_done:=true",
             f"lethal_height:={args.lethal_height}",
+            f"sim_presize_windows:={'true' if args.presize_windows else 'false'}",
             *common,
         ]
         self.costmap_args = [
@@ -178,6 +257,7 @@ class Recorder:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import Twist
         from nav_msgs.msg import Odometry
+        from std_msgs.msg import String
 
         from hdif.ros.conversions import GridMapFast
 
@@ -191,6 +271,17 @@ class Recorder:
         rospy.Subscriber("hdif/costmap", GridMapFast, self.on_costmap, queue_size=2, buff_size=2**26)
         rospy.Subscriber("hdif/ground_truth/odom", Odometry, self.on_truth, queue_size=100)
         rospy.Subscriber("/diagnostics", DiagnosticArray, self.on_diag, queue_size=20)
+        self.sim_state = None  # sim_node's latest score (distance driven, the world's caches)
+        rospy.Subscriber("hdif/sim/score", String, self.on_score, queue_size=2)
+
+    def on_score(self, m):
+        try:
+            state = json.loads(m.data)
+        except ValueError:
+            return
+        if isinstance(state, dict):
+            with self.lock:
+                self.sim_state = {"distance_m": state.get("distance_m"), "world": state.get("world")}
 
     def now(self):
         return self.rospy.get_rostime().to_sec()
@@ -270,7 +361,9 @@ def start_sampler(rec, result, args) -> threading.Event:
 
     def sampler():
         while not stop.is_set():
-            row = {"t": rec.now(), "wall": time.monotonic(), "load1": os.getloadavg()[0]}
+            with rec.lock:
+                state = rec.sim_state
+            row = {"t": rec.now(), "wall": time.monotonic(), "load1": os.getloadavg()[0], "sim_state": state}
             for n in NODES:
                 pid = pids.get(n)
                 s = proc_sample(pid) if pid else None
@@ -325,6 +418,24 @@ def inject_fault(kind, rec, stack, gap_pub, args) -> dict:
     return fault
 
 
+def wait_for_warmup(rec, stack, args, t_start, t_end):
+    """Sleep until the warm-up is over (--warmup simulated s and every --warmup-until state,
+    :func:`warmup_met`); its simulated time, or None if ``t_end`` came first."""
+    if args.warmup_states:
+        log.info("warm-up: %g s and %s", args.warmup, args.warmup_until)
+    while True:
+        t = rec.now()
+        with rec.lock:
+            state = rec.sim_state
+        if warmup_met(args.warmup_states, state, t - t_start, args.warmup, args.lap_m):
+            log.info("warm-up over at %.1f s (sim_node: %s)", t - t_start, json.dumps(state))
+            return t
+        if t >= t_end:
+            log.error("the warm-up's states were not reached in the run (sim_node: %s)", json.dumps(state))
+            return None
+        sleep_sim(rec, min(t + 1.0, t_end), stack)
+
+
 def run(args) -> dict:
     logdir = Path(args.out)
     logdir.mkdir(parents=True, exist_ok=True)
@@ -346,7 +457,9 @@ def run(args) -> dict:
         t_end = t_start + args.sim_minutes * 60.0
         stop_sampling = start_sampler(rec, result, args)
         kinds = ["costmap_node", "manager", "odom_gap"]
-        t_next, k = t_start + args.warmup, 0
+        t_warm = wait_for_warmup(rec, stack, args, t_start, t_end)
+        result["warmup_end_t"] = t_warm
+        t_next, k = (t_warm if t_warm is not None else t_end), 0
         while t_next + args.down + 15 < t_end:
             sleep_sim(rec, t_next, stack)
             fault = inject_fault(kinds[k % len(kinds)], rec, stack, gap_pub, args)
@@ -355,7 +468,7 @@ def run(args) -> dict:
             t_next = max(fault["t"] + args.fault_every, rec.now() + 5.0)
         sleep_sim(rec, t_end, stack)
         stop_sampling.set()
-        result["summary"] = summarise(result, rec, t_start, t_end, args)
+        result["summary"] = summarise(result, rec, t_start, t_end, args, t_warm)
     finally:
         stack.stop()
     return result
@@ -396,10 +509,11 @@ def life_rss(rows, warmup: float):
     }
 
 
-def node_rss_summary(n, samples, args) -> dict:
+def node_rss_summary(n, samples, args, warmup_end_t=None) -> dict:
     """One node's RSS and CPU per process life from the sampler's rows: RSS at the start, after the
     warm-up and at the end, the peaks, the growth figures (:func:`life_rss`) and the mean CPU
-    (cores). A node's first process (the stack's own) warms up for --warmup, a restarted one for
+    (cores). A node's first process (the stack's own) warms up for --warmup, or until
+    ``warmup_end_t`` (simulated s, the end of a warm-up by state) when given; a restarted one for
     --life-warmup."""
     import numpy as np
 
@@ -412,7 +526,11 @@ def node_rss_summary(n, samples, args) -> dict:
     rows = []
     for i, (pid, rows) in enumerate(lives.items()):
         life = {"pid": pid, "t0": rows[0][0], "t1": rows[-1][0], "rss_mib_start": rows[0][1]}
-        figures = life_rss([(r[0], r[1], r[4]) for r in rows], args.warmup if i == 0 else args.life_warmup)
+        if i > 0:
+            warmup = args.life_warmup
+        else:
+            warmup = args.warmup if warmup_end_t is None else warmup_end_t - rows[0][0]
+        figures = life_rss([(r[0], r[1], r[4]) for r in rows], warmup)
         if figures is not None:
             life.update(figures)
             growth.append(figures["growth"])
@@ -460,7 +578,10 @@ def rss_table(processes: dict) -> list[str]:
     return lines
 
 
-def summarise(result, rec, t_start, t_end, args) -> dict:
+def summarise(result, rec, t_start, t_end, args, t_warm=None) -> dict:
+    """The run's figures and pass criteria. ``t_warm``: when the warm-up ended (simulated s);
+    with --warmup-until states it decides the stack's own lives' warm-up, and None then means
+    the states were never reached (a criterion of its own)."""
     import numpy as np
 
     with rec.lock:
@@ -472,7 +593,10 @@ def summarise(result, rec, t_start, t_end, args) -> dict:
     mids = (np.array(cmds[:-1]) + np.array(cmds[1:])) / 2 if len(cmds) > 1 else np.array([])
     healthy = np.array([not any(a <= m <= b for a, b in windows) for m in mids], bool)
     loads = [row["load1"] for row in result["samples"] if "load1" in row]
-    rss = {n: node_rss_summary(n, result["samples"], args) for n in NODES}
+    # A warm-up by state that never ended: RSS from the last sample only (no life has two after it).
+    states = getattr(args, "warmup_states", ())
+    t_rss = t_warm if t_warm is not None else t_end
+    rss = {n: node_rss_summary(n, result["samples"], args, t_rss if states else None) for n in NODES}
     stops = {f["kind"]: [] for f in faults}
     for f in faults:
         stops[f["kind"]].append(f["stop_after_s"])
@@ -491,8 +615,11 @@ def summarise(result, rec, t_start, t_end, args) -> dict:
             for v in rss.values()
         ),
     }
+    if states:
+        criteria["warm-up states reached"] = t_warm is not None
     return {
         "simulated_s": t_end - t_start,
+        "warmup_end_s": None if t_warm is None else t_warm - t_start,
         "faults": len(faults),
         "stop_after_s": stops,
         "recovered_after_s": [f["recovered_after_s"] for f in faults],
@@ -514,11 +641,20 @@ def print_saved(args) -> int:
     error when the file is unreadable."""
     try:
         samples = json.loads(Path(args.from_json).read_text())["samples"]
-        processes = {n: node_rss_summary(n, samples, args) for n in NODES}
-    except (OSError, ValueError, KeyError, TypeError) as e:
+        t_warm = None
+        if args.warmup_states:
+            t_warm = warmup_end(samples, args.warmup_states, samples[0]["t"], args.warmup, args.lap_m)
+            if t_warm is None:
+                log.error(
+                    "%s: the warm-up's states (%s) are not reached in its samples", args.from_json, args.warmup_until
+                )
+                return 2
+        processes = {n: node_rss_summary(n, samples, args, t_warm) for n in NODES}
+    except (OSError, ValueError, KeyError, TypeError, IndexError) as e:
         log.error("%s: not a soak.json: %s", args.from_json, e)
         return 2
-    print(f"warm-up {args.warmup:g} s, restarted lives {args.life_warmup:g} s")
+    until = f" and {args.warmup_until} (over at {t_warm - samples[0]['t']:.0f} s)" if t_warm is not None else ""
+    print(f"warm-up {args.warmup:g} s{until}, restarted lives {args.life_warmup:g} s")
     print("\n".join(rss_table(processes)))
     return 0
 
@@ -533,6 +669,19 @@ def main(argv=None) -> int:
     p.add_argument("--lethal-height", type=float, default=0.5)
     p.add_argument(
         "--warmup", type=float, default=60.0, help="simulated s before the first fault and before RSS counts"
+    )
+    p.add_argument(
+        "--warmup-until",
+        default="",
+        metavar="STATES",
+        help="the warm-up also lasts until these hold (comma-separated, all of them): tiles-full "
+        "(sim_node's tile cache full), laps:N (N laps of the route driven), distance:M (M m driven); "
+        "default: none (--warmup alone)",
+    )
+    p.add_argument(
+        "--presize-windows",
+        action="store_true",
+        help="sim_node's ~presize_windows: its world window mappings sized for the lidar's largest box at the start",
     )
     p.add_argument(
         "--life-warmup",
@@ -555,6 +704,20 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.life_warmup is None:
         args.life_warmup = args.warmup
+    try:
+        args.warmup_states = parse_warmup_until(args.warmup_until)
+    except ValueError as e:
+        p.error(f"--warmup-until: {e}")
+    args.lap_m = None
+    if any(name == "laps" for name, _ in args.warmup_states):
+        from hdif.sim.course import CourseError, load_course
+
+        try:
+            args.lap_m = lap_length_m(load_course(args.course).route)
+        except (CourseError, OSError, ValueError) as e:
+            p.error(f"--warmup-until laps: course {args.course}: {e}")
+        if args.lap_m is None:
+            p.error(f"--warmup-until laps: the route of {args.course} never returns to its start (use distance:M)")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s soak: %(message)s")
     if args.from_json:
         return print_saved(args)
