@@ -6,7 +6,9 @@
 
 It starts its own ROS master (a free port, so it does not meet other runs), the demo stack against
 the wall clock (``demo.launch lockstep:=false``: a killed node must not freeze simulated time), and
-then, every ``--fault-every`` simulated seconds after ``--warmup``, one fault in turn:
+then, every ``--fault-every`` simulated seconds after the warm-up (``--warmup`` simulated seconds,
+and with ``--warmup-until`` until sim_node's state says its caches are full or a lap is driven),
+one fault in turn:
 
 - ``costmap_node``: SIGKILL, restarted ``--down`` s later with the same launch arguments;
 - ``manager``: SIGKILL of the nodelet manager (and the controller's loader), restarted likewise;
@@ -637,8 +639,9 @@ def summarise(result, rec, t_start, t_end, args, t_warm=None) -> dict:
 
 def print_saved(args) -> int:
     """The RSS table of a saved run's samples, with the warm-ups given now (a vehicle held back by
-    a loaded machine fills sim_node's tile cache later than the warm-up assumed); 2 with a one-line
-    error when the file is unreadable."""
+    a loaded machine fills sim_node's tile cache later than the warm-up assumed), --warmup-until's
+    states read from the samples' sim_node state; 2 with a one-line error when the file is
+    unreadable or the states are never reached."""
     try:
         samples = json.loads(Path(args.from_json).read_text())["samples"]
         t_warm = None
