@@ -136,6 +136,14 @@ class Colorizer {
     float u, v, depth;
     float du = 0, dv = 0;  // sloped footprints: depth gradient per pixel along u and v
   };
+  // The steps of colorize() for one camera: project the cloud's points into its image, give each
+  // return its depth slope (sloped footprints), splat the returns into the depth buffer, paint.
+  void projectPoints(const CameraFrame& f, const float* xyz, std::size_t n, std::size_t stride,
+                     const PointColour* state);
+  void computeSlopes(const PinholeCamera& cam);
+  void fillDepthBuffer(const PinholeCamera& cam, int gw, int gh);
+  void paintVisible(const CameraFrame& f, int gw, std::uint8_t* rgb, PointColour* state) const;
+
   ColorizeConfig config_;
   std::vector<Projected> projected_;
   std::vector<float> depth_;

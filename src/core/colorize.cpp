@@ -188,106 +188,12 @@ void ColorizeConfig::validate() const {
 
 Colorizer::Colorizer(const ColorizeConfig& config) : config_(config) { config_.validate(); }
 
-ColorizeStats Colorizer::colorize(const float* xyz, std::size_t n, std::size_t stride,
-                                  const std::vector<CameraFrame>& frames, std::uint8_t* rgb, PointColour* state) {
+namespace {
+
+// The tally of what happened to each point.
+ColorizeStats countStates(const PointColour* state, std::size_t n) {
   ColorizeStats st;
   st.points = n;
-  for (std::size_t i = 0; i < n; ++i)
-    state[i] = finite3(xyz + i * stride) ? PointColour::kOutOfView : PointColour::kInvalid;
-  const float min_depth = static_cast<float>(config_.min_depth_m);
-  const bool sloped = config_.splat == OcclusionSplat::kSloped;
-  const float margin = static_cast<float>(sloped ? config_.sloped_margin_m : config_.margin_m);
-  const float ratio = static_cast<float>(sloped ? config_.sloped_margin_ratio : config_.margin_ratio);
-  const int cell = config_.cell_px;
-  for (const CameraFrame& f : frames) {
-    const PinholeCamera& cam = f.camera;
-    const Eigen::Matrix3f R = f.cloud_to_optical.linear();
-    const Eigen::Vector3f t = f.cloud_to_optical.translation();
-    projected_.clear();
-    for (std::size_t i = 0; i < n; ++i) {
-      // Points coloured by an earlier camera are done, but they still occlude in this one.
-      if (state[i] == PointColour::kInvalid) continue;
-      const float* p = xyz + i * stride;
-      const Eigen::Vector3f q = R * Eigen::Vector3f(p[0], p[1], p[2]) + t;
-      float u, v;
-      if (!cam.project(q, min_depth, &u, &v)) continue;
-      projected_.push_back({static_cast<std::uint32_t>(i), u, v, q.z()});
-    }
-    const int gw = (cam.width() + cell - 1) / cell, gh = (cam.height() + cell - 1) / cell;
-    if (config_.occlusion && sloped) {
-      // Each return's depth at its own pixel (row- and column-major), then its gradient from the
-      // returns around it. The images stay all-inf between calls: only the pixels written are reset.
-      const int w = cam.width(), h = cam.height();
-      const std::size_t pixels = static_cast<std::size_t>(w) * h;
-      if (point_depth_.size() != pixels) point_depth_.assign(pixels, kInf);
-      if (point_depth_t_.size() != pixels) point_depth_t_.assign(pixels, kInf);
-      for (const Projected& p : projected_) {
-        const std::size_t iu = static_cast<std::size_t>(p.u), iv = static_cast<std::size_t>(p.v);
-        float& d = point_depth_[iv * w + iu];
-        d = std::min(d, p.depth);
-        point_depth_t_[iu * h + iv] = d;
-      }
-      const int reach = config_.slope_search_px;
-      for (Projected& p : projected_) {
-        const int iu = static_cast<int>(p.u), iv = static_cast<int>(p.v);
-        p.du = slopeOnLine(point_depth_.data() + static_cast<std::size_t>(iv) * w, w, iu, p.depth, reach);
-        p.dv = slopeOnLine(point_depth_t_.data() + static_cast<std::size_t>(iu) * h, h, iv, p.depth, reach);
-      }
-      for (const Projected& p : projected_) {
-        const std::size_t iu = static_cast<std::size_t>(p.u), iv = static_cast<std::size_t>(p.v);
-        point_depth_[iv * w + iu] = kInf;
-        point_depth_t_[iu * h + iv] = kInf;
-      }
-    }
-    if (config_.occlusion) {
-      depth_.assign(static_cast<std::size_t>(gw) * gh, kInf);
-      const float focal = static_cast<float>(std::max(cam.fx(), cam.fy()) * config_.point_radius_m);
-      const float cap = static_cast<float>(config_.max_splat_px);
-      const float half = 0.5f * static_cast<float>(cell);
-      for (const Projected& p : projected_) {
-        const float r = std::min(focal / p.depth, cap);
-        const int c0 = std::max(0, static_cast<int>((p.u - r) / cell));
-        const int c1 = std::min(gw - 1, static_cast<int>((p.u + r) / cell));
-        const int r0 = std::max(0, static_cast<int>((p.v - r) / cell));
-        const int r1 = std::min(gh - 1, static_cast<int>((p.v + r) / cell));
-        if (!sloped) {
-          for (int rr = r0; rr <= r1; ++rr) {
-            float* row = depth_.data() + static_cast<std::size_t>(rr) * gw;
-            for (int cc = c0; cc <= c1; ++cc) row[cc] = std::min(row[cc], p.depth);
-          }
-          continue;
-        }
-        // The surface patch: depth rises along the gradient from the return (cell centres), and is
-        // never written nearer than the return itself (the near side stays as a flat footprint).
-        const float rise_c0 = p.du * (static_cast<float>(c0 * cell) + half - p.u), step = p.du * cell;
-        for (int rr = r0; rr <= r1; ++rr) {
-          float* row = depth_.data() + static_cast<std::size_t>(rr) * gw;
-          const float rise_row = rise_c0 + p.dv * (static_cast<float>(rr * cell) + half - p.v);
-          for (int cc = c0; cc <= c1; ++cc) {
-            const float rise = rise_row + step * static_cast<float>(cc - c0);
-            row[cc] = std::min(row[cc], p.depth + std::max(0.0f, rise));
-          }
-        }
-      }
-    }
-    for (const Projected& p : projected_) {
-      PointColour& s = state[p.index];
-      if (s == PointColour::kColoured) continue;
-      const int iu = static_cast<int>(p.u), iv = static_cast<int>(p.v);
-      if (config_.occlusion) {
-        const float nearest = depth_[static_cast<std::size_t>(iv / cell) * gw + iu / cell];
-        if (p.depth > nearest + margin + ratio * p.depth) {
-          s = PointColour::kOccluded;
-          continue;
-        }
-      }
-      const std::uint8_t* px = f.image.data + static_cast<std::size_t>(iv) * f.image.step + 3 * iu;
-      rgb[3 * p.index] = px[0];
-      rgb[3 * p.index + 1] = px[1];
-      rgb[3 * p.index + 2] = px[2];
-      s = PointColour::kColoured;
-    }
-  }
   for (std::size_t i = 0; i < n; ++i) {
     switch (state[i]) {
       case PointColour::kColoured:
@@ -307,72 +213,216 @@ ColorizeStats Colorizer::colorize(const float* xyz, std::size_t n, std::size_t s
   return st;
 }
 
+}  // namespace
+
+void Colorizer::projectPoints(const CameraFrame& f, const float* xyz, std::size_t n, std::size_t stride,
+                              const PointColour* state) {
+  const float min_depth = static_cast<float>(config_.min_depth_m);
+  const Eigen::Matrix3f R = f.cloud_to_optical.linear();
+  const Eigen::Vector3f t = f.cloud_to_optical.translation();
+  projected_.clear();
+  for (std::size_t i = 0; i < n; ++i) {
+    // Points coloured by an earlier camera are done, but they still occlude in this one.
+    if (state[i] == PointColour::kInvalid) continue;
+    const float* p = xyz + i * stride;
+    const Eigen::Vector3f q = R * Eigen::Vector3f(p[0], p[1], p[2]) + t;
+    float u, v;
+    if (!f.camera.project(q, min_depth, &u, &v)) continue;
+    projected_.push_back({static_cast<std::uint32_t>(i), u, v, q.z()});
+  }
+}
+
+void Colorizer::computeSlopes(const PinholeCamera& cam) {
+  // Each return's depth at its own pixel (row- and column-major), then its gradient from the
+  // returns around it. The images stay all-inf between calls: only the pixels written are reset.
+  const int w = cam.width(), h = cam.height();
+  const std::size_t pixels = static_cast<std::size_t>(w) * h;
+  if (point_depth_.size() != pixels) point_depth_.assign(pixels, kInf);
+  if (point_depth_t_.size() != pixels) point_depth_t_.assign(pixels, kInf);
+  for (const Projected& p : projected_) {
+    const std::size_t iu = static_cast<std::size_t>(p.u), iv = static_cast<std::size_t>(p.v);
+    float& d = point_depth_[iv * w + iu];
+    d = std::min(d, p.depth);
+    point_depth_t_[iu * h + iv] = d;
+  }
+  const int reach = config_.slope_search_px;
+  for (Projected& p : projected_) {
+    const int iu = static_cast<int>(p.u), iv = static_cast<int>(p.v);
+    p.du = slopeOnLine(point_depth_.data() + static_cast<std::size_t>(iv) * w, w, iu, p.depth, reach);
+    p.dv = slopeOnLine(point_depth_t_.data() + static_cast<std::size_t>(iu) * h, h, iv, p.depth, reach);
+  }
+  for (const Projected& p : projected_) {
+    const std::size_t iu = static_cast<std::size_t>(p.u), iv = static_cast<std::size_t>(p.v);
+    point_depth_[iv * w + iu] = kInf;
+    point_depth_t_[iu * h + iv] = kInf;
+  }
+}
+
+void Colorizer::fillDepthBuffer(const PinholeCamera& cam, int gw, int gh) {
+  const bool sloped = config_.splat == OcclusionSplat::kSloped;
+  const int cell = config_.cell_px;
+  depth_.assign(static_cast<std::size_t>(gw) * gh, kInf);
+  const float focal = static_cast<float>(std::max(cam.fx(), cam.fy()) * config_.point_radius_m);
+  const float cap = static_cast<float>(config_.max_splat_px);
+  const float half = 0.5f * static_cast<float>(cell);
+  for (const Projected& p : projected_) {
+    const float r = std::min(focal / p.depth, cap);
+    const int c0 = std::max(0, static_cast<int>((p.u - r) / cell));
+    const int c1 = std::min(gw - 1, static_cast<int>((p.u + r) / cell));
+    const int r0 = std::max(0, static_cast<int>((p.v - r) / cell));
+    const int r1 = std::min(gh - 1, static_cast<int>((p.v + r) / cell));
+    if (!sloped) {
+      for (int rr = r0; rr <= r1; ++rr) {
+        float* row = depth_.data() + static_cast<std::size_t>(rr) * gw;
+        for (int cc = c0; cc <= c1; ++cc) row[cc] = std::min(row[cc], p.depth);
+      }
+      continue;
+    }
+    // The surface patch: depth rises along the gradient from the return (cell centres), and is
+    // never written nearer than the return itself (the near side stays as a flat footprint).
+    const float rise_c0 = p.du * (static_cast<float>(c0 * cell) + half - p.u), step = p.du * cell;
+    for (int rr = r0; rr <= r1; ++rr) {
+      float* row = depth_.data() + static_cast<std::size_t>(rr) * gw;
+      const float rise_row = rise_c0 + p.dv * (static_cast<float>(rr * cell) + half - p.v);
+      for (int cc = c0; cc <= c1; ++cc) {
+        const float rise = rise_row + step * static_cast<float>(cc - c0);
+        row[cc] = std::min(row[cc], p.depth + std::max(0.0f, rise));
+      }
+    }
+  }
+}
+
+void Colorizer::paintVisible(const CameraFrame& f, int gw, std::uint8_t* rgb, PointColour* state) const {
+  const bool sloped = config_.splat == OcclusionSplat::kSloped;
+  const float margin = static_cast<float>(sloped ? config_.sloped_margin_m : config_.margin_m);
+  const float ratio = static_cast<float>(sloped ? config_.sloped_margin_ratio : config_.margin_ratio);
+  const int cell = config_.cell_px;
+  for (const Projected& p : projected_) {
+    PointColour& s = state[p.index];
+    if (s == PointColour::kColoured) continue;
+    const int iu = static_cast<int>(p.u), iv = static_cast<int>(p.v);
+    if (config_.occlusion) {
+      const float nearest = depth_[static_cast<std::size_t>(iv / cell) * gw + iu / cell];
+      if (p.depth > nearest + margin + ratio * p.depth) {
+        s = PointColour::kOccluded;
+        continue;
+      }
+    }
+    const std::uint8_t* px = f.image.data + static_cast<std::size_t>(iv) * f.image.step + 3 * iu;
+    rgb[3 * p.index] = px[0];
+    rgb[3 * p.index + 1] = px[1];
+    rgb[3 * p.index + 2] = px[2];
+    s = PointColour::kColoured;
+  }
+}
+
+ColorizeStats Colorizer::colorize(const float* xyz, std::size_t n, std::size_t stride,
+                                  const std::vector<CameraFrame>& frames, std::uint8_t* rgb, PointColour* state) {
+  for (std::size_t i = 0; i < n; ++i)
+    state[i] = finite3(xyz + i * stride) ? PointColour::kOutOfView : PointColour::kInvalid;
+  const int cell = config_.cell_px;
+  for (const CameraFrame& f : frames) {
+    projectPoints(f, xyz, n, stride, state);
+    const int gw = (f.camera.width() + cell - 1) / cell, gh = (f.camera.height() + cell - 1) / cell;
+    if (config_.occlusion && config_.splat == OcclusionSplat::kSloped) computeSlopes(f.camera);
+    if (config_.occlusion) fillDepthBuffer(f.camera, gw, gh);
+    paintVisible(f, gw, rgb, state);
+  }
+  return countStates(state, n);
+}
+
+namespace {
+
+// The reference's projection of the cloud into one camera: which points are in its image, where,
+// and at what depth.
+struct NaiveProjection {
+  std::vector<double> us, vs, zs;
+  std::vector<bool> in;
+};
+
+NaiveProjection projectNaive(const ColorizeConfig& config, const CameraFrame& f, const float* xyz, std::size_t n,
+                             std::size_t stride) {
+  NaiveProjection pr{std::vector<double>(n), std::vector<double>(n), std::vector<double>(n),
+                     std::vector<bool>(n, false)};
+  const Eigen::Isometry3d T = f.cloud_to_optical.cast<double>();
+  for (std::size_t i = 0; i < n; ++i) {
+    const float* p = xyz + i * stride;
+    if (!finite3(p)) continue;
+    const Eigen::Vector3d q = T * Eigen::Vector3d(p[0], p[1], p[2]);
+    float u, v;
+    if (!f.camera.project(q.cast<float>(), static_cast<float>(config.min_depth_m), &u, &v)) continue;
+    pr.in[i] = true;
+    pr.us[i] = u;
+    pr.vs[i] = v;
+    pr.zs[i] = q.z();
+  }
+  return pr;
+}
+
+// The reference's depth buffer: every return's footprint, flat or sloped along its neighbours' slope.
+std::vector<double> depthBufferNaive(const ColorizeConfig& config, const PinholeCamera& cam, const NaiveProjection& pr,
+                                     int gw, int gh) {
+  const std::size_t n = pr.in.size();
+  const int cell = config.cell_px;
+  std::vector<double> zbuf(static_cast<std::size_t>(gw) * gh, std::numeric_limits<double>::infinity());
+  const bool sloped = config.splat == OcclusionSplat::kSloped;
+  std::vector<double> grad_u(n, 0.0), grad_v(n, 0.0);
+  if (sloped) {
+    std::vector<double> pixel(static_cast<std::size_t>(cam.width()) * cam.height(),
+                              std::numeric_limits<double>::infinity());
+    for (std::size_t i = 0; i < n; ++i)
+      if (pr.in[i]) {
+        double& d = pixel[static_cast<std::size_t>(pr.vs[i]) * cam.width() + static_cast<std::size_t>(pr.us[i])];
+        d = std::min(d, pr.zs[i]);
+      }
+    for (std::size_t i = 0; i < n; ++i)
+      if (pr.in[i]) {
+        const int iu = static_cast<int>(pr.us[i]), iv = static_cast<int>(pr.vs[i]);
+        grad_u[i] = slopeAlong(pixel.data(), cam.width(), cam.height(), iu, iv, pr.zs[i], 1, 0, config.slope_search_px);
+        grad_v[i] = slopeAlong(pixel.data(), cam.width(), cam.height(), iu, iv, pr.zs[i], 0, 1, config.slope_search_px);
+      }
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!pr.in[i]) continue;
+    const double u = pr.us[i], v = pr.vs[i];
+    const double r = std::min(std::max(cam.fx(), cam.fy()) * config.point_radius_m / pr.zs[i],
+                              static_cast<double>(config.max_splat_px));
+    // Cell (rr, cc) is covered when the footprint square [u - r, u + r] x [v - r, v + r] overlaps it.
+    const int rlo = std::max(0, static_cast<int>(std::floor((v - r) / cell)));
+    const int rhi = std::min(gh - 1, static_cast<int>(std::floor((v + r) / cell)));
+    const int clo = std::max(0, static_cast<int>(std::floor((u - r) / cell)));
+    const int chi = std::min(gw - 1, static_cast<int>(std::floor((u + r) / cell)));
+    for (int rr = rlo; rr <= rhi; ++rr)
+      for (int cc = clo; cc <= chi; ++cc) {
+        double d = pr.zs[i];
+        if (sloped) d += std::max(0.0, grad_u[i] * ((cc + 0.5) * cell - u) + grad_v[i] * ((rr + 0.5) * cell - v));
+        zbuf[rr * gw + cc] = std::min(zbuf[rr * gw + cc], d);
+      }
+  }
+  return zbuf;
+}
+
+}  // namespace
+
 ColorizeStats colorizeNaive(const ColorizeConfig& config, const float* xyz, std::size_t n, std::size_t stride,
                             const std::vector<CameraFrame>& frames, std::uint8_t* rgb, PointColour* state) {
   config.validate();
   ColorizeStats st;
   st.points = n;
   std::vector<bool> done(n, false), seen(n, false);
+  const bool sloped = config.splat == OcclusionSplat::kSloped;
+  const double margin = sloped ? config.sloped_margin_m : config.margin_m;
+  const double ratio = sloped ? config.sloped_margin_ratio : config.margin_ratio;
   for (const CameraFrame& f : frames) {
-    const PinholeCamera& cam = f.camera;
-    const Eigen::Isometry3d T = f.cloud_to_optical.cast<double>();
     const int cell = config.cell_px;
-    const int gw = (cam.width() + cell - 1) / cell, gh = (cam.height() + cell - 1) / cell;
-    std::vector<double> zbuf(static_cast<std::size_t>(gw) * gh, std::numeric_limits<double>::infinity());
-    std::vector<double> us(n), vs(n), zs(n);
-    std::vector<bool> in(n, false);
+    const int gw = (f.camera.width() + cell - 1) / cell, gh = (f.camera.height() + cell - 1) / cell;
+    const NaiveProjection pr = projectNaive(config, f, xyz, n, stride);
+    const std::vector<double> zbuf = depthBufferNaive(config, f.camera, pr, gw, gh);
     for (std::size_t i = 0; i < n; ++i) {
-      const float* p = xyz + i * stride;
-      if (!finite3(p)) continue;
-      const Eigen::Vector3d q = T * Eigen::Vector3d(p[0], p[1], p[2]);
-      float u, v;
-      if (!cam.project(q.cast<float>(), static_cast<float>(config.min_depth_m), &u, &v)) continue;
-      in[i] = true;
-      us[i] = u;
-      vs[i] = v;
-      zs[i] = q.z();
-    }
-    const bool sloped = config.splat == OcclusionSplat::kSloped;
-    std::vector<double> grad_u(n, 0.0), grad_v(n, 0.0);
-    if (sloped) {
-      std::vector<double> pixel(static_cast<std::size_t>(cam.width()) * cam.height(),
-                                std::numeric_limits<double>::infinity());
-      for (std::size_t i = 0; i < n; ++i)
-        if (in[i]) {
-          double& d = pixel[static_cast<std::size_t>(vs[i]) * cam.width() + static_cast<std::size_t>(us[i])];
-          d = std::min(d, zs[i]);
-        }
-      for (std::size_t i = 0; i < n; ++i)
-        if (in[i]) {
-          const int iu = static_cast<int>(us[i]), iv = static_cast<int>(vs[i]);
-          grad_u[i] = slopeAlong(pixel.data(), cam.width(), cam.height(), iu, iv, zs[i], 1, 0, config.slope_search_px);
-          grad_v[i] = slopeAlong(pixel.data(), cam.width(), cam.height(), iu, iv, zs[i], 0, 1, config.slope_search_px);
-        }
-    }
-    for (std::size_t i = 0; i < n; ++i) {
-      if (!in[i]) continue;
-      const double u = us[i], v = vs[i];
-      const double r = std::min(std::max(cam.fx(), cam.fy()) * config.point_radius_m / zs[i],
-                                static_cast<double>(config.max_splat_px));
-      // Cell (rr, cc) is covered when the footprint square [u - r, u + r] x [v - r, v + r] overlaps it.
-      const int rlo = std::max(0, static_cast<int>(std::floor((v - r) / cell)));
-      const int rhi = std::min(gh - 1, static_cast<int>(std::floor((v + r) / cell)));
-      const int clo = std::max(0, static_cast<int>(std::floor((u - r) / cell)));
-      const int chi = std::min(gw - 1, static_cast<int>(std::floor((u + r) / cell)));
-      for (int rr = rlo; rr <= rhi; ++rr)
-        for (int cc = clo; cc <= chi; ++cc) {
-          double d = zs[i];
-          if (sloped) d += std::max(0.0, grad_u[i] * ((cc + 0.5) * cell - u) + grad_v[i] * ((rr + 0.5) * cell - v));
-          zbuf[rr * gw + cc] = std::min(zbuf[rr * gw + cc], d);
-        }
-    }
-    const double margin = sloped ? config.sloped_margin_m : config.margin_m;
-    const double ratio = sloped ? config.sloped_margin_ratio : config.margin_ratio;
-    for (std::size_t i = 0; i < n; ++i) {
-      if (!in[i] || done[i]) continue;
+      if (!pr.in[i] || done[i]) continue;
       seen[i] = true;
-      const int iu = static_cast<int>(us[i]), iv = static_cast<int>(vs[i]);
-      if (config.occlusion && zs[i] > zbuf[(iv / cell) * gw + iu / cell] + margin + ratio * zs[i]) continue;
+      const int iu = static_cast<int>(pr.us[i]), iv = static_cast<int>(pr.vs[i]);
+      if (config.occlusion && pr.zs[i] > zbuf[(iv / cell) * gw + iu / cell] + margin + ratio * pr.zs[i]) continue;
       const std::uint8_t* px = f.image.data + static_cast<std::size_t>(iv) * f.image.step + 3 * iu;
       for (int c = 0; c < 3; ++c) rgb[3 * i + c] = px[c];
       done[i] = true;

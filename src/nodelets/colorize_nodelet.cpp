@@ -124,27 +124,7 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
                                                                                         << "'; using drop");
     }
     keep_uncoloured_ = out_of_view == "nan";
-    ColorizeConfig c;
-    c.occlusion = pnh.param("occlusion", true);
-    c.cell_px = pnh.param("occlusion_cell_px", c.cell_px);
-    c.point_radius_m = pnh.param("occlusion_point_radius", c.point_radius_m);
-    c.max_splat_px = pnh.param("occlusion_max_splat_px", c.max_splat_px);
-    c.margin_m = pnh.param("occlusion_margin", c.margin_m);
-    c.margin_ratio = pnh.param("occlusion_margin_ratio", c.margin_ratio);
-    c.min_depth_m = pnh.param("min_depth", c.min_depth_m);
-    const std::string splat = pnh.param<std::string>("occlusion_splat", occlusionSplatName(c.splat));
-    if (!parseOcclusionSplat(splat, &c.splat))
-      NODELET_ERROR_STREAM("ColorizeCloud: ~occlusion_splat must be 'flat' or 'sloped', got '" << splat
-                                                                                               << "'; using flat");
-    c.sloped_margin_m = pnh.param("occlusion_sloped_margin", c.sloped_margin_m);
-    c.sloped_margin_ratio = pnh.param("occlusion_sloped_margin_ratio", c.sloped_margin_ratio);
-    c.slope_search_px = pnh.param("occlusion_slope_search_px", c.slope_search_px);
-    try {
-      colorizer_ = std::make_unique<Colorizer>(c);
-    } catch (const std::invalid_argument& e) {
-      NODELET_ERROR_STREAM("ColorizeCloud: " << e.what() << "; using the defaults");
-      colorizer_ = std::make_unique<Colorizer>();
-    }
+    colorizer_ = colorizerFromParams(pnh);
     motion_compensation_ = pnh.param("motion_compensation", false);
     odom_topic_ = pnh.param<std::string>("odom_topic", "odom");
     const int odom_buffer = pnh.param("odom_buffer", 400);
@@ -185,6 +165,32 @@ class ColorizeCloudNodelet : public nodelet::Nodelet {
     diagnostics_->add("Colorize cloud", this, &ColorizeCloudNodelet::diagnose);
     diag_timer_ =
         nh.createWallTimer(ros::WallDuration(1.0), [this](const ros::WallTimerEvent&) { diagnostics_->update(); });
+  }
+
+  // The colouriser from the ~occlusion* and ~min_depth parameters; a refused setting is logged and
+  // the defaults are used.
+  std::unique_ptr<Colorizer> colorizerFromParams(ros::NodeHandle& pnh) {
+    ColorizeConfig c;
+    c.occlusion = pnh.param("occlusion", true);
+    c.cell_px = pnh.param("occlusion_cell_px", c.cell_px);
+    c.point_radius_m = pnh.param("occlusion_point_radius", c.point_radius_m);
+    c.max_splat_px = pnh.param("occlusion_max_splat_px", c.max_splat_px);
+    c.margin_m = pnh.param("occlusion_margin", c.margin_m);
+    c.margin_ratio = pnh.param("occlusion_margin_ratio", c.margin_ratio);
+    c.min_depth_m = pnh.param("min_depth", c.min_depth_m);
+    const std::string splat = pnh.param<std::string>("occlusion_splat", occlusionSplatName(c.splat));
+    if (!parseOcclusionSplat(splat, &c.splat))
+      NODELET_ERROR_STREAM("ColorizeCloud: ~occlusion_splat must be 'flat' or 'sloped', got '" << splat
+                                                                                               << "'; using flat");
+    c.sloped_margin_m = pnh.param("occlusion_sloped_margin", c.sloped_margin_m);
+    c.sloped_margin_ratio = pnh.param("occlusion_sloped_margin_ratio", c.sloped_margin_ratio);
+    c.slope_search_px = pnh.param("occlusion_slope_search_px", c.slope_search_px);
+    try {
+      return std::make_unique<Colorizer>(c);
+    } catch (const std::invalid_argument& e) {
+      NODELET_ERROR_STREAM("ColorizeCloud: " << e.what() << "; using the defaults");
+      return std::make_unique<Colorizer>();
+    }
   }
 
   // ---------------------------------------------------------------------------------------------

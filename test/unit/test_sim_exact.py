@@ -126,8 +126,33 @@ class ReferenceLidar(Lidar):
     scan = reference_scan
 
 
-def reference_render(self, world, t, base_xyz, base_R):
-    """The camera's renderer as first written (its own copy of the lidar's ray caster)."""
+class _FloorDraws:
+    """Every canopy draw at its floor (1): what no draw of the canopy sees through."""
+
+    def random(self, n, dtype=np.float32):
+        return np.ones(n, dtype=dtype)
+
+
+def reference_render(self, world, t, base_xyz, base_R, scene_depth=False):
+    """The camera's renderer as first written (its own copy of the lidar's ray caster); with
+    ``scene_depth`` a second cast with every canopy draw at its floor gives the depth of what every
+    draw shows (the draws of the image are not touched by it)."""
+    img, depth = _reference_cast(self, world, base_xyz, base_R, self.rng)
+    floor = _reference_cast(self, world, base_xyz, base_R, _FloorDraws())[1] if scene_depth else None
+    return CameraImage(
+        t,
+        img.reshape(self.height, self.width, 3),
+        self.fx,
+        self.fy,
+        self.cx,
+        self.cy,
+        depth=depth.reshape(self.height, self.width),
+        scene_depth=None if floor is None else floor.reshape(self.height, self.width),
+    )
+
+
+def _reference_cast(self, world, base_xyz, base_R, draws):
+    """(image pixels (N, 3), depth (N,)) of one cast, canopy draws from ``draws``."""
     R = base_R @ self.mount_R
     p = base_xyz + base_R @ self.mount_xyz
     d = R @ self.rays_body  # world directions (3, M)
@@ -152,7 +177,7 @@ def reference_render(self, world, t, base_xyz, base_R):
     canopy = np.zeros_like(veg)
     has = veg > 0
     if has.any():
-        canopy[has] = veg[has] - smp["vfill"][has] * self.rng.random(int(has.sum()), dtype=np.float32)
+        canopy[has] = veg[has] - smp["vfill"][has] * draws.random(int(has.sum()), dtype=np.float32)
         surf = surf + canopy
     slope = (surf - p[2]) / self.ranges[None, :]
     run = np.maximum.accumulate(slope, axis=1)
@@ -187,15 +212,7 @@ def reference_render(self, world, t, base_xyz, base_R):
     depth = np.full(self.height * self.width, np.inf, dtype=np.float32)
     fwd = R[:, 0]  # the optical axis in the world
     depth[m] = (hx - p[0]) * fwd[0] + (hy - p[1]) * fwd[1] + (hz - p[2]) * fwd[2]
-    return CameraImage(
-        t,
-        img.reshape(self.height, self.width, 3),
-        self.fx,
-        self.fy,
-        self.cx,
-        self.cy,
-        depth=depth.reshape(self.height, self.width),
-    )
+    return img, depth
 
 
 class ReferenceCamera(Camera):
