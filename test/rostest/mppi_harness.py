@@ -52,6 +52,21 @@ def safe_publish(pub, msg):
         raise
 
 
+def largest_oversleep(seconds, period=0.01):
+    """How late, at most, a thread asking to wake every ``period`` woke over ``seconds`` (wall s).
+
+    The reference for wall-clock bars measured beside it: on a quiet machine it is a millisecond or
+    two; when the machine withholds the CPU from runnable threads (more runnable work than cores)
+    it is that much, and no process, the controller included, can answer faster than it is run."""
+    worst, end = 0.0, time.monotonic() + seconds
+    while True:
+        t = time.monotonic()
+        if t >= end:
+            return worst
+        time.sleep(period)
+        worst = max(worst, time.monotonic() - t - period)
+
+
 class KinematicVehicle:
     def __init__(self, x=0.0, y=0.0, yaw=0.0):
         kin = rospy.get_param(f"/{CONTROLLER}/robot/kinematics")

@@ -14,7 +14,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 
 sys.path.insert(0, os.path.dirname(os.path.realpath(__file__)))
-from mppi_harness import KinematicVehicle, Recorder, SyntheticCostmap, wait_for  # noqa: E402
+from mppi_harness import KinematicVehicle, Recorder, SyntheticCostmap, largest_oversleep, wait_for  # noqa: E402
 
 MAX_STOP_DELAY = 0.5  # s, from the last message of the stream that died to the first stop command
 
@@ -51,16 +51,19 @@ class Watchdog(unittest.TestCase):
         if max_gap > 0:
             time.sleep(8.0)  # K settles
             t0 = time.monotonic()
-            time.sleep(2.0)
+            # The same 2 s, a reference thread's worst wake-up delay: the time this machine kept
+            # runnable threads off its cores, which no controller can answer within.
+            starved = largest_oversleep(2.0)
             stamps = [c[0] for c in rec.cmds_since(t0)]
             gaps = [b - a for a, b in zip(stamps, stamps[1:])]
             gap = max(gaps) if gaps else float("inf")
             print(
                 f"[mppi_watchdog] largest command gap over 2 s while driving: {gap:.3f} s "
                 f"({len(stamps)} commands, {sum(g > 0.1 for g in gaps)} gaps over 0.1 s); "
+                f"a reference thread woke up to {starved:.3f} s late; "
                 f"last diagnostic {rec.last_diag()[2] if rec.last_diag() else None}"
             )
-            self.assertLessEqual(gap, max_gap)
+            self.assertLessEqual(gap, max_gap + starved)
 
         # --- costmap stops ---
         self.costmap.set_mode("off")
