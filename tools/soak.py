@@ -662,6 +662,27 @@ def print_saved(args) -> int:
     return 0
 
 
+def _resolve_warmup(p: argparse.ArgumentParser, args) -> None:
+    """--life-warmup's default, the parsed --warmup-until states and, for laps:N, the course's lap
+    length (args.lap_m); a bad value ends the command with a usage error."""
+    if args.life_warmup is None:
+        args.life_warmup = args.warmup
+    try:
+        args.warmup_states = parse_warmup_until(args.warmup_until)
+    except ValueError as e:
+        p.error(f"--warmup-until: {e}")
+    args.lap_m = None
+    if any(name == "laps" for name, _ in args.warmup_states):
+        from hdif.sim.course import CourseError, load_course
+
+        try:
+            args.lap_m = lap_length_m(load_course(args.course).route)
+        except (CourseError, OSError, ValueError) as e:
+            p.error(f"--warmup-until laps: course {args.course}: {e}")
+        if args.lap_m is None:
+            p.error(f"--warmup-until laps: the route of {args.course} never returns to its start (use distance:M)")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--sim-minutes", type=float, default=30.0)
@@ -705,22 +726,7 @@ def main(argv=None) -> int:
         help="run nothing: print the RSS table of a saved soak.json with this --warmup and --life-warmup",
     )
     args = p.parse_args(argv)
-    if args.life_warmup is None:
-        args.life_warmup = args.warmup
-    try:
-        args.warmup_states = parse_warmup_until(args.warmup_until)
-    except ValueError as e:
-        p.error(f"--warmup-until: {e}")
-    args.lap_m = None
-    if any(name == "laps" for name, _ in args.warmup_states):
-        from hdif.sim.course import CourseError, load_course
-
-        try:
-            args.lap_m = lap_length_m(load_course(args.course).route)
-        except (CourseError, OSError, ValueError) as e:
-            p.error(f"--warmup-until laps: course {args.course}: {e}")
-        if args.lap_m is None:
-            p.error(f"--warmup-until laps: the route of {args.course} never returns to its start (use distance:M)")
+    _resolve_warmup(p, args)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s soak: %(message)s")
     if args.from_json:
         return print_saved(args)
