@@ -142,6 +142,8 @@ class MoveBaseActionTest(unittest.TestCase):
             wait_for(lambda: results.find(GoalStatus.PREEMPTED, "preempted by a new goal"), 5.0),
             f"first goal not preempted; results {results.results}",
         )
+        # The second goal's ACTIVE comes on the status topic, which may trail the first goal's result.
+        wait_for(lambda: client.get_state() != GoalStatus.PENDING, 5.0)
         self.assertEqual(client.get_state(), GoalStatus.ACTIVE)
         self.assertTrue(wait_for(lambda: vehicle.pose()[3] > 1.5, 10.0), "not driving to the second goal")
 
