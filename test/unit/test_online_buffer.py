@@ -126,7 +126,7 @@ def test_a_crash_at_any_step_of_a_save_leaves_a_loadable_buffer(
     committed = ReplayBuffer.load(folder, buf.prior)
     buf.add(*_batch(n_before, n_after))
     # Steps of a save: write the tensors, write the JSON, fsync the folder, remove the old tensors.
-    real_write, real_sync, real_remove = rb._write_file, rb._fsync_dir, rb._remove_stale
+    real_write, real_sync, real_remove = rb.atomic_write_bytes, rb._fsync_dir, rb._remove_stale
     calls = {"write": 0}
 
     def write(path, data):
@@ -147,12 +147,12 @@ def test_a_crash_at_any_step_of_a_save_leaves_a_loadable_buffer(
             raise Crash
         real_remove(path, keep)
 
-    monkeypatch.setattr(rb, "_write_file", write)
+    monkeypatch.setattr(rb, "atomic_write_bytes", write)
     monkeypatch.setattr(rb, "_fsync_dir", sync)
     monkeypatch.setattr(rb, "_remove_stale", remove)
     with pytest.raises(Crash):
         buf.save(folder)
-    monkeypatch.setattr(rb, "_write_file", real_write)
+    monkeypatch.setattr(rb, "atomic_write_bytes", real_write)
     monkeypatch.setattr(rb, "_fsync_dir", real_sync)
     monkeypatch.setattr(rb, "_remove_stale", real_remove)
     back = ReplayBuffer.load(folder, buf.prior)

@@ -36,13 +36,13 @@ import logging
 import math
 import os
 import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from hdif import features as feat
+from hdif.learning.checkpoint import atomic_write_bytes
 
 logger = logging.getLogger(__name__)
 
@@ -62,23 +62,6 @@ def _fsync_dir(path: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
-
-
-def _write_file(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically: a temporary file in the same folder, fsync, rename."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
 
 
 def prior_identity(prior) -> dict | None:
@@ -247,7 +230,7 @@ class ReplayBuffer:
         }
         blob = st_save(tensors, metadata={"format": FORMAT})
         name = _TENSORS.format(generation)
-        _write_file(folder / name, blob)
+        atomic_write_bytes(folder / name, blob)
         state = dict(
             self._state(),
             generation=generation,
@@ -255,7 +238,7 @@ class ReplayBuffer:
             tensors_bytes=len(blob),
             tensors_sha256=hashlib.sha256(blob).hexdigest(),
         )
-        _write_file(folder / STATE, (json.dumps(state, indent=1, sort_keys=True) + "\n").encode())
+        atomic_write_bytes(folder / STATE, (json.dumps(state, indent=1, sort_keys=True) + "\n").encode())
         _fsync_dir(folder)
         _remove_stale(folder, keep=name)
         return folder / STATE
