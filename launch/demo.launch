@@ -30,6 +30,7 @@
   <arg name="fill_radius" default="0.0" doc="m; fill sparse map cells, publish confidence (0: off; 0.3 with far_view)"/>
   <arg name="output" default="log"/>
   <arg name="raw_sensors" default="false" doc="raw lidar + rendered camera, colourised by hdif/ColorizeCloud"/>
+  <arg name="sim_stall_timeout" default="300" doc="sim_node's ~stall_timeout: wall s without a simulation step before it dumps its threads' stacks, writes its partial result marked stalled and exits; 0 = off"/>
   <arg name="sim_presize_windows" default="false" doc="sim_node's ~presize_windows: window mappings sized for the lidar's largest box at the start (the soak sets it)"/>
   <arg name="rviz" default="false" doc="start rviz with config/rviz/hdif.rviz"/>
   <arg name="occlusion_splat" default="flat" doc="with raw_sensors: the colouriser's flat | sloped footprints"/>
@@ -44,6 +45,7 @@
     <arg name="control_period" value="0.05"/>
     <arg name="pace_topic" value="hdif/fused_costmap" if="$(arg lockstep)"/>
     <arg name="pace_every_n_clouds" value="$(arg costmap_every_n_clouds)"/>
+    <arg name="stall_timeout" value="$(arg sim_stall_timeout)"/>
     <arg name="max_time" value="$(arg max_time)"/>
     <arg name="exit_when_done" value="$(arg exit_when_done)"/>
     <arg name="stack_name" value="baseline" if="$(arg baseline)"/>

@@ -9,6 +9,7 @@
   <arg name="control_period" default="0.1" doc="s between the commands pace_to_controller waits for"/>
   <arg name="pace_topic" default="" doc="lock-step: after every N-th cloud wait for this topic to carry its stamp"/>
   <arg name="pace_every_n_clouds" default="1"/>
+  <arg name="stall_timeout" default="300" doc="wall s without a simulation step before sim_node dumps its threads' stacks, writes its partial result marked stalled and exits (status 75); 0 = off"/>
   <arg name="lidar" default="true"/>
   <arg name="raw_sensors" default="false" doc="raw lidar (points_raw) + rendered camera (camera/*) instead of the coloured points"/>
   <arg name="camera_width" default="320"/>
@@ -34,6 +35,7 @@
     <param name="control_period" value="$(arg control_period)"/>
     <param name="pace_topic" value="$(arg pace_topic)"/>
     <param name="pace_every_n_clouds" value="$(arg pace_every_n_clouds)"/>
+    <param name="stall_timeout" value="$(arg stall_timeout)"/>
     <param name="lidar" value="$(arg lidar)"/>
     <param name="raw_sensors" value="$(arg raw_sensors)"/>
     <param name="camera_width" value="$(arg camera_width)"/>

@@ -41,6 +41,14 @@ The controller must not tick before it has the odometry of its tick (the MPPI no
 ``~lockstep_odom_wait``). What still depends on timing is reported: ``pace_timeouts`` and
 ``command_timeouts`` (waits given up) and ``tick_misses`` (a command for another clock than the
 expected tick) in the result; a run with any of them is not guaranteed to repeat.
+
+``~stall_timeout`` (wall seconds, default 300, 0 = off): those waits run in the main loop, and a
+loop that hangs (a blocking lock acquire that never returns) never reaches them. A watchdog thread
+(hdif.stall_watchdog) sees a beat every simulation step; after ``~stall_timeout`` without one it
+dumps every thread's stack to stderr (the trial's log), writes the partial result marked
+``"stalled": true`` (``stall_wall_s``) and ends the process with status 75 (``os._exit``: a normal
+shutdown may block on the held lock). It is raised to at least the longest gap between two steps of
+a live run (``~pace_startup_timeout`` + ``~command_timeout`` + ``~pace_timeout``).
 """
 
 from __future__ import annotations
@@ -65,6 +73,7 @@ from hdif.msg import AckermannDriveStamped
 from hdif.ros.bag_writer import SimMessages
 from hdif.ros.conversions import GridMapFast
 from hdif.sim.sensors import LidarScan
+from hdif.stall_watchdog import StallWatchdog, end_stalled_process, stall_fields
 from hdif.wait_give_ups import WaitGiveUps
 
 PUBLISHED = {
@@ -100,6 +109,7 @@ class SimNode:
         self.cmd_seq = 0
         self.control_period = float(rospy.get_param("~control_period", 0.1))
         self._configure_pacing(p)
+        self._configure_stall(p)
         self.trajectory = []
         self.sim_has_lidar = bool(p("lidar", True))
         self._cmd_subs = [
@@ -208,6 +218,40 @@ class SimNode:
             # deserialising a whole map.
             self._pace_sub = rospy.Subscriber(self.pace_topic, rospy.AnyMsg, self.on_paced, queue_size=5)
 
+    def _configure_stall(self, p) -> None:
+        """``~stall_timeout``: wall seconds without a simulation step before the watchdog ends the run."""
+        timeout = float(p("stall_timeout", 300.0))
+        # The longest gap between two steps of a live run: the start-up wait for the stack before
+        # the first step, then a tick's wait for its command and a cloud's wait for its costmap.
+        floor = self.pace_startup_timeout + self.command_timeout + self.pace_timeout
+        if 0 < timeout < floor:
+            rospy.logwarn(
+                "sim_node: ~stall_timeout %.0f s is shorter than a live run's longest gap between two steps "
+                "(~pace_startup_timeout + ~command_timeout + ~pace_timeout); using %.0f s",
+                timeout,
+                floor,
+            )
+            timeout = floor
+        self.stall_timeout = timeout
+        self.watchdog = StallWatchdog(timeout, self._on_stall, name="sim_node stall watchdog")
+
+    def _on_stall(self, idle_s: float) -> None:
+        """The watchdog's call, on its own thread: no step for ``~stall_timeout`` wall s. Stacks to
+        stderr, the partial result marked stalled, then the process ends (hdif.stall_watchdog).
+        Takes no lock of this node's: the main thread may be stuck holding or waiting for one."""
+        write = None
+        if self.result_file:
+
+            def write():
+                extra = stall_fields(idle_s, self.stall_timeout)
+                self.write_result(self.scorer.result(completed=False), interrupted=True, extra=extra)
+
+        end_stalled_process(
+            f"sim_node: stalled: no simulation step for {idle_s:.0f} wall s (~stall_timeout "
+            f"{self.stall_timeout:g} s) at t={self.sim.t:.2f} sim s",
+            write,
+        )
+
     def _publish_route(self, course):
         path = Path()
         path.header.frame_id = "odom"
@@ -311,8 +355,9 @@ class SimNode:
         self.score_pub.publish(String(data=json.dumps(row)))
         return s
 
-    def write_result(self, score, interrupted: bool = False):
-        """Write ~result_file: score, trajectory, interventions, and whether the run was interrupted."""
+    def write_result(self, score, interrupted: bool = False, extra: dict | None = None):
+        """Write ~result_file: score, trajectory, interventions, whether the run was interrupted,
+        and ``extra`` fields (a stall's, hdif.stall_watchdog.stall_fields)."""
         import os
 
         ivs = self.safety.interventions if self.safety is not None else []
@@ -328,6 +373,7 @@ class SimNode:
             out.update(command_timeouts=self.command_timeouts, tick_misses=self.tick_misses)
         if interrupted:  # shut down before the course's end: what was driven so far, marked as such
             out.update(interrupted=True, sim_time_s=float(self.sim.t))
+        out.update(extra or {})
         tmp = self.result_file + ".tmp"
         with open(tmp, "w") as f:
             json.dump(out, f)
@@ -347,12 +393,15 @@ class SimNode:
 
     def run(self):
         """Run the simulation until the course is done or the node shuts down; a run cut short still writes its partial result."""
+        self.watchdog.start()
         try:
             finished = self._run()
         except rospy.ROSException:  # a publish racing the shutdown: topics close before is_shutdown()
             if not (rospy.is_shutdown() or rospy.core.is_shutdown_requested()):
                 raise
             finished = False
+        finally:
+            self.watchdog.stop()
         if not finished and self.result_file:
             # Shut down before the end (Ctrl-C, roslaunch stopped, a test's time limit): nothing
             # driven is lost; the result says it is partial.
@@ -385,6 +434,7 @@ class SimNode:
         return False
 
     def _step(self, speed, u, kind):
+        self.watchdog.beat()
         events = self.sim.step_twist(speed, u) if kind == "twist" else self.sim.step(speed, u)
         if self.safety is not None:
             iv = self.safety.update(events)
@@ -413,6 +463,7 @@ class SimNode:
         rospy.loginfo("sim_node: course finished at t=%.1f s:\n%s", self.sim.t, score.table())
         if self.result_file:
             self.write_result(score)
+        self.watchdog.stop()  # what follows waits for the shutdown, not for steps
         if self.exit_when_done:
             time.sleep(1.0)  # let the latched score reach subscribers
             rospy.signal_shutdown("course finished")
