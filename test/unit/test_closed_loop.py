@@ -408,3 +408,45 @@ def test_wait_give_ups_column_is_the_sum_and_blank_when_not_recorded():
     res["wait_give_ups"] = {"costmap_node odometry": 2, "costmap_node tf": 0, "mppi odometry": 3}
     assert trials.trial_row(t, res)["wait_give_ups"] == 5
     assert "wait_give_ups" in trials.CSV_COLUMNS
+
+
+class _FakeStallingLaunch:
+    """roslaunch whose first launch stalls (sim_node's watchdog: its report in the log, a partial
+    result marked stalled) and whose second drives to the end."""
+
+    launches = 0
+
+    def __init__(self, cmd, stdout=None, **kwargs):
+        from hdif.stall_watchdog import STALL_MARK, stall_fields
+
+        _FakeStallingLaunch.launches += 1
+        args = dict(c.split(":=", 1) for c in cmd if ":=" in c)
+        res = fake_result([(0, 0), (110, 0)])
+        if _FakeStallingLaunch.launches == 1:
+            stdout.write(f"{STALL_MARK} sim_node: stalled: no simulation step for 300 wall s\n")
+            res.update(stall_fields(300.2, 300.0), sim_time_s=5.0)
+        with open(args["result_file"], "w") as f:
+            json.dump(res, f)
+        self.pid = 0
+
+    def wait(self, timeout=None):
+        return 0
+
+
+def test_a_stalled_attempt_is_retried_named_in_the_log_line_and_counted_in_the_result(tmp_path, monkeypatch, caplog):
+    monkeypatch.setattr(trials.subprocess, "Popen", _FakeStallingLaunch)
+    monkeypatch.setattr(trials, "port_in_use", lambda port: False)
+    _FakeStallingLaunch.launches = 0
+    t = trials.Trial("grass_patch", "baseline", 9)
+    with caplog.at_level(logging.WARNING, logger="hdif.experiments.trials"):
+        res = trials.run_trial(t, tmp_path, port=1, quiet=True, attempts=2)
+    assert _FakeStallingLaunch.launches == 2 and not res.get("interrupted")
+    kept = tmp_path.resolve() / "trials" / f"{t.name}.stalled.log"
+    (line,) = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert "attempt 1 of 2 STALLED" in line and str(kept) in line and "\n" not in line
+    assert kept.read_text().count("stalled: no simulation step") == 1  # the retry wrote its own log
+    assert res["stalled_attempts"] == 1 and res["failed_attempts"][0]["stalled"] is True
+    cached = json.loads((tmp_path / "trials" / f"{t.name}.json").read_text())
+    assert cached["stalled_attempts"] == 1
+    # A trial that needed no retry records no such fields (its result is as before).
+    assert "failed_attempts" not in trials.run_trial(t, tmp_path, port=1, quiet=True, force=True)

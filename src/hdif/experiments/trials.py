@@ -35,6 +35,7 @@ import numpy as np
 import yaml
 
 from hdif.config import models_dir, source_root
+from hdif.stall_watchdog import STALL_MARK
 
 logger = logging.getLogger(__name__)
 
@@ -273,6 +274,12 @@ class TrialError(RuntimeError):
     pass
 
 
+class TrialStalled(TrialError):
+    """sim_node's stall watchdog ended the run (no simulation step for ``~stall_timeout`` wall s):
+    a failed attempt, retried like an interrupted one; its log (the stacks of sim_node's threads)
+    is kept aside as ``<trial>.stalled.log``."""
+
+
 def port_in_use(port: int) -> bool:
     import socket
 
@@ -284,15 +291,24 @@ def port_in_use(port: int) -> bool:
 def run_trial(trial: Trial, out: Path, port: int, force: bool = False, quiet: bool = False, attempts: int = 2) -> dict:
     """Drive one trial (or read it from the cache); returns the result JSON with ``wall_s``.
     A launch that ends without a result (a node that never came up: sim_node gives up after 8
-    unanswered waits) is retried, ``attempts`` times in all."""
+    unanswered waits) or with a partial one (interrupted, or stalled: sim_node's watchdog) is
+    retried, ``attempts`` times in all; a result after failed attempts names them
+    (``failed_attempts``, ``stalled_attempts``)."""
+    failed: list = []
     for attempt in range(1, attempts + 1):
         try:
-            return _run_trial_once(trial, out, port, force, quiet)
+            return _run_trial_once(trial, out, port, force, quiet, failed)
         except TrialError as e:
+            failed.append({"attempt": attempt, "stalled": isinstance(e, TrialStalled), "error": str(e).splitlines()[0]})
             if attempt == attempts:
                 raise
             logger.warning(
-                "[closed-loop] %s: attempt %d failed, retrying: %s", trial.name, attempt, str(e).splitlines()[0]
+                "[closed-loop] %s: attempt %d of %d %s, retrying: %s",
+                trial.name,
+                attempt,
+                attempts,
+                "STALLED" if isinstance(e, TrialStalled) else "failed",
+                str(e).splitlines()[0],
             )
     raise AssertionError("unreachable")
 
@@ -303,6 +319,26 @@ def trial_max_time(trial: Trial, course_length: float) -> float:
     lethal height) and would otherwise crawl on by interventions for 20 simulated minutes; a run cut
     off is scored completed=false."""
     return trial.max_time or (2.0 * course_length / max(trial.target_speed, 0.5) + 60.0)
+
+
+# The wall bound of a lock-step trial (trial_wall_bound). It only has to end a crawl: a hang is
+# ended by sim_node's stall watchdog (~stall_timeout, 300 s in the launch files). Lock-step ran at
+# 0.25-2.5x real time here (six trials on a 2-core machine at the slow end; 0.17x with the start-up
+# counted, docs/results/*.csv): the bound allows half the slowest, 0.125 simulated s per wall s, for
+# the whole max_time, plus the start-up allowance below.
+LOCKSTEP_SLOWEST_RATE = 0.125
+# roslaunch's start, sim_node's wait for the stack (~pace_startup_timeout, 120 s) and the model's
+# load, a stall_timeout (so a hang near the end is still ended by the watchdog, with its thread
+# dump, rather than by this bound) and roslaunch's shutdown.
+LAUNCH_ALLOWANCE_S = 600.0
+
+
+def trial_wall_bound(trial: Trial, max_time: float) -> float:
+    """Wall seconds after which the harness stops a trial's launch: ``max_time`` simulated s at
+    the slowest rate a live run is allowed (lock-step: :data:`LOCKSTEP_SLOWEST_RATE`; against the
+    wall clock: 0.9 x its real-time factor) plus :data:`LAUNCH_ALLOWANCE_S`."""
+    rate = 0.9 * trial.real_time_factor if not trial.lockstep and trial.real_time_factor > 0 else LOCKSTEP_SLOWEST_RATE
+    return max_time / rate + LAUNCH_ALLOWANCE_S
 
 
 def write_overrides(trial: Trial, tdir: Path) -> tuple:
@@ -365,15 +401,46 @@ def launch_and_wait(cmd: list, port: int, log: Path, timeout: float) -> float:
     return time.perf_counter() - t0
 
 
+def _keep_log_aside(log: Path, what: str) -> Path:
+    """Move a failed attempt's log to ``<trial>.<what>.log`` (``.<what>.2.log``, ... when taken), so
+    the retry, which writes ``<trial>.log`` again, does not lose it."""
+    stem = log.name[: -len(".log")] if log.name.endswith(".log") else log.name
+    n = 1
+    while True:
+        kept = log.with_name(f"{stem}.{what}.log" if n == 1 else f"{stem}.{what}.{n}.log")
+        if not kept.exists():
+            break
+        n += 1
+    if log.exists():
+        os.replace(log, kept)
+    return kept
+
+
 def read_raw_result(trial: Trial, raw: Path, log: Path, wall: float) -> dict:
-    """The result the launch wrote; a missing or interrupted one (kept aside) is a TrialError."""
+    """The result the launch wrote; a missing or interrupted one (kept aside) is a TrialError, a
+    stalled one (sim_node's watchdog) a :class:`TrialStalled` with its log kept aside."""
     if not raw.exists():
-        tail = "\n".join(log.read_text().splitlines()[-30:])
+        text = log.read_text()
+        tail = "\n".join(text.splitlines()[-30:])
+        if STALL_MARK in text:  # the watchdog fired but its partial result did not get written
+            kept = _keep_log_aside(log, "stalled")
+            raise TrialStalled(
+                f"{trial.name}: stalled: sim_node's watchdog ended it after {wall:.0f} s wall without a "
+                f"partial result (its threads' stacks in {kept}):\n{tail}"
+            )
         raise TrialError(f"{trial.name}: no result after {wall:.0f} s (log {log}):\n{tail}")
     res = json.loads(raw.read_text())
     if res.get("interrupted"):  # stopped before the end (the time bound, or a signal): kept aside
         partial = raw.with_name(f"{trial.name}.partial.json")
         os.replace(raw, partial)
+        if res.get("stalled"):
+            kept = _keep_log_aside(log, "stalled")
+            raise TrialStalled(
+                f"{trial.name}: stalled: sim_node made no simulation step for "
+                f"{float(res.get('stall_wall_s', float('nan'))):.0f} wall s at "
+                f"{res.get('sim_time_s', float('nan')):.0f} sim s and ended itself (its threads' stacks "
+                f"in {kept}); partial result in {partial}"
+            )
         raise TrialError(
             f"{trial.name}: stopped at {res.get('sim_time_s', float('nan')):.0f} sim s after "
             f"{wall:.0f} s wall; partial result in {partial}"
@@ -382,7 +449,7 @@ def read_raw_result(trial: Trial, raw: Path, log: Path, wall: float) -> dict:
     return res
 
 
-def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool) -> dict:
+def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool, failed: list = ()) -> dict:
     from hdif.sim.course import load_course
 
     tdir = out.resolve() / "trials"
@@ -401,10 +468,9 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
     if port_in_use(port):  # a master left over from an interrupted run would mix two stacks
         raise TrialError(f"{trial.name}: port {port} is in use (a ROS master left running? `pkill rosmaster`)")
     log = tdir / f"{trial.name}.log"
-    # Bounded. A hung stack is caught by sim_node itself (it gives up after 8 unanswered waits);
-    # this only bounds a crawl: lock-step ran at 0.25-2.5x real time here (six trials on 2 cores
-    # at the slow end).
-    timeout = max_time / (0.1 if trial.lockstep else trial.real_time_factor * 0.9) + 300.0
+    # Bounded. A hung stack is caught by sim_node itself (it gives up after 8 unanswered waits, and
+    # its stall watchdog ends a main loop that hangs); this only bounds a crawl (trial_wall_bound).
+    timeout = trial_wall_bound(trial, max_time)
     if not quiet:
         logger.info("[%s] %s: roslaunch ... (log %s)", time.strftime("%H:%M:%S"), trial.name, log)
     wall = launch_and_wait(cmd, port, log, timeout)
@@ -418,6 +484,8 @@ def _run_trial_once(trial: Trial, out: Path, port: int, force: bool, quiet: bool
         course_sha256=course_digest(trial.course),
         code_sha256=code_digest(),
     )
+    if failed:  # the attempts before this one (run_trial's retries), so a result says it was retried
+        res.update(failed_attempts=list(failed), stalled_attempts=sum(1 for f in failed if f["stalled"]))
     _set_aside(result_file, h)
     tmp = result_file.with_suffix(".tmp")
     tmp.write_text(json.dumps(res))
