@@ -6,6 +6,7 @@
 // where
 //   base = learned cost at that speed          (learned mode; NaN -> unknown_cost)
 //        = 0 if the height layer is known, else unknown_cost      (baseline mode, learned off)
+// (learned cells whose optional uncertainty is above uncertainty_unknown_above count as NaN)
 // An external cell that is unknown (-1, or outside the external grid) adds nothing: the unknown
 // penalty is carried once, by the base term. External occupancy >= external_lethal_threshold is
 // lethal too. Output layers (same geometry as the input):
@@ -131,6 +132,17 @@ struct FusionConfig {
   // (or crossed slower). A layer with no known, non-lethal cell is left as it is.
   LearnedFloor learned_floor = LearnedFloor::kNone;
   double learned_floor_quantile = 0.05;  // in [0, 1]
+  // High uncertainty as unknown (learned mode only). With uncertainty_unknown_above > 0, every cell
+  // whose `uncertainty_layer` value in the learned grid is above it (strictly), or is not finite, is
+  // unknown (NaN) in every learned layer before the learned floor and the unknown model, so the
+  // configured unknown model prices it exactly like unobserved ground. NaN or <= 0: off (the
+  // paper's fusion); a learned grid without the layer is fused as if the option were off. Why: a
+  // model with several heads says where it is guessing (the heads' spread); trusting a guess can
+  // send the planner across ground the model has not learned, pricing it as unseen does not. The
+  // spread's scale is small (~0.001-0.015 on the learned cost's 0..1 scale): set the threshold
+  // from a calibration table (docs/online.md), not as an error bar.
+  double uncertainty_unknown_above = 0.0;
+  std::string uncertainty_layer = "uncertainty";
   // false: plan on the single cost layer (`learned_fallback`, the cost at the speed the vehicle
   // had when the costmap was made) instead of reading each rollout's cost at its own speed.
   bool use_speed_layers = true;
@@ -138,6 +150,8 @@ struct FusionConfig {
   std::string learned_fallback = "cost";
 
   void validate() const;
+  // Whether high uncertainty makes cells unknown (uncertainty_unknown_above > 0, learned mode).
+  bool masksUncertainty() const { return use_learned && uncertainty_unknown_above > 0.0; }
   // Whether the planner charges the nearest edge cell's cost beyond the map.
   bool holdsMapEdge() const { return hold_map_edge || (use_learned && unknown_model == UnknownModel::kRay); }
   // The cost the fused map gives unknown cells and the planner gives cells outside the map.
@@ -154,7 +168,9 @@ using OutsideCosts = std::map<std::string, float>;
 // learned layer, or a bad config. With the expected or ray unknown model in learned mode,
 // `outside` (if given) receives each fused layer's mean cost beyond the map; otherwise it is left
 // empty. `ray_origin` (the ray model's vehicle position; default the map's centre, where a
-// robot-centric map has its robot) is clamped into the map.
+// robot-centric map has its robot) is clamped into the map. With config.masksUncertainty(), the
+// cells of `learned`'s `uncertainty_layer` (when it has one) that uncertainUnknown marks are unknown
+// in every learned layer (the learned grid itself is not changed).
 Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid::Layer* lethal,
                   const OccupancyGrid* external, const FusionConfig& config, OutsideCosts* outside = nullptr,
                   const Eigen::Vector2d* ray_origin = nullptr);
@@ -174,6 +190,10 @@ float fillExpected(Grid::Layer& layer, const Grid::Layer* lethal, int radius_cel
 // Throws std::invalid_argument for an origin outside the layer or a lethal layer of another size.
 // Returns how many cells it filled.
 int fillAlongRays(Grid::Layer& layer, const Grid::Layer* lethal, int origin_row, int origin_col, float margin);
+
+// The cells high uncertainty makes unknown: true where `uncertainty` is above `above` (strictly) or
+// not finite (a producer that cannot say how sure it is has not said it is sure).
+Eigen::Array<bool, Eigen::Dynamic, Eigen::Dynamic> uncertainUnknown(const Grid::Layer& uncertainty, double above);
 
 // The learned floor on one layer, in place: the lower `quantile` (0..1; the value at rank
 // floor(quantile * (n - 1)) of the n finite cells that `lethal` (optional, same size) does not mark

@@ -170,6 +170,12 @@ int fillAlongRays(Grid::Layer& layer, const Grid::Layer* lethal, int origin_row,
   return filled;
 }
 
+Eigen::Array<bool, Eigen::Dynamic, Eigen::Dynamic> uncertainUnknown(const Grid::Layer& uncertainty, double above) {
+  // Compared in double, so "above" is above the configured value itself, not its float rounding;
+  // written as "not at or below" so that a NaN, which compares false, is unknown too.
+  return !(uncertainty.array().cast<double>() <= above) || uncertainty.array().isInf();
+}
+
 float subtractFloor(Grid::Layer& layer, const Grid::Layer* lethal, double quantile) {
   if (!(quantile >= 0.0 && quantile <= 1.0)) throw std::invalid_argument("subtractFloor: quantile must be in [0, 1]");
   if (lethal && (lethal->rows() != layer.rows() || lethal->cols() != layer.cols()))
@@ -257,6 +263,10 @@ void FusionConfig::validate() const {
     throw std::invalid_argument("FusionConfig: learned_floor is not a LearnedFloor");
   if (!(learned_floor_quantile >= 0.0 && learned_floor_quantile <= 1.0))
     throw std::invalid_argument("FusionConfig: learned_floor_quantile must be in [0, 1]");
+  if (uncertainty_unknown_above > 0.0) {  // NaN and <= 0 are off
+    requireFinite(uncertainty_unknown_above, "FusionConfig: uncertainty_unknown_above");
+    requireNamed(uncertainty_layer, "FusionConfig: uncertainty_layer");
+  }
 }
 
 namespace {
@@ -337,7 +347,12 @@ std::pair<int, int> rayOriginCell(const Grid& grid, const Eigen::Vector2d* ray_o
 }
 
 float prepareLearned(Grid::Layer& layer, const Grid::Layer& lethal, const Grid& grid, const FusionConfig& config,
-                     std::pair<int, int> ray_cell) {
+                     std::pair<int, int> ray_cell,
+                     const Eigen::Array<bool, Eigen::Dynamic, Eigen::Dynamic>* uncertain) {
+  // Uncertain cells first: from here on they are unobserved ground to the floor and the fill alike.
+  if (uncertain)
+    layer = uncertain->select(
+        Grid::Layer::Constant(layer.rows(), layer.cols(), std::numeric_limits<float>::quiet_NaN()), layer);
   if (config.learned_floor == LearnedFloor::kQuantile) subtractFloor(layer, &lethal, config.learned_floor_quantile);
   const float margin = static_cast<float>(config.unknown_margin);
   if (config.unknown_model == UnknownModel::kRay)
@@ -374,8 +389,13 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
   const float unknown = static_cast<float>(config.effectiveUnknownCost());
   const float lethal_cost = static_cast<float>(config.lethal_cost);
   const float learned_weight = static_cast<float>(config.learned_weight);
-  const bool prepare = config.use_learned &&
-                       (config.unknown_model != UnknownModel::kConstant || config.learned_floor != LearnedFloor::kNone);
+  // Off, or a learned grid without the layer: no mask, and the layers go through as they always did.
+  const bool mask_uncertain = config.masksUncertainty() && learned && learned->has(config.uncertainty_layer);
+  const Eigen::Array<bool, Eigen::Dynamic, Eigen::Dynamic> uncertain =
+      mask_uncertain ? uncertainUnknown(learned->at(config.uncertainty_layer), config.uncertainty_unknown_above)
+                     : Eigen::Array<bool, Eigen::Dynamic, Eigen::Dynamic>();
+  const bool prepare = config.use_learned && (mask_uncertain || config.unknown_model != UnknownModel::kConstant ||
+                                              config.learned_floor != LearnedFloor::kNone);
   const std::pair<int, int> ray_cell = rayOriginCell(out, ray_origin);  // once for every layer
   std::map<std::string, std::pair<Grid::Layer, float>> prepared;        // learned layer -> (layer, outside)
   for (const auto& src : sources) {
@@ -386,7 +406,8 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
       auto it = prepared.find(src.first);
       if (it == prepared.end()) {
         Grid::Layer layer = *learned_layer;
-        const float beyond = prepareLearned(layer, lethal_out, out, config, ray_cell);
+        const float beyond =
+            prepareLearned(layer, lethal_out, out, config, ray_cell, mask_uncertain ? &uncertain : nullptr);
         it = prepared.emplace(src.first, std::make_pair(std::move(layer), beyond)).first;
       }
       learned_layer = &it->second.first;
