@@ -54,6 +54,7 @@ mppi_controller:
   learned_floor: none         # the paper's; quantile: cost above the smoothest ground in view at that speed
   learned_floor_quantile: 0.05  # quantile: the floor's quantile of known, non-lethal cells
   min_confidence: 0.0         # cells of the optional 'confidence' layer below it are unknown (0: ignored)
+  uncertainty_unknown_above: 0.0  # cells of the optional 'uncertainty' layer above it are unknown (0: ignored)
   external_weight: 1.0
   external_lethal_threshold: 100
 

@@ -277,6 +277,11 @@ FusedCostmap fuseCostmap(Grid costmap, const Grid* local_map, const OccupancyGri
     throw MessageFormatError("baseline mode (use_learned_cost false) has nothing to plan on: " + out.note);
   if (fusion.use_learned) out.infinite_cells = infiniteToLethal(costmap, learned, !out.lethal_from.empty(), &lethal);
   const bool have_lethal = !out.lethal_from.empty() || out.infinite_cells > 0;
+  if (fusion.masksUncertainty() && costmap.has(fusion.uncertainty_layer)) {
+    const Grid::Layer& u = costmap.at(fusion.uncertainty_layer);
+    out.uncertain_cells = static_cast<int>(uncertainUnknown(u, fusion.uncertainty_unknown_above).count());
+    out.uncertainty_nonfinite_cells = static_cast<int>((!u.array().isFinite()).count());
+  }
 
   try {
     OutsideCosts outside;

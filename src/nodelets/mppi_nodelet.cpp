@@ -290,6 +290,9 @@ class MppiControllerNodelet : public nodelet::Nodelet {
         NODELET_WARN_STREAM_THROTTLE(
             5.0,
             "MppiController: " << fused.infinite_cells << " learned costmap cells are infinite: planned as lethal");
+      if (fused.uncertainty_nonfinite_cells > 0)
+        NODELET_WARN_STREAM_THROTTLE(5.0, "MppiController: " << fused.uncertainty_nonfinite_cells
+                                                             << " costmap uncertainty cells are not finite: unknown");
       if (pubs_.fused.getNumSubscribers() > 0) publishFused(fused.grid, *msg);
     } catch (const MessageFormatError& e) {
       rejectCostmap(e.what());
@@ -355,6 +358,8 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     in_.external_note = external_note;
     in_.fuse_ms = fuse_ms;
     in_.infinite_cells = fused.infinite_cells;
+    in_.uncertain_cells = fused.uncertain_cells;
+    in_.uncertainty_nonfinite_cells = fused.uncertainty_nonfinite_cells;
     ++in_.costmaps_used;
   }
 
@@ -901,6 +906,8 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     std::lock_guard<std::mutex> lock(input_mutex_);
     stat.add("odometry quaternions normalised", in_.odom_normalised);
     stat.add("learned cells infinite (lethal)", in_.infinite_cells);
+    stat.add("cells unknown by uncertainty", in_.uncertain_cells);
+    stat.add("uncertainty cells not finite (unknown)", in_.uncertainty_nonfinite_cells);
     stat.add("costmap age [s]", ctl_.costmap_age);
     stat.add("odometry age [s]", ctl_.odom_age);
     stat.add("costmaps used", in_.costmaps_used);
@@ -965,6 +972,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     bool goal_reached = false;
     uint64_t goal_version = 0;
     int costmaps_used = 0, costmaps_rejected = 0, odom_rejected = 0, odom_normalised = 0, infinite_cells = 0;
+    int uncertain_cells = 0, uncertainty_nonfinite_cells = 0;
     double fuse_ms = NAN;
   } in_;
 

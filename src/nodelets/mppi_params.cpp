@@ -84,6 +84,7 @@ CostmapPipelineConfig pipelineConfig(const hdif::MppiControllerConfig& p, Lethal
   c.fusion.learned_floor = parseLearnedFloor(p.learned_floor);  // throws for a bad name: costmap rejected
   c.fusion.learned_floor_quantile = p.learned_floor_quantile;
   c.min_confidence = p.min_confidence;
+  c.fusion.uncertainty_unknown_above = p.uncertainty_unknown_above;
   c.fusion.external_weight = p.external_weight;
   c.fusion.external_lethal_threshold = p.external_lethal_threshold;
   c.lethal.height_threshold = p.lethal_height;

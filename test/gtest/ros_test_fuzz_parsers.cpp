@@ -79,8 +79,8 @@ TEST(FuzzParsers, OccupancyGridMessagesParseOrRaiseMessageFormatError) {
 TEST(FuzzParsers, GridMapMessagesParseOrRaiseMessageFormatError) {
   std::mt19937 rng(2);
   std::uniform_int_distribution<int> size(0, 6), delta(-2, 2), coin(0, 3), start(0, 7), label(0, 2);
-  const std::string names[] = {"cost", "unknown", "cost_v2.0", "height_max", "height_min", "", "cost"};
-  std::uniform_int_distribution<int> name(0, 6), nlayers(0, 4);
+  const std::string names[] = {"cost", "unknown", "cost_v2.0", "height_max", "height_min", "", "cost", "uncertainty"};
+  std::uniform_int_distribution<int> name(0, 7), nlayers(0, 4);
   const std::string labels[] = {"column_index", "row_index", "x"};
   int parsed = 0, refused = 0, fused = 0;
   for (int i = 0; i < examples(); ++i) {
@@ -122,6 +122,7 @@ TEST(FuzzParsers, GridMapMessagesParseOrRaiseMessageFormatError) {
       config.lethal.height_threshold = 0.5;
       config.lethal.inflation_radius = 0.5;
       config.lethal.ground_window = 1.0;
+      config.fusion.uncertainty_unknown_above = coin(rng) ? 0.0 : 0.01;  // a quarter read `uncertainty` too
       glue::fuseCostmap(std::move(grid), nullptr, nullptr, config);
       ++fused;
     } catch (const hdif::MessageFormatError&) {

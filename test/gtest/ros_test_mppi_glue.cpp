@@ -2,7 +2,9 @@
 // staleness, the costmap pipeline's layer rules and the command conversions, without a ROS master.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <hdif/ros/grid_map_conversions.hpp>
 #include <hdif/ros/mppi_glue.hpp>
 #include <limits>
 #include <string>
@@ -274,6 +276,68 @@ TEST(MppiGlue, LowConfidenceCellsAreUnknown) {
   EXPECT_FLOAT_EQ(without.grid.at("fused")(5, 6), 0.9f);
   c.min_confidence = 1.5;
   EXPECT_THROW(glue::fuseCostmap(costmap, nullptr, nullptr, c), std::invalid_argument);
+}
+
+// The optional `uncertainty` layer: with fusion.uncertainty_unknown_above > 0, cells above it (or
+// not finite) are unknown to the fusion's unknown model, counted, the non-finite ones apart; off
+// or a costmap without the layer changes nothing and counts nothing.
+TEST(MppiGlue, HighUncertaintyCellsAreUnknownAndCounted) {
+  Grid costmap = learnedCostmap(0.2f);
+  Grid::Layer& uncertainty = costmap.add("uncertainty", 0.001f);
+  costmap.at("cost")(5, 6) = 0.9f;  // the heads disagree
+  uncertainty(5, 6) = 0.02f;
+  costmap.at("cost")(5, 8) = 0.9f;  // a producer that could not say
+  uncertainty(5, 8) = kNaN;
+  costmap.at("cost")(5, 10) = 0.9f;  // exactly at the threshold: trusted
+  uncertainty(5, 10) = 0.005f;
+  glue::CostmapPipelineConfig c = config();
+  c.fusion.unknown_cost = 0.8;
+  const glue::FusedCostmap off = glue::fuseCostmap(costmap, nullptr, nullptr, c);
+  EXPECT_FLOAT_EQ(off.grid.at("fused")(5, 6), 0.9f);
+  EXPECT_FLOAT_EQ(off.grid.at("fused")(5, 8), 0.9f);
+  EXPECT_EQ(off.uncertain_cells, 0);
+  EXPECT_EQ(off.uncertainty_nonfinite_cells, 0);
+  c.fusion.uncertainty_unknown_above = static_cast<double>(0.005f);
+  const glue::FusedCostmap constant = glue::fuseCostmap(costmap, nullptr, nullptr, c);
+  EXPECT_FLOAT_EQ(constant.grid.at("fused")(5, 6), 0.8f);  // the constant model's unknown cost
+  EXPECT_FLOAT_EQ(constant.grid.at("fused")(5, 8), 0.8f);
+  EXPECT_FLOAT_EQ(constant.grid.at("fused")(5, 10), 0.9f);
+  EXPECT_FLOAT_EQ(constant.grid.at("fused")(5, 7), 0.2f);
+  EXPECT_EQ(constant.uncertain_cells, 2);
+  EXPECT_EQ(constant.uncertainty_nonfinite_cells, 1);
+  c.fusion.unknown_model = hdif::UnknownModel::kExpected;
+  c.fusion.unknown_radius = 0.25;  // one cell: the neighbours at 0.2
+  const glue::FusedCostmap expected = glue::fuseCostmap(costmap, nullptr, nullptr, c);
+  EXPECT_NEAR(expected.grid.at("fused")(5, 6), 0.2, 1e-6);
+  EXPECT_NEAR(expected.grid.at("fused")(5, 8), 0.2, 1e-6);
+  EXPECT_FLOAT_EQ(expected.grid.at("fused")(5, 10), 0.9f);
+  // Without the layer the same settings leave the costmap as it is.
+  Grid plain = learnedCostmap(0.2f);
+  plain.at("cost")(5, 6) = 0.9f;
+  const glue::FusedCostmap without = glue::fuseCostmap(plain, nullptr, nullptr, c);
+  EXPECT_FLOAT_EQ(without.grid.at("fused")(5, 6), 0.9f);
+  EXPECT_EQ(without.uncertain_cells, 0);
+  c.fusion.uncertainty_unknown_above = std::numeric_limits<double>::infinity();
+  EXPECT_THROW(glue::fuseCostmap(costmap, nullptr, nullptr, c), std::invalid_argument);
+}
+
+// An `uncertainty` layer the message's own dims disagree with is a malformed costmap, refused
+// with the layer named, as any other layer is (the nodelet reports "costmap rejected: ...").
+TEST(MppiGlue, UncertaintyLayerOfTheWrongSizeIsNamed) {
+  Grid costmap = learnedCostmap(0.2f);
+  costmap.add("uncertainty", 0.001f);
+  hdif::GridMap msg;
+  hdif::toMessage(costmap, msg);
+  const size_t k = std::find(msg.layers.begin(), msg.layers.end(), "uncertainty") - msg.layers.begin();
+  ASSERT_LT(k, msg.layers.size());
+  msg.data[k].layout.dim[1].size -= 1;
+  msg.data[k].data.resize(msg.data[k].data.size() - costmap.cols());
+  try {
+    hdif::fromMessage(msg);
+    ADD_FAILURE() << "a short uncertainty layer was accepted";
+  } catch (const MessageFormatError& e) {
+    EXPECT_NE(std::string(e.what()).find("'uncertainty'"), std::string::npos) << e.what();
+  }
 }
 
 // The expected model through the pipeline: the producer's `unknown` mask and NaN are unknown, and

@@ -113,6 +113,7 @@ TEST(MppiParams, PipelineConfigFromTheReconfigurableSet) {
   p.unknown_cost = 0.7;
   p.unknown_model = "expected";
   p.min_confidence = 0.4;
+  p.uncertainty_unknown_above = 0.006;
   p.external_lethal_threshold = 80;
   p.lethal_height = 0.3;
   p.lethal_inflation_radius = 0.9;
@@ -124,6 +125,8 @@ TEST(MppiParams, PipelineConfigFromTheReconfigurableSet) {
   EXPECT_DOUBLE_EQ(c.fusion.unknown_cost, 0.7);
   EXPECT_EQ(c.fusion.unknown_model, hdif::UnknownModel::kExpected);
   EXPECT_DOUBLE_EQ(c.min_confidence, 0.4);
+  EXPECT_DOUBLE_EQ(c.fusion.uncertainty_unknown_above, 0.006);
+  EXPECT_EQ(c.fusion.uncertainty_layer, "uncertainty");
   EXPECT_EQ(c.fusion.external_lethal_threshold, 80);
   EXPECT_DOUBLE_EQ(c.lethal.height_threshold, 0.3);
   EXPECT_DOUBLE_EQ(c.lethal.inflation_radius, 0.9);

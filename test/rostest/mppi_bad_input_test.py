@@ -3,7 +3,8 @@
 command and a diagnostic that names it, and good input afterwards drives again. Covers a GridMap
 with wrong sizes, one without learned layers, all-NaN cost layers, NaN odometry and a goal in a
 frame tf does not know; a circular-buffer GridMap (non-zero start index) read correctly; an
-external OccupancyGrid fused, and a malformed one ignored with a note."""
+external OccupancyGrid fused, and a malformed one ignored with a note; an `uncertainty` layer with
+NaN cells read, and counted, only while uncertainty_unknown_above is on."""
 
 import os
 import sys
@@ -18,7 +19,15 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid
 
 sys.path.insert(0, os.path.dirname(os.path.realpath(__file__)))
-from mppi_harness import KinematicVehicle, Recorder, SyntheticCostmap, start_index_pattern, wait_for  # noqa: E402
+from mppi_harness import (  # noqa: E402
+    UNCERTAIN_HIGH,
+    UNCERTAIN_NAN,
+    KinematicVehicle,
+    Recorder,
+    SyntheticCostmap,
+    start_index_pattern,
+    wait_for,
+)
 
 from hdif.ros.conversions import gridmap_to_arrays  # noqa: E402
 
@@ -230,6 +239,43 @@ class BadInput(unittest.TestCase):
         client.update_configuration({"smoothing_order": before["smoothing_order"]})  # an accepted one clears it
         t1 = time.monotonic()
         self.assertTrue(wait_for(lambda: rec.diag_since(t1, DiagnosticStatus.OK, "driving"), 3.0))
+
+    def test_uncertainty_layer_read_only_when_on(self):
+        """The costmap's `uncertainty` layer through dynamic_reconfigure, the params and the fusion:
+        with uncertainty_unknown_above on, its cells above the threshold and its NaN cells are
+        unknown and counted in the diagnostics, and the vehicle drives on; off, nothing is counted."""
+        from dynamic_reconfigure.client import Client
+
+        rec = self.rec
+        self.assert_drives(0, "at the start")
+        client = Client("mppi_controller", timeout=10)
+        self.costmap.set_mode("uncertain")
+
+        def counts_since(t0):
+            d = rec.last_diag()
+            if not d or d[0] < t0:
+                return None
+            k = d[3]
+            return int(k.get("cells unknown by uncertainty", "-1")), int(
+                k.get("uncertainty cells not finite (unknown)", "-1")
+            )
+
+        def reaches(want):
+            t = time.monotonic()
+            ok = wait_for(lambda: counts_since(t) == want, 5.0, step=0.1)
+            self.assertTrue(ok, f"diagnostic counts {counts_since(t)}, expected {want}; last {rec.last_diag()}")
+
+        time.sleep(0.5)  # a few costmaps with the layer fused, the option still off
+        reaches((0, 0))
+        after = client.update_configuration({"uncertainty_unknown_above": 0.01})
+        self.assertEqual(after["uncertainty_unknown_above"], 0.01)
+        t_on = time.monotonic()
+        reaches((UNCERTAIN_NAN + UNCERTAIN_HIGH, UNCERTAIN_NAN))
+        self.assertTrue(rec.driving_since(t_on, 0.5), "a few uncertain cells stopped the vehicle")
+        print(f"[mppi_bad_input] uncertainty layer on: counted as expected; '{rec.last_diag()[2]}'")
+        client.update_configuration({"uncertainty_unknown_above": 0.0})
+        reaches((0, 0))
+        self.costmap.set_mode("ok")
 
 
 if __name__ == "__main__":

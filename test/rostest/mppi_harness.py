@@ -159,13 +159,25 @@ def start_index_pattern(geom):
     return (0.1 + 0.002 * rows + 0.001 * cols).astype(np.float32)
 
 
+# The uncertainty layer of SyntheticCostmap's "uncertain" mode: 0.001 (a confident model) with a
+# 5 x 5 corner of NaN and the opposite 5 x 5 corner at 0.02, both away from the vehicle's path.
+UNCERTAIN_NAN, UNCERTAIN_HIGH = 25, 25
+
+
+def uncertain_layer(geom):
+    u = np.full((geom.rows, geom.cols), 0.001, np.float32)
+    u[:5, :5] = np.nan
+    u[-5:, -5:] = 0.02
+    return u
+
+
 class SyntheticCostmap:
     RES, ROWS, COLS, AHEAD = 0.2, 100, 100, 6.0
 
     def __init__(self, vehicle, world=flat_world):
         self.vehicle = vehicle
         self.world = world
-        self.mode = "ok"  # ok | off | wrong_size | missing | nan | start_index | inf_wall
+        self.mode = "ok"  # ok | off | wrong_size | missing | nan | start_index | inf_wall | uncertain
         self.lock = threading.Lock()
         self.last_published = None  # (wall time, mode) of the newest message out
         self.wall = (math.inf, math.inf)  # world x interval of +inf cost in mode inf_wall
@@ -215,6 +227,8 @@ class SyntheticCostmap:
             band = (px > self.wall[0]) & (px < self.wall[1])
             for name in ("cost", "cost_v1.0", "cost_v5.0"):
                 layers[name][band] = np.inf
+        elif mode == "uncertain":  # an `uncertainty` layer: UNCERTAIN_NAN NaN and UNCERTAIN_HIGH high cells
+            layers["uncertainty"] = uncertain_layer(geom)
         stamp = rospy.Time.now()
         if mode == "start_index":
             outer, inner = 37, 11

@@ -128,10 +128,16 @@ struct FusedCostmap {
   std::string lethal_from;                   // "costmap", "local_map", or "" when no lethal-height layer was made
   std::string note;                          // why the lethal layer is missing, or a local map was not used
   int infinite_cells = 0;                    // learned cells of +-inf, planned as lethal (not as unknown, as NaN is)
+  // With fusion.uncertainty_unknown_above > 0 and an `uncertainty` layer (else both 0): the cells
+  // it made unknown (above the threshold or not finite), and among them the non-finite ones (a
+  // producer's fault: reported, and priced as unknown).
+  int uncertain_cells = 0;
+  int uncertainty_nonfinite_cells = 0;
 };
 
 // The costmap pipeline: checks the learned layers (used ones must exist and hold a finite cell),
-// applies the `unknown` mask and the `confidence` threshold, builds the lethal layer from the
+// applies the `unknown` mask and the `confidence` threshold (the `uncertainty` threshold is the
+// fusion's own, FusionConfig::uncertainty_unknown_above; counted here), builds the lethal layer from the
 // chosen height source (resampled onto the costmap's cells when it comes from a local map of
 // another geometry), fuses with the optional external occupancy, and lays out the cost volume
 // (with the expected unknown model's costs beyond the map). A learned cell of +-inf (a producer
