@@ -670,25 +670,36 @@ def _train_epoch(net, train_data, order, per_rank: int, cfg: dict, optimizer, am
     )
     for start in bar:
         raw, speed, cost = train_data.get_batch(order[start : start + per_rank])
-        x = feat.normalize_patches(raw.to(device, non_blocking=True).float())
-        if cfg["augment"]:
-            x = feat.augment_batch(x, gen, aug_cfg)
-        speed, cost = speed.to(device), cost.to(device).float()
-        with torch.autocast(device_type=device.type, dtype=amp_dtype or torch.bfloat16, enabled=amp_dtype is not None):
-            pred = net(x, speed, per_head=True) if heads > 1 else net(x, speed)
-        if heads > 1:
-            loss, pred = bootstrap_loss(pred.float(), cost, gen)
-            batch_mse = F.mse_loss(pred.detach(), cost)
-        else:
-            loss = batch_mse = F.mse_loss(pred.float(), cost)
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
-        se += float(batch_mse.detach()) * cost.numel()
+        aug = aug_cfg if cfg["augment"] else None
+        batch_mse = train_step(net, optimizer, raw, speed, cost, gen, aug, heads, amp_dtype, device)
+        se += batch_mse * cost.numel()
         count += cost.numel()
         bar.set_postfix(mse=f"{se / max(count, 1):.4f}")
     bar.close()
     return se, count
+
+
+def train_step(net, optimizer, raw, speed, cost, gen, augment, heads: int, amp_dtype, device) -> float:
+    """One optimisation step on a batch of raw patches (N, 8, H, W), speeds and target costs: the
+    patches normalised and (``augment``: an :class:`~hdif.features.AugmentConfig`, or None) augmented
+    with ``gen``, the MSE loss (``heads`` > 1: each head on its own bootstrap draw from ``gen``),
+    backward and ``optimizer.step()``. Returns the batch's MSE of the (mean) cost. The epoch loop and
+    the online learner (:mod:`hdif.online.learner`) both train through it."""
+    x = feat.normalize_patches(raw.to(device, non_blocking=True).float())
+    if augment is not None:
+        x = feat.augment_batch(x, gen, augment)
+    speed, cost = speed.to(device), cost.to(device).float()
+    with torch.autocast(device_type=device.type, dtype=amp_dtype or torch.bfloat16, enabled=amp_dtype is not None):
+        pred = net(x, speed, per_head=True) if heads > 1 else net(x, speed)
+    if heads > 1:
+        loss, pred = bootstrap_loss(pred.float(), cost, gen)
+        batch_mse = F.mse_loss(pred.detach(), cost)
+    else:
+        loss = batch_mse = F.mse_loss(pred.float(), cost)
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    return float(batch_mse.detach())
 
 
 def _train_network(cfg, train_data, val_data, ctx: DistContext, amp_dtype, init=None) -> dict:
