@@ -63,6 +63,8 @@ logger = logging.getLogger(__name__)
 
 # The per-sample arrays a batch holds: those ``hdif dataset`` writes to its shards, minus ``bag``.
 SAMPLE_ARRAYS = ("patches", "cost", "speed", "trajectory", "time", "pose", "bandpower", "unknown_fraction")
+# A batch holds the travel at each sample too (the online learner's split guard needs it).
+_BATCH_ARRAYS = (*SAMPLE_ARRAYS, "travel")
 
 
 def max_delay_m(map_config: LocalMapConfig, patch_size_m: float = 2.0, n_headings: int = 3600) -> float:
@@ -94,6 +96,7 @@ class SampleBatch:
     pose: np.ndarray  # (K, 4) float64: x, y, z, yaw of the base in odom
     bandpower: np.ndarray  # (K,) float32
     unknown_fraction: np.ndarray  # (K,) float32
+    travel: np.ndarray  # (K,) float64: distance travelled at the sample (m), as ``trajectory`` counts it
 
     def __len__(self) -> int:
         return int(self.cost.shape[0])
@@ -114,6 +117,7 @@ class SampleBatch:
             np.zeros((0, 4), np.float64),
             np.zeros(0, np.float32),
             np.zeros(0, np.float32),
+            np.zeros(0, np.float64),
         )
 
     @classmethod
@@ -122,7 +126,11 @@ class SampleBatch:
         batches = [b for b in batches if len(b)]
         if not batches:
             return cls.empty(pixels)
-        return cls(**{k: np.concatenate([getattr(b, k) for b in batches]) for k in SAMPLE_ARRAYS})
+        return cls(**{k: np.concatenate([getattr(b, k) for b in batches]) for k in _BATCH_ARRAYS})
+
+    def select(self, mask) -> SampleBatch:
+        """The samples where ``mask`` (bool (K,)) is true, in order."""
+        return SampleBatch(**{k: getattr(self, k)[mask] for k in _BATCH_ARRAYS})
 
 
 @dataclass
@@ -334,6 +342,7 @@ class SampleStream:
             pose=pose[ok],
             bandpower=np.array([c["bandpower"] for c in due], np.float64)[ok].astype(np.float32),
             unknown_fraction=unknown[ok].astype(np.float32),
+            travel=travel[ok],
         )
 
     # ---- internals ------------------------------------------------------------------------------
