@@ -24,6 +24,7 @@ add_message_files(FILES
   AckermannDrive.msg
   AckermannDriveStamped.msg
   TraversabilityCost.msg
+  ModelVersion.msg
 )
 generate_messages(DEPENDENCIES std_msgs geometry_msgs)
 

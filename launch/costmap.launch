@@ -21,6 +21,9 @@
   <arg name="overrides" default="" doc="YAML loaded into the node's namespace after config (experiments: costmap settings)"/>
   <arg name="odom_wait" default="" doc="wall s to wait for odometry at a cloud's stamp ('': config's; lock-step: longer)"/>
   <arg name="tf_timeout" default="" doc="wall s to wait for a cloud's transform ('': config's)"/>
+  <arg name="adapt_topic" default="" doc="hdif/ModelVersion topic of online-learned models to swap in (adapt.launch's hdif/model_version); '': off, the model above runs throughout"/>
+  <arg name="adapt_probation" default="5" doc="with adapt_topic: costmaps after a swap that roll it back when non-finite or off by the bound"/>
+  <arg name="adapt_max_mean_shift" default="0.15" doc="with adapt_topic: the most the mean known cost may move during probation"/>
   <arg name="output" default="screen"/>
   <arg name="malloc_mmap_threshold" default="0" doc="bytes; &gt; 0: glibc allocations this large are mmapped and returned to the system when freed (a fixed threshold; it costs page faults: a third more CPU in this node); 0: glibc's dynamic default"/>
 
@@ -45,6 +48,11 @@
       fill_radius: $(arg fill_radius)
       fill_min_confidence: $(arg fill_min_confidence)
       fill_from: $(arg fill_from)
+    </rosparam>
+    <rosparam if="$(eval adapt_topic != '')" subst_value="true">
+      adapt_topic: $(arg adapt_topic)
+      adapt_probation: $(arg adapt_probation)
+      adapt_max_mean_shift: $(arg adapt_max_mean_shift)
     </rosparam>
     <rosparam if="$(eval odom_wait != '')" subst_value="true">odom_wait: $(arg odom_wait)</rosparam>
     <rosparam if="$(eval tf_timeout != '')" subst_value="true">tf_timeout: $(arg tf_timeout)</rosparam>

@@ -100,15 +100,19 @@ class ModelSwap:
     """The running predictor, the swap and the rollback (module doc). Thread-safe.
 
     ``loader(announcement) -> predictor`` raises (any exception; its message is the refusal's
-    reason) when the version cannot be used. Call :meth:`start` for the worker thread, or
-    :meth:`load_pending` from the caller's own thread (tests)."""
+    reason) when the version cannot be used. ``log(level, line)`` reports swaps, rollbacks and
+    refusals (default: this module's logger; a ROS node passes its own). Call :meth:`start` for the
+    worker thread, or :meth:`load_pending` from the caller's own thread (tests)."""
 
-    def __init__(self, predictor, loader, *, version: int = 0, probation: int = 5, max_mean_shift: float = 0.15):
+    def __init__(
+        self, predictor, loader, *, version: int = 0, probation: int = 5, max_mean_shift: float = 0.15, log=None
+    ):
         if isinstance(probation, bool) or not isinstance(probation, int) or probation < 0:
             raise ValueError(f"ModelSwap: probation must be an integer >= 0, got {probation!r}")
         if not (math.isfinite(max_mean_shift) and max_mean_shift > 0):
             raise ValueError(f"ModelSwap: max_mean_shift must be a finite number > 0, got {max_mean_shift!r}")
         self.loader = loader
+        self.log = log or (lambda level, line: logger.log(level, "model swap: %s", line))
         self.probation, self.max_mean_shift = probation, float(max_mean_shift)
         self._lock = threading.Condition()
         self.current, self.version = predictor, int(version)
@@ -203,7 +207,7 @@ class ModelSwap:
                 self._recent.clear()
                 self.counts["swaps"] += 1
                 self.last_event = f"swapped to version {ann.version} (from {self.previous_version})"
-                logger.info("model swap: %s", self.last_event)
+                self.log(logging.INFO, self.last_event)
             return Cycle(self.current, self.version)
 
     def end_cycle(self, cycle: Cycle, layers: dict | None, error: Exception | None = None) -> Verdict:
@@ -250,7 +254,7 @@ class ModelSwap:
         self.counts["refused"] += 1
         self.last_event = f"version {version} {why}"
         self.last_event_time = time.monotonic()
-        logger.error("model swap: %s", self.last_event)
+        self.log(logging.ERROR, self.last_event)
 
     # ---- reporting ----------------------------------------------------------------------------
 

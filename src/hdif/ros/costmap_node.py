@@ -24,6 +24,7 @@ keeps the map, runs the predictor on a timer and publishes. Rules it keeps:
 from __future__ import annotations
 
 import collections
+import logging
 import math
 import threading
 import time
@@ -42,6 +43,7 @@ from hdif.mapping import LAYERS, LocalMap, LocalMapConfig, far_view_config
 from hdif.model_settings import SHIPPED_MODEL, find_shipped_model, package_roots, resolve_map_resolution
 from hdif.models import DENSE_TYPES
 from hdif.odometry import OdometryError, history_covers, odometry_sample, pose_at
+from hdif.online.swap import Announcement, Cycle, ModelSwap, load_announced
 from hdif.ros.conversions import (
     GridMapFast,
     MessageFormatError,
@@ -130,9 +132,11 @@ class CostmapNode:
         self.last_latency = float("nan")
         self.last_inference = float("nan")
         self.predictor = None
+        self.swap = None  # the online model swap (~adapt_topic), off by default
         if loaded is not None:
             self.predictor = self._build_predictor(p, *loaded)
         self._connect(p, rate)
+        self._connect_adapt(p, loaded)
 
     def _read_input_params(self, p) -> float:
         """Frames, stamp filters, timeouts and limits of the inputs; returns the publish ~rate."""
@@ -277,21 +281,21 @@ class CostmapNode:
         rospy.loginfo(
             "costmap_node: inference path %s (%s)", method, "~method set" if p("method", "") else "the model's type"
         )
+        # Kept for the online swap: a new version gets a predictor built with the same settings.
+        self.predictor_settings = dict(
+            speeds=[float(s) for s in p("speeds", [3.0, 5.0, 7.0, 10.0])],
+            method=method,
+            stride_m=float(p("stride", 0.2)),
+            batch_size=int(p("batch_size", 256)),
+            unknown_threshold=float(p("unknown_threshold", 0.5)),
+            unknown_cost=float(p("unknown_cost", 0.5)),
+            autocast=p("bf16", None),
+            device=p("device", None) or None,
+            view_size=self.view_size,
+        )
         try:
             check_map_resolution(self.map_config.resolution, trained)  # an explicit ~map/resolution vs training
-            predictor = CostmapPredictor(
-                model,
-                speeds=[float(s) for s in p("speeds", [3.0, 5.0, 7.0, 10.0])],
-                method=method,
-                stride_m=float(p("stride", 0.2)),
-                batch_size=int(p("batch_size", 256)),
-                unknown_threshold=float(p("unknown_threshold", 0.5)),
-                unknown_cost=float(p("unknown_cost", 0.5)),
-                autocast=p("bf16", None),
-                device=p("device", None) or None,
-                map_resolution=trained,
-                view_size=self.view_size,
-            )
+            predictor = CostmapPredictor(model, map_resolution=trained, **self.predictor_settings)
         except (ValueError, TypeError) as e:
             self.model_status = (DiagnosticStatus.ERROR, f"model {path} not loaded, publishing the local map only: {e}")
             rospy.logerr("costmap_node: %s", self.model_status[1])
@@ -299,6 +303,48 @@ class CostmapNode:
         self.model_status = (DiagnosticStatus.OK, f"{model.config['type']} from {path} ({predictor.method} path)")
         rospy.loginfo("costmap_node: %s", self.model_status[1])
         return predictor
+
+    # ---- online model swap (~adapt_topic) -----------------------------------------------------
+
+    def _connect_adapt(self, p, loaded) -> None:
+        """With ~adapt_topic set: take the learner's announced versions (hdif/ModelVersion) and swap
+        them in (hdif.online.swap); without it nothing changes."""
+        topic = str(p("adapt_topic", "") or "")
+        if not topic:
+            return
+        if self.predictor is None:
+            rospy.logwarn("costmap_node: ~adapt_topic %s ignored: no model is running to adapt", topic)
+            return
+        from hdif.msg import ModelVersion
+
+        self.model_config = dict(loaded[0].config)
+        self.swap = ModelSwap(
+            self.predictor,
+            self._predictor_of,
+            probation=int(p("adapt_probation", 5)),
+            max_mean_shift=float(p("adapt_max_mean_shift", 0.15)),
+            log=lambda level, line: (rospy.logerr if level >= logging.ERROR else rospy.loginfo)(
+                f"costmap_node: {line}"
+            ),
+        )
+        self.swap.start()
+        rospy.on_shutdown(self.swap.stop)
+        rospy.Subscriber(topic, ModelVersion, self.on_model_version, queue_size=2)
+        rospy.loginfo("costmap_node: swapping in the versions announced on %s", rospy.resolve_name(topic))
+
+    def _predictor_of(self, ann: Announcement) -> CostmapPredictor:
+        """A predictor for an announced version (the swap's worker thread): the checks of
+        load_announced, then the running predictor's settings."""
+        model, meta = load_announced(ann, self.model_config, self.map_config.resolution)
+        return CostmapPredictor(model, map_resolution=meta["map_resolution_m"], **self.predictor_settings)
+
+    def on_model_version(self, msg) -> None:
+        """An announced version: queued for the swap's worker (a malformed one refused in one line)."""
+        if msg.version < 1 or not msg.path or len(msg.sha256) != 64:
+            self.counts["model versions refused (malformed)"] += 1
+            rospy.logerr(f"costmap_node: model version {msg.version} refused: path or sha256 missing or malformed")
+            return
+        rospy.loginfo("costmap_node: %s", self.swap.announce(Announcement(int(msg.version), msg.path, msg.sha256)))
 
     # ---- inputs -------------------------------------------------------------------------------
 
@@ -488,26 +534,29 @@ class CostmapNode:
                 return
             self.new_data = False
             stamp = rospy.Time.from_sec(self.last_cloud_stamp)
-            layers = self.local_map.layers()
+            layers = self.local_map.layers()  # heights relative to the base at the newest cloud
+            map_z = self.local_map.pose[3]
             geometry = self.local_map.geometry
             counts = self.local_map.counts() if self.fill.enabled else None
             _, x, y, z, yaw, speed = self.odom[-1]
+            # The model this costmap is computed with, wholly: a new version is swapped in only here.
+            cycle = self.swap.begin_cycle() if self.swap is not None else Cycle(self.predictor, 0)
         published = list(LAYERS)
         if counts is not None:
             layers = apply_fill(layers, counts, self.fill, geometry, (x, y, yaw), self.view_size)
             published.append("confidence")
         header = dict(frame_id=self.map_frame, stamp=stamp, center_z=z)
-        self.pub_map.publish(gridmap_from_arrays({n: layers[n] for n in published}, geometry, **header))
+        # The local map's centre height is the one its heights are relative to, so a reader (the
+        # online learner, rviz's cloud) gets absolute heights back by adding it.
+        map_header = dict(header, center_z=map_z)
+        self.pub_map.publish(gridmap_from_arrays({n: layers[n] for n in published}, geometry, **map_header))
         if self.pub_cloud.get_num_connections() > 0:
-            self.pub_cloud.publish(local_map_cloud(layers, geometry, z, self.map_frame, stamp))
-        if self.predictor is None:
+            self.pub_cloud.publish(local_map_cloud(layers, geometry, map_z, self.map_frame, stamp))
+        if cycle.predictor is None:
             return
         t0 = time.perf_counter()
-        try:
-            result = self.predictor.predict(layers, geometry, (x, y, yaw), speed)
-        except (ValueError, RuntimeError) as e:
-            self.counts["inference failures"] += 1
-            rospy.logerr_throttle(5.0, f"costmap_node: inference failed: {e}")
+        result = self._predict(cycle, layers, geometry, (x, y, yaw), speed)
+        if result is None:
             return
         self.last_inference = time.perf_counter() - t0
         self.pub_cost.publish(gridmap_from_arrays(result.layers, geometry, basic_layers=["cost"], **header))
@@ -526,6 +575,23 @@ class CostmapNode:
         self.pub_grid.publish(grid)
         self.last_latency = (rospy.Time.now() - stamp).to_sec()
         self.counts["costmaps published"] += 1
+
+    def _predict(self, cycle, layers, geometry, pose, speed):
+        """The costmap of ``cycle``'s predictor; a new version that fails its probation is rolled back
+        and the same costmap recomputed with the previous one (no cycle lost). None on an error."""
+        try:
+            result, error = cycle.predictor.predict(layers, geometry, pose, speed), None
+        except (ValueError, RuntimeError) as e:
+            result, error = None, e
+        if self.swap is not None:
+            verdict = self.swap.end_cycle(cycle, None if result is None else result.layers, error)
+            if verdict.recompute_with is not None:
+                self.counts["model rollbacks"] += 1  # logged by the swap
+                return self._predict(Cycle(verdict.recompute_with, -1), layers, geometry, pose, speed)
+        if error is not None:
+            self.counts["inference failures"] += 1
+            rospy.logerr_throttle(5.0, f"costmap_node: inference failed: {error}")
+        return result
 
     def on_diagnostics(self, _event):
         """Publish the node's diagnostics: model status, input ages and rates, the counters."""
@@ -556,6 +622,11 @@ class CostmapNode:
             KeyValue("map resolution [m]", f"{self.map_config.resolution:g} ({self.resolution_source})"),
         ]
         st.values += [KeyValue(k, str(v)) for k, v in sorted(counts.items())]
+        if self.swap is not None:
+            st.values += [KeyValue(f"adapt: {k}", str(v)) for k, v in self.swap.status().items()]
+            since = self.swap.last_event_time
+            if st.level == DiagnosticStatus.OK and since is not None and time.monotonic() - since < 30.0:
+                st.level, st.message = DiagnosticStatus.WARN, f"online model: {self.swap.last_event}"
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = rospy.Time.now()
         self.pub_diag.publish(arr)
