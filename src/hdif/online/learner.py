@@ -231,6 +231,7 @@ class OnlineLearner:
         self.model, self.version = model.eval(), 0
         self.incumbent = dict(self.start, version=0)
         self.counters = _Counters()
+        self.last_timing = {"train_s": float("nan"), "eval_s": float("nan")}  # the last round's wall times
         self.buffer = self.holdout = None
         self._open_state(prior_train)
 
@@ -362,7 +363,9 @@ class OnlineLearner:
         """Fine-tune a candidate, score it, accept or reject it, persist (module doc)."""
         cfg, c = self.cfg, self.counters
         r = c.rounds + 1
+        t0 = time.perf_counter()
         candidate, train_mse = self._fine_tune(r)
+        t1 = time.perf_counter()
         patches, speed, cost, _ = self.holdout.new_samples()
         held = TensorPatchDataset(patches, speed, cost)
         new_inc = mse_of_mean(self.model, held, cfg.eval_batch_size)
@@ -378,6 +381,8 @@ class OnlineLearner:
         else:
             accepted, reason = True, f"held-out MSE {new_inc:.5f} -> {new_cand:.5f}, prior {prior:.5f}"
         result = RoundResult(r, cfg.steps, train_mse, new_cand, new_inc, prior, bar, len(held), accepted, reason)
+        # Wall times (not in the result: a result depends only on the samples and the seed).
+        self.last_timing = {"train_s": t1 - t0, "eval_s": time.perf_counter() - t1}
         if accepted:
             self._accept(candidate, result)
         c.rounds, c.since_round = r, 0
@@ -421,6 +426,23 @@ class OnlineLearner:
             if p.name != f"v{self.version:04d}":
                 shutil.rmtree(p, ignore_errors=True)
 
+    def stream_config(self, base=None):
+        """The :class:`~hdif.learning.dataset.DatasetConfig` a sample stream feeding this learner
+        needs: ``base`` (a profile's; default the paper's) with the model's patch size and pixels,
+        the checkpoint's map cell and the learner's split unit."""
+        import dataclasses
+
+        from hdif.learning.dataset import DatasetConfig
+
+        base = base or DatasetConfig()
+        return dataclasses.replace(
+            base,
+            patch_pixels=self.patch_shape[1],
+            patch_size_m=float(self.model.config.get("patch_size_m", base.patch_size_m)),
+            resolution=float(self.map_resolution or base.resolution),
+            segment_m=self.cfg.segment_m,
+        )
+
     def report(self) -> dict:
         """Counters for diagnostics: samples, buffer sizes, the version, the last scores."""
         c = self.counters
@@ -439,4 +461,6 @@ class OnlineLearner:
             "last new MSE": last.get("new_mse", float("nan")),
             "last prior MSE": last.get("prior_mse", float("nan")),
             "steps taken": self.budget.taken,
+            "last round training [s]": self.last_timing["train_s"],
+            "last round scoring [s]": self.last_timing["eval_s"],
         }

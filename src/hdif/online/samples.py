@@ -307,6 +307,11 @@ class SampleStream:
         """Samples reached but not yet handed out (waiting for odometry, IMU or travel)."""
         return len(self._crossed) + len(self._awaiting_imu) + len(self._awaiting_map)
 
+    def due(self) -> int:
+        """Samples whose patch :meth:`cut` would cut now (``delay_m`` travelled since): a caller
+        that must decode a map message first can skip it when there are none."""
+        return sum(1 for c in self._awaiting_map if c["travel"] + self.delay_m <= self.travel)
+
     def cut(self, local_map: LocalMap, flush: bool = False) -> SampleBatch:
         """The samples whose patch is due (``delay_m`` travelled since; all of them with ``flush``,
         at the end of a drive), cut from ``local_map``; patches too unknown are dropped (counted)."""
