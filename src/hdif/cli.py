@@ -30,6 +30,7 @@ COMMANDS = {
     "demo": ("hdif.experiments.demo", "the closed loop on the proving ground: HDIF vs the baseline (make demo)"),
     "sim": ("hdif.sim.run", "drive a course under a controller with the safety driver and score it"),
     "eval": ("hdif.learning.evaluate", "evaluate checkpoints on a data set: the paper's MSE table, models.csv, plots"),
+    "adapt": ("hdif.online.replay", "replay drives through the online learner (as the adapt node would learn)"),
     "calibration": ("hdif.learning.calibration", "how well a multi-head model's spread ranks its errors (Spearman)"),
     "experiment": (
         "hdif.experiments.registry",
