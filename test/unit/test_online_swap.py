@@ -73,7 +73,7 @@ def test_a_non_finite_costmap_in_probation_rolls_back_and_refuses_the_version(ca
     _cycles(swap, 3)
     swap.announce(_ann(1))
     swap.load_pending()
-    (version, verdict), = _cycles(swap, 1, nan=True)
+    ((version, verdict),) = _cycles(swap, 1, nan=True)
     assert version == 1 and verdict.recompute_with.version == 0 and "non-finite" in verdict.reason
     assert [v for v, _ in _cycles(swap, 3)] == [0, 0, 0]
     assert "refused before" in swap.announce(_ann(1))  # the same version again: ignored
@@ -90,7 +90,7 @@ def test_a_mean_cost_shift_beyond_the_bound_rolls_back_one_within_it_stays():
     assert all(verdict.recompute_with is None for _, verdict in _cycles(swap, 6))  # 0.10 moved: kept
     swap.announce(_ann(2))
     swap.load_pending()
-    (version, verdict), = _cycles(swap, 1)
+    ((version, verdict),) = _cycles(swap, 1)
     assert version == 2 and verdict.recompute_with.version == 1 and "moved 0.500" in verdict.reason
     assert swap.version == 1
 
@@ -101,7 +101,7 @@ def test_after_probation_the_new_model_is_not_judged_any_more():
     swap.announce(_ann(1))
     swap.load_pending()
     _cycles(swap, 2)
-    (version, verdict), = _cycles(swap, 1, nan=True)
+    ((version, verdict),) = _cycles(swap, 1, nan=True)
     assert version == 1 and verdict.recompute_with is None
 
 
@@ -111,7 +111,9 @@ def test_a_version_that_fails_to_load_is_refused_in_one_line_and_the_old_model_r
     assert swap.load_pending()
     assert [v for v, _ in _cycles(swap, 3)] == [0, 0, 0]
     status = swap.status()
-    assert status["refused"] == 1 and "did not load" in status["last event"] and "second line" not in status["last event"]
+    assert (
+        status["refused"] == 1 and "did not load" in status["last event"] and "second line" not in status["last event"]
+    )
     errors = [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR]
     assert len(errors) == 1 and "corrupt" in errors[0] and "\n" not in errors[0]
 
