@@ -85,8 +85,11 @@ def replay_bag(path, learner, profile, delay_m: float, clock: DriveClock, on_rou
     stream = SampleStream(profile.imu, stats, cfg, delay_m, map_config, R_base_imu=R_bi)
     local = LocalMap(map_config)
     waiting = []  # clouds the odometry does not cover yet (the node waits for odometry too)
+    # Drive time runs on across bags (a simulator's bags may all start at the same stamp).
+    first = float(motion.odom_stamps.min()) if motion.odom_stamps.size else 0.0
+    offset = 0.0 if not math.isfinite(clock.stamp) else clock.stamp - first
     for t, kind, item in _events(motion, bagio.iter_clouds(path, profile.topics)):
-        clock.stamp = max(clock.stamp, t)
+        clock.stamp = max(clock.stamp, t + offset)
         if kind == "odom":
             stream.add_odometry(
                 t, motion.odom_position[item], motion.odom_orientation[item], motion.odom_linear_velocity[item]
