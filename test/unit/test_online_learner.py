@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hdif import models
@@ -175,6 +175,7 @@ def test_the_split_holds_out_whole_units_and_guards_their_boundaries(travel, spe
 
 @settings(deadline=None, max_examples=30)
 @given(per_minute=st.floats(1.0, 600.0), steps=st.integers(1, 200), work=st.floats(0.0, 2.0))
+@example(per_minute=1.0000000000000002, steps=2, work=0.0)  # 60 / per_minute rounds below 60 s
 def test_the_budget_allows_no_more_steps_in_any_minute_than_set(per_minute, steps, work):
     clock = FakeClock()
     budget = StepBudget(per_minute, clock=clock, sleep=clock.sleep)
@@ -185,9 +186,11 @@ def test_the_budget_allows_no_more_steps_in_any_minute_than_set(per_minute, step
         clock.t += work  # the step's own (simulated) work
     times = np.array(times)
     assert budget.taken == steps
-    # Counted in steps: any half-open minute holds at most ceil(per_minute) of them.
+    # Counted in steps: any minute holds at most ceil(per_minute) of them (the minute shortened by a
+    # relative 1e-9, the round-off of 60 / per_minute summed over the waits).
     for t0 in times:
-        assert int(((times >= t0) & (times < t0 + 60.0)).sum()) <= int(np.ceil(per_minute - 1e-9))
+        in_minute = (times >= t0) & (times < t0 + 60.0 * (1 - 1e-9))
+        assert int(in_minute.sum()) <= int(np.ceil(per_minute - 1e-9))
 
 
 def test_a_round_takes_exactly_its_steps_from_the_budget(start, tmp_path):
