@@ -196,6 +196,7 @@ class AdaptNode:
         msg = ModelVersion()
         msg.header.stamp = rospy.Time.now()
         msg.version, msg.path, msg.sha256 = int(inc["version"]), str(inc["path"]), str(inc["sha256"])
+        msg.new_mse = msg.prior_mse = float("nan")  # a re-announced incumbent: its scores are in its checkpoint
         if result is not None:
             msg.version, msg.path, msg.sha256 = result.version, result.path, result.sha256
             msg.new_mse, msg.prior_mse = result.new_mse, result.prior_mse
