@@ -27,6 +27,10 @@ COMMANDS = {
         "hdif.experiments.costmap_eval",
         "the online costmap vs ground truth: class ranking, the speed table",
     ),
+    "quantize": (
+        "hdif.experiments.quantize",
+        "int8 calibration of a dense model on simulated maps, checked against fp32 (<model>.int8.json)",
+    ),
     "demo": ("hdif.experiments.demo", "the closed loop on the proving ground: HDIF vs the baseline (make demo)"),
     "sim": ("hdif.sim.run", "drive a course under a controller with the safety driver and score it"),
     "eval": ("hdif.learning.evaluate", "evaluate checkpoints on a data set: the paper's MSE table, models.csv, plots"),

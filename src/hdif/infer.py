@@ -46,6 +46,9 @@ from hdif.patches import extract_patches
 from hdif.sparse_fill import cell_confidence, window_mean
 
 METHODS = ("patch", "dense")
+# The dense trunk's arithmetic: None (CostmapPredictor's default) is bf16 where the CPU has it, else
+# fp32 (the ``autocast`` switch); int8 needs a calibration (hdif.quantize, ``hdif quantize``).
+PRECISIONS = ("fp32", "bf16", "int8")
 
 
 def speed_layer_name(speed: float) -> str:
@@ -133,6 +136,8 @@ class CostmapPredictor:
         device: str | None = None,
         map_resolution: float | None = None,
         view_size: Sequence[float] | None = None,
+        precision: str | None = None,
+        int8_calibration=None,
     ):
         if method not in METHODS:
             raise ValueError(f"CostmapPredictor: method must be one of {METHODS}, got {method!r}")
@@ -170,9 +175,42 @@ class CostmapPredictor:
         self.batch_size = int(batch_size)
         self.unknown_threshold = float(unknown_threshold)
         self.unknown_cost = float(unknown_cost)
-        self.autocast = bf16_supported(self.device) if autocast is None else bool(autocast)
+        # precision: the dense trunk's arithmetic (PRECISIONS); None keeps the autocast switch's choice.
+        self.autocast, self.precision = self._resolve_precision(precision, autocast)
+        self.int8_calibration = None  # the hdif.quantize.Int8Calibration the int8 trunk was built from
+        self._int8_trunk = self._build_int8_trunk(int8_calibration) if self.precision == "int8" else None
         self.patch_size_m = float(model.config.get("patch_size_m", 2.0))
         self.patch_pixels = int(model.config.get("patch_pixels", 64))
+
+    def _resolve_precision(self, precision: str | None, autocast: bool | None) -> tuple[bool, str]:
+        """(bf16 autocast on, precision name): ``precision`` None follows ``autocast`` (None: bf16
+        where the device supports it), as before precisions were named."""
+        if precision is None:
+            on = bf16_supported(self.device) if autocast is None else bool(autocast)
+            return on, "bf16" if on else "fp32"
+        if precision not in PRECISIONS:
+            raise ValueError(f"CostmapPredictor: precision must be one of {PRECISIONS}, got {precision!r}")
+        if autocast is not None and bool(autocast) != (precision == "bf16"):
+            raise ValueError(f"CostmapPredictor: autocast={autocast} contradicts precision {precision!r}")
+        return precision == "bf16", precision
+
+    def _build_int8_trunk(self, calibration):
+        """The dense trunk in int8 (hdif.quantize) from the fp32 weights and ``calibration`` (an
+        Int8Calibration or the path of its JSON), built once."""
+        from hdif.quantize import Int8Calibration, build_int8_trunk, read_calibration
+
+        if self.method != "dense":
+            raise ValueError("CostmapPredictor: precision 'int8' runs on the dense path (method 'dense')")
+        if self.device.type != "cpu":
+            raise ValueError(f"CostmapPredictor: precision 'int8' runs on the CPU, not {self.device.type}")
+        if calibration is None:
+            raise ValueError(
+                "CostmapPredictor: precision 'int8' needs int8_calibration (the <model>.int8.json `hdif quantize` writes)"
+            )
+        if not isinstance(calibration, Int8Calibration):
+            calibration = read_calibration(calibration)
+        self.int8_calibration = calibration
+        return build_int8_trunk(self.model, calibration)
 
     # ---- public ---------------------------------------------------------------------------------
 
@@ -391,7 +429,7 @@ class CostmapPredictor:
         raw = torch.from_numpy(stack_layers(layers)).to(self.device)
         yaw = pose[2]
         x, (sy, sx) = self._heading_work_map(raw, geometry, yaw)
-        grid, unknown = m.window_grids(x, torch.bfloat16 if self.autocast else None)
+        grid, unknown = m.window_grids(x, torch.bfloat16 if self.autocast else None, trunk=self._int8_trunk)
         gh, gw = grid.shape[-2:]
         k = m.heads
         # Back to the map's cells: window (k, l) is centred at u = Lx/2 - k Sr, v = Ly/2 - l Sc in

@@ -337,13 +337,22 @@ class DenseCostNet(_CostModel):
                 i += 1
         return nn.Sequential(*layers)
 
-    def dense_image_logit(self, x_work: torch.Tensor, dtype: torch.dtype | None = None) -> torch.Tensor:
+    def dense_image_logit(
+        self, x_work: torch.Tensor, dtype: torch.dtype | None = None, trunk: nn.Module | None = None
+    ) -> torch.Tensor:
         """Normalised (1, 8, h, w) map at the working resolution, already padded -> (1, 1, gh, gw) grid.
 
         Cell (i, j) is the image logit of the patch whose top-left working pixel is
         (stride*i, stride*j) in ``x_work``. ``dtype`` (e.g. bfloat16; eval mode only) runs the trunk
-        in that precision; the window average is taken in float32.
+        in that precision; the window average is taken in float32. ``trunk`` (eval mode only): a
+        prebuilt replacement of the inference trunk, float32 in and out (the int8 one,
+        :func:`hdif.quantize.build_int8_trunk`).
         """
+        if trunk is not None:
+            if self.training or dtype is not None:
+                raise ValueError("dense_image_logit: a prebuilt trunk needs eval mode and no dtype")
+            x = self._select(x_work).contiguous(memory_format=torch.channels_last)
+            return self._project_and_average(trunk(x))
         trunk, x = self._inference_trunk(), self._select(x_work)
         if not self.training:
             # channels_last: oneDNN's CPU convs skip a layout reorder per layer in and out (measured
@@ -355,17 +364,22 @@ class DenseCostNet(_CostModel):
                 trunk, x = trunk.to(dtype), x.to(dtype)
         elif dtype is not None:
             raise ValueError("dense_image_logit: a reduced-precision trunk needs eval mode")
-        f = trunk(x)
+        return self._project_and_average(trunk(x))
+
+    def _project_and_average(self, f: torch.Tensor) -> torch.Tensor:
+        """Trunk features (1, C, h', w') -> the folded image logit's window average (1, K, gh, gw)."""
         w, b = self._image_projection()
         a = F.conv2d(f, w.to(f.dtype).view(w.shape[0], -1, 1, 1), b.to(f.dtype))
         return _box_mean(a.float().contiguous(), self.window, 1)
 
-    def window_grids(self, x_work: torch.Tensor, autocast_dtype: torch.dtype | None = None):
+    def window_grids(
+        self, x_work: torch.Tensor, autocast_dtype: torch.dtype | None = None, trunk: nn.Module | None = None
+    ):
         """(image logit, unknown fraction), both (gh, gw) float32 (the logit (K, gh, gw) with K
         heads), of the windows of a normalised, padded (1, 8, h, w) working-resolution map: cell
         (i, j) is the patch whose top-left working pixel is (stride*i, stride*j), i.e. centred
-        ``stride*i`` pixels past the pad."""
-        grid = self.dense_image_logit(x_work, autocast_dtype)[0]
+        ``stride*i`` pixels past the pad. ``trunk``: see :meth:`dense_image_logit`."""
+        grid = self.dense_image_logit(x_work, autocast_dtype, trunk)[0]
         if self.heads == 1:
             grid = grid[0]
         unknown = _box_mean(x_work[:, feat.UNKNOWN_CHANNEL : feat.UNKNOWN_CHANNEL + 1], self.work_pixels, self.stride)[
