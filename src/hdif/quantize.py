@@ -45,7 +45,12 @@ ENGINE = "onednn"
 # The one quantization scheme this module builds; a JSON made for another is refused.
 SCHEME = "activations quint8 per-tensor affine reduce_range; weights qint8 per-channel symmetric"
 OBSERVERS = ("minmax", "histogram")
-REQUIRED_KEYS = ("format", "format_version", "engine", "scheme", "model_sha256", "ranges")
+REQUIRED_KEYS = ("format", "format_version", "engine", "scheme", "model_sha256", "fp32_modules", "ranges")
+# The trunk's modules left in float32 by default: the first conv. Its input holds the heights, which
+# vary by centimetres around 0.5 in the normalised input while RGB spans [-2.1, 2.6]: one per-tensor
+# scale over them has a step of ~7 cm, and quantizing that input was 6x the error of the rest
+# (docs/costmap.md, "int8"). The first conv is ~13 % of the trunk's multiply-adds.
+DEFAULT_FP32_MODULES = ("0",)
 OPTIONAL_KEYS = ("hdif_version", "torch_version", "checkpoint_tensors_sha256", "command", "settings", "check")
 
 
@@ -95,6 +100,7 @@ class Int8Calibration:
 
     model_sha256: str
     ranges: dict  # observer name -> (min, max)
+    fp32_modules: tuple = DEFAULT_FP32_MODULES  # trunk modules (by name) kept in float32
     engine: str = ENGINE
     scheme: str = SCHEME
     hdif_version: str = hdif.__version__
@@ -111,6 +117,8 @@ class Int8Calibration:
             v = getattr(self, k)
             if k == "ranges":
                 v = {n: [float(lo), float(hi)] for n, (lo, hi) in v.items()}
+            if k == "fp32_modules":
+                v = list(v)
             if v is not None:
                 out[k] = v
         return out
@@ -155,7 +163,7 @@ def parse_calibration(obj, where: str = "int8 calibration") -> Int8Calibration:
     missing = [k for k in REQUIRED_KEYS if k not in obj]
     if missing:
         raise CalibrationError(f"{where}: missing keys {missing}")
-    if obj["format"] != FORMAT or obj["format_version"] != FORMAT_VERSION:
+    if obj["format"] != FORMAT or type(obj["format_version"]) is not int or obj["format_version"] != FORMAT_VERSION:
         raise CalibrationError(
             f"{where}: not an {FORMAT} version {FORMAT_VERSION} file "
             f"(format {obj['format']!r}, version {obj['format_version']!r})"
@@ -167,6 +175,9 @@ def parse_calibration(obj, where: str = "int8 calibration") -> Int8Calibration:
             f"{where}: made for engine {obj['engine']!r} / scheme {obj['scheme']!r}; "
             f"this hdif builds {ENGINE!r} / {SCHEME!r}"
         )
+    mods = obj["fp32_modules"]
+    if not isinstance(mods, list) or not all(isinstance(m, str) for m in mods) or len(set(mods)) != len(mods):
+        raise CalibrationError(f"{where}: fp32_modules must be a list of distinct module names, got {mods!r}")
     sha = obj["model_sha256"]
     if len(sha) != 64 or any(c not in "0123456789abcdef" for c in sha):
         raise CalibrationError(f"{where}: model_sha256 must be 64 lowercase hex digits, got {sha!r}")
@@ -183,6 +194,7 @@ def parse_calibration(obj, where: str = "int8 calibration") -> Int8Calibration:
     return Int8Calibration(
         model_sha256=sha,
         ranges=_parse_ranges(obj["ranges"], where),
+        fp32_modules=tuple(mods),
         engine=obj["engine"],
         scheme=obj["scheme"],
         hdif_version=obj.get("hdif_version") or "",
@@ -220,7 +232,7 @@ def check_model(calibration: Int8Calibration, model: nn.Module, where: str = "in
 # ---- building the quantized trunk --------------------------------------------------------------
 
 
-def _qconfig_mapping(observer: str):
+def _qconfig_mapping(observer: str, fp32_modules=()):
     from torch.ao.quantization import QConfig, QConfigMapping
     from torch.ao.quantization.observer import HistogramObserver, MinMaxObserver, default_per_channel_weight_observer
 
@@ -228,7 +240,10 @@ def _qconfig_mapping(observer: str):
         raise ValueError(f"activation observer must be one of {OBSERVERS}, got {observer!r}")
     cls = MinMaxObserver if observer == "minmax" else HistogramObserver
     act = cls.with_args(dtype=torch.quint8, qscheme=torch.per_tensor_affine, reduce_range=True)
-    return QConfigMapping().set_global(QConfig(activation=act, weight=default_per_channel_weight_observer))
+    mapping = QConfigMapping().set_global(QConfig(activation=act, weight=default_per_channel_weight_observer))
+    for name in fp32_modules:
+        mapping = mapping.set_module_name(name, None)
+    return mapping
 
 
 @contextlib.contextmanager
@@ -241,17 +256,24 @@ def _quiet_ao():
         yield
 
 
-def prepare_trunk(model: nn.Module, observer: str = "minmax") -> torch.fx.GraphModule:
-    """The model's inference trunk (BN folded, a copy) with an activation observer after its input
-    and after each fused conv + ReLU: run work maps through it, then :func:`observed_ranges`."""
+def prepare_trunk(
+    model: nn.Module, observer: str = "minmax", fp32_modules=DEFAULT_FP32_MODULES
+) -> torch.fx.GraphModule:
+    """The model's inference trunk (BN folded, a copy) with an activation observer at the input of
+    each quantized conv and after the last: run work maps through it, then :func:`observed_ranges`.
+    ``fp32_modules``: trunk modules (names in the Sequential: "0" is the first conv) left float32."""
     from torch.ao.quantization.quantize_fx import prepare_fx
 
     if model.training:
         raise ValueError("prepare_trunk: the model must be in eval mode")
     trunk = copy.deepcopy(model._inference_trunk()).float()
+    names = dict(trunk.named_children())
+    unknown = [m for m in fp32_modules if m not in names or not isinstance(names[m], nn.Conv2d)]
+    if unknown:
+        raise CalibrationError(f"fp32_modules {unknown} are not convs of this trunk ({sorted(names)})")
     example = torch.zeros(1, len(model.config["channels"]), model.work_pixels, model.work_pixels)
     with quantized_engine(ENGINE), _quiet_ao():
-        return prepare_fx(trunk, _qconfig_mapping(observer), (example,))
+        return prepare_fx(trunk, _qconfig_mapping(observer, fp32_modules), (example,))
 
 
 def activation_observers(prepared: nn.Module) -> dict:
@@ -284,7 +306,7 @@ def build_int8_trunk(model: nn.Module, calibration: Int8Calibration) -> nn.Modul
     from torch.ao.quantization.quantize_fx import convert_fx
 
     check_model(calibration, model)
-    prepared = prepare_trunk(model, "minmax")
+    prepared = prepare_trunk(model, "minmax", calibration.fp32_modules)
     observers = activation_observers(prepared)
     if set(observers) != set(calibration.ranges):
         raise CalibrationError(

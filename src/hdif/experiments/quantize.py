@@ -60,7 +60,7 @@ class _Comparing:
     def __init__(self, fp32, int8):
         self.fp32, self.int8, self.view_size = fp32, int8, fp32.view_size
         self.hist = np.zeros(int(round(1.0 / BIN)) + 2, np.int64)
-        self.sum = 0.0
+        self.sum = self.signed = 0.0
         self.max = 0.0
         self.maps = self.layers = 0
         self.unknown_same = self.confidence_same = self.repeat_same = True
@@ -87,9 +87,11 @@ class _Comparing:
         for name in ref:
             if not name.startswith("cost"):
                 continue
-            d = np.abs(got[name][known].astype(np.float64) - ref[name][known])
+            signed = got[name][known].astype(np.float64) - ref[name][known]
+            d = np.abs(signed)
             self.layers += 1
             self.sum += float(d.sum())
+            self.signed += float(signed.sum())
             self.max = max(self.max, float(d.max(initial=0.0)))
             self.hist += np.bincount(
                 np.minimum((d / BIN).astype(np.int64), len(self.hist) - 1), minlength=len(self.hist)
@@ -109,6 +111,7 @@ class _Comparing:
             "cost_layers": self.layers // max(self.maps, 1),
             "known_cells": n,
             "mean_abs_diff": self.sum / n if n else float("nan"),
+            "mean_diff": self.signed / n if n else float("nan"),
             "p99_abs_diff": quantile(0.99),
             "max_abs_diff": self.max,
             f"share_above_{BIG_CHANGE:g}": big / n if n else float("nan"),
@@ -132,6 +135,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--speed", type=float, default=3.5, help="target speed of the drives (m/s)")
     ap.add_argument("--every", type=float, default=1.0, help="one map every this many simulated seconds")
     ap.add_argument("--observer", default="histogram", choices=("histogram", "minmax"), help="how ranges are chosen")
+    ap.add_argument(
+        "--all-int8", action="store_true", help="quantize the first conv too (faster, ~6x the error: docs/costmap.md)"
+    )
     ap.add_argument(
         "--view", default="far", choices=("far", "paper"), help="far view + fill (0.3 m) or the paper's map"
     )
@@ -176,7 +182,7 @@ def _command(a) -> str:
     """The command that reproduces this calibration (every setting spelt out)."""
     args = ["--model", a.model, "--course", a.course, "--seed", str(a.seed), "--seconds", f"{a.seconds:g}"]
     args += ["--robot", a.robot, "--speed", f"{a.speed:g}", "--every", f"{a.every:g}"]
-    args += ["--observer", a.observer, "--view", a.view]
+    args += ["--observer", a.observer, "--view", a.view] + (["--all-int8"] if a.all_int8 else [])
     args += ["--check-course", a.check_course, "--check-seed", str(a.check_seed)]
     args += ["--check-seconds", f"{a.check_seconds:g}"]
     return "hdif quantize " + shlex.join(args)
@@ -188,7 +194,8 @@ def calibrate(a, model, meta, trained, setup):
     from hdif.infer import CostmapPredictor
 
     fp32 = CostmapPredictor(model, SPEEDS, precision="fp32", map_resolution=trained, view_size=setup[1])
-    stand_in = _Calibrating(fp32, q.prepare_trunk(model, a.observer))
+    fp32_modules = () if a.all_int8 else q.DEFAULT_FP32_MODULES
+    stand_in = _Calibrating(fp32, q.prepare_trunk(model, a.observer, fp32_modules))
     _drive(a, stand_in, a.course, a.seed, a.seconds, setup, trained)
     if stand_in.maps == 0:
         raise SystemExit(f"hdif quantize: no map in {a.seconds:g} s of {a.course}; drive longer (--seconds)")
@@ -210,6 +217,7 @@ def calibrate(a, model, meta, trained, setup):
     return q.Int8Calibration(
         model_sha256=q.model_sha256(model),
         ranges=q.observed_ranges(stand_in.prepared),
+        fp32_modules=fp32_modules,
         checkpoint_tensors_sha256=meta.get("tensors_sha256"),
         command=_command(a),
         settings=settings,
@@ -232,7 +240,7 @@ def check(a, model, trained, setup, calibration) -> dict:
         f"{s['known_cells']} known cells in all)"
     )
     print(
-        f"  |cost difference|: mean {s['mean_abs_diff']:.5f}, p99 {s['p99_abs_diff']:.5f}, max {s['max_abs_diff']:.4f}; "
+        f"  |cost difference|: mean {s['mean_abs_diff']:.5f} (signed, int8 - fp32: {s['mean_diff']:+.5f}), p99 {s['p99_abs_diff']:.5f}, max {s['max_abs_diff']:.4f}; "
         f"share above {BIG_CHANGE:g}: {100 * s[f'share_above_{BIG_CHANGE:g}']:.3f} %"
     )
     print(
