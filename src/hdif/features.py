@@ -80,6 +80,20 @@ def normalize_patches(raw) -> torch.Tensor:
     return out[0] if squeeze else out
 
 
+def normalize_values_(values: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """:func:`normalize_patches` in place on the 7 value channels (0..6, RGB then heights) of one
+    (7, H, W) map, cells where ``valid`` (broadcast to it) is False set to 0: bit for bit what
+    normalize_patches gives for those channels with NaN at the invalid cells, without the copies
+    (the dense path's working map is millions of values; tested)."""
+    if values.ndim != 3 or values.shape[0] != UNKNOWN_CHANNEL:
+        raise ValueError(f"normalize_values_: expected ({UNKNOWN_CHANNEL}, H, W) values, got {tuple(values.shape)}")
+    rgb, heights = values[RGB], values[HEIGHTS]
+    rgb.sub_(values.new_tensor(IMAGENET_MEAN).view(3, 1, 1)).div_(values.new_tensor(IMAGENET_STD).view(3, 1, 1))
+    heights.clamp_(-HEIGHT_CLAMP_M, HEIGHT_CLAMP_M).add_(HEIGHT_CLAMP_M).div_(2 * HEIGHT_CLAMP_M)
+    values.masked_fill_(~valid, 0.0)
+    return torch.nan_to_num_(values, nan=0.0, posinf=0.0, neginf=0.0)
+
+
 def speed_input(speed) -> torch.Tensor:
     """Speed (N,) in m/s, or velocity vectors (N, D), -> clamp(|v| / 20, 0, 1) of shape (N,)."""
     v = _as_tensor(speed).float()

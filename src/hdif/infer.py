@@ -418,8 +418,12 @@ class CostmapPredictor:
             )[0]
             > 0.5
         )
-        cont = torch.where(known & (den > 1e-6), num / den.clamp_min(1e-6), torch.full_like(num, float("nan")))
-        x = feat.normalize_patches(torch.cat([cont, (~known).float()]).unsqueeze(0))
+        # The renormalised values, normalised in place into the input tensor (what normalize_patches
+        # of the values, NaN where unknown or without weight, gives, bit for bit; fewer passes).
+        x = torch.empty((1, nv + 1) + tuple(num.shape[1:]), dtype=torch.float32, device=self.device)
+        torch.div(num, den.clamp_min(1e-6), out=x[0, :nv])
+        feat.normalize_values_(x[0, :nv], known & (den > 1e-6))
+        torch.logical_not(known[0], out=x[0, nv])
         if d > 1:
             x = F.avg_pool2d(x, d)
         return x, (sy, sx)
@@ -429,7 +433,11 @@ class CostmapPredictor:
         raw = torch.from_numpy(stack_layers(layers)).to(self.device)
         yaw = pose[2]
         x, (sy, sx) = self._heading_work_map(raw, geometry, yaw)
-        grid, unknown = m.window_grids(x, torch.bfloat16 if self.autocast else None, trunk=self._int8_trunk)
+        # The working map's unknown channel is 0/1 unless downsampling averaged it (_heading_work_map).
+        binary = int(m.config["downsample"]) == 1
+        grid, unknown = m.window_grids(
+            x, torch.bfloat16 if self.autocast else None, trunk=self._int8_trunk, binary_mask=binary
+        )
         gh, gw = grid.shape[-2:]
         k = m.heads
         # Back to the map's cells: window (k, l) is centred at u = Lx/2 - k Sr, v = Ly/2 - l Sc in

@@ -217,6 +217,27 @@ def _box_mean(x: torch.Tensor, k: int, stride: int) -> torch.Tensor:
     return F.avg_pool2d(x, (1, k), stride=(1, stride))
 
 
+def _mask_box_mean(u: torch.Tensor, k: int, stride: int) -> torch.Tensor:
+    """:func:`_box_mean` of a (1, 1, H, W) mask whose values are all 0 or 1 (the caller's
+    guarantee), bit for bit, from running sums.
+
+    With ``k`` a power of two (up to 4096) every partial mean of a 0/1 mask is exact in float32
+    (counts / k, sums of those, / k again: dyadic numbers of at most 24 bits), so both passes give
+    exactly count / k^2; the counts, integers below 2^24 for a map under 2^24 cells, are exact in
+    float32 running sums too. Another k or shape goes to :func:`_box_mean` itself."""
+    h, w = u.shape[-2:]
+    if u.ndim != 4 or u.shape[:2] != (1, 1) or k & (k - 1) or not 0 < k <= min(h, w, 4096) or h * w >= 1 << 24:
+        return _box_mean(u, k, stride)
+    nr, nc = (h - k) // stride + 1, (w - k) // stride + 1
+    cols = torch.zeros((h, w + 1), dtype=u.dtype, device=u.device)
+    torch.cumsum(u[0, 0], 1, out=cols[:, 1:])
+    across = cols[:, k : k + stride * (nc - 1) + 1 : stride] - cols[:, : stride * (nc - 1) + 1 : stride]
+    rows = torch.zeros((h + 1, nc), dtype=u.dtype, device=u.device)
+    torch.cumsum(across, 0, out=rows[1:])
+    counts = rows[k : k + stride * (nr - 1) + 1 : stride] - rows[: stride * (nr - 1) + 1 : stride]
+    return (counts / float(k * k))[None, None]
+
+
 @dataclass
 class DenseCostmap:
     """Result of :meth:`DenseCostNet.costmap` on an (H, W) map."""
@@ -373,18 +394,24 @@ class DenseCostNet(_CostModel):
         return _box_mean(a.float().contiguous(), self.window, 1)
 
     def window_grids(
-        self, x_work: torch.Tensor, autocast_dtype: torch.dtype | None = None, trunk: nn.Module | None = None
+        self,
+        x_work: torch.Tensor,
+        autocast_dtype: torch.dtype | None = None,
+        trunk: nn.Module | None = None,
+        binary_mask: bool = False,
     ):
         """(image logit, unknown fraction), both (gh, gw) float32 (the logit (K, gh, gw) with K
         heads), of the windows of a normalised, padded (1, 8, h, w) working-resolution map: cell
         (i, j) is the patch whose top-left working pixel is (stride*i, stride*j), i.e. centred
-        ``stride*i`` pixels past the pad. ``trunk``: see :meth:`dense_image_logit`."""
+        ``stride*i`` pixels past the pad. ``trunk``: see :meth:`dense_image_logit`. ``binary_mask``:
+        the caller guarantees the unknown channel is 0 or 1 everywhere (no downsampling averaged
+        it), which allows an exact shortcut for its window fractions (:func:`_mask_box_mean`)."""
         grid = self.dense_image_logit(x_work, autocast_dtype, trunk)[0]
         if self.heads == 1:
             grid = grid[0]
-        unknown = _box_mean(x_work[:, feat.UNKNOWN_CHANNEL : feat.UNKNOWN_CHANNEL + 1], self.work_pixels, self.stride)[
-            0, 0
-        ]
+        mask = x_work[:, feat.UNKNOWN_CHANNEL : feat.UNKNOWN_CHANNEL + 1]
+        box = _mask_box_mean if binary_mask else _box_mean
+        unknown = box(mask, self.work_pixels, self.stride)[0, 0]
         gh, gw = min(grid.shape[-2], unknown.shape[0]), min(grid.shape[-1], unknown.shape[1])
         return grid[..., :gh, :gw], unknown[:gh, :gw]
 

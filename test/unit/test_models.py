@@ -49,6 +49,42 @@ def test_normalisation_matches_reference_rules():
     assert torch.isfinite(x).all()
 
 
+@settings(deadline=None, max_examples=60)  # no assertion on time: the machine is shared
+@given(seed=st.integers(0, 2**31 - 1), h=st.integers(1, 40), w=st.integers(1, 40), one_weight=st.booleans())
+def test_in_place_value_normalisation_is_normalize_patches_bit_for_bit(seed, h, w, one_weight):
+    # The dense path normalises its working map in place (hdif.infer); it must be exactly what
+    # normalize_patches gives with NaN at the invalid cells, including values beyond the clamp, inf
+    # and NaN at valid cells, and a validity mask of one channel or of all seven.
+    g = torch.Generator().manual_seed(seed)
+    vals = (torch.rand(7, h, w, generator=g) * 8 - 3).float()
+    odd = torch.rand(7, h, w, generator=g)
+    vals[odd < 0.02] = float("inf")
+    vals[(odd >= 0.02) & (odd < 0.04)] = float("nan")
+    valid = torch.rand(1 if one_weight else 7, h, w, generator=g) < 0.7
+    unknown = (torch.rand(1, h, w, generator=g) < 0.3).float()
+    ref = feat.normalize_patches(torch.cat([torch.where(valid, vals, float("nan")), unknown]))
+    got = feat.normalize_values_(vals.clone(), valid)
+    assert torch.equal(got, ref[:7])
+
+
+@settings(deadline=None, max_examples=60)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    h=st.integers(1, 90),
+    w=st.integers(1, 90),
+    k=st.sampled_from([1, 2, 4, 8, 16, 32, 64, 3, 12]),
+    stride=st.integers(1, 5),
+    p=st.floats(0, 1),
+)
+def test_mask_window_fraction_is_the_two_pass_box_mean_bit_for_bit(seed, h, w, k, stride, p):
+    u = (torch.rand(1, 1, h, w, generator=torch.Generator().manual_seed(seed)) < p).float()
+    if k > min(h, w):
+        with pytest.raises(RuntimeError):
+            models._box_mean(u, k, stride)
+        return
+    assert torch.equal(models._mask_box_mean(u, k, stride), models._box_mean(u, k, stride))
+
+
 def test_normalisation_rejects_wrong_channels():
     with pytest.raises(ValueError, match="expected shape"):
         feat.normalize_patches(torch.zeros(2, 3, 8, 8))
