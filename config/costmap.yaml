@@ -8,6 +8,8 @@ batch_size: 256
 speeds: [3.0, 5.0, 7.0, 10.0]   # one cost_v<speed> layer each, for speed-aware planning
 unknown_threshold: 0.5     # a window more than half unknown ...
 unknown_cost: 0.5          # ... gets this cost (the paper's choice)
+precision: ""              # dense trunk: "" bf16 where the CPU has AMX/AVX512-BF16, else fp32; or fp32 | bf16 | int8
+int8_calibration: ""       # precision int8: `hdif quantize`'s JSON ("": <model>.int8.json beside the checkpoint)
 max_points: 400000         # bounded work per cloud: larger clouds are randomly subsampled
 odom_jump_m: 5.0           # an odometry jump larger than this resets the map
 time_backwards_tolerance: 0.5   # s; time going back further (bag loop) resets the map

@@ -6,6 +6,7 @@
   <arg name="model" default="" doc="checkpoint path (x, x.json or x.safetensors); '': the shipped models/dense_sim_atv (WARN)"/>
   <arg name="local_map_only" default="false" doc="publish the local map without a model"/>
   <arg name="method" default="" doc="dense | patch; '': the model's (dense for a dense model, else patch)"/>
+  <arg name="precision" default="" doc="dense trunk: fp32 | bf16 | int8 (needs the model's .int8.json, hdif quantize); '': the config's (bf16 where the CPU has it, else fp32)"/>
   <arg name="rate" default="10.0"/>
   <arg name="sync_every_n_clouds" default="0" doc="0: on the timer; N: publish after every N-th cloud"/>
   <arg name="speeds" default="[3.0, 5.0, 7.0, 10.0]"/>
@@ -30,6 +31,7 @@
     <param name="model" value="$(arg model)"/>
     <param name="local_map_only" value="$(arg local_map_only)"/>
     <param if="$(eval method != '')" name="method" value="$(arg method)"/>
+    <param if="$(eval precision != '')" name="precision" value="$(arg precision)"/>
     <param name="rate" value="$(arg rate)"/>
     <param name="sync_every_n_clouds" value="$(arg sync_every_n_clouds)"/>
     <param name="map_frame" value="$(arg map_frame)"/>

@@ -270,6 +270,7 @@ class CostmapNode:
 
     def _build_predictor(self, p, model, meta, trained, path):
         from hdif.infer import check_map_resolution
+        from hdif.quantize import calibration_path
 
         # The inference path follows the model (a dense model: the one-pass path, a patch model: the
         # paper's) unless ~method is set; a dense ~method with a patch model is refused below.
@@ -291,12 +292,17 @@ class CostmapNode:
                 device=p("device", None) or None,
                 map_resolution=trained,
                 view_size=self.view_size,
+                precision=p("precision", "") or None,
+                int8_calibration=p("int8_calibration", "") or calibration_path(path),
             )
         except (ValueError, TypeError) as e:
             self.model_status = (DiagnosticStatus.ERROR, f"model {path} not loaded, publishing the local map only: {e}")
             rospy.logerr("costmap_node: %s", self.model_status[1])
             return None
-        self.model_status = (DiagnosticStatus.OK, f"{model.config['type']} from {path} ({predictor.method} path)")
+        self.model_status = (
+            DiagnosticStatus.OK,
+            f"{model.config['type']} from {path} ({predictor.method} path, {predictor.precision})",
+        )
         rospy.loginfo("costmap_node: %s", self.model_status[1])
         return predictor
 
