@@ -103,7 +103,7 @@ class _Comparing:
         cum = np.cumsum(self.hist)
 
         def quantile(q):
-            return float((np.searchsorted(cum, q * n) + 1) * BIN) if n else float("nan")
+            return round(float((np.searchsorted(cum, q * n) + 1) * BIN), 8) if n else float("nan")
 
         big = int(self.hist[int(round(BIG_CHANGE / BIN)) :].sum())
         return {
