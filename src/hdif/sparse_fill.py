@@ -194,10 +194,13 @@ def fill_sparse(
         # (In a local map exactly the observed cells are finite: then nanmin/nanmax of the layer.)
         vals = v if np.array_equal(good, finite) else np.where(good, v, f32(np.nan))
         lo, hi = np.nanmin(vals), np.nanmax(vals)
-        np.divide(num, wsum, out=num, where=ok)
+        # Divided and clipped everywhere (numpy's masked divide is several times slower); only the
+        # ``ok`` cells are copied out, and there the quotient is the same.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            np.divide(num, wsum, out=num)
         np.clip(num, lo, hi, out=num)
         filled = out[n].copy()
-        np.copyto(filled[crop], num, where=ok)
+        filled[crop] = np.where(ok, num, filled[crop])  # what copyto(where=ok) does, in less time
         out[n] = filled
     conf = conf.copy()
     np.copyto(conf[crop], support.astype(np.float32), where=fill)
