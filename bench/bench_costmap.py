@@ -13,7 +13,11 @@ Weights are random: timing does not depend on them. Prints, per cycle, wall ms a
 (time.process_time, all threads), Hz and the speed-up of dense over each per-patch setting, on
 CPU time, with the load average before and after: on a shared machine wall time is inflated by
 other jobs, while the CPU time of the 1-thread dense row bounds what one idle core would take.
-`python3 bench/bench_costmap.py [--repeats N] [--no-bf16] [--threads T]`
+`python3 bench/bench_costmap.py [--repeats N] [--no-bf16] [--threads T] [--int8]`
+
+``--int8``: the far view also with the shipped model (``--model``) in fp32 and in int8 (its
+``<model>.int8.json``, ``hdif quantize``), on the same map in this process, rounds alternating
+between the two: far-view Hz of each and the int8 / fp32 ratio, at ``--threads`` and at 1 thread.
 """
 
 import argparse
@@ -78,6 +82,9 @@ def parse_args():
     ap.add_argument("--fill-radius", type=float, default=0.3, help="far view's sparse-cell fill radius (m)")
     ap.add_argument("--fill-from", type=float, default=6.0, help="far view: fill only cells this far ahead (m)")
     ap.add_argument("--no-patch", action="store_true", help="skip the (slow) per-patch rows")
+    ap.add_argument("--int8", action="store_true", help="far view: the shipped model in fp32 and int8, and the ratio")
+    ap.add_argument("--model", default=None, help="--int8: checkpoint with a <model>.int8.json (default: shipped)")
+    ap.add_argument("--rounds", type=int, default=2, help="--int8: alternating fp32 / int8 rounds (best of each)")
     ap.add_argument(
         "--patch-subset",
         type=int,
@@ -185,6 +192,8 @@ def main():
         f"far view >= 10 Hz end to end: wall {'met' if t_far <= 0.1 else 'NOT met'} ({1.0 / t_far:.1f} Hz, "
         f"{a.threads} threads); 1 thread, CPU time {c_far1 * 1e3:.0f} ms: {'met' if c_far1 <= 0.1 else 'NOT met'}"
     )
+    if a.int8:
+        print_int8_rows(lm_far, dense_far, far_cloud, pose, publish, a, far_fill)
     if not a.no_patch:
         print_patch_rows(lm, cfg, cloud, pose, publish, a, patch04, patch02, t_dense, c_dense)
     print(
@@ -192,6 +201,43 @@ def main():
         f"1 thread, CPU time {c_dense1 * 1e3:.0f} ms per cycle: {'met' if c_dense1 <= 0.1 else 'NOT met'} on one core"
     )
     print(f"load average after: {os.getloadavg()[0]:.2f}")
+
+
+def print_int8_rows(lm, reference, cloud, pose, publish, a, fill):
+    """The far view with the shipped model in fp32 (the default precision on this CPU: bf16 where
+    it has it) and in int8, alternating rounds on the same map: rows, Hz and the ratios."""
+    from pathlib import Path
+
+    from hdif.learning.checkpoint import load_checkpoint
+    from hdif.quantize import calibration_path
+
+    path = a.model or str(Path(__file__).resolve().parents[1] / "models" / "dense_sim_atv")
+    model, _, _ = load_checkpoint(path)
+    kw = {"speeds": reference.speeds, "method": "dense", "view_size": reference.view_size}
+    base = CostmapPredictor(model, autocast=reference.autocast, **kw)
+    int8 = CostmapPredictor(model, precision="int8", int8_calibration=calibration_path(path), **kw)
+    best = {}
+    for _ in range(max(1, a.rounds)):
+        for name, p in ((base.precision, base), ("int8", int8)):
+            got = time_both_thread_counts(lm, p, cloud, pose, publish, a, fill)
+            prev = best.get(name)
+            # Best by CPU time, per thread count, over the rounds.
+            best[name] = got if prev is None else tuple(min(x, y, key=lambda r: r[1]) for x, y in zip(got, prev))
+    for name, ((t, c, parts), (t1, c1, parts1)) in best.items():
+        row(f"far, shipped model, {name}, {a.threads} thr", t, c, parts)
+        row(f"far, shipped model, {name}, 1 thr", t1, c1, parts1)
+    (t32, c32, p32), (t32_1, c32_1, p32_1) = best[base.precision]
+    (t8, c8, p8), (t8_1, c8_1, p8_1) = best["int8"]
+    print(
+        f"far view int8 / {base.precision} ({a.threads} threads): {1 / t8:.2f} Hz vs {1 / t32:.2f} Hz wall, "
+        f"speed-up {t32 / t8:.2f}x wall, {c32 / c8:.2f}x CPU, predict {p32['predict'] / p8['predict']:.2f}x; "
+        f"(1 thread): {t32_1 / t8_1:.2f}x wall, {c32_1 / c8_1:.2f}x CPU, predict {p32_1['predict'] / p8_1['predict']:.2f}x"
+    )
+    print(
+        f"far view >= 10 Hz end to end with int8: wall {'met' if t8 <= 0.1 else 'NOT met'} ({1.0 / t8:.1f} Hz, "
+        f"{a.threads} threads, load {os.getloadavg()[0]:.2f}); 1 thread, CPU time {c8_1 * 1e3:.0f} ms: "
+        f"{'met' if c8_1 <= 0.1 else 'NOT met'}"
+    )
 
 
 def print_patch_rows(lm, cfg, cloud, pose, publish, a, patch04, patch02, t_dense, c_dense):

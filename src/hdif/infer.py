@@ -24,6 +24,9 @@ format :func:`speed_layer_name`), ``unknown`` (1 where the cost is the unknown f
 A dense model with several heads (``heads`` in its config) adds ``uncertainty``: the spread (std) of
 the heads' costs at the current speed, :data:`hdif.models.UNKNOWN_UNCERTAINTY` where the cost is the
 unknown fill; its ``cost`` layers are the heads' mean.
+
+``precision`` (dense path): the trunk in fp32, bf16 (autocast) or int8 (:mod:`hdif.quantize`, from
+a calibration JSON ``hdif quantize`` writes); unset, bf16 where the device has it, else fp32.
 """
 
 from __future__ import annotations

@@ -48,7 +48,7 @@ OBSERVERS = ("minmax", "histogram")
 REQUIRED_KEYS = ("format", "format_version", "engine", "scheme", "model_sha256", "fp32_modules", "ranges")
 # The trunk's modules left in float32 by default: the first conv. Its input holds the heights, which
 # vary by centimetres around 0.5 in the normalised input while RGB spans [-2.1, 2.6]: one per-tensor
-# scale over them has a step of ~7 cm, and quantizing that input was 6x the error of the rest
+# scale over them has a step of ~7 cm, and quantizing that input was 5x the cost error of the rest
 # (docs/costmap.md, "int8"). The first conv is ~13 % of the trunk's multiply-adds.
 DEFAULT_FP32_MODULES = ("0",)
 OPTIONAL_KEYS = ("hdif_version", "torch_version", "checkpoint_tensors_sha256", "command", "settings", "check")

@@ -136,7 +136,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--every", type=float, default=1.0, help="one map every this many simulated seconds")
     ap.add_argument("--observer", default="histogram", choices=("histogram", "minmax"), help="how ranges are chosen")
     ap.add_argument(
-        "--all-int8", action="store_true", help="quantize the first conv too (faster, ~6x the error: docs/costmap.md)"
+        "--all-int8",
+        action="store_true",
+        help="quantize the first conv too (faster, ~5x the cost error: docs/costmap.md)",
     )
     ap.add_argument(
         "--view", default="far", choices=("far", "paper"), help="far view + fill (0.3 m) or the paper's map"
