@@ -24,6 +24,9 @@ format :func:`speed_layer_name`), ``unknown`` (1 where the cost is the unknown f
 A dense model with several heads (``heads`` in its config) adds ``uncertainty``: the spread (std) of
 the heads' costs at the current speed, :data:`hdif.models.UNKNOWN_UNCERTAINTY` where the cost is the
 unknown fill; its ``cost`` layers are the heads' mean.
+
+``precision`` (dense path): the trunk in fp32, bf16 (autocast) or int8 (:mod:`hdif.quantize`, from
+a calibration JSON ``hdif quantize`` writes); unset, bf16 where the device has it, else fp32.
 """
 
 from __future__ import annotations
@@ -46,6 +49,9 @@ from hdif.patches import extract_patches
 from hdif.sparse_fill import cell_confidence, window_mean
 
 METHODS = ("patch", "dense")
+# The dense trunk's arithmetic: None (CostmapPredictor's default) is bf16 where the CPU has it, else
+# fp32 (the ``autocast`` switch); int8 needs a calibration (hdif.quantize, ``hdif quantize``).
+PRECISIONS = ("fp32", "bf16", "int8")
 
 
 def speed_layer_name(speed: float) -> str:
@@ -133,6 +139,8 @@ class CostmapPredictor:
         device: str | None = None,
         map_resolution: float | None = None,
         view_size: Sequence[float] | None = None,
+        precision: str | None = None,
+        int8_calibration=None,
     ):
         if method not in METHODS:
             raise ValueError(f"CostmapPredictor: method must be one of {METHODS}, got {method!r}")
@@ -170,9 +178,42 @@ class CostmapPredictor:
         self.batch_size = int(batch_size)
         self.unknown_threshold = float(unknown_threshold)
         self.unknown_cost = float(unknown_cost)
-        self.autocast = bf16_supported(self.device) if autocast is None else bool(autocast)
+        # precision: the dense trunk's arithmetic (PRECISIONS); None keeps the autocast switch's choice.
+        self.autocast, self.precision = self._resolve_precision(precision, autocast)
+        self.int8_calibration = None  # the hdif.quantize.Int8Calibration the int8 trunk was built from
+        self._int8_trunk = self._build_int8_trunk(int8_calibration) if self.precision == "int8" else None
         self.patch_size_m = float(model.config.get("patch_size_m", 2.0))
         self.patch_pixels = int(model.config.get("patch_pixels", 64))
+
+    def _resolve_precision(self, precision: str | None, autocast: bool | None) -> tuple[bool, str]:
+        """(bf16 autocast on, precision name): ``precision`` None follows ``autocast`` (None: bf16
+        where the device supports it), as before precisions were named."""
+        if precision is None:
+            on = bf16_supported(self.device) if autocast is None else bool(autocast)
+            return on, "bf16" if on else "fp32"
+        if precision not in PRECISIONS:
+            raise ValueError(f"CostmapPredictor: precision must be one of {PRECISIONS}, got {precision!r}")
+        if autocast is not None and bool(autocast) != (precision == "bf16"):
+            raise ValueError(f"CostmapPredictor: autocast={autocast} contradicts precision {precision!r}")
+        return precision == "bf16", precision
+
+    def _build_int8_trunk(self, calibration):
+        """The dense trunk in int8 (hdif.quantize) from the fp32 weights and ``calibration`` (an
+        Int8Calibration or the path of its JSON), built once."""
+        from hdif.quantize import Int8Calibration, build_int8_trunk, read_calibration
+
+        if self.method != "dense":
+            raise ValueError("CostmapPredictor: precision 'int8' runs on the dense path (method 'dense')")
+        if self.device.type != "cpu":
+            raise ValueError(f"CostmapPredictor: precision 'int8' runs on the CPU, not {self.device.type}")
+        if calibration is None:
+            raise ValueError(
+                "CostmapPredictor: precision 'int8' needs int8_calibration (the <model>.int8.json `hdif quantize` writes)"
+            )
+        if not isinstance(calibration, Int8Calibration):
+            calibration = read_calibration(calibration)
+        self.int8_calibration = calibration
+        return build_int8_trunk(self.model, calibration)
 
     # ---- public ---------------------------------------------------------------------------------
 
@@ -380,8 +421,12 @@ class CostmapPredictor:
             )[0]
             > 0.5
         )
-        cont = torch.where(known & (den > 1e-6), num / den.clamp_min(1e-6), torch.full_like(num, float("nan")))
-        x = feat.normalize_patches(torch.cat([cont, (~known).float()]).unsqueeze(0))
+        # The renormalised values, normalised in place into the input tensor (what normalize_patches
+        # of the values, NaN where unknown or without weight, gives, bit for bit; fewer passes).
+        x = torch.empty((1, nv + 1) + tuple(num.shape[1:]), dtype=torch.float32, device=self.device)
+        torch.div(num, den.clamp_min(1e-6), out=x[0, :nv])
+        feat.normalize_values_(x[0, :nv], known & (den > 1e-6))
+        torch.logical_not(known[0], out=x[0, nv])
         if d > 1:
             x = F.avg_pool2d(x, d)
         return x, (sy, sx)
@@ -391,7 +436,11 @@ class CostmapPredictor:
         raw = torch.from_numpy(stack_layers(layers)).to(self.device)
         yaw = pose[2]
         x, (sy, sx) = self._heading_work_map(raw, geometry, yaw)
-        grid, unknown = m.window_grids(x, torch.bfloat16 if self.autocast else None)
+        # The working map's unknown channel is 0/1 unless downsampling averaged it (_heading_work_map).
+        binary = int(m.config["downsample"]) == 1
+        grid, unknown = m.window_grids(
+            x, torch.bfloat16 if self.autocast else None, trunk=self._int8_trunk, binary_mask=binary
+        )
         gh, gw = grid.shape[-2:]
         k = m.heads
         # Back to the map's cells: window (k, l) is centred at u = Lx/2 - k Sr, v = Ly/2 - l Sc in

@@ -274,6 +274,7 @@ class CostmapNode:
 
     def _build_predictor(self, p, model, meta, trained, path):
         from hdif.infer import check_map_resolution
+        from hdif.quantize import calibration_path
 
         # The inference path follows the model (a dense model: the one-pass path, a patch model: the
         # paper's) unless ~method is set; a dense ~method with a patch model is refused below.
@@ -292,15 +293,24 @@ class CostmapNode:
             autocast=p("bf16", None),
             device=p("device", None) or None,
             view_size=self.view_size,
+            precision=p("precision", "") or None,
         )
         try:
             check_map_resolution(self.map_config.resolution, trained)  # an explicit ~map/resolution vs training
-            predictor = CostmapPredictor(model, map_resolution=trained, **self.predictor_settings)
+            predictor = CostmapPredictor(
+                model,
+                map_resolution=trained,
+                int8_calibration=p("int8_calibration", "") or calibration_path(path),
+                **self.predictor_settings,
+            )
         except (ValueError, TypeError) as e:
             self.model_status = (DiagnosticStatus.ERROR, f"model {path} not loaded, publishing the local map only: {e}")
             rospy.logerr("costmap_node: %s", self.model_status[1])
             return None
-        self.model_status = (DiagnosticStatus.OK, f"{model.config['type']} from {path} ({predictor.method} path)")
+        self.model_status = (
+            DiagnosticStatus.OK,
+            f"{model.config['type']} from {path} ({predictor.method} path, {predictor.precision})",
+        )
         rospy.loginfo("costmap_node: %s", self.model_status[1])
         return predictor
 
@@ -334,9 +344,18 @@ class CostmapNode:
 
     def _predictor_of(self, ann: Announcement) -> CostmapPredictor:
         """A predictor for an announced version (the swap's worker thread): the checks of
-        load_announced, then the running predictor's settings."""
+        load_announced, then the running predictor's settings. With ~precision int8 a version needs
+        its own calibration beside it (`hdif quantize`): the ranges are keyed to the weights, so
+        without one the predictor is refused and the swap keeps the running model."""
+        from hdif.quantize import calibration_path
+
         model, meta = load_announced(ann, self.model_config, self.map_config.resolution)
-        return CostmapPredictor(model, map_resolution=meta["map_resolution_m"], **self.predictor_settings)
+        return CostmapPredictor(
+            model,
+            map_resolution=meta["map_resolution_m"],
+            int8_calibration=calibration_path(ann.path),
+            **self.predictor_settings,
+        )
 
     def on_model_version(self, msg) -> None:
         """An announced version: queued for the swap's worker (a malformed one refused in one line)."""
