@@ -6,7 +6,8 @@
 // where
 //   base = learned cost at that speed          (learned mode; NaN -> unknown_cost)
 //        = 0 if the height layer is known, else unknown_cost      (baseline mode, learned off)
-// (learned cells whose optional uncertainty is above uncertainty_unknown_above count as NaN)
+// (learned cells whose optional uncertainty is above uncertainty_unknown_above count as NaN;
+// with passable_cost_cap, base + external goes through boundPassableCost before the lethal term)
 // An external cell that is unknown (-1, or outside the external grid) adds nothing: the unknown
 // penalty is carried once, by the base term. External occupancy >= external_lethal_threshold is
 // lethal too. Output layers (same geometry as the input):
@@ -143,6 +144,17 @@ struct FusionConfig {
   // from a calibration table (docs/online.md), not as an error bar.
   double uncertainty_unknown_above = 0.0;
   std::string uncertainty_layer = "uncertainty";
+  // Passable-cost bound (learned and baseline mode; 0, negative or NaN = off, the default and the
+  // paper's fusion). > 0: what every cell that is not lethal costs (base + external term), the
+  // unknown cost and the costs beyond the map become boundPassableCost(cost, passable_cost_cap):
+  // unchanged up to half the cap, then rising ever slower towards the cap, which no finite cost
+  // reaches; lethal cells keep lethal_cost on top. Why: with a cost per step above what the goal
+  // term pays for the metres a step covers, every rollout over a costly but passable band is dearer
+  // than waiting in front of it, and the planner stalls there. With the cap from
+  // passableCostCap(MppiConfig, ratio) (mppi.hpp) a metre of any non-lethal ground costs at most
+  // ratio x goal_weight, so driving on towards the goal always beats standing still (docs/control.md
+  // states for which objective and rollouts this holds); cheaper ground stays cheaper.
+  double passable_cost_cap = 0.0;
   // false: plan on the single cost layer (`learned_fallback`, the cost at the speed the vehicle
   // had when the costmap was made) instead of reading each rollout's cost at its own speed.
   bool use_speed_layers = true;
@@ -152,13 +164,30 @@ struct FusionConfig {
   void validate() const;
   // Whether high uncertainty makes cells unknown (uncertainty_unknown_above > 0, learned mode).
   bool masksUncertainty() const { return use_learned && uncertainty_unknown_above > 0.0; }
+  // Whether the passable-cost bound is on (passable_cost_cap > 0).
+  bool boundsPassableCost() const { return passable_cost_cap > 0.0; }
   // Whether the planner charges the nearest edge cell's cost beyond the map.
   bool holdsMapEdge() const { return hold_map_edge || (use_learned && unknown_model == UnknownModel::kRay); }
-  // The cost the fused map gives unknown cells and the planner gives cells outside the map.
-  double effectiveUnknownCost() const {
+  // The cost the fused map gives unknown cells (with no external term) and the planner gives cells
+  // outside the map: unknownCostBeforeBound(), through the passable-cost bound when it is on.
+  double effectiveUnknownCost() const;
+  // The unknown cost on the fused map's scale before the bound: learned_weight x unknown_cost with
+  // scale_unknown in learned mode, else unknown_cost.
+  double unknownCostBeforeBound() const {
     return (use_learned && scale_unknown) ? learned_weight * unknown_cost : unknown_cost;
   }
 };
+
+// The passable-cost bound: `cost` itself up to cap / 2, above it cap - (cap / 2)^2 / cost. Continuous
+// with a continuous slope (1 at the knee), strictly increasing, below `cap` for every finite cost
+// and never above the cost itself (so the difference between two costs shrinks, never grows); +inf
+// gives cap, NaN stays NaN. Evaluated as cap - knee * (knee / cost), which float rounding keeps
+// monotone and within [knee, cap]. Requires cap > 0 and finite.
+inline float boundPassableCost(float cost, float cap) {
+  const float knee = 0.5f * cap;
+  if (!(cost > knee)) return cost;  // also NaN
+  return cap - knee * (knee / cost);
+}
 
 // Per fused layer name, the cost beyond the map's edge (filled by the expected unknown model).
 using OutsideCosts = std::map<std::string, float>;

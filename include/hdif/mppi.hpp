@@ -85,6 +85,26 @@ struct MppiConfig {
   void validate() const;
 };
 
+// The mean speed over the horizon of a straight rollout from standstill whose speed setpoint is held
+// at the top (min(v_des_max, v_max)) through the velocity lag: v_top (1 - (1 - e^-x) / x), x = K_v T dt
+// (0.8 v_top at the defaults' K_v = 1 /s and 5 s).
+double fullThrottleMeanSpeed(const MppiConfig& config);
+
+// The passable-cost bound (FusionConfig::passable_cost_cap, a cost per step) that keeps every
+// non-lethal cell below what the goal term pays for the ground a rollout covers, by the factor
+// `ratio`:  ratio x goal_weight x v x dt / map_weight, with v =
+//   per distance: map_cost_reference_speed. A step covering ds metres costs at most
+//     ratio x goal_weight x ds, standing still nothing: every rollout whose progress towards the goal
+//     exceeds ratio x the distance it covers (a straight one towards it: any) is cheaper than
+//     standing still, at any speed, from any state;
+//   per step: fullThrottleMeanSpeed. A step costs at most the cap whatever it covers, and standing
+//     still pays at least 0 per step: from standstill the full-throttle rollout towards the goal
+//     covers v x horizon x dt and pays at most ratio x goal_weight x that, so it is cheaper than
+//     standing still (docs/control.md).
+// Throws std::invalid_argument unless 0 < ratio < 1 and goal_weight, map_weight, dt and that speed
+// are finite and > 0.
+double passableCostCap(const MppiConfig& config, double ratio);
+
 enum class MppiStatus {
   kOk,
   kAllBlocked,    // every rollout entered a lethal cell: stop

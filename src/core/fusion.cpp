@@ -263,10 +263,19 @@ void FusionConfig::validate() const {
     throw std::invalid_argument("FusionConfig: learned_floor is not a LearnedFloor");
   if (!(learned_floor_quantile >= 0.0 && learned_floor_quantile <= 1.0))
     throw std::invalid_argument("FusionConfig: learned_floor_quantile must be in [0, 1]");
+  if (passable_cost_cap > 0.0) requireFinite(passable_cost_cap, "FusionConfig: passable_cost_cap");  // NaN, <= 0: off
   if (uncertainty_unknown_above > 0.0) {  // NaN and <= 0 are off
     requireFinite(uncertainty_unknown_above, "FusionConfig: uncertainty_unknown_above");
     requireNamed(uncertainty_layer, "FusionConfig: uncertainty_layer");
   }
+}
+
+double FusionConfig::effectiveUnknownCost() const {
+  const double unknown = unknownCostBeforeBound();
+  if (!boundsPassableCost()) return unknown;
+  // Through the same float function as the fused cells, so the map's unknown cells and the planner's
+  // cost beyond the map agree bit for bit.
+  return boundPassableCost(static_cast<float>(unknown), static_cast<float>(passable_cost_cap));
 }
 
 namespace {
@@ -386,7 +395,9 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
   Grid::Layer external_term = Grid::Layer::Zero(rows, cols);
   if (external) addExternal(*external, config, &out, &lethal_out, &external_term);
 
-  const float unknown = static_cast<float>(config.effectiveUnknownCost());
+  const float unknown = static_cast<float>(config.unknownCostBeforeBound());
+  const bool bound = config.boundsPassableCost();
+  const float cap = static_cast<float>(config.passable_cost_cap);
   const float lethal_cost = static_cast<float>(config.lethal_cost);
   const float learned_weight = static_cast<float>(config.learned_weight);
   // Off, or a learned grid without the layer: no mask, and the layers go through as they always did.
@@ -412,8 +423,10 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
       }
       learned_layer = &it->second.first;
       const float beyond = it->second.second;
-      if (outside && config.unknown_model != UnknownModel::kConstant)
-        (*outside)[src.second] = std::isfinite(beyond) ? learned_weight * beyond : unknown;
+      if (outside && config.unknown_model != UnknownModel::kConstant) {
+        const float cost = std::isfinite(beyond) ? learned_weight * beyond : unknown;
+        (*outside)[src.second] = bound ? boundPassableCost(cost, cap) : cost;
+      }
     }
     for (int c = 0; c < cols; ++c)
       for (int r = 0; r < rows; ++r) {
@@ -425,7 +438,8 @@ Grid fuseCostmaps(const GridGeometry& geometry, const Grid* learned, const Grid:
           base = (lethal && !std::isnan((*lethal)(r, c))) ? 0.0f : unknown;
         }
         const float l = lethal_out(r, c);
-        fused(r, c) = base + external_term(r, c) + ((l >= 0.5f) ? lethal_cost : 0.0f);
+        const float passable = base + external_term(r, c);
+        fused(r, c) = (bound ? boundPassableCost(passable, cap) : passable) + ((l >= 0.5f) ? lethal_cost : 0.0f);
       }
     out.add(src.second, fused);
   }

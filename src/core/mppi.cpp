@@ -50,6 +50,24 @@ void MppiConfig::validate() const {
   }
 }
 
+double fullThrottleMeanSpeed(const MppiConfig& c) {
+  const double top = std::min(c.vehicle.v_des_max, c.vehicle.v_max);
+  const double x = c.vehicle.k_v * c.horizon * c.dt;
+  // v(t) = top (1 - e^(-K_v t)) exactly (the integrator's lag is exact), integrated over T dt.
+  return top * (1.0 - (1.0 - std::exp(-x)) / x);
+}
+
+double passableCostCap(const MppiConfig& c, double ratio) {
+  if (!(ratio > 0.0 && ratio < 1.0)) throw std::invalid_argument("passableCostCap: ratio must be in (0, 1)");
+  const double speed = c.map_cost == MapCost::kPerDistance ? c.map_cost_reference_speed : fullThrottleMeanSpeed(c);
+  const auto positive = [](double v) { return std::isfinite(v) && v > 0.0; };
+  if (!(positive(c.goal_weight) && positive(c.map_weight) && positive(c.dt) && positive(speed)))
+    throw std::invalid_argument(
+        std::string("passableCostCap: the bound needs goal_weight, map_weight, dt and ") +
+        (c.map_cost == MapCost::kPerDistance ? "map_cost_reference_speed" : "the top speed setpoint") + " > 0");
+  return ratio * c.goal_weight * speed * c.dt / c.map_weight;
+}
+
 const char* toString(MapCost mode) {
   switch (mode) {
     case MapCost::kPerStep:

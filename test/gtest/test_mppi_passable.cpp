@@ -1,7 +1,9 @@
 // MPPI in front of costly but passable ground, in closed loop with the bicycle model: a corridor
 // of cheap ground with a full-width band of costly, non-lethal ground across it and the goal far
 // beyond, at the experiments' learned weight 10. With the paper's objective the vehicle stops in
-// front of the band (the stall the large-scale Blue runs showed before its cobbles).
+// front of the band (the stall the large-scale Blue runs showed before its cobbles); with the
+// passable-cost bound (FusionConfig::passable_cost_cap from passableCostCap) it crosses, also from a
+// standstill in front of it, and still takes a cheap gap beside the way through the band.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -49,15 +51,16 @@ constexpr double kGoalX = 60.0;
 
 bool inBand(double x) { return x > kBandStart && x < kBandEnd; }
 
-// The fused volume: the learned cost `learned(x, y)`, walls 1 m high beyond |y| = 4.5 m (the trail's
+// The fused volume: the learned cost `learned(x, y)`, walls 1 m high beyond |y| = 5.5 m (the trail's
 // edges; lethal, inflated 0.6 m), fused as the experiments fuse (learned_weight 10, scale_unknown,
-// the ray unknown model; every cell known here).
-std::shared_ptr<const CostVolume> corridorVolume(const std::function<float(double, double)>& learned_cost) {
+// the ray unknown model; every cell known here) with the passable-cost bound `cap` (0: off).
+std::shared_ptr<const CostVolume> corridorVolume(const std::function<float(double, double)>& learned_cost,
+                                                 double cap = 0.0) {
   Grid learned(corridorGeometry());
   fillLayer(learned, "cost", learned_cost);
   Grid local(corridorGeometry());
   local.add("height_min", 0.0f);
-  fillLayer(local, "height_max", [](double, double y) { return std::abs(y) > 4.5 ? 1.0f : 0.0f; });
+  fillLayer(local, "height_max", [](double, double y) { return std::abs(y) > 5.5 ? 1.0f : 0.0f; });
   LethalConfig lc;
   lc.inflation_radius = 0.6;
   const Grid::Layer lethal = lethalLayer(local, lc);
@@ -65,6 +68,7 @@ std::shared_ptr<const CostVolume> corridorVolume(const std::function<float(doubl
   fc.learned_weight = 10.0;
   fc.scale_unknown = true;
   fc.unknown_model = UnknownModel::kRay;
+  fc.passable_cost_cap = cap;
   OutsideCosts outside;
   const Eigen::Vector2d start(0.0, 0.0);
   const Grid fused = fuseCostmaps(learned.geometry(), &learned, &lethal, nullptr, fc, &outside, &start);
@@ -94,15 +98,18 @@ struct CorridorRun {
   double max_x = -1e9;
 };
 
-// Closed loop at 10 Hz from x = 0 at 2.5 m/s (the vehicle arrives at speed, as on the trail): solve,
-// then step the bicycle model with the command for one control period, for up to `steps`.
-CorridorRun driveCorridor(const std::shared_ptr<const CostVolume>& volume, const MppiConfig& config, int steps) {
+// Closed loop at 10 Hz from (x0, 0) at v0 (by default x = 0 at 2.5 m/s: the vehicle arrives at speed,
+// as on the trail): solve, then step the bicycle model with the command for one control period, for
+// up to `steps`.
+CorridorRun driveCorridor(const std::shared_ptr<const CostVolume>& volume, const MppiConfig& config, int steps,
+                          double x0 = 0.0, double v0 = 2.5) {
   Mppi mppi(config);
   mppi.setCostVolume(volume);
   mppi.setGoal({kGoalX, 0.0});
   const BicycleModel model(config.vehicle);
   VehicleState s;
-  s.v = 2.5;
+  s.x = x0;
+  s.v = v0;
   CorridorRun run;
   run.states.push_back(s);
   double stopped = 0.0;
@@ -122,6 +129,15 @@ CorridorRun driveCorridor(const std::shared_ptr<const CostVolume>& volume, const
   return run;
 }
 
+// {mean speed, count} of the states with x0 < x < x1 (mean 0 with none).
+std::pair<double, int> speedWhere(const CorridorRun& run, double x0, double x1) {
+  double sum = 0.0;
+  int n = 0;
+  for (const VehicleState& s : run.states)
+    if (s.x > x0 && s.x < x1) sum += s.v, ++n;
+  return {n ? sum / n : 0.0, n};
+}
+
 class PassableBand : public ::testing::TestWithParam<uint64_t> {};
 INSTANTIATE_TEST_SUITE_P(Seeds, PassableBand, ::testing::Values(1u, 2u, 3u));
 
@@ -139,6 +155,70 @@ TEST_P(PassableBand, ThePapersObjectiveStopsInFrontOfACostlyPassableBand) {
     EXPECT_LT(run.max_x, kBandStart + 1.0) << toString(objective) << ": drove into the band";
     EXPECT_GT(run.longest_stop, 15.0) << toString(objective) << ": stopped for " << run.longest_stop << " s only";
     EXPECT_NE(run.final_status, MppiStatus::kGoalReached) << toString(objective);
+  }
+}
+
+// The bound's ratio in these tests: the map may take back at most half of what the goal term pays
+// for the ground a rollout covers. The cap the nodelet would set (passableCostCap):
+//   per distance: 0.5 x 5 x 3 m/s (reference) x 0.1 s = 0.75 per step; the band's 3 becomes 0.70
+//     (2.3 per metre), the cheap ground's 0.4 stays 0.40 (0.398; the knee is 0.375);
+//   per step: 0.5 x 5 x 2.40 m/s (full throttle's mean speed from standstill over 5 s with K_v 1 /s)
+//     x 0.1 s = 0.60 per step; the band becomes 0.57, the cheap ground 0.38.
+constexpr double kRatio = 0.5;
+
+// The bound on: the vehicle drives over the band to the goal without stopping, per step and per
+// distance, at close to its top speed (3 m/s).
+TEST_P(PassableBand, WithThePassableCostBoundTheVehicleCrossesTheBandToTheGoal) {
+  for (MapCost objective : {MapCost::kPerStep, MapCost::kPerDistance}) {
+    const MppiConfig config = corridorConfig(GetParam(), objective);
+    const CorridorRun run = driveCorridor(corridorVolume(cheapThenBand, passableCostCap(config, kRatio)), config, 500);
+    EXPECT_EQ(run.final_status, MppiStatus::kGoalReached) << toString(objective) << ": got to x = " << run.max_x;
+    EXPECT_LT(run.longest_stop, 2.0) << toString(objective) << ": stopped for " << run.longest_stop << " s";
+    const auto [speed, n] = speedWhere(run, kBandStart + 1.0, kBandEnd - 1.0);
+    EXPECT_GT(n, 0) << toString(objective);
+    EXPECT_GT(speed, 2.0) << toString(objective) << ": crossed the band at " << speed << " m/s";
+  }
+}
+
+// From a standstill 1 m in front of the band (the paper's objective waits there: every slow rollout
+// pays per step), the bound on: the vehicle sets off and crosses. Per distance at any ratio below 1
+// (0.95 here: any rollout towards the goal beats standing still); per step up to 0.8 (the guarantee
+// is about the full-throttle rollout, and near a ratio of 1 the sampler, starting from the stopped
+// nominal, does not reach one cheap enough: at 0.95 it stalled on most seeds while developing).
+TEST_P(PassableBand, WithThePassableCostBoundTheVehicleSetsOffFromAStandstillBeforeTheBand) {
+  const std::pair<MapCost, double> cases[] = {
+      {MapCost::kPerStep, 0.5}, {MapCost::kPerStep, 0.8}, {MapCost::kPerDistance, 0.5}, {MapCost::kPerDistance, 0.95}};
+  for (const auto& [objective, ratio] : cases) {
+    const MppiConfig config = corridorConfig(GetParam(), objective);
+    const CorridorRun run = driveCorridor(corridorVolume(cheapThenBand, passableCostCap(config, ratio)), config, 500,
+                                          kBandStart - 1.0, 0.0);
+    EXPECT_EQ(run.final_status, MppiStatus::kGoalReached)
+        << toString(objective) << " at " << ratio << ": got to x = " << run.max_x;
+    EXPECT_LT(run.longest_stop, 2.0) << toString(objective) << " at " << ratio << ": stopped for " << run.longest_stop
+                                     << " s";
+  }
+}
+
+// A cheap gap 3 m to the side of the way (2 < y < 4, the band's full depth) is still the way taken
+// with the bound on: the band stays dearer than the gap at every step (0.70 vs 0.40 per distance,
+// 0.57 vs 0.38 per step), which over the band's 12 m is worth more than the detour's extra metres.
+TEST_P(PassableBand, WithThePassableCostBoundACheapGapToTheSideIsStillTaken) {
+  const auto gapped = [](double x, double y) {
+    return inBand(x) && !(y > 2.0 && y < 4.0) ? kCostlyGround : kCheapGround;
+  };
+  for (MapCost objective : {MapCost::kPerStep, MapCost::kPerDistance}) {
+    const MppiConfig config = corridorConfig(GetParam(), objective);
+    const CorridorRun run = driveCorridor(corridorVolume(gapped, passableCostCap(config, kRatio)), config, 500);
+    EXPECT_EQ(run.final_status, MppiStatus::kGoalReached) << toString(objective) << ": got to x = " << run.max_x;
+    int in_band = 0, on_costly = 0;
+    for (const VehicleState& s : run.states)
+      if (inBand(s.x)) {
+        ++in_band;
+        on_costly += gapped(s.x, s.y) == kCostlyGround;
+      }
+    EXPECT_GT(in_band, 10) << toString(objective);
+    EXPECT_LT(on_costly, in_band / 10) << toString(objective) << ": " << on_costly << " of " << in_band
+                                       << " states in the band on the costly ground";
   }
 }
 
