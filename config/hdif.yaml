@@ -55,6 +55,7 @@ mppi_controller:
   learned_floor_quantile: 0.05  # quantile: the floor's quantile of known, non-lethal cells
   min_confidence: 0.0         # cells of the optional 'confidence' layer below it are unknown (0: ignored)
   uncertainty_unknown_above: 0.0  # cells of the optional 'uncertainty' layer above it are unknown (0: ignored)
+  passable_cost_ratio: 0.0     # > 0: no non-lethal ground costs more per metre than this x goal_weight (0: the paper)
   external_weight: 1.0
   external_lethal_threshold: 100
 

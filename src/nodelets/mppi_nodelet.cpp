@@ -270,7 +270,7 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     try {
       Grid costmap = fromMessage(*msg);
       if (costmap.geometry().frame_id.empty()) throw MessageFormatError("costmap has an empty frame_id");
-      const glue::CostmapPipelineConfig config = glue::pipelineConfig(p, start_.lethal_source);
+      const glue::CostmapPipelineConfig config = glue::pipelineConfig(p, start_.lethal_source, solverContext());
       hdif::GridMap::ConstPtr local_msg;
       nav_msgs::OccupancyGrid::ConstPtr external_msg;
       {

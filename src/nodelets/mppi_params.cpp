@@ -70,7 +70,8 @@ MppiConfig solverConfig(const hdif::MppiControllerConfig& p, const SolverContext
   return c;
 }
 
-CostmapPipelineConfig pipelineConfig(const hdif::MppiControllerConfig& p, LethalSource lethal_source) {
+CostmapPipelineConfig pipelineConfig(const hdif::MppiControllerConfig& p, LethalSource lethal_source,
+                                     const SolverContext& context) {
   CostmapPipelineConfig c;
   c.fusion.use_learned = p.use_learned_cost;
   c.fusion.use_speed_layers = p.speed_aware;
@@ -85,6 +86,11 @@ CostmapPipelineConfig pipelineConfig(const hdif::MppiControllerConfig& p, Lethal
   c.fusion.learned_floor_quantile = p.learned_floor_quantile;
   c.min_confidence = p.min_confidence;
   c.fusion.uncertainty_unknown_above = p.uncertainty_unknown_above;
+  // The bound is a fraction of what the solver's goal term pays per metre, so it follows the solver's
+  // settings: a goal_weight or target_speed change re-bounds the next costmap. Throws for a bound the
+  // objective cannot give (goal_weight 0, ...): the costmap is rejected, a reconfigure refused.
+  c.fusion.passable_cost_cap =
+      p.passable_cost_ratio > 0.0 ? passableCostCap(solverConfig(p, context), p.passable_cost_ratio) : 0.0;
   c.fusion.external_weight = p.external_weight;
   c.fusion.external_lethal_threshold = p.external_lethal_threshold;
   c.lethal.height_threshold = p.lethal_height;
@@ -100,7 +106,7 @@ std::string reconfigureProblem(const hdif::MppiControllerConfig& p, const Solver
     MppiConfig c = solverConfig(p, context);
     c.samples = p.samples;
     c.validate();
-    pipelineConfig(p, lethal_source).validate();
+    pipelineConfig(p, lethal_source, context).validate();
   } catch (const std::invalid_argument& e) {
     return e.what();
   }

@@ -118,7 +118,7 @@ TEST(MppiParams, PipelineConfigFromTheReconfigurableSet) {
   p.lethal_height = 0.3;
   p.lethal_inflation_radius = 0.9;
   p.ground_window = 1.5;
-  const glue::CostmapPipelineConfig c = glue::pipelineConfig(p, glue::LethalSource::kNone);
+  const glue::CostmapPipelineConfig c = glue::pipelineConfig(p, glue::LethalSource::kNone, glue::SolverContext());
   EXPECT_FALSE(c.fusion.use_learned);
   EXPECT_TRUE(c.fusion.use_speed_layers);
   EXPECT_DOUBLE_EQ(c.fusion.learned_weight, 2.0);
@@ -132,8 +132,41 @@ TEST(MppiParams, PipelineConfigFromTheReconfigurableSet) {
   EXPECT_DOUBLE_EQ(c.lethal.inflation_radius, 0.9);
   EXPECT_DOUBLE_EQ(c.lethal.ground_window, 1.5);
   EXPECT_EQ(c.lethal_source, glue::LethalSource::kNone);
+  EXPECT_EQ(c.fusion.passable_cost_cap, 0.0);  // passable_cost_ratio 0: the paper's fusion
   p.unknown_model = "guess";
-  EXPECT_THROW(glue::pipelineConfig(p, glue::LethalSource::kAuto), std::invalid_argument);
+  EXPECT_THROW(glue::pipelineConfig(p, glue::LethalSource::kAuto, glue::SolverContext()), std::invalid_argument);
+}
+
+// passable_cost_ratio becomes the fusion's cap from the solver the same parameters build: a fraction
+// of what the goal term pays per metre, at the reference speed per distance (0 = the target speed in
+// force, capped by the vehicle), at full throttle's mean speed from standstill per step. A ratio the
+// objective cannot bound by (no goal term) is refused like any bad parameter.
+TEST(MppiParams, PassableCostRatioBecomesTheFusionsCapFromTheSolversObjective) {
+  hdif::MppiControllerConfig p = defaults();
+  EXPECT_EQ(p.passable_cost_ratio, 0.0);
+  glue::SolverContext ctx;
+  ctx.vehicle.v_max = 3.0;
+  p.passable_cost_ratio = 0.7;
+  p.goal_weight = 5.0;
+  p.target_speed = 3.5;  // above the vehicle's 3 m/s: the solver drives at 3
+  p.map_cost = "per_distance";
+  p.map_cost_reference_speed = 0.0;
+  EXPECT_NEAR(glue::pipelineConfig(p, glue::LethalSource::kAuto, ctx).fusion.passable_cost_cap, 0.7 * 5.0 * 3.0 * 0.1,
+              1e-12);
+  p.map_cost_reference_speed = 2.0;
+  EXPECT_NEAR(glue::pipelineConfig(p, glue::LethalSource::kAuto, ctx).fusion.passable_cost_cap, 0.7 * 5.0 * 2.0 * 0.1,
+              1e-12);
+  p.map_cost = "per_step";
+  const hdif::MppiConfig solver = glue::solverConfig(p, ctx);
+  EXPECT_DOUBLE_EQ(glue::pipelineConfig(p, glue::LethalSource::kAuto, ctx).fusion.passable_cost_cap,
+                   hdif::passableCostCap(solver, 0.7));
+  EXPECT_NEAR(hdif::fullThrottleMeanSpeed(solver), 3.0 * (1.0 - (1.0 - std::exp(-5.0)) / 5.0), 1e-12);
+  EXPECT_EQ(glue::reconfigureProblem(p, ctx, glue::LethalSource::kAuto), "");
+  p.goal_weight = 0.0;
+  EXPECT_THROW(glue::pipelineConfig(p, glue::LethalSource::kAuto, ctx), std::invalid_argument);
+  EXPECT_NE(glue::reconfigureProblem(p, ctx, glue::LethalSource::kAuto).find("passableCostCap"), std::string::npos);
+  p.passable_cost_ratio = 0.0;  // off: no goal term is no concern of the fusion's
+  EXPECT_EQ(glue::pipelineConfig(p, glue::LethalSource::kAuto, ctx).fusion.passable_cost_cap, 0.0);
 }
 
 TEST(MppiParams, ReconfigureProblemChecksBothConfigsAtTheConfiguredK) {

@@ -52,8 +52,11 @@ struct SolverContext {
 // speed (within the vehicle's limit), map_cost_reference_speed 0 means that target speed, K is
 // capped by the solve deadline. Throws std::invalid_argument for a bad map_cost name.
 MppiConfig solverConfig(const hdif::MppiControllerConfig& p, const SolverContext& context);
-// The costmap pipeline's config. Throws std::invalid_argument for a bad unknown_model name.
-CostmapPipelineConfig pipelineConfig(const hdif::MppiControllerConfig& p, LethalSource lethal_source);
+// The costmap pipeline's config; passable_cost_ratio > 0 becomes the fusion's passable_cost_cap from
+// the solver config `context` gives (passableCostCap). Throws std::invalid_argument for a bad
+// unknown_model or learned_floor name, and for a ratio the solver's objective cannot bound by.
+CostmapPipelineConfig pipelineConfig(const hdif::MppiControllerConfig& p, LethalSource lethal_source,
+                                     const SolverContext& context);
 // Why a dynamic_reconfigure change cannot be taken ("" when it can): every value both configs
 // check, at the configured K (the deadline's cap does not make a bad K acceptable).
 std::string reconfigureProblem(const hdif::MppiControllerConfig& p, const SolverContext& context,
