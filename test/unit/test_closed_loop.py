@@ -129,6 +129,24 @@ def test_only_the_learned_stacks_scale_their_unknown_cost():
     assert "scale_unknown" not in dict(navigation.experiment_planner_settings(old, "hdif"))
 
 
+def test_passable_cost_ratio_is_off_unless_asked_and_only_for_the_learned_stacks():
+    a = navigation.experiment_parser("x", "", trials=1).parse_args([])
+    for stack in ("baseline", "hdif"):
+        settings = navigation.experiment_planner_settings(a, stack)
+        assert "passable_cost_ratio" not in dict(settings)  # so no existing trial's settings hash moves
+        assert settings == navigation.planner_settings(stack)
+    on = navigation.experiment_parser("x", "", trials=1).parse_args(["--passable-cost-ratio", "0.7"])
+    assert dict(navigation.experiment_planner_settings(on, "hdif"))["passable_cost_ratio"] == 0.7
+    assert "passable_cost_ratio" not in dict(navigation.experiment_planner_settings(on, "baseline"))
+    t_off = trials.Trial("blue", "hdif", 1, mppi=navigation.experiment_planner_settings(a, "hdif"))
+    t_on = trials.Trial("blue", "hdif", 1, mppi=navigation.experiment_planner_settings(on, "hdif"))
+    assert t_off.settings_hash() != t_on.settings_hash()
+    for bad in ("0", "1", "-0.2"):
+        wrong = navigation.experiment_parser("x", "", trials=1).parse_args(["--passable-cost-ratio", bad])
+        with pytest.raises(SystemExit, match="passable-cost-ratio"):
+            navigation.experiment_planner_settings(wrong, "hdif")
+
+
 def test_cached_trial_is_not_rerun_but_a_changed_one_is(tmp_path):
     t = trials.Trial("grass_patch", "baseline", 3)
     (tmp_path / "trials").mkdir()

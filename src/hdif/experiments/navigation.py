@@ -77,6 +77,13 @@ def experiment_parser(name: str, doc: str, trials: int, seeds0: int = 1) -> argp
         "--goal-weight", type=float, default=None, help="MPPI goal_weight K_g (default: config/hdif.yaml's 5)"
     )
     p.add_argument(
+        "--passable-cost-ratio",
+        type=float,
+        default=None,
+        help="HDIF's passable-cost bound: no non-lethal ground costs more per metre than this x goal_weight "
+        "(fusion passable_cost_ratio, in (0, 1); default: off, the paper's fusion; the baseline stays the paper's)",
+    )
+    p.add_argument(
         "--unscaled-unknown",
         action="store_true",
         help="HDIF's unknown cost stays 0.5 while its learned cost is scaled (an earlier experiment "
@@ -140,6 +147,13 @@ EXPERIMENT_HDIF = {"scale_unknown": True}
 # stays an option, off in the experiments. `--constant-unknown` gives the paper's constant unknown
 # cost.
 EXPERIMENT_HDIF_UNKNOWN = {"unknown_model": "ray"}
+# The passable-cost bound (fusion `passable_cost_ratio`, docs/control.md) is built but not yet driven
+# in the closed loop, so no experiment sets it unless asked (`--passable-cost-ratio`, HDIF stacks only),
+# and a trial without it keeps its settings hash. Why it exists: on Blue, seed 1, HDIF was stopped 5
+# times ("stuck") on fine gravel in front of the cobbles, whose learned cost (~0.3, 3 per step at
+# learned_weight 10) is ~8.6 per metre at 3.5 m/s, above goal_weight 5: waiting was the cheapest plan
+# (docs/results.md section 7). Where to choose it: a Blue tuning seed (1001+); the tuning set's
+# grass_patch and red have no cobbled trail.
 
 
 def planner_settings(
@@ -148,10 +162,12 @@ def planner_settings(
     learned_weight: float | None = None,
     goal_weight: float | None = None,
     expected_unknown: bool = True,
+    passable_cost_ratio: float | None = None,
 ) -> tuple:
     """The experiments' planner settings for ``stack`` (Trial.mppi): EXPERIMENT_MPPI for every
     stack, EXPERIMENT_HDIF (unless ``scale_unknown`` is False) and EXPERIMENT_HDIF_UNKNOWN (unless
-    ``expected_unknown`` is False) on top for the learned ones; the baseline stays the paper's."""
+    ``expected_unknown`` is False) on top for the learned ones, and ``passable_cost_ratio`` (when
+    given) for the learned ones too; the baseline stays the paper's."""
     m = dict(EXPERIMENT_MPPI)
     if learned_weight is not None:
         m["learned_weight"] = learned_weight
@@ -161,6 +177,10 @@ def planner_settings(
         m.update(EXPERIMENT_HDIF)
     if stack != "baseline" and expected_unknown:
         m.update(EXPERIMENT_HDIF_UNKNOWN)
+    if stack != "baseline" and passable_cost_ratio is not None:
+        if not 0.0 < passable_cost_ratio < 1.0:
+            raise SystemExit(f"hdif experiment: --passable-cost-ratio must be in (0, 1), got {passable_cost_ratio:g}")
+        m["passable_cost_ratio"] = passable_cost_ratio
     return tuple(sorted(m.items()))
 
 
@@ -171,6 +191,7 @@ def experiment_planner_settings(a, stack: str = "baseline") -> tuple:
         learned_weight=a.learned_weight,
         goal_weight=a.goal_weight,
         expected_unknown=not a.constant_unknown,
+        passable_cost_ratio=a.passable_cost_ratio,
     )
 
 
