@@ -468,3 +468,14 @@ def test_a_stalled_attempt_is_retried_named_in_the_log_line_and_counted_in_the_r
     assert cached["stalled_attempts"] == 1
     # A trial that needed no retry records no such fields (its result is as before).
     assert "failed_attempts" not in trials.run_trial(t, tmp_path, port=1, quiet=True, force=True)
+
+
+def test_tuning_courses_take_the_long_ones_only_when_named():
+    from types import SimpleNamespace
+
+    default = [c for c, _ in tuning.tuning_courses(SimpleNamespace(courses=None))]
+    assert "blue" not in default and "red" in default
+    assert tuning.tuning_courses(SimpleNamespace(courses=["blue"])) == [("blue", "atv")]
+    assert [c for c, _ in tuning.tuning_courses(SimpleNamespace(courses=["red", "blue"]))] == ["red", "blue"]
+    with pytest.raises(SystemExit, match="tuning set"):
+        tuning.tuning_courses(SimpleNamespace(courses=["green"]))

@@ -199,6 +199,9 @@ def experiment_planner_settings(a, stack: str = "baseline") -> tuple:
 # experiments refuse them, so no reported number comes from a trial a setting was chosen on.
 TUNING_FIRST_SEED = 1001
 TUNING_COURSES = SHORT_COURSES + (("red", "atv"),)
+# Tuning courses driven only when named (`--courses blue`): one HDIF trial of Blue takes about
+# 35 min here, and only Blue has cobbled stretches of trail (where a planner can stall).
+TUNING_LONG_COURSES = (("blue", "atv"),)
 
 
 def experiment_seeds(a, tuning: bool = False):

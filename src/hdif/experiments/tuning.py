@@ -20,6 +20,7 @@ from hdif.experiments.navigation import (
     LONG_COURSES,
     TUNING_COURSES,
     TUNING_FIRST_SEED,
+    TUNING_LONG_COURSES,
     experiment_parser,
     experiment_planner_settings,
     experiment_seeds,
@@ -173,9 +174,11 @@ def tuning_settings(a) -> list:
 
 
 def tuning_courses(a) -> list:
-    """The tuning set's (course, robot) pairs, or the --courses subset of them."""
-    known = {c for c, _ in TUNING_COURSES}
-    courses = [(c, r) for c, r in TUNING_COURSES if not a.courses or c in a.courses]
+    """The tuning set's (course, robot) pairs, or the --courses subset of them (the long ones,
+    TUNING_LONG_COURSES, only when named)."""
+    every = TUNING_COURSES + TUNING_LONG_COURSES
+    known = {c for c, _ in every}
+    courses = [(c, r) for c, r in (every if a.courses else TUNING_COURSES) if not a.courses or c in a.courses]
     if a.courses and set(a.courses) - known:
         raise SystemExit(
             f"hdif experiment tune: the tuning set's courses are {sorted(known)}; got {sorted(set(a.courses) - known)}"
