@@ -67,6 +67,31 @@ def largest_oversleep(seconds, period=0.01):
         worst = max(worst, time.monotonic() - t - period)
 
 
+class OversleepMonitor:
+    """largest_oversleep on a background thread, for as long as a ``with`` block runs: the
+    reference for a wall-clock bar measured over a wait of unknown length (``worst`` afterwards)."""
+
+    def __init__(self, period=0.01):
+        self.period, self.worst = period, 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        while not self._stop.is_set():
+            t = time.monotonic()
+            time.sleep(self.period)
+            self.worst = max(self.worst, time.monotonic() - t - self.period)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        return False
+
+
 class KinematicVehicle:
     def __init__(self, x=0.0, y=0.0, yaw=0.0):
         kin = rospy.get_param(f"/{CONTROLLER}/robot/kinematics")

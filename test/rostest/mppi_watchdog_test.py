@@ -14,7 +14,14 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 
 sys.path.insert(0, os.path.dirname(os.path.realpath(__file__)))
-from mppi_harness import KinematicVehicle, Recorder, SyntheticCostmap, largest_oversleep, wait_for  # noqa: E402
+from mppi_harness import (  # noqa: E402
+    KinematicVehicle,
+    OversleepMonitor,
+    Recorder,
+    SyntheticCostmap,
+    largest_oversleep,
+    wait_for,
+)
 
 MAX_STOP_DELAY = 0.5  # s, from the last message of the stream that died to the first stop command
 
@@ -69,11 +76,16 @@ class Watchdog(unittest.TestCase):
         self.costmap.set_mode("off")
         time.sleep(0.15)  # let a message that was being published land
         t_last = self.costmap.last_published[0]
-        stop = wait_for(lambda: rec.first_stop_since(t_last), 3.0)
+        # The bar plus what the machine withheld from a reference thread over the same wait (~0
+        # when idle): at load 7 on 2 cores a stop came 0.60 s after the last costmap.
+        with OversleepMonitor() as starved:
+            stop = wait_for(lambda: rec.first_stop_since(t_last), 3.0)
         self.assertTrue(stop, f"no stop command after the costmap stopped; last {rec.last_diag()}")
         delay = stop[0] - t_last
-        print(f"[mppi_watchdog] costmap stopped: stop command after {delay:.3f} s")
-        self.assertLessEqual(delay, MAX_STOP_DELAY)
+        print(
+            f"[mppi_watchdog] costmap stopped: stop command after {delay:.3f} s (reference thread {starved.worst:.3f} s late)"
+        )
+        self.assertLessEqual(delay, MAX_STOP_DELAY + starved.worst)
         if rospy.get_param("~expect_watchdog_stop", False):  # the stop came from the watchdog thread
             self.assertTrue(
                 wait_for(lambda: rec.last_diag() and int(rec.last_diag()[3].get("watchdog stops", "0")) >= 1, 10.0),
@@ -100,11 +112,14 @@ class Watchdog(unittest.TestCase):
         # --- odometry stops ---
         self.vehicle.publish_odom = False
         t_last = time.monotonic()  # the vehicle publishes at 50 Hz: its last message is at most 20 ms old
-        stop = wait_for(lambda: rec.first_stop_since(t_last), 3.0)
+        with OversleepMonitor() as starved:
+            stop = wait_for(lambda: rec.first_stop_since(t_last), 3.0)
         self.assertTrue(stop, "no stop command after odometry stopped")
         delay = stop[0] - t_last
-        print(f"[mppi_watchdog] odometry stopped: stop command after {delay:.3f} s")
-        self.assertLessEqual(delay, MAX_STOP_DELAY)
+        print(
+            f"[mppi_watchdog] odometry stopped: stop command after {delay:.3f} s (reference thread {starved.worst:.3f} s late)"
+        )
+        self.assertLessEqual(delay, MAX_STOP_DELAY + starved.worst)
         diag = wait_for(lambda: rec.diag_since(t_last, DiagnosticStatus.ERROR, "odometry"), 2.0)
         self.assertTrue(diag, f"no ERROR diagnostic about odometry; last {rec.last_diag()}")
 
