@@ -21,6 +21,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+from functools import partial
 
 import rospy
 import tf2_ros
@@ -31,7 +32,7 @@ from sensor_msgs.msg import Imu
 from hdif.frames import FrameIdError, normalize_frame_id
 from hdif.imu_frame import VerticalAcceleration
 from hdif.msg import ModelVersion
-from hdif.ros.conversions import GridMapFast, MessageFormatError, gridmap_to_arrays
+from hdif.ros.conversions import GridMapFast, MessageFormatError, gridmap_to_arrays, latest_rotation
 
 
 class AdaptNode:
@@ -113,19 +114,7 @@ class AdaptNode:
             base = normalize_frame_id(p("base_frame", "base_link"))
         except FrameIdError as e:
             raise ValueError(f"adapt_node: ~base_frame: {e}") from None
-        self.vertical = VerticalAcceleration(base, level, self._lookup_rotation)
-
-    def _lookup_rotation(self, target: str, source: str) -> tuple:
-        try:
-            r = self.tf_buffer.lookup_transform(target, source, rospy.Time(0)).transform.rotation
-        except (
-            tf2_ros.LookupException,
-            tf2_ros.ConnectivityException,
-            tf2_ros.ExtrapolationException,
-            tf2_ros.InvalidArgumentException,
-        ) as e:
-            raise LookupError(str(e).strip().rstrip(".") or type(e).__name__) from None
-        return (r.x, r.y, r.z, r.w)
+        self.vertical = VerticalAcceleration(base, level, partial(latest_rotation, self.tf_buffer))
 
     # ---- inputs -------------------------------------------------------------------------------
 

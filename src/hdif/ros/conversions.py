@@ -494,3 +494,22 @@ def rgb_valid_mask(msg: PointCloud2) -> np.ndarray | None:
     raw = np.frombuffer(msg.data, dtype=np.uint8).reshape(msg.height, msg.row_step)[:, : msg.width * msg.point_step]
     raw = np.ascontiguousarray(raw).reshape(n, msg.point_step)[:, f.offset : f.offset + 4]
     return ~np.isnan(np.ascontiguousarray(raw).view("<f4").reshape(-1))
+
+
+def latest_rotation(tf_buffer, target: str, source: str) -> tuple:
+    """Rotation (x, y, z, w) of the latest tf ``target`` <- ``source`` in ``tf_buffer``; a
+    LookupError carrying tf2's reason when there is none (the nodes that rotate the IMU into the
+    base frame, hdif.imu_frame.VerticalAcceleration, take it as their lookup)."""
+    import rospy
+    import tf2_ros
+
+    try:
+        r = tf_buffer.lookup_transform(target, source, rospy.Time(0)).transform.rotation
+    except (
+        tf2_ros.LookupException,
+        tf2_ros.ConnectivityException,
+        tf2_ros.ExtrapolationException,
+        tf2_ros.InvalidArgumentException,
+    ) as e:
+        raise LookupError(str(e).strip().rstrip(".") or type(e).__name__) from None
+    return (r.x, r.y, r.z, r.w)

@@ -16,6 +16,7 @@ bag) resets the buffer and says so.
 from __future__ import annotations
 
 import threading
+from functools import partial
 
 import numpy as np
 import rospy
@@ -28,6 +29,7 @@ from hdif.cost import CostStats, StreamingImuCost, load_profile
 from hdif.frames import FrameIdError, normalize_frame_id
 from hdif.imu_frame import VerticalAcceleration
 from hdif.msg import TraversabilityCost
+from hdif.ros.conversions import latest_rotation
 from hdif.stamps import Stamp, StampFilter
 
 
@@ -63,7 +65,7 @@ class ImuCostNode:
         assume_level_imu = rospy.get_param("~assume_level_imu", False)
         if not isinstance(assume_level_imu, bool):  # bool("false") would be True
             raise ValueError(f"imu_cost_node: ~assume_level_imu must be true or false, got {assume_level_imu!r}")
-        self.vertical = VerticalAcceleration(base_frame, assume_level_imu, self._lookup_rotation)
+        self.vertical = VerticalAcceleration(base_frame, assume_level_imu, partial(latest_rotation, self.tf_buffer))
         self.pub = rospy.Publisher("hdif/traversability_cost", TraversabilityCost, queue_size=10)
         self.diag = rospy.Publisher("/diagnostics", DiagnosticArray, queue_size=2)
         rospy.Subscriber("imu", Imu, self.on_imu, queue_size=400)
@@ -101,19 +103,6 @@ class ImuCostNode:
                 self.rotation_resets += 1
             if v.value is not None:
                 self.stream.push(t, v.value)
-
-    def _lookup_rotation(self, target: str, source: str) -> tuple:
-        """Rotation (x, y, z, w) of the latest tf target <- source; LookupError with tf2's reason."""
-        try:
-            r = self.tf_buffer.lookup_transform(target, source, rospy.Time(0)).transform.rotation
-        except (
-            tf2_ros.LookupException,
-            tf2_ros.ConnectivityException,
-            tf2_ros.ExtrapolationException,
-            tf2_ros.InvalidArgumentException,
-        ) as e:
-            raise LookupError(str(e).strip().rstrip(".") or type(e).__name__) from None
-        return (r.x, r.y, r.z, r.w)
 
     def _warn_frame(self):
         vert = self.vertical
