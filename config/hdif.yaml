@@ -25,6 +25,8 @@ mppi_controller:
   temperature: 0.3
   control_cost_weight: 0.015
   goal_weight: 5.0            # K_g
+  unavoidable_cost_margin: 0.0  # > 0: K_g rises to (1 + this) x the map cost per metre no way ahead avoids (0: the paper)
+  goal_weight_max_factor: 4.0   # ... at most this x goal_weight
   map_weight: 1.0
   map_cost: per_step          # the paper's; per_distance: cost per metre (does not reward slowness)
   map_cost_reference_speed: 0.0  # m/s where per_distance equals per_step; 0 = target_speed

@@ -67,8 +67,12 @@ struct MppiConfig {
   // [m/s] kPerDistance: the speed at which a step's map cost equals the per-step cost, so the
   // weights keep their meaning at that speed (the nodelet uses its target speed).
   double map_cost_reference_speed = 3.5;
-  double goal_weight = 5.0;   // K_g [cost per metre to go]
-  double blocked_cost = 1e6;  // added to a rollout that enters a lethal cell
+  double goal_weight = 5.0;  // K_g [cost per metre to go]
+  // > 0: each solve raises K_g to (1 + this) x the map cost per metre of progress that no path within
+  // the horizon's reach can avoid, where that is larger (hdif/unavoidable_cost.hpp); 0 = off, the paper.
+  double unavoidable_cost_margin = 0.0;
+  double goal_weight_max_factor = 4.0;  // the raised K_g is at most this x goal_weight (>= 1)
+  double blocked_cost = 1e6;            // added to a rollout that enters a lethal cell
   int threads = 1;
   uint64_t seed = 1;
   int smoothing_half_window = 4;  // Savitzky–Golay window = 2*half+1 (0 disables)
@@ -124,6 +128,10 @@ struct MppiResult {
   int blocked_samples = 0;         // rollouts that entered a lethal cell
   double effective_samples = 0.0;  // 1 / sum w^2: how many rollouts the average really used
   int waypoint_index = 0;          // current goal within the waypoint list
+  // The goal weight this solve used (goal_weight unless unavoidable_cost_margin raised it) and the
+  // unavoidable map cost per metre it was raised from (0 when the option is off).
+  double goal_weight = 0.0;
+  double unavoidable_cost_per_m = 0.0;
 };
 
 // What a rollout's cost is made of, in the local frame of the rollout (origin at the start).
@@ -255,6 +263,7 @@ class Mppi {
   const CostVolume* active_volume_ = nullptr;
   CostVolume::Frame frame_;
   VehicleState start_;
+  double goal_weight_ = 0.0, unavoidable_per_m_ = 0.0;  // this solve's (setRolloutTerms)
   RolloutTerms terms_;
 
   // Worker pool.

@@ -6,6 +6,7 @@
 #include <stdexcept>
 
 #include "hdif/gaussian.hpp"
+#include "hdif/unavoidable_cost.hpp"
 #include "rollout_kernel.hpp"
 
 namespace hdif {
@@ -30,6 +31,10 @@ void MppiConfig::validate() const {
   require(noise_correlation >= 0.0 && noise_correlation < 1.0, "noise_correlation must be in [0, 1)");
   require(std::isfinite(map_weight) && map_weight >= 0.0, "map_weight must be finite and >= 0");
   require(std::isfinite(goal_weight) && goal_weight >= 0.0, "goal_weight must be finite and >= 0");
+  require(std::isfinite(unavoidable_cost_margin) && unavoidable_cost_margin >= 0.0,
+          "unavoidable_cost_margin must be finite and >= 0");
+  require(std::isfinite(goal_weight_max_factor) && goal_weight_max_factor >= 1.0,
+          "goal_weight_max_factor must be finite and >= 1");
   require(map_cost == MapCost::kPerStep || map_cost == MapCost::kPerDistance, "map_cost is not a MapCost");
   require(
       map_cost != MapCost::kPerDistance || (std::isfinite(map_cost_reference_speed) && map_cost_reference_speed > 0.0),
@@ -353,7 +358,11 @@ void Mppi::setRolloutTerms(const VehicleState& state) {
   }
   terms_.switch_radius = static_cast<float>(config_.waypoint_radius);
   terms_.map_weight = static_cast<float>(config_.map_weight);
-  terms_.goal_weight = static_cast<float>(config_.goal_weight);
+  unavoidable_per_m_ = config_.unavoidable_cost_margin > 0.0
+                           ? unavoidableCostPerMetre(*active_volume_, frame_, config_, state, waypoints_[waypoint_])
+                           : 0.0;
+  goal_weight_ = raisedGoalWeight(config_, unavoidable_per_m_);
+  terms_.goal_weight = static_cast<float>(goal_weight_);
   terms_.blocked_cost = static_cast<float>(config_.blocked_cost);
   terms_.per_distance = config_.map_cost == MapCost::kPerDistance;
   terms_.distance_scale = terms_.per_distance ? static_cast<float>(1.0 / config_.map_cost_reference_speed) : 1.f;
@@ -394,6 +403,8 @@ MppiResult Mppi::solve(const VehicleState& state, double stamp) {
   if (blocked == K) {
     MppiResult r = stopResult(MppiStatus::kAllBlocked, state.delta);
     r.blocked_samples = blocked;
+    r.goal_weight = goal_weight_;
+    r.unavoidable_cost_per_m = unavoidable_per_m_;
     return r;
   }
   // Softmax with the min-cost baseline; blocked rollouts get no weight at all.
@@ -429,6 +440,8 @@ MppiResult Mppi::solve(const VehicleState& state, double stamp) {
   r.blocked_samples = blocked;
   r.effective_samples = 1.0 / sum_sq;
   r.waypoint_index = static_cast<int>(waypoint_);
+  r.goal_weight = goal_weight_;
+  r.unavoidable_cost_per_m = unavoidable_per_m_;
   return r;
 }
 

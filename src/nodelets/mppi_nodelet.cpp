@@ -925,6 +925,8 @@ class MppiControllerNodelet : public nodelet::Nodelet {
     stat.add("best rollout cost", ctl_.last_result.min_cost);
     stat.add("blocked rollouts", ctl_.last_result.blocked_samples);
     stat.add("effective samples", ctl_.last_result.effective_samples);
+    stat.add("goal weight", ctl_.last_result.goal_weight);
+    stat.add("unavoidable map cost [1/m]", ctl_.last_result.unavoidable_cost_per_m);
     stat.add("command speed [m/s]", last.v_des);
     stat.add("command steering [rad]", last.delta_des);
     if (!ctl_.solver_problem.empty()) stat.add("solver", ctl_.solver_problem);

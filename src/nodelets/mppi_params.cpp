@@ -56,6 +56,8 @@ MppiConfig solverConfig(const hdif::MppiControllerConfig& p, const SolverContext
   c.noise_correlation = p.noise_correlation;
   c.map_weight = p.map_weight;
   c.goal_weight = p.goal_weight;
+  c.unavoidable_cost_margin = p.unavoidable_cost_margin;
+  c.goal_weight_max_factor = p.goal_weight_max_factor;
   c.threads = context.threads;
   c.seed = context.seed;
   c.smoothing_half_window = p.smoothing_half_window;

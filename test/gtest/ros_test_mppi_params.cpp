@@ -105,6 +105,24 @@ TEST(MppiParams, SolverConfigFromTheReconfigurableSet) {
   EXPECT_THROW(glue::solverConfig(p, ctx), std::invalid_argument);
 }
 
+// The raised goal weight: off by default (the paper's fixed K_g), both parameters reach the solver,
+// and a factor below 1 is a refused reconfigure, not a solver that throws later.
+TEST(MppiParams, UnavoidableCostMarginReachesTheSolver) {
+  hdif::MppiControllerConfig p = defaults();
+  glue::SolverContext ctx;
+  EXPECT_EQ(glue::solverConfig(p, ctx).unavoidable_cost_margin, 0.0);
+  EXPECT_DOUBLE_EQ(glue::solverConfig(p, ctx).goal_weight_max_factor, 4.0);
+  p.unavoidable_cost_margin = 0.25;
+  p.goal_weight_max_factor = 3.0;
+  const hdif::MppiConfig c = glue::solverConfig(p, ctx);
+  EXPECT_DOUBLE_EQ(c.unavoidable_cost_margin, 0.25);
+  EXPECT_DOUBLE_EQ(c.goal_weight_max_factor, 3.0);
+  EXPECT_EQ(glue::reconfigureProblem(p, ctx, glue::LethalSource::kAuto), "");
+  p.goal_weight_max_factor = 0.5;
+  EXPECT_NE(glue::reconfigureProblem(p, ctx, glue::LethalSource::kAuto).find("goal_weight_max_factor"),
+            std::string::npos);
+}
+
 TEST(MppiParams, PipelineConfigFromTheReconfigurableSet) {
   hdif::MppiControllerConfig p = defaults();
   p.use_learned_cost = false;

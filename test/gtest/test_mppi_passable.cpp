@@ -3,7 +3,9 @@
 // beyond, at the experiments' learned weight 10. With the paper's objective the vehicle stops in
 // front of the band (the stall the large-scale Blue runs showed before its cobbles); with the
 // passable-cost bound (FusionConfig::passable_cost_cap from passableCostCap) it crosses, also from a
-// standstill in front of it, and still takes a cheap gap beside the way through the band.
+// standstill in front of it, and still takes a cheap gap beside the way through the band; so it does
+// with the goal weight raised over the unavoidable cost (MppiConfig::unavoidable_cost_margin), which
+// leaves the map's costs as they are.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -117,8 +119,9 @@ CorridorRun driveCorridor(const std::shared_ptr<const CostVolume>& volume, const
     const MppiResult r = mppi.solve(s, 0.1 * i);
     run.final_status = r.status;
     if (std::getenv("HDIF_TEST_TRACE"))
-      std::printf("%3d x=%6.2f y=%6.2f v=%4.2f -> v=%4.2f d=%5.2f min=%.1f %s\n", i, s.x, s.y, s.v, r.command.v_des,
-                  r.command.delta_des, r.min_cost, toString(r.status));
+      std::printf("%3d x=%6.2f y=%6.2f v=%4.2f -> v=%4.2f d=%5.2f min=%.1f K_g=%.2f (%.2f /m) %s\n", i, s.x, s.y, s.v,
+                  r.command.v_des, r.command.delta_des, r.min_cost, r.goal_weight, r.unavoidable_cost_per_m,
+                  toString(r.status));
     if (r.stop) break;
     s = model.step(s, r.command, 0.1);
     run.states.push_back(s);
@@ -209,6 +212,71 @@ TEST_P(PassableBand, WithThePassableCostBoundACheapGapToTheSideIsStillTaken) {
   for (MapCost objective : {MapCost::kPerStep, MapCost::kPerDistance}) {
     const MppiConfig config = corridorConfig(GetParam(), objective);
     const CorridorRun run = driveCorridor(corridorVolume(gapped, passableCostCap(config, kRatio)), config, 500);
+    EXPECT_EQ(run.final_status, MppiStatus::kGoalReached) << toString(objective) << ": got to x = " << run.max_x;
+    int in_band = 0, on_costly = 0;
+    for (const VehicleState& s : run.states)
+      if (inBand(s.x)) {
+        ++in_band;
+        on_costly += gapped(s.x, s.y) == kCostlyGround;
+      }
+    EXPECT_GT(in_band, 10) << toString(objective);
+    EXPECT_LT(on_costly, in_band / 10) << toString(objective) << ": " << on_costly << " of " << in_band
+                                       << " states in the band on the costly ground";
+  }
+}
+
+// The goal weight raised over the unavoidable cost (margin 0.25), the map as the paper fuses it, per
+// distance. In front of the band every way forward pays the band's 3 per step, 10 per metre at the
+// 3 m/s reference speed, so K_g rises towards 12.5 as the band fills the reach, and from inside it
+// stays there: each metre on earns 2.5 more than it costs, where the paper's K_g = 5 made waiting
+// (which costs nothing per distance) the cheapest plan.
+constexpr double kMargin = 0.25;
+
+MppiConfig raisedConfig(uint64_t seed, MapCost objective) {
+  MppiConfig c = corridorConfig(seed, objective);
+  c.unavoidable_cost_margin = kMargin;
+  return c;
+}
+
+TEST_P(PassableBand, WithTheRaisedGoalWeightTheVehicleCrossesTheBandToTheGoalPerDistance) {
+  const CorridorRun run =
+      driveCorridor(corridorVolume(cheapThenBand), raisedConfig(GetParam(), MapCost::kPerDistance), 500);
+  EXPECT_EQ(run.final_status, MppiStatus::kGoalReached) << "got to x = " << run.max_x;
+  EXPECT_LT(run.longest_stop, 2.0) << "stopped for " << run.longest_stop << " s";
+  const auto [speed, n] = speedWhere(run, kBandStart + 1.0, kBandEnd - 1.0);
+  EXPECT_GT(n, 0);
+  EXPECT_GT(speed, 2.0) << "crossed the band at " << speed << " m/s";
+}
+
+TEST_P(PassableBand, WithTheRaisedGoalWeightTheVehicleSetsOffFromAStandstillBeforeTheBandPerDistance) {
+  const CorridorRun run = driveCorridor(corridorVolume(cheapThenBand), raisedConfig(GetParam(), MapCost::kPerDistance),
+                                        500, kBandStart - 1.0, 0.0);
+  EXPECT_EQ(run.final_status, MppiStatus::kGoalReached) << "got to x = " << run.max_x;
+  EXPECT_LT(run.longest_stop, 2.0) << "stopped for " << run.longest_stop << " s";
+}
+
+// What the raised goal weight does not do: free the per-step objective. There a rollout pays the
+// band's 3 every step it spends on it, so a metre of it costs 3 / (v dt): 12.5 at full throttle's
+// mean speed, but 60 at 0.5 m/s. From a standstill the sampler's rollouts are slow ones around the
+// stopped nominal (sigma_v 0.5 m/s), and each of them is dearer than waiting, although the
+// full-throttle rollout (K_g 15.6) is cheaper: the vehicle still waits in front of the band, for
+// over 10 s on every seed (for good on most). Per step the passable-cost bound is what removes the
+// stall: it shrinks the band's extra cost per step itself.
+TEST_P(PassableBand, WithTheRaisedGoalWeightPerStepStillWaitsFromAStandstill) {
+  const CorridorRun run = driveCorridor(corridorVolume(cheapThenBand), raisedConfig(GetParam(), MapCost::kPerStep), 500,
+                                        kBandStart - 1.0, 0.0);
+  EXPECT_GT(run.longest_stop, 10.0) << "stopped for " << run.longest_stop << " s only";
+}
+
+// The gap beside the way: the strips across the band find it (0.4 per step), so nothing is raised
+// there, and the band keeps its full contrast (3 against 0.4, not the bound's 0.70 against 0.40).
+TEST_P(PassableBand, WithTheRaisedGoalWeightACheapGapToTheSideIsStillTaken) {
+  const auto gapped = [](double x, double y) {
+    return inBand(x) && !(y > 2.0 && y < 4.0) ? kCostlyGround : kCheapGround;
+  };
+  const auto volume = corridorVolume(gapped);
+  for (MapCost objective : {MapCost::kPerStep, MapCost::kPerDistance}) {
+    const CorridorRun run = driveCorridor(volume, raisedConfig(GetParam(), objective), 500);
     EXPECT_EQ(run.final_status, MppiStatus::kGoalReached) << toString(objective) << ": got to x = " << run.max_x;
     int in_band = 0, on_costly = 0;
     for (const VehicleState& s : run.states)
