@@ -202,26 +202,31 @@ TEST_P(PassableBand, WithThePassableCostBoundTheVehicleSetsOffFromAStandstillBef
   }
 }
 
+// The gapped band: costly across the band except for a cheap gap 3 m to the side (2 < y < 4).
+float gappedBand(double x, double y) { return inBand(x) && !(y > 2.0 && y < 4.0) ? kCostlyGround : kCheapGround; }
+
+// The run got to the goal through the gap: fewer than a tenth of its states in the band on costly ground.
+void expectTheGapTaken(const CorridorRun& run, MapCost objective) {
+  EXPECT_EQ(run.final_status, MppiStatus::kGoalReached) << toString(objective) << ": got to x = " << run.max_x;
+  int in_band = 0, on_costly = 0;
+  for (const VehicleState& s : run.states)
+    if (inBand(s.x)) {
+      ++in_band;
+      on_costly += gappedBand(s.x, s.y) == kCostlyGround;
+    }
+  EXPECT_GT(in_band, 10) << toString(objective);
+  EXPECT_LT(on_costly, in_band / 10) << toString(objective) << ": " << on_costly << " of " << in_band
+                                     << " states in the band on the costly ground";
+}
+
 // A cheap gap 3 m to the side of the way (2 < y < 4, the band's full depth) is still the way taken
 // with the bound on: the band stays dearer than the gap at every step (0.70 vs 0.40 per distance,
 // 0.57 vs 0.38 per step), which over the band's 12 m is worth more than the detour's extra metres.
 TEST_P(PassableBand, WithThePassableCostBoundACheapGapToTheSideIsStillTaken) {
-  const auto gapped = [](double x, double y) {
-    return inBand(x) && !(y > 2.0 && y < 4.0) ? kCostlyGround : kCheapGround;
-  };
   for (MapCost objective : {MapCost::kPerStep, MapCost::kPerDistance}) {
     const MppiConfig config = corridorConfig(GetParam(), objective);
-    const CorridorRun run = driveCorridor(corridorVolume(gapped, passableCostCap(config, kRatio)), config, 500);
-    EXPECT_EQ(run.final_status, MppiStatus::kGoalReached) << toString(objective) << ": got to x = " << run.max_x;
-    int in_band = 0, on_costly = 0;
-    for (const VehicleState& s : run.states)
-      if (inBand(s.x)) {
-        ++in_band;
-        on_costly += gapped(s.x, s.y) == kCostlyGround;
-      }
-    EXPECT_GT(in_band, 10) << toString(objective);
-    EXPECT_LT(on_costly, in_band / 10) << toString(objective) << ": " << on_costly << " of " << in_band
-                                       << " states in the band on the costly ground";
+    const CorridorRun run = driveCorridor(corridorVolume(gappedBand, passableCostCap(config, kRatio)), config, 500);
+    expectTheGapTaken(run, objective);
   }
 }
 
@@ -271,22 +276,10 @@ TEST_P(PassableBand, WithTheRaisedGoalWeightPerStepStillWaitsFromAStandstill) {
 // The gap beside the way: the strips across the band find it (0.4 per step), so nothing is raised
 // there, and the band keeps its full contrast (3 against 0.4, not the bound's 0.70 against 0.40).
 TEST_P(PassableBand, WithTheRaisedGoalWeightACheapGapToTheSideIsStillTaken) {
-  const auto gapped = [](double x, double y) {
-    return inBand(x) && !(y > 2.0 && y < 4.0) ? kCostlyGround : kCheapGround;
-  };
-  const auto volume = corridorVolume(gapped);
+  const auto volume = corridorVolume(gappedBand);
   for (MapCost objective : {MapCost::kPerStep, MapCost::kPerDistance}) {
     const CorridorRun run = driveCorridor(volume, raisedConfig(GetParam(), objective), 500);
-    EXPECT_EQ(run.final_status, MppiStatus::kGoalReached) << toString(objective) << ": got to x = " << run.max_x;
-    int in_band = 0, on_costly = 0;
-    for (const VehicleState& s : run.states)
-      if (inBand(s.x)) {
-        ++in_band;
-        on_costly += gapped(s.x, s.y) == kCostlyGround;
-      }
-    EXPECT_GT(in_band, 10) << toString(objective);
-    EXPECT_LT(on_costly, in_band / 10) << toString(objective) << ": " << on_costly << " of " << in_band
-                                       << " states in the band on the costly ground";
+    expectTheGapTaken(run, objective);
   }
 }
 
