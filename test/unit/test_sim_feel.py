@@ -5,10 +5,18 @@ drives straight across it at set speeds (no lidar: the feel does not depend on i
 one-sided Wilcoxon signed-rank tests over >= 20 seeds check that
 
 - per class, the 1-30 Hz bandpower of z-acceleration rises with speed;
-- at equal speed the classes order as designed (terrain.FEEL_ORDER): concrete < smooth_dirt <
-  fine_gravel < short_grass, tall_vegetation < cobbles (the two grasses are not ordered);
+- at equal speed the classes order as designed (the order commented at terrain.GROUND_CLASSES):
+  concrete < smooth_dirt < fine_gravel < short_grass, tall_vegetation < cobbles (the two grasses
+  are not ordered), and smooth_dirt, fine_gravel < mud;
 - tall vegetation rides smoother than cobbles although its lidar returns look rougher (a higher
-  height std within map cells), the case a geometry-only costmap gets wrong.
+  height std within map cells), the case a geometry-only costmap gets wrong;
+- mud, whose relief is all shorter than the lidar heightfield shows, rides rougher than dirt and
+  fine gravel at every speed and at low speed about as hard as cobbles, while its lidar returns
+  look as flat as dirt's.
+
+Mud is left out of the rise with speed: its waves are 7-17 cm long, so from about 3.5 m/s on
+they shake the body above the 1-30 Hz cost band and beyond the wheel hop, and what it feels
+in the band falls with speed (the band's choice, not the surface: its relief is fixed).
 """
 
 import numpy as np
@@ -22,7 +30,9 @@ from hdif.sim.sensors import ImuSample
 
 SEEDS = range(20)
 SPEEDS = (2.0, 5.0, 8.0)
-ORDER = ("concrete", "smooth_dirt", "fine_gravel", "short_grass", "tall_vegetation", "cobbles")
+ORDER = ("concrete", "smooth_dirt", "fine_gravel", "short_grass", "tall_vegetation", "cobbles", "mud")
+# Classes whose relief reaches wavelengths the 1-30 Hz band holds at every tested speed.
+RISING = tuple(c for c in ORDER if c != "mud")
 # The designed partial order of feel at equal speed: (smoother, rougher).
 PAIRS = (
     ("concrete", "smooth_dirt"),
@@ -31,6 +41,8 @@ PAIRS = (
     ("fine_gravel", "tall_vegetation"),
     ("short_grass", "cobbles"),
     ("tall_vegetation", "cobbles"),
+    ("smooth_dirt", "mud"),
+    ("fine_gravel", "mud"),
 )
 SETTLE_S = 0.3
 MEASURE_S = 2.0
@@ -71,7 +83,7 @@ def _greater(a, b):
     return wilcoxon(np.asarray(a) - np.asarray(b), alternative="greater").pvalue
 
 
-@pytest.mark.parametrize("cls", ORDER)
+@pytest.mark.parametrize("cls", RISING)
 def test_bandpower_rises_with_speed(rides, cls):
     for lo, hi in zip(SPEEDS, SPEEDS[1:]):
         a = [rides[cls, s, hi] for s in SEEDS]
@@ -128,3 +140,30 @@ def test_tall_vegetation_rides_smoother_but_looks_rougher_than_cobbles(rides):
     p = _greater(veg, cob)
     assert p < ALPHA, f"tall vegetation's lidar returns do not look rougher than cobbles' (p={p:.3g})"
     assert np.median(veg) > 3 * np.median(cob)
+
+
+def test_mud_rides_like_cobbles_but_looks_as_flat_as_dirt(rides):
+    """The class a model trained on geometry and texture gets wrong: flat to the lidar (all its
+    relief is shorter than the heightfield shows), as rough as cobbles under the wheels at the
+    closed loop's 3.5 m/s, and far rougher than dirt at every speed."""
+    robot = RobotProfile.load("atv")
+    ratio = []
+    for s in SEEDS:
+        felt = {}
+        for cls in ("mud", "cobbles"):
+            world = World.uniform(cls, seed=s, tile_size_m=12.8, max_tiles=8)
+            felt[cls] = _ride(world, robot, s, 3.5, lane=0.0)
+        ratio.append(felt["mud"] / felt["cobbles"])
+    assert 0.5 < np.median(ratio) < 2.0, f"mud at 3.5 m/s is not about as rough as cobbles ({np.median(ratio):.2f}x)"
+    for v in SPEEDS:
+        rough = np.median([rides["mud", s, v] / rides["smooth_dirt", s, v] for s in SEEDS])
+        assert rough > 4.0, f"at {v} m/s mud rides only {rough:.1f}x dirt"
+    mud, dirt, cob = [], [], []
+    for s in SEEDS:
+        for cls, out in (("mud", mud), ("smooth_dirt", dirt), ("cobbles", cob)):
+            spread, n = _lidar_height_spread(cls, s, robot)
+            assert n > 20, "too few lidar cells ahead to judge"
+            out.append(spread)
+    p = _greater(cob, mud)
+    assert p < ALPHA, f"mud's lidar returns do not look flatter than cobbles' (p={p:.3g})"
+    assert np.median(mud) < 1.2 * np.median(dirt), "mud looks rougher to the lidar than dirt"

@@ -171,6 +171,29 @@ GROUND_CLASSES = (
         drag=0.18,
         yaw_slip=0.06,
     ),
+    # Appended last so every earlier class keeps its id, its waves and its colour. Wet mud looks like
+    # a darker, smoother dirt (blotchy wet sheen at 0.9 m, little texture) and is flat to the lidar:
+    # all its relief is ruts and clods shorter than 0.2 m (felt, not seen), so it rides about as
+    # hard as cobbles while a model that learned roughness from geometry and texture sees dirt.
+    # It also drags hard and lets the vehicle slew.
+    TerrainClass(
+        "mud",
+        (84, 64, 47),
+        (1.0, 0.7, 0.4),
+        0.10,
+        8.0,
+        0.90,
+        0.06,
+        road_rms_m=0.050,
+        road_w=0.0,
+        road_n_min=6.0,
+        road_n_max=14.0,
+        roughness_var=0.25,
+        veg_height_m=0.0,
+        canopy_fill=0.0,
+        drag=0.30,
+        yaw_slip=0.12,
+    ),
 )
 CLASS_IDS = {c.name: i for i, c in enumerate(GROUND_CLASSES)}
 N_GROUND = len(GROUND_CLASSES)
