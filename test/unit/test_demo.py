@@ -24,9 +24,8 @@ def test_course_label_is_the_name_or_the_files_stem():
     assert trials.Trial("grass_patch", "hdif", 3).name == "grass_patch_hdif_s3"  # unchanged for named courses
 
 
-def test_demo_with_a_course_path_writes_into_out(tmp_path, monkeypatch):
-    course = _course_file(tmp_path)
-    out = tmp_path / "out"
+def _fake_launches(monkeypatch) -> list:
+    """Stand in for roslaunch: each launch writes a result at once; the commands it was given."""
     launched = []
 
     class FakeLaunch:
@@ -57,6 +56,13 @@ def test_demo_with_a_course_path_writes_into_out(tmp_path, monkeypatch):
 
     monkeypatch.setattr(trials.subprocess, "Popen", FakeLaunch)
     monkeypatch.setattr(trials, "port_in_use", lambda port: False)
+    return launched
+
+
+def test_demo_with_a_course_path_writes_into_out(tmp_path, monkeypatch):
+    course = _course_file(tmp_path)
+    out = tmp_path / "out"
+    launched = _fake_launches(monkeypatch)
     assert demo.main(["--course", str(course), "--out", str(out), "--stacks", "baseline", "--max-time", "5"]) == 0
     assert (out / "mine_trajectories.png").is_file()
     assert (out / "mine_results.csv").read_text().splitlines()[1].startswith("baseline,True,0")
@@ -65,3 +71,11 @@ def test_demo_with_a_course_path_writes_into_out(tmp_path, monkeypatch):
     assert all(n.startswith("mine_baseline_s") for n in trial_files), trial_files
     assert sorted(p.name for p in course.parent.iterdir()) == ["mine.yaml"]  # nothing next to the course
     assert f"course:={course}" in launched[0]
+
+
+def test_demo_seed_drives_that_seed_and_names_the_trial_by_it(tmp_path, monkeypatch):
+    launched = _fake_launches(monkeypatch)
+    out = tmp_path / "out"
+    assert demo.main(["--course", "mud_patch", "--out", str(out), "--stacks", "baseline", "--seed", "7"]) == 0
+    assert "seed:=7" in launched[0]
+    assert (out / "trials" / "mud_patch_baseline_s7.json").is_file()

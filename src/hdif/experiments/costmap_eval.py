@@ -125,9 +125,15 @@ def drive_and_predict(
 
 
 def imu_cost_by_class(
-    rec: DriveRecord, profile: str = "sim_atv", hop_s: float = 0.5, min_speed: float = 0.5, pure: bool = True
+    rec: DriveRecord,
+    profile: str = "sim_atv",
+    hop_s: float = 0.5,
+    min_speed: float = 0.5,
+    pure: bool = True,
+    stats=None,
 ):
-    """Mean IMU cost (1 s windows every ``hop_s``, normalised on this drive) per class under the
+    """Mean IMU cost (1 s windows every ``hop_s``, normalised on this drive, or with ``stats``, a
+    :class:`hdif.cost.CostStats`: the model's, the scale its labels were on) per class under the
     vehicle at the window's end; windows slower than ``min_speed`` are skipped, and with ``pure``
     so are windows during which the class under the vehicle changed (a window half on the
     previous class would credit that class's vibration to this one)."""
@@ -142,7 +148,8 @@ def imu_cost_by_class(
         # Any change within [start, end]: the count of class changes up to each truth sample.
         changes = np.concatenate([[0], np.cumsum(rec.truth_class[1:] != rec.truth_class[:-1])])
         ok &= changes[k] == changes[k0]
-    stats = fit_stats(res.bandpower[ok], "percentile")
+    if stats is None:
+        stats = fit_stats(res.bandpower[ok], "percentile")
     cost = stats.normalise(res.bandpower)
     out = {}
     for c in np.unique(cls[ok]):
@@ -190,13 +197,16 @@ def predicted_cost_near_robot(rec: DriveRecord, ahead_m: float = 0.0, radius_m: 
     return {c: (sums[c] / counts[c], counts[c]) for c in sums}
 
 
-def class_cost_table(rec: DriveRecord, profile: str = "sim_atv", min_windows: int = 5, min_cells: int = 2000):
-    """[(class name, predicted mean, IMU mean)] for classes seen by both, and their Spearman rho."""
+def class_cost_table(
+    rec: DriveRecord, profile: str = "sim_atv", min_windows: int = 5, min_cells: int = 2000, stats=None
+):
+    """[(class name, predicted mean, IMU mean)] for classes seen by both, and their Spearman rho
+    (``stats``: normalise the IMU with these, as :func:`imu_cost_by_class`)."""
     from scipy.stats import spearmanr
 
     from hdif.sim.terrain import CLASS_NAMES
 
-    imu = imu_cost_by_class(rec, profile)
+    imu = imu_cost_by_class(rec, profile, stats=stats)
     pred = predicted_cost_by_class(rec)
     rows = [
         (CLASS_NAMES[c], pred[c][0], imu[c][0])
@@ -478,13 +488,27 @@ def build_parser():
         default=6.0,
         help="view: fill only cells at least this far ahead (m; -inf: everywhere)",
     )
+    ap.add_argument(
+        "--imu-stats",
+        choices=("drive", "model"),
+        default="drive",
+        help="classes: normalise the IMU cost on this drive (drive), or with the model's cost statistics, "
+        "the scale of its labels and so of its predictions (model)",
+    )
     ap.add_argument("--json", default=None, help="write the result here too")
     return ap
 
 
-def _check_classes(a, predictor) -> dict:
+def _check_classes(a, predictor, meta: dict) -> dict:
     """classes: per-class predicted cost (in view, under the robot, 4 m ahead) against the IMU's."""
+    from hdif.cost import CostStats
     from hdif.sim.terrain import CLASS_NAMES
+
+    stats = None
+    if a.imu_stats == "model":
+        if not meta.get("cost_statistics"):
+            raise ValueError("--imu-stats model: the checkpoint carries no cost statistics")
+        stats = CostStats.from_dict(meta["cost_statistics"])
 
     rec = drive_and_predict(
         a.course or "proving_ground",
@@ -495,7 +519,7 @@ def _check_classes(a, predictor) -> dict:
         resolution=a.resolution,
         speed=a.speed,
     )
-    rows, rho = class_cost_table(rec, profile=a.profile or f"sim_{a.robot}")
+    rows, rho = class_cost_table(rec, profile=a.profile or f"sim_{a.robot}", stats=stats)
     near = {
         key: {CLASS_NAMES[c]: v[0] for c, v in predicted_cost_near_robot(rec, ahead_m=d).items()}
         for key, d in (("under_robot", 0.0), ("ahead_4m", 4.0))
@@ -509,7 +533,7 @@ def _check_classes(a, predictor) -> dict:
         "of that point, classed by what is there"
     )
     print(f"Spearman rho (predicted vs IMU ranking): {rho:.2f}")
-    return {"rows": rows, "spearman": rho, **near}
+    return {"rows": rows, "spearman": rho, "imu_stats": a.imu_stats, **near}
 
 
 def _check_view(a, model, method: str, trained) -> dict:
@@ -566,7 +590,10 @@ def main(argv=None) -> int:
     method = a.method or ("dense" if model.config["type"].startswith("dense") else "patch")
     predictor = CostmapPredictor(model, speeds=(3.0, 5.0, 7.0, 10.0), method=method, map_resolution=trained)
     if a.what == "classes":
-        result = _check_classes(a, predictor)
+        try:
+            result = _check_classes(a, predictor, meta)
+        except ValueError as e:
+            ap.error(str(e))
     elif a.what == "view":
         result = _check_view(a, model, method, trained)
     else:

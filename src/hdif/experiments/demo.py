@@ -154,9 +154,10 @@ def run_stack(
     lethal_height: float = 1.5,
     robot: str = "atv",
     port: int = 11399,
+    seed: int | None = None,
 ) -> dict:
     """One drive through ROS, as one trial of ``hdif experiment short-scale`` (lock-step, the
-    experiments' planner settings), always driven again (``force``)."""
+    experiments' planner settings), always driven again (``force``); ``seed`` None: the course's."""
     from hdif.experiments.navigation import planner_settings
     from hdif.experiments.trials import Trial, run_trial
     from hdif.sim.course import load_course
@@ -165,7 +166,7 @@ def run_stack(
     trial = Trial(
         course,
         name,
-        load_course(course).seed,
+        load_course(course).seed if seed is None else int(seed),
         robot=robot,
         lethal_height=lethal_height,
         model="" if baseline else model,
@@ -243,6 +244,7 @@ def main(argv=None) -> int:
         help="m; the paper's short-scale runs used 1.5 (tall grass is not an obstacle)",
     )
     ap.add_argument("--stacks", default="hdif,baseline", help="comma list of hdif, baseline")
+    ap.add_argument("--seed", type=int, default=None, help="world and sensor seed (default: the course's)")
     a = ap.parse_args(argv)
     out = Path(a.out) if a.out else state_dir() / "demo"
     out.mkdir(parents=True, exist_ok=True)
@@ -265,7 +267,9 @@ def main(argv=None) -> int:
     for s in stacks:
         logger.info("[demo] driving %s with the %s stack (lock-step, as fast as the CPU allows) ...", a.course, s)
         results.append(
-            run_stack(a.course, s == "baseline", model or "", out, a.max_time, lethal_height=a.lethal_height)
+            run_stack(
+                a.course, s == "baseline", model or "", out, a.max_time, lethal_height=a.lethal_height, seed=a.seed
+            )
         )
         r = results[-1]
         logger.info("[demo]   done in %.0f s wall; %d interventions", r["wall_s"], len(r["interventions"]))
