@@ -172,6 +172,24 @@ def test_imu_windows_across_a_class_change_are_left_out():
     assert pure[1][0] > mixed[1][0]
 
 
+def test_imu_cost_on_given_statistics_keeps_its_level():
+    """Normalised on the drive, the calmer class sits at 0 whatever it felt; on fixed statistics
+    (the model's) both classes keep their level, and doubling the scale halves the costs."""
+    from hdif.cost import CostStats
+
+    t = np.arange(0, 20, 0.005)
+    rng = np.random.default_rng(1)
+    az = 9.81 + rng.normal(0, 0.05, len(t)) + np.where(t >= 10, 3.0 * np.sin(2 * np.pi * 12 * t), 0.3)
+    tr_t = np.arange(0, 20, 0.01)
+    rec = DriveRecord([], t, az, tr_t, (tr_t >= 10).astype(int), np.full(len(tr_t), 3.0))
+    own = imu_cost_by_class(rec)
+    wide = imu_cost_by_class(rec, stats=CostStats(min=0.0, max=20.0))
+    wider = imu_cost_by_class(rec, stats=CostStats(min=0.0, max=40.0))
+    assert own[0][0] < 0.05 < wide[1][0]
+    assert np.isclose(wider[1][0], 0.5 * wide[1][0]) and np.isclose(wider[0][0], 0.5 * wide[0][0])
+    assert wide[1][1] == own[1][1]  # the same windows, only the scale differs
+
+
 def test_cost_near_the_robot_is_told_apart_from_the_same_class_in_view():
     # A 10 x 10 m map at 0.1 m, all class 5; the robot (off-centre, at x = 2) sits where the model
     # says 0.4, everything farther than 1 m away says 0.1; one unknown cell under the robot is skipped.
