@@ -147,13 +147,14 @@ EXPERIMENT_HDIF = {"scale_unknown": True}
 # stays an option, off in the experiments. `--constant-unknown` gives the paper's constant unknown
 # cost.
 EXPERIMENT_HDIF_UNKNOWN = {"unknown_model": "ray"}
-# The passable-cost bound (fusion `passable_cost_ratio`, docs/control.md) is built but not yet driven
-# in the closed loop, so no experiment sets it unless asked (`--passable-cost-ratio`, HDIF stacks only),
-# and a trial without it keeps its settings hash. Why it exists: on Blue, seed 1, HDIF was stopped 5
-# times ("stuck") on fine gravel in front of the cobbles, whose learned cost (~0.3, 3 per step at
-# learned_weight 10) is ~8.6 per metre at 3.5 m/s, above goal_weight 5: waiting was the cheapest plan
-# (docs/results.md section 7). Where to choose it: a Blue tuning seed (1001+); the tuning set's
-# grass_patch and red have no cobbled trail.
+# The passable-cost bound (fusion `passable_cost_ratio`, docs/control.md): no experiment sets it
+# unless asked (`--passable-cost-ratio`, HDIF stacks only), so a trial without it keeps its settings
+# hash and the rows driven without it stay valid. Why it exists: on Blue HDIF was stopped ("stuck")
+# in front of the cobbles, whose learned cost (~0.3, 3 per step at learned_weight 10) is ~8.6 per
+# metre at 3.5 m/s, above goal_weight 5: waiting was the cheapest plan (docs/results.md). Tuned on
+# Blue seed 1001 and grass_patch / red seeds 1001-1002 (docs/results/tuning.md): 0.7 chosen (Blue's
+# stuck 10 -> 0; 0.5 hit Red's stones). It becomes the experiments' own setting once every table is
+# rerun with it; until then the commands that drove with it name it.
 
 
 def planner_settings(
