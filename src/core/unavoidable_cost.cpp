@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
-#include <vector>
 
 #include "hdif/mppi.hpp"
 
@@ -17,14 +16,27 @@ constexpr double kMinStep = 0.25;
 // The shortest progress the bound is taken over: one strip just ahead says little about the way.
 constexpr double kMinProgress = 1.0;
 
-// The speeds a point's per-metre cost is taken at: the cost volume's knots up to `top`, and `top`
-// itself (above 0: standing still covers no ground).
-std::vector<float> candidateSpeeds(const CostVolume& volume, double top) {
-  std::vector<float> v;
-  for (double s : volume.speeds())
-    if (s > 0.0 && s < top) v.push_back(static_cast<float>(s));
-  v.push_back(static_cast<float>(top));
-  return v;
+// The cheapest per-metre map cost of the point `p` (local to `frame`) over the speeds the vehicle
+// may cross it at: the cost volume's knots below `top`, and `top` itself (above 0: standing still
+// covers no ground); +inf on a lethal cell. A step covers v dt metres and costs map_weight x c(v)
+// (per step), or map_weight x c(v) x v / v_ref (per distance: `reference` > 0). Allocates nothing:
+// it runs for every sampled point of every solve.
+double cheapestPerMetre(const CostVolume& volume, const CostVolume::Frame& frame, const Eigen::Vector2d& p, double top,
+                        double reference, double map_weight, double dt) {
+  double cheapest = std::numeric_limits<double>::infinity();
+  const auto at = [&](double v) {
+    bool lethal = false;
+    const float c =
+        volume.lookup(frame, static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(v), lethal);
+    if (lethal) return false;  // the same cell at every speed
+    const double factor = map_weight / ((reference > 0.0 ? reference : v) * dt);
+    cheapest = std::min(cheapest, std::max(0.0, static_cast<double>(c)) * factor);
+    return true;
+  };
+  for (double v : volume.speeds())
+    if (v > 0.0 && v < top && !at(static_cast<float>(v))) return cheapest;
+  at(static_cast<float>(top));
+  return cheapest;
 }
 
 }  // namespace
@@ -40,10 +52,8 @@ double unavoidableCostPerMetre(const CostVolume& volume, const CostVolume::Frame
   const bool per_distance = config.map_cost == MapCost::kPerDistance;
   // Per step a metre costs less the faster it is crossed; the fastest a rollout from standstill
   // crosses ground on average is full throttle's mean speed (the passable-cost bound's speed too).
-  const std::vector<float> speeds = candidateSpeeds(volume, per_distance ? top : fullThrottleMeanSpeed(config));
-  std::vector<double> per_metre_factor;  // map_weight / (the metres a step covers at that speed)
-  for (float v : speeds)
-    per_metre_factor.push_back(config.map_weight / ((per_distance ? config.map_cost_reference_speed : v) * config.dt));
+  const double fastest = per_distance ? top : fullThrottleMeanSpeed(config);
+  const double reference = per_distance ? config.map_cost_reference_speed : 0.0;
 
   const double h = std::max(volume.geometry().resolution, kMinStep);
   const int strips = std::max(1, static_cast<int>(std::ceil(distance / h)));
@@ -54,15 +64,9 @@ double unavoidableCostPerMetre(const CostVolume& volume, const CostVolume::Frame
     const double s = (i + 0.5) * ds;
     const int half = static_cast<int>(std::sqrt(std::max(0.0, reach * reach - s * s)) / h);
     double cheapest = std::numeric_limits<double>::infinity();
-    for (int j = -half; j <= half; ++j) {
-      const Eigen::Vector2d p = s * along + (j * h) * across;
-      for (size_t k = 0; k < speeds.size(); ++k) {
-        bool lethal = false;
-        const float c = volume.lookup(frame, static_cast<float>(p.x()), static_cast<float>(p.y()), speeds[k], lethal);
-        if (lethal) break;  // the same cell at every speed
-        cheapest = std::min(cheapest, std::max(0.0, static_cast<double>(c)) * per_metre_factor[k]);
-      }
-    }
+    for (int j = -half; j <= half; ++j)
+      cheapest = std::min(cheapest, cheapestPerMetre(volume, frame, s * along + (j * h) * across, fastest, reference,
+                                                     config.map_weight, config.dt));
     if (!std::isfinite(cheapest)) return 0.0;  // lethal across: no way forward to price
     sum += cheapest;
     if (i + 1 >= first) worst = std::max(worst, sum / (i + 1));

@@ -157,13 +157,19 @@ def test_shipped_model_ranks_terrain_classes_as_the_imu_does(shipped):
     assert rho >= 0.8, f"Spearman {rho:.2f}: " + ", ".join(f"{n} {p:.3f}/{i:.3f}" for n, p, i in rows)
 
 
-def test_imu_windows_across_a_class_change_are_left_out():
-    # 20 s at 200 Hz, the class changes at t = 10 s; the vibration is strong only on class 1.
+def _two_class_drive(seed: int, offset: float) -> DriveRecord:
+    """20 s of IMU at 200 Hz over class 0 (az offset by ``offset``) then, from t = 10 s, class 1
+    (a 12 Hz vibration of 3 m/s^2), at 3 m/s; no costmaps."""
     t = np.arange(0, 20, 0.005)
-    rng = np.random.default_rng(0)
-    az = 9.81 + rng.normal(0, 0.05, len(t)) + np.where(t >= 10, 3.0 * np.sin(2 * np.pi * 12 * t), 0.0)
+    rng = np.random.default_rng(seed)
+    az = 9.81 + rng.normal(0, 0.05, len(t)) + np.where(t >= 10, 3.0 * np.sin(2 * np.pi * 12 * t), offset)
     tr_t = np.arange(0, 20, 0.01)
-    rec = DriveRecord([], t, az, tr_t, (tr_t >= 10).astype(int), np.full(len(tr_t), 3.0))
+    return DriveRecord([], t, az, tr_t, (tr_t >= 10).astype(int), np.full(len(tr_t), 3.0))
+
+
+def test_imu_windows_across_a_class_change_are_left_out():
+    # The class changes at t = 10 s; the vibration is strong only on class 1.
+    rec = _two_class_drive(seed=0, offset=0.0)
     pure = imu_cost_by_class(rec)
     mixed = imu_cost_by_class(rec, pure=False)
     # The windows ending just after the change hold mostly class-0 calm: with them class 1's mean
@@ -177,11 +183,7 @@ def test_imu_cost_on_given_statistics_keeps_its_level():
     (the model's) both classes keep their level, and doubling the scale halves the costs."""
     from hdif.cost import CostStats
 
-    t = np.arange(0, 20, 0.005)
-    rng = np.random.default_rng(1)
-    az = 9.81 + rng.normal(0, 0.05, len(t)) + np.where(t >= 10, 3.0 * np.sin(2 * np.pi * 12 * t), 0.3)
-    tr_t = np.arange(0, 20, 0.01)
-    rec = DriveRecord([], t, az, tr_t, (tr_t >= 10).astype(int), np.full(len(tr_t), 3.0))
+    rec = _two_class_drive(seed=1, offset=0.3)
     own = imu_cost_by_class(rec)
     wide = imu_cost_by_class(rec, stats=CostStats(min=0.0, max=20.0))
     wider = imu_cost_by_class(rec, stats=CostStats(min=0.0, max=40.0))
